@@ -1,0 +1,96 @@
+"""Reading TOML configs with errors a user can act on.
+
+A bad config names the file, the key, the value and what was expected (DESIGN.md,
+"What users expect"); the CLIs print ``ConfigError`` without a traceback.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A config the program can't use; the message is meant for the user."""
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+
+
+class Section:
+    """One table of a config, with typed getters that name the key on error."""
+
+    def __init__(self, table: dict[str, Any], where: str):
+        if not isinstance(table, dict):
+            raise ConfigError(f"{where}: expected a table, got {table!r}")
+        self.table = table
+        self.where = where
+        self._used: set[str] = set()
+
+    def _raw(self, key: str, default: Any):
+        self._used.add(key)
+        if key in self.table:
+            return self.table[key]
+        if default is _REQUIRED:
+            raise ConfigError(f"{self.where}.{key}: missing (required)")
+        return default
+
+    def number(self, key: str, default: Any = None, *, lo: float | None = None,
+               hi: float | None = None, positive: bool = False) -> float:
+        value = self._raw(key, _REQUIRED if default is None else default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{self.where}.{key} = {value!r}: expected a finite number")
+        if positive and value <= 0:
+            raise ConfigError(f"{self.where}.{key} = {value!r}: expected a number > 0")
+        if lo is not None and value < lo:
+            raise ConfigError(f"{self.where}.{key} = {value!r}: expected a number >= {lo}")
+        if hi is not None and value > hi:
+            raise ConfigError(f"{self.where}.{key} = {value!r}: expected a number <= {hi}")
+        return float(value)
+
+    def integer(self, key: str, default: Any = None, *, lo: int | None = None,
+                hi: int | None = None) -> int:
+        value = self._raw(key, _REQUIRED if default is None else default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{self.where}.{key} = {value!r}: expected an integer")
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise ConfigError(f"{self.where}.{key} = {value!r}: expected an integer in [{lo}, {hi}]")
+        return value
+
+    def string(self, key: str, default: Any = None, *, choices: tuple[str, ...] | None = None) -> str:
+        value = self._raw(key, _REQUIRED if default is None else default)
+        if not isinstance(value, str):
+            raise ConfigError(f"{self.where}.{key} = {value!r}: expected a string")
+        if choices is not None and value not in choices:
+            raise ConfigError(f"{self.where}.{key} = {value!r}: expected one of {', '.join(choices)}")
+        return value
+
+    def vector(self, key: str, length: int, default: Any = None) -> list[float]:
+        value = self._raw(key, _REQUIRED if default is None else default)
+        if (not isinstance(value, list) or len(value) != length
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                           and math.isfinite(v) for v in value)):
+            raise ConfigError(f"{self.where}.{key} = {value!r}: expected a list of {length} finite numbers")
+        return [float(v) for v in value]
+
+    def sub(self, key: str, required: bool = True) -> "Section":
+        value = self._raw(key, _REQUIRED if required else {})
+        return Section(value, f"{self.where}.{key}")
+
+    def check_no_unknown(self) -> None:
+        """Refuse keys nobody read: a typo must not silently fall back to a default."""
+        unknown = sorted(set(self.table) - self._used)
+        if unknown:
+            raise ConfigError(f"{self.where}: unknown key(s) {', '.join(unknown)}")
+
+
+_REQUIRED = object()
