@@ -1,0 +1,274 @@
+"""Bank-to-turn autopilot: flies a NED acceleration command (paper section 3).
+
+The command path, once per physics step:
+
+    a (NED)  --(24)-->  a_comp = a - g  --(25)-->  body axes  --(27)(28)-->  roll error
+    d_phi, normal acceleration a_B, axial acceleration a_x
+
+and four channels, one small block each (STYLE.md 4):
+
+    roll_from_aileron       roll to the commanded bank phi + d_phi (PID on aileron)
+    normal_from_elevator    normal specific force to -a_B (static-inversion feedforward + PI)
+    side_force_from_rudder  lateral specific force to zero, i.e. a coordinated turn
+                            (yaw damper about the coordinated yaw rate + PI)
+    axial_from_throttle     axial specific force to a_x (model feedforward + PI)
+
+Specific force is what the accelerometer reads; gravity is in the command through (24), so
+tracking a_comp in body axes makes the aircraft's acceleration over ground equal to a.
+Gains and limits are data (configs/autopilot.toml), designed by successive loop closure
+in sitl/design.py. The hold mode (wings level, altitude and airspeed held) is an outer loop
+that produces the acceleration command for the same path.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from messages.config import Section, load_toml
+from messages.frames import G_MPS2
+from sitl.dynamics import (AILERON, ELEVATOR, PD, Q, RUDDER, THRUST, U, V, W, P, R, Q0, Q1,
+                           Q2, Q3, air_data, dcm_body_to_ned, euler_from_quat, forces_moments)
+
+# Integrator slots of one vehicle's autopilot state.
+I_ROLL, I_NORMAL, I_SIDE, I_AXIAL = range(4)
+N_INTEGRATORS = 4
+
+MODE_HOLD = 0
+MODE_OFFBOARD = 1
+
+
+@dataclass(frozen=True)
+class AutopilotParams:
+    """Tunable gains and limits (PARAM protocol exposes these one by one)."""
+    # Limits: what the airframe is allowed to be asked for.
+    bank_max_deg: float
+    load_factor_max: float
+    load_factor_min: float
+    accel_cmd_max_mps2: float
+    # Gain scheduling on dynamic pressure: surfaces scale with (design / airspeed)^2.
+    design_airspeed_mps: float
+    # Roll channel, aileron rad per rad of roll error, per rad s, per rad/s of roll rate.
+    roll_kp: float
+    roll_ki: float
+    roll_kd: float
+    roll_int_max_rad_s: float
+    roll_int_band_rad: float
+    # Normal channel, elevator rad per m/s^2 of normal specific force error.
+    normal_kp: float
+    normal_ki: float
+    normal_int_max: float
+    # Yaw channel: yaw damper (rad per rad/s) and side-force PI (rad per m/s^2).
+    yaw_damper_k: float
+    side_kp: float
+    side_ki: float
+    side_int_max: float
+    # Axial channel, in m/s^2 of specific force per m/s^2 of error (times mass = N).
+    axial_kp: float
+    axial_ki: float
+    axial_int_max_mps: float
+    # Hold mode outer loops.
+    hold_alt_kp: float
+    hold_alt_kd: float
+    hold_speed_kp: float
+    hold_accel_max_mps2: float
+
+
+AUTOPILOT_DTYPE = np.dtype([(f.name, np.float64) for f in fields(AutopilotParams)]
+                           + [("bank_max_rad", np.float64)])
+
+_NON_NEGATIVE = {f.name for f in fields(AutopilotParams)} - {"load_factor_min"}
+
+
+def load_autopilot(path: str | Path) -> AutopilotParams:
+    doc = Section(load_toml(path), str(path))
+    values = {}
+    for name in ("limits", "roll", "normal", "yaw", "axial", "hold"):
+        sec = doc.sub(name)
+        for f in fields(AutopilotParams):
+            if f.name in sec.table:
+                values[f.name] = sec.number(f.name, lo=0.0 if f.name in _NON_NEGATIVE else None)
+        sec.check_no_unknown()
+    doc.check_no_unknown()
+    missing = [f.name for f in fields(AutopilotParams) if f.name not in values]
+    if missing:
+        from messages.config import ConfigError
+        raise ConfigError(f"{path}: missing key(s) {', '.join(missing)}")
+    params = AutopilotParams(**values)
+    validate_autopilot(params, str(path))
+    return params
+
+
+def validate_autopilot(p: AutopilotParams, where: str) -> None:
+    from messages.config import ConfigError
+    if not 0.0 < p.bank_max_deg < 80.0:
+        raise ConfigError(f"{where}: bank_max_deg = {p.bank_max_deg}: expected 0 < value < 80")
+    if not p.load_factor_min < 1.0 < p.load_factor_max:
+        raise ConfigError(f"{where}: load_factor_min = {p.load_factor_min}, load_factor_max = "
+                          f"{p.load_factor_max}: expected min < 1 < max")
+    if p.design_airspeed_mps <= 0.0:
+        raise ConfigError(f"{where}: design_airspeed_mps = {p.design_airspeed_mps}: expected > 0")
+
+
+def autopilot_record(p: AutopilotParams) -> np.ndarray:
+    rec = np.zeros(1, dtype=AUTOPILOT_DTYPE)
+    for name, value in asdict(p).items():
+        rec[0][name] = value
+    rec[0]["bank_max_rad"] = math.radians(p.bank_max_deg)
+    return rec
+
+
+@njit(cache=True)
+def _clip(value, lo, hi):
+    return min(max(value, lo), hi)
+
+
+@njit(cache=True)
+def _integrate(integ, slot, error, dt, limit):
+    """Clamped integrator (anti-windup by bound)."""
+    integ[slot] = _clip(integ[slot] + error * dt, -limit, limit)
+    return integ[slot]
+
+
+@njit(cache=True)
+def limit_command(accel_ned, ap):
+    """Replace a non-finite command by zero and cap its magnitude (the endpoint refuses
+    such commands too; this is the plant's own last line)."""
+    ax, ay, az = accel_ned[0], accel_ned[1], accel_ned[2]
+    if not (math.isfinite(ax) and math.isfinite(ay) and math.isfinite(az)):
+        return 0.0, 0.0, 0.0
+    norm = math.sqrt(ax * ax + ay * ay + az * az)
+    if norm > ap.accel_cmd_max_mps2:
+        k = ap.accel_cmd_max_mps2 / norm
+        return ax * k, ay * k, az * k
+    return ax, ay, az
+
+
+@njit(cache=True)
+def btt_command(ax_ned, ay_ned, az_ned, rot):
+    """(24)-(28): body axial specific force a_x^S, BTT roll error d_phi and a_B.
+
+    (24) a_comp = a - g with g = [0, 0, +g] in NED; (25) body = R^T a_comp.
+    (27) is d_phi = atan(-a_y / a_z), range +-90 deg, which with (28)'s sgn(a_z) keeps
+    the aircraft upright: a pull (a_z < 0) gives atan2(a_y, -a_z) as DESIGN.md writes it,
+    a push (a_z > 0) rolls the other way and pushes. sgn(0) is taken as -1 (a pull), so
+    a purely lateral demand banks 90 deg (then cut by the bank limit) instead of 0.
+    """
+    cx, cy, cz = ax_ned, ay_ned, az_ned - G_MPS2
+    a_x = rot[0, 0] * cx + rot[1, 0] * cy + rot[2, 0] * cz
+    a_y = rot[0, 1] * cx + rot[1, 1] * cy + rot[2, 1] * cz
+    a_z = rot[0, 2] * cx + rot[1, 2] * cy + rot[2, 2] * cz
+    s = 1.0 if a_z > 0.0 else -1.0
+    d_phi = math.atan2(-a_y * s, a_z * s)
+    a_b = s * math.hypot(a_y, a_z)
+    return a_x, d_phi, a_b
+
+
+@njit(cache=True)
+def hold_command(x, hold_alt_m, hold_speed_mps, va, origin_alt_m, ap):
+    """Hold mode: wings level (no lateral demand), altitude and airspeed held by two
+    second-order outer loops, as a NED acceleration for the BTT path."""
+    alt = origin_alt_m - x[PD]
+    rot = dcm_body_to_ned(x[Q0], x[Q1], x[Q2], x[Q3])
+    vn = rot[0, 0] * x[U] + rot[0, 1] * x[V] + rot[0, 2] * x[W]
+    ve = rot[1, 0] * x[U] + rot[1, 1] * x[V] + rot[1, 2] * x[W]
+    vd = rot[2, 0] * x[U] + rot[2, 1] * x[V] + rot[2, 2] * x[W]
+    lim = ap.hold_accel_max_mps2
+    climb_accel = _clip(ap.hold_alt_kp * (hold_alt_m - alt) + ap.hold_alt_kd * vd, -lim, lim)
+    along = _clip(ap.hold_speed_kp * (hold_speed_mps - va), -lim, lim)
+    vh = math.hypot(vn, ve)
+    if vh > 1e-6:
+        return along * vn / vh, along * ve / vh, -climb_accel
+    return 0.0, 0.0, -climb_accel
+
+
+@njit(cache=True)
+def roll_from_aileron(roll_err, p, integ, dt, scale, ap):
+    # The integrator only trims the small steady roll moment of a turn (C_l_r r): it
+    # integrates near the commanded bank, so a large roll step does not wind it up and
+    # overshoot.
+    if abs(roll_err) < ap.roll_int_band_rad:
+        _integrate(integ, I_ROLL, roll_err, dt, ap.roll_int_max_rad_s)
+    i_term = integ[I_ROLL]
+    return scale * (ap.roll_kp * roll_err + ap.roll_ki * i_term - ap.roll_kd * p)
+
+
+@njit(cache=True)
+def normal_from_elevator(normal_cmd, normal_meas, qbar_s, integ, dt, scale, af, ap):
+    """Elevator for a normal specific force (positive up the lift axis).
+
+    Feedforward: the static trim of lift and pitching moment, solved for the elevator,
+        C_L = C_L0 + C_La a + C_Lde de,  C_m0 + C_ma a + C_mde de = 0
+    PI on the measured error takes out what the static model misses (pitch rate, stall).
+    """
+    cl_req = af.mass_kg * normal_cmd / qbar_s
+    de_ff = ((cl_req - af.c_l_0 + af.c_l_alpha * af.c_m_0 / af.c_m_alpha)
+             / (af.c_l_delta_e - af.c_l_alpha * af.c_m_delta_e / af.c_m_alpha))
+    err = normal_cmd - normal_meas
+    i_term = _integrate(integ, I_NORMAL, err, dt, ap.normal_int_max)
+    # A positive elevator pitches the nose down, so more lift wants less elevator.
+    return de_ff - scale * (ap.normal_kp * err + ap.normal_ki * i_term)
+
+
+@njit(cache=True)
+def side_force_from_rudder(side_meas, r, r_coordinated, integ, dt, scale, ap):
+    """Centre the ball: lateral specific force to zero; damp yaw about the coordinated
+    turn rate. Positive rudder yaws the nose left, which makes sideslip positive and the
+    side force negative (C_Y_beta < 0), hence the positive gains."""
+    i_term = _integrate(integ, I_SIDE, side_meas, dt, ap.side_int_max)
+    return scale * (ap.yaw_damper_k * (r - r_coordinated) + ap.side_kp * side_meas
+                    + ap.side_ki * i_term)
+
+
+@njit(cache=True)
+def axial_from_throttle(axial_cmd, axial_meas, aero_axial_n, integ, dt, af, ap):
+    """Thrust (N) for an axial specific force: the thrust that cancels the modelled aero
+    axial force, plus PI on the measured error (motor lag, model error)."""
+    err = axial_cmd - axial_meas
+    i_term = _integrate(integ, I_AXIAL, err, dt, ap.axial_int_max_mps)
+    thrust = af.mass_kg * (axial_cmd + ap.axial_kp * err + ap.axial_ki * i_term) - aero_axial_n
+    return _clip(thrust, 0.0, af.thrust_max_n)
+
+
+@njit(cache=True)
+def autopilot_update(x, surfaces, integ, mode, accel_ned, armed, hold_alt_m, hold_speed_mps,
+                     wind_ned, rho, origin_alt_m, af, ap, dt, surface_cmd):
+    """One autopilot step. Writes surface commands (rad) into ``surface_cmd`` and returns
+    the thrust command (N)."""
+    va, _, _ = air_data(x, wind_ned)
+    va_safe = max(va, 0.3 * ap.design_airspeed_mps)
+    rot = dcm_body_to_ned(x[Q0], x[Q1], x[Q2], x[Q3])
+    roll, pitch, _ = euler_from_quat(x[Q0], x[Q1], x[Q2], x[Q3])
+    if mode == MODE_OFFBOARD:
+        ax, ay, az = limit_command(accel_ned, ap)
+    else:
+        ax, ay, az = hold_command(x, hold_alt_m, hold_speed_mps, va, origin_alt_m, ap)
+
+    a_x, d_phi, a_b = btt_command(ax, ay, az, rot)
+
+    # Measured specific force (accelerometer) and the modelled aero axial force.
+    fx, fy, fz, _, _, _ = forces_moments(x, surfaces, wind_ned, rho, af)
+    inv_m = 1.0 / af.mass_kg
+    qbar_s = 0.5 * rho * va_safe * va_safe * af.area_m2
+    scale = (ap.design_airspeed_mps / va_safe) ** 2
+
+    # Roll: bank limit on the absolute bank angle (PX4 keeps limit beside setpoint).
+    roll_cmd = _clip(roll + d_phi, -ap.bank_max_rad, ap.bank_max_rad)
+    surface_cmd[AILERON] = roll_from_aileron(roll_cmd - roll, x[P], integ, dt, scale, ap)
+
+    # Normal: (28)'s a_B, positive up the lift axis, within the load-factor limits.
+    normal_cmd = _clip(-a_b, ap.load_factor_min * G_MPS2, ap.load_factor_max * G_MPS2)
+    surface_cmd[ELEVATOR] = normal_from_elevator(normal_cmd, -fz * inv_m, qbar_s, integ, dt,
+                                                 scale, af, ap)
+
+    # Yaw: coordinated turn rate r = g sin(phi) cos(theta) / V.
+    r_coord = G_MPS2 * math.sin(roll) * math.cos(pitch) / va_safe
+    surface_cmd[RUDDER] = side_force_from_rudder(fy * inv_m, x[R], r_coord, integ, dt, scale, ap)
+
+    if not armed:
+        integ[I_AXIAL] = 0.0
+        return 0.0
+    return axial_from_throttle(a_x, fx * inv_m, fx - x[THRUST], integ, dt, af, ap)
