@@ -1,0 +1,368 @@
+"""The Zenoh bus contract: key layout, vehicle state payload, vehicle status payload.
+
+Producers and consumers
+-----------------------
+Each companion k publishes its own ``state`` (>= the guidance rate) and ``status`` (~1 Hz)
+and declares a liveliness token; every companion subscribes to the states of its swarm to
+read its leader and neighbours (paper section 2.1: "a follower can acquire ... its leader
+via communication"). Ground tools may subscribe to anything. Nothing here opens a session:
+this module is the contract, pure and socket-free.
+
+Key layout (every key under ``swarm/<swarm_id>/``)
+--------------------------------------------------
+- ``swarm/<id>/vehicle/<sysid>/state``   FOLLOW_TARGET frame, see "State payload"
+- ``swarm/<id>/vehicle/<sysid>/status``  UTF-8 JSON, see "Status payload"
+- ``swarm/<id>/alive/<sysid>``           liveliness token (presence, no payload)
+
+``swarm_id`` is 1-32 characters of ``[A-Za-z0-9_-]`` (one key chunk, no wildcards);
+``sysid`` is the MAVLink system id 1..254 in canonical decimal (no sign, no leading zero).
+``parse_key`` returns None for any other key.
+
+State payload, version 1: one MAVLink 2 FOLLOW_TARGET (id 144, common.xml) frame
+-------------------------------------------------------------------------------
+Why this encoding: it is a standard message whose schema a third party already has
+(pymavlink, MAVSDK, ArduPilot's AP_Follow read it), the frame carries the sender's sysid
+and an X.25 CRC with the message's CRC_EXTRA (so corruption and schema mismatch are
+caught), and MAVLink 2 signing can be switched on later without changing the layout.
+Fields whose standard meaning we honour are readable as-is by a standard follower:
+
+=============== ============================================================ =============
+field           content                                                      precision
+=============== ============================================================ =============
+header sysid    VehicleState.sysid (1..254); compid 191 (onboard computer)   exact
+header seq      low byte of VehicleState.seq (standard loss detection)       exact
+timestamp       round(time_s * 1000): sender clock, ms since scenario start  0.5 ms
+est_capabilities bit0 POS | bit1 VEL = 0b11 if valid else 0; bits 2,3 CLEAR  exact
+lat, lon        geodetic position, degE7 (WGS-84)                            0.5e-7 deg
+alt             altitude AMSL, m (float32)                                   float32
+vel[3]          vel_ned_mps, NED, m/s (float32)                              |v|*6e-8
+acc[3]          REPURPOSED: float32(pos_ned_m), the high part                see below
+rates[3]        REPURPOSED: float32(pos_ned_m - acc), the low part           see below
+attitude_q[4]   0,0,0,0 (the standard "unknown")                             -
+position_cov[3] 0,0,0 (unknown)                                              -
+custom_state    bits 0-31 VehicleState.seq, bits 32-39 STATE_VERSION,        exact
+                bits 40-63 swarm_tag(swarm_id) (CRC-32 of the id, low 24 bits)
+=============== ============================================================ =============
+
+NED position: lat/lon in degE7 quantise to ~1.1 cm and the flat-earth map adds its own
+rounding, so they are not the exact channel. ``pos_ned_m`` travels as a float32 pair
+``hi + lo`` ("double-single"): within the accepted |pos| <= 1e6 m the error is below
+|pos| * 2**-48 < 1e-8 m. ``acc`` and ``rates`` are the fields the spec marks valid only
+through est_capabilities bits 2 (ACCEL) and 3 (ATT+RATES), which we keep clear, so a
+standard reader that honours those bits ignores our repurposed values. The swarm tag
+catches a misconfigured peer on the wrong swarm even if keys were bridged; it is not
+security (signing is).
+
+``decode_state`` never raises: anything that is not exactly one valid frame of this
+contract gives None, and the caller counts the drop. Rejected: not MAVLink 2, wrong
+length, bad CRC, other message id, signed frames (until signing is configured), sysid out
+of 1..254 or not the one the key names, wrong version, wrong swarm tag, NaN/Inf in any
+float, est_capabilities other than 0 or 3, |pos| > 1e6 m, speed > 100 m/s, |lo| > 0.05 m,
+lat/lon out of range, time beyond MAX_TIME_S.
+
+Status payload, version 1 (UTF-8 JSON object, <= 4096 bytes)
+-----------------------------------------------------------
+``{"v": 1, "swarm": id, "sysid": k, "seq": n, "time_s": t, "role": r, "leader": j|null,
+"a_mps2": [|a1|, |a2|, |a3|, |a4|], "a_total_mps2": x, "counters": {name: int}}``
+role is one of ROLES; a_mps2 are the saturated behaviour magnitudes of (21)-(23).
+Human- and tool-readable; it is not on the control path, so JSON's cost does not matter.
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+import struct
+import zlib
+from dataclasses import dataclass, field
+from typing import Mapping
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+STATE_VERSION = 1
+STATUS_VERSION = 1
+COMPANION_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER (DESIGN.md)
+SYSID_MIN, SYSID_MAX = 1, 254  # 0 is broadcast, 255 is conventionally the GCS
+MAX_POS_M = 1e6
+MAX_SPEED_MPS = 100.0
+MAX_TIME_S = 1e7
+MAX_STATUS_BYTES = 4096
+ROLES = ("main_leader", "follower")
+
+_SWARM_ID_RE = re.compile(r"[A-Za-z0-9_-]{1,32}")
+_SYSID_RE = re.compile(r"[1-9][0-9]{0,2}")
+_CAP_VALID = 0b11  # est_capabilities: POS (bit 0) | VEL (bit 1)
+_MAX_LO_M = 0.05   # float32 half-ulp at 1e6 m is 0.031 m
+_F32 = struct.Struct("<f")
+
+
+# ----------------------------------------------------------------------------- keys
+
+def check_swarm_id(swarm_id: str) -> str:
+    if not isinstance(swarm_id, str) or not _SWARM_ID_RE.fullmatch(swarm_id):
+        raise ValueError(f"swarm id {swarm_id!r}: expected 1-32 characters of [A-Za-z0-9_-]")
+    return swarm_id
+
+
+def _check_sysid(sysid: int) -> int:
+    if isinstance(sysid, bool) or not isinstance(sysid, int) or not SYSID_MIN <= sysid <= SYSID_MAX:
+        raise ValueError(f"sysid {sysid!r}: expected an integer in [{SYSID_MIN}, {SYSID_MAX}]")
+    return sysid
+
+
+def state_key(swarm_id: str, sysid: int) -> str:
+    return f"swarm/{check_swarm_id(swarm_id)}/vehicle/{_check_sysid(sysid)}/state"
+
+
+def status_key(swarm_id: str, sysid: int) -> str:
+    return f"swarm/{check_swarm_id(swarm_id)}/vehicle/{_check_sysid(sysid)}/status"
+
+
+def alive_key(swarm_id: str, sysid: int) -> str:
+    return f"swarm/{check_swarm_id(swarm_id)}/alive/{_check_sysid(sysid)}"
+
+
+def all_states_selector(swarm_id: str) -> str:
+    return f"swarm/{check_swarm_id(swarm_id)}/vehicle/*/state"
+
+
+def all_status_selector(swarm_id: str) -> str:
+    return f"swarm/{check_swarm_id(swarm_id)}/vehicle/*/status"
+
+
+def all_alive_selector(swarm_id: str) -> str:
+    return f"swarm/{check_swarm_id(swarm_id)}/alive/*"
+
+
+@dataclass(frozen=True)
+class BusKey:
+    swarm_id: str
+    kind: str  # "state" | "status" | "alive"
+    sysid: int
+
+
+def parse_key(key: str) -> BusKey | None:
+    """The parts of a key of this layout, or None if it is not exactly one."""
+    if not isinstance(key, str):
+        return None
+    parts = key.split("/")
+    if len(parts) == 5 and parts[0] == "swarm" and parts[2] == "vehicle" and parts[4] in ("state", "status"):
+        swarm, sysid_s, kind = parts[1], parts[3], parts[4]
+    elif len(parts) == 4 and parts[0] == "swarm" and parts[2] == "alive":
+        swarm, sysid_s, kind = parts[1], parts[3], "alive"
+    else:
+        return None
+    if not _SWARM_ID_RE.fullmatch(swarm) or not _SYSID_RE.fullmatch(sysid_s):
+        return None
+    sysid = int(sysid_s)
+    if not SYSID_MIN <= sysid <= SYSID_MAX:
+        return None
+    return BusKey(swarm, kind, sysid)
+
+
+def swarm_tag(swarm_id: str) -> int:
+    """24-bit tag of a swarm id carried in custom_state (misconfiguration check only)."""
+    return zlib.crc32(check_swarm_id(swarm_id).encode()) & 0xFFFFFF
+
+
+# ---------------------------------------------------------------------------- state
+
+@dataclass(frozen=True)
+class VehicleState:
+    """One vehicle's kinematic state as its companion publishes it.
+
+    pos_ned_m / vel_ned_mps are in the scenario's shared NED frame (messages.frames);
+    lat/lon/alt is the same position, geodetic, for third parties. time_s is the sender's
+    vehicle clock (time_boot_ms / 1000, s since scenario start). valid False means
+    "I am alive but my estimate is not usable" (guidance must not follow it).
+    """
+    sysid: int
+    seq: int
+    time_s: float
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_mps: tuple[float, float, float]
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    valid: bool = True
+
+
+def _finite(*xs: float) -> bool:
+    return all(math.isfinite(x) for x in xs)
+
+
+def _state_problem(s: VehicleState) -> str | None:
+    """Why a state breaks the contract, or None. Shared by encode and decode."""
+    if isinstance(s.sysid, bool) or not isinstance(s.sysid, int) or not SYSID_MIN <= s.sysid <= SYSID_MAX:
+        return f"sysid {s.sysid!r} not in [{SYSID_MIN}, {SYSID_MAX}]"
+    if isinstance(s.seq, bool) or not isinstance(s.seq, int) or not 0 <= s.seq < 2**32:
+        return f"seq {s.seq!r} not a uint32"
+    if len(s.pos_ned_m) != 3 or len(s.vel_ned_mps) != 3:
+        return "pos_ned_m and vel_ned_mps need 3 components"
+    floats = (s.time_s, *s.pos_ned_m, *s.vel_ned_mps, s.lat_deg, s.lon_deg, s.alt_m)
+    if not _finite(*floats):
+        return "non-finite value"
+    if not 0.0 <= s.time_s <= MAX_TIME_S:
+        return f"time_s {s.time_s} not in [0, {MAX_TIME_S}]"
+    if math.hypot(*s.pos_ned_m) > MAX_POS_M:
+        return f"|pos_ned_m| > {MAX_POS_M} m"
+    if math.hypot(*s.vel_ned_mps) > MAX_SPEED_MPS:
+        return f"speed > {MAX_SPEED_MPS} m/s"
+    if not (-90.0 <= s.lat_deg <= 90.0 and -180.0 <= s.lon_deg <= 180.0):
+        return "lat/lon out of range"
+    if abs(s.alt_m) > MAX_POS_M:
+        return "alt_m out of range"
+    return None
+
+
+def _f32(x: float) -> float:
+    return _F32.unpack(_F32.pack(x))[0]
+
+
+def encode_state(state: VehicleState, swarm_id: str) -> bytes:
+    """One MAVLink 2 FOLLOW_TARGET frame. Raises ValueError for a state that breaks the
+    contract (a programming error in the sender: it would be dropped by every reader)."""
+    problem = _state_problem(state)
+    if problem:
+        raise ValueError(f"VehicleState breaks the bus contract: {problem}")
+    hi = [_f32(p) for p in state.pos_ned_m]
+    lo = [p - h for p, h in zip(state.pos_ned_m, hi)]
+    custom = (state.seq & 0xFFFFFFFF) | (STATE_VERSION << 32) | (swarm_tag(swarm_id) << 40)
+    mav = mavlink2.MAVLink(None, srcSystem=state.sysid, srcComponent=COMPANION_COMPID)
+    mav.seq = state.seq & 0xFF
+    msg = mav.follow_target_encode(
+        timestamp=round(state.time_s * 1000.0),
+        est_capabilities=_CAP_VALID if state.valid else 0,
+        lat=round(state.lat_deg * 1e7), lon=round(state.lon_deg * 1e7), alt=state.alt_m,
+        vel=list(state.vel_ned_mps), acc=hi, attitude_q=[0.0] * 4, rates=lo,
+        position_cov=[0.0] * 3, custom_state=custom)
+    return bytes(msg.pack(mav))
+
+
+def decode_state(data: bytes, swarm_id: str, expected_sysid: int | None = None) -> VehicleState | None:
+    """The state in one frame, or None if the bytes are not exactly one valid frame of
+    this contract for this swarm (and from expected_sysid, if given). Never raises."""
+    try:
+        return _decode_state(data, swarm_id, expected_sysid)
+    except Exception:  # noqa: BLE001 - arbitrary bytes may break pymavlink in any way
+        return None
+
+
+def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None) -> VehicleState | None:
+    buf = bytearray(data)
+    # MAVLink 2 only, unsigned (incompat_flags 0), exactly one frame: header 10 + payload + CRC 2.
+    if len(buf) < 12 or buf[0] != 0xFD or buf[2] != 0 or len(buf) != 12 + buf[1]:
+        return None
+    msg = mavlink2.MAVLink(None).decode(buf)
+    if msg.get_msgId() != mavlink2.MAVLINK_MSG_ID_FOLLOW_TARGET:
+        return None
+    sysid = msg.get_srcSystem()
+    if expected_sysid is not None and sysid != expected_sysid:
+        return None
+    custom = msg.custom_state
+    if (custom >> 32) & 0xFF != STATE_VERSION or custom >> 40 != swarm_tag(swarm_id):
+        return None
+    if msg.est_capabilities not in (0, _CAP_VALID):
+        return None
+    floats = [msg.alt, *msg.vel, *msg.acc, *msg.rates, *msg.attitude_q, *msg.position_cov]
+    if not _finite(*floats) or any(abs(x) > _MAX_LO_M for x in msg.rates):
+        return None
+    state = VehicleState(
+        sysid=sysid, seq=custom & 0xFFFFFFFF, time_s=msg.timestamp / 1000.0,
+        pos_ned_m=tuple(h + l for h, l in zip(msg.acc, msg.rates)),
+        vel_ned_mps=tuple(msg.vel), lat_deg=msg.lat / 1e7, lon_deg=msg.lon / 1e7,
+        alt_m=msg.alt, valid=msg.est_capabilities == _CAP_VALID)
+    return None if _state_problem(state) else state
+
+
+# --------------------------------------------------------------------------- status
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """What a companion is doing, for people and tools (not on the control path).
+
+    a_behaviours_mps2 = (|a1|, |a2|, |a3|, |a4|) after per-behaviour saturation (22)-(23);
+    a_total_mps2 = |a| after the total bound on (21). counters: free-form non-negative
+    event counts (e.g. state_tx, state_rx, drops).
+    """
+    sysid: int
+    seq: int
+    time_s: float
+    role: str
+    leader_sysid: int | None
+    a_behaviours_mps2: tuple[float, float, float, float]
+    a_total_mps2: float
+    counters: Mapping[str, int] = field(default_factory=dict)
+
+
+_COUNTER_RE = re.compile(r"[a-z][a-z0-9_]{0,31}")
+
+
+def _status_problem(s: VehicleStatus) -> str | None:
+    def is_int(x):
+        return isinstance(x, int) and not isinstance(x, bool)
+    if not is_int(s.sysid) or not SYSID_MIN <= s.sysid <= SYSID_MAX:
+        return "bad sysid"
+    if not is_int(s.seq) or not 0 <= s.seq < 2**32:
+        return "bad seq"
+    if not isinstance(s.time_s, (int, float)) or isinstance(s.time_s, bool) \
+            or not (math.isfinite(s.time_s) and 0 <= s.time_s <= MAX_TIME_S):
+        return "bad time_s"
+    if s.role not in ROLES:
+        return f"role {s.role!r} not one of {ROLES}"
+    if s.leader_sysid is not None and (not is_int(s.leader_sysid)
+                                       or not SYSID_MIN <= s.leader_sysid <= SYSID_MAX):
+        return "bad leader_sysid"
+    mags = (*s.a_behaviours_mps2, s.a_total_mps2)
+    if len(s.a_behaviours_mps2) != 4 or not all(
+            isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
+            and 0 <= a < 1e4 for a in mags):
+        return "bad acceleration magnitudes"
+    if not isinstance(s.counters, Mapping) or len(s.counters) > 32 or not all(
+            isinstance(k, str) and _COUNTER_RE.fullmatch(k) and is_int(v) and 0 <= v < 2**63
+            for k, v in s.counters.items()):
+        return "bad counters"
+    return None
+
+
+def encode_status(status: VehicleStatus, swarm_id: str) -> bytes:
+    problem = _status_problem(status)
+    if problem:
+        raise ValueError(f"VehicleStatus breaks the bus contract: {problem}")
+    doc = {"v": STATUS_VERSION, "swarm": check_swarm_id(swarm_id), "sysid": status.sysid,
+           "seq": status.seq, "time_s": float(status.time_s), "role": status.role,
+           "leader": status.leader_sysid,
+           "a_mps2": [float(a) for a in status.a_behaviours_mps2],
+           "a_total_mps2": float(status.a_total_mps2), "counters": dict(status.counters)}
+    return json.dumps(doc, separators=(",", ":"), allow_nan=False).encode()
+
+
+def decode_status(data: bytes, swarm_id: str, expected_sysid: int | None = None) -> VehicleStatus | None:
+    """The status in one payload, or None. Never raises."""
+    try:
+        if len(data) > MAX_STATUS_BYTES:
+            return None
+        doc = json.loads(bytes(data).decode("utf-8"), parse_constant=_no_constants)
+        if not isinstance(doc, dict) or set(doc) != _STATUS_KEYS:
+            return None
+        if doc["v"] != STATUS_VERSION or doc["swarm"] != swarm_id:
+            return None
+        if not isinstance(doc["a_mps2"], list) or not isinstance(doc["counters"], dict):
+            return None
+        status = VehicleStatus(
+            sysid=doc["sysid"], seq=doc["seq"], time_s=doc["time_s"], role=doc["role"],
+            leader_sysid=doc["leader"], a_behaviours_mps2=tuple(doc["a_mps2"]),
+            a_total_mps2=doc["a_total_mps2"], counters=doc["counters"])
+        if _status_problem(status) or (expected_sysid is not None and status.sysid != expected_sysid):
+            return None
+        return status
+    except Exception:  # noqa: BLE001 - arbitrary bytes
+        return None
+
+
+_STATUS_KEYS = {"v", "swarm", "sysid", "seq", "time_s", "role", "leader", "a_mps2",
+                "a_total_mps2", "counters"}
+
+
+def _no_constants(name: str):
+    raise ValueError(f"JSON constant {name} not allowed")  # NaN, Infinity
