@@ -1,0 +1,277 @@
+"""The formation flight controller of the paper, section 2: four behaviours, (1)-(23).
+
+Pure functions over numpy arrays in the local-level NED frame L (messages.frames). No
+clocks, sockets or state: the companion loop and the in-process runner both call
+``guidance_command`` with the latest own / leader / neighbour states.
+
+Sign conventions (DESIGN.md asks for them beside the code)
+----------------------------------------------------------
+- s_LF = s_L - s_F (2): the LEADER relative to the follower.
+- The leader's velocity frame vL (8): 1 along v_L, 2 horizontal to the leader's right,
+  3 completing the right-handed frame (down when level). [s]^vL = T @ [s]^L (9).
+- Az = atan2(y, x) (11), El = atan2(-z, hypot(x, y)) (12) of [s_LF]^vL (DESIGN errata:
+  atan2). So Az > 0 means the leader is seen to the RIGHT of its own velocity line, i.e.
+  the follower sits on the leader's LEFT; El > 0 means the leader is above the follower.
+  The paper's initial conditions fix the meaning of its commands: B2 starts at east 95,
+  west of B1 (east 100), both heading north, so [s_LF]^vL = (20, +5, -10), Az = +14 deg;
+  its command is Az_c = +20 deg, so B2 (and B4 behind it) form the LEFT (west) arm of
+  the V and B3, B5 (Az_c = -20 deg) the right arm. Users write az_cmd_deg > 0 for "on the
+  leader's left", exactly as the paper does.
+- Slot: the follower's desired place is s_F = s_L - d_e * u(Az_c, El_c) with
+  [u]^vL = (cos El cos Az, cos El sin Az, -sin El).
+- (13)-(15): e_Az = (s_LFp x n)/|s_LFp| = (y, -x, 0)/hypot(x, y) in vL. Moving the
+  follower by +delta along e_Az changes s_LF by -delta e_Az and Az by +delta/hypot(x, y);
+  moving it along e_El = n (down) raises the leader in its view, El grows. So the paper's
+  f3 (Az - Az_c) e_Az with f3 > 0 would INCREASE the error. We keep the paper's unit
+  vectors and positive config gains and write the term as
+      a3 = f3 (Az_c - Az) e_Az + f4 (El_c - El) e_El,      f3, f4 > 0,
+  i.e. (13) with the paper's control functions equal to -f3, -f4. The azimuth error is
+  wrapped to (-pi, pi]. tests/test_guidance.py proves the direction on hand geometry and
+  with a point-mass follower that converges to the slot.
+
+Degenerate inputs give finite output, never NaN:
+- |s_LF| -> 0 with d_e = 0 (the main leader on its virtual leader): (1) is computed as
+  f1 s - f1 d_e s/|s|, which for d_e = 0 is the linear spring f1 s, smooth through 0;
+  the structure term is off when d_e = 0 (a point has no bearing).
+- |s_LF| = 0 with d_e > 0: no direction to push along; a1 = 0 there (collision avoidance
+  separates the two using the relative velocity).
+- leader slower than v_leader_min_mps: its velocity frame (8) is noise, a3 = 0.
+- leader straight above/below (hypot(x, y) -> 0): Az is undefined, the azimuth term is
+  faded out linearly below az_taper_m of horizontal separation (continuous at 0).
+- coincident neighbour: pushed apart along the relative velocity, or not at all if that
+  is zero too.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from messages.config import ConfigError, Section
+from messages.frames import course_and_flight_path
+
+_EPS_M = 1e-9
+
+# Default gains: 15 m/s MAV, 10 m spacing, BTT inner loop settling lateral accel in ~0.5 s
+# (bandwidth ~4-8 rad/s). About the slot, with a straight leader, the follower's error is a
+# double integrator e'' = -K e - f2 e' (constant f2: (3) is the pure damper f2 v_LF):
+#   along the LOS, from (1):   stiffness f1                      -> wn = sqrt(f1)
+#   across it, horizontally:   Az moves by delta/(d_e cos El_c), -> wn = sqrt(f3/(d_e cos El_c))
+#   vertically (El_c = 0):     El moves by delta/d_e             -> wn = sqrt(f4/d_e)
+# All three at wn = 0.4 rad/s (<= 0.5 rad/s, ~10x below the inner loop):
+#   f1 = 0.4^2 = 0.16 /s^2, f3 = f4 = 0.16 * 10 = 1.6 m/s^2/rad, and f2 = 0.6 /s gives
+#   zeta = f2/(2 wn) = 0.75 on every axis. At d_e = 20 m (leader mode, second rank) the
+#   lateral wn drops to 0.28 rad/s, zeta 1.06: slower, still well damped.
+# Collision (19): d_N = 5 m is below the V's smallest spacing (B2-B3: 2*10*sin 20 deg =
+#   6.8 m, DESIGN: avoidance must not fight structure); f_s = 1 /s^2 gives 2.5 m/s^2 at
+#   half d_N and 5 m/s^2 at contact.
+# Caps (22)-(23): 4 / 3 / 3 / 5 m/s^2 for a1..a4 (avoidance gets the most), total 6 m/s^2
+#   (~0.6 g of lateral load, a 31 deg bank). The paper's worst initial error (B4, 19.6 m)
+#   asks f1 * 19.6 = 3.1 m/s^2, under its cap.
+
+
+@dataclass(frozen=True)
+class Slot:
+    """Where a vehicle flies relative to its leader: |s_LF| = d_e, Az_c, El_c of s_LF."""
+    d_e_m: float
+    az_cmd_rad: float = 0.0
+    el_cmd_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class GuidanceParams:
+    """Gains and bounds of (1)-(23); per-vehicle d_e / Az_c / El_c live in Slot."""
+    f1_per_s2: float = 0.16
+    f2_per_s: float = 0.6
+    f3_mps2_per_rad: float = 1.6
+    f4_mps2_per_rad: float = 1.6
+    fs_per_s2: float = 1.0
+    d_n_m: float = 5.0
+    a_max_mps2: tuple[float, float, float, float] = (4.0, 3.0, 3.0, 5.0)
+    a_min_mps2: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    a_total_max_mps2: float = 6.0
+    v_leader_min_mps: float = 1.0
+    az_taper_m: float = 0.1
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "GuidanceParams":
+        """From the [guidance] table; every key optional (defaults above)."""
+        d = cls()
+        a_max = tuple(sec.number(f"a{i}_max_mps2", d.a_max_mps2[i - 1], positive=True) for i in range(1, 5))
+        a_min = tuple(sec.number(f"a{i}_min_mps2", d.a_min_mps2[i - 1], lo=0.0) for i in range(1, 5))
+        for i in range(4):
+            if a_min[i] >= a_max[i]:
+                raise ConfigError(f"{sec.where}.a{i + 1}_min_mps2 = {a_min[i]!r}: expected a number "
+                                  f"< a{i + 1}_max_mps2 = {a_max[i]!r}")
+        p = cls(
+            f1_per_s2=sec.number("f1_per_s2", d.f1_per_s2, lo=0.0),
+            f2_per_s=sec.number("f2_per_s", d.f2_per_s, lo=0.0),
+            f3_mps2_per_rad=sec.number("f3_mps2_per_rad", d.f3_mps2_per_rad, lo=0.0),
+            f4_mps2_per_rad=sec.number("f4_mps2_per_rad", d.f4_mps2_per_rad, lo=0.0),
+            fs_per_s2=sec.number("fs_per_s2", d.fs_per_s2, lo=0.0),
+            d_n_m=sec.number("d_n_m", d.d_n_m, lo=0.0),
+            a_max_mps2=a_max, a_min_mps2=a_min,
+            a_total_max_mps2=sec.number("a_total_max_mps2", d.a_total_max_mps2, positive=True),
+            v_leader_min_mps=sec.number("v_leader_min_mps", d.v_leader_min_mps, positive=True),
+            az_taper_m=sec.number("az_taper_m", d.az_taper_m, positive=True),
+        )
+        sec.check_no_unknown()
+        return p
+
+
+# ------------------------------------------------------------------ geometry (5)-(12)
+
+def velocity_frame_dcm(vel_leader_ned_mps: np.ndarray) -> np.ndarray:
+    """[T]^{vL L} of (8), from the leader's heading chi (6) and flight path gamma (7)."""
+    chi, gamma = course_and_flight_path(vel_leader_ned_mps)
+    cc, sc, cg, sg = math.cos(chi), math.sin(chi), math.cos(gamma), math.sin(gamma)
+    return np.array([[cg * cc, cg * sc, -sg],
+                     [-sc, cc, 0.0],
+                     [sg * cc, sg * sc, cg]])
+
+
+def azimuth_elevation(s_vl: np.ndarray) -> tuple[float, float]:
+    """Az (11) and El (12) of a vector in the leader velocity frame (atan2, DESIGN errata)."""
+    x, y, z = s_vl
+    return math.atan2(y, x), math.atan2(-z, math.hypot(x, y))
+
+
+def slot_vector(slot: Slot) -> np.ndarray:
+    """[s_LF]^vL of a vehicle sitting in its slot: inverse of (11)-(12) at |s| = d_e."""
+    ca, sa = math.cos(slot.az_cmd_rad), math.sin(slot.az_cmd_rad)
+    ce, se = math.cos(slot.el_cmd_rad), math.sin(slot.el_cmd_rad)
+    return slot.d_e_m * np.array([ce * ca, ce * sa, -se])
+
+
+def slot_from_vector(s_vl: np.ndarray) -> Slot:
+    """The Slot whose slot_vector is s_vl (d_e = |s|, Az, El by (11)-(12))."""
+    az, el = azimuth_elevation(s_vl)
+    return Slot(float(np.linalg.norm(s_vl)), az, el)
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Angle in (-pi, pi]."""
+    a = math.remainder(angle_rad, 2 * math.pi)
+    return math.pi if a == -math.pi else a
+
+
+# ----------------------------------------------------------------------- behaviours
+
+def distance_adjustment(pos_leader_ned_m: np.ndarray, pos_ned_m: np.ndarray,
+                        d_e_m: float, f1_per_s2: float) -> np.ndarray:
+    """a1 (1): along s_LF with magnitude f1 (|s_LF| - d_e), s_LF by (2)."""
+    s = np.asarray(pos_leader_ned_m, float) - np.asarray(pos_ned_m, float)  # (2)
+    r = float(np.linalg.norm(s))
+    a = f1_per_s2 * s  # the |s_LF| s/|s_LF| part, written without the division
+    if d_e_m > 0.0:
+        if r < _EPS_M:
+            return np.zeros(3)  # no direction to push along (see module docstring)
+        a = a - f1_per_s2 * d_e_m * s / r
+    return a
+
+
+def velocity_alignment(vel_leader_ned_mps: np.ndarray, vel_ned_mps: np.ndarray,
+                       f2_per_s: float) -> np.ndarray:
+    """a2 (3) with a constant gain: f2(|v|) v/|v| = f2 v_LF, v_LF by (4); no division."""
+    return f2_per_s * (np.asarray(vel_leader_ned_mps, float) - np.asarray(vel_ned_mps, float))
+
+
+def structure_forming(pos_leader_ned_m: np.ndarray, pos_ned_m: np.ndarray,
+                      vel_leader_ned_mps: np.ndarray, slot: Slot, params: GuidanceParams) -> np.ndarray:
+    """a3 (13)-(18), signed so it reduces the angle errors (module docstring)."""
+    if slot.d_e_m <= 0.0 or np.linalg.norm(vel_leader_ned_mps) < params.v_leader_min_mps:
+        return np.zeros(3)
+    T = velocity_frame_dcm(vel_leader_ned_mps)                                  # (5)-(8)
+    s = T @ (np.asarray(pos_leader_ned_m, float) - np.asarray(pos_ned_m, float))  # (9)-(10)
+    x, y, _ = s
+    az, el = azimuth_elevation(s)                                              # (11)-(12)
+    h = math.hypot(x, y)  # |s_LFp|, the projection (14) onto the tangential plane
+    a_vl = np.zeros(3)
+    if h > _EPS_M:
+        e_az = np.array([y, -x, 0.0]) / h                                      # (15): s_LFp x n
+        fade = min(1.0, h / params.az_taper_m)
+        a_vl += fade * params.f3_mps2_per_rad * wrap_pi(slot.az_cmd_rad - az) * e_az
+    fade_el = min(1.0, float(np.linalg.norm(s)) / params.az_taper_m)
+    a_vl[2] += fade_el * params.f4_mps2_per_rad * (slot.el_cmd_rad - el)       # (16): e_El = n
+    return T.T @ a_vl                                                          # (17)-(18)
+
+
+def collision_avoidance(pos_ned_m: np.ndarray, nbr_pos_ned_m: np.ndarray, fs_per_s2: float,
+                        d_n_m: float, vel_ned_mps: np.ndarray | None = None,
+                        nbr_vel_ned_mps: np.ndarray | None = None) -> np.ndarray:
+    """a4 (19)-(20): sum over neighbours closer than d_N of f_s (|s| - d_N) s/|s|.
+
+    |s| < d_N makes the factor negative, so each term points away from the neighbour:
+    repulsive only, as the paper says. Neighbour arrays are (N, 3), N may be 0.
+    """
+    nbr = np.asarray(nbr_pos_ned_m, float).reshape(-1, 3)
+    if nbr.shape[0] == 0 or fs_per_s2 == 0.0:
+        return np.zeros(3)
+    s = nbr - np.asarray(pos_ned_m, float)                                     # (20)
+    r = np.linalg.norm(s, axis=1)
+    a = np.zeros(3)
+    for j in np.flatnonzero(r < d_n_m):                                        # N_F
+        if r[j] > _EPS_M:
+            a += fs_per_s2 * (r[j] - d_n_m) * s[j] / r[j]                      # (19)
+        elif vel_ned_mps is not None and nbr_vel_ned_mps is not None:
+            # Coincident: use the relative velocity; the neighbour, doing the same with
+            # the opposite sign, is pushed the other way.
+            dv = np.asarray(nbr_vel_ned_mps, float).reshape(-1, 3)[j] - np.asarray(vel_ned_mps, float)
+            n = float(np.linalg.norm(dv))
+            if n > _EPS_M:
+                a += fs_per_s2 * (0.0 - d_n_m) * dv / n
+    return a
+
+
+def saturate(a: np.ndarray, a_max: float, a_min: float = 0.0) -> np.ndarray:
+    """(22)-(23) as DESIGN.md reads them: keep the direction, clamp |a| to a_max, and give
+    zero below the dead band a_min."""
+    a = np.asarray(a, float)
+    m = float(np.linalg.norm(a))
+    if m <= a_min:
+        return np.zeros(3)
+    return a * (a_max / m) if m > a_max else a.copy()
+
+
+# ------------------------------------------------------------------------- the sum
+
+@dataclass(frozen=True)
+class GuidanceOutput:
+    """The command of (21) and what went into it (for status and logs).
+
+    a_ned_mps2: the command after the total bound; behaviours_mps2: (4, 3), rows a1..a4
+    after their own saturation; dist_m, az_rad, el_rad: |s_LF|, Az, El of the leader
+    (NaN-free; Az/El are 0 where undefined).
+    """
+    a_ned_mps2: np.ndarray
+    behaviours_mps2: np.ndarray
+    dist_m: float
+    az_rad: float
+    el_rad: float
+
+
+def guidance_command(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray,
+                     pos_leader_ned_m: np.ndarray, vel_leader_ned_mps: np.ndarray,
+                     slot: Slot, params: GuidanceParams,
+                     nbr_pos_ned_m: np.ndarray | None = None,
+                     nbr_vel_ned_mps: np.ndarray | None = None) -> GuidanceOutput:
+    """a = sat(a1) + sat(a2) + sat(a3) + sat(a4) (21)-(23), then |a| <= a_total_max.
+
+    For the main leader, pass the virtual leader's state (companion.trajectory) and
+    Slot(0.0): (1) is then a linear spring onto the trajectory point.
+    """
+    p = params
+    raw = (
+        distance_adjustment(pos_leader_ned_m, pos_ned_m, slot.d_e_m, p.f1_per_s2),
+        velocity_alignment(vel_leader_ned_mps, vel_ned_mps, p.f2_per_s),
+        structure_forming(pos_leader_ned_m, pos_ned_m, vel_leader_ned_mps, slot, p),
+        collision_avoidance(pos_ned_m, np.zeros((0, 3)) if nbr_pos_ned_m is None else nbr_pos_ned_m,
+                            p.fs_per_s2, p.d_n_m, vel_ned_mps, nbr_vel_ned_mps),
+    )
+    beh = np.array([saturate(a, p.a_max_mps2[i], p.a_min_mps2[i]) for i, a in enumerate(raw)])
+    total = saturate(beh.sum(axis=0), p.a_total_max_mps2)                      # (21)
+    s_vl = velocity_frame_dcm(vel_leader_ned_mps) @ (np.asarray(pos_leader_ned_m, float)
+                                                     - np.asarray(pos_ned_m, float))
+    az, el = azimuth_elevation(s_vl)
+    return GuidanceOutput(total, beh, float(np.linalg.norm(s_vl)), az, el)
