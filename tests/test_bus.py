@@ -1,0 +1,260 @@
+"""messages.bus: keys, the FOLLOW_TARGET state codec, the JSON status codec.
+
+No sockets: the codec is pure. Precisions asserted are the ones the module documents.
+"""
+from __future__ import annotations
+
+import json
+import math
+import struct
+
+import pytest
+from hypothesis import given, settings, strategies as st
+from pymavlink.dialects.v20 import common as mavlink2
+
+from messages.bus import (
+    BusKey, VehicleState, VehicleStatus, alive_key, all_alive_selector, all_states_selector,
+    decode_state, decode_status, encode_state, encode_status, parse_key, state_key, status_key,
+    swarm_tag)
+
+B2 = VehicleState(sysid=2, seq=70_000, time_s=12.345, pos_ned_m=(-20.123456789, 95.000001, -90.5),
+                  vel_ned_mps=(16.0, 0.1, -0.2), lat_deg=47.1234567, lon_deg=8.7654321, alt_m=590.5)
+
+
+# ------------------------------------------------------------------ keys
+
+def test_keys_and_parser():
+    assert state_key("paper", 2) == "swarm/paper/vehicle/2/state"
+    assert status_key("paper", 12) == "swarm/paper/vehicle/12/status"
+    assert alive_key("paper", 254) == "swarm/paper/alive/254"
+    assert all_states_selector("paper") == "swarm/paper/vehicle/*/state"
+    assert all_alive_selector("paper") == "swarm/paper/alive/*"
+    for k in (state_key("a-b_1", 7), status_key("x", 1), alive_key("x", 200)):
+        parsed = parse_key(k)
+        assert parsed is not None and parse_key({"state": state_key, "status": status_key,
+                                                  "alive": alive_key}[parsed.kind](parsed.swarm_id, parsed.sysid)) == parsed
+    assert parse_key("swarm/paper/vehicle/2/state") == BusKey("paper", "state", 2)
+
+
+@pytest.mark.parametrize("key", [
+    "", "swarm", "swarm/paper/vehicle/2", "swarm/paper/vehicle/2/state/x", "swarm//vehicle/2/state",
+    "swarm/paper/vehicle/02/state", "swarm/paper/vehicle/0/state", "swarm/paper/vehicle/255/state",
+    "swarm/paper/vehicle/-1/state", "swarm/paper/vehicle/x/state", "swarm/pa*per/vehicle/2/state",
+    "swarm/paper/vehicle/2/pose", "swarm/paper/alive/2/x", "swarms/paper/alive/2", "swarm/paper/alive/",
+    "swarm/" + "a" * 33 + "/alive/1", "swarm/paper/vehicle/*/state",
+])
+def test_parser_rejects_malformed_keys(key):
+    assert parse_key(key) is None
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "a*", "x" * 33, "$x"])
+def test_key_builders_refuse_bad_swarm_ids(bad):
+    with pytest.raises(ValueError):
+        state_key(bad, 1)
+
+
+def test_key_builders_refuse_bad_sysids():
+    for sysid in (0, 255, True, 2.0):
+        with pytest.raises(ValueError):
+            alive_key("paper", sysid)
+
+
+# ------------------------------------------------------------------ state codec
+
+def test_state_round_trip_within_the_documented_precision():
+    got = decode_state(encode_state(B2, "paper"), "paper", expected_sysid=2)
+    assert got is not None
+    assert (got.sysid, got.seq, got.valid) == (2, 70_000, True)
+    assert got.time_s == pytest.approx(12.345, abs=0.5e-3)                 # ms
+    for a, b in zip(got.pos_ned_m, B2.pos_ned_m):                          # hi + lo float32
+        assert abs(a - b) <= 1e-8
+    for a, b in zip(got.vel_ned_mps, B2.vel_ned_mps):                      # float32
+        assert abs(a - b) <= 100 * 2**-24
+    assert abs(got.lat_deg - B2.lat_deg) <= 0.5e-7 and abs(got.lon_deg - B2.lon_deg) <= 0.5e-7
+    assert got.alt_m == pytest.approx(590.5, abs=1e-4)
+
+
+def test_position_is_exact_to_well_below_a_centimetre_even_far_out():
+    # float32 alone would be off by up to 3 cm at 1e6 m (half ulp 0.031 m); hi + lo is not.
+    far = VehicleState(3, 1, 0.0, (577_000.123, -577_000.987, -577_000.004), (0.0, 0.0, 0.0),
+                       0.0, 0.0, 0.0)
+    got = decode_state(encode_state(far, "s"), "s")
+    assert max(abs(a - b) for a, b in zip(got.pos_ned_m, far.pos_ned_m)) < 1e-8
+
+
+def test_the_frame_is_a_standard_follow_target_a_third_party_can_read():
+    # Decoded with pymavlink's own parser, no knowledge of this module beyond the schema.
+    frame = encode_state(B2, "paper")
+    mav = mavlink2.MAVLink(None)
+    msgs = mav.parse_buffer(frame)
+    assert len(msgs) == 1 and msgs[0].get_type() == "FOLLOW_TARGET"
+    m = msgs[0]
+    assert m.get_srcSystem() == 2 and m.get_srcComponent() == 191 and m.get_seq() == 70_000 & 0xFF
+    assert m.timestamp == 12345 and m.lat == 471234567 and m.lon == 87654321
+    assert m.est_capabilities == 0b11                       # POS | VEL; ACCEL, ATT+RATES clear
+    assert m.vel == pytest.approx([16.0, 0.1, -0.2], abs=1e-6)
+    assert m.acc[0] + m.rates[0] == pytest.approx(-20.123456789, abs=1e-8)
+    assert m.custom_state == 70_000 | (1 << 32) | (swarm_tag("paper") << 40)
+    assert m.attitude_q == [0.0] * 4
+
+
+def test_invalid_flag_round_trips():
+    s = VehicleState(**{**B2.__dict__, "valid": False})
+    assert decode_state(encode_state(s, "paper"), "paper").valid is False
+
+
+def test_encode_refuses_states_off_contract():
+    for bad in ({"sysid": 0}, {"seq": -1}, {"time_s": math.nan}, {"vel_ned_mps": (101.0, 0, 0)},
+                {"pos_ned_m": (2e6, 0, 0)}, {"lat_deg": 91.0}):
+        with pytest.raises(ValueError):
+            encode_state(VehicleState(**{**B2.__dict__, **bad}), "paper")
+
+
+def test_decode_rejects_wrong_swarm_sysid_and_truncation():
+    frame = encode_state(B2, "paper")
+    assert decode_state(frame, "other") is None
+    assert decode_state(frame, "paper", expected_sysid=3) is None
+    for n in range(len(frame)):
+        assert decode_state(frame[:n], "paper") is None
+    assert decode_state(frame + b"\x00", "paper") is None
+
+
+def test_decode_rejects_every_single_bit_flip():
+    # The X.25 CRC catches every single-bit error of the frame.
+    frame = bytearray(encode_state(B2, "paper"))
+    for i in range(len(frame) * 8):
+        flipped = bytearray(frame)
+        flipped[i // 8] ^= 1 << (i % 8)
+        assert decode_state(bytes(flipped), "paper") is None, i
+
+
+def _forge(**fields):
+    """A well-formed FOLLOW_TARGET with a valid CRC, from a hostile or buggy sender."""
+    base = dict(timestamp=1000, est_capabilities=3, lat=0, lon=0, alt=100.0, vel=[15.0, 0, 0],
+                acc=[1.0, 2.0, 3.0], attitude_q=[0.0] * 4, rates=[0.0] * 3, position_cov=[0.0] * 3,
+                custom_state=5 | (1 << 32) | (swarm_tag("paper") << 40))
+    base.update(fields)
+    sysid = base.pop("sysid", 2)
+    mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=191)
+    return bytes(mav.follow_target_encode(**base).pack(mav))
+
+
+def test_the_forge_helper_makes_a_frame_that_decodes():
+    got = decode_state(_forge(), "paper")
+    assert got is not None and got.pos_ned_m == (1.0, 2.0, 3.0)
+
+
+@pytest.mark.parametrize("fields", [
+    {"vel": [math.nan, 0, 0]}, {"acc": [math.inf, 0, 0]}, {"rates": [0, math.nan, 0]},
+    {"alt": math.nan}, {"attitude_q": [math.nan, 0, 0, 0]},
+    {"vel": [80.0, 80.0, 0]},                                  # 113 m/s
+    {"acc": [9e5, 9e5, 0]},                                    # |pos| 1.27e6 m
+    {"rates": [0.5, 0, 0]},                                    # lo far beyond a float32 half-ulp
+    {"sysid": 0}, {"sysid": 255},
+    {"custom_state": 5 | (2 << 32) | (swarm_tag("paper") << 40)},   # version 2
+    {"custom_state": 5 | (1 << 32) | (swarm_tag("other") << 40)},   # other swarm
+    {"est_capabilities": 0b111},                               # claims an acceleration
+    {"lat": 91 * 10**7},
+])
+def test_decode_rejects_off_contract_frames_with_valid_crc(fields):
+    assert decode_state(_forge(**fields), "paper") is None
+
+
+def test_decode_rejects_other_messages_mavlink1_and_signed_frames():
+    mav = mavlink2.MAVLink(None, srcSystem=2, srcComponent=191)
+    hb = bytes(mav.heartbeat_encode(6, 8, 0, 0, 4).pack(mav))
+    assert decode_state(hb, "paper") is None
+    frame = bytearray(_forge())
+    frame[0] = 0xFE                                            # MAVLink 1 magic
+    assert decode_state(bytes(frame), "paper") is None
+    signer = mavlink2.MAVLink(None, srcSystem=2, srcComponent=191)
+    signer.signing.secret_key = bytes(32)
+    signer.signing.sign_outgoing = True
+    signer.signing.timestamp = 1
+    signed = bytes(signer.follow_target_encode(1000, 3, 0, 0, 100.0, [15.0, 0, 0], [1.0, 2, 3], [0.0] * 4,
+                                               [0.0] * 3, [0.0] * 3, 5 | (1 << 32) | (swarm_tag("paper") << 40))
+                   .pack(signer))
+    assert signed[2] & 0x01 and decode_state(signed, "paper") is None
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=300))
+def test_decode_of_arbitrary_bytes_never_raises(data):
+    assert decode_state(data, "paper") is None or isinstance(decode_state(data, "paper"), VehicleState)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(min_size=1, max_size=120))
+def test_decode_of_valid_header_with_garbage_never_raises(tail):
+    data = bytes([0xFD, len(tail) - 2 if len(tail) >= 2 else 0, 0, 0, 0, 2, 191, 144, 0, 0]) + tail
+    decode_state(data, "paper")
+
+
+f = st.floats(-5e5, 5e5, allow_nan=False)
+v = st.floats(-57.0, 57.0, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 254), st.integers(0, 2**32 - 1), st.floats(0, 1e6), st.tuples(f, f, f),
+       st.tuples(v, v, v), st.booleans())
+def test_round_trip_property(sysid, seq, t, pos, vel, valid):
+    s = VehicleState(sysid, seq, t, pos, vel, 45.0, 7.0, 100.0, valid)
+    got = decode_state(encode_state(s, "prop"), "prop", expected_sysid=sysid)
+    assert got is not None and (got.sysid, got.seq, got.valid) == (sysid, seq, valid)
+    assert abs(got.time_s - t) <= 0.5e-3 + 1e-9
+    assert max(abs(a - b) for a, b in zip(got.pos_ned_m, pos)) <= 1e-8
+    assert max(abs(a - b) for a, b in zip(got.vel_ned_mps, vel)) <= 57.0 * 2**-24
+
+
+# ------------------------------------------------------------------ status
+
+ST = VehicleStatus(sysid=2, seq=9, time_s=3.5, role="follower", leader_sysid=1,
+                   a_behaviours_mps2=(1.5, 0.25, 0.75, 0.0), a_total_mps2=1.9,
+                   counters={"state_tx": 70, "drops": 3})
+
+
+def test_status_round_trip_is_exact():
+    assert decode_status(encode_status(ST, "paper"), "paper", expected_sysid=2) == ST
+    main = VehicleStatus(1, 0, 0.0, "main_leader", None, (0.0, 0.0, 0.0, 0.0), 0.0)
+    assert decode_status(encode_status(main, "paper"), "paper") == main
+
+
+def test_status_decode_rejections():
+    good = json.loads(encode_status(ST, "paper"))
+    assert decode_status(encode_status(ST, "paper"), "other") is None
+    assert decode_status(encode_status(ST, "paper"), "paper", expected_sysid=3) is None
+    for change in ({"v": 2}, {"role": "boss"}, {"sysid": 0}, {"leader": "1"}, {"a_mps2": [1, 2, 3]},
+                   {"a_total_mps2": -1}, {"counters": {"Bad Key": 1}}, {"counters": {"x": -1}},
+                   {"extra": 1}, {"time_s": True}):
+        assert decode_status(json.dumps({**good, **change}).encode(), "paper") is None, change
+    assert decode_status(json.dumps(good).replace("1.9", "NaN").encode(), "paper") is None
+    assert decode_status(b"\xff\xfe", "paper") is None
+    assert decode_status(b"[]", "paper") is None
+    assert decode_status(b" " * 5000, "paper") is None
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=200))
+def test_status_decode_of_arbitrary_bytes_never_raises(data):
+    assert decode_status(data, "paper") is None
+
+
+def test_encode_status_refuses_off_contract():
+    with pytest.raises(ValueError):
+        encode_status(VehicleStatus(2, 0, 0.0, "follower", 1, (math.nan, 0, 0, 0), 0.0), "paper")
+    with pytest.raises(ValueError):
+        encode_status(VehicleStatus(2, 0, 0.0, "boss", 1, (0, 0, 0, 0), 0.0), "paper")
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(min_size=1, max_size=93), st.integers(1, 254))
+def test_random_payloads_behind_a_valid_crc_never_raise(payload, sysid):
+    # Past the CRC, decode must still hold: whatever the 93 bytes say, a state it returns
+    # satisfies the contract's checks, and nothing raises.
+    from pymavlink.generator.mavcrc import x25crc
+    header = bytes([0xFD, len(payload), 0, 0, 0, sysid, 191, 144, 0, 0])
+    crc = x25crc(header[1:] + payload + bytes([mavlink2.MAVLink_follow_target_message.crc_extra]))
+    got = decode_state(header + payload + struct.pack("<H", crc.crc), "paper")
+    if got is not None:
+        assert all(math.isfinite(x) for x in (*got.pos_ned_m, *got.vel_ned_mps, got.time_s))
+        assert math.hypot(*got.vel_ned_mps) <= 100.0 and math.hypot(*got.pos_ned_m) <= 1e6
