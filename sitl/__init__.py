@@ -1,0 +1,31 @@
+"""sitl: the 6-DOF MAV, its BTT autopilot, the MAVLink vehicle and the swarm launcher.
+
+The numba kernels are cached on disk, but numba keys each cached function on its own
+file only: a change to a callee in another module (autopilot.py under fleet.py's
+step_fleet) would leave a stale kernel. The cache directory is therefore keyed on a hash
+of every source file in this package, set before numba is first imported here.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+
+def _numba_cache_dir() -> str:
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(here.glob("*.py")):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    return str(base / "formation-flight" / f"numba-{digest.hexdigest()[:16]}")
+
+
+if "NUMBA_CACHE_DIR" not in os.environ:
+    os.environ["NUMBA_CACHE_DIR"] = _numba_cache_dir()
+    try:
+        import numba.core.config as _numba_config
+        _numba_config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
+    except ImportError:  # numba missing: the import error surfaces where it is used
+        pass

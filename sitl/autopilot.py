@@ -51,12 +51,14 @@ class AutopilotParams:
     accel_cmd_max_mps2: float
     # Gain scheduling on dynamic pressure: surfaces scale with (design / airspeed)^2.
     design_airspeed_mps: float
-    # Roll channel, aileron rad per rad of roll error, per rad s, per rad/s of roll rate.
-    roll_kp: float
-    roll_ki: float
-    roll_kd: float
-    roll_int_max_rad_s: float
-    roll_int_band_rad: float
+    # Roll channel: bank error -> roll-rate command (1/tau, limited) -> aileron from a
+    # rate feedforward (the roll subsidence's steady gain) plus PI on the rate error.
+    roll_tau_s: float
+    roll_rate_max_dps: float
+    roll_rate_ff: float
+    roll_rate_kp: float
+    roll_rate_ki: float
+    roll_rate_int_max_rad: float
     # Normal channel, elevator rad per m/s^2 of normal specific force error.
     normal_kp: float
     normal_ki: float
@@ -187,13 +189,15 @@ def hold_command(x, hold_alt_m, hold_speed_mps, va, origin_alt_m, ap):
 
 @njit(cache=True)
 def roll_from_aileron(roll_err, p, integ, dt, scale, ap):
-    # The integrator only trims the small steady roll moment of a turn (C_l_r r): it
-    # integrates near the commanded bank, so a large roll step does not wind it up and
-    # overshoot.
-    if abs(roll_err) < ap.roll_int_band_rad:
-        _integrate(integ, I_ROLL, roll_err, dt, ap.roll_int_max_rad_s)
-    i_term = integ[I_ROLL]
-    return scale * (ap.roll_kp * roll_err + ap.roll_ki * i_term - ap.roll_kd * p)
+    """Bank angle through a roll-rate loop (as PX4's fixed-wing attitude/rate split):
+    the rate loop's integrator stiffens the bank against the steady roll moments of a
+    turn (C_l_r r, C_l_beta beta), and the rate limit keeps large bank changes at a rate
+    the 50 deg/s ailerons can stop at the bank limit."""
+    p_max = math.radians(ap.roll_rate_max_dps)
+    p_cmd = _clip(roll_err / ap.roll_tau_s, -p_max, p_max)
+    err = p_cmd - p
+    i_term = _integrate(integ, I_ROLL, err, dt, ap.roll_rate_int_max_rad)
+    return scale * (ap.roll_rate_ff * p_cmd + ap.roll_rate_kp * err + ap.roll_rate_ki * i_term)
 
 
 @njit(cache=True)
@@ -256,11 +260,18 @@ def autopilot_update(x, surfaces, integ, mode, accel_ned, armed, hold_alt_m, hol
     scale = (ap.design_airspeed_mps / va_safe) ** 2
 
     # Roll: bank limit on the absolute bank angle (PX4 keeps limit beside setpoint).
-    roll_cmd = _clip(roll + d_phi, -ap.bank_max_rad, ap.bank_max_rad)
+    roll_wanted = roll + d_phi
+    roll_cmd = _clip(roll_wanted, -ap.bank_max_rad, ap.bank_max_rad)
     surface_cmd[AILERON] = roll_from_aileron(roll_cmd - roll, x[P], integ, dt, scale, ap)
 
-    # Normal: (28)'s a_B, positive up the lift axis, within the load-factor limits.
-    normal_cmd = _clip(-a_b, ap.load_factor_min * G_MPS2, ap.load_factor_max * G_MPS2)
+    # Normal: (28)'s a_B, positive up the lift axis, within the load-factor limits. When
+    # the bank is limited, the lift keeps the demand's vertical part and the lateral part
+    # is what the limit leaves, |a_lat| <= |a_vert| tan(bank_max), as PX4 limits lateral
+    # acceleration beside its roll limit; pulling harder would only climb.
+    normal_cmd = -a_b
+    if roll_cmd != roll_wanted:
+        normal_cmd *= math.cos(roll_wanted) / math.cos(roll_cmd)
+    normal_cmd = _clip(normal_cmd, ap.load_factor_min * G_MPS2, ap.load_factor_max * G_MPS2)
     surface_cmd[ELEVATOR] = normal_from_elevator(normal_cmd, -fz * inv_m, qbar_s, integ, dt,
                                                  scale, af, ap)
 

@@ -2,7 +2,7 @@
 
 Each loop is closed around a low-order model of the airframe linearised at the design
 point (cruise, sea level), with its bandwidth chosen a factor of ~5-10 apart from the loop
-inside it: servo 50 rad/s > roll 12 rad/s; short period ~27 rad/s > normal specific force
+inside it: servo 50 rad/s > roll rate 12 rad/s > bank 4 rad/s; short period ~27 rad/s > normal specific force
 6 rad/s > hold altitude 0.6 rad/s; the formation guidance outside all of them runs at
 ~0.5 rad/s. ``python -m sitl.design`` prints the gains that configs/autopilot.toml holds;
 tests/test_autopilot.py checks the two agree.
@@ -16,7 +16,9 @@ from sitl.airframe import Airframe, airframe_record, load_airframe
 from sitl.dynamics import isa_density
 
 # Design choices: bandwidths (rad/s) and damping ratios.
-ROLL_BW_RPS, ROLL_ZETA = 12.0, 1.0
+ROLL_TAU_S = 0.25          # bank loop time constant
+ROLL_RATE_BW_RPS = 12.0    # roll-rate integral loop
+ROLL_RATE_MAX_DPS = 90.0
 NORMAL_BW_RPS = 6.0
 DUTCH_ROLL_ZETA = 0.7
 SIDE_BW_RPS = 2.0
@@ -32,16 +34,18 @@ def design_gains(af: Airframe, airspeed_mps: float | None = None, alt_m: float =
     qbar_s = 0.5 * rho * va ** 2 * af.area_m2
     qsb, qsc = qbar_s * af.span_m, qbar_s * af.chord_m
 
-    # Roll: phi/da = a2 / (s (s + a1)) (Beard & McLain 5.26), PD places s^2 + 2 z w s + w^2,
-    # an integrator (zero at a quarter of the bandwidth, active near the command only) takes
-    # out the steady roll moment of a turn.
+    # Roll rate: p/da = a2 / (s + a1) (Beard & McLain 5.26). Feedforward a1/a2 gives the
+    # commanded rate in steady state; the integral on the rate error closes
+    # s^2 + a1 s + a2 ki = 0 at ROLL_RATE_BW (well damped, since a1 is ~27 /s). The bank
+    # loop outside it is a first order lag of ROLL_TAU_S (about 1/4 of the rate loop's
+    # bandwidth).
     c_p_p = rec["gamma3"] * af.c_ell_p + rec["gamma4"] * af.c_n_p
     c_p_da = rec["gamma3"] * af.c_ell_delta_a + rec["gamma4"] * af.c_n_delta_a
     a_phi1 = -qsb * c_p_p * af.span_m / (2 * va)
     a_phi2 = qsb * c_p_da
-    roll_kp = ROLL_BW_RPS ** 2 / a_phi2
-    roll_kd = max(0.0, (2 * ROLL_ZETA * ROLL_BW_RPS - a_phi1) / a_phi2)
-    roll_ki = roll_kp * ROLL_BW_RPS / 4
+    roll_rate_ff = a_phi1 / a_phi2
+    roll_rate_ki = ROLL_RATE_BW_RPS ** 2 / a_phi2
+    roll_rate_kp = max(0.0, (2 * 0.8 * ROLL_RATE_BW_RPS - a_phi1) / a_phi2)
 
     # Normal specific force: quasi-static gain from elevator (alpha settles where the
     # pitching moment is zero), short-period frequency from the alpha/q model.
@@ -72,7 +76,8 @@ def design_gains(af: Airframe, airspeed_mps: float | None = None, alt_m: float =
     axial_kp = AXIAL_BW_RPS * af.motor_tau_s
 
     return {
-        "roll_kp": roll_kp, "roll_ki": roll_ki, "roll_kd": roll_kd,
+        "roll_tau_s": ROLL_TAU_S, "roll_rate_max_dps": ROLL_RATE_MAX_DPS,
+        "roll_rate_ff": roll_rate_ff, "roll_rate_kp": roll_rate_kp, "roll_rate_ki": roll_rate_ki,
         "normal_kp": normal_kp, "normal_ki": normal_ki,
         "yaw_damper_k": yaw_damper_k, "side_kp": side_kp, "side_ki": side_ki,
         "axial_kp": axial_kp, "axial_ki": axial_ki,
