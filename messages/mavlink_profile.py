@@ -1,0 +1,179 @@
+"""The MAVLink profile the companion and the sitl share (DESIGN.md, "Contracts").
+
+Producer/consumer: the companion encodes setpoints with ``encode_setpoint`` and reads the
+vehicle's mode with ``decode_px4_custom_mode``; the sitl validates setpoints with
+``validate_setpoint`` and announces its mode with ``encode_px4_custom_mode``. Neither side
+retypes a number from this file.
+
+What must hold:
+- Setpoint = SET_POSITION_TARGET_LOCAL_NED, frame MAV_FRAME_LOCAL_NED (1), type mask
+  0x0C3F (ignore x y z vx vy vz yaw yaw_rate; FORCE clear), afx/afy/afz in m/s^2 in the
+  scenario's shared NED frame. That is exactly what MAVSDK's
+  ``Offboard.set_acceleration_ned`` sends (REFERENCES.md).
+- A vehicle with sysid k streams to its companion on 127.0.0.1:(14540 + k - 1) and to a
+  ground station on 14550 (PX4 SITL's ports); autopilot compid 1, companion compid 191.
+- ``custom_mode`` in PX4's layout: main mode in bits 16-23, sub mode in bits 24-31, so
+  MAVSDK, QGroundControl and mavproxy decode our modes without being told about us.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+# --- Setpoint ---------------------------------------------------------------------------
+SETPOINT_FRAME = mavlink2.MAV_FRAME_LOCAL_NED  # 1
+# Bits 0-5 ignore position and velocity, 10-11 yaw and yaw rate; 6-8 (accel) and
+# 9 (FORCE: "afx..afz are a force") stay clear.
+SETPOINT_TYPE_MASK = 0x0C3F  # 3135
+# Far beyond what a 0.445 kg MAV can fly (the autopilot saturates well below), but a
+# number this large is a bug or an attack, not a command; refused rather than clipped.
+SETPOINT_ACCEL_ABSURD_MPS2 = 100.0
+
+# --- Ports and ids ----------------------------------------------------------------------
+COMPANION_PORT_BASE = 14540   # sysid k -> 14540 + k - 1
+GCS_PORT = 14550
+AUTOPILOT_COMPID = mavlink2.MAV_COMP_ID_AUTOPILOT1           # 1
+COMPANION_COMPID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER     # 191
+SYSID_MIN, SYSID_MAX = 1, 254  # 0 is broadcast, 255 is by custom a ground station
+
+
+def companion_port(sysid: int) -> int:
+    """UDP port on which the companion of vehicle ``sysid`` listens."""
+    if not SYSID_MIN <= sysid <= SYSID_MAX:
+        raise ValueError(f"sysid {sysid}: expected {SYSID_MIN}..{SYSID_MAX}")
+    return COMPANION_PORT_BASE + sysid - 1
+
+
+# --- PX4 custom_mode --------------------------------------------------------------------
+PX4_MAIN_MODE_AUTO = 4
+PX4_SUB_MODE_AUTO_LOITER = 3
+PX4_MAIN_MODE_OFFBOARD = 6
+
+
+@dataclass(frozen=True)
+class Px4Mode:
+    main_mode: int
+    sub_mode: int = 0
+
+
+HOLD_MODE = Px4Mode(PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LOITER)   # "Hold" in MAVSDK/QGC
+OFFBOARD_MODE = Px4Mode(PX4_MAIN_MODE_OFFBOARD, 0)
+
+
+def encode_px4_custom_mode(mode: Px4Mode) -> int:
+    """HEARTBEAT.custom_mode for a PX4 main/sub mode (bits 16-23 and 24-31)."""
+    return ((mode.main_mode & 0xFF) << 16) | ((mode.sub_mode & 0xFF) << 24)
+
+
+def decode_px4_custom_mode(custom_mode: int) -> Px4Mode:
+    return Px4Mode((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+
+
+def is_hold(mode: Px4Mode) -> bool:
+    return mode == HOLD_MODE
+
+
+def is_offboard(mode: Px4Mode) -> bool:
+    # PX4 ignores the sub mode of OFFBOARD; so do we.
+    return mode.main_mode == PX4_MAIN_MODE_OFFBOARD
+
+
+# --- Setpoint encode / validate ---------------------------------------------------------
+def encode_setpoint(accel_ned_mps2, time_boot_ms: int, target_system: int,
+                    target_component: int = AUTOPILOT_COMPID
+                    ) -> mavlink2.MAVLink_set_position_target_local_ned_message:
+    """SET_POSITION_TARGET_LOCAL_NED carrying an acceleration-only setpoint.
+
+    ``time_boot_ms`` is the sender's clock (the companion's); the vehicle does not use it.
+    Raises ValueError for a setpoint the vehicle would refuse, so the bug shows at the
+    sender.
+    """
+    a = np.asarray(accel_ned_mps2, dtype=float).reshape(3)
+    reason = accel_refusal(a)
+    if reason is not None:
+        raise ValueError(f"setpoint {a.tolist()}: {reason}")
+    return mavlink2.MAVLink_set_position_target_local_ned_message(
+        int(time_boot_ms) & 0xFFFFFFFF, target_system, target_component, SETPOINT_FRAME,
+        SETPOINT_TYPE_MASK, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        float(a[0]), float(a[1]), float(a[2]), 0.0, 0.0)
+
+
+def accel_refusal(a) -> str | None:
+    """Why an acceleration vector can't be a setpoint, or None if it can."""
+    ax, ay, az = (float(v) for v in a)
+    if not (math.isfinite(ax) and math.isfinite(ay) and math.isfinite(az)):
+        return "acceleration not finite"
+    if math.sqrt(ax * ax + ay * ay + az * az) > SETPOINT_ACCEL_ABSURD_MPS2:
+        return f"acceleration magnitude above {SETPOINT_ACCEL_ABSURD_MPS2:g} m/s^2"
+    return None
+
+
+@dataclass(frozen=True)
+class SetpointCheck:
+    """Outcome of ``validate_setpoint``: exactly one of accel_ned_mps2 and reason is set."""
+    accel_ned_mps2: np.ndarray | None
+    reason: str | None
+
+
+def validate_setpoint(msg) -> SetpointCheck:
+    """Decode SET_POSITION_TARGET_LOCAL_NED into an acceleration (3,), or say why not.
+
+    Refusal reasons, in the order checked: wrong frame, wrong type mask, non-finite
+    values, absurd magnitude. Target ids are the receiver's business, not checked here.
+    """
+    if msg.coordinate_frame != SETPOINT_FRAME:
+        return SetpointCheck(None, f"frame {msg.coordinate_frame} refused: only "
+                                   f"MAV_FRAME_LOCAL_NED ({SETPOINT_FRAME})")
+    if msg.type_mask != SETPOINT_TYPE_MASK:
+        return SetpointCheck(None, f"type_mask 0x{msg.type_mask:04X} refused: only "
+                                   f"acceleration 0x{SETPOINT_TYPE_MASK:04X}")
+    a = (msg.afx, msg.afy, msg.afz)
+    reason = accel_refusal(a)
+    if reason is not None:
+        return SetpointCheck(None, reason)
+    return SetpointCheck(np.array(a, dtype=float), None)
+
+
+# --- Stream rates (Hz, simulated time) --------------------------------------------------
+# PX4's onboard-link defaults (mavlink_main.cpp, MAVLINK_MODE_ONBOARD) for what we send.
+COMPANION_STREAM_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 5.0,
+    "ATTITUDE": 100.0,
+    "ATTITUDE_QUATERNION": 50.0,
+    "GLOBAL_POSITION_INT": 50.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "GPS_RAW_INT": 5.0,
+    "VFR_HUD": 10.0,
+    "EXTENDED_SYS_STATE": 5.0,
+    "POSITION_TARGET_LOCAL_NED": 10.0,
+    "SYSTEM_TIME": 1.0,
+    "HOME_POSITION": 0.5,
+}
+# PX4's normal (GCS) link: enough for a map and an attitude indicator.
+GCS_STREAM_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 1.0,
+    "ATTITUDE": 15.0,
+    "ATTITUDE_QUATERNION": 10.0,
+    "GLOBAL_POSITION_INT": 5.0,
+    "LOCAL_POSITION_NED": 1.0,
+    "GPS_RAW_INT": 1.0,
+    "VFR_HUD": 4.0,
+    "EXTENDED_SYS_STATE": 1.0,
+    "POSITION_TARGET_LOCAL_NED": 1.0,
+    "SYSTEM_TIME": 1.0,
+    "HOME_POSITION": 0.5,
+}
+
+# Offboard setpoint loss: after this long without a valid setpoint the vehicle leaves
+# OFFBOARD for hold (the issue's default; PX4's COM_OF_LOSS_T is 1.0 s). Name as PX4's.
+SETPOINT_TIMEOUT_PARAM = "COM_OF_LOSS_T"
+SETPOINT_TIMEOUT_DEFAULT_S = 0.5
+
+# MAVLink 2 signing: what PX4 accepts unsigned when signing is on.
+UNSIGNED_ALLOWED_MSGIDS = frozenset({mavlink2.MAVLINK_MSG_ID_HEARTBEAT,
+                                     mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})

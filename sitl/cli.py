@@ -1,0 +1,145 @@
+"""formation-sitl: host one or many simulated MAVs as MAVLink vehicles in one process.
+
+    formation-sitl --scenario configs/<file>.toml [--speedup X] [--log-dir DIR]
+    formation-sitl --sysid K [--lat --lon --alt --heading --speed] [--speedup X]
+
+Vehicle sysid K streams to its companion on 127.0.0.1:(14540 + K - 1) and to a ground
+station on 127.0.0.1:14550 (PX4 SITL's ports) and answers on the socket it sends from.
+A bad option or config prints one line and exits 2; SIGINT/SIGTERM end the run cleanly
+(logs flushed, summary printed); the process also ends when its parent dies.
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import logging
+import os
+import signal
+import sys
+import threading
+
+from messages.config import ConfigError
+
+PR_SET_PDEATHSIG = 1
+
+
+def _parser() -> argparse.ArgumentParser:
+    from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
+    from sitl.scenario_file import DEFAULT_ORIGIN
+
+    p = argparse.ArgumentParser(prog="formation-sitl", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--scenario", metavar="TOML", help="every vehicle of a scenario")
+    what.add_argument("--sysid", type=int, metavar="K", help="one vehicle with this sysid")
+    one = p.add_argument_group("one vehicle (--sysid)")
+    one.add_argument("--lat", type=float, default=DEFAULT_ORIGIN.lat_deg, help="home latitude, deg")
+    one.add_argument("--lon", type=float, default=DEFAULT_ORIGIN.lon_deg, help="home longitude, deg")
+    one.add_argument("--home-alt", type=float, default=DEFAULT_ORIGIN.alt_amsl_m,
+                     help="home altitude AMSL, m (default %(default)s)")
+    one.add_argument("--alt", type=float, default=100.0, help="start height above home, m")
+    one.add_argument("--heading", type=float, default=0.0, help="start heading, deg from north")
+    one.add_argument("--speed", type=float, default=15.0, help="start airspeed, m/s")
+    one.add_argument("--disarmed", action="store_true",
+                     help="start disarmed (gliding, no thrust) instead of armed")
+    net = p.add_argument_group("links")
+    net.add_argument("--companion-host", default="127.0.0.1")
+    net.add_argument("--companion-port", type=int, help="one vehicle: its companion's port")
+    net.add_argument("--companion-port-base", type=int, metavar="B",
+                     help="sysid K streams to B + K - 1 (default 14540)")
+    net.add_argument("--gcs-host", default="127.0.0.1")
+    net.add_argument("--gcs-port", type=int, help="ground station port (default 14550)")
+    net.add_argument("--signing-key", metavar="FILE",
+                     help="32-byte MAVLink 2 signing key: sign all, refuse unsigned")
+    run = p.add_argument_group("run")
+    run.add_argument("--speedup", type=float, default=1.0, help="x real time (default 1)")
+    run.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    run.add_argument("--log-dir", metavar="DIR", help="write vehicle_<sysid>.tlog files here")
+    run.add_argument("--setpoint-timeout", type=float, default=None,
+                     help="COM_OF_LOSS_T, s (default 0.5)")
+    run.add_argument("--airframe", default=str(DEFAULT_AIRFRAME))
+    run.add_argument("--autopilot", default=str(DEFAULT_AUTOPILOT))
+    run.add_argument("--quiet", action="store_true", help="no start-up and summary lines")
+    return p
+
+
+def _die_with_parent() -> callable:
+    """Ask the kernel for SIGTERM when the parent dies (Linux), and return a poll that
+    notices a new parent anyway (other systems, or a parent that died before prctl)."""
+    parent = os.getppid()
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+    return lambda: parent != 1 and os.getppid() != parent
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="formation-sitl: %(message)s")
+    try:
+        return _run(args)
+    except ConfigError as e:
+        print(f"formation-sitl: {e}", file=sys.stderr)
+        return 2
+
+
+def _run(args) -> int:
+    from messages.mavlink_profile import SETPOINT_TIMEOUT_DEFAULT_S
+    from sitl.airframe import load_airframe
+    from sitl.autopilot import load_autopilot
+    from sitl.launch import LinkOptions, build_host, read_signing_key
+    from sitl.params import SETPOINT_TIMEOUT_RANGE_S
+    from sitl.scenario_file import load_scenario, single_vehicle
+
+    if not args.speedup > 0 or args.speedup > 1000:
+        raise ConfigError(f"--speedup {args.speedup}: expected 0 < X <= 1000")
+    timeout = SETPOINT_TIMEOUT_DEFAULT_S if args.setpoint_timeout is None else args.setpoint_timeout
+    lo, hi = SETPOINT_TIMEOUT_RANGE_S
+    if not lo <= timeout <= hi:
+        raise ConfigError(f"--setpoint-timeout {timeout}: expected {lo}..{hi} s")
+    for name in ("companion_port", "companion_port_base", "gcs_port"):
+        port = getattr(args, name)
+        if port is not None and not 1 <= port <= 65535:
+            raise ConfigError(f"--{name.replace('_', '-')} {port}: expected 1..65535")
+    if args.scenario:
+        spec = load_scenario(args.scenario)
+    else:
+        spec = single_vehicle(args.sysid, args.lat, args.lon, args.home_alt, args.alt,
+                              args.heading, args.speed)
+        spec.vehicles[0].armed = not args.disarmed
+    key = read_signing_key(args.signing_key) if args.signing_key else None
+    airframe, autopilot = load_airframe(args.airframe), load_autopilot(args.autopilot)
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    orphaned = _die_with_parent()
+    host = build_host(spec, airframe, autopilot, speedup=args.speedup,
+                      links=LinkOptions(args.companion_host, args.gcs_host, args.companion_port,
+                                        args.companion_port_base, args.gcs_port),
+                      signing_key=key, log_dir=args.log_dir, setpoint_timeout_s=timeout,
+                      stop=stop, watchdog=orphaned)
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    for ep in host.endpoints:
+        c, g = (l.cfg.remote for l in ep.links)
+        say(f"formation-sitl: sysid {ep.sysid}: companion {c[0]}:{c[1]} "
+            f"(from :{ep.local_port('companion')}), gcs {g[0]}:{g[1]} "
+            f"(from :{ep.local_port('gcs')}){', signed' if key else ''}")
+    say(f"formation-sitl: {len(host.endpoints)} vehicle(s) at {args.speedup:g}x real time")
+    try:
+        stats = host.run(args.duration)
+    finally:
+        host.close()
+    say(f"formation-sitl: {stats.summary(host.fleet.time_s, host.wall_s)}")
+    for ep in host.endpoints:
+        bad = {k: v for k, v in sorted(ep.counters.items())
+               if k.startswith("rx_") and k not in ("rx_datagrams", "rx_msgs") or "refused" in k}
+        if bad:
+            say(f"formation-sitl: sysid {ep.sysid} refused/dropped: {bad}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

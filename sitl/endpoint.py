@@ -1,0 +1,356 @@
+"""One vehicle's MAVLink endpoint: its UDP links, parser, handlers, streams and counters.
+
+A vehicle has two links, like PX4 SITL's onboard and GCS instances: each is its own UDP
+socket, sends its streams to a fixed remote (companion 14540 + k - 1, GCS 14550) and
+answers a request to whoever sent it, from the same socket. Stream rates are per link
+and in simulated time; MAV_CMD_SET_MESSAGE_INTERVAL changes the link it arrives on.
+
+Everything a datagram can carry is distrusted: each datagram is parsed on its own (a
+truncated frame never swallows the next datagram), any failure is counted in
+``counters`` and dropped, and no exception from a datagram reaches the host loop.
+"""
+from __future__ import annotations
+
+import logging
+import socket
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as mav
+
+from messages.mavlink_profile import (AUTOPILOT_COMPID, COMPANION_STREAM_RATES_HZ,
+                                      GCS_STREAM_RATES_HZ, UNSIGNED_ALLOWED_MSGIDS)
+from sitl import streams
+from sitl.vehicle_logic import ACCEPTED, DENIED, VehicleControl
+
+log = logging.getLogger(__name__)
+
+MAX_DATAGRAM = 2048            # a MAVLink 2 frame is at most 280 bytes; a few per datagram
+MAX_DATAGRAMS_PER_POLL = 256   # per socket and poll, so a flood can't starve the physics
+STATUSTEXT_INTERVAL_S = 1.0    # refusal notices, per vehicle (counts stay exact)
+PARAMS_PER_TICK = 8            # PARAM_REQUEST_LIST replies paced like PX4's
+SIGNING_EPOCH_S = 1420070400   # 2015-01-01, MAVLink signing timestamps count 10 us from it
+
+_EXTRA_REQUESTABLE = {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+
+
+@dataclass
+class LinkConfig:
+    name: str                       # "companion" or "gcs", for logs and counters
+    remote: tuple[str, int]         # where streams go
+    rates_hz: dict[str, float]      # default stream rates by message name
+
+
+def default_links(companion: tuple[str, int], gcs: tuple[str, int]) -> list[LinkConfig]:
+    return [LinkConfig("companion", companion, dict(COMPANION_STREAM_RATES_HZ)),
+            LinkConfig("gcs", gcs, dict(GCS_STREAM_RATES_HZ))]
+
+
+@dataclass
+class Link:
+    cfg: LinkConfig
+    sock: socket.socket
+    mav: mav.MAVLink
+    default_interval_s: dict[int, float]
+    interval_s: dict[int, float] = field(default_factory=dict)   # 0 = off
+    next_due_s: dict[int, float] = field(default_factory=dict)
+    param_queue: list = field(default_factory=list)              # (index, addr)
+
+
+class Endpoint:
+    """Vehicle ``index`` of the fleet, seen from the network as sysid ``sysid``."""
+
+    def __init__(self, sysid: int, index: int, fleet, cmd, params, origin: streams.Geo,
+                 home_ned_m, links: list[LinkConfig], epoch_us: int,
+                 signing_key: bytes | None = None, tlog=None):
+        self.sysid, self.index, self.fleet, self.params = sysid, index, fleet, params
+        self.origin, self.home_ned_m, self.epoch_us = origin, tuple(home_ned_m), epoch_us
+        self.control = VehicleControl(fleet, cmd, index, params)
+        self.tlog = tlog
+        self.counters: Counter = Counter()
+        self.snap = None                  # FleetSnapshot of the latest tick (host sets it)
+        self._view = None
+        self._last_notice_s = -1e9
+        self.links = [self._open(c, signing_key, k) for k, c in enumerate(links)]
+
+    # -- setup ------------------------------------------------------------------------
+    def _open(self, cfg: LinkConfig, key: bytes | None, link_id: int) -> Link:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        loopback = cfg.remote[0].startswith("127.") or cfg.remote[0] == "localhost"
+        sock.bind(("127.0.0.1" if loopback else "", 0))
+        sock.setblocking(False)
+        m = mav.MAVLink(None, self.sysid, AUTOPILOT_COMPID)
+        m.robust_parsing = True          # bad bytes become MAVLink_bad_data, not raises
+        if key is not None:
+            m.signing.secret_key = key
+            m.signing.link_id = link_id
+            m.signing.sign_outgoing = True
+            m.signing.allow_unsigned_callback = (
+                lambda _mav, msgid: msgid in UNSIGNED_ALLOWED_MSGIDS)
+            m.signing.timestamp = _signing_now()
+        defaults = {streams.msgid_of(n): (1.0 / hz if hz > 0 else 0.0)
+                    for n, hz in cfg.rates_hz.items()}
+        return Link(cfg, sock, m, defaults, dict(defaults), {k: 0.0 for k in defaults})
+
+    def local_port(self, name: str) -> int:
+        return next(l.sock.getsockname()[1] for l in self.links if l.cfg.name == name)
+
+    def close(self) -> None:
+        for link in self.links:
+            link.sock.close()
+        if self.tlog is not None:
+            self.tlog.close()
+
+    # -- sending ----------------------------------------------------------------------
+    def view(self) -> streams.VehicleView:
+        if self._view is None:
+            v = streams.view_of(self.snap, self.index, self.origin, self.home_ned_m)
+            v.rx_errors = self.counters["rx_bad"]
+            v.rx_total = self.counters["rx_msgs"] + v.rx_errors
+            self._view = v
+        return self._view
+
+    def _send(self, link: Link, msg, addr=None) -> None:
+        try:
+            buf = msg.pack(link.mav)
+        except Exception:          # a builder bug must not stop the host; count it
+            self.counters["tx_pack_errors"] += 1
+            log.exception("sysid %d: could not pack %s", self.sysid, msg.get_type())
+            return
+        link.mav.seq = (link.mav.seq + 1) & 0xFF
+        try:
+            link.sock.sendto(buf, addr or link.cfg.remote)
+            self.counters["tx_msgs"] += 1
+        except OSError:            # nobody listening (ICMP refused), buffer full
+            self.counters["tx_errors"] += 1
+        if self.tlog is not None:
+            self.tlog.record(buf, self.fleet.time_s)
+
+    def statustext(self, text: str, severity=mav.MAV_SEVERITY_INFO) -> None:
+        msg = mav.MAVLink_statustext_message(severity, text.encode()[:50])
+        for link in self.links:
+            self._send(link, msg)
+
+    def _notice(self, text: str, now_s: float) -> None:
+        """A refusal STATUSTEXT, at most one per STATUSTEXT_INTERVAL_S."""
+        if now_s - self._last_notice_s >= STATUSTEXT_INTERVAL_S:
+            self._last_notice_s = now_s
+            self.statustext(text, mav.MAV_SEVERITY_WARNING)
+
+    def after_step(self, snap) -> None:
+        """After each physics step: due streams, queued PARAM_VALUEs."""
+        self.snap, self._view = snap, None
+        now = self.fleet.time_s
+        for link in self.links:
+            if link.mav.signing.sign_outgoing:
+                # pymavlink adds 1 per packet; keep it near wall time or a receiver
+                # that joins later sees a stream more than a minute old and drops it.
+                link.mav.signing.timestamp = max(link.mav.signing.timestamp, _signing_now())
+            due = link.next_due_s
+            for msgid, interval in link.interval_s.items():
+                if interval > 0.0 and now + 1e-9 >= due[msgid]:
+                    due[msgid] = max(due[msgid] + interval, now)
+                    self._send(link, streams.STREAM_BUILDERS[msgid](self.view()))
+            if link.param_queue:
+                batch, link.param_queue = (link.param_queue[:PARAMS_PER_TICK],
+                                           link.param_queue[PARAMS_PER_TICK:])
+                for idx, addr in batch:
+                    self._send(link, self._param_value(idx), addr)
+
+    def before_step(self) -> None:
+        text = self.control.tick(self.fleet.time_s)
+        if text:
+            self.statustext(text, mav.MAV_SEVERITY_WARNING)
+
+    # -- receiving --------------------------------------------------------------------
+    def poll(self, link: Link, buf: bytearray) -> None:
+        """Drain up to MAX_DATAGRAMS_PER_POLL datagrams from one link's socket."""
+        view = memoryview(buf)
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
+            try:
+                n, addr = link.sock.recvfrom_into(buf)
+            except BlockingIOError:
+                return
+            except OSError:            # ICMP port unreachable from an earlier send
+                self.counters["rx_socket_errors"] += 1
+                continue
+            self.counters["rx_datagrams"] += 1
+            if n > MAX_DATAGRAM:
+                self.counters["rx_oversized"] += 1
+                continue
+            self._datagram(link, bytes(view[:n]), addr)
+
+    def _datagram(self, link: Link, data: bytes, addr) -> None:
+        m = link.mav
+        try:
+            msgs = m.parse_buffer(data) or []
+        except Exception:
+            msgs = []
+            self.counters["rx_bad"] += 1
+        if m.buf_len() > 0:            # a frame cut short: drop it, don't wait for more
+            self.counters["rx_truncated"] += 1
+        m.buf, m.buf_index, m.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
+        for msg in msgs:
+            if isinstance(msg, mav.MAVLink_bad_data):
+                why = "rx_unsigned_refused" if "signature" in str(msg.reason) else "rx_bad"
+                self.counters[why] += 1
+                continue
+            if isinstance(msg, mav.MAVLink_unknown):
+                self.counters["rx_unknown"] += 1
+                continue
+            self.counters["rx_msgs"] += 1
+            if self.tlog is not None:
+                self.tlog.record(msg.get_msgbuf(), self.fleet.time_s)
+            try:
+                self._handle(link, msg, addr)
+            except Exception:
+                self.counters["handler_errors"] += 1
+                log.exception("sysid %d: handling %s", self.sysid, msg.get_type())
+
+    def _for_us(self, msg) -> bool:
+        ok = (msg.target_system in (0, self.sysid)
+              and msg.target_component in (0, AUTOPILOT_COMPID))
+        if not ok:
+            self.counters["rx_wrong_target"] += 1
+        return ok
+
+    def _handle(self, link: Link, msg, addr) -> None:
+        mid = msg.get_msgId()
+        now = self.fleet.time_s
+        if mid == mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            if self._for_us(msg):
+                reason = self.control.on_setpoint(msg, now)
+                if reason is None:
+                    self.counters["setpoints_accepted"] += 1
+                else:
+                    self.counters["setpoints_refused"] += 1
+                    self._notice(f"Setpoint refused: {reason}", now)
+        elif mid in (mav.MAVLINK_MSG_ID_COMMAND_LONG, mav.MAVLINK_MSG_ID_COMMAND_INT):
+            if self._for_us(msg):
+                self._command(link, msg, addr, now)
+        elif mid == mav.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
+            if self._for_us(msg):
+                link.param_queue = [(k, addr) for k in range(len(self.params))]
+        elif mid == mav.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
+            if self._for_us(msg):
+                idx = msg.param_index if msg.param_index >= 0 else self.params.index(
+                    _text(msg.param_id))
+                if idx is not None and 0 <= idx < len(self.params):
+                    self._send(link, self._param_value(idx), addr)
+        elif mid == mav.MAVLINK_MSG_ID_PARAM_SET:
+            if self._for_us(msg):
+                self._param_set(link, msg, addr, now)
+        elif mid == mav.MAVLINK_MSG_ID_SET_MODE:   # deprecated, still sent by old GCSes
+            if msg.target_system == self.sysid:
+                main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+                self._report(self.control.set_mode(msg.base_mode, main, sub, now)[1], now)
+        elif mid == mav.MAVLINK_MSG_ID_TIMESYNC:
+            if msg.tc1 == 0:    # a request: answer with our clock (simulated ns)
+                self._send(link, mav.MAVLink_timesync_message(int(now * 1e9), msg.ts1), addr)
+        else:
+            self.counters["rx_ignored"] += 1
+
+    def _report(self, text: str | None, now: float) -> None:
+        if text:
+            self._notice(text, now)
+
+    # -- commands ---------------------------------------------------------------------
+    def _command(self, link: Link, msg, addr, now: float) -> None:
+        c = msg.command
+        p = [msg.param1, msg.param2, msg.param3, msg.param4]
+        after = None                      # a message to send after the ACK
+        text = None
+        if c == mav.MAV_CMD_COMPONENT_ARM_DISARM:
+            result, text = self.control.arm_disarm(p[0], p[1])
+        elif c == mav.MAV_CMD_DO_SET_MODE:
+            result, text = self.control.set_mode(p[0], p[1], p[2], now)
+        elif c == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_interval(link, p[0], p[1], now)
+        elif c == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
+            result, after = self._get_interval(link, p[0])
+        elif c == mav.MAV_CMD_REQUEST_MESSAGE:
+            after = self._requested(p[0])
+            result = ACCEPTED if after is not None else DENIED
+        elif c == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:   # pre-2019 clients
+            result, after = ACCEPTED, streams.autopilot_version(self.view(), self.sysid)
+        else:
+            result = mav.MAV_RESULT_UNSUPPORTED
+        self.counters[f"cmd_{c}_result_{result}"] += 1
+        ack = mav.MAVLink_command_ack_message(c, result, 0, 0, msg.get_srcSystem(),
+                                              msg.get_srcComponent())
+        self._send(link, ack, addr)
+        if after is not None:
+            self._send(link, after, addr)
+        self._report(text, now)
+
+    def _requested(self, msgid: float):
+        if not _is_int(msgid):
+            return None
+        msgid = int(msgid)
+        if msgid == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return streams.autopilot_version(self.view(), self.sysid)
+        builder = streams.STREAM_BUILDERS.get(msgid)
+        return builder(self.view()) if builder is not None else None
+
+    def _set_interval(self, link: Link, msgid: float, interval_us: float, now: float) -> int:
+        if not (_is_int(msgid) and int(msgid) in streams.STREAM_BUILDERS and _is_int(interval_us)):
+            return DENIED
+        msgid, interval_us = int(msgid), int(interval_us)
+        if interval_us == -1:
+            link.interval_s[msgid] = 0.0
+        elif interval_us == 0:
+            link.interval_s[msgid] = link.default_interval_s.get(msgid, 0.0)
+        elif interval_us > 0:
+            # Faster than the physics rate would only repeat the same state.
+            link.interval_s[msgid] = max(interval_us * 1e-6, self.fleet.dt_s)
+        else:
+            return DENIED
+        link.next_due_s[msgid] = now
+        return ACCEPTED
+
+    def _get_interval(self, link: Link, msgid: float):
+        if not (_is_int(msgid) and int(msgid) in streams.STREAM_BUILDERS):
+            return DENIED, None
+        s = link.interval_s.get(int(msgid), 0.0)
+        return ACCEPTED, mav.MAVLink_message_interval_message(int(msgid),
+                                                              int(s * 1e6) if s > 0 else -1)
+
+    # -- parameters -------------------------------------------------------------------
+    def _param_value(self, idx: int):
+        pid = self.params.ids[idx]
+        return mav.MAVLink_param_value_message(pid.encode(), self.params.value(pid),
+                                               mav.MAV_PARAM_TYPE_REAL32, len(self.params), idx)
+
+    def _param_set(self, link: Link, msg, addr, now: float) -> None:
+        pid = _text(msg.param_id)
+        idx = self.params.index(pid)
+        if idx is None:
+            self.counters["params_refused"] += 1
+            self._notice(f"Unknown parameter {pid[:30]}", now)
+            return          # PX4 answers nothing for a name it doesn't have
+        before = self.params.autopilot
+        reason = self.params.set(pid, msg.param_value)
+        if reason is None:
+            self.counters["params_set"] += 1
+            if self.params.autopilot is not before:
+                self.fleet.set_params(self.index, self.params.autopilot)
+        else:
+            self.counters["params_refused"] += 1
+            self._notice(reason, now)
+        # Accepted or not, the reply carries the value in force (PX4 does the same).
+        self._send(link, self._param_value(idx), addr)
+
+
+def _text(v) -> str:
+    if isinstance(v, (bytes, bytearray)):
+        v = v.decode("ascii", "replace")
+    return str(v).rstrip("\x00")
+
+
+def _is_int(x: float) -> bool:
+    return x == x and abs(x) < 2**31 and float(x).is_integer()
+
+
+def _signing_now() -> int:
+    return int((time.time() - SIGNING_EPOCH_S) * 1e5)

@@ -1,0 +1,86 @@
+"""Wiring: a ScenarioSpec plus airframe and autopilot become a Fleet, one Endpoint per
+vehicle and the Host that runs them. Used by the CLI, the tests (in a thread) and the
+benchmark, so all three run the same objects.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from messages.config import ConfigError
+from messages.mavlink_profile import SETPOINT_TIMEOUT_DEFAULT_S
+from sitl.endpoint import Endpoint, default_links
+from sitl.host import Host
+from sitl.params import ParamTable, default_validator
+from sitl.scenario_file import ScenarioSpec
+from sitl.tlog import TlogWriter
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_AIRFRAME = REPO / "configs" / "airframes" / "paper_mav.toml"
+DEFAULT_AUTOPILOT = REPO / "configs" / "autopilot.toml"
+
+
+@dataclass
+class LinkOptions:
+    companion_host: str = "127.0.0.1"
+    gcs_host: str = "127.0.0.1"
+    companion_port: int | None = None     # one vehicle only: overrides its port
+    companion_port_base: int | None = None  # sysid k -> base + k - 1
+    gcs_port: int | None = None           # every vehicle
+
+
+def read_signing_key(path) -> bytes:
+    try:
+        key = Path(path).read_bytes()
+    except OSError as e:
+        raise ConfigError(f"--signing-key {path}: {e.strerror}") from None
+    if len(key) != 32:
+        raise ConfigError(f"--signing-key {path}: {len(key)} bytes, expected exactly 32")
+    return key
+
+
+def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
+               links: LinkOptions | None = None, signing_key: bytes | None = None,
+               log_dir=None, setpoint_timeout_s: float = SETPOINT_TIMEOUT_DEFAULT_S,
+               stop: threading.Event | None = None, watchdog=None) -> Host:
+    from sitl.fleet import Commands, Fleet, InitialCondition   # numba compile: lazy
+
+    links = links or LinkOptions()
+    if links.companion_port is not None and len(spec.vehicles) != 1:
+        raise ConfigError("--companion-port applies to one vehicle; use --companion-port-base")
+    ics = [InitialCondition(pos_ned_m=v.pos_ned_m, speed_mps=v.speed_mps,
+                            heading_rad=v.heading_rad) for v in spec.vehicles]
+    fleet = Fleet(airframe, autopilot, ics, origin_alt_m=spec.origin.alt_amsl_m)
+    # Load the compiled kernels now (tens of ms from numba's cache) so the first paced
+    # tick isn't a missed deadline.
+    warm = Fleet(airframe, autopilot, ics[:1], origin_alt_m=spec.origin.alt_amsl_m)
+    warm.step(Commands.for_fleet(warm), warm.dt_s)
+    cmd = Commands.for_fleet(fleet)
+    epoch_us = int(time.time() * 1e6)
+    if log_dir is not None:
+        Path(log_dir).mkdir(parents=True, exist_ok=True)
+    endpoints = []
+    try:
+        for i, v in enumerate(spec.vehicles):
+            cport, gport = v.ports()
+            if links.companion_port is not None:
+                cport = links.companion_port
+            elif links.companion_port_base is not None and v.companion_port is None:
+                cport = links.companion_port_base + v.sysid - 1
+            if links.gcs_port is not None:
+                gport = links.gcs_port
+            cmd.armed[i] = v.armed
+            tlog = (TlogWriter(Path(log_dir) / f"vehicle_{v.sysid}.tlog", epoch_us)
+                    if log_dir is not None else None)
+            params = ParamTable(autopilot, setpoint_timeout_s, default_validator)
+            endpoints.append(Endpoint(
+                v.sysid, i, fleet, cmd, params, spec.origin, v.home_ned_m,
+                default_links((links.companion_host, cport), (links.gcs_host, gport)),
+                epoch_us, signing_key, tlog))
+    except OSError as e:
+        for ep in endpoints:
+            ep.close()
+        raise ConfigError(f"cannot open the vehicles' UDP sockets: {e}") from None
+    return Host(fleet, cmd, endpoints, speedup=speedup, stop=stop, watchdog=watchdog)

@@ -1,0 +1,96 @@
+"""The vehicle's MAVLink parameters: the autopilot's gains and limits plus the offboard
+setpoint timeout, as PARAM_VALUE-sized names (16 characters at most) over REAL32 values.
+
+Pure: a ``ParamTable`` maps ids to values and validates a set; the endpoint does the
+wire side and hands accepted autopilot values to ``Fleet.set_params``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import zlib
+
+from messages.mavlink_profile import SETPOINT_TIMEOUT_DEFAULT_S, SETPOINT_TIMEOUT_PARAM
+
+PARAM_ID_MAX_LEN = 16  # PARAM_VALUE.param_id is char[16]
+# Word abbreviations for field names too long for a param id (units stay, STYLE.md 3).
+_ABBREV = {"ACCEL": "ACC", "AIRSPEED": "ASPD", "DESIGN": "DSGN", "INT_MAX": "IMAX"}
+SETPOINT_TIMEOUT_RANGE_S = (0.05, 60.0)
+
+
+def param_id_for(field_name: str) -> str:
+    """A stable <= 16-character param id for an AutopilotParams field name."""
+    pid = field_name.upper()
+    if len(pid) <= PARAM_ID_MAX_LEN:
+        return pid
+    for long, short in _ABBREV.items():
+        pid = pid.replace(long, short)
+    # Still too long: drop underscores from the left (HOLD_ACC_MAX_MPS2 -> HOLDACC_MAX_MPS2).
+    while len(pid) > PARAM_ID_MAX_LEN and "_" in pid[:-1]:
+        pid = pid.replace("_", "", 1)
+    if len(pid) > PARAM_ID_MAX_LEN:
+        pid = pid[:11] + "_" + f"{zlib.crc32(field_name.encode()) & 0xFFFF:04X}"
+    return pid
+
+
+class ParamTable:
+    """One vehicle's parameters, in a fixed order (param_index is stable)."""
+
+    def __init__(self, autopilot, setpoint_timeout_s: float = SETPOINT_TIMEOUT_DEFAULT_S,
+                 validate=None):
+        """``validate(params)`` raises (ValueError or ConfigError) for a set the autopilot
+        can't use; sitl.autopilot.validate_autopilot by default."""
+        self.autopilot = autopilot
+        self.setpoint_timeout_s = float(setpoint_timeout_s)
+        self._validate = validate
+        self._fields = [f.name for f in dataclasses.fields(autopilot)]
+        self.ids = [param_id_for(n) for n in self._fields] + [SETPOINT_TIMEOUT_PARAM]
+        if len(set(self.ids)) != len(self.ids):
+            raise ValueError(f"param ids collide: {self.ids}")
+        self._field_of = dict(zip(self.ids, self._fields))
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def index(self, param_id: str) -> int | None:
+        try:
+            return self.ids.index(param_id)
+        except ValueError:
+            return None
+
+    def value(self, param_id: str) -> float:
+        if param_id == SETPOINT_TIMEOUT_PARAM:
+            return self.setpoint_timeout_s
+        return float(getattr(self.autopilot, self._field_of[param_id]))
+
+    def set(self, param_id: str, value: float) -> str | None:
+        """Apply a PARAM_SET; None if accepted, else why not (the value is unchanged).
+        On success for an autopilot field, ``self.autopilot`` is the new dataclass."""
+        if param_id not in self.ids:
+            return f"unknown parameter {param_id!r}"
+        value = float(value)
+        if not math.isfinite(value):
+            return f"{param_id}: value not finite"
+        if param_id == SETPOINT_TIMEOUT_PARAM:
+            lo, hi = SETPOINT_TIMEOUT_RANGE_S
+            if not lo <= value <= hi:
+                return f"{param_id} = {value:g}: expected {lo:g}..{hi:g} s"
+            self.setpoint_timeout_s = value
+            return None
+        name = self._field_of[param_id]
+        # load_factor_min is the one limit allowed below zero (sitl.autopilot's loader).
+        if value < 0.0 and name != "load_factor_min":
+            return f"{param_id} = {value:g}: expected >= 0"
+        candidate = dataclasses.replace(self.autopilot, **{name: value})
+        try:
+            if self._validate is not None:
+                self._validate(candidate)
+        except ValueError as e:  # ConfigError is a ValueError
+            return f"{param_id} = {value:g} refused: {e}"
+        self.autopilot = candidate
+        return None
+
+
+def default_validator(params) -> None:
+    from sitl.autopilot import validate_autopilot
+    validate_autopilot(params, "PARAM_SET")

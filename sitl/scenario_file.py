@@ -1,0 +1,106 @@
+"""What formation-sitl needs from a scenario: the origin and each vehicle's start.
+
+The scenario TOML format is being designed elsewhere; this is the interim reader, kept to
+one function (``load_scenario``) so it is easy to align later. Accepted for now:
+
+    [origin]
+    lat_deg = 47.397742
+    lon_deg = 8.545594
+    alt_m = 0.0                       # AMSL of the NED origin; homes are at this altitude
+
+    [[vehicles]]
+    sysid = 1
+    pos_ned_m = [0.0, 0.0, -100.0]
+    vel_body_mps = [15.0, 0.0, 0.0]   # wings level, along the body x axis
+    heading_deg = 0.0                 # optional
+    companion_port = 14540            # optional, default 14540 + sysid - 1
+    gcs_port = 14550                  # optional
+
+Other tables and keys are the companion's and are not checked here.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from messages.config import ConfigError, Section, load_toml
+from messages.mavlink_profile import GCS_PORT, SYSID_MAX, SYSID_MIN, companion_port
+from sitl.streams import Geo
+
+# PX4 SITL's default home (Zurich), at sea level: the airframe data assume sea level.
+DEFAULT_ORIGIN = Geo(47.397742, 8.545594, 0.0)
+
+
+@dataclass
+class VehicleSpec:
+    sysid: int
+    pos_ned_m: np.ndarray
+    speed_mps: float = 15.0
+    heading_rad: float = 0.0
+    companion_port: int | None = None     # None: 14540 + sysid - 1
+    gcs_port: int | None = None           # None: 14550
+    armed: bool = True
+
+    @property
+    def home_ned_m(self) -> tuple[float, float, float]:
+        # Home is on the ground below the start point, at the origin's altitude.
+        return (float(self.pos_ned_m[0]), float(self.pos_ned_m[1]), 0.0)
+
+    def ports(self) -> tuple[int, int]:
+        return (self.companion_port if self.companion_port is not None
+                else companion_port(self.sysid),
+                self.gcs_port if self.gcs_port is not None else GCS_PORT)
+
+
+@dataclass
+class ScenarioSpec:
+    origin: Geo
+    vehicles: list[VehicleSpec]
+
+
+def load_scenario(path) -> ScenarioSpec:
+    doc = Section(load_toml(path), str(path))
+    o = doc.sub("origin")
+    origin = Geo(o.number("lat_deg", lo=-90.0, hi=90.0), o.number("lon_deg", lo=-180.0, hi=180.0),
+                 o.number("alt_m", lo=-500.0, hi=9000.0))
+    tables = doc.table.get("vehicles")
+    if not isinstance(tables, list) or not tables:
+        raise ConfigError(f"{path}: vehicles = {tables!r}: expected one or more [[vehicles]] tables")
+    vehicles, seen = [], set()
+    for k, table in enumerate(tables):
+        v = Section(table, f"{path}: vehicles[{k}]")
+        sysid = v.integer("sysid", lo=SYSID_MIN, hi=SYSID_MAX)
+        if sysid in seen:
+            raise ConfigError(f"{v.where}.sysid = {sysid}: used by another vehicle")
+        seen.add(sysid)
+        pos = v.vector("pos_ned_m", 3)
+        if pos[2] >= 0.0:
+            raise ConfigError(f"{v.where}.pos_ned_m = {pos!r}: expected down < 0 (airborne)")
+        u, vv, w = v.vector("vel_body_mps", 3)
+        if vv != 0.0 or w != 0.0 or not 5.0 <= u <= 40.0:
+            raise ConfigError(f"{v.where}.vel_body_mps = {[u, vv, w]!r}: expected [u, 0, 0] "
+                              "with 5 <= u <= 40 m/s (wings-level trim)")
+        heading = math.radians(v.number("heading_deg", 0.0, lo=-360.0, hi=360.0))
+        cport = v.integer("companion_port", -1, lo=-1, hi=65535)
+        gport = v.integer("gcs_port", -1, lo=-1, hi=65535)
+        vehicles.append(VehicleSpec(sysid, np.array(pos), u, heading,
+                                    None if cport <= 0 else cport, None if gport <= 0 else gport))
+    return ScenarioSpec(origin, vehicles)
+
+
+def single_vehicle(sysid: int, lat_deg: float, lon_deg: float, home_alt_m: float,
+                   rel_alt_m: float, heading_deg: float, speed_mps: float) -> ScenarioSpec:
+    """``--sysid`` mode: one vehicle ``rel_alt_m`` above its home, which is the origin."""
+    if not SYSID_MIN <= sysid <= SYSID_MAX:
+        raise ConfigError(f"--sysid {sysid}: expected {SYSID_MIN}..{SYSID_MAX}")
+    if not rel_alt_m > 0:
+        raise ConfigError(f"--alt {rel_alt_m}: expected > 0 m above home (airborne start)")
+    if not 5.0 <= speed_mps <= 40.0:
+        raise ConfigError(f"--speed {speed_mps}: expected 5..40 m/s")
+    if not (-90 <= lat_deg <= 90 and -180 <= lon_deg <= 180):
+        raise ConfigError(f"--lat {lat_deg} --lon {lon_deg}: expected a latitude and longitude")
+    return ScenarioSpec(Geo(lat_deg, lon_deg, home_alt_m),
+                        [VehicleSpec(sysid, np.array([0.0, 0.0, -rel_alt_m]), speed_mps,
+                                     math.radians(heading_deg))])

@@ -1,0 +1,277 @@
+"""Telemetry message builders: fleet state in, pymavlink message objects out.
+
+Pure functions over a ``VehicleView`` (one vehicle at one instant, plain Python numbers),
+no sockets or clocks, so a test can call them with hand-made numbers. ``view_of`` is the
+one place that reads the Fleet's arrays, and it replaces anything non-finite before a
+builder sees it: whatever the plant does, no NaN or Inf leaves the vehicle. The builders
+also clamp every integer field to its wire type, because pymavlink's struct packing
+raises on an out-of-range integer and a raise here would stop the whole host.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mav
+
+from messages.frames import ned_to_geodetic
+from messages.mavlink_profile import (HOLD_MODE, OFFBOARD_MODE, SETPOINT_FRAME,
+                                      SETPOINT_TYPE_MASK, encode_px4_custom_mode)
+
+MODE_HOLD, MODE_OFFBOARD = 0, 1  # sitl.fleet.Mode values, repeated to keep this pure
+
+# In hold the vehicle tracks an altitude and a speed along its heading with no lateral
+# demand; echoed as a z position plus horizontal velocity target.
+HOLD_TARGET_MASK = (mav.POSITION_TARGET_TYPEMASK_X_IGNORE | mav.POSITION_TARGET_TYPEMASK_Y_IGNORE
+                    | mav.POSITION_TARGET_TYPEMASK_AX_IGNORE | mav.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                    | mav.POSITION_TARGET_TYPEMASK_AZ_IGNORE | mav.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                    | mav.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+
+# What SYS_STATUS claims to have: PX4's usual set for a fixed wing, all healthy.
+_SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mav.MAV_SYS_STATUS_SENSOR_3D_MAG | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | mav.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_GPS
+            | mav.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | mav.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | mav.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | mav.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mav.MAV_SYS_STATUS_AHRS
+            | mav.MAV_SYS_STATUS_PREARM_CHECK)
+
+# PX4 sets these for AUTO_LOITER and OFFBOARD alike (commander's get_mavlink_mode_state).
+_BASE_MODE_FLAGS = (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_AUTO_ENABLED
+                    | mav.MAV_MODE_FLAG_GUIDED_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED)
+
+
+@dataclass
+class Geo:
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+
+
+@dataclass
+class VehicleView:
+    """One vehicle at one instant; every float finite (``view_of`` guarantees it)."""
+    time_boot_ms: int
+    time_unix_usec: int
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_mps: tuple[float, float, float]
+    euler_rad: tuple[float, float, float]
+    quat_wxyz: tuple[float, float, float, float]
+    rates_body_rps: tuple[float, float, float]
+    airspeed_mps: float
+    throttle: float
+    origin: Geo
+    home_ned_m: tuple[float, float, float]
+    mode: int
+    armed: bool
+    accel_sp_ned_mps2: tuple[float, float, float]
+    hold_alt_m: float
+    hold_speed_mps: float
+    rx_errors: int = 0
+    rx_total: int = 0
+
+
+def finite(x: float, default: float = 0.0) -> float:
+    x = float(x)
+    return x if math.isfinite(x) else default
+
+
+def _clampi(x: float, lo: int, hi: int) -> int:
+    x = finite(x)
+    return int(min(max(round(x), lo), hi))
+
+
+def _i32(x: float) -> int:
+    return _clampi(x, -2**31, 2**31 - 1)
+
+
+def _i16(x: float) -> int:
+    return _clampi(x, -2**15, 2**15 - 1)
+
+
+def _u16(x: float) -> int:
+    return _clampi(x, 0, 2**16 - 1)
+
+
+def _u32(x: int) -> int:
+    return int(x) & 0xFFFFFFFF
+
+
+def _clean(a) -> list:
+    """A Fleet array as nested lists of finite floats (NaN, +-Inf -> 0)."""
+    a = np.asarray(a, dtype=float)
+    return np.where(np.isfinite(a), a, 0.0).tolist()
+
+
+class FleetSnapshot:
+    """Every array the builders need, read from the Fleet once per tick and cleaned.
+
+    Reading numpy rows one vehicle at a time costs ~1 us an element; one ``tolist`` per
+    array per tick keeps the per-vehicle cost to list indexing."""
+
+    def __init__(self, fleet, cmd, epoch_us: int):
+        self.sim_us = int(round(finite(fleet.time_s) * 1e6))
+        self.epoch_us = epoch_us
+        self.pos = _clean(fleet.pos_ned_m)
+        self.vel = _clean(fleet.vel_ned_mps)
+        self.euler = _clean(fleet.euler_rad)
+        self.quat = _clean(fleet.quat_wxyz)
+        self.rates = _clean(fleet.rates_body_rps)
+        self.airspeed = _clean(fleet.airspeed_mps)
+        self.throttle = _clean(fleet.throttle)
+        self.mode = [int(m) for m in cmd.mode]
+        self.armed = [bool(a) for a in cmd.armed]
+        self.accel_sp = _clean(cmd.accel_ned_mps2)
+        self.hold_alt = _clean(cmd.hold_alt_m)
+        self.hold_speed = _clean(cmd.hold_speed_mps)
+
+
+def view_of(snap: FleetSnapshot, i: int, origin: Geo, home_ned_m) -> VehicleView:
+    """Vehicle i of a snapshot. A quaternion that isn't unit is normalised, and one
+    that can't be becomes identity (consumers normalise nothing)."""
+    q = snap.quat[i]
+    qn = math.sqrt(sum(v * v for v in q))
+    q = tuple(v / qn for v in q) if qn > 1e-6 else (1.0, 0.0, 0.0, 0.0)
+    return VehicleView(
+        time_boot_ms=snap.sim_us // 1000, time_unix_usec=snap.epoch_us + snap.sim_us,
+        pos_ned_m=tuple(snap.pos[i]), vel_ned_mps=tuple(snap.vel[i]),
+        euler_rad=tuple(snap.euler[i]), quat_wxyz=q, rates_body_rps=tuple(snap.rates[i]),
+        airspeed_mps=snap.airspeed[i], throttle=snap.throttle[i], origin=origin,
+        home_ned_m=tuple(home_ned_m), mode=snap.mode[i], armed=snap.armed[i],
+        accel_sp_ned_mps2=tuple(snap.accel_sp[i]), hold_alt_m=snap.hold_alt[i],
+        hold_speed_mps=snap.hold_speed[i])
+
+
+def _geo(v: VehicleView, ned) -> tuple[float, float, float]:
+    return ned_to_geodetic(ned, v.origin.lat_deg, v.origin.lon_deg, v.origin.alt_amsl_m)
+
+
+def _heading_cdeg(yaw_rad: float) -> int:
+    return _clampi(math.degrees(yaw_rad) % 360.0 * 100.0, 0, 35999)
+
+
+def custom_mode(mode: int) -> int:
+    return encode_px4_custom_mode(OFFBOARD_MODE if mode == MODE_OFFBOARD else HOLD_MODE)
+
+
+def heartbeat(v: VehicleView):
+    base = _BASE_MODE_FLAGS | (mav.MAV_MODE_FLAG_SAFETY_ARMED if v.armed else 0)
+    state = mav.MAV_STATE_ACTIVE if v.armed else mav.MAV_STATE_STANDBY
+    return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_PX4,
+                                         base, custom_mode(v.mode), state, 3)
+
+
+def sys_status(v: VehicleView):
+    drop = 0 if v.rx_total == 0 else 10000.0 * v.rx_errors / v.rx_total
+    return mav.MAVLink_sys_status_message(_SENSORS, _SENSORS, _SENSORS, 100, 12600, -1, -1,
+                                          _u16(drop), _u16(v.rx_errors), 0, 0, 0, 0)
+
+
+def attitude(v: VehicleView):
+    return mav.MAVLink_attitude_message(_u32(v.time_boot_ms), *v.euler_rad, *v.rates_body_rps)
+
+
+def attitude_quaternion(v: VehicleView):
+    return mav.MAVLink_attitude_quaternion_message(_u32(v.time_boot_ms), *v.quat_wxyz,
+                                                   *v.rates_body_rps, [0.0, 0.0, 0.0, 0.0])
+
+
+def local_position_ned(v: VehicleView):
+    return mav.MAVLink_local_position_ned_message(_u32(v.time_boot_ms), *v.pos_ned_m,
+                                                  *v.vel_ned_mps)
+
+
+def global_position_int(v: VehicleView):
+    lat, lon, alt = _geo(v, v.pos_ned_m)
+    rel = v.home_ned_m[2] - v.pos_ned_m[2]
+    vn, ve, vd = v.vel_ned_mps
+    return mav.MAVLink_global_position_int_message(
+        _u32(v.time_boot_ms), _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000),
+        _i32(rel * 1000), _i16(vn * 100), _i16(ve * 100), _i16(vd * 100),
+        _heading_cdeg(v.euler_rad[2]))
+
+
+def gps_raw_int(v: VehicleView):
+    lat, lon, alt = _geo(v, v.pos_ned_m)
+    vn, ve, _ = v.vel_ned_mps
+    cog = _clampi(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999)
+    return mav.MAVLink_gps_raw_int_message(
+        v.time_unix_usec, mav.GPS_FIX_TYPE_3D_FIX, _i32(lat * 1e7), _i32(lon * 1e7),
+        _i32(alt * 1000), 80, 120, _u16(math.hypot(vn, ve) * 100), cog, 12)
+
+
+def vfr_hud(v: VehicleView):
+    vn, ve, vd = v.vel_ned_mps
+    _, _, alt = _geo(v, v.pos_ned_m)
+    heading = _clampi(math.degrees(v.euler_rad[2]) % 360.0, 0, 359)
+    return mav.MAVLink_vfr_hud_message(v.airspeed_mps, math.hypot(vn, ve), heading,
+                                       _u16(min(max(v.throttle, 0.0), 1.0) * 100), alt, -vd)
+
+
+def extended_sys_state(v: VehicleView):
+    # No ground model: the plant is always airborne.
+    return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED,
+                                                  mav.MAV_LANDED_STATE_IN_AIR)
+
+
+def position_target_local_ned(v: VehicleView):
+    """The setpoint in force: the acceleration in OFFBOARD, the hold targets in hold."""
+    t = _u32(v.time_boot_ms)
+    if v.mode == MODE_OFFBOARD:
+        return mav.MAVLink_position_target_local_ned_message(
+            t, SETPOINT_FRAME, SETPOINT_TYPE_MASK, 0, 0, 0, 0, 0, 0, *v.accel_sp_ned_mps2, 0, 0)
+    yaw = v.euler_rad[2]
+    z = v.origin.alt_amsl_m - v.hold_alt_m
+    return mav.MAVLink_position_target_local_ned_message(
+        t, SETPOINT_FRAME, HOLD_TARGET_MASK, 0, 0, z, v.hold_speed_mps * math.cos(yaw),
+        v.hold_speed_mps * math.sin(yaw), 0, 0, 0, 0, 0, 0)
+
+
+def system_time(v: VehicleView):
+    return mav.MAVLink_system_time_message(v.time_unix_usec, _u32(v.time_boot_ms))
+
+
+def home_position(v: VehicleView):
+    lat, lon, alt = _geo(v, v.home_ned_m)
+    return mav.MAVLink_home_position_message(
+        _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), *v.home_ned_m,
+        [1.0, 0.0, 0.0, 0.0], 0, 0, 0, v.time_unix_usec)
+
+
+def gps_global_origin(v: VehicleView):
+    o = v.origin
+    return mav.MAVLink_gps_global_origin_message(_i32(o.lat_deg * 1e7), _i32(o.lon_deg * 1e7),
+                                                 _i32(o.alt_amsl_m * 1000), v.time_unix_usec)
+
+
+def autopilot_version(v: VehicleView, sysid: int):
+    caps = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+    return mav.MAVLink_autopilot_version_message(
+        caps, 0x01000000, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x10000 + sysid)
+
+
+# Messages that can be streamed (and so also requested), by id.
+STREAM_BUILDERS = {
+    mav.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
+    mav.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
+    mav.MAVLINK_MSG_ID_ATTITUDE: attitude,
+    mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: attitude_quaternion,
+    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position_ned,
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position_int,
+    mav.MAVLINK_MSG_ID_GPS_RAW_INT: gps_raw_int,
+    mav.MAVLINK_MSG_ID_VFR_HUD: vfr_hud,
+    mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
+    mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: position_target_local_ned,
+    mav.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,
+    mav.MAVLINK_MSG_ID_HOME_POSITION: home_position,
+    mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: gps_global_origin,
+}
+
+
+def msgid_of(name: str) -> int:
+    return getattr(mav, f"MAVLINK_MSG_ID_{name}")
