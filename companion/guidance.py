@@ -255,11 +255,14 @@ def guidance_command(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray,
                      pos_leader_ned_m: np.ndarray, vel_leader_ned_mps: np.ndarray,
                      slot: Slot, params: GuidanceParams,
                      nbr_pos_ned_m: np.ndarray | None = None,
-                     nbr_vel_ned_mps: np.ndarray | None = None) -> GuidanceOutput:
+                     nbr_vel_ned_mps: np.ndarray | None = None,
+                     a_ff_ned_mps2: np.ndarray | None = None) -> GuidanceOutput:
     """a = sat(a1) + sat(a2) + sat(a3) + sat(a4) (21)-(23), then |a| <= a_total_max.
 
     For the main leader, pass the virtual leader's state (companion.trajectory) and
-    Slot(0.0): (1) is then a linear spring onto the trajectory point.
+    Slot(0.0): (1) is then a linear spring onto the trajectory point. a_ff_ned_mps2 is an
+    optional feedforward added to the sum before the total bound (not in the paper): the
+    virtual leader's own acceleration, so the main leader tracks turns without lag.
     """
     p = params
     raw = (
@@ -270,7 +273,8 @@ def guidance_command(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray,
                             p.fs_per_s2, p.d_n_m, vel_ned_mps, nbr_vel_ned_mps),
     )
     beh = np.array([saturate(a, p.a_max_mps2[i], p.a_min_mps2[i]) for i, a in enumerate(raw)])
-    total = saturate(beh.sum(axis=0), p.a_total_max_mps2)                      # (21)
+    ff = np.zeros(3) if a_ff_ned_mps2 is None else np.asarray(a_ff_ned_mps2, float)
+    total = saturate(beh.sum(axis=0) + ff, p.a_total_max_mps2)                 # (21)
     s_vl = velocity_frame_dcm(vel_leader_ned_mps) @ (np.asarray(pos_leader_ned_m, float)
                                                      - np.asarray(pos_ned_m, float))
     az, el = azimuth_elevation(s_vl)
