@@ -78,8 +78,15 @@ def servo_update(surfaces, cmd, af, dt):
 @njit(cache=True)
 def step_fleet(x, surfaces, integ, thrust_cmd, mode, accel_ned, armed, hold_alt, hold_speed,
                wind_ned, origin_alt_m, af, ap, dt, n_steps):
-    """Advance all vehicles n_steps physics steps in place."""
+    """Advance all vehicles n_steps physics steps in place. Returns how many vehicles had
+    a non-finite acceleration command (flown as zero: straight on)."""
     surface_cmd = np.zeros(3)
+    rejected = 0
+    for i in range(x.shape[0]):
+        if not (np.isfinite(accel_ned[i, 0]) and np.isfinite(accel_ned[i, 1])
+                and np.isfinite(accel_ned[i, 2])):
+            accel_ned[i, :] = 0.0
+            rejected += 1
     for _ in range(n_steps):
         for i in range(x.shape[0]):
             rho = isa_density(origin_alt_m - x[i, PD])
@@ -88,6 +95,7 @@ def step_fleet(x, surfaces, integ, thrust_cmd, mode, accel_ned, armed, hold_alt,
                                              rho, origin_alt_m, af[i], ap[i], dt, surface_cmd)
             servo_update(surfaces[i], surface_cmd, af[i], dt)
             x[i] = rk4_step(x[i], surfaces[i], thrust_cmd[i], wind_ned[i], rho, af[i], dt, True)
+    return rejected
 
 
 @njit(cache=True)
@@ -102,6 +110,13 @@ def observe(x, surfaces, wind_ned, origin_alt_m, af, out):
         rho = isa_density(origin_alt_m - x[i, PD])
         out[i, 9], out[i, 10], out[i, 11] = specific_force_body(x[i], surfaces[i], wind_ned[i],
                                                                rho, af[i])
+
+
+def _as(a: np.ndarray, dtype) -> np.ndarray:
+    """The array itself when it already suits the kernel (the common, cheap case)."""
+    if isinstance(a, np.ndarray) and a.dtype == dtype and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(a, dtype=dtype)
 
 
 class Fleet:
@@ -133,37 +148,40 @@ class Fleet:
             self.x[i] = trim.state(np.asarray(ic.pos_ned_m, dtype=float), ic.heading_rad)
             self.surfaces_rad[i] = trim.surfaces_rad
             self.thrust_cmd_n[i] = trim.thrust_n
+        self._accel = np.zeros((self.n, 3))
         self._obs = np.zeros((self.n, 12))
-        self._observe()
+        self._obs_fresh = False
 
     # -- stepping -----------------------------------------------------------------------
     def step(self, commands: Commands, dt_s: float) -> None:
-        """Advance every vehicle by dt_s, a whole number of physics steps."""
+        """Advance every vehicle by dt_s, a whole number of physics steps. A non-finite
+        acceleration command is counted in ``rejected_commands`` and flown as zero; the
+        caller's arrays are not modified."""
         n_steps = int(round(dt_s / self.dt_s))
         if n_steps < 1 or abs(n_steps * self.dt_s - dt_s) > 1e-9:
             raise ValueError(f"dt_s = {dt_s} is not a whole number of {self.dt_s} s steps")
-        accel = np.ascontiguousarray(commands.accel_ned_mps2, dtype=np.float64)
-        bad = ~np.isfinite(accel).all(axis=1)
-        if bad.any():
-            self.rejected_commands += int(bad.sum())
-            accel = np.where(bad[:, None], 0.0, accel)
-        step_fleet(self.x, self.surfaces_rad, self.integrators, self.thrust_cmd_n,
-                   np.ascontiguousarray(commands.mode, dtype=np.int8), accel,
-                   np.ascontiguousarray(commands.armed, dtype=np.bool_),
-                   np.ascontiguousarray(commands.hold_alt_m, dtype=np.float64),
-                   np.ascontiguousarray(commands.hold_speed_mps, dtype=np.float64),
-                   self.wind_ned_mps, self.origin_alt_m, self._af, self._ap, self.dt_s, n_steps)
+        self._accel[:] = commands.accel_ned_mps2
+        self.rejected_commands += step_fleet(
+            self.x, self.surfaces_rad, self.integrators, self.thrust_cmd_n,
+            _as(commands.mode, np.int8), self._accel, _as(commands.armed, np.bool_),
+            _as(commands.hold_alt_m, np.float64), _as(commands.hold_speed_mps, np.float64),
+            self.wind_ned_mps, self.origin_alt_m, self._af, self._ap, self.dt_s, n_steps)
         self._steps += n_steps
         self.time_s = self._steps * self.dt_s
-        self._observe()
+        self._obs_fresh = False
 
     def set_params(self, i: int, autopilot: AutopilotParams) -> None:
         self._ap[i] = autopilot_record(autopilot)[0]
         self.autopilot[i] = autopilot
 
-    def _observe(self) -> None:
-        observe(self.x, self.surfaces_rad, self.wind_ned_mps, self.origin_alt_m, self._af,
-                self._obs)
+    @property
+    def _o(self) -> np.ndarray:
+        """Derived outputs, computed once per step and only when someone reads them."""
+        if not self._obs_fresh:
+            observe(self.x, self.surfaces_rad, self.wind_ned_mps, self.origin_alt_m, self._af,
+                    self._obs)
+            self._obs_fresh = True
+        return self._obs
 
     # -- read-only views ----------------------------------------------------------------
     @property
@@ -172,28 +190,28 @@ class Fleet:
 
     @property
     def vel_ned_mps(self) -> np.ndarray:
-        return self._obs[:, 0:3]
+        return self._o[:, 0:3]
 
     @property
     def euler_rad(self) -> np.ndarray:
-        return self._obs[:, 3:6]
+        return self._o[:, 3:6]
 
     @property
     def airspeed_mps(self) -> np.ndarray:
-        return self._obs[:, 6]
+        return self._o[:, 6]
 
     @property
     def alpha_rad(self) -> np.ndarray:
-        return self._obs[:, 7]
+        return self._o[:, 7]
 
     @property
     def beta_rad(self) -> np.ndarray:
-        return self._obs[:, 8]
+        return self._o[:, 8]
 
     @property
     def accel_body_mps2(self) -> np.ndarray:
         """Specific force at the CG (accelerometer), body axes."""
-        return self._obs[:, 9:12]
+        return self._o[:, 9:12]
 
     @property
     def quat_wxyz(self) -> np.ndarray:
