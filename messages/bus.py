@@ -64,7 +64,8 @@ Status payload, version 1 (UTF-8 JSON object, <= 4096 bytes)
 -----------------------------------------------------------
 ``{"v": 1, "swarm": id, "sysid": k, "seq": n, "time_s": t, "role": r, "leader": j|null,
 "a_mps2": [|a1|, |a2|, |a3|, |a4|], "a_total_mps2": x, "counters": {name: int}}``
-role is one of ROLES; a_mps2 are the saturated behaviour magnitudes of (21)-(23).
+exactly these keys (a new field is a new version); role is one of ROLES; a_mps2 are the
+saturated behaviour magnitudes of (21)-(23).
 Human- and tool-readable; it is not on the control path, so JSON's cost does not matter.
 """
 from __future__ import annotations
