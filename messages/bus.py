@@ -82,7 +82,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 STATE_VERSION = 1
 STATUS_VERSION = 1
-COMPANION_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER (DESIGN.md)
+COMPANION_COMPID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191 (DESIGN.md; same as mavlink_profile)
 SYSID_MIN, SYSID_MAX = 1, 254  # 0 is broadcast, 255 is conventionally the GCS
 MAX_POS_M = 1e6
 MAX_SPEED_MPS = 100.0
