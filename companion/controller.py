@@ -1,0 +1,172 @@
+"""One vehicle's formation controller: whom to follow, and the acceleration to fly.
+
+Pure and clock-free: the companion process feeds it bus states and its own state from
+MAVLink; the lockstep runner feeds it the same from the in-process plant. Time is the
+vehicle clock (``time_boot_ms`` of the SITL, the same for every vehicle of a run), so a
+sped-up run behaves as a real-time one.
+
+Leader choice (REFERENCES.md: MAVSDK smart swarm, "follow the next leader up the chain,
+or promote and hold"): walk up the chain from the configured leader and take the first
+vehicle that is alive (liveliness token present) and whose state is fresher than
+``max_state_age_s``; the slot is composed along the chain (companion.graph.slot_to), so
+the follower keeps its place in the shape. With no live leader up the chain the vehicle
+holds the course, altitude and speed it had, and says so in its status. The main leader
+follows the scenario's virtual leader (companion.trajectory).
+
+Peer states are dead-reckoned to the current time (pos + vel * age), as Paparazzi's
+formation does: the bus delivers them a few ms late and at their own rate.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.graph import FormationGraph
+from companion.guidance import GuidanceOutput, GuidanceParams, Slot, guidance_command
+from messages.bus import VehicleState
+
+ROLE_MAIN_LEADER = "main_leader"
+ROLE_FOLLOWER = "follower"
+MODE_FORMATION = "formation"
+MODE_HOLD = "hold"
+
+
+@dataclass
+class Counters:
+    states_accepted: int = 0
+    states_stale: int = 0        # sequence number not newer than the last one (reorder, replay)
+    states_ignored: int = 0      # our own sysid, or a vehicle not in the graph
+    leader_switches: int = 0
+    holds: int = 0
+
+
+@dataclass(frozen=True)
+class Decision:
+    accel_ned_mps2: np.ndarray
+    role: str
+    mode: str                    # MODE_FORMATION or MODE_HOLD
+    leader_sysid: int | None     # None: the virtual leader (main leader) or hold
+    guidance: GuidanceOutput | None
+
+
+@dataclass
+class _Hold:
+    vel_ned_mps: np.ndarray
+    down_m: float
+
+
+class FormationController:
+    def __init__(self, sysid: int, graph: FormationGraph, params: GuidanceParams,
+                 trajectory=None, max_state_age_s: float = 0.5):
+        self.sysid = sysid
+        self.graph = graph
+        self.params = params
+        self.node = graph.node(sysid)
+        self.is_main_leader = self.node.leader is None
+        if self.is_main_leader and trajectory is None:
+            raise ValueError(f"{self.node.name} is the main leader: it needs a trajectory")
+        self.trajectory = trajectory
+        self.max_state_age_s = max_state_age_s
+        self.peers: dict[int, VehicleState] = {}
+        self.gone: set[int] = set()
+        self.counters = Counters()
+        self.leader_sysid: int | None = self.node.leader
+        self._hold: _Hold | None = None
+        self._known = set(graph.sysids)
+
+    # -- inputs ---------------------------------------------------------------------
+    def on_state(self, state: VehicleState) -> bool:
+        """Keep a peer's state if it is newer than the last one; False if ignored."""
+        if state.sysid == self.sysid or state.sysid not in self._known:
+            self.counters.states_ignored += 1
+            return False
+        last = self.peers.get(state.sysid)
+        if last is not None and state.seq <= last.seq:
+            self.counters.states_stale += 1
+            return False
+        self.peers[state.sysid] = state
+        self.gone.discard(state.sysid)
+        self.counters.states_accepted += 1
+        return True
+
+    def on_liveliness(self, sysid: int, alive: bool) -> None:
+        if alive:
+            self.gone.discard(sysid)
+        else:
+            self.gone.add(sysid)
+
+    # -- the decision ---------------------------------------------------------------
+    def live_state(self, sysid: int, time_s: float) -> VehicleState | None:
+        st = self.peers.get(sysid)
+        if st is None or sysid in self.gone or not st.valid:
+            return None
+        if time_s - st.time_s > self.max_state_age_s:
+            return None
+        return st
+
+    def _extrapolated(self, st: VehicleState, time_s: float) -> np.ndarray:
+        age = min(max(time_s - st.time_s, 0.0), self.max_state_age_s)
+        return st.pos_ned_m + st.vel_ned_mps * age
+
+    def choose_leader(self, time_s: float) -> tuple[int | None, Slot | None]:
+        for ancestor in self.graph.chain(self.sysid)[1:]:
+            if self.live_state(ancestor, time_s) is not None:
+                return ancestor, self.graph.slot_to(self.sysid, ancestor)
+        return None, None
+
+    def _neighbours(self, pos: np.ndarray, time_s: float):
+        pos_list, vel_list = [], []
+        for sysid in self.peers:
+            st = self.live_state(sysid, time_s)
+            if st is None:
+                continue
+            p = self._extrapolated(st, time_s)
+            if np.linalg.norm(p - pos) < self.params.d_n_m:
+                pos_list.append(p)
+                vel_list.append(st.vel_ned_mps)
+        if not pos_list:
+            return None, None
+        return np.array(pos_list), np.array(vel_list)
+
+    def update(self, time_s: float, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray) -> Decision:
+        pos = np.asarray(pos_ned_m, dtype=float)
+        vel = np.asarray(vel_ned_mps, dtype=float)
+        nbr_pos, nbr_vel = self._neighbours(pos, time_s)
+        if self.is_main_leader:
+            vl = self.trajectory.at(time_s)
+            out = guidance_command(pos, vel, vl.pos_ned_m, vl.vel_ned_mps, Slot(0.0), self.params,
+                                   nbr_pos, nbr_vel, a_ff_ned_mps2=vl.acc_ned_mps2)
+            return Decision(_finite(out.a_ned_mps2), ROLE_MAIN_LEADER, MODE_FORMATION, None, out)
+
+        leader, slot = self.choose_leader(time_s)
+        if leader != self.leader_sysid:
+            self.counters.leader_switches += 1
+            self.leader_sysid = leader
+        if leader is None:
+            if self._hold is None:
+                self.counters.holds += 1
+                self._hold = _Hold(np.array([vel[0], vel[1], 0.0]), float(pos[2]))
+            return self._hold_decision(pos, vel, nbr_pos, nbr_vel)
+        self._hold = None
+        st = self.peers[leader]
+        out = guidance_command(pos, vel, self._extrapolated(st, time_s), st.vel_ned_mps, slot,
+                               self.params, nbr_pos, nbr_vel)
+        return Decision(_finite(out.a_ned_mps2), ROLE_FOLLOWER, MODE_FORMATION, leader, out)
+
+    def _hold_decision(self, pos, vel, nbr_pos, nbr_vel) -> Decision:
+        # A virtual leader at our own horizontal position, at the altitude we had, moving
+        # with the horizontal velocity we had: velocity alignment (3) holds course and
+        # speed, distance adjustment (1) with d_e = 0 holds the altitude, and collision
+        # avoidance still works.
+        h = self._hold
+        target = np.array([pos[0], pos[1], h.down_m])
+        out = guidance_command(pos, vel, target, h.vel_ned_mps, Slot(0.0), self.params,
+                               nbr_pos, nbr_vel)
+        return Decision(_finite(out.a_ned_mps2), ROLE_FOLLOWER, MODE_HOLD, None, out)
+
+
+def _finite(a: np.ndarray) -> np.ndarray:
+    """No NaN or Inf ever leaves the companion: a non-finite command becomes zero."""
+    a = np.asarray(a, dtype=float)
+    return a if np.all(np.isfinite(a)) else np.zeros(3)

@@ -1,0 +1,81 @@
+"""What a companion reads from a scenario file.
+
+Tables (the rest of the file belongs to the SITL and the swarm launcher):
+
+    [swarm]
+    id = "paper"                 # bus key chunk (messages.bus)
+    [formation] / [[vehicles]]   # companion.graph
+    [guidance]                   # companion.guidance.GuidanceParams
+    [trajectory]                 # companion.trajectory (the main leader's path)
+    [companion]                  # this process's own settings, every key optional:
+    rate_hz = 50.0               #   own-state stream asked of the autopilot; guidance runs
+                                 #   on every own-state update
+    max_state_age_s = 0.5        #   a leader state older than this (vehicle clock) is dead
+    liveliness_lease_s = 1.0     #   Zenoh lease: a silent companion is noticed in ~1 lease
+    link_timeout_s = 2.0         #   no HEARTBEAT for this long: the autopilot link is lost
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from companion.controller import FormationController
+from companion.graph import FormationGraph, load_graph
+from companion.guidance import GuidanceParams
+from companion.trajectory import load_trajectory
+from messages.config import ConfigError, Section, load_toml
+
+
+@dataclass(frozen=True)
+class CompanionSettings:
+    rate_hz: float = 50.0
+    max_state_age_s: float = 0.5
+    liveliness_lease_s: float = 1.0
+    link_timeout_s: float = 2.0
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "CompanionSettings":
+        d = cls()
+        s = cls(rate_hz=sec.number("rate_hz", d.rate_hz, lo=1.0, hi=200.0),
+                max_state_age_s=sec.number("max_state_age_s", d.max_state_age_s, positive=True),
+                liveliness_lease_s=sec.number("liveliness_lease_s", d.liveliness_lease_s,
+                                              lo=0.1, hi=60.0),
+                link_timeout_s=sec.number("link_timeout_s", d.link_timeout_s, positive=True))
+        sec.check_no_unknown()
+        return s
+
+
+@dataclass(frozen=True)
+class CompanionScenario:
+    swarm_id: str
+    graph: FormationGraph
+    params: GuidanceParams
+    trajectory: object
+    settings: CompanionSettings
+
+    def controller(self, sysid: int) -> FormationController:
+        if sysid not in self.graph.sysids:
+            raise ConfigError(f"--sysid {sysid}: not a vehicle of this scenario "
+                              f"(vehicles: {', '.join(map(str, self.graph.sysids))})")
+        return FormationController(sysid, self.graph, self.params,
+                                   self.trajectory if sysid == self.graph.main_leader else None,
+                                   self.settings.max_state_age_s)
+
+
+def load_companion_scenario(path: str | Path) -> CompanionScenario:
+    doc = load_toml(path)
+    where = str(path)
+    root = Section(doc, where)
+    swarm_id = root.sub("swarm").string("id")
+    graph = load_graph(doc, where)
+    params = GuidanceParams.from_section(root.sub("guidance", required=False))
+    main = next(t for t in doc["vehicles"] if t.get("sysid") == graph.main_leader)
+    start = main.get("pos_ned_m")
+    if not (isinstance(start, list) and len(start) == 3):
+        raise ConfigError(f"{where}: vehicles (sysid {graph.main_leader}).pos_ned_m = {start!r}: "
+                          "expected [n, e, d] (the main leader's start is the trajectory's)")
+    trajectory = load_trajectory(root.sub("trajectory", required=False), np.array(start, float))
+    settings = CompanionSettings.from_section(root.sub("companion", required=False))
+    return CompanionScenario(swarm_id, graph, params, trajectory, settings)
