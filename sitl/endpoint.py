@@ -11,6 +11,7 @@ truncated frame never swallows the next datagram), any failure is counted in
 """
 from __future__ import annotations
 
+import hashlib
 import logging
 import socket
 import time
@@ -33,6 +34,22 @@ PARAMS_PER_TICK = 8            # PARAM_REQUEST_LIST replies paced like PX4's
 SIGNING_EPOCH_S = 1420070400   # 2015-01-01, MAVLink signing timestamps count 10 us from it
 
 _EXTRA_REQUESTABLE = {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+
+
+class _MAVLink(mav.MAVLink):
+    """pymavlink's parser with the signature checked before the replay timestamp is
+    recorded. pymavlink 2.4.50 stores a packet's timestamp first and compares the hash
+    after, so one forged packet with a future timestamp and a genuine client's ids makes
+    every later genuine packet "old" and refused: a denial of service by anyone who
+    can reach the port, key or not."""
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        h = hashlib.new("sha256")
+        h.update(self.signing.secret_key)
+        h.update(msgbuf[:-6])
+        if h.digest()[:6] != msgbuf[-6:]:
+            return False
+        return super().check_signature(msgbuf, srcSystem, srcComponent)
 
 
 @dataclass
@@ -72,6 +89,7 @@ class Endpoint:
         self.snap = None                  # FleetSnapshot of the latest tick (host sets it)
         self._view = None
         self._last_notice_s = -1e9
+        self._announced = (int(cmd.mode[index]), bool(cmd.armed[index]))
         self.links = [self._open(c, signing_key, k) for k, c in enumerate(links)]
 
     # -- setup ------------------------------------------------------------------------
@@ -80,7 +98,7 @@ class Endpoint:
         loopback = cfg.remote[0].startswith("127.") or cfg.remote[0] == "localhost"
         sock.bind(("127.0.0.1" if loopback else "", 0))
         sock.setblocking(False)
-        m = mav.MAVLink(None, self.sysid, AUTOPILOT_COMPID)
+        m = _MAVLink(None, self.sysid, AUTOPILOT_COMPID)
         m.robust_parsing = True          # bad bytes become MAVLink_bad_data, not raises
         if key is not None:
             m.signing.secret_key = key
@@ -142,6 +160,15 @@ class Endpoint:
         """After each physics step: due streams, queued PARAM_VALUEs."""
         self.snap, self._view = snap, None
         now = self.fleet.time_s
+        state = (self.control.mode, self.control.armed)
+        hb = mav.MAVLINK_MSG_ID_HEARTBEAT
+        if state != self._announced:
+            # Mode or arming changed: a HEARTBEAT now, not up to 1 s later, so a GCS
+            # (and MAVSDK's flight_mode) shows it at once; the 1 Hz phase restarts.
+            self._announced = state
+            for link in self.links:
+                if link.interval_s.get(hb, 0.0) > 0.0:
+                    link.next_due_s[hb] = now
         for link in self.links:
             if link.mav.signing.sign_outgoing:
                 # pymavlink adds 1 per packet; keep it near wall time or a receiver
@@ -314,7 +341,7 @@ class Endpoint:
             return DENIED, None
         s = link.interval_s.get(int(msgid), 0.0)
         return ACCEPTED, mav.MAVLink_message_interval_message(int(msgid),
-                                                              int(s * 1e6) if s > 0 else -1)
+                                                              round(s * 1e6) if s > 0 else -1)
 
     # -- parameters -------------------------------------------------------------------
     def _param_value(self, idx: int):

@@ -100,10 +100,16 @@ def _u32(x: int) -> int:
     return int(x) & 0xFFFFFFFF
 
 
+# Beyond any physical state, and far inside float32 (3.4e38, pymavlink's "f" raises
+# above it), so products in the builders stay finite too.
+VALUE_LIMIT = 1e9
+
+
 def _clean(a) -> list:
-    """A Fleet array as nested lists of finite floats (NaN, +-Inf -> 0)."""
+    """A Fleet array as nested lists of finite floats: NaN, +-Inf -> 0, then clipped to
+    +-VALUE_LIMIT."""
     a = np.asarray(a, dtype=float)
-    return np.where(np.isfinite(a), a, 0.0).tolist()
+    return np.clip(np.where(np.isfinite(a), a, 0.0), -VALUE_LIMIT, VALUE_LIMIT).tolist()
 
 
 class FleetSnapshot:

@@ -1,0 +1,126 @@
+"""The socket-free parts of formation-sitl: modes and arming, parameters, builders."""
+from __future__ import annotations
+
+import dataclasses
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mav
+
+from messages.mavlink_profile import SETPOINT_TIMEOUT_PARAM, encode_setpoint
+from sitl import streams
+from sitl.params import ParamTable, default_validator, param_id_for
+from sitl.vehicle_logic import (ACCEPTED, DENIED, FORCE_DISARM_MAGIC, TEMPORARILY_REJECTED,
+                                VehicleControl)
+
+
+@pytest.fixture
+def control(autopilot_params):
+    fleet = SimpleNamespace(altitude_m=np.array([123.0]), airspeed_mps=np.array([16.5]))
+    cmd = SimpleNamespace(mode=np.zeros(1, np.int8), armed=np.ones(1, bool),
+                          accel_ned_mps2=np.zeros((1, 3)), hold_alt_m=np.array([100.0]),
+                          hold_speed_mps=np.array([15.0]))
+    return VehicleControl(fleet, cmd, 0, ParamTable(autopilot_params, 0.5, default_validator))
+
+
+def test_offboard_needs_a_live_stream_and_falls_back_after_the_timeout(control):
+    assert control.set_mode(1, 6, 0, now_s=1.0)[0] == TEMPORARILY_REJECTED
+    assert control.on_setpoint(encode_setpoint([0, 3, 0], 0, 1), now_s=1.0) is None
+    assert control.set_mode(1, 6, 0, now_s=1.2) == (ACCEPTED, None)
+    assert control.mode == streams.MODE_OFFBOARD
+    np.testing.assert_array_equal(control.cmd.accel_ned_mps2[0], [0, 3, 0])
+    assert control.tick(1.5) is None                     # 0.5 s: still live
+    text = control.tick(1.51)
+    assert control.mode == streams.MODE_HOLD and "lost" in text
+    # Hold captured the altitude and airspeed of the moment it was entered.
+    assert control.cmd.hold_alt_m[0] == 123.0 and control.cmd.hold_speed_mps[0] == 16.5
+
+
+def test_mode_numbers(control):
+    assert control.set_mode(0, 4, 3, 0.0)[0] == DENIED          # custom-mode flag missing
+    assert control.set_mode(1, 4, 4, 0.0)[0] == DENIED          # AUTO/MISSION: not here
+    assert control.set_mode(1 | 128, 4, 3, 0.0)[0] == ACCEPTED  # MAVSDK's stop(): hold
+    assert control.set_mode(math.nan, 4, 3, 0.0)[0] == DENIED
+
+
+def test_disarm_in_air_needs_force(control):
+    assert control.arm_disarm(0, 0)[0] == DENIED and control.armed
+    assert control.arm_disarm(0, FORCE_DISARM_MAGIC)[0] == ACCEPTED and not control.armed
+    assert control.arm_disarm(1, 0)[0] == ACCEPTED and control.armed
+    assert control.arm_disarm(0.5, 0)[0] == DENIED
+
+
+def test_refused_setpoint_leaves_the_command_alone(control):
+    bad = encode_setpoint([1, 1, 1], 0, 1)
+    bad.type_mask = 0x0DF8
+    assert "type_mask" in control.on_setpoint(bad, 0.0)
+    assert control.last_setpoint_s is None and not control.cmd.accel_ned_mps2.any()
+
+
+def test_param_ids_fit_and_are_unique(autopilot_params):
+    table = ParamTable(autopilot_params)
+    assert all(len(p) <= 16 for p in table.ids) and len(set(table.ids)) == len(table.ids)
+    assert len(table) == len(dataclasses.fields(autopilot_params)) + 1
+    assert param_id_for("roll_kp") == "ROLL_KP"
+    assert param_id_for("design_airspeed_mps") == "DSGN_ASPD_MPS"
+
+
+def test_param_set_validates(autopilot_params):
+    table = ParamTable(autopilot_params, 0.5, default_validator)
+    assert table.set("BANK_MAX_DEG", 35.0) is None and table.autopilot.bank_max_deg == 35.0
+    assert table.set("BANK_MAX_DEG", 95.0) is not None and table.value("BANK_MAX_DEG") == 35.0
+    assert table.set("BANK_MAX_DEG", math.nan) is not None
+    assert table.set("NORMAL_KP", -1.0) is not None
+    assert table.set(SETPOINT_TIMEOUT_PARAM, 2.0) is None and table.setpoint_timeout_s == 2.0
+    assert table.set(SETPOINT_TIMEOUT_PARAM, 0.0) is not None
+    assert table.set("NO_SUCH_PARAM", 1.0) is not None
+
+
+def _fleet_with(value):
+    n = 1
+    return SimpleNamespace(time_s=1.5, pos_ned_m=np.full((n, 3), value),
+                           vel_ned_mps=np.full((n, 3), value), euler_rad=np.full((n, 3), value),
+                           quat_wxyz=np.full((n, 4), value), rates_body_rps=np.full((n, 3), value),
+                           airspeed_mps=np.full(n, value), throttle=np.full(n, value))
+
+
+def _cmd_with(value):
+    return SimpleNamespace(mode=np.ones(1, np.int8), armed=np.ones(1, bool),
+                           accel_ned_mps2=np.full((1, 3), value), hold_alt_m=np.full(1, value),
+                           hold_speed_mps=np.full(1, value))
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf, 1e300, -1e300])
+def test_builders_pack_finite_messages_whatever_the_plant_says(value):
+    snap = streams.FleetSnapshot(_fleet_with(value), _cmd_with(value), epoch_us=0)
+    view = streams.view_of(snap, 0, streams.Geo(47.0, 8.0, 0.0), (0.0, 0.0, 0.0))
+    packer, parser = mav.MAVLink(None, 1, 1), mav.MAVLink(None, 2, 1)
+    builders = list(streams.STREAM_BUILDERS.values()) + [
+        lambda v: streams.autopilot_version(v, 1)]
+    for build in builders:
+        (msg,) = parser.parse_buffer(build(view).pack(packer))   # packs: ints in range
+        for name in msg.get_fieldnames():
+            vals = np.atleast_1d(np.asarray(getattr(msg, name), dtype=object))
+            assert all(not isinstance(x, float) or math.isfinite(x) for x in vals), (msg, name)
+
+
+def test_builders_hand_computed_values():
+    fleet = _fleet_with(0.0)
+    fleet.pos_ned_m[:] = [111.32, 0.0, -80.0]         # ~1e-3 deg of latitude north
+    fleet.vel_ned_mps[:] = [0.0, 15.0, -1.0]          # east, climbing 1 m/s
+    fleet.euler_rad[:] = [0.1, 0.05, math.pi / 2]
+    fleet.quat_wxyz[:] = [2.0, 0.0, 0.0, 0.0]         # not unit: normalised
+    view = streams.view_of(streams.FleetSnapshot(fleet, _cmd_with(0.0), 10**15), 0,
+                           streams.Geo(47.0, 8.0, 20.0), (111.32, 0.0, 0.0))
+    gpi = streams.global_position_int(view)
+    assert gpi.time_boot_ms == 1500 and gpi.relative_alt == 80000 and gpi.alt == 100000
+    assert abs(gpi.lat - 470010000) <= 2 and gpi.lon == 80000000
+    assert (gpi.vx, gpi.vy, gpi.vz, gpi.hdg) == (0, 1500, -100, 9000)
+    hud = streams.vfr_hud(view)
+    assert hud.heading == 90 and hud.climb == 1.0 and hud.groundspeed == 15.0
+    assert streams.attitude_quaternion(view).q1 == 1.0
+    hb = streams.heartbeat(view)
+    assert hb.custom_mode == 6 << 16 and hb.base_mode & 128 and hb.base_mode & 1
+    assert streams.system_time(view).time_unix_usec == 10**15 + 1_500_000
