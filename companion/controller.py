@@ -18,6 +18,7 @@ formation does: the bus delivers them a few ms late and at their own rate.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,6 +75,8 @@ class FormationController:
         self.leader_sysid: int | None = self.node.leader
         self._hold: _Hold | None = None
         self._known = set(graph.sysids)
+        self._chain = graph.chain(sysid)[1:]
+        self._slots = {a: graph.slot_to(sysid, a) for a in self._chain}
 
     # -- inputs ---------------------------------------------------------------------
     def on_state(self, state: VehicleState) -> bool:
@@ -110,9 +113,9 @@ class FormationController:
         return st.pos_ned_m + st.vel_ned_mps * age
 
     def choose_leader(self, time_s: float) -> tuple[int | None, Slot | None]:
-        for ancestor in self.graph.chain(self.sysid)[1:]:
+        for ancestor in self._chain:
             if self.live_state(ancestor, time_s) is not None:
-                return ancestor, self.graph.slot_to(self.sysid, ancestor)
+                return ancestor, self._slots[ancestor]
         return None, None
 
     def _neighbours(self, pos: np.ndarray, time_s: float):
@@ -122,7 +125,8 @@ class FormationController:
             if st is None:
                 continue
             p = self._extrapolated(st, time_s)
-            if np.linalg.norm(p - pos) < self.params.d_n_m:
+            d = p - pos
+            if math.hypot(d[0], d[1], d[2]) < self.params.d_n_m:
                 pos_list.append(p)
                 vel_list.append(st.vel_ned_mps)
         if not pos_list:

@@ -53,6 +53,11 @@ from messages.frames import course_and_flight_path
 
 _EPS_M = 1e-9
 
+
+def _norm(v) -> float:
+    """|v| of a 3-vector; np.linalg.norm costs ~3 us a call, a tenth of a guidance tick."""
+    return math.hypot(v[0], v[1], v[2])
+
 # Default gains: 15 m/s MAV, 10 m spacing, BTT inner loop settling lateral accel in ~0.5 s
 # (bandwidth ~4-8 rad/s). About the slot, with a straight leader, the follower's error is a
 # double integrator e'' = -K e - f2 e' (constant f2: (3) is the pure damper f2 v_LF):
@@ -147,7 +152,7 @@ def slot_vector(slot: Slot) -> np.ndarray:
 def slot_from_vector(s_vl: np.ndarray) -> Slot:
     """The Slot whose slot_vector is s_vl (d_e = |s|, Az, El by (11)-(12))."""
     az, el = azimuth_elevation(s_vl)
-    return Slot(float(np.linalg.norm(s_vl)), az, el)
+    return Slot(_norm(s_vl), az, el)
 
 
 def wrap_pi(angle_rad: float) -> float:
@@ -162,7 +167,7 @@ def distance_adjustment(pos_leader_ned_m: np.ndarray, pos_ned_m: np.ndarray,
                         d_e_m: float, f1_per_s2: float) -> np.ndarray:
     """a1 (1): along s_LF with magnitude f1 (|s_LF| - d_e), s_LF by (2)."""
     s = np.asarray(pos_leader_ned_m, float) - np.asarray(pos_ned_m, float)  # (2)
-    r = float(np.linalg.norm(s))
+    r = _norm(s)
     a = f1_per_s2 * s  # the |s_LF| s/|s_LF| part, written without the division
     if d_e_m > 0.0:
         if r < _EPS_M:
@@ -180,7 +185,7 @@ def velocity_alignment(vel_leader_ned_mps: np.ndarray, vel_ned_mps: np.ndarray,
 def structure_forming(pos_leader_ned_m: np.ndarray, pos_ned_m: np.ndarray,
                       vel_leader_ned_mps: np.ndarray, slot: Slot, params: GuidanceParams) -> np.ndarray:
     """a3 (13)-(18), signed so it reduces the angle errors (module docstring)."""
-    if slot.d_e_m <= 0.0 or np.linalg.norm(vel_leader_ned_mps) < params.v_leader_min_mps:
+    if slot.d_e_m <= 0.0 or _norm(vel_leader_ned_mps) < params.v_leader_min_mps:
         return np.zeros(3)
     T = velocity_frame_dcm(vel_leader_ned_mps)                                  # (5)-(8)
     s = T @ (np.asarray(pos_leader_ned_m, float) - np.asarray(pos_ned_m, float))  # (9)-(10)
@@ -192,7 +197,7 @@ def structure_forming(pos_leader_ned_m: np.ndarray, pos_ned_m: np.ndarray,
         e_az = np.array([y, -x, 0.0]) / h                                      # (15): s_LFp x n
         fade = min(1.0, h / params.az_taper_m)
         a_vl += fade * params.f3_mps2_per_rad * wrap_pi(slot.az_cmd_rad - az) * e_az
-    fade_el = min(1.0, float(np.linalg.norm(s)) / params.az_taper_m)
+    fade_el = min(1.0, _norm(s) / params.az_taper_m)
     a_vl[2] += fade_el * params.f4_mps2_per_rad * (slot.el_cmd_rad - el)       # (16): e_El = n
     return T.T @ a_vl                                                          # (17)-(18)
 
@@ -218,7 +223,7 @@ def collision_avoidance(pos_ned_m: np.ndarray, nbr_pos_ned_m: np.ndarray, fs_per
             # Coincident: use the relative velocity; the neighbour, doing the same with
             # the opposite sign, is pushed the other way.
             dv = np.asarray(nbr_vel_ned_mps, float).reshape(-1, 3)[j] - np.asarray(vel_ned_mps, float)
-            n = float(np.linalg.norm(dv))
+            n = _norm(dv)
             if n > _EPS_M:
                 a += fs_per_s2 * (0.0 - d_n_m) * dv / n
     return a
@@ -228,7 +233,7 @@ def saturate(a: np.ndarray, a_max: float, a_min: float = 0.0) -> np.ndarray:
     """(22)-(23) as DESIGN.md reads them: keep the direction, clamp |a| to a_max, and give
     zero below the dead band a_min."""
     a = np.asarray(a, float)
-    m = float(np.linalg.norm(a))
+    m = _norm(a)
     if m <= a_min:
         return np.zeros(3)
     return a * (a_max / m) if m > a_max else a.copy()
@@ -278,4 +283,4 @@ def guidance_command(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray,
     s_vl = velocity_frame_dcm(vel_leader_ned_mps) @ (np.asarray(pos_leader_ned_m, float)
                                                      - np.asarray(pos_ned_m, float))
     az, el = azimuth_elevation(s_vl)
-    return GuidanceOutput(total, beh, float(np.linalg.norm(s_vl)), az, el)
+    return GuidanceOutput(total, beh, _norm(s_vl), az, el)
