@@ -98,6 +98,9 @@ class Endpoint:
         loopback = cfg.remote[0].startswith("127.") or cfg.remote[0] == "localhost"
         sock.bind(("127.0.0.1" if loopback else "", 0))
         sock.setblocking(False)
+        # Room for a burst (a flood, a PARAM dump from a GCS) between two ticks; the
+        # kernel caps it at net.core.rmem_max.
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         m = _MAVLink(None, self.sysid, AUTOPILOT_COMPID)
         m.robust_parsing = True          # bad bytes become MAVLink_bad_data, not raises
         if key is not None:
