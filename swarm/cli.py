@@ -1,0 +1,128 @@
+"""formation-swarm: fly a scenario with one command, and report on it.
+
+    formation-swarm run CONFIG [--lockstep] [--speedup X] [--duration S] [--out DIR]
+    formation-swarm report DIR
+
+`run` flies every vehicle of the scenario: by default as real processes (one
+formation-sitl for all vehicles, one formation-companion per vehicle, on UDP and a Zenoh
+bus in peer mode: nothing else to install or start); with --lockstep in this one
+process, deterministic and as fast as the machine allows. Either way it writes one
+.tlog per vehicle, the paper's figures and metrics.json into the run folder, prints the
+acceptance verdict and exits 0 only if every criterion of the scenario holds (1
+otherwise, 2 for a bad config or option).
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from messages.config import ConfigError
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="formation-swarm", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog=__doc__.split("\n\n", 2)[2])
+    sub = p.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="fly a scenario")
+    run.add_argument("config", help="scenario TOML, e.g. configs/paper_v5.toml")
+    run.add_argument("--lockstep", action="store_true",
+                     help="one process, no network, deterministic")
+    run.add_argument("--speedup", type=float, default=1.0,
+                     help="distributed mode: x real time (default 1)")
+    run.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    run.add_argument("--out", help="run folder (default: a new folder under runs/)")
+    run.add_argument("--quiet", action="store_true", help="no progress lines")
+    rep = sub.add_parser("report", help="redraw figures and metrics from a run folder's logs")
+    rep.add_argument("dir")
+    return p
+
+
+def _run_dir(out: str | None, name: str) -> Path:
+    if out:
+        return Path(out)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    base = Path("runs") / f"{name}-{stamp}"
+    path, k = base, 1
+    while path.exists():
+        path, k = Path(f"{base}-{k}"), k + 1
+    return path
+
+
+def _progress(quiet: bool):
+    if quiet:
+        return None
+    def show(line: str) -> None:
+        print(line, flush=True)
+    return show
+
+
+def cmd_run(args) -> int:
+    from swarm import scenario as scenario_mod
+    from swarm.progress import Progress
+    from swarm.report import SCENARIO_COPY, report, summary
+
+    sc = scenario_mod.load(args.config)
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError(f"--duration {args.duration}: expected > 0 s")
+    if not args.speedup > 0:
+        raise ConfigError(f"--speedup {args.speedup}: expected > 0")
+    out = _run_dir(args.out, sc.name)
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(sc.path, out / SCENARIO_COPY)
+    show = _progress(args.quiet)
+    progress = Progress(sc, show) if show else None
+    t0 = time.perf_counter()
+    if args.lockstep:
+        from swarm.lockstep import run_lockstep
+        mode = "lockstep"
+        run_lockstep(sc, out, args.duration, progress=progress.lockstep if progress else None)
+    else:
+        from swarm.distributed import run_distributed
+        mode = "distributed"
+        run_distributed(sc, out, args.duration, args.speedup, show=show)
+    m = report(out, mode)
+    wall = time.perf_counter() - t0
+    print(summary(m))
+    print(f"{mode} run of {m['duration_s']:.0f} s simulated in {wall:.2f} s wall; "
+          f"logs, figures and metrics.json in {out}/")
+    if m["passed"]:
+        print("acceptance: PASS")
+        return 0
+    print("acceptance: FAIL")
+    for f in m["failures"]:
+        print(f"  - {f}")
+    return 1
+
+
+def cmd_report(args) -> int:
+    from swarm.report import report, summary
+    d = Path(args.dir)
+    if not d.is_dir():
+        raise ConfigError(f"{d}: not a run folder")
+    m = report(d)
+    print(summary(m))
+    print(f"figures and metrics.json rewritten in {d}/; acceptance: "
+          f"{'PASS' if m['passed'] else 'FAIL'}")
+    for f in m["failures"]:
+        print(f"  - {f}")
+    return 0 if m["passed"] else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return cmd_run(args) if args.command == "run" else cmd_report(args)
+    except ConfigError as e:
+        print(f"formation-swarm: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("formation-swarm: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

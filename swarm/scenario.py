@@ -1,0 +1,95 @@
+"""A whole scenario file: what every reader takes from it, checked once before a run.
+
+Readers: sitl.scenario_file (origin, vehicles' starts and ports), companion.scenario
+(swarm id, graph, guidance, trajectory, companion settings), and this module:
+
+    [run]
+    duration_s = 60.0            # default run length (formation-swarm --duration wins)
+    rate_hz = 50.0               # lockstep guidance rate (= [companion] rate_hz)
+    [acceptance]                 # every key optional; a criterion is checked when given
+    from_s = 40.0                # steady-state window start, s (to the end of the run)
+    distance_tol_m = 0.5         # | |s_LF| - d_e | per follower
+    azimuth_tol_deg = 2.0        # |Az - Az_c|
+    elevation_tol_deg = 2.0      # |El - El_c|
+    diff_speed_max_mps = 0.5     # |v_L - v_F|
+    min_separation_m = 2.0       # any two vehicles, the whole run
+    settle_max_s = 40.0          # every follower settled (all its tolerances met for good)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from companion.graph import vehicle_sections
+from companion.scenario import CompanionScenario, load_companion_scenario
+from messages.config import ConfigError, Section, load_toml
+from sitl.scenario_file import ScenarioSpec, load_scenario
+
+_TOP_LEVEL = {"swarm", "origin", "run", "formation", "trajectory", "guidance", "companion",
+              "acceptance", "vehicles", "faults"}
+_VEHICLE_KEYS = {"sysid", "name", "leader", "d_e_m", "az_cmd_deg", "el_cmd_deg", "pos_ned_m",
+                 "vel_body_mps", "heading_deg", "companion_port", "gcs_port"}
+
+
+@dataclass(frozen=True)
+class Acceptance:
+    from_s: float | None = None
+    distance_tol_m: float | None = None
+    azimuth_tol_deg: float | None = None
+    elevation_tol_deg: float | None = None
+    diff_speed_max_mps: float | None = None
+    min_separation_m: float | None = None
+    settle_max_s: float | None = None
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "Acceptance":
+        values = {}
+        for key in cls.__dataclass_fields__:
+            if key in sec.table:
+                values[key] = sec.number(key, lo=0.0)
+        sec.check_no_unknown()
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    path: Path
+    name: str
+    sitl: ScenarioSpec
+    companion: CompanionScenario
+    duration_s: float
+    rate_hz: float
+    acceptance: Acceptance
+    faults: list = field(default_factory=list)
+
+    @property
+    def sysids(self) -> list[int]:
+        return [v.sysid for v in self.sitl.vehicles]
+
+
+def load(path: str | Path) -> Scenario:
+    path = Path(path)
+    doc = load_toml(path)
+    unknown = sorted(set(doc) - _TOP_LEVEL)
+    if unknown:
+        raise ConfigError(f"{path}: unknown table(s) {', '.join(unknown)} "
+                          f"(expected some of {', '.join(sorted(_TOP_LEVEL))})")
+    for sec in vehicle_sections(doc, str(path)):
+        extra = sorted(set(sec.table) - _VEHICLE_KEYS)
+        if extra:
+            raise ConfigError(f"{sec.where}: unknown key(s) {', '.join(extra)}")
+    comp = load_companion_scenario(path)
+    sitl = load_scenario(path)
+    if sorted(v.sysid for v in sitl.vehicles) != sorted(comp.graph.sysids):
+        raise ConfigError(f"{path}: vehicles and graph disagree")  # both read [[vehicles]]
+    root = Section(doc, str(path))
+    run = root.sub("run", required=False)
+    duration = run.number("duration_s", 60.0, positive=True)
+    rate = run.number("rate_hz", comp.settings.rate_hz, lo=1.0, hi=200.0)
+    if abs(200.0 / rate - round(200.0 / rate)) > 1e-9:
+        raise ConfigError(f"{path}: run.rate_hz = {rate}: expected a divisor of the 200 Hz "
+                          "physics rate (e.g. 20, 25, 40, 50, 100)")
+    run.check_no_unknown()
+    acceptance = Acceptance.from_section(root.sub("acceptance", required=False))
+    return Scenario(path, comp.swarm_id, sitl, comp, duration, rate, acceptance,
+                    list(doc.get("faults", [])))
