@@ -1,0 +1,143 @@
+"""The companion's Zenoh side: one session, publishers declared once, subscribers whose
+samples wait in ring channels for the main loop, and a liveliness token.
+
+Why ring channels and no callbacks (REFERENCES.md, "Zenoh from Python"): a Python
+callback runs on a Zenoh thread where blocking or calling Zenoh can deadlock, and a live
+callback subscriber hangs the interpreter at exit. A ``RingChannel`` drops the oldest
+sample when the loop falls behind, which is the right loss for states (only the newest
+counts) and never stalls the network thread. The loop drains it with ``try_recv``.
+
+The liveliness lease that matters is ``transport/link/tx/lease`` of the node that
+disappears, so each companion sets its own to ``liveliness_lease_s``: a hung companion
+is noticed by the others within about one lease; a killed one at once.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+import zenoh
+
+from messages.bus import (VehicleState, VehicleStatus, all_alive_selector, all_states_selector,
+                          alive_key, decode_state, encode_state, encode_status, parse_key,
+                          state_key, status_key)
+from messages.config import ConfigError
+
+STATE_RING = 1024      # >= 10 peers x 50 Hz x the longest loop stall we tolerate (2 s)
+ALIVE_RING = 256
+
+
+@dataclass
+class ZenohOptions:
+    config_file: str | None = None
+    listen: list[str] = field(default_factory=list)
+    connect: list[str] = field(default_factory=list)
+    multicast: bool | None = None      # None: what the file (or Zenoh's default) says
+    mode: str | None = None            # None: the file's, else "peer"
+
+
+def zenoh_config(opts: ZenohOptions, lease_s: float) -> zenoh.Config:
+    """The one place a companion's Zenoh config is built: file, then overrides."""
+    try:
+        cfg = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
+    except Exception as e:  # noqa: BLE001 - zenoh raises ZError with the parser's message
+        raise ConfigError(f"--zenoh-config {opts.config_file}: {e}") from None
+
+    def put(key: str, value, flag: str) -> None:
+        try:
+            cfg.insert_json5(key, json.dumps(value))
+        except Exception as e:  # noqa: BLE001
+            raise ConfigError(f"{flag} {value!r}: {e}") from None
+
+    if opts.mode is not None or not opts.config_file:
+        put("mode", opts.mode or "peer", "--zenoh-mode")
+    if opts.listen:
+        put("listen/endpoints", list(opts.listen), "--zenoh-listen")
+    if opts.connect:
+        put("connect/endpoints", list(opts.connect), "--zenoh-connect")
+    if opts.multicast is not None:
+        put("scouting/multicast/enabled", opts.multicast, "--no-multicast")
+    put("transport/link/tx/lease", int(round(lease_s * 1000)), "liveliness_lease_s")
+    return cfg
+
+
+def as_arrays(state: VehicleState) -> VehicleState:
+    """The state with numpy vectors: the controller does vector arithmetic on them, and
+    the codec returns tuples."""
+    return dataclasses.replace(state, pos_ned_m=np.asarray(state.pos_ned_m, float),
+                               vel_ned_mps=np.asarray(state.vel_ned_mps, float))
+
+
+class BusNode:
+    """Vehicle ``sysid``'s presence on swarm ``swarm_id``. ``drain()`` returns what came
+    since the last call: (states of others, [(sysid, alive)]). Close it on every path."""
+
+    def __init__(self, config: zenoh.Config, swarm_id: str, sysid: int):
+        self.swarm_id, self.sysid = swarm_id, sysid
+        self.counters: Counter = Counter()
+        try:
+            self.session = zenoh.open(config)
+        except Exception as e:  # noqa: BLE001 - e.g. a listen endpoint already in use
+            raise ConfigError(f"cannot open the Zenoh session: {e}") from None
+        try:
+            s = self.session
+            # Express: a state is sent at once, not batched with the next one (latency);
+            # DROP: a slow peer never blocks our control loop.
+            self._state_pub = s.declare_publisher(
+                state_key(swarm_id, sysid), congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.REAL_TIME, express=True)
+            self._status_pub = s.declare_publisher(status_key(swarm_id, sysid))
+            self._token = s.liveliness().declare_token(alive_key(swarm_id, sysid))
+            self._states = s.declare_subscriber(all_states_selector(swarm_id),
+                                                zenoh.handlers.RingChannel(STATE_RING),
+                                                allowed_origin=zenoh.Locality.REMOTE)
+            self._alive = s.liveliness().declare_subscriber(
+                all_alive_selector(swarm_id), zenoh.handlers.RingChannel(ALIVE_RING),
+                history=True)
+        except Exception:
+            self.session.close()
+            raise
+
+    def publish_state(self, state: VehicleState) -> None:
+        self._state_pub.put(encode_state(state, self.swarm_id))
+        self.counters["state_tx"] += 1
+
+    def publish_status(self, status: VehicleStatus) -> None:
+        self._status_pub.put(encode_status(status, self.swarm_id))
+
+    def drain(self) -> tuple[list[VehicleState], list[tuple[int, bool]]]:
+        states: list[VehicleState] = []
+        while (sample := self._states.try_recv()) is not None:
+            key = parse_key(str(sample.key_expr))
+            if key is None or key.kind != "state":
+                self.counters["bus_bad_key"] += 1
+                continue
+            if key.sysid == self.sysid:
+                continue               # another session using our sysid: not our data
+            self.counters["state_rx"] += 1
+            st = decode_state(sample.payload.to_bytes(), self.swarm_id, key.sysid)
+            if st is None:             # garbage, other swarm, NaN/Inf, absurd values
+                self.counters["bus_dropped"] += 1
+                continue
+            states.append(as_arrays(st))
+        alive: list[tuple[int, bool]] = []
+        while (sample := self._alive.try_recv()) is not None:
+            key = parse_key(str(sample.key_expr))
+            if key is None or key.kind != "alive":
+                self.counters["bus_bad_key"] += 1
+                continue
+            if key.sysid != self.sysid:
+                alive.append((key.sysid, sample.kind == zenoh.SampleKind.PUT))
+        return states, alive
+
+    def close(self) -> None:
+        # Undeclare first: a session closed with live subscribers can hang at exit.
+        for thing in (self._states, self._alive, self._token, self._state_pub, self._status_pub):
+            try:
+                thing.undeclare()
+            except Exception:  # noqa: BLE001 - already gone with a dead session
+                pass
+        self.session.close()

@@ -1,0 +1,116 @@
+"""formation-companion: the outer loop of one vehicle (paper section 2).
+
+    formation-companion --sysid K --config FILE [--mavlink URL] [--zenoh-config FILE]
+                        [--zenoh-listen EP]... [--zenoh-connect EP]... [--no-multicast]
+
+Reads vehicle K's state from its autopilot over MAVLink, publishes it on the Zenoh bus,
+reads its leader's and neighbours' states from the bus, and flies the formation by
+sending acceleration setpoints; it switches the vehicle to OFFBOARD once its setpoint
+stream runs. A bad option or config prints one line and exits 2; SIGINT/SIGTERM (or the
+death of the parent process) end it cleanly, with the Zenoh session closed.
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import os
+import signal
+import sys
+import threading
+
+from messages.config import ConfigError
+
+PR_SET_PDEATHSIG = 1
+PRINT_INTERVAL_S = 5.0
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="formation-companion", description=__doc__.split("\n\n")[2],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--sysid", type=int, required=True, metavar="K",
+                   help="this vehicle's MAVLink system id (a vehicle of the scenario)")
+    p.add_argument("--config", required=True, metavar="TOML",
+                   help="scenario file ([swarm], [[vehicles]], [guidance], [companion], ...)")
+    p.add_argument("--mavlink", metavar="URL",
+                   help="autopilot link: udpin:HOST:PORT (listen; answer the vehicle where "
+                        "it sends from) or udpout:HOST:PORT (send to it). Default "
+                        "udpin:127.0.0.1:<14540+K-1>, PX4 SITL's offboard port; listening "
+                        "on 127.0.0.1 only, so nothing off this machine can command the "
+                        "vehicle (use udpin:0.0.0.0:PORT to accept a remote autopilot)")
+    z = p.add_argument_group("bus (Zenoh; peer mode, multicast scouting on, by default)")
+    z.add_argument("--zenoh-config", metavar="JSON5", help="a Zenoh config file "
+                   "(routers, TLS, ...); the options below override it")
+    z.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
+                   help="listen on e.g. tcp/127.0.0.1:7447 (repeatable)")
+    z.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
+                   help="connect to e.g. tcp/127.0.0.1:7447 (repeatable)")
+    z.add_argument("--no-multicast", action="store_true",
+                   help="no multicast scouting: only the endpoints given (tests, isolation)")
+    z.add_argument("--zenoh-mode", choices=("peer", "client"),
+                   help="default peer (or the config file's)")
+    p.add_argument("--quiet", action="store_true",
+                   help=f"no status line on stderr every {PRINT_INTERVAL_S:g} s")
+    return p
+
+
+def _die_with_parent():
+    """SIGTERM from the kernel when the parent dies (Linux), and a poll that notices a
+    new parent anyway (other systems, or a parent that died before prctl)."""
+    parent = os.getppid()
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+    return lambda: parent != 1 and os.getppid() != parent
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    name = f"formation-companion[{args.sysid}]"
+    try:
+        return _run(args, lambda text: print(f"{name}: {text}", file=sys.stderr, flush=True))
+    except ConfigError as e:
+        print(f"{name}: {e}", file=sys.stderr)
+        return 2
+
+
+def _run(args, say) -> int:
+    from companion.bus_node import BusNode, ZenohOptions, zenoh_config
+    from companion.link import AutopilotLink, parse_mavlink_url
+    from companion.node import Node
+    from companion.scenario import load_companion_scenario
+    from messages.mavlink_profile import companion_port
+
+    scenario = load_companion_scenario(args.config)
+    controller = scenario.controller(args.sysid)         # ConfigError if not in the scenario
+    settings = scenario.settings
+    url = parse_mavlink_url(args.mavlink or f"udpin:127.0.0.1:{companion_port(args.sysid)}")
+    zcfg = zenoh_config(ZenohOptions(args.zenoh_config, args.zenoh_listen, args.zenoh_connect,
+                                     False if args.no_multicast else None, args.zenoh_mode),
+                        settings.liveliness_lease_s)
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    orphaned = _die_with_parent()
+    link = AutopilotLink(url, args.sysid, settings.link_timeout_s)
+    try:
+        bus = BusNode(zcfg, scenario.swarm_id, args.sysid)
+        try:
+            node = Node(link, bus, controller, settings, scenario.swarm_id, say,
+                        0.0 if args.quiet else PRINT_INTERVAL_S)
+            if not args.quiet:
+                say(f"{controller.node.name} on swarm {scenario.swarm_id!r}, autopilot {url}, "
+                    f"guidance at {settings.rate_hz:g} Hz")
+            node.run(lambda: stop.is_set() or orphaned())
+            if not args.quiet:
+                say(f"stopping: {node.status_line()}")
+        finally:
+            bus.close()
+    finally:
+        link.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

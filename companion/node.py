@@ -1,0 +1,232 @@
+"""The companion's loop: MAVLink link + Zenoh bus + formation controller, wired. No maths.
+
+One thread. Each turn waits (select) on the autopilot's socket for at most
+MAX_WAIT_S, then, in this order: reads every datagram (link records), drains the bus
+rings into the controller (liveliness first, then states), acts on the newest own fix
+(guidance, setpoint out, own state published), and runs what is due by the wall clock
+(lost link, command retries, OFFBOARD request, own HEARTBEAT, status). Guidance runs on
+every own-state update, so its rate is the LOCAL_POSITION_NED rate we ask for.
+
+OFFBOARD (PX4's rule, REFERENCES.md): the vehicle takes it only with a live setpoint
+stream, so we ask once OFFBOARD_MIN_SETPOINTS setpoints have gone out since the link came
+up, and ask again every OFFBOARD_RETRY_S while the HEARTBEAT says otherwise (after a link
+cut or a setpoint loss the vehicle falls back to hold). Note it also means a ground
+station that switches the vehicle to hold is overridden while this companion runs.
+"""
+from __future__ import annotations
+
+import math
+import select
+import time
+from collections import Counter, deque
+from dataclasses import asdict
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mav
+
+from companion.commands import CommandQueue
+from companion.controller import ROLE_MAIN_LEADER, ROLE_FOLLOWER, Decision
+from companion.link import CommandAck, Heartbeat, LinkLost, LinkUp, OwnFix
+from messages.bus import VehicleState, VehicleStatus
+from messages.mavlink_profile import PX4_MAIN_MODE_OFFBOARD, is_offboard
+
+MAX_WAIT_S = 0.05              # the longest the loop sleeps: bus events are seen this late
+STATUS_INTERVAL_S = 0.5        # ~2 Hz status on the bus
+HEARTBEAT_INTERVAL_S = 1.0
+OFFBOARD_MIN_SETPOINTS = 5
+OFFBOARD_RETRY_S = 1.0
+SETPOINT_LIVE_S = 0.2          # wall: our stream counts as running if the last one is this recent
+LATENCY_SAMPLES = 20000
+
+# What the status carries, in this order (the status contract allows 32 counters).
+# in_offboard and link_up are 0/1 gauges, the rest event counts.
+STATUS_COUNTERS = (
+    "link_up", "in_offboard", "guidance_runs", "setpoints_tx", "setpoints_refused",
+    "state_tx", "state_rx", "bus_dropped", "bus_bad_key", "states_accepted", "states_stale",
+    "states_ignored", "leader_switches", "holds", "own_fix_skipped", "no_global",
+    "mav_datagrams", "mav_bad", "mav_invalid", "mav_stale", "mav_other_src", "link_lost",
+    "offboard_requests", "offboard_entries", "cmd_ok", "cmd_refused", "cmd_no_ack",
+    "peers_lost",
+)
+
+
+class Node:
+    def __init__(self, link, bus, controller, settings, swarm_id: str, say=None,
+                 print_interval_s: float = 0.0, clock=time.monotonic):
+        self.link, self.bus, self.controller = link, bus, controller
+        self.settings, self.swarm_id, self.clock = settings, swarm_id, clock
+        self.sysid = controller.sysid
+        self.say = say or (lambda text: None)
+        self.print_interval_s = print_interval_s
+        self.commands = CommandQueue(link.send_command)
+        self.counters: Counter = Counter()
+        self.latencies_s: deque[float] = deque(maxlen=LATENCY_SAMPLES)
+        self.decision: Decision | None = None
+        self.own_time_s = 0.0
+        self.vehicle: Heartbeat | None = None
+        self.seq = 0
+        self.status_seq = 0
+        self._setpoints_since_up = 0
+        self._last_setpoint_s = -1e9
+        self._last_offboard_ask_s = -1e9
+        self._next_status_s = self._next_heartbeat_s = self._next_print_s = clock()
+
+    # -- the loop ---------------------------------------------------------------------
+    def run(self, should_stop) -> None:
+        while not should_stop():
+            self.step(MAX_WAIT_S)
+
+    def step(self, max_wait_s: float) -> None:
+        try:
+            select.select([self.link], [], [], max_wait_s)
+        except InterruptedError:       # a signal: the caller's should_stop decides
+            pass
+        records = self.link.poll()
+        self._bus()
+        fixes = [r for r in records if isinstance(r, OwnFix)]
+        for r in records:
+            if isinstance(r, LinkUp):
+                self._link_up()
+            elif isinstance(r, LinkLost):
+                self._link_lost(r)
+            elif isinstance(r, Heartbeat):
+                self._heartbeat(r)
+            elif isinstance(r, CommandAck):
+                self.commands.on_ack(r.command, r.result)
+        if fixes:
+            self.counters["own_fix_skipped"] += len(fixes) - 1   # a backlog: only the newest counts
+            self._act(fixes[-1])
+        self._periodic(self.clock())
+
+    # -- inputs -----------------------------------------------------------------------
+    def _bus(self) -> None:
+        states, alive = self.bus.drain()
+        for sysid, is_alive in alive:
+            self.controller.on_liveliness(sysid, is_alive)
+            if not is_alive:
+                # Forget its last state: a restarted companion counts seq from 1 again,
+                # and the controller would ignore it as stale until it passed the old seq.
+                if self.controller.peers.pop(sysid, None) is not None:
+                    self.counters["peers_lost"] += 1
+        for st in states:
+            self.controller.on_state(st)
+
+    def _link_up(self) -> None:
+        self.say(f"autopilot link up ({self.link.url}, peer {self.link.peer})")
+        self.commands.clear()
+        self._setpoints_since_up = 0
+        interval_us = 1e6 / self.settings.rate_hz
+        for msgid in (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT):
+            self.commands.submit(mav.MAV_CMD_SET_MESSAGE_INTERVAL, (msgid, interval_us))
+
+    def _link_lost(self, lost: LinkLost) -> None:
+        self.say(f"autopilot link lost: no HEARTBEAT for {lost.silent_s:.1f} s; listening")
+        self.commands.clear()
+        self._setpoints_since_up = 0
+        self.vehicle = None
+
+    def _heartbeat(self, hb: Heartbeat) -> None:
+        was = self.vehicle is not None and is_offboard(self.vehicle.mode)
+        self.vehicle = hb
+        if is_offboard(hb.mode) and not was:
+            self.counters["offboard_entries"] += 1
+            self.say("vehicle in OFFBOARD")
+
+    def _act(self, fix: OwnFix) -> None:
+        time_s = fix.time_boot_ms / 1000.0
+        self.own_time_s = time_s
+        decision = self.controller.update(time_s, fix.pos_ned_m, fix.vel_ned_mps)
+        self.decision = decision
+        self.counters["guidance_runs"] += 1
+        if self.link.send_setpoint(decision.accel_ned_mps2):
+            self.latencies_s.append(time.perf_counter() - fix.rx_perf_s)
+            self._setpoints_since_up += 1
+            self._last_setpoint_s = self.clock()
+        g = self.link.global_for(fix)
+        if g is None:
+            self.counters["no_global"] += 1
+            return
+        self.seq = (self.seq + 1) & 0xFFFFFFFF
+        state = VehicleState(self.sysid, self.seq, time_s, tuple(map(float, fix.pos_ned_m)),
+                             tuple(map(float, fix.vel_ned_mps)), g.lat_deg, g.lon_deg, g.alt_m)
+        try:
+            self.bus.publish_state(state)
+        except ValueError:             # breaks the bus contract (e.g. clock beyond range)
+            self.counters["state_refused"] += 1
+
+    # -- by the wall clock ------------------------------------------------------------
+    def _periodic(self, now_s: float) -> None:
+        lost = self.link.tick()
+        if lost is not None:
+            self._link_lost(lost)
+        self._maybe_offboard(now_s)
+        self.commands.tick(now_s)
+        if now_s >= self._next_heartbeat_s:
+            self._next_heartbeat_s = now_s + HEARTBEAT_INTERVAL_S
+            self.link.send_heartbeat()
+        if now_s >= self._next_status_s:
+            self._next_status_s = now_s + STATUS_INTERVAL_S
+            self.bus.publish_status(self.status())
+        if self.print_interval_s > 0 and now_s >= self._next_print_s:
+            self._next_print_s = now_s + self.print_interval_s
+            self.say(self.status_line())
+
+    def _maybe_offboard(self, now_s: float) -> None:
+        hb = self.vehicle
+        if hb is None or is_offboard(hb.mode) or not self.link.up:
+            return
+        if self._setpoints_since_up < OFFBOARD_MIN_SETPOINTS \
+                or now_s - self._last_setpoint_s > SETPOINT_LIVE_S:
+            return
+        if self.commands.pending(mav.MAV_CMD_DO_SET_MODE) \
+                or now_s - self._last_offboard_ask_s < OFFBOARD_RETRY_S:
+            return
+        self._last_offboard_ask_s = now_s
+        self.counters["offboard_requests"] += 1
+        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+            mav.MAV_MODE_FLAG_SAFETY_ARMED if hb.armed else 0)
+        self.commands.submit(mav.MAV_CMD_DO_SET_MODE, (base, PX4_MAIN_MODE_OFFBOARD, 0))
+
+    # -- what we tell people ----------------------------------------------------------
+    def all_counters(self) -> dict[str, int]:
+        merged = Counter()
+        for c in (self.link.counters, self.bus.counters, self.commands.counters, self.counters):
+            merged.update(c)
+        merged.update(asdict(self.controller.counters))
+        merged["link_up"] = int(self.link.up)
+        merged["in_offboard"] = int(self.vehicle is not None and is_offboard(self.vehicle.mode))
+        return {k: int(merged.get(k, 0)) for k in STATUS_COUNTERS}
+
+    def status(self) -> VehicleStatus:
+        self.status_seq = (self.status_seq + 1) & 0xFFFFFFFF
+        d = self.decision
+        role = ROLE_MAIN_LEADER if self.controller.is_main_leader else ROLE_FOLLOWER
+        mags, total = (0.0, 0.0, 0.0, 0.0), 0.0
+        leader = None
+        if d is not None:
+            role, leader = d.role, d.leader_sysid
+            total = _norm(d.accel_ned_mps2)
+            if d.guidance is not None:
+                mags = tuple(_norm(row) for row in d.guidance.behaviours_mps2)
+        return VehicleStatus(self.sysid, self.status_seq, self.own_time_s, role, leader,
+                             mags, total, self.all_counters())
+
+    def status_line(self) -> str:
+        c = self.all_counters()
+        d = self.decision
+        mode = "OFFBOARD" if c["in_offboard"] else ("link up" if c["link_up"] else "no link")
+        if d is None:
+            what = "no own state yet"
+        elif d.leader_sysid is not None:
+            what = f"following {d.leader_sysid}"
+        else:
+            what = "main leader" if self.controller.is_main_leader else "holding (no live leader)"
+        a = _norm(d.accel_ned_mps2) if d is not None else 0.0
+        return (f"t={self.own_time_s:.1f}s {mode}, {what}, |a|={a:.2f} m/s^2, "
+                f"setpoints {c['setpoints_tx']}, states tx {c['state_tx']} rx {c['state_rx']} "
+                f"dropped {c['bus_dropped']}, mav bad {c['mav_bad']}")
+
+
+def _norm(v) -> float:
+    x = math.sqrt(float(np.dot(v, v)))
+    return x if math.isfinite(x) else 0.0
