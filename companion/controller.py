@@ -15,6 +15,14 @@ follows the scenario's virtual leader (companion.trajectory).
 
 Peer states are dead-reckoned to the current time (pos + vel * age), as Paparazzi's
 formation does: the bus delivers them a few ms late and at their own rate.
+
+With ``leader_feedforward`` (not in the paper, off by default) a follower adds its slot's
+acceleration to the behaviours' sum: the leader's acceleration, estimated from
+successive bus velocities (first-order filtered), plus the centripetal term of a slot
+fixed in the leader's velocity frame as that frame turns at w = v x a / |v|^2:
+    a_ff = a_L + w x (w x r),   r = the slot's offset from the leader in NED.
+The paper's constant-gain behaviours alone need a steady error to make a turn's
+centripetal acceleration, and down a front-mode chain those errors add up.
 """
 from __future__ import annotations
 
@@ -24,9 +32,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.graph import FormationGraph
-from companion.guidance import GuidanceOutput, GuidanceParams, Slot, guidance_command
+from companion.guidance import (GuidanceOutput, GuidanceParams, Slot, guidance_command,
+                                slot_vector, velocity_frame_dcm)
 from messages.bus import VehicleState
 
+ACCEL_FILTER_TAU_S = 0.3   # smooths the finite-difference leader acceleration
 ROLE_MAIN_LEADER = "main_leader"
 ROLE_FOLLOWER = "follower"
 MODE_FORMATION = "formation"
@@ -70,6 +80,7 @@ class FormationController:
         self.trajectory = trajectory
         self.max_state_age_s = max_state_age_s
         self.peers: dict[int, VehicleState] = {}
+        self.peer_accel: dict[int, np.ndarray] = {}
         self.gone: set[int] = set()
         self.counters = Counters()
         self.leader_sysid: int | None = self.node.leader
@@ -89,6 +100,7 @@ class FormationController:
             self.counters.states_stale += 1
             return False
         self.peers[state.sysid] = state
+        self._estimate_accel(last, state)
         self.gone.discard(state.sysid)
         self.counters.states_accepted += 1
         return True
@@ -98,6 +110,28 @@ class FormationController:
             self.gone.discard(sysid)
         else:
             self.gone.add(sysid)
+
+    def _estimate_accel(self, last: VehicleState | None, state: VehicleState) -> None:
+        if not self.params.leader_feedforward:
+            return
+        dt = state.time_s - last.time_s if last is not None else 0.0
+        if last is None or not 1e-3 < dt < self.max_state_age_s:
+            self.peer_accel[state.sysid] = np.zeros(3)
+            return
+        raw = (state.vel_ned_mps - last.vel_ned_mps) / dt
+        prev = self.peer_accel.get(state.sysid, raw)
+        self.peer_accel[state.sysid] = prev + (raw - prev) * (dt / (ACCEL_FILTER_TAU_S + dt))
+
+    def _slot_feedforward(self, leader: int, vel_leader: np.ndarray, slot: Slot) -> np.ndarray:
+        a_l = self.peer_accel.get(leader)
+        if a_l is None:
+            return np.zeros(3)
+        v2 = float(vel_leader @ vel_leader)
+        if v2 < self.params.v_leader_min_mps ** 2:
+            return a_l
+        w = np.cross(vel_leader, a_l) / v2
+        r = -(velocity_frame_dcm(vel_leader).T @ slot_vector(slot))   # slot offset, NED
+        return a_l + np.cross(w, np.cross(w, r))
 
     # -- the decision ---------------------------------------------------------------
     def live_state(self, sysid: int, time_s: float) -> VehicleState | None:
@@ -154,8 +188,10 @@ class FormationController:
             return self._hold_decision(pos, vel, nbr_pos, nbr_vel)
         self._hold = None
         st = self.peers[leader]
+        ff = (self._slot_feedforward(leader, st.vel_ned_mps, slot)
+              if self.params.leader_feedforward else None)
         out = guidance_command(pos, vel, self._extrapolated(st, time_s), st.vel_ned_mps, slot,
-                               self.params, nbr_pos, nbr_vel)
+                               self.params, nbr_pos, nbr_vel, a_ff_ned_mps2=ff)
         return Decision(_finite(out.a_ned_mps2), ROLE_FOLLOWER, MODE_FORMATION, leader, out)
 
     def _hold_decision(self, pos, vel, nbr_pos, nbr_vel) -> Decision:

@@ -98,6 +98,10 @@ class GuidanceParams:
     a_total_max_mps2: float = 6.0
     v_leader_min_mps: float = 1.0
     az_taper_m: float = 0.1
+    # Not in the paper: feed the leader's acceleration (and the centripetal term of the
+    # slot rotating with the leader's velocity frame) forward, so a follower keeps its
+    # slot through a turn instead of trailing it (companion.controller estimates both).
+    leader_feedforward: bool = False
 
     @classmethod
     def from_section(cls, sec: Section) -> "GuidanceParams":
@@ -120,6 +124,7 @@ class GuidanceParams:
             a_total_max_mps2=sec.number("a_total_max_mps2", d.a_total_max_mps2, positive=True),
             v_leader_min_mps=sec.number("v_leader_min_mps", d.v_leader_min_mps, positive=True),
             az_taper_m=sec.number("az_taper_m", d.az_taper_m, positive=True),
+            leader_feedforward=sec.boolean("leader_feedforward", d.leader_feedforward),
         )
         sec.check_no_unknown()
         return p

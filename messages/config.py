@@ -74,6 +74,12 @@ class Section:
             raise ConfigError(f"{self.where}.{key} = {value!r}: expected one of {', '.join(choices)}")
         return value
 
+    def boolean(self, key: str, default: Any = None) -> bool:
+        value = self._raw(key, _REQUIRED if default is None else default)
+        if not isinstance(value, bool):
+            raise ConfigError(f"{self.where}.{key} = {value!r}: expected true or false")
+        return value
+
     def vector(self, key: str, length: int, default: Any = None) -> list[float]:
         value = self._raw(key, _REQUIRED if default is None else default)
         if (not isinstance(value, list) or len(value) != length
