@@ -1,0 +1,97 @@
+"""A minimal MAVLink "autopilot" on a loopback UDP socket, for tests and the benchmark.
+
+It sends what the companion reads (HEARTBEAT, LOCAL_POSITION_NED, GLOBAL_POSITION_INT)
+with the numbers the caller chooses, ACKs COMMAND_LONG, takes OFFBOARD only while
+setpoints arrive (PX4's rule, as the SITL does), and records every setpoint it gets.
+No physics and no clock of its own: the caller says what time it is.
+"""
+from __future__ import annotations
+
+import socket
+import time
+
+from pymavlink.dialects.v20 import common as mav
+
+from messages.frames import ned_to_geodetic
+from messages.mavlink_profile import (AUTOPILOT_COMPID, HOLD_MODE, OFFBOARD_MODE,
+                                      PX4_MAIN_MODE_OFFBOARD, encode_px4_custom_mode)
+
+ORIGIN = (47.397742, 8.545594, 0.0)
+
+
+class FakeAutopilot:
+    def __init__(self, sysid: int, companion_addr: tuple[str, int]):
+        self.sysid, self.addr = sysid, companion_addr
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.mav = mav.MAVLink(None, sysid, AUTOPILOT_COMPID)
+        self.rx = mav.MAVLink(None)
+        self.rx.robust_parsing = True
+        self.offboard = False
+        self.setpoints: list = []           # (perf_counter, msg)
+        self.commands: list = []            # COMMAND_LONG messages, in order
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def send(self, msg) -> None:
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        self.sock.sendto(buf, self.addr)
+
+    def send_raw(self, data: bytes) -> None:
+        self.sock.sendto(data, self.addr)
+
+    def heartbeat(self) -> None:
+        mode = OFFBOARD_MODE if self.offboard else HOLD_MODE
+        base = (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED
+                | mav.MAV_MODE_FLAG_GUIDED_ENABLED)
+        self.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_PX4,
+                                                base, encode_px4_custom_mode(mode),
+                                                mav.MAV_STATE_ACTIVE, 3))
+
+    def fix(self, time_s: float, pos_ned_m, vel_ned_mps, with_global: bool = True) -> float:
+        """GLOBAL_POSITION_INT then LOCAL_POSITION_NED; returns perf_counter at the send
+        of the local one (what the companion acts on)."""
+        t_ms = int(round(time_s * 1000))
+        if with_global:
+            lat, lon, alt = ned_to_geodetic(pos_ned_m, *ORIGIN)
+            vn, ve, vd = (int(round(v * 100)) for v in vel_ned_mps)
+            self.send(mav.MAVLink_global_position_int_message(
+                t_ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                int(round(-pos_ned_m[2] * 1000)), vn, ve, vd, 0))
+        sent = time.perf_counter()
+        self.send(mav.MAVLink_local_position_ned_message(t_ms, *map(float, pos_ned_m),
+                                                         *map(float, vel_ned_mps)))
+        return sent
+
+    def poll(self) -> list:
+        """Read what the companion sent; ACK its commands. Returns the messages."""
+        out = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(4096)
+            except (BlockingIOError, ConnectionRefusedError):
+                return out
+            now = time.perf_counter()
+            for m in self.rx.parse_buffer(data) or []:
+                if isinstance(m, (mav.MAVLink_bad_data, mav.MAVLink_unknown)):
+                    continue
+                out.append(m)
+                t = m.get_type()
+                if t == "SET_POSITION_TARGET_LOCAL_NED":
+                    self.setpoints.append((now, m))
+                elif t == "COMMAND_LONG":
+                    self.commands.append(m)
+                    self._ack(m)
+
+    def _ack(self, m) -> None:
+        result = mav.MAV_RESULT_ACCEPTED
+        if m.command == mav.MAV_CMD_DO_SET_MODE and int(m.param2) == PX4_MAIN_MODE_OFFBOARD:
+            if self.setpoints:
+                self.offboard = True
+            else:
+                result = mav.MAV_RESULT_TEMPORARILY_REJECTED
+        self.send(mav.MAVLink_command_ack_message(m.command, result, 0, 0, m.get_srcSystem(),
+                                                  m.get_srcComponent()))

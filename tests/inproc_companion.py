@@ -1,0 +1,78 @@
+"""In-process companions for tests: the real Node, AutopilotLink and BusNode (real UDP
+and real Zenoh sessions), driven by a FakeAutopilot and stepped by the test itself, so a
+test decides exactly which states each companion has when its guidance runs."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from companion.bus_node import BusNode, ZenohOptions, zenoh_config
+from companion.fake_autopilot import FakeAutopilot
+from companion.link import AutopilotLink, MavlinkUrl
+from companion.node import Node
+from companion.scenario import load_companion_scenario
+from companion_support import PAPER_VEHICLES, free_port, wait_for
+
+
+class InProc:
+    def __init__(self, scenario_path, sysid: int, listen: int, connect: list[int]):
+        self.scenario = load_companion_scenario(scenario_path)
+        s = self.scenario.settings
+        self.sysid = sysid
+        self.link = AutopilotLink(MavlinkUrl("udpin", "127.0.0.1", 0), sysid, s.link_timeout_s)
+        self.bus = BusNode(zenoh_config(ZenohOptions(listen=[f"tcp/127.0.0.1:{listen}"],
+                                                     connect=[f"tcp/127.0.0.1:{p}" for p in connect],
+                                                     multicast=False), s.liveliness_lease_s),
+                           self.scenario.swarm_id, sysid)
+        self.node = Node(self.link, self.bus, self.scenario.controller(sysid), s,
+                         self.scenario.swarm_id)
+        self.fake = FakeAutopilot(sysid, self.link.sock.getsockname())
+        _, _, pos, speed = PAPER_VEHICLES[sysid]
+        self.pos0, self.vel = np.array(pos, float), np.array([speed, 0.0, 0.0])
+        self.bus_open = True
+
+    def step(self) -> None:
+        self.node.step(0.002)
+        self.fake.poll()
+
+    def pos(self, t_s: float) -> np.ndarray:
+        return self.pos0 + self.vel * t_s
+
+    def fly(self, t_s: float, timeout_s: float = 3.0):
+        """One own-state update at vehicle time t_s; returns the setpoint it caused."""
+        n = len(self.fake.setpoints)
+        self.fake.heartbeat()
+        self.fake.fix(t_s, self.pos(t_s), self.vel)
+        wait_for(lambda: len(self.fake.setpoints) > n, timeout_s,
+                 f"setpoint from companion {self.sysid}", self.step)
+        return self.fake.setpoints[-1][1]
+
+    def close_bus(self) -> None:
+        if self.bus_open:
+            self.bus_open = False
+            self.bus.close()
+
+    def close(self) -> None:
+        self.close_bus()
+        self.link.close()
+        self.fake.close()
+
+
+@pytest.fixture
+def companions():
+    """make(scenario_path, sysids) -> {sysid: InProc}, a full mesh on loopback TCP."""
+    made: list[InProc] = []
+
+    def make(path, sysids):
+        ports = {k: free_port() for k in sysids}
+        out = {}
+        for i, k in enumerate(sysids):
+            c = InProc(path, k, ports[k], [ports[j] for j in sysids[:i]])
+            made.append(c)
+            out[k] = c
+        make.ports = ports
+        return out
+
+    yield make
+    for c in made:
+        c.close()
