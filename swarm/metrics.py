@@ -95,7 +95,11 @@ def settling_time(t: np.ndarray, f: FollowerSeries, acc: Acceptance) -> float | 
 
 def metrics(scenario: Scenario, rs: RunSeries) -> dict:
     acc = scenario.acceptance
-    t0 = acc.from_s if acc.from_s is not None else 0.75 * rs.t_s[-1]
+    t_end = float(rs.t_s[-1])
+    t0 = acc.from_s if acc.from_s is not None else 0.75 * t_end
+    short = t0 >= t_end
+    if short:  # a run cut short: report on its last quarter, and fail the criteria
+        t0 = 0.75 * t_end
     window = rs.t_s >= t0
     out = {"scenario": scenario.name, "duration_s": float(rs.t_s[-1]), "steady_from_s": t0,
            "min_separation_m": float(np.min(rs.min_separation_m)),
@@ -119,6 +123,9 @@ def metrics(scenario: Scenario, rs: RunSeries) -> dict:
         }
     out["acceptance"] = asdict(acc)
     out["failures"] = check(acc, out)
+    if short:
+        out["failures"].insert(0, f"the run ({t_end:.1f} s) ends before the acceptance window "
+                                  f"starts (acceptance.from_s = {acc.from_s} s)")
     out["passed"] = not out["failures"]
     return out
 

@@ -1,0 +1,124 @@
+"""formation-swarm run --lockstep: the paper's V and the other scenarios, judged from the
+written logs with an independent reader (pymavlink's mavutil) and hand geometry."""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from swarm.cli import main
+
+from conftest import REPO
+
+CONFIGS = REPO / "configs"
+
+
+def _last_local_positions(run_dir, sysids):
+    """Last LOCAL_POSITION_NED of each vehicle, read with mavutil (not swarm.logs)."""
+    out = {}
+    for s in sysids:
+        log = mavutil.mavlink_connection(str(run_dir / f"vehicle_{s}.tlog"))
+        last = None
+        while (msg := log.recv_match(type="LOCAL_POSITION_NED")) is not None:
+            last = msg
+        log.close()
+        out[s] = (last.time_boot_ms, np.array([last.x, last.y, last.z]),
+                  np.array([last.vx, last.vy, last.vz]))
+    return out
+
+
+def _az_el_deg(p_leader, v_leader, p_follower):
+    # s_LF = leader - follower, in the leader's velocity frame: x along its horizontal
+    # velocity, y to its right, then Az = atan2(y, x), El = atan2(-z, hypot(x, y)).
+    # (The leader flies level here, so its velocity frame is its heading frame.)
+    dn, de, dd = p_leader - p_follower
+    psi = math.atan2(v_leader[1], v_leader[0])
+    x = math.cos(psi) * dn + math.sin(psi) * de
+    y = -math.sin(psi) * dn + math.cos(psi) * de
+    return math.degrees(math.atan2(y, x)), math.degrees(math.atan2(-dd, math.hypot(x, y)))
+
+
+def test_paper_v5_lockstep_forms_the_v(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", str(CONFIGS / "paper_v5.toml"), "--lockstep", "--out", str(out),
+                 "--quiet"]) == 0
+    assert "acceptance: PASS" in capsys.readouterr().out
+    last = _last_local_positions(out, [1, 2, 3, 4, 5])
+    assert {t for t, _, _ in last.values()} == {60000}  # one clock, 60 s
+    # The paper's section 4: d_e 10 m; B2, B4 at Az +20 deg, B3, B5 at -20 deg; El 0.
+    for follower, leader, az_c in ((2, 1, 20.0), (3, 1, -20.0), (4, 2, 20.0), (5, 3, -20.0)):
+        _, p_l, v_l = last[leader]
+        _, p_f, v_f = last[follower]
+        assert abs(np.linalg.norm(p_l - p_f) - 10.0) < 0.5
+        az, el = _az_el_deg(p_l, v_l, p_f)
+        assert abs(az - az_c) < 2.0 and abs(el) < 2.0
+        assert np.linalg.norm(v_l - v_f) < 0.5
+    # B1 flies (34): north at 15 m/s from (0, 100, -100): 900 m north after 60 s.
+    _, p1, v1 = last[1]
+    assert abs(p1[0] - 900.0) < 2.0 and abs(p1[1] - 100.0) < 0.5 and abs(p1[2] + 100.0) < 0.5
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["passed"] and m["mode"] == "lockstep" and m["min_separation_m"] > 2.0
+    for name in ("B2", "B3", "B4", "B5"):
+        assert m["followers"][name]["settling_time_s"] < 30.0
+    for png in m["figures"]:
+        assert (out / png).stat().st_size > 10_000
+
+
+def test_two_lockstep_runs_write_identical_logs(tmp_path):
+    for k in (1, 2):
+        assert main(["run", str(CONFIGS / "paper_v5.toml"), "--lockstep", "--duration", "8",
+                     "--out", str(tmp_path / f"r{k}"), "--quiet"]) in (0, 1)
+    for s in range(1, 6):
+        a = (tmp_path / "r1" / f"vehicle_{s}.tlog").read_bytes()
+        b = (tmp_path / "r2" / f"vehicle_{s}.tlog").read_bytes()
+        assert len(a) > 10_000 and a == b
+
+
+def test_report_redraws_from_the_logs(tmp_path):
+    out = tmp_path / "run"
+    main(["run", str(CONFIGS / "echelon5.toml"), "--lockstep", "--duration", "20", "--out",
+          str(out), "--quiet"])
+    before = json.loads((out / "metrics.json").read_text())
+    for p in out.glob("*.png"):
+        p.unlink()
+    (out / "metrics.json").unlink()
+    main(["report", str(out)])
+    after = json.loads((out / "metrics.json").read_text())
+    assert after["followers"] == before["followers"]
+    assert sorted(p.name for p in out.glob("*.png")) == sorted(before["figures"])
+
+
+def test_mavutil_reads_every_lockstep_record(tmp_path):
+    from swarm.logs import frames
+    out = tmp_path / "run"
+    main(["run", str(CONFIGS / "paper_v5.toml"), "--lockstep", "--duration", "4", "--out",
+          str(out), "--quiet"])
+    path = out / "vehicle_2.tlog"
+    log = mavutil.mavlink_connection(str(path))
+    n = 0
+    while log.recv_msg() is not None or log.recv_match(blocking=False) is not None:
+        n += 1
+    log.close()
+    assert n == sum(1 for _ in frames(path.read_bytes())) > 100
+
+
+@pytest.mark.parametrize("name", ["paper_v5_leader_mode", "echelon5", "v9_turn"])
+def test_other_scenarios_meet_their_own_criteria(tmp_path, name):
+    assert main(["run", str(CONFIGS / f"{name}.toml"), "--lockstep", "--out",
+                 str(tmp_path / name), "--quiet"]) == 0
+
+
+def test_a_bad_config_names_key_value_and_expectation(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text((CONFIGS / "paper_v5.toml").read_text().replace(
+        "f1_per_s2 = 0.16", 'f1_per_s2 = "fast"'))
+    r = subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(bad), "--lockstep",
+                        "--out", str(tmp_path / "x")], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert "f1_per_s2" in r.stderr and "'fast'" in r.stderr and "expected" in r.stderr
+    assert "Traceback" not in r.stderr
