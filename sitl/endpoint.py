@@ -112,7 +112,12 @@ class Endpoint:
             m.signing.timestamp = _signing_now()
         defaults = {streams.msgid_of(n): (1.0 / hz if hz > 0 else 0.0)
                     for n, hz in cfg.rates_hz.items()}
-        return Link(cfg, sock, m, defaults, dict(defaults), {k: 0.0 for k in defaults})
+        # Spread first sends over each interval (deterministically, by sysid and
+        # message): with every phase at zero, all streams of all vehicles fall due in
+        # the same tick each second, a burst longer than a tick with 25+ vehicles.
+        phase = {k: (iv * ((self.sysid * 0.6180339887 + k * 0.7548776662) % 1.0)
+                     if iv > 0 else 0.0) for k, iv in defaults.items()}
+        return Link(cfg, sock, m, defaults, dict(defaults), phase)
 
     def local_port(self, name: str) -> int:
         return next(l.sock.getsockname()[1] for l in self.links if l.cfg.name == name)

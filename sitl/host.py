@@ -15,6 +15,7 @@ behind, so a late host still answers commands.
 """
 from __future__ import annotations
 
+import gc
 import selectors
 import threading
 import time
@@ -97,6 +98,11 @@ class Host:
         period = dt / self.speedup
         st = self.stats
         self._snapshot()                  # first streams go out at t = 0
+        # Everything built so far (numba, numpy, pymavlink, the fleet) lives as long as
+        # the run: move it out of the collector's sight. Otherwise each full collection
+        # walks it all, a 20-50 ms pause that misses deadlines in bursts.
+        gc.collect()
+        gc.freeze()
         self.ready.set()
         t_start = self.clock()
         t0 = t_start - self.fleet.time_s / self.speedup

@@ -125,19 +125,17 @@ def test_offboard_flies_setpoints_then_falls_back_to_hold_when_they_stop(vehicle
         comp.setpoint([0.0, 2.0, 0.0], target=T)
         comp.wait("LOCAL_POSITION_NED")
     assert comp.command(176, 1, 6, target=T).result == mav.MAV_RESULT_ACCEPTED
-    last_boot_ms = 0
-
-    def keep_streaming(m):
-        nonlocal last_boot_ms
-        if m.get_type() == "LOCAL_POSITION_NED":
-            comp.setpoint([0.0, 2.0, 0.0], target=T)
-            last_boot_ms = m.time_boot_ms
-        return m.get_type() == "HEARTBEAT" and m.custom_mode == OFFBOARD_CUSTOM_MODE
-
-    seen = []
-    comp.wait("HEARTBEAT", cond=keep_streaming, collect=seen)
-    echo = comp.wait("POSITION_TARGET_LOCAL_NED",
-                     cond=lambda m: keep_streaming(m) or m.type_mask == 3135)
+    last_boot_ms, offboard_seen, echo = 0, False, None
+    while not (offboard_seen and echo is not None):
+        for m in comp.recv(3.0):
+            t = m.get_type()
+            if t == "LOCAL_POSITION_NED":          # a setpoint per state update
+                comp.setpoint([0.0, 2.0, 0.0], target=T)
+                last_boot_ms = m.time_boot_ms
+            elif t == "HEARTBEAT" and m.custom_mode == OFFBOARD_CUSTOM_MODE:
+                offboard_seen = True
+            elif t == "POSITION_TARGET_LOCAL_NED" and m.type_mask == 3135:
+                echo = m
     assert (echo.coordinate_frame, echo.afx, echo.afy, echo.afz) == (1, 0.0, 2.0, 0.0)
     # Stop sending: after COM_OF_LOSS_T = 0.5 s of simulated time, hold and a STATUSTEXT.
     text = comp.wait("STATUSTEXT", 5.0, cond=lambda m: "lost" in m.text)

@@ -1,0 +1,160 @@
+"""formation-sitl as a process: scenario files, user errors, signals, parent death,
+and .tlog files that pymavlink's tools read even after a SIGKILL."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mav
+
+from sitl_support import REPO, Client
+
+CLI = [sys.executable, "-m", "sitl.cli"]
+
+
+def _spawn(args, **kw) -> subprocess.Popen:
+    return subprocess.Popen(CLI + args, cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kw)
+
+
+@pytest.fixture
+def procs():
+    started = []
+    yield started
+    for p in started:
+        if p.poll() is None:
+            p.kill()
+        p.wait(10)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie (exited, not yet reaped by a dead parent's reaper) counts as gone.
+    with open(f"/proc/{pid}/stat") as f:
+        return f.read().split(")")[-1].split()[0] != "Z"
+
+
+def test_user_errors_exit_2_with_one_line_and_no_traceback(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[origin]\nlat_deg = 47.0\nlon_deg = 8.0\nalt_m = 0.0\n"
+                   "[[vehicles]]\nsysid = 1\npos_ned_m = [0, 0, 'high']\nvel_body_mps = [15, 0, 0]\n")
+    key = tmp_path / "short.key"
+    key.write_bytes(b"x" * 31)
+    for args, word in ((["--scenario", str(bad)], "pos_ned_m"),
+                       (["--scenario", str(tmp_path / "missing.toml")], "no such file"),
+                       (["--sysid", "0"], "--sysid"),
+                       (["--sysid", "1", "--signing-key", str(key)], "32"),
+                       (["--sysid", "1", "--speedup", "-1"], "--speedup")):
+        r = subprocess.run(CLI + args, cwd=REPO, capture_output=True, text=True, timeout=30)
+        assert r.returncode == 2, (args, r.stderr)
+        assert "Traceback" not in r.stderr and word in r.stderr, (args, r.stderr)
+
+
+def test_scenario_vehicles_share_origin_clock_and_follow_port_convention(tmp_path, procs):
+    c1, c2, gcs = Client(), Client(), Client()
+    try:
+        scen = tmp_path / "two.toml"
+        scen.write_text(textwrap.dedent(f"""
+            [origin]
+            lat_deg = 47.0
+            lon_deg = 8.0
+            alt_m = 0.0
+            [[vehicles]]
+            sysid = 1
+            pos_ned_m = [0.0, 0.0, -100.0]
+            vel_body_mps = [15.0, 0.0, 0.0]
+            companion_port = {c1.port}
+            gcs_port = {gcs.port}
+            [[vehicles]]
+            sysid = 2
+            pos_ned_m = [-20.0, 30.0, -110.0]
+            vel_body_mps = [15.0, 0.0, 0.0]
+            heading_deg = 0.0
+            companion_port = {c2.port}
+            gcs_port = {gcs.port}
+            """))
+        procs.append(_spawn(["--scenario", str(scen), "--speedup", "2"]))
+        a = c1.wait("LOCAL_POSITION_NED", 20.0)
+        b = c2.wait("LOCAL_POSITION_NED", 5.0, cond=lambda m: m.time_boot_ms >= a.time_boot_ms)
+        # Both in the one NED frame: vehicle 2 keeps its offset (same speed, same course).
+        dt = (b.time_boot_ms - a.time_boot_ms) / 1000.0
+        assert b.x - (a.x + a.vx * dt) == pytest.approx(-20.0, abs=2.0)
+        assert b.y - a.y == pytest.approx(30.0, abs=1.0) and b.z == pytest.approx(-110.0, abs=3)
+        assert a.get_srcSystem() == 1 and b.get_srcSystem() == 2
+        seen = {gcs.wait("HEARTBEAT", 5.0).get_srcSystem()}
+        seen.add(gcs.wait("HEARTBEAT", 5.0, cond=lambda m: m.get_srcSystem() not in seen)
+                 .get_srcSystem())
+        assert seen == {1, 2}                       # both talk to the one GCS port
+    finally:
+        for c in (c1, c2, gcs):
+            c.close()
+
+
+def test_sigterm_ends_cleanly_and_a_killed_run_leaves_readable_tlogs(tmp_path, procs):
+    from pymavlink import mavutil
+
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        comp, gcs = Client(), Client()       # fresh: nothing left from the last run
+        try:
+            logs = tmp_path / sig.name
+            p = _spawn(["--sysid", "5", "--companion-port", str(comp.port),
+                        "--gcs-port", str(gcs.port), "--log-dir", str(logs), "--speedup", "4"])
+            procs.append(p)
+            comp.wait("HEARTBEAT", 20.0)
+            ack = comp.command(mav.MAV_CMD_REQUEST_MESSAGE, 148, target=(5, 1))
+            assert ack.result == 0
+            comp.wait("ATTITUDE", cond=lambda m: m.time_boot_ms > 2000)  # a few flushes on
+            p.send_signal(sig)
+            out, err = p.communicate(timeout=10)
+            if sig == signal.SIGTERM:
+                assert p.returncode == 0 and "ticks" in out and "Traceback" not in err
+            tlog = logs / "vehicle_5.tlog"
+            log = mavutil.mavlink_connection(str(tlog))
+            types = set()
+            while (m := log.recv_match()) is not None:
+                types.add(m.get_type())
+            # What it sent and what it received.
+            assert {"HEARTBEAT", "ATTITUDE", "AUTOPILOT_VERSION", "COMMAND_LONG",
+                    "COMMAND_ACK"} <= types, (sig, types)
+            dump = subprocess.run([sys.executable, str(REPO / ".venv/bin/mavlogdump.py"),
+                                   "--types", "COMMAND_ACK", str(tlog)],
+                                  capture_output=True, text=True, timeout=60)
+            assert dump.returncode == 0 and "COMMAND_ACK" in dump.stdout
+        finally:
+            comp.close()
+            gcs.close()
+
+
+def test_exits_when_its_parent_dies(procs):
+    comp, gcs = Client(), Client()
+    try:
+        # A parent that starts formation-sitl, prints its pid, then is killed.
+        parent = subprocess.Popen(
+            [sys.executable, "-c", textwrap.dedent(f"""
+                import subprocess, sys, time
+                p = subprocess.Popen({CLI + ['--sysid', '1', '--companion-port', str(comp.port),
+                                             '--gcs-port', str(gcs.port), '--quiet']!r},
+                                     cwd={str(REPO)!r})
+                print(p.pid, flush=True)
+                time.sleep(120)
+                """)], stdout=subprocess.PIPE, text=True)
+        procs.append(parent)
+        child = int(parent.stdout.readline())
+        comp.wait("HEARTBEAT", 20.0)
+        parent.kill()
+        parent.wait(10)
+        deadline = time.monotonic() + 10.0
+        while _alive(child) and time.monotonic() < deadline:
+            time.sleep(0.05)      # polling a pid: there is no message to wait for
+        assert not _alive(child), "formation-sitl outlived its parent"
+    finally:
+        comp.close()
+        gcs.close()
