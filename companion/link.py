@@ -275,7 +275,7 @@ class AutopilotLink:
         ok = self._send(msg)
         if ok:
             self.counters["setpoints_tx"] += 1
-            self.last_setpoint_ned_mps2 = (msg.afx, msg.afy, msg.afz)
+            self.last_setpoint_ned_mps2 = tuple(float(np.float32(a)) for a in (msg.afx, msg.afy, msg.afz))
         return ok
 
     def send_command(self, command: int, params: tuple[float, ...], confirmation: int = 0) -> bool:

@@ -1,0 +1,153 @@
+"""The companion's MAVLink side against a fake autopilot on loopback UDP: URL syntax,
+refusals (bad bytes, other sources, stale and absurd fixes, NaN setpoints), command
+retries, and a lost link that comes back (streams and OFFBOARD asked for again)."""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mav
+
+from companion.commands import RETRIES, CommandQueue
+from companion.link import (AutopilotLink, LinkLost, LinkUp, MavlinkUrl, OwnFix,
+                            parse_mavlink_url)
+from companion_support import swarm_id, wait_for, write_scenario
+from inproc_companion import companions  # noqa: F401 - the fixture
+from messages.config import ConfigError
+from companion.fake_autopilot import FakeAutopilot
+
+
+@pytest.mark.parametrize("text, want", [
+    ("udpin:127.0.0.1:14540", MavlinkUrl("udpin", "127.0.0.1", 14540)),
+    ("udp://:14541", MavlinkUrl("udpin", "0.0.0.0", 14541)),
+    ("udpin://0.0.0.0:14540", MavlinkUrl("udpin", "0.0.0.0", 14540)),
+    ("udpout:10.0.0.2:14580", MavlinkUrl("udpout", "10.0.0.2", 14580)),
+])
+def test_url_syntax(text, want):
+    assert parse_mavlink_url(text) == want
+
+
+@pytest.mark.parametrize("text", ["tcp:127.0.0.1:5760", "udpin:127.0.0.1", "udpin:h:0",
+                                  "udpin:h:70000", "serial:/dev/ttyS0", "14540"])
+def test_bad_url_is_a_config_error(text):
+    with pytest.raises(ConfigError, match="--mavlink"):
+        parse_mavlink_url(text)
+
+
+@pytest.fixture
+def pair():
+    link = AutopilotLink(MavlinkUrl("udpin", "127.0.0.1", 0), 3, link_timeout_s=0.3)
+    fake = FakeAutopilot(3, link.sock.getsockname())
+    yield link, fake
+    link.close()
+    fake.close()
+
+
+def _records(link, want, timeout_s=2.0):
+    got = []
+    wait_for(lambda: got.extend(link.poll()) or len(got) >= want, timeout_s, f"{want} records")
+    return got
+
+
+def test_refuses_bad_bytes_other_sources_stale_and_absurd_fixes(pair):
+    link, fake = pair
+    fake.heartbeat()
+    assert isinstance(_records(link, 2)[0], LinkUp)
+    fake.fix(2.0, [1.0, 2.0, -100.0], [15.0, 0.0, 0.0])
+    fix = next(r for r in _records(link, 1) if isinstance(r, OwnFix))
+    assert fix.time_boot_ms == 2000 and fix.pos_ned_m.tolist() == [1.0, 2.0, -100.0]
+    before = dict(link.counters)
+    for n in (1, 5, 40, 300):
+        fake.send_raw(os.urandom(n))
+    fake.send_raw(b"\xfd" + os.urandom(30))                        # MAVLink 2 magic, then junk
+    other = mav.MAVLink(None, 9, 1)                                # another vehicle's frame
+    fake.send_raw(mav.MAVLink_local_position_ned_message(3000, 0, 0, -100, 15, 0, 0).pack(other))
+    fake.fix(1.5, [0.0, 0.0, -100.0], [15.0, 0.0, 0.0], with_global=False)      # older: stale
+    fake.fix(2.5, [math.nan, 0.0, -100.0], [15.0, 0.0, 0.0], with_global=False)  # NaN
+    fake.fix(2.6, [0.0, 0.0, -100.0], [500.0, 0.0, 0.0], with_global=False)     # absurd speed
+    fake.fix(2.7, [0.0, 0.0, -100.0], [15.0, 0.0, 0.0], with_global=False)      # the good one
+    got = _records(link, 1)
+    assert [r.time_boot_ms for r in got if isinstance(r, OwnFix)] == [2700]
+    c = link.counters
+    assert c["mav_bad"] - before.get("mav_bad", 0) >= 5
+    assert c["mav_other_src"] - before.get("mav_other_src", 0) == 1
+    assert c["mav_stale"] == 1 and c["mav_invalid"] == 2
+
+
+def test_never_sends_a_nan_or_absurd_setpoint(pair):
+    link, fake = pair
+    fake.heartbeat()
+    _records(link, 2)                          # learns the vehicle's address
+    assert not link.send_setpoint(np.array([math.nan, 0.0, 0.0]))
+    assert not link.send_setpoint(np.array([0.0, math.inf, 0.0]))
+    assert not link.send_setpoint(np.array([0.0, 0.0, 1e3]))
+    assert link.send_setpoint(np.array([1.0, -2.0, 0.5]))
+    wait_for(lambda: fake.poll() or fake.setpoints, 2.0, "the valid setpoint")
+    assert len(fake.setpoints) == 1 and link.counters["setpoints_refused"] == 3
+    m = fake.setpoints[0][1]
+    assert (m.afx, m.afy, m.afz) == (1.0, -2.0, 0.5)
+    assert m.type_mask == 0x0C3F and m.coordinate_frame == mav.MAV_FRAME_LOCAL_NED
+    assert (m.target_system, m.target_component) == (3, 1)
+    assert (m.get_srcSystem(), m.get_srcComponent()) == (3, 191)
+
+
+def test_lost_link_is_reported_once(pair):
+    link, fake = pair
+    fake.heartbeat()
+    _records(link, 2)
+    lost = wait_for(link.tick, 3.0, "LinkLost")
+    assert isinstance(lost, LinkLost) and lost.silent_s > 0.3
+    assert link.tick() is None and link.counters["link_lost"] == 1
+    fake.heartbeat()
+    assert isinstance(_records(link, 2)[0], LinkUp)
+
+
+def test_command_queue_one_in_flight_retries_then_gives_up():
+    sent = []
+    q = CommandQueue(lambda cmd, params, conf: sent.append((cmd, params, conf)) or True)
+    q.submit(511, (32, 20000))
+    q.submit(511, (32, 20000))                 # same one: not queued twice
+    q.submit(511, (33, 20000))
+    q.tick(0.0)
+    assert sent == [(511, (32.0, 20000.0), 0)]
+    q.on_ack(511, mav.MAV_RESULT_ACCEPTED)
+    q.tick(0.01)
+    assert sent[-1] == (511, (33.0, 20000.0), 0)
+    for k in range(1, RETRIES + 1):            # no ACK: resent with confirmation + 1
+        q.tick(0.01 + 0.6 * k)
+        assert sent[-1] == (511, (33.0, 20000.0), k)
+    q.tick(10.0)
+    assert q.counters["cmd_no_ack"] == 1 and not q.pending(511)
+
+
+def test_link_cut_and_back_asks_streams_and_offboard_again(tmp_path, companions):
+    path = write_scenario(tmp_path / "s.toml", swarm_id(), [1],
+                          companion={"link_timeout_s": 0.3})
+    c = companions(path, [1])[1]
+    intervals = lambda: [m for m in c.fake.commands if m.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL]
+    t = [1.0]
+
+    def fly():
+        t[0] += 0.02
+        c.fly(t[0])
+        return c.fake.offboard
+
+    wait_for(fly, 5.0, "OFFBOARD")
+    fly()
+    assert {int(m.param1) for m in intervals()} == {mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                                                    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT}
+    assert all(m.param2 == pytest.approx(1e6 / 50.0) for m in intervals())
+    first = len(intervals())
+    # The cut: nothing from the vehicle; it falls back to hold without our setpoints.
+    wait_for(lambda: not c.link.up, 3.0, "the link to be declared lost", c.step)
+    c.fake.offboard = False
+    assert c.node.all_counters()["link_lost"] == 1
+    wait_for(fly, 5.0, "OFFBOARD again after the link came back")
+    assert len(intervals()) >= first + 2
+    modes = [m for m in c.fake.commands if m.command == mav.MAV_CMD_DO_SET_MODE]
+    assert len(modes) >= 2 and all(int(m.param2) == 6 and int(m.param1) & 1 for m in modes)
+    fly()                                      # its HEARTBEAT now says OFFBOARD
+    assert c.node.all_counters()["offboard_entries"] == 2
+    assert c.node.all_counters()["in_offboard"] == 1
