@@ -119,6 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"formation-swarm: {e}", file=sys.stderr)
         return 2
+    except RuntimeError as e:  # a child process failed; its log is named in the message
+        print(f"formation-swarm: {e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("formation-swarm: interrupted", file=sys.stderr)
         return 130
