@@ -1,0 +1,86 @@
+"""formation-companion as a program: a user mistake is one line and exit 2; SIGTERM and
+the death of its parent end it, with its Zenoh session closed (peers see the token go)."""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+
+import pytest
+
+from companion_support import (REPO, BusWatcher, Processes, free_port, swarm_id, wait_for,
+                               write_scenario)
+
+
+def _run(*args) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "companion.cli", *args], cwd=REPO,
+                          capture_output=True, text=True, timeout=30)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--sysid", "9", "--config", "configs/paper_v5.toml"], "not a vehicle of this scenario"),
+    (["--sysid", "1", "--config", "nope.toml"], "no such file"),
+    (["--sysid", "1", "--config", "configs/paper_v5.toml", "--mavlink", "tcp:x:1"], "--mavlink"),
+    (["--sysid", "1", "--config", "configs/paper_v5.toml", "--zenoh-config", "nope.json5"],
+     "--zenoh-config"),
+])
+def test_user_mistakes_are_one_line_and_exit_2(args, needle):
+    r = _run(*args)
+    assert r.returncode == 2, r.stderr
+    assert needle in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_bad_companion_table_names_the_key(tmp_path):
+    path = write_scenario(tmp_path / "s.toml", swarm_id(), [1], companion={"rate_hz": 0})
+    r = _run("--sysid", "1", "--config", str(path))
+    assert r.returncode == 2 and "rate_hz" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.fixture
+def procs(tmp_path):
+    p = Processes(tmp_path)
+    yield p
+    p.stop_all()
+
+
+def test_sigterm_and_parent_death_end_it_cleanly(tmp_path, procs):
+    swarm = swarm_id()
+    path = write_scenario(tmp_path / "s.toml", swarm, [1, 2])
+    z1, z2 = free_port(), free_port()
+    watcher, child_pid = None, None
+    try:
+        comp = procs.companion(1, path, free_port(socket.SOCK_DGRAM), z1, [])
+        # The second one runs under a throwaway parent that we kill.
+        cmd = [sys.executable, "-m", "companion.cli", "--sysid", "2", "--config", str(path),
+               "--mavlink", f"udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}", "--no-multicast",
+               "--zenoh-listen", f"tcp/127.0.0.1:{z2}", "--zenoh-connect", f"tcp/127.0.0.1:{z1}"]
+        parent = procs.start(["-c", f"import subprocess, sys, time\np = subprocess.Popen({cmd!r})\n"
+                              "print(p.pid, flush=True)\np.wait()"], "parent")
+        watcher = BusWatcher(swarm, [z1, z2])
+        watcher.wait_status(1, lambda s: True, 20.0, "companion 1 running")
+        watcher.wait_status(2, lambda s: True, 20.0, "companion 2 running")
+        child_pid = int(open(parent.log_path).read().split()[0])
+
+        comp.send_signal(signal.SIGTERM)
+        assert comp.wait(10.0) == 0, procs.logs()
+        assert "stopping" in open(comp.log_path).read()
+
+        parent.kill()
+        parent.wait(5.0)
+        wait_for(lambda: not _alive(child_pid), 10.0, "the orphaned companion to exit")
+    finally:
+        if child_pid is not None and _alive(child_pid):
+            os.kill(child_pid, signal.SIGKILL)
+        if watcher is not None:
+            watcher.close()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ")[1][0] != "Z"
+    except FileNotFoundError:
+        return False
