@@ -24,7 +24,9 @@ def fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
 
 
 def test_constant_lateral_acceleration_flies_the_predicted_circle(vehicles):
-    v, comp, _ = vehicles(speedup=10.0, sysid=SYSID)
+    # The watchdog is the protocol tests' business; here a client starved of CPU for
+    # 50 ms of wall time (0.5 s simulated at 10x) must not end the turn.
+    v, comp, _ = vehicles(speedup=10.0, sysid=SYSID, setpoint_timeout_s=5.0)
 
     def lateral(m) -> list[float]:
         # Right of the velocity, horizontal: (-ve, vn) / |v| * a. Re-aimed at every
@@ -49,6 +51,7 @@ def test_constant_lateral_acceleration_flies_the_predicted_circle(vehicles):
     speed = np.hypot(steady[:, 4], steady[:, 5])
     cx, cy, radius = fit_circle(steady[:, 1], steady[:, 2])
     predicted = speed.mean() ** 2 / A_LAT
+    print(f"V {speed.mean():.2f} m/s, fitted radius {radius:.1f} m, V^2/a {predicted:.1f} m")
     assert speed.mean() == pytest.approx(15.0, abs=1.5)
     assert radius == pytest.approx(predicted, rel=0.07)
     assert radius == pytest.approx(75.0, rel=0.15)
