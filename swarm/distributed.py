@@ -81,8 +81,7 @@ def sitl_cmd(scenario: Scenario, out_dir: Path, ports: Ports, duration_s: float,
              speedup: float) -> list[str]:
     return [sys.executable, "-m", "sitl.cli", "--scenario", str(scenario.path),
             "--speedup", str(speedup), "--duration", str(duration_s), "--log-dir", str(out_dir),
-            "--companion-port-base", str(ports.companion_base), "--gcs-port", str(ports.gcs),
-            "--quiet"]
+            "--companion-port-base", str(ports.companion_base), "--gcs-port", str(ports.gcs)]
 
 
 class _Watcher:

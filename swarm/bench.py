@@ -1,0 +1,163 @@
+"""Benchmark of whole runs (issue: one command flies the paper's formation).
+
+    python -m swarm.bench [--skip-distributed] [--max-v 5,9,13,17]
+
+Prints, for configs/paper_v5.toml:
+- lockstep wall time for 60 s simulated, logs, figures and metrics included (in this
+  process, after imports; and the whole `formation-swarm run --lockstep` command);
+- the distributed mode's real-time margin at speedup 1, 2 and 4: the SITL's deadline
+  misses and mean lag (its own summary line), the launcher's view of bus delivery (how
+  late each state arrives relative to the earliest-arriving one: transport + companion
+  scheduling jitter, offset-free), and whether the run passed its criteria;
+- the largest V (5, 9, 13, ... vehicles, front mode, straight and level) the distributed
+  mode flies at 1x with every criterion met and under 2 % SITL deadline misses.
+A script that prints figures, not a test: the machine is shared and noisy.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+PAPER = REPO / "configs" / "paper_v5.toml"
+
+
+def lockstep_figures() -> None:
+    from swarm import scenario as scenario_mod
+    from swarm.lockstep import run_lockstep
+    from swarm.report import SCENARIO_COPY, report
+
+    sc = scenario_mod.load(PAPER)
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d)
+        shutil.copyfile(PAPER, out / SCENARIO_COPY)
+        run_lockstep(sc, out / "warm", 2.0)       # load the compiled kernels once
+        samples = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            run_lockstep(sc, out)
+            t1 = time.perf_counter()
+            report(out, "lockstep")
+            samples.append((t1 - t0, time.perf_counter() - t0))
+        samples.sort(key=lambda s: s[1])
+        run_s, total_s = samples[1]
+        print(f"lockstep paper_v5, 60 s simulated: run {run_s:.2f} s + report = {total_s:.2f} s "
+              f"wall (median of 3, in-process)")
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(PAPER), "--lockstep",
+                        "--out", str(out / "cmd"), "--quiet"], check=True,
+                       stdout=subprocess.DEVNULL)
+        print(f"  whole command `formation-swarm run configs/paper_v5.toml --lockstep`: "
+              f"{time.perf_counter() - t0:.2f} s wall (interpreter start and imports included)")
+
+
+def _sitl_summary(log: Path) -> tuple[float, float, str]:
+    text = log.read_text(errors="replace")
+    m = re.search(r"missed deadlines (\d+) \(([\d.]+) %\), mean lag ([\d.]+) ms", text)
+    if not m:
+        return math.nan, math.nan, "no summary"
+    return float(m.group(2)), float(m.group(3)), text.strip().splitlines()[-1]
+
+
+def distributed(config: Path, speedup: float, duration_s: float) -> dict:
+    from swarm import distributed as dist
+    from swarm import scenario as scenario_mod
+    from swarm.report import SCENARIO_COPY, report
+
+    sc = scenario_mod.load(config)
+    arrivals: list[tuple[float, float]] = []   # (wall receive time, state time_s)
+    orig_poll = dist._Watcher.poll
+
+    def poll(self):
+        before = {s: st.seq for s, st in self.states.items()}
+        orig_poll(self)
+        now = time.monotonic()
+        for s, st in self.states.items():
+            if before.get(s) != st.seq:
+                arrivals.append((now, st.time_s))
+
+    dist._Watcher.poll = poll
+    try:
+        with tempfile.TemporaryDirectory() as d:
+            out = Path(d)
+            shutil.copyfile(config, out / SCENARIO_COPY)
+            dist.run_distributed(sc, out, duration_s, speedup)
+            m = report(out, "distributed")
+            miss, lag, _ = _sitl_summary(out / "sitl.log")
+    finally:
+        dist._Watcher.poll = orig_poll
+    # Offset-free lateness: wall receive time minus the wall time the sample's simulated
+    # time maps to, relative to the earliest arrival. The launcher polls every 50 ms, so
+    # this is a bound on the bus's lateness, at 50 ms resolution.
+    late = sorted(w - t / speedup for w, t in arrivals)
+    rel = [x - late[0] for x in late] if late else [math.nan]
+    return {"passed": m["passed"], "failures": m["failures"], "miss_pct": miss,
+            "lag_ms": lag, "bus_late_p50_ms": 1e3 * rel[len(rel) // 2],
+            "bus_late_p99_ms": 1e3 * rel[int(0.99 * (len(rel) - 1))],
+            "min_sep_m": m["min_separation_m"]}
+
+
+def v_scenario(n: int, path: Path) -> Path:
+    """A front-mode V of n vehicles (n odd), 10 m at +-20 deg, straight and level."""
+    text = PAPER.read_text()
+    head = text[:text.index("[[vehicles]]")].replace('id = "paper_v5"', f'id = "bench_v{n}"')
+    head = head.replace("duration_s = 60.0", "duration_s = 40.0")
+    rows = []
+    az = math.radians(20.0)
+    for s in range(1, n + 1):
+        k = s // 2                       # rank in its arm
+        side = 1 if s % 2 == 0 else -1   # even: left arm (+Az), odd: right arm
+        leader = None if s == 1 else (1 if k == 1 else s - 2)
+        n_m = -k * 10.0 * math.cos(az) - 3.0 * k
+        e_m = -side * k * 10.0 * math.sin(az) - side * 2.0
+        rows.append(f"[[vehicles]]\nsysid = {s}\nname = \"B{s}\"\n"
+                    + ("" if leader is None else
+                       f"leader = {leader}\naz_cmd_deg = {20.0 * side}\nel_cmd_deg = 0.0\n")
+                    + f"pos_ned_m = [{n_m:.2f}, {e_m:.2f}, -100.0]\nvel_body_mps = [15.0, 0.0, 0.0]\n")
+    acceptance = ("[acceptance]\nfrom_s = 30.0\ndistance_tol_m = 0.5\nazimuth_tol_deg = 2.0\n"
+                  "elevation_tol_deg = 2.0\ndiff_speed_max_mps = 0.5\nmin_separation_m = 2.0\n")
+    path.write_text(head + "\n".join(rows) + "\n" + acceptance)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--skip-distributed", action="store_true")
+    ap.add_argument("--max-v", default="5,9,13,17", help="V sizes to try at 1x")
+    args = ap.parse_args(argv)
+    lockstep_figures()
+    if args.skip_distributed:
+        return 0
+    print("distributed paper_v5, 60 s simulated:")
+    for speedup in (1.0, 2.0, 4.0):
+        r = distributed(PAPER, speedup, 60.0)
+        print(f"  x{speedup:g}: SITL deadline misses {r['miss_pct']:.2f} %, mean lag "
+              f"{r['lag_ms']:.2f} ms; bus lateness p50 {r['bus_late_p50_ms']:.0f} ms, "
+              f"p99 {r['bus_late_p99_ms']:.0f} ms (launcher view, 50 ms polling); "
+              f"criteria {'PASS' if r['passed'] else 'FAIL ' + '; '.join(r['failures'])}")
+    best = None
+    with tempfile.TemporaryDirectory() as d:
+        for n in (int(x) for x in args.max_v.split(",")):
+            r = distributed(v_scenario(n, Path(d) / f"v{n}.toml"), 1.0, 40.0)
+            ok = r["passed"] and r["miss_pct"] < 2.0
+            print(f"  V of {n} at x1 (40 s): misses {r['miss_pct']:.2f} %, lag {r['lag_ms']:.2f} ms, "
+                  f"bus p99 {r['bus_late_p99_ms']:.0f} ms, min separation {r['min_sep_m']:.1f} m, "
+                  f"{'PASS' if r['passed'] else 'FAIL'}")
+            if not ok:
+                break
+            best = n
+    print(f"largest V flown at x1 with every criterion met: {best}")
+    print(json.dumps({"largest_v_at_1x": best}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
