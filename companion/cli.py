@@ -105,6 +105,7 @@ def _run(args, say) -> int:
             node.run(lambda: stop.is_set() or orphaned())
             if not args.quiet:
                 say(f"stopping: {node.status_line()}")
+                say(node.latency_summary())
         finally:
             bus.close()
     finally:

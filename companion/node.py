@@ -1,9 +1,9 @@
 """The companion's loop: MAVLink link + Zenoh bus + formation controller, wired. No maths.
 
 One thread. Each turn waits (select) on the autopilot's socket for at most
-MAX_WAIT_S, then, in this order: reads every datagram (link records), drains the bus
-rings into the controller (liveliness first, then states), acts on the newest own fix
-(guidance, setpoint out, own state published), and runs what is due by the wall clock
+MAX_WAIT_S, then, in this order: reads every datagram (link records), acts on the newest
+own fix (guidance, setpoint out, own state published), drains the bus rings into the
+controller (states first, then liveliness), and runs what is due by the wall clock
 (lost link, command retries, OFFBOARD request, own HEARTBEAT, status). Guidance runs on
 every own-state update, so its rate is the LOCAL_POSITION_NED rate we ask for.
 
@@ -82,8 +82,13 @@ class Node:
         except InterruptedError:       # a signal: the caller's should_stop decides
             pass
         records = self.link.poll()
-        self._bus()
         fixes = [r for r in records if isinstance(r, OwnFix)]
+        if fixes:
+            # Act before draining the bus: the setpoint's latency is what counts, and the
+            # peers' states held are at most one turn older (the controller dead-reckons).
+            self.counters["own_fix_skipped"] += len(fixes) - 1   # a backlog: only the newest counts
+            self._act(fixes[-1])
+        self._bus()
         for r in records:
             if isinstance(r, LinkUp):
                 self._link_up()
@@ -93,14 +98,15 @@ class Node:
                 self._heartbeat(r)
             elif isinstance(r, CommandAck):
                 self.commands.on_ack(r.command, r.result)
-        if fixes:
-            self.counters["own_fix_skipped"] += len(fixes) - 1   # a backlog: only the newest counts
-            self._act(fixes[-1])
         self._periodic(self.clock())
 
     # -- inputs -----------------------------------------------------------------------
     def _bus(self) -> None:
         states, alive = self.bus.drain()
+        # States first: one queued before a token's DELETE would otherwise revive the
+        # vehicle (on_state takes a state as a sign of life).
+        for st in states:
+            self.controller.on_state(st)
         for sysid, is_alive in alive:
             self.controller.on_liveliness(sysid, is_alive)
             if not is_alive:
@@ -108,8 +114,6 @@ class Node:
                 # and the controller would ignore it as stale until it passed the old seq.
                 if self.controller.peers.pop(sysid, None) is not None:
                     self.counters["peers_lost"] += 1
-        for st in states:
-            self.controller.on_state(st)
 
     def _link_up(self) -> None:
         self.say(f"autopilot link up ({self.link.url}, peer {self.link.peer})")
@@ -210,6 +214,14 @@ class Node:
                 mags = tuple(_norm(row) for row in d.guidance.behaviours_mps2)
         return VehicleStatus(self.sysid, self.status_seq, self.own_time_s, role, leader,
                              mags, total, self.all_counters())
+
+    def latency_summary(self) -> str:
+        """Own fix read -> setpoint sent, inside this process (median, p99)."""
+        if not self.latencies_s:
+            return "no setpoints sent"
+        us = np.sort(np.array(self.latencies_s)) * 1e6
+        return (f"fix->setpoint latency median {us[len(us) // 2]:.0f} us, "
+                f"p99 {us[min(len(us) - 1, int(0.99 * len(us)))]:.0f} us over {len(us)}")
 
     def status_line(self) -> str:
         c = self.all_counters()

@@ -1,0 +1,182 @@
+"""Benchmark of one formation-companion process: latency, CPU share, memory.
+
+    python -m companion.bench [--seconds 10] [--peers 10] [--rate 50]
+
+Runs the real program (``python -m companion.cli``) as a child process, with a fake
+autopilot on loopback UDP feeding it GLOBAL_POSITION_INT + LOCAL_POSITION_NED at
+``--rate`` Hz and a second Zenoh session publishing ``--peers`` other vehicles' states at
+the same rate (a leader-mode formation, so every peer is in its graph and is checked for
+collision avoidance). Measured:
+
+- latency from the LOCAL_POSITION_NED datagram leaving the fake autopilot to the
+  setpoint it caused arriving back (paired by time_boot_ms, which the setpoint carries):
+  an upper bound on the companion's own latency, since it adds two loopback UDP hops
+  (~30 us each, REFERENCES.md);
+- CPU: utime + stime of the child from /proc/<pid>/stat over the measurement window,
+  as a share of one core;
+- resident memory (VmRSS, VmHWM) from /proc/<pid>/status.
+
+Figures only, no pass/fail; on a 2-core machine the bench itself competes for the CPU.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import select
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from companion.fake_autopilot import FakeAutopilot
+from messages.bus import VehicleState, encode_state, state_key
+
+SWARM = "bench"
+SYSID = 2
+WARMUP_S = 3.0
+
+
+def _scenario(path: Path, peers: int, port: int) -> None:
+    parts = [f'[swarm]\nid = "{SWARM}"\n', "[origin]\nlat_deg = 47.397742\nlon_deg = 8.545594\n"
+             "alt_m = 0.0\n", '[formation]\nmode = "leader"\nd_e_m = 10.0\n',
+             '[trajectory]\nkind = "straight"\nspeed_mps = 15.0\n',
+             "[[vehicles]]\nsysid = 1\nname = \"B1\"\npos_ned_m = [0.0, 0.0, -100.0]\n"
+             "vel_body_mps = [15.0, 0.0, 0.0]\n"]
+    for k in range(2, peers + 2):
+        side = 1 if k % 2 else -1
+        parts.append(f"[[vehicles]]\nsysid = {k}\nname = \"B{k}\"\nleader = 1\n"
+                     f"az_cmd_deg = {side * (10 + 5 * (k // 2))}\nd_e_m = {10.0 * (k // 2)}\n"
+                     f"pos_ned_m = {_pos(k).tolist()}\nvel_body_mps = [15.0, 0.0, 0.0]\n"
+                     + (f"companion_port = {port}\n" if k == SYSID else ""))
+    path.write_text("\n".join(parts))
+
+
+def _pos(k: int) -> np.ndarray:
+    return np.array([-10.0 * k, 12.0 * k * (1 if k % 2 else -1), -100.0])
+
+
+def _free_tcp() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _cpu_s(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(") ", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _mem_kib(pid: int) -> dict[str, int]:
+    out = {}
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith(("VmRSS", "VmHWM")):
+                name, value = line.split(":")
+                out[name] = int(value.split()[0])
+    return out
+
+
+def run(seconds: float, peers: int, rate_hz: float) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        udp.bind(("127.0.0.1", 0))
+        port = udp.getsockname()[1]
+        udp.close()
+        path = Path(tmp) / "bench.toml"
+        _scenario(path, peers, port)
+        zport = _free_tcp()
+        child = subprocess.Popen(
+            [sys.executable, "-m", "companion.cli", "--sysid", str(SYSID), "--config", str(path),
+             "--mavlink", f"udpin:127.0.0.1:{port}", "--no-multicast",
+             "--zenoh-listen", f"tcp/127.0.0.1:{zport}"], stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        cfg = zenoh.Config()
+        cfg.insert_json5("mode", '"peer"')
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        cfg.insert_json5("connect/endpoints", f'["tcp/127.0.0.1:{zport}"]')
+        fake = FakeAutopilot(SYSID, ("127.0.0.1", port))
+        session = zenoh.open(cfg)
+        try:
+            return _drive(child, fake, session, seconds, peers, rate_hz)
+        finally:
+            session.close()
+            fake.close()
+            child.terminate()
+            _, err = child.communicate(timeout=10)
+            inside = [l for l in err.splitlines() if "latency" in l]
+            if inside:
+                print("  companion's own figure (whole run):", inside[-1].split(": ", 1)[1])
+
+
+def _drive(child, fake, session, seconds, peers, rate_hz) -> dict:
+    period = 1.0 / rate_hz
+    pubs = {k: session.declare_publisher(state_key(SWARM, k), express=True)
+            for k in range(1, peers + 2) if k != SYSID}
+    own = _pos(SYSID) + np.array([0.0, 3.0, 0.0])
+    vel = np.array([15.0, 0.0, 0.0])
+    sent: dict[int, float] = {}
+    lat: list[float] = []
+    t0 = time.monotonic()
+    next_s, seq, cpu0, measuring, hb_s = t0, 0, None, False, -1.0
+    while (now := time.monotonic()) < t0 + WARMUP_S + seconds:
+        if child.poll() is not None:
+            raise RuntimeError(f"companion exited with {child.returncode}")
+        if not measuring and now >= t0 + WARMUP_S:
+            measuring, cpu0, w0 = True, _cpu_s(child.pid), now
+            lat.clear()
+        t_s = now - t0 + 1.0
+        if now - hb_s >= 1.0:
+            hb_s = now
+            fake.heartbeat()
+        seq += 1
+        t_ms = int(round(t_s * 1000))
+        sent[t_ms] = fake.fix(t_s, own + vel * t_s, vel)
+        deadline = time.perf_counter() + period * 0.4
+        n = len(fake.setpoints)
+        while len(fake.setpoints) == n and (left := deadline - time.perf_counter()) > 0:
+            select.select([fake.sock], [], [], left)
+            fake.poll()
+        for rx, m in fake.setpoints[n:]:
+            if m.time_boot_ms in sent:
+                lat.append(rx - sent.pop(m.time_boot_ms))
+        # Peers publish half a period later: their phases are independent of ours.
+        time.sleep(max(0.0, next_s + period / 2 - time.monotonic()))
+        t_peer_s = time.monotonic() - t0 + 1.0
+        for k, pub in pubs.items():
+            pub.put(encode_state(VehicleState(k, seq, t_peer_s, tuple(_pos(k) + vel * t_peer_s),
+                                              tuple(vel), 47.4, 8.5, 100.0), SWARM))
+        next_s += period
+        time.sleep(max(0.0, next_s - time.monotonic()))
+    wall = time.monotonic() - w0
+    cpu = _cpu_s(child.pid) - cpu0
+    lat_us = np.array(lat) * 1e6
+    return {"samples": len(lat), "expected": int(seconds * rate_hz),
+            "lat_median_us": float(np.median(lat_us)), "lat_p99_us": float(np.percentile(lat_us, 99)),
+            "lat_max_us": float(lat_us.max()), "cpu_share": cpu / wall, **_mem_kib(child.pid)}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m companion.bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--seconds", type=float, default=10.0, help="measurement window (after 3 s warm-up)")
+    p.add_argument("--peers", type=int, default=10)
+    p.add_argument("--rate", type=float, default=50.0, help="own-state and peer-state rate, Hz")
+    a = p.parse_args(argv)
+    r = run(a.seconds, a.peers, a.rate)
+    print(f"formation-companion, {a.peers} peers at {a.rate:g} Hz, {a.seconds:g} s window "
+          f"(after {WARMUP_S:g} s warm-up)")
+    print(f"  setpoints paired     {r['samples']} of ~{r['expected']}")
+    print(f"  latency own state -> setpoint (incl. 2 UDP hops): median {r['lat_median_us']:.0f} us, "
+          f"p99 {r['lat_p99_us']:.0f} us, max {r['lat_max_us']:.0f} us   (target p99 < 2000 us)")
+    print(f"  CPU                  {100 * r['cpu_share']:.1f} % of one core   (target < 5 %)")
+    print(f"  memory               RSS {r.get('VmRSS', 0) / 1024:.1f} MiB, "
+          f"peak {r.get('VmHWM', 0) / 1024:.1f} MiB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
