@@ -27,7 +27,7 @@ centripetal acceleration, and down a front-mode chain those errors add up.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -91,7 +91,10 @@ class FormationController:
 
     # -- inputs ---------------------------------------------------------------------
     def on_state(self, state: VehicleState) -> bool:
-        """Keep a peer's state if it is newer than the last one; False if ignored."""
+        """Keep a peer's state if it is newer than the last one; False if ignored.
+
+        A state does not revive a peer whose liveliness token vanished: a state queued
+        before the DELETE must not bring a dead leader back; only a new token does."""
         if state.sysid == self.sysid or state.sysid not in self._known:
             self.counters.states_ignored += 1
             return False
@@ -99,17 +102,26 @@ class FormationController:
         if last is not None and state.seq <= last.seq:
             self.counters.states_stale += 1
             return False
+        if not isinstance(state.pos_ned_m, np.ndarray) or not isinstance(state.vel_ned_mps, np.ndarray):
+            state = replace(state, pos_ned_m=np.asarray(state.pos_ned_m, dtype=float),
+                            vel_ned_mps=np.asarray(state.vel_ned_mps, dtype=float))
         self.peers[state.sysid] = state
         self._estimate_accel(last, state)
-        self.gone.discard(state.sysid)
         self.counters.states_accepted += 1
         return True
 
     def on_liveliness(self, sysid: int, alive: bool) -> None:
+        """A vanished token forgets the peer's state; a new token (a restarted companion,
+        whose sequence numbers start again from 1) starts it afresh."""
         if alive:
-            self.gone.discard(sysid)
+            if sysid in self.gone:
+                self.gone.discard(sysid)
+                self.peers.pop(sysid, None)
+                self.peer_accel.pop(sysid, None)
         else:
             self.gone.add(sysid)
+            self.peers.pop(sysid, None)
+            self.peer_accel.pop(sysid, None)
 
     def _estimate_accel(self, last: VehicleState | None, state: VehicleState) -> None:
         if not self.params.leader_feedforward:

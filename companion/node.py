@@ -103,17 +103,15 @@ class Node:
     # -- inputs -----------------------------------------------------------------------
     def _bus(self) -> None:
         states, alive = self.bus.drain()
-        # States first: one queued before a token's DELETE would otherwise revive the
-        # vehicle (on_state takes a state as a sign of life).
+        # States first, then liveliness: a DELETE is the newest news about a peer, and
+        # the controller forgets a vanished peer's state (a restarted companion counts
+        # seq from 1 again).
         for st in states:
             self.controller.on_state(st)
         for sysid, is_alive in alive:
+            if not is_alive and sysid in self.controller.peers:
+                self.counters["peers_lost"] += 1
             self.controller.on_liveliness(sysid, is_alive)
-            if not is_alive:
-                # Forget its last state: a restarted companion counts seq from 1 again,
-                # and the controller would ignore it as stale until it passed the old seq.
-                if self.controller.peers.pop(sysid, None) is not None:
-                    self.counters["peers_lost"] += 1
 
     def _link_up(self) -> None:
         self.say(f"autopilot link up ({self.link.url}, peer {self.link.peer})")
