@@ -91,5 +91,7 @@ def load(path: str | Path) -> Scenario:
                           "physics rate (e.g. 20, 25, 40, 50, 100)")
     run.check_no_unknown()
     acceptance = Acceptance.from_section(root.sub("acceptance", required=False))
-    return Scenario(path, comp.swarm_id, sitl, comp, duration, rate, acceptance,
-                    list(doc.get("faults", [])))
+    faults = doc.get("faults", [])
+    if not isinstance(faults, list) or not all(isinstance(f, dict) for f in faults):
+        raise ConfigError(f"{path}: faults = {faults!r}: expected [[faults]] tables")
+    return Scenario(path, comp.swarm_id, sitl, comp, duration, rate, acceptance, faults)
