@@ -25,6 +25,7 @@ from companion.controller import FormationController
 from companion.graph import FormationGraph, load_graph
 from companion.guidance import GuidanceParams
 from companion.trajectory import load_trajectory
+from messages.bus import check_swarm_id
 from messages.config import ConfigError, Section, load_toml
 
 
@@ -68,7 +69,13 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
     doc = load_toml(path)
     where = str(path)
     root = Section(doc, where)
-    swarm_id = root.sub("swarm").string("id")
+    swarm = root.sub("swarm")
+    swarm_id = swarm.string("id")
+    try:
+        check_swarm_id(swarm_id)
+    except ValueError:
+        raise ConfigError(f"{swarm.where}.id = {swarm_id!r}: expected 1-32 characters of "
+                          "[A-Za-z0-9_-] (one Zenoh key chunk)") from None
     graph = load_graph(doc, where)
     params = GuidanceParams.from_section(root.sub("guidance", required=False))
     main = next(t for t in doc["vehicles"] if t.get("sysid") == graph.main_leader)
