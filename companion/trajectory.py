@@ -128,6 +128,8 @@ class WaypointPath:
             raise ValueError("speed and turn radius must be > 0")
         legs = np.diff(wp, axis=0)
         lengths = np.linalg.norm(legs, axis=1)
+        if not np.isfinite(lengths).all():     # points finite, but a leg past float range
+            raise ValueError("waypoints: a leg longer than a float can hold")
         if (lengths < 1e-6).any():
             raise ValueError(f"waypoints: point {int(np.argmin(lengths)) + 1} repeats the one before")
         units = legs / lengths[:, None]
