@@ -1,7 +1,10 @@
 """The paper's figures 3-7 (plus a top view and the minimum separation) as PNG."""
 from __future__ import annotations
 
+import multiprocessing
 from pathlib import Path
+
+import numpy as np
 
 import matplotlib
 
@@ -37,8 +40,7 @@ def _follower_plot(rs: RunSeries, out: Path, name: str, field: str, ylabel: str,
     _save(fig, out / name)
 
 
-def write_figures(rs: RunSeries, out: Path, title: str) -> list[Path]:
-    out = Path(out)
+def _trajectories_3d(rs: RunSeries, out: Path, title: str) -> None:
     fig = plt.figure(figsize=(6.4, 5.0))
     ax = fig.add_subplot(projection="3d")
     for s, p in rs.pos_ned_m.items():
@@ -52,26 +54,21 @@ def write_figures(rs: RunSeries, out: Path, title: str) -> list[Path]:
     ax.legend(fontsize=8)
     _save(fig, out / FIGURES[0])
 
+
+def _follower_figures(rs: RunSeries, out: Path, title: str) -> None:
     _follower_plot(rs, out, FIGURES[1], "dist_m", "|s_LF|, m",
                    f"{title}: distance to leader (fig. 4)", "d_e_m")
     _follower_plot(rs, out, FIGURES[2], "diff_speed_mps", "|v_LF|, m/s",
                    f"{title}: differential speed (fig. 5)")
     _follower_plot(rs, out, FIGURES[3], "az_deg", "Az, deg",
                    f"{title}: azimuth (fig. 6)", "az_cmd_deg")
+
+
+def _elevation_top_separation(rs: RunSeries, out: Path, title: str) -> None:
     _follower_plot(rs, out, FIGURES[4], "el_deg", "El, deg",
                    f"{title}: elevation (fig. 7)", "el_cmd_deg")
 
-    fig, ax = plt.subplots(figsize=(6.4, 5.0))
-    for s, p in rs.pos_ned_m.items():
-        ax.plot(p[:, 1], p[:, 0], label=rs.names[s])
-        ax.plot(p[-1, 1], p[-1, 0], "o", ms=4, color=ax.lines[-1].get_color())
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("east, m")
-    ax.set_ylabel("north, m")
-    ax.set_title(f"{title}: top view (dots: final positions)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    _save(fig, out / FIGURES[5])
+    _top_view(rs, out, title)
 
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     ax.plot(rs.t_s, rs.min_separation_m)
@@ -80,4 +77,72 @@ def write_figures(rs: RunSeries, out: Path, title: str) -> list[Path]:
     ax.set_title(f"{title}: minimum separation between any two vehicles")
     ax.grid(True, alpha=0.3)
     _save(fig, out / FIGURES[6])
+
+
+def _top_view(rs: RunSeries, out: Path, title: str) -> None:
+    """Ground tracks, and the shape at the end: every vehicle relative to the main
+    leader in its heading frame, each follower linked to its leader."""
+    fig, (track, shape) = plt.subplots(1, 2, figsize=(9.6, 4.6),
+                                       gridspec_kw={"width_ratios": [1, 1.2]})
+    for s, p in rs.pos_ned_m.items():
+        track.plot(p[:, 1], p[:, 0], label=rs.names[s])
+        track.plot(p[-1, 1], p[-1, 0], "o", ms=3, color=track.lines[-1].get_color())
+    track.set_xlabel("east, m")
+    track.set_ylabel("north, m")
+    track.set_title("ground tracks (dots: end)")
+    track.grid(True, alpha=0.3)
+    track.legend(fontsize=7)
+
+    followers = {f.sysid: f.leader for f in rs.followers}
+    main = next(s for s in rs.pos_ned_m if s not in followers)
+    p_main = rs.pos_ned_m[main]
+    heading = np.arctan2(p_main[-1, 1] - p_main[-11, 1], p_main[-1, 0] - p_main[-11, 0])
+    c, s_ = np.cos(heading), np.sin(heading)
+
+    def rel(sysid):  # (right, forward) of the main leader at the end, m
+        dn, de = rs.pos_ned_m[sysid][-1, :2] - p_main[-1, :2]
+        return -s_ * dn + c * de, c * dn + s_ * de
+
+    for f, leader in followers.items():
+        (x0, y0), (x1, y1) = rel(f), rel(leader)
+        shape.plot([x0, x1], [y0, y1], color="0.6", lw=1, zorder=1)
+    for k, sysid in enumerate(rs.pos_ned_m):
+        x, y = rel(sysid)
+        shape.plot(x, y, "^", ms=9, color=f"C{k}", zorder=2)
+        shape.annotate(rs.names[sysid], (x, y), textcoords="offset points", xytext=(6, -3),
+                       fontsize=8)
+    shape.set_aspect("equal", adjustable="datalim")
+    shape.set_xlabel("right of the main leader, m")
+    shape.set_ylabel("ahead of the main leader, m")
+    shape.set_title(f"shape at t = {rs.t_s[-1]:.0f} s (lines: follower to leader)")
+    shape.grid(True, alpha=0.3)
+    fig.suptitle(f"{title}: top view")
+    _save(fig, out / FIGURES[5])
+
+
+def _in_child(job, rs: RunSeries, out: Path, title: str):
+    """Render ``job`` in a forked child (it inherits rs and the imported matplotlib, so
+    it starts in milliseconds) to use the second core. The child leaves through
+    os._exit, so no exit handler of the parent's (a Zenoh runtime) runs twice."""
+    try:
+        ctx = multiprocessing.get_context("fork")
+    except ValueError:  # no fork on this platform: draw here
+        job(rs, out, title)
+        return None
+    proc = ctx.Process(target=job, args=(rs, out, title), daemon=True)
+    proc.start()
+    return proc
+
+
+def write_figures(rs: RunSeries, out: Path, title: str) -> list[Path]:
+    out = Path(out)
+    child = _in_child(_elevation_top_separation, rs, out, title)
+    _trajectories_3d(rs, out, title)
+    _follower_figures(rs, out, title)
+    if child is not None:
+        child.join(timeout=60)
+        if child.exitcode != 0:  # the child failed or hung: draw its share here
+            if child.is_alive():
+                child.kill()
+            _elevation_top_separation(rs, out, title)
     return [out / n for n in FIGURES]
