@@ -86,8 +86,14 @@ class ConstantRateTurn:
             return straight.at(t_s)
         p0 = straight.at(self.turn_start_s).pos_ned_m
         c0, w, v = self.course_rad, self.turn_rate_rad_s, self.speed_mps
-        c = c0 + w * (t_s - self.turn_start_s)
-        pos = p0 + (v / w) * np.array([math.sin(c) - math.sin(c0), math.cos(c0) - math.cos(c), 0.0])
+        dt = t_s - self.turn_start_s
+        c = c0 + w * dt
+        # The circle above as chord length x chord direction: (V/w)(sin c - sin c0, ...)
+        # = V dt sinc(w dt / 2) (cos m, sin m, 0), m = (c + c0) / 2. Same value, but no
+        # V/w, which overflows to inf (and inf * 0 = NaN) for a tiny turn rate.
+        half, m = 0.5 * w * dt, 0.5 * (c + c0)
+        chord = v * dt * (math.sin(half) / half if half != 0.0 else 1.0)
+        pos = p0 + chord * np.array([math.cos(m), math.sin(m), 0.0])
         return VirtualLeaderState(t_s, pos, v * np.array([math.cos(c), math.sin(c), 0.0]),
                                   v * w * np.array([-math.sin(c), math.cos(c), 0.0]))
 
