@@ -11,17 +11,16 @@ truncated frame never swallows the next datagram), any failure is counted in
 """
 from __future__ import annotations
 
-import hashlib
 import logging
 import socket
-import time
 from collections import Counter
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mav
 
 from messages.mavlink_profile import (AUTOPILOT_COMPID, COMPANION_STREAM_RATES_HZ,
-                                      GCS_STREAM_RATES_HZ, UNSIGNED_ALLOWED_MSGIDS)
+                                      GCS_STREAM_RATES_HZ)
+from messages.signing import SignatureFirstMAVLink, keep_near_wall_clock, setup_signing
 from sitl import streams
 from sitl.vehicle_logic import ACCEPTED, DENIED, VehicleControl
 
@@ -31,25 +30,8 @@ MAX_DATAGRAM = 2048            # a MAVLink 2 frame is at most 280 bytes; a few p
 MAX_DATAGRAMS_PER_POLL = 256   # per socket and poll, so a flood can't starve the physics
 STATUSTEXT_INTERVAL_S = 1.0    # refusal notices, per vehicle (counts stay exact)
 PARAMS_PER_TICK = 8            # PARAM_REQUEST_LIST replies paced like PX4's
-SIGNING_EPOCH_S = 1420070400   # 2015-01-01, MAVLink signing timestamps count 10 us from it
 
 _EXTRA_REQUESTABLE = {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
-
-
-class _MAVLink(mav.MAVLink):
-    """pymavlink's parser with the signature checked before the replay timestamp is
-    recorded. pymavlink 2.4.50 stores a packet's timestamp first and compares the hash
-    after, so one forged packet with a future timestamp and a genuine client's ids makes
-    every later genuine packet "old" and refused: a denial of service by anyone who
-    can reach the port, key or not."""
-
-    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
-        h = hashlib.new("sha256")
-        h.update(self.signing.secret_key)
-        h.update(msgbuf[:-6])
-        if h.digest()[:6] != msgbuf[-6:]:
-            return False
-        return super().check_signature(msgbuf, srcSystem, srcComponent)
 
 
 @dataclass
@@ -101,15 +83,11 @@ class Endpoint:
         # Room for a burst (a flood, a PARAM dump from a GCS) between two ticks; the
         # kernel caps it at net.core.rmem_max.
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        m = _MAVLink(None, self.sysid, AUTOPILOT_COMPID)
+        # Signature checked before pymavlink records the replay timestamp (messages.signing).
+        m = SignatureFirstMAVLink(None, self.sysid, AUTOPILOT_COMPID)
         m.robust_parsing = True          # bad bytes become MAVLink_bad_data, not raises
         if key is not None:
-            m.signing.secret_key = key
-            m.signing.link_id = link_id
-            m.signing.sign_outgoing = True
-            m.signing.allow_unsigned_callback = (
-                lambda _mav, msgid: msgid in UNSIGNED_ALLOWED_MSGIDS)
-            m.signing.timestamp = _signing_now()
+            setup_signing(m, key, link_id)   # unsigned: HEARTBEAT, RADIO_STATUS only
         defaults = {streams.msgid_of(n): (1.0 / hz if hz > 0 else 0.0)
                     for n, hz in cfg.rates_hz.items()}
         # Spread first sends over each interval (deterministically, by sysid and
@@ -179,9 +157,7 @@ class Endpoint:
                     link.next_due_s[hb] = now
         for link in self.links:
             if link.mav.signing.sign_outgoing:
-                # pymavlink adds 1 per packet; keep it near wall time or a receiver
-                # that joins later sees a stream more than a minute old and drops it.
-                link.mav.signing.timestamp = max(link.mav.signing.timestamp, _signing_now())
+                keep_near_wall_clock(link.mav)
             due = link.next_due_s
             for msgid, interval in link.interval_s.items():
                 if interval > 0.0 and now + 1e-9 >= due[msgid]:
@@ -385,7 +361,3 @@ def _text(v) -> str:
 
 def _is_int(x: float) -> bool:
     return x == x and abs(x) < 2**31 and float(x).is_integer()
-
-
-def _signing_now() -> int:
-    return int((time.time() - SIGNING_EPOCH_S) * 1e5)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from messages.config import ConfigError
 from messages.mavlink_profile import SETPOINT_TIMEOUT_DEFAULT_S
+from messages.signing import read_key_file
 from sitl.endpoint import Endpoint, default_links
 from sitl.host import Host
 from sitl.params import ParamTable, default_validator
@@ -32,13 +33,7 @@ class LinkOptions:
 
 
 def read_signing_key(path) -> bytes:
-    try:
-        key = Path(path).read_bytes()
-    except OSError as e:
-        raise ConfigError(f"--signing-key {path}: {e.strerror}") from None
-    if len(key) != 32:
-        raise ConfigError(f"--signing-key {path}: {len(key)} bytes, expected exactly 32")
-    return key
+    return read_key_file(path, "--signing-key")
 
 
 def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,

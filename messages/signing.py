@@ -1,0 +1,107 @@
+"""MAVLink 2 signing, shared by every link that signs: the vehicle's endpoint (sitl), the
+companion's autopilot link and the bus state codec (messages.bus).
+
+What MAVLink 2 signing is (pymavlink computes and checks it): a signed frame has
+incompat flag 0x01 and 13 more bytes, link_id (1) + timestamp (6, little-endian, 10 us
+units since 2015-01-01 00:00 UTC) + signature (6), where signature = the first 6 bytes of
+SHA-256(secret_key + header + payload + crc + link_id + timestamp). A receiver keeps, per
+stream (link_id, sysid, compid), the newest timestamp it accepted and refuses one that
+is not newer (a replay); a stream it has never heard must not be more than a minute
+behind its own clock.
+
+Why a parser subclass: pymavlink 2.4.50 records a packet's timestamp as the stream's
+newest BEFORE comparing the hash, so one forged packet with a future timestamp and a
+genuine sender's ids makes every later genuine packet "old": a denial of service by
+anyone who can reach the port, key or not. ``SignatureFirstMAVLink`` checks the hash
+first and only then lets pymavlink do its timestamp bookkeeping.
+
+Keys are 32 bytes of file (``read_key_file``); make one with
+``head -c 32 /dev/urandom > swarm.key``. One swarm key signs every companion<->vehicle
+link and every bus state; link ids keep the channels apart (``AUTOPILOT_LINK_ID``,
+``BUS_LINK_ID`` for the companion; the vehicle numbers its own links 0, 1, ...).
+"""
+from __future__ import annotations
+
+import hashlib
+import time
+from pathlib import Path
+
+from pymavlink.dialects.v20 import common as mav
+
+from messages.config import ConfigError
+from messages.mavlink_profile import UNSIGNED_ALLOWED_MSGIDS
+
+SIGNING_EPOCH_S = 1420070400     # 2015-01-01 00:00 UTC
+TICKS_PER_S = 100_000            # signing timestamps count 10 us
+KEY_BYTES = 32
+SIGNATURE_BLOCK_BYTES = 13       # link_id + 48-bit timestamp + 48-bit signature
+NEW_STREAM_MAX_LAG = 60 * TICKS_PER_S   # pymavlink's (and the spec's) one minute
+AUTOPILOT_LINK_ID = 0            # the companion's MAVLink link to its autopilot
+BUS_LINK_ID = 1                  # the companion's bus states (messages.bus)
+
+
+def signing_now(clock=time.time) -> int:
+    """The wall clock in signing units (10 us since 2015-01-01)."""
+    return int((max(clock(), SIGNING_EPOCH_S) - SIGNING_EPOCH_S) * TICKS_PER_S)
+
+
+def signature_valid(key: bytes, frame: bytes | bytearray) -> bool:
+    """True if the last 6 bytes of a signed MAVLink 2 frame are its signature under key.
+    Checks the hash only (no timestamp, no replay state)."""
+    if len(frame) < 12 + SIGNATURE_BLOCK_BYTES:
+        return False
+    h = hashlib.sha256(key)
+    h.update(frame[:-6])
+    return h.digest()[:6] == bytes(frame[-6:])
+
+
+def signature_timestamp(frame: bytes | bytearray) -> tuple[int, int]:
+    """(link_id, timestamp) of a signed frame."""
+    return frame[-13], int.from_bytes(frame[-12:-6], "little")
+
+
+class SignatureFirstMAVLink(mav.MAVLink):
+    """pymavlink's parser with the signature checked before the replay timestamp is
+    recorded (see the module doc)."""
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        if not signature_valid(self.signing.secret_key, msgbuf):
+            return False
+        return super().check_signature(msgbuf, srcSystem, srcComponent)
+
+
+def setup_signing(m: mav.MAVLink, key: bytes, link_id: int, clock=time.time,
+                  unsigned_allowed=UNSIGNED_ALLOWED_MSGIDS) -> None:
+    """Sign everything m sends and refuse unsigned input except the message ids in
+    ``unsigned_allowed`` (PX4's rule: HEARTBEAT, RADIO_STATUS), like pymavlink's
+    mavutil ``setup_signing`` but with an explicit link id and clock."""
+    if len(key) != KEY_BYTES:
+        raise ValueError(f"signing key: {len(key)} bytes, expected {KEY_BYTES}")
+    if not 0 <= link_id <= 255:
+        raise ValueError(f"link_id {link_id}: expected 0..255")
+    m.signing.secret_key = bytes(key)
+    m.signing.link_id = link_id
+    m.signing.sign_outgoing = True
+    allowed = frozenset(unsigned_allowed)
+    m.signing.allow_unsigned_callback = lambda _mav, msgid: msgid in allowed
+    m.signing.timestamp = signing_now(clock)
+
+
+def keep_near_wall_clock(m: mav.MAVLink, clock=time.time) -> None:
+    """pymavlink adds 1 per packet sent; keep the timestamp at least the wall clock, or a
+    receiver that joins later sees a stream more than a minute old and drops it."""
+    m.signing.timestamp = max(m.signing.timestamp, signing_now(clock))
+
+
+def read_key_file(path: str | Path, what: str) -> bytes:
+    """The 32 bytes of a key file; ConfigError naming ``what`` (e.g. the option or the
+    scenario key) if it is missing, unreadable or not exactly 32 bytes."""
+    try:
+        key = Path(path).read_bytes()
+    except OSError as e:
+        raise ConfigError(f"{what}: cannot read {path}: {e.strerror or e}; expected a file "
+                          f"of exactly {KEY_BYTES} bytes") from None
+    if len(key) != KEY_BYTES:
+        raise ConfigError(f"{what}: {path} holds {len(key)} bytes, expected exactly "
+                          f"{KEY_BYTES} (e.g. head -c {KEY_BYTES} /dev/urandom > {Path(path).name})")
+    return key
