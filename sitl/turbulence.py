@@ -59,11 +59,14 @@ class DrydenParams:
     l_w_m: float
 
 
-def mil_f_8785c_low_altitude(alt_agl_m: float, severity: str) -> DrydenParams:
-    """The spec's sigmas and scale lengths at a height above ground, SI units."""
+def mil_f_8785c_low_altitude(alt_agl_m, severity: str) -> DrydenParams:
+    """The spec's sigmas and scale lengths at a height above ground, SI units (floats, or
+    arrays for an array of heights)."""
     if severity not in W20_KT:
         raise ValueError(f"severity {severity!r}: expected one of {', '.join(W20_KT)}")
-    h = min(max(alt_agl_m / FT_M, H_MIN_FT), H_MAX_FT)
+    h = np.clip(np.asarray(alt_agl_m, dtype=float) / FT_M, H_MIN_FT, H_MAX_FT)
+    if h.ndim == 0:
+        h = float(h)
     k = 0.177 + 0.000823 * h
     l_uv = h / k ** 1.2 * FT_M
     sigma_w = 0.1 * W20_KT[severity] * KT_MPS
@@ -103,14 +106,21 @@ def second_order_step(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class DrydenTurbulence:
-    """n independent Dryden gust generators sharing one set of parameters.
+    """n independent Dryden gust generators.
 
-    ``step(airspeed_mps, dt_s)`` returns the gust now, (n, 3) as (u, v, w) in turbulence
-    axes (module docstring), then advances the filters by dt_s at that airspeed. Starts
-    in the stationary distribution: no warm-up transient.
+    ``params`` is a DrydenParams (fixed), or a severity ("light", "moderate", "severe"):
+    then each ``step`` takes the spec's parameters at each vehicle's height
+    (``alt_agl_m``); the scaled state is stationary at any parameters, so a change of
+    height changes the gust's scale, not its state. ``step(airspeed_mps, dt_s,
+    alt_agl_m)`` returns the gust now, (n, 3) as (u, v, w) in turbulence axes (module
+    docstring), then advances the filters by dt_s at that airspeed. Starts in the
+    stationary distribution: no warm-up transient.
     """
 
-    def __init__(self, params: DrydenParams, n: int, rng: np.random.Generator):
+    def __init__(self, params: DrydenParams | str, n: int, rng: np.random.Generator):
+        self.severity = params if isinstance(params, str) else None
+        if self.severity is not None:
+            params = mil_f_8785c_low_altitude(np.full(n, 100.0), self.severity)
         self.params = params
         self.n = n
         self.rng = rng
@@ -126,7 +136,9 @@ class DrydenTurbulence:
         out[:, 2] = p.sigma_w_mps * 0.5 * (self._zw[:, 0] + SQRT3 * self._zw[:, 1])
         return out
 
-    def step(self, airspeed_mps, dt_s: float) -> np.ndarray:
+    def step(self, airspeed_mps, dt_s: float, alt_agl_m=None) -> np.ndarray:
+        if self.severity is not None and alt_agl_m is not None:
+            self.params = mil_f_8785c_low_altitude(alt_agl_m, self.severity)
         gust = self.current()
         va = np.maximum(np.broadcast_to(np.asarray(airspeed_mps, dtype=float), (self.n,)), 0.0)
         p = self.params

@@ -30,8 +30,8 @@ def _follower_plot(rs: RunSeries, out: Path, name: str, field: str, ylabel: str,
     for f in rs.followers:
         line, = ax.plot(rs.t_s, getattr(f, field),
                         label=f"{rs.names[f.sysid]} (leader {rs.names[f.leader]})")
-        if command_field is not None:
-            ax.axhline(getattr(f, command_field), color=line.get_color(), ls=":", lw=0.9)
+        if command_field is not None:   # the slot in force (it changes when a leader goes)
+            ax.plot(rs.t_s, getattr(f, command_field), color=line.get_color(), ls=":", lw=0.9)
     ax.set_xlabel("time, s")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
@@ -57,16 +57,16 @@ def _trajectories_3d(rs: RunSeries, out: Path, title: str) -> None:
 
 def _follower_figures(rs: RunSeries, out: Path, title: str) -> None:
     _follower_plot(rs, out, FIGURES[1], "dist_m", "|s_LF|, m",
-                   f"{title}: distance to leader (fig. 4)", "d_e_m")
+                   f"{title}: distance to leader (fig. 4)", "d_e_t")
     _follower_plot(rs, out, FIGURES[2], "diff_speed_mps", "|v_LF|, m/s",
                    f"{title}: differential speed (fig. 5)")
     _follower_plot(rs, out, FIGURES[3], "az_deg", "Az, deg",
-                   f"{title}: azimuth (fig. 6)", "az_cmd_deg")
+                   f"{title}: azimuth (fig. 6)", "az_cmd_t_deg")
 
 
 def _elevation_top_separation(rs: RunSeries, out: Path, title: str) -> None:
     _follower_plot(rs, out, FIGURES[4], "el_deg", "El, deg",
-                   f"{title}: elevation (fig. 7)", "el_cmd_deg")
+                   f"{title}: elevation (fig. 7)", "el_cmd_t_deg")
 
     _top_view(rs, out, title)
 

@@ -3,14 +3,18 @@
 The same objects as a distributed run: the SITL's Fleet (plant + BTT autopilot) and one
 FormationController per vehicle. Each guidance tick (rate_hz, 50 by default) every
 vehicle "publishes" its state (the bus model hands it to the others at once, unless a
-fault drops or delays it), every controller decides, and the fleet steps one tick. The
-vehicles fly OFFBOARD from t = 0. Telemetry goes to one .tlog per vehicle, built by the
+fault drops or delays it: swarm.fault_model), every controller decides, its setpoint goes
+to the vehicle's own mode logic (sitl.vehicle_logic, as in the SITL: OFFBOARD falls
+back to HOLD when setpoints stop), and the fleet steps one tick. The vehicles fly
+OFFBOARD from t = 0. Telemetry goes to one .tlog per vehicle, built by the
 SITL's own message builders, so the report reads both modes' logs the same way.
 """
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
+from types import SimpleNamespace
 from pathlib import Path
 
 import numpy as np
@@ -18,13 +22,17 @@ from pymavlink.dialects.v20 import common as mav
 
 from messages.bus import VehicleState
 from messages.frames import ned_to_geodetic
-from messages.mavlink_profile import AUTOPILOT_COMPID
+from messages.mavlink_profile import AUTOPILOT_COMPID, SETPOINT_TIMEOUT_DEFAULT_S
 from sitl import streams
 from sitl.airframe import load_airframe
 from sitl.autopilot import load_autopilot
 from sitl.fleet import Commands, Fleet, InitialCondition, Mode
 from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
 from sitl.tlog import TlogWriter
+from sitl.vehicle_logic import VehicleControl
+from swarm.fault_model import BusModel, CompanionModel, WindModel
+from swarm.faults import BusDrop, BusLatency
+from swarm.faults import JOURNAL
 from swarm.scenario import Scenario
 
 # What the lockstep tlogs hold, as (builder, Hz): enough for the figures and metrics and
@@ -58,11 +66,13 @@ class _VehicleLog:
 
 def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
                  progress=None, bus=None) -> LockstepResult:
-    """Fly the scenario; write vehicle_<sysid>.tlog files into out_dir.
+    """Fly the scenario; write vehicle_<sysid>.tlog files (and, with faults, faults.json)
+    into out_dir.
 
-    ``bus`` (optional) is a fault model with ``deliver(sender_index, receiver_index,
-    state, time_s) -> list[VehicleState]`` returning what arrives now; None is a perfect
-    bus. ``progress(time_s, fleet)`` is called about once a simulated second.
+    The scenario's [[faults]] are applied by swarm.fault_model. ``bus`` (optional)
+    replaces the bus model: ``deliver(sender_index, receiver_index, state, time_s) ->
+    list[VehicleState]`` returns what arrives now (state None: nothing sent this tick).
+    ``progress(time_s, fleet)`` is called about once a simulated second.
     """
     t0 = time.perf_counter()
     duration = scenario.duration_s if duration_s is None else duration_s
@@ -73,7 +83,16 @@ def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = N
     cmd = Commands.for_fleet(fleet)
     cmd.mode[:] = Mode.OFFBOARD
     sysids = scenario.sysids
+    n = len(sysids)
     controllers = [scenario.companion.controller(s) for s in sysids]
+    plan = scenario.fault_plan
+    if bus is None and (plan.of(BusDrop, BusLatency)):
+        bus = BusModel(plan, sysids)
+    comps = CompanionModel(plan, sysids, scenario.companion.settings.liveliness_lease_s)
+    wind = plan.wind
+    wind_model = WindModel(wind, n, plan.faults.index(wind)) if wind is not None else None
+    timeout = SimpleNamespace(setpoint_timeout_s=SETPOINT_TIMEOUT_DEFAULT_S)
+    vehicles = [VehicleControl(fleet, cmd, i, timeout) for i in range(n)]
     out_dir.mkdir(parents=True, exist_ok=True)
     epoch_us = LOCKSTEP_EPOCH_US
     logs = [_VehicleLog(out_dir / f"vehicle_{s}.tlog", s, epoch_us) for s in sysids]
@@ -83,33 +102,82 @@ def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = N
     n_ticks = int(round(duration / dt))
     every = {b: max(1, int(round(scenario.rate_hz / hz))) for b, hz in LOG_STREAMS}
     per_second = int(round(scenario.rate_hz))
+    modes = [int(m) for m in cmd.mode]
+    journal = {"mode_changes": [], "setpoints_lost": 0}
+    was_up = [True] * n
     try:
         for k in range(n_ticks + 1):
             t = fleet.time_s
             pos = fleet.pos_ned_m.copy()
             vel = fleet.vel_ned_mps.copy()
-            states = []
+            published = []
             for i, s in enumerate(sysids):
+                if not comps.running(i, t):
+                    published.append(None)
+                    continue
                 lat, lon, alt = ned_to_geodetic(pos[i], origin.lat_deg, origin.lon_deg,
                                                 origin.alt_amsl_m)
-                states.append(VehicleState(s, k + 1, t, pos[i], vel[i], lat, lon, alt, True))
+                st = VehicleState(s, k + 1, t, pos[i], vel[i], lat, lon, alt, True)
+                published.append(comps.publish(i, st, t))
+            lost_tokens = comps.tokens_lost(t)
             for i, ctrl in enumerate(controllers):
-                for j, st in enumerate(states):
+                if not comps.alive(i, t):
+                    continue
+                for j, st in enumerate(published):
                     if j == i:
                         continue
-                    arrived = [st] if bus is None else bus.deliver(j, i, st, t)
+                    arrived = ([] if st is None else [st]) if bus is None else bus.deliver(j, i, st, t)
                     for a in arrived:
                         ctrl.on_state(a)
-                cmd.accel_ned_mps2[i] = ctrl.update(t, pos[i], vel[i]).accel_ned_mps2
+                for s in lost_tokens:
+                    if s != ctrl.sysid:
+                        ctrl.on_liveliness(s, False)
+                up = comps.link_up(i, t)
+                if up and not was_up[i]:
+                    comps.link_lost(i)
+                was_up[i] = up
+                if up:
+                    a = ctrl.update(t, pos[i], vel[i]).accel_ned_mps2
+                    cmd.accel_ned_mps2[i] = a          # what VehicleControl.on_setpoint does
+                    vehicles[i].last_setpoint_s = t
+                    comps.setpoint_sent(i, vehicles[i], t)
+                else:
+                    journal["setpoints_lost"] += 1
+            for i, vc in enumerate(vehicles):
+                vc.tick(t)                              # the offboard-loss watchdog
+                if int(cmd.mode[i]) != modes[i]:
+                    modes[i] = int(cmd.mode[i])
+                    journal["mode_changes"].append(
+                        [round(t, 3), sysids[i], Mode(modes[i]).name])
             _log_tick(k, t, fleet, cmd, logs, homes, origin, epoch_us, every)
             if progress is not None and k % per_second == 0:
                 progress(t, fleet)
             if k < n_ticks:
+                if wind_model is not None:
+                    wind_model.update(fleet, dt)
                 fleet.step(cmd, dt)
     finally:
         for log in logs:
             log.writer.close()
+    if plan:
+        _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet)
     return LockstepResult(out_dir, fleet.time_s, time.perf_counter() - t0, n_ticks)
+
+
+def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet) -> None:
+    """faults.json: what the faults did, for the report (swarm.report reads it)."""
+    refused = {c.node.name: {"states_stale": c.counters.states_stale,
+                             "states_ignored": c.counters.states_ignored,
+                             "states_accepted": c.counters.states_accepted,
+                             "leader_switches": c.counters.leader_switches,
+                             "holds": c.counters.holds} for c in controllers}
+    doc = {"mode": "lockstep", "events": plan.events(),
+           "bus": dict(getattr(bus, "counters", {}) or {}),
+           "companions": dict(comps.counters), "controllers": refused,
+           "setpoints_lost": journal["setpoints_lost"],
+           "setpoints_refused_by_vehicles": int(fleet.rejected_commands),
+           "mode_changes": journal["mode_changes"]}
+    (out_dir / JOURNAL).write_text(json.dumps(doc, indent=2) + "\n")
 
 
 def _log_tick(k, t, fleet, cmd, logs, homes, origin, epoch_us, every) -> None:

@@ -4,6 +4,18 @@ Per follower F of leader L (the graph's configured leader), on a common time gri
 |s_LF| (fig. 4), |v_LF| (fig. 5), Az (fig. 6) and El (fig. 7) of s_LF in the leader's
 velocity frame, (2), (4), (8)-(12) with companion.guidance's definitions; and the
 minimum distance between any two vehicles.
+
+With faults (swarm.faults): from the time a vehicle leaves the formation (lose_vehicle,
+kill_companion) the graph is companion.graph's ``after_loss``: its followers are judged
+against their NEW leader at the composed slot (``slot_to``), and the departed vehicle's
+own series ends. A lost vehicle (lose_vehicle) is also out of the separation from its
+loss time: nothing reports where it is any more (its airframe flies on in hold in the
+simulator, and its log goes on, but no one in the formation can see it). A vehicle whose
+companion was killed still flies, in hold, where everyone can see it on the SITL's logs:
+it stays in the separation. Samples outside a follower's life are NaN.
+Recovery: after each timed fault event (a departure, a link cut's start), each follower
+still in the formation is "recovered" at the first time after which all its tolerances
+hold to the end; ``recover_s`` is that time minus the event's (0 if it never left them).
 """
 from __future__ import annotations
 
@@ -12,7 +24,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from companion.guidance import azimuth_elevation, velocity_frame_dcm, wrap_pi
+from companion.guidance import azimuth_elevation, velocity_frame_dcm
+from swarm.faults import LinkCut, LoseVehicle
 from swarm.logs import Track
 from swarm.scenario import Acceptance, Scenario
 
@@ -30,6 +43,16 @@ class FollowerSeries:
     diff_speed_mps: np.ndarray
     az_deg: np.ndarray
     el_deg: np.ndarray
+    # The slot in force at each grid time (the configured one, or after a departure the
+    # composed one to the new leader), and that leader; NaN / -1 once the follower left.
+    leader_t: np.ndarray | None = None
+    d_e_t: np.ndarray | None = None
+    az_cmd_t_deg: np.ndarray | None = None
+    el_cmd_t_deg: np.ndarray | None = None
+
+    @property
+    def valid(self) -> np.ndarray:
+        return self.leader_t >= 0
 
 
 @dataclass
@@ -39,6 +62,18 @@ class RunSeries:
     followers: list[FollowerSeries]
     min_separation_m: np.ndarray     # at each grid time, the closest pair
     names: dict[int, str]
+    events: list = None              # (time_s, what) of timed faults
+
+
+def formation_segments(scenario: Scenario) -> list[tuple[float, object]]:
+    """(from time, graph in force) for the run: the scenario's graph, then after each
+    departure (swarm.faults) the graph without the departed vehicle."""
+    graph = scenario.companion.graph
+    segs = [(0.0, graph)]
+    for f in scenario.fault_plan.departures:
+        graph = graph.after_loss(f.sysid)
+        segs.append((f.at_s, graph))
+    return segs
 
 
 def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
@@ -48,38 +83,67 @@ def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
     for s, tr in tracks.items():
         pos[s], vel[s] = tr.at(t)
     graph = scenario.companion.graph
+    segs = formation_segments(scenario)
+    seg_of = np.searchsorted([t0 for t0, _ in segs], t + 1e-9, side="right") - 1
     followers = []
     for node in graph.nodes:
         if node.leader is None:
             continue
-        s_lf = pos[node.leader] - pos[node.sysid]
-        v_lf = vel[node.leader] - vel[node.sysid]
-        az = np.empty(len(t))
-        el = np.empty(len(t))
-        for k in range(len(t)):
-            az[k], el[k] = azimuth_elevation(velocity_frame_dcm(vel[node.leader][k]) @ s_lf[k])
+        leader_t = np.full(len(t), -1, dtype=int)
+        slot_t = np.full((len(t), 3), np.nan)
+        for k_seg, (_, g) in enumerate(segs):
+            if node.sysid not in g.sysids:
+                continue
+            nd = g.node(node.sysid)
+            sel = seg_of == k_seg
+            leader_t[sel] = nd.leader
+            slot_t[sel] = (nd.slot.d_e_m, math.degrees(nd.slot.az_cmd_rad),
+                           math.degrees(nd.slot.el_cmd_rad))
+        dist = np.full(len(t), np.nan)
+        dv = np.full(len(t), np.nan)
+        az = np.full(len(t), np.nan)
+        el = np.full(len(t), np.nan)
+        for k in np.flatnonzero(leader_t >= 0):
+            lead = leader_t[k]
+            s_lf = pos[lead][k] - pos[node.sysid][k]
+            dist[k] = math.hypot(*s_lf)
+            dv[k] = math.hypot(*(vel[lead][k] - vel[node.sysid][k]))
+            az[k], el[k] = azimuth_elevation(velocity_frame_dcm(vel[lead][k]) @ s_lf)
         followers.append(FollowerSeries(
             node.sysid, node.leader, node.slot.d_e_m, math.degrees(node.slot.az_cmd_rad),
-            math.degrees(node.slot.el_cmd_rad), np.linalg.norm(s_lf, axis=1),
-            np.linalg.norm(v_lf, axis=1), np.degrees(az), np.degrees(el)))
+            math.degrees(node.slot.el_cmd_rad), dist, dv, np.degrees(az), np.degrees(el),
+            leader_t, slot_t[:, 0], slot_t[:, 1], slot_t[:, 2]))
     ids = list(tracks)
-    stack = np.stack([pos[s] for s in ids])          # (vehicles, time, 3)
+    seen = {s: np.ones(len(t), dtype=bool) for s in ids}
+    for f in scenario.fault_plan.of(LoseVehicle):
+        seen[f.sysid] &= t < f.at_s
     sep = np.full(len(t), np.inf)
     for i in range(len(ids)):
         for j in range(i + 1, len(ids)):
-            sep = np.minimum(sep, np.linalg.norm(stack[i] - stack[j], axis=1))
-    return RunSeries(t, pos, followers, sep, {n.sysid: n.name for n in graph.nodes})
+            d = np.linalg.norm(pos[ids[i]] - pos[ids[j]], axis=1)
+            sep = np.minimum(sep, np.where(seen[ids[i]] & seen[ids[j]], d, np.inf))
+    return RunSeries(t, pos, followers, sep, {n.sysid: n.name for n in graph.nodes},
+                     scenario.fault_plan.events())
 
 
 def _errors(f: FollowerSeries):
-    return (np.abs(f.dist_m - f.d_e_m),
-            np.abs(np.degrees([wrap_pi(math.radians(a - f.az_cmd_deg)) for a in f.az_deg])),
-            np.abs(f.el_deg - f.el_cmd_deg))
+    """|distance|, |azimuth| and |elevation| errors against the slot in force (NaN where
+    the follower is out of the formation)."""
+    wrapped = np.radians(f.az_deg - f.az_cmd_t_deg)
+    wrapped = (wrapped + math.pi) % (2.0 * math.pi) - math.pi
+    return (np.abs(f.dist_m - f.d_e_t), np.abs(np.degrees(wrapped)),
+            np.abs(f.el_deg - f.el_cmd_t_deg))
 
 
-def settling_time(t: np.ndarray, f: FollowerSeries, acc: Acceptance) -> float | None:
-    """First time after which every tolerance given holds to the end; None if never."""
+def settling_time(t: np.ndarray, f: FollowerSeries, acc: Acceptance,
+                  from_s: float = 0.0) -> float | None:
+    """First time (at or after from_s) after which every tolerance given holds to the
+    end of the follower's life; None if never."""
     e_d, e_az, e_el = _errors(f)
+    keep = f.valid & (t >= from_s - 1e-9)
+    if not np.any(keep):
+        return None
+    t, e_d, e_az, e_el = t[keep], e_d[keep], e_az[keep], e_el[keep]
     ok = np.ones(len(t), dtype=bool)
     if acc.distance_tol_m is not None:
         ok &= e_d <= acc.distance_tol_m
@@ -93,6 +157,10 @@ def settling_time(t: np.ndarray, f: FollowerSeries, acc: Acceptance) -> float | 
     return float(t[bad[-1] + 1]) if len(bad) else float(t[0])
 
 
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x ** 2)))
+
+
 def metrics(scenario: Scenario, rs: RunSeries) -> dict:
     acc = scenario.acceptance
     t_end = float(rs.t_s[-1])
@@ -101,26 +169,44 @@ def metrics(scenario: Scenario, rs: RunSeries) -> dict:
     if short:  # a run cut short: report on its last quarter, and fail the criteria
         t0 = 0.75 * t_end
     window = rs.t_s >= t0
+    finite = np.isfinite(rs.min_separation_m)
+    k_min = int(np.argmin(np.where(finite, rs.min_separation_m, np.inf)))
     out = {"scenario": scenario.name, "duration_s": float(rs.t_s[-1]), "steady_from_s": t0,
-           "min_separation_m": float(np.min(rs.min_separation_m)),
-           "min_separation_t_s": float(rs.t_s[int(np.argmin(rs.min_separation_m))]),
-           "followers": {}}
+           "min_separation_m": float(rs.min_separation_m[k_min]),
+           "min_separation_t_s": float(rs.t_s[k_min]),
+           "followers": {}, "events": [list(e) for e in (rs.events or [])]}
+    event_times = [e[0] for e in (rs.events or [])]
     for f in rs.followers:
         e_d, e_az, e_el = _errors(f)
-        out["followers"][rs.names[f.sysid]] = {
-            "sysid": f.sysid, "leader": rs.names[f.leader],
-            "settling_time_s": settling_time(rs.t_s, f, acc),
-            "distance_err_max_m": float(np.max(e_d[window])),
-            "distance_err_rms_m": float(np.sqrt(np.mean(e_d[window] ** 2))),
-            "azimuth_err_max_deg": float(np.max(e_az[window])),
-            "azimuth_err_rms_deg": float(np.sqrt(np.mean(e_az[window] ** 2))),
-            "elevation_err_max_deg": float(np.max(e_el[window])),
-            "elevation_err_rms_deg": float(np.sqrt(np.mean(e_el[window] ** 2))),
-            "diff_speed_max_mps": float(np.max(f.diff_speed_mps[window])),
-            "distance_mean_m": float(np.mean(f.dist_m[window])),
-            "azimuth_mean_deg": float(np.mean(f.az_deg[window])),
-            "elevation_mean_deg": float(np.mean(f.el_deg[window])),
-        }
+        w = window & f.valid
+        name = rs.names[f.sysid]
+        life = rs.t_s[f.valid]
+        row = {"sysid": f.sysid, "leader": rs.names[f.leader],
+               "leader_at_end": rs.names.get(int(f.leader_t[-1]), None),
+               "left_formation_s": (None if f.valid[-1] else float(life[-1]) if len(life) else 0.0),
+               "settling_time_s": settling_time(rs.t_s, f, acc)}
+        if not np.any(w):       # left the formation before the window: nothing to judge
+            out["followers"][name] = row
+            continue
+        row.update({
+            "distance_err_max_m": float(np.max(e_d[w])),
+            "distance_err_rms_m": _rms(e_d[w]),
+            "azimuth_err_max_deg": float(np.max(e_az[w])),
+            "azimuth_err_rms_deg": _rms(e_az[w]),
+            "elevation_err_max_deg": float(np.max(e_el[w])),
+            "elevation_err_rms_deg": _rms(e_el[w]),
+            "diff_speed_max_mps": float(np.max(f.diff_speed_mps[w])),
+            "distance_mean_m": float(np.mean(f.dist_m[w])),
+            "azimuth_mean_deg": float(np.mean(f.az_deg[w])),
+            "elevation_mean_deg": float(np.mean(f.el_deg[w])),
+        })
+        rec = []
+        for te in event_times:
+            settle = settling_time(rs.t_s, f, acc, te)
+            rec.append(None if settle is None else max(0.0, settle - te))
+        if rec:
+            row["recover_s"] = rec
+        out["followers"][name] = row
     out["acceptance"] = asdict(acc)
     out["failures"] = check(acc, out)
     if short:
@@ -136,8 +222,18 @@ def check(acc: Acceptance, m: dict) -> list[str]:
     limits = (("distance_err_max_m", acc.distance_tol_m, "distance error", "m"),
               ("azimuth_err_max_deg", acc.azimuth_tol_deg, "azimuth error", "deg"),
               ("elevation_err_max_deg", acc.elevation_tol_deg, "elevation error", "deg"),
-              ("diff_speed_max_mps", acc.diff_speed_max_mps, "differential speed", "m/s"))
+              ("diff_speed_max_mps", acc.diff_speed_max_mps, "differential speed", "m/s"),
+              ("distance_err_rms_m", acc.distance_rms_max_m, "RMS distance error", "m"),
+              ("azimuth_err_rms_deg", acc.azimuth_rms_max_deg, "RMS azimuth error", "deg"),
+              ("elevation_err_rms_deg", acc.elevation_rms_max_deg, "RMS elevation error", "deg"))
     for name, f in m["followers"].items():
+        if "distance_err_max_m" not in f:   # left the formation (a fault) before the window
+            continue
+        if acc.recover_max_s is not None:
+            for (te, what), r in zip(m["events"], f.get("recover_s", [])):
+                if r is None or r > acc.recover_max_s:
+                    fails.append(f"{name}: not recovered within {acc.recover_max_s} s of "
+                                 f"{what} at {te:g} s (took {r} s)")
         for key, limit, what, unit in limits:
             if limit is not None and f[key] > limit:
                 fails.append(f"{name}: {what} {f[key]:.3f} {unit} > {limit} {unit} "

@@ -14,6 +14,7 @@ from swarm.logs import read_run
 from swarm.metrics import metrics, series
 
 SCENARIO_COPY = "scenario.toml"
+from swarm.faults import JOURNAL  # noqa: E402  (what the faults did)
 
 
 def report(run_dir: Path, mode: str | None = None) -> dict:
@@ -30,6 +31,9 @@ def report(run_dir: Path, mode: str | None = None) -> dict:
         m["mode"] = mode
     elif (run_dir / "metrics.json").exists():
         m["mode"] = json.loads((run_dir / "metrics.json").read_text()).get("mode")
+    journal = run_dir / JOURNAL
+    if journal.exists():      # what the faults did (swarm.lockstep / swarm.distributed)
+        m["fault_journal"] = json.loads(journal.read_text())
     m["figures"] = [p.name for p in write_figures(rs, run_dir, sc.name)]
     (run_dir / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     return m
@@ -40,6 +44,10 @@ def summary(m: dict) -> str:
              f"{'Az err max':>10} {'El err max':>10} {'|dv| max':>8}"]
     for name, f in m["followers"].items():
         st = "-" if f["settling_time_s"] is None else f"{f['settling_time_s']:.1f}"
+        if "distance_err_max_m" not in f:
+            lines.append(f"{name:>8} {f['leader']:>6} left the formation at "
+                         f"{f['left_formation_s']:.1f} s")
+            continue
         lines.append(f"{name:>8} {f['leader']:>6} {st:>8} {f['distance_err_max_m']:>10.3f} "
                      f"{f['azimuth_err_max_deg']:>10.3f} {f['elevation_err_max_deg']:>10.3f} "
                      f"{f['diff_speed_max_mps']:>8.3f}")

@@ -14,6 +14,12 @@ Readers: sitl.scenario_file (origin, vehicles' starts and ports), companion.scen
     diff_speed_max_mps = 0.5     # |v_L - v_F|
     min_separation_m = 2.0       # any two vehicles, the whole run
     settle_max_s = 40.0          # every follower settled (all its tolerances met for good)
+    distance_rms_max_m = 1.0     # RMS of | |s_LF| - d_e | over the window, per follower
+    azimuth_rms_max_deg = 2.0    # RMS azimuth error over the window
+    elevation_rms_max_deg = 2.0  # RMS elevation error over the window
+    recover_max_s = 15.0         # after each fault event (swarm.faults), every follower
+                                 # settled again within this long
+    [[faults]]                   # swarm.faults: parsed and checked here, before a run
 """
 from __future__ import annotations
 
@@ -24,6 +30,7 @@ from companion.graph import vehicle_sections
 from companion.scenario import CompanionScenario, load_companion_scenario
 from messages.config import ConfigError, Section, load_toml
 from sitl.scenario_file import ScenarioSpec, load_scenario
+from swarm.faults import FaultPlan, load_faults
 
 _TOP_LEVEL = {"swarm", "origin", "run", "formation", "trajectory", "guidance", "companion",
               "acceptance", "vehicles", "faults"}
@@ -40,6 +47,10 @@ class Acceptance:
     diff_speed_max_mps: float | None = None
     min_separation_m: float | None = None
     settle_max_s: float | None = None
+    distance_rms_max_m: float | None = None
+    azimuth_rms_max_deg: float | None = None
+    elevation_rms_max_deg: float | None = None
+    recover_max_s: float | None = None
 
     @classmethod
     def from_section(cls, sec: Section) -> "Acceptance":
@@ -60,7 +71,8 @@ class Scenario:
     duration_s: float
     rate_hz: float
     acceptance: Acceptance
-    faults: list = field(default_factory=list)
+    faults: list = field(default_factory=list)        # the raw [[faults]] tables
+    fault_plan: FaultPlan = field(default_factory=FaultPlan)
 
     @property
     def sysids(self) -> list[int]:
@@ -94,4 +106,5 @@ def load(path: str | Path) -> Scenario:
     faults = doc.get("faults", [])
     if not isinstance(faults, list) or not all(isinstance(f, dict) for f in faults):
         raise ConfigError(f"{path}: faults = {faults!r}: expected [[faults]] tables")
-    return Scenario(path, comp.swarm_id, sitl, comp, duration, rate, acceptance, faults)
+    plan = load_faults(faults, str(path), comp.graph.sysids, comp.graph.main_leader)
+    return Scenario(path, comp.swarm_id, sitl, comp, duration, rate, acceptance, faults, plan)
