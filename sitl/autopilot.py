@@ -63,6 +63,7 @@ class AutopilotParams:
     normal_kp: float
     normal_ki: float
     normal_int_max: float
+    normal_lag_s: float
     # Yaw channel: yaw damper (rad per rad/s) and side-force PI (rad per m/s^2).
     yaw_damper_k: float
     side_kp: float
@@ -188,13 +189,18 @@ def hold_command(x, hold_alt_m, hold_speed_mps, va, origin_alt_m, ap):
 
 
 @njit(cache=True)
-def roll_from_aileron(roll_err, p, integ, dt, scale, ap):
+def roll_from_aileron(roll_err, roll, pitch, p, q, r, integ, dt, scale, ap):
     """Bank angle through a roll-rate loop (as PX4's fixed-wing attitude/rate split):
     the rate loop's integrator stiffens the bank against the steady roll moments of a
     turn (C_l_r r, C_l_beta beta), and the rate limit keeps large bank changes at a rate
-    the 50 deg/s ailerons can stop at the bank limit."""
+    the 50 deg/s ailerons can stop at the bank limit.
+
+    The bank loop asks for an Euler roll rate roll_err / tau; the body rate that gives it
+    is p = phi_dot - (q sin(phi) + r cos(phi)) tan(theta) (Euler kinematics), so a steady
+    turn flown nose-up, where p is not zero, holds its bank without a standing error."""
     p_max = math.radians(ap.roll_rate_max_dps)
-    p_cmd = _clip(roll_err / ap.roll_tau_s, -p_max, p_max)
+    phi_dot_cmd = _clip(roll_err / ap.roll_tau_s, -p_max, p_max)
+    p_cmd = phi_dot_cmd - (q * math.sin(roll) + r * math.cos(roll)) * math.tan(pitch)
     err = p_cmd - p
     i_term = _integrate(integ, I_ROLL, err, dt, ap.roll_rate_int_max_rad)
     return scale * (ap.roll_rate_ff * p_cmd + ap.roll_rate_kp * err + ap.roll_rate_ki * i_term)
@@ -262,15 +268,20 @@ def autopilot_update(x, surfaces, integ, mode, accel_ned, armed, hold_alt_m, hol
     # Roll: bank limit on the absolute bank angle (PX4 keeps limit beside setpoint).
     roll_wanted = roll + d_phi
     roll_cmd = _clip(roll_wanted, -ap.bank_max_rad, ap.bank_max_rad)
-    surface_cmd[AILERON] = roll_from_aileron(roll_cmd - roll, x[P], integ, dt, scale, ap)
+    surface_cmd[AILERON] = roll_from_aileron(roll_cmd - roll, roll, pitch, x[P], x[Q], x[R],
+                                             integ, dt, scale, ap)
 
-    # Normal: (28)'s a_B, positive up the lift axis, within the load-factor limits. When
-    # the bank is limited, the lift keeps the demand's vertical part and the lateral part
-    # is what the limit leaves, |a_lat| <= |a_vert| tan(bank_max), as PX4 limits lateral
-    # acceleration beside its roll limit; pulling harder would only climb.
-    normal_cmd = -a_b
-    if roll_cmd != roll_wanted:
-        normal_cmd *= math.cos(roll_wanted) / math.cos(roll_cmd)
+    # Normal: (28)'s a_B, positive up the lift axis, within the load-factor limits,
+    # scaled by cos(phi_wanted) / cos(phi): the lift keeps the demand's vertical part
+    # while the bank is still on its way (and when the bank limit stops it short), and
+    # is exactly (28) once phi = phi_wanted. Commanding |a_B| at the old bank would climb
+    # during every roll-in, and nothing in an acceleration command takes that back.
+    # With the bank limited this is PX4's |a_lat| <= |a_vert| tan(bank_max). The bank
+    # is taken one normal-force lag ahead (Euler roll rate times normal_lag_s), since the
+    # lift reaches its command that much later than the roll moves.
+    roll_rate = x[P] + (x[Q] * math.sin(roll) + x[R] * math.cos(roll)) * math.tan(pitch)
+    bank_ahead = roll + roll_rate * ap.normal_lag_s
+    normal_cmd = -a_b * math.cos(roll_wanted) / max(math.cos(bank_ahead), 0.1)
     normal_cmd = _clip(normal_cmd, ap.load_factor_min * G_MPS2, ap.load_factor_max * G_MPS2)
     surface_cmd[ELEVATOR] = normal_from_elevator(normal_cmd, -fz * inv_m, qbar_s, integ, dt,
                                                  scale, af, ap)

@@ -108,6 +108,23 @@ def test_vertical_half_g_step_tracked_to_90_percent_within_1s(make_fleet):
     assert np.max(a_up) < 1.2 * step
 
 
+def test_normal_channel_lag_is_the_configured_one(make_fleet, autopilot_params):
+    # The BTT roll-in compensation leans on normal_lag_s: the 63 % rise time of the
+    # normal specific force after a step in the command (here 1 m/s^2 upward).
+    flight = Flight(make_fleet(1))
+    n0 = -flight.fleet.accel_body_mps2[0, 2]     # trimmed: about g
+    n = []
+    for _ in range(60):
+        flight.fly(DT, lambda f: np.array([0.0, 0.0, -1.0]))
+        n.append(-flight.fleet.accel_body_mps2[0, 2])
+    flight.fly(1.0, lambda f: np.array([0.0, 0.0, -1.0]))
+    n_end = -flight.fleet.accel_body_mps2[0, 2]
+    assert abs(n0 - G_MPS2) < 0.1 and abs(n_end - n0 - 1.0) < 0.1
+    frac = (np.array(n) - n0) / (n_end - n0)
+    t63 = (np.flatnonzero(frac >= 1 - math.exp(-1))[0] + 1) * DT
+    assert abs(t63 - autopilot_params.normal_lag_s) <= 0.02
+
+
 def test_axial_1mps2_raises_airspeed_at_1mps2_until_thrust_saturates(make_fleet):
     flight = Flight(make_fleet(1))
 
