@@ -8,6 +8,15 @@ meet). The launcher watches the bus (liveliness, states) for progress, starts th
 once every companion is on the bus, and ends every child on every exit path: the run's
 end, an error, Ctrl-C. Children also die with the launcher (PR_SET_PDEATHSIG), so a
 SIGKILLed launcher leaves no process behind.
+
+Faults (swarm.faults) are applied by the launcher on the simulated clock it reads from
+the bus states (the slowest clock of the vehicles still reporting, so no fault fires
+before every vehicle has reached its time): kill_companion sends SIGKILL to that
+companion, lose_vehicle sends SIGSTOP (its states stop and its liveliness token lapses
+at its lease, as for a node out of range), link_cut opens a swarm.relay.UdpRelay between
+that vehicle and its companion before the start and drops everything in it, both ways,
+for the cut. Bus and plant faults are lockstep-only and refused here. What was applied,
+and when, goes to faults.json in the run folder.
 """
 from __future__ import annotations
 
@@ -20,11 +29,15 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import json
+
 import zenoh
 
 from companion.bus_node import ZenohOptions, as_arrays, zenoh_config
 from messages.bus import all_alive_selector, all_states_selector, decode_state, parse_key
+from swarm.faults import JOURNAL, KillCompanion, LinkCut, LoseVehicle
 from swarm.progress import EVERY_S, follower_errors
+from swarm.relay import UdpRelay
 from swarm.scenario import Scenario
 
 START_TIMEOUT_S = 60.0     # companions on the bus (first start compiles nothing, but
@@ -68,9 +81,12 @@ def _endpoint(port: int) -> str:
     return f"tcp/127.0.0.1:{port}"
 
 
-def companion_cmd(scenario: Scenario, sysid: int, ports: Ports) -> list[str]:
+def companion_cmd(scenario: Scenario, sysid: int, ports: Ports,
+                  mavlink_port: int | None = None) -> list[str]:
+    """``mavlink_port``: listen there instead of companion_base + K - 1 (behind a relay)."""
+    port = ports.companion_base + sysid - 1 if mavlink_port is None else mavlink_port
     cmd = [sys.executable, "-m", "companion.cli", "--sysid", str(sysid), "--config",
-           str(scenario.path), "--mavlink", f"udpin:127.0.0.1:{ports.companion_base + sysid - 1}",
+           str(scenario.path), "--mavlink", f"udpin:127.0.0.1:{port}",
            "--no-multicast", "--quiet"]
     if sysid == scenario.sysids[0]:
         return cmd + ["--zenoh-listen", _endpoint(ports.zenoh)]
@@ -117,6 +133,51 @@ class _Watcher:
         self.session.close()
 
 
+class _Injector:
+    """Applies the timed faults of a distributed run as the simulated clock passes them."""
+
+    def __init__(self, scenario: Scenario, companions: dict[int, subprocess.Popen],
+                 relays: dict[int, UdpRelay], show=None):
+        plan = scenario.fault_plan
+        self.companions, self.relays, self.show = companions, relays, show
+        self.pending = sorted(plan.of(KillCompanion, LoseVehicle, LinkCut), key=lambda f: f.at_s)
+        self.cuts = plan.of(LinkCut)
+        self.departed: set[int] = set()
+        self.stopped: set[int] = set()
+        self.applied: list = []
+
+    def silent(self, t_s: float) -> set[int]:
+        """Vehicles whose bus state is expected to stop: departed, or cut now."""
+        return self.departed | {c.sysid for c in self.cuts if c.at_s <= t_s}
+
+    def apply(self, t_s: float) -> None:
+        while self.pending and self.pending[0].at_s <= t_s:
+            f = self.pending.pop(0)
+            if isinstance(f, LinkCut):
+                self.relays[f.sysid].cut.set()
+            else:
+                p = self.companions[f.sysid]
+                p.send_signal(signal.SIGKILL if isinstance(f, KillCompanion) else signal.SIGSTOP)
+                self.departed.add(f.sysid)
+                if isinstance(f, LoseVehicle):
+                    self.stopped.add(f.sysid)
+            self._record(t_s, f"{f.kind} {f.sysid}")
+        for c in self.cuts:
+            relay = self.relays[c.sysid]
+            if relay.cut.is_set() and t_s >= c.at_s + c.duration_s:
+                relay.cut.clear()
+                self._record(t_s, f"link_cut {c.sysid} ends")
+
+    def _record(self, t_s: float, what: str) -> None:
+        self.applied.append([round(t_s, 3), what])
+        if self.show:
+            self.show(f"t={t_s:5.1f}s  fault: {what}")
+
+    def journal(self) -> dict:
+        return {"mode": "distributed", "applied": self.applied,
+                "relays": {str(s): dict(r.counters) for s, r in self.relays.items()}}
+
+
 def _stop(procs: list[subprocess.Popen]) -> None:
     for p in procs:
         if p.poll() is None:
@@ -133,18 +194,29 @@ def _stop(procs: list[subprocess.Popen]) -> None:
 def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
                     speedup: float = 1.0, show=None, ports: Ports | None = None) -> None:
     duration = scenario.duration_s if duration_s is None else duration_s
+    scenario.fault_plan.check_mode("distributed", str(scenario.path))
     ports = ports or Ports.free(max(scenario.sysids))
     out_dir.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     procs: list[subprocess.Popen] = []
+    companions: dict[int, subprocess.Popen] = {}
+    relays: dict[int, UdpRelay] = {}
     files = []
     watcher = None
+    injector = None
     try:
+        for c in scenario.fault_plan.of(LinkCut):
+            if c.sysid not in relays:
+                relays[c.sysid] = UdpRelay(ports.companion_base + c.sysid - 1,
+                                           _free_port(socket.SOCK_DGRAM))
         for s in scenario.sysids:
             f = open(out_dir / f"companion_{s}.log", "wb")
             files.append(f)
-            procs.append(subprocess.Popen(companion_cmd(scenario, s, ports), stdout=f,
-                                          stderr=subprocess.STDOUT, env=env))
+            port = relays[s].companion_addr[1] if s in relays else None
+            companions[s] = subprocess.Popen(companion_cmd(scenario, s, ports, port), stdout=f,
+                                             stderr=subprocess.STDOUT, env=env)
+            procs.append(companions[s])
+        injector = _Injector(scenario, companions, relays, show)
         watcher = _Watcher(scenario, ports)
         deadline = time.monotonic() + START_TIMEOUT_S
         while watcher.alive != set(scenario.sysids):
@@ -164,11 +236,16 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
                                 stdout=f, stderr=subprocess.STDOUT, env=env)
         procs.append(sitl)
         next_show = 0.0
+        t = 0.0
         while sitl.poll() is None:
-            _check_alive(procs[:-1], out_dir)
+            _check_alive([companions[s] for s in scenario.sysids if s not in injector.departed],
+                         out_dir)
             time.sleep(0.05)
             watcher.poll()
-            t = min((st.time_s for st in watcher.states.values()), default=0.0)
+            silent = injector.silent(t)
+            clocks = [st.time_s for s, st in watcher.states.items() if s not in silent]
+            t = max(t, min(clocks, default=t))
+            injector.apply(t)
             if show and watcher.states and t >= next_show:
                 next_show = t + EVERY_S
                 pos = {s: st.pos_ned_m for s, st in watcher.states.items()}
@@ -180,9 +257,16 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
     finally:
         if watcher is not None:
             watcher.close()
+        if injector is not None:
+            for s in injector.stopped:          # a stopped process cannot act on SIGTERM
+                companions[s].kill()
         _stop(procs)
+        for r in relays.values():
+            r.close()
         for f in files:
             f.close()
+        if injector is not None and scenario.fault_plan:
+            (out_dir / JOURNAL).write_text(json.dumps(injector.journal(), indent=2) + "\n")
 
 
 def _check_alive(procs: list[subprocess.Popen], out_dir: Path) -> None:
