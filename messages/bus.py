@@ -23,7 +23,7 @@ State payload, version 1: one MAVLink 2 FOLLOW_TARGET (id 144, common.xml) frame
 Why this encoding: it is a standard message whose schema a third party already has
 (pymavlink, MAVSDK, ArduPilot's AP_Follow read it), the frame carries the sender's sysid
 and an X.25 CRC with the message's CRC_EXTRA (so corruption and schema mismatch are
-caught), and MAVLink 2 signing can be switched on later without changing the layout.
+caught), and MAVLink 2 signing authenticates it without changing the layout (below).
 Fields whose standard meaning we honour are readable as-is by a standard follower:
 
 =============== ============================================================ =============
@@ -54,11 +54,28 @@ catches a misconfigured peer on the wrong swarm even if keys were bridged; it is
 security (signing is).
 
 ``decode_state`` never raises: anything that is not exactly one valid frame of this
-contract gives None, and the caller counts the drop. Rejected: not MAVLink 2, wrong
-length, bad CRC, other message id, signed frames (until signing is configured), sysid out
-of 1..254 or not the one the key names, wrong version, wrong swarm tag, NaN/Inf in any
-float, est_capabilities other than 0 or 3, |pos| > 1e6 m, speed > 100 m/s, |lo| > 0.05 m,
-lat/lon out of range, time beyond MAX_TIME_S.
+contract gives None, and the caller counts the drop (``check_state`` also says why).
+Rejected: not MAVLink 2, wrong length, bad CRC, other message id, sysid out of 1..254 or
+not the one the key names, wrong version, wrong swarm tag, NaN/Inf in any float,
+est_capabilities other than 0 or 3, |pos| > 1e6 m, speed > 100 m/s, |lo| > 0.05 m,
+lat/lon out of range, time beyond MAX_TIME_S; and signed frames when no key is given.
+
+Signed states (a swarm key configured: ``[security] key_file``)
+---------------------------------------------------------------
+With a ``messages.signing.BusSigner`` passed in, ``encode_state`` signs the frame with
+MAVLink 2 signing under the swarm key (incompat flag 0x01, link_id BUS_LINK_ID, a 48-bit
+timestamp in 10 us since 2015-01-01 that strictly increases per sender, signature =
+SHA-256(key + header + payload + crc + link_id + timestamp)[:6]), and ``check_state``
+refuses, in this order: an unsigned frame ("unsigned"); a signature that is not the
+key's ("bad_signature": a wrong key, or any byte changed, e.g. a bumped seq under an old
+signature); a timestamp not newer than the newest accepted from the same (sysid,
+link_id), or a first one more than a minute behind the receiver's wall clock
+("replayed"). The receiver's table lives in its BusSigner and survives a peer's
+restart, so a captured state can never be replayed to that receiver; the payload seq is
+still checked by the controller (newest wins). A process without the key can neither
+inject a state nor replay one. Liveliness tokens and status payloads are NOT signed: use
+Zenoh's transport security (TLS, user/password, access control; see README "Security")
+to keep strangers off the bus altogether.
 
 Status payload, version 1 (UTF-8 JSON object, <= 4096 bytes)
 -----------------------------------------------------------
@@ -80,6 +97,9 @@ from typing import Mapping
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from messages.signing import (SIGNATURE_BLOCK_BYTES, BusSigner, signature_timestamp,
+                              signature_valid)
+
 STATE_VERSION = 1
 STATUS_VERSION = 1
 COMPANION_COMPID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191 (DESIGN.md; same as mavlink_profile)
@@ -95,6 +115,7 @@ _SYSID_RE = re.compile(r"[1-9][0-9]{0,2}")
 _CAP_VALID = 0b11  # est_capabilities: POS (bit 0) | VEL (bit 1)
 _MAX_LO_M = 0.05   # float32 half-ulp at 1e6 m is 0.031 m
 _F32 = struct.Struct("<f")
+_IFLAG_SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED   # 0x01
 
 
 # ----------------------------------------------------------------------------- keys
@@ -220,9 +241,10 @@ def _f32(x: float) -> float:
     return _F32.unpack(_F32.pack(x))[0]
 
 
-def encode_state(state: VehicleState, swarm_id: str) -> bytes:
-    """One MAVLink 2 FOLLOW_TARGET frame. Raises ValueError for a state that breaks the
-    contract (a programming error in the sender: it would be dropped by every reader)."""
+def encode_state(state: VehicleState, swarm_id: str, signer: BusSigner | None = None) -> bytes:
+    """One MAVLink 2 FOLLOW_TARGET frame, signed if ``signer`` is given. Raises
+    ValueError for a state that breaks the contract (a programming error in the sender:
+    it would be dropped by every reader)."""
     problem = _state_problem(state)
     if problem:
         raise ValueError(f"VehicleState breaks the bus contract: {problem}")
@@ -231,6 +253,11 @@ def encode_state(state: VehicleState, swarm_id: str) -> bytes:
     custom = (state.seq & 0xFFFFFFFF) | (STATE_VERSION << 32) | (swarm_tag(swarm_id) << 40)
     mav = mavlink2.MAVLink(None, srcSystem=state.sysid, srcComponent=COMPANION_COMPID)
     mav.seq = state.seq & 0xFF
+    if signer is not None:
+        mav.signing.secret_key = signer.key
+        mav.signing.link_id = signer.link_id
+        mav.signing.timestamp = signer.next_timestamp()
+        mav.signing.sign_outgoing = True
     msg = mav.follow_target_encode(
         timestamp=round(state.time_s * 1000.0),
         est_capabilities=_CAP_VALID if state.valid else 0,
@@ -240,40 +267,77 @@ def encode_state(state: VehicleState, swarm_id: str) -> bytes:
     return bytes(msg.pack(mav))
 
 
-def decode_state(data: bytes, swarm_id: str, expected_sysid: int | None = None) -> VehicleState | None:
+# Why check_state refused a frame.
+INVALID = "invalid"                # not one valid frame of this contract
+UNSIGNED = "unsigned"              # a key is configured and the frame is not signed
+BAD_SIGNATURE = "bad_signature"    # signed, but not with our key (or altered)
+REPLAYED = "replayed"              # genuine, but not newer than what we accepted
+REFUSALS = (INVALID, UNSIGNED, BAD_SIGNATURE, REPLAYED)
+
+
+def decode_state(data: bytes, swarm_id: str, expected_sysid: int | None = None,
+                 signer: BusSigner | None = None) -> VehicleState | None:
     """The state in one frame, or None if the bytes are not exactly one valid frame of
-    this contract for this swarm (and from expected_sysid, if given). Never raises."""
+    this contract for this swarm (and from expected_sysid, if given; signed with the
+    signer's key and not a replay, if a signer is given). Never raises."""
+    return check_state(data, swarm_id, expected_sysid, signer)[0]
+
+
+def check_state(data: bytes, swarm_id: str, expected_sysid: int | None = None,
+                signer: BusSigner | None = None) -> tuple[VehicleState | None, str | None]:
+    """(state, None) for a frame accepted, (None, one of REFUSALS) otherwise. With a
+    signer, an accepted frame's timestamp becomes its sender's newest. Never raises."""
     try:
-        return _decode_state(data, swarm_id, expected_sysid)
+        return _decode_state(data, swarm_id, expected_sysid, signer)
     except Exception:  # noqa: BLE001 - arbitrary bytes may break pymavlink in any way
-        return None
+        return None, INVALID
 
 
-def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None) -> VehicleState | None:
+def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None,
+                  signer: BusSigner | None) -> tuple[VehicleState | None, str | None]:
     buf = bytearray(data)
-    # MAVLink 2 only, unsigned (incompat_flags 0), exactly one frame: header 10 + payload + CRC 2.
-    if len(buf) < 12 or buf[0] != 0xFD or buf[2] != 0 or len(buf) != 12 + buf[1]:
-        return None
-    msg = mavlink2.MAVLink(None).decode(buf)
+    # MAVLink 2 only, incompat_flags 0 or SIGNED, exactly one frame: header 10 + payload
+    # + CRC 2 (+ signature block 13).
+    if len(buf) < 12 or buf[0] != 0xFD or buf[2] not in (0, _IFLAG_SIGNED):
+        return None, INVALID
+    signed = buf[2] == _IFLAG_SIGNED
+    if len(buf) != 12 + buf[1] + (SIGNATURE_BLOCK_BYTES if signed else 0):
+        return None, INVALID
+    if signer is None:
+        if signed:                 # no key to check it with: not ours to trust
+            return None, INVALID
+    elif not signed:
+        return None, UNSIGNED
+    elif not signature_valid(signer.key, buf):
+        return None, BAD_SIGNATURE
+    else:
+        link_id, stamp = signature_timestamp(buf)
+        if not signer.is_fresh(buf[5], link_id, stamp):
+            return None, REPLAYED
+    msg = mavlink2.MAVLink(None).decode(buf)   # no key: the signature was checked above
     if msg.get_msgId() != mavlink2.MAVLINK_MSG_ID_FOLLOW_TARGET:
-        return None
+        return None, INVALID
     sysid = msg.get_srcSystem()
     if expected_sysid is not None and sysid != expected_sysid:
-        return None
+        return None, INVALID
     custom = msg.custom_state
     if (custom >> 32) & 0xFF != STATE_VERSION or custom >> 40 != swarm_tag(swarm_id):
-        return None
+        return None, INVALID
     if msg.est_capabilities not in (0, _CAP_VALID):
-        return None
+        return None, INVALID
     floats = [msg.alt, *msg.vel, *msg.acc, *msg.rates, *msg.attitude_q, *msg.position_cov]
     if not _finite(*floats) or any(abs(x) > _MAX_LO_M for x in msg.rates):
-        return None
+        return None, INVALID
     state = VehicleState(
         sysid=sysid, seq=custom & 0xFFFFFFFF, time_s=msg.timestamp / 1000.0,
         pos_ned_m=tuple(h + l for h, l in zip(msg.acc, msg.rates)),
         vel_ned_mps=tuple(msg.vel), lat_deg=msg.lat / 1e7, lon_deg=msg.lon / 1e7,
         alt_m=msg.alt, valid=msg.est_capabilities == _CAP_VALID)
-    return None if _state_problem(state) else state
+    if _state_problem(state):
+        return None, INVALID
+    if signer is not None:
+        signer.accept(sysid, *signature_timestamp(buf))
+    return state, None
 
 
 # --------------------------------------------------------------------------- status

@@ -105,3 +105,36 @@ def read_key_file(path: str | Path, what: str) -> bytes:
         raise ConfigError(f"{what}: {path} holds {len(key)} bytes, expected exactly "
                           f"{KEY_BYTES} (e.g. head -c {KEY_BYTES} /dev/urandom > {Path(path).name})")
     return key
+
+
+class BusSigner:
+    """The swarm key as one bus participant holds it: signs its own states (a timestamp
+    that strictly increases and stays at least the wall clock) and keeps, per (sysid,
+    link_id), the newest signature timestamp it accepted from the others, so a replayed
+    state is refused. Passed to messages.bus.encode_state / check_state; one per
+    process, used from one thread. ``clock`` is the wall clock (seconds, Unix epoch)."""
+
+    def __init__(self, key: bytes, link_id: int = BUS_LINK_ID, clock=time.time):
+        if not isinstance(key, (bytes, bytearray)) or len(key) != KEY_BYTES:
+            raise ValueError(f"bus key: expected {KEY_BYTES} bytes")
+        if not 0 <= link_id <= 255:
+            raise ValueError(f"link_id {link_id}: expected 0..255")
+        self.key, self.link_id, self.clock = bytes(key), link_id, clock
+        self.newest: dict[tuple[int, int], int] = {}
+        self._timestamp = 0
+
+    def next_timestamp(self) -> int:
+        self._timestamp = max(self._timestamp + 1, signing_now(self.clock))
+        return self._timestamp
+
+    def is_fresh(self, sysid: int, link_id: int, timestamp: int) -> bool:
+        """Newer than the newest accepted from this (sysid, link_id); a stream heard
+        for the first time may be at most NEW_STREAM_MAX_LAG behind our clock."""
+        last = self.newest.get((sysid, link_id))
+        if last is not None:
+            return timestamp > last
+        return timestamp + NEW_STREAM_MAX_LAG >= signing_now(self.clock)
+
+    def accept(self, sysid: int, link_id: int, timestamp: int) -> None:
+        key = (sysid, link_id)
+        self.newest[key] = max(timestamp, self.newest.get(key, 0))
