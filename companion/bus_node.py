@@ -10,6 +10,11 @@ counts) and never stalls the network thread. The loop drains it with ``try_recv`
 The liveliness lease that matters is ``transport/link/tx/lease`` of the node that
 disappears, so each companion sets its own to ``liveliness_lease_s``: a hung companion
 is noticed by the others within about one lease; a killed one at once.
+
+With a swarm key (a ``messages.signing.BusSigner``), our states go out signed and a
+state of another vehicle is taken only if it is signed with the key and newer than the
+last one accepted from it (messages.bus, "Signed states"); the refused ones are counted
+bus_unsigned, bus_bad_signature and bus_replayed (bus_dropped stays "not a valid frame").
 """
 from __future__ import annotations
 
@@ -21,10 +26,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import zenoh
 
-from messages.bus import (VehicleState, VehicleStatus, all_alive_selector, all_states_selector,
-                          alive_key, decode_state, encode_state, encode_status, parse_key,
-                          state_key, status_key)
+from messages.bus import (INVALID, VehicleState, VehicleStatus, all_alive_selector,
+                          all_states_selector, alive_key, check_state, encode_state,
+                          encode_status, parse_key, state_key, status_key)
 from messages.config import ConfigError
+from messages.signing import BusSigner
 
 STATE_RING = 1024      # >= 10 peers x 50 Hz x the longest loop stall we tolerate (2 s)
 ALIVE_RING = 256
@@ -75,8 +81,9 @@ class BusNode:
     """Vehicle ``sysid``'s presence on swarm ``swarm_id``. ``drain()`` returns what came
     since the last call: (states of others, [(sysid, alive)]). Close it on every path."""
 
-    def __init__(self, config: zenoh.Config, swarm_id: str, sysid: int):
-        self.swarm_id, self.sysid = swarm_id, sysid
+    def __init__(self, config: zenoh.Config, swarm_id: str, sysid: int,
+                 signer: BusSigner | None = None):
+        self.swarm_id, self.sysid, self.signer = swarm_id, sysid, signer
         self.counters: Counter = Counter()
         try:
             self.session = zenoh.open(config)
@@ -102,7 +109,7 @@ class BusNode:
             raise
 
     def publish_state(self, state: VehicleState) -> None:
-        self._state_pub.put(encode_state(state, self.swarm_id))
+        self._state_pub.put(encode_state(state, self.swarm_id, self.signer))
         self.counters["state_tx"] += 1
 
     def publish_status(self, status: VehicleStatus) -> None:
@@ -118,9 +125,10 @@ class BusNode:
             if key.sysid == self.sysid:
                 continue               # another session using our sysid: not our data
             self.counters["state_rx"] += 1
-            st = decode_state(sample.payload.to_bytes(), self.swarm_id, key.sysid)
+            st, why = check_state(sample.payload.to_bytes(), self.swarm_id, key.sysid,
+                                  self.signer)
             if st is None:             # garbage, other swarm, NaN/Inf, absurd values
-                self.counters["bus_dropped"] += 1
+                self.counters["bus_dropped" if why == INVALID else f"bus_{why}"] += 1
                 continue
             states.append(as_arrays(st))
         alive: list[tuple[int, bool]] = []

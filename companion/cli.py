@@ -2,11 +2,14 @@
 
     formation-companion --sysid K --config FILE [--mavlink URL] [--zenoh-config FILE]
                         [--zenoh-listen EP]... [--zenoh-connect EP]... [--no-multicast]
+                        [--signing-key FILE]
 
 Reads vehicle K's state from its autopilot over MAVLink, publishes it on the Zenoh bus,
 reads its leader's and neighbours' states from the bus, and flies the formation by
 sending acceleration setpoints; it switches the vehicle to OFFBOARD once its setpoint
-stream runs. A bad option or config prints one line and exits 2; SIGINT/SIGTERM (or the
+stream runs. With a swarm key (the scenario's [security] key_file, or --signing-key)
+the autopilot link is MAVLink 2 signed and bus states are signed and checked. A bad
+option or config prints one line and exits 2; SIGINT/SIGTERM (or the
 death of the parent process) end it cleanly, with the Zenoh session closed.
 """
 from __future__ import annotations
@@ -37,6 +40,9 @@ def _parser() -> argparse.ArgumentParser:
                         "udpin:127.0.0.1:<14540+K-1>, PX4 SITL's offboard port; listening "
                         "on 127.0.0.1 only, so nothing off this machine can command the "
                         "vehicle (use udpin:0.0.0.0:PORT to accept a remote autopilot)")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="32-byte swarm key (overrides the scenario's [security] key_file): "
+                        "sign the autopilot link and the bus states, refuse unsigned ones")
     z = p.add_argument_group("bus (Zenoh; peer mode, multicast scouting on, by default)")
     z.add_argument("--zenoh-config", metavar="JSON5", help="a Zenoh config file "
                    "(routers, TLS, ...); the options below override it")
@@ -80,10 +86,13 @@ def _run(args, say) -> int:
     from companion.node import Node
     from companion.scenario import load_companion_scenario
     from messages.mavlink_profile import companion_port
+    from messages.signing import BusSigner, read_key_file
 
     scenario = load_companion_scenario(args.config)
     controller = scenario.controller(args.sysid)         # ConfigError if not in the scenario
     settings = scenario.settings
+    key = (read_key_file(args.signing_key, "--signing-key") if args.signing_key
+           else scenario.signing_key())
     url = parse_mavlink_url(args.mavlink or f"udpin:127.0.0.1:{companion_port(args.sysid)}")
     zcfg = zenoh_config(ZenohOptions(args.zenoh_config, args.zenoh_listen, args.zenoh_connect,
                                      False if args.no_multicast else None, args.zenoh_mode),
@@ -93,15 +102,16 @@ def _run(args, say) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     orphaned = _die_with_parent()
-    link = AutopilotLink(url, args.sysid, settings.link_timeout_s)
+    link = AutopilotLink(url, args.sysid, settings.link_timeout_s, signing_key=key)
     try:
-        bus = BusNode(zcfg, scenario.swarm_id, args.sysid)
+        bus = BusNode(zcfg, scenario.swarm_id, args.sysid,
+                      BusSigner(key) if key is not None else None)
         try:
             node = Node(link, bus, controller, settings, scenario.swarm_id, say,
                         0.0 if args.quiet else PRINT_INTERVAL_S)
             if not args.quiet:
                 say(f"{controller.node.name} on swarm {scenario.swarm_id!r}, autopilot {url}, "
-                    f"guidance at {settings.rate_hz:g} Hz")
+                    f"guidance at {settings.rate_hz:g} Hz{', signed' if key else ''}")
             node.run(lambda: stop.is_set() or orphaned())
             if not args.quiet:
                 say(f"stopping: {node.status_line()}")

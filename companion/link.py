@@ -13,6 +13,15 @@ forms are accepted too):
                        onboard link streams to us; the default, 127.0.0.1 only)
     udpout:HOST:PORT   send to HOST:PORT from an ephemeral port (an autopilot that listens)
 
+Signing (a swarm key given: ``[security] key_file`` or ``--signing-key``): MAVLink 2
+signing as PX4 does it (messages.signing): everything we send is signed (link_id
+AUTOPILOT_LINK_ID, timestamp from the wall clock); unsigned input other than HEARTBEAT
+and RADIO_STATUS is refused by the parser, and so is a bad signature or a replayed
+timestamp (counted mav_unsigned / mav_bad_signature, both in mav_sig_refused). Stricter
+than the parser: an unsigned HEARTBEAT is counted and ignored too, so a third process on
+our port can neither move the link's peer address (where setpoints go) nor keep a dead
+link up.
+
 Times: the autopilot's ``time_boot_ms`` is the vehicle clock (simulated time in our SITL);
 link supervision (HEARTBEAT timeout) is on the companion's wall clock, since a silent link
 has no vehicle clock to read.
@@ -32,6 +41,8 @@ from messages.bus import MAX_POS_M, MAX_SPEED_MPS
 from messages.config import ConfigError
 from messages.mavlink_profile import (AUTOPILOT_COMPID, COMPANION_COMPID, Px4Mode,
                                       accel_refusal, decode_px4_custom_mode, encode_setpoint)
+from messages.signing import (AUTOPILOT_LINK_ID, SignatureFirstMAVLink, keep_near_wall_clock,
+                              setup_signing)
 
 MAX_DATAGRAM = 2048
 MAX_DATAGRAMS_PER_POLL = 256      # a flood can't starve the bus and the status
@@ -111,7 +122,7 @@ class AutopilotLink:
     reports a lost link; ``send_*`` never raise and never send a non-finite number."""
 
     def __init__(self, url: MavlinkUrl, sysid: int, link_timeout_s: float,
-                 clock=time.monotonic):
+                 clock=time.monotonic, signing_key: bytes | None = None):
         self.url, self.sysid, self.link_timeout_s, self.clock = url, sysid, link_timeout_s, clock
         self.counters: Counter = Counter()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -123,8 +134,11 @@ class AutopilotLink:
             raise ConfigError(f"--mavlink {url}: cannot bind: {e.strerror}") from None
         self.sock.setblocking(False)
         self.peer: tuple[str, int] | None = (url.host, url.port) if url.mode == "udpout" else None
-        self.mav = mav.MAVLink(None, sysid, COMPANION_COMPID)
+        self.mav = SignatureFirstMAVLink(None, sysid, COMPANION_COMPID)
         self.mav.robust_parsing = True
+        self.signed = signing_key is not None
+        if self.signed:
+            setup_signing(self.mav, signing_key, AUTOPILOT_LINK_ID)
         self.up = False
         self.last_heartbeat_s: float | None = None
         self.last_fix_ms: int | None = None
@@ -174,8 +188,21 @@ class AutopilotLink:
             self.counters["mav_bad"] += 1
         m.buf, m.buf_index, m.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
         for msg in msgs:
+            if isinstance(msg, mav.MAVLink_bad_data) and msg.reason == "Invalid signature":
+                # Unsigned (not HEARTBEAT/RADIO_STATUS), or signed but not with our key,
+                # or an old timestamp (a replay).
+                signed = len(msg.data) > 2 and msg.data[2] & mav.MAVLINK_IFLAG_SIGNED
+                self.counters["mav_bad_signature" if signed else "mav_unsigned"] += 1
+                self.counters["mav_sig_refused"] += 1
+                continue
             if isinstance(msg, (mav.MAVLink_bad_data, mav.MAVLink_unknown)):
                 self.counters["mav_bad"] += 1
+                continue
+            if self.signed and not msg.get_signed():
+                # Let through by PX4's rule (HEARTBEAT, RADIO_STATUS), but our vehicle
+                # signs: an unsigned one is not from it.
+                self.counters["mav_unsigned"] += 1
+                self.counters["mav_sig_refused"] += 1
                 continue
             if msg.get_srcSystem() != self.sysid or msg.get_srcComponent() != AUTOPILOT_COMPID:
                 self.counters["mav_other_src"] += 1
@@ -256,6 +283,8 @@ class AutopilotLink:
     def _send(self, msg) -> bool:
         if self.peer is None:
             return False
+        if self.signed:
+            keep_near_wall_clock(self.mav)
         try:
             buf = msg.pack(self.mav)
             self.sock.sendto(buf, self.peer)

@@ -47,6 +47,8 @@ STATUS_COUNTERS = (
     "mav_datagrams", "mav_bad", "mav_invalid", "mav_stale", "mav_other_src", "link_lost",
     "offboard_requests", "offboard_entries", "cmd_ok", "cmd_refused", "cmd_no_ack",
     "peers_lost",
+    # Signing (zero without a key): bus states refused, autopilot-link frames refused.
+    "bus_unsigned", "bus_bad_signature", "bus_replayed", "mav_sig_refused",
 )
 
 

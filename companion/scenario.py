@@ -13,6 +13,9 @@ Tables (the rest of the file belongs to the SITL and the swarm launcher):
     max_state_age_s = 0.5        #   a leader state older than this (vehicle clock) is dead
     liveliness_lease_s = 1.0     #   Zenoh lease: a silent companion is noticed in ~1 lease
     link_timeout_s = 2.0         #   no HEARTBEAT for this long: the autopilot link is lost
+    [security]                   # optional: signed links and bus states
+    key_file = "swarm.key"       #   32-byte swarm key, relative to this file; read when
+                                 #   the process starts (signing_key())
 """
 from __future__ import annotations
 
@@ -27,6 +30,7 @@ from companion.guidance import GuidanceParams
 from companion.trajectory import load_trajectory
 from messages.bus import check_swarm_id
 from messages.config import ConfigError, Section, load_toml
+from messages.signing import read_key_file
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,13 @@ class CompanionScenario:
     params: GuidanceParams
     trajectory: object
     settings: CompanionSettings
+    key_file: Path | None = None   # [security] key_file, resolved against the scenario's folder
+    key_where: str = ""            # "<file>: security.key_file = '...'" for errors
+
+    def signing_key(self) -> bytes | None:
+        """The swarm key, or None without [security]; ConfigError naming the scenario key,
+        the file and what was expected if it is missing, unreadable or not 32 bytes."""
+        return None if self.key_file is None else read_key_file(self.key_file, self.key_where)
 
     def controller(self, sysid: int) -> FormationController:
         if sysid not in self.graph.sysids:
@@ -85,4 +96,14 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
                           "expected [n, e, d] (the main leader's start is the trajectory's)")
     trajectory = load_trajectory(root.sub("trajectory", required=False), np.array(start, float))
     settings = CompanionSettings.from_section(root.sub("companion", required=False))
-    return CompanionScenario(swarm_id, graph, params, trajectory, settings)
+    key_file, key_where = None, ""
+    if "security" in doc:
+        sec = root.sub("security")
+        name = sec.string("key_file")
+        sec.check_no_unknown()
+        if not name:
+            raise ConfigError(f"{where}: security.key_file = '': expected the path of a "
+                              "32-byte key file (relative to the scenario)")
+        key_file = Path(path).parent / name          # an absolute name stays absolute
+        key_where = f"{where}: security.key_file = {name!r}"
+    return CompanionScenario(swarm_id, graph, params, trajectory, settings, key_file, key_where)
