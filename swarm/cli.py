@@ -66,6 +66,7 @@ def cmd_run(args) -> int:
     from swarm.report import SCENARIO_COPY, report, summary
 
     sc = scenario_mod.load(args.config)
+    sc.companion.signing_key()   # [security] key_file: a bad key is an error before anything starts
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration {args.duration}: expected > 0 s")
     if not args.speedup > 0:

@@ -35,6 +35,7 @@ import zenoh
 
 from companion.bus_node import ZenohOptions, as_arrays, zenoh_config
 from messages.bus import all_alive_selector, all_states_selector, decode_state, parse_key
+from messages.signing import BusSigner
 from swarm.faults import JOURNAL, KillCompanion, LinkCut, LoseVehicle
 from swarm.progress import EVERY_S, follower_errors
 from swarm.relay import UdpRelay
@@ -95,9 +96,12 @@ def companion_cmd(scenario: Scenario, sysid: int, ports: Ports,
 
 def sitl_cmd(scenario: Scenario, out_dir: Path, ports: Ports, duration_s: float,
              speedup: float) -> list[str]:
-    return [sys.executable, "-m", "sitl.cli", "--scenario", str(scenario.path),
-            "--speedup", str(speedup), "--duration", str(duration_s), "--log-dir", str(out_dir),
-            "--companion-port-base", str(ports.companion_base), "--gcs-port", str(ports.gcs)]
+    cmd = [sys.executable, "-m", "sitl.cli", "--scenario", str(scenario.path),
+           "--speedup", str(speedup), "--duration", str(duration_s), "--log-dir", str(out_dir),
+           "--companion-port-base", str(ports.companion_base), "--gcs-port", str(ports.gcs)]
+    if scenario.companion.key_file is not None:    # [security]: signed vehicle links
+        cmd += ["--signing-key", str(scenario.companion.key_file)]
+    return cmd     # (the companions read the key from the scenario themselves)
 
 
 class _Watcher:
@@ -106,6 +110,8 @@ class _Watcher:
     def __init__(self, scenario: Scenario, ports: Ports):
         opts = ZenohOptions(connect=[_endpoint(ports.zenoh)], multicast=False)
         self.swarm_id = scenario.companion.swarm_id
+        key = scenario.companion.signing_key()     # [security]: only signed states count
+        self.signer = BusSigner(key) if key is not None else None
         self.session = zenoh.open(zenoh_config(opts, scenario.companion.settings.liveliness_lease_s))
         self.alive: set[int] = set()
         self.states: dict = {}
@@ -120,7 +126,7 @@ class _Watcher:
             if key is not None:
                 (self.alive.add if s.kind == zenoh.SampleKind.PUT else self.alive.discard)(key.sysid)
         while (s := self._state_sub.try_recv()) is not None:
-            st = decode_state(s.payload.to_bytes(), self.swarm_id)
+            st = decode_state(s.payload.to_bytes(), self.swarm_id, signer=self.signer)
             if st is not None:
                 self.states[st.sysid] = as_arrays(st)
 
