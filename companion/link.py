@@ -49,6 +49,8 @@ MAX_DATAGRAMS_PER_POLL = 256      # a flood can't starve the bus and the status
 GLOBAL_MAX_AGE_S = 1.0            # vehicle clock: a GLOBAL_POSITION_INT older than the
                                   # local fix by more than this is not paired with it
 RCVBUF_BYTES = 1 << 20
+STALE_RESYNC = 10                 # this many older fixes in a row: the vehicle's clock is
+                                  # the one they carry (see _local_position)
 
 
 @dataclass(frozen=True)
@@ -142,6 +144,7 @@ class AutopilotLink:
         self.up = False
         self.last_heartbeat_s: float | None = None
         self.last_fix_ms: int | None = None
+        self._stale_run = 0
         self.last_global: GlobalFix | None = None
         self.last_time_boot_ms = 0
         self.last_setpoint_ned_mps2: tuple[float, float, float] | None = None   # as sent (float32)
@@ -240,7 +243,15 @@ class AutopilotLink:
             return None
         if self.last_fix_ms is not None and msg.time_boot_ms <= self.last_fix_ms:
             self.counters["mav_stale"] += 1      # reordered or repeated datagram
-            return None
+            self._stale_run += 1
+            # One bogus fix far ahead (a corrupt frame whose CRC holds, a spoofer) or a
+            # reboot without a link loss would otherwise make every later fix "stale"
+            # while the link stays up: after a run of them, follow the clock they carry.
+            if self._stale_run < STALE_RESYNC:
+                return None
+            self.counters["mav_clock_resync"] += 1
+            self.last_time_boot_ms = msg.time_boot_ms
+        self._stale_run = 0
         self.last_fix_ms = msg.time_boot_ms
         self.last_time_boot_ms = max(self.last_time_boot_ms, msg.time_boot_ms)
         return OwnFix(msg.time_boot_ms, np.array(pos, float), np.array(vel, float), rx_perf_s)
