@@ -1,0 +1,297 @@
+"""Datagram fuzz of both MAVLink ports: the vehicle's (formation-sitl's endpoint, hosted in
+a thread so its counters are readable) and the companion's (formation-companion as a
+process, flown by a fake autopilot). A seeded corpus (tests/fuzz_support.py) of random
+bytes, well-formed frames of every message id with random payloads (from strangers and
+from the ids the receiver trusts), bit flips, truncations, extensions, unknown ids,
+signed-flag and MAVLink 1 frames, oversized datagrams, hostile commands and setpoints,
+frames for someone else, then a flood. Afterwards each process still works, nothing it
+sent during the fuzz held a NaN or an Inf, and its counters show the drops.
+
+The existing tests/test_sitl_badinput.py throws a fixed list at the vehicle; this adds
+the randomised corpus, every message id and the trusted-source payloads on both sides.
+"""
+from __future__ import annotations
+
+import collections
+import math
+import random
+import socket
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mav
+
+from companion_support import BusWatcher, Processes, free_port, swarm_id, write_scenario
+from companion.fake_autopilot import FakeAutopilot
+from fuzz_support import INVALID_KINDS, Receiver, all_finite, corpus, wait_until
+from messages.bus import decode_state
+from inproc_companion import companions  # noqa: F401  (fixture)
+from sitl_support import vehicles  # noqa: F401  (fixture)
+
+BARRIER_CMD = 31990          # an unsupported command: its ACK proves a batch was read
+SYSID = 2
+T = (SYSID, 1)
+DROP_COUNTERS = ("rx_bad", "rx_truncated", "rx_oversized", "rx_unknown", "rx_unsigned_refused")
+SEED = 20240611
+
+
+def _valid_vehicle_frames(client) -> list[bytes]:
+    frames = []
+    for msg in (mav.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3),
+                mav.MAVLink_command_long_message(*T, 31996, 0, 0, 0, 0, 0, 0, 0, 0),
+                mav.MAVLink_set_position_target_local_ned_message(
+                    0, *T, 1, 0x0C3F, 0, 0, 0, 0, 0, 0, 0.5, 0.0, 0.0, 0, 0),
+                mav.MAVLink_param_request_read_message(*T, b"COM_OF_LOSS_T", -1)):
+        frames.append(bytes(msg.pack(client.mav)))
+    return frames
+
+
+def test_vehicle_port_fuzz_drops_counts_and_keeps_working(vehicles):
+    v, comp, gcs = vehicles(sysid=SYSID)
+    ep = v.endpoints[0]
+    rng = random.Random(SEED)
+    stranger = Receiver()                     # a second sender, on another port
+    stranger.sock.setblocking(False)
+    rx_comp: list = []                        # every message the vehicle sent us
+    batch = corpus(rng, 1200, T, (245, 191), _valid_vehicle_frames(comp))
+    before = collections.Counter(ep.counters)
+    t0 = time.monotonic()
+    for k in range(0, len(batch), 100):
+        for i, d in enumerate(batch[k:k + 100]):
+            if i % 4 == 3:
+                stranger.sock.sendto(d.data, comp.peer)
+            else:
+                comp.send_raw(d.data)
+        comp.send(mav.MAVLink_command_long_message(*T, BARRIER_CMD, 0, 0, 0, 0, 0, 0, 0, 0))
+        comp.wait("COMMAND_ACK", 5.0, cond=lambda m: m.command == BARRIER_CMD, collect=rx_comp)
+        stranger.drain()
+    after = collections.Counter(ep.counters)
+    fuzz_s = time.monotonic() - t0
+    delta = after - before
+    kinds = collections.Counter(d.kind for d in batch)
+    invalid = sum(kinds[k] for k in INVALID_KINDS)
+
+    # The flood: valid frames far faster than anyone should send. The host drains what
+    # the kernel keeps and still answers (with retries, as MAVSDK would).
+    flood = bytes(mav.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3).pack(comp.mav))
+    for _ in range(5000):
+        comp.send_raw(flood)
+    for attempt in range(3):
+        comp.send(mav.MAVLink_command_long_message(*T, mav.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                   mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                                   0, 0, 0, 0, 0, 0))
+        try:
+            ack = comp.wait("COMMAND_ACK", 1.0, collect=rx_comp,
+                            cond=lambda m: m.command == mav.MAV_CMD_REQUEST_MESSAGE)
+            break
+        except AssertionError:
+            if attempt == 2:
+                raise
+    assert ack.result == mav.MAV_RESULT_ACCEPTED
+    comp.wait("AUTOPILOT_VERSION", 2.0, collect=rx_comp)
+    # Still streaming at its rate (100 Hz ATTITUDE on the companion link); the drops
+    # are visible on the wire too, in SYS_STATUS.errors_comm.
+    tail = comp.collect_for(1.0)
+    rx_comp += tail
+    att = [m for m in tail if m.get_type() == "ATTITUDE"]
+    assert len(att) / ((att[-1].time_boot_ms - att[0].time_boot_ms) / 1000) == \
+        pytest.approx(100.0, rel=0.25)
+    sys_status = [m for m in tail if m.get_type() == "SYS_STATUS"]
+    assert sys_status and sys_status[-1].errors_comm >= min(delta["rx_bad"], 65535) > 0
+    rx_gcs = gcs.collect_for(0.2)
+    assert any(m.get_type() == "HEARTBEAT" for m in rx_gcs)
+
+    # Nothing it sent, on any link, to anyone, held a NaN or an Inf.
+    everything = rx_comp + rx_gcs + stranger.drain() + stranger.msgs
+    assert len(everything) > 300
+    bad = [m for m in everything if not all_finite(m)]
+    assert not bad, bad[:3]
+    assert comp.bad == 0 and stranger.bad == 0     # and every frame it sent was well formed
+
+    # Every datagram was read and every hostile one dropped or refused, by name.
+    assert delta["rx_datagrams"] >= len(batch)
+    assert delta["handler_errors"] == 0 and delta["tx_pack_errors"] == 0, dict(delta)
+    assert delta["rx_oversized"] == kinds["oversized"]
+    assert sum(delta[c] for c in DROP_COUNTERS) >= invalid
+    assert delta["rx_wrong_target"] >= kinds["wrong_target"]
+    # Only the genuine setpoint frame carried whole inside "extend"/"several" datagrams
+    # may be taken; no hostile one.
+    assert delta["setpoints_accepted"] <= kinds["extend"] + 5 * kinds["several"]
+    assert delta["setpoints_refused"] >= kinds["hostile_setpoint"]
+    assert v.host.stats.ticks > 0
+    bank = v.host.fleet.autopilot[0].bank_max_deg
+    assert math.isfinite(bank)
+    print(f"\nvehicle fuzz: {len(batch)} datagrams in {fuzz_s:.2f} s, kinds {dict(kinds)}; "
+          f"counters moved {dict(sorted(delta.items()))}; {len(everything)} frames "
+          f"received, all finite")
+
+
+# ----------------------------------------------------------------------- companion
+
+class FlownCompanion:
+    """formation-companion (sysid 1, the main leader: it commands on every own fix, no
+    peers needed) as a process, a FakeAutopilot streaming to it at ~50 Hz, and a bus
+    watcher on its Zenoh endpoint."""
+
+    def __init__(self, tmp_path, procs: Processes):
+        self.swarm = swarm_id()
+        self.sysid = 1
+        path = write_scenario(tmp_path / "s.toml", self.swarm, [1])
+        self.port = free_port(socket.SOCK_DGRAM)
+        self.zport = free_port()
+        self.proc = procs.companion(1, path, self.port, self.zport, [])
+        self.procs = procs
+        self.fake = FakeAutopilot(1, ("127.0.0.1", self.port))
+        self.watcher = BusWatcher(self.swarm, [self.zport])
+        self.t_s = 1.0
+        self._next_hb = 0.0
+        self._next_fix = 0.0
+        self.rx = Receiver(self.fake.sock)      # every datagram it sends the "vehicle"
+        self.fake.sock.setblocking(False)
+
+    def pump(self) -> None:
+        """Be the vehicle: HEARTBEAT at 2 Hz, a fix every 20 ms (vehicle time runs with
+        the wall), and read what the companion sent."""
+        now = time.monotonic()
+        if now >= self._next_hb:
+            self._next_hb = now + 0.5
+            self.fake.heartbeat()
+        if now >= self._next_fix:
+            self._next_fix = now + 0.02
+            self.t_s += 0.02
+            self.fake.fix(self.t_s, [15.0 * self.t_s, 100.0, -100.0], [15.0, 0.0, 0.0])
+        for m in self.rx.drain():
+            if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+                self.fake.setpoints.append((time.perf_counter(), m))
+            elif m.get_type() == "COMMAND_LONG":
+                self.fake.commands.append(m)
+                self.fake._ack(m)
+        assert self.proc.poll() is None, self.procs.logs()
+        time.sleep(0.001)                       # pacing of the pump only
+
+    def setpoints_after(self, n: int, more: int, timeout_s: float):
+        wait_until(lambda: len(self.fake.setpoints) >= n + more, timeout_s,
+                   f"{more} more setpoints from the companion", self.pump)
+        return [m for _, m in self.fake.setpoints[n:]]
+
+    def status(self, cond, timeout_s: float, what: str):
+        def check():
+            st = self.watcher.status(self.sysid)
+            return st if st is not None and cond(st) else None
+        return wait_until(check, timeout_s, f"companion status: {what}", self.pump)
+
+    def close(self) -> None:
+        self.watcher.close()
+        self.fake.close()
+
+
+@pytest.fixture
+def flown(tmp_path):
+    procs = Processes(tmp_path)
+    made = []
+    def make():
+        c = FlownCompanion(tmp_path, procs)
+        made.append(c)
+        return c
+    yield make
+    for c in made:
+        c.close()
+    procs.stop_all()
+
+
+def _valid_companion_frames() -> list[bytes]:
+    m = mav.MAVLink(None, 1, 1)
+    return [bytes(x.pack(m)) for x in (
+        mav.MAVLink_heartbeat_message(1, 12, 217, 4 << 16 | 3 << 24, 4, 3),
+        mav.MAVLink_local_position_ned_message(1000, 1.0, 2.0, -100.0, 15.0, 0.0, 0.0),
+        mav.MAVLink_global_position_int_message(1000, 473977420, 85455940, 100000, 100000,
+                                                1500, 0, 0, 0),
+        mav.MAVLink_command_ack_message(511, 0, 0, 0, 1, 191))]
+
+
+def test_companion_port_fuzz_drops_counts_and_keeps_commanding(flown):
+    c = flown()
+    c.status(lambda s: s.counters["link_up"] == 1 and s.counters["setpoints_tx"] > 10, 30.0,
+             "flying")
+    base = c.status(lambda s: True, 2.0, "a baseline")
+    n0 = len(c.fake.setpoints)
+    rng = random.Random(SEED + 1)
+    # The fuzz comes from the vehicle's own address (the companion can't tell it apart
+    # by address) and from a stranger's; frames claim random ids and the vehicle's own.
+    stranger = Receiver()
+    stranger.sock.setblocking(False)
+    batch = corpus(rng, 1200, (1, 191), (1, 1), _valid_companion_frames())
+    kinds = collections.Counter(d.kind for d in batch)
+    sent = 0
+    states_seen = 0
+    t0 = time.monotonic()
+    for k in range(0, len(batch), 50):
+        for i, d in enumerate(batch[k:k + 50]):
+            (stranger.sock.sendto(d.data, ("127.0.0.1", c.port)) if i % 4 == 3
+             else c.fake.send_raw(d.data))
+            sent += 1
+        c.pump()
+        stranger.drain()
+    # Every datagram read (the status counts them) before the flood.
+    st = c.status(lambda s: s.counters["mav_datagrams"] >= base.counters["mav_datagrams"] + sent,
+                  10.0, "every fuzz datagram counted")
+    fuzz_s = time.monotonic() - t0
+    flood = _valid_companion_frames()[0]
+    other = bytes(mav.MAVLink_heartbeat_message(1, 12, 0, 0, 4, 3).pack(mav.MAVLink(None, 9, 1)))
+    for i in range(5000):
+        stranger.sock.sendto(flood if i % 2 else other, ("127.0.0.1", c.port))
+    # Still commanding: finite setpoints on every fix, its state on the bus.
+    n1 = len(c.fake.setpoints)
+    c.setpoints_after(n1, 50, 10.0)
+    after = c.status(lambda s: s.counters["setpoints_tx"] > st.counters["setpoints_tx"] + 20
+                     and s.counters["state_tx"] > st.counters["state_tx"] + 20, 10.0,
+                     "commanding and publishing after the fuzz")
+    stranger.drain()
+
+    sent_to_vehicle = c.rx.msgs + stranger.msgs
+    assert len(sent_to_vehicle) > 100
+    assert all(all_finite(m) for m in sent_to_vehicle), \
+        [m for m in sent_to_vehicle if not all_finite(m)][:3]
+    sps = [m for _, m in c.fake.setpoints[n0:]]
+    assert sps and all(m.type_mask == 0x0C3F and m.coordinate_frame == 1 for m in sps)
+    c.watcher.drain()
+    payloads = c.watcher.state_payloads.get(1, [])
+    states = [decode_state(p, c.swarm, 1) for p in payloads]
+    states_seen = len(states)
+    assert states and all(s is not None for s in states)          # each one decodes, finite
+    assert math.isfinite(after.a_total_mps2)
+
+    d = {k: after.counters[k] - base.counters[k] for k in after.counters}
+    assert d["mav_datagrams"] >= sent
+    assert d["mav_bad"] >= sum(kinds[k] for k in INVALID_KINDS)
+    assert d["mav_other_src"] > 0 and d["mav_invalid"] + d["mav_stale"] > 0
+    assert d["setpoints_refused"] == 0                  # its own commands stayed finite
+    print(f"\ncompanion fuzz: {sent} datagrams in {fuzz_s:.2f} s (+5000 flood), kinds "
+          f"{dict(kinds)}; status counters moved { {k: v for k, v in d.items() if v} }; "
+          f"{len(sent_to_vehicle)} frames to the vehicle and {states_seen} states on the "
+          "bus, all finite")
+
+
+def test_one_bogus_future_fix_does_not_freeze_guidance(tmp_path, companions):
+    """A well-formed LOCAL_POSITION_NED with our vehicle's ids and a time_boot_ms far
+    ahead (a corrupted frame whose CRC happens to hold, a reboot's clock, or any local
+    process spoofing it: unsigned MAVLink can't tell) must not make every genuine fix
+    after it "stale" for as long as the link stays up."""
+    c = companions(write_scenario(tmp_path / "s.toml", swarm_id(), [1]), [1])[1]
+    t = 1.0
+    for _ in range(5):
+        t += 0.02
+        c.fly(t)
+    c.fake.send(mav.MAVLink_local_position_ned_message(4_000_000_000, 15.0 * t, 100.0, -100.0,
+                                                       15.0, 0.0, 0.0))
+    n = len(c.fake.setpoints)
+    wait_until(lambda: len(c.fake.setpoints) > n, 3.0, "the bogus fix acted on", c.step)
+    for _ in range(30):                 # 0.6 s of genuine fixes at 50 Hz
+        t += 0.02
+        c.fake.heartbeat()
+        c.fake.fix(t, c.pos(t), c.vel)
+        c.step()
+    sp = c.fly(t + 0.02)                # a genuine fix is acted on again
+    assert all(math.isfinite(x) for x in (sp.afx, sp.afy, sp.afz))
+    assert c.node.own_time_s == pytest.approx(t + 0.02)
+    assert c.link.counters["mav_stale"] >= 1
