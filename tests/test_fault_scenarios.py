@@ -1,0 +1,181 @@
+"""configs/faults/: each fault scenario meets its own criteria, checked again from the logs
+with mavutil and hand geometry. Lockstep where the fault is in the bus or the plant
+model, distributed (real processes, x4) where it needs them."""
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from messages.mavlink_profile import AUTOPILOT_COMPID, decode_px4_custom_mode, is_hold, is_offboard
+from swarm.cli import main
+
+from conftest import REPO
+
+FAULTS = REPO / "configs" / "faults"
+
+
+def _run(tmp_path, name, *extra, config=None):
+    out = tmp_path / name
+    rc = main(["run", str(config or FAULTS / f"{name}.toml"), *extra, "--out", str(out), "--quiet"])
+    m = json.loads((out / "metrics.json").read_text())
+    return rc, out, m
+
+
+def _positions(path: Path, sysid: int) -> dict[int, np.ndarray]:
+    """time_boot_ms -> NED position, from LOCAL_POSITION_NED, read with mavutil."""
+    log = mavutil.mavlink_connection(str(path))
+    out = {}
+    while (msg := log.recv_match(type="LOCAL_POSITION_NED")) is not None:
+        if msg.get_srcSystem() == sysid:
+            out[msg.time_boot_ms] = np.array([msg.x, msg.y, msg.z])
+    log.close()
+    return out
+
+
+def _slot_az_deg(p_leader, p_follower):
+    # Leader flying north (straight and level): s_LF = leader - follower, Az = atan2(E, N).
+    d = p_leader - p_follower
+    return math.degrees(math.atan2(d[1], d[0]))
+
+
+def test_lose_b2_b4_reattaches_to_b1_and_keeps_the_v(tmp_path):
+    rc, out, m = _run(tmp_path, "paper_v5_lose_b2", "--lockstep")
+    assert rc == 0 and m["passed"], m["failures"]
+    # B4's new slot to B1 composes B4->B2 (10 m, Az +20) and B2->B1 (10 m, Az +20): the
+    # same vector twice, so 20 m at Az +20 deg, El 0 (graph.slot_to, worked by hand).
+    b1 = _positions(out / "vehicle_1.tlog", 1)
+    b4 = _positions(out / "vehicle_4.tlog", 4)
+    for ms in range(50_000, 60_001, 1000):
+        d = b1[ms] - b4[ms]
+        assert abs(np.linalg.norm(d) - 20.0) < 0.5
+        assert abs(_slot_az_deg(b1[ms], b4[ms]) - 20.0) < 2.0
+    b4m = m["followers"]["B4"]
+    assert b4m["leader_at_end"] == "B1" and b4m["recover_s"][0] <= 15.0
+    assert m["followers"]["B2"]["left_formation_s"] == pytest.approx(29.9, abs=0.11)
+    # Nobody closer than 2 m among the vehicles the formation can see (B2 until 30 s).
+    pos = {s: _positions(out / f"vehicle_{s}.tlog", s) for s in range(1, 6)}
+    worst = min(np.linalg.norm(pos[a][ms] - pos[b][ms])
+                for ms in pos[1] for a in range(1, 6) for b in range(a + 1, 6)
+                if ms in pos[a] and ms in pos[b] and (2 not in (a, b) or ms < 30_000))
+    assert worst > 2.0 and worst == pytest.approx(m["min_separation_m"], abs=0.3)
+    # B2's companion stopped commanding at 30 s: HOLD after the 0.5 s setpoint timeout.
+    j = json.loads((out / "faults.json").read_text())
+    assert j["mode_changes"] == [[pytest.approx(30.5, abs=0.021), 2, "HOLD"]]
+
+
+def test_lossy_bus_keeps_the_v_and_counts_what_it_lost(tmp_path):
+    rc, out, m = _run(tmp_path, "paper_v5_lossy_bus", "--lockstep")
+    assert rc == 0 and m["passed"], m["failures"]
+    bus = m["fault_journal"]["bus"]
+    # 5 senders x 4 receivers x 3001 ticks; 20 % dropped (binomial, 4 sigma = 0.012).
+    assert bus["sent"] == 5 * 4 * 3001
+    assert bus["dropped"] / bus["sent"] == pytest.approx(0.2, abs=0.012)
+    assert bus["delivered"] <= bus["sent"] - bus["dropped"]
+    stale = sum(c["states_stale"] for c in m["fault_journal"]["controllers"].values())
+    assert bus["reordered"] > 0 and stale >= bus["reordered"]
+    for f in m["followers"].values():
+        assert f["distance_err_max_m"] < 0.5 and f["azimuth_err_max_deg"] < 2.0
+
+
+def test_moderate_turbulence_rms_distance_error_under_1_m(tmp_path):
+    rc, out, m = _run(tmp_path, "paper_v5_turbulence", "--lockstep")
+    assert rc == 0 and m["passed"], m["failures"]
+    for f in m["followers"].values():
+        assert f["distance_err_rms_m"] < 1.0
+    # The air moved: with sigma_u 2.1 m/s and sigma_w 1.5 m/s the formation is visibly
+    # shaken (a clean run's errors are below 0.01 m), yet nobody comes within 2 m.
+    assert max(f["distance_err_max_m"] for f in m["followers"].values()) > 0.1
+    assert m["min_separation_m"] > 2.0
+
+
+def test_link_cut_lockstep_hold_then_offboard(tmp_path):
+    rc, out, m = _run(tmp_path, "paper_v5_link_cut", "--lockstep")
+    assert rc == 0 and m["passed"], m["failures"]
+    # Cut at 30 s: the last setpoint at 29.98 s, HOLD once it is older than 0.5 s (the
+    # first 50 Hz tick after 30.48 s is 30.50 s). Back at 33 s: OFFBOARD asked after
+    # 5 setpoints, i.e. on the tick of 33.08 s.
+    changes = m["fault_journal"]["mode_changes"]
+    assert [c[1:] for c in changes] == [[3, "HOLD"], [3, "OFFBOARD"]]
+    assert changes[0][0] == pytest.approx(30.5, abs=0.021)
+    assert changes[1][0] == pytest.approx(33.08, abs=0.021)
+
+
+def _our_processes(marker: str) -> list[str]:
+    found = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if marker in cmdline:
+            found.append(cmdline)
+    return found
+
+
+def _modes(path: Path, sysid: int) -> list[tuple[float, str]]:
+    """(seconds since the log's first record, mode) each time B<sysid>'s autopilot
+    HEARTBEAT changes mode, read with mavutil; PX4 modes by messages.mavlink_profile."""
+    log = mavutil.mavlink_connection(str(path))
+    out, t0, last = [], None, None
+    while (msg := log.recv_match()) is not None:
+        t0 = msg._timestamp if t0 is None else t0
+        if (msg.get_type() != "HEARTBEAT" or msg.get_srcSystem() != sysid
+                or msg.get_srcComponent() != AUTOPILOT_COMPID):
+            continue
+        mode = decode_px4_custom_mode(msg.custom_mode)
+        name = "HOLD" if is_hold(mode) else "OFFBOARD" if is_offboard(mode) else str(mode)
+        if name != last:
+            out.append((msg._timestamp - t0, name))
+            last = name
+    log.close()
+    return out
+
+
+def test_link_cut_distributed_hold_then_offboard_and_no_collision(tmp_path):
+    config = tmp_path / "link_cut_dist.toml"
+    config.write_text((FAULTS / "paper_v5_link_cut.toml").read_text().replace(
+        'id = "paper_v5_link_cut"', 'id = "ci_link_cut"'))
+    rc, out, m = _run(tmp_path, "cut", "--speedup", "4", config=config)
+    assert _our_processes(str(config)) == []
+    assert rc == 0 and m["passed"], m["failures"]
+    # The SITL's own log: OFFBOARD from the start, HOLD within the cut (0.5 s after its
+    # start, plus the launcher's clock lag), OFFBOARD again after it (within the
+    # companion's 1 s retry plus a 1 Hz HEARTBEAT).
+    modes = _modes(out / "vehicle_3.tlog", 3)
+    names = [n for _, n in modes]
+    assert names[-3:] == ["OFFBOARD", "HOLD", "OFFBOARD"]
+    t_hold, t_back = modes[-2][0], modes[-1][0]
+    assert 30.4 < t_hold < 32.0 and 33.0 < t_back < 36.0
+    j = json.loads((out / "faults.json").read_text())
+    relay = j["relays"]["3"]
+    assert relay["dropped_to_companion"] > 0 and relay["passed_to_vehicle"] > 0
+    # B5 (follower of B3) never within 2 m of B3, from the logs by hand.
+    b3 = _positions(out / "vehicle_3.tlog", 3)
+    b5 = _positions(out / "vehicle_5.tlog", 5)
+    assert min(np.linalg.norm(b3[k] - b5[k]) for k in b3 if k in b5) > 2.0
+
+
+def test_kill_companion_distributed_b4_reattaches(tmp_path):
+    config = tmp_path / "kill_b2.toml"
+    config.write_text((FAULTS / "paper_v5_lose_b2.toml").read_text()
+                      .replace('kind = "lose_vehicle"', 'kind = "kill_companion"')
+                      .replace('id = "paper_v5_lose_b2"', 'id = "ci_kill_b2"'))
+    rc, out, m = _run(tmp_path, "kill", "--speedup", "4", config=config)
+    assert _our_processes(str(config)) == []
+    assert rc == 0 and m["passed"], m["failures"]
+    applied = json.loads((out / "faults.json").read_text())["applied"]
+    assert applied[0][1] == "kill_companion 2" and 30.0 <= applied[0][0] < 30.5
+    b1 = _positions(out / "vehicle_1.tlog", 1)
+    b4 = _positions(out / "vehicle_4.tlog", 4)
+    last = max(k for k in b4 if k in b1)
+    assert abs(np.linalg.norm(b1[last] - b4[last]) - 20.0) < 0.5
+    assert abs(_slot_az_deg(b1[last], b4[last]) - 20.0) < 2.0
+    assert _modes(out / "vehicle_2.tlog", 2)[-1][1] == "HOLD"
