@@ -1,6 +1,7 @@
 """In-process companions for tests: the real Node, AutopilotLink and BusNode (real UDP
 and real Zenoh sessions), driven by a FakeAutopilot and stepped by the test itself, so a
-test decides exactly which states each companion has when its guidance runs."""
+test decides exactly which states each companion has when its guidance runs. A scenario
+with [security] makes them signed (link, bus and the fake autopilot)."""
 from __future__ import annotations
 
 import numpy as np
@@ -12,6 +13,7 @@ from companion.link import AutopilotLink, MavlinkUrl
 from companion.node import Node
 from companion.scenario import load_companion_scenario
 from companion_support import PAPER_VEHICLES, free_port, wait_for
+from messages.signing import BusSigner, setup_signing
 
 
 class InProc:
@@ -19,14 +21,19 @@ class InProc:
         self.scenario = load_companion_scenario(scenario_path)
         s = self.scenario.settings
         self.sysid = sysid
-        self.link = AutopilotLink(MavlinkUrl("udpin", "127.0.0.1", 0), sysid, s.link_timeout_s)
+        self.key = self.scenario.signing_key()
+        self.link = AutopilotLink(MavlinkUrl("udpin", "127.0.0.1", 0), sysid, s.link_timeout_s,
+                                  signing_key=self.key)
         self.bus = BusNode(zenoh_config(ZenohOptions(listen=[f"tcp/127.0.0.1:{listen}"],
                                                      connect=[f"tcp/127.0.0.1:{p}" for p in connect],
                                                      multicast=False), s.liveliness_lease_s),
-                           self.scenario.swarm_id, sysid)
+                           self.scenario.swarm_id, sysid,
+                           BusSigner(self.key) if self.key is not None else None)
         self.node = Node(self.link, self.bus, self.scenario.controller(sysid), s,
                          self.scenario.swarm_id)
         self.fake = FakeAutopilot(sysid, self.link.sock.getsockname())
+        if self.key is not None:
+            setup_signing(self.fake.mav, self.key, link_id=0)
         _, _, pos, speed = PAPER_VEHICLES[sysid]
         self.pos0, self.vel = np.array(pos, float), np.array([speed, 0.0, 0.0])
         self.bus_open = True

@@ -8,7 +8,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from messages.bus import (BAD_SIGNATURE, INVALID, REPLAYED, UNSIGNED, VehicleState,
-                          check_state, decode_state, encode_state, swarm_tag)
+                          check_state, decode_state, encode_state)
 from messages.signing import (BUS_LINK_ID, NEW_STREAM_MAX_LAG, SIGNING_EPOCH_S, TICKS_PER_S,
                               BusSigner, signature_timestamp, signature_valid, signing_now)
 
@@ -72,7 +72,8 @@ def test_refusals_unsigned_wrong_key_tampered_replayed():
     assert check_state(genuine, SWARM, 1, rx) == (None, REPLAYED)
     # The genuine frame with its payload seq bumped (custom_state, low 32 bits) and the
     # CRC made right again, under the old signature: the hash no longer matches.
-    bumped = _rebuild(genuine, seq=99)
+    bumped = rebuild_with_seq(genuine, seq=99)
+    assert mavlink2.MAVLink(None).decode(bytearray(bumped)).custom_state & 0xFFFFFFFF == 99  # CRC ok
     assert check_state(bumped, SWARM, 1, rx) == (None, BAD_SIGNATURE)
     # Still broken frames are INVALID before anything else; no key: signed is INVALID.
     assert check_state(genuine[:-1], SWARM, 1, rx) == (None, INVALID)
@@ -148,15 +149,15 @@ def test_cost_of_signing_per_message():
     assert enc_signed < 1000 and dec_signed < 1000
 
 
-def _rebuild(frame: bytes, seq: int) -> bytes:
-    """The frame with custom_state's seq replaced and the CRC recomputed, signature block
-    kept as it was (what an attacker without the key can do)."""
+def rebuild_with_seq(frame: bytes, seq: int) -> bytes:
+    """A signed state frame with custom_state's seq replaced and the CRC recomputed, the
+    signature block kept as it was (what an attacker without the key can do). Also used
+    by test_security_bus and test_security_swarm."""
     from pymavlink.dialects.v20.common import x25crc
     buf = bytearray(frame)
     plen = buf[1]
     payload = bytearray(buf[10:10 + plen]) + bytearray(max(0, 93 - plen))
     custom = int.from_bytes(payload[8:16], "little")   # after timestamp (uint64s first)
-    assert custom >> 40 == swarm_tag(SWARM)
     payload[8:16] = ((custom & ~0xFFFFFFFF) | seq).to_bytes(8, "little")
     payload = payload[:plen]
     crc = x25crc(bytes(buf[1:10]) + bytes(payload))
