@@ -36,6 +36,7 @@ from companion.guidance import (GuidanceOutput, GuidanceParams, Slot, guidance_c
                                 slot_vector, velocity_frame_dcm)
 from messages.bus import VehicleState
 
+STALE_RESYNC = 10          # older states in a row from one peer: its sequence restarted
 ACCEL_FILTER_TAU_S = 0.3   # smooths the finite-difference leader acceleration
 ROLE_MAIN_LEADER = "main_leader"
 ROLE_FOLLOWER = "follower"
@@ -82,6 +83,7 @@ class FormationController:
         self.peers: dict[int, VehicleState] = {}
         self.peer_accel: dict[int, np.ndarray] = {}
         self.gone: set[int] = set()
+        self._stale_run: dict[int, int] = {}
         self.counters = Counters()
         self.leader_sysid: int | None = self.node.leader
         self._hold: _Hold | None = None
@@ -101,7 +103,13 @@ class FormationController:
         last = self.peers.get(state.sysid)
         if last is not None and state.seq <= last.seq:
             self.counters.states_stale += 1
-            return False
+            # One bogus state with a huge seq (anyone on the bus can publish one; the
+            # tag is not security) would otherwise make every genuine state after it
+            # stale while the peer's token lives: after a run, follow the new sequence.
+            run = self._stale_run[state.sysid] = self._stale_run.get(state.sysid, 0) + 1
+            if run < STALE_RESYNC:
+                return False
+        self._stale_run[state.sysid] = 0
         if not isinstance(state.pos_ned_m, np.ndarray) or not isinstance(state.vel_ned_mps, np.ndarray):
             state = replace(state, pos_ned_m=np.asarray(state.pos_ned_m, dtype=float),
                             vel_ned_mps=np.asarray(state.vel_ned_mps, dtype=float))
