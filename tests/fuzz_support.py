@@ -184,3 +184,134 @@ def wait_until(cond, timeout_s: float, what: str, step=None):
         else:
             time.sleep(0.002)      # polling interval, not a synchronisation
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+def follow_target(sysid: int, seq: int, swarm_tag_: int, time_ms: int, pos, vel,
+                  lat=473977420, lon=85455940, alt=100.0, caps=3, version=1,
+                  rates=(0.0, 0.0, 0.0), q=(0.0,) * 4, cov=(0.0,) * 3) -> bytes:
+    """A bus state frame (messages.bus layout) built by hand, so it can carry anything."""
+    m = mav.MAVLink(None, srcSystem=sysid, srcComponent=mav.MAV_COMP_ID_ONBOARD_COMPUTER)
+    custom = (seq & 0xFFFFFFFF) | (version << 32) | (swarm_tag_ << 40)
+    msg = m.follow_target_encode(time_ms, caps, lat, lon, alt, list(vel), list(pos), list(q),
+                                 list(rates), list(cov), custom)
+    return bytes(msg.pack(m))
+
+
+def hostile_states(rng: random.Random, n: int, sysid: int, tag: int, seq0: int) -> list[bytes]:
+    """Well-formed bus states with hostile values: NaN/Inf/huge floats in every field,
+    wrong versions and tags, other sysids in the header, huge seqs, odd capabilities."""
+    out = []
+    for k in range(n):
+        def f():
+            return rng.choice(HOSTILE_FLOATS + [0.0, 15.0, -100.0, 1e5])
+        which = rng.randrange(9)
+        kw = {}
+        tag_k = tag
+        pos, vel = [0.0, 100.0, -100.0], [15.0, 0.0, 0.0]
+        if which == 0:
+            pos = [f(), f(), f()]
+        elif which == 1:
+            vel = [f(), f(), f()]
+        elif which == 2:
+            kw["alt"], kw["rates"] = f(), (f(), f(), f())
+        elif which == 3:
+            kw["q"], kw["cov"] = (f(), f(), f(), f()), (f(), f(), f())
+        elif which == 4:
+            kw["version"] = rng.choice([0, 2, 255])
+        elif which == 5:
+            kw["caps"] = rng.choice([1, 2, 4, 15, 255])
+        elif which == 6:
+            kw["lat"], kw["lon"] = rng.choice([(2**31 - 1, 0), (0, -2**31), (900000001, 0)])
+        elif which == 7:
+            tag_k = tag ^ (1 << rng.randrange(24))
+        out.append(follow_target(sysid if which != 8 else rng.choice([3, 77, 254]),
+                                 seq0 + k if rng.random() < 0.7 else rng.randrange(2**32),
+                                 tag_k, rng.choice([1000, 0, 2**63, 10**13]), pos, vel, **kw))
+    return out
+
+
+def _robust_watcher_class():
+    from companion_support import BusWatcher
+    from messages.bus import decode_status, parse_key
+
+    class RobustWatcher(BusWatcher):
+        """BusWatcher whose drain survives the fuzz's own malformed keys."""
+        def drain(self) -> None:
+            while (s := self._status.try_recv()) is not None:
+                st = decode_status(s.payload.to_bytes(), self.swarm)
+                if st is not None:
+                    self.statuses[st.sysid] = st
+            while (s := self._states.try_recv()) is not None:
+                key = parse_key(str(s.key_expr))
+                if key is not None:
+                    self.state_payloads.setdefault(key.sysid, []).append(s.payload.to_bytes())
+    return RobustWatcher
+
+
+def _RobustWatcher(*args):
+    return _robust_watcher_class()(*args)
+
+
+class FlownCompanion:
+    """formation-companion ``sysid`` of a scenario of ``sysids`` as a process, a
+    FakeAutopilot streaming to it at ~50 Hz, and a bus watcher on its Zenoh endpoint.
+    (The main leader commands on every own fix with no peers; a follower needs its
+    leader's states on the bus.)"""
+
+    def __init__(self, tmp_path, procs, sysid: int, sysids: list[int]):
+        from companion.fake_autopilot import FakeAutopilot
+        from companion_support import free_port, swarm_id, write_scenario
+        self.swarm = swarm_id()
+        self.sysid = sysid
+        self.path = write_scenario(tmp_path / "s.toml", self.swarm, sysids)
+        self.port = free_port(socket.SOCK_DGRAM)
+        self.zport = free_port()
+        self.proc = procs.companion(sysid, self.path, self.port, self.zport, [])
+        self.procs = procs
+        self.fake = FakeAutopilot(sysid, ("127.0.0.1", self.port))
+        self.watcher = _RobustWatcher(self.swarm, [self.zport])
+        self.t_s = 1.0
+        self._next_hb = 0.0
+        self._next_fix = 0.0
+        self.rx = Receiver(self.fake.sock)      # every datagram it sends the "vehicle"
+        self.fake.sock.setblocking(False)
+
+    def pump(self) -> None:
+        """Be the vehicle: HEARTBEAT at 2 Hz, a fix every 20 ms (vehicle time runs with
+        the wall), and read what the companion sent."""
+        now = time.monotonic()
+        if now >= self._next_hb:
+            self._next_hb = now + 0.5
+            self.fake.heartbeat()
+        if now >= self._next_fix:
+            self._next_fix = now + 0.02
+            self.t_s += 0.02
+            self.fake.fix(self.t_s, self.pos(self.t_s), [15.0, 0.0, 0.0])
+        for m in self.rx.drain():
+            if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+                self.fake.setpoints.append((time.perf_counter(), m))
+            elif m.get_type() == "COMMAND_LONG":
+                self.fake.commands.append(m)
+                self.fake._ack(m)
+        assert self.proc.poll() is None, self.procs.logs()
+        time.sleep(0.001)                       # pacing of the pump only
+
+    def pos(self, t_s: float) -> list[float]:
+        from companion_support import PAPER_VEHICLES
+        start = PAPER_VEHICLES[self.sysid][2]
+        return [start[0] + 15.0 * t_s, start[1], start[2]]
+
+    def setpoints_after(self, n: int, more: int, timeout_s: float):
+        wait_until(lambda: len(self.fake.setpoints) >= n + more, timeout_s,
+                   f"{more} more setpoints from the companion", self.pump)
+        return [m for _, m in self.fake.setpoints[n:]]
+
+    def status(self, cond, timeout_s: float, what: str, step=None):
+        def check():
+            st = self.watcher.status(self.sysid)
+            return st if st is not None and cond(st) else None
+        return wait_until(check, timeout_s, f"companion status: {what}", step or self.pump)
+
+    def close(self) -> None:
+        self.watcher.close()
+        self.fake.close()

@@ -21,9 +21,8 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
-from companion_support import BusWatcher, Processes, free_port, swarm_id, write_scenario
-from companion.fake_autopilot import FakeAutopilot
-from fuzz_support import INVALID_KINDS, Receiver, all_finite, corpus, wait_until
+from companion_support import Processes, swarm_id, write_scenario
+from fuzz_support import INVALID_KINDS, FlownCompanion, Receiver, all_finite, corpus, wait_until
 from messages.bus import decode_state
 from inproc_companion import companions  # noqa: F401  (fixture)
 from sitl_support import vehicles  # noqa: F401  (fixture)
@@ -128,69 +127,12 @@ def test_vehicle_port_fuzz_drops_counts_and_keeps_working(vehicles):
 
 # ----------------------------------------------------------------------- companion
 
-class FlownCompanion:
-    """formation-companion (sysid 1, the main leader: it commands on every own fix, no
-    peers needed) as a process, a FakeAutopilot streaming to it at ~50 Hz, and a bus
-    watcher on its Zenoh endpoint."""
-
-    def __init__(self, tmp_path, procs: Processes):
-        self.swarm = swarm_id()
-        self.sysid = 1
-        path = write_scenario(tmp_path / "s.toml", self.swarm, [1])
-        self.port = free_port(socket.SOCK_DGRAM)
-        self.zport = free_port()
-        self.proc = procs.companion(1, path, self.port, self.zport, [])
-        self.procs = procs
-        self.fake = FakeAutopilot(1, ("127.0.0.1", self.port))
-        self.watcher = BusWatcher(self.swarm, [self.zport])
-        self.t_s = 1.0
-        self._next_hb = 0.0
-        self._next_fix = 0.0
-        self.rx = Receiver(self.fake.sock)      # every datagram it sends the "vehicle"
-        self.fake.sock.setblocking(False)
-
-    def pump(self) -> None:
-        """Be the vehicle: HEARTBEAT at 2 Hz, a fix every 20 ms (vehicle time runs with
-        the wall), and read what the companion sent."""
-        now = time.monotonic()
-        if now >= self._next_hb:
-            self._next_hb = now + 0.5
-            self.fake.heartbeat()
-        if now >= self._next_fix:
-            self._next_fix = now + 0.02
-            self.t_s += 0.02
-            self.fake.fix(self.t_s, [15.0 * self.t_s, 100.0, -100.0], [15.0, 0.0, 0.0])
-        for m in self.rx.drain():
-            if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
-                self.fake.setpoints.append((time.perf_counter(), m))
-            elif m.get_type() == "COMMAND_LONG":
-                self.fake.commands.append(m)
-                self.fake._ack(m)
-        assert self.proc.poll() is None, self.procs.logs()
-        time.sleep(0.001)                       # pacing of the pump only
-
-    def setpoints_after(self, n: int, more: int, timeout_s: float):
-        wait_until(lambda: len(self.fake.setpoints) >= n + more, timeout_s,
-                   f"{more} more setpoints from the companion", self.pump)
-        return [m for _, m in self.fake.setpoints[n:]]
-
-    def status(self, cond, timeout_s: float, what: str):
-        def check():
-            st = self.watcher.status(self.sysid)
-            return st if st is not None and cond(st) else None
-        return wait_until(check, timeout_s, f"companion status: {what}", self.pump)
-
-    def close(self) -> None:
-        self.watcher.close()
-        self.fake.close()
-
-
 @pytest.fixture
 def flown(tmp_path):
     procs = Processes(tmp_path)
     made = []
     def make():
-        c = FlownCompanion(tmp_path, procs)
+        c = FlownCompanion(tmp_path, procs, 1, [1])
         made.append(c)
         return c
     yield make
