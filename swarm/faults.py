@@ -283,8 +283,3 @@ def load_faults(raw, where: str, sysids, main_leader: int) -> FaultPlan:
             gone[f.sysid] = f.kind
     return FaultPlan(faults)
 
-
-def plan_of(scenario) -> FaultPlan:
-    """The FaultPlan of a loaded swarm.scenario.Scenario."""
-    return load_faults(scenario.faults or None, str(scenario.path), scenario.sysids,
-                       scenario.companion.graph.main_leader)
