@@ -15,6 +15,28 @@ With a swarm key (a ``messages.signing.BusSigner``), our states go out signed an
 state of another vehicle is taken only if it is signed with the key and newer than the
 last one accepted from it (messages.bus, "Signed states"); the refused ones are counted
 bus_unsigned, bus_bad_signature and bus_replayed (bus_dropped stays "not a valid frame").
+
+Transport security (``--zenoh-config FILE``, the zenoh pip package alone, no router):
+signing authenticates states, not who is on the bus (liveliness and status are not
+signed). To keep strangers off the bus, give every node one of these files (the
+command-line endpoints override the file's; tests/test_security_zenoh.py proves both):
+
+- ``configs/zenoh/usrpwd.json5``, user/password; each node presents ``user`` and
+  ``password`` and checks connecting peers against ``dictionary_file`` ("user:pw" lines)::
+
+    { mode: "peer", scouting: { multicast: { enabled: false } },
+      transport: { auth: { usrpwd: { user: "swarm", password: "change-me",
+                                     dictionary_file: "swarm_users.txt" } } } }
+
+- ``configs/zenoh/mtls.json5``, mutual TLS on ``tls/HOST:PORT`` endpoints; every node's
+  certificate is signed by the swarm's CA (README "Security" has the openssl lines)::
+
+    { mode: "peer", scouting: { multicast: { enabled: false } },
+      listen: { endpoints: ["tls/127.0.0.1:0"] },
+      transport: { link: { tls: { root_ca_certificate: "ca.pem",
+          listen_private_key: "node_key.pem", listen_certificate: "node_cert.pem",
+          enable_mtls: true, connect_private_key: "node_key.pem",
+          connect_certificate: "node_cert.pem", verify_name_on_connect: true } } } }
 """
 from __future__ import annotations
 
