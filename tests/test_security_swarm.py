@@ -41,7 +41,10 @@ settle_max_s = 20.0
 
 def _scenario(tmp_path, security: str | None = '[security]\nkey_file = "swarm.key"\n',
               key: bytes | None = None, swarm: str | None = None):
-    path = write_scenario(tmp_path / "s.toml", swarm or swarm_id(), [1, 2, 3])
+    # max_state_age_s 2 (vehicle clock, 0.5 s of wall at x4): a CPU-starved leader
+    # companion on a loaded 2-core machine must not count as lost, the attack is the test.
+    path = write_scenario(tmp_path / "s.toml", swarm or swarm_id(), [1, 2, 3],
+                          companion={"max_state_age_s": 2.0})
     if key is not None:
         (tmp_path / "swarm.key").write_bytes(key)
     path.write_text(path.read_text() + SHORT_RUN + ("\n" + security if security else ""))
@@ -185,8 +188,8 @@ def test_signed_distributed_run_under_attack_meets_its_criteria(tmp_path):
               f"{c['bus_bad_signature']}, bus_replayed {c['bus_replayed']}, bus_dropped "
               f"{c['bus_dropped']}, mav_sig_refused {c['mav_sig_refused']}, states_accepted "
               f"{c['states_accepted']}")
-        assert c["bus_unsigned"] > 0 and c["bus_bad_signature"] > 0 and c["bus_replayed"] > 0
-        assert c["bus_dropped"] == 0 and c["mav_sig_refused"] == 0
+        assert c["bus_unsigned"] > 0 and c["bus_bad_signature"] > 0 and c["bus_replayed"] > 0, c
+        assert c["bus_dropped"] == 0 and c["mav_sig_refused"] == 0, c
         assert attacker.leaders[s] == {1}, attacker.leaders   # B1, all along
     assert min(attacker.sent.values()) >= 20
     assert m["passed"], m["failures"]
