@@ -15,15 +15,13 @@ death of the parent process) end it cleanly, with the Zenoh session closed.
 from __future__ import annotations
 
 import argparse
-import ctypes
-import os
 import signal
 import sys
 import threading
 
 from messages.config import ConfigError
+from messages.lifecycle import die_with_parent
 
-PR_SET_PDEATHSIG = 1
 PRINT_INTERVAL_S = 5.0
 
 
@@ -59,17 +57,6 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _die_with_parent():
-    """SIGTERM from the kernel when the parent dies (Linux), and a poll that notices a
-    new parent anyway (other systems, or a parent that died before prctl)."""
-    parent = os.getppid()
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
-    return lambda: parent != 1 and os.getppid() != parent
-
-
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     name = f"formation-companion[{args.sysid}]"
@@ -101,7 +88,7 @@ def _run(args, say) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    orphaned = _die_with_parent()
+    orphaned = die_with_parent()
     link = AutopilotLink(url, args.sysid, settings.link_timeout_s, signing_key=key)
     try:
         bus = BusNode(zcfg, scenario.swarm_id, args.sysid,

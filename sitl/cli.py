@@ -11,16 +11,14 @@ A bad option or config prints one line and exits 2; SIGINT/SIGTERM end the run c
 from __future__ import annotations
 
 import argparse
-import ctypes
 import logging
-import os
 import signal
 import sys
 import threading
 
 from messages.config import ConfigError
+from messages.lifecycle import die_with_parent
 
-PR_SET_PDEATHSIG = 1
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -63,18 +61,6 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _die_with_parent() -> callable:
-    """Ask the kernel for SIGTERM when the parent dies (Linux), and return a poll that
-    notices a new parent anyway (other systems, or a parent that died before prctl)."""
-    parent = os.getppid()
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
-    return lambda: parent != 1 and os.getppid() != parent
-
-
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="formation-sitl: %(message)s")
@@ -115,7 +101,7 @@ def _run(args) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    orphaned = _die_with_parent()
+    orphaned = die_with_parent()
     host = build_host(spec, airframe, autopilot, speedup=args.speedup,
                       links=LinkOptions(args.companion_host, args.gcs_host, args.companion_port,
                                         args.companion_port_base, args.gcs_port),

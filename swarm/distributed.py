@@ -34,6 +34,7 @@ import json
 import zenoh
 
 from companion.bus_node import ZenohOptions, as_arrays, zenoh_config
+from messages.lifecycle import PARENT_PID_ENV
 from messages.bus import all_alive_selector, all_states_selector, decode_state, parse_key
 from messages.signing import BusSigner
 from swarm.faults import JOURNAL, KillCompanion, LinkCut, LoseVehicle
@@ -151,6 +152,7 @@ class _Injector:
         self.departed: set[int] = set()
         self.stopped: set[int] = set()
         self.applied: list = []
+        self.cut_started: dict[int, float] = {}
 
     def silent(self, t_s: float) -> set[int]:
         """Vehicles whose bus state is expected to stop: departed, or cut now."""
@@ -161,6 +163,7 @@ class _Injector:
             f = self.pending.pop(0)
             if isinstance(f, LinkCut):
                 self.relays[f.sysid].cut.set()
+                self.cut_started[f.sysid] = t_s
             else:
                 p = self.companions[f.sysid]
                 p.send_signal(signal.SIGKILL if isinstance(f, KillCompanion) else signal.SIGSTOP)
@@ -170,7 +173,9 @@ class _Injector:
             self._record(t_s, f"{f.kind} {f.sysid}")
         for c in self.cuts:
             relay = self.relays[c.sysid]
-            if relay.cut.is_set() and t_s >= c.at_s + c.duration_s:
+            # The cut lasts its duration from when it really began: the launcher reads
+            # the clock off the bus and may start it a little late.
+            if relay.cut.is_set() and t_s >= self.cut_started[c.sysid] + c.duration_s:
                 relay.cut.clear()
                 self._record(t_s, f"link_cut {c.sysid} ends")
 
@@ -203,7 +208,7 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
     scenario.fault_plan.check_mode("distributed", str(scenario.path))
     ports = ports or Ports.free(max(scenario.sysids))
     out_dir.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = dict(os.environ, PYTHONUNBUFFERED="1", **{PARENT_PID_ENV: str(os.getpid())})
     procs: list[subprocess.Popen] = []
     companions: dict[int, subprocess.Popen] = {}
     relays: dict[int, UdpRelay] = {}
