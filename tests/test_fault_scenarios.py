@@ -146,15 +146,21 @@ def test_link_cut_distributed_hold_then_offboard_and_no_collision(tmp_path):
     rc, out, m = _run(tmp_path, "cut", "--speedup", "4", config=config)
     assert _our_processes(str(config)) == []
     assert rc == 0 and m["passed"], m["failures"]
-    # The SITL's own log: OFFBOARD from the start, HOLD within the cut (0.5 s after its
-    # start, plus the launcher's clock lag), OFFBOARD again after it (within the
-    # companion's 1 s retry plus a 1 Hz HEARTBEAT).
+    # The SITL's own log: OFFBOARD from the start, HOLD within the cut, OFFBOARD again
+    # after it. Timed from when the launcher actually cut and restored the relay (it
+    # reads the simulated clock off the bus, so under load it acts a little late): HOLD
+    # shows 0.5 s (setpoint timeout) to 0.5 + 1 s (the 1 Hz HEARTBEAT) after the cut;
+    # OFFBOARD within the companion's 1 s retry plus a HEARTBEAT after the link is back.
+    j = json.loads((out / "faults.json").read_text())
+    (t_cut, what_cut), (t_end, what_end) = j["applied"]
+    assert (what_cut, what_end) == ("link_cut 3", "link_cut 3 ends")
+    assert 30.0 <= t_cut and 3.0 <= t_end - t_cut
     modes = _modes(out / "vehicle_3.tlog", 3)
     names = [n for _, n in modes]
     assert names[-3:] == ["OFFBOARD", "HOLD", "OFFBOARD"]
     t_hold, t_back = modes[-2][0], modes[-1][0]
-    assert 30.4 < t_hold < 32.0 and 33.0 < t_back < 36.0
-    j = json.loads((out / "faults.json").read_text())
+    assert t_cut + 0.45 < t_hold < t_cut + 1.6
+    assert t_end < t_back < t_end + 2.6
     relay = j["relays"]["3"]
     assert relay["dropped_to_companion"] > 0 and relay["passed_to_vehicle"] > 0
     # B5 (follower of B3) never within 2 m of B3, from the logs by hand.
