@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from types import SimpleNamespace
 from pathlib import Path
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from messages.bus import VehicleState

@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from companion.guidance import azimuth_elevation, velocity_frame_dcm
-from swarm.faults import LinkCut, LoseVehicle
+from swarm.faults import LoseVehicle
 from swarm.logs import Track
 from swarm.scenario import Acceptance, Scenario
 
