@@ -10,7 +10,10 @@ Prints, for configs/paper_v5.toml:
   late each state arrives relative to the earliest-arriving one: transport + companion
   scheduling jitter, offset-free), and whether the run passed its criteria;
 - the largest V (5, 9, 13, ... vehicles, front mode, straight and level) the distributed
-  mode flies at 1x with every criterion met and under 2 % SITL deadline misses.
+  mode flies at 1x with every criterion met and the SITL keeping real time (its clock
+  on average less than one 5 ms physics step behind the wall; deadline misses are
+  printed too, but on this shared VM an idle pacing loop alone misses 4-9 % of 5 ms
+  deadlines, see sitl.bench_mavlink).
 A script that prints figures, not a test: the machine is shared and noisy.
 """
 from __future__ import annotations
@@ -132,12 +135,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--skip-distributed", action="store_true")
     ap.add_argument("--max-v", default="5,9,13,17", help="V sizes to try at 1x")
+    ap.add_argument("--skip-margins", action="store_true", help="only the largest-V sweep")
     args = ap.parse_args(argv)
-    lockstep_figures()
+    if not args.skip_margins:
+        lockstep_figures()
     if args.skip_distributed:
         return 0
     print("distributed paper_v5, 60 s simulated:")
-    for speedup in (1.0, 2.0, 4.0):
+    for speedup in () if args.skip_margins else (1.0, 2.0, 4.0):
         r = distributed(PAPER, speedup, 60.0)
         print(f"  x{speedup:g}: SITL deadline misses {r['miss_pct']:.2f} %, mean lag "
               f"{r['lag_ms']:.2f} ms; bus lateness p50 {r['bus_late_p50_ms']:.0f} ms, "
@@ -147,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as d:
         for n in (int(x) for x in args.max_v.split(",")):
             r = distributed(v_scenario(n, Path(d) / f"v{n}.toml"), 1.0, 40.0)
-            ok = r["passed"] and r["miss_pct"] < 2.0
+            ok = r["passed"] and r["lag_ms"] < 5.0
             print(f"  V of {n} at x1 (40 s): misses {r['miss_pct']:.2f} %, lag {r['lag_ms']:.2f} ms, "
                   f"bus p99 {r['bus_late_p99_ms']:.0f} ms, min separation {r['min_sep_m']:.1f} m, "
                   f"{'PASS' if r['passed'] else 'FAIL'}")
