@@ -1,6 +1,7 @@
 """Shared fixtures: the repository's configs and a fresh fleet builder."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -33,3 +34,19 @@ def make_fleet(airframe, autopilot_params):
                for i in range(n)]
         return Fleet(airframe, autopilot_params, ics)
     return make
+
+
+def our_processes(marker: str) -> list[str]:
+    """Command lines of live processes that mention ``marker`` (a test's private path):
+    how a test proves a run left nothing behind."""
+    found = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if marker in cmdline:
+            found.append(cmdline)
+    return found

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mav
 
+from companion_support import wait_for as wait_until  # noqa: F401 - re-exported
 from messages.mavlink_profile import SETPOINT_FRAME, SETPOINT_TYPE_MASK
 
 HOSTILE_FLOATS = [math.nan, -math.nan, math.inf, -math.inf, 3.4028234663852886e38, -1e38,
@@ -171,19 +172,6 @@ class Receiver:
                     new.append(m)
         self.msgs.extend(new)
         return new
-
-
-def wait_until(cond, timeout_s: float, what: str, step=None):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        if step is not None:
-            step()
-        else:
-            time.sleep(0.002)      # polling interval, not a synchronisation
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 def follow_target(sysid: int, seq: int, swarm_tag_: int, time_ms: int, pos, vel,

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +14,7 @@ from pymavlink import mavutil
 from messages.mavlink_profile import AUTOPILOT_COMPID, decode_px4_custom_mode, is_hold, is_offboard
 from swarm.cli import main
 
-from conftest import REPO
+from conftest import REPO, our_processes
 
 FAULTS = REPO / "configs" / "faults"
 
@@ -106,20 +105,6 @@ def test_link_cut_lockstep_hold_then_offboard(tmp_path):
     assert changes[1][0] == pytest.approx(33.08, abs=0.021)
 
 
-def _our_processes(marker: str) -> list[str]:
-    found = []
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit() or int(pid) == os.getpid():
-            continue
-        try:
-            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        if marker in cmdline:
-            found.append(cmdline)
-    return found
-
-
 def _modes(path: Path, sysid: int) -> list[tuple[float, str]]:
     """(seconds since the log's first record, mode) each time B<sysid>'s autopilot
     HEARTBEAT changes mode, read with mavutil; PX4 modes by messages.mavlink_profile."""
@@ -144,7 +129,7 @@ def test_link_cut_distributed_hold_then_offboard_and_no_collision(tmp_path):
     config.write_text((FAULTS / "paper_v5_link_cut.toml").read_text().replace(
         'id = "paper_v5_link_cut"', 'id = "ci_link_cut"'))
     rc, out, m = _run(tmp_path, "cut", "--speedup", "4", config=config)
-    assert _our_processes(str(config)) == []
+    assert our_processes(str(config)) == []
     assert rc == 0 and m["passed"], m["failures"]
     # The SITL's own log: OFFBOARD from the start, HOLD within the cut, OFFBOARD again
     # after it. Timed from when the launcher actually cut and restored the relay (it
@@ -175,7 +160,7 @@ def test_kill_companion_distributed_b4_reattaches(tmp_path):
                       .replace('kind = "lose_vehicle"', 'kind = "kill_companion"')
                       .replace('id = "paper_v5_lose_b2"', 'id = "ci_kill_b2"'))
     rc, out, m = _run(tmp_path, "kill", "--speedup", "4", config=config)
-    assert _our_processes(str(config)) == []
+    assert our_processes(str(config)) == []
     assert rc == 0 and m["passed"], m["failures"]
     applied = json.loads((out / "faults.json").read_text())["applied"]
     assert applied[0][1] == "kill_companion 2" and 30.0 <= applied[0][0] < 30.5

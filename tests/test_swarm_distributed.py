@@ -3,28 +3,12 @@ processes on UDP and Zenoh, judged from the SITL's tlogs, compared with lockstep
 from __future__ import annotations
 
 import json
-import os
-from pathlib import Path
 
 from swarm.cli import main
 
-from conftest import REPO
+from conftest import REPO, our_processes
 
 CONFIG = REPO / "configs" / "paper_v5.toml"
-
-
-def _our_processes(marker: str) -> list[str]:
-    found = []
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit() or int(pid) == os.getpid():
-            continue
-        try:
-            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        if marker in cmdline:
-            found.append(cmdline)
-    return found
 
 
 def test_distributed_paper_v5_meets_criteria_and_agrees_with_lockstep(tmp_path):
@@ -33,7 +17,7 @@ def test_distributed_paper_v5_meets_criteria_and_agrees_with_lockstep(tmp_path):
     config.write_text(CONFIG.read_text().replace('id = "paper_v5"', 'id = "ci_dist"'))
     dist, lock = tmp_path / "dist", tmp_path / "lock"
     assert main(["run", str(config), "--speedup", "4", "--out", str(dist), "--quiet"]) == 0
-    assert _our_processes(str(config)) == []   # nothing left behind
+    assert our_processes(str(config)) == []   # nothing left behind
     assert main(["run", str(config), "--lockstep", "--out", str(lock), "--quiet"]) == 0
     d = json.loads((dist / "metrics.json").read_text())
     k = json.loads((lock / "metrics.json").read_text())
