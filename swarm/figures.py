@@ -93,8 +93,13 @@ def _top_view(rs: RunSeries, out: Path, title: str) -> None:
     track.grid(True, alpha=0.3)
     track.legend(fontsize=7)
 
-    followers = {f.sysid: f.leader for f in rs.followers}
-    main = next(s for s in rs.pos_ned_m if s not in followers)
+    # The graph in force at the end: after a departure its followers' new leaders, and
+    # the departed vehicle left out of the shape.
+    followers = {f.sysid: (f.leader if f.leader_t is None else int(f.leader_t[-1]))
+                 for f in rs.followers}
+    gone = {s for s, lead in followers.items() if lead < 0}
+    followers = {s: lead for s, lead in followers.items() if s not in gone}
+    main = next(s for s in rs.pos_ned_m if s not in followers and s not in gone)
     p_main = rs.pos_ned_m[main]
     heading = np.arctan2(p_main[-1, 1] - p_main[-11, 1], p_main[-1, 0] - p_main[-11, 0])
     c, s_ = np.cos(heading), np.sin(heading)
@@ -107,6 +112,8 @@ def _top_view(rs: RunSeries, out: Path, title: str) -> None:
         (x0, y0), (x1, y1) = rel(f), rel(leader)
         shape.plot([x0, x1], [y0, y1], color="0.6", lw=1, zorder=1)
     for k, sysid in enumerate(rs.pos_ned_m):
+        if sysid in gone:
+            continue
         x, y = rel(sysid)
         shape.plot(x, y, "^", ms=9, color=f"C{k}", zorder=2)
         shape.annotate(rs.names[sysid], (x, y), textcoords="offset points", xytext=(6, -3),
@@ -114,7 +121,8 @@ def _top_view(rs: RunSeries, out: Path, title: str) -> None:
     shape.set_aspect("equal", adjustable="datalim")
     shape.set_xlabel("right of the main leader, m")
     shape.set_ylabel("ahead of the main leader, m")
-    shape.set_title(f"shape at t = {rs.t_s[-1]:.0f} s (lines: follower to leader)")
+    left = f"; left: {', '.join(rs.names[s] for s in sorted(gone))}" if gone else ""
+    shape.set_title(f"shape at t = {rs.t_s[-1]:.0f} s (lines: follower to leader{left})")
     shape.grid(True, alpha=0.3)
     fig.suptitle(f"{title}: top view")
     _save(fig, out / FIGURES[5])

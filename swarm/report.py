@@ -48,7 +48,9 @@ def summary(m: dict) -> str:
             lines.append(f"{name:>8} {f['leader']:>6} left the formation at "
                          f"{f['left_formation_s']:.1f} s")
             continue
-        lines.append(f"{name:>8} {f['leader']:>6} {st:>8} {f['distance_err_max_m']:>10.3f} "
+        # After a departure the errors are against the new leader: show that one.
+        lead = f.get("leader_at_end") or f["leader"]
+        lines.append(f"{name:>8} {lead:>6} {st:>8} {f['distance_err_max_m']:>10.3f} "
                      f"{f['azimuth_err_max_deg']:>10.3f} {f['elevation_err_max_deg']:>10.3f} "
                      f"{f['diff_speed_max_mps']:>8.3f}")
     lines.append(f"minimum separation {m['min_separation_m']:.2f} m at "

@@ -170,3 +170,26 @@ def test_kill_companion_distributed_b4_reattaches(tmp_path):
     assert abs(np.linalg.norm(b1[last] - b4[last]) - 20.0) < 0.5
     assert abs(_slot_az_deg(b1[last], b4[last]) - 20.0) < 2.0
     assert _modes(out / "vehicle_2.tlog", 2)[-1][1] == "HOLD"
+
+
+def test_v9_turn_lose_b4_in_the_turn_keeps_the_v(tmp_path):
+    # B4 lost halfway round the 180 deg turn: B6 takes its composed slot behind B2,
+    # 20 m at Az +20 deg (two 10 m, +20 deg steps), and the V closes up.
+    rc, out, m = _run(tmp_path, "v9lose", "--lockstep", config=FAULTS / "v9_turn_lose_b4.toml")
+    assert rc == 0 and m["passed"], m["failures"]
+    b6 = m["followers"]["B6"]
+    assert b6["leader_at_end"] == "B2" and m["followers"]["B4"]["left_formation_s"] < 32.1
+    b2 = _positions(out / "vehicle_2.tlog", 2)
+    b6p = _positions(out / "vehicle_6.tlog", 6)
+    times = sorted(k for k in b6p if k in b2)
+    last, before = times[-1], times[-26]
+    assert abs(np.linalg.norm(b2[last] - b6p[last]) - 20.0) < 0.2
+    # Az of s_LF in the leader's heading frame (level flight), heading from its track:
+    # the V flies south after the turn, so x = along that heading, y = to its right.
+    dn, de = (b2[last] - b2[before])[:2]
+    psi = math.atan2(de, dn)
+    assert abs(abs(math.degrees(psi)) - 180.0) < 5.0
+    s = b2[last] - b6p[last]
+    x = math.cos(psi) * s[0] + math.sin(psi) * s[1]
+    y = -math.sin(psi) * s[0] + math.cos(psi) * s[1]
+    assert abs(math.degrees(math.atan2(y, x)) - 20.0) < 1.0
