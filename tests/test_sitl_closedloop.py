@@ -25,8 +25,9 @@ def fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
 
 def test_constant_lateral_acceleration_flies_the_predicted_circle(vehicles):
     # The watchdog is the protocol tests' business; here a client starved of CPU for
-    # 50 ms of wall time (0.5 s simulated at 10x) must not end the turn.
-    v, comp, _ = vehicles(speedup=10.0, sysid=SYSID, setpoint_timeout_s=5.0)
+    # 100 ms of wall time (0.5 s simulated at 5x) must not end the turn. At 10x this
+    # test failed once in a loaded full-suite run: the client could not keep up.
+    v, comp, _ = vehicles(speedup=5.0, sysid=SYSID, setpoint_timeout_s=5.0)
 
     def lateral(m) -> list[float]:
         # Right of the velocity, horizontal: (-ve, vn) / |v| * a. Re-aimed at every
