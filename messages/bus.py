@@ -210,7 +210,11 @@ class VehicleState:
 
 
 def _finite(*xs: float) -> bool:
-    return all(math.isfinite(x) for x in xs)
+    """All finite, by one isfinite of the sum: NaN and +-Inf propagate through a sum
+    (Inf - Inf is NaN), and a sum of finite values here can't overflow float64 (they are
+    float32 fields or physical states). A generator over 23 isfinite calls was a sixth
+    of the companion's CPU at 10 peers x 50 Hz."""
+    return math.isfinite(sum(xs))
 
 
 def _state_problem(s: VehicleState) -> str | None:
