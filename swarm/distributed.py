@@ -259,7 +259,11 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
             injector.apply(t)
             if show and watcher.states and t >= next_show:
                 next_show = t + EVERY_S
-                pos = {s: st.pos_ned_m for s, st in watcher.states.items()}
+                # States arrive at their senders' pace: dead-reckon each to the newest
+                # one's time, or the errors shown mix samples tens of ms apart.
+                t_ref = max(st.time_s for st in watcher.states.values())
+                pos = {s: st.pos_ned_m + st.vel_ned_mps * (t_ref - st.time_s)
+                       for s, st in watcher.states.items()}
                 vel = {s: st.vel_ned_mps for s, st in watcher.states.items()}
                 show(f"t={t:5.1f}s  {follower_errors(scenario, pos, vel)}")
         if sitl.returncode != 0:
