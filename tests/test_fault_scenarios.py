@@ -37,6 +37,15 @@ def _positions(path: Path, sysid: int) -> dict[int, np.ndarray]:
     return out
 
 
+def _at(track: dict[int, np.ndarray], t_ms: np.ndarray) -> np.ndarray:
+    """A track's positions linearly interpolated at the given times. Needed because
+    the SITL spreads each vehicle's stream phases, so two vehicles' samples rarely
+    share a time_boot_ms (lockstep logs do; distributed ones don't)."""
+    keys = np.array(sorted(track), dtype=float)
+    pos = np.array([track[k] for k in sorted(track)])
+    return np.column_stack([np.interp(t_ms, keys, pos[:, j]) for j in range(3)])
+
+
 def _slot_az_deg(p_leader, p_follower):
     # Leader flying north (straight and level): s_LF = leader - follower, Az = atan2(E, N).
     d = p_leader - p_follower
@@ -151,7 +160,11 @@ def test_link_cut_distributed_hold_then_offboard_and_no_collision(tmp_path):
     # B5 (follower of B3) never within 2 m of B3, from the logs by hand.
     b3 = _positions(out / "vehicle_3.tlog", 3)
     b5 = _positions(out / "vehicle_5.tlog", 5)
-    assert min(np.linalg.norm(b3[k] - b5[k]) for k in b3 if k in b5) > 2.0
+    t5 = np.array(sorted(b5), dtype=float)
+    t5 = t5[(t5 >= min(b3)) & (t5 <= max(b3))]
+    assert len(t5) > 1000
+    b5_at = np.array([b5[int(k)] for k in t5])
+    assert np.min(np.linalg.norm(_at(b3, t5) - b5_at, axis=1)) > 2.0
 
 
 def test_kill_companion_distributed_b4_reattaches(tmp_path):
@@ -166,9 +179,11 @@ def test_kill_companion_distributed_b4_reattaches(tmp_path):
     assert applied[0][1] == "kill_companion 2" and 30.0 <= applied[0][0] < 30.5
     b1 = _positions(out / "vehicle_1.tlog", 1)
     b4 = _positions(out / "vehicle_4.tlog", 4)
-    last = max(k for k in b4 if k in b1)
-    assert abs(np.linalg.norm(b1[last] - b4[last]) - 20.0) < 0.5
-    assert abs(_slot_az_deg(b1[last], b4[last]) - 20.0) < 2.0
+    last = max(k for k in b4 if k <= max(b1))
+    assert last > 55_000
+    p1 = _at(b1, np.array([float(last)]))[0]
+    assert abs(np.linalg.norm(p1 - b4[last]) - 20.0) < 0.5
+    assert abs(_slot_az_deg(p1, b4[last]) - 20.0) < 2.0
     assert _modes(out / "vehicle_2.tlog", 2)[-1][1] == "HOLD"
 
 
