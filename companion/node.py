@@ -9,9 +9,12 @@ every own-state update, so its rate is the LOCAL_POSITION_NED rate we ask for.
 
 OFFBOARD (PX4's rule, REFERENCES.md): the vehicle takes it only with a live setpoint
 stream, so we ask once OFFBOARD_MIN_SETPOINTS setpoints have gone out since the link came
-up, and ask again every OFFBOARD_RETRY_S while the HEARTBEAT says otherwise (after a link
-cut or a setpoint loss the vehicle falls back to hold). Note it also means a ground
-station that switches the vehicle to hold is overridden while this companion runs.
+up, and ask again every OFFBOARD_RETRY_S while the HEARTBEAT says otherwise, but only
+after the vehicle's own failsafe: a lost link, or a gap in our setpoint stream longer
+than its offboard timeout (then it fell back to hold by itself). A vehicle that leaves
+OFFBOARD while our setpoints flow was switched by a pilot or a ground station, and is
+left in the mode they chose until the link is re-made (``released``). A vehicle that
+timed out on setpoints lost one way only is taken for that choice too: the safe side.
 """
 from __future__ import annotations
 
@@ -28,7 +31,8 @@ from companion.commands import CommandQueue
 from companion.controller import ROLE_MAIN_LEADER, ROLE_FOLLOWER, Decision
 from companion.link import CommandAck, Heartbeat, LinkLost, LinkUp, OwnFix
 from messages.bus import VehicleState, VehicleStatus
-from messages.mavlink_profile import PX4_MAIN_MODE_OFFBOARD, is_offboard
+from messages.mavlink_profile import (PX4_MAIN_MODE_OFFBOARD, SETPOINT_TIMEOUT_DEFAULT_S,
+                                      is_offboard)
 
 MAX_WAIT_S = 0.05              # the longest the loop sleeps: bus events are seen this late
 STATUS_INTERVAL_S = 0.5        # ~2 Hz status on the bus
@@ -39,7 +43,8 @@ SETPOINT_LIVE_S = 0.2          # wall: our stream counts as running if the last 
 LATENCY_SAMPLES = 20000
 
 # What the status carries, in this order (the status contract allows 32 counters).
-# in_offboard and link_up are 0/1 gauges, the rest event counts.
+# link_up is a 0/1 gauge; in_offboard is 1 in OFFBOARD, 0 out of it, 2 when someone else
+# took the vehicle out of OFFBOARD and the companion leaves it there; the rest count events.
 STATUS_COUNTERS = (
     "link_up", "in_offboard", "guidance_runs", "setpoints_tx", "setpoints_refused",
     "state_tx", "state_rx", "bus_dropped", "bus_bad_key", "states_accepted", "states_stale",
@@ -71,6 +76,13 @@ class Node:
         self._setpoints_since_up = 0
         self._last_setpoint_s = -1e9
         self._last_offboard_ask_s = -1e9
+        # Who ended OFFBOARD: after a gap in our own setpoint stream longer than the
+        # vehicle's offboard timeout it was the vehicle's failsafe, and we take it back;
+        # otherwise a pilot or a ground station chose another mode, and we leave it.
+        self._last_sp_vehicle_s: float | None = None
+        self._stream_gap = False
+        self._left_offboard = False
+        self.released = False
         self._next_status_s = self._next_heartbeat_s = self._next_print_s = clock()
 
     # -- the loop ---------------------------------------------------------------------
@@ -119,6 +131,8 @@ class Node:
         self.say(f"autopilot link up ({self.link.url}, peer {self.link.peer})")
         self.commands.clear()
         self._setpoints_since_up = 0
+        self.released = False          # a lost link is a failsafe: take the vehicle back
+        self._stream_gap = False
         interval_us = 1e6 / self.settings.rate_hz
         for msgid in (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT):
             self.commands.submit(mav.MAV_CMD_SET_MESSAGE_INTERVAL, (msgid, interval_us))
@@ -134,11 +148,27 @@ class Node:
         self.vehicle = hb
         if is_offboard(hb.mode) and not was:
             self.counters["offboard_entries"] += 1
+            self._stream_gap = False
             self.say("vehicle in OFFBOARD")
+        elif was and not is_offboard(hb.mode):
+            # Judged at the next own fix: only then do we know, on the vehicle's clock,
+            # whether our stream had a gap the vehicle's failsafe would act on.
+            self._left_offboard = True
 
     def _act(self, fix: OwnFix) -> None:
         time_s = fix.time_boot_ms / 1000.0
         self.own_time_s = time_s
+        if (self._last_sp_vehicle_s is not None
+                and time_s - self._last_sp_vehicle_s > SETPOINT_TIMEOUT_DEFAULT_S):
+            self._stream_gap = True    # long enough for the vehicle's offboard failsafe
+        if self._left_offboard:
+            self._left_offboard = False
+            if not self._stream_gap and not self.released:
+                self.released = True
+                self.counters["offboard_released"] += 1
+                self.say("vehicle left OFFBOARD while our setpoints were flowing: someone "
+                         "else chose its mode; not asking for OFFBOARD again until the "
+                         "autopilot link is re-made")
         decision = self.controller.update(time_s, fix.pos_ned_m, fix.vel_ned_mps)
         self.decision = decision
         self.counters["guidance_runs"] += 1
@@ -146,6 +176,7 @@ class Node:
             self.latencies_s.append(time.perf_counter() - fix.rx_perf_s)
             self._setpoints_since_up += 1
             self._last_setpoint_s = self.clock()
+            self._last_sp_vehicle_s = time_s
         g = self.link.global_for(fix)
         if g is None:
             self.counters["no_global"] += 1
@@ -177,7 +208,8 @@ class Node:
 
     def _maybe_offboard(self, now_s: float) -> None:
         hb = self.vehicle
-        if hb is None or is_offboard(hb.mode) or not self.link.up:
+        if (hb is None or is_offboard(hb.mode) or not self.link.up or self.released
+                or self._left_offboard):   # who ended OFFBOARD is judged at the next fix
             return
         if self._setpoints_since_up < OFFBOARD_MIN_SETPOINTS \
                 or now_s - self._last_setpoint_s > SETPOINT_LIVE_S:
@@ -198,7 +230,8 @@ class Node:
             merged.update(c)
         merged.update(asdict(self.controller.counters))
         merged["link_up"] = int(self.link.up)
-        merged["in_offboard"] = int(self.vehicle is not None and is_offboard(self.vehicle.mode))
+        in_offboard = self.vehicle is not None and is_offboard(self.vehicle.mode)
+        merged["in_offboard"] = 1 if in_offboard else (2 if self.released else 0)
         return {k: int(merged.get(k, 0)) for k in STATUS_COUNTERS}
 
     def status(self) -> VehicleStatus:
@@ -226,7 +259,8 @@ class Node:
     def status_line(self) -> str:
         c = self.all_counters()
         d = self.decision
-        mode = "OFFBOARD" if c["in_offboard"] else ("link up" if c["link_up"] else "no link")
+        mode = {1: "OFFBOARD", 2: "released (mode chosen elsewhere)"}.get(
+            c["in_offboard"], "link up" if c["link_up"] else "no link")
         if d is None:
             what = "no own state yet"
         elif d.leader_sysid is not None:

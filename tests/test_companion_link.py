@@ -151,3 +151,36 @@ def test_link_cut_and_back_asks_streams_and_offboard_again(tmp_path, companions)
     fly()                                      # its HEARTBEAT now says OFFBOARD
     assert c.node.all_counters()["offboard_entries"] == 2
     assert c.node.all_counters()["in_offboard"] == 1
+
+
+def test_a_mode_chosen_elsewhere_is_respected_until_the_link_is_remade(tmp_path, companions):
+    # PX4 practice: a pilot or ground station that takes the vehicle out of OFFBOARD
+    # while the companion's setpoints flow has decided; the companion must not grab it
+    # back every second. A fallback after a gap in our stream (the vehicle's failsafe)
+    # or a re-made link is different: then it asks again (previous test).
+    path = write_scenario(tmp_path / "s.toml", swarm_id(), [1],
+                          companion={"link_timeout_s": 0.3})
+    c = companions(path, [1])[1]
+    t = [1.0]
+
+    def fly():
+        t[0] += 0.02                          # 50 Hz fixes: no gap in our stream
+        c.fly(t[0])
+        return c.fake.offboard
+
+    wait_for(fly, 5.0, "OFFBOARD")
+    wait_for(lambda: (fly(), c.node.all_counters()["in_offboard"] == 1)[1], 3.0,
+             "the companion to see OFFBOARD in a HEARTBEAT")
+    asks = lambda: sum(1 for m in c.fake.commands if m.command == mav.MAV_CMD_DO_SET_MODE)
+    before = asks()
+    c.fake.offboard = False                   # a ground station chose HOLD
+    wait_for(lambda: (fly(), c.node.all_counters()["in_offboard"] == 2)[1], 3.0,
+             "the companion to see it was released")
+    for _ in range(150):                      # 3 s of vehicle time, 3 retry periods
+        fly()
+    assert asks() == before and not c.fake.offboard
+    assert c.node.counters["offboard_released"] == 1
+    # The link goes and comes back: a failsafe, so the companion takes the vehicle back.
+    wait_for(lambda: not c.link.up, 3.0, "the link to be declared lost", c.step)
+    wait_for(fly, 5.0, "OFFBOARD again after the link came back")
+    assert asks() > before
