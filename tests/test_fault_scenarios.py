@@ -150,9 +150,12 @@ def test_link_cut_distributed_hold_then_offboard_and_no_collision(tmp_path):
     assert (what_cut, what_end) == ("link_cut 3", "link_cut 3 ends")
     assert 30.0 <= t_cut and 3.0 <= t_end - t_cut
     modes = _modes(out / "vehicle_3.tlog", 3)
-    names = [n for _, n in modes]
-    assert names[-3:] == ["OFFBOARD", "HOLD", "OFFBOARD"]
-    t_hold, t_back = modes[-2][0], modes[-1][0]
+    # The first HOLD after the cut and the first OFFBOARD after that. (A CPU-starved
+    # companion at x4 can miss the 0.5 s setpoint timeout later on too, once seen in a
+    # loaded full-suite run: a real fallback, taken back the same way, not this cut's.)
+    assert [n for t, n in modes if t < t_cut][-1] == "OFFBOARD"
+    t_hold = next(t for t, n in modes if t >= t_cut and n == "HOLD")
+    t_back = next(t for t, n in modes if t > t_hold and n == "OFFBOARD")
     assert t_cut + 0.45 < t_hold < t_cut + 1.6
     assert t_end < t_back < t_end + 2.6
     relay = j["relays"]["3"]
@@ -176,7 +179,9 @@ def test_kill_companion_distributed_b4_reattaches(tmp_path):
     assert our_processes(str(config)) == []
     assert rc == 0 and m["passed"], m["failures"]
     applied = json.loads((out / "faults.json").read_text())["applied"]
-    assert applied[0][1] == "kill_companion 2" and 30.0 <= applied[0][0] < 30.5
+    # The launcher applies it when it sees the simulated clock pass 30 s on the bus: a
+    # 50 ms wall-clock poll is 0.2 s simulated at x4, more on a loaded machine.
+    assert applied[0][1] == "kill_companion 2" and 30.0 <= applied[0][0] < 31.0
     b1 = _positions(out / "vehicle_1.tlog", 1)
     b4 = _positions(out / "vehicle_4.tlog", 4)
     last = max(k for k in b4 if k <= max(b1))
