@@ -15,6 +15,7 @@ death of the parent process) end it cleanly, with the Zenoh session closed.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -23,6 +24,7 @@ from messages.config import ConfigError
 from messages.lifecycle import die_with_parent
 
 PRINT_INTERVAL_S = 5.0
+CLOSE_DEADLINE_S = 2.0
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -104,10 +106,23 @@ def _run(args, say) -> int:
                 say(f"stopping: {node.status_line()}")
                 say(node.latency_summary())
         finally:
+            _exit_if_stuck(CLOSE_DEADLINE_S, say)
             bus.close()
     finally:
         link.close()
     return 0
+
+
+def _exit_if_stuck(deadline_s: float, say) -> None:
+    """Leave even if the Zenoh session does not close (seen once after a launcher was
+    SIGKILLed: a companion still alive 5 s later). A launcher that dies expects its
+    children gone within seconds; nothing of ours is unwritten at this point."""
+    def hard_exit():
+        say(f"the Zenoh session did not close within {deadline_s:g} s: exiting anyway")
+        os._exit(3)
+    timer = threading.Timer(deadline_s, hard_exit)
+    timer.daemon = True
+    timer.start()
 
 
 if __name__ == "__main__":
