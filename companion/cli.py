@@ -15,7 +15,6 @@ death of the parent process) end it cleanly, with the Zenoh session closed.
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import sys
 import threading
@@ -24,7 +23,7 @@ from messages.config import ConfigError
 from messages.lifecycle import die_with_parent
 
 PRINT_INTERVAL_S = 5.0
-CLOSE_DEADLINE_S = 2.0
+CLOSE_DEADLINE_S = 2   # s, whole seconds: signal.alarm
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -106,23 +105,21 @@ def _run(args, say) -> int:
                 say(f"stopping: {node.status_line()}")
                 say(node.latency_summary())
         finally:
-            _exit_if_stuck(CLOSE_DEADLINE_S, say)
+            _exit_if_stuck(CLOSE_DEADLINE_S)
             bus.close()
     finally:
         link.close()
     return 0
 
 
-def _exit_if_stuck(deadline_s: float, say) -> None:
-    """Leave even if the Zenoh session does not close (seen once after a launcher was
-    SIGKILLed: a companion still alive 5 s later). A launcher that dies expects its
-    children gone within seconds; nothing of ours is unwritten at this point."""
-    def hard_exit():
-        say(f"the Zenoh session did not close within {deadline_s:g} s: exiting anyway")
-        os._exit(3)
-    timer = threading.Timer(deadline_s, hard_exit)
-    timer.daemon = True
-    timer.start()
+def _exit_if_stuck(deadline_s: int) -> None:
+    """Leave even if the Zenoh session does not close (seen in loaded test runs: a
+    companion still alive 5 s after its launcher was SIGKILLed). SIGALRM's default
+    action ends the process from the kernel, so it works even while a native call holds
+    the GIL, which a Python timer thread would wait on. Nothing of ours is unwritten by
+    now, and a dead launcher's children must go."""
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    signal.alarm(deadline_s)
 
 
 if __name__ == "__main__":
