@@ -19,7 +19,7 @@ from pathlib import Path
 
 import zenoh
 
-from messages.bus import all_status_selector, all_states_selector, decode_status
+from messages.bus import all_status_selector, all_states_selector, decode_status, parse_key
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "configs" / "paper_v5.toml"
@@ -111,8 +111,9 @@ class BusWatcher:
             if st is not None:
                 self.statuses[st.sysid] = st
         while (s := self._states.try_recv()) is not None:
-            sysid = int(str(s.key_expr).split("/")[3])
-            self.state_payloads.setdefault(sysid, []).append(s.payload.to_bytes())
+            key = parse_key(str(s.key_expr))      # the contract's parser: None if malformed
+            if key is not None:
+                self.state_payloads.setdefault(key.sysid, []).append(s.payload.to_bytes())
 
     def status(self, sysid: int):
         self.drain()

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mav
 
+from companion_support import BusWatcher
 from companion_support import wait_for as wait_until  # noqa: F401 - re-exported
 from messages.mavlink_profile import SETPOINT_FRAME, SETPOINT_TYPE_MASK
 
@@ -218,28 +219,6 @@ def hostile_states(rng: random.Random, n: int, sysid: int, tag: int, seq0: int) 
     return out
 
 
-def _robust_watcher_class():
-    from companion_support import BusWatcher
-    from messages.bus import decode_status, parse_key
-
-    class RobustWatcher(BusWatcher):
-        """BusWatcher whose drain survives the fuzz's own malformed keys."""
-        def drain(self) -> None:
-            while (s := self._status.try_recv()) is not None:
-                st = decode_status(s.payload.to_bytes(), self.swarm)
-                if st is not None:
-                    self.statuses[st.sysid] = st
-            while (s := self._states.try_recv()) is not None:
-                key = parse_key(str(s.key_expr))
-                if key is not None:
-                    self.state_payloads.setdefault(key.sysid, []).append(s.payload.to_bytes())
-    return RobustWatcher
-
-
-def _RobustWatcher(*args):
-    return _robust_watcher_class()(*args)
-
-
 class FlownCompanion:
     """formation-companion ``sysid`` of a scenario of ``sysids`` as a process, a
     FakeAutopilot streaming to it at ~50 Hz, and a bus watcher on its Zenoh endpoint.
@@ -257,7 +236,7 @@ class FlownCompanion:
         self.proc = procs.companion(sysid, self.path, self.port, self.zport, [])
         self.procs = procs
         self.fake = FakeAutopilot(sysid, ("127.0.0.1", self.port))
-        self.watcher = _RobustWatcher(self.swarm, [self.zport])
+        self.watcher = BusWatcher(self.swarm, [self.zport])
         self.t_s = 1.0
         self._next_hb = 0.0
         self._next_fix = 0.0

@@ -71,8 +71,9 @@ def test_paper_v5_lockstep_forms_the_v(tmp_path, capsys):
 
 def test_two_lockstep_runs_write_identical_logs(tmp_path):
     for k in (1, 2):
+        # 8 s ends before the acceptance window (from 40 s): the run says so and exits 1.
         assert main(["run", str(CONFIGS / "paper_v5.toml"), "--lockstep", "--duration", "8",
-                     "--out", str(tmp_path / f"r{k}"), "--quiet"]) in (0, 1)
+                     "--out", str(tmp_path / f"r{k}"), "--quiet"]) == 1
     for s in range(1, 6):
         a = (tmp_path / "r1" / f"vehicle_{s}.tlog").read_bytes()
         b = (tmp_path / "r2" / f"vehicle_{s}.tlog").read_bytes()
@@ -101,7 +102,7 @@ def test_mavutil_reads_every_lockstep_record(tmp_path):
     path = out / "vehicle_2.tlog"
     log = mavutil.mavlink_connection(str(path))
     n = 0
-    while log.recv_msg() is not None or log.recv_match(blocking=False) is not None:
+    while log.recv_match(blocking=False) is not None:
         n += 1
     log.close()
     assert n == sum(1 for _ in frames(path.read_bytes())) > 100
