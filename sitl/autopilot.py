@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from messages.config import Section, load_toml
+from messages.config import ConfigError, Section, load_toml
 from messages.frames import G_MPS2
 from sitl.dynamics import (AILERON, ELEVATOR, PD, Q, RUDDER, THRUST, U, V, W, P, R, Q0, Q1,
                            Q2, Q3, air_data, dcm_body_to_ned, euler_from_quat, forces_moments)
@@ -98,7 +98,6 @@ def load_autopilot(path: str | Path) -> AutopilotParams:
     doc.check_no_unknown()
     missing = [f.name for f in fields(AutopilotParams) if f.name not in values]
     if missing:
-        from messages.config import ConfigError
         raise ConfigError(f"{path}: missing key(s) {', '.join(missing)}")
     params = AutopilotParams(**values)
     validate_autopilot(params, str(path))
@@ -106,7 +105,11 @@ def load_autopilot(path: str | Path) -> AutopilotParams:
 
 
 def validate_autopilot(p: AutopilotParams, where: str) -> None:
-    from messages.config import ConfigError
+    """The rules a gain/limit set must meet, for the loader and for PARAM_SET alike."""
+    for f in fields(AutopilotParams):
+        value = getattr(p, f.name)
+        if f.name in _NON_NEGATIVE and value < 0.0:
+            raise ConfigError(f"{where}: {f.name} = {value}: expected a number >= 0")
     if not 0.0 < p.bank_max_deg < 80.0:
         raise ConfigError(f"{where}: bank_max_deg = {p.bank_max_deg}: expected 0 < value < 80")
     if not p.load_factor_min < 1.0 < p.load_factor_max:

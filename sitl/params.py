@@ -78,9 +78,6 @@ class ParamTable:
             self.setpoint_timeout_s = value
             return None
         name = self._field_of[param_id]
-        # load_factor_min is the one limit allowed below zero (sitl.autopilot's loader).
-        if value < 0.0 and name != "load_factor_min":
-            return f"{param_id} = {value:g}: expected >= 0"
         candidate = dataclasses.replace(self.autopilot, **{name: value})
         try:
             if self._validate is not None:
