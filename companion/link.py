@@ -3,8 +3,9 @@
 Like ArduPilot's AP_Follow ``handle_msg``: only messages from our vehicle (sysid, compid 1)
 are looked at, one decoder per message id turns each into a small record in SI units and
 the shared NED frame, and the validity checks live here and nowhere else. Everything a
-datagram carries is distrusted: each datagram is parsed on its own, a bad frame is
-counted and dropped, and no exception from the wire reaches the loop.
+datagram carries is distrusted: each datagram is parsed on its own
+(messages.mavlink_datagram), a bad frame is counted and dropped, and no exception from
+the wire reaches the loop.
 
 URL syntax (mavproxy / MAVSDK style; ``udp`` is ``udpin``, ``udp://`` and ``udpin://``
 forms are accepted too):
@@ -39,6 +40,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from messages.bus import MAX_POS_M, MAX_SPEED_MPS
 from messages.config import ConfigError
+from messages.mavlink_datagram import datagram_messages
 from messages.mavlink_profile import (AUTOPILOT_COMPID, COMPANION_COMPID, Px4Mode,
                                       accel_refusal, decode_px4_custom_mode, encode_setpoint)
 from messages.signing import (AUTOPILOT_LINK_ID, SignatureFirstMAVLink, keep_near_wall_clock,
@@ -137,7 +139,6 @@ class AutopilotLink:
         self.sock.setblocking(False)
         self.peer: tuple[str, int] | None = (url.host, url.port) if url.mode == "udpout" else None
         self.mav = SignatureFirstMAVLink(None, sysid, COMPANION_COMPID)
-        self.mav.robust_parsing = True
         self.signed = signing_key is not None
         if self.signed:
             setup_signing(self.mav, signing_key, AUTOPILOT_LINK_ID)
@@ -181,15 +182,9 @@ class AutopilotLink:
         return out
 
     def _datagram(self, data: bytes, addr, rx_perf_s: float, out: list) -> None:
-        m = self.mav
-        try:
-            msgs = m.parse_buffer(data) or []
-        except Exception:  # noqa: BLE001 - arbitrary bytes may break pymavlink in any way
-            msgs = []
+        msgs, cut_short = datagram_messages(self.mav, data)
+        if cut_short:
             self.counters["mav_bad"] += 1
-        if m.buf_len() > 0:            # a cut-short frame must not swallow the next datagram
-            self.counters["mav_bad"] += 1
-        m.buf, m.buf_index, m.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
         for msg in msgs:
             if isinstance(msg, mav.MAVLink_bad_data) and msg.reason == "Invalid signature":
                 # Unsigned (not HEARTBEAT/RADIO_STATUS), or signed but not with our key,

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mav
 
+from messages.mavlink_datagram import datagram_messages
 from messages.mavlink_profile import (AUTOPILOT_COMPID, COMPANION_STREAM_RATES_HZ,
                                       GCS_STREAM_RATES_HZ)
 from messages.signing import SignatureFirstMAVLink, keep_near_wall_clock, setup_signing
@@ -85,7 +86,6 @@ class Endpoint:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         # Signature checked before pymavlink records the replay timestamp (messages.signing).
         m = SignatureFirstMAVLink(None, self.sysid, AUTOPILOT_COMPID)
-        m.robust_parsing = True          # bad bytes become MAVLink_bad_data, not raises
         if key is not None:
             setup_signing(m, key, link_id)   # unsigned: HEARTBEAT, RADIO_STATUS only
         defaults = {streams.msgid_of(n): (1.0 / hz if hz > 0 else 0.0)
@@ -193,15 +193,9 @@ class Endpoint:
             self._datagram(link, bytes(view[:n]), addr)
 
     def _datagram(self, link: Link, data: bytes, addr) -> None:
-        m = link.mav
-        try:
-            msgs = m.parse_buffer(data) or []
-        except Exception:
-            msgs = []
-            self.counters["rx_bad"] += 1
-        if m.buf_len() > 0:            # a frame cut short: drop it, don't wait for more
+        msgs, cut_short = datagram_messages(link.mav, data)
+        if cut_short:                  # a frame cut short: dropped, never joined to the next
             self.counters["rx_truncated"] += 1
-        m.buf, m.buf_index, m.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
         for msg in msgs:
             if isinstance(msg, mav.MAVLink_bad_data):
                 why = "rx_unsigned_refused" if "signature" in str(msg.reason) else "rx_bad"

@@ -1,0 +1,117 @@
+"""messages.mavlink_datagram against pymavlink's own robust parser as the oracle: for any
+datagram built from good, damaged, cut and foreign frames and junk, the same messages
+(type and reason) in the same order, and "cut short" exactly when parse_buffer is left
+holding bytes. Plus the cases the edges rely on, by hand. Pure: no sockets."""
+from __future__ import annotations
+
+from hypothesis import given, settings, strategies as st
+from pymavlink.dialects.v20 import common as mav
+
+from messages.mavlink_datagram import datagram_messages
+from messages.signing import SignatureFirstMAVLink, setup_signing
+
+KEY = bytes(range(32))
+_SRC = mav.MAVLink(None, 2, 1)
+_SIGNER = mav.MAVLink(None, 2, 1)
+setup_signing(_SIGNER, KEY, 0)
+GOOD = [
+    _SRC.local_position_ned_encode(1000, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0).pack(_SRC),
+    _SRC.heartbeat_encode(1, 12, 0, 0, 4).pack(_SRC),
+    # Trailing zeros: MAVLink 2 truncates the payload, decode must pad it back.
+    _SRC.follow_target_encode(1, 0, 0, 0, 0.0, [0.0] * 3, [0.0] * 3, [0.0] * 4, [0.0] * 3,
+                              [0.0] * 3, 0).pack(_SRC),
+    mav.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(_SRC, force_mavlink1=True),
+    _SIGNER.local_position_ned_encode(2000, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0).pack(_SIGNER),
+]
+
+
+def _reason(m) -> str | None:
+    # pymavlink appends the magic and length to its incompat_flags reason; the kind is
+    # what the edges count.
+    r = getattr(m, "reason", None)
+    return r.split(" 0x")[0] if r else r
+
+
+def _reference(data: bytes, key: bytes | None):
+    p = mav.MAVLink(None)
+    p.robust_parsing = True
+    if key:
+        setup_signing(p, key, 0)
+    msgs = p.parse_buffer(data) or []
+    return [(type(m).__name__, _reason(m)) for m in msgs], p.buf_len() > 0
+
+
+def _ours(data: bytes, key: bytes | None):
+    p = mav.MAVLink(None)
+    if key:
+        setup_signing(p, key, 0)
+    msgs, cut = datagram_messages(p, data)
+    return [(type(m).__name__, _reason(m)) for m in msgs], cut
+
+
+@st.composite
+def _piece(draw) -> bytes:
+    frame = bytearray(draw(st.sampled_from(GOOD)))
+    kind = draw(st.sampled_from(["good", "flip", "cut", "junk", "magic_junk"]))
+    if kind == "flip":
+        i = draw(st.integers(0, len(frame) - 1))
+        frame[i] ^= 1 << draw(st.integers(0, 7))
+    elif kind == "cut":
+        frame = frame[:draw(st.integers(0, len(frame) - 1))]
+    elif kind == "junk":
+        frame = bytearray(draw(st.binary(min_size=1, max_size=40)))
+    elif kind == "magic_junk":
+        frame = bytearray(b"\xfd" + draw(st.binary(max_size=40)))
+    return bytes(frame)
+
+
+@settings(max_examples=600, deadline=None)
+@given(st.lists(_piece(), min_size=1, max_size=4), st.sampled_from([None, KEY, bytes(32)]))
+def test_same_messages_as_pymavlink_parse_buffer(pieces, key):
+    data = b"".join(pieces)
+    assert _ours(data, key) == _reference(data, key)
+
+
+def test_several_frames_in_one_datagram_all_come_out_in_order():
+    msgs, cut = datagram_messages(mav.MAVLink(None), GOOD[1] + GOOD[0] + GOOD[3])
+    assert [m.get_type() for m in msgs] == ["HEARTBEAT", "LOCAL_POSITION_NED", "HEARTBEAT"]
+    assert not cut
+    assert msgs[1].time_boot_ms == 1000 and (msgs[1].x, msgs[1].vz) == (1.0, 6.0)
+
+
+def test_truncated_payload_is_padded_like_pymavlink():
+    (m,), _ = datagram_messages(mav.MAVLink(None), GOOD[2])
+    assert m.get_type() == "FOLLOW_TARGET" and m.custom_state == 0 and m.vel == [0.0] * 3
+
+
+def test_a_frame_cut_short_is_said_and_the_frames_before_it_kept():
+    msgs, cut = datagram_messages(mav.MAVLink(None), GOOD[1] + GOOD[0][:-1])
+    assert [m.get_type() for m in msgs] == ["HEARTBEAT"] and cut
+
+
+def test_bad_crc_is_bad_data_and_the_next_frame_still_decodes():
+    bad = bytearray(GOOD[0])
+    bad[-1] ^= 0xFF
+    msgs, _ = datagram_messages(mav.MAVLink(None), bytes(bad) + GOOD[1])
+    assert isinstance(msgs[0], mav.MAVLink_bad_data) and "CRC" in msgs[0].reason
+    assert msgs[1].get_type() == "HEARTBEAT"
+
+
+def test_signature_refusals_keep_pymavlinks_reason():
+    """The parser's check_signature decides (SignatureFirstMAVLink here, as on both edges):
+    unsigned input other than HEARTBEAT and a wrong key are 'Invalid signature'."""
+    p = SignatureFirstMAVLink(None, 1, 191)
+    setup_signing(p, bytes(32), 0)
+    msgs, _ = datagram_messages(p, GOOD[0] + GOOD[4] + GOOD[1])
+    assert [(type(m).__name__, getattr(m, "reason", None)) for m in msgs] == [
+        ("MAVLink_bad_data", "Invalid signature"),     # unsigned LOCAL_POSITION_NED
+        ("MAVLink_bad_data", "Invalid signature"),     # signed with another key
+        ("MAVLink_heartbeat_message", None)]           # unsigned HEARTBEAT: let through
+    q = SignatureFirstMAVLink(None, 1, 191)
+    setup_signing(q, KEY, 0)
+    (m,), _ = datagram_messages(q, GOOD[4])
+    assert m.get_type() == "LOCAL_POSITION_NED" and m.get_signed()
+
+
+def test_empty_datagram_is_nothing():
+    assert datagram_messages(mav.MAVLink(None), b"") == ([], False)
