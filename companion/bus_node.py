@@ -40,8 +40,8 @@ command-line endpoints override the file's; tests/test_security_zenoh.py proves 
 """
 from __future__ import annotations
 
-import dataclasses
 import json
+import os
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -56,6 +56,20 @@ from messages.signing import BusSigner
 
 STATE_RING = 1024      # >= 10 peers x 50 Hz x the longest loop stall we tolerate (2 s)
 ALIVE_RING = 256
+# Zenoh's five tokio runtimes (app, acc, tx, rx, net; six threads by default) handed
+# over to one runtime with one worker thread. A companion moves about a thousand small
+# messages a second, and on a small onboard computer the extra workers cost more in
+# wake-ups than they give: a tenth of the companion's CPU at 10 peers x 50 Hz
+# (README, performance). The RON syntax is the zenoh-runtime crate's.
+ONE_WORKER_ZENOH_RUNTIME = ("(app: (worker_threads: 1), acc: (handover: app), "
+                            "tx: (handover: app), rx: (handover: app), net: (handover: app))")
+
+
+def use_one_zenoh_worker(environ=os.environ) -> None:
+    """Make this process's Zenoh runtimes ONE_WORKER_ZENOH_RUNTIME, unless the user set
+    ZENOH_RUNTIME. Call before the process opens its first session: Zenoh reads the
+    variable once, when it starts its runtimes."""
+    environ.setdefault("ZENOH_RUNTIME", ONE_WORKER_ZENOH_RUNTIME)
 
 
 @dataclass
@@ -92,11 +106,14 @@ def zenoh_config(opts: ZenohOptions, lease_s: float) -> zenoh.Config:
     return cfg
 
 
-def as_arrays(state: VehicleState) -> VehicleState:
+def as_arrays(s: VehicleState) -> VehicleState:
     """The state with numpy vectors: the controller does vector arithmetic on them, and
-    the codec returns tuples."""
-    return dataclasses.replace(state, pos_ned_m=np.asarray(state.pos_ned_m, float),
-                               vel_ned_mps=np.asarray(state.vel_ned_mps, float))
+    the codec returns tuples. (Built field by field: dataclasses.replace costs three
+    times as much, and this runs for every state received.)"""
+    return VehicleState(sysid=s.sysid, seq=s.seq, time_s=s.time_s,
+                        pos_ned_m=np.array(s.pos_ned_m, float),
+                        vel_ned_mps=np.array(s.vel_ned_mps, float),
+                        lat_deg=s.lat_deg, lon_deg=s.lon_deg, alt_m=s.alt_m, valid=s.valid)
 
 
 class BusNode:

@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args, say) -> int:
-    from companion.bus_node import BusNode, ZenohOptions, zenoh_config
+    from companion.bus_node import BusNode, ZenohOptions, use_one_zenoh_worker, zenoh_config
     from companion.link import AutopilotLink, parse_mavlink_url
     from companion.node import Node
     from companion.scenario import load_companion_scenario
@@ -91,6 +91,7 @@ def _run(args, say) -> int:
         signal.signal(sig, lambda *_: stop.set())
     orphaned = die_with_parent()
     link = AutopilotLink(url, args.sysid, settings.link_timeout_s, signing_key=key)
+    use_one_zenoh_worker()
     try:
         bus = BusNode(zcfg, scenario.swarm_id, args.sysid,
                       BusSigner(key) if key is not None else None)

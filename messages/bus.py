@@ -87,8 +87,10 @@ Human- and tool-readable; it is not on the control path, so JSON's cost does not
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
+import operator
 import re
 import struct
 import zlib
@@ -116,6 +118,26 @@ _CAP_VALID = 0b11  # est_capabilities: POS (bit 0) | VEL (bit 1)
 _MAX_LO_M = 0.05   # float32 half-ulp at 1e6 m is 0.031 m
 _F32 = struct.Struct("<f")
 _IFLAG_SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED   # 0x01
+
+# FOLLOW_TARGET's wire layout, from pymavlink's own tables (fields in wire order, each
+# field's element count): where each field sits in the tuple its unpacker returns.
+_FT = mavlink2.MAVLink_follow_target_message
+_FT_CRC_EXTRA = bytes([_FT.crc_extra])
+_FT_SIZE = _FT.unpacker.size
+
+
+def _wire_positions(msg_class) -> dict[str, int | slice]:
+    at, i = {}, 0
+    for name, n in zip(msg_class.ordered_fieldnames, msg_class.lengths):
+        at[name] = i if n == 1 else slice(i, i + n)
+        i += n
+    return at
+
+
+_AT = _wire_positions(_FT)
+_TIMESTAMP, _CUSTOM, _LAT, _LON, _ALT, _CAPS = (
+    _AT[k] for k in ("timestamp", "custom_state", "lat", "lon", "alt", "est_capabilities"))
+_VEL, _ACC, _RATES, _Q, _COV = (_AT[k] for k in ("vel", "acc", "rates", "attitude_q", "position_cov"))
 
 
 # ----------------------------------------------------------------------------- keys
@@ -167,6 +189,13 @@ def parse_key(key: str) -> BusKey | None:
     """The parts of a key of this layout, or None if it is not exactly one."""
     if not isinstance(key, str):
         return None
+    return _parse_key(key)
+
+
+@functools.lru_cache(maxsize=1024)
+def _parse_key(key: str) -> BusKey | None:
+    # Cached: a swarm uses a few dozen keys, each seen hundreds of times a second, and
+    # the answer is immutable. Bounded, since anyone on the bus can make up keys.
     parts = key.split("/")
     if len(parts) == 5 and parts[0] == "swarm" and parts[2] == "vehicle" and parts[4] in ("state", "status"):
         swarm, sysid_s, kind = parts[1], parts[3], parts[4]
@@ -184,7 +213,12 @@ def parse_key(key: str) -> BusKey | None:
 
 def swarm_tag(swarm_id: str) -> int:
     """24-bit tag of a swarm id carried in custom_state (misconfiguration check only)."""
-    return zlib.crc32(check_swarm_id(swarm_id).encode()) & 0xFFFFFF
+    return _swarm_tag(check_swarm_id(swarm_id))
+
+
+@functools.lru_cache(maxsize=64)
+def _swarm_tag(swarm_id: str) -> int:
+    return zlib.crc32(swarm_id.encode()) & 0xFFFFFF
 
 
 # ---------------------------------------------------------------------------- state
@@ -318,30 +352,49 @@ def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None,
         link_id, stamp = signature_timestamp(buf)
         if not signer.is_fresh(buf[5], link_id, stamp):
             return None, REPLAYED
-    msg = mavlink2.MAVLink(None).decode(buf)   # no key: the signature was checked above
-    if msg.get_msgId() != mavlink2.MAVLINK_MSG_ID_FOLLOW_TARGET:
+    t = _follow_target_fields(buf)
+    if t is None:
         return None, INVALID
-    sysid = msg.get_srcSystem()
+    sysid = buf[5]
     if expected_sysid is not None and sysid != expected_sysid:
         return None, INVALID
-    custom = msg.custom_state
+    custom = t[_CUSTOM]
     if (custom >> 32) & 0xFF != STATE_VERSION or custom >> 40 != swarm_tag(swarm_id):
         return None, INVALID
-    if msg.est_capabilities not in (0, _CAP_VALID):
+    caps = t[_CAPS]
+    if caps != 0 and caps != _CAP_VALID:
         return None, INVALID
-    floats = [msg.alt, *msg.vel, *msg.acc, *msg.rates, *msg.attitude_q, *msg.position_cov]
-    if not _finite(*floats) or any(abs(x) > _MAX_LO_M for x in msg.rates):
+    hi, lo, vel = t[_ACC], t[_RATES], t[_VEL]
+    if not _finite(t[_ALT], *vel, *hi, *lo, *t[_Q], *t[_COV]) or max(map(abs, lo)) > _MAX_LO_M:
         return None, INVALID
     state = VehicleState(
-        sysid=sysid, seq=custom & 0xFFFFFFFF, time_s=msg.timestamp / 1000.0,
-        pos_ned_m=tuple(h + l for h, l in zip(msg.acc, msg.rates)),
-        vel_ned_mps=tuple(msg.vel), lat_deg=msg.lat / 1e7, lon_deg=msg.lon / 1e7,
-        alt_m=msg.alt, valid=msg.est_capabilities == _CAP_VALID)
+        sysid=sysid, seq=custom & 0xFFFFFFFF, time_s=t[_TIMESTAMP] / 1000.0,
+        pos_ned_m=tuple(map(operator.add, hi, lo)), vel_ned_mps=vel,
+        lat_deg=t[_LAT] / 1e7, lon_deg=t[_LON] / 1e7, alt_m=t[_ALT], valid=caps == _CAP_VALID)
     if _state_problem(state):
         return None, INVALID
     if signer is not None:
         signer.accept(sysid, *signature_timestamp(buf))
     return state, None
+
+
+def _follow_target_fields(frame: bytearray) -> tuple | None:
+    """The unpacked payload of one MAVLink 2 frame whose length the caller checked, in
+    wire order, or None if it is not a FOLLOW_TARGET with a good CRC. What pymavlink's
+    MAVLink.decode does for this message, with pymavlink's CRC (CRC-16/MCRF4XX over
+    header and payload, then CRC_EXTRA) and unpacker, minus its generic message object,
+    which made the decode five times as slow: a receiver decodes every peer's state.
+    A payload shorter than the message had its trailing zeros cut (MAVLink 2): padded
+    back; a longer one (extensions we don't know) is cut to ours, as pymavlink does."""
+    n = frame[1]
+    if frame[7] | (frame[8] << 8) | (frame[9] << 16) != mavlink2.MAVLINK_MSG_ID_FOLLOW_TARGET:
+        return None
+    crc = mavlink2.x25crc(frame[1:10 + n])
+    crc.accumulate(_FT_CRC_EXTRA)
+    if crc.crc != frame[10 + n] | (frame[11 + n] << 8):
+        return None
+    payload = bytes(frame[10:10 + min(n, _FT_SIZE)])
+    return _FT.unpacker.unpack(payload + bytes(_FT_SIZE - len(payload)))
 
 
 # --------------------------------------------------------------------------- status

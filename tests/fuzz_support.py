@@ -174,6 +174,9 @@ class Receiver:
         self.msgs.extend(new)
         return new
 
+    def close(self) -> None:
+        self.sock.close()
+
 
 def follow_target(sysid: int, seq: int, swarm_tag_: int, time_ms: int, pos, vel,
                   lat=473977420, lon=85455940, alt=100.0, caps=3, version=1,

@@ -84,3 +84,37 @@ def _alive(pid: int) -> bool:
             return f.read().split(") ")[1][0] != "Z"
     except FileNotFoundError:
         return False
+
+
+def _thread_names(pid: int) -> list[str]:
+    names = []
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{tid}/comm") as f:
+            names.append(f.read().strip())
+    return names
+
+
+@pytest.mark.parametrize("user_runtime", [None, "(rx: (worker_threads: 2))"])
+def test_zenoh_runs_on_one_worker_unless_the_user_says(tmp_path, procs, monkeypatch,
+                                                      user_runtime):
+    """Zenoh's runtimes (threads named app-N, acc-N, tx-N, rx-N, net-N) are handed over to
+    one 'app' worker by default; a ZENOH_RUNTIME of the user's own is left alone."""
+    if user_runtime is None:
+        monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
+    else:
+        monkeypatch.setenv("ZENOH_RUNTIME", user_runtime)
+    swarm = swarm_id()
+    path = write_scenario(tmp_path / "s.toml", swarm, [1, 2])
+    z = free_port()
+    comp = procs.companion(1, path, free_port(socket.SOCK_DGRAM), z, [])
+    watcher = BusWatcher(swarm, [z])
+    try:
+        watcher.wait_status(1, lambda s: True, 20.0, "companion 1 running")
+        zenoh = sorted(n for n in _thread_names(comp.pid)
+                       if n.split("-")[0] in ("app", "acc", "tx", "rx", "net"))
+    finally:
+        watcher.close()
+    if user_runtime is None:
+        assert {n.split("-")[0] for n in zenoh} == {"app"}, zenoh
+    else:
+        assert ["rx-0", "rx-1"] == [n for n in zenoh if n.startswith("rx-")], zenoh

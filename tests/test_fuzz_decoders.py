@@ -167,6 +167,51 @@ def test_state_well_formed_frames_with_hostile_values(sysid, timestamp, caps, la
         assert out.seq == seq and out.valid == (caps == 3)
 
 
+@settings(max_examples=300, deadline=None)
+@given(vel=vec3, acc=vec3, rates=vec3, custom=st.integers(0, 2**64 - 1),
+       lat=st.integers(-2**31, 2**31 - 1), zero_tail=st.booleans(),
+       damage=st.sampled_from(["none", "flip", "msgid", "longer"]), where=st.integers(0, 10**6))
+def test_state_fields_unpacked_as_pymavlink_decodes_them(vel, acc, rates, custom, lat,
+                                                        zero_tail, damage, where):
+    """The bus decoder unpacks FOLLOW_TARGET itself (speed); pymavlink's MAVLink.decode is
+    the oracle: same values field for field, and None exactly where pymavlink refuses
+    (CRC, another message). A zero tail is cut from the payload by MAVLink 2."""
+    from messages.bus import _AT, _follow_target_fields
+    frame = bytearray(_raw_frame(3, 1234, 3, lat, 5, 1.5, vel, acc, [0.0] * 4, rates,
+                                 [0.0] * 3, 0 if zero_tail else custom))
+    if damage == "flip":
+        bit = where % (8 * (len(frame) - 10)) + 80          # payload or CRC, not the header
+        frame[bit // 8] ^= 1 << (bit % 8)
+    elif damage == "msgid":
+        frame = bytearray(mavlink2.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0, 0, 0).pack(
+            mavlink2.MAVLink(None, 3, 191)))
+    elif damage == "longer":   # a payload extension we don't know: pymavlink ignores it
+        body = frame[10:-2] + b"\x07\x08"
+        frame[1] = len(body)
+        frame = frame[:10] + body
+        crc = mavlink2.x25crc(frame[1:])
+        crc.accumulate(bytes([mavlink2.MAVLink_follow_target_message.crc_extra]))
+        frame += crc.crc.to_bytes(2, "little")
+    try:
+        ref = mavlink2.MAVLink(None).decode(bytearray(frame))
+        if ref.get_msgId() != mavlink2.MAVLINK_MSG_ID_FOLLOW_TARGET:
+            ref = None
+    except mavlink2.MAVError:
+        ref = None
+    ours = _follow_target_fields(bytearray(frame))
+    if ref is None:
+        assert ours is None
+        return
+    assert ours is not None
+    for name, at in _AT.items():
+        value, expected = ours[at], getattr(ref, name)
+        values, expecteds = (list(value), list(expected)) if isinstance(at, slice) \
+            else ([value], [expected])
+        assert len(values) == len(expecteds), name
+        for x, y in zip(values, expecteds):
+            assert type(x) is type(y) and (x == y or (x != x and y != y)), (name, x, y)
+
+
 @FAST
 @given(sysid=st.integers(-3, 258), seq=st.integers(-1, 2**32), time_s=hostile_floats,
        pos=vec3, vel=vec3, lat=hostile_floats, lon=hostile_floats, alt=hostile_floats,

@@ -45,12 +45,19 @@ def _valid_vehicle_frames(client) -> list[bytes]:
     return frames
 
 
-def test_vehicle_port_fuzz_drops_counts_and_keeps_working(vehicles):
+@pytest.fixture
+def stranger():
+    """A second sender, on another port, closed after the test."""
+    r = Receiver()
+    r.sock.setblocking(False)
+    yield r
+    r.close()
+
+
+def test_vehicle_port_fuzz_drops_counts_and_keeps_working(vehicles, stranger):
     v, comp, gcs = vehicles(sysid=SYSID)
     ep = v.endpoints[0]
     rng = random.Random(SEED)
-    stranger = Receiver()                     # a second sender, on another port
-    stranger.sock.setblocking(False)
     rx_comp: list = []                        # every message the vehicle sent us
     batch = corpus(rng, 1200, T, (245, 191), _valid_vehicle_frames(comp))
     before = collections.Counter(ep.counters)
@@ -151,7 +158,7 @@ def _valid_companion_frames() -> list[bytes]:
         mav.MAVLink_command_ack_message(511, 0, 0, 0, 1, 191))]
 
 
-def test_companion_port_fuzz_drops_counts_and_keeps_commanding(flown):
+def test_companion_port_fuzz_drops_counts_and_keeps_commanding(flown, stranger):
     c = flown()
     c.status(lambda s: s.counters["link_up"] == 1 and s.counters["setpoints_tx"] > 10, 30.0,
              "flying")
@@ -160,8 +167,6 @@ def test_companion_port_fuzz_drops_counts_and_keeps_commanding(flown):
     rng = random.Random(SEED + 1)
     # The fuzz comes from the vehicle's own address (the companion can't tell it apart
     # by address) and from a stranger's; frames claim random ids and the vehicle's own.
-    stranger = Receiver()
-    stranger.sock.setblocking(False)
     batch = corpus(rng, 1200, (1, 191), (1, 1), _valid_companion_frames())
     kinds = collections.Counter(d.kind for d in batch)
     sent = 0

@@ -100,16 +100,19 @@ def test_bad_crc_is_bad_data_and_the_next_frame_still_decodes():
 def test_signature_refusals_keep_pymavlinks_reason():
     """The parser's check_signature decides (SignatureFirstMAVLink here, as on both edges):
     unsigned input other than HEARTBEAT and a wrong key are 'Invalid signature'."""
+    signer = mav.MAVLink(None, 2, 1)
+    setup_signing(signer, KEY, 0)         # now: a timestamp within the receiver's minute
+    signed = signer.local_position_ned_encode(2000, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0).pack(signer)
     p = SignatureFirstMAVLink(None, 1, 191)
     setup_signing(p, bytes(32), 0)
-    msgs, _ = datagram_messages(p, GOOD[0] + GOOD[4] + GOOD[1])
+    msgs, _ = datagram_messages(p, GOOD[0] + signed + GOOD[1])
     assert [(type(m).__name__, getattr(m, "reason", None)) for m in msgs] == [
         ("MAVLink_bad_data", "Invalid signature"),     # unsigned LOCAL_POSITION_NED
         ("MAVLink_bad_data", "Invalid signature"),     # signed with another key
         ("MAVLink_heartbeat_message", None)]           # unsigned HEARTBEAT: let through
     q = SignatureFirstMAVLink(None, 1, 191)
     setup_signing(q, KEY, 0)
-    (m,), _ = datagram_messages(q, GOOD[4])
+    (m,), _ = datagram_messages(q, signed)
     assert m.get_type() == "LOCAL_POSITION_NED" and m.get_signed()
 
 
