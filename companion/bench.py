@@ -1,6 +1,7 @@
 """Benchmark of one formation-companion process: latency, CPU share, memory.
 
-    python -m companion.bench [--seconds 10] [--peers 10] [--rate 50]
+    python -m companion.bench [--seconds 10] [--peers 10] [--rate 50] [--rounds 1]
+                              [--vs-zenoh-defaults]
 
 Runs the real program (``python -m companion.cli``) as a child process, with a fake
 autopilot on loopback UDP feeding it GLOBAL_POSITION_INT + LOCAL_POSITION_NED at
@@ -82,7 +83,10 @@ def _mem_kib(pid: int) -> dict[str, int]:
     return out
 
 
-def run(seconds: float, peers: int, rate_hz: float) -> dict:
+def run(seconds: float, peers: int, rate_hz: float, zenoh_runtime: str | None = None) -> dict:
+    """One measurement. ``zenoh_runtime``: the child's ZENOH_RUNTIME (None: the
+    companion's own choice, companion.bus_node.ONE_WORKER_ZENOH_RUNTIME; "()": Zenoh's
+    defaults)."""
     with tempfile.TemporaryDirectory() as tmp:
         udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         udp.bind(("127.0.0.1", 0))
@@ -94,7 +98,8 @@ def run(seconds: float, peers: int, rate_hz: float) -> dict:
         child = subprocess.Popen(
             [sys.executable, "-m", "companion.cli", "--sysid", str(SYSID), "--config", str(path),
              "--mavlink", f"udpin:127.0.0.1:{port}", "--no-multicast",
-             "--zenoh-listen", f"tcp/127.0.0.1:{zport}"], stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+             "--zenoh-listen", f"tcp/127.0.0.1:{zport}"], stdin=subprocess.DEVNULL,
+            stderr=subprocess.PIPE, text=True, env=_child_env(zenoh_runtime))
         cfg = zenoh.Config()
         cfg.insert_json5("mode", '"peer"')
         cfg.insert_json5("scouting/multicast/enabled", "false")
@@ -111,6 +116,13 @@ def run(seconds: float, peers: int, rate_hz: float) -> dict:
             inside = [l for l in err.splitlines() if "latency" in l]
             if inside:
                 print("  companion's own figure (whole run):", inside[-1].split(": ", 1)[1])
+
+
+def _child_env(zenoh_runtime: str | None) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    if zenoh_runtime is not None:
+        env["ZENOH_RUNTIME"] = zenoh_runtime
+    return env
 
 
 def _drive(child, fake, session, seconds, peers, rate_hz) -> dict:
@@ -165,17 +177,37 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=10.0, help="measurement window (after 3 s warm-up)")
     p.add_argument("--peers", type=int, default=10)
     p.add_argument("--rate", type=float, default=50.0, help="own-state and peer-state rate, Hz")
+    p.add_argument("--rounds", type=int, default=1, help="repeat the measurement")
+    p.add_argument("--vs-zenoh-defaults", action="store_true",
+                   help="in every round, also measure with Zenoh's default runtimes "
+                        "(ZENOH_RUNTIME='()') instead of the companion's one worker")
     a = p.parse_args(argv)
-    r = run(a.seconds, a.peers, a.rate)
+    runs = [("one Zenoh worker (the companion's default)", None)]
+    if a.vs_zenoh_defaults:
+        runs.append(("Zenoh's default runtimes", "()"))
     print(f"formation-companion, {a.peers} peers at {a.rate:g} Hz, {a.seconds:g} s window "
           f"(after {WARMUP_S:g} s warm-up)")
+    cpu: dict[str, list[float]] = {label: [] for label, _ in runs}
+    for k in range(a.rounds):
+        for label, runtime in runs:
+            print(f" round {k + 1}, {label}")
+            r = run(a.seconds, a.peers, a.rate, runtime)
+            cpu[label].append(r["cpu_share"])
+            _print(r)
+    if len(runs) > 1:
+        mine, theirs = (np.array(cpu[label]) for label, _ in runs)
+        print(f"CPU, one worker / Zenoh's defaults, round by round: "
+              f"{', '.join(f'{x:.2f}' for x in mine / theirs)}")
+    return 0
+
+
+def _print(r: dict) -> None:
     print(f"  setpoints paired     {r['samples']} of ~{r['expected']}")
     print(f"  latency own state -> setpoint (incl. 2 UDP hops): median {r['lat_median_us']:.0f} us, "
           f"p99 {r['lat_p99_us']:.0f} us, max {r['lat_max_us']:.0f} us   (target p99 < 2000 us)")
     print(f"  CPU                  {100 * r['cpu_share']:.1f} % of one core   (target < 5 %)")
     print(f"  memory               RSS {r.get('VmRSS', 0) / 1024:.1f} MiB, "
           f"peak {r.get('VmHWM', 0) / 1024:.1f} MiB")
-    return 0
 
 
 if __name__ == "__main__":
