@@ -178,3 +178,21 @@ def test_bad_payloads_dropped_counted_and_command_finite(tmp_path, companions):
         assert math.isfinite(status.a_total_mps2)
     finally:
         watcher.close()
+
+
+def test_as_arrays_keeps_every_field():
+    """as_arrays builds the state field by field (speed): a field added to VehicleState
+    must not be dropped on the way to the controller."""
+    import dataclasses
+    st = VehicleState(7, 99, 12.5, (1.0, -2.0, -100.0), (15.0, 0.5, -0.25), 47.4, 8.5,
+                      100.0, valid=False)
+    names = [f.name for f in dataclasses.fields(VehicleState)]
+    assert names == ["sysid", "seq", "time_s", "pos_ned_m", "vel_ned_mps", "lat_deg",
+                     "lon_deg", "alt_m", "valid"], "a new field: pass it on in as_arrays"
+    out = as_arrays(st)
+    for f in dataclasses.fields(VehicleState):
+        a, b = getattr(out, f.name), getattr(st, f.name)
+        if f.name in ("pos_ned_m", "vel_ned_mps"):
+            assert isinstance(a, np.ndarray) and a.dtype == float and tuple(a) == b
+        else:
+            assert a == b and type(a) is type(b), f.name

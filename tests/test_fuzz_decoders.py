@@ -93,7 +93,7 @@ def test_state_arbitrary_bytes(data, expected):
 @given(st.binary(max_size=300))
 def test_state_arbitrary_body_behind_a_plausible_header(body):
     # The header the decoder looks at first (magic, length, flags) made right, so the
-    # bytes reach pymavlink's parser and the field checks.
+    # bytes reach the CRC check, the unpacker and the field checks.
     data = bytes([0xFD, max(0, len(body) - 10) & 0xFF, 0]) + body
     _decode_checked(data)
 
