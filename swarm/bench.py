@@ -155,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
             ok = r["passed"] and r["lag_ms"] < 5.0
             print(f"  V of {n} at x1 (40 s): misses {r['miss_pct']:.2f} %, lag {r['lag_ms']:.2f} ms, "
                   f"bus p99 {r['bus_late_p99_ms']:.0f} ms, min separation {r['min_sep_m']:.1f} m, "
-                  f"{'PASS' if r['passed'] else 'FAIL'}")
+                  f"{'PASS' if r['passed'] else 'FAIL ' + '; '.join(r['failures'])}")
             if not ok:
                 break
             best = n
