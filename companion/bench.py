@@ -1,6 +1,6 @@
 """Benchmark of one formation-companion process: latency, CPU share, memory.
 
-    python -m companion.bench [--seconds 10] [--peers 10] [--rate 50] [--rounds 1]
+    python -m companion.bench [--seconds 10] [--peers 10] [--rate 50] [--rounds 3]
                               [--vs-zenoh-defaults]
 
 Runs the real program (``python -m companion.cli``) as a child process, with a fake
@@ -177,7 +177,9 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=10.0, help="measurement window (after 3 s warm-up)")
     p.add_argument("--peers", type=int, default=10)
     p.add_argument("--rate", type=float, default=50.0, help="own-state and peer-state rate, Hz")
-    p.add_argument("--rounds", type=int, default=1, help="repeat the measurement")
+    p.add_argument("--rounds", type=int, default=3,
+                   help="repeat the measurement (the machine's noise only adds: the "
+                        "lowest round is the closest to the companion's own cost)")
     p.add_argument("--vs-zenoh-defaults", action="store_true",
                    help="in every round, also measure with Zenoh's default runtimes "
                         "(ZENOH_RUNTIME='()') instead of the companion's one worker")
@@ -194,6 +196,10 @@ def main(argv=None) -> int:
             r = run(a.seconds, a.peers, a.rate, runtime)
             cpu[label].append(r["cpu_share"])
             _print(r)
+    for label, shares in cpu.items():
+        pct = 100 * np.array(shares)
+        print(f"CPU, {label}, {len(pct)} rounds: lowest {pct.min():.1f} %, median "
+              f"{np.median(pct):.1f} %, highest {pct.max():.1f} %   (target < 5 %)")
     if len(runs) > 1:
         mine, theirs = (np.array(cpu[label]) for label, _ in runs)
         print(f"CPU, one worker / Zenoh's defaults, round by round: "

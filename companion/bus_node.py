@@ -107,9 +107,9 @@ def zenoh_config(opts: ZenohOptions, lease_s: float) -> zenoh.Config:
 
 
 def as_arrays(s: VehicleState) -> VehicleState:
-    """The state with numpy vectors: the controller does vector arithmetic on them, and
-    the codec returns tuples. (Built field by field: dataclasses.replace costs three
-    times as much, and this runs for every state received.)"""
+    """The state with numpy vectors, for a consumer that does vector arithmetic on them
+    (the codec returns tuples; the controller takes either). Built field by field:
+    dataclasses.replace costs three times as much."""
     return VehicleState(sysid=s.sysid, seq=s.seq, time_s=s.time_s,
                         pos_ned_m=np.array(s.pos_ned_m, float),
                         vel_ned_mps=np.array(s.vel_ned_mps, float),
@@ -169,7 +169,7 @@ class BusNode:
             if st is None:             # garbage, other swarm, NaN/Inf, absurd values
                 self.counters["bus_dropped" if why == INVALID else f"bus_{why}"] += 1
                 continue
-            states.append(as_arrays(st))
+            states.append(st)
         alive: list[tuple[int, bool]] = []
         while (sample := self._alive.try_recv()) is not None:
             key = parse_key(str(sample.key_expr))

@@ -14,7 +14,10 @@ holds the course, altitude and speed it had, and says so in its status. The main
 follows the scenario's virtual leader (companion.trajectory).
 
 Peer states are dead-reckoned to the current time (pos + vel * age), as Paparazzi's
-formation does: the bus delivers them a few ms late and at their own rate.
+formation does: the bus delivers them a few ms late and at their own rate. They are
+kept as they come (the bus codec's tuples, or arrays); the neighbour test is plain
+float arithmetic and only the leader's state and the near neighbours become arrays,
+since ten peers' worth of 3-vector numpy calls was a third of a guidance tick.
 
 With ``leader_feedforward`` (not in the paper, off by default) a follower adds its slot's
 acceleration to the behaviours' sum: the leader's acceleration, estimated from
@@ -27,7 +30,7 @@ centripetal acceleration, and down a front-mode chain those errors add up.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -110,9 +113,6 @@ class FormationController:
             if run < STALE_RESYNC:
                 return False
         self._stale_run[state.sysid] = 0
-        if not isinstance(state.pos_ned_m, np.ndarray) or not isinstance(state.vel_ned_mps, np.ndarray):
-            state = replace(state, pos_ned_m=np.asarray(state.pos_ned_m, dtype=float),
-                            vel_ned_mps=np.asarray(state.vel_ned_mps, dtype=float))
         self.peers[state.sysid] = state
         self._estimate_accel(last, state)
         self.counters.states_accepted += 1
@@ -138,7 +138,7 @@ class FormationController:
         if last is None or not 1e-3 < dt < self.max_state_age_s:
             self.peer_accel[state.sysid] = np.zeros(3)
             return
-        raw = (state.vel_ned_mps - last.vel_ned_mps) / dt
+        raw = (np.asarray(state.vel_ned_mps, float) - np.asarray(last.vel_ned_mps, float)) / dt
         prev = self.peer_accel.get(state.sysid, raw)
         self.peer_accel[state.sysid] = prev + (raw - prev) * (dt / (ACCEL_FILTER_TAU_S + dt))
 
@@ -164,7 +164,7 @@ class FormationController:
 
     def _extrapolated(self, st: VehicleState, time_s: float) -> np.ndarray:
         age = min(max(time_s - st.time_s, 0.0), self.max_state_age_s)
-        return st.pos_ned_m + st.vel_ned_mps * age
+        return np.asarray(st.pos_ned_m, float) + np.asarray(st.vel_ned_mps, float) * age
 
     def choose_leader(self, time_s: float) -> tuple[int | None, Slot | None]:
         for ancestor in self._chain:
@@ -173,19 +173,20 @@ class FormationController:
         return None, None
 
     def _neighbours(self, pos: np.ndarray, time_s: float):
+        own = (float(pos[0]), float(pos[1]), float(pos[2]))
         pos_list, vel_list = [], []
-        for sysid in self.peers:
-            st = self.live_state(sysid, time_s)
-            if st is None:
+        for sysid, st in self.peers.items():
+            if self.live_state(sysid, time_s) is None:
                 continue
-            p = self._extrapolated(st, time_s)
-            d = p - pos
-            if math.hypot(d[0], d[1], d[2]) < self.params.d_n_m:
+            age = min(max(time_s - st.time_s, 0.0), self.max_state_age_s)
+            (pn, pe, pd), (vn, ve, vd) = st.pos_ned_m, st.vel_ned_mps
+            p = (pn + vn * age, pe + ve * age, pd + vd * age)      # as _extrapolated
+            if math.dist(p, own) < self.params.d_n_m:
                 pos_list.append(p)
                 vel_list.append(st.vel_ned_mps)
         if not pos_list:
             return None, None
-        return np.array(pos_list), np.array(vel_list)
+        return np.array(pos_list, float), np.array(vel_list, float)
 
     def update(self, time_s: float, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray) -> Decision:
         pos = np.asarray(pos_ned_m, dtype=float)
@@ -208,7 +209,7 @@ class FormationController:
             return self._hold_decision(pos, vel, nbr_pos, nbr_vel)
         self._hold = None
         st = self.peers[leader]
-        ff = (self._slot_feedforward(leader, st.vel_ned_mps, slot)
+        ff = (self._slot_feedforward(leader, np.asarray(st.vel_ned_mps, float), slot)
               if self.params.leader_feedforward else None)
         out = guidance_command(pos, vel, self._extrapolated(st, time_s), st.vel_ned_mps, slot,
                                self.params, nbr_pos, nbr_vel, a_ff_ned_mps2=ff)

@@ -29,10 +29,14 @@ def _expected(path, c, watcher, t_s):
     """The controller called directly on the states c holds (decoded from what the test's
     own session received) and c's own state."""
     ctl = load_companion_scenario(path).controller(c.sysid)
-    watcher.drain()
     for sysid, held in c.node.controller.peers.items():
-        decoded = [decode_state(p, watcher.swarm, sysid) for p in watcher.state_payloads[sysid]]
-        st = next(s for s in decoded if s is not None and s.seq == held.seq)
+        def seen(sysid=sysid, seq=held.seq):
+            # The test's session may get a sample a moment after the companion's did.
+            watcher.drain()
+            decoded = (decode_state(p, watcher.swarm, sysid)
+                       for p in watcher.state_payloads[sysid])
+            return next((s for s in decoded if s is not None and s.seq == seq), None)
+        st = wait_for(seen, 3.0, f"the test's session to receive {sysid}'s state {held.seq}")
         assert ctl.on_state(as_arrays(st))
     return ctl.update(t_s, c.pos(t_s), c.vel)
 

@@ -63,7 +63,7 @@ def test_forged_and_replayed_states_ignored_counted_command_unaffected(tmp_path,
         assert genuine[2] == 0x01 and decode_state(genuine, swarm, 1) is None  # signed
         forged = dataclasses.replace(
             decode_state(genuine, swarm, 1, BusSigner(key)), seq=held.seq + 1000,
-            time_s=held.time_s + 0.01, pos_ned_m=tuple(held.pos_ned_m + [0.0, 40.0, 0.0]))
+            time_s=held.time_s + 0.01, pos_ned_m=tuple(np.add(held.pos_ned_m, [0.0, 40.0, 0.0])))
         attacks = {"bus_unsigned": [encode_state(forged, swarm)],
                    "bus_bad_signature": [encode_state(forged, swarm, BusSigner(WRONG)),
                                          rebuild_with_seq(genuine, held.seq + 1000)],
