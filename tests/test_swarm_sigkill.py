@@ -39,6 +39,24 @@ def _ours(marker: str) -> dict[int, str]:
     return found
 
 
+def _threads(pids) -> dict[int, list[str]]:
+    """Each survivor's threads as name:state:kernel wait channel, so a failure says where
+    it hangs (e.g. python:S:futex_wait_queue in a native call, or app-0 in Zenoh)."""
+    out = {}
+    for pid in pids:
+        rows = []
+        try:
+            for tid in sorted(os.listdir(f"/proc/{pid}/task")):
+                t = Path(f"/proc/{pid}/task/{tid}")
+                state = (t / "stat").read_text().rsplit(")", 1)[1].split()[0]
+                rows.append(f"{(t / 'comm').read_text().strip()}:{state}:"
+                            f"{(t / 'wchan').read_text().strip() or '-'}")
+        except OSError:
+            rows.append("(gone)")
+        out[pid] = rows
+    return out
+
+
 @pytest.fixture
 def marker_cleanup():
     markers = []
@@ -109,7 +127,8 @@ def test_sigkilled_launcher_leaves_no_child_and_readable_logs(tmp_path, marker_c
         while (left := _ours(marker)) and time.monotonic() - t_kill < 5.0:
             time.sleep(0.02)
         gone_s = time.monotonic() - t_kill
-        assert not left, f"still running {gone_s:.1f} s after the launcher's SIGKILL: {left}"
+        assert not left, (f"still running {gone_s:.1f} s after the launcher's SIGKILL: "
+                          f"{left}; threads: {_threads(left)}")
     finally:
         if launcher.poll() is None:
             launcher.kill()
