@@ -133,6 +133,23 @@ def _drive(child, fake, session, seconds, peers, rate_hz) -> dict:
     vel = np.array([15.0, 0.0, 0.0])
     sent: dict[int, float] = {}
     lat: list[float] = []
+    paired = 0                       # fake.setpoints[:paired] are accounted for
+
+    def listen_until(t_mono: float, fix_ms: int | None = None) -> None:
+        """Read setpoints as they come, each paired with the fix whose time_boot_ms it
+        carries (the time it was read is its arrival: we are always listening), until
+        t_mono or, given fix_ms, until that fix's setpoint is in. Pairing by time, not
+        by order: one setpoint late past a wait must not shift every later sample by a
+        period (it did, in 3 of ~60 rounds, before this was so)."""
+        nonlocal paired
+        while (left := t_mono - time.monotonic()) > 0 and (fix_ms is None or fix_ms in sent):
+            select.select([fake.sock], [], [], left)
+            fake.poll()
+            for rx, m in fake.setpoints[paired:]:
+                if m.time_boot_ms in sent:
+                    lat.append(rx - sent.pop(m.time_boot_ms))
+            paired = len(fake.setpoints)
+
     t0 = time.monotonic()
     next_s, seq, cpu0, measuring, hb_s = t0, 0, None, False, -1.0
     while (now := time.monotonic()) < t0 + WARMUP_S + seconds:
@@ -148,22 +165,17 @@ def _drive(child, fake, session, seconds, peers, rate_hz) -> dict:
         seq += 1
         t_ms = int(round(t_s * 1000))
         sent[t_ms] = fake.fix(t_s, own + vel * t_s, vel)
-        deadline = time.perf_counter() + period * 0.4
-        n = len(fake.setpoints)
-        while len(fake.setpoints) == n and (left := deadline - time.perf_counter()) > 0:
-            select.select([fake.sock], [], [], left)
-            fake.poll()
-        for rx, m in fake.setpoints[n:]:
-            if m.time_boot_ms in sent:
-                lat.append(rx - sent.pop(m.time_boot_ms))
+        listen_until(time.monotonic() + period * 0.4, t_ms)
         # Peers publish half a period later: their phases are independent of ours.
-        time.sleep(max(0.0, next_s + period / 2 - time.monotonic()))
+        listen_until(next_s + period / 2)
         t_peer_s = time.monotonic() - t0 + 1.0
         for k, pub in pubs.items():
             pub.put(encode_state(VehicleState(k, seq, t_peer_s, tuple(_pos(k) + vel * t_peer_s),
                                               tuple(vel), 47.4, 8.5, 100.0), SWARM))
         next_s += period
-        time.sleep(max(0.0, next_s - time.monotonic()))
+        listen_until(next_s)
+        # A fix whose setpoint never came is not a sample (the count says so).
+        sent = {k: v for k, v in sent.items() if k >= t_ms - 1000}
     wall = time.monotonic() - w0
     cpu = _cpu_s(child.pid) - cpu0
     lat_us = np.array(lat) * 1e6
