@@ -20,10 +20,14 @@ import sys
 import threading
 
 from messages.config import ConfigError
-from messages.lifecycle import die_with_parent
+from messages.lifecycle import LoopWatchdog, die_with_parent
 
 PRINT_INTERVAL_S = 5.0
-CLOSE_DEADLINE_S = 2   # s, whole seconds: signal.alarm
+# Whole seconds (signal.alarm). A turn of the loop takes well under a millisecond and
+# the vehicle leaves OFFBOARD after 0.5 s without a setpoint, so a loop that has not
+# come back for 3 s is hung, not slow.
+LOOP_WATCHDOG_S = 3
+CLOSE_DEADLINE_S = 2
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -92,6 +96,12 @@ def _run(args, say) -> int:
     orphaned = die_with_parent()
     link = AutopilotLink(url, args.sysid, settings.link_timeout_s, signing_key=key)
     use_one_zenoh_worker()
+    watchdog = LoopWatchdog(LOOP_WATCHDOG_S)
+
+    def should_stop() -> bool:
+        watchdog.kick()                # once a turn: a hung turn ends the process
+        return stop.is_set() or orphaned()
+
     try:
         bus = BusNode(zcfg, scenario.swarm_id, args.sysid,
                       BusSigner(key) if key is not None else None)
@@ -101,26 +111,18 @@ def _run(args, say) -> int:
             if not args.quiet:
                 say(f"{controller.node.name} on swarm {scenario.swarm_id!r}, autopilot {url}, "
                     f"guidance at {settings.rate_hz:g} Hz{', signed' if key else ''}")
-            node.run(lambda: stop.is_set() or orphaned())
+            node.run(should_stop)
             if not args.quiet:
                 say(f"stopping: {node.status_line()}")
                 say(node.latency_summary())
         finally:
-            _exit_if_stuck(CLOSE_DEADLINE_S)
+            # Leave even if the Zenoh session does not close: nothing of ours is
+            # unwritten by now, and a dead launcher's children must go.
+            watchdog.deadline(CLOSE_DEADLINE_S)
             bus.close()
     finally:
         link.close()
     return 0
-
-
-def _exit_if_stuck(deadline_s: int) -> None:
-    """Leave even if the Zenoh session does not close (seen in loaded test runs: a
-    companion still alive 5 s after its launcher was SIGKILLed). SIGALRM's default
-    action ends the process from the kernel, so it works even while a native call holds
-    the GIL, which a Python timer thread would wait on. Nothing of ours is unwritten by
-    now, and a dead launcher's children must go."""
-    signal.signal(signal.SIGALRM, signal.SIG_DFL)
-    signal.alarm(deadline_s)
 
 
 if __name__ == "__main__":
