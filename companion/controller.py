@@ -162,9 +162,12 @@ class FormationController:
             return None
         return st
 
-    def _extrapolated(self, st: VehicleState, time_s: float) -> np.ndarray:
+    def _extrapolated(self, st: VehicleState, time_s: float) -> tuple[float, float, float]:
+        """The peer's position dead-reckoned to time_s (plain floats: it runs for every
+        peer on every guidance tick)."""
         age = min(max(time_s - st.time_s, 0.0), self.max_state_age_s)
-        return np.asarray(st.pos_ned_m, float) + np.asarray(st.vel_ned_mps, float) * age
+        (pn, pe, pd), (vn, ve, vd) = st.pos_ned_m, st.vel_ned_mps
+        return pn + vn * age, pe + ve * age, pd + vd * age
 
     def choose_leader(self, time_s: float) -> tuple[int | None, Slot | None]:
         for ancestor in self._chain:
@@ -178,9 +181,7 @@ class FormationController:
         for sysid, st in self.peers.items():
             if self.live_state(sysid, time_s) is None:
                 continue
-            age = min(max(time_s - st.time_s, 0.0), self.max_state_age_s)
-            (pn, pe, pd), (vn, ve, vd) = st.pos_ned_m, st.vel_ned_mps
-            p = (pn + vn * age, pe + ve * age, pd + vd * age)      # as _extrapolated
+            p = self._extrapolated(st, time_s)
             if math.dist(p, own) < self.params.d_n_m:
                 pos_list.append(p)
                 vel_list.append(st.vel_ned_mps)
@@ -211,8 +212,9 @@ class FormationController:
         st = self.peers[leader]
         ff = (self._slot_feedforward(leader, np.asarray(st.vel_ned_mps, float), slot)
               if self.params.leader_feedforward else None)
-        out = guidance_command(pos, vel, self._extrapolated(st, time_s), st.vel_ned_mps, slot,
-                               self.params, nbr_pos, nbr_vel, a_ff_ned_mps2=ff)
+        leader_pos = np.array(self._extrapolated(st, time_s))
+        out = guidance_command(pos, vel, leader_pos, st.vel_ned_mps, slot, self.params,
+                               nbr_pos, nbr_vel, a_ff_ned_mps2=ff)
         return Decision(_finite(out.a_ned_mps2), ROLE_FOLLOWER, MODE_FORMATION, leader, out)
 
     def _hold_decision(self, pos, vel, nbr_pos, nbr_vel) -> Decision:

@@ -41,10 +41,11 @@ def datagram_messages(parser: mav.MAVLink, data: bytes) -> tuple[list, bool]:
             continue
         if n - i < 3:
             return out, True
-        flags = data[i + 2] if magic == _V2 else 0
         if magic == _V2:
+            flags = data[i + 2]
             length = data[i + 1] + _V2_OVERHEAD + (_SIGNATURE if flags & _SIGNED else 0)
         else:
+            flags = 0
             length = data[i + 1] + _V1_OVERHEAD
         if n - i < length:
             return out, True

@@ -10,9 +10,10 @@ import struct
 import time
 from dataclasses import dataclass
 
+import pytest
 from pymavlink.dialects.v20 import common as mav
 
-from companion_support import BusWatcher
+from companion_support import BusWatcher, Processes
 from companion_support import wait_for as wait_until  # noqa: F401 - re-exported
 from messages.mavlink_profile import SETPOINT_FRAME, SETPOINT_TYPE_MASK
 
@@ -220,6 +221,22 @@ def hostile_states(rng: random.Random, n: int, sysid: int, tag: int, seq0: int) 
                                  seq0 + k if rng.random() < 0.7 else rng.randrange(2**32),
                                  tag_k, rng.choice([1000, 0, 2**63, 10**13]), pos, vel, **kw))
     return out
+
+
+@pytest.fixture
+def flown(tmp_path):
+    """flown(sysid=1, sysids=(1,)) -> a FlownCompanion; all closed, their processes
+    stopped, in teardown."""
+    procs = Processes(tmp_path)
+    made = []
+    def make(sysid: int = 1, sysids=(1,)):
+        c = FlownCompanion(tmp_path, procs, sysid, list(sysids))
+        made.append(c)
+        return c
+    yield make
+    for c in made:
+        c.close()
+    procs.stop_all()
 
 
 class FlownCompanion:

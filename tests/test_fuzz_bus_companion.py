@@ -11,27 +11,11 @@ import math
 import os
 import random
 
-import pytest
-
-from companion_support import Processes
-from fuzz_support import FlownCompanion, hostile_states, wait_until
+from fuzz_support import hostile_states, wait_until
+from fuzz_support import flown  # noqa: F401  (fixture)
 from messages.bus import VehicleState, decode_state, encode_state, state_key, swarm_tag
 
 SEED = 7031
-
-
-@pytest.fixture
-def flown(tmp_path):
-    procs = Processes(tmp_path)
-    made = []
-    def make(sysid, sysids):
-        c = FlownCompanion(tmp_path, procs, sysid, sysids)
-        made.append(c)
-        return c
-    yield make
-    for c in made:
-        c.close()
-    procs.stop_all()
 
 
 def test_bus_fuzz_dropped_counted_and_command_finite(flown):

@@ -15,14 +15,14 @@ from __future__ import annotations
 import collections
 import math
 import random
-import socket
 import time
 
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
-from companion_support import Processes, swarm_id, write_scenario
-from fuzz_support import INVALID_KINDS, FlownCompanion, Receiver, all_finite, corpus, wait_until
+from companion_support import swarm_id, write_scenario
+from fuzz_support import INVALID_KINDS, Receiver, all_finite, corpus, wait_until
+from fuzz_support import flown  # noqa: F401  (fixture)
 from messages.bus import decode_state
 from inproc_companion import companions  # noqa: F401  (fixture)
 from sitl_support import vehicles  # noqa: F401  (fixture)
@@ -133,20 +133,6 @@ def test_vehicle_port_fuzz_drops_counts_and_keeps_working(vehicles, stranger):
 
 
 # ----------------------------------------------------------------------- companion
-
-@pytest.fixture
-def flown(tmp_path):
-    procs = Processes(tmp_path)
-    made = []
-    def make():
-        c = FlownCompanion(tmp_path, procs, 1, [1])
-        made.append(c)
-        return c
-    yield make
-    for c in made:
-        c.close()
-    procs.stop_all()
-
 
 def _valid_companion_frames() -> list[bytes]:
     m = mav.MAVLink(None, 1, 1)
