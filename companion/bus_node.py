@@ -48,9 +48,20 @@ from dataclasses import dataclass, field
 import numpy as np
 import zenoh
 
-from messages.bus import (INVALID, VehicleState, VehicleStatus, all_alive_selector,
-                          all_states_selector, alive_key, check_state, encode_state,
-                          encode_status, parse_key, state_key, status_key)
+from messages.bus import (
+    INVALID,
+    VehicleState,
+    VehicleStatus,
+    alive_key,
+    all_alive_selector,
+    all_states_selector,
+    check_state,
+    encode_state,
+    encode_status,
+    parse_key,
+    state_key,
+    status_key,
+)
 from messages.config import ConfigError
 from messages.signing import BusSigner
 

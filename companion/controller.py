@@ -35,8 +35,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.graph import FormationGraph
-from companion.guidance import (GuidanceOutput, GuidanceParams, Slot, guidance_command,
-                                slot_vector, velocity_frame_dcm)
+from companion.guidance import (
+    GuidanceOutput,
+    GuidanceParams,
+    Slot,
+    guidance_command,
+    slot_vector,
+    velocity_frame_dcm,
+)
 from messages.bus import VehicleState
 
 STALE_RESYNC = 10          # older states in a row from one peer: its sequence restarted

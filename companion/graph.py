@@ -57,8 +57,8 @@ from typing import Any
 
 import numpy as np
 
-from messages.config import ConfigError, Section
 from companion.guidance import Slot, slot_from_vector, slot_vector
+from messages.config import ConfigError, Section
 
 MODES = ("front", "leader")
 _SLOT_KEYS = ("d_e_m", "az_cmd_deg", "el_cmd_deg")

@@ -41,10 +41,15 @@ from pymavlink.dialects.v20 import common as mav
 from messages.bus import MAX_POS_M, MAX_SPEED_MPS
 from messages.config import ConfigError
 from messages.mavlink_datagram import datagram_messages
-from messages.mavlink_profile import (AUTOPILOT_COMPID, COMPANION_COMPID, Px4Mode,
-                                      accel_refusal, decode_px4_custom_mode, encode_setpoint)
-from messages.signing import (AUTOPILOT_LINK_ID, SignatureFirstMAVLink, keep_near_wall_clock,
-                              setup_signing)
+from messages.mavlink_profile import (
+    AUTOPILOT_COMPID,
+    COMPANION_COMPID,
+    Px4Mode,
+    accel_refusal,
+    decode_px4_custom_mode,
+    encode_setpoint,
+)
+from messages.signing import AUTOPILOT_LINK_ID, SignatureFirstMAVLink, keep_near_wall_clock, setup_signing
 
 MAX_DATAGRAM = 2048
 MAX_DATAGRAMS_PER_POLL = 256      # a flood can't starve the bus and the status

@@ -28,11 +28,10 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from companion.commands import CommandQueue
-from companion.controller import ROLE_MAIN_LEADER, ROLE_FOLLOWER, Decision
+from companion.controller import ROLE_FOLLOWER, ROLE_MAIN_LEADER, Decision
 from companion.link import CommandAck, Heartbeat, LinkLost, LinkUp, OwnFix
 from messages.bus import VehicleState, VehicleStatus
-from messages.mavlink_profile import (PX4_MAIN_MODE_OFFBOARD, SETPOINT_TIMEOUT_DEFAULT_S,
-                                      is_offboard)
+from messages.mavlink_profile import PX4_MAIN_MODE_OFFBOARD, SETPOINT_TIMEOUT_DEFAULT_S, is_offboard
 
 MAX_WAIT_S = 0.05              # the longest the loop sleeps: bus events are seen this late
 STATUS_INTERVAL_S = 0.5        # ~2 Hz status on the bus

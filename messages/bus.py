@@ -99,8 +99,7 @@ from typing import Mapping
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from messages.signing import (SIGNATURE_BLOCK_BYTES, BusSigner, signature_timestamp,
-                              signature_valid)
+from messages.signing import SIGNATURE_BLOCK_BYTES, BusSigner, signature_timestamp, signature_valid
 
 STATE_VERSION = 1
 STATUS_VERSION = 1

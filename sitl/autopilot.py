@@ -30,8 +30,27 @@ from numba import njit
 
 from messages.config import ConfigError, Section, load_toml
 from messages.frames import G_MPS2
-from sitl.dynamics import (AILERON, ELEVATOR, PD, Q, RUDDER, THRUST, U, V, W, P, R, Q0, Q1,
-                           Q2, Q3, air_data, dcm_body_to_ned, euler_from_quat, forces_moments)
+from sitl.dynamics import (
+    AILERON,
+    ELEVATOR,
+    PD,
+    Q0,
+    Q1,
+    Q2,
+    Q3,
+    RUDDER,
+    THRUST,
+    P,
+    Q,
+    R,
+    U,
+    V,
+    W,
+    air_data,
+    dcm_body_to_ned,
+    euler_from_quat,
+    forces_moments,
+)
 
 # Integrator slots of one vehicle's autopilot state.
 I_ROLL, I_NORMAL, I_SIDE, I_AXIAL = range(4)

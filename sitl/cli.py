@@ -20,7 +20,6 @@ from messages.config import ConfigError
 from messages.lifecycle import die_with_parent
 
 
-
 def _parser() -> argparse.ArgumentParser:
     from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
     from sitl.scenario_file import DEFAULT_ORIGIN

@@ -19,8 +19,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mav
 
 from messages.mavlink_datagram import datagram_messages
-from messages.mavlink_profile import (AUTOPILOT_COMPID, COMPANION_STREAM_RATES_HZ,
-                                      GCS_STREAM_RATES_HZ)
+from messages.mavlink_profile import AUTOPILOT_COMPID, COMPANION_STREAM_RATES_HZ, GCS_STREAM_RATES_HZ
 from messages.signing import SignatureFirstMAVLink, keep_near_wall_clock, setup_signing
 from sitl import streams
 from sitl.vehicle_logic import ACCEPTED, DENIED, VehicleControl

@@ -21,11 +21,33 @@ import numpy as np
 from numba import njit
 
 from sitl.airframe import Airframe, airframe_record
-from sitl.autopilot import (MODE_HOLD, MODE_OFFBOARD, N_INTEGRATORS, AutopilotParams,
-                            autopilot_record, autopilot_update)
-from sitl.dynamics import (N_STATE, PD, Q0, Q1, Q2, Q3, U, V, W, P, R, air_data,
-                           dcm_body_to_ned, euler_from_quat, isa_density, rk4_step,
-                           specific_force_body)
+from sitl.autopilot import (
+    MODE_HOLD,
+    MODE_OFFBOARD,
+    N_INTEGRATORS,
+    AutopilotParams,
+    autopilot_record,
+    autopilot_update,
+)
+from sitl.dynamics import (
+    N_STATE,
+    PD,
+    Q0,
+    Q1,
+    Q2,
+    Q3,
+    P,
+    R,
+    U,
+    V,
+    W,
+    air_data,
+    dcm_body_to_ned,
+    euler_from_quat,
+    isa_density,
+    rk4_step,
+    specific_force_body,
+)
 
 PHYSICS_RATE_HZ = 200
 PHYSICS_DT_S = 1.0 / PHYSICS_RATE_HZ

@@ -40,7 +40,7 @@ def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
                links: LinkOptions | None = None, signing_key: bytes | None = None,
                log_dir=None, setpoint_timeout_s: float = SETPOINT_TIMEOUT_DEFAULT_S,
                stop: threading.Event | None = None, watchdog=None) -> Host:
-    from sitl.fleet import Commands, Fleet, InitialCondition   # numba compile: lazy
+    from sitl.fleet import Commands, Fleet, InitialCondition  # numba compile: lazy
 
     links = links or LinkOptions()
     if links.companion_port is not None and len(spec.vehicles) != 1:

@@ -16,8 +16,13 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from messages.frames import ned_to_geodetic
-from messages.mavlink_profile import (HOLD_MODE, OFFBOARD_MODE, SETPOINT_FRAME,
-                                      SETPOINT_TYPE_MASK, encode_px4_custom_mode)
+from messages.mavlink_profile import (
+    HOLD_MODE,
+    OFFBOARD_MODE,
+    SETPOINT_FRAME,
+    SETPOINT_TYPE_MASK,
+    encode_px4_custom_mode,
+)
 
 MODE_HOLD, MODE_OFFBOARD = 0, 1  # sitl.fleet.Mode values, repeated to keep this pure
 

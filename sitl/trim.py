@@ -16,8 +16,7 @@ from scipy.optimize import least_squares
 
 from messages.frames import quat_from_euler
 from sitl.airframe import Airframe, airframe_record, load_airframe
-from sitl.dynamics import (N_STATE, PD, PN, Q, THRUST, U, W, P, Q0, Q3, R, derivatives,
-                           isa_density)
+from sitl.dynamics import N_STATE, PD, PN, Q0, Q3, THRUST, P, Q, R, U, W, derivatives, isa_density
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,12 @@ import math
 
 from pymavlink.dialects.v20 import common as mav
 
-from messages.mavlink_profile import (PX4_MAIN_MODE_AUTO, PX4_MAIN_MODE_OFFBOARD,
-                                      PX4_SUB_MODE_AUTO_LOITER, validate_setpoint)
+from messages.mavlink_profile import (
+    PX4_MAIN_MODE_AUTO,
+    PX4_MAIN_MODE_OFFBOARD,
+    PX4_SUB_MODE_AUTO_LOITER,
+    validate_setpoint,
+)
 from sitl.streams import MODE_HOLD, MODE_OFFBOARD
 
 FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in the air

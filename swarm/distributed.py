@@ -20,6 +20,7 @@ and when, goes to faults.json in the run folder.
 """
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -29,13 +30,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import json
-
 import zenoh
 
 from companion.bus_node import ZenohOptions, as_arrays, zenoh_config
-from messages.lifecycle import PARENT_PID_ENV
 from messages.bus import all_alive_selector, all_states_selector, decode_state, parse_key
+from messages.lifecycle import PARENT_PID_ENV
 from messages.signing import BusSigner
 from swarm.faults import JOURNAL, KillCompanion, LinkCut, LoseVehicle
 from swarm.progress import EVERY_S, follower_errors

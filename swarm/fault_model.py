@@ -41,8 +41,16 @@ import numpy as np
 from messages.bus import VehicleState
 from sitl.fleet import Mode
 from sitl.turbulence import DrydenTurbulence, to_ned
-from swarm.faults import (BusDrop, BusLatency, FaultPlan, KillCompanion, LinkCut,
-                          LoseVehicle, PositionNoise, on_link)
+from swarm.faults import (
+    BusDrop,
+    BusLatency,
+    FaultPlan,
+    KillCompanion,
+    LinkCut,
+    LoseVehicle,
+    PositionNoise,
+    on_link,
+)
 
 OFFBOARD_MIN_SETPOINTS = 5    # companion.node: setpoints out before asking for OFFBOARD
 OFFBOARD_RETRY_S = 1.0        # companion.node: ask again this often while refused

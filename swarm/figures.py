@@ -4,9 +4,8 @@ from __future__ import annotations
 import multiprocessing
 from pathlib import Path
 
-import numpy as np
-
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")  # headless: runs write files, they never open windows
 import matplotlib.pyplot as plt  # noqa: E402

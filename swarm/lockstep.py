@@ -14,8 +14,8 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass
-from types import SimpleNamespace
 from pathlib import Path
+from types import SimpleNamespace
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -30,8 +30,7 @@ from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import VehicleControl
 from swarm.fault_model import BusModel, CompanionModel, WindModel
-from swarm.faults import BusDrop, BusLatency
-from swarm.faults import JOURNAL
+from swarm.faults import JOURNAL, BusDrop, BusLatency
 from swarm.scenario import Scenario
 
 # What the lockstep tlogs hold, as (builder, Hz): enough for the figures and metrics and

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import zenoh
 
-from messages.bus import all_status_selector, all_states_selector, decode_status, parse_key
+from messages.bus import all_states_selector, all_status_selector, decode_status, parse_key
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "configs" / "paper_v5.toml"

@@ -11,10 +11,10 @@ import time
 from dataclasses import dataclass
 
 import pytest
-from pymavlink.dialects.v20 import common as mav
-
 from companion_support import BusWatcher, Processes
 from companion_support import wait_for as wait_until  # noqa: F401 - re-exported
+from pymavlink.dialects.v20 import common as mav
+
 from messages.mavlink_profile import SETPOINT_FRAME, SETPOINT_TYPE_MASK
 
 HOSTILE_FLOATS = [math.nan, -math.nan, math.inf, -math.inf, 3.4028234663852886e38, -1e38,
@@ -246,8 +246,9 @@ class FlownCompanion:
     leader's states on the bus.)"""
 
     def __init__(self, tmp_path, procs, sysid: int, sysids: list[int]):
-        from companion.fake_autopilot import FakeAutopilot
         from companion_support import free_port, swarm_id, write_scenario
+
+        from formation_testing.fake_autopilot import FakeAutopilot
         self.swarm = swarm_id()
         self.sysid = sysid
         self.path = write_scenario(tmp_path / "s.toml", self.swarm, sysids)

@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from companion_support import PAPER_VEHICLES, free_port, wait_for
 
 from companion.bus_node import BusNode, ZenohOptions, zenoh_config
-from companion.fake_autopilot import FakeAutopilot
 from companion.link import AutopilotLink, MavlinkUrl
 from companion.node import Node
 from companion.scenario import load_companion_scenario
-from companion_support import PAPER_VEHICLES, free_port, wait_for
+from formation_testing.fake_autopilot import FakeAutopilot
 from messages.signing import BusSigner, setup_signing
 
 

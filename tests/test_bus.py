@@ -9,13 +9,26 @@ import math
 import struct
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
 from messages.bus import (
-    BusKey, VehicleState, VehicleStatus, alive_key, all_alive_selector, all_states_selector,
-    decode_state, decode_status, encode_state, encode_status, parse_key, state_key, status_key,
-    swarm_tag)
+    BusKey,
+    VehicleState,
+    VehicleStatus,
+    alive_key,
+    all_alive_selector,
+    all_states_selector,
+    decode_state,
+    decode_status,
+    encode_state,
+    encode_status,
+    parse_key,
+    state_key,
+    status_key,
+    swarm_tag,
+)
 
 B2 = VehicleState(sysid=2, seq=70_000, time_s=12.345, pos_ned_m=(-20.123456789, 95.000001, -90.5),
                   vel_ned_mps=(16.0, 0.1, -0.2), lat_deg=47.1234567, lon_deg=8.7654321, alt_m=590.5)

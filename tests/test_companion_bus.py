@@ -7,15 +7,22 @@ import math
 import os
 
 import numpy as np
+from companion_support import BusWatcher, swarm_id, wait_for, write_scenario
+from inproc_companion import companions  # noqa: F401 - the fixture
 from numpy.testing import assert_allclose
 from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.bus_node import as_arrays
 from companion.scenario import load_companion_scenario
-from companion_support import BusWatcher, swarm_id, wait_for, write_scenario
-from inproc_companion import companions  # noqa: F401 - the fixture
-from messages.bus import (COMPANION_COMPID, STATE_VERSION, VehicleState, decode_state,
-                          encode_state, state_key, swarm_tag)
+from messages.bus import (
+    COMPANION_COMPID,
+    STATE_VERSION,
+    VehicleState,
+    decode_state,
+    encode_state,
+    state_key,
+    swarm_tag,
+)
 
 
 def _sync(c, others) -> None:

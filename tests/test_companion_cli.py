@@ -9,9 +9,7 @@ import subprocess
 import sys
 
 import pytest
-
-from companion_support import (REPO, BusWatcher, Processes, free_port, swarm_id, wait_for,
-                               write_scenario)
+from companion_support import REPO, BusWatcher, Processes, free_port, swarm_id, wait_for, write_scenario
 
 
 def _run(*args) -> subprocess.CompletedProcess:

@@ -8,15 +8,14 @@ import os
 
 import numpy as np
 import pytest
+from companion_support import swarm_id, wait_for, write_scenario
+from inproc_companion import companions  # noqa: F401 - the fixture
 from pymavlink.dialects.v20 import common as mav
 
 from companion.commands import RETRIES, CommandQueue
-from companion.link import (AutopilotLink, LinkLost, LinkUp, MavlinkUrl, OwnFix,
-                            parse_mavlink_url)
-from companion_support import swarm_id, wait_for, write_scenario
-from inproc_companion import companions  # noqa: F401 - the fixture
+from companion.link import AutopilotLink, LinkLost, LinkUp, MavlinkUrl, OwnFix, parse_mavlink_url
+from formation_testing.fake_autopilot import FakeAutopilot
 from messages.config import ConfigError
-from companion.fake_autopilot import FakeAutopilot
 
 
 @pytest.mark.parametrize("text, want", [

@@ -11,14 +11,16 @@ import time
 
 import numpy as np
 import pytest
+from companion_support import BusWatcher, Processes, free_port, swarm_id, wait_for, write_scenario
+from inproc_companion import InProc
 from pymavlink.dialects.v20 import common as mav
 
 from companion.guidance import slot_vector
-from companion_support import (BusWatcher, Processes, free_port, swarm_id, wait_for,
-                               write_scenario)
-from inproc_companion import InProc
-from messages.mavlink_profile import (GCS_STREAM_RATES_HZ, SETPOINT_TYPE_MASK,
-                                      decode_px4_custom_mode, is_offboard)
+from messages.mavlink_profile import (
+    SETPOINT_TYPE_MASK,
+    decode_px4_custom_mode,
+    is_offboard,
+)
 
 
 @pytest.fixture

@@ -9,12 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO, our_processes
 from pymavlink import mavutil
 
 from messages.mavlink_profile import AUTOPILOT_COMPID, decode_px4_custom_mode, is_hold, is_offboard
 from swarm.cli import main
-
-from conftest import REPO, our_processes
 
 FAULTS = REPO / "configs" / "faults"
 

@@ -7,14 +7,21 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import REPO
 
 from messages.bus import VehicleState
 from messages.config import ConfigError
 from swarm.fault_model import BusModel, CompanionModel
-from swarm.faults import (BusDrop, BusLatency, KillCompanion, LinkCut, LoseVehicle,
-                          PositionNoise, Wind, load_faults)
-
-from conftest import REPO
+from swarm.faults import (
+    BusDrop,
+    BusLatency,
+    KillCompanion,
+    LinkCut,
+    LoseVehicle,
+    PositionNoise,
+    Wind,
+    load_faults,
+)
 
 SYSIDS = (1, 2, 3, 4, 5)
 

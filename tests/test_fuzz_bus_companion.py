@@ -11,8 +11,12 @@ import math
 import os
 import random
 
-from fuzz_support import hostile_states, wait_until
-from fuzz_support import flown  # noqa: F401  (fixture)
+from fuzz_support import (
+    flown,  # noqa: F401  (fixture)
+    hostile_states,
+    wait_until,
+)
+
 from messages.bus import VehicleState, decode_state, encode_state, state_key, swarm_tag
 
 SEED = 7031

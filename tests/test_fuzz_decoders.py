@@ -26,16 +26,35 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, example, given, settings, strategies as st
+from hypothesis import HealthCheck, assume, example, given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
-from messages.bus import (COMPANION_COMPID, MAX_POS_M, MAX_SPEED_MPS, MAX_TIME_S, ROLES,
-                          STATE_VERSION, SYSID_MAX, SYSID_MIN, VehicleState, VehicleStatus,
-                          decode_state, decode_status, encode_state, encode_status, parse_key,
-                          swarm_tag)
+from messages.bus import (
+    COMPANION_COMPID,
+    MAX_POS_M,
+    MAX_SPEED_MPS,
+    MAX_TIME_S,
+    ROLES,
+    STATE_VERSION,
+    SYSID_MAX,
+    SYSID_MIN,
+    VehicleState,
+    VehicleStatus,
+    decode_state,
+    decode_status,
+    encode_state,
+    encode_status,
+    parse_key,
+    swarm_tag,
+)
 from messages.config import ConfigError
-from messages.mavlink_profile import (SETPOINT_ACCEL_ABSURD_MPS2, SETPOINT_FRAME,
-                                      SETPOINT_TYPE_MASK, validate_setpoint)
+from messages.mavlink_profile import (
+    SETPOINT_ACCEL_ABSURD_MPS2,
+    SETPOINT_FRAME,
+    SETPOINT_TYPE_MASK,
+    validate_setpoint,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 SWARM = "fuzz_swarm"

@@ -18,14 +18,20 @@ import random
 import time
 
 import pytest
-from pymavlink.dialects.v20 import common as mav
-
 from companion_support import swarm_id, write_scenario
-from fuzz_support import INVALID_KINDS, Receiver, all_finite, corpus, wait_until
-from fuzz_support import flown  # noqa: F401  (fixture)
-from messages.bus import decode_state
+from fuzz_support import (
+    INVALID_KINDS,
+    Receiver,
+    all_finite,
+    corpus,
+    flown,  # noqa: F401  (fixture)
+    wait_until,
+)
 from inproc_companion import companions  # noqa: F401  (fixture)
+from pymavlink.dialects.v20 import common as mav
 from sitl_support import vehicles  # noqa: F401  (fixture)
+
+from messages.bus import decode_state
 
 BARRIER_CMD = 31990          # an unsupported command: its ACK proves a batch was read
 SYSID = 2

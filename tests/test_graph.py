@@ -7,10 +7,16 @@ import tomllib
 import pytest
 from numpy.testing import assert_allclose
 
-from messages.config import ConfigError
-from companion.graph import (FormationGraph, VehicleNode, check_separation, load_graph,
-                             parse_vehicle, vehicle_sections)
+from companion.graph import (
+    FormationGraph,
+    VehicleNode,
+    check_separation,
+    load_graph,
+    parse_vehicle,
+    vehicle_sections,
+)
 from companion.guidance import Slot, slot_vector
+from messages.config import ConfigError
 
 DEG = math.pi / 180
 

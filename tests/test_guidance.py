@@ -10,14 +10,26 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from messages.config import ConfigError, Section
 from companion.guidance import (
-    GuidanceParams, Slot, azimuth_elevation, collision_avoidance, distance_adjustment,
-    guidance_command, saturate, slot_from_vector, slot_vector, structure_forming,
-    velocity_alignment, velocity_frame_dcm, wrap_pi)
+    GuidanceParams,
+    Slot,
+    azimuth_elevation,
+    collision_avoidance,
+    distance_adjustment,
+    guidance_command,
+    saturate,
+    slot_from_vector,
+    slot_vector,
+    structure_forming,
+    velocity_alignment,
+    velocity_frame_dcm,
+    wrap_pi,
+)
+from messages.config import ConfigError, Section
 
 NORTH_15 = np.array([15.0, 0.0, 0.0])
 DEG = math.pi / 180

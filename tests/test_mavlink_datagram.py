@@ -4,7 +4,8 @@ datagram built from good, damaged, cut and foreign frames and junk, the same mes
 holding bytes. Plus the cases the edges rely on, by hand. Pure: no sockets."""
 from __future__ import annotations
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mav
 
 from messages.mavlink_datagram import datagram_messages

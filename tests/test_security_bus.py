@@ -10,15 +10,15 @@ import dataclasses
 import os
 
 import numpy as np
+from companion_support import BusWatcher, free_port, swarm_id, wait_for, write_scenario
+from inproc_companion import InProc, companions  # noqa: F401 - the fixture
 from numpy.testing import assert_allclose
+from test_security_codec import rebuild_with_seq
 
 from companion.bus_node import as_arrays
 from companion.scenario import load_companion_scenario
-from companion_support import BusWatcher, free_port, swarm_id, wait_for, write_scenario
-from inproc_companion import InProc, companions  # noqa: F401 - the fixture
-from messages.bus import VehicleState, decode_state, encode_state, state_key
+from messages.bus import decode_state, encode_state, state_key
 from messages.signing import BusSigner
-from test_security_codec import rebuild_with_seq
 
 WRONG = bytes(32)
 

@@ -7,10 +7,26 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from messages.bus import (BAD_SIGNATURE, INVALID, REPLAYED, UNSIGNED, VehicleState,
-                          check_state, decode_state, encode_state)
-from messages.signing import (BUS_LINK_ID, NEW_STREAM_MAX_LAG, SIGNING_EPOCH_S, TICKS_PER_S,
-                              BusSigner, signature_timestamp, signature_valid, signing_now)
+from messages.bus import (
+    BAD_SIGNATURE,
+    INVALID,
+    REPLAYED,
+    UNSIGNED,
+    VehicleState,
+    check_state,
+    decode_state,
+    encode_state,
+)
+from messages.signing import (
+    BUS_LINK_ID,
+    NEW_STREAM_MAX_LAG,
+    SIGNING_EPOCH_S,
+    TICKS_PER_S,
+    BusSigner,
+    signature_timestamp,
+    signature_valid,
+    signing_now,
+)
 
 SWARM = "sec"
 KEY = bytes(range(32))

@@ -8,11 +8,11 @@ from __future__ import annotations
 import socket
 
 import pytest
+from companion_support import wait_for
 from pymavlink.dialects.v20 import common as mav
 
-from companion.fake_autopilot import FakeAutopilot
 from companion.link import AutopilotLink, LinkUp, MavlinkUrl, OwnFix
-from companion_support import wait_for
+from formation_testing.fake_autopilot import FakeAutopilot
 from messages.mavlink_profile import AUTOPILOT_COMPID
 from messages.signing import AUTOPILOT_LINK_ID, setup_signing
 

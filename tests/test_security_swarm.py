@@ -13,16 +13,23 @@ import time
 
 import pytest
 import zenoh
-
 from companion_support import swarm_id, write_scenario
-from messages.bus import (all_states_selector, all_status_selector, decode_state, decode_status,
-                          encode_state, parse_key, state_key)
+from test_security_codec import rebuild_with_seq
+
+from messages.bus import (
+    all_states_selector,
+    all_status_selector,
+    decode_state,
+    decode_status,
+    encode_state,
+    parse_key,
+    state_key,
+)
 from messages.signing import BusSigner
 from swarm import scenario as scenario_mod
 from swarm.cli import main as swarm_main
 from swarm.distributed import Ports, run_distributed
 from swarm.report import SCENARIO_COPY, report
-from test_security_codec import rebuild_with_seq
 
 # Loose enough for a loaded 2-core machine (the distributed loop has real latency), tight
 # enough to catch one accepted forgery: it puts B1 30 m to the side with a seq 500 ahead,

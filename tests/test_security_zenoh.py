@@ -12,9 +12,9 @@ import subprocess
 
 import pytest
 import zenoh
+from companion_support import REPO, free_port, swarm_id, wait_for
 
 from companion.bus_node import ZenohOptions, zenoh_config
-from companion_support import REPO, free_port, swarm_id, wait_for
 
 USRPWD = REPO / "configs" / "zenoh" / "usrpwd.json5"
 MTLS = REPO / "configs" / "zenoh" / "mtls.json5"

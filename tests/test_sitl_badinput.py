@@ -8,7 +8,6 @@ import random
 
 import pytest
 from pymavlink.dialects.v20 import common as mav
-
 from sitl_support import all_finite, vehicles  # noqa: F401  (fixture)
 
 SYSID = 2

@@ -11,7 +11,6 @@ import time
 
 import pytest
 from pymavlink.dialects.v20 import common as mav
-
 from sitl_support import REPO, Client
 
 CLI = [sys.executable, "-m", "sitl.cli"]

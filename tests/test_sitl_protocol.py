@@ -9,7 +9,6 @@ import dataclasses
 
 import pytest
 from pymavlink.dialects.v20 import common as mav
-
 from sitl_support import Client, all_finite, vehicles  # noqa: F401  (fixture)
 
 SYSID = 3

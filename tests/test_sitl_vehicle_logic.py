@@ -12,8 +12,7 @@ from pymavlink.dialects.v20 import common as mav
 from messages.mavlink_profile import SETPOINT_TIMEOUT_PARAM, encode_setpoint
 from sitl import streams
 from sitl.params import ParamTable, default_validator, param_id_for
-from sitl.vehicle_logic import (ACCEPTED, DENIED, FORCE_DISARM_MAGIC, TEMPORARILY_REJECTED,
-                                VehicleControl)
+from sitl.vehicle_logic import ACCEPTED, DENIED, FORCE_DISARM_MAGIC, TEMPORARILY_REJECTED, VehicleControl
 
 
 @pytest.fixture

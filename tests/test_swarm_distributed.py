@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import json
 
-from swarm.cli import main
-
 from conftest import REPO, our_processes
+
+from swarm.cli import main
 
 CONFIG = REPO / "configs" / "paper_v5.toml"
 

@@ -9,11 +9,10 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import REPO
 from pymavlink import mavutil
 
 from swarm.cli import main
-
-from conftest import REPO
 
 CONFIGS = REPO / "configs"
 

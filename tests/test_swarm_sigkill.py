@@ -13,10 +13,10 @@ import time
 from pathlib import Path
 
 import pytest
+from companion_support import REPO, swarm_id, write_scenario
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mav
 
-from companion_support import REPO, swarm_id, write_scenario
 from swarm.logs import frames
 
 KILL_AFTER_BYTES = 30_000       # each tlog this big: the SITL has flown a while

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from messages.config import ConfigError, Section
 from companion.graph import load_graph
 from companion.guidance import GuidanceParams, Slot, guidance_command
 from companion.trajectory import ConstantRateTurn, StraightLevel, WaypointPath, load_trajectory
+from messages.config import ConfigError, Section
 
 DEG = math.pi / 180
 B1_START = (0.0, 100.0, -100.0)  # (29)

@@ -8,8 +8,13 @@ import numpy as np
 import pytest
 import scipy.linalg as sl
 
-from sitl.turbulence import (DrydenParams, DrydenTurbulence, mil_f_8785c_low_altitude,
-                             second_order_step, to_ned)
+from sitl.turbulence import (
+    DrydenParams,
+    DrydenTurbulence,
+    mil_f_8785c_low_altitude,
+    second_order_step,
+    to_ned,
+)
 
 
 @pytest.mark.parametrize("severity,sigma_w,sigma_u", [("light", 0.77, 1.06),

@@ -1,6 +1,6 @@
 """Benchmark: real-time factor of the 6-DOF + BTT core, beside JSBSim's c172p.
 
-    python -m sitl.bench [--seconds 20] [--no-jsbsim]
+    python -m bench.sitl_kernel [--seconds 20] [--no-jsbsim]
 
 Prints, for N = 1, 5, 50, 100 vehicles at the 200 Hz physics rate with the autopilot in
 the loop, the wall time per vehicle-step and the real-time factor, stepping one physics

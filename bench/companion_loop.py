@@ -1,6 +1,6 @@
 """Benchmark of one formation-companion process: latency, CPU share, memory.
 
-    python -m companion.bench [--seconds 10] [--peers 10] [--rate 50] [--rounds 3]
+    python -m bench.companion_loop [--seconds 10] [--peers 10] [--rate 50] [--rounds 3]
                               [--vs-zenoh-defaults]
 
 Runs the real program (``python -m companion.cli``) as a child process, with a fake
@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from companion.fake_autopilot import FakeAutopilot
+from formation_testing.fake_autopilot import FakeAutopilot
 from messages.bus import VehicleState, encode_state, state_key
 
 SWARM = "bench"
@@ -185,7 +185,7 @@ def _drive(child, fake, session, seconds, peers, rate_hz) -> dict:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m companion.bench", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m bench.companion_loop", description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=10.0, help="measurement window (after 3 s warm-up)")
     p.add_argument("--peers", type=int, default=10)
     p.add_argument("--rate", type=float, default=50.0, help="own-state and peer-state rate, Hz")

@@ -13,8 +13,13 @@ import time
 from pymavlink.dialects.v20 import common as mav
 
 from messages.frames import ned_to_geodetic
-from messages.mavlink_profile import (AUTOPILOT_COMPID, HOLD_MODE, OFFBOARD_MODE,
-                                      PX4_MAIN_MODE_OFFBOARD, encode_px4_custom_mode)
+from messages.mavlink_profile import (
+    AUTOPILOT_COMPID,
+    HOLD_MODE,
+    OFFBOARD_MODE,
+    PX4_MAIN_MODE_OFFBOARD,
+    encode_px4_custom_mode,
+)
 
 ORIGIN = (47.397742, 8.545594, 0.0)
 

@@ -1,6 +1,6 @@
 """Benchmark of whole runs (issue: one command flies the paper's formation).
 
-    python -m swarm.bench [--skip-distributed] [--max-v 5,9,13,17]
+    python -m bench.swarm_runs [--skip-distributed] [--max-v 5,9,13,17]
 
 Prints, for configs/paper_v5.toml:
 - lockstep wall time for 60 s simulated, logs, figures and metrics included (in this
@@ -13,7 +13,7 @@ Prints, for configs/paper_v5.toml:
   mode flies at 1x with every criterion met and the SITL keeping real time (its clock
   on average less than one 5 ms physics step behind the wall; deadline misses are
   printed too, but on this shared VM an idle pacing loop alone misses 4-9 % of 5 ms
-  deadlines, see sitl.bench_mavlink).
+  deadlines, see bench.sitl_mavlink).
 A script that prints figures, not a test: the machine is shared and noisy.
 """
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """How many vehicles one formation-sitl process keeps at 1x real time with full telemetry.
 
-    python -m sitl.bench_mavlink [--counts 25,50,75,100] [--seconds 8] [--speedup 1]
+    python -m bench.sitl_mavlink [--counts 25,50,75,100] [--seconds 8] [--speedup 1]
 
 Each count runs the real host (Fleet + endpoints + pacing) pinned to one core, every
 vehicle streaming PX4's onboard set to its companion port and the normal set to a GCS
@@ -69,7 +69,7 @@ def run_count(n: int, seconds: float, speedup: float, airframe, autopilot) -> di
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m sitl.bench_mavlink", description=__doc__)
+    p = argparse.ArgumentParser(prog="python -m bench.sitl_mavlink", description=__doc__)
     p.add_argument("--counts", default="10,25,50,75,100,125,150")
     p.add_argument("--seconds", type=float, default=8.0, help="wall seconds per count")
     p.add_argument("--speedup", type=float, default=1.0)

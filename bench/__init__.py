@@ -1,0 +1,6 @@
+"""Benchmark scripts (``python -m bench.<name>`` from the repository root).
+
+They print figures and never assert: the machines are shared and noisy, so a figure
+means something only beside its baseline measured in the same run. Not shipped in the
+wheel.
+"""
