@@ -20,7 +20,8 @@ import numpy as np
 
 from sitl.airframe import load_airframe
 from sitl.autopilot import load_autopilot
-from sitl.fleet import PHYSICS_DT_S, Commands, Fleet, InitialCondition, Mode
+from sitl.fleet import PHYSICS_DT_S, Commands, Fleet, InitialCondition
+from sitl.modes import Mode
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -49,8 +49,8 @@ STALE_RESYNC = 10          # older states in a row from one peer: its sequence r
 ACCEL_FILTER_TAU_S = 0.3   # smooths the finite-difference leader acceleration
 ROLE_MAIN_LEADER = "main_leader"
 ROLE_FOLLOWER = "follower"
-MODE_FORMATION = "formation"
-MODE_HOLD = "hold"
+GUIDANCE_FORMATION = "formation"
+GUIDANCE_HOLD = "hold"
 
 
 @dataclass
@@ -66,7 +66,7 @@ class Counters:
 class Decision:
     accel_ned_mps2: np.ndarray
     role: str
-    mode: str                    # MODE_FORMATION or MODE_HOLD
+    mode: str                    # GUIDANCE_FORMATION or GUIDANCE_HOLD
     leader_sysid: int | None     # None: the virtual leader (main leader) or hold
     guidance: GuidanceOutput | None
 
@@ -203,7 +203,7 @@ class FormationController:
             vl = self.trajectory.at(time_s)
             out = guidance_command(pos, vel, vl.pos_ned_m, vl.vel_ned_mps, Slot(0.0), self.params,
                                    nbr_pos, nbr_vel, a_ff_ned_mps2=vl.acc_ned_mps2)
-            return Decision(_finite(out.a_ned_mps2), ROLE_MAIN_LEADER, MODE_FORMATION, None, out)
+            return Decision(_finite(out.a_ned_mps2), ROLE_MAIN_LEADER, GUIDANCE_FORMATION, None, out)
 
         leader, slot = self.choose_leader(time_s)
         if leader != self.leader_sysid:
@@ -221,7 +221,7 @@ class FormationController:
         leader_pos = np.array(self._extrapolated(st, time_s))
         out = guidance_command(pos, vel, leader_pos, st.vel_ned_mps, slot, self.params,
                                nbr_pos, nbr_vel, a_ff_ned_mps2=ff)
-        return Decision(_finite(out.a_ned_mps2), ROLE_FOLLOWER, MODE_FORMATION, leader, out)
+        return Decision(_finite(out.a_ned_mps2), ROLE_FOLLOWER, GUIDANCE_FORMATION, leader, out)
 
     def _hold_decision(self, pos, vel, nbr_pos, nbr_vel) -> Decision:
         # A virtual leader at our own horizontal position, at the altitude we had, moving
@@ -232,7 +232,7 @@ class FormationController:
         target = np.array([pos[0], pos[1], h.down_m])
         out = guidance_command(pos, vel, target, h.vel_ned_mps, Slot(0.0), self.params,
                                nbr_pos, nbr_vel)
-        return Decision(_finite(out.a_ned_mps2), ROLE_FOLLOWER, MODE_HOLD, None, out)
+        return Decision(_finite(out.a_ned_mps2), ROLE_FOLLOWER, GUIDANCE_HOLD, None, out)
 
 
 def _finite(a: np.ndarray) -> np.ndarray:

@@ -99,12 +99,11 @@ from typing import Mapping
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from messages.mavlink_profile import COMPANION_COMPID, SYSID_MAX, SYSID_MIN
 from messages.signing import SIGNATURE_BLOCK_BYTES, BusSigner, signature_timestamp, signature_valid
 
 STATE_VERSION = 1
 STATUS_VERSION = 1
-COMPANION_COMPID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191 (DESIGN.md; same as mavlink_profile)
-SYSID_MIN, SYSID_MAX = 1, 254  # 0 is broadcast, 255 is conventionally the GCS
 MAX_POS_M = 1e6
 MAX_SPEED_MPS = 100.0
 MAX_TIME_S = 1e7

@@ -51,13 +51,14 @@ from sitl.dynamics import (
     euler_from_quat,
     forces_moments,
 )
+from sitl.modes import Mode
 
 # Integrator slots of one vehicle's autopilot state.
 I_ROLL, I_NORMAL, I_SIDE, I_AXIAL = range(4)
 N_INTEGRATORS = 4
 
-MODE_HOLD = 0
-MODE_OFFBOARD = 1
+# numba compares the kernel's int8 mode with a plain int constant.
+_OFFBOARD = int(Mode.OFFBOARD)
 
 
 @dataclass(frozen=True)
@@ -274,7 +275,7 @@ def autopilot_update(x, surfaces, integ, mode, accel_ned, armed, hold_alt_m, hol
     va_safe = max(va, 0.3 * ap.design_airspeed_mps)
     rot = dcm_body_to_ned(x[Q0], x[Q1], x[Q2], x[Q3])
     roll, pitch, _ = euler_from_quat(x[Q0], x[Q1], x[Q2], x[Q3])
-    if mode == MODE_OFFBOARD:
+    if mode == _OFFBOARD:
         ax, ay, az = limit_command(accel_ned, ap)
     else:
         ax, ay, az = hold_command(x, hold_alt_m, hold_speed_mps, va, origin_alt_m, ap)

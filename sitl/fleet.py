@@ -15,15 +15,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
 from numba import njit
 
 from sitl.airframe import Airframe, airframe_record
 from sitl.autopilot import (
-    MODE_HOLD,
-    MODE_OFFBOARD,
     N_INTEGRATORS,
     AutopilotParams,
     autopilot_record,
@@ -48,14 +45,10 @@ from sitl.dynamics import (
     rk4_step,
     specific_force_body,
 )
+from sitl.modes import Mode
 
 PHYSICS_RATE_HZ = 200
 PHYSICS_DT_S = 1.0 / PHYSICS_RATE_HZ
-
-
-class Mode(IntEnum):
-    HOLD = MODE_HOLD
-    OFFBOARD = MODE_OFFBOARD
 
 
 @dataclass(frozen=True)

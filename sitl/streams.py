@@ -23,8 +23,7 @@ from messages.mavlink_profile import (
     SETPOINT_TYPE_MASK,
     encode_px4_custom_mode,
 )
-
-MODE_HOLD, MODE_OFFBOARD = 0, 1  # sitl.fleet.Mode values, repeated to keep this pure
+from sitl.modes import Mode
 
 # In hold the vehicle tracks an altitude and a speed along its heading with no lateral
 # demand; echoed as a z position plus horizontal velocity target.
@@ -165,7 +164,7 @@ def _heading_cdeg(yaw_rad: float) -> int:
 
 
 def custom_mode(mode: int) -> int:
-    return encode_px4_custom_mode(OFFBOARD_MODE if mode == MODE_OFFBOARD else HOLD_MODE)
+    return encode_px4_custom_mode(OFFBOARD_MODE if mode == Mode.OFFBOARD else HOLD_MODE)
 
 
 def heartbeat(v: VehicleView):
@@ -231,7 +230,7 @@ def extended_sys_state(v: VehicleView):
 def position_target_local_ned(v: VehicleView):
     """The setpoint in force: the acceleration in OFFBOARD, the hold targets in hold."""
     t = _u32(v.time_boot_ms)
-    if v.mode == MODE_OFFBOARD:
+    if v.mode == Mode.OFFBOARD:
         return mav.MAVLink_position_target_local_ned_message(
             t, SETPOINT_FRAME, SETPOINT_TYPE_MASK, 0, 0, 0, 0, 0, 0, *v.accel_sp_ned_mps2, 0, 0)
     yaw = v.euler_rad[2]

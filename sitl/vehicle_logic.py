@@ -22,9 +22,10 @@ from messages.mavlink_profile import (
     PX4_MAIN_MODE_AUTO,
     PX4_MAIN_MODE_OFFBOARD,
     PX4_SUB_MODE_AUTO_LOITER,
+    accel_refusal,
     validate_setpoint,
 )
-from sitl.streams import MODE_HOLD, MODE_OFFBOARD
+from sitl.modes import Mode
 
 FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in the air
 
@@ -59,7 +60,7 @@ class VehicleControl:
 
     def enter_hold(self) -> None:
         i = self.i
-        if self.mode != MODE_HOLD:
+        if self.mode != Mode.HOLD:
             alt = float(self.fleet.altitude_m[i])
             speed = float(self.fleet.airspeed_mps[i])
             # Keep the old targets if the plant reports nonsense; never hold a NaN.
@@ -67,7 +68,7 @@ class VehicleControl:
                 self.cmd.hold_alt_m[i] = alt
             if math.isfinite(speed) and speed > 0.0:
                 self.cmd.hold_speed_mps[i] = speed
-        self.cmd.mode[i] = MODE_HOLD
+        self.cmd.mode[i] = Mode.HOLD
 
     # -- inputs -----------------------------------------------------------------------
     def on_setpoint(self, msg, now_s: float) -> str | None:
@@ -75,7 +76,17 @@ class VehicleControl:
         check = validate_setpoint(msg)
         if check.reason is not None:
             return check.reason
-        self.cmd.accel_ned_mps2[self.i] = check.accel_ned_mps2
+        return self.take_accel(check.accel_ned_mps2, now_s)
+
+    def take_accel(self, accel_ned_mps2, now_s: float) -> str | None:
+        """An acceleration setpoint (NED, m/s^2) from any transport: None if taken.
+
+        The lockstep runner calls this directly, the endpoint through ``on_setpoint``,
+        so both feed the watchdog and refuse the same values."""
+        reason = accel_refusal(accel_ned_mps2)
+        if reason is not None:
+            return reason
+        self.cmd.accel_ned_mps2[self.i] = accel_ned_mps2
         self.last_setpoint_s = now_s
         return None
 
@@ -93,7 +104,7 @@ class VehicleControl:
         if main == PX4_MAIN_MODE_OFFBOARD:
             if not self.setpoint_live(now_s):
                 return TEMPORARILY_REJECTED, "Offboard refused: no setpoint stream"
-            self.cmd.mode[self.i] = MODE_OFFBOARD
+            self.cmd.mode[self.i] = Mode.OFFBOARD
             return ACCEPTED, None
         return DENIED, f"mode {main}/{sub} not available (hold, offboard)"
 
@@ -113,7 +124,7 @@ class VehicleControl:
 
     def tick(self, now_s: float) -> str | None:
         """Once per physics step, before it: the offboard loss watchdog."""
-        if self.mode == MODE_OFFBOARD and not self.setpoint_live(now_s):
+        if self.mode == Mode.OFFBOARD and not self.setpoint_live(now_s):
             self.enter_hold()
             return (f"Offboard setpoints lost for {self.params.setpoint_timeout_s:g} s: "
                     "holding")

@@ -205,82 +205,112 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
                     speedup: float = 1.0, show=None, ports: Ports | None = None) -> None:
     duration = scenario.duration_s if duration_s is None else duration_s
     scenario.fault_plan.check_mode("distributed", str(scenario.path))
-    ports = ports or Ports.free(max(scenario.sysids))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, PYTHONUNBUFFERED="1", **{PARENT_PID_ENV: str(os.getpid())})
-    procs: list[subprocess.Popen] = []
-    companions: dict[int, subprocess.Popen] = {}
-    relays: dict[int, UdpRelay] = {}
-    files = []
-    watcher = None
-    injector = None
+    run = _DistributedRun(scenario, out_dir, ports or Ports.free(max(scenario.sysids)), show)
     try:
-        for c in scenario.fault_plan.of(LinkCut):
-            if c.sysid not in relays:
-                relays[c.sysid] = UdpRelay(ports.companion_base + c.sysid - 1,
-                                           _free_port(socket.SOCK_DGRAM))
-        for s in scenario.sysids:
-            f = open(out_dir / f"companion_{s}.log", "wb")
-            files.append(f)
-            port = relays[s].companion_addr[1] if s in relays else None
-            companions[s] = subprocess.Popen(companion_cmd(scenario, s, ports, port), stdout=f,
-                                             stderr=subprocess.STDOUT, env=env)
-            procs.append(companions[s])
-        injector = _Injector(scenario, companions, relays, show)
-        watcher = _Watcher(scenario, ports)
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while watcher.alive != set(scenario.sysids):
-            _check_alive(procs, out_dir)
-            if time.monotonic() > deadline:
-                missing = sorted(set(scenario.sysids) - watcher.alive)
-                raise RuntimeError(f"companion(s) {missing} not on the bus after "
-                                   f"{START_TIMEOUT_S:.0f} s (see {out_dir}/companion_*.log)")
-            time.sleep(0.05)
-            watcher.poll()
+        run.start_companions()
+        run.wait_for_bus()
         if show:
-            show(f"{len(procs)} companions on the bus; starting formation-sitl "
+            show(f"{len(run.procs)} companions on the bus; starting formation-sitl "
                  f"(x{speedup:g}, {duration:g} s simulated)")
-        f = open(out_dir / "sitl.log", "wb")
-        files.append(f)
-        sitl = subprocess.Popen(sitl_cmd(scenario, out_dir, ports, duration, speedup),
-                                stdout=f, stderr=subprocess.STDOUT, env=env)
-        procs.append(sitl)
-        next_show = 0.0
-        t = 0.0
+        sitl = run.start_sitl(duration, speedup)
         while sitl.poll() is None:
-            _check_alive([companions[s] for s in scenario.sysids if s not in injector.departed],
-                         out_dir)
-            time.sleep(0.05)
-            watcher.poll()
-            silent = injector.silent(t)
-            clocks = [st.time_s for s, st in watcher.states.items() if s not in silent]
-            t = max(t, min(clocks, default=t))
-            injector.apply(t)
-            if show and watcher.states and t >= next_show:
-                next_show = t + EVERY_S
-                # States arrive at their senders' pace: dead-reckon each to the newest
-                # one's time, or the errors shown mix samples tens of ms apart.
-                t_ref = max(st.time_s for st in watcher.states.values())
-                pos = {s: st.pos_ned_m + st.vel_ned_mps * (t_ref - st.time_s)
-                       for s, st in watcher.states.items()}
-                vel = {s: st.vel_ned_mps for s, st in watcher.states.items()}
-                show(f"t={t:5.1f}s  {follower_errors(scenario, pos, vel)}")
+            run.watch()
         if sitl.returncode != 0:
             raise RuntimeError(f"formation-sitl exited with {sitl.returncode} "
                                f"(see {out_dir}/sitl.log)")
     finally:
-        if watcher is not None:
-            watcher.close()
-        if injector is not None:
-            for s in injector.stopped:          # a stopped process cannot act on SIGTERM
-                companions[s].kill()
-        _stop(procs)
-        for r in relays.values():
+        run.close()
+
+
+class _DistributedRun:
+    """The children, relays and watchers of one distributed run: setup in the order
+    ``run_distributed`` calls it, ``watch`` once per 50 ms poll, ``close`` always."""
+
+    def __init__(self, scenario: Scenario, out_dir: Path, ports: Ports, show):
+        self.scenario, self.out_dir, self.ports, self.show = scenario, out_dir, ports, show
+        out_dir.mkdir(parents=True, exist_ok=True)
+        self.env = dict(os.environ, PYTHONUNBUFFERED="1", **{PARENT_PID_ENV: str(os.getpid())})
+        self.procs: list[subprocess.Popen] = []
+        self.companions: dict[int, subprocess.Popen] = {}
+        self.relays: dict[int, UdpRelay] = {}
+        self.files: list = []
+        self.watcher: _Watcher | None = None
+        self.injector: _Injector | None = None
+        self.t = 0.0
+        self.next_show = 0.0
+
+    def start_companions(self) -> None:
+        scenario, ports = self.scenario, self.ports
+        for c in scenario.fault_plan.of(LinkCut):
+            if c.sysid not in self.relays:
+                self.relays[c.sysid] = UdpRelay(ports.companion_base + c.sysid - 1,
+                                                _free_port(socket.SOCK_DGRAM))
+        for s in scenario.sysids:
+            f = open(self.out_dir / f"companion_{s}.log", "wb")
+            self.files.append(f)
+            port = self.relays[s].companion_addr[1] if s in self.relays else None
+            self.companions[s] = subprocess.Popen(companion_cmd(scenario, s, ports, port),
+                                                  stdout=f, stderr=subprocess.STDOUT, env=self.env)
+            self.procs.append(self.companions[s])
+        self.injector = _Injector(scenario, self.companions, self.relays, self.show)
+        self.watcher = _Watcher(scenario, ports)
+
+    def wait_for_bus(self) -> None:
+        """Until every companion's liveliness token is seen, or START_TIMEOUT_S."""
+        assert self.watcher is not None
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while self.watcher.alive != set(self.scenario.sysids):
+            _check_alive(self.procs, self.out_dir)
+            if time.monotonic() > deadline:
+                missing = sorted(set(self.scenario.sysids) - self.watcher.alive)
+                raise RuntimeError(f"companion(s) {missing} not on the bus after "
+                                   f"{START_TIMEOUT_S:.0f} s (see {self.out_dir}/companion_*.log)")
+            time.sleep(0.05)
+            self.watcher.poll()
+
+    def start_sitl(self, duration: float, speedup: float) -> subprocess.Popen:
+        f = open(self.out_dir / "sitl.log", "wb")
+        self.files.append(f)
+        sitl = subprocess.Popen(sitl_cmd(self.scenario, self.out_dir, self.ports, duration, speedup),
+                                stdout=f, stderr=subprocess.STDOUT, env=self.env)
+        self.procs.append(sitl)
+        return sitl
+
+    def watch(self) -> None:
+        """One poll: children alive, bus states read, faults applied, progress shown."""
+        watcher, injector = self.watcher, self.injector
+        assert watcher is not None and injector is not None
+        _check_alive([self.companions[s] for s in self.scenario.sysids
+                      if s not in injector.departed], self.out_dir)
+        time.sleep(0.05)
+        watcher.poll()
+        silent = injector.silent(self.t)
+        clocks = [st.time_s for s, st in watcher.states.items() if s not in silent]
+        self.t = max(self.t, min(clocks, default=self.t))
+        injector.apply(self.t)
+        if self.show and watcher.states and self.t >= self.next_show:
+            self.next_show = self.t + EVERY_S
+            # States arrive at their senders' pace: dead-reckon each to the newest
+            # one's time, or the errors shown mix samples tens of ms apart.
+            t_ref = max(st.time_s for st in watcher.states.values())
+            pos = {s: st.pos_ned_m + st.vel_ned_mps * (t_ref - st.time_s)
+                   for s, st in watcher.states.items()}
+            vel = {s: st.vel_ned_mps for s, st in watcher.states.items()}
+            self.show(f"t={self.t:5.1f}s  {follower_errors(self.scenario, pos, vel)}")
+
+    def close(self) -> None:
+        if self.watcher is not None:
+            self.watcher.close()
+        if self.injector is not None:
+            for s in self.injector.stopped:          # a stopped process cannot act on SIGTERM
+                self.companions[s].kill()
+        _stop(self.procs)
+        for r in self.relays.values():
             r.close()
-        for f in files:
+        for f in self.files:
             f.close()
-        if injector is not None and scenario.fault_plan:
-            (out_dir / JOURNAL).write_text(json.dumps(injector.journal(), indent=2) + "\n")
+        if self.injector is not None and self.scenario.fault_plan:
+            (self.out_dir / JOURNAL).write_text(json.dumps(self.injector.journal(), indent=2) + "\n")
 
 
 def _check_alive(procs: list[subprocess.Popen], out_dir: Path) -> None:

@@ -39,7 +39,7 @@ from dataclasses import replace
 import numpy as np
 
 from messages.bus import VehicleState
-from sitl.fleet import Mode
+from sitl.modes import Mode
 from sitl.turbulence import DrydenTurbulence, to_ned
 from swarm.faults import (
     BusDrop,
@@ -54,7 +54,6 @@ from swarm.faults import (
 
 OFFBOARD_MIN_SETPOINTS = 5    # companion.node: setpoints out before asking for OFFBOARD
 OFFBOARD_RETRY_S = 1.0        # companion.node: ask again this often while refused
-OFFBOARD_MODE_VALUE = int(Mode.OFFBOARD)
 
 
 def _rng(fault_index: int, seed: int) -> np.random.Generator:
@@ -153,7 +152,7 @@ class CompanionModel:
     def setpoint_sent(self, i: int, vc, t: float) -> None:
         """After a setpoint reached vehicle i: ask for OFFBOARD as the companion would."""
         self.since_up[i] += 1
-        if (vc.mode != OFFBOARD_MODE_VALUE and self.since_up[i] >= OFFBOARD_MIN_SETPOINTS
+        if (vc.mode != Mode.OFFBOARD and self.since_up[i] >= OFFBOARD_MIN_SETPOINTS
                 and t - self.last_ask_s[i] >= OFFBOARD_RETRY_S - 1e-9):
             self.last_ask_s[i] = t
             self.counters["offboard_requests"] += 1

@@ -15,7 +15,6 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -25,8 +24,10 @@ from messages.mavlink_profile import AUTOPILOT_COMPID, SETPOINT_TIMEOUT_DEFAULT_
 from sitl import streams
 from sitl.airframe import load_airframe
 from sitl.autopilot import load_autopilot
-from sitl.fleet import Commands, Fleet, InitialCondition, Mode
+from sitl.fleet import Commands, Fleet, InitialCondition
 from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
+from sitl.modes import Mode
+from sitl.params import ParamTable, default_validator
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import VehicleControl
 from swarm.fault_model import BusModel, CompanionModel, WindModel
@@ -74,92 +75,133 @@ def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = N
     """
     t0 = time.perf_counter()
     duration = scenario.duration_s if duration_s is None else duration_s
-    spec = scenario.sitl
-    fleet = Fleet(load_airframe(DEFAULT_AIRFRAME), load_autopilot(DEFAULT_AUTOPILOT),
-                  [InitialCondition(v.pos_ned_m, v.speed_mps, v.heading_rad)
-                   for v in spec.vehicles], origin_alt_m=spec.origin.alt_amsl_m)
-    cmd = Commands.for_fleet(fleet)
-    cmd.mode[:] = Mode.OFFBOARD
-    sysids = scenario.sysids
-    n = len(sysids)
-    controllers = [scenario.companion.controller(s) for s in sysids]
-    plan = scenario.fault_plan
-    if bus is None and (plan.of(BusDrop, BusLatency)):
-        bus = BusModel(plan, sysids)
-    comps = CompanionModel(plan, sysids, scenario.companion.settings.liveliness_lease_s)
-    wind = plan.wind
-    wind_model = WindModel(wind, n, plan.faults.index(wind)) if wind is not None else None
-    timeout = SimpleNamespace(setpoint_timeout_s=SETPOINT_TIMEOUT_DEFAULT_S)
-    vehicles = [VehicleControl(fleet, cmd, i, timeout) for i in range(n)]
-    out_dir.mkdir(parents=True, exist_ok=True)
-    epoch_us = LOCKSTEP_EPOCH_US
-    logs = [_VehicleLog(out_dir / f"vehicle_{s}.tlog", s, epoch_us) for s in sysids]
-    homes = [v.home_ned_m for v in spec.vehicles]
-    origin = spec.origin
+    run = _Lockstep(scenario, out_dir, bus)
     dt = 1.0 / scenario.rate_hz
     n_ticks = int(round(duration / dt))
-    every = {b: max(1, int(round(scenario.rate_hz / hz))) for b, hz in LOG_STREAMS}
     per_second = int(round(scenario.rate_hz))
-    modes = [int(m) for m in cmd.mode]
-    journal = {"mode_changes": [], "setpoints_lost": 0}
-    was_up = [True] * n
     try:
         for k in range(n_ticks + 1):
-            t = fleet.time_s
-            pos = fleet.pos_ned_m.copy()
-            vel = fleet.vel_ned_mps.copy()
-            published = []
-            for i, s in enumerate(sysids):
-                if not comps.running(i, t):
-                    published.append(None)
-                    continue
-                lat, lon, alt = ned_to_geodetic(pos[i], origin.lat_deg, origin.lon_deg,
-                                                origin.alt_amsl_m)
-                st = VehicleState(s, k + 1, t, pos[i], vel[i], lat, lon, alt, True)
-                published.append(comps.publish(i, st, t))
-            lost_tokens = comps.tokens_lost(t)
-            for i, ctrl in enumerate(controllers):
-                if not comps.alive(i, t):
-                    continue
-                for j, st in enumerate(published):
-                    if j == i:
-                        continue
-                    arrived = ([] if st is None else [st]) if bus is None else bus.deliver(j, i, st, t)
-                    for a in arrived:
-                        ctrl.on_state(a)
-                for s in lost_tokens:
-                    if s != ctrl.sysid:
-                        ctrl.on_liveliness(s, False)
-                up = comps.link_up(i, t)
-                if up and not was_up[i]:
-                    comps.link_lost(i)
-                was_up[i] = up
-                if up:
-                    a = ctrl.update(t, pos[i], vel[i]).accel_ned_mps2
-                    cmd.accel_ned_mps2[i] = a          # what VehicleControl.on_setpoint does
-                    vehicles[i].last_setpoint_s = t
-                    comps.setpoint_sent(i, vehicles[i], t)
-                else:
-                    journal["setpoints_lost"] += 1
-            for i, vc in enumerate(vehicles):
-                vc.tick(t)                              # the offboard-loss watchdog
-                if int(cmd.mode[i]) != modes[i]:
-                    modes[i] = int(cmd.mode[i])
-                    journal["mode_changes"].append(
-                        [round(t, 3), sysids[i], Mode(modes[i]).name])
-            _log_tick(k, t, fleet, cmd, logs, homes, origin, epoch_us, every)
+            run.tick(k)
             if progress is not None and k % per_second == 0:
-                progress(t, fleet)
+                progress(run.fleet.time_s, run.fleet)
             if k < n_ticks:
-                if wind_model is not None:
-                    wind_model.update(fleet, dt)
-                fleet.step(cmd, dt)
+                run.advance(dt)
     finally:
-        for log in logs:
+        run.close()
+    if scenario.fault_plan:
+        _write_journal(out_dir, scenario.fault_plan, run.journal, run.bus, run.comps,
+                       run.controllers, run.fleet)
+    return LockstepResult(out_dir, run.fleet.time_s, time.perf_counter() - t0, n_ticks)
+
+
+class _Lockstep:
+    """The objects of one lockstep run and its per-tick steps, in the order a tick runs
+    them: publish every state, deliver and decide, the vehicles' watchdogs, the log."""
+
+    def __init__(self, scenario: Scenario, out_dir: Path, bus):
+        spec = scenario.sitl
+        autopilot = load_autopilot(DEFAULT_AUTOPILOT)
+        self.fleet = Fleet(load_airframe(DEFAULT_AIRFRAME), autopilot,
+                           [InitialCondition(v.pos_ned_m, v.speed_mps, v.heading_rad)
+                            for v in spec.vehicles], origin_alt_m=spec.origin.alt_amsl_m)
+        self.cmd = Commands.for_fleet(self.fleet)
+        self.cmd.mode[:] = Mode.OFFBOARD
+        self.sysids = scenario.sysids
+        n = len(self.sysids)
+        self.controllers = [scenario.companion.controller(s) for s in self.sysids]
+        plan = scenario.fault_plan
+        if bus is None and plan.of(BusDrop, BusLatency):
+            bus = BusModel(plan, self.sysids)
+        self.bus = bus
+        self.comps = CompanionModel(plan, self.sysids, scenario.companion.settings.liveliness_lease_s)
+        wind = plan.wind
+        self.wind = WindModel(wind, n, plan.faults.index(wind)) if wind is not None else None
+        # The SITL's own parameter table, so the watchdog reads COM_OF_LOSS_T as it does there.
+        params = ParamTable(autopilot, SETPOINT_TIMEOUT_DEFAULT_S, default_validator)
+        self.vehicles = [VehicleControl(self.fleet, self.cmd, i, params) for i in range(n)]
+        out_dir.mkdir(parents=True, exist_ok=True)
+        self.logs = [_VehicleLog(out_dir / f"vehicle_{s}.tlog", s, LOCKSTEP_EPOCH_US)
+                     for s in self.sysids]
+        self.homes = [v.home_ned_m for v in spec.vehicles]
+        self.origin = spec.origin
+        self.every = {b: max(1, int(round(scenario.rate_hz / hz))) for b, hz in LOG_STREAMS}
+        self.modes = [int(m) for m in self.cmd.mode]
+        self.journal: dict = {"mode_changes": [], "setpoints_lost": 0, "setpoints_refused": 0}
+        self.was_up = [True] * n
+
+    def tick(self, k: int) -> None:
+        t = self.fleet.time_s
+        pos = self.fleet.pos_ned_m.copy()
+        vel = self.fleet.vel_ned_mps.copy()
+        published = self._publish(k, t, pos, vel)
+        lost_tokens = self.comps.tokens_lost(t)
+        for i, ctrl in enumerate(self.controllers):
+            if self.comps.alive(i, t):
+                self._deliver(i, ctrl, published, lost_tokens, t)
+                self._command(i, ctrl, t, pos[i], vel[i])
+        self._watchdogs(t)
+        _log_tick(k, t, self.fleet, self.cmd, self.logs, self.homes, self.origin,
+                  LOCKSTEP_EPOCH_US, self.every)
+
+    def advance(self, dt: float) -> None:
+        if self.wind is not None:
+            self.wind.update(self.fleet, dt)
+        self.fleet.step(self.cmd, dt)
+
+    def close(self) -> None:
+        for log in self.logs:
             log.writer.close()
-    if plan:
-        _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet)
-    return LockstepResult(out_dir, fleet.time_s, time.perf_counter() - t0, n_ticks)
+
+    def _publish(self, k: int, t: float, pos, vel) -> list[VehicleState | None]:
+        """Every running companion's state this tick (None where none is sent)."""
+        origin, published = self.origin, []
+        for i, s in enumerate(self.sysids):
+            if not self.comps.running(i, t):
+                published.append(None)
+                continue
+            lat, lon, alt = ned_to_geodetic(pos[i], origin.lat_deg, origin.lon_deg,
+                                            origin.alt_amsl_m)
+            st = VehicleState(s, k + 1, t, pos[i], vel[i], lat, lon, alt, True)
+            published.append(self.comps.publish(i, st, t))
+        return published
+
+    def _deliver(self, i: int, ctrl, published, lost_tokens, t: float) -> None:
+        """What the bus model hands controller i now: peers' states and lost tokens."""
+        for j, st in enumerate(published):
+            if j == i:
+                continue
+            if self.bus is None:
+                arrived = [] if st is None else [st]
+            else:
+                arrived = self.bus.deliver(j, i, st, t)
+            for a in arrived:
+                ctrl.on_state(a)
+        for s in lost_tokens:
+            if s != ctrl.sysid:
+                ctrl.on_liveliness(s, False)
+
+    def _command(self, i: int, ctrl, t: float, pos_ned_m, vel_ned_mps) -> None:
+        """Controller i decides; its setpoint reaches the vehicle if the link is up."""
+        up = self.comps.link_up(i, t)
+        if up and not self.was_up[i]:
+            self.comps.link_lost(i)
+        self.was_up[i] = up
+        if not up:
+            self.journal["setpoints_lost"] += 1
+            return
+        a = ctrl.update(t, pos_ned_m, vel_ned_mps).accel_ned_mps2
+        if self.vehicles[i].take_accel(a, t) is not None:
+            self.journal["setpoints_refused"] += 1
+        self.comps.setpoint_sent(i, self.vehicles[i], t)
+
+    def _watchdogs(self, t: float) -> None:
+        """The vehicles' offboard-loss watchdogs; mode changes go to the journal."""
+        for i, vc in enumerate(self.vehicles):
+            vc.tick(t)
+            mode = int(self.cmd.mode[i])
+            if mode != self.modes[i]:
+                self.modes[i] = mode
+                self.journal["mode_changes"].append([round(t, 3), self.sysids[i], Mode(mode).name])
 
 
 def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet) -> None:
@@ -173,7 +215,8 @@ def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet) -> No
            "bus": dict(getattr(bus, "counters", {}) or {}),
            "companions": dict(comps.counters), "controllers": refused,
            "setpoints_lost": journal["setpoints_lost"],
-           "setpoints_refused_by_vehicles": int(fleet.rejected_commands),
+           "setpoints_refused_by_vehicles": int(fleet.rejected_commands)
+                                            + journal["setpoints_refused"],
            "mode_changes": journal["mode_changes"]}
     (out_dir / JOURNAL).write_text(json.dumps(doc, indent=2) + "\n")
 

@@ -14,7 +14,8 @@ import pytest
 from messages.frames import G_MPS2
 from sitl import autopilot as apm
 from sitl.design import design_gains
-from sitl.fleet import Commands, Mode
+from sitl.fleet import Commands
+from sitl.modes import Mode
 
 DT = 0.005
 SURFACE_MAX = math.radians(15.0)

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from companion.controller import MODE_FORMATION, MODE_HOLD, FormationController
+from companion.controller import GUIDANCE_FORMATION, GUIDANCE_HOLD, FormationController
 from companion.graph import load_graph
 from companion.guidance import GuidanceParams
 from companion.trajectory import StraightLevel
@@ -32,7 +32,7 @@ def test_follows_its_own_leader_while_it_is_fresh():
     c.on_state(_state(1, 1, 10.0, [0, 0, -100]))
     c.on_state(_state(2, 1, 10.0, [-9.4, -3.4, -100]))
     d = c.update(10.2, np.array([-18.8, -6.8, -100.0]), NORTH)
-    assert d.mode == MODE_FORMATION and d.leader_sysid == 2
+    assert d.mode == GUIDANCE_FORMATION and d.leader_sysid == 2
     # B2's state is 0.2 s old: dead-reckoned 3 m north, so B4 sits 3 m behind its slot
     # and is pulled forward: the north component of the command is positive.
     assert d.accel_ned_mps2[0] > 0
@@ -57,7 +57,7 @@ def test_no_live_leader_holds_course_altitude_and_speed():
     c = _b4()
     vel = np.array([14.0, 1.0, 0.5])
     d = c.update(5.0, np.array([0.0, 0.0, -100.0]), vel)
-    assert d.mode == MODE_HOLD and d.leader_sysid is None
+    assert d.mode == GUIDANCE_HOLD and d.leader_sysid is None
     # The hold target is the velocity it had, level: (14, 1, 0); so only the vertical
     # component (0.5 m/s down) is corrected: a2 = f2 (0 - 0.5) upward, a1 = 0.
     np.testing.assert_allclose(d.accel_ned_mps2, [0.0, 0.0, -0.6 * 0.5], atol=1e-12)

@@ -11,6 +11,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from messages.mavlink_profile import SETPOINT_TIMEOUT_PARAM, encode_setpoint
 from sitl import streams
+from sitl.modes import Mode
 from sitl.params import ParamTable, default_validator, param_id_for
 from sitl.vehicle_logic import ACCEPTED, DENIED, FORCE_DISARM_MAGIC, TEMPORARILY_REJECTED, VehicleControl
 
@@ -28,11 +29,11 @@ def test_offboard_needs_a_live_stream_and_falls_back_after_the_timeout(control):
     assert control.set_mode(1, 6, 0, now_s=1.0)[0] == TEMPORARILY_REJECTED
     assert control.on_setpoint(encode_setpoint([0, 3, 0], 0, 1), now_s=1.0) is None
     assert control.set_mode(1, 6, 0, now_s=1.2) == (ACCEPTED, None)
-    assert control.mode == streams.MODE_OFFBOARD
+    assert control.mode == Mode.OFFBOARD
     np.testing.assert_array_equal(control.cmd.accel_ned_mps2[0], [0, 3, 0])
     assert control.tick(1.5) is None                     # 0.5 s: still live
     text = control.tick(1.51)
-    assert control.mode == streams.MODE_HOLD and "lost" in text
+    assert control.mode == Mode.HOLD and "lost" in text
     # Hold captured the altitude and airspeed of the moment it was entered.
     assert control.cmd.hold_alt_m[0] == 123.0 and control.cmd.hold_speed_mps[0] == 16.5
 

@@ -1,0 +1,14 @@
+"""The SITL vehicle's flight modes: the one definition every part of the SITL uses.
+
+These are the values of ``Commands.mode`` that the numba kernel switches on, not
+MAVLink numbers: how a mode is spelled on the wire (PX4 main/sub modes) lives in
+``messages.mavlink_profile`` and in ``sitl.streams``.
+"""
+from __future__ import annotations
+
+from enum import IntEnum
+
+
+class Mode(IntEnum):
+    HOLD = 0        # wings level, altitude and airspeed held (PX4 AUTO/LOITER)
+    OFFBOARD = 1    # fly the companion's acceleration setpoint
