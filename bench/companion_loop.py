@@ -12,7 +12,7 @@ collision avoidance). Measured:
 - latency from the LOCAL_POSITION_NED datagram leaving the fake autopilot to the
   setpoint it caused arriving back (paired by time_boot_ms, which the setpoint carries):
   an upper bound on the companion's own latency, since it adds two loopback UDP hops
-  (~30 us each, REFERENCES.md);
+  (~30 us each, docs/references.md);
 - CPU: utime + stime of the child from /proc/<pid>/stat over the measurement window,
   as a share of one core;
 - resident memory (VmRSS, VmHWM) from /proc/<pid>/status.
@@ -113,7 +113,7 @@ def run(seconds: float, peers: int, rate_hz: float, zenoh_runtime: str | None = 
             fake.close()
             child.terminate()
             _, err = child.communicate(timeout=10)
-            inside = [l for l in err.splitlines() if "latency" in l]
+            inside = [line for line in err.splitlines() if "latency" in line]
             if inside:
                 print("  companion's own figure (whole run):", inside[-1].split(": ", 1)[1])
 
@@ -151,7 +151,7 @@ def _drive(child, fake, session, seconds, peers, rate_hz) -> dict:
             paired = len(fake.setpoints)
 
     t0 = time.monotonic()
-    next_s, seq, cpu0, measuring, hb_s = t0, 0, None, False, -1.0
+    next_s, seq, cpu0, w0, measuring, hb_s = t0, 0, 0.0, t0, False, -1.0
     while (now := time.monotonic()) < t0 + WARMUP_S + seconds:
         if child.poll() is not None:
             raise RuntimeError(f"companion exited with {child.returncode}")
@@ -196,7 +196,7 @@ def main(argv=None) -> int:
                    help="in every round, also measure with Zenoh's default runtimes "
                         "(ZENOH_RUNTIME='()') instead of the companion's one worker")
     a = p.parse_args(argv)
-    runs = [("one Zenoh worker (the companion's default)", None)]
+    runs: list[tuple[str, str | None]] = [("one Zenoh worker (the companion's default)", None)]
     if a.vs_zenoh_defaults:
         runs.append(("Zenoh's default runtimes", "()"))
     print(f"formation-companion, {a.peers} peers at {a.rate:g} Hz, {a.seconds:g} s window "

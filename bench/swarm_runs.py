@@ -87,7 +87,7 @@ def distributed(config: Path, speedup: float, duration_s: float) -> dict:
             if before.get(s) != st.seq:
                 arrivals.append((now, st.time_s))
 
-    dist._Watcher.poll = poll
+    dist._Watcher.poll = poll  # type: ignore[method-assign]  # times arrivals in the launcher's own poll
     try:
         with tempfile.TemporaryDirectory() as d:
             out = Path(d)
@@ -96,7 +96,7 @@ def distributed(config: Path, speedup: float, duration_s: float) -> dict:
             m = report(out, "distributed")
             miss, lag, _ = _sitl_summary(out / "sitl.log")
     finally:
-        dist._Watcher.poll = orig_poll
+        dist._Watcher.poll = orig_poll  # type: ignore[method-assign]
     # Offset-free lateness: wall receive time minus the wall time the sample's simulated
     # time maps to, relative to the earliest arrival. The launcher polls every 50 ms, so
     # this is a bound on the bus's lateness, at 50 ms resolution.

@@ -1,7 +1,7 @@
 """The companion's Zenoh side: one session, publishers declared once, subscribers whose
 samples wait in ring channels for the main loop, and a liveliness token.
 
-Why ring channels and no callbacks (REFERENCES.md, "Zenoh from Python"): a Python
+Why ring channels and no callbacks (docs/references.md, "Zenoh from Python"): a Python
 callback runs on a Zenoh thread where blocking or calling Zenoh can deadlock, and a live
 callback subscriber hangs the interpreter at exit. A ``RingChannel`` drops the oldest
 sample when the loop falls behind, which is the right loss for states (only the newest

@@ -5,7 +5,7 @@ MAVLink; the lockstep runner feeds it the same from the in-process plant. Time i
 vehicle clock (``time_boot_ms`` of the SITL, the same for every vehicle of a run), so a
 sped-up run behaves as a real-time one.
 
-Leader choice (REFERENCES.md: MAVSDK smart swarm, "follow the next leader up the chain,
+Leader choice (docs/references.md: MAVSDK smart swarm, "follow the next leader up the chain,
 or promote and hold"): walk up the chain from the configured leader and take the first
 vehicle that is alive (liveliness token present) and whose state is fresher than
 ``max_state_age_s``; the slot is composed along the chain (companion.graph.slot_to), so

@@ -216,7 +216,7 @@ def load_graph(doc: dict[str, Any], where: str = "scenario") -> FormationGraph:
 
 
 def check_separation(graph: FormationGraph, d_n_m: float, where: str = "scenario") -> None:
-    """Refuse a formation whose slots put two vehicles closer than d_N (DESIGN.md: then
+    """Refuse a formation whose slots put two vehicles closer than d_N (docs/design.md: then
     collision avoidance (19) fights structure forming). Slots are composed to the main
     leader, i.e. assumed in one velocity frame (steady straight flight)."""
     main = graph.main_leader

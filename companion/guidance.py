@@ -4,12 +4,12 @@ Pure functions over numpy arrays in the local-level NED frame L (messages.frames
 clocks, sockets or state: the companion loop and the in-process runner both call
 ``guidance_command`` with the latest own / leader / neighbour states.
 
-Sign conventions (DESIGN.md asks for them beside the code)
-----------------------------------------------------------
+Sign conventions (docs/design.md asks for them beside the code)
+----------------------------------------------------------------
 - s_LF = s_L - s_F (2): the LEADER relative to the follower.
 - The leader's velocity frame vL (8): 1 along v_L, 2 horizontal to the leader's right,
   3 completing the right-handed frame (down when level). [s]^vL = T @ [s]^L (9).
-- Az = atan2(y, x) (11), El = atan2(-z, hypot(x, y)) (12) of [s_LF]^vL (DESIGN errata:
+- Az = atan2(y, x) (11), El = atan2(-z, hypot(x, y)) (12) of [s_LF]^vL (docs/design.md errata:
   atan2). So Az > 0 means the leader is seen to the RIGHT of its own velocity line, i.e.
   the follower sits on the leader's LEFT; El > 0 means the leader is above the follower.
   The paper's initial conditions fix the meaning of its commands: B2 starts at east 95,
@@ -69,7 +69,7 @@ def _norm(v) -> float:
 #   zeta = f2/(2 wn) = 0.75 on every axis. At d_e = 20 m (leader mode, second rank) the
 #   lateral wn drops to 0.28 rad/s, zeta 1.06: slower, still well damped.
 # Collision (19): d_N = 5 m is below the V's smallest spacing (B2-B3: 2*10*sin 20 deg =
-#   6.8 m, DESIGN: avoidance must not fight structure); f_s = 1 /s^2 gives 2.5 m/s^2 at
+#   6.8 m, docs/design.md: avoidance must not fight structure); f_s = 1 /s^2 gives 2.5 m/s^2 at
 #   half d_N and 5 m/s^2 at contact.
 # Caps (22)-(23): 4 / 3 / 3 / 5 m/s^2 for a1..a4 (avoidance gets the most), total 6 m/s^2
 #   (~0.6 g of lateral load, a 31 deg bank). The paper's worst initial error (B4, 19.6 m)
@@ -142,7 +142,7 @@ def velocity_frame_dcm(vel_leader_ned_mps: np.ndarray) -> np.ndarray:
 
 
 def azimuth_elevation(s_vl: np.ndarray) -> tuple[float, float]:
-    """Az (11) and El (12) of a vector in the leader velocity frame (atan2, DESIGN errata)."""
+    """Az (11) and El (12) of a vector in the leader velocity frame (atan2, docs/design.md errata)."""
     x, y, z = s_vl
     return math.atan2(y, x), math.atan2(-z, math.hypot(x, y))
 
@@ -235,7 +235,7 @@ def collision_avoidance(pos_ned_m: np.ndarray, nbr_pos_ned_m: np.ndarray, fs_per
 
 
 def saturate(a: np.ndarray, a_max: float, a_min: float = 0.0) -> np.ndarray:
-    """(22)-(23) as DESIGN.md reads them: keep the direction, clamp |a| to a_max, and give
+    """(22)-(23) as docs/design.md reads them: keep the direction, clamp |a| to a_max, and give
     zero below the dead band a_min."""
     a = np.asarray(a, float)
     m = _norm(a)

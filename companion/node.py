@@ -7,7 +7,7 @@ controller (states first, then liveliness), and runs what is due by the wall clo
 (lost link, command retries, OFFBOARD request, own HEARTBEAT, status). Guidance runs on
 every own-state update, so its rate is the LOCAL_POSITION_NED rate we ask for.
 
-OFFBOARD (PX4's rule, REFERENCES.md): the vehicle takes it only with a live setpoint
+OFFBOARD (PX4's rule, docs/references.md): the vehicle takes it only with a live setpoint
 stream, so we ask once OFFBOARD_MIN_SETPOINTS setpoints have gone out since the link came
 up, and ask again every OFFBOARD_RETRY_S while the HEARTBEAT says otherwise, but only
 after the vehicle's own failsafe: a lost link, or a gap in our setpoint stream longer

@@ -16,7 +16,7 @@ f1)| at s = j w: 9.3 m for R = 150 m, w = 0.1 rad/s with the default gains); pas
 path's acc_ned_mps2 as guidance_command's a_ff_ned_mps2 (not in the paper) removes it.
 
 Three kinds (TOML [trajectory], every key optional):
-    kind = "straight"          # (34): DESIGN reads it as straight and level north from
+    kind = "straight"          # (34): docs/design.md reads it as straight and level north from
                                #   B1's initial position at 15 m/s
     kind = "turn"              # straight until turn_start_s, then a constant-rate level
     turn_rate_deg_s = 6.0      #   turn (> 0: to the right, clockwise seen from above)
@@ -144,7 +144,8 @@ class WaypointPath:
             cos_t = float(np.clip(units[i - 1] @ units[i], -1.0, 1.0))
             theta = math.acos(cos_t)
             if theta > math.radians(175):
-                raise ValueError(f"waypoints: point {i} reverses the path (turn of {math.degrees(theta):.0f} deg)")
+                raise ValueError(f"waypoints: point {i} reverses the path "
+                                 f"(turn of {math.degrees(theta):.0f} deg)")
             tangents.append(turn_radius_m * math.tan(theta / 2))
         tangents.append(0.0)
         self.speed_mps = speed_mps

@@ -2,7 +2,7 @@
 
 Producers and consumers
 -----------------------
-Each companion k publishes its own ``state`` (>= the guidance rate) and ``status`` (~1 Hz)
+Each companion k publishes its own ``state`` (>= the guidance rate) and ``status`` (2 Hz)
 and declares a liveliness token; every companion subscribes to the states of its swarm to
 read its leader and neighbours (paper section 2.1: "a follower can acquire ... its leader
 via communication"). Ground tools may subscribe to anything. Nothing here opens a session:

@@ -1,6 +1,6 @@
 """Reading TOML configs with errors a user can act on.
 
-A bad config names the file, the key, the value and what was expected (DESIGN.md,
+A bad config names the file, the key, the value and what was expected (docs/design.md,
 "What users expect"); the CLIs print ``ConfigError`` without a traceback.
 """
 from __future__ import annotations

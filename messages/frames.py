@@ -1,4 +1,4 @@
-"""Frames and conventions shared by every process (DESIGN.md, "Frames and conventions").
+"""Frames and conventions shared by every process (docs/design.md, "Frames and conventions").
 
 - L, the local-level frame, is NED about one scenario-wide origin (the paper's inertial
   frame E). Positions ``pos_ned_m``, velocities ``vel_ned_mps``.

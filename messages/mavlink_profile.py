@@ -1,4 +1,4 @@
-"""The MAVLink profile the companion and the sitl share (DESIGN.md, "Contracts").
+"""The MAVLink profile the companion and the sitl share (docs/design.md, "Contracts").
 
 Producer/consumer: the companion encodes setpoints with ``encode_setpoint`` and reads the
 vehicle's mode with ``decode_px4_custom_mode``; the sitl validates setpoints with
@@ -9,7 +9,7 @@ What must hold:
 - Setpoint = SET_POSITION_TARGET_LOCAL_NED, frame MAV_FRAME_LOCAL_NED (1), type mask
   0x0C3F (ignore x y z vx vy vz yaw yaw_rate; FORCE clear), afx/afy/afz in m/s^2 in the
   scenario's shared NED frame. That is exactly what MAVSDK's
-  ``Offboard.set_acceleration_ned`` sends (REFERENCES.md).
+  ``Offboard.set_acceleration_ned`` sends (docs/references.md).
 - A vehicle with sysid k streams to its companion on 127.0.0.1:(14540 + k - 1) and to a
   ground station on 14550 (PX4 SITL's ports); autopilot compid 1, companion compid 191.
 - ``custom_mode`` in PX4's layout: main mode in bits 16-23, sub mode in bits 24-31, so

@@ -1,4 +1,4 @@
-"""sitl: the 6-DOF MAV, its BTT autopilot, the MAVLink vehicle and the swarm launcher.
+"""sitl: the 6-DOF MAV, its BTT autopilot and the MAVLink vehicle (formation-sitl).
 
 The numba kernels are cached on disk, but numba keys each cached function on its own
 file only: a change to a callee in another module (autopilot.py under fleet.py's
@@ -26,6 +26,7 @@ if "NUMBA_CACHE_DIR" not in os.environ:
     os.environ["NUMBA_CACHE_DIR"] = _numba_cache_dir()
     try:
         import numba.core.config as _numba_config
-        _numba_config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
+        # numba reads the variable once, at its own import; set the module value too.
+        _numba_config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]  # type: ignore[attr-defined]
     except ImportError:  # numba missing: the import error surfaces where it is used
         pass

@@ -179,7 +179,7 @@ def btt_command(ax_ned, ay_ned, az_ned, rot):
 
     (24) a_comp = a - g with g = [0, 0, +g] in NED; (25) body = R^T a_comp.
     (27) is d_phi = atan(-a_y / a_z), range +-90 deg, which with (28)'s sgn(a_z) keeps
-    the aircraft upright: a pull (a_z < 0) gives atan2(a_y, -a_z) as DESIGN.md writes it,
+    the aircraft upright: a pull (a_z < 0) gives atan2(a_y, -a_z) as docs/design.md writes it,
     a push (a_z > 0) rolls the other way and pushes. sgn(0) is taken as -1 (a pull), so
     a purely lateral demand banks 90 deg (then cut by the bank limit) instead of 0.
     """

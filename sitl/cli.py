@@ -108,7 +108,7 @@ def _run(args) -> int:
                       stop=stop, watchdog=orphaned)
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     for ep in host.endpoints:
-        c, g = (l.cfg.remote for l in ep.links)
+        c, g = (link.cfg.remote for link in ep.links)
         say(f"formation-sitl: sysid {ep.sysid}: companion {c[0]}:{c[1]} "
             f"(from :{ep.local_port('companion')}), gcs {g[0]}:{g[1]} "
             f"(from :{ep.local_port('gcs')}){', signed' if key else ''}")

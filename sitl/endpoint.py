@@ -97,7 +97,7 @@ class Endpoint:
         return Link(cfg, sock, m, defaults, dict(defaults), phase)
 
     def local_port(self, name: str) -> int:
-        return next(l.sock.getsockname()[1] for l in self.links if l.cfg.name == name)
+        return next(link.sock.getsockname()[1] for link in self.links if link.cfg.name == name)
 
     def close(self) -> None:
         for link in self.links:

@@ -13,6 +13,7 @@ skips).
 """
 from __future__ import annotations
 
+import io
 import struct
 from pathlib import Path
 
@@ -24,7 +25,7 @@ class TlogWriter:
     def __init__(self, path: str | Path, epoch_us: int):
         self.path = Path(path)
         self.epoch_us = int(epoch_us)
-        self._file = open(self.path, "wb", buffering=0)
+        self._file: io.FileIO | None = open(self.path, "wb", buffering=0)
         self._buf = bytearray()
 
     def record(self, frame: bytes, sim_time_s: float) -> None:

@@ -1,6 +1,6 @@
 """Dryden turbulence (MIL-F-8785C, low altitude): pure, seeded, one generator per vehicle.
 
-Parameters below 1000 ft (REFERENCES.md; h in feet, W20 the wind at 20 ft):
+Parameters below 1000 ft (docs/references.md; h in feet, W20 the wind at 20 ft):
     L_w = h,   L_u = L_v = h / (0.177 + 0.000823 h)^1.2
     sigma_w = 0.1 W20,   sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4
     W20 = 15 / 30 / 45 kt for light / moderate / severe.
@@ -51,12 +51,13 @@ SQRT3 = math.sqrt(3.0)
 
 @dataclass(frozen=True)
 class DrydenParams:
-    sigma_u_mps: float
-    sigma_v_mps: float
-    sigma_w_mps: float
-    l_u_m: float
-    l_v_m: float
-    l_w_m: float
+    """Floats, or arrays of one value per vehicle."""
+    sigma_u_mps: float | np.ndarray
+    sigma_v_mps: float | np.ndarray
+    sigma_w_mps: float | np.ndarray
+    l_u_m: float | np.ndarray
+    l_v_m: float | np.ndarray
+    l_w_m: float | np.ndarray
 
 
 def mil_f_8785c_low_altitude(alt_agl_m, severity: str) -> DrydenParams:
@@ -64,9 +65,8 @@ def mil_f_8785c_low_altitude(alt_agl_m, severity: str) -> DrydenParams:
     arrays for an array of heights)."""
     if severity not in W20_KT:
         raise ValueError(f"severity {severity!r}: expected one of {', '.join(W20_KT)}")
-    h = np.clip(np.asarray(alt_agl_m, dtype=float) / FT_M, H_MIN_FT, H_MAX_FT)
-    if h.ndim == 0:
-        h = float(h)
+    h_arr = np.clip(np.asarray(alt_agl_m, dtype=float) / FT_M, H_MIN_FT, H_MAX_FT)
+    h: float | np.ndarray = float(h_arr) if h_arr.ndim == 0 else h_arr
     k = 0.177 + 0.000823 * h
     l_uv = h / k ** 1.2 * FT_M
     sigma_w = 0.1 * W20_KT[severity] * KT_MPS
@@ -119,9 +119,9 @@ class DrydenTurbulence:
 
     def __init__(self, params: DrydenParams | str, n: int, rng: np.random.Generator):
         self.severity = params if isinstance(params, str) else None
-        if self.severity is not None:
-            params = mil_f_8785c_low_altitude(np.full(n, 100.0), self.severity)
-        self.params = params
+        if isinstance(params, str):
+            params = mil_f_8785c_low_altitude(np.full(n, 100.0), params)
+        self.params: DrydenParams = params
         self.n = n
         self.rng = rng
         self._zu = rng.standard_normal(n)

@@ -316,6 +316,8 @@ class _DistributedRun:
 def _check_alive(procs: list[subprocess.Popen], out_dir: Path) -> None:
     for p in procs:
         if p.poll() is not None:
-            raise RuntimeError(f"{' '.join(p.args[2:4])} exited with {p.returncode} "
+            args = p.args if isinstance(p.args, list) else [p.args]
+            what = " ".join(str(a) for a in args[2:4])   # e.g. "companion.cli --sysid"
+            raise RuntimeError(f"{what} exited with {p.returncode} "
                                f"(see the logs in {out_dir}/)")
 

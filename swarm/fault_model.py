@@ -14,7 +14,7 @@ gives the same run every time.
   refuses the older one by its sequence number (counted as states_stale).
 - ``CompanionModel``: which companions run at t. kill_companion: from at_s the
   controller neither publishes nor commands, and every other controller sees its
-  liveliness DELETE at at_s (a killed process's token goes within ms, REFERENCES.md).
+  liveliness DELETE at at_s (a killed process's token goes within ms, docs/references.md).
   lose_vehicle: the same, but the token lapses one liveliness lease later (a node that
   went silent is noticed at its lease). link_cut: for the cut, the companion gets no own
   fix, so it neither runs guidance nor publishes, and no setpoint reaches the vehicle;
@@ -69,7 +69,7 @@ class BusModel:
         self._queues: dict[tuple[int, int], list] = {}
         self._last_seq: dict[tuple[int, int], int] = {}
         self._n = 0
-        self.counters = Counter()
+        self.counters: Counter[str] = Counter()
 
     def deliver(self, j: int, i: int, state: VehicleState | None, t: float) -> list[VehicleState]:
         sj, si = self.sysids[j], self.sysids[i]
@@ -114,7 +114,7 @@ class CompanionModel:
         self.noise = [(f, _rng(idx[id(f)], f.seed)) for f in plan.of(PositionNoise)]
         self.since_up = [OFFBOARD_MIN_SETPOINTS] * len(sysids)
         self.last_ask_s = [-math.inf] * len(sysids)
-        self.counters = Counter()
+        self.counters: Counter[str] = Counter()
 
     def alive(self, i: int, t: float) -> bool:
         """The companion process runs (hears the bus)."""

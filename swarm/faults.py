@@ -161,6 +161,9 @@ def on_link(fault, sender: int, receiver: int) -> bool:
     return fault.sysid in (sender, receiver)
 
 
+Fault = KillCompanion | LoseVehicle | LinkCut | BusDrop | BusLatency | PositionNoise | Wind
+
+
 @dataclass(frozen=True)
 class FaultPlan:
     faults: tuple = ()
@@ -209,9 +212,7 @@ def _window(sec: Section) -> Window:
     return w
 
 
-def _vehicle(sec: Section, sysids: tuple[int, ...], required: bool = True) -> int | None:
-    if not required and "sysid" not in sec.table:
-        return None
+def _vehicle(sec: Section, sysids: tuple[int, ...]) -> int:
     s = sec.integer("sysid", lo=1, hi=254)
     if s not in sysids:
         raise ConfigError(f"{sec.where}.sysid = {s}: expected a vehicle of this scenario "
@@ -219,11 +220,17 @@ def _vehicle(sec: Section, sysids: tuple[int, ...], required: bool = True) -> in
     return s
 
 
+def _optional_vehicle(sec: Section, sysids: tuple[int, ...]) -> int | None:
+    """None when the fault names no vehicle (then it is on every one)."""
+    return _vehicle(sec, sysids) if "sysid" in sec.table else None
+
+
 def _seed(sec: Section) -> int:
     return sec.integer("seed", 0, lo=0, hi=2 ** 63 - 1)
 
 
-def parse_fault(sec: Section, sysids: tuple[int, ...], main_leader: int):
+def parse_fault(sec: Section, sysids: tuple[int, ...], main_leader: int) -> Fault:
+    f: Fault
     kind = sec.string("kind", choices=KINDS)
     if kind in ("kill_companion", "lose_vehicle"):
         s = _vehicle(sec, sysids)
@@ -235,29 +242,30 @@ def parse_fault(sec: Section, sysids: tuple[int, ...], main_leader: int):
         f = LinkCut(_vehicle(sec, sysids), sec.number("at_s", lo=0.0),
                     sec.number("duration_s", positive=True))
     elif kind in ("bus_drop", "bus_latency"):
-        s = _vehicle(sec, sysids, required=False)
+        on = _optional_vehicle(sec, sysids)
         direction = sec.string("direction", "both", choices=DIRECTIONS)
-        if s is None and "direction" in sec.table:
+        if on is None and "direction" in sec.table:
             raise ConfigError(f"{sec.where}.direction = {direction!r}: needs a sysid "
                               "(without one the fault is on every link)")
         if kind == "bus_drop":
-            f = BusDrop(sec.number("fraction", lo=0.0, hi=1.0), s, direction, _window(sec), _seed(sec))
+            f = BusDrop(sec.number("fraction", lo=0.0, hi=1.0), on, direction, _window(sec), _seed(sec))
         else:
             mean = sec.number("mean_ms", lo=0.0, hi=10_000.0)
             jitter = sec.number("jitter_ms", 0.0, lo=0.0)
             if jitter > mean:
                 raise ConfigError(f"{sec.where}.jitter_ms = {jitter!r}: expected <= mean_ms = "
                                   f"{mean!r} (a state cannot arrive before it is sent)")
-            f = BusLatency(mean / 1000.0, jitter / 1000.0, s, direction, _window(sec), _seed(sec))
+            f = BusLatency(mean / 1000.0, jitter / 1000.0, on, direction, _window(sec), _seed(sec))
     elif kind == "position_noise":
         f = PositionNoise(sec.number("sigma_m", lo=0.0, hi=1000.0),
-                          _vehicle(sec, sysids, required=False), _window(sec), _seed(sec))
+                          _optional_vehicle(sec, sysids), _window(sec), _seed(sec))
     else:
         steady = sec.vector("steady_ned_mps", 3, [0.0, 0.0, 0.0])
         if max(abs(v) for v in steady) > 30.0:
             raise ConfigError(f"{sec.where}.steady_ned_mps = {steady!r}: expected components "
                               "within +-30 m/s (the MAV cruises at 15 m/s)")
-        f = Wind(tuple(steady), sec.string("turbulence", "none", choices=TURBULENCE), _seed(sec))
+        f = Wind((steady[0], steady[1], steady[2]),
+                 sec.string("turbulence", "none", choices=TURBULENCE), _seed(sec))
     sec.check_no_unknown()
     return f
 

@@ -154,7 +154,8 @@ class _Lockstep:
 
     def _publish(self, k: int, t: float, pos, vel) -> list[VehicleState | None]:
         """Every running companion's state this tick (None where none is sent)."""
-        origin, published = self.origin, []
+        origin = self.origin
+        published: list[VehicleState | None] = []
         for i, s in enumerate(self.sysids):
             if not self.comps.running(i, t):
                 published.append(None)

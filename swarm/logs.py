@@ -75,7 +75,7 @@ def read_track(path: str | Path, sysid: int | None = None) -> Track:
             continue
         try:
             msg = decoder.decode(bytearray(frame))
-        except Exception:  # pymavlink raises its own MAVError and struct errors
+        except Exception:  # noqa: BLE001 - pymavlink raises MAVError, struct and index errors
             bad += 1
             continue
         if sysid is not None and msg.get_srcSystem() != sysid:

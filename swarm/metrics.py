@@ -20,10 +20,12 @@ hold to the end; ``recover_s`` is that time minus the event's (0 if it never lef
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
+from companion.graph import FormationGraph
 from companion.guidance import azimuth_elevation, velocity_frame_dcm
 from swarm.faults import LoseVehicle
 from swarm.logs import Track
@@ -45,10 +47,10 @@ class FollowerSeries:
     el_deg: np.ndarray
     # The slot in force at each grid time (the configured one, or after a departure the
     # composed one to the new leader), and that leader; NaN / -1 once the follower left.
-    leader_t: np.ndarray | None = None
-    d_e_t: np.ndarray | None = None
-    az_cmd_t_deg: np.ndarray | None = None
-    el_cmd_t_deg: np.ndarray | None = None
+    leader_t: np.ndarray
+    d_e_t: np.ndarray
+    az_cmd_t_deg: np.ndarray
+    el_cmd_t_deg: np.ndarray
 
     @property
     def valid(self) -> np.ndarray:
@@ -62,10 +64,10 @@ class RunSeries:
     followers: list[FollowerSeries]
     min_separation_m: np.ndarray     # at each grid time, the closest pair
     names: dict[int, str]
-    events: list = None              # (time_s, what) of timed faults
+    events: list[tuple[float, str]] = field(default_factory=list)   # (time_s, what) of faults
 
 
-def formation_segments(scenario: Scenario) -> list[tuple[float, object]]:
+def formation_segments(scenario: Scenario) -> list[tuple[float, FormationGraph]]:
     """(from time, graph in force) for the run: the scenario's graph, then after each
     departure (swarm.faults) the graph without the departed vehicle."""
     graph = scenario.companion.graph
@@ -87,7 +89,7 @@ def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
     seg_of = np.searchsorted([t0 for t0, _ in segs], t + 1e-9, side="right") - 1
     followers = []
     for node in graph.nodes:
-        if node.leader is None:
+        if node.leader is None or node.slot is None:
             continue
         leader_t = np.full(len(t), -1, dtype=int)
         slot_t = np.full((len(t), 3), np.nan)
@@ -95,6 +97,8 @@ def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
             if node.sysid not in g.sysids:
                 continue
             nd = g.node(node.sysid)
+            if nd.leader is None or nd.slot is None:
+                continue
             sel = seg_of == k_seg
             leader_t[sel] = nd.leader
             slot_t[sel] = (nd.slot.d_e_m, math.degrees(nd.slot.az_cmd_rad),
@@ -171,7 +175,7 @@ def metrics(scenario: Scenario, rs: RunSeries) -> dict:
     window = rs.t_s >= t0
     finite = np.isfinite(rs.min_separation_m)
     k_min = int(np.argmin(np.where(finite, rs.min_separation_m, np.inf)))
-    out = {"scenario": scenario.name, "duration_s": float(rs.t_s[-1]), "steady_from_s": t0,
+    out: dict[str, Any] = {"scenario": scenario.name, "duration_s": float(rs.t_s[-1]), "steady_from_s": t0,
            "min_separation_m": float(rs.min_separation_m[k_min]),
            "min_separation_t_s": float(rs.t_s[k_min]),
            "followers": {}, "events": [list(e) for e in (rs.events or [])]}
@@ -218,7 +222,7 @@ def metrics(scenario: Scenario, rs: RunSeries) -> dict:
 
 def check(acc: Acceptance, m: dict) -> list[str]:
     """Every criterion that fails, as a sentence a user can read."""
-    fails = []
+    fails: list[str] = []
     limits = (("distance_err_max_m", acc.distance_tol_m, "distance error", "m"),
               ("azimuth_err_max_deg", acc.azimuth_tol_deg, "azimuth error", "deg"),
               ("elevation_err_max_deg", acc.elevation_tol_deg, "elevation error", "deg"),

@@ -15,13 +15,14 @@ def follower_errors(scenario: Scenario, pos: dict, vel: dict) -> str:
     """'B2 d+0.12m az-0.3° el+0.1°  B3 ...' for the followers whose states are known."""
     parts = []
     for node in scenario.companion.graph.nodes:
-        if node.leader is None or node.sysid not in pos or node.leader not in pos:
+        slot = node.slot
+        if node.leader is None or slot is None or node.sysid not in pos or node.leader not in pos:
             continue
         s = np.asarray(pos[node.leader]) - np.asarray(pos[node.sysid])
         az, el = azimuth_elevation(velocity_frame_dcm(np.asarray(vel[node.leader])) @ s)
-        parts.append(f"{node.name} d{np.linalg.norm(s) - node.slot.d_e_m:+.2f}m "
-                     f"az{math.degrees(wrap_pi(az - node.slot.az_cmd_rad)):+.1f}° "
-                     f"el{math.degrees(el - node.slot.el_cmd_rad):+.1f}°")
+        parts.append(f"{node.name} d{np.linalg.norm(s) - slot.d_e_m:+.2f}m "
+                     f"az{math.degrees(wrap_pi(az - slot.az_cmd_rad)):+.1f}° "
+                     f"el{math.degrees(el - slot.el_cmd_rad):+.1f}°")
     return "  ".join(parts)
 
 

@@ -46,8 +46,9 @@ class UdpRelay:
         try:
             while not self._stop.is_set():
                 for key, _ in sel.select(POLL_S):
+                    sock = self._a if key.data == "to_companion" else self._b
                     try:
-                        data, addr = key.fileobj.recvfrom(MAX_DATAGRAM)
+                        data, addr = sock.recvfrom(MAX_DATAGRAM)
                     except OSError:        # e.g. ICMP port unreachable from a dead peer
                         continue
                     way = key.data

@@ -1,15 +1,13 @@
-"""Shared fixtures: the repository's configs and a fresh fleet builder."""
+"""Shared fixtures: the repository's configs, a fresh fleet builder, and (through
+``pytest_plugins``) the fixtures of the support modules, so test modules name a fixture
+as an argument and never import it."""
 from __future__ import annotations
-
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
+from repo_support import AIRFRAME_TOML, AUTOPILOT_TOML
 
-REPO = Path(__file__).resolve().parents[1]
-AIRFRAME_TOML = REPO / "configs" / "airframes" / "paper_mav.toml"
-AUTOPILOT_TOML = REPO / "configs" / "autopilot.toml"
+pytest_plugins = ("inproc_companion", "sitl_support", "fuzz_support")
 
 
 @pytest.fixture(scope="session")
@@ -34,19 +32,3 @@ def make_fleet(airframe, autopilot_params):
                for i in range(n)]
         return Fleet(airframe, autopilot_params, ics)
     return make
-
-
-def our_processes(marker: str) -> list[str]:
-    """Command lines of live processes that mention ``marker`` (a test's private path):
-    how a test proves a run left nothing behind."""
-    found = []
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit() or int(pid) == os.getpid():
-            continue
-        try:
-            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        if marker in cmdline:
-            found.append(cmdline)
-    return found

@@ -11,8 +11,7 @@ import time
 from dataclasses import dataclass
 
 import pytest
-from companion_support import BusWatcher, Processes
-from companion_support import wait_for as wait_until  # noqa: F401 - re-exported
+from companion_support import BusWatcher, Processes, wait_for
 from pymavlink.dialects.v20 import common as mav
 
 from messages.mavlink_profile import SETPOINT_FRAME, SETPOINT_TYPE_MASK
@@ -133,15 +132,6 @@ def corpus(rng: random.Random, n: int, target: tuple[int, int], src: tuple[int, 
             data = b"".join(parts)
         out.append(Datagram(kind, data))
     return out
-
-
-def all_finite(msg) -> bool:
-    for name in msg.get_fieldnames():
-        v = getattr(msg, name)
-        for x in (v if isinstance(v, (list, tuple)) else [v]):
-            if isinstance(x, float) and not math.isfinite(x):
-                return False
-    return True
 
 
 class Receiver:
@@ -290,7 +280,7 @@ class FlownCompanion:
         return [start[0] + 15.0 * t_s, start[1], start[2]]
 
     def setpoints_after(self, n: int, more: int, timeout_s: float):
-        wait_until(lambda: len(self.fake.setpoints) >= n + more, timeout_s,
+        wait_for(lambda: len(self.fake.setpoints) >= n + more, timeout_s,
                    f"{more} more setpoints from the companion", self.pump)
         return [m for _, m in self.fake.setpoints[n:]]
 
@@ -298,7 +288,7 @@ class FlownCompanion:
         def check():
             st = self.watcher.status(self.sysid)
             return st if st is not None and cond(st) else None
-        return wait_until(check, timeout_s, f"companion status: {what}", step or self.pump)
+        return wait_for(check, timeout_s, f"companion status: {what}", step or self.pump)
 
     def close(self) -> None:
         self.watcher.close()

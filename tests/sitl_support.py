@@ -130,7 +130,7 @@ class ThreadedVehicles:
     def _run(self) -> None:
         try:
             self.host.run()
-        except BaseException as e:   # surfaced by stop(), so a crash fails the test
+        except BaseException as e:  # noqa: BLE001 - surfaced by stop(), so a crash fails the test
             self.error = e
 
     @property

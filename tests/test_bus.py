@@ -44,8 +44,9 @@ def test_keys_and_parser():
     assert all_alive_selector("paper") == "swarm/paper/alive/*"
     for k in (state_key("a-b_1", 7), status_key("x", 1), alive_key("x", 200)):
         parsed = parse_key(k)
-        assert parsed is not None and parse_key({"state": state_key, "status": status_key,
-                                                  "alive": alive_key}[parsed.kind](parsed.swarm_id, parsed.sysid)) == parsed
+        make = {"state": state_key, "status": status_key, "alive": alive_key}
+        assert parsed is not None
+        assert parse_key(make[parsed.kind](parsed.swarm_id, parsed.sysid)) == parsed
     assert parse_key("swarm/paper/vehicle/2/state") == BusKey("paper", "state", 2)
 
 
@@ -184,23 +185,11 @@ def test_decode_rejects_other_messages_mavlink1_and_signed_frames():
     signer.signing.secret_key = bytes(32)
     signer.signing.sign_outgoing = True
     signer.signing.timestamp = 1
-    signed = bytes(signer.follow_target_encode(1000, 3, 0, 0, 100.0, [15.0, 0, 0], [1.0, 2, 3], [0.0] * 4,
-                                               [0.0] * 3, [0.0] * 3, 5 | (1 << 32) | (swarm_tag("paper") << 40))
+    custom_state = 5 | (1 << 32) | (swarm_tag("paper") << 40)
+    signed = bytes(signer.follow_target_encode(1000, 3, 0, 0, 100.0, [15.0, 0, 0], [1.0, 2, 3],
+                                               [0.0] * 4, [0.0] * 3, [0.0] * 3, custom_state)
                    .pack(signer))
     assert signed[2] & 0x01 and decode_state(signed, "paper") is None
-
-
-@settings(max_examples=300, deadline=None)
-@given(st.binary(max_size=300))
-def test_decode_of_arbitrary_bytes_never_raises(data):
-    assert decode_state(data, "paper") is None or isinstance(decode_state(data, "paper"), VehicleState)
-
-
-@settings(max_examples=200, deadline=None)
-@given(st.binary(min_size=1, max_size=120))
-def test_decode_of_valid_header_with_garbage_never_raises(tail):
-    data = bytes([0xFD, len(tail) - 2 if len(tail) >= 2 else 0, 0, 0, 0, 2, 191, 144, 0, 0]) + tail
-    decode_state(data, "paper")
 
 
 f = st.floats(-5e5, 5e5, allow_nan=False)

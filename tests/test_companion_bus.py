@@ -8,7 +8,6 @@ import os
 
 import numpy as np
 from companion_support import BusWatcher, swarm_id, wait_for, write_scenario
-from inproc_companion import companions  # noqa: F401 - the fixture
 from numpy.testing import assert_allclose
 from pymavlink.dialects.v20 import common as mavlink2
 

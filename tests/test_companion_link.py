@@ -9,7 +9,6 @@ import os
 import numpy as np
 import pytest
 from companion_support import swarm_id, wait_for, write_scenario
-from inproc_companion import companions  # noqa: F401 - the fixture
 from pymavlink.dialects.v20 import common as mav
 
 from companion.commands import RETRIES, CommandQueue
@@ -125,7 +124,8 @@ def test_link_cut_and_back_asks_streams_and_offboard_again(tmp_path, companions)
     path = write_scenario(tmp_path / "s.toml", swarm_id(), [1],
                           companion={"link_timeout_s": 0.3})
     c = companions(path, [1])[1]
-    intervals = lambda: [m for m in c.fake.commands if m.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL]
+    def intervals():
+        return [m for m in c.fake.commands if m.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL]
     t = [1.0]
 
     def fly():
@@ -170,7 +170,8 @@ def test_a_mode_chosen_elsewhere_is_respected_until_the_link_is_remade(tmp_path,
     wait_for(fly, 5.0, "OFFBOARD")
     wait_for(lambda: (fly(), c.node.all_counters()["in_offboard"] == 1)[1], 3.0,
              "the companion to see OFFBOARD in a HEARTBEAT")
-    asks = lambda: sum(1 for m in c.fake.commands if m.command == mav.MAV_CMD_DO_SET_MODE)
+    def asks():
+        return sum(1 for m in c.fake.commands if m.command == mav.MAV_CMD_DO_SET_MODE)
     before = asks()
     c.fake.offboard = False                   # a ground station chose HOLD
     wait_for(lambda: (fly(), c.node.all_counters()["in_offboard"] == 2)[1], 3.0,

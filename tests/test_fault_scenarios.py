@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO, our_processes
 from pymavlink import mavutil
+from repo_support import REPO, our_processes
 
 from messages.mavlink_profile import AUTOPILOT_COMPID, decode_px4_custom_mode, is_hold, is_offboard
 from swarm.cli import main

@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import REPO
+from repo_support import REPO
 
 from messages.bus import VehicleState
 from messages.config import ConfigError
@@ -41,7 +41,8 @@ def test_every_kind_parses_to_its_values():
     kill, lose, cut, drop, lat, noise, wind = plan.faults
     assert kill == KillCompanion(2, 30.0) and lose == LoseVehicle(4, 12.5)
     assert cut == LinkCut(3, 30.0, 3.0) and cut.holds(32.99) and not cut.holds(33.0)
-    assert isinstance(drop, BusDrop) and (drop.fraction, drop.sysid, drop.direction, drop.seed) == (0.2, 5, "to", 9)
+    assert isinstance(drop, BusDrop)
+    assert (drop.fraction, drop.sysid, drop.direction, drop.seed) == (0.2, 5, "to", 9)
     assert isinstance(lat, BusLatency) and (lat.mean_s, lat.jitter_s) == (0.1, 0.05)
     assert lat.window.holds(5.0) and not lat.window.holds(9.0) and lat.sysid is None
     assert isinstance(noise, PositionNoise) and noise.sigma_m == 0.3

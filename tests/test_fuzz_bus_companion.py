@@ -11,10 +11,9 @@ import math
 import os
 import random
 
+from companion_support import wait_for
 from fuzz_support import (
-    flown,  # noqa: F401  (fixture)
     hostile_states,
-    wait_until,
 )
 
 from messages.bus import VehicleState, decode_state, encode_state, state_key, swarm_tag
@@ -91,7 +90,7 @@ def test_bus_fuzz_dropped_counted_and_command_finite(flown):
 
     # It still follows B1 on B1's genuine states, with finite commands.
     n1 = len(c.fake.setpoints)
-    wait_until(lambda: len(c.fake.setpoints) > n1 + 50, 10.0, "setpoints after the fuzz", pump)
+    wait_for(lambda: len(c.fake.setpoints) > n1 + 50, 10.0, "setpoints after the fuzz", pump)
     final = c.status(lambda s: s.leader_sysid == 1 and s.counters["states_accepted"]
                      > after.counters["states_accepted"] + 20, 10.0,
                      "B2 accepting B1's genuine states again", pump)

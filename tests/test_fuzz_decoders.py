@@ -631,5 +631,5 @@ def test_other_loaders_on_mutated_files_raise_only_config_error(loader, tmp_path
             load(path)
         except ConfigError as e:
             assert (k or t) in str(e), f"{t}.{k} = {v!r}: {e}"
-        except Exception as e:  # noqa: BLE001
+        except Exception as e:  # noqa: BLE001 - any other exception is the failure under test
             pytest.fail(f"{loader} on {t}.{k} = {v!r} raised {type(e).__name__}: {e}")

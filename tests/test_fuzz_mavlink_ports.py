@@ -18,18 +18,14 @@ import random
 import time
 
 import pytest
-from companion_support import swarm_id, write_scenario
+from companion_support import swarm_id, wait_for, write_scenario
 from fuzz_support import (
     INVALID_KINDS,
     Receiver,
     all_finite,
     corpus,
-    flown,  # noqa: F401  (fixture)
-    wait_until,
 )
-from inproc_companion import companions  # noqa: F401  (fixture)
 from pymavlink.dialects.v20 import common as mav
-from sitl_support import vehicles  # noqa: F401  (fixture)
 
 from messages.bus import decode_state
 
@@ -224,7 +220,7 @@ def test_one_bogus_future_fix_does_not_freeze_guidance(tmp_path, companions):
     c.fake.send(mav.MAVLink_local_position_ned_message(4_000_000_000, 15.0 * t, 100.0, -100.0,
                                                        15.0, 0.0, 0.0))
     n = len(c.fake.setpoints)
-    wait_until(lambda: len(c.fake.setpoints) > n, 3.0, "the bogus fix acted on", c.step)
+    wait_for(lambda: len(c.fake.setpoints) > n, 3.0, "the bogus fix acted on", c.step)
     for _ in range(30):                 # 0.6 s of genuine fixes at 50 Hz
         t += 0.02
         c.fake.heartbeat()

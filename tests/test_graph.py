@@ -123,9 +123,11 @@ def test_after_loss_reattaches_children_to_the_lost_vehicles_leader():
 
 
 def test_leader_mode_from_config_alone():
-    g = graph_of(PAPER_FRONT.replace("d_e_m = 10.0\n\n[[vehicles]]", 'd_e_m = 10.0\nmode = "leader"\n\n[[vehicles]]', 1))
+    g = graph_of(PAPER_FRONT.replace("d_e_m = 10.0\n\n[[vehicles]]",
+                                     'd_e_m = 10.0\nmode = "leader"\n\n[[vehicles]]', 1))
     assert [g.leader_of(k) for k in g.sysids] == [None, 1, 1, 1, 1]
-    assert g.node(4).slot.d_e_m == pytest.approx(20.0) and g.node(5).slot.az_cmd_rad == pytest.approx(-20 * DEG)
+    assert g.node(4).slot.d_e_m == pytest.approx(20.0)
+    assert g.node(5).slot.az_cmd_rad == pytest.approx(-20 * DEG)
     # the same places in the formation as front mode
     front = graph_of(PAPER_FRONT)
     for k in (2, 3, 4, 5):
@@ -147,9 +149,11 @@ def test_leader_mode_written_out_explicitly():
     (vehicles("sysid = 1", "sysid = 2\nleader = 3\nd_e_m = 10", "sysid = 3\nleader = 4\nd_e_m = 10",
               "sysid = 4\nleader = 2\nd_e_m = 10"), r"B2: leader cycle B2 -> B3 -> B4 -> B2"),
     (vehicles("sysid = 1", "sysid = 1\nname = 'X'\nleader = 1\nd_e_m = 10"), r"X: sysid 1 used twice"),
-    (vehicles("sysid = 1\nname = 'A'", "sysid = 2\nname = 'A'\nleader = 1\nd_e_m = 10"), r"A: name used twice"),
+    (vehicles("sysid = 1\nname = 'A'", "sysid = 2\nname = 'A'\nleader = 1\nd_e_m = 10"),
+     r"A: name used twice"),
     (vehicles("sysid = 1", "sysid = 2\nleader = 1"), r"vehicles\[1\] \(B2\)\.d_e_m: missing"),
-    (vehicles("sysid = 1\nd_e_m = 10", "sysid = 2\nleader = 1\nd_e_m = 10"), r"vehicles\[0\] \(B1\): d_e_m given"),
+    (vehicles("sysid = 1\nd_e_m = 10", "sysid = 2\nleader = 1\nd_e_m = 10"),
+     r"vehicles\[0\] \(B1\): d_e_m given"),
     (vehicles("sysid = 1", "sysid = 2\nleader = 1\nd_e_m = 10\naz_cmd_deg = 200"), r"az_cmd_deg = 200"),
     (vehicles("sysid = 1", "sysid = 2\nleader = 1\nd_e_m = -1"), r"d_e_m = -1"),
     (vehicles("sysid = 0"), r"sysid = 0"),

@@ -100,7 +100,7 @@ def test_azimuth_elevation_of_the_papers_b2():
     assert el / DEG == pytest.approx(25.877, abs=1e-3)
     # B3 (31): (20, -5, -15): leader seen to the left, Az = -14.036 deg.
     assert azimuth_elevation(np.array([20.0, -5.0, -15.0]))[0] / DEG == pytest.approx(-14.036, abs=1e-3)
-    # a follower ahead of its leader sees it behind: Az = 180 deg (atan2, DESIGN errata).
+    # a follower ahead of its leader sees it behind: Az = 180 deg (atan2, docs/design.md errata).
     assert azimuth_elevation(np.array([-10.0, 0.0, 0.0]))[0] == pytest.approx(math.pi)
 
 

@@ -11,7 +11,7 @@ import os
 
 import numpy as np
 from companion_support import BusWatcher, free_port, swarm_id, wait_for, write_scenario
-from inproc_companion import InProc, companions  # noqa: F401 - the fixture
+from inproc_companion import InProc
 from numpy.testing import assert_allclose
 from test_security_codec import rebuild_with_seq
 

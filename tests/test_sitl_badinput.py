@@ -8,7 +8,7 @@ import random
 
 import pytest
 from pymavlink.dialects.v20 import common as mav
-from sitl_support import all_finite, vehicles  # noqa: F401  (fixture)
+from sitl_support import all_finite
 
 SYSID = 2
 T = (SYSID, 1)

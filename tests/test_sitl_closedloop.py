@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-from sitl_support import vehicles  # noqa: F401  (fixture)
 
 SYSID = 4
 T = (SYSID, 1)

@@ -14,7 +14,7 @@ import pytest
 
 mavsdk = pytest.importorskip("mavsdk")
 
-from sitl_support import Client, ThreadedVehicles, one_vehicle  # noqa: E402
+from sitl_support import Client, ThreadedVehicles, one_vehicle  # noqa: E402 - after the mavsdk skip, as pytest documents
 
 
 def _free_udp_port() -> int:

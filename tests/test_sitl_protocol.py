@@ -1,7 +1,7 @@
 """formation-sitl over real loopback UDP with pymavlink as the client: streams and their
 rates, every command's ACK, modes, the setpoint watchdog, parameters, signing.
 
-Expected numbers are PX4's (REFERENCES.md), typed here rather than read from the code."""
+Expected numbers are PX4's (docs/references.md), typed here rather than read from the code."""
 from __future__ import annotations
 
 import collections
@@ -9,7 +9,7 @@ import dataclasses
 
 import pytest
 from pymavlink.dialects.v20 import common as mav
-from sitl_support import Client, all_finite, vehicles  # noqa: F401  (fixture)
+from sitl_support import Client, all_finite
 
 SYSID = 3
 T = (SYSID, 1)

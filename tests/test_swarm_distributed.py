@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from conftest import REPO, our_processes
+from repo_support import REPO, our_processes
 
 from swarm.cli import main
 

@@ -9,8 +9,8 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import REPO
 from pymavlink import mavutil
+from repo_support import REPO
 
 from swarm.cli import main
 

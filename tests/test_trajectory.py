@@ -19,12 +19,13 @@ B1_START = (0.0, 100.0, -100.0)  # (29)
 
 
 def test_straight_level_is_papers_34_from_b1():
-    # (34) as DESIGN reads it: B1's start + 15 t north. t = 2: (30, 100, -100).
+    # (34) as docs/design.md reads it: B1's start + 15 t north. t = 2: (30, 100, -100).
     vl = StraightLevel(B1_START).at(2.0)
     assert_allclose(vl.pos_ned_m, [30.0, 100.0, -100.0])
     assert_allclose(vl.vel_ned_mps, [15.0, 0.0, 0.0])
     assert_allclose(vl.acc_ned_mps2, np.zeros(3))
-    assert_allclose(StraightLevel(B1_START, 15.0, 90 * DEG).at(2.0).pos_ned_m, [0.0, 130.0, -100.0], atol=1e-12)
+    assert_allclose(StraightLevel(B1_START, 15.0, 90 * DEG).at(2.0).pos_ned_m, [0.0, 130.0, -100.0],
+                    atol=1e-12)
 
 
 def test_turn_by_hand():
@@ -100,13 +101,16 @@ def test_bad_waypoints(pts, match):
 def test_load_trajectory():
     t = load_trajectory(Section({}, "trajectory"), B1_START)
     assert t == StraightLevel(B1_START, 15.0, 0.0)
-    t = load_trajectory(Section({"kind": "turn", "turn_rate_deg_s": 6.0, "turn_start_s": 20}, "trajectory"), B1_START)
+    turn = {"kind": "turn", "turn_rate_deg_s": 6.0, "turn_start_s": 20}
+    t = load_trajectory(Section(turn, "trajectory"), B1_START)
     assert isinstance(t, ConstantRateTurn) and t.turn_rate_rad_s == pytest.approx(6 * DEG)
     t = load_trajectory(Section({"kind": "waypoints", "waypoints_ned_m": SQUARE}, "trajectory"), B1_START)
     assert isinstance(t, WaypointPath)
-    for table, match in [({"kind": "loop"}, "kind = 'loop'"), ({"kind": "waypoints"}, "waypoints_ned_m = None"),
+    reverse = [[0, 0, 0], [9, 0, 0], [0, 0, 0]]
+    for table, match in [({"kind": "loop"}, "kind = 'loop'"),
+                         ({"kind": "waypoints"}, "waypoints_ned_m = None"),
                          ({"kind": "waypoints", "waypoints_ned_m": [[0, 0], [1, 1]]}, "3 finite numbers"),
-                         ({"kind": "waypoints", "waypoints_ned_m": [[0, 0, 0], [9, 0, 0], [0, 0, 0]]}, "reverses"),
+                         ({"kind": "waypoints", "waypoints_ned_m": reverse}, "reverses"),
                          ({"speed": 15}, "unknown key"), ({"speed_mps": 0}, "speed_mps = 0")]:
         with pytest.raises(ConfigError, match=match):
             load_trajectory(Section(table, "trajectory"), B1_START)

@@ -21,7 +21,7 @@ from sitl.turbulence import (
                                                       ("moderate", 1.54, 2.13),
                                                       ("severe", 2.31, 3.19)])
 def test_spec_parameters_at_100_m(severity, sigma_w, sigma_u):
-    # REFERENCES.md, worked from the spec's formulas: at 100 m (328 ft) L_u = L_v = 263 m,
+    # docs/references.md, worked from the spec's formulas: at 100 m (328 ft) L_u = L_v = 263 m,
     # L_w = 100 m; sigma_w = 0.1 W20 (15/30/45 kt), sigma_u = sigma_w / 0.447^0.4.
     p = mil_f_8785c_low_altitude(100.0, severity)
     assert p.l_u_m == pytest.approx(263.0, abs=0.5) and p.l_v_m == p.l_u_m
