@@ -2,14 +2,16 @@
 
     formation-companion --sysid K --config FILE [--mavlink URL] [--zenoh-config FILE]
                         [--zenoh-listen EP]... [--zenoh-connect EP]... [--no-multicast]
-                        [--signing-key FILE]
+                        [--signing-key FILE | --bus-key FILE]
 
 Reads vehicle K's state from its autopilot over MAVLink, publishes it on the Zenoh bus,
 reads its leader's and neighbours' states from the bus, and flies the formation by
 sending acceleration setpoints; it switches the vehicle to OFFBOARD once its setpoint
 stream runs. With a swarm key (the scenario's [security] key_file, or --signing-key)
-the autopilot link is MAVLink 2 signed and bus states are signed and checked. A bad
-option or config prints one line and exits 2; SIGINT/SIGTERM (or the
+the autopilot link is MAVLink 2 signed and bus states are signed and checked (with
+--bus-key, the bus states only). Without a key it warns, once, at start: any process
+that reaches the bus can steer this aircraft. A bad option or config prints one line
+and exits 2; SIGINT/SIGTERM (or the
 death of the parent process) end it cleanly, with the Zenoh session closed.
 """
 from __future__ import annotations
@@ -28,6 +30,9 @@ PRINT_INTERVAL_S = 5.0
 # come back for 3 s is hung, not slow.
 LOOP_WATCHDOG_S = 3
 CLOSE_DEADLINE_S = 2
+UNSIGNED_WARNING = ("WARNING: the bus is unsigned, so any process that reaches it can steer "
+                    "this aircraft with a forged leader state; name a 32-byte swarm key in "
+                    "the scenario ([security] key_file) or pass --signing-key FILE")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -46,6 +51,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key", metavar="FILE",
                    help="32-byte swarm key (overrides the scenario's [security] key_file): "
                         "sign the autopilot link and the bus states, refuse unsigned ones")
+    p.add_argument("--bus-key", metavar="FILE",
+                   help="32-byte swarm key for the bus states only, the autopilot link "
+                        "unsigned (overrides [security] key_file; formation-swarm run "
+                        "passes the key it made for the run)")
     z = p.add_argument_group("bus (Zenoh; peer mode, multicast scouting on, by default)")
     z.add_argument("--zenoh-config", metavar="JSON5", help="a Zenoh config file "
                    "(routers, TLS, ...); the options below override it")
@@ -83,8 +92,7 @@ def _run(args, say) -> int:
     scenario = load_companion_scenario(args.config)
     controller = scenario.controller(args.sysid)         # ConfigError if not in the scenario
     settings = scenario.settings
-    key = (read_key_file(args.signing_key, "--signing-key") if args.signing_key
-           else scenario.signing_key())
+    link_key, bus_key = _keys(args, scenario, read_key_file)
     url = parse_mavlink_url(args.mavlink or f"udpin:127.0.0.1:{companion_port(args.sysid)}")
     zcfg = zenoh_config(ZenohOptions(args.zenoh_config, args.zenoh_listen, args.zenoh_connect,
                                      False if args.no_multicast else None, args.zenoh_mode),
@@ -94,7 +102,9 @@ def _run(args, say) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     orphaned = die_with_parent()
-    link = AutopilotLink(url, args.sysid, settings.link_timeout_s, signing_key=key)
+    if bus_key is None:                # a warning, not a status line: --quiet keeps it
+        say(UNSIGNED_WARNING)
+    link = AutopilotLink(url, args.sysid, settings.link_timeout_s, signing_key=link_key)
     use_one_zenoh_worker()
     watchdog = LoopWatchdog(LOOP_WATCHDOG_S)
 
@@ -104,13 +114,13 @@ def _run(args, say) -> int:
 
     try:
         bus = BusNode(zcfg, scenario.swarm_id, args.sysid,
-                      BusSigner(key) if key is not None else None)
+                      BusSigner(bus_key) if bus_key is not None else None)
         try:
             node = Node(link, bus, controller, settings, scenario.swarm_id, say,
                         0.0 if args.quiet else PRINT_INTERVAL_S)
             if not args.quiet:
                 say(f"{controller.node.name} on swarm {scenario.swarm_id!r}, autopilot {url}, "
-                    f"guidance at {settings.rate_hz:g} Hz{', signed' if key else ''}")
+                    f"guidance at {settings.rate_hz:g} Hz, {_signing_words(link_key, bus_key)}")
             node.run(should_stop)
             if not args.quiet:
                 say(f"stopping: {node.status_line()}")
@@ -123,6 +133,24 @@ def _run(args, say) -> int:
     finally:
         link.close()
     return 0
+
+
+def _keys(args, scenario, read_key_file) -> tuple[bytes | None, bytes | None]:
+    """(autopilot link key, bus key): an option wins over the scenario's key_file."""
+    if args.bus_key and args.signing_key:
+        raise ConfigError("--bus-key and --signing-key: expected one of them (--signing-key "
+                          "signs the autopilot link too)")
+    if args.bus_key:
+        return None, read_key_file(args.bus_key, "--bus-key")
+    key = (read_key_file(args.signing_key, "--signing-key") if args.signing_key
+           else scenario.signing_key())
+    return key, key
+
+
+def _signing_words(link_key: bytes | None, bus_key: bytes | None) -> str:
+    if link_key is not None:
+        return "signed"
+    return "bus signed, autopilot link unsigned" if bus_key is not None else "UNSIGNED"
 
 
 if __name__ == "__main__":

@@ -41,9 +41,11 @@ OFFBOARD_RETRY_S = 1.0
 SETPOINT_LIVE_S = 0.2          # wall: our stream counts as running if the last one is this recent
 LATENCY_SAMPLES = 20000
 
-# What the status carries, in this order (the status contract allows 32 counters).
-# link_up is a 0/1 gauge; in_offboard is 1 in OFFBOARD, 0 out of it, 2 when someone else
-# took the vehicle out of OFFBOARD and the companion leaves it there; the rest count events.
+# What the status carries, in this order (messages.bus.MAX_STATUS_COUNTERS at most).
+# link_up and bus_signed are 0/1 gauges (bus_signed 0: states go out unsigned and
+# unsigned ones are taken, so anyone on the bus can steer this vehicle); in_offboard is
+# 1 in OFFBOARD, 0 out of it, 2 when someone else took the vehicle out of OFFBOARD and
+# the companion leaves it there; the rest count events.
 STATUS_COUNTERS = (
     "link_up", "in_offboard", "guidance_runs", "setpoints_tx", "setpoints_refused",
     "state_tx", "state_rx", "bus_dropped", "bus_bad_key", "states_accepted", "states_stale",
@@ -52,7 +54,7 @@ STATUS_COUNTERS = (
     "offboard_requests", "offboard_entries", "cmd_ok", "cmd_refused", "cmd_no_ack",
     "peers_lost",
     # Signing (zero without a key): bus states refused, autopilot-link frames refused.
-    "bus_unsigned", "bus_bad_signature", "bus_replayed", "mav_sig_refused",
+    "bus_unsigned", "bus_bad_signature", "bus_replayed", "mav_sig_refused", "bus_signed",
 )
 
 
@@ -229,6 +231,7 @@ class Node:
             merged.update(c)
         merged.update(asdict(self.controller.counters))
         merged["link_up"] = int(self.link.up)
+        merged["bus_signed"] = int(self.bus.signer is not None)
         in_offboard = self.vehicle is not None and is_offboard(self.vehicle.mode)
         merged["in_offboard"] = 1 if in_offboard else (2 if self.released else 0)
         return {k: int(merged.get(k, 0)) for k in STATUS_COUNTERS}
@@ -269,7 +272,8 @@ class Node:
         a = _norm(d.accel_ned_mps2) if d is not None else 0.0
         return (f"t={self.own_time_s:.1f}s {mode}, {what}, |a|={a:.2f} m/s^2, "
                 f"setpoints {c['setpoints_tx']}, states tx {c['state_tx']} rx {c['state_rx']} "
-                f"dropped {c['bus_dropped']}, mav bad {c['mav_bad']}")
+                f"dropped {c['bus_dropped']}, mav bad {c['mav_bad']}"
+                f"{'' if c['bus_signed'] else ', bus UNSIGNED'}")
 
 
 def _norm(v) -> float:

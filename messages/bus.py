@@ -82,7 +82,9 @@ Status payload, version 1 (UTF-8 JSON object, <= 4096 bytes)
 ``{"v": 1, "swarm": id, "sysid": k, "seq": n, "time_s": t, "role": r, "leader": j|null,
 "a_mps2": [|a1|, |a2|, |a3|, |a4|], "a_total_mps2": x, "counters": {name: int}}``
 exactly these keys (a new field is a new version); role is one of ROLES; a_mps2 are the
-saturated behaviour magnitudes of (21)-(23).
+saturated behaviour magnitudes of (21)-(23); at most MAX_STATUS_COUNTERS counters (48:
+the companion's 33 and room to grow; 48 names of 32 characters with 19-digit values
+still fit the 4096 bytes).
 Human- and tool-readable; it is not on the control path, so JSON's cost does not matter.
 """
 from __future__ import annotations
@@ -109,6 +111,7 @@ MAX_POS_M = 1e6
 MAX_SPEED_MPS = 100.0
 MAX_TIME_S = 1e7
 MAX_STATUS_BYTES = 4096
+MAX_STATUS_COUNTERS = 48
 ROLES = ("main_leader", "follower")
 
 _SWARM_ID_RE = re.compile(r"[A-Za-z0-9_-]{1,32}")
@@ -439,7 +442,7 @@ def _status_problem(s: VehicleStatus) -> str | None:
             isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
             and 0 <= a < 1e4 for a in mags):
         return "bad acceleration magnitudes"
-    if not isinstance(s.counters, Mapping) or len(s.counters) > 32 or not all(
+    if not isinstance(s.counters, Mapping) or len(s.counters) > MAX_STATUS_COUNTERS or not all(
             isinstance(k, str) and _COUNTER_RE.fullmatch(k) and is_int(v) and 0 <= v < 2**63
             for k, v in s.counters.items()):
         return "bad counters"

@@ -11,6 +11,8 @@ import sys
 import pytest
 from companion_support import REPO, BusWatcher, Processes, free_port, swarm_id, wait_for, write_scenario
 
+from companion.cli import UNSIGNED_WARNING
+
 
 def _run(*args) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "companion.cli", *args], cwd=REPO,
@@ -72,6 +74,43 @@ def test_sigterm_and_parent_death_end_it_cleanly(tmp_path, procs):
     finally:
         if child_pid is not None and _alive(child_pid):
             os.kill(child_pid, signal.SIGKILL)
+        if watcher is not None:
+            watcher.close()
+
+
+def test_bus_key_and_signing_key_together_is_one_line_exit_2(tmp_path):
+    (tmp_path / "k").write_bytes(os.urandom(32))
+    r = _run("--sysid", "1", "--config", "configs/paper_v5.toml", "--bus-key",
+             str(tmp_path / "k"), "--signing-key", str(tmp_path / "k"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert "--bus-key and --signing-key: expected one of them" in r.stderr
+
+
+def test_unsigned_warns_once_at_start_and_its_status_says_so(tmp_path, procs):
+    swarm = swarm_id()
+    path = write_scenario(tmp_path / "s.toml", swarm, [1, 2])
+    (tmp_path / "bus.key").write_bytes(os.urandom(32))
+    z1, z2 = free_port(), free_port()
+    watcher = None
+    try:
+        unsigned = procs.companion(1, path, free_port(socket.SOCK_DGRAM), z1, [])
+        signed = procs.start(["-m", "companion.cli", "--sysid", "2", "--config", str(path),
+                              "--mavlink", f"udpin:127.0.0.1:{free_port(socket.SOCK_DGRAM)}",
+                              "--no-multicast", "--zenoh-listen", f"tcp/127.0.0.1:{z2}",
+                              "--bus-key", str(tmp_path / "bus.key")], "companion2")
+        watcher = BusWatcher(swarm, [z1, z2])
+        st1 = watcher.wait_status(1, lambda s: True, 20.0, "companion 1 running")
+        st2 = watcher.wait_status(2, lambda s: True, 20.0, "companion 2 running")
+        assert st1.counters["bus_signed"] == 0 and st2.counters["bus_signed"] == 1
+        log1 = open(unsigned.log_path).read()
+        log2 = open(signed.log_path).read()
+        assert log1.count(UNSIGNED_WARNING) == 1, log1
+        assert "[security] key_file" in UNSIGNED_WARNING and "--signing-key" in UNSIGNED_WARNING
+        assert "steer this aircraft" in UNSIGNED_WARNING
+        assert "UNSIGNED" in log1 and "WARNING" not in log2, log2
+        assert "bus signed, autopilot link unsigned" in log2, log2
+    finally:
         if watcher is not None:
             watcher.close()
 
