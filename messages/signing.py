@@ -23,6 +23,7 @@ link and every bus state; link ids keep the channels apart (``AUTOPILOT_LINK_ID`
 from __future__ import annotations
 
 import hashlib
+import os
 import time
 from pathlib import Path
 
@@ -104,6 +105,25 @@ def read_key_file(path: str | Path, what: str) -> bytes:
     if len(key) != KEY_BYTES:
         raise ConfigError(f"{what}: {path} holds {len(key)} bytes, expected exactly "
                           f"{KEY_BYTES} (e.g. head -c {KEY_BYTES} /dev/urandom > {Path(path).name})")
+    return key
+
+
+def write_new_key_file(path: str | Path, what: str) -> bytes:
+    """A fresh random key, written to a new file ``path`` readable by its owner only
+    (0600 from the first byte: created with that mode, never chmod-ed after). An
+    existing file is never replaced (it may be someone's key): ConfigError naming
+    ``what``."""
+    key = os.urandom(KEY_BYTES)
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        raise ConfigError(f"{what}: {path} already exists; expected no file there (a new "
+                          "key is made for each run and never overwrites one): remove it "
+                          "or choose another folder") from None
+    except OSError as e:
+        raise ConfigError(f"{what}: cannot create {path}: {e.strerror or e}") from None
+    with os.fdopen(fd, "wb") as f:
+        f.write(key)
     return key
 
 

@@ -1,6 +1,7 @@
 """formation-swarm: fly a scenario with one command, and report on it.
 
     formation-swarm run CONFIG [--lockstep] [--speedup X] [--duration S] [--out DIR]
+                               [--insecure] [--quiet]
     formation-swarm report DIR
 
 `run` flies every vehicle of the scenario: by default as real processes (one
@@ -9,7 +10,9 @@ bus in peer mode: nothing else to install or start); with --lockstep in this one
 process, deterministic and as fast as the machine allows. Either way it writes one
 .tlog per vehicle, the paper's figures and metrics.json into the run folder, prints the
 acceptance verdict and exits 0 only if every criterion of the scenario holds (1
-otherwise, 2 for a bad config or option).
+otherwise, 2 for a bad config or option). A distributed run's bus is signed: with the
+scenario's [security] key_file, or else with a fresh key written into the run folder
+(swarm.security); --insecure leaves it unsigned, and says so.
 """
 from __future__ import annotations
 
@@ -36,6 +39,10 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
     run.add_argument("--out", help="run folder (default: a new folder under runs/)")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.add_argument("--insecure", action="store_true",
+                     help="distributed mode: no swarm key for the run (an unsigned bus: any "
+                          "process that reaches it can steer the aircraft); a scenario's "
+                          "[security] key_file still signs")
     rep = sub.add_parser("report", help="redraw figures and metrics from a run folder's logs")
     rep.add_argument("dir")
     return p
@@ -84,7 +91,8 @@ def cmd_run(args) -> int:
     else:
         from swarm.distributed import run_distributed
         mode = "distributed"
-        run_distributed(sc, out, args.duration, args.speedup, show=show)
+        keys = _run_keys(sc, out, args.insecure, show)
+        run_distributed(sc, out, args.duration, args.speedup, show=show, keys=keys)
     m = report(out, mode)
     wall = time.perf_counter() - t0
     print(summary(m))
@@ -97,6 +105,21 @@ def cmd_run(args) -> int:
     for f in m["failures"]:
         print(f"  - {f}")
     return 1
+
+
+def _run_keys(sc, out: Path, insecure: bool, show):
+    """The run's keys. An unsigned bus, or an --insecure that was overruled, is said on
+    stderr, which --quiet never hides; the signed default is a progress line."""
+    from swarm.security import run_keys
+    keys = run_keys(sc.companion.key_file, sc.companion.key_where, out, insecure)
+    if keys.origin == "insecure":
+        print(f"formation-swarm: WARNING: bus {keys.describe()}", file=sys.stderr)
+    elif insecure:
+        print("formation-swarm: --insecure ignored: the scenario's [security] key_file "
+              "signs this run", file=sys.stderr)
+    if show and keys.origin != "insecure":
+        show(f"signing: {keys.describe()}")
+    return keys
 
 
 def cmd_report(args) -> int:

@@ -17,6 +17,10 @@ at its lease, as for a node out of range), link_cut opens a swarm.relay.UdpRelay
 that vehicle and its companion before the start and drops everything in it, both ways,
 for the cut. Bus and plant faults are lockstep-only and refused here. What was applied,
 and when, goes to faults.json in the run folder.
+
+Signing (swarm.security): the bus states are always signed unless the caller passes
+keys that say otherwise (formation-swarm run --insecure): with the scenario's key, as
+are the vehicle links; without one, with a fresh key the run writes into its folder.
 """
 from __future__ import annotations
 
@@ -40,6 +44,7 @@ from swarm.faults import JOURNAL, KillCompanion, LinkCut, LoseVehicle
 from swarm.progress import EVERY_S, follower_errors
 from swarm.relay import UdpRelay
 from swarm.scenario import Scenario
+from swarm.security import RunKeys, run_keys
 
 START_TIMEOUT_S = 60.0     # companions on the bus (first start compiles nothing, but
                            # imports numpy, zenoh and pymavlink: a few seconds on CI)
@@ -83,35 +88,40 @@ def _endpoint(port: int) -> str:
 
 
 def companion_cmd(scenario: Scenario, sysid: int, ports: Ports,
-                  mavlink_port: int | None = None) -> list[str]:
-    """``mavlink_port``: listen there instead of companion_base + K - 1 (behind a relay)."""
+                  mavlink_port: int | None = None, keys: RunKeys | None = None) -> list[str]:
+    """``mavlink_port``: listen there instead of companion_base + K - 1 (behind a relay).
+    ``keys``: a key of the run's own signs the bus only (a scenario's key the companion
+    reads from the scenario, links included)."""
     port = ports.companion_base + sysid - 1 if mavlink_port is None else mavlink_port
     cmd = [sys.executable, "-m", "companion.cli", "--sysid", str(sysid), "--config",
            str(scenario.path), "--mavlink", f"udpin:127.0.0.1:{port}",
            "--no-multicast", "--quiet"]
+    if keys is not None and keys.origin == "run":
+        cmd += ["--bus-key", str(keys.key_file)]
     if sysid == scenario.sysids[0]:
         return cmd + ["--zenoh-listen", _endpoint(ports.zenoh)]
     return cmd + ["--zenoh-connect", _endpoint(ports.zenoh)]
 
 
 def sitl_cmd(scenario: Scenario, out_dir: Path, ports: Ports, duration_s: float,
-             speedup: float) -> list[str]:
+             speedup: float, keys: RunKeys | None = None) -> list[str]:
     cmd = [sys.executable, "-m", "sitl.cli", "--scenario", str(scenario.path),
            "--speedup", str(speedup), "--duration", str(duration_s), "--log-dir", str(out_dir),
            "--companion-port-base", str(ports.companion_base), "--gcs-port", str(ports.gcs)]
-    if scenario.companion.key_file is not None:    # [security]: signed vehicle links
-        cmd += ["--signing-key", str(scenario.companion.key_file)]
-    return cmd     # (the companions read the key from the scenario themselves)
+    if keys is not None and keys.links_signed:     # [security]: signed vehicle links
+        cmd += ["--signing-key", str(keys.key_file)]
+    return cmd
 
 
 class _Watcher:
     """The launcher's own Zenoh session: who is alive, and the latest state of each."""
 
-    def __init__(self, scenario: Scenario, ports: Ports):
+    def __init__(self, scenario: Scenario, ports: Ports, bus_key: bytes | None):
         opts = ZenohOptions(connect=[_endpoint(ports.zenoh)], multicast=False)
         self.swarm_id = scenario.companion.swarm_id
-        key = scenario.companion.signing_key()     # [security]: only signed states count
-        self.signer = BusSigner(key) if key is not None else None
+        # A signed bus: only signed states count, so a forger cannot fake the progress
+        # or the simulated clock the faults are timed on.
+        self.signer = BusSigner(bus_key) if bus_key is not None else None
         self.session = zenoh.open(zenoh_config(opts, scenario.companion.settings.liveliness_lease_s))
         self.alive: set[int] = set()
         self.states: dict = {}
@@ -202,11 +212,17 @@ def _stop(procs: list[subprocess.Popen]) -> None:
 
 
 def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
-                    speedup: float = 1.0, show=None, ports: Ports | None = None) -> None:
+                    speedup: float = 1.0, show=None, ports: Ports | None = None,
+                    keys: RunKeys | None = None) -> None:
+    """``keys``: swarm.security.run_keys; by default the scenario's key, or else a fresh
+    one made in out_dir (a signed bus unless the caller chose otherwise)."""
     duration = scenario.duration_s if duration_s is None else duration_s
     scenario.fault_plan.check_mode("distributed", str(scenario.path))
     ports = ports or Ports.free(max(scenario.sysids))
     out_dir.mkdir(parents=True, exist_ok=True)
+    if keys is None:
+        keys = run_keys(scenario.companion.key_file, scenario.companion.key_where, out_dir,
+                        insecure=False)
     env = dict(os.environ, PYTHONUNBUFFERED="1", **{PARENT_PID_ENV: str(os.getpid())})
     procs: list[subprocess.Popen] = []
     companions: dict[int, subprocess.Popen] = {}
@@ -223,11 +239,11 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
             f = open(out_dir / f"companion_{s}.log", "wb")
             files.append(f)
             port = relays[s].companion_addr[1] if s in relays else None
-            companions[s] = subprocess.Popen(companion_cmd(scenario, s, ports, port), stdout=f,
+            companions[s] = subprocess.Popen(companion_cmd(scenario, s, ports, port, keys), stdout=f,
                                              stderr=subprocess.STDOUT, env=env)
             procs.append(companions[s])
         injector = _Injector(scenario, companions, relays, show)
-        watcher = _Watcher(scenario, ports)
+        watcher = _Watcher(scenario, ports, keys.bus_key)
         deadline = time.monotonic() + START_TIMEOUT_S
         while watcher.alive != set(scenario.sysids):
             _check_alive(procs, out_dir)
@@ -242,7 +258,7 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
                  f"(x{speedup:g}, {duration:g} s simulated)")
         f = open(out_dir / "sitl.log", "wb")
         files.append(f)
-        sitl = subprocess.Popen(sitl_cmd(scenario, out_dir, ports, duration, speedup),
+        sitl = subprocess.Popen(sitl_cmd(scenario, out_dir, ports, duration, speedup, keys),
                                 stdout=f, stderr=subprocess.STDOUT, env=env)
         procs.append(sitl)
         next_show = 0.0

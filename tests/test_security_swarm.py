@@ -1,35 +1,30 @@
-"""[security] key_file end to end: the scenario's key checks (one-line errors naming the
-key, the value and what was expected), and a signed three-vehicle distributed run
-(formation-sitl + one formation-companion each, real UDP and Zenoh) flown while a raw
-Zenoh session without the key keeps publishing forged and replayed B1 states on the
-same bus: the followers refuse and count them and the run meets its criteria."""
+"""Signed swarm runs end to end. The scenario's [security] key_file checks (one-line
+errors naming the key, the value and what was expected); a signed three-vehicle
+distributed run (formation-sitl + one formation-companion each, real UDP and Zenoh)
+flown while a raw Zenoh session without the key keeps publishing forged and replayed B1
+states on the same bus (tests/attack_support.py): the followers refuse and count them
+and the run meets its criteria. And the default: formation-swarm run with no key signs
+the bus with a fresh key of its own, so the same keyless attack moves nobody, while the
+run the user chose to leave unsigned (--insecure) is steered by it; both judged from
+the SITL's tlogs."""
 from __future__ import annotations
 
 import json
 import os
 import shutil
-import threading
-import time
+import stat
 
 import pytest
-import zenoh
-from companion_support import swarm_id, write_scenario
-from test_security_codec import rebuild_with_seq
+from attack_support import Attacker, fly_under_attack
+from companion_support import swarm_id, wait_for, write_scenario
 
-from messages.bus import (
-    all_states_selector,
-    all_status_selector,
-    decode_state,
-    decode_status,
-    encode_state,
-    parse_key,
-    state_key,
-)
-from messages.signing import BusSigner
+from companion.cli import UNSIGNED_WARNING
+from messages.config import ConfigError
 from swarm import scenario as scenario_mod
 from swarm.cli import main as swarm_main
 from swarm.distributed import Ports, run_distributed
 from swarm.report import SCENARIO_COPY, report
+from swarm.security import RUN_KEY, run_keys
 
 # Loose enough for a loaded 2-core machine (the distributed loop has real latency), tight
 # enough to catch one accepted forgery: it puts B1 30 m to the side with a seq 500 ahead,
@@ -88,73 +83,6 @@ def test_companion_cli_key_errors_exit_2(tmp_path):
                            str(tmp_path / "none.key")]) == 2
 
 
-class Attacker:
-    """A raw Zenoh session with no key on the run's bus (the launcher's loopback
-    endpoint, multicast off): records genuine B1 states and statuses, and answers each
-    new genuine B1 state with one attack, in turn: a forged state unsigned, the same
-    signed with a wrong key, a genuine state captured earlier re-published, and that one
-    with its seq bumped under the old signature."""
-
-    KINDS = ("unsigned", "wrong_key", "replay", "bumped_seq")
-
-    def __init__(self, swarm: str, zenoh_port: int, key: bytes):
-        cfg = zenoh.Config()
-        cfg.insert_json5("mode", '"peer"')
-        cfg.insert_json5("scouting/multicast/enabled", "false")
-        cfg.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{zenoh_port}"]))
-        self.swarm, self.verify = swarm, BusSigner(key)     # the test's own check only
-        self.session = zenoh.open(cfg)
-        self.states = self.session.declare_subscriber(all_states_selector(swarm),
-                                                      zenoh.handlers.RingChannel(4096))
-        self.status = self.session.declare_subscriber(all_status_selector(swarm),
-                                                      zenoh.handlers.RingChannel(4096))
-        self.genuine: list[bytes] = []
-        self.sent = {k: 0 for k in self.KINDS}
-        self.counters: dict[int, dict] = {}
-        self.leaders: dict[int, set] = {}
-
-    def poll(self) -> None:
-        while (s := self.states.try_recv()) is not None:
-            key = parse_key(str(s.key_expr))
-            data = s.payload.to_bytes()
-            if key is None or key.sysid != 1:
-                continue
-            if decode_state(data, self.swarm, 1, self.verify) is not None:
-                self.genuine.append(data)
-                self._attack()
-        while (s := self.status.try_recv()) is not None:
-            st = decode_status(s.payload.to_bytes(), self.swarm)
-            if st is not None:
-                self.counters[st.sysid] = dict(st.counters)
-                if any(self.sent.values()):     # from the first attack on
-                    self.leaders.setdefault(st.sysid, set()).add(st.leader_sysid)
-
-    def _attack(self) -> None:
-        if len(self.genuine) < 20:
-            return
-        kind = self.KINDS[sum(self.sent.values()) % len(self.KINDS)]
-        old = self.genuine[-20]               # ~0.4 s old: every receiver has seen newer
-        last = decode_state(self.genuine[-1], self.swarm, 1, BusSigner(self.verify.key))
-        if kind in ("unsigned", "wrong_key"):
-            # Plausible: B1's newest state 30 m to the east, seq far ahead.
-            forged = type(last)(1, last.seq + 500, last.time_s + 0.02,
-                                (last.pos_ned_m[0], last.pos_ned_m[1] + 30.0, last.pos_ned_m[2]),
-                                last.vel_ned_mps, last.lat_deg, last.lon_deg, last.alt_m)
-            frame = encode_state(forged, self.swarm,
-                                 BusSigner(bytes(32)) if kind == "wrong_key" else None)
-        elif kind == "replay":
-            frame = old
-        else:
-            frame = rebuild_with_seq(old, last.seq + 500)
-        self.session.put(state_key(self.swarm, 1), frame)
-        self.sent[kind] += 1
-
-    def close(self) -> None:
-        self.states.undeclare()
-        self.status.undeclare()
-        self.session.close()
-
-
 def test_signed_distributed_run_under_attack_meets_its_criteria(tmp_path):
     key = os.urandom(32)
     swarm = swarm_id()
@@ -164,29 +92,9 @@ def test_signed_distributed_run_under_attack_meets_its_criteria(tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     shutil.copyfile(path, out / SCENARIO_COPY)      # as formation-swarm run does
-    errors: list[BaseException] = []
-
-    def fly():
-        try:
-            run_distributed(sc, out, None, 4.0, ports=ports)
-        except BaseException as e:  # noqa: BLE001 - reported by the test
-            errors.append(e)
-    t0 = time.monotonic()
-    runner = threading.Thread(target=fly, daemon=True)
-    runner.start()
-    attacker = Attacker(swarm, ports.zenoh, key)
-    try:
-        while runner.is_alive():
-            attacker.poll()
-            runner.join(0.005)            # polling the bus while the run goes on
-            assert time.monotonic() - t0 < 90, "the run did not end"
-        attacker.poll()
-    finally:
-        attacker.close()
-        runner.join(30)
-    assert not errors, errors
+    attacker, _, wall = fly_under_attack(lambda: run_distributed(sc, out, None, 4.0, ports=ports),
+                                         lambda: Attacker(swarm, ports.zenoh, key))
     m = report(out, "distributed")
-    wall = time.monotonic() - t0
     print(f"\nsigned distributed run under attack: {wall:.1f} s wall, attacks sent "
           f"{attacker.sent}, passed {m['passed']}")
     for s in (2, 3):
@@ -201,8 +109,124 @@ def test_signed_distributed_run_under_attack_meets_its_criteria(tmp_path):
     assert min(attacker.sent.values()) >= 20
     assert m["passed"], m["failures"]
     # The vehicles' links were signed: every frame of the SITL's tlog carries a signature.
+    assert all(_signed(f) for f in _tlog_frames(out / "vehicle_2.tlog", 200))
+
+
+def _tlog_frames(path, n: int) -> list:
     from pymavlink import mavutil
-    log = mavutil.mavlink_connection(str(out / "vehicle_2.tlog"))
-    frames = [log.recv_msg() for _ in range(200)]
-    assert all(f is not None and f.get_msgbuf()[0] == 0xFD and f.get_msgbuf()[2] & 1
-               for f in frames)
+    log = mavutil.mavlink_connection(str(path))
+    frames = [log.recv_msg() for _ in range(n)]
+    assert all(f is not None for f in frames)
+    return frames
+
+
+def _signed(frame) -> bool:
+    buf = frame.get_msgbuf()
+    return buf[0] == 0xFD and bool(buf[2] & 1)     # MAVLink 2, incompat flag SIGNED
+
+
+# --------------------------------------------------------------- secure by default
+
+def test_run_keys_scenario_wins_default_is_fresh_0600_insecure_is_none(tmp_path):
+    scenario_key = tmp_path / "mine.key"
+    scenario_key.write_bytes(b"s" * 32)
+    keys = run_keys(scenario_key, "s.toml: security.key_file", tmp_path / "a", insecure=True)
+    assert (keys.bus_key, keys.links_signed, keys.origin) == (b"s" * 32, True, "scenario")
+    assert run_keys(None, "", tmp_path, insecure=True).bus_key is None
+    made = []
+    for d in ("b", "c"):
+        (tmp_path / d).mkdir()
+        keys = run_keys(None, "", tmp_path / d, insecure=False)
+        path = tmp_path / d / RUN_KEY
+        assert keys.key_file == path and not keys.links_signed and keys.origin == "run"
+        assert path.read_bytes() == keys.bus_key and len(keys.bus_key) == 32
+        assert stat.S_IMODE(path.stat().st_mode) == 0o600
+        made.append(keys.bus_key)
+    assert made[0] != made[1]          # fresh per run: 2**-256 to collide
+    # A file already there may be someone's key: refused, never overwritten.
+    with pytest.raises(ConfigError, match="already exists"):
+        run_keys(None, "", tmp_path / "b", insecure=False)
+    assert (tmp_path / "b" / RUN_KEY).read_bytes() == made[0]
+
+
+# The issue's attack: a keyless process publishes B1's state 50 m to the east with a
+# newer payload seq, answering every genuine B1 state (so at B1's own 50 Hz).
+GHOST_OFFSET_E_M = 50.0
+
+
+def _cli_run_under_attack(tmp_path, monkeypatch, capsys, *options: str):
+    """formation-swarm run under the attack: (run folder, exit status, metrics, attacker,
+    the run's stderr)."""
+    swarm = swarm_id()
+    path = _scenario(tmp_path, security=None, swarm=swarm)
+    ports = Ports.free(3)
+    # formation-swarm picks free ports itself; the attacker must know the bus's.
+    monkeypatch.setattr(Ports, "free", classmethod(lambda cls, n: ports))
+    out = tmp_path / "run"
+    key_path = out / RUN_KEY
+
+    def attacker():
+        key = None              # the test's check of genuine states, never used to sign
+        if "--insecure" not in options:
+            wait_for(lambda: key_path.exists() and key_path.stat().st_size == 32, 30.0,
+                     "the run's key")
+            key = key_path.read_bytes()
+        return Attacker(swarm, ports.zenoh, key, kinds=("unsigned",),
+                        offset_e_m=GHOST_OFFSET_E_M)
+    argv = ["run", str(path), "--speedup", "4", "--out", str(out), "--quiet", *options]
+    attacker, rc, wall = fly_under_attack(lambda: swarm_main(argv), attacker)
+    m = json.loads((out / "metrics.json").read_text())      # from the tlogs alone
+    err = capsys.readouterr().err
+    worst = max(m["followers"].values(), key=lambda f: f.get("distance_err_max_m", 0.0))
+    lines = [f"\n{' '.join(options) or 'default'} run under the ghost attack: {wall:.1f} s "
+          f"wall, exit {rc}, forged states sent {attacker.sent['unsigned']}; worst distance "
+          f"error {worst['distance_err_max_m']:.3f} m, worst azimuth error "
+          f"{max(f['azimuth_err_max_deg'] for f in m['followers'].values()):.1f} deg, "
+          f"closest pair {m['min_separation_m']:.2f} m"]
+    for s in (2, 3):
+        c = attacker.counters[s]
+        lines.append(f"  B{s}: bus_signed {c['bus_signed']}, bus_unsigned {c['bus_unsigned']}, "
+                     f"states_accepted {c['states_accepted']}, states_stale {c['states_stale']}")
+    with capsys.disabled():
+        print("\n".join(lines))
+    return out, rc, m, attacker, err
+
+
+def test_default_run_signs_the_bus_with_its_own_key_and_keeps_its_slots(tmp_path, monkeypatch,
+                                                                        capsys):
+    out, rc, m, attacker, err = _cli_run_under_attack(tmp_path, monkeypatch, capsys)
+    assert rc == 0 and m["passed"], m["failures"]
+    assert "WARNING" not in err, err
+    key_path = out / RUN_KEY
+    assert len(key_path.read_bytes()) == 32 and stat.S_IMODE(key_path.stat().st_mode) == 0o600
+    assert attacker.sent["unsigned"] >= 100
+    for s in (2, 3):
+        c = attacker.counters[s]
+        assert c["bus_signed"] == 1 and c["bus_unsigned"] > 0, c
+        assert attacker.leaders[s] == {1}, attacker.leaders
+        assert UNSIGNED_WARNING not in (out / f"companion_{s}.log").read_text()
+        # Within the scenario's tolerance, against a ghost 25 tolerances away.
+        assert m["followers"][f"B{s}"]["distance_err_max_m"] < 2.0
+    # The MAVLink links stay unsigned by default, so a ground station needs no key.
+    assert not any(_signed(f) for f in _tlog_frames(out / "vehicle_2.tlog", 200))
+
+
+def test_insecure_run_says_so_and_the_ghost_pulls_the_followers_away(tmp_path, monkeypatch,
+                                                                     capsys):
+    out, rc, m, attacker, err = _cli_run_under_attack(tmp_path, monkeypatch, capsys,
+                                                      "--insecure")
+    assert rc == 1 and not m["passed"]
+    assert "WARNING: bus UNSIGNED (--insecure)" in err, err
+    assert not (out / RUN_KEY).exists()
+    for s in (2, 3):
+        c = attacker.counters[s]
+        assert c["bus_signed"] == 0 and c["bus_unsigned"] == 0, c
+        log = (out / f"companion_{s}.log").read_text()
+        assert log.count(UNSIGNED_WARNING) == 1, log
+    # A follower that took the ghost for B1 flies its slot 50 m east of the real B1: 10 m
+    # behind-and-beside the ghost at 20 deg is 47-54 m from B1 (|(-9.4, 50 -+ 3.4)|),
+    # 37-44 m off the 10 m distance once it gets there. Judged at half the offset
+    # (12x the scenario's 2 m tolerance), so a follower still on its way counts.
+    worst = max(f["distance_err_max_m"] for f in m["followers"].values())
+    assert worst > GHOST_OFFSET_E_M / 2
+
