@@ -149,6 +149,17 @@ def test_run_keys_scenario_wins_default_is_fresh_0600_insecure_is_none(tmp_path)
     assert (tmp_path / "b" / RUN_KEY).read_bytes() == made[0]
 
 
+def test_insecure_with_a_scenario_key_keeps_the_key_and_says_so(tmp_path, capsys):
+    from swarm.cli import _run_keys
+    sc = scenario_mod.load(_scenario(tmp_path, key=b"k" * 32))
+    (tmp_path / "out").mkdir()
+    keys = _run_keys(sc, tmp_path / "out", True, None)
+    assert keys.bus_key == b"k" * 32 and keys.links_signed
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--insecure ignored" in err and "key_file" in err, err
+    assert not (tmp_path / "out" / RUN_KEY).exists()
+
+
 # The issue's attack: a keyless process publishes B1's state 50 m to the east with a
 # newer payload seq, answering every genuine B1 state (so at B1's own 50 Hz).
 GHOST_OFFSET_E_M = 50.0
