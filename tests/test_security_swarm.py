@@ -229,6 +229,7 @@ def test_insecure_run_says_so_and_the_ghost_pulls_the_followers_away(tmp_path, m
     assert rc == 1 and not m["passed"]
     assert "WARNING: bus UNSIGNED (--insecure)" in err, err
     assert not (out / RUN_KEY).exists()
+    assert attacker.sent["unsigned"] >= 100
     for s in (2, 3):
         c = attacker.counters[s]
         assert c["bus_signed"] == 0 and c["bus_unsigned"] == 0, c
