@@ -11,8 +11,8 @@ stream runs. With a swarm key (the scenario's [security] key_file, or --signing-
 the autopilot link is MAVLink 2 signed and bus states are signed and checked (with
 --bus-key, the bus states only). Without a key it warns, once, at start: any process
 that reaches the bus can steer this aircraft. A bad option or config prints one line
-and exits 2; SIGINT/SIGTERM (or the
-death of the parent process) end it cleanly, with the Zenoh session closed.
+and exits 2; SIGINT/SIGTERM (or the death of the parent process) end it cleanly, with
+the Zenoh session closed.
 """
 from __future__ import annotations
 
