@@ -20,6 +20,7 @@ import sys
 import threading
 
 from messages.config import ConfigError
+from messages.distribution import version
 from messages.lifecycle import LoopWatchdog, die_with_parent
 
 PRINT_INTERVAL_S = 5.0
@@ -33,6 +34,7 @@ CLOSE_DEADLINE_S = 2
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="formation-companion", description=__doc__.split("\n\n")[2],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     p.add_argument("--sysid", type=int, required=True, metavar="K",
                    help="this vehicle's MAVLink system id (a vehicle of the scenario)")
     p.add_argument("--config", required=True, metavar="TOML",

@@ -73,7 +73,7 @@ class FakeAutopilot:
 
     def poll(self) -> list:
         """Read what the companion sent; ACK its commands. Returns the messages."""
-        out = []
+        out: list = []
         while True:
             try:
                 data, addr = self.sock.recvfrom(4096)

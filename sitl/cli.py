@@ -17,6 +17,7 @@ import sys
 import threading
 
 from messages.config import ConfigError
+from messages.distribution import resolve_scenario, version
 from messages.lifecycle import die_with_parent
 
 
@@ -26,8 +27,10 @@ def _parser() -> argparse.ArgumentParser:
 
     p = argparse.ArgumentParser(prog="formation-sitl", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     what = p.add_mutually_exclusive_group(required=True)
-    what.add_argument("--scenario", metavar="TOML", help="every vehicle of a scenario")
+    what.add_argument("--scenario", metavar="TOML",
+                      help="every vehicle of a scenario (a file, or a bundled scenario's name)")
     what.add_argument("--sysid", type=int, metavar="K", help="one vehicle with this sysid")
     one = p.add_argument_group("one vehicle (--sysid)")
     one.add_argument("--lat", type=float, default=DEFAULT_ORIGIN.lat_deg, help="home latitude, deg")
@@ -89,7 +92,7 @@ def _run(args) -> int:
         if port is not None and not 1 <= port <= 65535:
             raise ConfigError(f"--{name.replace('_', '-')} {port}: expected 1..65535")
     if args.scenario:
-        spec = load_scenario(args.scenario)
+        spec = load_scenario(resolve_scenario(args.scenario))
     else:
         spec = single_vehicle(args.sysid, args.lat, args.lon, args.home_alt, args.alt,
                               args.heading, args.speed)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import math
 
+from messages.distribution import AIRFRAME, config_file
 from sitl.airframe import Airframe, airframe_record, load_airframe
 from sitl.dynamics import isa_density
 
@@ -91,7 +92,7 @@ def design_gains(af: Airframe, airspeed_mps: float | None = None, alt_m: float =
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="Print autopilot gains by successive loop closure")
-    ap.add_argument("--airframe", default="configs/airframes/paper_mav.toml")
+    ap.add_argument("--airframe", default=str(config_file(AIRFRAME)))
     args = ap.parse_args(argv)
     for key, value in design_gains(load_airframe(args.airframe)).items():
         print(f"{key} = {value:.4g}")

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from messages.config import ConfigError
+from messages.distribution import AIRFRAME, AUTOPILOT, config_file
 from messages.mavlink_profile import SETPOINT_TIMEOUT_DEFAULT_S
 from messages.signing import read_key_file
 from sitl.endpoint import Endpoint, default_links
@@ -18,9 +19,8 @@ from sitl.params import ParamTable, default_validator
 from sitl.scenario_file import ScenarioSpec
 from sitl.tlog import TlogWriter
 
-REPO = Path(__file__).resolve().parents[1]
-DEFAULT_AIRFRAME = REPO / "configs" / "airframes" / "paper_mav.toml"
-DEFAULT_AUTOPILOT = REPO / "configs" / "autopilot.toml"
+DEFAULT_AIRFRAME = config_file(AIRFRAME)
+DEFAULT_AUTOPILOT = config_file(AUTOPILOT)
 
 
 @dataclass

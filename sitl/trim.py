@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
+from messages.distribution import AIRFRAME, config_file
 from messages.frames import quat_from_euler
 from sitl.airframe import Airframe, airframe_record, load_airframe
 from sitl.dynamics import N_STATE, PD, PN, Q0, Q3, THRUST, P, Q, R, U, W, derivatives, isa_density
@@ -76,7 +77,7 @@ def trim_level(af: Airframe, airspeed_mps: float, gamma_rad: float = 0.0,
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="Trim the airframe in steady wings-level flight")
-    ap.add_argument("--airframe", default="configs/airframes/paper_mav.toml")
+    ap.add_argument("--airframe", default=str(config_file(AIRFRAME)))
     ap.add_argument("--speed", type=float, default=15.0, help="airspeed, m/s")
     ap.add_argument("--gamma-deg", type=float, default=0.0, help="flight-path angle, deg")
     ap.add_argument("--alt", type=float, default=0.0, help="altitude AMSL, m")

@@ -1,7 +1,9 @@
 """formation-swarm: fly a scenario with one command, and report on it.
 
-    formation-swarm run CONFIG [--lockstep] [--speedup X] [--duration S] [--out DIR]
+    formation-swarm run SCENARIO [--lockstep] [--speedup X] [--duration S] [--out DIR]
     formation-swarm report DIR
+    formation-swarm scenarios
+    formation-swarm init DIR [--force]
 
 `run` flies every vehicle of the scenario: by default as real processes (one
 formation-sitl for all vehicles, one formation-companion per vehicle, on UDP and a Zenoh
@@ -9,7 +11,9 @@ bus in peer mode: nothing else to install or start); with --lockstep in this one
 process, deterministic and as fast as the machine allows. Either way it writes one
 .tlog per vehicle, the paper's figures and metrics.json into the run folder, prints the
 acceptance verdict and exits 0 only if every criterion of the scenario holds (1
-otherwise, 2 for a bad config or option).
+otherwise, 2 for a bad config or option). SCENARIO is a TOML file, or the name of a
+scenario bundled with the package (`scenarios` lists them, `init` copies them all out
+for editing).
 """
 from __future__ import annotations
 
@@ -20,15 +24,19 @@ import time
 from pathlib import Path
 
 from messages.config import ConfigError
+from messages.distribution import bundled_scenarios, copy_configs, resolve_scenario, version
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="formation-swarm", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog=__doc__.split("\n\n", 2)[2])
+    p.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     sub = p.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="fly a scenario")
-    run.add_argument("config", help="scenario TOML, e.g. configs/paper_v5.toml")
+    run.add_argument("config", metavar="SCENARIO",
+                     help="scenario TOML (e.g. configs/paper_v5.toml) or a bundled "
+                          "scenario's name (e.g. paper_v5)")
     run.add_argument("--lockstep", action="store_true",
                      help="one process, no network, deterministic")
     run.add_argument("--speedup", type=float, default=1.0,
@@ -38,6 +46,10 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress lines")
     rep = sub.add_parser("report", help="redraw figures and metrics from a run folder's logs")
     rep.add_argument("dir")
+    sub.add_parser("scenarios", help="list the scenarios bundled with the package")
+    init = sub.add_parser("init", help="copy the bundled configs into a folder, to edit")
+    init.add_argument("dir")
+    init.add_argument("--force", action="store_true", help="overwrite files already there")
     return p
 
 
@@ -65,7 +77,7 @@ def cmd_run(args) -> int:
     from swarm.progress import Progress
     from swarm.report import SCENARIO_COPY, report, summary
 
-    sc = scenario_mod.load(args.config)
+    sc = scenario_mod.load(resolve_scenario(args.config))
     sc.companion.signing_key()   # [security] key_file: a bad key is an error before anything starts
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration {args.duration}: expected > 0 s")
@@ -113,10 +125,32 @@ def cmd_report(args) -> int:
     return 0 if m["passed"] else 1
 
 
+def cmd_scenarios(args) -> int:
+    found = bundled_scenarios()
+    width = max(len(s.name) for s in found)
+    for s in found:
+        duration = f"{s.duration_s:g} s" if s.duration_s is not None else ""
+        print(f"{s.name:<{width}}  {s.vehicles:2d} vehicles  {duration:>6}  {s.summary}")
+    print("run one with `formation-swarm run NAME`; `formation-swarm init DIR` copies "
+          "them out for editing")
+    return 0
+
+
+def cmd_init(args) -> int:
+    dest = Path(args.dir)
+    written = copy_configs(dest, args.force)
+    print(f"{len(written)} files written under {dest}/; e.g. "
+          f"`formation-swarm run {dest / 'paper_v5.toml'}`")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "report": cmd_report, "scenarios": cmd_scenarios, "init": cmd_init}
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        return cmd_run(args) if args.command == "run" else cmd_report(args)
+        return COMMANDS[args.command](args)
     except ConfigError as e:
         print(f"formation-swarm: {e}", file=sys.stderr)
         return 2
