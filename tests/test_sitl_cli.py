@@ -123,7 +123,9 @@ def test_sigterm_ends_cleanly_and_a_killed_run_leaves_readable_tlogs(tmp_path, p
             # What it sent and what it received.
             assert {"HEARTBEAT", "ATTITUDE", "AUTOPILOT_VERSION", "COMMAND_LONG",
                     "COMMAND_ACK"} <= types, (sig, types)
-            dump = subprocess.run([sys.executable, str(REPO / ".venv/bin/mavlogdump.py"),
+            # The tool as a module of the pymavlink this interpreter imports: its script's
+            # folder differs between venvs, conda and system installs.
+            dump = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump",
                                    "--types", "COMMAND_ACK", str(tlog)],
                                   capture_output=True, text=True, timeout=60)
             assert dump.returncode == 0 and "COMMAND_ACK" in dump.stdout
