@@ -20,7 +20,7 @@ import sys
 import threading
 
 from messages.config import ConfigError
-from messages.distribution import version
+from messages.distribution import resolve_scenario, version
 from messages.lifecycle import LoopWatchdog, die_with_parent
 
 PRINT_INTERVAL_S = 5.0
@@ -38,7 +38,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sysid", type=int, required=True, metavar="K",
                    help="this vehicle's MAVLink system id (a vehicle of the scenario)")
     p.add_argument("--config", required=True, metavar="TOML",
-                   help="scenario file ([swarm], [[vehicles]], [guidance], [companion], ...)")
+                   help="scenario file ([swarm], [[vehicles]], [guidance], [companion], ...), "
+                        "or a bundled scenario's name")
     p.add_argument("--mavlink", metavar="URL",
                    help="autopilot link: udpin:HOST:PORT (listen; answer the vehicle where "
                         "it sends from) or udpout:HOST:PORT (send to it). Default "
@@ -82,7 +83,7 @@ def _run(args, say) -> int:
     from messages.mavlink_profile import companion_port
     from messages.signing import BusSigner, read_key_file
 
-    scenario = load_companion_scenario(args.config)
+    scenario = load_companion_scenario(resolve_scenario(args.config))
     controller = scenario.controller(args.sysid)         # ConfigError if not in the scenario
     settings = scenario.settings
     key = (read_key_file(args.signing_key, "--signing-key") if args.signing_key
