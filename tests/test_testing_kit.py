@@ -103,7 +103,8 @@ def test_firmware_px4_runs_and_others_are_refused_or_passed_through(formation_si
         assert firmware_args("ardupilot") == ["--firmware", "ardupilot"]
         sitl = formation_sitl(firmware="ardupilot")
         assert "--firmware" in sitl.process.args and "ardupilot" in sitl.process.args
-    with pytest.raises(ValueError, match="firmware='bogus'"):
+    # Refused by the kit (no option, or not among its choices) or by formation-sitl itself.
+    with pytest.raises((ValueError, RuntimeError), match="bogus"):
         formation_sitl(firmware="bogus")
 
 
