@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import select
 import signal
 import socket
 import subprocess
@@ -185,8 +186,6 @@ class Sitl:
     def _wait_streaming(self, timeout_s: float) -> None:
         """Ready means datagrams reach every port the vehicles stream to."""
         waiting = set(self._held.values())
-        for sock in waiting:
-            sock.setblocking(False)
         deadline = time.monotonic() + timeout_s
         while waiting:
             assert self.process is not None
@@ -196,13 +195,10 @@ class Sitl:
             if time.monotonic() > deadline:
                 raise RuntimeError(f"formation-sitl not streaming to every port within "
                                    f"{timeout_s:g} s:\n{self.output()}")
-            for sock in list(waiting):
-                try:
-                    if sock.recv(65536):
-                        waiting.discard(sock)
-                except BlockingIOError:
-                    pass
-            time.sleep(0.01)
+            readable, _, _ = select.select(list(waiting), [], [], 0.1)
+            for sock in readable:
+                sock.recv(65536)
+                waiting.discard(sock)
 
     def _release(self) -> None:
         for sock in self._held.values():
