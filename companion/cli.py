@@ -22,6 +22,7 @@ import sys
 import threading
 
 from messages.config import ConfigError
+from messages.distribution import resolve_scenario, version
 from messages.lifecycle import LoopWatchdog, die_with_parent
 
 PRINT_INTERVAL_S = 5.0
@@ -38,10 +39,12 @@ UNSIGNED_WARNING = ("WARNING: the bus is unsigned, so any process that reaches i
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="formation-companion", description=__doc__.split("\n\n")[2],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     p.add_argument("--sysid", type=int, required=True, metavar="K",
                    help="this vehicle's MAVLink system id (a vehicle of the scenario)")
     p.add_argument("--config", required=True, metavar="TOML",
-                   help="scenario file ([swarm], [[vehicles]], [guidance], [companion], ...)")
+                   help="scenario file ([swarm], [[vehicles]], [guidance], [companion], ...), "
+                        "or a bundled scenario's name")
     p.add_argument("--mavlink", metavar="URL",
                    help="autopilot link: udpin:HOST:PORT (listen; answer the vehicle where "
                         "it sends from) or udpout:HOST:PORT (send to it). Default "
@@ -89,7 +92,7 @@ def _run(args, say) -> int:
     from messages.mavlink_profile import companion_port
     from messages.signing import BusSigner, read_key_file
 
-    scenario = load_companion_scenario(args.config)
+    scenario = load_companion_scenario(resolve_scenario(args.config))
     controller = scenario.controller(args.sysid)         # ConfigError if not in the scenario
     settings = scenario.settings
     link_key, bus_key = _keys(args, scenario, read_key_file)
