@@ -26,11 +26,18 @@ fixed in the leader's velocity frame as that frame turns at w = v x a / |v|^2:
     a_ff = a_L + w x (w x r),   r = the slot's offset from the leader in NED.
 The paper's constant-gain behaviours alone need a steady error to make a turn's
 centripetal acceleration, and down a front-mode chain those errors add up.
+
+With ``slot_frame = "leader_path"`` (not in the paper) the controller keeps a short
+track of each vehicle up its chain and flies to the slot on its leader's past path
+(companion.path_slot) as to a moving point: the four behaviours with d_e = 0 about that
+point, its acceleration fed forward. ``leader_weight`` blends the main leader's
+reference at the composed slot into the own leader's (predecessor-and-leader
+information), in either slot frame.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -39,14 +46,18 @@ from companion.guidance import (
     GuidanceOutput,
     GuidanceParams,
     Slot,
+    azimuth_elevation,
     guidance_command,
     slot_vector,
     velocity_frame_dcm,
 )
+from companion.path_slot import Track, slot_on_track
 from messages.bus import VehicleState
 
 STALE_RESYNC = 10          # older states in a row from one peer: its sequence restarted
 ACCEL_FILTER_TAU_S = 0.3   # smooths the finite-difference leader acceleration
+TRACK_MIN_SPEED_MPS = 8.0  # the slowest a leader flies: how far back its track must reach
+TRACK_MARGIN_S = 2.0
 ROLE_MAIN_LEADER = "main_leader"
 ROLE_FOLLOWER = "follower"
 GUIDANCE_FORMATION = "formation"
@@ -99,6 +110,10 @@ class FormationController:
         self._known = set(graph.sysids)
         self._chain = graph.chain(sysid)[1:]
         self._slots = {a: graph.slot_to(sysid, a) for a in self._chain}
+        self._path = params.slot_frame == "leader_path"
+        horizon = max((float(slot_vector(s)[0]) for s in self._slots.values()), default=0.0)
+        self._track_horizon_s = max(horizon, 0.0) / TRACK_MIN_SPEED_MPS + TRACK_MARGIN_S
+        self.tracks: dict[int, Track] = {}
 
     # -- inputs ---------------------------------------------------------------------
     def on_state(self, state: VehicleState) -> bool:
@@ -121,6 +136,9 @@ class FormationController:
         self._stale_run[state.sysid] = 0
         self.peers[state.sysid] = state
         self._estimate_accel(last, state)
+        if self._path and state.sysid in self._slots:
+            track = self.tracks.setdefault(state.sysid, Track(self._track_horizon_s))
+            track.add(state.time_s, state.pos_ned_m, state.vel_ned_mps)
         self.counters.states_accepted += 1
         return True
 
@@ -130,12 +148,15 @@ class FormationController:
         if alive:
             if sysid in self.gone:
                 self.gone.discard(sysid)
-                self.peers.pop(sysid, None)
-                self.peer_accel.pop(sysid, None)
+                self._forget(sysid)
         else:
             self.gone.add(sysid)
-            self.peers.pop(sysid, None)
-            self.peer_accel.pop(sysid, None)
+            self._forget(sysid)
+
+    def _forget(self, sysid: int) -> None:
+        self.peers.pop(sysid, None)
+        self.peer_accel.pop(sysid, None)
+        self.tracks.pop(sysid, None)
 
     def _estimate_accel(self, last: VehicleState | None, state: VehicleState) -> None:
         if not self.params.leader_feedforward:
@@ -215,13 +236,49 @@ class FormationController:
                 self._hold = _Hold(np.array([vel[0], vel[1], 0.0]), float(pos[2]))
             return self._hold_decision(pos, vel, nbr_pos, nbr_vel)
         self._hold = None
+        main = self.graph.main_leader
+        w = self.params.leader_weight
+        blend = w > 0.0 and leader != main and self.live_state(main, time_s) is not None
+        if self._path:
+            out = self._follow_path(time_s, pos, vel, leader, slot, nbr_pos, nbr_vel,
+                                    (main, w) if blend else None)
+        else:
+            out = self._follow_slot(time_s, pos, vel, leader, slot, nbr_pos, nbr_vel)
+            if blend:
+                to_main = self._follow_slot(time_s, pos, vel, main, self._slots[main],
+                                            nbr_pos, nbr_vel)
+                out = replace(out, a_ned_mps2=(1.0 - w) * out.a_ned_mps2 + w * to_main.a_ned_mps2)
+        return Decision(_finite(out.a_ned_mps2), ROLE_FOLLOWER, GUIDANCE_FORMATION, leader, out)
+
+    def _follow_slot(self, time_s, pos, vel, leader, slot, nbr_pos, nbr_vel) -> GuidanceOutput:
+        """The paper's law (21) about a slot in the leader's velocity frame (8)."""
         st = self.peers[leader]
         ff = (self._slot_feedforward(leader, np.asarray(st.vel_ned_mps, float), slot)
               if self.params.leader_feedforward else None)
         leader_pos = np.array(self._extrapolated(st, time_s))
-        out = guidance_command(pos, vel, leader_pos, st.vel_ned_mps, slot, self.params,
-                               nbr_pos, nbr_vel, a_ff_ned_mps2=ff)
-        return Decision(_finite(out.a_ned_mps2), ROLE_FOLLOWER, GUIDANCE_FORMATION, leader, out)
+        return guidance_command(pos, vel, leader_pos, st.vel_ned_mps, slot, self.params,
+                                nbr_pos, nbr_vel, a_ff_ned_mps2=ff)
+
+    def _follow_path(self, time_s, pos, vel, leader, slot, nbr_pos, nbr_vel,
+                     blend) -> GuidanceOutput:
+        """The behaviours with d_e = 0 about the slot on the leader's track, whose
+        acceleration is fed forward; the status keeps the real leader's geometry."""
+        p = self.params
+        ref_p, ref_v, ref_a = slot_on_track(self.tracks[leader], time_s, slot,
+                                            p.v_leader_min_mps, p.path_preview_s)
+        if blend is not None:
+            main, w = blend
+            mp, mv, ma = slot_on_track(self.tracks[main], time_s, self._slots[main],
+                                       p.v_leader_min_mps, p.path_preview_s)
+            ref_p, ref_v, ref_a = ((1 - w) * ref_p + w * mp, (1 - w) * ref_v + w * mv,
+                                   (1 - w) * ref_a + w * ma)
+        out = guidance_command(pos, vel, ref_p, ref_v, Slot(0.0), self.params,
+                               nbr_pos, nbr_vel, a_ff_ned_mps2=ref_a)
+        st = self.peers[leader]
+        s_vl = velocity_frame_dcm(np.asarray(st.vel_ned_mps, float)) @ (
+            np.array(self._extrapolated(st, time_s)) - pos)
+        az, el = azimuth_elevation(s_vl)
+        return replace(out, dist_m=math.hypot(*s_vl), az_rad=az, el_rad=el)
 
     def _hold_decision(self, pos, vel, nbr_pos, nbr_vel) -> Decision:
         # A virtual leader at our own horizontal position, at the altitude we had, moving

@@ -84,6 +84,9 @@ class Slot:
     el_cmd_rad: float = 0.0
 
 
+SLOT_FRAMES = ("leader_velocity", "leader_path")
+
+
 @dataclass(frozen=True)
 class GuidanceParams:
     """Gains and bounds of (1)-(23); per-vehicle d_e / Az_c / El_c live in Slot."""
@@ -102,6 +105,19 @@ class GuidanceParams:
     # slot rotating with the leader's velocity frame) forward, so a follower keeps its
     # slot through a turn instead of trailing it (companion.controller estimates both).
     leader_feedforward: bool = False
+    # Not in the paper, for formations that turn and for big ones (README, "Formations
+    # that turn"). slot_frame "leader_velocity" is the paper's (8); "leader_path" puts
+    # the slot on the leader's past track (companion.path_slot) and flies to it as a
+    # point, stiff in metres. structure_ref_m > 0 scales f3, f4 by d_e / structure_ref_m,
+    # so the structure term's lateral stiffness in metres is the same at any distance
+    # (0: the paper's constant angle gains). leader_weight > 0 blends, by that weight,
+    # the main leader's reference (at the composed slot) into a front-mode follower's
+    # own leader's: predecessor-and-leader information, against errors adding up down a
+    # chain (0: predecessor only, the paper's front mode).
+    slot_frame: str = "leader_velocity"
+    path_preview_s: float = 0.5
+    structure_ref_m: float = 0.0
+    leader_weight: float = 0.0
 
     @classmethod
     def from_section(cls, sec: Section) -> "GuidanceParams":
@@ -125,6 +141,10 @@ class GuidanceParams:
             v_leader_min_mps=sec.number("v_leader_min_mps", d.v_leader_min_mps, positive=True),
             az_taper_m=sec.number("az_taper_m", d.az_taper_m, positive=True),
             leader_feedforward=sec.boolean("leader_feedforward", d.leader_feedforward),
+            slot_frame=sec.string("slot_frame", d.slot_frame, choices=SLOT_FRAMES),
+            path_preview_s=sec.number("path_preview_s", d.path_preview_s, lo=0.0, hi=2.0),
+            structure_ref_m=sec.number("structure_ref_m", d.structure_ref_m, lo=0.0),
+            leader_weight=sec.number("leader_weight", d.leader_weight, lo=0.0, hi=1.0),
         )
         sec.check_no_unknown()
         return p
@@ -198,12 +218,15 @@ def structure_forming(pos_leader_ned_m: np.ndarray, pos_ned_m: np.ndarray,
     az, el = azimuth_elevation(s)                                              # (11)-(12)
     h = math.hypot(x, y)  # |s_LFp|, the projection (14) onto the tangential plane
     a_vl = np.zeros(3)
+    # An angle error e at distance d is d*e metres: gains scaled by d_e keep the pull per
+    # metre of the slot the same at every distance (structure_ref_m, GuidanceParams).
+    k = slot.d_e_m / params.structure_ref_m if params.structure_ref_m > 0.0 else 1.0
     if h > _EPS_M:
         e_az = np.array([y, -x, 0.0]) / h                                      # (15): s_LFp x n
         fade = min(1.0, h / params.az_taper_m)
-        a_vl += fade * params.f3_mps2_per_rad * wrap_pi(slot.az_cmd_rad - az) * e_az
+        a_vl += fade * k * params.f3_mps2_per_rad * wrap_pi(slot.az_cmd_rad - az) * e_az
     fade_el = min(1.0, _norm(s) / params.az_taper_m)
-    a_vl[2] += fade_el * params.f4_mps2_per_rad * (slot.el_cmd_rad - el)       # (16): e_El = n
+    a_vl[2] += fade_el * k * params.f4_mps2_per_rad * (slot.el_cmd_rad - el)   # (16): e_El = n
     return T.T @ a_vl                                                          # (17)-(18)
 
 

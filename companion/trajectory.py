@@ -21,6 +21,8 @@ Three kinds (TOML [trajectory], every key optional):
     kind = "turn"              # straight until turn_start_s, then a constant-rate level
     turn_rate_deg_s = 6.0      #   turn (> 0: to the right, clockwise seen from above)
     turn_start_s = 20.0
+    turn_angle_deg = 360.0     #   optional: straight again after turning this much (an
+                               #   orbit); without it the turn never ends
     kind = "waypoints"         # piecewise-linear through NED points at constant speed,
     waypoints_ned_m = [[0, 100, -100], [300, 100, -100], [300, 400, -100]]
     turn_radius_m = 100.0      #   corners filleted with arcs of this radius (a fixed
@@ -79,11 +81,22 @@ class ConstantRateTurn:
     course_rad: float = 0.0
     turn_rate_rad_s: float = math.radians(6.0)
     turn_start_s: float = 0.0
+    turn_angle_rad: float | None = None   # None: the turn never ends
 
     def at(self, t_s: float) -> VirtualLeaderState:
         straight = StraightLevel(self.start_ned_m, self.speed_mps, self.course_rad)
         if t_s <= self.turn_start_s or self.turn_rate_rad_s == 0.0:
             return straight.at(t_s)
+        if self.turn_angle_rad is not None:
+            t_end = self.turn_start_s + self.turn_angle_rad / abs(self.turn_rate_rad_s)
+            if t_s > t_end:
+                end = self._on_circle(t_end)
+                return VirtualLeaderState(t_s, end.pos_ned_m + (t_s - t_end) * end.vel_ned_mps,
+                                          end.vel_ned_mps, np.zeros(3))
+        return self._on_circle(t_s)
+
+    def _on_circle(self, t_s: float) -> VirtualLeaderState:
+        straight = StraightLevel(self.start_ned_m, self.speed_mps, self.course_rad)
         p0 = straight.at(self.turn_start_s).pos_ned_m
         c0, w, v = self.course_rad, self.turn_rate_rad_s, self.speed_mps
         dt = t_s - self.turn_start_s
@@ -213,5 +226,7 @@ def load_trajectory(sec: Section, main_start_ned_m) -> Trajectory:
         return StraightLevel(start, speed, course)
     rate = math.radians(sec.number("turn_rate_deg_s", 6.0, lo=-90.0, hi=90.0))
     t_turn = sec.number("turn_start_s", 0.0, lo=0.0)
+    angle = (math.radians(sec.number("turn_angle_deg", positive=True, hi=3600.0))
+             if "turn_angle_deg" in sec.table else None)
     sec.check_no_unknown()
-    return ConstantRateTurn(start, speed, course, rate, t_turn)
+    return ConstantRateTurn(start, speed, course, rate, t_turn, angle)

@@ -13,8 +13,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 from swarm.metrics import RunSeries  # noqa: E402
 
 FIGURES = ("fig3_trajectories_3d.png", "fig4_distance.png", "fig5_diff_speed.png",
-           "fig6_azimuth.png", "fig7_elevation.png", "top_view.png", "min_separation.png")
+           "fig6_azimuth.png", "fig7_elevation.png", "top_view.png", "min_separation.png",
+           "slot_error.png", "shape_over_time.png")
 _DPI = 110
+
+
+SNAPSHOT_S = 10.0
 
 
 def _save(fig, path: Path) -> None:
@@ -61,6 +65,9 @@ def _follower_figures(rs: RunSeries, out: Path, title: str) -> None:
                    f"{title}: differential speed (fig. 5)")
     _follower_plot(rs, out, FIGURES[3], "az_deg", "Az, deg",
                    f"{title}: azimuth (fig. 6)", "az_cmd_t_deg")
+    _follower_plot(rs, out, FIGURES[7], "slot_err_m", "distance to slot, m",
+                   f"{title}: slot error (slot frame of the scenario)")
+    _shape_over_time(rs, out, title)
 
 
 def _elevation_top_separation(rs: RunSeries, out: Path, title: str) -> None:
@@ -84,7 +91,7 @@ def _top_view(rs: RunSeries, out: Path, title: str) -> None:
     fig, (track, shape) = plt.subplots(1, 2, figsize=(9.6, 4.6),
                                        gridspec_kw={"width_ratios": [1, 1.2]})
     for s, p in rs.pos_ned_m.items():
-        track.plot(p[:, 1], p[:, 0], label=rs.names[s])
+        track.plot(p[:, 1], p[:, 0], label=rs.names[s], lw=0.8)
         track.plot(p[-1, 1], p[-1, 0], "o", ms=3, color=track.lines[-1].get_color())
     track.set_xlabel("east, m")
     track.set_ylabel("north, m")
@@ -125,6 +132,44 @@ def _top_view(rs: RunSeries, out: Path, title: str) -> None:
     shape.grid(True, alpha=0.3)
     fig.suptitle(f"{title}: top view")
     _save(fig, out / FIGURES[5])
+
+
+def _shape_over_time(rs: RunSeries, out: Path, title: str) -> None:
+    """The shape every SNAPSHOT_S in the main leader's heading frame: each vehicle (a
+    triangle) and its slot (a ring, in the scenario's slot frame), so a person sees at a
+    glance whether a turning formation held."""
+    step = max(1, int(round(SNAPSHOT_S / (rs.t_s[1] - rs.t_s[0])))) if len(rs.t_s) > 1 else 1
+    ks = list(range(0, len(rs.t_s), step))[1:] or [len(rs.t_s) - 1]
+    cols = min(len(ks), 5)
+    rows = (len(ks) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.9 * rows), squeeze=False,
+                             sharex=True, sharey=True)
+    main = next(s for s in rs.pos_ned_m if s not in {f.sysid for f in rs.followers})
+    p_main = rs.pos_ned_m[main]
+    for ax, k in zip(axes.flat, ks):
+        j = max(k - 1, 0)
+        heading = np.arctan2(p_main[k, 1] - p_main[j, 1], p_main[k, 0] - p_main[j, 0])
+        c, s_ = np.cos(heading), np.sin(heading)
+
+        def rel(p):  # (right, ahead) of the main leader at time k, m
+            dn, de = p[:2] - p_main[k, :2]
+            return -s_ * dn + c * de, c * dn + s_ * de
+
+        ax.plot(0.0, 0.0, "^", ms=6, color="C0")
+        for f in rs.followers:
+            if f.leader_t[k] < 0:
+                continue
+            ax.plot(*rel(f.slot_ned_m[k]), "o", ms=7, mfc="none", color="0.5")
+            ax.plot(*rel(rs.pos_ned_m[f.sysid][k]), "^", ms=5, color="C1")
+        ax.set_title(f"t = {rs.t_s[k]:.0f} s", fontsize=9)
+        ax.set_aspect("equal", adjustable="box")
+        ax.grid(True, alpha=0.3)
+    for ax in axes.flat[len(ks):]:
+        ax.axis("off")
+    fig.supxlabel("right of the main leader, m")
+    fig.supylabel("ahead, m")
+    fig.suptitle(f"{title}: vehicles (triangles) and their slots (rings) every {SNAPSHOT_S:g} s")
+    _save(fig, out / FIGURES[8])
 
 
 def _in_child(job, rs: RunSeries, out: Path, title: str):

@@ -13,6 +13,10 @@ loss time: nothing reports where it is any more (its airframe flies on in hold i
 simulator, and its log goes on, but no one in the formation can see it). A vehicle whose
 companion was killed still flies, in hold, where everyone can see it on the SITL's logs:
 it stays in the separation. Samples outside a follower's life are NaN.
+Slot error: the distance from each follower to its slot as the scenario defines it
+(guidance slot_frame): in the leader's current velocity frame (8), the paper's, or on
+the leader's past track (companion.path_slot), computed from the leader's logged track.
+Beside the paper's Az/El errors it says in metres whether a turning formation held.
 Recovery: after each timed fault event (a departure, a link cut's start), each follower
 still in the formation is "recovered" at the first time after which all its tolerances
 hold to the end; ``recover_s`` is that time minus the event's (0 if it never left them).
@@ -26,7 +30,9 @@ from typing import Any
 import numpy as np
 
 from companion.graph import FormationGraph
-from companion.guidance import azimuth_elevation, velocity_frame_dcm
+from companion.guidance import Slot, azimuth_elevation, slot_vector, velocity_frame_dcm
+from companion.path_slot import Track as PathTrack
+from companion.path_slot import slot_on_track
 from swarm.faults import LoseVehicle
 from swarm.logs import Track
 from swarm.scenario import Acceptance, Scenario
@@ -51,6 +57,8 @@ class FollowerSeries:
     d_e_t: np.ndarray
     az_cmd_t_deg: np.ndarray
     el_cmd_t_deg: np.ndarray
+    slot_ned_m: np.ndarray           # (n, 3) the slot in the scenario's slot frame; NaN as above
+    slot_err_m: np.ndarray           # |p_F - slot|
 
     @property
     def valid(self) -> np.ndarray:
@@ -85,6 +93,8 @@ def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
     for s, tr in tracks.items():
         pos[s], vel[s] = tr.at(t)
     graph = scenario.companion.graph
+    on_path = scenario.companion.params.slot_frame == "leader_path"
+    paths = {s: _path_track(tr) for s, tr in tracks.items()} if on_path else {}
     segs = formation_segments(scenario)
     seg_of = np.searchsorted([t0 for t0, _ in segs], t + 1e-9, side="right") - 1
     followers = []
@@ -93,6 +103,7 @@ def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
             continue
         leader_t = np.full(len(t), -1, dtype=int)
         slot_t = np.full((len(t), 3), np.nan)
+        slot_of: dict[int, Slot] = {}
         for k_seg, (_, g) in enumerate(segs):
             if node.sysid not in g.sysids:
                 continue
@@ -100,6 +111,7 @@ def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
             if nd.leader is None or nd.slot is None:
                 continue
             sel = seg_of == k_seg
+            slot_of[k_seg] = nd.slot
             leader_t[sel] = nd.leader
             slot_t[sel] = (nd.slot.d_e_m, math.degrees(nd.slot.az_cmd_rad),
                            math.degrees(nd.slot.el_cmd_rad))
@@ -107,16 +119,26 @@ def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
         dv = np.full(len(t), np.nan)
         az = np.full(len(t), np.nan)
         el = np.full(len(t), np.nan)
+        slot_err = np.full(len(t), np.nan)
+        slot_ned = np.full((len(t), 3), np.nan)
         for k in np.flatnonzero(leader_t >= 0):
             lead = leader_t[k]
             s_lf = pos[lead][k] - pos[node.sysid][k]
             dist[k] = math.hypot(*s_lf)
             dv[k] = math.hypot(*(vel[lead][k] - vel[node.sysid][k]))
-            az[k], el[k] = azimuth_elevation(velocity_frame_dcm(vel[lead][k]) @ s_lf)
+            frame = velocity_frame_dcm(vel[lead][k])
+            az[k], el[k] = azimuth_elevation(frame @ s_lf)
+            slot = slot_of[int(seg_of[k])]
+            if on_path:
+                where = slot_on_track(paths[lead], float(t[k]), slot)[0]
+            else:
+                where = pos[lead][k] - frame.T @ slot_vector(slot)
+            slot_ned[k] = where
+            slot_err[k] = math.dist(pos[node.sysid][k], where)
         followers.append(FollowerSeries(
             node.sysid, node.leader, node.slot.d_e_m, math.degrees(node.slot.az_cmd_rad),
             math.degrees(node.slot.el_cmd_rad), dist, dv, np.degrees(az), np.degrees(el),
-            leader_t, slot_t[:, 0], slot_t[:, 1], slot_t[:, 2]))
+            leader_t, slot_t[:, 0], slot_t[:, 1], slot_t[:, 2], slot_ned, slot_err))
     ids = list(tracks)
     seen = {s: np.ones(len(t), dtype=bool) for s in ids}
     for f in scenario.fault_plan.of(LoseVehicle):
@@ -128,6 +150,14 @@ def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
             sep = np.minimum(sep, np.where(seen[ids[i]] & seen[ids[j]], d, np.inf))
     return RunSeries(t, pos, followers, sep, {n.sysid: n.name for n in graph.nodes},
                      scenario.fault_plan.events())
+
+
+def _path_track(tr: Track) -> PathTrack:
+    """A logged track as the path a follower's slot lies on, every sample kept."""
+    path = PathTrack(horizon_s=math.inf)
+    for t, p, v in zip(tr.t_s, tr.pos_ned_m, tr.vel_ned_mps):
+        path.add(float(t), p, v)
+    return path
 
 
 def _errors(f: FollowerSeries):
@@ -148,7 +178,10 @@ def settling_time(t: np.ndarray, f: FollowerSeries, acc: Acceptance,
     if not np.any(keep):
         return None
     t, e_d, e_az, e_el = t[keep], e_d[keep], e_az[keep], e_el[keep]
+    e_slot = f.slot_err_m[keep]
     ok = np.ones(len(t), dtype=bool)
+    if acc.slot_tol_m is not None:
+        ok &= e_slot <= acc.slot_tol_m
     if acc.distance_tol_m is not None:
         ok &= e_d <= acc.distance_tol_m
     if acc.azimuth_tol_deg is not None:
@@ -200,6 +233,8 @@ def metrics(scenario: Scenario, rs: RunSeries) -> dict:
             "elevation_err_max_deg": float(np.max(e_el[w])),
             "elevation_err_rms_deg": _rms(e_el[w]),
             "diff_speed_max_mps": float(np.max(f.diff_speed_mps[w])),
+            "slot_err_max_m": float(np.max(f.slot_err_m[w])),
+            "slot_err_rms_m": _rms(f.slot_err_m[w]),
             "distance_mean_m": float(np.mean(f.dist_m[w])),
             "azimuth_mean_deg": float(np.mean(f.az_deg[w])),
             "elevation_mean_deg": float(np.mean(f.el_deg[w])),
@@ -227,6 +262,7 @@ def check(acc: Acceptance, m: dict) -> list[str]:
               ("azimuth_err_max_deg", acc.azimuth_tol_deg, "azimuth error", "deg"),
               ("elevation_err_max_deg", acc.elevation_tol_deg, "elevation error", "deg"),
               ("diff_speed_max_mps", acc.diff_speed_max_mps, "differential speed", "m/s"),
+              ("slot_err_max_m", acc.slot_tol_m, "slot error", "m"),
               ("distance_err_rms_m", acc.distance_rms_max_m, "RMS distance error", "m"),
               ("azimuth_err_rms_deg", acc.azimuth_rms_max_deg, "RMS azimuth error", "deg"),
               ("elevation_err_rms_deg", acc.elevation_rms_max_deg, "RMS elevation error", "deg"))

@@ -41,7 +41,7 @@ def report(run_dir: Path, mode: str | None = None) -> dict:
 
 def summary(m: dict) -> str:
     lines = [f"{'follower':>8} {'leader':>6} {'settle s':>8} {'|d-de| max':>10} "
-             f"{'Az err max':>10} {'El err max':>10} {'|dv| max':>8}"]
+             f"{'Az err max':>10} {'El err max':>10} {'|dv| max':>8} {'slot err max':>12}"]
     for name, f in m["followers"].items():
         st = "-" if f["settling_time_s"] is None else f"{f['settling_time_s']:.1f}"
         if "distance_err_max_m" not in f:
@@ -52,7 +52,7 @@ def summary(m: dict) -> str:
         lead = f.get("leader_at_end") or f["leader"]
         lines.append(f"{name:>8} {lead:>6} {st:>8} {f['distance_err_max_m']:>10.3f} "
                      f"{f['azimuth_err_max_deg']:>10.3f} {f['elevation_err_max_deg']:>10.3f} "
-                     f"{f['diff_speed_max_mps']:>8.3f}")
+                     f"{f['diff_speed_max_mps']:>8.3f} {f['slot_err_max_m']:>12.3f}")
     lines.append(f"minimum separation {m['min_separation_m']:.2f} m at "
                  f"{m['min_separation_t_s']:.1f} s (errors from {m['steady_from_s']:.0f} s "
                  "to the end)")

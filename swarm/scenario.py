@@ -51,6 +51,7 @@ class Acceptance:
     azimuth_rms_max_deg: float | None = None
     elevation_rms_max_deg: float | None = None
     recover_max_s: float | None = None
+    slot_tol_m: float | None = None     # distance to the slot in the scenario's slot frame
 
     @classmethod
     def from_section(cls, sec: Section) -> "Acceptance":

@@ -1,0 +1,162 @@
+"""Slots on the leader's own path: a formation that keeps its shape through turns.
+
+Not in the paper. The paper's slot (8)-(12) is fixed in the leader's CURRENT velocity
+frame, so when the leader turns at rate w the slot of a follower r behind it swings
+sideways at w x r: 37.6 m behind a leader turning at 0.24 rad/s that is 9 m/s, more
+than a 15 m/s aircraft can follow. Here (``slot_frame = "leader_path"``) the slot lies
+on the leader's past track instead, a curvilinear (Frenet-frame) formation:
+
+- the slot vector [s_LF]^vL = (x, y, z) of (11)-(12) is split into its along-track part
+  x and its lateral and vertical parts (y, z);
+- the slot is where the leader was x / |v_L| seconds ago (arc length x back along its
+  track), offset by (-y, -z) in the velocity frame the leader had THERE;
+- the slot moves as that offset point moves: v = v_L + w x r and
+  a = a_L + dw/dt x r + w x (w x r), with w = v_L x a_L / |v_L|^2 the leader frame's
+  turn rate then. dw/dt matters: as the leader rolls into a turn, a follower 13.7 m out
+  must gain 3.3 m/s within the second the roll takes.
+
+So a follower repeats the leader's manoeuvre x / |v_L| seconds later, on a parallel
+curve, and in straight flight the slot is exactly the paper's. Pure: a ``Track`` is a
+time series the caller fills, and ``slot_on_track`` a function of it.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+
+import numpy as np
+
+from companion.guidance import Slot, slot_vector, velocity_frame_dcm
+
+ACCEL_HALF_WINDOW_S = 0.1   # central difference of velocities: noise over 0.2 s, lag none
+
+
+class Track:
+    """One vehicle's recent (time, position, velocity) samples, oldest first, kept for
+    ``horizon_s``. Times are whatever clock the caller uses, increasing."""
+
+    def __init__(self, horizon_s: float):
+        self.horizon_s = float(horizon_s)
+        self.t: list[float] = []
+        self.pos: list[tuple[float, float, float]] = []
+        self.vel: list[tuple[float, float, float]] = []
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def add(self, t_s: float, pos_ned_m, vel_ned_mps) -> None:
+        """Append a sample; one not newer than the last is ignored (a reordered state)."""
+        if self.t and t_s <= self.t[-1]:
+            return
+        self.t.append(float(t_s))
+        self.pos.append((float(pos_ned_m[0]), float(pos_ned_m[1]), float(pos_ned_m[2])))
+        self.vel.append((float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])))
+        # Trim in blocks, so appending stays O(1) amortised.
+        if len(self.t) > 64 and self.t[0] < t_s - 2.0 * self.horizon_s:
+            k = bisect.bisect_left(self.t, t_s - self.horizon_s)
+            del self.t[:k], self.pos[:k], self.vel[:k]
+
+    def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Position and velocity at t_s: cubic Hermite between samples (positions and
+        velocities both honoured), straight-line extrapolation outside them."""
+        ts = self.t
+        if not ts:
+            raise ValueError("empty track")
+        if t_s <= ts[0] or len(ts) == 1:
+            k = 0 if t_s <= ts[0] else len(ts) - 1
+            v = np.array(self.vel[k])
+            return np.array(self.pos[k]) + v * (t_s - ts[k]), v
+        if t_s >= ts[-1]:
+            v = np.array(self.vel[-1])
+            return np.array(self.pos[-1]) + v * (t_s - ts[-1]), v
+        k = bisect.bisect_right(ts, t_s) - 1
+        h = ts[k + 1] - ts[k]
+        u = (t_s - ts[k]) / h
+        p0, p1 = np.array(self.pos[k]), np.array(self.pos[k + 1])
+        v0, v1 = np.array(self.vel[k]), np.array(self.vel[k + 1])
+        u2, u3 = u * u, u * u * u
+        pos = ((2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * h * v0
+               + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * h * v1)
+        return pos, v0 + (v1 - v0) * u
+
+    def vel_at(self, t_s: float) -> tuple[float, float, float]:
+        """Velocity at t_s, linear between samples, held outside them (plain floats: the
+        slot needs nine of these a guidance tick)."""
+        ts = self.t
+        if t_s <= ts[0]:
+            return self.vel[0]
+        if t_s >= ts[-1]:
+            return self.vel[-1]
+        k = bisect.bisect_right(ts, t_s) - 1
+        u = (t_s - ts[k]) / (ts[k + 1] - ts[k])
+        (a0, a1, a2), (b0, b1, b2) = self.vel[k], self.vel[k + 1]
+        return (a0 + (b0 - a0) * u, a1 + (b1 - a1) * u, a2 + (b2 - a2) * u)
+
+    def accel_at(self, t_s: float) -> np.ndarray:
+        """Acceleration at t_s by a central difference of velocities (zero outside the
+        samples held: straight-line extrapolation has none)."""
+        return np.array(_kinematics(self, t_s)[1])
+
+
+def _kinematics(track: Track, t_s: float):
+    """Velocity, acceleration, turn rate w = v x a / |v|^2 and dw/dt at t_s, by central
+    differences of velocities ACCEL_HALF_WINDOW_S apart (one-sided where the window
+    passes the samples held; zero with a single sample)."""
+    h = ACCEL_HALF_WINDOW_S
+    lo, hi = track.t[0], track.t[-1]
+    ts = [min(max(t_s + k * h, lo), hi) for k in (-2, -1, 0, 1, 2)]
+    vs = [track.vel_at(t) for t in ts]
+
+    def rate(i: int, j: int, f) -> tuple[float, float, float]:
+        dt = ts[j] - ts[i]
+        if dt < 1e-9:
+            return (0.0, 0.0, 0.0)
+        a, b = f[i], f[j]
+        return ((b[0] - a[0]) / dt, (b[1] - a[1]) / dt, (b[2] - a[2]) / dt)
+
+    acc = {1: rate(0, 2, vs), 2: rate(1, 3, vs), 3: rate(2, 4, vs)}   # at t - h, t, t + h
+    ws = {k: _turn_rate(vs[k], acc[k]) for k in (1, 3)}
+    w_dot = rate(1, 3, ws)
+    return vs[2], acc[2], _turn_rate(vs[2], acc[2]), w_dot
+
+
+def along_track_delay_s(slot: Slot, speed_mps: float, v_min_mps: float = 1.0) -> float:
+    """How long ago the leader was where the slot is: its along-track distance over the
+    leader's speed."""
+    return float(slot_vector(slot)[0]) / max(speed_mps, v_min_mps)
+
+
+def slot_on_track(track: Track, t_s: float, slot: Slot, v_min_mps: float = 1.0,
+                  preview_s: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The slot's position and velocity (NED) at t_s, and its acceleration preview_s
+    later (module docstring)."""
+    x, y, z = slot_vector(slot)
+    t_then = t_s - x / max(math.hypot(*track.vel_at(t_s)), v_min_mps)
+    p, _ = track.at(t_then)
+    v, _, w, _ = _kinematics(track, t_then)
+    frame_then = velocity_frame_dcm(np.array(v))
+    r = frame_then.T @ np.array([0.0, -y, -z])   # follower's offset, NED
+    pos, vel = p + r, np.array(v) + _cross(w, r)
+    v, a, w, w_dot = _kinematics(track, min(t_then + preview_s, track.t[-1]))
+    frame_ahead = velocity_frame_dcm(np.array(v))
+    r = frame_ahead.T @ np.array([0.0, -y, -z])
+    acc_ahead = np.array(a) + _cross(w_dot, r) + _cross(w, _cross(w, r))
+    # The preview looks ahead at how the slot's acceleration changes (a bank being
+    # rolled in), in the slot's own frame: rotating the vector itself by the turn it
+    # makes in preview_s would bias a steady turn.
+    return pos, vel, frame_then.T @ (frame_ahead @ acc_ahead)
+
+
+def _cross(a, b) -> np.ndarray:
+    """a x b of 3-vectors: np.cross costs ~40 us a call, most of a guidance tick here."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+def _turn_rate(v, a, v_min_mps: float = 1.0) -> tuple[float, float, float]:
+    """The velocity frame's rotation rate w = v x a / |v|^2 (rad/s, NED)."""
+    v2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    if v2 <= v_min_mps ** 2:
+        return (0.0, 0.0, 0.0)
+    return ((v[1] * a[2] - v[2] * a[1]) / v2, (v[2] * a[0] - v[0] * a[2]) / v2,
+            (v[0] * a[1] - v[1] * a[0]) / v2)
