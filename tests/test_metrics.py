@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 from repo_support import REPO
 
 from swarm import scenario as scenario_mod
@@ -19,16 +20,18 @@ T = np.arange(0.0, 10.5, 1.0)          # 0, 1, ..., 10 s
 
 
 def follower(dist_m, az_deg=None, el_deg=None, dv_mps=None, leader_t=None, sysid=2,
-             d_e_m=10.0, az_cmd_deg=20.0, el_cmd_deg=0.0) -> FollowerSeries:
+             d_e_m=10.0, az_cmd_deg=20.0, el_cmd_deg=0.0, slot_err_m=None) -> FollowerSeries:
     n = len(dist_m)
     az = np.full(n, az_cmd_deg) if az_deg is None else np.asarray(az_deg, float)
     el = np.full(n, el_cmd_deg) if el_deg is None else np.asarray(el_deg, float)
     dv = np.zeros(n) if dv_mps is None else np.asarray(dv_mps, float)
     lt = np.full(n, 1) if leader_t is None else np.asarray(leader_t)
     valid = lt >= 0
+    slot_err = np.zeros(n) if slot_err_m is None else np.asarray(slot_err_m, float)
     return FollowerSeries(sysid, 1, d_e_m, az_cmd_deg, el_cmd_deg, np.asarray(dist_m, float),
                           dv, az, el, lt, np.where(valid, d_e_m, np.nan),
-                          np.where(valid, az_cmd_deg, np.nan), np.where(valid, el_cmd_deg, np.nan))
+                          np.where(valid, az_cmd_deg, np.nan), np.where(valid, el_cmd_deg, np.nan),
+                          np.full((n, 3), np.nan), slot_err)
 
 
 def run(followers, min_sep_m=None, events=()) -> RunSeries:
@@ -162,3 +165,39 @@ def test_a_follower_gone_before_the_window_is_not_judged():
     m = {"followers": {"B4": {"settling_time_s": None}}, "events": [], "steady_from_s": 40.0,
          "min_separation_m": 5.0, "min_separation_t_s": 1.0}
     assert check(acc, m) == []
+
+
+def test_slot_error_is_a_criterion_of_its_own(paper):
+    # Distance and angles perfect, but 0.8 m from the slot at 7 s (a slot on the
+    # leader's path, say): only slot_tol_m sees it.
+    slot_err = np.r_[np.zeros(7), 0.8, np.zeros(3)]
+    f = follower(np.full(11, 10.0), slot_err_m=slot_err)
+    assert settling_time(T, f, Acceptance(slot_tol_m=0.5)) == 8.0
+    m = metrics(with_acceptance(paper, from_s=5.0, slot_tol_m=0.5, distance_tol_m=0.5), run([f]))
+    assert m["followers"]["B2"]["slot_err_max_m"] == pytest.approx(0.8)
+    assert m["failures"] == ["B2: slot error 0.800 m > 0.5 m after 5 s"]
+
+
+@pytest.mark.parametrize("frame", ["leader_velocity", "leader_path"])
+def test_series_slot_error_from_hand_built_tracks(paper, frame):
+    # Every vehicle flies north at 15 m/s in its paper slot, except B2, 1 m east of
+    # its slot: its slot error is 1 m in either slot frame (straight flight), the
+    # others' 0, and B4 (behind B2) is judged against B2 where B2 really is.
+    from swarm.logs import Track
+    from swarm.metrics import series
+    sc = dataclasses.replace(paper, companion=dataclasses.replace(
+        paper.companion, params=dataclasses.replace(paper.companion.params, slot_frame=frame)))
+    t = np.arange(0.0, 20.0, 0.04)
+    x, y = 10 * math.cos(math.radians(20)), 10 * math.sin(math.radians(20))
+    # (north, east) offsets from B1: B2, B4 on the left (west), B3, B5 on the right.
+    offsets = {1: (0, 0), 2: (-x, -y + 1.0), 3: (-x, y), 4: (-2 * x, -2 * y + 1.0), 5: (-2 * x, 2 * y)}
+    tracks = {}
+    for s, (dn, de) in offsets.items():
+        pos = np.column_stack([15.0 * t + dn, np.full_like(t, de), np.full_like(t, -100.0)])
+        vel = np.tile([15.0, 0.0, 0.0], (len(t), 1))
+        tracks[s] = Track(s, t, pos, vel, np.zeros(0), np.zeros((0, 3)))
+    rs = series(sc, tracks)
+    err = {rs.names[f.sysid]: f.slot_err_m[(rs.t_s > 5) & (rs.t_s < 15)] for f in rs.followers}
+    assert_allclose(err["B2"], 1.0, atol=1e-6)
+    for name in ("B3", "B4", "B5"):
+        assert_allclose(err[name], 0.0, atol=1e-6)
