@@ -104,12 +104,15 @@ def cmd_run(args) -> int:
         from swarm.distributed import run_distributed
         mode = "distributed"
         keys = _run_keys(sc, out, args.insecure, show)
-        run_distributed(sc, out, args.duration, args.speedup, show=show, keys=keys)
-    m = report(out, mode)
+        pace = run_distributed(sc, out, args.duration, args.speedup, show=show, keys=keys)
+    m = report(out, mode, pace=None if args.lockstep else pace.as_dict(),
+               extra_failure=None if args.lockstep else pace.failure())
     wall = time.perf_counter() - t0
     print(summary(m))
     print(f"{mode} run of {m['duration_s']:.0f} s simulated in {wall:.2f} s wall; "
           f"logs, figures and metrics.json in {out}/")
+    if not args.lockstep:
+        print(pace.line())
     if m["passed"]:
         print("acceptance: PASS")
         return 0

@@ -41,7 +41,7 @@ from messages.bus import all_alive_selector, all_states_selector, decode_state, 
 from messages.lifecycle import PARENT_PID_ENV
 from messages.signing import BusSigner
 from swarm.faults import JOURNAL, KillCompanion, LinkCut, LoseVehicle
-from swarm.progress import EVERY_S, follower_errors
+from swarm.progress import EVERY_S, progress_line
 from swarm.relay import UdpRelay
 from swarm.scenario import Scenario
 from swarm.security import RunKeys, run_keys
@@ -49,6 +49,45 @@ from swarm.security import RunKeys, run_keys
 START_TIMEOUT_S = 60.0     # companions on the bus (first start compiles nothing, but
                            # imports numpy, zenoh and pymavlink: a few seconds on CI)
 STOP_GRACE_S = 5.0
+# A run whose simulated clock advanced at less than this share of the speed asked for
+# fails: its "x4" (or "real time") was not true, and timings measured in it (latencies,
+# timeouts judged on the wall) mean nothing (issue: the launcher must say so).
+PACE_MIN_FRACTION = 0.9
+PACE_MIN_WALL_S = 1.0      # shorter windows are all start-up noise: not judged
+
+
+@dataclass(frozen=True)
+class Pace:
+    """How fast the simulated clock ran against the wall, seen on the bus: the newest
+    state time over the launcher's wall clock, from the first state to the last."""
+    requested: float
+    sim_s: float
+    wall_s: float
+
+    @property
+    def achieved(self) -> float:
+        return self.sim_s / self.wall_s if self.wall_s > 0 else 0.0
+
+    @property
+    def fell_behind(self) -> bool:
+        return self.wall_s >= PACE_MIN_WALL_S and self.achieved < PACE_MIN_FRACTION * self.requested
+
+    def line(self) -> str:
+        return (f"real-time factor x{self.achieved:.2f} achieved of x{self.requested:g} asked "
+                f"({100 * self.achieved / self.requested:.0f} %; {self.sim_s:.1f} s simulated "
+                f"in {self.wall_s:.1f} s, from the first bus state to the last)")
+
+    def failure(self) -> str | None:
+        if not self.fell_behind:
+            return None
+        return (f"the simulation ran at x{self.achieved:.2f}, below {100 * PACE_MIN_FRACTION:.0f} % "
+                f"of the x{self.requested:g} asked: the machine could not keep up (fewer "
+                f"vehicles, a lower --speedup, or --lockstep)")
+
+    def as_dict(self) -> dict:
+        return {"requested": self.requested, "achieved": self.achieved, "sim_s": self.sim_s,
+                "wall_s": self.wall_s, "min_fraction": PACE_MIN_FRACTION,
+                "fell_behind": self.fell_behind}
 
 
 @dataclass(frozen=True)
@@ -213,9 +252,10 @@ def _stop(procs: list[subprocess.Popen]) -> None:
 
 def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
                     speedup: float = 1.0, show=None, ports: Ports | None = None,
-                    keys: RunKeys | None = None) -> None:
-    """``keys``: swarm.security.run_keys; by default the scenario's key, or else a fresh
-    one made in out_dir (a signed bus unless the caller chose otherwise)."""
+                    keys: RunKeys | None = None) -> Pace:
+    """Fly the scenario; the pace the simulation achieved. ``keys``:
+    swarm.security.run_keys; by default the scenario's key, or else a fresh one made in
+    out_dir (a signed bus unless the caller chose otherwise)."""
     duration = scenario.duration_s if duration_s is None else duration_s
     scenario.fault_plan.check_mode("distributed", str(scenario.path))
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -237,6 +277,7 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
                                f"(see {out_dir}/sitl.log)")
     finally:
         run.close()
+    return run.pace(speedup)
 
 
 class _DistributedRun:
@@ -256,6 +297,8 @@ class _DistributedRun:
         self.injector: _Injector | None = None
         self.t = 0.0
         self.next_show = 0.0
+        self._first: tuple[float, float] | None = None   # (wall, newest state time)
+        self._last: tuple[float, float] | None = None
 
     def start_companions(self) -> None:
         scenario, ports = self.scenario, self.ports
@@ -307,6 +350,11 @@ class _DistributedRun:
         clocks = [st.time_s for s, st in watcher.states.items() if s not in silent]
         self.t = max(self.t, min(clocks, default=self.t))
         injector.apply(self.t)
+        if watcher.states:
+            sample = (time.monotonic(), max(st.time_s for st in watcher.states.values()))
+            if self._first is None:
+                self._first = sample
+            self._last = sample
         if self.show and watcher.states and self.t >= self.next_show:
             self.next_show = self.t + EVERY_S
             # States arrive at their senders' pace: dead-reckon each to the newest
@@ -315,7 +363,12 @@ class _DistributedRun:
             pos = {s: st.pos_ned_m + st.vel_ned_mps * (t_ref - st.time_s)
                    for s, st in watcher.states.items()}
             vel = {s: st.vel_ned_mps for s, st in watcher.states.items()}
-            self.show(f"t={self.t:5.1f}s  {follower_errors(self.scenario, pos, vel)}")
+            self.show(progress_line(self.t, self.scenario, pos, vel))
+
+    def pace(self, requested: float) -> Pace:
+        if self._first is None or self._last is None:
+            return Pace(requested, 0.0, 0.0)
+        return Pace(requested, self._last[1] - self._first[1], self._last[0] - self._first[0])
 
     def close(self) -> None:
         if self.watcher is not None:

@@ -1,4 +1,10 @@
-"""Progress lines while a run flies: simulated time and each follower's errors."""
+"""Progress lines while a run flies: simulated time and each follower's errors.
+
+A small swarm gets every follower's errors on the line; when that would pass
+LINE_MAX columns with more than FULL_LINE_FOLLOWERS followers (a big swarm), the line
+says instead who is worst, the median errors
+and how many followers are within the scenario's tolerances. The full table is printed
+at the end of the run (swarm.report.summary)."""
 from __future__ import annotations
 
 import math
@@ -9,21 +15,52 @@ from companion.guidance import azimuth_elevation, velocity_frame_dcm, wrap_pi
 from swarm.scenario import Scenario
 
 EVERY_S = 5.0
+LINE_MAX = 120
+FULL_LINE_FOLLOWERS = 4    # the paper's V keeps its every-follower line, a little longer
+# Tolerances a progress line counts against when the scenario's [acceptance] sets none.
+DEFAULT_TOL = (0.5, 2.0, 2.0)      # distance m, azimuth deg, elevation deg
 
 
-def follower_errors(scenario: Scenario, pos: dict, vel: dict) -> str:
-    """'B2 d+0.12m az-0.3° el+0.1°  B3 ...' for the followers whose states are known."""
-    parts = []
+def errors(scenario: Scenario, pos: dict, vel: dict) -> list[tuple[str, float, float, float]]:
+    """(name, distance error m, azimuth error deg, elevation error deg) of each follower
+    whose own and leader's states are known."""
+    out = []
     for node in scenario.companion.graph.nodes:
         slot = node.slot
         if node.leader is None or slot is None or node.sysid not in pos or node.leader not in pos:
             continue
         s = np.asarray(pos[node.leader]) - np.asarray(pos[node.sysid])
         az, el = azimuth_elevation(velocity_frame_dcm(np.asarray(vel[node.leader])) @ s)
-        parts.append(f"{node.name} d{np.linalg.norm(s) - slot.d_e_m:+.2f}m "
-                     f"az{math.degrees(wrap_pi(az - slot.az_cmd_rad)):+.1f}° "
-                     f"el{math.degrees(el - slot.el_cmd_rad):+.1f}°")
-    return "  ".join(parts)
+        out.append((node.name, float(np.linalg.norm(s)) - slot.d_e_m,
+                    math.degrees(wrap_pi(az - slot.az_cmd_rad)), math.degrees(el - slot.el_cmd_rad)))
+    return out
+
+
+def follower_errors(scenario: Scenario, pos: dict, vel: dict) -> str:
+    """'B2 d+0.12m az-0.3° el+0.1°  B3 ...' for the followers whose states are known."""
+    return "  ".join(f"{n} d{d:+.2f}m az{a:+.1f}° el{e:+.1f}°"
+                     for n, d, a, e in errors(scenario, pos, vel))
+
+
+def progress_line(t_s: float, scenario: Scenario, pos: dict, vel: dict) -> str:
+    """Every follower's errors, or the summary of them when that is too long."""
+    full = f"t={t_s:5.1f}s  {follower_errors(scenario, pos, vel)}"
+    rows = errors(scenario, pos, vel)
+    if len(full) <= LINE_MAX or len(rows) <= FULL_LINE_FOLLOWERS:
+        return full
+    acc = scenario.acceptance
+    tol = (acc.distance_tol_m or DEFAULT_TOL[0], acc.azimuth_tol_deg or DEFAULT_TOL[1],
+           acc.elevation_tol_deg or DEFAULT_TOL[2])
+
+    def badness(r):   # the largest error as a multiple of its tolerance
+        return max(abs(r[1]) / tol[0], abs(r[2]) / tol[1], abs(r[3]) / tol[2])
+    n, d, a, e = max(rows, key=badness)
+    within = sum(1 for r in rows if badness(r) <= 1.0)
+    med = [float(np.median(np.abs([r[1] for r in rows]))), float(np.median(np.abs([r[2] for r in rows]))),
+           float(np.median(np.abs([r[3] for r in rows])))]
+    return (f"t={t_s:5.1f}s  worst {n} d{d:+.2f}m az{a:+.1f}° el{e:+.1f}°  "
+            f"median |d| {med[0]:.2f}m |az| {med[1]:.1f}° |el| {med[2]:.1f}°  "
+            f"{within}/{len(rows)} within tolerance")
 
 
 class Progress:
@@ -39,4 +76,4 @@ class Progress:
         ids = self.scenario.sysids
         pos = {s: fleet.pos_ned_m[i] for i, s in enumerate(ids)}
         vel = {s: fleet.vel_ned_mps[i] for i, s in enumerate(ids)}
-        self.show(f"t={t_s:5.1f}s  {follower_errors(self.scenario, pos, vel)}")
+        self.show(progress_line(t_s, self.scenario, pos, vel))

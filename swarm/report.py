@@ -17,7 +17,11 @@ SCENARIO_COPY = "scenario.toml"
 from swarm.faults import JOURNAL  # noqa: E402  (what the faults did)
 
 
-def report(run_dir: Path, mode: str | None = None) -> dict:
+def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
+           extra_failure: str | None = None) -> dict:
+    """Figures and metrics.json from the folder's logs. ``pace`` (a distributed run's
+    swarm.distributed.Pace) goes into metrics.json, and ``extra_failure`` (the pace
+    falling behind) into its failures; a later ``report DIR`` keeps both."""
     run_dir = Path(run_dir)
     sc = scenario_mod.load(run_dir / SCENARIO_COPY)
     tracks = read_run(run_dir, sc.sysids)
@@ -27,10 +31,17 @@ def report(run_dir: Path, mode: str | None = None) -> dict:
                            f"{', '.join(map(str, empty))}")
     rs = series(sc, tracks)
     m = metrics(sc, rs)
-    if mode is not None:
-        m["mode"] = mode
-    elif (run_dir / "metrics.json").exists():
-        m["mode"] = json.loads((run_dir / "metrics.json").read_text()).get("mode")
+    old = (json.loads((run_dir / "metrics.json").read_text())
+           if (run_dir / "metrics.json").exists() else {})
+    m["mode"] = mode if mode is not None else old.get("mode")
+    if pace is None and "pace" in old:
+        pace, extra_failure = old["pace"], old.get("pace_failure")
+    if pace is not None:
+        m["pace"] = pace
+    if extra_failure is not None:
+        m["pace_failure"] = extra_failure
+        m["failures"].append(extra_failure)
+        m["passed"] = False
     journal = run_dir / JOURNAL
     if journal.exists():      # what the faults did (swarm.lockstep / swarm.distributed)
         m["fault_journal"] = json.loads(journal.read_text())

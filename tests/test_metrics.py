@@ -201,3 +201,4 @@ def test_series_slot_error_from_hand_built_tracks(paper, frame):
     assert_allclose(err["B2"], 1.0, atol=1e-6)
     for name in ("B3", "B4", "B5"):
         assert_allclose(err[name], 0.0, atol=1e-6)
+

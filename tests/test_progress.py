@@ -1,0 +1,52 @@
+"""What a run tells its user while it flies and when it ends: progress lines and the
+real-time factor a distributed run achieved."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from repo_support import REPO
+
+from swarm import scenario as scenario_mod
+from swarm.distributed import PACE_MIN_FRACTION, Pace
+from swarm.progress import progress_line
+
+
+def test_a_big_swarms_progress_line_fits_120_columns_and_names_the_worst():
+    sc = scenario_mod.load(REPO / "configs" / "v31_leader.toml")
+    north = np.array([15.0, 0.0, 0.0])
+    pos, vel = {}, {}
+    for v in sc.sitl.vehicles:           # every follower in its slot (B1 flies north) ...
+        node = sc.companion.graph.node(v.sysid)
+        off = (np.zeros(3) if node.slot is None else
+               -node.slot.d_e_m * np.array([math.cos(node.slot.az_cmd_rad),
+                                            math.sin(node.slot.az_cmd_rad), 0.0]))
+        pos[v.sysid], vel[v.sysid] = np.array([0.0, 0.0, -100.0]) + off, north
+    pos[17] = pos[17] + np.array([-1.5, 0.0, 0.0])   # ... but B17, 1.5 m further back
+    line = progress_line(12.0, sc, pos, vel)
+    assert len(line) <= 120, line
+    assert "worst B17 d+1." in line and "29/30 within tolerance" in line
+    assert "median |d| 0.00m" in line
+
+
+def test_the_paper_v_keeps_every_follower_on_its_line():
+
+    sc = scenario_mod.load(REPO / "configs" / "paper_v5.toml")
+    pos = {v.sysid: np.array(v.pos_ned_m) for v in sc.sitl.vehicles}
+    vel = {v.sysid: np.array([15.0, 0.0, 0.0]) for v in sc.sitl.vehicles}
+    line = progress_line(0.0, sc, pos, vel)
+    assert all(f"B{k} d" in line for k in (2, 3, 4, 5))
+
+
+def test_pace_from_bus_times_and_its_verdict():
+    # 60 s simulated in 16 s of wall at x4 asked: x3.75, 94 % of it: fine. In 20 s:
+    # x3.0, 75 %: below the 90 % bound, a failure that says so.
+    ok, slow = Pace(4.0, 60.0, 16.0), Pace(4.0, 60.0, 20.0)
+    assert ok.achieved == pytest.approx(3.75) and not ok.fell_behind and ok.failure() is None
+    assert slow.achieved == pytest.approx(3.0) and slow.fell_behind
+    assert "x3.00" in slow.failure() and "x4" in slow.failure()
+    assert PACE_MIN_FRACTION == 0.9
+    assert "94 %" in ok.line()
+    # A run too short to judge (or with no state seen) is not failed on its pace.
+    assert not Pace(4.0, 0.5, 0.5).fell_behind and not Pace(1.0, 0.0, 0.0).fell_behind
