@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from messages.frames import euler_from_quat, quat_from_euler
+
 # --- Setpoint ---------------------------------------------------------------------------
 SETPOINT_FRAME = mavlink2.MAV_FRAME_LOCAL_NED  # 1
 # Bits 0-5 ignore position and velocity, 10-11 yaw and yaw rate; 6-8 (accel) and
@@ -150,6 +152,7 @@ COMPANION_STREAM_RATES_HZ: dict[str, float] = {
     "VFR_HUD": 10.0,
     "EXTENDED_SYS_STATE": 5.0,
     "POSITION_TARGET_LOCAL_NED": 10.0,
+    "ATTITUDE_TARGET": 10.0,
     "SYSTEM_TIME": 1.0,
     "HOME_POSITION": 0.5,
 }
@@ -165,6 +168,7 @@ GCS_STREAM_RATES_HZ: dict[str, float] = {
     "VFR_HUD": 4.0,
     "EXTENDED_SYS_STATE": 1.0,
     "POSITION_TARGET_LOCAL_NED": 1.0,
+    "ATTITUDE_TARGET": 1.0,
     "SYSTEM_TIME": 1.0,
     "HOME_POSITION": 0.5,
 }
@@ -177,3 +181,108 @@ SETPOINT_TIMEOUT_DEFAULT_S = 0.5
 # MAVLink 2 signing: what PX4 accepts unsigned when signing is on.
 UNSIGNED_ALLOWED_MSGIDS = frozenset({mavlink2.MAVLINK_MSG_ID_HEARTBEAT,
                                      mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
+
+
+# --- Firmware personalities -------------------------------------------------------------
+# HEARTBEAT.autopilot says which firmware a vehicle runs, and so how to read custom_mode.
+AUTOPILOT_PX4 = mavlink2.MAV_AUTOPILOT_PX4                       # 12
+AUTOPILOT_ARDUPILOT = mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA       # 3
+
+# ArduPlane's custom_mode numbers (ArduPlane/mode.h; pymavlink mode_mapping_bynumber).
+ARDUPLANE_MODES: dict[int, str] = {
+    0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 5: "FBWA", 6: "FBWB", 7: "CRUISE",
+    10: "AUTO", 11: "RTL", 12: "LOITER", 15: "GUIDED",
+}
+ARDUPLANE_MODE_RTL = 11
+ARDUPLANE_MODE_LOITER = 12
+ARDUPLANE_MODE_GUIDED = 15
+# ArduPlane's GUIDED attitude timeout (Plane parameter GUIDED_TIMEOUT, s, default 3).
+GUIDED_TIMEOUT_PARAM = "GUIDED_TIMEOUT"
+GUIDED_TIMEOUT_DEFAULT_S = 3.0
+
+
+def in_companion_mode(autopilot: int, custom_mode: int) -> bool:
+    """The vehicle is in the mode that flies the companion's setpoints: GUIDED on
+    ArduPilot, OFFBOARD on PX4 (and on anything else, decoded as PX4, as MAVSDK does)."""
+    if autopilot == AUTOPILOT_ARDUPILOT:
+        return custom_mode == ARDUPLANE_MODE_GUIDED
+    return is_offboard(decode_px4_custom_mode(custom_mode))
+
+
+def companion_mode_request(autopilot: int, armed: bool) -> tuple[float, float, float]:
+    """MAV_CMD_DO_SET_MODE params 1-3 asking for that mode (GUIDED 15 / PX4 OFFBOARD 6)."""
+    base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+        mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    if autopilot == AUTOPILOT_ARDUPILOT:
+        return (base, ARDUPLANE_MODE_GUIDED, 0)
+    return (base, PX4_MAIN_MODE_OFFBOARD, 0)
+
+
+def companion_mode_name(autopilot: int) -> str:
+    return "GUIDED" if autopilot == AUTOPILOT_ARDUPILOT else "OFFBOARD"
+
+
+# How our SITL says it flies acceleration-only setpoints: AUTOPILOT_VERSION's
+# flight_custom_version (uint8[8]) carries these eight bytes. Real PX4 puts the first
+# eight bytes of its git hash there and also sets
+# MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED (it flies position setpoints), so
+# that bit says nothing about acceleration; ArduPilot puts its git hash there too.
+ACCEL_SETPOINT_MARKER = b"FFACCEL1"
+
+
+def advertises_accel_setpoints(flight_custom_version) -> bool:
+    return bytes(bytearray(int(b) & 0xFF for b in flight_custom_version)) == ACCEL_SETPOINT_MARKER
+
+
+# --- Attitude setpoint (SET_ATTITUDE_TARGET) --------------------------------------------
+# Body rates ignored (bits 0-2); attitude (bit 7) and throttle (bit 6) used. ArduPlane
+# takes roll and pitch from q and thrust x 100 as throttle percent; PX4 fixed-wing takes q
+# and thrust as throttle 0..1, yaw not controlled. Both read this mask that way.
+ATTITUDE_TYPE_MASK = (mavlink2.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                      | mavlink2.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                      | mavlink2.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)   # 0x07
+
+
+def encode_attitude_target(roll_rad: float, pitch_rad: float, throttle: float,
+                           time_boot_ms: int, target_system: int,
+                           target_component: int = AUTOPILOT_COMPID
+                           ) -> mavlink2.MAVLink_set_attitude_target_message:
+    """SET_ATTITUDE_TARGET for a roll, pitch (yaw 0: neither autopilot controls it) and a
+    throttle 0..1. Raises ValueError for a non-finite value (never on the wire)."""
+    if not all(math.isfinite(v) for v in (roll_rad, pitch_rad, throttle)):
+        raise ValueError(f"attitude {roll_rad}, {pitch_rad}, {throttle}: not finite")
+    q = [float(v) for v in quat_from_euler(roll_rad, pitch_rad, 0.0)]
+    return mavlink2.MAVLink_set_attitude_target_message(
+        int(time_boot_ms) & 0xFFFFFFFF, target_system, target_component, ATTITUDE_TYPE_MASK,
+        q, 0.0, 0.0, 0.0, float(min(max(throttle, 0.0), 1.0)))
+
+
+@dataclass(frozen=True)
+class AttitudeCheck:
+    """Outcome of ``validate_attitude_target``: roll and pitch (rad), throttle 0..1 or
+    None where the mask ignores it; or the reason it is refused."""
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    throttle: float | None = None
+    reason: str | None = None
+
+
+def validate_attitude_target(msg) -> AttitudeCheck:
+    """Decode SET_ATTITUDE_TARGET as both autopilots fly it (roll, pitch from q; thrust as
+    throttle), or say why not: attitude ignored by the mask, q not finite or not a
+    rotation (|q| far from 1), thrust not finite."""
+    if msg.type_mask & mavlink2.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
+        return AttitudeCheck(reason="attitude ignored by type_mask: nothing to fly")
+    q = [float(v) for v in msg.q]
+    if not all(math.isfinite(v) for v in q):
+        return AttitudeCheck(reason="quaternion not finite")
+    n = math.sqrt(sum(v * v for v in q))
+    if not 0.9 < n < 1.1:
+        return AttitudeCheck(reason=f"quaternion norm {n:.3g}: expected 1")
+    roll, pitch, _ = euler_from_quat(np.array(q) / n)
+    throttle = None
+    if not msg.type_mask & mavlink2.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE:
+        if not math.isfinite(msg.thrust):
+            return AttitudeCheck(reason="thrust not finite")
+        throttle = min(max(float(msg.thrust), 0.0), 1.0)
+    return AttitudeCheck(roll, pitch, throttle)

@@ -16,7 +16,14 @@ and four channels, one small block each (STYLE.md 4):
 Specific force is what the accelerometer reads; gravity is in the command through (24), so
 tracking a_comp in body axes makes the aircraft's acceleration over ground equal to a.
 Gains and limits are data (configs/autopilot.toml), designed by successive loop closure
-in sitl/design.py. The hold mode (wings level, altitude and airspeed held) is an outer loop
+in sitl/design.py.
+
+The attitude mode (an attitude setpoint: roll, pitch, throttle, as PX4 fixed-wing and
+ArduPlane fly SET_ATTITUDE_TARGET) uses the same channels: the roll setpoint, within the
+bank limit, goes to the roll loop; the pitch error becomes a normal specific force
+through ``pitch_to_normal`` and the normal channel; the throttle is thrust directly (as
+both autopilots pass a commanded throttle to the motor); the yaw channel coordinates.
+The hold mode (wings level, altitude and airspeed held) is an outer loop
 that produces the acceleration command for the same path.
 """
 from __future__ import annotations
@@ -59,6 +66,7 @@ N_INTEGRATORS = 4
 
 # numba compares the kernel's int8 mode with a plain int constant.
 _OFFBOARD = int(Mode.OFFBOARD)
+_ATTITUDE = int(Mode.ATTITUDE)
 
 
 @dataclass(frozen=True)
@@ -69,6 +77,7 @@ class AutopilotParams:
     load_factor_max: float
     load_factor_min: float
     accel_cmd_max_mps2: float
+    pitch_max_deg: float
     # Gain scheduling on dynamic pressure: surfaces scale with (design / airspeed)^2.
     design_airspeed_mps: float
     # Roll channel: bank error -> roll-rate command (1/tau, limited) -> aileron from a
@@ -84,6 +93,8 @@ class AutopilotParams:
     normal_ki: float
     normal_int_max: float
     normal_lag_s: float
+    # Pitch attitude (attitude mode): pitch error -> flight-path rate 1/tau -> normal force.
+    pitch_tau_s: float
     # Yaw channel: yaw damper (rad per rad/s) and side-force PI (rad per m/s^2).
     yaw_damper_k: float
     side_kp: float
@@ -101,7 +112,7 @@ class AutopilotParams:
 
 
 AUTOPILOT_DTYPE = np.dtype([(f.name, np.float64) for f in fields(AutopilotParams)]
-                           + [("bank_max_rad", np.float64)])
+                           + [("bank_max_rad", np.float64), ("pitch_max_rad", np.float64)])
 
 _NON_NEGATIVE = {f.name for f in fields(AutopilotParams)} - {"load_factor_min"}
 
@@ -109,7 +120,7 @@ _NON_NEGATIVE = {f.name for f in fields(AutopilotParams)} - {"load_factor_min"}
 def load_autopilot(path: str | Path) -> AutopilotParams:
     doc = Section(load_toml(path), str(path))
     values = {}
-    for name in ("limits", "roll", "normal", "yaw", "axial", "hold"):
+    for name in ("limits", "roll", "normal", "pitch", "yaw", "axial", "hold"):
         sec = doc.sub(name)
         for f in fields(AutopilotParams):
             if f.name in sec.table:
@@ -135,6 +146,10 @@ def validate_autopilot(p: AutopilotParams, where: str) -> None:
     if not p.load_factor_min < 1.0 < p.load_factor_max:
         raise ConfigError(f"{where}: load_factor_min = {p.load_factor_min}, load_factor_max = "
                           f"{p.load_factor_max}: expected min < 1 < max")
+    if not 0.0 < p.pitch_max_deg < 80.0:
+        raise ConfigError(f"{where}: pitch_max_deg = {p.pitch_max_deg}: expected 0 < value < 80")
+    if p.pitch_tau_s <= 0.0:
+        raise ConfigError(f"{where}: pitch_tau_s = {p.pitch_tau_s}: expected > 0")
     if p.design_airspeed_mps <= 0.0:
         raise ConfigError(f"{where}: design_airspeed_mps = {p.design_airspeed_mps}: expected > 0")
 
@@ -144,6 +159,7 @@ def autopilot_record(p: AutopilotParams) -> np.ndarray:
     for name, value in asdict(p).items():
         rec[0][name] = value
     rec[0]["bank_max_rad"] = math.radians(p.bank_max_deg)
+    rec[0]["pitch_max_rad"] = math.radians(p.pitch_max_deg)
     return rec
 
 
@@ -267,14 +283,34 @@ def axial_from_throttle(axial_cmd, axial_meas, aero_axial_n, integ, dt, af, ap):
 
 
 @njit(cache=True)
-def autopilot_update(x, surfaces, integ, mode, accel_ned, armed, hold_alt_m, hold_speed_mps,
-                     wind_ned, rho, origin_alt_m, af, ap, dt, surface_cmd):
+def pitch_to_normal(pitch_cmd, pitch, roll, va, ap):
+    """Normal specific force (up the lift axis) that takes the pitch to ``pitch_cmd`` as a
+    first-order lag of ``pitch_tau_s``.
+
+    With the normal channel far faster (6 rad/s), the flight path follows the lift:
+    gamma_dot = (n cos(phi) - g cos(gamma)) / V, and at a given airspeed pitch moves with
+    the flight path (theta = gamma + alpha). So asking gamma_dot = (theta_c - theta) / tau
+    for n gives n = (g cos(theta) + V (theta_c - theta) / tau) / cos(phi): the lift of a
+    level turn at this bank plus the correction; cos(theta) stands for cos(gamma), whose
+    difference leaves a steady pitch error of about g alpha sin(theta) tau / V (< 0.1 deg
+    for the paper MAV)."""
+    return ((G_MPS2 * math.cos(pitch) + va * (pitch_cmd - pitch) / ap.pitch_tau_s)
+            / max(math.cos(roll), 0.1))
+
+
+@njit(cache=True)
+def autopilot_update(x, surfaces, integ, mode, accel_ned, attitude, armed, hold_alt_m,
+                     hold_speed_mps, wind_ned, rho, origin_alt_m, af, ap, dt, surface_cmd):
     """One autopilot step. Writes surface commands (rad) into ``surface_cmd`` and returns
-    the thrust command (N)."""
+    the thrust command (N). ``attitude`` is (roll rad, pitch rad, throttle 0..1), flown in
+    the attitude mode; ``accel_ned`` in offboard."""
     va, _, _ = air_data(x, wind_ned)
     va_safe = max(va, 0.3 * ap.design_airspeed_mps)
     rot = dcm_body_to_ned(x[Q0], x[Q1], x[Q2], x[Q3])
     roll, pitch, _ = euler_from_quat(x[Q0], x[Q1], x[Q2], x[Q3])
+    if mode == _ATTITUDE:
+        return _attitude_update(x, integ, attitude, armed, roll, pitch, va_safe, wind_ned,
+                                surfaces, rho, af, ap, dt, surface_cmd)
     if mode == _OFFBOARD:
         ax, ay, az = limit_command(accel_ned, ap)
     else:
@@ -317,3 +353,29 @@ def autopilot_update(x, surfaces, integ, mode, accel_ned, armed, hold_alt_m, hol
         integ[I_AXIAL] = 0.0
         return 0.0
     return axial_from_throttle(a_x, fx * inv_m, fx - x[THRUST], integ, dt, af, ap)
+
+
+@njit(cache=True)
+def _attitude_update(x, integ, attitude, armed, roll, pitch, va_safe, wind_ned, surfaces, rho,
+                     af, ap, dt, surface_cmd):
+    """Attitude mode: the three channels on a roll, pitch and throttle setpoint, each
+    within its limit (bank, pitch, load factor, surfaces by the servo model)."""
+    fx, fy, fz, _, _, _ = forces_moments(x, surfaces, wind_ned, rho, af)
+    inv_m = 1.0 / af.mass_kg
+    qbar_s = 0.5 * rho * va_safe * va_safe * af.area_m2
+    scale = (ap.design_airspeed_mps / va_safe) ** 2
+    roll_cmd = _clip(attitude[0], -ap.bank_max_rad, ap.bank_max_rad)
+    pitch_cmd = _clip(attitude[1], -ap.pitch_max_rad, ap.pitch_max_rad)
+    surface_cmd[AILERON] = roll_from_aileron(roll_cmd - roll, roll, pitch, x[P], x[Q], x[R],
+                                             integ, dt, scale, ap)
+    normal_cmd = _clip(pitch_to_normal(pitch_cmd, pitch, roll, va_safe, ap),
+                       ap.load_factor_min * G_MPS2, ap.load_factor_max * G_MPS2)
+    surface_cmd[ELEVATOR] = normal_from_elevator(normal_cmd, -fz * inv_m, qbar_s, integ, dt,
+                                                 scale, af, ap)
+    r_coord = G_MPS2 * math.sin(roll) * math.cos(pitch) / va_safe
+    surface_cmd[RUDDER] = side_force_from_rudder(fy * inv_m, x[R], r_coord, integ, dt, scale, ap)
+    # The axial integrator is the acceleration path's; start it afresh when that resumes.
+    integ[I_AXIAL] = 0.0
+    if not armed:
+        return 0.0
+    return _clip(attitude[2], 0.0, 1.0) * af.thrust_max_n

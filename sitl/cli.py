@@ -54,6 +54,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--log-dir", metavar="DIR", help="write vehicle_<sysid>.tlog files here")
     run.add_argument("--setpoint-timeout", type=float, default=None,
                      help="COM_OF_LOSS_T, s (default 0.5)")
+    run.add_argument("--firmware", choices=("px4", "ardupilot"), default="px4",
+                     help="personality of vehicles whose scenario entry names none: PX4 "
+                          "(OFFBOARD) or ArduPlane (GUIDED, its mode numbers); default px4")
     run.add_argument("--airframe", default=str(DEFAULT_AIRFRAME))
     run.add_argument("--autopilot", default=str(DEFAULT_AUTOPILOT))
     run.add_argument("--quiet", action="store_true", help="no start-up and summary lines")
@@ -105,7 +108,7 @@ def _run(args) -> int:
                       links=LinkOptions(args.companion_host, args.gcs_host, args.companion_port,
                                         args.companion_port_base, args.gcs_port),
                       signing_key=key, log_dir=args.log_dir, setpoint_timeout_s=timeout,
-                      stop=stop, watchdog=orphaned)
+                      stop=stop, watchdog=orphaned, firmware=args.firmware)
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     for ep in host.endpoints:
         c, g = (l.cfg.remote for l in ep.links)

@@ -20,6 +20,7 @@ ROLL_TAU_S = 0.25          # bank loop time constant
 ROLL_RATE_BW_RPS = 12.0    # roll-rate integral loop
 ROLL_RATE_MAX_DPS = 90.0
 NORMAL_BW_RPS = 6.0
+PITCH_BW_RPS = 2.0         # attitude mode's pitch loop, a third of the normal force loop
 DUTCH_ROLL_ZETA = 0.7
 SIDE_BW_RPS = 2.0
 AXIAL_BW_RPS = 4.0
@@ -78,7 +79,7 @@ def design_gains(af: Airframe, airspeed_mps: float | None = None, alt_m: float =
     return {
         "roll_tau_s": ROLL_TAU_S, "roll_rate_max_dps": ROLL_RATE_MAX_DPS,
         "roll_rate_ff": roll_rate_ff, "roll_rate_kp": roll_rate_kp, "roll_rate_ki": roll_rate_ki,
-        "normal_kp": normal_kp, "normal_ki": normal_ki,
+        "normal_kp": normal_kp, "normal_ki": normal_ki, "pitch_tau_s": 1.0 / PITCH_BW_RPS,
         "yaw_damper_k": yaw_damper_k, "side_kp": side_kp, "side_ki": side_ki,
         "axial_kp": axial_kp, "axial_ki": axial_ki,
         "hold_alt_kp": HOLD_ALT_BW_RPS ** 2, "hold_alt_kd": 2 * HOLD_ALT_ZETA * HOLD_ALT_BW_RPS,

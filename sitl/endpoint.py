@@ -22,7 +22,7 @@ from messages.mavlink_datagram import datagram_messages
 from messages.mavlink_profile import AUTOPILOT_COMPID, COMPANION_STREAM_RATES_HZ, GCS_STREAM_RATES_HZ
 from messages.signing import SignatureFirstMAVLink, keep_near_wall_clock, setup_signing
 from sitl import streams
-from sitl.vehicle_logic import ACCEPTED, DENIED, VehicleControl
+from sitl.vehicle_logic import ACCEPTED, ARDUPILOT, DENIED, PX4, VehicleControl
 
 log = logging.getLogger(__name__)
 
@@ -62,16 +62,16 @@ class Endpoint:
 
     def __init__(self, sysid: int, index: int, fleet, cmd, params, origin: streams.Geo,
                  home_ned_m, links: list[LinkConfig], epoch_us: int,
-                 signing_key: bytes | None = None, tlog=None):
+                 signing_key: bytes | None = None, tlog=None, firmware: str = PX4):
         self.sysid, self.index, self.fleet, self.params = sysid, index, fleet, params
         self.origin, self.home_ned_m, self.epoch_us = origin, tuple(home_ned_m), epoch_us
-        self.control = VehicleControl(fleet, cmd, index, params)
+        self.control = VehicleControl(fleet, cmd, index, params, firmware)
         self.tlog = tlog
         self.counters: Counter = Counter()
         self.snap = None                  # FleetSnapshot of the latest tick (host sets it)
         self._view = None
         self._last_notice_s = -1e9
-        self._announced = (int(cmd.mode[index]), bool(cmd.armed[index]))
+        self._announced = (self.control.custom_mode, bool(cmd.armed[index]))
         self.links = [self._open(c, signing_key, k) for k, c in enumerate(links)]
 
     # -- setup ------------------------------------------------------------------------
@@ -111,6 +111,7 @@ class Endpoint:
             v = streams.view_of(self.snap, self.index, self.origin, self.home_ned_m)
             v.rx_errors = self.counters["rx_bad"]
             v.rx_total = self.counters["rx_msgs"] + v.rx_errors
+            v.autopilot, v.custom_mode = self.control.autopilot, self.control.custom_mode
             self._view = v
         return self._view
 
@@ -145,7 +146,7 @@ class Endpoint:
         """After each physics step: due streams, queued PARAM_VALUEs."""
         self.snap, self._view = snap, None
         now = self.fleet.time_s
-        state = (self.control.mode, self.control.armed)
+        state = (self.control.custom_mode, self.control.armed)
         hb = mav.MAVLINK_MSG_ID_HEARTBEAT
         if state != self._announced:
             # Mode or arming changed: a HEARTBEAT now, not up to 1 s later, so a GCS
@@ -230,6 +231,14 @@ class Endpoint:
                 else:
                     self.counters["setpoints_refused"] += 1
                     self._notice(f"Setpoint refused: {reason}", now)
+        elif mid == mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+            if self._for_us(msg):
+                reason = self.control.on_attitude_target(msg, now)
+                if reason is None:
+                    self.counters["attitude_accepted"] += 1
+                else:
+                    self.counters["attitude_refused"] += 1
+                    self._notice(f"Attitude refused: {reason}", now)
         elif mid in (mav.MAVLINK_MSG_ID_COMMAND_LONG, mav.MAVLINK_MSG_ID_COMMAND_INT):
             if self._for_us(msg):
                 self._command(link, msg, addr, now)
@@ -247,7 +256,10 @@ class Endpoint:
                 self._param_set(link, msg, addr, now)
         elif mid == mav.MAVLINK_MSG_ID_SET_MODE:   # deprecated, still sent by old GCSes
             if msg.target_system == self.sysid:
-                main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+                if self.control.firmware == ARDUPILOT:   # ArduPlane: custom_mode is the number
+                    main, sub = msg.custom_mode, 0
+                else:
+                    main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
                 self._report(self.control.set_mode(msg.base_mode, main, sub, now)[1], now)
         elif mid == mav.MAVLINK_MSG_ID_TIMESYNC:
             if msg.tc1 == 0:    # a request: answer with our clock (simulated ns)
@@ -269,6 +281,8 @@ class Endpoint:
             result, text = self.control.arm_disarm(p[0], p[1])
         elif c == mav.MAV_CMD_DO_SET_MODE:
             result, text = self.control.set_mode(p[0], p[1], p[2], now)
+        elif c == mav.MAV_CMD_DO_SET_STANDARD_MODE:
+            result, text = self.control.set_standard_mode(p[0], now)
         elif c == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._set_interval(link, p[0], p[1], now)
         elif c == mav.MAV_CMD_GET_MESSAGE_INTERVAL:

@@ -14,7 +14,7 @@ what small autopilots run their rate loops at, and divides into the 50 Hz guidan
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
@@ -35,6 +35,7 @@ from sitl.dynamics import (
     Q3,
     P,
     R,
+    THRUST,
     U,
     V,
     W,
@@ -67,14 +68,18 @@ class Commands:
     armed: np.ndarray           # (N,) bool; disarmed means no thrust
     hold_alt_m: np.ndarray      # (N,) altitude AMSL held in HOLD
     hold_speed_mps: np.ndarray  # (N,) airspeed held in HOLD
+    # (N, 3) roll rad, pitch rad, throttle 0..1 flown in ATTITUDE; starts at the trim.
+    attitude: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @classmethod
     def for_fleet(cls, fleet: "Fleet") -> "Commands":
+        trim = np.column_stack([np.zeros(fleet.n), fleet.euler_rad[:, 1], fleet.throttle])
         return cls(mode=np.full(fleet.n, Mode.HOLD, dtype=np.int8),
                    accel_ned_mps2=np.zeros((fleet.n, 3)),
                    armed=np.ones(fleet.n, dtype=np.bool_),
                    hold_alt_m=fleet.altitude_m.copy(),
-                   hold_speed_mps=fleet.airspeed_mps.copy())
+                   hold_speed_mps=fleet.airspeed_mps.copy(),
+                   attitude=trim)
 
 
 @njit(cache=True)
@@ -91,10 +96,11 @@ def servo_update(surfaces, cmd, af, dt):
 
 
 @njit(cache=True)
-def step_fleet(x, surfaces, integ, thrust_cmd, mode, accel_ned, armed, hold_alt, hold_speed,
-               wind_ned, origin_alt_m, af, ap, dt, n_steps):
+def step_fleet(x, surfaces, integ, thrust_cmd, mode, accel_ned, attitude, armed, hold_alt,
+               hold_speed, wind_ned, origin_alt_m, af, ap, dt, n_steps):
     """Advance all vehicles n_steps physics steps in place. Returns how many vehicles had
-    a non-finite acceleration command (flown as zero: straight on)."""
+    a non-finite acceleration command (flown as zero: straight on) or a non-finite
+    attitude command (flown as wings level, pitch level, the thrust it had)."""
     surface_cmd = np.zeros(3)
     rejected = 0
     for i in range(x.shape[0]):
@@ -102,12 +108,19 @@ def step_fleet(x, surfaces, integ, thrust_cmd, mode, accel_ned, armed, hold_alt,
                 and np.isfinite(accel_ned[i, 2])):
             accel_ned[i, :] = 0.0
             rejected += 1
+        if not (np.isfinite(attitude[i, 0]) and np.isfinite(attitude[i, 1])
+                and np.isfinite(attitude[i, 2])):
+            attitude[i, 0] = 0.0
+            attitude[i, 1] = 0.0
+            attitude[i, 2] = x[i, THRUST] / af[i].thrust_max_n
+            rejected += 1
     for _ in range(n_steps):
         for i in range(x.shape[0]):
             rho = isa_density(origin_alt_m - x[i, PD])
             thrust_cmd[i] = autopilot_update(x[i], surfaces[i], integ[i], mode[i], accel_ned[i],
-                                             armed[i], hold_alt[i], hold_speed[i], wind_ned[i],
-                                             rho, origin_alt_m, af[i], ap[i], dt, surface_cmd)
+                                             attitude[i], armed[i], hold_alt[i], hold_speed[i],
+                                             wind_ned[i], rho, origin_alt_m, af[i], ap[i], dt,
+                                             surface_cmd)
             servo_update(surfaces[i], surface_cmd, af[i], dt)
             x[i] = rk4_step(x[i], surfaces[i], thrust_cmd[i], wind_ned[i], rho, af[i], dt, True)
     return rejected
@@ -164,6 +177,7 @@ class Fleet:
             self.surfaces_rad[i] = trim.surfaces_rad
             self.thrust_cmd_n[i] = trim.thrust_n
         self._accel = np.zeros((self.n, 3))
+        self._attitude = np.zeros((self.n, 3))
         self._obs = np.zeros((self.n, 12))
         self._obs_fresh = False
 
@@ -176,9 +190,12 @@ class Fleet:
         if n_steps < 1 or abs(n_steps * self.dt_s - dt_s) > 1e-9:
             raise ValueError(f"dt_s = {dt_s} is not a whole number of {self.dt_s} s steps")
         self._accel[:] = commands.accel_ned_mps2
+        if len(commands.attitude) == self.n:   # Commands built without attitude: none flown
+            self._attitude[:] = commands.attitude
         self.rejected_commands += step_fleet(
             self.x, self.surfaces_rad, self.integrators, self.thrust_cmd_n,
-            _as(commands.mode, np.int8), self._accel, _as(commands.armed, np.bool_),
+            _as(commands.mode, np.int8), self._accel, self._attitude,
+            _as(commands.armed, np.bool_),
             _as(commands.hold_alt_m, np.float64), _as(commands.hold_speed_mps, np.float64),
             self.wind_ned_mps, self.origin_alt_m, self._af, self._ap, self.dt_s, n_steps)
         self._steps += n_steps

@@ -14,7 +14,7 @@ from messages.mavlink_profile import SETPOINT_TIMEOUT_DEFAULT_S
 from messages.signing import read_key_file
 from sitl.endpoint import Endpoint, default_links
 from sitl.host import Host
-from sitl.params import ParamTable, default_validator
+from sitl.params import param_table_for
 from sitl.scenario_file import ScenarioSpec
 from sitl.tlog import TlogWriter
 
@@ -39,7 +39,9 @@ def read_signing_key(path) -> bytes:
 def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
                links: LinkOptions | None = None, signing_key: bytes | None = None,
                log_dir=None, setpoint_timeout_s: float = SETPOINT_TIMEOUT_DEFAULT_S,
-               stop: threading.Event | None = None, watchdog=None) -> Host:
+               stop: threading.Event | None = None, watchdog=None,
+               firmware: str = "px4") -> Host:
+    """``firmware``: the personality of vehicles whose scenario entry names none."""
     from sitl.fleet import Commands, Fleet, InitialCondition  # numba compile: lazy
 
     links = links or LinkOptions()
@@ -69,11 +71,12 @@ def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
             cmd.armed[i] = v.armed
             tlog = (TlogWriter(Path(log_dir) / f"vehicle_{v.sysid}.tlog", epoch_us)
                     if log_dir is not None else None)
-            params = ParamTable(autopilot, setpoint_timeout_s, default_validator)
+            fw = v.firmware or firmware
+            params = param_table_for(fw, autopilot, setpoint_timeout_s)
             endpoints.append(Endpoint(
                 v.sysid, i, fleet, cmd, params, spec.origin, v.home_ned_m,
                 default_links((links.companion_host, cport), (links.gcs_host, gport)),
-                epoch_us, signing_key, tlog))
+                epoch_us, signing_key, tlog, firmware=fw))
     except OSError as e:
         for ep in endpoints:
             ep.close()

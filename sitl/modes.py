@@ -12,3 +12,5 @@ from enum import IntEnum
 class Mode(IntEnum):
     HOLD = 0        # wings level, altitude and airspeed held (PX4 AUTO/LOITER)
     OFFBOARD = 1    # fly the companion's acceleration setpoint
+    ATTITUDE = 2    # hold the companion's roll, pitch and throttle (PX4 OFFBOARD attitude,
+                    # ArduPlane GUIDED with SET_ATTITUDE_TARGET)

@@ -37,14 +37,17 @@ class ParamTable:
     """One vehicle's parameters, in a fixed order (param_index is stable)."""
 
     def __init__(self, autopilot, setpoint_timeout_s: float = SETPOINT_TIMEOUT_DEFAULT_S,
-                 validate=None):
+                 validate=None, timeout_param: str = SETPOINT_TIMEOUT_PARAM):
         """``validate(params)`` raises (ValueError or ConfigError) for a set the autopilot
-        can't use; sitl.autopilot.validate_autopilot by default."""
+        can't use; sitl.autopilot.validate_autopilot by default. ``timeout_param`` names
+        the setpoint timeout as the firmware does: PX4's COM_OF_LOSS_T, ArduPlane's
+        GUIDED_TIMEOUT."""
         self.autopilot = autopilot
         self.setpoint_timeout_s = float(setpoint_timeout_s)
         self._validate = validate
         self._fields = [f.name for f in dataclasses.fields(autopilot)]
-        self.ids = [param_id_for(n) for n in self._fields] + [SETPOINT_TIMEOUT_PARAM]
+        self.timeout_param = timeout_param
+        self.ids = [param_id_for(n) for n in self._fields] + [timeout_param]
         if len(set(self.ids)) != len(self.ids):
             raise ValueError(f"param ids collide: {self.ids}")
         self._field_of = dict(zip(self.ids, self._fields))
@@ -59,7 +62,7 @@ class ParamTable:
             return None
 
     def value(self, param_id: str) -> float:
-        if param_id == SETPOINT_TIMEOUT_PARAM:
+        if param_id == self.timeout_param:
             return self.setpoint_timeout_s
         return float(getattr(self.autopilot, self._field_of[param_id]))
 
@@ -71,7 +74,7 @@ class ParamTable:
         value = float(value)
         if not math.isfinite(value):
             return f"{param_id}: value not finite"
-        if param_id == SETPOINT_TIMEOUT_PARAM:
+        if param_id == self.timeout_param:
             lo, hi = SETPOINT_TIMEOUT_RANGE_S
             if not lo <= value <= hi:
                 return f"{param_id} = {value:g}: expected {lo:g}..{hi:g} s"
@@ -91,3 +94,15 @@ class ParamTable:
 def default_validator(params) -> None:
     from sitl.autopilot import validate_autopilot
     validate_autopilot(params, "PARAM_SET")
+
+
+def param_table_for(firmware: str, autopilot, setpoint_timeout_s: float | None = None
+                    ) -> ParamTable:
+    """The parameter table of a personality: PX4's COM_OF_LOSS_T (default 0.5 s here) or
+    ArduPlane's GUIDED_TIMEOUT (default 3 s, as ArduPlane)."""
+    from messages.mavlink_profile import GUIDED_TIMEOUT_DEFAULT_S, GUIDED_TIMEOUT_PARAM
+    if firmware == "ardupilot":
+        return ParamTable(autopilot, GUIDED_TIMEOUT_DEFAULT_S, default_validator,
+                          GUIDED_TIMEOUT_PARAM)
+    timeout = SETPOINT_TIMEOUT_DEFAULT_S if setpoint_timeout_s is None else setpoint_timeout_s
+    return ParamTable(autopilot, timeout, default_validator)

@@ -15,6 +15,8 @@ one function (``load_scenario``) so it is easy to align later. Accepted for now:
     heading_deg = 0.0                 # optional
     companion_port = 14540            # optional, default 14540 + sysid - 1
     gcs_port = 14550                  # optional
+    firmware = "px4"                  # optional: "px4" or "ardupilot", the personality
+                                      # (default: formation-sitl --firmware, else px4)
 
 Other tables and keys are the companion's and are not checked here.
 """
@@ -29,6 +31,8 @@ from messages.config import ConfigError, Section, load_toml
 from messages.mavlink_profile import GCS_PORT, SYSID_MAX, SYSID_MIN, companion_port
 from sitl.streams import Geo
 
+FIRMWARES = ("px4", "ardupilot")    # sitl.vehicle_logic's personalities
+
 # PX4 SITL's default home (Zurich), at sea level: the airframe data assume sea level.
 DEFAULT_ORIGIN = Geo(47.397742, 8.545594, 0.0)
 
@@ -42,6 +46,7 @@ class VehicleSpec:
     companion_port: int | None = None     # None: 14540 + sysid - 1
     gcs_port: int | None = None           # None: 14550
     armed: bool = True
+    firmware: str | None = None           # None: the --firmware default
 
     @property
     def home_ned_m(self) -> tuple[float, float, float]:
@@ -85,8 +90,10 @@ def load_scenario(path) -> ScenarioSpec:
         heading = math.radians(v.number("heading_deg", 0.0, lo=-360.0, hi=360.0))
         cport = v.integer("companion_port", -1, lo=-1, hi=65535)
         gport = v.integer("gcs_port", -1, lo=-1, hi=65535)
+        firmware = (v.string("firmware", choices=FIRMWARES) if "firmware" in v.table else None)
         vehicles.append(VehicleSpec(sysid, np.array(pos), u, heading,
-                                    None if cport <= 0 else cport, None if gport <= 0 else gport))
+                                    None if cport <= 0 else cport, None if gport <= 0 else gport,
+                                    firmware=firmware))
     return ScenarioSpec(origin, vehicles)
 
 

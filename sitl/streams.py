@@ -17,12 +17,17 @@ from pymavlink.dialects.v20 import common as mav
 
 from messages.frames import ned_to_geodetic
 from messages.mavlink_profile import (
+    ACCEL_SETPOINT_MARKER,
+    ATTITUDE_TYPE_MASK,
+    AUTOPILOT_ARDUPILOT,
+    AUTOPILOT_PX4,
     HOLD_MODE,
     OFFBOARD_MODE,
     SETPOINT_FRAME,
     SETPOINT_TYPE_MASK,
     encode_px4_custom_mode,
 )
+from messages.frames import quat_from_euler
 from sitl.modes import Mode
 
 # In hold the vehicle tracks an altitude and a speed along its heading with no lateral
@@ -76,6 +81,10 @@ class VehicleView:
     hold_speed_mps: float
     rx_errors: int = 0
     rx_total: int = 0
+    # The firmware personality (VehicleControl fills these; None: PX4 from ``mode``).
+    autopilot: int = AUTOPILOT_PX4
+    custom_mode: int | None = None
+    attitude_sp: tuple[float, float, float] = (0.0, 0.0, 0.0)   # roll, pitch, throttle
 
 
 def finite(x: float, default: float = 0.0) -> float:
@@ -137,6 +146,9 @@ class FleetSnapshot:
         self.accel_sp = _clean(cmd.accel_ned_mps2)
         self.hold_alt = _clean(cmd.hold_alt_m)
         self.hold_speed = _clean(cmd.hold_speed_mps)
+        att = getattr(cmd, "attitude", None)
+        self.attitude_sp = (_clean(att) if att is not None and len(att) == len(self.mode)
+                            else [[0.0, 0.0, 0.0]] * len(self.mode))
 
 
 def view_of(snap: FleetSnapshot, i: int, origin: Geo, home_ned_m) -> VehicleView:
@@ -152,7 +164,7 @@ def view_of(snap: FleetSnapshot, i: int, origin: Geo, home_ned_m) -> VehicleView
         airspeed_mps=snap.airspeed[i], throttle=snap.throttle[i], origin=origin,
         home_ned_m=tuple(home_ned_m), mode=snap.mode[i], armed=snap.armed[i],
         accel_sp_ned_mps2=tuple(snap.accel_sp[i]), hold_alt_m=snap.hold_alt[i],
-        hold_speed_mps=snap.hold_speed[i])
+        hold_speed_mps=snap.hold_speed[i], attitude_sp=tuple(snap.attitude_sp[i]))
 
 
 def _geo(v: VehicleView, ned) -> tuple[float, float, float]:
@@ -164,14 +176,16 @@ def _heading_cdeg(yaw_rad: float) -> int:
 
 
 def custom_mode(mode: int) -> int:
-    return encode_px4_custom_mode(OFFBOARD_MODE if mode == Mode.OFFBOARD else HOLD_MODE)
+    """PX4's custom_mode for a kernel mode: both setpoint kinds are OFFBOARD."""
+    return encode_px4_custom_mode(HOLD_MODE if mode == Mode.HOLD else OFFBOARD_MODE)
 
 
 def heartbeat(v: VehicleView):
     base = _BASE_MODE_FLAGS | (mav.MAV_MODE_FLAG_SAFETY_ARMED if v.armed else 0)
     state = mav.MAV_STATE_ACTIVE if v.armed else mav.MAV_STATE_STANDBY
-    return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_PX4,
-                                         base, custom_mode(v.mode), state, 3)
+    mode = custom_mode(v.mode) if v.custom_mode is None else v.custom_mode
+    return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_FIXED_WING, v.autopilot, base, mode,
+                                         state, 3)
 
 
 def sys_status(v: VehicleView):
@@ -240,6 +254,21 @@ def position_target_local_ned(v: VehicleView):
         v.hold_speed_mps * math.sin(yaw), 0, 0, 0, 0, 0, 0)
 
 
+def attitude_target(v: VehicleView):
+    """The attitude setpoint in force, as both autopilots echo it: the companion's in
+    the attitude mode; in hold, wings level at the pitch and throttle flown; in
+    acceleration offboard (whose inner loop has no attitude setpoint) the attitude flown."""
+    roll, pitch, _ = v.euler_rad
+    throttle = min(max(v.throttle, 0.0), 1.0)
+    if v.mode == Mode.ATTITUDE:
+        roll, pitch, throttle = v.attitude_sp
+    elif v.mode == Mode.HOLD:
+        roll = 0.0
+    q = [float(c) for c in quat_from_euler(roll, pitch, 0.0)]
+    return mav.MAVLink_attitude_target_message(_u32(v.time_boot_ms), ATTITUDE_TYPE_MASK, q,
+                                               0.0, 0.0, 0.0, throttle)
+
+
 def system_time(v: VehicleView):
     return mav.MAVLink_system_time_message(v.time_unix_usec, _u32(v.time_boot_ms))
 
@@ -258,11 +287,19 @@ def gps_global_origin(v: VehicleView):
 
 
 def autopilot_version(v: VehicleView, sysid: int):
+    """PX4 personality: flight_custom_version carries ACCEL_SETPOINT_MARKER (it flies
+    acceleration-only setpoints; messages.mavlink_profile). ArduPilot personality: no
+    marker, flight_sw_version 4.6.0 official, as an ArduPlane of that version reports."""
     caps = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-            | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+            | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+            | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET)
+    if v.autopilot == AUTOPILOT_ARDUPILOT:
+        return mav.MAVLink_autopilot_version_message(
+            caps, 0x040600FF, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x10000 + sysid)
     return mav.MAVLink_autopilot_version_message(
-        caps, 0x01000000, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x10000 + sysid)
+        caps, 0x01000000, 0, 0, 0, list(ACCEL_SETPOINT_MARKER), [0] * 8, [0] * 8, 0, 0,
+        0x10000 + sysid)
 
 
 # Messages that can be streamed (and so also requested), by id.
@@ -278,6 +315,7 @@ STREAM_BUILDERS = {
     mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
     mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: position_target_local_ned,
     mav.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,
+    mav.MAVLINK_MSG_ID_ATTITUDE_TARGET: attitude_target,
     mav.MAVLINK_MSG_ID_HOME_POSITION: home_position,
     mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: gps_global_origin,
 }
