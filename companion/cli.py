@@ -107,10 +107,12 @@ def _run(args, say) -> int:
                       BusSigner(key) if key is not None else None)
         try:
             node = Node(link, bus, controller, settings, scenario.swarm_id, say,
-                        0.0 if args.quiet else PRINT_INTERVAL_S)
+                        0.0 if args.quiet else PRINT_INTERVAL_S,
+                        output=scenario.output_for(args.sysid))
             if not args.quiet:
                 say(f"{controller.node.name} on swarm {scenario.swarm_id!r}, autopilot {url}, "
-                    f"guidance at {settings.rate_hz:g} Hz{', signed' if key else ''}")
+                    f"output {node.output.setting}, guidance at {settings.rate_hz:g} Hz"
+                    f"{', signed' if key else ''}")
             node.run(should_stop)
             if not args.quiet:
                 say(f"stopping: {node.status_line()}")

@@ -43,10 +43,13 @@ from messages.config import ConfigError
 from messages.mavlink_datagram import datagram_messages
 from messages.mavlink_profile import (
     AUTOPILOT_COMPID,
+    AUTOPILOT_PX4,
     COMPANION_COMPID,
     Px4Mode,
     accel_refusal,
+    advertises_accel_setpoints,
     decode_px4_custom_mode,
+    encode_attitude_target,
     encode_setpoint,
 )
 from messages.signing import AUTOPILOT_LINK_ID, SignatureFirstMAVLink, keep_near_wall_clock, setup_signing
@@ -99,6 +102,15 @@ class LinkLost:
 class Heartbeat:
     armed: bool
     mode: Px4Mode
+    autopilot: int = AUTOPILOT_PX4      # HEARTBEAT.autopilot: how custom_mode reads
+    custom_mode: int = 0                # raw (0 without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+
+
+@dataclass(frozen=True)
+class AutopilotVersion:
+    """AUTOPILOT_VERSION: whether the vehicle flies acceleration-only setpoints
+    (messages.mavlink_profile.ACCEL_SETPOINT_MARKER)."""
+    accel_setpoints: bool
 
 
 @dataclass(frozen=True)
@@ -159,6 +171,7 @@ class AutopilotLink:
             mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._local_position,
             mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position,
             mav.MAVLINK_MSG_ID_COMMAND_ACK: self._command_ack,
+            mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
         }
 
     def fileno(self) -> int:
@@ -232,7 +245,10 @@ class AutopilotLink:
             out.append(LinkUp())
         armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
         custom = msg.custom_mode if msg.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED else 0
-        return Heartbeat(armed, decode_px4_custom_mode(custom))
+        return Heartbeat(armed, decode_px4_custom_mode(custom), int(msg.autopilot), int(custom))
+
+    def _autopilot_version(self, msg, *_):
+        return AutopilotVersion(advertises_accel_setpoints(msg.flight_custom_version))
 
     def _local_position(self, msg, _addr, rx_perf_s: float, _out):
         pos = (msg.x, msg.y, msg.z)
@@ -316,6 +332,21 @@ class AutopilotLink:
         if ok:
             self.counters["setpoints_tx"] += 1
             self.last_setpoint_ned_mps2 = tuple(float(np.float32(a)) for a in (msg.afx, msg.afy, msg.afz))
+        return ok
+
+    def send_attitude(self, roll_rad: float, pitch_rad: float, throttle: float) -> bool:
+        """SET_ATTITUDE_TARGET (messages.mavlink_profile); False if not finite (never on
+        the wire) or not sent. Counted as a setpoint too."""
+        try:
+            msg = encode_attitude_target(roll_rad, pitch_rad, throttle, self.last_time_boot_ms,
+                                         self.sysid, AUTOPILOT_COMPID)
+        except ValueError:
+            self.counters["setpoints_refused"] += 1
+            return False
+        ok = self._send(msg)
+        if ok:
+            self.counters["setpoints_tx"] += 1
+            self.counters["attitude_tx"] += 1
         return ok
 
     def send_command(self, command: int, params: tuple[float, ...], confirmation: int = 0) -> bool:

@@ -15,6 +15,14 @@ than its offboard timeout (then it fell back to hold by itself). A vehicle that 
 OFFBOARD while our setpoints flow was switched by a pilot or a ground station, and is
 left in the mode they chose until the link is re-made (``released``). A vehicle that
 timed out on setpoints lost one way only is taken for that choice too: the safe side.
+
+ArduPilot (HEARTBEAT.autopilot 3): the same, with GUIDED (custom_mode 15) for OFFBOARD.
+ArduPlane stays in GUIDED when our attitudes stop (it levels off after GUIDED_TIMEOUT), so
+a vehicle that leaves GUIDED was always switched by someone else: released, gap or not.
+
+Output (companion.attitude): ``acceleration`` sends SET_POSITION_TARGET_LOCAL_NED,
+``attitude`` SET_ATTITUDE_TARGET; ``auto`` asks for AUTOPILOT_VERSION at link-up and
+sends attitudes until a PX4 vehicle's answer says it flies acceleration setpoints.
 """
 from __future__ import annotations
 
@@ -27,11 +35,18 @@ from dataclasses import asdict
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
+from companion.attitude import ATTITUDE, OutputConfig, resolve_output
 from companion.commands import CommandQueue
 from companion.controller import ROLE_FOLLOWER, ROLE_MAIN_LEADER, Decision
-from companion.link import CommandAck, Heartbeat, LinkLost, LinkUp, OwnFix
+from companion.link import AutopilotVersion, CommandAck, Heartbeat, LinkLost, LinkUp, OwnFix
 from messages.bus import VehicleState, VehicleStatus
-from messages.mavlink_profile import PX4_MAIN_MODE_OFFBOARD, SETPOINT_TIMEOUT_DEFAULT_S, is_offboard
+from messages.mavlink_profile import (
+    AUTOPILOT_ARDUPILOT,
+    SETPOINT_TIMEOUT_DEFAULT_S,
+    companion_mode_name,
+    companion_mode_request,
+    in_companion_mode,
+)
 
 MAX_WAIT_S = 0.05              # the longest the loop sleeps: bus events are seen this late
 STATUS_INTERVAL_S = 0.5        # ~2 Hz status on the bus
@@ -58,7 +73,8 @@ STATUS_COUNTERS = (
 
 class Node:
     def __init__(self, link, bus, controller, settings, swarm_id: str, say=None,
-                 print_interval_s: float = 0.0, clock=time.monotonic):
+                 print_interval_s: float = 0.0, clock=time.monotonic,
+                 output: OutputConfig | None = None):
         self.link, self.bus, self.controller = link, bus, controller
         self.settings, self.swarm_id, self.clock = settings, swarm_id, clock
         self.sysid = controller.sysid
@@ -82,6 +98,8 @@ class Node:
         self._stream_gap = False
         self._left_offboard = False
         self.released = False
+        self.output = output or OutputConfig()
+        self.advertises_accel = False      # AUTOPILOT_VERSION's marker, per link-up
         self._next_status_s = self._next_heartbeat_s = self._next_print_s = clock()
 
     # -- the loop ---------------------------------------------------------------------
@@ -111,6 +129,11 @@ class Node:
                 self._heartbeat(r)
             elif isinstance(r, CommandAck):
                 self.commands.on_ack(r.command, r.result)
+            elif isinstance(r, AutopilotVersion):
+                if r.accel_setpoints != self.advertises_accel:
+                    self.say("vehicle " + ("flies" if r.accel_setpoints else "does not fly")
+                             + " acceleration setpoints (AUTOPILOT_VERSION)")
+                self.advertises_accel = r.accel_setpoints
         self._periodic(self.clock())
 
     # -- inputs -----------------------------------------------------------------------
@@ -135,6 +158,10 @@ class Node:
         interval_us = 1e6 / self.settings.rate_hz
         for msgid in (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT):
             self.commands.submit(mav.MAV_CMD_SET_MESSAGE_INTERVAL, (msgid, interval_us))
+        if self.output.setting == "auto":
+            self.advertises_accel = False
+            self.commands.submit(mav.MAV_CMD_REQUEST_MESSAGE,
+                                 (mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION,))
 
     def _link_lost(self, lost: LinkLost) -> None:
         self.say(f"autopilot link lost: no HEARTBEAT for {lost.silent_s:.1f} s; listening")
@@ -143,13 +170,13 @@ class Node:
         self.vehicle = None
 
     def _heartbeat(self, hb: Heartbeat) -> None:
-        was = self.vehicle is not None and is_offboard(self.vehicle.mode)
+        was = self.vehicle is not None and _in_mode(self.vehicle)
         self.vehicle = hb
-        if is_offboard(hb.mode) and not was:
+        if _in_mode(hb) and not was:
             self.counters["offboard_entries"] += 1
             self._stream_gap = False
-            self.say("vehicle in OFFBOARD")
-        elif was and not is_offboard(hb.mode):
+            self.say(f"vehicle in {companion_mode_name(hb.autopilot)}")
+        elif was and not _in_mode(hb):
             # Judged at the next own fix: only then do we know, on the vehicle's clock,
             # whether our stream had a gap the vehicle's failsafe would act on.
             self._left_offboard = True
@@ -162,16 +189,18 @@ class Node:
             self._stream_gap = True    # long enough for the vehicle's offboard failsafe
         if self._left_offboard:
             self._left_offboard = False
-            if not self._stream_gap and not self.released:
+            ardupilot = self.vehicle is not None and self.vehicle.autopilot == AUTOPILOT_ARDUPILOT
+            if (ardupilot or not self._stream_gap) and not self.released:
                 self.released = True
                 self.counters["offboard_released"] += 1
-                self.say("vehicle left OFFBOARD while our setpoints were flowing: someone "
-                         "else chose its mode; not asking for OFFBOARD again until the "
+                name = companion_mode_name(self.vehicle.autopilot if self.vehicle else 0)
+                self.say(f"vehicle left {name} while our setpoints were flowing: someone "
+                         f"else chose its mode; not asking for {name} again until the "
                          "autopilot link is re-made")
         decision = self.controller.update(time_s, fix.pos_ned_m, fix.vel_ned_mps)
         self.decision = decision
         self.counters["guidance_runs"] += 1
-        if self.link.send_setpoint(decision.accel_ned_mps2):
+        if self._send_output(decision, fix):
             self.latencies_s.append(time.perf_counter() - fix.rx_perf_s)
             self._setpoints_since_up += 1
             self._last_setpoint_s = self.clock()
@@ -187,6 +216,19 @@ class Node:
             self.bus.publish_state(state)
         except ValueError:             # breaks the bus contract (e.g. clock beyond range)
             self.counters["state_refused"] += 1
+
+    def output_kind(self) -> str:
+        """What this vehicle is sent now: "acceleration" or "attitude"."""
+        autopilot = self.vehicle.autopilot if self.vehicle is not None else 0
+        return resolve_output(self.output.setting, autopilot, self.advertises_accel)
+
+    def _send_output(self, decision: Decision, fix: OwnFix) -> bool:
+        if self.output_kind() == ATTITUDE:
+            g = self.link.last_global      # the air density's altitude; sea level until known
+            att = self.output.command(decision.accel_ned_mps2, fix.vel_ned_mps,
+                                      g.alt_m if g is not None else 0.0)
+            return self.link.send_attitude(att.roll_rad, att.pitch_rad, att.throttle)
+        return self.link.send_setpoint(decision.accel_ned_mps2)
 
     # -- by the wall clock ------------------------------------------------------------
     def _periodic(self, now_s: float) -> None:
@@ -207,7 +249,7 @@ class Node:
 
     def _maybe_offboard(self, now_s: float) -> None:
         hb = self.vehicle
-        if (hb is None or is_offboard(hb.mode) or not self.link.up or self.released
+        if (hb is None or _in_mode(hb) or not self.link.up or self.released
                 or self._left_offboard):   # who ended OFFBOARD is judged at the next fix
             return
         if self._setpoints_since_up < OFFBOARD_MIN_SETPOINTS \
@@ -218,9 +260,7 @@ class Node:
             return
         self._last_offboard_ask_s = now_s
         self.counters["offboard_requests"] += 1
-        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
-            mav.MAV_MODE_FLAG_SAFETY_ARMED if hb.armed else 0)
-        self.commands.submit(mav.MAV_CMD_DO_SET_MODE, (base, PX4_MAIN_MODE_OFFBOARD, 0))
+        self.commands.submit(mav.MAV_CMD_DO_SET_MODE, companion_mode_request(hb.autopilot, hb.armed))
 
     # -- what we tell people ----------------------------------------------------------
     def all_counters(self) -> dict[str, int]:
@@ -229,7 +269,7 @@ class Node:
             merged.update(c)
         merged.update(asdict(self.controller.counters))
         merged["link_up"] = int(self.link.up)
-        in_offboard = self.vehicle is not None and is_offboard(self.vehicle.mode)
+        in_offboard = self.vehicle is not None and _in_mode(self.vehicle)
         merged["in_offboard"] = 1 if in_offboard else (2 if self.released else 0)
         return {k: int(merged.get(k, 0)) for k in STATUS_COUNTERS}
 
@@ -258,7 +298,8 @@ class Node:
     def status_line(self) -> str:
         c = self.all_counters()
         d = self.decision
-        mode = {1: "OFFBOARD", 2: "released (mode chosen elsewhere)"}.get(
+        name = companion_mode_name(self.vehicle.autopilot if self.vehicle else 0)
+        mode = {1: f"{name} ({self.output_kind()})", 2: "released (mode chosen elsewhere)"}.get(
             c["in_offboard"], "link up" if c["link_up"] else "no link")
         if d is None:
             what = "no own state yet"
@@ -270,6 +311,10 @@ class Node:
         return (f"t={self.own_time_s:.1f}s {mode}, {what}, |a|={a:.2f} m/s^2, "
                 f"setpoints {c['setpoints_tx']}, states tx {c['state_tx']} rx {c['state_rx']} "
                 f"dropped {c['bus_dropped']}, mav bad {c['mav_bad']}")
+
+
+def _in_mode(hb: Heartbeat) -> bool:
+    return in_companion_mode(hb.autopilot, hb.custom_mode)
 
 
 def _norm(v) -> float:

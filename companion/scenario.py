@@ -13,17 +13,33 @@ Tables (the rest of the file belongs to the SITL and the swarm launcher):
     max_state_age_s = 0.5        #   a leader state older than this (vehicle clock) is dead
     liveliness_lease_s = 1.0     #   Zenoh lease: a silent companion is noticed in ~1 lease
     link_timeout_s = 2.0         #   no HEARTBEAT for this long: the autopilot link is lost
+    output = "auto"              #   "acceleration" | "attitude" | "auto" (companion.attitude);
+                                 #   a [[vehicles]] entry's own output = ... wins
+    airframe = "airframes/paper_mav.toml"  # attitude output's airframe, relative to this
+                                 #   file (default: the repo's paper MAV)
+    bank_max_deg = 45.0          #   attitude output: bank limit (the autopilot's own too)
+    pitch_max_deg = 30.0         #   attitude output: pitch limit
+    pitch_tau_s = 0.5            #   the autopilot's pitch time constant (ArduPlane
+                                 #   PTCH2SRV_TCONST, PX4 FW_P_TC)
     [security]                   # optional: signed links and bus states
     key_file = "swarm.key"       #   32-byte swarm key, relative to this file; read when
                                  #   the process starts (signing_key())
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from companion.attitude import (
+    DEFAULT_AIRFRAME,
+    OUTPUTS,
+    AttitudeLimits,
+    OutputConfig,
+    load_airframe_model,
+)
 from companion.controller import FormationController
 from companion.graph import FormationGraph, load_graph
 from companion.guidance import GuidanceParams
@@ -39,6 +55,11 @@ class CompanionSettings:
     max_state_age_s: float = 0.5
     liveliness_lease_s: float = 1.0
     link_timeout_s: float = 2.0
+    output: str = "auto"
+    airframe: str = ""              # as written; "" = DEFAULT_AIRFRAME
+    bank_max_deg: float = 45.0
+    pitch_max_deg: float = 30.0
+    pitch_tau_s: float = 0.5
 
     @classmethod
     def from_section(cls, sec: Section) -> "CompanionSettings":
@@ -47,7 +68,12 @@ class CompanionSettings:
                 max_state_age_s=sec.number("max_state_age_s", d.max_state_age_s, positive=True),
                 liveliness_lease_s=sec.number("liveliness_lease_s", d.liveliness_lease_s,
                                               lo=0.1, hi=60.0),
-                link_timeout_s=sec.number("link_timeout_s", d.link_timeout_s, positive=True))
+                link_timeout_s=sec.number("link_timeout_s", d.link_timeout_s, positive=True),
+                output=sec.string("output", d.output, choices=OUTPUTS),
+                airframe=sec.string("airframe", "") if "airframe" in sec.table else "",
+                bank_max_deg=sec.number("bank_max_deg", d.bank_max_deg, lo=1.0, hi=80.0),
+                pitch_max_deg=sec.number("pitch_max_deg", d.pitch_max_deg, lo=1.0, hi=80.0),
+                pitch_tau_s=sec.number("pitch_tau_s", d.pitch_tau_s, lo=0.01, hi=10.0))
         sec.check_no_unknown()
         return s
 
@@ -61,6 +87,10 @@ class CompanionScenario:
     settings: CompanionSettings
     key_file: Path | None = None   # [security] key_file, resolved against the scenario's folder
     key_where: str = ""            # "<file>: security.key_file = '...'" for errors
+    outputs: tuple = ()            # ((sysid, OutputConfig), ...), one per vehicle
+
+    def output_for(self, sysid: int) -> OutputConfig:
+        return dict(self.outputs).get(sysid, OutputConfig(self.settings.output))
 
     def signing_key(self) -> bytes | None:
         """The swarm key, or None without [security]; ConfigError naming the scenario key,
@@ -96,6 +126,7 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
                           "expected [n, e, d] (the main leader's start is the trajectory's)")
     trajectory = load_trajectory(root.sub("trajectory", required=False), np.array(start, float))
     settings = CompanionSettings.from_section(root.sub("companion", required=False))
+    outputs = _outputs(doc, where, Path(path), settings)
     key_file, key_where = None, ""
     if "security" in doc:
         sec = root.sub("security")
@@ -106,4 +137,25 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
                               "32-byte key file (relative to the scenario)")
         key_file = Path(path).parent / name          # an absolute name stays absolute
         key_where = f"{where}: security.key_file = {name!r}"
-    return CompanionScenario(swarm_id, graph, params, trajectory, settings, key_file, key_where)
+    return CompanionScenario(swarm_id, graph, params, trajectory, settings, key_file, key_where,
+                             outputs)
+
+
+def _outputs(doc, where: str, path: Path, settings: CompanionSettings) -> tuple:
+    """Each vehicle's output setting (its [[vehicles]] output, else [companion] output)
+    with the airframe model the attitude law needs (read once, only if some vehicle may
+    fly attitudes)."""
+    chosen = []
+    for k, table in enumerate(doc["vehicles"]):
+        out = table.get("output", settings.output)
+        if out not in OUTPUTS:
+            raise ConfigError(f"{where}: vehicles[{k}].output = {out!r}: expected one of "
+                              f"{', '.join(OUTPUTS)}")
+        chosen.append((table.get("sysid"), out))
+    airframe = None
+    if any(out != "acceleration" for _, out in chosen):
+        af_path = (path.parent / settings.airframe) if settings.airframe else DEFAULT_AIRFRAME
+        airframe = load_airframe_model(af_path)
+    limits = AttitudeLimits(math.radians(settings.bank_max_deg),
+                            math.radians(settings.pitch_max_deg), settings.pitch_tau_s)
+    return tuple((sysid, OutputConfig(out, airframe, limits)) for sysid, out in chosen)

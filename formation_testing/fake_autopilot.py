@@ -1,7 +1,8 @@
 """A minimal MAVLink "autopilot" on a loopback UDP socket, for tests and the benchmark.
 
 It sends what the companion reads (HEARTBEAT, LOCAL_POSITION_NED, GLOBAL_POSITION_INT)
-with the numbers the caller chooses, ACKs COMMAND_LONG, takes OFFBOARD only while
+with the numbers the caller chooses, ACKs COMMAND_LONG, answers AUTOPILOT_VERSION as
+our SITL's PX4 personality does (acceleration setpoints flown), takes OFFBOARD only while
 setpoints arrive (PX4's rule, as the SITL does), and records every setpoint it gets.
 No physics and no clock of its own: the caller says what time it is.
 """
@@ -14,6 +15,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from messages.frames import ned_to_geodetic
 from messages.mavlink_profile import (
+    ACCEL_SETPOINT_MARKER,
     AUTOPILOT_COMPID,
     HOLD_MODE,
     OFFBOARD_MODE,
@@ -100,3 +102,8 @@ class FakeAutopilot:
                 result = mav.MAV_RESULT_TEMPORARILY_REJECTED
         self.send(mav.MAVLink_command_ack_message(m.command, result, 0, 0, m.get_srcSystem(),
                                                   m.get_srcComponent()))
+        if m.command == mav.MAV_CMD_REQUEST_MESSAGE \
+                and int(m.param1) == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            # Like our SITL's PX4 personality: it flies acceleration setpoints.
+            self.send(mav.MAVLink_autopilot_version_message(
+                0, 0, 0, 0, 0, list(ACCEL_SETPOINT_MARKER), [0] * 8, [0] * 8, 0, 0, 0))

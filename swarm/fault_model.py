@@ -39,7 +39,6 @@ from dataclasses import replace
 import numpy as np
 
 from messages.bus import VehicleState
-from sitl.modes import Mode
 from sitl.turbulence import DrydenTurbulence, to_ned
 from swarm.faults import (
     BusDrop,
@@ -150,13 +149,14 @@ class CompanionModel:
         return replace(state, pos_ned_m=noisy)
 
     def setpoint_sent(self, i: int, vc, t: float) -> None:
-        """After a setpoint reached vehicle i: ask for OFFBOARD as the companion would."""
+        """After a setpoint reached vehicle i: ask for OFFBOARD (GUIDED) as the companion
+        would."""
         self.since_up[i] += 1
-        if (vc.mode != Mode.OFFBOARD and self.since_up[i] >= OFFBOARD_MIN_SETPOINTS
+        if (not vc.in_companion_mode and self.since_up[i] >= OFFBOARD_MIN_SETPOINTS
                 and t - self.last_ask_s[i] >= OFFBOARD_RETRY_S - 1e-9):
             self.last_ask_s[i] = t
             self.counters["offboard_requests"] += 1
-            vc.set_mode(1 | 128, 6, 0, t)   # custom mode enabled | armed, PX4 OFFBOARD
+            vc.enter_companion_mode(t)
 
     def link_lost(self, i: int) -> None:
         self.since_up[i] = 0

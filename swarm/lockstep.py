@@ -6,8 +6,13 @@ vehicle "publishes" its state (the bus model hands it to the others at once, unl
 fault drops or delays it: swarm.fault_model), every controller decides, its setpoint goes
 to the vehicle's own mode logic (sitl.vehicle_logic, as in the SITL: OFFBOARD falls
 back to HOLD when setpoints stop), and the fleet steps one tick. The vehicles fly
-OFFBOARD from t = 0. Telemetry goes to one .tlog per vehicle, built by the
-SITL's own message builders, so the report reads both modes' logs the same way.
+their companion mode from t = 0: OFFBOARD on a px4 vehicle, GUIDED on an ardupilot one
+(``firmware`` per vehicle). Each vehicle gets its output kind (companion.attitude:
+``output``, ``auto`` resolved as the companion resolves it against our SITL, whose px4
+personality advertises acceleration setpoints): an acceleration through
+``VehicleControl.take_accel`` or an attitude, by the companion's own attitude law,
+through ``VehicleControl.take_attitude``, the entry points the endpoint uses.
+Telemetry goes to one .tlog per vehicle, built by the SITL's own message builders, so the report reads both modes' logs the same way.
 """
 from __future__ import annotations
 
@@ -18,18 +23,19 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mav
 
+from companion.attitude import ATTITUDE, resolve_output
 from messages.bus import VehicleState
 from messages.frames import ned_to_geodetic
-from messages.mavlink_profile import AUTOPILOT_COMPID, SETPOINT_TIMEOUT_DEFAULT_S
+from messages.mavlink_profile import AUTOPILOT_COMPID
 from sitl import streams
 from sitl.airframe import load_airframe
 from sitl.autopilot import load_autopilot
 from sitl.fleet import Commands, Fleet, InitialCondition
 from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
 from sitl.modes import Mode
-from sitl.params import ParamTable, default_validator
+from sitl.params import param_table_for
 from sitl.tlog import TlogWriter
-from sitl.vehicle_logic import VehicleControl
+from sitl.vehicle_logic import PX4, VehicleControl
 from swarm.fault_model import BusModel, CompanionModel, WindModel
 from swarm.faults import JOURNAL, BusDrop, BusLatency
 from swarm.scenario import Scenario
@@ -37,7 +43,8 @@ from swarm.scenario import Scenario
 # What the lockstep tlogs hold, as (builder, Hz): enough for the figures and metrics and
 # for a person opening the log in a ground station.
 LOG_STREAMS = ((streams.local_position_ned, 25.0), (streams.attitude, 10.0),
-               (streams.position_target_local_ned, 10.0), (streams.global_position_int, 5.0),
+               (streams.position_target_local_ned, 10.0), (streams.attitude_target, 10.0),
+               (streams.global_position_int, 5.0),
                (streams.vfr_hud, 5.0), (streams.heartbeat, 1.0))
 
 
@@ -116,9 +123,17 @@ class _Lockstep:
         self.comps = CompanionModel(plan, self.sysids, scenario.companion.settings.liveliness_lease_s)
         wind = plan.wind
         self.wind = WindModel(wind, n, plan.faults.index(wind)) if wind is not None else None
-        # The SITL's own parameter table, so the watchdog reads COM_OF_LOSS_T as it does there.
-        params = ParamTable(autopilot, SETPOINT_TIMEOUT_DEFAULT_S, default_validator)
-        self.vehicles = [VehicleControl(self.fleet, self.cmd, i, params) for i in range(n)]
+        # The SITL's own parameter tables, so the watchdog reads COM_OF_LOSS_T (px4) or
+        # GUIDED_TIMEOUT (ardupilot) as it does there.
+        firmwares = [v.firmware or PX4 for v in spec.vehicles]
+        self.vehicles = [VehicleControl(self.fleet, self.cmd, i,
+                                        param_table_for(fw, autopilot), fw)
+                         for i, fw in enumerate(firmwares)]
+        for vc in self.vehicles:
+            vc.enter_companion_mode(0.0)
+        self.outputs = [scenario.companion.output_for(s) for s in self.sysids]
+        self.output_kinds = [resolve_output(o.setting, vc.autopilot, vc.firmware == PX4)
+                             for o, vc in zip(self.outputs, self.vehicles)]
         out_dir.mkdir(parents=True, exist_ok=True)
         self.logs = [_VehicleLog(out_dir / f"vehicle_{s}.tlog", s, LOCKSTEP_EPOCH_US)
                      for s in self.sysids]
@@ -141,7 +156,7 @@ class _Lockstep:
                 self._command(i, ctrl, t, pos[i], vel[i])
         self._watchdogs(t)
         _log_tick(k, t, self.fleet, self.cmd, self.logs, self.homes, self.origin,
-                  LOCKSTEP_EPOCH_US, self.every)
+                  LOCKSTEP_EPOCH_US, self.every, self.vehicles)
 
     def advance(self, dt: float) -> None:
         if self.wind is not None:
@@ -190,7 +205,13 @@ class _Lockstep:
             self.journal["setpoints_lost"] += 1
             return
         a = ctrl.update(t, pos_ned_m, vel_ned_mps).accel_ned_mps2
-        if self.vehicles[i].take_accel(a, t) is not None:
+        vc = self.vehicles[i]
+        if self.output_kinds[i] == ATTITUDE:
+            att = self.outputs[i].command(a, vel_ned_mps, self.origin.alt_amsl_m - pos_ned_m[2])
+            refused = vc.take_attitude(att.roll_rad, att.pitch_rad, att.throttle, t)
+        else:
+            refused = vc.take_accel(a, t)
+        if refused is not None:
             self.journal["setpoints_refused"] += 1
         self.comps.setpoint_sent(i, self.vehicles[i], t)
 
@@ -221,12 +242,14 @@ def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet) -> No
     (out_dir / JOURNAL).write_text(json.dumps(doc, indent=2) + "\n")
 
 
-def _log_tick(k, t, fleet, cmd, logs, homes, origin, epoch_us, every) -> None:
+def _log_tick(k, t, fleet, cmd, logs, homes, origin, epoch_us, every, vehicles=()) -> None:
     due = [b for b, n in every.items() if k % n == 0]
     if not due:
         return
     snap = streams.FleetSnapshot(fleet, cmd, epoch_us)
     for i, log in enumerate(logs):
         view = streams.view_of(snap, i, origin, homes[i])
+        if i < len(vehicles):    # the personality's HEARTBEAT, as the endpoint sends it
+            view.autopilot, view.custom_mode = vehicles[i].autopilot, vehicles[i].custom_mode
         for builder in due:
             log.write(builder(view), t)

@@ -35,7 +35,8 @@ from swarm.faults import FaultPlan, load_faults
 _TOP_LEVEL = {"swarm", "origin", "run", "formation", "trajectory", "guidance", "companion",
               "acceptance", "vehicles", "faults", "security"}
 _VEHICLE_KEYS = {"sysid", "name", "leader", "d_e_m", "az_cmd_deg", "el_cmd_deg", "pos_ned_m",
-                 "vel_body_mps", "heading_deg", "companion_port", "gcs_port"}
+                 "vel_body_mps", "heading_deg", "companion_port", "gcs_port", "firmware",
+                 "output"}
 
 
 @dataclass(frozen=True)
