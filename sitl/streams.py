@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from messages.frames import ned_to_geodetic
+from messages.frames import ned_to_geodetic, quat_from_euler
 from messages.mavlink_profile import (
     ACCEL_SETPOINT_MARKER,
     ATTITUDE_TYPE_MASK,
@@ -27,7 +27,6 @@ from messages.mavlink_profile import (
     SETPOINT_TYPE_MASK,
     encode_px4_custom_mode,
 )
-from messages.frames import quat_from_euler
 from sitl.modes import Mode
 
 # In hold the vehicle tracks an altitude and a speed along its heading with no lateral

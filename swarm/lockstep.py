@@ -12,7 +12,8 @@ their companion mode from t = 0: OFFBOARD on a px4 vehicle, GUIDED on an ardupil
 personality advertises acceleration setpoints): an acceleration through
 ``VehicleControl.take_accel`` or an attitude, by the companion's own attitude law,
 through ``VehicleControl.take_attitude``, the entry points the endpoint uses.
-Telemetry goes to one .tlog per vehicle, built by the SITL's own message builders, so the report reads both modes' logs the same way.
+Telemetry goes to one .tlog per vehicle, built by the SITL's own message builders, so
+the report reads both modes' logs the same way.
 """
 from __future__ import annotations
 
