@@ -16,6 +16,8 @@ from pymavlink.dialects.v20 import common as mav
 from messages.frames import ned_to_geodetic
 from messages.mavlink_profile import (
     ACCEL_SETPOINT_MARKER,
+    ARDUPLANE_MODE_GUIDED,
+    ARDUPLANE_MODE_LOITER,
     AUTOPILOT_COMPID,
     HOLD_MODE,
     OFFBOARD_MODE,
@@ -27,8 +29,14 @@ ORIGIN = (47.397742, 8.545594, 0.0)
 
 
 class FakeAutopilot:
-    def __init__(self, sysid: int, companion_addr: tuple[str, int]):
+    """``firmware="ardupilot"``: an ArduPlane instead (HEARTBEAT autopilot 3, LOITER 12 /
+    GUIDED 15, GUIDED entered without a stream, no acceleration marker); ``offboard``
+    then means GUIDED."""
+
+    def __init__(self, sysid: int, companion_addr: tuple[str, int], firmware: str = "px4"):
         self.sysid, self.addr = sysid, companion_addr
+        self.ardupilot = firmware == "ardupilot"
+        self.attitudes: list = []           # SET_ATTITUDE_TARGET (perf_counter, msg)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
@@ -51,11 +59,15 @@ class FakeAutopilot:
         self.sock.sendto(data, self.addr)
 
     def heartbeat(self) -> None:
-        mode = OFFBOARD_MODE if self.offboard else HOLD_MODE
         base = (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED
                 | mav.MAV_MODE_FLAG_GUIDED_ENABLED)
-        self.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_PX4,
-                                                base, encode_px4_custom_mode(mode),
+        if self.ardupilot:
+            custom = ARDUPLANE_MODE_GUIDED if self.offboard else ARDUPLANE_MODE_LOITER
+            autopilot = mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+        else:
+            custom = encode_px4_custom_mode(OFFBOARD_MODE if self.offboard else HOLD_MODE)
+            autopilot = mav.MAV_AUTOPILOT_PX4
+        self.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_FIXED_WING, autopilot, base, custom,
                                                 mav.MAV_STATE_ACTIVE, 3))
 
     def fix(self, time_s: float, pos_ned_m, vel_ned_mps, with_global: bool = True) -> float:
@@ -89,20 +101,25 @@ class FakeAutopilot:
                 t = m.get_type()
                 if t == "SET_POSITION_TARGET_LOCAL_NED":
                     self.setpoints.append((now, m))
+                elif t == "SET_ATTITUDE_TARGET":
+                    self.attitudes.append((now, m))
                 elif t == "COMMAND_LONG":
                     self.commands.append(m)
                     self._ack(m)
 
     def _ack(self, m) -> None:
         result = mav.MAV_RESULT_ACCEPTED
-        if m.command == mav.MAV_CMD_DO_SET_MODE and int(m.param2) == PX4_MAIN_MODE_OFFBOARD:
+        if self.ardupilot:
+            if m.command == mav.MAV_CMD_DO_SET_MODE and int(m.param2) == ARDUPLANE_MODE_GUIDED:
+                self.offboard = True
+        elif m.command == mav.MAV_CMD_DO_SET_MODE and int(m.param2) == PX4_MAIN_MODE_OFFBOARD:
             if self.setpoints:
                 self.offboard = True
             else:
                 result = mav.MAV_RESULT_TEMPORARILY_REJECTED
         self.send(mav.MAVLink_command_ack_message(m.command, result, 0, 0, m.get_srcSystem(),
                                                   m.get_srcComponent()))
-        if m.command == mav.MAV_CMD_REQUEST_MESSAGE \
+        if m.command == mav.MAV_CMD_REQUEST_MESSAGE and not self.ardupilot \
                 and int(m.param1) == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             # Like our SITL's PX4 personality: it flies acceleration setpoints.
             self.send(mav.MAVLink_autopilot_version_message(

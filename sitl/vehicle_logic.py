@@ -152,7 +152,7 @@ class VehicleControl:
         The lockstep runner calls this directly, the endpoint through ``on_setpoint``,
         so both feed the watchdog and refuse the same values."""
         if self.firmware == ARDUPILOT:
-            return "acceleration setpoints are not flown (ArduPlane)"
+            return "not flown by ArduPlane"
         reason = accel_refusal(accel_ned_mps2)
         if reason is not None:
             return reason
@@ -179,7 +179,7 @@ class VehicleControl:
         if not all(math.isfinite(v) for v in values):
             return "attitude not finite"
         if self.firmware == ARDUPILOT and self.ap_mode != ARDUPLANE_MODE_GUIDED:
-            return "attitude setpoint outside GUIDED: not flown"
+            return "outside GUIDED: not flown"
         row = self.cmd.attitude[self.i]
         row[0], row[1] = roll_rad, pitch_rad
         if throttle is not None:

@@ -17,7 +17,10 @@ from messages.signing import BusSigner, setup_signing
 
 
 class InProc:
-    def __init__(self, scenario_path, sysid: int, listen: int, connect: list[int]):
+    def __init__(self, scenario_path, sysid: int, listen: int, connect: list[int],
+                 firmware: str = "px4", output: bool = False):
+        """``output``: the scenario's output setting for this vehicle (companion.attitude);
+        False: acceleration, as the tests written before output adapters expect."""
         self.scenario = load_companion_scenario(scenario_path)
         s = self.scenario.settings
         self.sysid = sysid
@@ -30,8 +33,9 @@ class InProc:
                            self.scenario.swarm_id, sysid,
                            BusSigner(self.key) if self.key is not None else None)
         self.node = Node(self.link, self.bus, self.scenario.controller(sysid), s,
-                         self.scenario.swarm_id)
-        self.fake = FakeAutopilot(sysid, self.link.sock.getsockname())
+                         self.scenario.swarm_id,
+                         output=self.scenario.output_for(sysid) if output else None)
+        self.fake = FakeAutopilot(sysid, self.link.sock.getsockname(), firmware)
         if self.key is not None:
             setup_signing(self.fake.mav, self.key, link_id=0)
         _, _, pos, speed = PAPER_VEHICLES[sysid]
@@ -70,11 +74,11 @@ def companions():
     """make(scenario_path, sysids) -> {sysid: InProc}, a full mesh on loopback TCP."""
     made: list[InProc] = []
 
-    def make(path, sysids):
+    def make(path, sysids, **kwargs):
         ports = {k: free_port() for k in sysids}
         out = {}
         for i, k in enumerate(sysids):
-            c = InProc(path, k, ports[k], [ports[j] for j in sysids[:i]])
+            c = InProc(path, k, ports[k], [ports[j] for j in sysids[:i]], **kwargs)
             made.append(c)
             out[k] = c
         make.ports = ports

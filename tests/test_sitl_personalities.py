@@ -1,0 +1,130 @@
+"""formation-sitl's firmware personalities over real loopback UDP, pymavlink as the client:
+``ardupilot`` is an ArduPlane as a client sees it (HEARTBEAT autopilot 3, its mode
+numbers, GUIDED flying SET_ATTITUDE_TARGET with GUIDED_TIMEOUT), ``px4`` flies
+SET_ATTITUDE_TARGET in OFFBOARD as well as acceleration setpoints.
+
+Mode numbers are ArduPlane's (ArduPlane/mode.h) and PX4's, typed here."""
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import common as mav
+from sitl_support import all_finite, vehicles  # noqa: F401  (fixture)
+
+SYSID = 4
+T = (SYSID, 1)
+LOITER, RTL, GUIDED = 12, 11, 15                 # ArduPlane custom_mode
+PX4_HOLD = (4 << 16) | (3 << 24)
+PX4_OFFBOARD = 6 << 16
+MASK_ANGLES_THRUST = 0x07                         # body rates ignored
+
+
+def q_of(roll_deg: float, pitch_deg: float = 0.0) -> list[float]:
+    r, p = math.radians(roll_deg) / 2, math.radians(pitch_deg) / 2
+    return [math.cos(r) * math.cos(p), math.sin(r) * math.cos(p),
+            math.cos(r) * math.sin(p), -math.sin(r) * math.sin(p)]
+
+
+def attitude(client, roll_deg, pitch_deg=2.0, thrust=0.25, q=None, mask=MASK_ANGLES_THRUST):
+    client.send(mav.MAVLink_set_attitude_target_message(
+        0, SYSID, 1, mask, q if q is not None else q_of(roll_deg, pitch_deg), 0, 0, 0, thrust))
+
+
+def heartbeat_mode(client, mode, timeout_s=5.0):
+    return client.wait("HEARTBEAT", timeout_s, cond=lambda m: m.custom_mode == mode)
+
+
+def roll_reaches(client, roll_deg, tol_deg=1.0, timeout_s=5.0, keep=None):
+    """ATTITUDE roll within tol of roll_deg; ``keep()`` is called between reads (a
+    setpoint stream)."""
+    def ok(m):
+        if keep is not None:
+            keep()
+        return abs(math.degrees(m.roll) - roll_deg) < tol_deg
+    return client.wait("ATTITUDE", timeout_s, cond=ok)
+
+
+def test_ardupilot_looks_like_arduplane(vehicles):
+    v, comp, gcs = vehicles(speedup=5.0, sysid=SYSID, firmware="ardupilot")
+    hb = comp.wait("HEARTBEAT")
+    assert (hb.type, hb.autopilot) == (mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    assert hb.custom_mode == LOITER and hb.base_mode & 1 and hb.base_mode & 128
+    ack = comp.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                       target=T)
+    assert ack.result == mav.MAV_RESULT_ACCEPTED
+    ver = comp.wait("AUTOPILOT_VERSION")
+    assert bytes(ver.flight_custom_version) != b"FFACCEL1"      # no acceleration marker
+    assert ver.capabilities & mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    # Its parameters: ArduPlane's GUIDED_TIMEOUT (3 s), not PX4's COM_OF_LOSS_T.
+    gcs.send(mav.MAVLink_param_request_read_message(SYSID, 1, b"GUIDED_TIMEOUT", -1), comp.peer)
+    p = gcs.wait("PARAM_VALUE", cond=lambda m: m.param_id == "GUIDED_TIMEOUT")
+    assert p.param_value == pytest.approx(3.0)
+    # Every one of ArduPlane's listed modes is taken; TRAINING (3) is not one we have.
+    for number in (0, 1, 2, 5, 6, 7, 10, 11, 12):
+        assert comp.command(mav.MAV_CMD_DO_SET_MODE, 1, number, target=T).result == \
+            mav.MAV_RESULT_ACCEPTED
+        heartbeat_mode(comp, number)
+    assert comp.command(mav.MAV_CMD_DO_SET_MODE, 1, 3, target=T).result == mav.MAV_RESULT_DENIED
+    # The deprecated SET_MODE message (custom_mode is the number) and MAVLink 2's
+    # DO_SET_STANDARD_MODE (safe recovery: RTL; position hold: LOITER).
+    gcs.send(mav.MAVLink_set_mode_message(SYSID, 1, LOITER), comp.peer)
+    heartbeat_mode(comp, LOITER)
+    ack = comp.command(mav.MAV_CMD_DO_SET_STANDARD_MODE, mav.MAV_STANDARD_MODE_SAFE_RECOVERY,
+                       target=T)
+    assert ack.result == mav.MAV_RESULT_ACCEPTED
+    heartbeat_mode(comp, RTL)
+    # Outside GUIDED an attitude is not flown; an acceleration setpoint never is.
+    before = dict(v.endpoints[0].counters)
+    attitude(comp, 30.0)
+    comp.setpoint([0.0, 3.0, 0.0], target=T)
+    comp.wait("STATUSTEXT", cond=lambda m: "not flown" in m.text)
+    c = v.endpoints[0].counters
+    assert c["attitude_refused"] == before.get("attitude_refused", 0) + 1
+    assert c["setpoints_refused"] == before.get("setpoints_refused", 0) + 1
+    assert abs(math.degrees(comp.wait("ATTITUDE").roll)) < 2.0
+
+
+def test_ardupilot_guided_flies_attitudes_then_levels_after_guided_timeout(vehicles):
+    v, comp, gcs = vehicles(speedup=5.0, sysid=SYSID, firmware="ardupilot")
+    comp.send(mav.MAVLink_param_set_message(SYSID, 1, b"GUIDED_TIMEOUT", 1.0,
+                                            mav.MAV_PARAM_TYPE_REAL32))
+    comp.wait("PARAM_VALUE", cond=lambda m: m.param_id == "GUIDED_TIMEOUT" and m.param_value == 1.0)
+    # GUIDED needs no stream (ArduPlane); then it flies the attitude as it comes.
+    assert comp.command(mav.MAV_CMD_DO_SET_MODE, 1, GUIDED, target=T).result == \
+        mav.MAV_RESULT_ACCEPTED
+    heartbeat_mode(comp, GUIDED)
+    attitude(comp, 30.0)
+    target = comp.wait("ATTITUDE_TARGET", cond=lambda m: abs(m.q[1] - q_of(30.0, 2.0)[1]) < 1e-4)
+    assert target.thrust == pytest.approx(0.25, abs=1e-6)
+    roll_reaches(comp, 30.0, keep=lambda: attitude(comp, 30.0))
+    # The stream stops: after GUIDED_TIMEOUT (1 s, simulated) level, held flight, and
+    # still in GUIDED, as ArduPlane does.
+    comp.wait("STATUSTEXT", cond=lambda m: "GUIDED attitude older than 1 s" in m.text)
+    roll_reaches(comp, 0.0, tol_deg=2.0)
+    assert heartbeat_mode(comp, GUIDED).custom_mode == GUIDED
+
+
+def test_px4_offboard_flies_attitudes_and_refuses_a_nan_quaternion(vehicles):
+    v, comp, gcs = vehicles(speedup=5.0, sysid=SYSID)
+    ack = comp.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                       target=T)
+    assert ack.result == mav.MAV_RESULT_ACCEPTED
+    ver = comp.wait("AUTOPILOT_VERSION")
+    assert bytes(ver.flight_custom_version) == b"FFACCEL1"      # acceleration setpoints flown
+    assert comp.wait("HEARTBEAT").autopilot == mav.MAV_AUTOPILOT_PX4
+    # PX4's rule: the stream runs first, then OFFBOARD.
+    attitude(comp, -25.0)
+    assert comp.command(mav.MAV_CMD_DO_SET_MODE, 1, 6, target=T).result == \
+        mav.MAV_RESULT_ACCEPTED
+    heartbeat_mode(comp, PX4_OFFBOARD)
+    roll_reaches(comp, -25.0, keep=lambda: attitude(comp, -25.0))
+    before = v.endpoints[0].counters["attitude_refused"]
+    attitude(comp, 0.0, q=[math.nan, 0.0, 0.0, 0.0])
+    attitude(comp, 0.0, q=[0.0, 0.0, 0.0, 0.0])               # not a rotation
+    comp.wait("STATUSTEXT", cond=lambda m: "quaternion" in m.text)
+    msgs = comp.collect_for(0.3)
+    assert all(all_finite(m) for m in msgs)
+    assert v.endpoints[0].counters["attitude_refused"] == before + 2
+    # The stream stops: COM_OF_LOSS_T later, hold.
+    heartbeat_mode(comp, PX4_HOLD)
