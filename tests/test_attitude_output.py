@@ -177,8 +177,9 @@ def test_auto_output_is_acceleration_only_where_advertised():
 
 
 def test_output_config_errors_name_the_key(tmp_path):
-    from companion.scenario import load_companion_scenario
     from companion_support import swarm_id, write_scenario
+
+    from companion.scenario import load_companion_scenario
     path = write_scenario(tmp_path / "s.toml", swarm_id(), [1, 2],
                           companion={"output": '"thrust"'})
     with pytest.raises(ConfigError, match=r"companion\.output = 'thrust': expected one of auto"):

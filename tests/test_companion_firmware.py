@@ -7,8 +7,10 @@ from __future__ import annotations
 import math
 
 from companion_support import swarm_id, wait_for, write_scenario
-from inproc_companion import companions  # noqa: F401 - the fixture
+from inproc_companion import companions
 from pymavlink.dialects.v20 import common as mav
+
+FIXTURES = (companions,)    # pytest finds the fixture by this module's name for it
 
 GUIDED = 15
 

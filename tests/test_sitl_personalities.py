@@ -10,7 +10,9 @@ import math
 
 import pytest
 from pymavlink.dialects.v20 import common as mav
-from sitl_support import all_finite, vehicles  # noqa: F401  (fixture)
+from sitl_support import all_finite, vehicles
+
+FIXTURES = (vehicles,)      # pytest finds the fixture by this module's name for it
 
 SYSID = 4
 T = (SYSID, 1)
