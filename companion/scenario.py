@@ -87,10 +87,20 @@ class CompanionScenario:
     settings: CompanionSettings
     key_file: Path | None = None   # [security] key_file, resolved against the scenario's folder
     key_where: str = ""            # "<file>: security.key_file = '...'" for errors
-    outputs: tuple = ()            # ((sysid, OutputConfig), ...), one per vehicle
+    outputs: tuple = ()            # ((sysid, "auto" | "acceleration" | "attitude"), ...)
+    airframe_file: Path = DEFAULT_AIRFRAME   # [companion] airframe, resolved
 
     def output_for(self, sysid: int) -> OutputConfig:
-        return dict(self.outputs).get(sysid, OutputConfig(self.settings.output))
+        """Vehicle ``sysid``'s output, with the airframe model the attitude law needs
+        (read here, like the key, not at load: a run folder's copy of the scenario
+        need not find a file named relative to the original). ConfigError naming the
+        file if it can't be read."""
+        setting = dict(self.outputs).get(sysid, self.settings.output)
+        limits = AttitudeLimits(math.radians(self.settings.bank_max_deg),
+                                math.radians(self.settings.pitch_max_deg),
+                                self.settings.pitch_tau_s)
+        airframe = None if setting == "acceleration" else load_airframe_model(self.airframe_file)
+        return OutputConfig(setting, airframe, limits)
 
     def signing_key(self) -> bytes | None:
         """The swarm key, or None without [security]; ConfigError naming the scenario key,
@@ -126,7 +136,8 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
                           "expected [n, e, d] (the main leader's start is the trajectory's)")
     trajectory = load_trajectory(root.sub("trajectory", required=False), np.array(start, float))
     settings = CompanionSettings.from_section(root.sub("companion", required=False))
-    outputs = _outputs(doc, where, Path(path), settings)
+    outputs = _outputs(doc, where, settings)
+    airframe = (Path(path).parent / settings.airframe) if settings.airframe else DEFAULT_AIRFRAME
     key_file, key_where = None, ""
     if "security" in doc:
         sec = root.sub("security")
@@ -138,13 +149,11 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
         key_file = Path(path).parent / name          # an absolute name stays absolute
         key_where = f"{where}: security.key_file = {name!r}"
     return CompanionScenario(swarm_id, graph, params, trajectory, settings, key_file, key_where,
-                             outputs)
+                             outputs, airframe)
 
 
-def _outputs(doc, where: str, path: Path, settings: CompanionSettings) -> tuple:
-    """Each vehicle's output setting (its [[vehicles]] output, else [companion] output)
-    with the airframe model the attitude law needs (read once, only if some vehicle may
-    fly attitudes)."""
+def _outputs(doc, where: str, settings: CompanionSettings) -> tuple:
+    """Each vehicle's output setting (its [[vehicles]] output, else [companion] output)."""
     chosen = []
     for k, table in enumerate(doc["vehicles"]):
         out = table.get("output", settings.output)
@@ -152,10 +161,4 @@ def _outputs(doc, where: str, path: Path, settings: CompanionSettings) -> tuple:
             raise ConfigError(f"{where}: vehicles[{k}].output = {out!r}: expected one of "
                               f"{', '.join(OUTPUTS)}")
         chosen.append((table.get("sysid"), out))
-    airframe = None
-    if any(out != "acceleration" for _, out in chosen):
-        af_path = (path.parent / settings.airframe) if settings.airframe else DEFAULT_AIRFRAME
-        airframe = load_airframe_model(af_path)
-    limits = AttitudeLimits(math.radians(settings.bank_max_deg),
-                            math.radians(settings.pitch_max_deg), settings.pitch_tau_s)
-    return tuple((sysid, OutputConfig(out, airframe, limits)) for sysid, out in chosen)
+    return tuple(chosen)

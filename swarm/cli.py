@@ -67,6 +67,8 @@ def cmd_run(args) -> int:
 
     sc = scenario_mod.load(args.config)
     sc.companion.signing_key()   # [security] key_file: a bad key is an error before anything starts
+    for sysid in sc.sysids:      # [companion] airframe: likewise
+        sc.companion.output_for(sysid)
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration {args.duration}: expected > 0 s")
     if not args.speedup > 0:

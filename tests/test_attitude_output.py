@@ -191,7 +191,13 @@ def test_output_config_errors_name_the_key(tmp_path):
     path = write_scenario(tmp_path / "s.toml", swarm_id(), [1, 2],
                           companion={"airframe": '"nope.toml"'})
     with pytest.raises(ConfigError, match="nope.toml"):
-        load_companion_scenario(path)
+        load_companion_scenario(path).output_for(2)
+    # A relative airframe is read next to the scenario.
+    (tmp_path / "af.toml").write_text(DEFAULT_AIRFRAME.read_text().replace("mass_kg = 0.445",
+                                                                          "mass_kg = 0.5"))
+    path = write_scenario(tmp_path / "s.toml", swarm_id(), [1, 2],
+                          companion={"airframe": '"af.toml"'})
+    assert load_companion_scenario(path).output_for(2).airframe.mass_kg == 0.5
     path = write_scenario(tmp_path / "s.toml", swarm_id(), [1, 2],
                           companion={"output": '"attitude"', "bank_max_deg": 90})
     with pytest.raises(ConfigError, match="bank_max_deg = 90"):

@@ -130,3 +130,17 @@ def test_px4_offboard_flies_attitudes_and_refuses_a_nan_quaternion(vehicles):
     assert v.endpoints[0].counters["attitude_refused"] == before + 2
     # The stream stops: COM_OF_LOSS_T later, hold.
     heartbeat_mode(comp, PX4_HOLD)
+
+
+def test_a_bad_firmware_is_a_config_error_naming_it(tmp_path):
+    from messages.config import ConfigError
+    from sitl.scenario_file import load_scenario
+    path = tmp_path / "s.toml"
+    path.write_text('[origin]\nlat_deg = 47.4\nlon_deg = 8.5\nalt_m = 0.0\n[[vehicles]]\n'
+                    'sysid = 1\npos_ned_m = [0.0, 0.0, -100.0]\nvel_body_mps = [15.0, 0.0, 0.0]\n'
+                    'firmware = "apm"\n')
+    with pytest.raises(ConfigError, match=r"vehicles\[0\]\.firmware = 'apm': expected one of "
+                                          r"px4, ardupilot"):
+        load_scenario(path)
+    path.write_text(path.read_text().replace('"apm"', '"ardupilot"'))
+    assert load_scenario(path).vehicles[0].firmware == "ardupilot"
