@@ -23,6 +23,7 @@ from messages.lifecycle import die_with_parent
 def _parser() -> argparse.ArgumentParser:
     from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
     from sitl.scenario_file import DEFAULT_ORIGIN
+    from sitl.vehicle_logic import FIRMWARES, PX4
 
     p = argparse.ArgumentParser(prog="formation-sitl", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -54,7 +55,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--log-dir", metavar="DIR", help="write vehicle_<sysid>.tlog files here")
     run.add_argument("--setpoint-timeout", type=float, default=None,
                      help="COM_OF_LOSS_T, s (default 0.5)")
-    run.add_argument("--firmware", choices=("px4", "ardupilot"), default="px4",
+    run.add_argument("--firmware", choices=FIRMWARES, default=PX4,
                      help="personality of vehicles whose scenario entry names none: PX4 "
                           "(OFFBOARD) or ArduPlane (GUIDED, its mode numbers); default px4")
     run.add_argument("--airframe", default=str(DEFAULT_AIRFRAME))

@@ -17,6 +17,7 @@ from sitl.host import Host
 from sitl.params import param_table_for
 from sitl.scenario_file import ScenarioSpec
 from sitl.tlog import TlogWriter
+from sitl.vehicle_logic import PX4
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_AIRFRAME = REPO / "configs" / "airframes" / "paper_mav.toml"
@@ -40,7 +41,7 @@ def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
                links: LinkOptions | None = None, signing_key: bytes | None = None,
                log_dir=None, setpoint_timeout_s: float = SETPOINT_TIMEOUT_DEFAULT_S,
                stop: threading.Event | None = None, watchdog=None,
-               firmware: str = "px4") -> Host:
+               firmware: str = PX4) -> Host:
     """``firmware``: the personality of vehicles whose scenario entry names none."""
     from sitl.fleet import Commands, Fleet, InitialCondition  # numba compile: lazy
 

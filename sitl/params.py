@@ -101,7 +101,8 @@ def param_table_for(firmware: str, autopilot, setpoint_timeout_s: float | None =
     """The parameter table of a personality: PX4's COM_OF_LOSS_T (default 0.5 s here) or
     ArduPlane's GUIDED_TIMEOUT (default 3 s, as ArduPlane)."""
     from messages.mavlink_profile import GUIDED_TIMEOUT_DEFAULT_S, GUIDED_TIMEOUT_PARAM
-    if firmware == "ardupilot":
+    from sitl.vehicle_logic import ARDUPILOT
+    if firmware == ARDUPILOT:
         return ParamTable(autopilot, GUIDED_TIMEOUT_DEFAULT_S, default_validator,
                           GUIDED_TIMEOUT_PARAM)
     timeout = SETPOINT_TIMEOUT_DEFAULT_S if setpoint_timeout_s is None else setpoint_timeout_s

@@ -30,8 +30,7 @@ import numpy as np
 from messages.config import ConfigError, Section, load_toml
 from messages.mavlink_profile import GCS_PORT, SYSID_MAX, SYSID_MIN, companion_port
 from sitl.streams import Geo
-
-FIRMWARES = ("px4", "ardupilot")    # sitl.vehicle_logic's personalities
+from sitl.vehicle_logic import FIRMWARES
 
 # PX4 SITL's default home (Zurich), at sea level: the airframe data assume sea level.
 DEFAULT_ORIGIN = Geo(47.397742, 8.545594, 0.0)

@@ -7,6 +7,7 @@ Mode numbers are ArduPlane's (ArduPlane/mode.h) and PX4's, typed here."""
 from __future__ import annotations
 
 import math
+import time
 
 import pytest
 from pymavlink.dialects.v20 import common as mav
@@ -78,11 +79,18 @@ def test_ardupilot_looks_like_arduplane(vehicles):
     heartbeat_mode(comp, RTL)
     # Outside GUIDED an attitude is not flown; an acceleration setpoint never is.
     before = dict(v.endpoints[0].counters)
-    attitude(comp, 30.0)
     comp.setpoint([0.0, 3.0, 0.0], target=T)
-    comp.wait("STATUSTEXT", cond=lambda m: "not flown" in m.text)
+    # Refusal notices come at most once a simulated second: send until one says so.
+    sent, deadline = 0, time.monotonic() + 5.0
+    while True:
+        attitude(comp, 30.0)
+        sent += 1
+        if any(m.get_type() == "STATUSTEXT" and "outside GUIDED: not flown" in m.text
+               for m in comp.recv(0.05)):
+            break
+        assert time.monotonic() < deadline, "no refusal notice"
     c = v.endpoints[0].counters
-    assert c["attitude_refused"] == before.get("attitude_refused", 0) + 1
+    assert 1 <= c["attitude_refused"] - before.get("attitude_refused", 0) <= sent
     assert c["setpoints_refused"] == before.get("setpoints_refused", 0) + 1
     assert abs(math.degrees(comp.wait("ATTITUDE").roll)) < 2.0
 
