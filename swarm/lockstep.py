@@ -130,8 +130,9 @@ class _Lockstep:
         self.vehicles = [VehicleControl(self.fleet, self.cmd, i,
                                         param_table_for(fw, autopilot), fw)
                          for i, fw in enumerate(firmwares)]
-        for vc in self.vehicles:
-            vc.enter_companion_mode(0.0)
+        for vc in self.vehicles:    # px4: OFFBOARD already (cmd.mode); ardupilot: GUIDED
+            if not vc.in_companion_mode:
+                vc.enter_companion_mode(0.0)
         self.outputs = [scenario.companion.output_for(s) for s in self.sysids]
         self.output_kinds = [resolve_output(o.setting, vc.autopilot, vc.firmware == PX4)
                              for o, vc in zip(self.outputs, self.vehicles)]
