@@ -131,7 +131,9 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
     params = GuidanceParams.from_section(root.sub("guidance", required=False))
     main = next(t for t in doc["vehicles"] if t.get("sysid") == graph.main_leader)
     start = main.get("pos_ned_m")
-    if not (isinstance(start, list) and len(start) == 3):
+    if not (isinstance(start, list) and len(start) == 3
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                    and math.isfinite(x) for x in start)):
         raise ConfigError(f"{where}: vehicles (sysid {graph.main_leader}).pos_ned_m = {start!r}: "
                           "expected [n, e, d] (the main leader's start is the trajectory's)")
     trajectory = load_trajectory(root.sub("trajectory", required=False), np.array(start, float))
