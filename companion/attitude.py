@@ -139,9 +139,9 @@ def attitude_command(a_ned_mps2, vel_ned_mps, airframe: AirframeModel,
     speed = float(np.linalg.norm(v))
     if not math.isfinite(speed) or speed < MIN_SPEED_MPS:
         v, speed = np.array([MIN_SPEED_MPS, 0.0, 0.0]), MIN_SPEED_MPS
-    _, gamma = course_and_flight_path(v)
+    gamma = float(course_and_flight_path(v)[1])
     a_comp = np.asarray(a_ned_mps2, dtype=float) - GRAVITY_NED_MPS2       # (24)
-    ax, ay, az = velocity_frame_dcm(v) @ a_comp
+    ax, ay, az = (float(c) for c in velocity_frame_dcm(v) @ a_comp)   # plain floats: cheaper
     s = 1.0 if az > 0.0 else -1.0                                          # sgn(a_z), 0 -> pull
     phi = math.atan2(-ay * s, az * s)                                      # (27)
     phi_c = min(max(phi, -limits.bank_max_rad), limits.bank_max_rad)
