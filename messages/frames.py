@@ -1,7 +1,10 @@
 """Frames and conventions shared by every process (DESIGN.md, "Frames and conventions").
 
 - L, the local-level frame, is NED about one scenario-wide origin (the paper's inertial
-  frame E). Positions ``pos_ned_m``, velocities ``vel_ned_mps``.
+  frame E): the plane tangent to the WGS-84 ellipsoid at the scenario's ``[origin]``.
+  Positions ``pos_ned_m``, velocities ``vel_ned_mps``. Every process places a vehicle in
+  it from geodetic positions (GLOBAL_POSITION_INT), never from an autopilot's
+  LOCAL_POSITION_NED, whose origin is that vehicle's own (its EKF origin).
 - Body frame B: x forward, y right, z down.
 - Attitude quaternions are scalar first, ``[w, x, y, z]``, and rotate body vectors into
   NED: ``v_ned = R(q) @ v_body``. Euler angles are 3-2-1 (yaw psi, pitch theta, roll phi).
@@ -19,7 +22,6 @@ import numpy as np
 
 G_MPS2 = 9.80665
 GRAVITY_NED_MPS2 = np.array([0.0, 0.0, G_MPS2])
-EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius, for the flat-earth geodetic map
 
 
 def dcm_body_to_ned(q: np.ndarray) -> np.ndarray:
@@ -63,21 +65,76 @@ def course_and_flight_path(vel_ned_mps: np.ndarray) -> tuple[float, float]:
     return math.atan2(v, u), math.atan2(-w, math.hypot(u, v))
 
 
-def ned_to_geodetic(pos_ned_m: np.ndarray, lat0_deg: float, lon0_deg: float,
-                    alt0_m: float) -> tuple[float, float, float]:
-    """Flat-earth map of a NED offset about the origin (lat0, lon0, alt0 AMSL).
+# WGS-84 (NIMA TR8350.2): the ellipsoid GPS positions, and so GLOBAL_POSITION_INT, refer to.
+WGS84_A_M = 6378137.0
+WGS84_F = 1.0 / 298.257223563
+WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
+_ECEF_ITERATIONS = 6    # latitude fixed point: 1e-15 rad after 4 near the surface
 
-    Good to centimetres over the few kilometres a formation covers.
-    """
-    n, e, d = pos_ned_m
-    lat = lat0_deg + math.degrees(n / EARTH_RADIUS_M)
-    lon = lon0_deg + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0_deg))))
-    return lat, lon, alt0_m - d
+
+def geodetic_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
+    """Earth-centred, earth-fixed x, y, z (m) of a WGS-84 position (alt above the ellipsoid)."""
+    lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+    s = math.sin(lat)
+    n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s * s)     # prime-vertical radius
+    r = (n + alt_m) * math.cos(lat)
+    return r * math.cos(lon), r * math.sin(lon), (n * (1.0 - WGS84_E2) + alt_m) * s
+
+
+def ecef_to_geodetic(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """Inverse of ``geodetic_to_ecef`` (deg, deg, m), by fixed-point iteration on the
+    latitude; exact to far below a millimetre from the ground to orbit, away from the
+    poles' axis (|lat| < 89.9 deg, which a formation never reaches)."""
+    p = math.hypot(x, y)
+    lat = math.atan2(z, p * (1.0 - WGS84_E2))
+    h = 0.0
+    for _ in range(_ECEF_ITERATIONS):
+        s = math.sin(lat)
+        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s * s)
+        h = p / math.cos(lat) - n
+        lat = math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + h)))
+    return math.degrees(lat), math.degrees(math.atan2(y, x)), h
+
+
+def _ned_axes(lat_deg: float, lon_deg: float):
+    """The ECEF unit vectors north, east, down at a geodetic point (rows of R_ecef->ned)."""
+    lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+    sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
+    return (-sl * co, -sl * so, cl), (-so, co, 0.0), (-cl * co, -cl * so, -sl)
+
+
+def ned_to_geodetic(pos_ned_m, lat0_deg: float, lon0_deg: float,
+                    alt0_m: float) -> tuple[float, float, float]:
+    """The geodetic (WGS-84) position of a point ``pos_ned_m`` in the NED frame tangent
+    to the ellipsoid at the origin (lat0, lon0, alt0). Exact: through ECEF, no flat-earth
+    approximation (tests/test_frames.py compares it with pymap3d to 1 mm over 10 km)."""
+    n, e, d = (float(c) for c in pos_ned_m)
+    x0, y0, z0 = geodetic_to_ecef(lat0_deg, lon0_deg, alt0_m)
+    an, ae, ad = _ned_axes(lat0_deg, lon0_deg)
+    return ecef_to_geodetic(x0 + n * an[0] + e * ae[0] + d * ad[0],
+                            y0 + n * an[1] + e * ae[1] + d * ad[1],
+                            z0 + n * an[2] + e * ae[2] + d * ad[2])
 
 
 def geodetic_to_ned(lat_deg: float, lon_deg: float, alt_m: float, lat0_deg: float,
                     lon0_deg: float, alt0_m: float) -> np.ndarray:
-    """Inverse of ``ned_to_geodetic``."""
-    n = math.radians(lat_deg - lat0_deg) * EARTH_RADIUS_M
-    e = math.radians(lon_deg - lon0_deg) * EARTH_RADIUS_M * math.cos(math.radians(lat0_deg))
-    return np.array([n, e, alt0_m - alt_m])
+    """Inverse of ``ned_to_geodetic``: a geodetic position in the NED frame of the origin."""
+    x, y, z = geodetic_to_ecef(lat_deg, lon_deg, alt_m)
+    x0, y0, z0 = geodetic_to_ecef(lat0_deg, lon0_deg, alt0_m)
+    dx, dy, dz = x - x0, y - y0, z - z0
+    an, ae, ad = _ned_axes(lat0_deg, lon0_deg)
+    return np.array([an[0] * dx + an[1] * dy + an[2] * dz, ae[0] * dx + ae[1] * dy,
+                     ad[0] * dx + ad[1] * dy + ad[2] * dz])
+
+
+def ned_vector_between(vec_ned, lat_from_deg: float, lon_from_deg: float,
+                       lat_to_deg: float, lon_to_deg: float) -> np.ndarray:
+    """A vector (a velocity) given in the NED axes at one point, in the NED axes at
+    another. The axes turn by about distance / 6371 km: 0.09 deg over 10 km, 2.4 cm/s
+    at 15 m/s, so a velocity read at the aircraft is turned into the origin's frame."""
+    vn, ve, vd = (float(c) for c in vec_ned)
+    an, ae, ad = _ned_axes(lat_from_deg, lon_from_deg)
+    x, y, z = (an[j] * vn + ae[j] * ve + ad[j] * vd for j in range(3))
+    bn, be, bd = _ned_axes(lat_to_deg, lon_to_deg)
+    return np.array([bn[0] * x + bn[1] * y + bn[2] * z, be[0] * x + be[1] * y,
+                     bd[0] * x + bd[1] * y + bd[2] * z])
