@@ -54,6 +54,13 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--log-dir", metavar="DIR", help="write vehicle_<sysid>.tlog files here")
     run.add_argument("--setpoint-timeout", type=float, default=None,
                      help="COM_OF_LOSS_T, s (default 0.5)")
+    run.add_argument("--shared-frame", action="store_true",
+                     help="old bench view: every LOCAL_POSITION_NED about the scenario origin "
+                          "and every time_boot_ms from the run's start (default: each "
+                          "vehicle its own start point and boot clock, as real aircraft)")
+    run.add_argument("--utc-start", type=float, metavar="UNIX_S",
+                     help="simulated UTC at the start, s since 1970 (default: now); "
+                          "SYSTEM_TIME then runs with simulated time")
     run.add_argument("--airframe", default=str(DEFAULT_AIRFRAME))
     run.add_argument("--autopilot", default=str(DEFAULT_AUTOPILOT))
     run.add_argument("--quiet", action="store_true", help="no start-up and summary lines")
@@ -94,6 +101,10 @@ def _run(args) -> int:
         spec = single_vehicle(args.sysid, args.lat, args.lon, args.home_alt, args.alt,
                               args.heading, args.speed)
         spec.vehicles[0].armed = not args.disarmed
+    spec.shared_frame = args.shared_frame
+    if args.utc_start is not None and not 946684800 <= args.utc_start <= 4102444800:
+        raise ConfigError(f"--utc-start {args.utc_start}: expected seconds since 1970 "
+                          "between 2000 and 2100")
     key = read_signing_key(args.signing_key) if args.signing_key else None
     airframe, autopilot = load_airframe(args.airframe), load_autopilot(args.autopilot)
 
@@ -105,7 +116,7 @@ def _run(args) -> int:
                       links=LinkOptions(args.companion_host, args.gcs_host, args.companion_port,
                                         args.companion_port_base, args.gcs_port),
                       signing_key=key, log_dir=args.log_dir, setpoint_timeout_s=timeout,
-                      stop=stop, watchdog=orphaned)
+                      stop=stop, watchdog=orphaned, utc_start_s=args.utc_start)
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     for ep in host.endpoints:
         c, g = (l.cfg.remote for l in ep.links)

@@ -62,9 +62,13 @@ class Endpoint:
 
     def __init__(self, sysid: int, index: int, fleet, cmd, params, origin: streams.Geo,
                  home_ned_m, links: list[LinkConfig], epoch_us: int,
-                 signing_key: bytes | None = None, tlog=None):
+                 signing_key: bytes | None = None, tlog=None,
+                 local_origin_ned_m=(0.0, 0.0, 0.0), boot_age_s: float = 0.0):
         self.sysid, self.index, self.fleet, self.params = sysid, index, fleet, params
         self.origin, self.home_ned_m, self.epoch_us = origin, tuple(home_ned_m), epoch_us
+        # Its own frame and clock (sitl.scenario_file, "Frames and clocks").
+        self.local_origin_ned_m = tuple(local_origin_ned_m)
+        self.boot_offset_us = int(round(boot_age_s * 1e6))
         self.control = VehicleControl(fleet, cmd, index, params)
         self.tlog = tlog
         self.counters: Counter = Counter()
@@ -94,6 +98,9 @@ class Endpoint:
         # the same tick each second, a burst longer than a tick with 25+ vehicles.
         phase = {k: (iv * ((self.sysid * 0.6180339887 + k * 0.7548776662) % 1.0)
                      if iv > 0 else 0.0) for k, iv in defaults.items()}
+        # SYSTEM_TIME first, at t = 0: a client gets UTC at once, and the log's first
+        # record marks the run's start (swarm.logs reads the run's clock from it).
+        phase[mav.MAVLINK_MSG_ID_SYSTEM_TIME] = 0.0
         return Link(cfg, sock, m, defaults, dict(defaults), phase)
 
     def local_port(self, name: str) -> int:
@@ -108,7 +115,8 @@ class Endpoint:
     # -- sending ----------------------------------------------------------------------
     def view(self) -> streams.VehicleView:
         if self._view is None:
-            v = streams.view_of(self.snap, self.index, self.origin, self.home_ned_m)
+            v = streams.view_of(self.snap, self.index, self.origin, self.home_ned_m,
+                                self.local_origin_ned_m, self.boot_offset_us)
             v.rx_errors = self.counters["rx_bad"]
             v.rx_total = self.counters["rx_msgs"] + v.rx_errors
             self._view = v
@@ -250,8 +258,9 @@ class Endpoint:
                 main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
                 self._report(self.control.set_mode(msg.base_mode, main, sub, now)[1], now)
         elif mid == mav.MAVLINK_MSG_ID_TIMESYNC:
-            if msg.tc1 == 0:    # a request: answer with our clock (simulated ns)
-                self._send(link, mav.MAVLink_timesync_message(int(now * 1e9), msg.ts1), addr)
+            if msg.tc1 == 0:    # a request: answer with our boot clock (simulated ns)
+                boot_ns = int(now * 1e9) + self.boot_offset_us * 1000
+                self._send(link, mav.MAVLink_timesync_message(boot_ns, msg.ts1), addr)
         else:
             self.counters["rx_ignored"] += 1
 

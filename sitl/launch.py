@@ -39,7 +39,10 @@ def read_signing_key(path) -> bytes:
 def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
                links: LinkOptions | None = None, signing_key: bytes | None = None,
                log_dir=None, setpoint_timeout_s: float = SETPOINT_TIMEOUT_DEFAULT_S,
-               stop: threading.Event | None = None, watchdog=None) -> Host:
+               stop: threading.Event | None = None, watchdog=None,
+               utc_start_s: float | None = None) -> Host:
+    """``utc_start_s``: the simulated UTC at the run's start (default: the wall clock
+    now). Simulated UTC then runs with simulated time, at any speedup."""
     from sitl.fleet import Commands, Fleet, InitialCondition  # numba compile: lazy
 
     links = links or LinkOptions()
@@ -53,7 +56,7 @@ def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
     warm = Fleet(airframe, autopilot, ics[:1], origin_alt_m=spec.origin.alt_amsl_m)
     warm.step(Commands.for_fleet(warm), warm.dt_s)
     cmd = Commands.for_fleet(fleet)
-    epoch_us = int(time.time() * 1e6)
+    epoch_us = int(round((time.time() if utc_start_s is None else utc_start_s) * 1e6))
     if log_dir is not None:
         Path(log_dir).mkdir(parents=True, exist_ok=True)
     endpoints = []
@@ -73,7 +76,8 @@ def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
             endpoints.append(Endpoint(
                 v.sysid, i, fleet, cmd, params, spec.origin, v.home_ned_m,
                 default_links((links.companion_host, cport), (links.gcs_host, gport)),
-                epoch_us, signing_key, tlog))
+                epoch_us, signing_key, tlog, v.local_origin_ned_m(spec.shared_frame),
+                v.boot_age_s(spec.shared_frame)))
     except OSError as e:
         for ep in endpoints:
             ep.close()

@@ -17,6 +17,14 @@ one function (``load_scenario``) so it is easy to align later. Accepted for now:
     gcs_port = 14550                  # optional
 
 Other tables and keys are the companion's and are not checked here.
+
+Frames and clocks (as real aircraft have them, unless ``shared_frame``): each vehicle's
+LOCAL_POSITION_NED is about its own start point on the ground (``local_origin_ned_m``,
+its home: where an EKF sets its origin), and its ``time_boot_ms`` counts from its own
+boot, ``boot_age_s`` before the run starts: 20-60 s, different for each sysid and the
+same every run (reproducible logs). ``shared_frame`` (``formation-sitl --shared-frame``)
+gives the old test-bench view instead: every LOCAL_POSITION_NED about the scenario
+origin and every ``time_boot_ms`` from the run's start.
 """
 from __future__ import annotations
 
@@ -48,6 +56,15 @@ class VehicleSpec:
         # Home is on the ground below the start point, at the origin's altitude.
         return (float(self.pos_ned_m[0]), float(self.pos_ned_m[1]), 0.0)
 
+    def local_origin_ned_m(self, shared_frame: bool) -> tuple[float, float, float]:
+        return (0.0, 0.0, 0.0) if shared_frame else self.home_ned_m
+
+    def boot_age_s(self, shared_frame: bool) -> float:
+        """How long before the run's start this vehicle booted. The golden-ratio
+        sequence spreads consecutive sysids over 20-60 s, milliseconds apart included,
+        so no two vehicles of a swarm share a boot clock."""
+        return 0.0 if shared_frame else round(20.0 + 40.0 * ((self.sysid * 0.6180339887) % 1.0), 3)
+
     def ports(self) -> tuple[int, int]:
         return (self.companion_port if self.companion_port is not None
                 else companion_port(self.sysid),
@@ -58,6 +75,7 @@ class VehicleSpec:
 class ScenarioSpec:
     origin: Geo
     vehicles: list[VehicleSpec]
+    shared_frame: bool = False     # the old bench view (module docstring)
 
 
 def load_scenario(path) -> ScenarioSpec:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from messages.frames import ned_to_geodetic
+from messages.frames import ned_to_geodetic, ned_vector_between
 from messages.mavlink_profile import (
     HOLD_MODE,
     OFFBOARD_MODE,
@@ -57,7 +57,16 @@ class Geo:
 
 @dataclass
 class VehicleView:
-    """One vehicle at one instant; every float finite (``view_of`` guarantees it)."""
+    """One vehicle at one instant; every float finite (``view_of`` guarantees it).
+
+    Frames and clocks, as a real autopilot has them: ``pos_ned_m``/``vel_ned_mps`` are
+    the plant's, in the NED frame tangent at the scenario ``origin``; the geodetic
+    position (GLOBAL_POSITION_INT, GPS_RAW_INT) is that point on WGS-84, exactly. The
+    vehicle's own local frame (LOCAL_POSITION_NED, GPS_GLOBAL_ORIGIN, HOME_POSITION's
+    x, y, z) is about ``local_origin_ned_m``, by default its start point on the ground
+    (like an EKF origin set at the first fix), a shift in the plant's frame.
+    ``time_boot_ms`` counts from the vehicle's own boot; ``time_unix_usec`` is simulated
+    UTC (the run's epoch + simulated time), so a sped-up run's UTC runs sped up too."""
     time_boot_ms: int
     time_unix_usec: int
     pos_ned_m: tuple[float, float, float]
@@ -76,6 +85,14 @@ class VehicleView:
     hold_speed_mps: float
     rx_errors: int = 0
     rx_total: int = 0
+    local_origin_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    _geo_cache: tuple[float, float, float] | None = None
+
+    def geo(self) -> tuple[float, float, float]:
+        """(lat, lon, alt AMSL) of the vehicle, computed once per view."""
+        if self._geo_cache is None:
+            self._geo_cache = _geo(self, self.pos_ned_m)
+        return self._geo_cache
 
 
 def finite(x: float, default: float = 0.0) -> float:
@@ -139,20 +156,24 @@ class FleetSnapshot:
         self.hold_speed = _clean(cmd.hold_speed_mps)
 
 
-def view_of(snap: FleetSnapshot, i: int, origin: Geo, home_ned_m) -> VehicleView:
-    """Vehicle i of a snapshot. A quaternion that isn't unit is normalised, and one
-    that can't be becomes identity (consumers normalise nothing)."""
+def view_of(snap: FleetSnapshot, i: int, origin: Geo, home_ned_m, local_origin_ned_m=(0.0, 0.0, 0.0),
+            boot_offset_us: int = 0) -> VehicleView:
+    """Vehicle i of a snapshot; its local frame about ``local_origin_ned_m`` (plant
+    frame), its boot ``boot_offset_us`` before the run began. A quaternion that isn't
+    unit is normalised, and one that can't be becomes identity (consumers normalise
+    nothing)."""
     q = snap.quat[i]
     qn = math.sqrt(sum(v * v for v in q))
     q = tuple(v / qn for v in q) if qn > 1e-6 else (1.0, 0.0, 0.0, 0.0)
     return VehicleView(
-        time_boot_ms=snap.sim_us // 1000, time_unix_usec=snap.epoch_us + snap.sim_us,
+        time_boot_ms=(snap.sim_us + boot_offset_us) // 1000,
+        time_unix_usec=snap.epoch_us + snap.sim_us,
         pos_ned_m=tuple(snap.pos[i]), vel_ned_mps=tuple(snap.vel[i]),
         euler_rad=tuple(snap.euler[i]), quat_wxyz=q, rates_body_rps=tuple(snap.rates[i]),
         airspeed_mps=snap.airspeed[i], throttle=snap.throttle[i], origin=origin,
         home_ned_m=tuple(home_ned_m), mode=snap.mode[i], armed=snap.armed[i],
         accel_sp_ned_mps2=tuple(snap.accel_sp[i]), hold_alt_m=snap.hold_alt[i],
-        hold_speed_mps=snap.hold_speed[i])
+        hold_speed_mps=snap.hold_speed[i], local_origin_ned_m=tuple(local_origin_ned_m))
 
 
 def _geo(v: VehicleView, ned) -> tuple[float, float, float]:
@@ -189,15 +210,21 @@ def attitude_quaternion(v: VehicleView):
                                                    *v.rates_body_rps, [0.0, 0.0, 0.0, 0.0])
 
 
+def _local(v: VehicleView, ned) -> tuple[float, float, float]:
+    o = v.local_origin_ned_m
+    return ned[0] - o[0], ned[1] - o[1], ned[2] - o[2]
+
+
 def local_position_ned(v: VehicleView):
-    return mav.MAVLink_local_position_ned_message(_u32(v.time_boot_ms), *v.pos_ned_m,
+    return mav.MAVLink_local_position_ned_message(_u32(v.time_boot_ms), *_local(v, v.pos_ned_m),
                                                   *v.vel_ned_mps)
 
 
 def global_position_int(v: VehicleView):
-    lat, lon, alt = _geo(v, v.pos_ned_m)
+    lat, lon, alt = v.geo()
     rel = v.home_ned_m[2] - v.pos_ned_m[2]
-    vn, ve, vd = v.vel_ned_mps
+    # The velocity in the NED axes where the aircraft is, as a GNSS receiver gives it.
+    vn, ve, vd = ned_vector_between(v.vel_ned_mps, v.origin.lat_deg, v.origin.lon_deg, lat, lon)
     return mav.MAVLink_global_position_int_message(
         _u32(v.time_boot_ms), _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000),
         _i32(rel * 1000), _i16(vn * 100), _i16(ve * 100), _i16(vd * 100),
@@ -205,7 +232,7 @@ def global_position_int(v: VehicleView):
 
 
 def gps_raw_int(v: VehicleView):
-    lat, lon, alt = _geo(v, v.pos_ned_m)
+    lat, lon, alt = v.geo()
     vn, ve, _ = v.vel_ned_mps
     cog = _clampi(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999)
     return mav.MAVLink_gps_raw_int_message(
@@ -215,7 +242,7 @@ def gps_raw_int(v: VehicleView):
 
 def vfr_hud(v: VehicleView):
     vn, ve, vd = v.vel_ned_mps
-    _, _, alt = _geo(v, v.pos_ned_m)
+    _, _, alt = v.geo()
     heading = _clampi(math.degrees(v.euler_rad[2]) % 360.0, 0, 359)
     return mav.MAVLink_vfr_hud_message(v.airspeed_mps, math.hypot(vn, ve), heading,
                                        _u16(min(max(v.throttle, 0.0), 1.0) * 100), alt, -vd)
@@ -234,7 +261,7 @@ def position_target_local_ned(v: VehicleView):
         return mav.MAVLink_position_target_local_ned_message(
             t, SETPOINT_FRAME, SETPOINT_TYPE_MASK, 0, 0, 0, 0, 0, 0, *v.accel_sp_ned_mps2, 0, 0)
     yaw = v.euler_rad[2]
-    z = v.origin.alt_amsl_m - v.hold_alt_m
+    z = v.origin.alt_amsl_m - v.hold_alt_m - v.local_origin_ned_m[2]
     return mav.MAVLink_position_target_local_ned_message(
         t, SETPOINT_FRAME, HOLD_TARGET_MASK, 0, 0, z, v.hold_speed_mps * math.cos(yaw),
         v.hold_speed_mps * math.sin(yaw), 0, 0, 0, 0, 0, 0)
@@ -247,14 +274,15 @@ def system_time(v: VehicleView):
 def home_position(v: VehicleView):
     lat, lon, alt = _geo(v, v.home_ned_m)
     return mav.MAVLink_home_position_message(
-        _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), *v.home_ned_m,
+        _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), *_local(v, v.home_ned_m),
         [1.0, 0.0, 0.0, 0.0], 0, 0, 0, v.time_unix_usec)
 
 
 def gps_global_origin(v: VehicleView):
-    o = v.origin
-    return mav.MAVLink_gps_global_origin_message(_i32(o.lat_deg * 1e7), _i32(o.lon_deg * 1e7),
-                                                 _i32(o.alt_amsl_m * 1000), v.time_unix_usec)
+    """The geodetic point LOCAL_POSITION_NED is about (the vehicle's own, not the swarm's)."""
+    lat, lon, alt = _geo(v, v.local_origin_ned_m)
+    return mav.MAVLink_gps_global_origin_message(_i32(lat * 1e7), _i32(lon * 1e7),
+                                                 _i32(alt * 1000), v.time_unix_usec)
 
 
 def autopilot_version(v: VehicleView, sysid: int):

@@ -46,7 +46,8 @@ def test_one_kilometre_north_along_the_meridian():
     assert ned[1] == pytest.approx(0.0, abs=1e-9)
     assert ned[2] == pytest.approx(1000.0 ** 2 / (2 * (m + ALT0)), abs=1e-3)
     # Straight up is straight up.
-    assert geodetic_to_ned(LAT0, LON0, ALT0 + 100.0, LAT0, LON0, ALT0) == pytest.approx([0, 0, -100], abs=1e-9)
+    up = geodetic_to_ned(LAT0, LON0, ALT0 + 100.0, LAT0, LON0, ALT0)
+    assert up == pytest.approx([0, 0, -100], abs=1e-9)
 
 
 def test_agrees_with_pymap3d_to_1_mm_over_10_km():

@@ -57,7 +57,65 @@ def test_user_errors_exit_2_with_one_line_and_no_traceback(tmp_path):
         assert "Traceback" not in r.stderr and word in r.stderr, (args, r.stderr)
 
 
-def test_scenario_vehicles_share_origin_clock_and_follow_port_convention(tmp_path, procs):
+TWO = """
+    [origin]
+    lat_deg = 47.0
+    lon_deg = 8.0
+    alt_m = 0.0
+    [[vehicles]]
+    sysid = 1
+    pos_ned_m = [0.0, 0.0, -100.0]
+    vel_body_mps = [15.0, 0.0, 0.0]
+    companion_port = {c1}
+    gcs_port = {gcs}
+    [[vehicles]]
+    sysid = 2
+    pos_ned_m = [-20.0, 30.0, -110.0]
+    vel_body_mps = [15.0, 0.0, 0.0]
+    companion_port = {c2}
+    gcs_port = {gcs}
+    """
+UTC_2026_S = 1767225600          # 2026-01-01T00:00:00Z
+
+
+def test_each_vehicle_has_its_own_origin_and_boot_clock_and_utc_in_system_time(tmp_path, procs):
+    from messages.frames import geodetic_to_ned
+
+    c1, c2, gcs = Client(), Client(), Client()
+    try:
+        scen = tmp_path / "two.toml"
+        scen.write_text(textwrap.dedent(TWO.format(c1=c1.port, c2=c2.port, gcs=gcs.port)))
+        procs.append(_spawn(["--scenario", str(scen), "--speedup", "2",
+                             "--utc-start", str(UTC_2026_S)]))
+        # Boot ages 20 + 40 frac(k * 0.6180339887) s: sysid 1 44.721 s, sysid 2 29.443 s
+        # before the start; SYSTEM_TIME's UTC - boot is then start - age, to the ms.
+        for c, age_ms in ((c1, 44_721), (c2, 29_443)):
+            st = c.wait("SYSTEM_TIME", 20.0)
+            assert st.time_unix_usec // 1000 - st.time_boot_ms == pytest.approx(
+                UTC_2026_S * 1000 - age_ms, abs=1)
+        # Local frames start at each one's own start point (its home on the ground).
+        b = c2.wait("LOCAL_POSITION_NED", 5.0)
+        assert (b.y, b.z) == pytest.approx((0.0, -110.0), abs=3.0) and abs(b.x) < 15.0 * 30
+        ack = c2.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+                         target=(2, 1))
+        assert ack.result == 0
+        o = c2.wait("GPS_GLOBAL_ORIGIN", 3.0)
+        # 20 m south, 30 m east of (47 N, 8 E) on WGS-84: 1 deg of latitude is M pi/180,
+        # of longitude N cos(lat) pi/180 (M, N the radii of curvature): 111 171 m, 76 056 m.
+        assert o.latitude / 1e7 == pytest.approx(47.0 - 20.0 / 111_171.0, abs=2e-7)
+        assert o.longitude / 1e7 == pytest.approx(8.0 + 30.0 / 76_056.0, abs=2e-7)
+        # GLOBAL_POSITION_INT places both in the scenario's one frame: B2 keeps its offset.
+        ga = c1.wait("GLOBAL_POSITION_INT", 5.0)
+        gb = c2.wait("GLOBAL_POSITION_INT", 5.0)
+        pa, pb = (geodetic_to_ned(g.lat / 1e7, g.lon / 1e7, g.alt / 1000, 47.0, 8.0, 0.0)
+                  for g in (ga, gb))
+        assert pb - pa == pytest.approx([-20.0, 30.0, -10.0], abs=2.0)
+    finally:
+        for c in (c1, c2, gcs):
+            c.close()
+
+
+def test_shared_frame_option_gives_one_origin_and_one_clock(tmp_path, procs):
     c1, c2, gcs = Client(), Client(), Client()
     try:
         scen = tmp_path / "two.toml"
@@ -80,7 +138,7 @@ def test_scenario_vehicles_share_origin_clock_and_follow_port_convention(tmp_pat
             companion_port = {c2.port}
             gcs_port = {gcs.port}
             """))
-        procs.append(_spawn(["--scenario", str(scen), "--speedup", "2"]))
+        procs.append(_spawn(["--scenario", str(scen), "--speedup", "2", "--shared-frame"]))
         a = c1.wait("LOCAL_POSITION_NED", 20.0)
         b = c2.wait("LOCAL_POSITION_NED", 5.0, cond=lambda m: m.time_boot_ms >= a.time_boot_ms)
         # Both in the one NED frame: vehicle 2 keeps its offset (same speed, same course).
@@ -110,7 +168,8 @@ def test_sigterm_ends_cleanly_and_a_killed_run_leaves_readable_tlogs(tmp_path, p
             comp.wait("HEARTBEAT", 20.0)
             ack = comp.command(mav.MAV_CMD_REQUEST_MESSAGE, 148, target=(5, 1))
             assert ack.result == 0
-            comp.wait("ATTITUDE", cond=lambda m: m.time_boot_ms > 2000)  # a few flushes on
+            t0 = comp.wait("ATTITUDE").time_boot_ms
+            comp.wait("ATTITUDE", cond=lambda m: m.time_boot_ms > t0 + 2000)  # a few flushes on
             p.send_signal(sig)
             out, err = p.communicate(timeout=10)
             if sig == signal.SIGTERM:

@@ -108,14 +108,18 @@ def test_builders_pack_finite_messages_whatever_the_plant_says(value):
 
 def test_builders_hand_computed_values():
     fleet = _fleet_with(0.0)
-    fleet.pos_ned_m[:] = [111.32, 0.0, -80.0]         # ~1e-3 deg of latitude north
+    # 1e-3 deg of latitude at 47 N on WGS-84: M pi / 180 / 1000 with the meridian radius
+    # M = a (1 - e2) / (1 - e2 sin^2 47)^1.5 = 6 369 629 m: 111.1708 m.
+    fleet.pos_ned_m[:] = [111.1708, 0.0, -80.0]
     fleet.vel_ned_mps[:] = [0.0, 15.0, -1.0]          # east, climbing 1 m/s
     fleet.euler_rad[:] = [0.1, 0.05, math.pi / 2]
     fleet.quat_wxyz[:] = [2.0, 0.0, 0.0, 0.0]         # not unit: normalised
     view = streams.view_of(streams.FleetSnapshot(fleet, _cmd_with(0.0), 10**15), 0,
-                           streams.Geo(47.0, 8.0, 20.0), (111.32, 0.0, 0.0))
+                           streams.Geo(47.0, 8.0, 20.0), (111.1708, 0.0, 0.0))
     gpi = streams.global_position_int(view)
-    assert gpi.time_boot_ms == 1500 and gpi.relative_alt == 80000 and gpi.alt == 100000
+    # AMSL 20 + 80 m, plus the tangent plane's rise over the ellipsoid 111 m out,
+    # s^2 / (2 M) = 0.97 mm.
+    assert gpi.time_boot_ms == 1500 and gpi.relative_alt == 80000 and gpi.alt == 100001
     assert abs(gpi.lat - 470010000) <= 2 and gpi.lon == 80000000
     assert (gpi.vx, gpi.vy, gpi.vz, gpi.hdg) == (0, 1500, -100, 9000)
     hud = streams.vfr_hud(view)
@@ -124,3 +128,16 @@ def test_builders_hand_computed_values():
     hb = streams.heartbeat(view)
     assert hb.custom_mode == 6 << 16 and hb.base_mode & 128 and hb.base_mode & 1
     assert streams.system_time(view).time_unix_usec == 10**15 + 1_500_000
+    # Its own frame about its home, its own boot 30 s before the run: LOCAL_POSITION_NED
+    # starts from there, GPS_GLOBAL_ORIGIN says where that is, the clocks say when.
+    own = streams.view_of(streams.FleetSnapshot(fleet, _cmd_with(0.0), 10**15), 0,
+                          streams.Geo(47.0, 8.0, 20.0), (111.1708, 0.0, 0.0),
+                          local_origin_ned_m=(111.1708, 0.0, 0.0), boot_offset_us=30_000_000)
+    lp = streams.local_position_ned(own)
+    assert (lp.x, lp.y, lp.z, lp.time_boot_ms) == (0.0, 0.0, -80.0, 31_500)
+    go = streams.gps_global_origin(own)
+    assert abs(go.latitude - 470010000) <= 2 and go.longitude == 80000000 and go.altitude == 20001
+    home = streams.home_position(own)
+    assert (home.x, home.y, home.z) == (0.0, 0.0, 0.0) and abs(home.latitude - 470010000) <= 2
+    st = streams.system_time(own)
+    assert (st.time_unix_usec, st.time_boot_ms) == (10**15 + 1_500_000, 31_500)
