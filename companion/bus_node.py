@@ -121,7 +121,7 @@ def as_arrays(s: VehicleState) -> VehicleState:
     """The state with numpy vectors, for a consumer that does vector arithmetic on them
     (the codec returns tuples; the controller takes either). Built field by field:
     dataclasses.replace costs three times as much."""
-    return VehicleState(sysid=s.sysid, seq=s.seq, time_s=s.time_s,
+    return VehicleState(sysid=s.sysid, seq=s.seq, time_utc_s=s.time_utc_s,
                         pos_ned_m=np.array(s.pos_ned_m, float),
                         vel_ned_mps=np.array(s.vel_ned_mps, float),
                         lat_deg=s.lat_deg, lon_deg=s.lon_deg, alt_m=s.alt_m, valid=s.valid)

@@ -39,7 +39,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="scenario file ([swarm], [[vehicles]], [guidance], [companion], ...)")
     p.add_argument("--mavlink", metavar="URL",
                    help="autopilot link: udpin:HOST:PORT (listen; answer the vehicle where "
-                        "it sends from) or udpout:HOST:PORT (send to it). Default "
+                        "it sends from), udpout:HOST:PORT (send to it) or "
+                        "serial:DEVICE:BAUD (a UART, e.g. serial:/dev/ttyAMA0:921600). Default "
                         "udpin:127.0.0.1:<14540+K-1>, PX4 SITL's offboard port; listening "
                         "on 127.0.0.1 only, so nothing off this machine can command the "
                         "vehicle (use udpin:0.0.0.0:PORT to accept a remote autopilot)")
@@ -94,7 +95,7 @@ def _run(args, say) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     orphaned = die_with_parent()
-    link = AutopilotLink(url, args.sysid, settings.link_timeout_s, signing_key=key)
+    link = AutopilotLink(url, args.sysid, settings.link_timeout_s, scenario.origin, signing_key=key)
     use_one_zenoh_worker()
     watchdog = LoopWatchdog(LOOP_WATCHDOG_S)
 

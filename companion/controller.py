@@ -1,9 +1,12 @@
 """One vehicle's formation controller: whom to follow, and the acceleration to fly.
 
 Pure and clock-free: the companion process feeds it bus states and its own state from
-MAVLink; the lockstep runner feeds it the same from the in-process plant. Time is the
-vehicle clock (``time_boot_ms`` of the SITL, the same for every vehicle of a run), so a
-sped-up run behaves as a real-time one.
+MAVLink; the lockstep runner feeds it the same from the in-process plant. Time is UTC
+(``time_utc_s``: its own fix's and every peer state's, companion.fix "Clock"), the one
+clock every vehicle of a swarm shares; in the SITL it is simulated UTC, so a sped-up run
+behaves as a real-time one. The main leader's virtual leader runs from
+``start_utc_s``, the time of its first own fix unless the runner sets it (the moment
+the formation is engaged).
 
 Leader choice (REFERENCES.md: MAVSDK smart swarm, "follow the next leader up the chain,
 or promote and hold"): walk up the chain from the configured leader and take the first
@@ -13,6 +16,7 @@ the follower keeps its place in the shape. With no live leader up the chain the 
 holds the course, altitude and speed it had, and says so in its status. The main leader
 follows the scenario's virtual leader (companion.trajectory).
 
+A peer state more than ``max_state_age_s`` older or newer than our own fix is not live.
 Peer states are dead-reckoned to the current time (pos + vel * age), as Paparazzi's
 formation does: the bus delivers them a few ms late and at their own rate. They are
 kept as they come (the bus codec's tuples, or arrays); the neighbour test is plain
@@ -95,6 +99,7 @@ class FormationController:
         self._stale_run: dict[int, int] = {}
         self.counters = Counters()
         self.leader_sysid: int | None = self.node.leader
+        self.start_utc_s: float | None = None
         self._hold: _Hold | None = None
         self._known = set(graph.sysids)
         self._chain = graph.chain(sysid)[1:]
@@ -140,7 +145,7 @@ class FormationController:
     def _estimate_accel(self, last: VehicleState | None, state: VehicleState) -> None:
         if not self.params.leader_feedforward:
             return
-        dt = state.time_s - last.time_s if last is not None else 0.0
+        dt = state.time_utc_s - last.time_utc_s if last is not None else 0.0
         if last is None or not 1e-3 < dt < self.max_state_age_s:
             self.peer_accel[state.sysid] = np.zeros(3)
             return
@@ -160,18 +165,20 @@ class FormationController:
         return a_l + np.cross(w, np.cross(w, r))
 
     # -- the decision ---------------------------------------------------------------
-    def live_state(self, sysid: int, time_s: float) -> VehicleState | None:
+    def live_state(self, sysid: int, time_utc_s: float) -> VehicleState | None:
         st = self.peers.get(sysid)
         if st is None or sysid in self.gone or not st.valid:
             return None
-        if time_s - st.time_s > self.max_state_age_s:
+        # Older than max_state_age_s is dead; as far ahead of our own clock is a peer on a
+        # wrong clock (a 10 s step its companion has not caught), not a fresh state.
+        if abs(time_utc_s - st.time_utc_s) > self.max_state_age_s:
             return None
         return st
 
-    def _extrapolated(self, st: VehicleState, time_s: float) -> tuple[float, float, float]:
-        """The peer's position dead-reckoned to time_s (plain floats: it runs for every
+    def _extrapolated(self, st: VehicleState, time_utc_s: float) -> tuple[float, float, float]:
+        """The peer's position dead-reckoned to time_utc_s (plain floats: it runs for every
         peer on every guidance tick)."""
-        age = min(max(time_s - st.time_s, 0.0), self.max_state_age_s)
+        age = min(max(time_utc_s - st.time_utc_s, 0.0), self.max_state_age_s)
         (pn, pe, pd), (vn, ve, vd) = st.pos_ned_m, st.vel_ned_mps
         return pn + vn * age, pe + ve * age, pd + vd * age
 
@@ -195,12 +202,15 @@ class FormationController:
             return None, None
         return np.array(pos_list, float), np.array(vel_list, float)
 
-    def update(self, time_s: float, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray) -> Decision:
+    def update(self, time_utc_s: float, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray) -> Decision:
+        time_s = time_utc_s
         pos = np.asarray(pos_ned_m, dtype=float)
         vel = np.asarray(vel_ned_mps, dtype=float)
         nbr_pos, nbr_vel = self._neighbours(pos, time_s)
         if self.is_main_leader:
-            vl = self.trajectory.at(time_s)
+            if self.start_utc_s is None:
+                self.start_utc_s = time_utc_s
+            vl = self.trajectory.at(time_utc_s - self.start_utc_s)
             out = guidance_command(pos, vel, vl.pos_ned_m, vl.vel_ned_mps, Slot(0.0), self.params,
                                    nbr_pos, nbr_vel, a_ff_ned_mps2=vl.acc_ned_mps2)
             return Decision(_finite(out.a_ned_mps2), ROLE_MAIN_LEADER, GUIDANCE_FORMATION, None, out)

@@ -1,11 +1,18 @@
-"""The companion's MAVLink adapter: one UDP socket to one autopilot, decoded at the edge.
+"""The companion's MAVLink adapter: one link (UDP socket or serial port) to one autopilot,
+decoded at the edge.
 
 Like ArduPilot's AP_Follow ``handle_msg``: only messages from our vehicle (sysid, compid 1)
 are looked at, one decoder per message id turns each into a small record in SI units and
-the shared NED frame, and the validity checks live here and nowhere else. Everything a
-datagram carries is distrusted: each datagram is parsed on its own
-(messages.mavlink_datagram), a bad frame is counted and dropped, and no exception from
-the wire reaches the loop.
+the shared NED frame, and the validity checks live here and nowhere else. Everything the
+wire carries is distrusted: each UDP datagram is parsed on its own
+(messages.mavlink_datagram), a serial byte stream by pymavlink's parser (robust mode:
+garbage is skipped to the next frame start), a bad frame is counted and dropped, and no
+exception from the wire reaches the loop.
+
+Own position and time: GLOBAL_POSITION_INT and SYSTEM_TIME go through
+companion.fix.FixSupervisor, which places the vehicle in the scenario's ``[origin]``
+frame and on UTC, or refuses (and says why); an OwnFix record is only ever a placed
+fix. LOCAL_POSITION_NED (about the autopilot's own origin) is not read.
 
 URL syntax (mavproxy / MAVSDK style; ``udp`` is ``udpin``, ``udp://`` and ``udpin://``
 forms are accepted too):
@@ -13,6 +20,9 @@ forms are accepted too):
     udpin:HOST:PORT    bind HOST:PORT and answer whoever our vehicle sends from (PX4's
                        onboard link streams to us; the default, 127.0.0.1 only)
     udpout:HOST:PORT   send to HOST:PORT from an ephemeral port (an autopilot that listens)
+    serial:DEVICE:BAUD a UART to the autopilot (e.g. serial:/dev/ttyAMA0:921600), raw
+                       8N1, no flow control: PX4's TELEM2 / ArduPilot's SERIALn at the
+                       same baud rate
 
 Signing (a swarm key given: ``[security] key_file`` or ``--signing-key``): MAVLink 2
 signing as PX4 does it (messages.signing): everything we send is signed (link_id
@@ -23,22 +33,24 @@ than the parser: an unsigned HEARTBEAT is counted and ignored too, so a third pr
 our port can neither move the link's peer address (where setpoints go) nor keep a dead
 link up.
 
-Times: the autopilot's ``time_boot_ms`` is the vehicle clock (simulated time in our SITL);
-link supervision (HEARTBEAT timeout) is on the companion's wall clock, since a silent link
-has no vehicle clock to read.
+Times: an own fix carries the autopilot's UTC (companion.fix, "Clock"); link supervision
+(HEARTBEAT timeout) is on the companion's wall clock, since a silent link has no vehicle
+clock to read.
 """
 from __future__ import annotations
 
-import math
+import os
 import socket
+import termios
 import time
+import tty
 from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from messages.bus import MAX_POS_M, MAX_SPEED_MPS
+from companion.fix import FixSupervisor, Origin
 from messages.config import ConfigError
 from messages.mavlink_datagram import datagram_messages
 from messages.mavlink_profile import (
@@ -53,18 +65,21 @@ from messages.signing import AUTOPILOT_LINK_ID, SignatureFirstMAVLink, keep_near
 
 MAX_DATAGRAM = 2048
 MAX_DATAGRAMS_PER_POLL = 256      # a flood can't starve the bus and the status
-GLOBAL_MAX_AGE_S = 1.0            # vehicle clock: a GLOBAL_POSITION_INT older than the
-                                  # local fix by more than this is not paired with it
 RCVBUF_BYTES = 1 << 20
-STALE_RESYNC = 10                 # this many older fixes in a row: the vehicle's clock is
-                                  # the one they carry (see _local_position)
+SERIAL_READ_BYTES = 4096
+SYSTEM_TIME_HZ = 1.0              # asked of the autopilot: PX4's default, ArduPilot's EXTRA3
+# termios speeds a companion's UART may run at (PX4 TELEM2 and ArduPilot SERIALn_BAUD
+# offer 57600..921600; 1500000 for fast onboard links).
+SERIAL_BAUDS = {b: getattr(termios, f"B{b}") for b in (9600, 19200, 38400, 57600, 115200, 230400,
+                                                       460800, 500000, 921600, 1000000, 1500000)
+                if hasattr(termios, f"B{b}")}
 
 
 @dataclass(frozen=True)
 class MavlinkUrl:
-    mode: str           # "udpin" | "udpout"
-    host: str
-    port: int
+    mode: str           # "udpin" | "udpout" | "serial"
+    host: str           # serial: the device path
+    port: int           # serial: the baud rate
 
     def __str__(self) -> str:
         return f"{self.mode}:{self.host}:{self.port}"
@@ -74,10 +89,16 @@ def parse_mavlink_url(text: str) -> MavlinkUrl:
     scheme, sep, rest = text.partition(":")
     rest = rest[2:] if rest.startswith("//") else rest
     host, sep2, port_s = rest.rpartition(":")
+    if scheme == "serial":
+        if not sep2 or not host or not port_s.isdigit() or int(port_s) not in SERIAL_BAUDS:
+            raise ConfigError(f"--mavlink {text!r}: expected serial:DEVICE:BAUD with BAUD one of "
+                              f"{', '.join(map(str, sorted(SERIAL_BAUDS)))} "
+                              "(e.g. serial:/dev/ttyAMA0:921600)")
+        return MavlinkUrl("serial", host, int(port_s))
     mode = {"udp": "udpin", "udpin": "udpin", "udpout": "udpout"}.get(scheme)
     if not sep or not sep2 or mode is None or not port_s.isdigit() or not 1 <= int(port_s) <= 65535:
-        raise ConfigError(f"--mavlink {text!r}: expected udpin:HOST:PORT or udpout:HOST:PORT "
-                          "(e.g. udpin:127.0.0.1:14540)")
+        raise ConfigError(f"--mavlink {text!r}: expected udpin:HOST:PORT, udpout:HOST:PORT or "
+                          "serial:DEVICE:BAUD (e.g. udpin:127.0.0.1:14540)")
     if not host:
         host = "0.0.0.0" if mode == "udpin" else "127.0.0.1"
     return MavlinkUrl(mode, host, int(port_s))
@@ -103,19 +124,16 @@ class Heartbeat:
 
 @dataclass(frozen=True)
 class OwnFix:
-    """LOCAL_POSITION_NED: our vehicle in the shared NED frame, at vehicle time."""
+    """GLOBAL_POSITION_INT placed by companion.fix: our vehicle in the shared NED frame,
+    at the UTC its autopilot measured it."""
+    time_utc_s: float
     time_boot_ms: int
     pos_ned_m: np.ndarray
     vel_ned_mps: np.ndarray
-    rx_perf_s: float     # time.perf_counter() when its datagram was read (latency probe)
-
-
-@dataclass(frozen=True)
-class GlobalFix:
-    time_boot_ms: int
     lat_deg: float
     lon_deg: float
     alt_m: float         # AMSL
+    rx_perf_s: float     # time.perf_counter() when its datagram was read (latency probe)
 
 
 @dataclass(frozen=True)
@@ -130,46 +148,55 @@ class AutopilotLink:
     """One vehicle's MAVLink link. ``poll`` drains the socket into records; ``tick``
     reports a lost link; ``send_*`` never raise and never send a non-finite number."""
 
-    def __init__(self, url: MavlinkUrl, sysid: int, link_timeout_s: float,
-                 clock=time.monotonic, signing_key: bytes | None = None):
+    def __init__(self, url: MavlinkUrl, sysid: int, link_timeout_s: float, origin: Origin,
+                 clock=time.monotonic, signing_key: bytes | None = None, utc_clock=time.time):
         self.url, self.sysid, self.link_timeout_s, self.clock = url, sysid, link_timeout_s, clock
+        self.utc_clock = utc_clock
         self.counters: Counter = Counter()
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
-            self.sock.bind((url.host, url.port) if url.mode == "udpin" else ("", 0))
-        except OSError as e:
-            self.sock.close()
-            raise ConfigError(f"--mavlink {url}: cannot bind: {e.strerror}") from None
-        self.sock.setblocking(False)
-        self.peer: tuple[str, int] | None = (url.host, url.port) if url.mode == "udpout" else None
+        self.fix = FixSupervisor(origin)
+        self.sock: socket.socket | None = None
+        self.serial_fd: int | None = None
+        if url.mode == "serial":
+            self.serial_fd = _open_serial(url)
+        else:
+            self.sock = _open_udp(url)
+        self.peer: tuple[str, int] | None = (url.host, url.port) if url.mode != "udpin" else None
         self.mav = SignatureFirstMAVLink(None, sysid, COMPANION_COMPID)
+        self.mav.robust_parsing = True      # a serial stream: skip garbage, never raise
         self.signed = signing_key is not None
         if self.signed:
             setup_signing(self.mav, signing_key, AUTOPILOT_LINK_ID)
         self.up = False
         self.last_heartbeat_s: float | None = None
-        self.last_fix_ms: int | None = None
-        self._stale_run = 0
-        self.last_global: GlobalFix | None = None
         self.last_time_boot_ms = 0
         self.last_setpoint_ned_mps2: tuple[float, float, float] | None = None   # as sent (float32)
         self._decoders = {
             mav.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
-            mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._local_position,
             mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position,
+            mav.MAVLINK_MSG_ID_SYSTEM_TIME: self._system_time,
             mav.MAVLINK_MSG_ID_COMMAND_ACK: self._command_ack,
         }
 
     def fileno(self) -> int:
+        if self.serial_fd is not None:
+            return self.serial_fd
+        assert self.sock is not None
         return self.sock.fileno()
 
     def close(self) -> None:
-        self.sock.close()
+        if self.serial_fd is not None:
+            os.close(self.serial_fd)
+            self.serial_fd = None
+        if self.sock is not None:
+            self.sock.close()
 
     # -- receiving --------------------------------------------------------------------
     def poll(self) -> list:
         out: list = []
+        if self.serial_fd is not None:
+            self._poll_serial(out)
+            return out
+        assert self.sock is not None
         for _ in range(MAX_DATAGRAMS_PER_POLL):
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM + 1)
@@ -186,10 +213,28 @@ class AutopilotLink:
             self._datagram(data, addr, rx_perf_s, out)
         return out
 
+    def _poll_serial(self, out: list) -> None:
+        assert self.serial_fd is not None
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
+            try:
+                data = os.read(self.serial_fd, SERIAL_READ_BYTES)
+            except BlockingIOError:
+                return
+            except OSError:            # the other end went away (a pty closed, a USB unplug)
+                self.counters["mav_sock_err"] += 1
+                return
+            if not data:
+                return
+            self.counters["mav_datagrams"] += 1
+            self._messages(self.mav.parse_buffer(data) or [], None, time.perf_counter(), out)
+
     def _datagram(self, data: bytes, addr, rx_perf_s: float, out: list) -> None:
         msgs, cut_short = datagram_messages(self.mav, data)
         if cut_short:
             self.counters["mav_bad"] += 1
+        self._messages(msgs, addr, rx_perf_s, out)
+
+    def _messages(self, msgs, addr, rx_perf_s: float, out: list) -> None:
         for msg in msgs:
             if isinstance(msg, mav.MAVLink_bad_data) and msg.reason == "Invalid signature":
                 # Unsigned (not HEARTBEAT/RADIO_STATUS), or signed but not with our key,
@@ -228,40 +273,22 @@ class AutopilotLink:
             self.peer = addr           # PX4 answers from the socket it streams from; so do we
         if not self.up:
             self.up = True
-            self.last_fix_ms = None    # the vehicle may have rebooted: its clock restarts
             out.append(LinkUp())
         armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
         custom = msg.custom_mode if msg.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED else 0
         return Heartbeat(armed, decode_px4_custom_mode(custom))
 
-    def _local_position(self, msg, _addr, rx_perf_s: float, _out):
-        pos = (msg.x, msg.y, msg.z)
-        vel = (msg.vx, msg.vy, msg.vz)
-        if not all(math.isfinite(v) for v in (*pos, *vel)) \
-                or math.hypot(*pos) > MAX_POS_M or math.hypot(*vel) > MAX_SPEED_MPS:
-            self.counters["mav_invalid"] += 1
+    def _global_position(self, msg, _addr, rx_perf_s: float, _out):
+        fix = self.fix.on_global_position(msg.time_boot_ms, msg.lat, msg.lon, msg.alt, msg.vx,
+                                          msg.vy, msg.vz, self.clock())
+        if fix is None:
             return None
-        if self.last_fix_ms is not None and msg.time_boot_ms <= self.last_fix_ms:
-            self.counters["mav_stale"] += 1      # reordered or repeated datagram
-            self._stale_run += 1
-            # One bogus fix far ahead (a corrupt frame whose CRC holds, a spoofer) or a
-            # reboot without a link loss would otherwise make every later fix "stale"
-            # while the link stays up: after a run of them, follow the clock they carry.
-            if self._stale_run < STALE_RESYNC:
-                return None
-            self.counters["mav_clock_resync"] += 1
-            self.last_time_boot_ms = msg.time_boot_ms
-        self._stale_run = 0
-        self.last_fix_ms = msg.time_boot_ms
-        self.last_time_boot_ms = max(self.last_time_boot_ms, msg.time_boot_ms)
-        return OwnFix(msg.time_boot_ms, np.array(pos, float), np.array(vel, float), rx_perf_s)
+        self.last_time_boot_ms = fix.time_boot_ms
+        return OwnFix(fix.time_utc_s, fix.time_boot_ms, fix.pos_ned_m, fix.vel_ned_mps,
+                      fix.lat_deg, fix.lon_deg, fix.alt_m, rx_perf_s)
 
-    def _global_position(self, msg, *_):
-        lat, lon, alt = msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0
-        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and abs(alt) <= MAX_POS_M):
-            self.counters["mav_invalid"] += 1
-            return None
-        self.last_global = GlobalFix(msg.time_boot_ms, lat, lon, alt)
+    def _system_time(self, msg, *_):
+        self.fix.on_system_time(msg.time_unix_usec, msg.time_boot_ms, self.utc_clock())
         return None
 
     def _command_ack(self, msg, *_):
@@ -270,15 +297,9 @@ class AutopilotLink:
             return None
         return CommandAck(msg.command, msg.result)
 
-    def global_for(self, fix: OwnFix) -> GlobalFix | None:
-        """The newest geodetic fix if it is close enough in vehicle time to ``fix``."""
-        g = self.last_global
-        if g is None or abs(fix.time_boot_ms - g.time_boot_ms) > GLOBAL_MAX_AGE_S * 1000:
-            return None
-        return g
-
     def tick(self) -> LinkLost | None:
         """LinkLost once, when no HEARTBEAT came for link_timeout_s (wall clock)."""
+        self.fix.check_absent(self.clock())
         if not self.up:
             return None
         silent_s = self.clock() - self.last_heartbeat_s
@@ -290,6 +311,11 @@ class AutopilotLink:
             self.peer = None           # keep listening; the next HEARTBEAT names the sender
         return LinkLost(silent_s)
 
+    def request_streams(self, submit, rate_hz: float) -> None:
+        """Ask for what the companion reads: its position at the guidance rate, UTC at 1 Hz."""
+        submit(mav.MAV_CMD_SET_MESSAGE_INTERVAL, (mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 1e6 / rate_hz))
+        submit(mav.MAV_CMD_SET_MESSAGE_INTERVAL, (mav.MAVLINK_MSG_ID_SYSTEM_TIME, 1e6 / SYSTEM_TIME_HZ))
+
     # -- sending ----------------------------------------------------------------------
     def _send(self, msg) -> bool:
         if self.peer is None:
@@ -298,7 +324,12 @@ class AutopilotLink:
             keep_near_wall_clock(self.mav)
         try:
             buf = msg.pack(self.mav)
-            self.sock.sendto(buf, self.peer)
+            if self.serial_fd is not None:
+                if os.write(self.serial_fd, buf) != len(buf):
+                    raise BlockingIOError       # UART buffer full: a frame cut is a frame lost
+            else:
+                assert self.sock is not None
+                self.sock.sendto(buf, self.peer)
         except (OSError, ValueError, TypeError, OverflowError):   # struct errors, ICMP
             self.counters["mav_tx_err"] += 1
             return False
@@ -328,3 +359,34 @@ class AutopilotLink:
         return self._send(mav.MAVLink_heartbeat_message(
             mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0,
             mav.MAV_STATE_ACTIVE, 3))
+
+
+def _open_udp(url: MavlinkUrl) -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+        sock.bind((url.host, url.port) if url.mode == "udpin" else ("", 0))
+    except OSError as e:
+        sock.close()
+        raise ConfigError(f"--mavlink {url}: cannot bind: {e.strerror}") from None
+    sock.setblocking(False)
+    return sock
+
+
+def _open_serial(url: MavlinkUrl) -> int:
+    """The UART raw (8N1, no echo, no flow control, no line discipline) at the baud rate."""
+    try:
+        fd = os.open(url.host, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except OSError as e:
+        raise ConfigError(f"--mavlink {url}: cannot open {url.host}: {e.strerror}") from None
+    try:
+        tty.setraw(fd)
+        attrs = termios.tcgetattr(fd)
+        attrs[2] = (attrs[2] & ~(termios.CRTSCTS | termios.CSTOPB | termios.PARENB)) \
+            | termios.CLOCAL | termios.CREAD | termios.CS8
+        attrs[4] = attrs[5] = SERIAL_BAUDS[url.port]
+        termios.tcsetattr(fd, termios.TCSANOW, attrs)
+    except (OSError, termios.error) as e:
+        os.close(fd)
+        raise ConfigError(f"--mavlink {url}: {url.host} is not a serial port: {e}") from None
+    return fd

@@ -5,7 +5,11 @@ MAX_WAIT_S, then, in this order: reads every datagram (link records), acts on th
 own fix (guidance, setpoint out, own state published), drains the bus rings into the
 controller (states first, then liveliness), and runs what is due by the wall clock
 (lost link, command retries, OFFBOARD request, own HEARTBEAT, status). Guidance runs on
-every own-state update, so its rate is the LOCAL_POSITION_NED rate we ask for.
+every own fix placed by companion.fix, so its rate is the GLOBAL_POSITION_INT rate we
+ask for, and its clock is the fixes' UTC. A fix the supervisor cannot place (no or
+stale position, a jump, no or stale clock, a clock step) is no fix: no guidance, no
+setpoint, no state; the status's ``fix`` says why and the vehicle's own failsafe holds
+it, as for a lost link.
 
 OFFBOARD (PX4's rule, REFERENCES.md): the vehicle takes it only with a live setpoint
 stream, so we ask once OFFBOARD_MIN_SETPOINTS setpoints have gone out since the link came
@@ -47,12 +51,16 @@ LATENCY_SAMPLES = 20000
 STATUS_COUNTERS = (
     "link_up", "in_offboard", "guidance_runs", "setpoints_tx", "setpoints_refused",
     "state_tx", "state_rx", "bus_dropped", "bus_bad_key", "states_accepted", "states_stale",
-    "states_ignored", "leader_switches", "holds", "own_fix_skipped", "no_global",
+    "states_ignored", "leader_switches", "holds", "own_fix_skipped",
     "mav_datagrams", "mav_bad", "mav_invalid", "mav_stale", "mav_other_src", "link_lost",
     "offboard_requests", "offboard_entries", "cmd_ok", "cmd_refused", "cmd_no_ack",
     "peers_lost",
     # Signing (zero without a key): bus states refused, autopilot-link frames refused.
     "bus_unsigned", "bus_bad_signature", "bus_replayed", "mav_sig_refused",
+    # Own fix supervision (companion.fix): refusals and re-anchorings; clock_skew_ms is a
+    # gauge, |autopilot UTC - this computer's UTC| at the last SYSTEM_TIME.
+    "fix_stale", "fix_jumps", "fix_reanchored", "fix_invalid", "clock_steps",
+    "clock_reanchored", "clock_unset", "clock_skew_ms",
 )
 
 
@@ -68,6 +76,7 @@ class Node:
         self.counters: Counter = Counter()
         self.latencies_s: deque[float] = deque(maxlen=LATENCY_SAMPLES)
         self.decision: Decision | None = None
+        self.last_fix: OwnFix | None = None
         self.own_time_s = 0.0
         self.vehicle: Heartbeat | None = None
         self.seq = 0
@@ -132,9 +141,7 @@ class Node:
         self._setpoints_since_up = 0
         self.released = False          # a lost link is a failsafe: take the vehicle back
         self._stream_gap = False
-        interval_us = 1e6 / self.settings.rate_hz
-        for msgid in (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT):
-            self.commands.submit(mav.MAV_CMD_SET_MESSAGE_INTERVAL, (msgid, interval_us))
+        self.link.request_streams(self.commands.submit, self.settings.rate_hz)
 
     def _link_lost(self, lost: LinkLost) -> None:
         self.say(f"autopilot link lost: no HEARTBEAT for {lost.silent_s:.1f} s; listening")
@@ -155,7 +162,8 @@ class Node:
             self._left_offboard = True
 
     def _act(self, fix: OwnFix) -> None:
-        time_s = fix.time_boot_ms / 1000.0
+        self.last_fix = fix
+        time_s = fix.time_utc_s
         self.own_time_s = time_s
         if (self._last_sp_vehicle_s is not None
                 and time_s - self._last_sp_vehicle_s > SETPOINT_TIMEOUT_DEFAULT_S):
@@ -176,13 +184,9 @@ class Node:
             self._setpoints_since_up += 1
             self._last_setpoint_s = self.clock()
             self._last_sp_vehicle_s = time_s
-        g = self.link.global_for(fix)
-        if g is None:
-            self.counters["no_global"] += 1
-            return
         self.seq = (self.seq + 1) & 0xFFFFFFFF
         state = VehicleState(self.sysid, self.seq, time_s, tuple(map(float, fix.pos_ned_m)),
-                             tuple(map(float, fix.vel_ned_mps)), g.lat_deg, g.lon_deg, g.alt_m)
+                             tuple(map(float, fix.vel_ned_mps)), fix.lat_deg, fix.lon_deg, fix.alt_m)
         try:
             self.bus.publish_state(state)
         except ValueError:             # breaks the bus contract (e.g. clock beyond range)
@@ -225,10 +229,12 @@ class Node:
     # -- what we tell people ----------------------------------------------------------
     def all_counters(self) -> dict[str, int]:
         merged = Counter()
-        for c in (self.link.counters, self.bus.counters, self.commands.counters, self.counters):
+        for c in (self.link.counters, self.link.fix.counters, self.bus.counters,
+                  self.commands.counters, self.counters):
             merged.update(c)
         merged.update(asdict(self.controller.counters))
         merged["link_up"] = int(self.link.up)
+        merged["clock_skew_ms"] = self.link.fix.skew_ms
         in_offboard = self.vehicle is not None and is_offboard(self.vehicle.mode)
         merged["in_offboard"] = 1 if in_offboard else (2 if self.released else 0)
         return {k: int(merged.get(k, 0)) for k in STATUS_COUNTERS}
@@ -245,7 +251,7 @@ class Node:
             if d.guidance is not None:
                 mags = tuple(_norm(row) for row in d.guidance.behaviours_mps2)
         return VehicleStatus(self.sysid, self.status_seq, self.own_time_s, role, leader,
-                             mags, total, self.all_counters())
+                             mags, total, self.all_counters(), self.link.fix.state)
 
     def latency_summary(self) -> str:
         """Own fix read -> setpoint sent, inside this process (median, p99)."""
@@ -267,7 +273,9 @@ class Node:
         else:
             what = "main leader" if self.controller.is_main_leader else "holding (no live leader)"
         a = _norm(d.accel_ned_mps2) if d is not None else 0.0
-        return (f"t={self.own_time_s:.1f}s {mode}, {what}, |a|={a:.2f} m/s^2, "
+        fix = self.link.fix.state
+        what = what if fix == "ok" else f"{what}; own fix refused: {fix}"
+        return (f"t={self.own_time_s:.3f} UTC {mode}, {what}, |a|={a:.2f} m/s^2, "
                 f"setpoints {c['setpoints_tx']}, states tx {c['state_tx']} rx {c['state_rx']} "
                 f"dropped {c['bus_dropped']}, mav bad {c['mav_bad']}")
 

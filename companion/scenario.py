@@ -4,6 +4,8 @@ Tables (the rest of the file belongs to the SITL and the swarm launcher):
 
     [swarm]
     id = "paper"                 # bus key chunk (messages.bus)
+    [origin]                     # the swarm's NED frame: every vehicle is placed in it
+    lat_deg, lon_deg, alt_m      #   from its GLOBAL_POSITION_INT (companion.fix); AMSL
     [formation] / [[vehicles]]   # companion.graph
     [guidance]                   # companion.guidance.GuidanceParams
     [trajectory]                 # companion.trajectory (the main leader's path)
@@ -25,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.controller import FormationController
+from companion.fix import Origin
 from companion.graph import FormationGraph, load_graph
 from companion.guidance import GuidanceParams
 from companion.trajectory import load_trajectory
@@ -59,6 +62,7 @@ class CompanionScenario:
     params: GuidanceParams
     trajectory: object
     settings: CompanionSettings
+    origin: Origin = Origin(47.397742, 8.545594, 0.0)
     key_file: Path | None = None   # [security] key_file, resolved against the scenario's folder
     key_where: str = ""            # "<file>: security.key_file = '...'" for errors
 
@@ -96,6 +100,9 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
                           "expected [n, e, d] (the main leader's start is the trajectory's)")
     trajectory = load_trajectory(root.sub("trajectory", required=False), np.array(start, float))
     settings = CompanionSettings.from_section(root.sub("companion", required=False))
+    o = root.sub("origin")
+    origin = Origin(o.number("lat_deg", lo=-89.0, hi=89.0), o.number("lon_deg", lo=-180.0, hi=180.0),
+                    o.number("alt_m", lo=-500.0, hi=9000.0))
     key_file, key_where = None, ""
     if "security" in doc:
         sec = root.sub("security")
@@ -106,4 +113,5 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
                               "32-byte key file (relative to the scenario)")
         key_file = Path(path).parent / name          # an absolute name stays absolute
         key_where = f"{where}: security.key_file = {name!r}"
-    return CompanionScenario(swarm_id, graph, params, trajectory, settings, key_file, key_where)
+    return CompanionScenario(swarm_id, graph, params, trajectory, settings, origin, key_file,
+                             key_where)

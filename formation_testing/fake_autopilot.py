@@ -1,9 +1,14 @@
 """A minimal MAVLink "autopilot" on a loopback UDP socket, for tests and the benchmark.
 
-It sends what the companion reads (HEARTBEAT, LOCAL_POSITION_NED, GLOBAL_POSITION_INT)
-with the numbers the caller chooses, ACKs COMMAND_LONG, takes OFFBOARD only while
-setpoints arrive (PX4's rule, as the SITL does), and records every setpoint it gets.
-No physics and no clock of its own: the caller says what time it is.
+It sends what the companion reads (HEARTBEAT, GLOBAL_POSITION_INT, SYSTEM_TIME) and
+LOCAL_POSITION_NED with the numbers the caller chooses, ACKs COMMAND_LONG, takes OFFBOARD
+only while setpoints arrive (PX4's rule, as the SITL does), and records every setpoint it
+gets. No physics and no clock of its own: the caller says what time it is (``time_s``,
+seconds since the test's start), and the fake maps it as a real autopilot would:
+``time_boot_ms`` from its own boot ``boot_age_s`` earlier, UTC from ``utc_start_s``.
+Positions are in the scenario frame about ORIGIN; GLOBAL_POSITION_INT carries them
+exactly (WGS-84), LOCAL_POSITION_NED about the fake's own EKF origin, LOCAL_ORIGIN_NED_M
+away, so a companion that read it would be visibly wrong.
 """
 from __future__ import annotations
 
@@ -12,7 +17,7 @@ import time
 
 from pymavlink.dialects.v20 import common as mav
 
-from messages.frames import ned_to_geodetic
+from messages.frames import ned_to_geodetic, ned_vector_between
 from messages.mavlink_profile import (
     AUTOPILOT_COMPID,
     HOLD_MODE,
@@ -22,6 +27,13 @@ from messages.mavlink_profile import (
 )
 
 ORIGIN = (47.397742, 8.545594, 0.0)
+UTC_START_S = 1_767_225_600.0          # 2026-01-01T00:00:00Z
+LOCAL_ORIGIN_NED_M = (350.0, -1200.0, 0.0)
+
+
+def boot_age_s(sysid: int) -> float:
+    """Each fake boots at its own time: vehicles' boot clocks differ by seconds."""
+    return 30.0 + 7.25 * sysid
 
 
 class FakeAutopilot:
@@ -36,6 +48,9 @@ class FakeAutopilot:
         self.offboard = False
         self.setpoints: list = []           # (perf_counter, msg)
         self.commands: list = []            # COMMAND_LONG messages, in order
+        self.boot_age_s = boot_age_s(sysid)
+        self.utc_start_s = UTC_START_S
+        self.last_system_time_s: float | None = None
 
     def close(self) -> None:
         self.sock.close()
@@ -56,19 +71,45 @@ class FakeAutopilot:
                                                 base, encode_px4_custom_mode(mode),
                                                 mav.MAV_STATE_ACTIVE, 3))
 
-    def fix(self, time_s: float, pos_ned_m, vel_ned_mps, with_global: bool = True) -> float:
-        """GLOBAL_POSITION_INT then LOCAL_POSITION_NED; returns perf_counter at the send
-        of the local one (what the companion acts on)."""
-        t_ms = int(round(time_s * 1000))
-        if with_global:
-            lat, lon, alt = ned_to_geodetic(pos_ned_m, *ORIGIN)
-            vn, ve, vd = (int(round(v * 100)) for v in vel_ned_mps)
-            self.send(mav.MAVLink_global_position_int_message(
-                t_ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-                int(round(-pos_ned_m[2] * 1000)), vn, ve, vd, 0))
-        sent = time.perf_counter()
-        self.send(mav.MAVLink_local_position_ned_message(t_ms, *map(float, pos_ned_m),
+    def boot_ms(self, time_s: float) -> int:
+        return int(round((self.boot_age_s + time_s) * 1000))
+
+    def utc_s(self, time_s: float) -> float:
+        return self.utc_start_s + time_s
+
+    def system_time(self, time_s: float, utc_error_s: float = 0.0, unix_usec: int | None = None) -> None:
+        """SYSTEM_TIME at time_s; ``utc_error_s`` shifts its UTC (a clock step)."""
+        self.last_system_time_s = time_s
+        usec = (int(round((self.utc_s(time_s) + utc_error_s) * 1e6)) if unix_usec is None
+                else unix_usec)
+        self.send(mav.MAVLink_system_time_message(usec, self.boot_ms(time_s)))
+
+    def global_position(self, time_s: float, pos_ned_m, vel_ned_mps, boot_ms: int | None = None) -> None:
+        lat, lon, alt = ned_to_geodetic(pos_ned_m, *ORIGIN)
+        # The velocity in the NED axes where the aircraft is, as a GNSS receiver gives it.
+        vn, ve, vd = (int(round(v * 100)) for v in
+                      ned_vector_between(vel_ned_mps, ORIGIN[0], ORIGIN[1], lat, lon))
+        self.send(mav.MAVLink_global_position_int_message(
+            self.boot_ms(time_s) if boot_ms is None else boot_ms, int(round(lat * 1e7)),
+            int(round(lon * 1e7)), int(round(alt * 1000)), int(round(-pos_ned_m[2] * 1000)),
+            vn, ve, vd, 0))
+
+    def fix(self, time_s: float, pos_ned_m, vel_ned_mps, with_global: bool = True,
+            with_time: bool | None = None) -> float:
+        """SYSTEM_TIME (``with_time``; by default the first time and then once a second),
+        LOCAL_POSITION_NED (about the fake's own origin: never what the companion should
+        use), then GLOBAL_POSITION_INT; returns perf_counter at the send of the global
+        one (what the companion acts on)."""
+        if with_time is None:
+            with_time = self.last_system_time_s is None or time_s - self.last_system_time_s >= 1.0
+        if with_time:
+            self.system_time(time_s)
+        local = [p - o for p, o in zip(map(float, pos_ned_m), LOCAL_ORIGIN_NED_M)]
+        self.send(mav.MAVLink_local_position_ned_message(self.boot_ms(time_s), *local,
                                                          *map(float, vel_ned_mps)))
+        sent = time.perf_counter()
+        if with_global:
+            self.global_position(time_s, pos_ned_m, vel_ned_mps)
         return sent
 
     def poll(self) -> list:

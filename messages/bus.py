@@ -18,7 +18,7 @@ Key layout (every key under ``swarm/<swarm_id>/``)
 ``sysid`` is the MAVLink system id 1..254 in canonical decimal (no sign, no leading zero).
 ``parse_key`` returns None for any other key.
 
-State payload, version 1: one MAVLink 2 FOLLOW_TARGET (id 144, common.xml) frame
+State payload, version 2: one MAVLink 2 FOLLOW_TARGET (id 144, common.xml) frame
 -------------------------------------------------------------------------------
 Why this encoding: it is a standard message whose schema a third party already has
 (pymavlink, MAVSDK, ArduPilot's AP_Follow read it), the frame carries the sender's sysid
@@ -31,7 +31,7 @@ field           content                                                      pre
 =============== ============================================================ =============
 header sysid    VehicleState.sysid (1..254); compid 191 (onboard computer)   exact
 header seq      low byte of VehicleState.seq (standard loss detection)       exact
-timestamp       round(time_s * 1000): sender clock, ms since scenario start  0.5 ms
+timestamp       round(time_utc_s * 1000): UTC of the fix, ms since 1970      0.5 ms
 est_capabilities bit0 POS | bit1 VEL = 0b11 if valid else 0; bits 2,3 CLEAR  exact
 lat, lon        geodetic position, degE7 (WGS-84)                            0.5e-7 deg
 alt             altitude AMSL, m (float32)                                   float32
@@ -43,6 +43,17 @@ position_cov[3] 0,0,0 (unknown)                                              -
 custom_state    bits 0-31 VehicleState.seq, bits 32-39 STATE_VERSION,        exact
                 bits 40-63 swarm_tag(swarm_id) (CRC-32 of the id, low 24 bits)
 =============== ============================================================ =============
+
+Time (version 2; version 1 carried ms since the scenario start, one clock per run):
+the UTC at which the sender's autopilot measured the position, from its GLOBAL_POSITION_INT
+``time_boot_ms`` and its SYSTEM_TIME (companion.fix, "Clock"). FOLLOW_TARGET's standard
+``timestamp`` is ms since boot; ours is ms since the Unix epoch, because boot clocks
+differ between aircraft and a receiver compares a peer's time with its own. Accepted
+between MIN_UTC_S (2000-01-01) and MAX_UTC_S (2100-01-01).
+
+Frame: pos_ned_m is the NED frame tangent to WGS-84 at the scenario's ``[origin]``, made
+by every sender from its own GLOBAL_POSITION_INT (messages.frames), never from its
+autopilot's LOCAL_POSITION_NED.
 
 NED position: lat/lon in degE7 quantise to ~1.1 cm and the flat-earth map adds its own
 rounding, so they are not the exact channel. ``pos_ned_m`` travels as a float32 pair
@@ -58,7 +69,8 @@ contract gives None, and the caller counts the drop (``check_state`` also says w
 Rejected: not MAVLink 2, wrong length, bad CRC, other message id, sysid out of 1..254 or
 not the one the key names, wrong version, wrong swarm tag, NaN/Inf in any float,
 est_capabilities other than 0 or 3, |pos| > 1e6 m, speed > 100 m/s, |lo| > 0.05 m,
-lat/lon out of range, time beyond MAX_TIME_S; and signed frames when no key is given.
+lat/lon out of range, time outside [MIN_UTC_S, MAX_UTC_S]; and signed frames when no
+key is given.
 
 Signed states (a swarm key configured: ``[security] key_file``)
 ---------------------------------------------------------------
@@ -77,12 +89,14 @@ inject a state nor replay one. Liveliness tokens and status payloads are NOT sig
 Zenoh's transport security (TLS, user/password, access control; see README "Security")
 to keep strangers off the bus altogether.
 
-Status payload, version 1 (UTF-8 JSON object, <= 4096 bytes)
+Status payload, version 2 (UTF-8 JSON object, <= 4096 bytes)
 -----------------------------------------------------------
-``{"v": 1, "swarm": id, "sysid": k, "seq": n, "time_s": t, "role": r, "leader": j|null,
-"a_mps2": [|a1|, |a2|, |a3|, |a4|], "a_total_mps2": x, "counters": {name: int}}``
-exactly these keys (a new field is a new version); role is one of ROLES; a_mps2 are the
-saturated behaviour magnitudes of (21)-(23).
+``{"v": 2, "swarm": id, "sysid": k, "seq": n, "time_utc_s": t, "role": r, "leader": j|null,
+"fix": f, "a_mps2": [|a1|, |a2|, |a3|, |a4|], "a_total_mps2": x, "counters": {name: int}}``
+exactly these keys (a new field is a new version); role is one of ROLES; fix is one of
+FIX_STATES (why the sender does, or does not, place itself: companion.fix); time_utc_s
+is the sender's last own fix, 0 before it has one; a_mps2 are the saturated behaviour
+magnitudes of (21)-(23).
 Human- and tool-readable; it is not on the control path, so JSON's cost does not matter.
 """
 from __future__ import annotations
@@ -102,13 +116,25 @@ from pymavlink.dialects.v20 import common as mavlink2
 from messages.mavlink_profile import COMPANION_COMPID, SYSID_MAX, SYSID_MIN
 from messages.signing import SIGNATURE_BLOCK_BYTES, BusSigner, signature_timestamp, signature_valid
 
-STATE_VERSION = 1
-STATUS_VERSION = 1
+STATE_VERSION = 2
+STATUS_VERSION = 2
 MAX_POS_M = 1e6
 MAX_SPEED_MPS = 100.0
-MAX_TIME_S = 1e7
+MIN_UTC_S = 946_684_800.0      # 2000-01-01T00:00:00Z
+MAX_UTC_S = 4_102_444_800.0    # 2100-01-01T00:00:00Z
 MAX_STATUS_BYTES = 4096
+MAX_STATUS_COUNTERS = 48         # version 1: 32
 ROLES = ("main_leader", "follower")
+# Whether a companion can place its own vehicle in the swarm's frame and clock (companion.fix).
+FIX_OK = "ok"
+FIX_NO_POSITION = "no_position"
+FIX_STALE_POSITION = "stale_position"
+FIX_POSITION_JUMP = "position_jump"
+FIX_NO_CLOCK = "no_clock"
+FIX_STALE_CLOCK = "stale_clock"
+FIX_CLOCK_STEP = "clock_step"
+FIX_STATES = (FIX_OK, FIX_NO_POSITION, FIX_STALE_POSITION, FIX_POSITION_JUMP, FIX_NO_CLOCK,
+              FIX_STALE_CLOCK, FIX_CLOCK_STEP)
 
 _SWARM_ID_RE = re.compile(r"[A-Za-z0-9_-]{1,32}")
 _SYSID_RE = re.compile(r"[1-9][0-9]{0,2}")
@@ -226,13 +252,13 @@ class VehicleState:
     """One vehicle's kinematic state as its companion publishes it.
 
     pos_ned_m / vel_ned_mps are in the scenario's shared NED frame (messages.frames);
-    lat/lon/alt is the same position, geodetic, for third parties. time_s is the sender's
-    vehicle clock (time_boot_ms / 1000, s since scenario start). valid False means
-    "I am alive but my estimate is not usable" (guidance must not follow it).
+    lat/lon/alt is the same position, geodetic, for third parties. time_utc_s is when the
+    sender's autopilot measured it, in UTC (s since 1970). valid False means "I am
+    alive but my estimate is not usable" (guidance must not follow it).
     """
     sysid: int
     seq: int
-    time_s: float
+    time_utc_s: float
     pos_ned_m: tuple[float, float, float]
     vel_ned_mps: tuple[float, float, float]
     lat_deg: float
@@ -257,11 +283,11 @@ def _state_problem(s: VehicleState) -> str | None:
         return f"seq {s.seq!r} not a uint32"
     if len(s.pos_ned_m) != 3 or len(s.vel_ned_mps) != 3:
         return "pos_ned_m and vel_ned_mps need 3 components"
-    floats = (s.time_s, *s.pos_ned_m, *s.vel_ned_mps, s.lat_deg, s.lon_deg, s.alt_m)
+    floats = (s.time_utc_s, *s.pos_ned_m, *s.vel_ned_mps, s.lat_deg, s.lon_deg, s.alt_m)
     if not _finite(*floats):
         return "non-finite value"
-    if not 0.0 <= s.time_s <= MAX_TIME_S:
-        return f"time_s {s.time_s} not in [0, {MAX_TIME_S}]"
+    if not MIN_UTC_S <= s.time_utc_s <= MAX_UTC_S:
+        return f"time_utc_s {s.time_utc_s} not in [{MIN_UTC_S}, {MAX_UTC_S}]"
     if math.hypot(*s.pos_ned_m) > MAX_POS_M:
         return f"|pos_ned_m| > {MAX_POS_M} m"
     if math.hypot(*s.vel_ned_mps) > MAX_SPEED_MPS:
@@ -295,7 +321,7 @@ def encode_state(state: VehicleState, swarm_id: str, signer: BusSigner | None = 
         mav.signing.timestamp = signer.next_timestamp()
         mav.signing.sign_outgoing = True
     msg = mav.follow_target_encode(
-        timestamp=round(state.time_s * 1000.0),
+        timestamp=round(state.time_utc_s * 1000.0),
         est_capabilities=_CAP_VALID if state.valid else 0,
         lat=round(state.lat_deg * 1e7), lon=round(state.lon_deg * 1e7), alt=state.alt_m,
         vel=list(state.vel_ned_mps), acc=hi, attitude_q=[0.0] * 4, rates=lo,
@@ -366,7 +392,7 @@ def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None,
     if not _finite(t[_ALT], *vel, *hi, *lo, *t[_Q], *t[_COV]) or max(map(abs, lo)) > _MAX_LO_M:
         return None, INVALID
     state = VehicleState(
-        sysid=sysid, seq=custom & 0xFFFFFFFF, time_s=t[_TIMESTAMP] / 1000.0,
+        sysid=sysid, seq=custom & 0xFFFFFFFF, time_utc_s=t[_TIMESTAMP] / 1000.0,
         pos_ned_m=tuple(map(operator.add, hi, lo)), vel_ned_mps=vel,
         lat_deg=t[_LAT] / 1e7, lon_deg=t[_LON] / 1e7, alt_m=t[_ALT], valid=caps == _CAP_VALID)
     if _state_problem(state):
@@ -407,12 +433,13 @@ class VehicleStatus:
     """
     sysid: int
     seq: int
-    time_s: float
+    time_utc_s: float
     role: str
     leader_sysid: int | None
     a_behaviours_mps2: tuple[float, float, float, float]
     a_total_mps2: float
     counters: Mapping[str, int] = field(default_factory=dict)
+    fix: str = FIX_OK
 
 
 _COUNTER_RE = re.compile(r"[a-z][a-z0-9_]{0,31}")
@@ -425,9 +452,11 @@ def _status_problem(s: VehicleStatus) -> str | None:
         return "bad sysid"
     if not is_int(s.seq) or not 0 <= s.seq < 2**32:
         return "bad seq"
-    if not isinstance(s.time_s, (int, float)) or isinstance(s.time_s, bool) \
-            or not (math.isfinite(s.time_s) and 0 <= s.time_s <= MAX_TIME_S):
-        return "bad time_s"
+    if not isinstance(s.time_utc_s, (int, float)) or isinstance(s.time_utc_s, bool) \
+            or not (math.isfinite(s.time_utc_s) and 0 <= s.time_utc_s <= MAX_UTC_S):
+        return "bad time_utc_s"
+    if s.fix not in FIX_STATES:
+        return f"fix {s.fix!r} not one of {FIX_STATES}"
     if s.role not in ROLES:
         return f"role {s.role!r} not one of {ROLES}"
     if s.leader_sysid is not None and (not is_int(s.leader_sysid)
@@ -438,7 +467,7 @@ def _status_problem(s: VehicleStatus) -> str | None:
             isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
             and 0 <= a < 1e4 for a in mags):
         return "bad acceleration magnitudes"
-    if not isinstance(s.counters, Mapping) or len(s.counters) > 32 or not all(
+    if not isinstance(s.counters, Mapping) or len(s.counters) > MAX_STATUS_COUNTERS or not all(
             isinstance(k, str) and _COUNTER_RE.fullmatch(k) and is_int(v) and 0 <= v < 2**63
             for k, v in s.counters.items()):
         return "bad counters"
@@ -450,8 +479,8 @@ def encode_status(status: VehicleStatus, swarm_id: str) -> bytes:
     if problem:
         raise ValueError(f"VehicleStatus breaks the bus contract: {problem}")
     doc = {"v": STATUS_VERSION, "swarm": check_swarm_id(swarm_id), "sysid": status.sysid,
-           "seq": status.seq, "time_s": float(status.time_s), "role": status.role,
-           "leader": status.leader_sysid,
+           "seq": status.seq, "time_utc_s": float(status.time_utc_s), "role": status.role,
+           "leader": status.leader_sysid, "fix": status.fix,
            "a_mps2": [float(a) for a in status.a_behaviours_mps2],
            "a_total_mps2": float(status.a_total_mps2), "counters": dict(status.counters)}
     return json.dumps(doc, separators=(",", ":"), allow_nan=False).encode()
@@ -470,9 +499,9 @@ def decode_status(data: bytes, swarm_id: str, expected_sysid: int | None = None)
         if not isinstance(doc["a_mps2"], list) or not isinstance(doc["counters"], dict):
             return None
         status = VehicleStatus(
-            sysid=doc["sysid"], seq=doc["seq"], time_s=doc["time_s"], role=doc["role"],
+            sysid=doc["sysid"], seq=doc["seq"], time_utc_s=doc["time_utc_s"], role=doc["role"],
             leader_sysid=doc["leader"], a_behaviours_mps2=tuple(doc["a_mps2"]),
-            a_total_mps2=doc["a_total_mps2"], counters=doc["counters"])
+            a_total_mps2=doc["a_total_mps2"], counters=doc["counters"], fix=doc["fix"])
         if _status_problem(status) or (expected_sysid is not None and status.sysid != expected_sysid):
             return None
         return status
@@ -480,7 +509,7 @@ def decode_status(data: bytes, swarm_id: str, expected_sysid: int | None = None)
         return None
 
 
-_STATUS_KEYS = {"v", "swarm", "sysid", "seq", "time_s", "role", "leader", "a_mps2",
+_STATUS_KEYS = {"v", "swarm", "sysid", "seq", "time_utc_s", "role", "leader", "fix", "a_mps2",
                 "a_total_mps2", "counters"}
 
 

@@ -9,6 +9,9 @@ once every companion is on the bus, and ends every child on every exit path: the
 end, an error, Ctrl-C. Children also die with the launcher (PR_SET_PDEATHSIG), so a
 SIGKILLed launcher leaves no process behind.
 
+The launcher picks the SITL's simulated UTC at its start (``--utc-start``), so it can
+read the run's simulated time off the bus states' UTC stamps.
+
 Faults (swarm.faults) are applied by the launcher on the simulated clock it reads from
 the bus states (the slowest clock of the vehicles still reporting, so no fault fires
 before every vehicle has reached its time): kill_companion sends SIGKILL to that
@@ -95,9 +98,10 @@ def companion_cmd(scenario: Scenario, sysid: int, ports: Ports,
 
 
 def sitl_cmd(scenario: Scenario, out_dir: Path, ports: Ports, duration_s: float,
-             speedup: float) -> list[str]:
+             speedup: float, utc_start_s: float) -> list[str]:
     cmd = [sys.executable, "-m", "sitl.cli", "--scenario", str(scenario.path),
            "--speedup", str(speedup), "--duration", str(duration_s), "--log-dir", str(out_dir),
+           "--utc-start", f"{utc_start_s:.6f}",
            "--companion-port-base", str(ports.companion_base), "--gcs-port", str(ports.gcs)]
     if scenario.companion.key_file is not None:    # [security]: signed vehicle links
         cmd += ["--signing-key", str(scenario.companion.key_file)]
@@ -238,6 +242,7 @@ class _DistributedRun:
         self.injector: _Injector | None = None
         self.t = 0.0
         self.next_show = 0.0
+        self.utc_start_s = 0.0         # the SITL's simulated UTC at its t = 0
 
     def start_companions(self) -> None:
         scenario, ports = self.scenario, self.ports
@@ -271,7 +276,9 @@ class _DistributedRun:
     def start_sitl(self, duration: float, speedup: float) -> subprocess.Popen:
         f = open(self.out_dir / "sitl.log", "wb")
         self.files.append(f)
-        sitl = subprocess.Popen(sitl_cmd(self.scenario, self.out_dir, self.ports, duration, speedup),
+        self.utc_start_s = round(time.time(), 3)
+        sitl = subprocess.Popen(sitl_cmd(self.scenario, self.out_dir, self.ports, duration, speedup,
+                                         self.utc_start_s),
                                 stdout=f, stderr=subprocess.STDOUT, env=self.env)
         self.procs.append(sitl)
         return sitl
@@ -285,15 +292,16 @@ class _DistributedRun:
         time.sleep(0.05)
         watcher.poll()
         silent = injector.silent(self.t)
-        clocks = [st.time_s for s, st in watcher.states.items() if s not in silent]
+        clocks = [st.time_utc_s - self.utc_start_s for s, st in watcher.states.items()
+                  if s not in silent]
         self.t = max(self.t, min(clocks, default=self.t))
         injector.apply(self.t)
         if self.show and watcher.states and self.t >= self.next_show:
             self.next_show = self.t + EVERY_S
             # States arrive at their senders' pace: dead-reckon each to the newest
             # one's time, or the errors shown mix samples tens of ms apart.
-            t_ref = max(st.time_s for st in watcher.states.values())
-            pos = {s: st.pos_ned_m + st.vel_ned_mps * (t_ref - st.time_s)
+            t_ref = max(st.time_utc_s for st in watcher.states.values())
+            pos = {s: st.pos_ned_m + st.vel_ned_mps * (t_ref - st.time_utc_s)
                    for s, st in watcher.states.items()}
             vel = {s: st.vel_ned_mps for s, st in watcher.states.items()}
             self.show(f"t={self.t:5.1f}s  {follower_errors(self.scenario, pos, vel)}")

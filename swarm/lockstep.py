@@ -8,6 +8,13 @@ to the vehicle's own mode logic (sitl.vehicle_logic, as in the SITL: OFFBOARD fa
 back to HOLD when setpoints stop), and the fleet steps one tick. The vehicles fly
 OFFBOARD from t = 0. Telemetry goes to one .tlog per vehicle, built by the
 SITL's own message builders, so the report reads both modes' logs the same way.
+
+Frames and clocks, as in a distributed run: each vehicle has the SITL's own origin and
+boot clock (sitl.scenario_file), and what a controller sees of its own vehicle, and
+what it publishes, is that vehicle's GLOBAL_POSITION_INT and SYSTEM_TIME (the SITL's
+builders) through companion.fix, the companion's own path: WGS-84 to the scenario frame,
+1e-7 deg and cm/s quantisation, UTC from SYSTEM_TIME. Simulated UTC is LOCKSTEP_EPOCH_US
+plus simulated time; the main leader's virtual leader starts at that epoch.
 """
 from __future__ import annotations
 
@@ -18,8 +25,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mav
 
+from companion.fix import FixSupervisor
 from messages.bus import VehicleState
-from messages.frames import ned_to_geodetic
 from messages.mavlink_profile import AUTOPILOT_COMPID, SETPOINT_TIMEOUT_DEFAULT_S
 from sitl import streams
 from sitl.airframe import load_airframe
@@ -36,9 +43,10 @@ from swarm.scenario import Scenario
 
 # What the lockstep tlogs hold, as (builder, Hz): enough for the figures and metrics and
 # for a person opening the log in a ground station.
-LOG_STREAMS = ((streams.local_position_ned, 25.0), (streams.attitude, 10.0),
-               (streams.position_target_local_ned, 10.0), (streams.global_position_int, 5.0),
-               (streams.vfr_hud, 5.0), (streams.heartbeat, 1.0))
+LOG_STREAMS = ((streams.global_position_int, 25.0), (streams.local_position_ned, 5.0),
+               (streams.attitude, 10.0), (streams.position_target_local_ned, 10.0),
+               (streams.vfr_hud, 5.0), (streams.heartbeat, 1.0), (streams.system_time, 1.0))
+SYSTEM_TIME_EVERY_S = 1.0     # what the companion asks of its autopilot (companion.link)
 
 
 # Lockstep logs are stamped from a fixed date, not the wall clock, so that two runs of a
@@ -109,6 +117,13 @@ class _Lockstep:
         self.sysids = scenario.sysids
         n = len(self.sysids)
         self.controllers = [scenario.companion.controller(s) for s in self.sysids]
+        for ctrl in self.controllers:
+            ctrl.start_utc_s = LOCKSTEP_EPOCH_US / 1e6      # the formation engages at t = 0
+        self.fixes = [FixSupervisor(scenario.companion.origin) for _ in self.sysids]
+        self.frames = [(v.local_origin_ned_m(spec.shared_frame),
+                        int(round(v.boot_age_s(spec.shared_frame) * 1e6))) for v in spec.vehicles]
+        self.own: list = [None] * n                 # each vehicle's placed fix this tick
+        self._next_clock_s = 0.0
         plan = scenario.fault_plan
         if bus is None and plan.of(BusDrop, BusLatency):
             bus = BusModel(plan, self.sysids)
@@ -131,17 +146,32 @@ class _Lockstep:
 
     def tick(self, k: int) -> None:
         t = self.fleet.time_s
-        pos = self.fleet.pos_ned_m.copy()
-        vel = self.fleet.vel_ned_mps.copy()
-        published = self._publish(k, t, pos, vel)
+        self._place(t)
+        published = self._publish(k, t)
         lost_tokens = self.comps.tokens_lost(t)
         for i, ctrl in enumerate(self.controllers):
             if self.comps.alive(i, t):
                 self._deliver(i, ctrl, published, lost_tokens, t)
-                self._command(i, ctrl, t, pos[i], vel[i])
+                self._command(i, ctrl, t)
         self._watchdogs(t)
         _log_tick(k, t, self.fleet, self.cmd, self.logs, self.homes, self.origin,
-                  LOCKSTEP_EPOCH_US, self.every)
+                  LOCKSTEP_EPOCH_US, self.every, self.frames)
+
+    def _place(self, t: float) -> None:
+        """Each vehicle's own fix as its companion gets it: the SITL's GLOBAL_POSITION_INT
+        (and SYSTEM_TIME once a second) through companion.fix. None where it refuses."""
+        snap = streams.FleetSnapshot(self.fleet, self.cmd, LOCKSTEP_EPOCH_US)
+        clock = t >= self._next_clock_s - 1e-9
+        if clock:
+            self._next_clock_s += SYSTEM_TIME_EVERY_S
+        for i, sup in enumerate(self.fixes):
+            view = streams.view_of(snap, i, self.origin, self.homes[i], *self.frames[i])
+            if clock:
+                st = streams.system_time(view)
+                sup.on_system_time(st.time_unix_usec, st.time_boot_ms, st.time_unix_usec / 1e6)
+            g = streams.global_position_int(view)
+            self.own[i] = sup.on_global_position(g.time_boot_ms, g.lat, g.lon, g.alt, g.vx, g.vy,
+                                                 g.vz, t)
 
     def advance(self, dt: float) -> None:
         if self.wind is not None:
@@ -152,16 +182,16 @@ class _Lockstep:
         for log in self.logs:
             log.writer.close()
 
-    def _publish(self, k: int, t: float, pos, vel) -> list[VehicleState | None]:
+    def _publish(self, k: int, t: float) -> list[VehicleState | None]:
         """Every running companion's state this tick (None where none is sent)."""
-        origin, published = self.origin, []
+        published: list[VehicleState | None] = []
         for i, s in enumerate(self.sysids):
-            if not self.comps.running(i, t):
+            fix = self.own[i]
+            if not self.comps.running(i, t) or fix is None:
                 published.append(None)
                 continue
-            lat, lon, alt = ned_to_geodetic(pos[i], origin.lat_deg, origin.lon_deg,
-                                            origin.alt_amsl_m)
-            st = VehicleState(s, k + 1, t, pos[i], vel[i], lat, lon, alt, True)
+            st = VehicleState(s, k + 1, fix.time_utc_s, fix.pos_ned_m, fix.vel_ned_mps,
+                              fix.lat_deg, fix.lon_deg, fix.alt_m, True)
             published.append(self.comps.publish(i, st, t))
         return published
 
@@ -180,8 +210,9 @@ class _Lockstep:
             if s != ctrl.sysid:
                 ctrl.on_liveliness(s, False)
 
-    def _command(self, i: int, ctrl, t: float, pos_ned_m, vel_ned_mps) -> None:
-        """Controller i decides; its setpoint reaches the vehicle if the link is up."""
+    def _command(self, i: int, ctrl, t: float) -> None:
+        """Controller i decides on its placed fix; its setpoint reaches the vehicle if the
+        link is up (no fix placed: no guidance, no setpoint, as in the companion)."""
         up = self.comps.link_up(i, t)
         if up and not self.was_up[i]:
             self.comps.link_lost(i)
@@ -189,7 +220,10 @@ class _Lockstep:
         if not up:
             self.journal["setpoints_lost"] += 1
             return
-        a = ctrl.update(t, pos_ned_m, vel_ned_mps).accel_ned_mps2
+        fix = self.own[i]
+        if fix is None:
+            return
+        a = ctrl.update(fix.time_utc_s, fix.pos_ned_m, fix.vel_ned_mps).accel_ned_mps2
         if self.vehicles[i].take_accel(a, t) is not None:
             self.journal["setpoints_refused"] += 1
         self.comps.setpoint_sent(i, self.vehicles[i], t)
@@ -221,12 +255,12 @@ def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet) -> No
     (out_dir / JOURNAL).write_text(json.dumps(doc, indent=2) + "\n")
 
 
-def _log_tick(k, t, fleet, cmd, logs, homes, origin, epoch_us, every) -> None:
+def _log_tick(k, t, fleet, cmd, logs, homes, origin, epoch_us, every, frames) -> None:
     due = [b for b, n in every.items() if k % n == 0]
     if not due:
         return
     snap = streams.FleetSnapshot(fleet, cmd, epoch_us)
     for i, log in enumerate(logs):
-        view = streams.view_of(snap, i, origin, homes[i])
+        view = streams.view_of(snap, i, origin, homes[i], *frames[i])
         for builder in due:
             log.write(builder(view), t)

@@ -7,6 +7,13 @@ decoded, by pymavlink's own MAVLink.decode (CRC checked, MAVLink 2 zero-truncati
 undone), which is several times faster than mavutil.recv_match over every message.
 A torn last record (a process killed mid-write) ends the reading; bad frames are
 skipped and counted.
+
+Frame and clock: positions come from GLOBAL_POSITION_INT placed in the scenario's
+``[origin]`` frame by the companion's own conversion (companion.fix), because each
+vehicle's LOCAL_POSITION_NED is about its own origin and its time_boot_ms about its own
+boot. Times are the records' stamps (the SITL's simulated UTC of each message) less the
+run's start, the earliest stamp of the run's logs: every vehicle's first record is its
+SYSTEM_TIME at t = 0 (sitl.endpoint, swarm.lockstep).
 """
 from __future__ import annotations
 
@@ -16,15 +23,17 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
+from companion.fix import Origin, place_global_position
+
 _V2, _V1 = 0xFD, 0xFE
 _SIGNED = 0x01
 
 
 @dataclass
 class Track:
-    """One vehicle's LOCAL_POSITION_NED history (the shared NED frame) and setpoints."""
+    """One vehicle's GLOBAL_POSITION_INT history (in the shared NED frame) and setpoints."""
     sysid: int
-    t_s: np.ndarray           # time_boot_ms / 1000: the run's simulated clock
+    t_s: np.ndarray           # s since the run's start (simulated)
     pos_ned_m: np.ndarray     # (n, 3)
     vel_ned_mps: np.ndarray   # (n, 3)
     sp_t_s: np.ndarray        # POSITION_TARGET_LOCAL_NED times
@@ -62,15 +71,24 @@ def _msgid(frame: bytes) -> int:
     return frame[5]
 
 
-def read_track(path: str | Path, sysid: int | None = None) -> Track:
+def first_stamp_us(path: str | Path) -> int | None:
+    """The stamp of a log's first record: its vehicle's run start (see the module doc)."""
+    return next((stamp for stamp, _ in frames(Path(path).read_bytes())), None)
+
+
+def read_track(path: str | Path, sysid: int | None, origin: Origin,
+               start_us: int | None = None) -> Track:
+    """``start_us``: the run's start (default: this log's first record)."""
     data = Path(path).read_bytes()
     decoder = mav.MAVLink(None)
     decoder.robust_parsing = True
     rows: dict[int, tuple] = {}
     sps: dict[int, tuple] = {}
     bad = 0
-    want = {mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED}
-    for _, frame in frames(data):
+    want = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED}
+    for stamp, frame in frames(data):
+        if start_us is None:
+            start_us = stamp
         if _msgid(frame) not in want:
             continue
         try:
@@ -81,18 +99,23 @@ def read_track(path: str | Path, sysid: int | None = None) -> Track:
         if sysid is not None and msg.get_srcSystem() != sysid:
             continue
         # The vehicle sends the same stream on two links (companion, GCS): keep one row
-        # per time stamp.
-        if msg.get_msgId() == mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            rows[msg.time_boot_ms] = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+        # per time_boot_ms, timed by its stamp.
+        t_s = (stamp - start_us) / 1e6
+        if msg.get_msgId() == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            if msg.time_boot_ms not in rows:
+                pos, vel, *_ = place_global_position(origin, msg.lat, msg.lon, msg.alt,
+                                                     msg.vx, msg.vy, msg.vz)
+                rows[msg.time_boot_ms] = (t_s, *pos, *vel)
         elif msg.type_mask & 0x0FFF == 0x0C3F:
-            sps[msg.time_boot_ms] = (msg.afx, msg.afy, msg.afz)
-    t = np.array(sorted(rows), dtype=float)
-    a = np.array([rows[k] for k in sorted(rows)], dtype=float).reshape(-1, 6)
-    ts = np.array(sorted(sps), dtype=float)
-    sp = np.array([sps[k] for k in sorted(sps)], dtype=float).reshape(-1, 3)
-    return Track(sysid if sysid is not None else -1, t / 1000.0, a[:, 0:3], a[:, 3:6],
-                 ts / 1000.0, sp, bad)
+            sps.setdefault(msg.time_boot_ms, (t_s, msg.afx, msg.afy, msg.afz))
+    a = np.array([rows[k] for k in sorted(rows)], dtype=float).reshape(-1, 7)
+    sp = np.array([sps[k] for k in sorted(sps)], dtype=float).reshape(-1, 4)
+    return Track(sysid if sysid is not None else -1, a[:, 0], a[:, 1:4], a[:, 4:7],
+                 sp[:, 0], sp[:, 1:4], bad)
 
 
-def read_run(out_dir: Path, sysids: list[int]) -> dict[int, Track]:
-    return {s: read_track(Path(out_dir) / f"vehicle_{s}.tlog", s) for s in sysids}
+def read_run(out_dir: Path, sysids: list[int], origin: Origin) -> dict[int, Track]:
+    paths = {s: Path(out_dir) / f"vehicle_{s}.tlog" for s in sysids}
+    starts = [u for p in paths.values() if (u := first_stamp_us(p)) is not None]
+    start = min(starts) if starts else None
+    return {s: read_track(p, s, origin, start) for s, p in paths.items()}

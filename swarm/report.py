@@ -20,7 +20,7 @@ from swarm.faults import JOURNAL  # noqa: E402  (what the faults did)
 def report(run_dir: Path, mode: str | None = None) -> dict:
     run_dir = Path(run_dir)
     sc = scenario_mod.load(run_dir / SCENARIO_COPY)
-    tracks = read_run(run_dir, sc.sysids)
+    tracks = read_run(run_dir, sc.sysids, sc.companion.origin)
     empty = [s for s, tr in tracks.items() if len(tr.t_s) < 2]
     if empty:
         raise RuntimeError(f"{run_dir}: no position telemetry logged for sysid(s) "

@@ -23,7 +23,7 @@ class InProc:
         self.sysid = sysid
         self.key = self.scenario.signing_key()
         self.link = AutopilotLink(MavlinkUrl("udpin", "127.0.0.1", 0), sysid, s.link_timeout_s,
-                                  signing_key=self.key)
+                                  self.scenario.origin, signing_key=self.key)
         self.bus = BusNode(zenoh_config(ZenohOptions(listen=[f"tcp/127.0.0.1:{listen}"],
                                                      connect=[f"tcp/127.0.0.1:{p}" for p in connect],
                                                      multicast=False), s.liveliness_lease_s),

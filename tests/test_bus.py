@@ -30,7 +30,8 @@ from messages.bus import (
     swarm_tag,
 )
 
-B2 = VehicleState(sysid=2, seq=70_000, time_s=12.345, pos_ned_m=(-20.123456789, 95.000001, -90.5),
+B2 = VehicleState(sysid=2, seq=70_000, time_utc_s=1_767_225_612.345,   # 2026-01-01T00:00:12.345Z
+                   pos_ned_m=(-20.123456789, 95.000001, -90.5),
                   vel_ned_mps=(16.0, 0.1, -0.2), lat_deg=47.1234567, lon_deg=8.7654321, alt_m=590.5)
 
 
@@ -78,7 +79,10 @@ def test_state_round_trip_within_the_documented_precision():
     got = decode_state(encode_state(B2, "paper"), "paper", expected_sysid=2)
     assert got is not None
     assert (got.sysid, got.seq, got.valid) == (2, 70_000, True)
-    assert got.time_s == pytest.approx(12.345, abs=0.5e-3)                 # ms
+    assert got.time_utc_s == pytest.approx(1_767_225_612.345, abs=0.5e-3)  # ms
+    # On the wire, FOLLOW_TARGET.timestamp is UTC in ms since 1970 (version 2).
+    raw = mavlink2.MAVLink(None).parse_buffer(encode_state(B2, "paper"))[0]
+    assert raw.timestamp == 1_767_225_612_345 and (raw.custom_state >> 32) & 0xFF == 2
     for a, b in zip(got.pos_ned_m, B2.pos_ned_m):                          # hi + lo float32
         assert abs(a - b) <= 1e-8
     for a, b in zip(got.vel_ned_mps, B2.vel_ned_mps):                      # float32
@@ -89,7 +93,7 @@ def test_state_round_trip_within_the_documented_precision():
 
 def test_position_is_exact_to_well_below_a_centimetre_even_far_out():
     # float32 alone would be off by up to 3 cm at 1e6 m (half ulp 0.031 m); hi + lo is not.
-    far = VehicleState(3, 1, 0.0, (577_000.123, -577_000.987, -577_000.004), (0.0, 0.0, 0.0),
+    far = VehicleState(3, 1, 1_767_225_600.0, (577_000.123, -577_000.987, -577_000.004), (0.0, 0.0, 0.0),
                        0.0, 0.0, 0.0)
     got = decode_state(encode_state(far, "s"), "s")
     assert max(abs(a - b) for a, b in zip(got.pos_ned_m, far.pos_ned_m)) < 1e-8
@@ -103,11 +107,11 @@ def test_the_frame_is_a_standard_follow_target_a_third_party_can_read():
     assert len(msgs) == 1 and msgs[0].get_type() == "FOLLOW_TARGET"
     m = msgs[0]
     assert m.get_srcSystem() == 2 and m.get_srcComponent() == 191 and m.get_seq() == 70_000 & 0xFF
-    assert m.timestamp == 12345 and m.lat == 471234567 and m.lon == 87654321
+    assert m.timestamp == 1_767_225_612_345 and m.lat == 471234567 and m.lon == 87654321
     assert m.est_capabilities == 0b11                       # POS | VEL; ACCEL, ATT+RATES clear
     assert m.vel == pytest.approx([16.0, 0.1, -0.2], abs=1e-6)
     assert m.acc[0] + m.rates[0] == pytest.approx(-20.123456789, abs=1e-8)
-    assert m.custom_state == 70_000 | (1 << 32) | (swarm_tag("paper") << 40)
+    assert m.custom_state == 70_000 | (2 << 32) | (swarm_tag("paper") << 40)
     assert m.attitude_q == [0.0] * 4
 
 
@@ -117,7 +121,8 @@ def test_invalid_flag_round_trips():
 
 
 def test_encode_refuses_states_off_contract():
-    for bad in ({"sysid": 0}, {"seq": -1}, {"time_s": math.nan}, {"vel_ned_mps": (101.0, 0, 0)},
+    for bad in ({"sysid": 0}, {"seq": -1}, {"time_utc_s": math.nan},
+                {"time_utc_s": 12.345}, {"time_utc_s": 4.2e9}, {"vel_ned_mps": (101.0, 0, 0)},
                 {"pos_ned_m": (2e6, 0, 0)}, {"lat_deg": 91.0}):
         with pytest.raises(ValueError):
             encode_state(VehicleState(**{**B2.__dict__, **bad}), "paper")
@@ -143,9 +148,9 @@ def test_decode_rejects_every_single_bit_flip():
 
 def _forge(**fields):
     """A well-formed FOLLOW_TARGET with a valid CRC, from a hostile or buggy sender."""
-    base = dict(timestamp=1000, est_capabilities=3, lat=0, lon=0, alt=100.0, vel=[15.0, 0, 0],
+    base = dict(timestamp=1_767_225_601_000, est_capabilities=3, lat=0, lon=0, alt=100.0, vel=[15.0, 0, 0],
                 acc=[1.0, 2.0, 3.0], attitude_q=[0.0] * 4, rates=[0.0] * 3, position_cov=[0.0] * 3,
-                custom_state=5 | (1 << 32) | (swarm_tag("paper") << 40))
+                custom_state=5 | (2 << 32) | (swarm_tag("paper") << 40))
     base.update(fields)
     sysid = base.pop("sysid", 2)
     mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=191)
@@ -164,7 +169,9 @@ def test_the_forge_helper_makes_a_frame_that_decodes():
     {"acc": [9e5, 9e5, 0]},                                    # |pos| 1.27e6 m
     {"rates": [0.5, 0, 0]},                                    # lo far beyond a float32 half-ulp
     {"sysid": 0}, {"sysid": 255},
-    {"custom_state": 5 | (2 << 32) | (swarm_tag("paper") << 40)},   # version 2
+    {"custom_state": 5 | (1 << 32) | (swarm_tag("paper") << 40)},   # version 1 (boot-clock time)
+    {"custom_state": 5 | (3 << 32) | (swarm_tag("paper") << 40)},   # version 3
+    {"timestamp": 12_345},                                     # ms since a start: not UTC
     {"custom_state": 5 | (1 << 32) | (swarm_tag("other") << 40)},   # other swarm
     {"est_capabilities": 0b111},                               # claims an acceleration
     {"lat": 91 * 10**7},
@@ -208,22 +215,23 @@ v = st.floats(-57.0, 57.0, allow_nan=False)
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.integers(1, 254), st.integers(0, 2**32 - 1), st.floats(0, 1e6), st.tuples(f, f, f),
+@given(st.integers(1, 254), st.integers(0, 2**32 - 1), st.floats(946_684_800, 4_102_444_800),
+       st.tuples(f, f, f),
        st.tuples(v, v, v), st.booleans())
 def test_round_trip_property(sysid, seq, t, pos, vel, valid):
     s = VehicleState(sysid, seq, t, pos, vel, 45.0, 7.0, 100.0, valid)
     got = decode_state(encode_state(s, "prop"), "prop", expected_sysid=sysid)
     assert got is not None and (got.sysid, got.seq, got.valid) == (sysid, seq, valid)
-    assert abs(got.time_s - t) <= 0.5e-3 + 1e-9
+    assert abs(got.time_utc_s - t) <= 0.5e-3 + 1e-6
     assert max(abs(a - b) for a, b in zip(got.pos_ned_m, pos)) <= 1e-8
     assert max(abs(a - b) for a, b in zip(got.vel_ned_mps, vel)) <= 57.0 * 2**-24
 
 
 # ------------------------------------------------------------------ status
 
-ST = VehicleStatus(sysid=2, seq=9, time_s=3.5, role="follower", leader_sysid=1,
+ST = VehicleStatus(sysid=2, seq=9, time_utc_s=1_767_225_603.5, role="follower", leader_sysid=1,
                    a_behaviours_mps2=(1.5, 0.25, 0.75, 0.0), a_total_mps2=1.9,
-                   counters={"state_tx": 70, "drops": 3})
+                   counters={"state_tx": 70, "drops": 3}, fix="clock_step")
 
 
 def test_status_round_trip_is_exact():
@@ -236,9 +244,10 @@ def test_status_decode_rejections():
     good = json.loads(encode_status(ST, "paper"))
     assert decode_status(encode_status(ST, "paper"), "other") is None
     assert decode_status(encode_status(ST, "paper"), "paper", expected_sysid=3) is None
-    for change in ({"v": 2}, {"role": "boss"}, {"sysid": 0}, {"leader": "1"}, {"a_mps2": [1, 2, 3]},
+    for change in ({"v": 1}, {"fix": "fine"}, {"time_s": 3.5},
+                   {"role": "boss"}, {"sysid": 0}, {"leader": "1"}, {"a_mps2": [1, 2, 3]},
                    {"a_total_mps2": -1}, {"counters": {"Bad Key": 1}}, {"counters": {"x": -1}},
-                   {"extra": 1}, {"time_s": True}):
+                   {"extra": 1}, {"time_utc_s": True}):
         assert decode_status(json.dumps({**good, **change}).encode(), "paper") is None, change
     assert decode_status(json.dumps(good).replace("1.9", "NaN").encode(), "paper") is None
     assert decode_status(b"\xff\xfe", "paper") is None
@@ -269,5 +278,5 @@ def test_random_payloads_behind_a_valid_crc_never_raise(payload, sysid):
     crc = x25crc(header[1:] + payload + bytes([mavlink2.MAVLink_follow_target_message.crc_extra]))
     got = decode_state(header + payload + struct.pack("<H", crc.crc), "paper")
     if got is not None:
-        assert all(math.isfinite(x) for x in (*got.pos_ned_m, *got.vel_ned_mps, got.time_s))
+        assert all(math.isfinite(x) for x in (*got.pos_ned_m, *got.vel_ned_mps, got.time_utc_s))
         assert math.hypot(*got.vel_ned_mps) <= 100.0 and math.hypot(*got.pos_ned_m) <= 1e6

@@ -7,6 +7,7 @@ import math
 import os
 
 import numpy as np
+import pytest
 from companion_support import BusWatcher, swarm_id, wait_for, write_scenario
 from inproc_companion import companions  # noqa: F401 - the fixture
 from numpy.testing import assert_allclose
@@ -14,6 +15,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from companion.bus_node import as_arrays
 from companion.scenario import load_companion_scenario
+from formation_testing.fake_autopilot import UTC_START_S
 from messages.bus import (
     COMPANION_COMPID,
     STATE_VERSION,
@@ -34,8 +36,13 @@ def _sync(c, others) -> None:
 
 def _expected(path, c, watcher, t_s):
     """The controller called directly on the states c holds (decoded from what the test's
-    own session received) and c's own state."""
+    own session received) and c's own state, the fix it placed at vehicle time t_s (its
+    GLOBAL_POSITION_INT: UTC, and positions to 1e-7 deg)."""
+    fix = c.node.last_fix
+    assert fix is not None and fix.time_utc_s == pytest.approx(UTC_START_S + t_s, abs=1e-6)
+    assert fix.pos_ned_m == pytest.approx(c.pos(t_s), abs=0.012)
     ctl = load_companion_scenario(path).controller(c.sysid)
+    ctl.start_utc_s = c.node.controller.start_utc_s
     for sysid, held in c.node.controller.peers.items():
         def seen(sysid=sysid, seq=held.seq):
             # The test's session may get a sample a moment after the companion's did.
@@ -45,7 +52,7 @@ def _expected(path, c, watcher, t_s):
             return next((s for s in decoded if s is not None and s.seq == seq), None)
         st = wait_for(seen, 3.0, f"the test's session to receive {sysid}'s state {held.seq}")
         assert ctl.on_state(as_arrays(st))
-    return ctl.update(t_s, c.pos(t_s), c.vel)
+    return ctl.update(fix.time_utc_s, fix.pos_ned_m, fix.vel_ned_mps)
 
 
 def _setpoint(msg) -> np.ndarray:
@@ -125,7 +132,7 @@ def test_vanished_liveliness_reattaches_before_the_state_ages(tmp_path, companio
 # --------------------------------------------------------------------- hostile payloads
 
 def _raw_follow_target(sysid, seq, swarm, vel=(15.0, 0.0, 0.0), pos=(0.0, 100.0, -100.0),
-                       time_ms=1000):
+                       time_ms=1_767_225_601_000):
     """A FOLLOW_TARGET frame built by hand, so it can carry what encode_state refuses."""
     mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=COMPANION_COMPID)
     custom = seq | (STATE_VERSION << 32) | (swarm_tag(swarm) << 40)
@@ -143,8 +150,8 @@ def test_bad_payloads_dropped_counted_and_command_finite(tmp_path, companions):
     key1 = state_key(swarm, 1)
     try:
         def good(seq, t_s):
-            return encode_state(VehicleState(1, seq, t_s, (0.0, 100.0, -100.0), (15.0, 0.0, 0.0),
-                                             47.3977, 8.5456, 100.0), swarm)
+            return encode_state(VehicleState(1, seq, UTC_START_S + t_s, (0.0, 100.0, -100.0),
+                                             (15.0, 0.0, 0.0), 47.3977, 8.5456, 100.0), swarm)
         # Until B2 holds a state of B1, the routes may not be up yet: repeat.
         seq = 0
         def got_one():
@@ -156,11 +163,11 @@ def test_bad_payloads_dropped_counted_and_command_finite(tmp_path, companions):
         wait_for(got_one, 5.0, "B2 to accept a valid state")
         accepted = b2.node.controller.counters.states_accepted
         held = b2.node.controller.peers[1].seq
-        t_held = b2.node.controller.peers[1].time_s
+        t_held = b2.node.controller.peers[1].time_utc_s - UTC_START_S
         bad = [os.urandom(n) for n in (0, 1, 7, 60, 300)]
         bad += [good(held + 10, t_held + 0.05)[:-1],                          # truncated
-                encode_state(VehicleState(1, held + 11, t_held + 0.05, (0, 100, -100), (15, 0, 0),
-                                          47.3, 8.5, 100.0), "another_swarm"),
+                encode_state(VehicleState(1, held + 11, UTC_START_S + t_held + 0.05, (0, 100, -100),
+                                          (15, 0, 0), 47.3, 8.5, 100.0), "another_swarm"),
                 _raw_follow_target(1, held + 12, swarm, vel=(math.nan, 0.0, 0.0)),
                 _raw_follow_target(1, held + 13, swarm, vel=(math.inf, 0.0, 0.0)),
                 _raw_follow_target(1, held + 14, swarm, vel=(900.0, 0.0, 0.0)),   # absurd speed
@@ -195,10 +202,10 @@ def test_as_arrays_keeps_every_field():
     """as_arrays builds the state field by field (speed): a field added to VehicleState
     must not be dropped on the way to the controller."""
     import dataclasses
-    st = VehicleState(7, 99, 12.5, (1.0, -2.0, -100.0), (15.0, 0.5, -0.25), 47.4, 8.5,
+    st = VehicleState(7, 99, 1_767_225_612.5, (1.0, -2.0, -100.0), (15.0, 0.5, -0.25), 47.4, 8.5,
                       100.0, valid=False)
     names = [f.name for f in dataclasses.fields(VehicleState)]
-    assert names == ["sysid", "seq", "time_s", "pos_ned_m", "vel_ned_mps", "lat_deg",
+    assert names == ["sysid", "seq", "time_utc_s", "pos_ned_m", "vel_ned_mps", "lat_deg",
                      "lon_deg", "alt_m", "valid"], "a new field: pass it on in as_arrays"
     out = as_arrays(st)
     for f in dataclasses.fields(VehicleState):

@@ -13,8 +13,9 @@ from inproc_companion import companions  # noqa: F401 - the fixture
 from pymavlink.dialects.v20 import common as mav
 
 from companion.commands import RETRIES, CommandQueue
+from companion.fix import Origin
 from companion.link import AutopilotLink, LinkLost, LinkUp, MavlinkUrl, OwnFix, parse_mavlink_url
-from formation_testing.fake_autopilot import FakeAutopilot
+from formation_testing.fake_autopilot import ORIGIN, UTC_START_S, FakeAutopilot
 from messages.config import ConfigError
 
 
@@ -23,13 +24,17 @@ from messages.config import ConfigError
     ("udp://:14541", MavlinkUrl("udpin", "0.0.0.0", 14541)),
     ("udpin://0.0.0.0:14540", MavlinkUrl("udpin", "0.0.0.0", 14540)),
     ("udpout:10.0.0.2:14580", MavlinkUrl("udpout", "10.0.0.2", 14580)),
+    ("serial:/dev/ttyAMA0:921600", MavlinkUrl("serial", "/dev/ttyAMA0", 921600)),
+    ("serial:/dev/serial/by-id/usb-Hex_ProfiCNC_CubeOrange:57600",
+     MavlinkUrl("serial", "/dev/serial/by-id/usb-Hex_ProfiCNC_CubeOrange", 57600)),
 ])
 def test_url_syntax(text, want):
     assert parse_mavlink_url(text) == want
 
 
 @pytest.mark.parametrize("text", ["tcp:127.0.0.1:5760", "udpin:127.0.0.1", "udpin:h:0",
-                                  "udpin:h:70000", "serial:/dev/ttyS0", "14540"])
+                                  "udpin:h:70000", "serial:/dev/ttyS0", "serial:/dev/ttyS0:12345",
+                                  "serial::57600", "14540"])
 def test_bad_url_is_a_config_error(text):
     with pytest.raises(ConfigError, match="--mavlink"):
         parse_mavlink_url(text)
@@ -37,7 +42,8 @@ def test_bad_url_is_a_config_error(text):
 
 @pytest.fixture
 def pair():
-    link = AutopilotLink(MavlinkUrl("udpin", "127.0.0.1", 0), 3, link_timeout_s=0.3)
+    link = AutopilotLink(MavlinkUrl("udpin", "127.0.0.1", 0), 3, link_timeout_s=0.3,
+                         origin=Origin(*ORIGIN))
     fake = FakeAutopilot(3, link.sock.getsockname())
     yield link, fake
     link.close()
@@ -56,23 +62,29 @@ def test_refuses_bad_bytes_other_sources_stale_and_absurd_fixes(pair):
     assert isinstance(_records(link, 2)[0], LinkUp)
     fake.fix(2.0, [1.0, 2.0, -100.0], [15.0, 0.0, 0.0])
     fix = next(r for r in _records(link, 1) if isinstance(r, OwnFix))
-    assert fix.time_boot_ms == 2000 and fix.pos_ned_m.tolist() == [1.0, 2.0, -100.0]
+    # Boot clock: the fake (sysid 3) booted 30 + 7.25 * 3 = 51.75 s before; UTC from its
+    # SYSTEM_TIME. The position to GLOBAL_POSITION_INT's 1e-7 deg (1.1 cm) and 1 mm, not
+    # LOCAL_POSITION_NED's (its own origin, 1.2 km away).
+    assert fix.time_boot_ms == 53_750 and fix.time_utc_s == pytest.approx(UTC_START_S + 2.0, abs=1e-6)
+    assert fix.pos_ned_m == pytest.approx([1.0, 2.0, -100.0], abs=0.012)
+    assert fix.vel_ned_mps == pytest.approx([15.0, 0.0, 0.0], abs=1e-4)   # axes 2 m apart: 5 um/s
     before = dict(link.counters)
     for n in (1, 5, 40, 300):
         fake.send_raw(os.urandom(n))
     fake.send_raw(b"\xfd" + os.urandom(30))                        # MAVLink 2 magic, then junk
     other = mav.MAVLink(None, 9, 1)                                # another vehicle's frame
-    fake.send_raw(mav.MAVLink_local_position_ned_message(3000, 0, 0, -100, 15, 0, 0).pack(other))
-    fake.fix(1.5, [0.0, 0.0, -100.0], [15.0, 0.0, 0.0], with_global=False)      # older: stale
-    fake.fix(2.5, [math.nan, 0.0, -100.0], [15.0, 0.0, 0.0], with_global=False)  # NaN
-    fake.fix(2.6, [0.0, 0.0, -100.0], [500.0, 0.0, 0.0], with_global=False)     # absurd speed
-    fake.fix(2.7, [0.0, 0.0, -100.0], [15.0, 0.0, 0.0], with_global=False)      # the good one
+    fake.send_raw(mav.MAVLink_global_position_int_message(60_000, 0, 0, 0, 0, 0, 0, 0, 0).pack(other))
+    fake.fix(1.5, [0.0, 0.0, -100.0], [15.0, 0.0, 0.0])                         # older: stale
+    fake.send(mav.MAVLink_global_position_int_message(fake.boot_ms(2.5), 950_000_000, 0, 0, 0,
+                                                      0, 0, 0, 0))             # lat 95 deg
+    fake.fix(2.6, [0.0, 0.0, -100.0], [300.0, 0.0, 0.0])                        # absurd speed
+    fake.fix(2.02, [1.3, 2.0, -100.0], [15.0, 0.0, 0.0])                        # the good one
     got = _records(link, 1)
-    assert [r.time_boot_ms for r in got if isinstance(r, OwnFix)] == [2700]
-    c = link.counters
+    assert [r.time_boot_ms for r in got if isinstance(r, OwnFix)] == [53_770]
+    c, f = link.counters, link.fix.counters
     assert c["mav_bad"] - before.get("mav_bad", 0) >= 5
     assert c["mav_other_src"] - before.get("mav_other_src", 0) == 1
-    assert c["mav_stale"] == 1 and c["mav_invalid"] == 2
+    assert f["fix_stale"] == 1 and f["fix_invalid"] == 2
 
 
 def test_never_sends_a_nan_or_absurd_setpoint(pair):
@@ -135,9 +147,10 @@ def test_link_cut_and_back_asks_streams_and_offboard_again(tmp_path, companions)
 
     wait_for(fly, 5.0, "OFFBOARD")
     fly()
-    assert {int(m.param1) for m in intervals()} == {mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                                                    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT}
-    assert all(m.param2 == pytest.approx(1e6 / 50.0) for m in intervals())
+    # What it reads: its position at the guidance rate, UTC at 1 Hz; never LOCAL_POSITION_NED.
+    assert {int(m.param1): m.param2 for m in intervals()} == {
+        mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: pytest.approx(1e6 / 50.0),
+        mav.MAVLINK_MSG_ID_SYSTEM_TIME: pytest.approx(1e6)}
     first = len(intervals())
     # The cut: nothing from the vehicle; it falls back to hold without our setpoints.
     wait_for(lambda: not c.link.up, 3.0, "the link to be declared lost", c.step)

@@ -17,6 +17,7 @@ from fuzz_support import (
     wait_until,
 )
 
+from formation_testing.fake_autopilot import UTC_START_S
 from messages.bus import VehicleState, decode_state, encode_state, state_key, swarm_tag
 
 SEED = 7031
@@ -31,7 +32,7 @@ def test_bus_fuzz_dropped_counted_and_command_finite(flown):
     def b1_state() -> bytes:
         seq[0] += 1
         t = c.t_s
-        return encode_state(VehicleState(1, seq[0], t, (15.0 * t, 100.0, -100.0),
+        return encode_state(VehicleState(1, seq[0], UTC_START_S + t, (15.0 * t, 100.0, -100.0),
                                          (15.0, 0.0, 0.0), 47.3977, 8.5456, 100.0), swarm)
 
     def pump():

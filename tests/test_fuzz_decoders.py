@@ -34,7 +34,8 @@ from messages.bus import (
     COMPANION_COMPID,
     MAX_POS_M,
     MAX_SPEED_MPS,
-    MAX_TIME_S,
+    MAX_UTC_S,
+    MIN_UTC_S,
     ROLES,
     STATE_VERSION,
     SYSID_MAX,
@@ -77,10 +78,10 @@ def _state_holds_contract(s: VehicleState, expected_sysid=None) -> None:
     if expected_sysid is not None:
         assert s.sysid == expected_sysid
     assert isinstance(s.seq, int) and 0 <= s.seq < 2**32
-    floats = (s.time_s, *s.pos_ned_m, *s.vel_ned_mps, s.lat_deg, s.lon_deg, s.alt_m)
+    floats = (s.time_utc_s, *s.pos_ned_m, *s.vel_ned_mps, s.lat_deg, s.lon_deg, s.alt_m)
     assert all(isinstance(x, float) and math.isfinite(x) for x in floats), s
     assert len(s.pos_ned_m) == 3 and len(s.vel_ned_mps) == 3
-    assert 0.0 <= s.time_s <= MAX_TIME_S
+    assert MIN_UTC_S <= s.time_utc_s <= MAX_UTC_S
     assert math.hypot(*s.pos_ned_m) <= MAX_POS_M
     assert math.hypot(*s.vel_ned_mps) <= MAX_SPEED_MPS
     assert -90.0 <= s.lat_deg <= 90.0 and -180.0 <= s.lon_deg <= 180.0
@@ -95,7 +96,7 @@ def _decode_checked(data, swarm=SWARM, expected_sysid=None):
     return out
 
 
-GOOD = VehicleState(2, 4242, 12.5, (-20.25, 95.5, -90.0), (16.0, 0.5, -0.25),
+GOOD = VehicleState(2, 4242, 1_767_225_612.5, (-20.25, 95.5, -90.0), (16.0, 0.5, -0.25),
                     47.3977, 8.5456, 90.0)
 GOOD_FRAME = encode_state(GOOD, SWARM)
 
@@ -159,7 +160,8 @@ vec3 = st.lists(hostile_floats, min_size=3, max_size=3)
 
 @settings(max_examples=400, deadline=None)
 @given(sysid=st.integers(0, 255), timestamp=st.one_of(st.integers(0, 2**64 - 1),
-                                                      st.integers(0, int(MAX_TIME_S * 1000) + 2)),
+                                                      st.integers(int(MIN_UTC_S * 1000) - 2,
+                                                                  int(MAX_UTC_S * 1000) + 2)),
        caps=st.one_of(st.sampled_from([0, 3]), st.integers(0, 255)),
        lat=st.integers(-2**31, 2**31 - 1), lon=st.integers(-2**31, 2**31 - 1),
        alt=hostile_floats, vel=vec3, acc=vec3, rates=vec3,
@@ -168,12 +170,12 @@ vec3 = st.lists(hostile_floats, min_size=3, max_size=3)
        seq=st.integers(0, 2**32 - 1),
        version=st.one_of(st.just(STATE_VERSION), st.integers(0, 255)),
        tag_ok=st.booleans(), expected=st.one_of(st.none(), st.integers(1, 254)))
-@example(sysid=2, timestamp=1000, caps=3, lat=473977420, lon=85455940, alt=100.0,
+@example(sysid=2, timestamp=1_767_225_601_000, caps=3, lat=473977420, lon=85455940, alt=100.0,
          vel=[math.nan, 0.0, 0.0], acc=[0.0, 100.0, -100.0], rates=[0.0] * 3, q=[0.0] * 4,
-         cov=[0.0] * 3, seq=1, version=1, tag_ok=True, expected=None)
-@example(sysid=2, timestamp=1000, caps=3, lat=473977420, lon=85455940, alt=100.0,
+         cov=[0.0] * 3, seq=1, version=2, tag_ok=True, expected=None)
+@example(sysid=2, timestamp=1_767_225_601_000, caps=3, lat=473977420, lon=85455940, alt=100.0,
          vel=[15.0, 0.0, 0.0], acc=[F32_MAX, 0.0, 0.0], rates=[-F32_MAX, 0.0, 0.0],
-         q=[0.0] * 4, cov=[0.0] * 3, seq=1, version=1, tag_ok=True, expected=None)
+         q=[0.0] * 4, cov=[0.0] * 3, seq=1, version=2, tag_ok=True, expected=None)
 def test_state_well_formed_frames_with_hostile_values(sysid, timestamp, caps, lat, lon, alt,
                                                       vel, acc, rates, q, cov, seq, version,
                                                       tag_ok, expected):
@@ -263,7 +265,7 @@ def test_parse_key_never_raises(text, latin):
 
 def _status_holds_contract(s: VehicleStatus) -> None:
     assert SYSID_MIN <= s.sysid <= SYSID_MAX and 0 <= s.seq < 2**32
-    assert math.isfinite(s.time_s) and 0 <= s.time_s <= MAX_TIME_S
+    assert math.isfinite(s.time_utc_s) and 0 <= s.time_utc_s <= MAX_UTC_S
     assert s.role in ROLES
     assert s.leader_sysid is None or SYSID_MIN <= s.leader_sysid <= SYSID_MAX
     assert len(s.a_behaviours_mps2) == 4
@@ -271,7 +273,7 @@ def _status_holds_contract(s: VehicleStatus) -> None:
     assert all(isinstance(v, int) and v >= 0 for v in s.counters.values())
 
 
-GOOD_STATUS = VehicleStatus(2, 7, 3.5, "follower", 1, (0.1, 0.2, 0.3, 0.4), 0.9,
+GOOD_STATUS = VehicleStatus(2, 7, 1_767_225_603.5, "follower", 1, (0.1, 0.2, 0.3, 0.4), 0.9,
                             {"bus_dropped": 3, "state_rx": 40})
 GOOD_STATUS_DOC = json.loads(encode_status(GOOD_STATUS, SWARM))
 

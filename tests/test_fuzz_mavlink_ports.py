@@ -203,7 +203,7 @@ def test_companion_port_fuzz_drops_counts_and_keeps_commanding(flown, stranger):
     d = {k: after.counters[k] - base.counters[k] for k in after.counters}
     assert d["mav_datagrams"] >= sent
     assert d["mav_bad"] >= sum(kinds[k] for k in INVALID_KINDS)
-    assert d["mav_other_src"] > 0 and d["mav_invalid"] + d["mav_stale"] > 0
+    assert d["mav_other_src"] > 0 and d["fix_invalid"] + d["fix_stale"] > 0
     assert d["setpoints_refused"] == 0                  # its own commands stayed finite
     print(f"\ncompanion fuzz: {sent} datagrams in {fuzz_s:.2f} s (+5000 flood), kinds "
           f"{dict(kinds)}; status counters moved { {k: v for k, v in d.items() if v} }; "
@@ -212,19 +212,20 @@ def test_companion_port_fuzz_drops_counts_and_keeps_commanding(flown, stranger):
 
 
 def test_one_bogus_future_fix_does_not_freeze_guidance(tmp_path, companions):
-    """A well-formed LOCAL_POSITION_NED with our vehicle's ids and a time_boot_ms far
+    """A well-formed GLOBAL_POSITION_INT with our vehicle's ids and a time_boot_ms far
     ahead (a corrupted frame whose CRC happens to hold, a reboot's clock, or any local
-    process spoofing it: unsigned MAVLink can't tell) must not make every genuine fix
-    after it "stale" for as long as the link stays up."""
+    process spoofing it: unsigned MAVLink can't tell) is not flown (no SYSTEM_TIME puts
+    it on the clock), and must not make every genuine fix after it "stale" for as long
+    as the link stays up."""
     c = companions(write_scenario(tmp_path / "s.toml", swarm_id(), [1]), [1])[1]
     t = 1.0
     for _ in range(5):
         t += 0.02
         c.fly(t)
-    c.fake.send(mav.MAVLink_local_position_ned_message(4_000_000_000, 15.0 * t, 100.0, -100.0,
-                                                       15.0, 0.0, 0.0))
     n = len(c.fake.setpoints)
-    wait_until(lambda: len(c.fake.setpoints) > n, 3.0, "the bogus fix acted on", c.step)
+    c.fake.global_position(t, c.pos(t), c.vel, boot_ms=4_000_000_000)
+    wait_until(lambda: c.link.fix.state == "stale_clock", 3.0, "the bogus fix refused", c.step)
+    assert len(c.fake.setpoints) == n
     for _ in range(30):                 # 0.6 s of genuine fixes at 50 Hz
         t += 0.02
         c.fake.heartbeat()
@@ -232,5 +233,5 @@ def test_one_bogus_future_fix_does_not_freeze_guidance(tmp_path, companions):
         c.step()
     sp = c.fly(t + 0.02)                # a genuine fix is acted on again
     assert all(math.isfinite(x) for x in (sp.afx, sp.afy, sp.afz))
-    assert c.node.own_time_s == pytest.approx(t + 0.02)
-    assert c.link.counters["mav_stale"] >= 1
+    assert c.node.own_time_s == pytest.approx(c.fake.utc_s(t + 0.02))
+    assert c.link.fix.counters["fix_stale"] >= 1 and c.link.fix.counters["fix_clock_resync"] == 1

@@ -63,7 +63,7 @@ def test_forged_and_replayed_states_ignored_counted_command_unaffected(tmp_path,
         assert genuine[2] == 0x01 and decode_state(genuine, swarm, 1) is None  # signed
         forged = dataclasses.replace(
             decode_state(genuine, swarm, 1, BusSigner(key)), seq=held.seq + 1000,
-            time_s=held.time_s + 0.01, pos_ned_m=tuple(np.add(held.pos_ned_m, [0.0, 40.0, 0.0])))
+            time_utc_s=held.time_utc_s + 0.01, pos_ned_m=tuple(np.add(held.pos_ned_m, [0.0, 40.0, 0.0])))
         attacks = {"bus_unsigned": [encode_state(forged, swarm)],
                    "bus_bad_signature": [encode_state(forged, swarm, BusSigner(WRONG)),
                                          rebuild_with_seq(genuine, held.seq + 1000)],
@@ -103,10 +103,11 @@ def test_forged_and_replayed_states_ignored_counted_command_unaffected(tmp_path,
         states = [s for p in attacker.state_payloads[1]
                   if (s := decode_state(p, swarm, 1, verify)) is not None]
         newest = next(s for s in states if s.seq == b1.node.seq)
-        assert_allclose(newest.pos_ned_m, b1.pos(t + 0.02))          # B1's own, genuine
+        assert_allclose(newest.pos_ned_m, b1.pos(t + 0.02), atol=0.012)   # B1's own, genuine
         ref = load_companion_scenario(path).controller(2)
         assert ref.on_state(as_arrays(newest))
-        d = ref.update(t + 0.04, b2.pos(t + 0.04), b2.vel)
+        own = b2.node.last_fix
+        d = ref.update(own.time_utc_s, own.pos_ned_m, own.vel_ned_mps)
         assert np.linalg.norm(d.accel_ned_mps2) > 0.1
         assert_allclose([sp.afx, sp.afy, sp.afz], d.accel_ned_mps2.astype(np.float32),
                         rtol=1e-6, atol=1e-6)

@@ -7,6 +7,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from formation_testing.fake_autopilot import UTC_START_S
 from messages.bus import (
     BAD_SIGNATURE,
     INVALID,
@@ -43,7 +44,7 @@ class Clock:
 
 
 def state(seq=5, sysid=1, t_s=2.0):
-    return VehicleState(sysid, seq, t_s, (1.0, 100.0, -100.0), (15.0, 0.0, 0.0),
+    return VehicleState(sysid, seq, UTC_START_S + t_s, (1.0, 100.0, -100.0), (15.0, 0.0, 0.0),
                         47.3977, 8.5456, 100.0)
 
 

@@ -137,7 +137,7 @@ class Attacker:
         last = decode_state(self.genuine[-1], self.swarm, 1, BusSigner(self.verify.key))
         if kind in ("unsigned", "wrong_key"):
             # Plausible: B1's newest state 30 m to the east, seq far ahead.
-            forged = type(last)(1, last.seq + 500, last.time_s + 0.02,
+            forged = type(last)(1, last.seq + 500, last.time_utc_s + 0.02,
                                 (last.pos_ned_m[0], last.pos_ned_m[1] + 30.0, last.pos_ned_m[2]),
                                 last.vel_ned_mps, last.lat_deg, last.lon_deg, last.alt_m)
             frame = encode_state(forged, self.swarm,

@@ -17,17 +17,25 @@ from swarm.cli import main
 CONFIGS = REPO / "configs"
 
 
-def _last_local_positions(run_dir, sysids):
-    """Last LOCAL_POSITION_NED of each vehicle, read with mavutil (not swarm.logs)."""
+def _last_positions(run_dir, sysids):
+    """Each vehicle's last GLOBAL_POSITION_INT, read with mavutil and placed in the
+    scenario's NED frame with pymap3d (neither swarm.logs nor messages.frames), timed in
+    UTC by its SYSTEM_TIME: (utc_s, boot_ms, pos_ned_m, vel_ned_mps)."""
+    import pymap3d
+    lat0, lon0, alt0 = 47.397742, 8.545594, 0.0      # configs/paper_v5.toml [origin]
     out = {}
     for s in sysids:
         log = mavutil.mavlink_connection(str(run_dir / f"vehicle_{s}.tlog"))
-        last = None
-        while (msg := log.recv_match(type="LOCAL_POSITION_NED")) is not None:
-            last = msg
+        last = clock = None
+        while (msg := log.recv_match(type=["GLOBAL_POSITION_INT", "SYSTEM_TIME"])) is not None:
+            if msg.get_type() == "SYSTEM_TIME":
+                clock = msg.time_unix_usec / 1000 - msg.time_boot_ms
+            else:
+                last = msg
         log.close()
-        out[s] = (last.time_boot_ms, np.array([last.x, last.y, last.z]),
-                  np.array([last.vx, last.vy, last.vz]))
+        pos = pymap3d.geodetic2ned(last.lat / 1e7, last.lon / 1e7, last.alt / 1000, lat0, lon0, alt0)
+        out[s] = ((last.time_boot_ms + clock) / 1000, last.time_boot_ms, np.array(pos),
+                  np.array([last.vx, last.vy, last.vz]) / 100)
     return out
 
 
@@ -47,18 +55,20 @@ def test_paper_v5_lockstep_forms_the_v(tmp_path, capsys):
     assert main(["run", str(CONFIGS / "paper_v5.toml"), "--lockstep", "--out", str(out),
                  "--quiet"]) == 0
     assert "acceptance: PASS" in capsys.readouterr().out
-    last = _last_local_positions(out, [1, 2, 3, 4, 5])
-    assert {t for t, _, _ in last.values()} == {60000}  # one clock, 60 s
+    last = _last_positions(out, [1, 2, 3, 4, 5])
+    # One UTC clock, 60 s after 2026-01-01 (the lockstep epoch); five boot clocks.
+    assert {t for t, _, _, _ in last.values()} == {1_767_225_660.0}
+    assert len({b for _, b, _, _ in last.values()}) == 5
     # The paper's section 4: d_e 10 m; B2, B4 at Az +20 deg, B3, B5 at -20 deg; El 0.
     for follower, leader, az_c in ((2, 1, 20.0), (3, 1, -20.0), (4, 2, 20.0), (5, 3, -20.0)):
-        _, p_l, v_l = last[leader]
-        _, p_f, v_f = last[follower]
+        _, _, p_l, v_l = last[leader]
+        _, _, p_f, v_f = last[follower]
         assert abs(np.linalg.norm(p_l - p_f) - 10.0) < 0.5
         az, el = _az_el_deg(p_l, v_l, p_f)
         assert abs(az - az_c) < 2.0 and abs(el) < 2.0
         assert np.linalg.norm(v_l - v_f) < 0.5
     # B1 flies (34): north at 15 m/s from (0, 100, -100): 900 m north after 60 s.
-    _, p1, v1 = last[1]
+    _, _, p1, v1 = last[1]
     assert abs(p1[0] - 900.0) < 2.0 and abs(p1[1] - 100.0) < 0.5 and abs(p1[2] + 100.0) < 0.5
     m = json.loads((out / "metrics.json").read_text())
     assert m["passed"] and m["mode"] == "lockstep" and m["min_separation_m"] > 2.0
