@@ -5,9 +5,9 @@ Like ArduPilot's AP_Follow ``handle_msg``: only messages from our vehicle (sysid
 are looked at, one decoder per message id turns each into a small record in SI units and
 the shared NED frame, and the validity checks live here and nowhere else. Everything the
 wire carries is distrusted: each UDP datagram is parsed on its own
-(messages.mavlink_datagram), a serial byte stream by pymavlink's parser (robust mode:
-garbage is skipped to the next frame start), a bad frame is counted and dropped, and no
-exception from the wire reaches the loop.
+(messages.mavlink_datagram), a serial byte stream by its StreamFramer (a false frame
+start in line noise costs one byte, not the real frame behind it), a bad frame is
+counted and dropped, and no exception from the wire reaches the loop.
 
 Own position and time: GLOBAL_POSITION_INT and SYSTEM_TIME go through
 companion.fix.FixSupervisor, which places the vehicle in the scenario's ``[origin]``
@@ -52,7 +52,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from companion.fix import FixSupervisor, Origin
 from messages.config import ConfigError
-from messages.mavlink_datagram import datagram_messages
+from messages.mavlink_datagram import StreamFramer, datagram_messages
 from messages.mavlink_profile import (
     AUTOPILOT_COMPID,
     COMPANION_COMPID,
@@ -162,7 +162,7 @@ class AutopilotLink:
             self.sock = _open_udp(url)
         self.peer: tuple[str, int] | None = (url.host, url.port) if url.mode != "udpin" else None
         self.mav = SignatureFirstMAVLink(None, sysid, COMPANION_COMPID)
-        self.mav.robust_parsing = True      # a serial stream: skip garbage, never raise
+        self.framer = StreamFramer(self.mav)    # a serial stream's frames
         self.signed = signing_key is not None
         if self.signed:
             setup_signing(self.mav, signing_key, AUTOPILOT_LINK_ID)
@@ -226,7 +226,7 @@ class AutopilotLink:
             if not data:
                 return
             self.counters["mav_datagrams"] += 1
-            self._messages(self.mav.parse_buffer(data) or [], None, time.perf_counter(), out)
+            self._messages(self.framer.feed(data), None, time.perf_counter(), out)
 
     def _datagram(self, data: bytes, addr, rx_perf_s: float, out: list) -> None:
         msgs, cut_short = datagram_messages(self.mav, data)

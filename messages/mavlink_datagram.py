@@ -61,3 +61,66 @@ def datagram_messages(parser: mav.MAVLink, data: bytes) -> tuple[list, bool]:
         except Exception as e:  # noqa: BLE001 - arbitrary bytes may break pymavlink in any way
             out.append(mav.MAVLink_bad_data(frame, f"undecodable: {type(e).__name__}"))
     return out, False
+
+
+class StreamFramer:
+    """MAVLink frames out of a byte stream (a serial link), for companion.link.
+
+    A UART has no datagram boundaries: frames span reads, and line noise can look like a
+    frame start. pymavlink's ``parse_buffer`` takes a false start's length at its word
+    and throws away the real frame inside it; this framer, like mavlink-router's, tries
+    each candidate frame and on a failed decode (bad CRC, bad signature) drops only the
+    start byte and rescans, so a real frame after noise is still found. What comes out is
+    what ``datagram_messages`` gives: messages, ``MAVLink_bad_data`` for refused frames
+    and skipped bytes. Never raises; the buffer is bounded by one maximal frame."""
+
+    MAX_FRAME = 280
+
+    def __init__(self, parser: mav.MAVLink):
+        self.parser = parser
+        self.buf = bytearray()
+
+    def feed(self, data: bytes) -> list:
+        self.buf += data
+        out: list = []
+        buf = self.buf
+        i, skipped = 0, 0
+        while True:
+            j = i
+            while j < len(buf) and buf[j] != _V2 and buf[j] != _V1:
+                j += 1
+            skipped += j - i
+            i = j
+            if len(buf) - i < 3:
+                break
+            if buf[i] == _V2:
+                flags = buf[i + 2]
+                length = buf[i + 1] + _V2_OVERHEAD + (_SIGNATURE if flags & _SIGNED else 0)
+            else:
+                flags = 0
+                length = buf[i + 1] + _V1_OVERHEAD
+            if len(buf) - i < length:
+                break                                  # wait for the rest of it
+            frame = bytearray(buf[i:i + length])
+            msg = None
+            if not flags & ~_SIGNED:
+                try:
+                    msg = self.parser.decode(frame)
+                except Exception:  # noqa: BLE001 - a false start or a corrupt frame
+                    msg = None
+            if msg is None:
+                i += 1                                 # not a frame here: rescan after it
+                skipped += 1
+                continue
+            if skipped:
+                out.append(mav.MAVLink_bad_data(bytearray(skipped), "Bad prefix"))
+                skipped = 0
+            out.append(msg)
+            i += length
+        if skipped:
+            out.append(mav.MAVLink_bad_data(bytearray(skipped), "Bad prefix"))
+        del buf[:i]
+        if len(buf) > self.MAX_FRAME:                  # cannot be one frame: drop the oldest
+            out.append(mav.MAVLink_bad_data(bytearray(buf[:-self.MAX_FRAME]), "Bad prefix"))
+            del buf[:-self.MAX_FRAME]
+        return out
