@@ -4,12 +4,12 @@
                               [--vs-zenoh-defaults]
 
 Runs the real program (``python -m companion.cli``) as a child process, with a fake
-autopilot on loopback UDP feeding it GLOBAL_POSITION_INT + LOCAL_POSITION_NED at
-``--rate`` Hz and a second Zenoh session publishing ``--peers`` other vehicles' states at
+autopilot on loopback UDP feeding it GLOBAL_POSITION_INT (+ LOCAL_POSITION_NED, which it
+ignores, and SYSTEM_TIME once a second) at ``--rate`` Hz and a second Zenoh session publishing ``--peers`` other vehicles' states at
 the same rate (a leader-mode formation, so every peer is in its graph and is checked for
 collision avoidance). Measured:
 
-- latency from the LOCAL_POSITION_NED datagram leaving the fake autopilot to the
+- latency from the GLOBAL_POSITION_INT datagram leaving the fake autopilot to the
   setpoint it caused arriving back (paired by time_boot_ms, which the setpoint carries):
   an upper bound on the companion's own latency, since it adds two loopback UDP hops
   (~30 us each, REFERENCES.md);
@@ -163,14 +163,15 @@ def _drive(child, fake, session, seconds, peers, rate_hz) -> dict:
             hb_s = now
             fake.heartbeat()
         seq += 1
-        t_ms = int(round(t_s * 1000))
+        t_ms = fake.boot_ms(t_s)        # what the setpoint it causes carries
         sent[t_ms] = fake.fix(t_s, own + vel * t_s, vel)
         listen_until(time.monotonic() + period * 0.4, t_ms)
         # Peers publish half a period later: their phases are independent of ours.
         listen_until(next_s + period / 2)
         t_peer_s = time.monotonic() - t0 + 1.0
         for k, pub in pubs.items():
-            pub.put(encode_state(VehicleState(k, seq, t_peer_s, tuple(_pos(k) + vel * t_peer_s),
+            pub.put(encode_state(VehicleState(k, seq, fake.utc_s(t_peer_s),
+                                              tuple(_pos(k) + vel * t_peer_s),
                                               tuple(vel), 47.4, 8.5, 100.0), SWARM))
         next_s += period
         listen_until(next_s)

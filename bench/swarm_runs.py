@@ -76,7 +76,7 @@ def distributed(config: Path, speedup: float, duration_s: float) -> dict:
     from swarm.report import SCENARIO_COPY, report
 
     sc = scenario_mod.load(config)
-    arrivals: list[tuple[float, float]] = []   # (wall receive time, state time_s)
+    arrivals: list[tuple[float, float]] = []   # (wall receive time, state time_utc_s)
     orig_poll = dist._Watcher.poll
 
     def poll(self):
@@ -85,7 +85,7 @@ def distributed(config: Path, speedup: float, duration_s: float) -> dict:
         now = time.monotonic()
         for s, st in self.states.items():
             if before.get(s) != st.seq:
-                arrivals.append((now, st.time_s))
+                arrivals.append((now, st.time_utc_s))
 
     dist._Watcher.poll = poll
     try:

@@ -38,7 +38,8 @@ vehicle's own failsafe takes over when the setpoints stop), as for a lost fix:
   fix and its velocity put it; the new track is taken only after it has been
   self-consistent for ``confirm_s`` of vehicle time (an EKF reset), and a glitch that
   returns to the old track is forgotten at once;
-- no_clock: no usable SYSTEM_TIME yet (absent, or time_unix_usec 0: no GNSS time);
+- no_clock: no usable SYSTEM_TIME yet (absent, or time_unix_usec 0 or before 2000: the
+  autopilot has no GNSS time);
 - stale_clock: none for ``clock_max_age_s`` of vehicle time;
 - clock_step: its offset moved by more than ``clock_step_tol_s`` from the one held; the
   new offset is taken after ``clock_confirm`` SYSTEM_TIMEs in a row agree with it (a
@@ -62,6 +63,7 @@ from messages.bus import (
     FIX_STALE_POSITION,
     MAX_POS_M,
     MAX_SPEED_MPS,
+    MIN_UTC_S,
 )
 from messages.frames import geodetic_to_ned, ned_vector_between
 
@@ -131,7 +133,7 @@ class FixSupervisor:
 
     # -- the clock --------------------------------------------------------------------
     def on_system_time(self, time_unix_usec: int, time_boot_ms: int, host_utc_s: float) -> None:
-        if time_unix_usec <= 0:            # the autopilot has no UTC yet (no GNSS time)
+        if time_unix_usec < MIN_UTC_S * 1e6:   # no UTC yet (no GNSS time): 0, or 1970 + uptime
             self.counters["clock_unset"] += 1
             return
         offset = time_unix_usec / 1000.0 - time_boot_ms

@@ -48,8 +48,9 @@ def test_clock_from_system_time_and_no_clock_before_it():
     # UTC = boot + (utc - boot at SYSTEM_TIME) = 2026-01-01T00:00:00.5Z
     assert fix is not None and fix.time_utc_s == 1_767_225_600.5 and sup.state == "ok"
     assert sup.skew_ms == 250
-    sup.on_system_time(0, 41_000, host_utc_s=0.0)        # PX4 without GNSS time: ignored
-    assert sup.counters["clock_unset"] == 1 and _gpi(sup, 41_000, 15.0) is not None
+    sup.on_system_time(0, 41_000, host_utc_s=0.0)        # ArduPilot without GNSS time
+    sup.on_system_time(3_600_000_000, 41_000, 0.0)       # 1970 + 1 h: a clock never set
+    assert sup.counters["clock_unset"] == 2 and _gpi(sup, 41_000, 15.0) is not None
 
 
 def test_a_10_s_clock_step_holds_until_three_system_times_confirm_it():

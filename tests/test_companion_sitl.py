@@ -58,8 +58,13 @@ class Gcs:
                 self.addr[k] = addr
                 if t == "HEARTBEAT":
                     self.mode[k] = decode_px4_custom_mode(m.custom_mode)
-                elif t == "LOCAL_POSITION_NED":
-                    self.lpn[k] = m
+                elif t == "GLOBAL_POSITION_INT":
+                    # Placed in the scenario frame with pymap3d: each vehicle's
+                    # LOCAL_POSITION_NED is about its own origin.
+                    import pymap3d
+                    pos = pymap3d.geodetic2ned(m.lat / 1e7, m.lon / 1e7, m.alt / 1000,
+                                               47.397742, 8.545594, 0.0)
+                    self.lpn[k] = (np.array(pos), np.array([m.vx, m.vy, m.vz]) / 100)
                 elif t == "POSITION_TARGET_LOCAL_NED":
                     self.echo.setdefault(k, []).append(m)
 
@@ -79,13 +84,13 @@ class Gcs:
 def _slot_error_m(gcs, scenario_graph, follower: int) -> float:
     """|p_F - (p_L - R(chi_L) s_slot)|: how far the follower is from its slot."""
     lead = scenario_graph.node(follower).leader
-    L, F = gcs.lpn[lead], gcs.lpn[follower]
-    chi = math.atan2(L.vy, L.vx)
+    (p_l, v_l), (p_f, _) = gcs.lpn[lead], gcs.lpn[follower]
+    chi = math.atan2(v_l[1], v_l[0])
     c, s = math.cos(chi), math.sin(chi)
     sv = slot_vector(scenario_graph.node(follower).slot)
     s_ned = np.array([c * sv[0] - s * sv[1], s * sv[0] + c * sv[1], sv[2]])
-    want = np.array([L.x, L.y, L.z]) - s_ned
-    return float(np.linalg.norm(np.array([F.x, F.y, F.z]) - want))
+    want = p_l - s_ned
+    return float(np.linalg.norm(p_f - want))
 
 
 def test_companion_flies_a_sitl_vehicle_in_offboard(tmp_path, procs):
@@ -114,7 +119,7 @@ def test_companion_flies_a_sitl_vehicle_in_offboard(tmp_path, procs):
         wait_for(lambda: gcs.offboard(1) and gcs.offboard(2), 30.0,
                  "both vehicles in OFFBOARD", step)
         for k in (1, 2):
-            gcs.rate(k, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10.0)
+            gcs.rate(k, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 10.0)
             gcs.rate(k, mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 10.0)
         wait_for(lambda: 1 in gcs.lpn and 2 in gcs.lpn, 5.0, "positions", step)
         graph = b2.scenario.graph

@@ -26,12 +26,24 @@ def _run(tmp_path, name, *extra, config=None):
 
 
 def _positions(path: Path, sysid: int) -> dict[int, np.ndarray]:
-    """time_boot_ms -> NED position, from LOCAL_POSITION_NED, read with mavutil."""
+    """ms since the run's start -> position in the scenario's NED frame, read with
+    mavutil: GLOBAL_POSITION_INT placed with pymap3d (each vehicle's LOCAL_POSITION_NED
+    is about its own origin), its time_boot_ms put on the run's clock by SYSTEM_TIME (UTC
+    - boot), whose first one is sent at the start."""
+    import pymap3d
     log = mavutil.mavlink_connection(str(path))
     out = {}
-    while (msg := log.recv_match(type="LOCAL_POSITION_NED")) is not None:
-        if msg.get_srcSystem() == sysid:
-            out[msg.time_boot_ms] = np.array([msg.x, msg.y, msg.z])
+    offset_ms = start_ms = None
+    while (msg := log.recv_match(type=["GLOBAL_POSITION_INT", "SYSTEM_TIME"])) is not None:
+        if msg.get_srcSystem() != sysid:
+            continue
+        if msg.get_type() == "SYSTEM_TIME":
+            offset_ms = round(msg.time_unix_usec / 1000) - msg.time_boot_ms
+            start_ms = round(msg.time_unix_usec / 1000) if start_ms is None else start_ms
+        elif offset_ms is not None:
+            ned = pymap3d.geodetic2ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000,
+                                       47.397742, 8.545594, 0.0)        # the scenarios' [origin]
+            out[msg.time_boot_ms + offset_ms - start_ms] = np.array(ned)
     log.close()
     return out
 
@@ -39,7 +51,7 @@ def _positions(path: Path, sysid: int) -> dict[int, np.ndarray]:
 def _at(track: dict[int, np.ndarray], t_ms: np.ndarray) -> np.ndarray:
     """A track's positions linearly interpolated at the given times. Needed because
     the SITL spreads each vehicle's stream phases, so two vehicles' samples rarely
-    share a time_boot_ms (lockstep logs do; distributed ones don't)."""
+    share a time (lockstep logs do; distributed ones don't)."""
     keys = np.array(sorted(track), dtype=float)
     pos = np.array([track[k] for k in sorted(track)])
     return np.column_stack([np.interp(t_ms, keys, pos[:, j]) for j in range(3)])
