@@ -5,9 +5,9 @@
 
 Runs the real program (``python -m companion.cli``) as a child process, with a fake
 autopilot on loopback UDP feeding it GLOBAL_POSITION_INT (+ LOCAL_POSITION_NED, which it
-ignores, and SYSTEM_TIME once a second) at ``--rate`` Hz and a second Zenoh session publishing ``--peers`` other vehicles' states at
-the same rate (a leader-mode formation, so every peer is in its graph and is checked for
-collision avoidance). Measured:
+ignores, and SYSTEM_TIME once a second) at ``--rate`` Hz and a second Zenoh session
+publishing ``--peers`` other vehicles' states at the same rate (a leader-mode formation,
+so every peer is in its graph and is checked for collision avoidance). Measured:
 
 - latency from the GLOBAL_POSITION_INT datagram leaving the fake autopilot to the
   setpoint it caused arriving back (paired by time_boot_ms, which the setpoint carries):
