@@ -6,7 +6,9 @@ gives the same run every time.
 
 - ``BusModel.deliver(j, i, state, t)``: the hook swarm.lockstep calls for every ordered
   pair (sender j, receiver i) each tick, with the state j published now (None if it
-  published nothing). Drops first (each bus_drop fault on the link draws once), then the
+  published nothing). ``t`` is the run's simulated time; the states it carries are
+  stamped with simulated UTC, LOCKSTEP_EPOCH + the time of the fix they were made from,
+  so a state delayed here arrives as old, by the receiver's UTC clock, as it was held. Drops first (each bus_drop fault on the link draws once), then the
   latency of every bus_latency fault on the link (mean + jitter * U(-1, 1)) puts the
   state in that link's queue, ordered by arrival time; what has arrived by t comes out,
   oldest arrival first. A state is thus delivered on the first tick at or after its
