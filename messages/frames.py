@@ -16,6 +16,7 @@ Pure numpy; the sitl's compiled kernel has scalar twins of ``dcm_body_to_ned`` a
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -69,7 +70,7 @@ def course_and_flight_path(vel_ned_mps: np.ndarray) -> tuple[float, float]:
 WGS84_A_M = 6378137.0
 WGS84_F = 1.0 / 298.257223563
 WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
-_ECEF_ITERATIONS = 6    # latitude fixed point: 1e-15 rad after 4 near the surface
+_ECEF_ITERATIONS = 1    # fixed-point steps after Bowring's latitude (already ~1e-10 rad)
 
 
 def geodetic_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
@@ -82,18 +83,23 @@ def geodetic_to_ecef(lat_deg: float, lon_deg: float, alt_m: float) -> tuple[floa
 
 
 def ecef_to_geodetic(x: float, y: float, z: float) -> tuple[float, float, float]:
-    """Inverse of ``geodetic_to_ecef`` (deg, deg, m), by fixed-point iteration on the
-    latitude; exact to far below a millimetre from the ground to orbit, away from the
-    poles' axis (|lat| < 89.9 deg, which a formation never reaches)."""
+    """Inverse of ``geodetic_to_ecef`` (deg, deg, m): Bowring's (1976) closed form for the
+    latitude, then one fixed-point step, exact to micrometres from the ground to 10 km
+    (tests/test_frames.py), away from the poles' axis (|lat| < 89.9 deg)."""
     p = math.hypot(x, y)
-    lat = math.atan2(z, p * (1.0 - WGS84_E2))
-    h = 0.0
+    b = WGS84_A_M * (1.0 - WGS84_F)
+    ep2 = WGS84_E2 / (1.0 - WGS84_E2)
+    th = math.atan2(z * WGS84_A_M, p * b)
+    st, ct = math.sin(th), math.cos(th)
+    lat = math.atan2(z + ep2 * b * st * st * st, p - WGS84_E2 * WGS84_A_M * ct * ct * ct)
     for _ in range(_ECEF_ITERATIONS):
         s = math.sin(lat)
         n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s * s)
         h = p / math.cos(lat) - n
         lat = math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + h)))
-    return math.degrees(lat), math.degrees(math.atan2(y, x)), h
+    s = math.sin(lat)
+    n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s * s)
+    return math.degrees(lat), math.degrees(math.atan2(y, x)), p / math.cos(lat) - n
 
 
 def _ned_axes(lat_deg: float, lon_deg: float):
@@ -103,14 +109,20 @@ def _ned_axes(lat_deg: float, lon_deg: float):
     return (-sl * co, -sl * so, cl), (-so, co, 0.0), (-cl * co, -cl * so, -sl)
 
 
+@functools.lru_cache(maxsize=256)
+def _origin(lat0_deg: float, lon0_deg: float, alt0_m: float):
+    """An origin's ECEF position and NED axes: a swarm has one origin (and each SITL
+    vehicle its own), converted against at 50 Hz, so they are worked out once."""
+    return geodetic_to_ecef(lat0_deg, lon0_deg, alt0_m), _ned_axes(lat0_deg, lon0_deg)
+
+
 def ned_to_geodetic(pos_ned_m, lat0_deg: float, lon0_deg: float,
                     alt0_m: float) -> tuple[float, float, float]:
     """The geodetic (WGS-84) position of a point ``pos_ned_m`` in the NED frame tangent
     to the ellipsoid at the origin (lat0, lon0, alt0). Exact: through ECEF, no flat-earth
     approximation (tests/test_frames.py compares it with pymap3d to 1 mm over 10 km)."""
     n, e, d = (float(c) for c in pos_ned_m)
-    x0, y0, z0 = geodetic_to_ecef(lat0_deg, lon0_deg, alt0_m)
-    an, ae, ad = _ned_axes(lat0_deg, lon0_deg)
+    (x0, y0, z0), (an, ae, ad) = _origin(lat0_deg, lon0_deg, alt0_m)
     return ecef_to_geodetic(x0 + n * an[0] + e * ae[0] + d * ad[0],
                             y0 + n * an[1] + e * ae[1] + d * ad[1],
                             z0 + n * an[2] + e * ae[2] + d * ad[2])
@@ -120,9 +132,8 @@ def geodetic_to_ned(lat_deg: float, lon_deg: float, alt_m: float, lat0_deg: floa
                     lon0_deg: float, alt0_m: float) -> np.ndarray:
     """Inverse of ``ned_to_geodetic``: a geodetic position in the NED frame of the origin."""
     x, y, z = geodetic_to_ecef(lat_deg, lon_deg, alt_m)
-    x0, y0, z0 = geodetic_to_ecef(lat0_deg, lon0_deg, alt0_m)
+    (x0, y0, z0), (an, ae, ad) = _origin(lat0_deg, lon0_deg, alt0_m)
     dx, dy, dz = x - x0, y - y0, z - z0
-    an, ae, ad = _ned_axes(lat0_deg, lon0_deg)
     return np.array([an[0] * dx + an[1] * dy + an[2] * dz, ae[0] * dx + ae[1] * dy,
                      ad[0] * dx + ad[1] * dy + ad[2] * dz])
 
