@@ -52,7 +52,7 @@ STATUS_COUNTERS = (
     "link_up", "in_offboard", "guidance_runs", "setpoints_tx", "setpoints_refused",
     "state_tx", "state_rx", "bus_dropped", "bus_bad_key", "states_accepted", "states_stale",
     "states_ignored", "leader_switches", "holds", "own_fix_skipped",
-    "mav_datagrams", "mav_bad", "mav_invalid", "mav_stale", "mav_other_src", "link_lost",
+    "mav_datagrams", "mav_bad", "mav_invalid", "mav_other_src", "link_lost",
     "offboard_requests", "offboard_entries", "cmd_ok", "cmd_refused", "cmd_no_ack",
     "peers_lost",
     # Signing (zero without a key): bus states refused, autopilot-link frames refused.
