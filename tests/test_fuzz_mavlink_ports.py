@@ -181,7 +181,9 @@ def test_companion_port_fuzz_drops_counts_and_keeps_commanding(flown, stranger):
         stranger.sock.sendto(flood if i % 2 else other, ("127.0.0.1", c.port))
     # Still commanding: finite setpoints on every fix, its state on the bus.
     n1 = len(c.fake.setpoints)
-    c.setpoints_after(n1, 50, 10.0)
+    # 80: a fuzzed SYSTEM_TIME with our ids is a clock step, held (no setpoints) until
+    # the vehicle's next genuine one, so fewer went out during the fuzz than before.
+    c.setpoints_after(n1, 80, 10.0)
     after = c.status(lambda s: s.counters["setpoints_tx"] > st.counters["setpoints_tx"] + 20
                      and s.counters["state_tx"] > st.counters["state_tx"] + 20, 10.0,
                      "commanding and publishing after the fuzz")
