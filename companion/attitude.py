@@ -41,13 +41,14 @@ import numpy as np
 
 from companion.guidance import velocity_frame_dcm
 from messages.config import ConfigError, Section, load_toml
+from messages.distribution import AIRFRAME, config_file
 from messages.frames import G_MPS2, GRAVITY_NED_MPS2, course_and_flight_path
 
 OUTPUTS = ("auto", "acceleration", "attitude")
 ACCELERATION, ATTITUDE = "acceleration", "attitude"
 SEA_LEVEL_RHO_KGM3 = 1.225      # ISA sea level
 MIN_SPEED_MPS = 1.0             # below this the velocity frame is undefined: fly level
-DEFAULT_AIRFRAME = Path(__file__).resolve().parents[1] / "configs" / "airframes" / "paper_mav.toml"
+DEFAULT_AIRFRAME = config_file(AIRFRAME)   # the bundled one: a checkout's or the wheel's
 
 
 def isa_density_kgm3(alt_amsl_m: float) -> float:

@@ -112,7 +112,11 @@ class FormationGraph:
         chain = self.chain(sysid)
         if ancestor not in chain[1:]:
             raise ValueError(f"{ancestor} is not up the leader chain of {sysid} {chain}")
-        total = sum(slot_vector(self.node(k).slot) for k in chain[:chain.index(ancestor)])
+        total = np.zeros(3)
+        for k in chain[:chain.index(ancestor)]:
+            slot = self.node(k).slot
+            assert slot is not None          # every vehicle below an ancestor is a follower
+            total = total + slot_vector(slot)
         return slot_from_vector(total)
 
     def after_loss(self, lost: int) -> "FormationGraph":

@@ -123,8 +123,9 @@ class GuidanceParams:
     def from_section(cls, sec: Section) -> "GuidanceParams":
         """From the [guidance] table; every key optional (defaults above)."""
         d = cls()
-        a_max = tuple(sec.number(f"a{i}_max_mps2", d.a_max_mps2[i - 1], positive=True) for i in range(1, 5))
-        a_min = tuple(sec.number(f"a{i}_min_mps2", d.a_min_mps2[i - 1], lo=0.0) for i in range(1, 5))
+        hi = [sec.number(f"a{i}_max_mps2", d.a_max_mps2[i - 1], positive=True) for i in range(1, 5)]
+        lo = [sec.number(f"a{i}_min_mps2", d.a_min_mps2[i - 1], lo=0.0) for i in range(1, 5)]
+        a_max, a_min = (hi[0], hi[1], hi[2], hi[3]), (lo[0], lo[1], lo[2], lo[3])
         for i in range(4):
             if a_min[i] >= a_max[i]:
                 raise ConfigError(f"{sec.where}.a{i + 1}_min_mps2 = {a_min[i]!r}: expected a number "

@@ -5,7 +5,11 @@ MAX_WAIT_S, then, in this order: reads every datagram (link records), acts on th
 own fix (guidance, setpoint out, own state published), drains the bus rings into the
 controller (states first, then liveliness), and runs what is due by the wall clock
 (lost link, command retries, OFFBOARD request, own HEARTBEAT, status). Guidance runs on
-every own-state update, so its rate is the LOCAL_POSITION_NED rate we ask for.
+every own fix placed by companion.fix, so its rate is the GLOBAL_POSITION_INT rate we
+ask for, and its clock is the fixes' UTC. A fix the supervisor cannot place (no or
+stale position, a jump, no or stale clock, a clock step) is no fix: no guidance, no
+setpoint, no state; the status's ``fix`` says why and the vehicle's own failsafe holds
+it, as for a lost link.
 
 OFFBOARD (PX4's rule, docs/references.md): the vehicle takes it only with a live setpoint
 stream, so we ask once OFFBOARD_MIN_SETPOINTS setpoints have gone out since the link came
@@ -64,12 +68,16 @@ LATENCY_SAMPLES = 20000
 STATUS_COUNTERS = (
     "link_up", "in_offboard", "guidance_runs", "setpoints_tx", "setpoints_refused",
     "state_tx", "state_rx", "bus_dropped", "bus_bad_key", "states_accepted", "states_stale",
-    "states_ignored", "leader_switches", "holds", "own_fix_skipped", "no_global",
-    "mav_datagrams", "mav_bad", "mav_invalid", "mav_stale", "mav_other_src", "link_lost",
+    "states_ignored", "leader_switches", "holds", "own_fix_skipped",
+    "mav_datagrams", "mav_bad", "mav_invalid", "mav_other_src", "link_lost",
     "offboard_requests", "offboard_entries", "cmd_ok", "cmd_refused", "cmd_no_ack",
     "peers_lost",
     # Signing (zero without a key): bus states refused, autopilot-link frames refused.
     "bus_unsigned", "bus_bad_signature", "bus_replayed", "mav_sig_refused", "bus_signed",
+    # Own fix supervision (companion.fix): refusals and re-anchorings; clock_skew_ms is a
+    # gauge, |autopilot UTC - this computer's UTC| at the last SYSTEM_TIME.
+    "fix_stale", "fix_jumps", "fix_reanchored", "fix_invalid", "clock_steps",
+    "clock_reanchored", "clock_unset", "clock_skew_ms",
 )
 
 
@@ -86,6 +94,7 @@ class Node:
         self.counters: Counter = Counter()
         self.latencies_s: deque[float] = deque(maxlen=LATENCY_SAMPLES)
         self.decision: Decision | None = None
+        self.last_fix: OwnFix | None = None
         self.own_time_s = 0.0
         self.vehicle: Heartbeat | None = None
         self.seq = 0
@@ -96,7 +105,13 @@ class Node:
         # Who ended OFFBOARD: after a gap in our own setpoint stream longer than the
         # vehicle's offboard timeout it was the vehicle's failsafe, and we take it back;
         # otherwise a pilot or a ground station chose another mode, and we leave it.
+        # The gap is judged on the vehicle's clock twice over: between the fixes our
+        # setpoints answered, and between our sends as the vehicle saw them (the wall gap
+        # times the vehicle clock's rate). A starved process that answers a backlog of
+        # fixes late leaves no gap in the first, but the vehicle saw one.
         self._last_sp_vehicle_s: float | None = None
+        self._last_sp_perf_s: float | None = None
+        self._rate_anchor: tuple[float, float] | None = None   # (rx perf s, vehicle s)
         self._stream_gap = False
         self._left_offboard = False
         self.released = False
@@ -157,9 +172,8 @@ class Node:
         self._setpoints_since_up = 0
         self.released = False          # a lost link is a failsafe: take the vehicle back
         self._stream_gap = False
-        interval_us = 1e6 / self.settings.rate_hz
-        for msgid in (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT):
-            self.commands.submit(mav.MAV_CMD_SET_MESSAGE_INTERVAL, (msgid, interval_us))
+        self._rate_anchor = None
+        self.link.request_streams(self.commands.submit, self.settings.rate_hz)
         if self.output.setting == "auto":
             self.advertises_accel = False
             self.commands.submit(mav.MAV_CMD_REQUEST_MESSAGE,
@@ -183,12 +197,30 @@ class Node:
             # whether our stream had a gap the vehicle's failsafe would act on.
             self._left_offboard = True
 
+    def _vehicle_clock_rate(self, fix: OwnFix) -> float:
+        """Vehicle seconds per wall second since the link came up: 1 on an aircraft, the
+        speedup on a sped-up SITL; 1 until a second of fixes has been seen."""
+        if self._rate_anchor is None:
+            return 1.0
+        rx0, t0 = self._rate_anchor
+        wall = fix.rx_perf_s - rx0
+        if wall < CLOCK_RATE_MIN_WINDOW_S:
+            return 1.0
+        return min(max((fix.time_utc_s - t0) / wall, 0.1), 100.0)
+
     def _act(self, fix: OwnFix) -> None:
-        time_s = fix.time_boot_ms / 1000.0
+        self.last_fix = fix
+        time_s = fix.time_utc_s
         self.own_time_s = time_s
+        if self._rate_anchor is None:
+            self._rate_anchor = (fix.rx_perf_s, time_s)
         if (self._last_sp_vehicle_s is not None
                 and time_s - self._last_sp_vehicle_s > SETPOINT_TIMEOUT_DEFAULT_S):
             self._stream_gap = True    # long enough for the vehicle's offboard failsafe
+        if (self._last_sp_perf_s is not None
+                and (time.perf_counter() - self._last_sp_perf_s) * self._vehicle_clock_rate(fix)
+                > SETPOINT_TIMEOUT_DEFAULT_S):
+            self._stream_gap = True    # the same, as the vehicle saw our sends arrive
         if self._left_offboard:
             self._left_offboard = False
             ardupilot = self.vehicle is not None and self.vehicle.autopilot == AUTOPILOT_ARDUPILOT
@@ -207,13 +239,11 @@ class Node:
             self._setpoints_since_up += 1
             self._last_setpoint_s = self.clock()
             self._last_sp_vehicle_s = time_s
-        g = self.link.global_for(fix)
-        if g is None:
-            self.counters["no_global"] += 1
-            return
+            self._last_sp_perf_s = time.perf_counter()
         self.seq = (self.seq + 1) & 0xFFFFFFFF
-        state = VehicleState(self.sysid, self.seq, time_s, tuple(map(float, fix.pos_ned_m)),
-                             tuple(map(float, fix.vel_ned_mps)), g.lat_deg, g.lon_deg, g.alt_m)
+        (pn, pe, pd), (vn, ve, vd) = fix.pos_ned_m, fix.vel_ned_mps
+        state = VehicleState(self.sysid, self.seq, time_s, (float(pn), float(pe), float(pd)),
+                             (float(vn), float(ve), float(vd)), fix.lat_deg, fix.lon_deg, fix.alt_m)
         try:
             self.bus.publish_state(state)
         except ValueError:             # breaks the bus contract (e.g. clock beyond range)
@@ -226,9 +256,8 @@ class Node:
 
     def _send_output(self, decision: Decision, fix: OwnFix) -> bool:
         if self.output_kind() == ATTITUDE:
-            g = self.link.last_global      # the air density's altitude; sea level until known
-            att = self.output.command(decision.accel_ned_mps2, fix.vel_ned_mps,
-                                      g.alt_m if g is not None else 0.0)
+            # The fix's own altitude AMSL sets the air density of the attitude law.
+            att = self.output.command(decision.accel_ned_mps2, fix.vel_ned_mps, fix.alt_m)
             return self.link.send_attitude(att.roll_rad, att.pitch_rad, att.throttle)
         return self.link.send_setpoint(decision.accel_ned_mps2)
 
@@ -266,12 +295,14 @@ class Node:
 
     # -- what we tell people ----------------------------------------------------------
     def all_counters(self) -> dict[str, int]:
-        merged = Counter()
-        for c in (self.link.counters, self.bus.counters, self.commands.counters, self.counters):
+        merged: Counter[str] = Counter()
+        for c in (self.link.counters, self.link.fix.counters, self.bus.counters,
+                  self.commands.counters, self.counters):
             merged.update(c)
         merged.update(asdict(self.controller.counters))
         merged["link_up"] = int(self.link.up)
         merged["bus_signed"] = int(self.bus.signer is not None)
+        merged["clock_skew_ms"] = self.link.fix.skew_ms
         in_offboard = self.vehicle is not None and _in_mode(self.vehicle)
         merged["in_offboard"] = 1 if in_offboard else (2 if self.released else 0)
         return {k: int(merged.get(k, 0)) for k in STATUS_COUNTERS}
@@ -286,9 +317,10 @@ class Node:
             role, leader = d.role, d.leader_sysid
             total = _norm(d.accel_ned_mps2)
             if d.guidance is not None:
-                mags = tuple(_norm(row) for row in d.guidance.behaviours_mps2)
+                b = d.guidance.behaviours_mps2
+                mags = (_norm(b[0]), _norm(b[1]), _norm(b[2]), _norm(b[3]))
         return VehicleStatus(self.sysid, self.status_seq, self.own_time_s, role, leader,
-                             mags, total, self.all_counters())
+                             mags, total, self.all_counters(), self.link.fix.state)
 
     def latency_summary(self) -> str:
         """Own fix read -> setpoint sent, inside this process (median, p99)."""
@@ -311,10 +343,15 @@ class Node:
         else:
             what = "main leader" if self.controller.is_main_leader else "holding (no live leader)"
         a = _norm(d.accel_ned_mps2) if d is not None else 0.0
-        return (f"t={self.own_time_s:.1f}s {mode}, {what}, |a|={a:.2f} m/s^2, "
+        fix = self.link.fix.state
+        what = what if fix == "ok" else f"{what}; own fix refused: {fix}"
+        return (f"t={self.own_time_s:.3f} UTC {mode}, {what}, |a|={a:.2f} m/s^2, "
                 f"setpoints {c['setpoints_tx']}, states tx {c['state_tx']} rx {c['state_rx']} "
                 f"dropped {c['bus_dropped']}, mav bad {c['mav_bad']}"
                 f"{'' if c['bus_signed'] else ', bus UNSIGNED'}")
+
+
+CLOCK_RATE_MIN_WINDOW_S = 1.0   # wall time before the vehicle clock's rate is trusted
 
 
 def _in_mode(hb: Heartbeat) -> bool:

@@ -219,7 +219,8 @@ def load_trajectory(sec: Section, main_start_ned_m) -> Trajectory:
             return WaypointPath(pts, speed, radius)
         except ValueError as e:
             raise ConfigError(f"{sec.where}.waypoints_ned_m: {e}") from None
-    start = tuple(sec.vector("start_ned_m", 3, list(map(float, main_start_ned_m))))
+    s0 = sec.vector("start_ned_m", 3, list(map(float, main_start_ned_m)))
+    start = (float(s0[0]), float(s0[1]), float(s0[2]))
     course = math.radians(sec.number("course_deg", 0.0, lo=-360.0, hi=360.0))
     if kind == "straight":
         sec.check_no_unknown()

@@ -24,7 +24,7 @@ def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
     falling behind) into its failures; a later ``report DIR`` keeps both."""
     run_dir = Path(run_dir)
     sc = scenario_mod.load(run_dir / SCENARIO_COPY)
-    tracks = read_run(run_dir, sc.sysids)
+    tracks = read_run(run_dir, sc.sysids, sc.companion.origin)
     empty = [s for s, tr in tracks.items() if len(tr.t_s) < 2]
     if empty:
         raise RuntimeError(f"{run_dir}: no position telemetry logged for sysid(s) "

@@ -92,7 +92,7 @@ class Attacker:
         if kind in ("unsigned", "wrong_key"):
             # Plausible: B1's newest state moved east, seq far ahead.
             n, e, d = last.pos_ned_m
-            forged = type(last)(1, last.seq + SEQ_AHEAD, last.time_s + 0.02,
+            forged = type(last)(1, last.seq + SEQ_AHEAD, last.time_utc_s + 0.02,
                                 (n, e + self.offset_e_m, d), last.vel_ned_mps,
                                 last.lat_deg, last.lon_deg, last.alt_m)
             frame = encode_state(forged, self.swarm,

@@ -30,7 +30,7 @@ def test_ardupilot_gets_attitudes_and_guided_and_keeps_a_mode_chosen_elsewhere(t
     path = write_scenario(tmp_path / "s.toml", swarm_id(), [1],
                           companion={"link_timeout_s": 0.3})
     c = companions(path, [1], firmware="ardupilot", output=True)[1]
-    t = [1.0]
+    t = [-0.02]                # the first fix at t = 0: the main leader on its trajectory
     m = fly_attitude(c, t)
     assert c.node.output_kind() == "attitude" and not c.fake.setpoints
     assert m.type_mask == 0x07 and (m.target_system, m.target_component) == (1, 1)
@@ -58,7 +58,7 @@ def test_auto_flies_acceleration_on_a_px4_that_advertises_it(tmp_path, companion
     path = write_scenario(tmp_path / "s.toml", swarm_id(), [1])
     c = companions(path, [1], output=True)[1]
     assert c.node.output.setting == "auto"
-    t = [1.0]
+    t = [-0.02]                # the first fix at t = 0: the main leader on its trajectory
 
     def step_fix():
         t[0] += 0.02

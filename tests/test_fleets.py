@@ -9,8 +9,8 @@ import math
 
 import numpy as np
 import pytest
-from repo_support import REPO
 from pymavlink import mavutil
+from repo_support import REPO
 
 from swarm.cli import main
 
@@ -20,15 +20,26 @@ ARDUPILOT, PX4 = 3, 12                       # HEARTBEAT.autopilot
 GUIDED, PX4_OFFBOARD = 15, 6 << 16
 
 
+ORIGIN = (47.397742, 8.545594, 0.0)         # the fleets' [origin], as paper_v5's
+
+
 def _read(path):
-    """(t_s, pos, vel) rows of LOCAL_POSITION_NED and the last HEARTBEAT."""
+    """(t_s, pos, vel) rows from GLOBAL_POSITION_INT, placed in the scenario's NED frame
+    with pymap3d (each vehicle's LOCAL_POSITION_NED is about its own origin), t_s its
+    UTC from SYSTEM_TIME (time_unix_usec - time_boot_ms); and the last HEARTBEAT."""
+    import pymap3d
     log = mavutil.mavlink_connection(str(path))
-    rows, hb = [], None
-    while (m := log.recv_match(type=["LOCAL_POSITION_NED", "HEARTBEAT"])) is not None:
-        if m.get_type() == "HEARTBEAT":
+    rows, hb, offset_ms = [], None, None
+    while (m := log.recv_match(type=["GLOBAL_POSITION_INT", "SYSTEM_TIME", "HEARTBEAT"])) is not None:
+        kind = m.get_type()
+        if kind == "HEARTBEAT":
             hb = m
-        else:
-            rows.append((m.time_boot_ms / 1000.0, m.x, m.y, m.z, m.vx, m.vy, m.vz))
+        elif kind == "SYSTEM_TIME":
+            offset_ms = m.time_unix_usec // 1000 - m.time_boot_ms
+        elif offset_ms is not None:
+            n, e, d = pymap3d.geodetic2ned(m.lat / 1e7, m.lon / 1e7, m.alt / 1000, *ORIGIN)
+            rows.append(((m.time_boot_ms + offset_ms) / 1000.0, n, e, d,
+                         m.vx / 100, m.vy / 100, m.vz / 100))
     log.close()
     return np.array(rows), hb
 
@@ -48,7 +59,7 @@ def test_fleet_forms_the_v_in_lockstep(fleet, firmware, tmp_path, capsys):
         assert hb.autopilot == firmware[s]
         assert hb.custom_mode == (GUIDED if firmware[s] == ARDUPILOT else PX4_OFFBOARD)
     rows = {s: r for s, (r, _) in logs.items()}
-    steady = rows[1][:, 0] >= 40.0
+    steady = rows[1][:, 0] >= rows[1][0, 0] + 40.0
     for follower, leader, az_c in V:
         lead, fol = rows[leader][steady], rows[follower][steady]
         assert np.array_equal(lead[:, 0], fol[:, 0])

@@ -73,12 +73,17 @@ def test_a_scenario_file_gives_the_starts_and_its_own_ports(formation_sitl, tmp_
         """))
     sitl = formation_sitl(scenario=path, speedup=2.0)
     assert sitl.sysids == [1, 7] and sitl.ports[1].companion == mine
-    m = wait_message(sitl.connect(7), "LOCAL_POSITION_NED", cond=lambda m: m.time_boot_ms > 1000)
-    t_s = m.time_boot_ms / 1000.0
-    # Heading east at 18 m/s from (200, -30, -80): east grows 18 m/s, north stays.
+    conn = sitl.connect(7)
+    first = wait_message(conn, "LOCAL_POSITION_NED")
+    m = wait_message(conn, "LOCAL_POSITION_NED",
+                     cond=lambda m: m.time_boot_ms > first.time_boot_ms + 1000)
+    # Its LOCAL_POSITION_NED is about its own home, the ground below its start, as a
+    # real EKF's: heading east at 18 m/s, 80 m up, north stays 0 and east grows 18 m/s
+    # (time_boot_ms counts from its own boot, before the run).
     assert abs(m.vy - 18.0) < 0.3 and abs(m.vx) < 0.3
-    assert abs(m.x - 200.0) < 0.5 and abs(m.y - (-30.0 + 18.0 * t_s)) < 1.0
-    assert abs(m.z + 80.0) < 1.0
+    assert abs(m.x) < 0.5 and abs(m.z + 80.0) < 1.0
+    dt_s = (m.time_boot_ms - first.time_boot_ms) / 1000.0
+    assert m.y - first.y == pytest.approx(18.0 * dt_s, abs=0.5)
 
 
 def test_a_signed_sitl_gives_signed_connections(formation_sitl):
@@ -138,6 +143,9 @@ def test_a_failing_test_still_ends_its_sitl(tmp_path):
     assert _gone(int(pid_file.read_text()))
 
 
+UTC_2026_S = 1_767_225_600.0      # 2026-01-01T00:00:00Z: bus stamps are UTC
+
+
 def test_two_bus_sessions_meet_on_loopback_and_decode_states(formation_zenoh):
     from messages.bus import VehicleState, encode_state, state_key
 
@@ -145,7 +153,7 @@ def test_two_bus_sessions_meet_on_loopback_and_decode_states(formation_zenoh):
     here = formation_zenoh()
     there = formation_zenoh(connect=here.endpoint)
     assert here.companion_args == ["--zenoh-connect", here.endpoint, "--no-multicast"]
-    state = VehicleState(sysid=4, seq=9, time_s=12.5, pos_ned_m=(10.0, -20.0, -100.0),
+    state = VehicleState(sysid=4, seq=9, time_utc_s=UTC_2026_S + 12.5, pos_ned_m=(10.0, -20.0, -100.0),
                          vel_ned_mps=(15.0, 0.0, 0.0), lat_deg=47.0, lon_deg=8.0, alt_m=100.0)
 
     def publish_and_read():
@@ -153,7 +161,8 @@ def test_two_bus_sessions_meet_on_loopback_and_decode_states(formation_zenoh):
         there.poll(swarm)
         return there.states.get((swarm, 4))
     got = wait_for(publish_and_read, 10.0, "the state across the two sessions")
-    assert (got.sysid, got.seq, got.time_s) == (4, 9, 12.5)
+    assert (got.sysid, got.seq) == (4, 9)
+    assert got.time_utc_s == pytest.approx(UTC_2026_S + 12.5, abs=1e-3)   # bus stamps are ms
     assert got.pos_ned_m == pytest.approx((10.0, -20.0, -100.0), abs=1e-6)
     with pytest.raises(ValueError, match="loopback"):
         formation_zenoh(connect="tcp/10.1.2.3:7447")

@@ -22,7 +22,7 @@ CONFIGS = REPO / "configs"
 def fly(name: str, tmp_path, duration_s: float | None = None):
     sc = scenario_mod.load(CONFIGS / name)
     run_lockstep(sc, tmp_path, duration_s)
-    return sc, read_run(tmp_path, sc.sysids)
+    return sc, read_run(tmp_path, sc.sysids, sc.companion.origin)
 
 
 def judged(sc, tracks, from_s: float):

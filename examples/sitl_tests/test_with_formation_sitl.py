@@ -19,10 +19,15 @@ PX4_OFFBOARD = 6 << 16                      # PX4 custom_mode: main mode 6 in bi
 def test_a_vehicle_streams_where_it_flies(formation_sitl):
     sitl = formation_sitl(vehicles=2, firmware="px4", speedup=2.0)
     conn = sitl.connect(sysid=2)            # listens on vehicle 2's companion port
-    msg = wait_message(conn, "LOCAL_POSITION_NED", cond=lambda m: m.time_boot_ms > 2000)
-    t_s = msg.time_boot_ms / 1000.0
-    assert abs(msg.x - 15.0 * t_s) < 1.0    # north at 15 m/s from the origin
-    assert abs(msg.y - 50.0) < 0.5 and abs(msg.z + 100.0) < 1.0
+    first = wait_message(conn, "LOCAL_POSITION_NED")
+    msg = wait_message(conn, "LOCAL_POSITION_NED",
+                       cond=lambda m: m.time_boot_ms > first.time_boot_ms + 2000)
+    # As on a real aircraft, LOCAL_POSITION_NED is about the vehicle's own home (the
+    # ground below its start) and time_boot_ms counts from its own boot: north at 15 m/s,
+    # 100 m up, on its own start's meridian.
+    dt_s = (msg.time_boot_ms - first.time_boot_ms) / 1000.0
+    assert abs(msg.x - first.x - 15.0 * dt_s) < 1.0
+    assert abs(msg.y) < 0.5 and abs(msg.z + 100.0) < 1.0
     assert conn.target_system == 2          # from its HEARTBEAT
 
 
