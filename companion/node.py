@@ -105,13 +105,7 @@ class Node:
         # Who ended OFFBOARD: after a gap in our own setpoint stream longer than the
         # vehicle's offboard timeout it was the vehicle's failsafe, and we take it back;
         # otherwise a pilot or a ground station chose another mode, and we leave it.
-        # The gap is judged on the vehicle's clock twice over: between the fixes our
-        # setpoints answered, and between our sends as the vehicle saw them (the wall gap
-        # times the vehicle clock's rate). A starved process that answers a backlog of
-        # fixes late leaves no gap in the first, but the vehicle saw one.
         self._last_sp_vehicle_s: float | None = None
-        self._last_sp_perf_s: float | None = None
-        self._rate_anchor: tuple[float, float] | None = None   # (rx perf s, vehicle s)
         self._stream_gap = False
         self._left_offboard = False
         self.released = False
@@ -172,7 +166,6 @@ class Node:
         self._setpoints_since_up = 0
         self.released = False          # a lost link is a failsafe: take the vehicle back
         self._stream_gap = False
-        self._rate_anchor = None
         self.link.request_streams(self.commands.submit, self.settings.rate_hz)
         if self.output.setting == "auto":
             self.advertises_accel = False
@@ -197,30 +190,13 @@ class Node:
             # whether our stream had a gap the vehicle's failsafe would act on.
             self._left_offboard = True
 
-    def _vehicle_clock_rate(self, fix: OwnFix) -> float:
-        """Vehicle seconds per wall second since the link came up: 1 on an aircraft, the
-        speedup on a sped-up SITL; 1 until a second of fixes has been seen."""
-        if self._rate_anchor is None:
-            return 1.0
-        rx0, t0 = self._rate_anchor
-        wall = fix.rx_perf_s - rx0
-        if wall < CLOCK_RATE_MIN_WINDOW_S:
-            return 1.0
-        return min(max((fix.time_utc_s - t0) / wall, 0.1), 100.0)
-
     def _act(self, fix: OwnFix) -> None:
         self.last_fix = fix
         time_s = fix.time_utc_s
         self.own_time_s = time_s
-        if self._rate_anchor is None:
-            self._rate_anchor = (fix.rx_perf_s, time_s)
         if (self._last_sp_vehicle_s is not None
                 and time_s - self._last_sp_vehicle_s > SETPOINT_TIMEOUT_DEFAULT_S):
             self._stream_gap = True    # long enough for the vehicle's offboard failsafe
-        if (self._last_sp_perf_s is not None
-                and (time.perf_counter() - self._last_sp_perf_s) * self._vehicle_clock_rate(fix)
-                > SETPOINT_TIMEOUT_DEFAULT_S):
-            self._stream_gap = True    # the same, as the vehicle saw our sends arrive
         if self._left_offboard:
             self._left_offboard = False
             ardupilot = self.vehicle is not None and self.vehicle.autopilot == AUTOPILOT_ARDUPILOT
@@ -239,7 +215,6 @@ class Node:
             self._setpoints_since_up += 1
             self._last_setpoint_s = self.clock()
             self._last_sp_vehicle_s = time_s
-            self._last_sp_perf_s = time.perf_counter()
         self.seq = (self.seq + 1) & 0xFFFFFFFF
         (pn, pe, pd), (vn, ve, vd) = fix.pos_ned_m, fix.vel_ned_mps
         state = VehicleState(self.sysid, self.seq, time_s, (float(pn), float(pe), float(pd)),
@@ -349,9 +324,6 @@ class Node:
                 f"setpoints {c['setpoints_tx']}, states tx {c['state_tx']} rx {c['state_rx']} "
                 f"dropped {c['bus_dropped']}, mav bad {c['mav_bad']}"
                 f"{'' if c['bus_signed'] else ', bus UNSIGNED'}")
-
-
-CLOCK_RATE_MIN_WINDOW_S = 1.0   # wall time before the vehicle clock's rate is trusted
 
 
 def _in_mode(hb: Heartbeat) -> bool:

@@ -66,6 +66,8 @@ class Host:
         self.max_lag_s = max_lag_s
         self.watchdog = watchdog          # callable returning True to stop the host
         self.clock = clock
+        for ep in endpoints:            # setpoint loss judged on our wall clock too
+            ep.control.watch_wall_clock(clock, self.speedup)
         self.stats = PacingStats()
         self.wall_s = 0.0
         self.epoch_us = endpoints[0].epoch_us if endpoints else int(time.time() * 1e6)

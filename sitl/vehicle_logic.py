@@ -75,6 +75,14 @@ class VehicleControl:
         self.fleet, self.cmd, self.i, self.params = fleet, cmd, i, params
         self.firmware = firmware
         self.last_setpoint_s: float | None = None
+        # A sped-up SITL that fell behind catches up by stepping back to back: simulated
+        # time then races ahead of the companions, whose setpoints are still on their way
+        # (or being written). The loss watchdog therefore also needs the stream silent on
+        # the wall clock, scaled by the speedup, before it acts (watch_wall_clock); the
+        # lockstep runner has no wall clock and judges on simulated time alone.
+        self._wall_clock = None
+        self._speedup = 1.0
+        self.last_setpoint_wall_s: float | None = None
         self.ap_mode = ARDUPLANE_MODE_LOITER                             # ArduPilot
         self._kind = Mode.OFFBOARD       # PX4: the kind of the last setpoint taken
 
@@ -126,6 +134,23 @@ class VehicleControl:
         return (self.last_setpoint_s is not None
                 and now_s - self.last_setpoint_s <= self.params.setpoint_timeout_s)
 
+    def watch_wall_clock(self, clock, speedup: float) -> None:
+        """Judge setpoint loss on ``clock`` (seconds, e.g. time.monotonic) as well."""
+        self._wall_clock, self._speedup = clock, float(speedup)
+
+    def _stream_lost(self, now_s: float) -> bool:
+        if self.setpoint_live(now_s):
+            return False
+        if self._wall_clock is None or self.last_setpoint_wall_s is None:
+            return True
+        wall_age_s = self._wall_clock() - self.last_setpoint_wall_s
+        return wall_age_s * self._speedup > self.params.setpoint_timeout_s
+
+    def _setpoint_taken(self, now_s: float) -> None:
+        self.last_setpoint_s = now_s
+        if self._wall_clock is not None:
+            self.last_setpoint_wall_s = self._wall_clock()
+
     def enter_hold(self) -> None:
         i = self.i
         if self.mode != Mode.HOLD:
@@ -157,7 +182,7 @@ class VehicleControl:
         if reason is not None:
             return reason
         self.cmd.accel_ned_mps2[self.i] = accel_ned_mps2
-        self.last_setpoint_s = now_s
+        self._setpoint_taken(now_s)
         self._kind = Mode.OFFBOARD
         if self.offboard:
             self.cmd.mode[self.i] = Mode.OFFBOARD
@@ -184,7 +209,7 @@ class VehicleControl:
         row[0], row[1] = roll_rad, pitch_rad
         if throttle is not None:
             row[2] = min(max(throttle, 0.0), 1.0)
-        self.last_setpoint_s = now_s
+        self._setpoint_taken(now_s)
         self._kind = Mode.ATTITUDE
         if self.firmware == ARDUPILOT or self.offboard:
             self.cmd.mode[self.i] = Mode.ATTITUDE
@@ -256,12 +281,12 @@ class VehicleControl:
         """Once per physics step, before it: the offboard loss watchdog (PX4), the GUIDED
         attitude timeout (ArduPilot)."""
         if self.firmware == ARDUPILOT:
-            if self.mode == Mode.ATTITUDE and not self.setpoint_live(now_s):
+            if self.mode == Mode.ATTITUDE and self._stream_lost(now_s):
                 self.enter_hold()
                 return (f"GUIDED attitude older than {self.params.setpoint_timeout_s:g} s: "
                         "level hold")
             return None
-        if self.offboard and not self.setpoint_live(now_s):
+        if self.offboard and self._stream_lost(now_s):
             self.enter_hold()
             return (f"Offboard setpoints lost for {self.params.setpoint_timeout_s:g} s: "
                     "holding")

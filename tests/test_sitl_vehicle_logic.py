@@ -38,6 +38,21 @@ def test_offboard_needs_a_live_stream_and_falls_back_after_the_timeout(control):
     assert control.cmd.hold_alt_m[0] == 123.0 and control.cmd.hold_speed_mps[0] == 16.5
 
 
+def test_a_sped_up_sitl_catching_up_does_not_fail_safe_on_setpoints_in_flight(control):
+    # At x4 a SITL that fell behind steps back to back: 0.6 s of simulated time pass in
+    # 10 ms of wall time, less than any companion needs to answer. The stream is lost
+    # only once it is also silent for the timeout on the wall clock at that speed
+    # (0.5 s / 4 = 0.125 s of wall).
+    wall = [100.0]
+    control.watch_wall_clock(lambda: wall[0], 4.0)
+    assert control.on_setpoint(encode_setpoint([0, 3, 0], 0, 1), now_s=1.0) is None
+    assert control.set_mode(1, 6, 0, now_s=1.0) == (ACCEPTED, None)
+    wall[0] = 100.01
+    assert control.tick(1.6) is None and control.mode == Mode.OFFBOARD
+    wall[0] = 100.13                                    # 0.13 s x 4 = 0.52 s > 0.5 s
+    assert "lost" in control.tick(1.61) and control.mode == Mode.HOLD
+
+
 def test_mode_numbers(control):
     assert control.set_mode(0, 4, 3, 0.0)[0] == DENIED          # custom-mode flag missing
     assert control.set_mode(1, 4, 4, 0.0)[0] == DENIED          # AUTO/MISSION: not here
