@@ -102,7 +102,7 @@ def zenoh_config(opts: ZenohOptions, lease_s: float) -> zenoh.Config:
     def put(key: str, value, flag: str) -> None:
         try:
             cfg.insert_json5(key, json.dumps(value))
-        except Exception as e:  # noqa: BLE001
+        except Exception as e:  # noqa: BLE001 - zenoh raises its own ZError and ValueError here
             raise ConfigError(f"{flag} {value!r}: {e}") from None
 
     if opts.mode is not None or not opts.config_file:

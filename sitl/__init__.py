@@ -11,6 +11,12 @@ import hashlib
 import os
 from pathlib import Path
 
+# The vehicles' numpy work is 3-vectors and small arrays: OpenBLAS worker threads buy
+# nothing and cost a thread per core. They are also the likeliest holders of the futex
+# a SIGTERMed formation-sitl was once found stuck on at exit, all threads in
+# futex_do_wait, after its launcher's SIGKILL. One thread, unless the user chose.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 
 def _numba_cache_dir() -> str:
     here = Path(__file__).resolve().parent

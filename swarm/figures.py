@@ -8,9 +8,9 @@ import matplotlib
 import numpy as np
 
 matplotlib.use("Agg")  # headless: runs write files, they never open windows
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402 - after use("Agg"), before any figure
 
-from swarm.metrics import RunSeries  # noqa: E402
+from swarm.metrics import RunSeries  # noqa: E402 - imports pyplot's users after the backend is set
 
 FIGURES = ("fig3_trajectories_3d.png", "fig4_distance.png", "fig5_diff_speed.png",
            "fig6_azimuth.png", "fig7_elevation.png", "top_view.png", "min_separation.png",

@@ -9,12 +9,12 @@ import json
 from pathlib import Path
 
 from swarm import scenario as scenario_mod
+from swarm.faults import JOURNAL
 from swarm.figures import write_figures
 from swarm.logs import read_run
 from swarm.metrics import metrics, series
 
 SCENARIO_COPY = "scenario.toml"
-from swarm.faults import JOURNAL  # noqa: E402  (what the faults did)
 
 
 def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
