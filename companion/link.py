@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from companion.fix import FixSupervisor, Origin
+from companion.fix import FixSupervisor, Origin, PlacedFix
 from messages.config import ConfigError
 from messages.mavlink_datagram import StreamFramer, datagram_messages
 from messages.mavlink_profile import (
@@ -135,16 +135,9 @@ class AutopilotVersion:
 
 
 @dataclass(frozen=True)
-class OwnFix:
-    """GLOBAL_POSITION_INT placed by companion.fix: our vehicle in the shared NED frame,
-    at the UTC its autopilot measured it."""
-    time_utc_s: float
-    time_boot_ms: int
-    pos_ned_m: np.ndarray
-    vel_ned_mps: np.ndarray
-    lat_deg: float
-    lon_deg: float
-    alt_m: float         # AMSL
+class OwnFix(PlacedFix):
+    """GLOBAL_POSITION_INT placed by companion.fix (PlacedFix: our vehicle in the shared
+    NED frame, at the UTC its autopilot measured it), and when its datagram was read."""
     rx_perf_s: float     # time.perf_counter() when its datagram was read (latency probe)
 
 
