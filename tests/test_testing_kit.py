@@ -108,6 +108,10 @@ def test_firmware_px4_runs_and_others_are_refused_or_passed_through(formation_si
         assert firmware_args("ardupilot") == ["--firmware", "ardupilot"]
         sitl = formation_sitl(firmware="ardupilot")
         assert "--firmware" in sitl.process.args and "ardupilot" in sitl.process.args
+        # An ArduPlane as a client sees it: autopilot MAV_AUTOPILOT_ARDUPILOTMEGA (3),
+        # a fixed wing (1), starting in LOITER (custom_mode 12).
+        hb = wait_message(sitl.connect(1), "HEARTBEAT", cond=lambda m: m.get_srcComponent() == 1)
+        assert (hb.autopilot, hb.type, hb.custom_mode) == (3, 1, 12)
     # Refused by the kit (no option, or not among its choices) or by formation-sitl itself.
     with pytest.raises((ValueError, RuntimeError), match="bogus"):
         formation_sitl(firmware="bogus")
