@@ -92,11 +92,6 @@ class Track:
         (a0, a1, a2), (b0, b1, b2) = self.vel[k], self.vel[k + 1]
         return (a0 + (b0 - a0) * u, a1 + (b1 - a1) * u, a2 + (b2 - a2) * u)
 
-    def accel_at(self, t_s: float) -> np.ndarray:
-        """Acceleration at t_s by a central difference of velocities (zero outside the
-        samples held: straight-line extrapolation has none)."""
-        return np.array(_kinematics(self, t_s)[1])
-
 
 def _kinematics(track: Track, t_s: float):
     """Velocity, acceleration, turn rate w = v x a / |v|^2 and dw/dt at t_s, by central
@@ -130,8 +125,8 @@ def slot_on_track(track: Track, t_s: float, slot: Slot, v_min_mps: float = 1.0,
                   preview_s: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The slot's position and velocity (NED) at t_s, and its acceleration preview_s
     later (module docstring)."""
-    x, y, z = slot_vector(slot)
-    t_then = t_s - x / max(math.hypot(*track.vel_at(t_s)), v_min_mps)
+    _, y, z = slot_vector(slot)
+    t_then = t_s - along_track_delay_s(slot, math.hypot(*track.vel_at(t_s)), v_min_mps)
     p, _ = track.at(t_then)
     v, _, w, _ = _kinematics(track, t_then)
     frame_then = velocity_frame_dcm(np.array(v))

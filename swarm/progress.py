@@ -36,16 +36,15 @@ def errors(scenario: Scenario, pos: dict, vel: dict) -> list[tuple[str, float, f
     return out
 
 
-def follower_errors(scenario: Scenario, pos: dict, vel: dict) -> str:
-    """'B2 d+0.12m az-0.3° el+0.1°  B3 ...' for the followers whose states are known."""
-    return "  ".join(f"{n} d{d:+.2f}m az{a:+.1f}° el{e:+.1f}°"
-                     for n, d, a, e in errors(scenario, pos, vel))
+def follower_errors(rows: list[tuple[str, float, float, float]]) -> str:
+    """'B2 d+0.12m az-0.3° el+0.1°  B3 ...' of ``errors``' rows."""
+    return "  ".join(f"{n} d{d:+.2f}m az{a:+.1f}° el{e:+.1f}°" for n, d, a, e in rows)
 
 
 def progress_line(t_s: float, scenario: Scenario, pos: dict, vel: dict) -> str:
     """Every follower's errors, or the summary of them when that is too long."""
-    full = f"t={t_s:5.1f}s  {follower_errors(scenario, pos, vel)}"
     rows = errors(scenario, pos, vel)
+    full = f"t={t_s:5.1f}s  {follower_errors(rows)}"
     if len(full) <= LINE_MAX or len(rows) <= FULL_LINE_FOLLOWERS:
         return full
     acc = scenario.acceptance

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 from repo_support import REPO, our_processes
+from tlog_support import read_placed
 
 from messages.mavlink_profile import AUTOPILOT_COMPID, decode_px4_custom_mode, is_hold, is_offboard
 from swarm.cli import main
@@ -26,26 +27,10 @@ def _run(tmp_path, name, *extra, config=None):
 
 
 def _positions(path: Path, sysid: int) -> dict[int, np.ndarray]:
-    """ms since the run's start -> position in the scenario's NED frame, read with
-    mavutil: GLOBAL_POSITION_INT placed with pymap3d (each vehicle's LOCAL_POSITION_NED
-    is about its own origin), its time_boot_ms put on the run's clock by SYSTEM_TIME (UTC
-    - boot), whose first one is sent at the start."""
-    import pymap3d
-    log = mavutil.mavlink_connection(str(path))
-    out = {}
-    offset_ms = start_ms = None
-    while (msg := log.recv_match(type=["GLOBAL_POSITION_INT", "SYSTEM_TIME"])) is not None:
-        if msg.get_srcSystem() != sysid:
-            continue
-        if msg.get_type() == "SYSTEM_TIME":
-            offset_ms = round(msg.time_unix_usec / 1000) - msg.time_boot_ms
-            start_ms = round(msg.time_unix_usec / 1000) if start_ms is None else start_ms
-        elif offset_ms is not None:
-            ned = pymap3d.geodetic2ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000,
-                                       47.397742, 8.545594, 0.0)        # the scenarios' [origin]
-            out[msg.time_boot_ms + offset_ms - start_ms] = np.array(ned)
-    log.close()
-    return out
+    """ms since the run's start -> position in the scenario's NED frame (tlog_support:
+    mavutil and pymap3d), on the run's clock from the first SYSTEM_TIME, sent at the start."""
+    p = read_placed(path, sysid)
+    return {int(t - p.first_utc_ms): x for t, x in zip(p.utc_ms, p.pos_ned_m)}
 
 
 def _at(track: dict[int, np.ndarray], t_ms: np.ndarray) -> np.ndarray:

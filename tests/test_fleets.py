@@ -9,8 +9,8 @@ import math
 
 import numpy as np
 import pytest
-from pymavlink import mavutil
 from repo_support import REPO
+from tlog_support import read_placed
 
 from swarm.cli import main
 
@@ -20,28 +20,11 @@ ARDUPILOT, PX4 = 3, 12                       # HEARTBEAT.autopilot
 GUIDED, PX4_OFFBOARD = 15, 6 << 16
 
 
-ORIGIN = (47.397742, 8.545594, 0.0)         # the fleets' [origin], as paper_v5's
-
-
 def _read(path):
-    """(t_s, pos, vel) rows from GLOBAL_POSITION_INT, placed in the scenario's NED frame
-    with pymap3d (each vehicle's LOCAL_POSITION_NED is about its own origin), t_s its
-    UTC from SYSTEM_TIME (time_unix_usec - time_boot_ms); and the last HEARTBEAT."""
-    import pymap3d
-    log = mavutil.mavlink_connection(str(path))
-    rows, hb, offset_ms = [], None, None
-    while (m := log.recv_match(type=["GLOBAL_POSITION_INT", "SYSTEM_TIME", "HEARTBEAT"])) is not None:
-        kind = m.get_type()
-        if kind == "HEARTBEAT":
-            hb = m
-        elif kind == "SYSTEM_TIME":
-            offset_ms = m.time_unix_usec // 1000 - m.time_boot_ms
-        elif offset_ms is not None:
-            n, e, d = pymap3d.geodetic2ned(m.lat / 1e7, m.lon / 1e7, m.alt / 1000, *ORIGIN)
-            rows.append(((m.time_boot_ms + offset_ms) / 1000.0, n, e, d,
-                         m.vx / 100, m.vy / 100, m.vz / 100))
-    log.close()
-    return np.array(rows), hb
+    """(t_s, pos, vel) rows of GLOBAL_POSITION_INT in the scenario's NED frame, t_s its
+    UTC (tlog_support: mavutil and pymap3d); and the last HEARTBEAT."""
+    p = read_placed(path)
+    return np.column_stack([p.utc_ms / 1000.0, p.pos_ned_m, p.vel_ned_mps]), p.heartbeat
 
 
 @pytest.mark.parametrize("fleet, firmware", [

@@ -119,25 +119,7 @@ def test_shared_frame_option_gives_one_origin_and_one_clock(tmp_path, procs):
     c1, c2, gcs = Client(), Client(), Client()
     try:
         scen = tmp_path / "two.toml"
-        scen.write_text(textwrap.dedent(f"""
-            [origin]
-            lat_deg = 47.0
-            lon_deg = 8.0
-            alt_m = 0.0
-            [[vehicles]]
-            sysid = 1
-            pos_ned_m = [0.0, 0.0, -100.0]
-            vel_body_mps = [15.0, 0.0, 0.0]
-            companion_port = {c1.port}
-            gcs_port = {gcs.port}
-            [[vehicles]]
-            sysid = 2
-            pos_ned_m = [-20.0, 30.0, -110.0]
-            vel_body_mps = [15.0, 0.0, 0.0]
-            heading_deg = 0.0
-            companion_port = {c2.port}
-            gcs_port = {gcs.port}
-            """))
+        scen.write_text(textwrap.dedent(TWO.format(c1=c1.port, c2=c2.port, gcs=gcs.port)))
         procs.append(_spawn(["--scenario", str(scen), "--speedup", "2", "--shared-frame"]))
         a = c1.wait("LOCAL_POSITION_NED", 20.0)
         b = c2.wait("LOCAL_POSITION_NED", 5.0, cond=lambda m: m.time_boot_ms >= a.time_boot_ms)

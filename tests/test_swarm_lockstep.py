@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 from repo_support import REPO
+from tlog_support import read_placed
 
 from swarm.cli import main
 
@@ -18,24 +19,13 @@ CONFIGS = REPO / "configs"
 
 
 def _last_positions(run_dir, sysids):
-    """Each vehicle's last GLOBAL_POSITION_INT, read with mavutil and placed in the
-    scenario's NED frame with pymap3d (neither swarm.logs nor messages.frames), timed in
+    """Each vehicle's last GLOBAL_POSITION_INT placed in the scenario's NED frame
+    (tlog_support: mavutil and pymap3d, neither swarm.logs nor messages.frames), timed in
     UTC by its SYSTEM_TIME: (utc_s, boot_ms, pos_ned_m, vel_ned_mps)."""
-    import pymap3d
-    lat0, lon0, alt0 = 47.397742, 8.545594, 0.0      # configs/paper_v5.toml [origin]
     out = {}
     for s in sysids:
-        log = mavutil.mavlink_connection(str(run_dir / f"vehicle_{s}.tlog"))
-        last = clock = None
-        while (msg := log.recv_match(type=["GLOBAL_POSITION_INT", "SYSTEM_TIME"])) is not None:
-            if msg.get_type() == "SYSTEM_TIME":
-                clock = msg.time_unix_usec / 1000 - msg.time_boot_ms
-            else:
-                last = msg
-        log.close()
-        pos = pymap3d.geodetic2ned(last.lat / 1e7, last.lon / 1e7, last.alt / 1000, lat0, lon0, alt0)
-        out[s] = ((last.time_boot_ms + clock) / 1000, last.time_boot_ms, np.array(pos),
-                  np.array([last.vx, last.vy, last.vz]) / 100)
+        p = read_placed(run_dir / f"vehicle_{s}.tlog")
+        out[s] = (p.utc_ms[-1] / 1000, int(p.boot_ms[-1]), p.pos_ned_m[-1], p.vel_ned_mps[-1])
     return out
 
 
