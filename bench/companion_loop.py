@@ -17,6 +17,11 @@ so every peer is in its graph and is checked for collision avoidance). Measured:
   as a share of one core;
 - resident memory (VmRSS, VmHWM) from /proc/<pid>/status.
 
+Each round also runs the I/O-only floor (bench.companion_floor: the same sockets,
+subscriptions and message flow, none of the work) in the same harness, just before the
+companion, so the companion's share is read against what its I/O alone costs on the
+same machine at the same moment.
+
 Figures only, no pass/fail; on a 2-core machine the bench itself competes for the CPU.
 """
 from __future__ import annotations
@@ -40,6 +45,7 @@ from messages.bus import VehicleState, encode_state, state_key
 SWARM = "bench"
 SYSID = 2
 WARMUP_S = 3.0
+FLOOR = "I/O-only floor (bench.companion_floor)"
 
 
 def _scenario(path: Path, peers: int, port: int) -> None:
@@ -83,10 +89,13 @@ def _mem_kib(pid: int) -> dict[str, int]:
     return out
 
 
-def run(seconds: float, peers: int, rate_hz: float, zenoh_runtime: str | None = None) -> dict:
+def run(seconds: float, peers: int, rate_hz: float, zenoh_runtime: str | None = None,
+        floor: bool = False, peer_every: int = 1) -> dict:
     """One measurement. ``zenoh_runtime``: the child's ZENOH_RUNTIME (None: the
     companion's own choice, companion.bus_node.ONE_WORKER_ZENOH_RUNTIME; "()": Zenoh's
-    defaults)."""
+    defaults). ``floor``: run bench.companion_floor instead of the companion.
+    ``peer_every``: the peers publish every that many own fixes (the state rate is
+    rate_hz / peer_every)."""
     with tempfile.TemporaryDirectory() as tmp:
         udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         udp.bind(("127.0.0.1", 0))
@@ -95,10 +104,15 @@ def run(seconds: float, peers: int, rate_hz: float, zenoh_runtime: str | None = 
         path = Path(tmp) / "bench.toml"
         _scenario(path, peers, port)
         zport = _free_tcp()
-        child = subprocess.Popen(
-            [sys.executable, "-m", "companion.cli", "--sysid", str(SYSID), "--config", str(path),
-             "--mavlink", f"udpin:127.0.0.1:{port}", "--no-multicast",
-             "--zenoh-listen", f"tcp/127.0.0.1:{zport}"], stdin=subprocess.DEVNULL,
+        if floor:
+            cmd = [sys.executable, "-m", "bench.companion_floor", "--sysid", str(SYSID),
+                   "--swarm", SWARM, "--mavlink", f"udpin:127.0.0.1:{port}",
+                   "--zenoh-listen", f"tcp/127.0.0.1:{zport}"]
+        else:
+            cmd = [sys.executable, "-m", "companion.cli", "--sysid", str(SYSID), "--config", str(path),
+                   "--mavlink", f"udpin:127.0.0.1:{port}", "--no-multicast",
+                   "--zenoh-listen", f"tcp/127.0.0.1:{zport}"]
+        child = subprocess.Popen(cmd, stdin=subprocess.DEVNULL,
             stderr=subprocess.PIPE, text=True, env=_child_env(zenoh_runtime))
         cfg = zenoh.Config()
         cfg.insert_json5("mode", '"peer"')
@@ -107,7 +121,7 @@ def run(seconds: float, peers: int, rate_hz: float, zenoh_runtime: str | None = 
         fake = FakeAutopilot(SYSID, ("127.0.0.1", port))
         session = zenoh.open(cfg)
         try:
-            return _drive(child, fake, session, seconds, peers, rate_hz)
+            return _drive(child, fake, session, seconds, peers, rate_hz, peer_every)
         finally:
             session.close()
             fake.close()
@@ -125,7 +139,7 @@ def _child_env(zenoh_runtime: str | None) -> dict[str, str]:
     return env
 
 
-def _drive(child, fake, session, seconds, peers, rate_hz) -> dict:
+def _drive(child, fake, session, seconds, peers, rate_hz, peer_every) -> dict:
     period = 1.0 / rate_hz
     pubs = {k: session.declare_publisher(state_key(SWARM, k), express=True)
             for k in range(1, peers + 2) if k != SYSID}
@@ -169,7 +183,7 @@ def _drive(child, fake, session, seconds, peers, rate_hz) -> dict:
         # Peers publish half a period later: their phases are independent of ours.
         listen_until(next_s + period / 2)
         t_peer_s = time.monotonic() - t0 + 1.0
-        for k, pub in pubs.items():
+        for k, pub in (pubs.items() if seq % peer_every == 0 else ()):
             pub.put(encode_state(VehicleState(k, seq, fake.utc_s(t_peer_s),
                                               tuple(_pos(k) + vel * t_peer_s),
                                               tuple(vel), 47.4, 8.5, 100.0), SWARM))
@@ -179,17 +193,22 @@ def _drive(child, fake, session, seconds, peers, rate_hz) -> dict:
         sent = {k: v for k, v in sent.items() if k >= t_ms - 1000}
     wall = time.monotonic() - w0
     cpu = _cpu_s(child.pid) - cpu0
-    lat_us = np.array(lat) * 1e6
-    return {"samples": len(lat), "expected": int(seconds * rate_hz),
-            "lat_median_us": float(np.median(lat_us)), "lat_p99_us": float(np.percentile(lat_us, 99)),
-            "lat_max_us": float(lat_us.max()), "cpu_share": cpu / wall, **_mem_kib(child.pid)}
+    out = {"samples": len(lat), "expected": int(seconds * rate_hz), "cpu_share": cpu / wall,
+           **_mem_kib(child.pid)}
+    if lat:                          # the floor's ready-made setpoint pairs with no fix
+        lat_us = np.array(lat) * 1e6
+        out.update(lat_median_us=float(np.median(lat_us)), lat_p99_us=float(np.percentile(lat_us, 99)),
+                   lat_max_us=float(lat_us.max()))
+    return out
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.companion_loop", description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=10.0, help="measurement window (after 3 s warm-up)")
     p.add_argument("--peers", type=int, default=10)
-    p.add_argument("--rate", type=float, default=50.0, help="own-state and peer-state rate, Hz")
+    p.add_argument("--rate", type=float, default=50.0, help="own-fix (and guidance) rate, Hz")
+    p.add_argument("--state-rate", type=float, default=None,
+                   help="the peers' state rate, Hz, a divisor of --rate (default: --rate)")
     p.add_argument("--rounds", type=int, default=3,
                    help="repeat the measurement (the machine's noise only adds: the "
                         "lowest round is the closest to the companion's own cost)")
@@ -197,34 +216,42 @@ def main(argv=None) -> int:
                    help="in every round, also measure with Zenoh's default runtimes "
                         "(ZENOH_RUNTIME='()') instead of the companion's one worker")
     a = p.parse_args(argv)
-    runs: list[tuple[str, str | None]] = [("one Zenoh worker (the companion's default)", None)]
+    peer_every = max(1, round(a.rate / a.state_rate)) if a.state_rate else 1
+    # (label, ZENOH_RUNTIME, floor): the floor first, so each companion round has its
+    # floor measured just before it, under the same load.
+    runs: list[tuple[str, str | None, bool]] = [
+        (FLOOR, None, True), ("companion, one Zenoh worker (its default)", None, False)]
     if a.vs_zenoh_defaults:
-        runs.append(("Zenoh's default runtimes", "()"))
-    print(f"formation-companion, {a.peers} peers at {a.rate:g} Hz, {a.seconds:g} s window "
+        runs.append(("companion, Zenoh's default runtimes", "()", False))
+    print(f"formation-companion at {a.rate:g} Hz, {a.peers} peers at {a.rate / peer_every:g} Hz, "
+          f"{a.seconds:g} s window "
           f"(after {WARMUP_S:g} s warm-up)")
-    cpu: dict[str, list[float]] = {label: [] for label, _ in runs}
+    cpu: dict[str, list[float]] = {label: [] for label, _, _ in runs}
     for k in range(a.rounds):
-        for label, runtime in runs:
+        for label, runtime, floor in runs:
             print(f" round {k + 1}, {label}")
-            r = run(a.seconds, a.peers, a.rate, runtime)
+            r = run(a.seconds, a.peers, a.rate, runtime, floor, peer_every)
             cpu[label].append(r["cpu_share"])
             _print(r)
     for label, shares in cpu.items():
         pct = 100 * np.array(shares)
         print(f"CPU, {label}, {len(pct)} rounds: lowest {pct.min():.1f} %, median "
-              f"{np.median(pct):.1f} %, highest {pct.max():.1f} %   (target < 5 %)")
-    if len(runs) > 1:
-        mine, theirs = (np.array(cpu[label]) for label, _ in runs)
-        print(f"CPU, one worker / Zenoh's defaults, round by round: "
-              f"{', '.join(f'{x:.2f}' for x in mine / theirs)}")
+              f"{np.median(pct):.1f} %, highest {pct.max():.1f} %")
+    floor_cpu = np.array(cpu[FLOOR])
+    for label, _, floor in runs[1:]:
+        mine = np.array(cpu[label])
+        print(f"CPU, {label} / floor, round by round: {', '.join(f'{x:.2f}' for x in mine / floor_cpu)};"
+              f" above the floor: {', '.join(f'{100 * x:.1f}' for x in mine - floor_cpu)} %"
+              f"   (target: companion <= 4 %)")
     return 0
 
 
 def _print(r: dict) -> None:
-    print(f"  setpoints paired     {r['samples']} of ~{r['expected']}")
-    print(f"  latency own state -> setpoint (incl. 2 UDP hops): median {r['lat_median_us']:.0f} us, "
-          f"p99 {r['lat_p99_us']:.0f} us, max {r['lat_max_us']:.0f} us   (target p99 < 2000 us)")
-    print(f"  CPU                  {100 * r['cpu_share']:.1f} % of one core   (target < 5 %)")
+    if "lat_median_us" in r:
+        print(f"  setpoints paired     {r['samples']} of ~{r['expected']}")
+        print(f"  latency own state -> setpoint (incl. 2 UDP hops): median {r['lat_median_us']:.0f} us, "
+              f"p99 {r['lat_p99_us']:.0f} us, max {r['lat_max_us']:.0f} us   (target p99 < 2000 us)")
+    print(f"  CPU                  {100 * r['cpu_share']:.1f} % of one core")
     print(f"  memory               RSS {r.get('VmRSS', 0) / 1024:.1f} MiB, "
           f"peak {r.get('VmHWM', 0) / 1024:.1f} MiB")
 

@@ -125,8 +125,8 @@ class FixSupervisor:
         self.newest_boot_ms: int | None = None
         self.skew_ms = 0                         # |vehicle UTC - host UTC| at the last SYSTEM_TIME
         self._clock_candidate: tuple[float, int] | None = None   # (offset, agreeing count)
-        self._track: tuple[int, np.ndarray, np.ndarray] | None = None      # boot ms, pos, vel
-        self._candidate: tuple[int, int, np.ndarray, np.ndarray] | None = None  # start ms, ...
+        self._track: tuple[int, list[float], list[float]] | None = None      # boot ms, pos, vel
+        self._candidate: tuple[int, int, list[float], list[float]] | None = None  # start ms, ...
         self._last_fix_ms: int | None = None
         self._stale_run = 0
         self._last_good_wall_s: float | None = None
@@ -199,12 +199,15 @@ class FixSupervisor:
         self._stale_run = 0
         pos, vel, lat, lon, alt = place_global_position(self.origin, lat_e7, lon_e7, alt_mm,
                                                         vx_cms, vy_cms, vz_cms)
-        if not (math.isfinite(float(pos.sum() + vel.sum())) and math.hypot(*pos) <= MAX_POS_M
-                and math.hypot(*vel) <= MAX_SPEED_MPS):
+        # Plain floats for the checks: they run at 50 Hz, and numpy's per-call cost on
+        # 3-vectors is most of what they would take.
+        p, v = pos.tolist(), vel.tolist()
+        if not (math.isfinite(p[0] + p[1] + p[2] + v[0] + v[1] + v[2])
+                and math.hypot(*p) <= MAX_POS_M and math.hypot(*v) <= MAX_SPEED_MPS):
             self.counters["fix_invalid"] += 1
             return None
         self._last_fix_ms = time_boot_ms
-        if not self._consistent(time_boot_ms, pos, vel):
+        if not self._consistent(time_boot_ms, p, v):
             return self._refuse(FIX_POSITION_JUMP)
         problem = self._clock_problem(time_boot_ms)
         if problem is not None:
@@ -222,13 +225,13 @@ class FixSupervisor:
         self.state = state
         return None
 
-    def _predicts(self, track, boot_ms: int, pos: np.ndarray) -> bool:
+    def _predicts(self, track, boot_ms: int, pos: list[float]) -> bool:
         t_ms, p, v = track
         dt = (boot_ms - t_ms) / 1000.0
         gate = self.jump_gate_m + 0.5 * JUMP_ACCEL_MPS2 * dt * dt
-        return float(np.linalg.norm(pos - (p + v * dt))) <= gate
+        return math.dist(pos, (p[0] + v[0] * dt, p[1] + v[1] * dt, p[2] + v[2] * dt)) <= gate
 
-    def _consistent(self, boot_ms: int, pos: np.ndarray, vel: np.ndarray) -> bool:
+    def _consistent(self, boot_ms: int, pos: list[float], vel: list[float]) -> bool:
         """True if the fix continues the track (which it then extends)."""
         track = self._track
         if track is None or (boot_ms - track[0]) / 1000.0 > TRACK_MAX_GAP_S:

@@ -41,13 +41,13 @@ from __future__ import annotations
 
 import os
 import socket
+import struct
 import termios
 import time
 import tty
 from collections import Counter
 from dataclasses import dataclass
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from companion.fix import FixSupervisor, Origin, PlacedFix
@@ -58,7 +58,6 @@ from messages.mavlink_profile import (
     AUTOPILOT_PX4,
     COMPANION_COMPID,
     Px4Mode,
-    accel_refusal,
     advertises_accel_setpoints,
     decode_px4_custom_mode,
     encode_attitude_target,
@@ -70,6 +69,7 @@ MAX_DATAGRAM = 2048
 MAX_DATAGRAMS_PER_POLL = 256      # a flood can't starve the bus and the status
 RCVBUF_BYTES = 1 << 20
 SERIAL_READ_BYTES = 4096
+_FLOAT32X3 = struct.Struct("<3f")  # a setpoint's acceleration as the wire carries it
 SYSTEM_TIME_HZ = 1.0              # asked of the autopilot: PX4's default, ArduPilot's EXTRA3
 # termios speeds a companion's UART may run at (PX4 TELEM2 and ArduPilot SERIALn_BAUD
 # offer 57600..921600; 1500000 for fast onboard links).
@@ -182,6 +182,7 @@ class AutopilotLink:
             mav.MAVLINK_MSG_ID_COMMAND_ACK: self._command_ack,
             mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
         }
+        self._wanted = frozenset(self._decoders)
 
     def fileno(self) -> int:
         if self.serial_fd is not None:
@@ -235,7 +236,7 @@ class AutopilotLink:
             self._messages(self.framer.feed(data), None, time.perf_counter(), out)
 
     def _datagram(self, data: bytes, addr, rx_perf_s: float, out: list) -> None:
-        msgs, cut_short = datagram_messages(self.mav, data)
+        msgs, cut_short = datagram_messages(self.mav, data, self._wanted)
         if cut_short:
             self.counters["mav_bad"] += 1
         self._messages(msgs, addr, rx_perf_s, out)
@@ -348,15 +349,15 @@ class AutopilotLink:
     def send_setpoint(self, accel_ned_mps2) -> bool:
         """SET_POSITION_TARGET_LOCAL_NED (messages.mavlink_profile); False if refused
         (non-finite or absurd: never on the wire) or not sent."""
-        if accel_refusal(accel_ned_mps2) is not None:
+        try:
+            msg = encode_setpoint(accel_ned_mps2, self.last_time_boot_ms, self.sysid, AUTOPILOT_COMPID)
+        except ValueError:
             self.counters["setpoints_refused"] += 1
             return False
-        msg = encode_setpoint(accel_ned_mps2, self.last_time_boot_ms, self.sysid, AUTOPILOT_COMPID)
         ok = self._send(msg)
         if ok:
             self.counters["setpoints_tx"] += 1
-            self.last_setpoint_ned_mps2 = (float(np.float32(msg.afx)), float(np.float32(msg.afy)),
-                                           float(np.float32(msg.afz)))
+            self.last_setpoint_ned_mps2 = _FLOAT32X3.unpack(_FLOAT32X3.pack(msg.afx, msg.afy, msg.afz))
         return ok
 
     def send_attitude(self, roll_rad: float, pitch_rad: float, throttle: float) -> bool:

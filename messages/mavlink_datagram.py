@@ -14,6 +14,13 @@ decode is a ``MAVLink_bad_data`` with pymavlink's reason ("Invalid signature" fo
 refused signature, "invalid MAVLink CRC ..." and so on); an unknown message id is a
 ``MAVLink_unknown``. A datagram that ends inside a frame says so (``cut_short``) instead
 of leaving bytes in a parser buffer to swallow the next datagram.
+
+``wanted``: the message ids the caller reads. A frame of any other id is passed over
+unread, by the id in its header, before pymavlink's CRC check and message object, which
+are most of the cost of a frame: an autopilot streams a dozen messages a companion has
+no use for (PX4's onboard link sends ATTITUDE, VFR_HUD, ... at up to 50 Hz each). Safe
+on a datagram, whose frame boundaries are given; not on a byte stream (StreamFramer),
+where a false start's length must not be believed unchecked.
 """
 from __future__ import annotations
 
@@ -26,8 +33,10 @@ _V2_OVERHEAD = mav.HEADER_LEN_V2 + 2                            # header 10 + CR
 _SIGNATURE = mav.MAVLINK_SIGNATURE_BLOCK_LEN                    # 13
 
 
-def datagram_messages(parser: mav.MAVLink, data: bytes) -> tuple[list, bool]:
-    """(messages, cut_short) of one datagram, decoded by ``parser``. Never raises."""
+def datagram_messages(parser: mav.MAVLink, data: bytes,
+                      wanted: frozenset[int] | None = None) -> tuple[list, bool]:
+    """(messages, cut_short) of one datagram, decoded by ``parser``; with ``wanted``, only
+    the frames of those message ids. Never raises."""
     out: list = []
     i, n = 0, len(data)
     while i < n:
@@ -49,6 +58,12 @@ def datagram_messages(parser: mav.MAVLink, data: bytes) -> tuple[list, bool]:
             length = data[i + 1] + _V1_OVERHEAD
         if n - i < length:
             return out, True
+        if wanted is not None:
+            msgid = (data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16 if magic == _V2
+                     else data[i + 5])
+            if msgid not in wanted:
+                i += length
+                continue
         frame = bytearray(data[i:i + length])
         i += length
         if flags & ~_SIGNED:

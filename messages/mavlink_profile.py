@@ -93,10 +93,10 @@ def encode_setpoint(accel_ned_mps2, time_boot_ms: int, target_system: int,
     Raises ValueError for a setpoint the vehicle would refuse, so the bug shows at the
     sender.
     """
-    a = np.asarray(accel_ned_mps2, dtype=float).reshape(3)
+    a = np.reshape(accel_ned_mps2, 3).tolist()
     reason = accel_refusal(a)
     if reason is not None:
-        raise ValueError(f"setpoint {a.tolist()}: {reason}")
+        raise ValueError(f"setpoint {a}: {reason}")
     return mavlink2.MAVLink_set_position_target_local_ned_message(
         int(time_boot_ms) & 0xFFFFFFFF, target_system, target_component, SETPOINT_FRAME,
         SETPOINT_TYPE_MASK, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,

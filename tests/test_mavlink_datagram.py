@@ -119,3 +119,37 @@ def test_signature_refusals_keep_pymavlinks_reason():
 
 def test_empty_datagram_is_nothing():
     assert datagram_messages(mav.MAVLink(None), b"") == ([], False)
+
+
+_HB, _LPN = mav.MAVLINK_MSG_ID_HEARTBEAT, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.sampled_from(GOOD), min_size=1, max_size=5),
+       st.sets(st.sampled_from([_HB, _LPN, mav.MAVLINK_MSG_ID_FOLLOW_TARGET])))
+def test_wanted_gives_exactly_the_frames_of_those_ids_in_order(frames, wanted):
+    data = b"".join(frames)
+    every, _ = datagram_messages(SignatureFirstMAVLink(None), data)
+    some, cut = datagram_messages(SignatureFirstMAVLink(None), data, frozenset(wanted))
+    assert [m.get_msgbuf() for m in some] == [m.get_msgbuf() for m in every
+                                             if m.get_msgId() in wanted]
+    assert not cut
+
+
+def test_unwanted_frames_are_passed_over_by_their_header_id_even_if_damaged():
+    # LOCAL_POSITION_NED (id 32) with a broken CRC, a HEARTBEAT, a MAVLink 1 HEARTBEAT:
+    # reading HEARTBEATs only, the damaged frame is never checked, both HEARTBEATs come out.
+    bad = bytearray(GOOD[0])
+    bad[-1] ^= 0xFF
+    msgs, cut = datagram_messages(mav.MAVLink(None), bytes(bad) + GOOD[1] + GOOD[3],
+                                  frozenset({_HB}))
+    assert [m.get_type() for m in msgs] == ["HEARTBEAT", "HEARTBEAT"] and not cut
+    # A damaged frame of a wanted id is still refused, as without the filter.
+    msgs, _ = datagram_messages(mav.MAVLink(None), bytes(bad) + GOOD[1], frozenset({_LPN}))
+    assert len(msgs) == 1 and isinstance(msgs[0], mav.MAVLink_bad_data) and "CRC" in msgs[0].reason
+
+
+def test_a_frame_cut_short_is_said_whether_wanted_or_not():
+    for wanted in (frozenset({_HB}), frozenset({_LPN})):
+        _, cut = datagram_messages(mav.MAVLink(None), GOOD[1] + GOOD[0][:-1], wanted)
+        assert cut
