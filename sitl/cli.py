@@ -11,10 +11,12 @@ A bad option or config prints one line and exits 2; SIGINT/SIGTERM end the run c
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import signal
 import sys
 import threading
+from pathlib import Path
 
 from messages.config import ConfigError
 from messages.distribution import resolve_scenario, version
@@ -55,7 +57,8 @@ def _parser() -> argparse.ArgumentParser:
     run = p.add_argument_group("run")
     run.add_argument("--speedup", type=float, default=1.0, help="x real time (default 1)")
     run.add_argument("--duration", type=float, help="stop after this many simulated seconds")
-    run.add_argument("--log-dir", metavar="DIR", help="write vehicle_<sysid>.tlog files here")
+    run.add_argument("--log-dir", metavar="DIR", help="write vehicle_<sysid>.tlog files here, "
+                     "and the pacing figures (sitl_pacing.json) at the end")
     run.add_argument("--setpoint-timeout", type=float, default=None,
                      help="COM_OF_LOSS_T, s (default 0.5)")
     run.add_argument("--firmware", choices=FIRMWARES, default=PX4,
@@ -88,6 +91,7 @@ def _run(args) -> int:
     from messages.mavlink_profile import SETPOINT_TIMEOUT_DEFAULT_S
     from sitl.airframe import load_airframe
     from sitl.autopilot import load_autopilot
+    from sitl.host import PACING_FILE
     from sitl.launch import LinkOptions, build_host, read_signing_key
     from sitl.params import SETPOINT_TIMEOUT_RANGE_S
     from sitl.scenario_file import load_scenario, single_vehicle
@@ -137,6 +141,10 @@ def _run(args) -> int:
     finally:
         host.close()
     say(f"formation-sitl: {stats.summary(host.fleet.time_s, host.wall_s)}")
+    if args.log_dir:
+        # For the launcher, which judges whether the simulation kept its pace.
+        (Path(args.log_dir) / PACING_FILE).write_text(
+            json.dumps(stats.as_dict(host.fleet.time_s, host.wall_s), indent=1) + "\n")
     for ep in host.endpoints:
         bad = {k: v for k, v in sorted(ep.counters.items())
                if k.startswith("rx_") and k not in ("rx_datagrams", "rx_msgs") or "refused" in k}

@@ -26,6 +26,7 @@ from sitl.streams import FleetSnapshot
 
 TLOG_FLUSH_TICKS = 10         # 50 ms of simulated time at 200 Hz
 WATCHDOG_PERIOD_S = 0.5       # how often ``watchdog`` (the parent-death check) runs
+PACING_FILE = "sitl_pacing.json"   # PacingStats.as_dict, written in --log-dir at the end
 
 
 @dataclass
@@ -44,6 +45,13 @@ class PacingStats:
     @property
     def lag_mean_s(self) -> float:
         return self.lag_sum_s / self.ticks if self.ticks else 0.0
+
+    def as_dict(self, sim_s: float, wall_s: float) -> dict:
+        """The figures of ``summary``, for a launcher to judge the run by."""
+        return {"ticks": self.ticks, "sim_s": sim_s, "wall_s": wall_s, "missed": self.missed,
+                "miss_rate": self.miss_rate, "lag_mean_s": self.lag_mean_s,
+                "lag_max_s": self.lag_max_s, "resets": self.resets,
+                "load": self.busy_s / max(wall_s, 1e-9)}
 
     def summary(self, sim_s: float, wall_s: float) -> str:
         return (f"{self.ticks} ticks, sim {sim_s:.2f} s in wall {wall_s:.2f} s, "

@@ -2,6 +2,7 @@
 and .tlog files that pymavlink's tools read even after a SIGKILL."""
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -156,6 +157,11 @@ def test_sigterm_ends_cleanly_and_a_killed_run_leaves_readable_tlogs(tmp_path, p
             out, err = p.communicate(timeout=10)
             if sig == signal.SIGTERM:
                 assert p.returncode == 0 and "ticks" in out and "Traceback" not in err
+                # The pacing figures for a launcher: one tick per 5 ms simulated (200 Hz).
+                pacing = json.loads((logs / "sitl_pacing.json").read_text())
+                assert pacing["sim_s"] >= 2.0
+                assert abs(pacing["ticks"] - pacing["sim_s"] * 200) <= 1
+                assert 0 <= pacing["missed"] <= pacing["ticks"] and pacing["lag_mean_s"] >= 0
             tlog = logs / "vehicle_5.tlog"
             log = mavutil.mavlink_connection(str(tlog))
             types = set()
