@@ -59,6 +59,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="32-byte swarm key for the bus states only, the autopilot link "
                         "unsigned (overrides [security] key_file; formation-swarm run "
                         "passes the key it made for the run)")
+    p.add_argument("--mute-unread-streams", action="store_true",
+                   help="ask the autopilot to stop the streams the companion does not read "
+                        "(SET_MESSAGE_INTERVAL -1), so it wakes ~50 times a second instead "
+                        "of ~270: only on a link that serves the companion alone")
     z = p.add_argument_group("bus (Zenoh; peer mode, multicast scouting on, by default)")
     z.add_argument("--zenoh-config", metavar="JSON5", help="a Zenoh config file "
                    "(routers, TLS, ...); the options below override it")
@@ -123,7 +127,8 @@ def _run(args, say) -> int:
         try:
             node = Node(link, bus, controller, settings, scenario.swarm_id, say,
                         0.0 if args.quiet else PRINT_INTERVAL_S,
-                        output=scenario.output_for(args.sysid))
+                        output=scenario.output_for(args.sysid),
+                        mute_unread_streams=args.mute_unread_streams)
             if not args.quiet:
                 say(f"{controller.node.name} on swarm {scenario.swarm_id!r}, autopilot {url}, "
                     f"output {node.output.setting}, guidance at {settings.rate_hz:g} Hz, "

@@ -183,6 +183,7 @@ class AutopilotLink:
             mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
         }
         self._wanted = frozenset(self._decoders)
+        self.unread_ids: set[int] = set()      # message ids that came and were not read
 
     def fileno(self) -> int:
         if self.serial_fd is not None:
@@ -236,7 +237,7 @@ class AutopilotLink:
             self._messages(self.framer.feed(data), None, time.perf_counter(), out)
 
     def _datagram(self, data: bytes, addr, rx_perf_s: float, out: list) -> None:
-        msgs, cut_short = datagram_messages(self.mav, data, self._wanted)
+        msgs, cut_short = datagram_messages(self.mav, data, self._wanted, self.unread_ids)
         if cut_short:
             self.counters["mav_bad"] += 1
         self._messages(msgs, addr, rx_perf_s, out)
@@ -320,6 +321,14 @@ class AutopilotLink:
         if self.url.mode == "udpin":
             self.peer = None           # keep listening; the next HEARTBEAT names the sender
         return LinkLost(silent_s)
+
+    def mute_unread_streams(self, submit, muted: set[int]) -> None:
+        """Ask the autopilot to stop each stream that came and is not read (interval -1),
+        once per id in ``muted`` (the caller's; cleared at link-up). Only for a link that
+        serves the companion alone: a stream switched off is off for everyone on it."""
+        for msgid in sorted(self.unread_ids - muted):
+            muted.add(msgid)
+            submit(mav.MAV_CMD_SET_MESSAGE_INTERVAL, (msgid, -1))
 
     def request_streams(self, submit, rate_hz: float) -> None:
         """Ask for what the companion reads: its position at the guidance rate, UTC at 1 Hz."""

@@ -78,18 +78,25 @@ STATUS_COUNTERS = (
     # gauge, |autopilot UTC - this computer's UTC| at the last SYSTEM_TIME.
     "fix_stale", "fix_jumps", "fix_reanchored", "fix_invalid", "clock_steps",
     "clock_reanchored", "clock_unset", "clock_skew_ms",
+    # Streams asked off (--mute-unread-streams): a gauge, since the last link-up.
+    "streams_muted",
 )
 
 
 class Node:
     def __init__(self, link, bus, controller, settings, swarm_id: str, say=None,
                  print_interval_s: float = 0.0, clock=time.monotonic,
-                 output: OutputConfig | None = None):
+                 output: OutputConfig | None = None, mute_unread_streams: bool = False):
         self.link, self.bus, self.controller = link, bus, controller
         self.settings, self.swarm_id, self.clock = settings, swarm_id, clock
         self.sysid = controller.sysid
         self.say = say or (lambda text: None)
         self.print_interval_s = print_interval_s
+        # Streams we do not read, asked off (a link of our own: --mute-unread-streams).
+        # Each one wakes the loop: PX4 and our SITL send ~270 messages/s on an onboard
+        # link, of which the companion reads ~50.
+        self.mute_unread = mute_unread_streams
+        self._muted: set[int] = set()
         self.commands = CommandQueue(link.send_command)
         self.counters: Counter = Counter()
         self.latencies_s: deque[float] = deque(maxlen=LATENCY_SAMPLES)
@@ -167,6 +174,8 @@ class Node:
         self.released = False          # a lost link is a failsafe: take the vehicle back
         self._stream_gap = False
         self.link.request_streams(self.commands.submit, self.settings.rate_hz)
+        self._muted.clear()            # the autopilot may have restarted with its defaults
+        self.link.unread_ids.clear()
         if self.output.setting == "auto":
             self.advertises_accel = False
             self.commands.submit(mav.MAV_CMD_REQUEST_MESSAGE,
@@ -241,6 +250,9 @@ class Node:
         lost = self.link.tick()
         if lost is not None:
             self._link_lost(lost)
+        if self.mute_unread and self.link.up and len(self.link.unread_ids) > len(self._muted):
+            self.link.mute_unread_streams(self.commands.submit, self._muted)
+            self.counters["streams_muted"] = len(self._muted)
         self._maybe_offboard(now_s)
         self.commands.tick(now_s)
         if now_s >= self._next_heartbeat_s:

@@ -33,10 +33,11 @@ _V2_OVERHEAD = mav.HEADER_LEN_V2 + 2                            # header 10 + CR
 _SIGNATURE = mav.MAVLINK_SIGNATURE_BLOCK_LEN                    # 13
 
 
-def datagram_messages(parser: mav.MAVLink, data: bytes,
-                      wanted: frozenset[int] | None = None) -> tuple[list, bool]:
+def datagram_messages(parser: mav.MAVLink, data: bytes, wanted: frozenset[int] | None = None,
+                      passed_over: set[int] | None = None) -> tuple[list, bool]:
     """(messages, cut_short) of one datagram, decoded by ``parser``; with ``wanted``, only
-    the frames of those message ids. Never raises."""
+    the frames of those message ids, the ids of the others added to ``passed_over``.
+    Never raises."""
     out: list = []
     i, n = 0, len(data)
     while i < n:
@@ -62,6 +63,8 @@ def datagram_messages(parser: mav.MAVLink, data: bytes,
             msgid = (data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16 if magic == _V2
                      else data[i + 5])
             if msgid not in wanted:
+                if passed_over is not None:
+                    passed_over.add(msgid)
                 i += length
                 continue
         frame = bytearray(data[i:i + length])

@@ -30,6 +30,7 @@ MAX_DATAGRAM = 2048            # a MAVLink 2 frame is at most 280 bytes; a few p
 MAX_DATAGRAMS_PER_POLL = 256   # per socket and poll, so a flood can't starve the physics
 STATUSTEXT_INTERVAL_S = 1.0    # refusal notices, per vehicle (counts stay exact)
 PARAMS_PER_TICK = 8            # PARAM_REQUEST_LIST replies paced like PX4's
+STREAM_DATAGRAM_BYTES = 1472   # one Ethernet MTU of UDP payload, PX4's network buffer
 
 _EXTRA_REQUESTABLE = {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 
@@ -124,21 +125,48 @@ class Endpoint:
             self._view = v
         return self._view
 
-    def _send(self, link: Link, msg, addr=None) -> None:
+    def _pack(self, link: Link, msg) -> bytes | None:
         try:
             buf = msg.pack(link.mav)
         except Exception:          # a builder bug must not stop the host; count it
             self.counters["tx_pack_errors"] += 1
             log.exception("sysid %d: could not pack %s", self.sysid, msg.get_type())
-            return
+            return None
         link.mav.seq = (link.mav.seq + 1) & 0xFF
-        try:
-            link.sock.sendto(buf, addr or link.cfg.remote)
-            self.counters["tx_msgs"] += 1
-        except OSError:            # nobody listening (ICMP refused), buffer full
-            self.counters["tx_errors"] += 1
         if self.tlog is not None:
             self.tlog.record(buf, self.fleet.time_s)
+        return buf
+
+    def _sendto(self, link: Link, data: bytes, n_msgs: int, addr=None) -> None:
+        try:
+            link.sock.sendto(data, addr or link.cfg.remote)
+            self.counters["tx_msgs"] += n_msgs
+            self.counters["tx_datagrams"] += 1
+        except OSError:            # nobody listening (ICMP refused), buffer full
+            self.counters["tx_errors"] += 1
+
+    def _send(self, link: Link, msg, addr=None) -> None:
+        buf = self._pack(link, msg)
+        if buf is not None:
+            self._sendto(link, buf, 1, addr)
+
+    def _send_streams(self, link: Link, msgs: list) -> None:
+        """The streams due this tick, packed into as few datagrams as fit STREAM_DATAGRAM_BYTES,
+        as PX4 sends what one iteration of its MAVLink loop produced in one UDP packet: a
+        receiver wakes once per tick, not once per message."""
+        batch: list[bytes] = []
+        size = 0
+        for msg in msgs:
+            buf = self._pack(link, msg)
+            if buf is None:
+                continue
+            if batch and size + len(buf) > STREAM_DATAGRAM_BYTES:
+                self._sendto(link, b"".join(batch), len(batch))
+                batch, size = [], 0
+            batch.append(buf)
+            size += len(buf)
+        if batch:
+            self._sendto(link, b"".join(batch), len(batch))
 
     def statustext(self, text: str, severity=mav.MAV_SEVERITY_INFO) -> None:
         msg = mav.MAVLink_statustext_message(severity, text.encode()[:50])
@@ -168,10 +196,13 @@ class Endpoint:
             if link.mav.signing.sign_outgoing:
                 keep_near_wall_clock(link.mav)
             due = link.next_due_s
+            out = []
             for msgid, interval in link.interval_s.items():
                 if interval > 0.0 and now + 1e-9 >= due[msgid]:
                     due[msgid] = max(due[msgid] + interval, now)
-                    self._send(link, streams.STREAM_BUILDERS[msgid](self.view()))
+                    out.append(streams.STREAM_BUILDERS[msgid](self.view()))
+            if out:
+                self._send_streams(link, out)
             if link.param_queue:
                 batch, link.param_queue = (link.param_queue[:PARAMS_PER_TICK],
                                            link.param_queue[PARAMS_PER_TICK:])

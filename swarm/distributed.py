@@ -137,7 +137,10 @@ def companion_cmd(scenario: Scenario, sysid: int, ports: Ports,
     port = ports.companion_base + sysid - 1 if mavlink_port is None else mavlink_port
     cmd = [sys.executable, "-m", "companion.cli", "--sysid", str(sysid), "--config",
            str(scenario.path), "--mavlink", f"udpin:127.0.0.1:{port}",
-           "--no-multicast", "--quiet"]
+           "--no-multicast", "--quiet",
+           # The run's SITL link serves this companion alone: what it does not read
+           # would only wake it (~270 messages/s in all, ~50 read).
+           "--mute-unread-streams"]
     if keys is not None and keys.origin == "run":
         cmd += ["--bus-key", str(keys.key_file)]
     if sysid == scenario.sysids[0]:

@@ -197,3 +197,32 @@ def test_a_mode_chosen_elsewhere_is_respected_until_the_link_is_remade(tmp_path,
     wait_for(lambda: not c.link.up, 3.0, "the link to be declared lost", c.step)
     wait_for(fly, 5.0, "OFFBOARD again after the link came back")
     assert asks() > before
+
+
+def test_mute_unread_streams_asks_each_unread_stream_off_once_and_again_after_a_relink(
+        tmp_path, companions):
+    # The fake streams LOCAL_POSITION_NED (id 32) with every fix, beside what the
+    # companion reads (HEARTBEAT 0, SYSTEM_TIME 2, GLOBAL_POSITION_INT 33).
+    path = write_scenario(tmp_path / "s.toml", swarm_id(), [1],
+                          companion={"link_timeout_s": 0.3})
+    c = companions(path, [1])[1]
+    c.node.mute_unread = True
+    t = [1.0]
+
+    def muted():
+        return [(int(m.param1), m.param2) for m in c.fake.commands
+                if m.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL and m.param2 < 0]
+
+    def fly():
+        t[0] += 0.02
+        c.fly(t[0])
+        return muted()
+
+    wait_for(fly, 5.0, "LOCAL_POSITION_NED asked off")
+    for _ in range(20):
+        fly()
+    assert muted() == [(mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, -1.0)]   # once, and only it
+    assert c.node.all_counters()["streams_muted"] == 1
+    # A re-made link may be a rebooted autopilot with its default streams: ask again.
+    wait_for(lambda: not c.link.up, 3.0, "the link to be declared lost", c.step)
+    wait_for(lambda: len(fly()) == 2, 5.0, "LOCAL_POSITION_NED asked off again")
