@@ -5,6 +5,10 @@ the kernel for SIGTERM when its parent dies (Linux PR_SET_PDEATHSIG) and also po
 parent pid. The launcher passes its own pid in FORMATION_PARENT_PID, so a child whose
 launcher died before the child reached prctl (it has already been re-parented, perhaps
 to pid 1) still knows it is an orphan.
+
+At its end, formation-sitl writes PACING_FILE in its --log-dir (sitl.host.PacingStats:
+ticks, sim_s, wall_s, missed, miss_rate, lag_mean_s, lag_max_s, resets, load), from
+which the launcher judges whether the simulation kept the pace asked of it.
 """
 from __future__ import annotations
 
@@ -15,6 +19,7 @@ import signal
 from typing import Callable
 
 PARENT_PID_ENV = "FORMATION_PARENT_PID"
+PACING_FILE = "sitl_pacing.json"
 PR_SET_PDEATHSIG = 1
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from messages.config import ConfigError
 from messages.distribution import resolve_scenario, version
-from messages.lifecycle import die_with_parent
+from messages.lifecycle import PACING_FILE, die_with_parent
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -91,7 +91,6 @@ def _run(args) -> int:
     from messages.mavlink_profile import SETPOINT_TIMEOUT_DEFAULT_S
     from sitl.airframe import load_airframe
     from sitl.autopilot import load_autopilot
-    from sitl.host import PACING_FILE
     from sitl.launch import LinkOptions, build_host, read_signing_key
     from sitl.params import SETPOINT_TIMEOUT_RANGE_S
     from sitl.scenario_file import load_scenario, single_vehicle

@@ -26,7 +26,6 @@ from sitl.streams import FleetSnapshot
 
 TLOG_FLUSH_TICKS = 10         # 50 ms of simulated time at 200 Hz
 WATCHDOG_PERIOD_S = 0.5       # how often ``watchdog`` (the parent-death check) runs
-PACING_FILE = "sitl_pacing.json"   # PacingStats.as_dict, written in --log-dir at the end
 
 
 @dataclass

@@ -41,7 +41,7 @@ import zenoh
 
 from companion.bus_node import ZenohOptions, as_arrays, zenoh_config
 from messages.bus import all_alive_selector, all_states_selector, decode_state, parse_key
-from messages.lifecycle import PARENT_PID_ENV
+from messages.lifecycle import PACING_FILE, PARENT_PID_ENV
 from messages.signing import BusSigner
 from swarm.faults import JOURNAL, KillCompanion, LinkCut, LoseVehicle
 from swarm.progress import EVERY_S, progress_line
@@ -62,35 +62,56 @@ PACE_MIN_WALL_S = 1.0      # shorter windows are all start-up noise: not judged
 @dataclass(frozen=True)
 class Pace:
     """How fast the simulated clock ran against the wall, seen on the bus: the newest
-    state time over the launcher's wall clock, from the first state to the last."""
+    state time over the launcher's wall clock, from the first state to the last; and the
+    SITL's own account (sitl.host.PacingStats, from its sitl_pacing.json), if it wrote one:
+    its real-time factor, missed deadlines and lag. The run fails when either real-time
+    factor is below PACE_MIN_FRACTION of the one asked."""
     requested: float
     sim_s: float
     wall_s: float
+    sitl: dict | None = None
 
     @property
     def achieved(self) -> float:
         return self.sim_s / self.wall_s if self.wall_s > 0 else 0.0
 
     @property
+    def sitl_achieved(self) -> float | None:
+        if self.sitl is None or self.sitl["wall_s"] < PACE_MIN_WALL_S:
+            return None
+        return self.sitl["sim_s"] / self.sitl["wall_s"]
+
+    @property
     def fell_behind(self) -> bool:
-        return self.wall_s >= PACE_MIN_WALL_S and self.achieved < PACE_MIN_FRACTION * self.requested
+        low = PACE_MIN_FRACTION * self.requested
+        bus = self.wall_s >= PACE_MIN_WALL_S and self.achieved < low
+        sitl = self.sitl_achieved
+        return bus or (sitl is not None and sitl < low)
 
     def line(self) -> str:
-        return (f"real-time factor x{self.achieved:.2f} achieved of x{self.requested:g} asked "
-                f"({100 * self.achieved / self.requested:.0f} %; {self.sim_s:.1f} s simulated "
-                f"in {self.wall_s:.1f} s, from the first bus state to the last)")
+        out = (f"real-time factor x{self.achieved:.2f} achieved of x{self.requested:g} asked "
+               f"({100 * self.achieved / self.requested:.0f} %; {self.sim_s:.1f} s simulated "
+               f"in {self.wall_s:.1f} s, from the first bus state to the last)")
+        if self.sitl is not None:
+            s = self.sitl
+            out += (f"; SITL x{self.sitl_achieved or 0.0:.2f} by its own clock, missed deadlines "
+                    f"{100 * s['miss_rate']:.1f} %, mean lag {1e3 * s['lag_mean_s']:.1f} ms, "
+                    f"max {1e3 * s['lag_max_s']:.0f} ms")
+        return out
 
     def failure(self) -> str | None:
         if not self.fell_behind:
             return None
-        return (f"the simulation ran at x{self.achieved:.2f}, below {100 * PACE_MIN_FRACTION:.0f} % "
+        sitl = self.sitl_achieved
+        ran = min(self.achieved, sitl) if sitl is not None else self.achieved
+        return (f"the simulation ran at x{ran:.2f}, below {100 * PACE_MIN_FRACTION:.0f} % "
                 f"of the x{self.requested:g} asked: the machine could not keep up (fewer "
                 f"vehicles, a lower --speedup, or --lockstep)")
 
     def as_dict(self) -> dict:
         return {"requested": self.requested, "achieved": self.achieved, "sim_s": self.sim_s,
                 "wall_s": self.wall_s, "min_fraction": PACE_MIN_FRACTION,
-                "fell_behind": self.fell_behind}
+                "fell_behind": self.fell_behind, "sitl": self.sitl}
 
 
 @dataclass(frozen=True)
@@ -376,9 +397,13 @@ class _DistributedRun:
             self.show(progress_line(self.t, self.scenario, pos, vel))
 
     def pace(self, requested: float) -> Pace:
+        try:
+            sitl = json.loads((self.out_dir / PACING_FILE).read_text())
+        except (OSError, ValueError):      # killed before it wrote one
+            sitl = None
         if self._first is None or self._last is None:
-            return Pace(requested, 0.0, 0.0)
-        return Pace(requested, self._last[1] - self._first[1], self._last[0] - self._first[0])
+            return Pace(requested, 0.0, 0.0, sitl)
+        return Pace(requested, self._last[1] - self._first[1], self._last[0] - self._first[0], sitl)
 
     def close(self) -> None:
         if self.watcher is not None:

@@ -50,3 +50,23 @@ def test_pace_from_bus_times_and_its_verdict():
     assert "94 %" in ok.line()
     # A run too short to judge (or with no state seen) is not failed on its pace.
     assert not Pace(4.0, 0.5, 0.5).fell_behind and not Pace(1.0, 0.0, 0.0).fell_behind
+
+
+def _sitl(sim_s: float, wall_s: float, missed: int = 0, lag_mean_s: float = 0.0) -> dict:
+    ticks = int(sim_s * 200)
+    return {"ticks": ticks, "sim_s": sim_s, "wall_s": wall_s, "missed": missed,
+            "miss_rate": missed / ticks, "lag_mean_s": lag_mean_s, "lag_max_s": 2 * lag_mean_s,
+            "resets": 0, "load": 0.5}
+
+
+def test_pace_also_judged_by_the_sitls_own_clock():
+    # The bus saw x1.0, but the SITL simulated 40 s in 50 s of its own wall: x0.80, below
+    # 90 % of x1: a failure. 40 s in 41 s (x0.976) passes, and the line carries its
+    # figures: 160 of 8000 ticks missed is 2.0 %, a 3.5 ms mean lag.
+    slow = Pace(1.0, 40.0, 40.0, _sitl(40.0, 50.0))
+    assert slow.sitl_achieved == pytest.approx(0.8) and slow.fell_behind
+    assert "x0.80" in slow.failure()
+    ok = Pace(1.0, 40.0, 40.0, _sitl(40.0, 41.0, missed=160, lag_mean_s=0.0035))
+    assert not ok.fell_behind and ok.failure() is None
+    assert "missed deadlines 2.0 %" in ok.line() and "mean lag 3.5 ms" in ok.line()
+    assert ok.as_dict()["sitl"]["missed"] == 160
