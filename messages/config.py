@@ -110,3 +110,18 @@ def _is_finite_number(value: Any) -> bool:
         return math.isfinite(value)
     except OverflowError:
         return False
+
+
+def parse_sysids(text: str, sysids: list[int], flag: str) -> list[int]:
+    """A comma-separated list of vehicles, each one of ``sysids`` (a scenario's), no
+    repeats: e.g. ``--only 1,2`` for the vehicles one host of a swarm flies."""
+    expected = f"expected sysids of the scenario ({', '.join(map(str, sysids))}), comma-separated"
+    picked: list[int] = []
+    for word in text.split(","):
+        word = word.strip()
+        if not word.isdigit() or int(word) not in sysids:
+            raise ConfigError(f"{flag} {text}: {word!r} is not a vehicle: {expected}")
+        if int(word) in picked:
+            raise ConfigError(f"{flag} {text}: {word} named twice: {expected}")
+        picked.append(int(word))
+    return picked

@@ -1,6 +1,7 @@
 """formation-sitl: host one or many simulated MAVs as MAVLink vehicles in one process.
 
-    formation-sitl --scenario configs/<file>.toml [--speedup X] [--log-dir DIR]
+    formation-sitl --scenario configs/<file>.toml [--only 1,2] [--speedup X] [--log-dir DIR]
+                   [--utc-start UNIX_S] [--start-at UNIX_S]
     formation-sitl --sysid K [--lat --lon --alt --heading --speed] [--speedup X]
 
 Vehicle sysid K streams to its companion on 127.0.0.1:(14540 + K - 1) and to a ground
@@ -15,10 +16,12 @@ import logging
 import signal
 import sys
 import threading
+import time
 
 from messages.config import ConfigError
 from messages.distribution import resolve_scenario, version
 from messages.lifecycle import die_with_parent
+from sitl.host import StartMissed
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -33,6 +36,8 @@ def _parser() -> argparse.ArgumentParser:
     what.add_argument("--scenario", metavar="TOML",
                       help="every vehicle of a scenario (a file, or a bundled scenario's name)")
     what.add_argument("--sysid", type=int, metavar="K", help="one vehicle with this sysid")
+    p.add_argument("--only", metavar="K,K...",
+                   help="with --scenario: only these vehicles (the rest fly on other hosts)")
     one = p.add_argument_group("one vehicle (--sysid)")
     one.add_argument("--lat", type=float, default=DEFAULT_ORIGIN.lat_deg, help="home latitude, deg")
     one.add_argument("--lon", type=float, default=DEFAULT_ORIGIN.lon_deg, help="home longitude, deg")
@@ -68,6 +73,11 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--utc-start", type=float, metavar="UNIX_S",
                      help="simulated UTC at the start, s since 1970 (default: now); "
                           "SYSTEM_TIME then runs with simulated time")
+    run.add_argument("--start-at", type=float, metavar="UNIX_S",
+                     help="wait until the wall clock (UTC) reads this, then step from "
+                          "simulated t = 0 paced from that instant, so SITLs on several "
+                          "hosts given the same instant run in step (sets --utc-start too, "
+                          "unless given); fails if the instant passed before it was ready")
     run.add_argument("--airframe", default=str(DEFAULT_AIRFRAME))
     run.add_argument("--autopilot", default=str(DEFAULT_AUTOPILOT))
     run.add_argument("--quiet", action="store_true", help="no start-up and summary lines")
@@ -82,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"formation-sitl: {e}", file=sys.stderr)
         return 2
+    except StartMissed as e:
+        print(f"formation-sitl: {e}", file=sys.stderr)
+        return 1
 
 
 def _run(args) -> int:
@@ -90,7 +103,7 @@ def _run(args) -> int:
     from sitl.autopilot import load_autopilot
     from sitl.launch import LinkOptions, build_host, read_signing_key
     from sitl.params import SETPOINT_TIMEOUT_RANGE_S
-    from sitl.scenario_file import load_scenario, single_vehicle
+    from sitl.scenario_file import load_scenario, only_vehicles, single_vehicle
 
     if not args.speedup > 0 or args.speedup > 1000:
         raise ConfigError(f"--speedup {args.speedup}: expected 0 < X <= 1000")
@@ -104,14 +117,20 @@ def _run(args) -> int:
             raise ConfigError(f"--{name.replace('_', '-')} {port}: expected 1..65535")
     if args.scenario:
         spec = load_scenario(resolve_scenario(args.scenario))
+        if args.only is not None:
+            spec.vehicles = only_vehicles(spec, args.only)
+    elif args.only is not None:
+        raise ConfigError(f"--only {args.only}: applies to --scenario only")
     else:
         spec = single_vehicle(args.sysid, args.lat, args.lon, args.home_alt, args.alt,
                               args.heading, args.speed)
         spec.vehicles[0].armed = not args.disarmed
     spec.shared_frame = args.shared_frame
-    if args.utc_start is not None and not 946684800 <= args.utc_start <= 4102444800:
-        raise ConfigError(f"--utc-start {args.utc_start}: expected seconds since 1970 "
-                          "between 2000 and 2100")
+    for flag, value in (("--utc-start", args.utc_start), ("--start-at", args.start_at)):
+        if value is not None and not 946684800 <= value <= 4102444800:
+            raise ConfigError(f"{flag} {value}: expected seconds since 1970 between 2000 "
+                              "and 2100")
+    utc_start = args.utc_start if args.utc_start is not None else args.start_at
     key = read_signing_key(args.signing_key) if args.signing_key else None
     airframe, autopilot = load_airframe(args.airframe), load_autopilot(args.autopilot)
 
@@ -124,7 +143,7 @@ def _run(args) -> int:
                                         args.companion_port_base, args.gcs_port),
                       signing_key=key, log_dir=args.log_dir, setpoint_timeout_s=timeout,
                       stop=stop, watchdog=orphaned, firmware=args.firmware,
-                      utc_start_s=args.utc_start)
+                      utc_start_s=utc_start)
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     for ep in host.endpoints:
         c, g = (link.cfg.remote for link in ep.links)
@@ -132,8 +151,11 @@ def _run(args) -> int:
             f"(from :{ep.local_port('companion')}), gcs {g[0]}:{g[1]} "
             f"(from :{ep.local_port('gcs')}){', signed' if key else ''}")
     say(f"formation-sitl: {len(host.endpoints)} vehicle(s) at {args.speedup:g}x real time")
+    if args.start_at is not None:
+        say(f"formation-sitl: waiting for the start instant {args.start_at:.3f} "
+            f"({args.start_at - time.time():.1f} s from now)")
     try:
-        stats = host.run(args.duration)
+        stats = host.run(args.duration, start_at_utc_s=args.start_at)
     finally:
         host.close()
     say(f"formation-sitl: {stats.summary(host.fleet.time_s, host.wall_s)}")

@@ -12,6 +12,14 @@ replaying seconds at full speed; that is counted too.
 
 Between steps, every socket is polled (non-blocking) at least once per tick, even when
 behind, so a late host still answers commands.
+
+A start instant (``run(start_at_utc_s=...)``, formation-sitl --start-at) anchors t = 0 to
+a UTC wall-clock instant instead of "now": hosts whose clocks agree (NTP, or one kernel)
+and which are given the same instant and speedup then step the same simulated time at
+the same wall time, so vehicles simulated on different hosts fly one swarm. The instant
+is turned into this clock's reading once, so the pacing stays on the monotonic clock.
+A host not ready by then refuses to start (``StartMissed``): catching up would replay
+the missed seconds at full speed, out of step with the others.
 """
 from __future__ import annotations
 
@@ -50,6 +58,10 @@ class PacingStats:
                 f"missed deadlines {self.missed} ({100 * self.miss_rate:.2f} %), "
                 f"mean lag {1e3 * self.lag_mean_s:.2f} ms, max lag {1e3 * self.lag_max_s:.1f} ms, "
                 f"clock resets {self.resets}, load {100 * self.busy_s / max(wall_s, 1e-9):.0f} %")
+
+
+class StartMissed(RuntimeError):
+    """The start instant passed before the host was ready to step."""
 
 
 class Host:
@@ -93,12 +105,16 @@ class Host:
             ep, link = key.data
             ep.poll(link, self._buf)
 
-    def run(self, duration_s: float | None = None) -> PacingStats:
+    def run(self, duration_s: float | None = None,
+            start_at_utc_s: float | None = None) -> PacingStats:
         """Run until ``stop`` is set, the watchdog fires, or ``duration_s`` of simulated
-        time has passed."""
+        time has passed; from ``start_at_utc_s`` (UTC, s) if given, else from now."""
         dt = self.fleet.dt_s
         period = dt / self.speedup
         st = self.stats
+        anchor = None if start_at_utc_s is None else self._wait_for(start_at_utc_s)
+        if self.stop.is_set():
+            return st
         self._snapshot()                  # first streams go out at t = 0
         # Everything built so far (numba, numpy, pymavlink, the fleet) lives as long as
         # the run: move it out of the collector's sight. Otherwise each full collection
@@ -106,7 +122,7 @@ class Host:
         gc.collect()
         gc.freeze()
         self.ready.set()
-        t_start = self.clock()
+        t_start = self.clock() if anchor is None else anchor
         t0 = t_start - self.fleet.time_s / self.speedup
         k = round(self.fleet.time_s / dt)
         next_watchdog = t_start + WATCHDOG_PERIOD_S
@@ -148,6 +164,20 @@ class Host:
             self.wall_s = self.clock() - t_start
             self.flush_logs()
         return st
+
+    def _wait_for(self, start_utc_s: float, wall=time.time) -> float:
+        """Sleep (stop still heard) until the wall clock reads ``start_utc_s``; that
+        instant on ``self.clock``."""
+        anchor = self.clock() + (start_utc_s - wall())
+        late = self.clock() - anchor
+        if late > self.fleet.dt_s:
+            raise StartMissed(f"the start instant {start_utc_s:.3f} passed {late:.2f} s "
+                              "before the simulation was ready: give an instant further ahead")
+        while not self.stop.is_set() and (left := anchor - self.clock()) > 0:
+            self.stop.wait(min(left, WATCHDOG_PERIOD_S))
+            if self.watchdog is not None and self.watchdog():
+                self.stop.set()           # the parent died while we waited
+        return anchor
 
     def flush_logs(self) -> None:
         for ep in self.endpoints:

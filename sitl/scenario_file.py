@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from messages.config import ConfigError, Section, load_toml
+from messages.config import ConfigError, Section, load_toml, parse_sysids
 from messages.mavlink_profile import GCS_PORT, SYSID_MAX, SYSID_MIN, companion_port
 from sitl.streams import Geo
 from sitl.vehicle_logic import FIRMWARES
@@ -112,6 +112,13 @@ def load_scenario(path) -> ScenarioSpec:
                                     None if cport <= 0 else cport, None if gport <= 0 else gport,
                                     firmware=firmware))
     return ScenarioSpec(origin, vehicles)
+
+
+def only_vehicles(spec: ScenarioSpec, text: str) -> list[VehicleSpec]:
+    """``--only 1,2``: those vehicles of the scenario, in its order. Each keeps its own
+    start, home and boot clock, so a swarm split over hosts is the same swarm."""
+    picked = parse_sysids(text, [v.sysid for v in spec.vehicles], "--only")
+    return [v for v in spec.vehicles if v.sysid in picked]
 
 
 def single_vehicle(sysid: int, lat_deg: float, lon_deg: float, home_alt_m: float,

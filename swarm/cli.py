@@ -1,8 +1,10 @@
 """formation-swarm: fly a scenario with one command, and report on it.
 
     formation-swarm run SCENARIO [--lockstep] [--speedup X] [--duration S] [--out DIR]
-                                 [--insecure] [--quiet]
-    formation-swarm report DIR
+                                 [--insecure | --bus-key FILE] [--quiet]
+                                 [--only K,K... --zenoh-connect EP --start-utc T]
+    formation-swarm router --listen EP [--listen EP]... [--lease S]
+    formation-swarm report DIR [DIR... --out MERGED]
     formation-swarm scenarios
     formation-swarm init DIR [--force]
 
@@ -17,17 +19,31 @@ scenario bundled with the package (`scenarios` lists them, `init` copies them al
 for editing). A distributed run's bus is signed: with the scenario's [security]
 key_file, or else with a fresh key written into the run folder (swarm.security);
 --insecure leaves it unsigned, and says so.
+
+Several hosts: a `router` runs where every host reaches it; each host runs
+`run SCENARIO --only ITS,SYSIDS --zenoh-connect tcp/ROUTER:PORT --start-utc T --bus-key
+FILE` with the same scenario, start instant T (UTC, seconds since 1970 or ISO 8601, far
+enough ahead for every host to be ready) and key file; `report HOSTDIR... --out MERGED`
+judges the whole swarm from the hosts' folders.
 """
 from __future__ import annotations
 
 import argparse
+import re
 import shutil
+import signal
 import sys
+import threading
 import time
+from datetime import datetime
 from pathlib import Path
 
-from messages.config import ConfigError
+from messages.config import ConfigError, parse_sysids
 from messages.distribution import bundled_scenarios, copy_configs, resolve_scenario, version
+
+# A start instant sooner than this cannot be met: each host's companions and SITL take
+# a few seconds to start (imports, numba's cached kernels), more on a loaded machine.
+START_AHEAD_MIN_S = 5.0
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -51,8 +67,26 @@ def _parser() -> argparse.ArgumentParser:
                      help="distributed mode: no swarm key for the run (an unsigned bus: any "
                           "process that reaches it can steer the aircraft); a scenario's "
                           "[security] key_file still signs")
+    run.add_argument("--bus-key", metavar="FILE",
+                     help="distributed mode: sign the bus with this 32-byte key (the same "
+                          "file on every host of a run over several hosts)")
+    hosts = run.add_argument_group("several hosts (distributed mode)")
+    hosts.add_argument("--only", metavar="K,K...",
+                       help="fly only these vehicles here (default: all of the scenario)")
+    hosts.add_argument("--zenoh-connect", metavar="ENDPOINT",
+                       help="the swarm's router (formation-swarm router), e.g. tcp/10.0.0.1:7447")
+    hosts.add_argument("--start-utc", metavar="T",
+                       help="the start instant every host is given: UTC as seconds since "
+                            "1970 or ISO 8601 (2026-06-01T12:00:00Z)")
+    rtr = sub.add_parser("router", help="the Zenoh router of a swarm over several hosts")
+    rtr.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                     help="e.g. tcp/10.0.0.1:7447 (repeatable)")
+    rtr.add_argument("--lease", type=float, default=None, metavar="S",
+                     help="Zenoh transport lease, s (default the companions' 1 s)")
     rep = sub.add_parser("report", help="redraw figures and metrics from a run folder's logs")
-    rep.add_argument("dir")
+    rep.add_argument("dir", nargs="+",
+                     help="a run folder, or the folders of every host of one run")
+    rep.add_argument("--out", help="with several folders: merge them into this one")
     sub.add_parser("scenarios", help="list the scenarios bundled with the package")
     init = sub.add_parser("init", help="copy the bundled configs into a folder, to edit")
     init.add_argument("dir")
@@ -92,6 +126,7 @@ def cmd_run(args) -> int:
         raise ConfigError(f"--duration {args.duration}: expected > 0 s")
     if not args.speedup > 0:
         raise ConfigError(f"--speedup {args.speedup}: expected > 0")
+    hosting = _hosting(args, sc)
     out = _run_dir(args.out, sc.name)
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(sc.path, out / SCENARIO_COPY)
@@ -105,10 +140,12 @@ def cmd_run(args) -> int:
     else:
         from swarm.distributed import run_distributed
         mode = "distributed"
-        keys = _run_keys(sc, out, args.insecure, show)
-        pace = run_distributed(sc, out, args.duration, args.speedup, show=show, keys=keys)
+        keys = _run_keys(sc, out, args.insecure, show, args.bus_key, hosting is not None)
+        pace = run_distributed(sc, out, args.duration, args.speedup, show=show, keys=keys,
+                               hosting=hosting)
     m = report(out, mode, pace=None if args.lockstep else pace.as_dict(),
-               extra_failure=None if args.lockstep else pace.failure())
+               extra_failure=None if args.lockstep else pace.failure(),
+               vehicles=hosting.sysids if hosting is not None else None)
     wall = time.perf_counter() - t0
     print(summary(m))
     print(f"{mode} run of {m['duration_s']:.0f} s simulated in {wall:.2f} s wall; "
@@ -124,11 +161,69 @@ def cmd_run(args) -> int:
     return 1
 
 
-def _run_keys(sc, out: Path, insecure: bool, show):
+def _hosting(args, sc):
+    """This host's share of a swarm over several hosts, or None (all vehicles here, on
+    a bus of their own). Every flag it needs is checked before anything starts."""
+    from swarm.distributed import Hosting
+    given = [f for f, v in (("--only", args.only), ("--zenoh-connect", args.zenoh_connect),
+                            ("--start-utc", args.start_utc)) if v is not None]
+    if not given:
+        return None
+    if args.lockstep:
+        raise ConfigError(f"{given[0]}: a run over several hosts is distributed: expected "
+                          "no --lockstep")
+    for flag, value in (("--zenoh-connect", args.zenoh_connect), ("--start-utc", args.start_utc)):
+        if value is None:
+            raise ConfigError(f"{given[0]}: a run over several hosts needs {flag} too (the "
+                              "router every host reaches, the start instant every host is given)")
+    if not re.fullmatch(r"(tcp|tls|quic|udp)/[^/\s]+:\d{1,5}", args.zenoh_connect):
+        raise ConfigError(f"--zenoh-connect {args.zenoh_connect}: expected an endpoint like "
+                          "tcp/10.0.0.1:7447")
+    start = parse_utc(args.start_utc, "--start-utc")
+    ahead = start - time.time()
+    if ahead < START_AHEAD_MIN_S:
+        raise ConfigError(f"--start-utc {args.start_utc}: {ahead:.1f} s from now: expected an "
+                          f"instant at least {START_AHEAD_MIN_S:g} s ahead, the same on every "
+                          "host, e.g. $(( $(date +%s) + 30 ))")
+    sysids = (parse_sysids(args.only, sc.sysids, "--only") if args.only is not None
+              else list(sc.sysids))
+    if sc.companion.key_file is None and args.bus_key is None and not args.insecure:
+        raise ConfigError(f"{given[0]}: the hosts of one run must share a swarm key: expected "
+                          "--bus-key FILE (the same file on every host), a scenario "
+                          "[security] key_file, or --insecure")
+    return Hosting(sysids, args.zenoh_connect, start)
+
+
+def parse_utc(text: str, flag: str) -> float:
+    """Seconds since 1970, or an ISO 8601 instant with its zone (Z or +hh:mm)."""
+    try:
+        value = float(text)
+    except ValueError:
+        try:
+            when = datetime.fromisoformat(text)
+        except ValueError:
+            when = None
+        if when is None or when.tzinfo is None:
+            raise ConfigError(f"{flag} {text}: expected UTC as seconds since 1970 or ISO 8601 "
+                              "with its zone, e.g. 2026-06-01T12:00:00Z") from None
+        value = when.timestamp()
+    if not 946684800 <= value <= 4102444800:
+        raise ConfigError(f"{flag} {text}: expected an instant between 2000 and 2100")
+    return value
+
+
+def _run_keys(sc, out: Path, insecure: bool, show, bus_key: str | None = None,
+              several_hosts: bool = False):
     """The run's keys. An unsigned bus, or an --insecure that was overruled, is said on
     stderr, which --quiet never hides; the signed default is a progress line."""
     from swarm.security import run_keys
-    keys = run_keys(sc.companion.key_file, sc.companion.key_where, out, insecure)
+    if insecure and bus_key is not None:
+        raise ConfigError("--insecure and --bus-key: expected one of them")
+    keys = run_keys(sc.companion.key_file, sc.companion.key_where, out, insecure,
+                    Path(bus_key) if bus_key is not None else None)
+    if bus_key is not None and keys.origin == "scenario":
+        print("formation-swarm: --bus-key ignored: the scenario's [security] key_file "
+              "signs this run", file=sys.stderr)
     if keys.origin == "insecure":
         print(f"formation-swarm: WARNING: bus {keys.describe()}", file=sys.stderr)
     elif insecure:
@@ -139,12 +234,27 @@ def _run_keys(sc, out: Path, insecure: bool, show):
     return keys
 
 
+def cmd_router(args) -> int:
+    from swarm.router import DEFAULT_LEASE_S, serve
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    serve(args.listen, DEFAULT_LEASE_S if args.lease is None else args.lease, stop,
+          lambda line: print(f"formation-swarm router: {line}", flush=True))
+    return 0
+
+
 def cmd_report(args) -> int:
-    from swarm.report import report, summary
-    d = Path(args.dir)
-    if not d.is_dir():
-        raise ConfigError(f"{d}: not a run folder")
-    m = report(d)
+    from swarm.report import merge, report, summary
+    dirs = [Path(d) for d in args.dir]
+    for d in dirs:
+        if not d.is_dir():
+            raise ConfigError(f"{d}: not a run folder")
+    if len(dirs) > 1 and args.out is None:
+        raise ConfigError(f"report {' '.join(args.dir)}: several folders (one run's hosts) "
+                          "are merged: expected --out MERGED")
+    d = dirs[0] if args.out is None else Path(args.out)
+    m = report(d) if args.out is None else merge(dirs, d)
     print(summary(m))
     print(f"figures and metrics.json rewritten in {d}/; acceptance: "
           f"{'PASS' if m['passed'] else 'FAIL'}")
@@ -172,7 +282,8 @@ def cmd_init(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "report": cmd_report, "scenarios": cmd_scenarios, "init": cmd_init}
+COMMANDS = {"run": cmd_run, "router": cmd_router, "report": cmd_report,
+            "scenarios": cmd_scenarios, "init": cmd_init}
 
 
 def main(argv: list[str] | None = None) -> int:

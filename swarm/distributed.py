@@ -21,6 +21,13 @@ that vehicle and its companion before the start and drops everything in it, both
 for the cut. Bus and plant faults are lockstep-only and refused here. What was applied,
 and when, goes to faults.json in the run folder.
 
+Several hosts (``Hosting``; docs/design.md, "Several hosts"): this launcher flies only
+its share of the vehicles (a formation-sitl --only for them, their companions), every
+Zenoh session of the host (companions and the launcher's own) is a client of the
+swarm's router (swarm.router), and the SITL starts at the instant every host was given
+(formation-sitl --start-at), which is also the simulated UTC of its t = 0. Faults are
+applied by the host that flies their vehicle, timed on its own vehicles' clock.
+
 Signing (swarm.security): the bus states are always signed unless the caller passes
 keys that say otherwise (formation-swarm run --insecure): with the scenario's key, as
 are the vehicle links; without one, with a fresh key the run writes into its folder.
@@ -34,7 +41,7 @@ import socket
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import zenoh
@@ -94,10 +101,26 @@ class Pace:
 
 
 @dataclass(frozen=True)
+class Hosting:
+    """This host's share of a swarm flown over several hosts."""
+    sysids: list[int]       # the vehicles flown here
+    router: str             # the swarm's Zenoh router, e.g. tcp/10.0.0.1:7447
+    start_utc_s: float      # the shared start instant: simulated UTC of t = 0, and the
+                            # wall-clock instant every host's SITL starts stepping
+
+
+@dataclass(frozen=True)
 class Ports:
     companion_base: int     # vehicle K <-> its companion on companion_base + K - 1
     gcs: int
-    zenoh: int              # companion 1's Zenoh listen port
+    zenoh: int              # companion 1's Zenoh listen port (one host)
+    router: str | None = None   # several hosts: every session a client of this router
+
+    def bus_options(self) -> ZenohOptions:
+        """The launcher's own Zenoh session, on the bus as the companions are."""
+        if self.router is not None:
+            return ZenohOptions(connect=[self.router], multicast=False, mode="client")
+        return ZenohOptions(connect=[_endpoint(self.zenoh)], multicast=False)
 
     @classmethod
     def free(cls, n_vehicles: int) -> "Ports":
@@ -138,19 +161,27 @@ def companion_cmd(scenario: Scenario, sysid: int, ports: Ports,
     cmd = [sys.executable, "-m", "companion.cli", "--sysid", str(sysid), "--config",
            str(scenario.path), "--mavlink", f"udpin:127.0.0.1:{port}",
            "--no-multicast", "--quiet"]
-    if keys is not None and keys.origin == "run":
+    if keys is not None and keys.origin in ("run", "given"):
         cmd += ["--bus-key", str(keys.key_file)]
+    if ports.router is not None:
+        # A client talks to its router only: the hosts' traffic goes through it, and no
+        # session tries the other hosts' addresses (a peer would, from gossip).
+        return cmd + ["--zenoh-connect", ports.router, "--zenoh-mode", "client"]
     if sysid == scenario.sysids[0]:
         return cmd + ["--zenoh-listen", _endpoint(ports.zenoh)]
     return cmd + ["--zenoh-connect", _endpoint(ports.zenoh)]
 
 
 def sitl_cmd(scenario: Scenario, out_dir: Path, ports: Ports, duration_s: float,
-             speedup: float, utc_start_s: float, keys: RunKeys | None = None) -> list[str]:
+             speedup: float, utc_start_s: float, keys: RunKeys | None = None,
+             hosting: Hosting | None = None) -> list[str]:
     cmd = [sys.executable, "-m", "sitl.cli", "--scenario", str(scenario.path),
            "--speedup", str(speedup), "--duration", str(duration_s), "--log-dir", str(out_dir),
            "--utc-start", f"{utc_start_s:.6f}",
            "--companion-port-base", str(ports.companion_base), "--gcs-port", str(ports.gcs)]
+    if hosting is not None:
+        cmd += ["--only", ",".join(map(str, hosting.sysids)),
+                "--start-at", f"{hosting.start_utc_s:.6f}"]
     if keys is not None and keys.links_signed:     # [security]: signed vehicle links
         cmd += ["--signing-key", str(keys.key_file)]
     return cmd
@@ -160,7 +191,7 @@ class _Watcher:
     """The launcher's own Zenoh session: who is alive, and the latest state of each."""
 
     def __init__(self, scenario: Scenario, ports: Ports, bus_key: bytes | None):
-        opts = ZenohOptions(connect=[_endpoint(ports.zenoh)], multicast=False)
+        opts = ports.bus_options()
         self.swarm_id = scenario.companion.swarm_id
         # A signed bus: only signed states count, so a forger cannot fake the progress
         # or the simulated clock the faults are timed on.
@@ -199,8 +230,9 @@ class _Injector:
                  relays: dict[int, UdpRelay], show=None):
         plan = scenario.fault_plan
         self.companions, self.relays, self.show = companions, relays, show
-        self.pending = sorted(plan.of(KillCompanion, LoseVehicle, LinkCut), key=lambda f: f.at_s)
-        self.cuts = plan.of(LinkCut)
+        ours = [f for f in plan.of(KillCompanion, LoseVehicle, LinkCut) if f.sysid in companions]
+        self.pending = sorted(ours, key=lambda f: f.at_s)
+        self.cuts = [c for c in plan.of(LinkCut) if c.sysid in companions]
         self.departed: set[int] = set()
         self.stopped: set[int] = set()
         self.applied: list = []
@@ -256,24 +288,38 @@ def _stop(procs: list[subprocess.Popen]) -> None:
 
 def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
                     speedup: float = 1.0, show=None, ports: Ports | None = None,
-                    keys: RunKeys | None = None) -> Pace:
-    """Fly the scenario; the pace the simulation achieved. ``keys``:
-    swarm.security.run_keys; by default the scenario's key, or else a fresh one made in
-    out_dir (a signed bus unless the caller chose otherwise)."""
+                    keys: RunKeys | None = None, hosting: Hosting | None = None) -> Pace:
+    """Fly the scenario (``hosting``: this host's share of it); the pace the simulation
+    achieved. ``keys``: swarm.security.run_keys; by default the scenario's key, or else
+    a fresh one made in out_dir (a signed bus unless the caller chose otherwise)."""
     duration = scenario.duration_s if duration_s is None else duration_s
     scenario.fault_plan.check_mode("distributed", str(scenario.path))
     out_dir.mkdir(parents=True, exist_ok=True)
     if keys is None:
         keys = run_keys(scenario.companion.key_file, scenario.companion.key_where, out_dir,
                         insecure=False)
-    run = _DistributedRun(scenario, out_dir, ports or Ports.free(max(scenario.sysids)), keys, show)
+    if ports is None:
+        ports = Ports.free(max(scenario.sysids))
+        if hosting is not None:
+            ports = replace(ports, router=hosting.router)
+    run = _DistributedRun(scenario, out_dir, ports, keys, show, hosting)
     try:
         run.start_companions()
-        run.wait_for_bus()
-        if show:
-            show(f"{len(run.procs)} companions on the bus; starting formation-sitl "
-                 f"(x{speedup:g}, {duration:g} s simulated)")
-        sitl = run.start_sitl(duration, speedup)
+        if hosting is None:
+            run.wait_for_bus()
+            if show:
+                show(f"{len(run.procs)} companions on the bus; starting formation-sitl "
+                     f"(x{speedup:g}, {duration:g} s simulated)")
+            sitl = run.start_sitl(duration, speedup)
+        else:
+            # The SITL starts at once and waits for the shared instant by itself, so
+            # its start-up overlaps the companions'; both must be ready by then.
+            sitl = run.start_sitl(duration, speedup)
+            run.wait_for_bus(until_utc_s=hosting.start_utc_s)
+            if show:
+                show(f"{len(run.companions)} companions on the bus, "
+                     f"{hosting.start_utc_s - time.time():.1f} s before the start instant "
+                     f"{hosting.start_utc_s:.3f} (x{speedup:g}, {duration:g} s simulated)")
         while sitl.poll() is None:
             run.watch()
         if sitl.returncode != 0:
@@ -288,9 +334,11 @@ class _DistributedRun:
     """The children, relays and watchers of one distributed run: setup in the order
     ``run_distributed`` calls it, ``watch`` once per 50 ms poll, ``close`` always."""
 
-    def __init__(self, scenario: Scenario, out_dir: Path, ports: Ports, keys: RunKeys, show):
+    def __init__(self, scenario: Scenario, out_dir: Path, ports: Ports, keys: RunKeys, show,
+                 hosting: Hosting | None = None):
         self.scenario, self.out_dir, self.ports, self.show = scenario, out_dir, ports, show
-        self.keys = keys
+        self.keys, self.hosting = keys, hosting
+        self.sysids = scenario.sysids if hosting is None else hosting.sysids   # flown here
         out_dir.mkdir(parents=True, exist_ok=True)
         self.env = dict(os.environ, PYTHONUNBUFFERED="1", **{PARENT_PID_ENV: str(os.getpid())})
         self.procs: list[subprocess.Popen] = []
@@ -308,10 +356,10 @@ class _DistributedRun:
     def start_companions(self) -> None:
         scenario, ports = self.scenario, self.ports
         for c in scenario.fault_plan.of(LinkCut):
-            if c.sysid not in self.relays:
+            if c.sysid in self.sysids and c.sysid not in self.relays:
                 self.relays[c.sysid] = UdpRelay(ports.companion_base + c.sysid - 1,
                                                 _free_port(socket.SOCK_DGRAM))
-        for s in scenario.sysids:
+        for s in self.sysids:
             f = open(self.out_dir / f"companion_{s}.log", "wb")
             self.files.append(f)
             port = self.relays[s].companion_addr[1] if s in self.relays else None
@@ -321,25 +369,32 @@ class _DistributedRun:
         self.injector = _Injector(scenario, self.companions, self.relays, self.show)
         self.watcher = _Watcher(scenario, ports, self.keys.bus_key)
 
-    def wait_for_bus(self) -> None:
-        """Until every companion's liveliness token is seen, or START_TIMEOUT_S."""
+    def wait_for_bus(self, until_utc_s: float | None = None) -> None:
+        """Until the liveliness token of every companion of this host is seen, or
+        START_TIMEOUT_S, or the wall clock reads ``until_utc_s`` (the start instant)."""
         assert self.watcher is not None
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while self.watcher.alive != set(self.scenario.sysids):
+        limit_s = START_TIMEOUT_S
+        if until_utc_s is not None:
+            limit_s = min(limit_s, until_utc_s - time.time())
+        deadline = time.monotonic() + limit_s
+        while not set(self.sysids) <= self.watcher.alive:
             _check_alive(self.procs, self.out_dir)
             if time.monotonic() > deadline:
-                missing = sorted(set(self.scenario.sysids) - self.watcher.alive)
-                raise RuntimeError(f"companion(s) {missing} not on the bus after "
-                                   f"{START_TIMEOUT_S:.0f} s (see {self.out_dir}/companion_*.log)")
+                missing = sorted(set(self.sysids) - self.watcher.alive)
+                when = (f"after {START_TIMEOUT_S:.0f} s" if limit_s == START_TIMEOUT_S
+                        else "by the start instant (give one further ahead)")
+                raise RuntimeError(f"companion(s) {missing} not on the bus {when} "
+                                   f"(see {self.out_dir}/companion_*.log)")
             time.sleep(0.05)
             self.watcher.poll()
 
     def start_sitl(self, duration: float, speedup: float) -> subprocess.Popen:
         f = open(self.out_dir / "sitl.log", "wb")
         self.files.append(f)
-        self.utc_start_s = round(time.time(), 3)
+        self.utc_start_s = (round(time.time(), 3) if self.hosting is None
+                            else self.hosting.start_utc_s)
         sitl = subprocess.Popen(sitl_cmd(self.scenario, self.out_dir, self.ports, duration, speedup,
-                                         self.utc_start_s, self.keys),
+                                         self.utc_start_s, self.keys, self.hosting),
                                 stdout=f, stderr=subprocess.STDOUT, env=self.env)
         self.procs.append(sitl)
         return sitl
@@ -348,13 +403,15 @@ class _DistributedRun:
         """One poll: children alive, bus states read, faults applied, progress shown."""
         watcher, injector = self.watcher, self.injector
         assert watcher is not None and injector is not None
-        _check_alive([self.companions[s] for s in self.scenario.sysids
+        _check_alive([self.companions[s] for s in self.sysids
                       if s not in injector.departed], self.out_dir)
         time.sleep(0.05)
         watcher.poll()
         silent = injector.silent(self.t)
+        # This host's own vehicles time its faults: another host's states stop
+        # whenever the network between them does.
         clocks = [st.time_utc_s - self.utc_start_s for s, st in watcher.states.items()
-                  if s not in silent]
+                  if s not in silent and s in self.sysids]
         self.t = max(self.t, min(clocks, default=self.t))
         injector.apply(self.t)
         if watcher.states:

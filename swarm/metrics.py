@@ -17,6 +17,11 @@ Slot error: the distance from each follower to its slot as the scenario defines 
 (guidance slot_frame): in the leader's current velocity frame (8), the paper's, or on
 the leader's past track (companion.path_slot), computed from the leader's logged track.
 Beside the paper's Az/El errors it says in metres whether a turning formation held.
+A part of the swarm (one host's vehicles of a swarm flown over several, the tracks
+given are not all the scenario's): a follower is judged only where its track and its
+leaders' are all there; the others are listed as not judged (``not_judged``), and the
+separation is over the vehicles given. The whole swarm is judged on the hosts' folders
+merged (swarm.report.merge).
 Recovery: after each timed fault event (a departure, a link cut's start), each follower
 still in the formation is "recovered" at the first time after which all its tolerances
 hold to the end; ``recover_s`` is that time minus the event's (0 if it never left them).
@@ -73,6 +78,9 @@ class RunSeries:
     min_separation_m: np.ndarray     # at each grid time, the closest pair
     names: dict[int, str]
     events: list[tuple[float, str]] = field(default_factory=list)   # (time_s, what) of faults
+    # Followers not judged: their own or a leader's track is not among those given
+    # (flown on another host), with the missing sysids.
+    not_judged: dict[int, list[int]] = field(default_factory=dict)
 
 
 def formation_segments(scenario: Scenario) -> list[tuple[float, FormationGraph]]:
@@ -98,8 +106,14 @@ def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
     segs = formation_segments(scenario)
     seg_of = np.searchsorted([t0 for t0, _ in segs], t + 1e-9, side="right") - 1
     followers = []
+    not_judged: dict[int, list[int]] = {}
     for node in graph.nodes:
         if node.leader is None or node.slot is None:
+            continue
+        needed = {node.sysid} | {lead for _, g in segs if node.sysid in g.sysids
+                                 if (lead := g.node(node.sysid).leader) is not None}
+        if not needed <= set(tracks):
+            not_judged[node.sysid] = sorted(needed - set(tracks))
             continue
         leader_t = np.full(len(t), -1, dtype=int)
         slot_t = np.full((len(t), 3), np.nan)
@@ -149,7 +163,7 @@ def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
             d = np.linalg.norm(pos[ids[i]] - pos[ids[j]], axis=1)
             sep = np.minimum(sep, np.where(seen[ids[i]] & seen[ids[j]], d, np.inf))
     return RunSeries(t, pos, followers, sep, {n.sysid: n.name for n in graph.nodes},
-                     scenario.fault_plan.events())
+                     scenario.fault_plan.events(), not_judged)
 
 
 def _path_track(tr: Track) -> PathTrack:
@@ -208,10 +222,15 @@ def metrics(scenario: Scenario, rs: RunSeries) -> dict:
     window = rs.t_s >= t0
     finite = np.isfinite(rs.min_separation_m)
     k_min = int(np.argmin(np.where(finite, rs.min_separation_m, np.inf)))
+    # One vehicle alone (a host's share of a swarm) has no pair: no separation, not inf.
+    paired = bool(np.any(finite))
     out: dict[str, Any] = {"scenario": scenario.name, "duration_s": float(rs.t_s[-1]), "steady_from_s": t0,
-           "min_separation_m": float(rs.min_separation_m[k_min]),
-           "min_separation_t_s": float(rs.t_s[k_min]),
-           "followers": {}, "events": [list(e) for e in (rs.events or [])]}
+           "vehicles": sorted(rs.pos_ned_m),
+           "min_separation_m": float(rs.min_separation_m[k_min]) if paired else None,
+           "min_separation_t_s": float(rs.t_s[k_min]) if paired else None,
+           "followers": {}, "events": [list(e) for e in (rs.events or [])],
+           "not_judged": {rs.names[s]: [rs.names[m] for m in missing]
+                          for s, missing in rs.not_judged.items()}}
     event_times = [e[0] for e in (rs.events or [])]
     for f in rs.followers:
         e_d, e_az, e_el = _errors(f)
@@ -281,7 +300,8 @@ def check(acc: Acceptance, m: dict) -> list[str]:
         if acc.settle_max_s is not None and (f["settling_time_s"] is None
                                              or f["settling_time_s"] > acc.settle_max_s):
             fails.append(f"{name}: settling time {f['settling_time_s']} s > {acc.settle_max_s} s")
-    if acc.min_separation_m is not None and m["min_separation_m"] < acc.min_separation_m:
+    if (acc.min_separation_m is not None and m["min_separation_m"] is not None
+            and m["min_separation_m"] < acc.min_separation_m):
         fails.append(f"minimum separation {m['min_separation_m']:.2f} m at "
                      f"{m['min_separation_t_s']:.1f} s < {acc.min_separation_m} m")
     return fails

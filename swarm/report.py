@@ -2,12 +2,21 @@
 
 A run folder holds scenario.toml (the scenario it flew, copied at start) and one
 vehicle_<sysid>.tlog per vehicle; everything else is derived from those files alone.
+
+A host's share of a swarm flown over several hosts (formation-swarm run --only) holds
+the tlogs of its own vehicles only; its metrics.json names them (``vehicles``) and the
+report judges what they show (swarm.metrics: followers whose leaders flew here too),
+without figures. ``merge`` gathers the hosts' folders into one and judges the whole
+swarm: every host's SITL logged on the one simulated clock (the shared start instant),
+so the tlogs line up as if one SITL had written them.
 """
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
+from messages.config import ConfigError
 from swarm import scenario as scenario_mod
 from swarm.faults import JOURNAL
 from swarm.figures import write_figures
@@ -18,22 +27,31 @@ SCENARIO_COPY = "scenario.toml"
 
 
 def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
-           extra_failure: str | None = None) -> dict:
+           extra_failure: str | None = None, vehicles: list[int] | None = None) -> dict:
     """Figures and metrics.json from the folder's logs. ``pace`` (a distributed run's
     swarm.distributed.Pace) goes into metrics.json, and ``extra_failure`` (the pace
-    falling behind) into its failures; a later ``report DIR`` keeps both."""
+    falling behind) into its failures; a later ``report DIR`` keeps both. ``vehicles``:
+    the ones flown into this folder (a host's share), by default what its metrics.json
+    says, else all the scenario's."""
     run_dir = Path(run_dir)
     sc = scenario_mod.load(run_dir / SCENARIO_COPY)
-    tracks = read_run(run_dir, sc.sysids, sc.companion.origin)
+    old = (json.loads((run_dir / "metrics.json").read_text())
+           if (run_dir / "metrics.json").exists() else {})
+    vehicles = vehicles or old.get("vehicles") or sc.sysids
+    missing = [s for s in vehicles if not (run_dir / f"vehicle_{s}.tlog").is_file()]
+    if missing:
+        raise RuntimeError(f"{run_dir}: no vehicle_<sysid>.tlog for sysid(s) "
+                           f"{', '.join(map(str, missing))}")
+    tracks = read_run(run_dir, vehicles, sc.companion.origin)
     empty = [s for s, tr in tracks.items() if len(tr.t_s) < 2]
     if empty:
         raise RuntimeError(f"{run_dir}: no position telemetry logged for sysid(s) "
                            f"{', '.join(map(str, empty))}")
     rs = series(sc, tracks)
     m = metrics(sc, rs)
-    old = (json.loads((run_dir / "metrics.json").read_text())
-           if (run_dir / "metrics.json").exists() else {})
     m["mode"] = mode if mode is not None else old.get("mode")
+    if "hosts" in old:        # a merged folder: what each host's own run measured
+        m["hosts"] = old["hosts"]
     if pace is None and "pace" in old:
         pace, extra_failure = old["pace"], old.get("pace_failure")
     if pace is not None:
@@ -45,9 +63,54 @@ def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
     journal = run_dir / JOURNAL
     if journal.exists():      # what the faults did (swarm.lockstep / swarm.distributed)
         m["fault_journal"] = json.loads(journal.read_text())
-    m["figures"] = [p.name for p in write_figures(rs, run_dir, sc.name)]
+    partial = set(vehicles) != set(sc.sysids)
+    m["figures"] = [] if partial else [p.name for p in write_figures(rs, run_dir, sc.name)]
     (run_dir / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     return m
+
+
+def merge(host_dirs: list[Path], out_dir: Path) -> dict:
+    """The hosts' folders of one run gathered into ``out_dir`` and judged as one swarm.
+    Each must have flown the same scenario (byte for byte) and its own vehicles; a
+    host's pace falling behind fails the whole run, as it would on one host."""
+    out_dir = Path(out_dir)
+    scenario_text: bytes | None = None
+    owner: dict[int, Path] = {}
+    hosts: dict[str, dict] = {}
+    failures: list[str] = []
+    for d in map(Path, host_dirs):
+        if not (d / SCENARIO_COPY).is_file() or not (d / "metrics.json").is_file():
+            raise ConfigError(f"{d}: not a run folder (expected {SCENARIO_COPY} and metrics.json)")
+        text = (d / SCENARIO_COPY).read_bytes()
+        if scenario_text is not None and text != scenario_text:
+            raise ConfigError(f"{d}/{SCENARIO_COPY}: not the scenario of {host_dirs[0]}: "
+                              "expected every host to fly the same one")
+        scenario_text = text
+        m = json.loads((d / "metrics.json").read_text())
+        for s in m.get("vehicles", []):
+            if s in owner:
+                raise ConfigError(f"{d}: vehicle {s} flown by {owner[s]} too: expected each "
+                                  "vehicle on one host")
+            owner[s] = d
+        hosts[str(d)] = {"vehicles": m.get("vehicles", []), "pace": m.get("pace")}
+        if m.get("pace_failure"):
+            failures.append(f"{d}: {m['pace_failure']}")
+    if scenario_text is None:
+        raise ConfigError("report: expected one or more run folders")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / SCENARIO_COPY).write_bytes(scenario_text)
+    applied = []
+    for s, d in owner.items():
+        shutil.copyfile(d / f"vehicle_{s}.tlog", out_dir / f"vehicle_{s}.tlog")
+    for d in map(Path, host_dirs):
+        if (d / JOURNAL).exists():
+            applied += json.loads((d / JOURNAL).read_text()).get("applied", [])
+    if applied:
+        (out_dir / JOURNAL).write_text(json.dumps(
+            {"mode": "distributed", "applied": sorted(applied)}, indent=2) + "\n")
+    (out_dir / "metrics.json").write_text(json.dumps({"hosts": hosts}) + "\n")
+    return report(out_dir, "distributed", extra_failure="; ".join(failures) or None,
+                  vehicles=sorted(owner))
 
 
 def summary(m: dict) -> str:
@@ -64,7 +127,14 @@ def summary(m: dict) -> str:
         lines.append(f"{name:>8} {lead:>6} {st:>8} {f['distance_err_max_m']:>10.3f} "
                      f"{f['azimuth_err_max_deg']:>10.3f} {f['elevation_err_max_deg']:>10.3f} "
                      f"{f['diff_speed_max_mps']:>8.3f} {f['slot_err_max_m']:>12.3f}")
-    lines.append(f"minimum separation {m['min_separation_m']:.2f} m at "
-                 f"{m['min_separation_t_s']:.1f} s (errors from {m['steady_from_s']:.0f} s "
-                 "to the end)")
+    for name, missing in m.get("not_judged", {}).items():
+        lines.append(f"{name:>8} not judged here: no track of {', '.join(missing)} "
+                     "(flown on another host; judge the hosts' folders merged)")
+    if m["min_separation_m"] is None:
+        lines.append(f"minimum separation: one vehicle only (errors from "
+                     f"{m['steady_from_s']:.0f} s to the end)")
+    else:
+        lines.append(f"minimum separation {m['min_separation_m']:.2f} m at "
+                     f"{m['min_separation_t_s']:.1f} s (errors from {m['steady_from_s']:.0f} s "
+                     "to the end)")
     return "\n".join(lines)

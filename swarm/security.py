@@ -8,6 +8,9 @@
   loopback UDP on this machine, where a process could reach the unsigned ground-station
   port anyway, and a key made for one run is one no ground station holds (MAVSDK cannot
   sign at all); so QGroundControl and MAVSDK on the GCS port work unchanged.
+- ``--bus-key FILE`` (formation-swarm run): that key signs the bus states, the links
+  unsigned as for a run's own key. A swarm spread over hosts needs it (or the
+  scenario's key): each host's own fresh key would refuse the others' states.
 - ``--insecure``: no key; every companion warns that its bus is unsigned.
 
 Lockstep runs have no network: their "bus" is a function call inside one process that
@@ -28,7 +31,7 @@ class RunKeys:
     bus_key: bytes | None       # signs and checks the bus states (None: unsigned bus)
     key_file: Path | None       # where it is, for the children's command lines
     links_signed: bool          # the MAVLink links too (the scenario's own key only)
-    origin: str                 # "scenario", "run" or "insecure", for what we tell people
+    origin: str                 # "scenario", "run", "given" or "insecure", for what we tell people
 
     def describe(self) -> str:
         if self.origin == "scenario":
@@ -36,16 +39,21 @@ class RunKeys:
         if self.origin == "run":
             return (f"bus states signed with a fresh key for this run, {self.key_file} "
                     "(MAVLink links unsigned: ground stations need no key)")
+        if self.origin == "given":
+            return f"bus states signed with the key {self.key_file} (MAVLink links unsigned)"
         return ("UNSIGNED (--insecure): any process that reaches the bus can steer "
                 "the aircraft with a forged state")
 
 
 def run_keys(scenario_key_file: Path | None, scenario_key_where: str, out_dir: Path,
-             insecure: bool) -> RunKeys:
+             insecure: bool, bus_key_file: Path | None = None) -> RunKeys:
     """Decide, and make the run's key if it is the run's to make."""
     if scenario_key_file is not None:
         return RunKeys(read_key_file(scenario_key_file, scenario_key_where), scenario_key_file,
                        True, "scenario")
+    if bus_key_file is not None:
+        return RunKeys(read_key_file(bus_key_file, "--bus-key"), Path(bus_key_file), False,
+                       "given")
     if insecure:
         return RunKeys(None, None, False, "insecure")
     path = Path(out_dir) / RUN_KEY
