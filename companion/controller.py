@@ -198,8 +198,11 @@ class FormationController:
 
     def _extrapolated(self, st: VehicleState, time_utc_s: float) -> tuple[float, float, float]:
         """The peer's position dead-reckoned to time_utc_s (plain floats: it runs for every
-        peer on every guidance tick)."""
-        age = min(max(time_utc_s - st.time_utc_s, 0.0), self.max_state_age_s)
+        peer on every guidance tick). Backwards too: a state up to max_state_age_s newer
+        than our fix (a peer simulated on another host whose clock runs a little ahead
+        of ours, or our own fix read late) taken as it is would put that peer V * age
+        ahead of where it is at our time: 7.5 m at 0.5 s and 15 m/s."""
+        age = min(max(time_utc_s - st.time_utc_s, -self.max_state_age_s), self.max_state_age_s)
         (pn, pe, pd), (vn, ve, vd) = st.pos_ned_m, st.vel_ned_mps
         return pn + vn * age, pe + ve * age, pd + vd * age
 

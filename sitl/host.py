@@ -18,12 +18,14 @@ a UTC wall-clock instant instead of "now": hosts whose clocks agree (NTP, or one
 and which are given the same instant and speedup then step the same simulated time at
 the same wall time, so vehicles simulated on different hosts fly one swarm. The instant
 is turned into this clock's reading once, so the pacing stays on the monotonic clock.
-A host not ready by then refuses to start (``StartMissed``): catching up would replay
-the missed seconds at full speed, out of step with the others.
+A host not ready by then refuses to start (``StartMissed``). Once started, such a host
+never re-anchors its clock: the others did not wait, so after a stall it catches up
+(ticks back to back) to be in step with them again, however long the lag.
 """
 from __future__ import annotations
 
 import gc
+import math
 import selectors
 import threading
 import time
@@ -126,6 +128,7 @@ class Host:
         t0 = t_start - self.fleet.time_s / self.speedup
         k = round(self.fleet.time_s / dt)
         next_watchdog = t_start + WATCHDOG_PERIOD_S
+        max_lag_s = self.max_lag_s if anchor is None else math.inf   # in step with others
         busy_from = t_start
         try:
             while not self.stop.is_set():
@@ -146,7 +149,7 @@ class Host:
                 st.lag_max_s = max(st.lag_max_s, lag)
                 if lag > period:
                     st.missed += 1
-                    if lag > self.max_lag_s:
+                    if lag > max_lag_s:
                         st.resets += 1
                         t0 += lag
                 if now >= next_watchdog:

@@ -19,7 +19,7 @@ import threading
 
 import zenoh
 
-from companion.bus_node import ZenohOptions, use_one_zenoh_worker, zenoh_config
+from companion.bus_node import ZenohOptions, zenoh_config
 from messages.config import ConfigError
 
 DEFAULT_LEASE_S = 1.0         # = [companion] liveliness_lease_s's default
@@ -38,8 +38,9 @@ class Router:
     """An open router session; ``close()`` on every path."""
 
     def __init__(self, listen: list[str], lease_s: float = DEFAULT_LEASE_S):
+        # Zenoh's own runtimes, not the companions' one worker: a router serves every
+        # host, and one of them cut off must not slow the routing for the others.
         cfg = router_config(listen, lease_s)
-        use_one_zenoh_worker()
         try:
             self.session = zenoh.open(cfg)
         except Exception as e:  # noqa: BLE001 - zenoh raises ZError, e.g. an address not here

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from repo_support import AIRFRAME_TOML, AUTOPILOT_TOML
 
-pytest_plugins = ("inproc_companion", "sitl_support", "fuzz_support")
+pytest_plugins = ("inproc_companion", "sitl_support", "fuzz_support", "netns_support")
 
 
 @pytest.fixture(scope="session")

@@ -38,6 +38,21 @@ def test_follows_its_own_leader_while_it_is_fresh():
     assert d.accel_ned_mps2[0] > 0
 
 
+def test_a_leader_state_newer_than_our_fix_is_dead_reckoned_back_to_our_time():
+    # B2's state is stamped 0.2 s after B4's fix (its host's clock a little ahead): at
+    # B4's time B2 was 15 m/s x 0.2 s = 3 m further south. B4 sits exactly at the slot
+    # of that point, s_LF = 10 (cos 20, sin 20, 0) = (9.397, 3.420, 0) behind it, at B2's
+    # velocity: no distance, bearing or speed error, so no command.
+    c = _b4()
+    c.on_state(_state(1, 1, 10.2, [9.4, 3.4, -100]))
+    c.on_state(_state(2, 1, 10.2, [-9.4, -3.4, -100]))
+    s_lf = 10.0 * np.array([math.cos(math.radians(20)), math.sin(math.radians(20)), 0.0])
+    own = np.array([-9.4 - 3.0, -3.4, -100.0]) - s_lf
+    d = c.update(10.0, own, NORTH)
+    assert d.mode == GUIDANCE_FORMATION and d.leader_sysid == 2
+    np.testing.assert_allclose(d.accel_ned_mps2, 0.0, atol=1e-9)
+
+
 def test_stale_leader_is_replaced_by_its_leader_at_the_composed_slot():
     c = _b4(max_age=0.5)
     c.on_state(_state(1, 1, 10.0, [0, 0, -100]))
