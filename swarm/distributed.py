@@ -298,10 +298,9 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
     if keys is None:
         keys = run_keys(scenario.companion.key_file, scenario.companion.key_where, out_dir,
                         insecure=False)
-    if ports is None:
-        ports = Ports.free(max(scenario.sysids))
-        if hosting is not None:
-            ports = replace(ports, router=hosting.router)
+    ports = ports or Ports.free(max(scenario.sysids))
+    if hosting is not None:
+        ports = replace(ports, router=hosting.router)
     run = _DistributedRun(scenario, out_dir, ports, keys, show, hosting)
     try:
         run.start_companions()
