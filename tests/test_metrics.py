@@ -202,3 +202,38 @@ def test_series_slot_error_from_hand_built_tracks(paper, frame):
     for name in ("B3", "B4", "B5"):
         assert_allclose(err[name], 0.0, atol=1e-6)
 
+
+
+def _paper_tracks(sysids):
+    """The paper's V flown exactly (north at 15 m/s, every follower in its slot)."""
+    from swarm.logs import Track
+    t = np.arange(0.0, 60.0, 0.1)
+    x, y = 10 * math.cos(math.radians(20)), 10 * math.sin(math.radians(20))
+    offsets = {1: (0, 0), 2: (-x, -y), 3: (-x, y), 4: (-2 * x, -2 * y), 5: (-2 * x, 2 * y)}
+    tracks = {}
+    for s in sysids:
+        dn, de = offsets[s]
+        pos = np.column_stack([15.0 * t + dn, np.full_like(t, de), np.full_like(t, -100.0)])
+        tracks[s] = Track(s, t, pos, np.tile([15.0, 0.0, 0.0], (len(t), 1)),
+                          np.zeros(0), np.zeros((0, 3)))
+    return tracks
+
+
+def test_one_hosts_share_judges_the_followers_whose_leaders_it_flew(paper):
+    # Host 2 of a 1,2 / 3,4 / 5 split: B3's leader B1 and B4's leader B2 flew elsewhere,
+    # B2 and B5 not here at all (B5's leader B3 is): nothing to judge but B3-B4's
+    # separation. B3 is one step right, B4 two steps left: 3 x 10 sin 20 = 10.26 m
+    # across, 10 cos 20 = 9.40 m along, 13.92 m apart.
+    from swarm.metrics import series
+    rs = series(paper, _paper_tracks([3, 4]))
+    m = metrics(paper, rs)
+    assert m["followers"] == {} and m["vehicles"] == [3, 4]
+    assert m["not_judged"] == {"B2": ["B1", "B2"], "B3": ["B1"], "B4": ["B2"], "B5": ["B5"]}
+    assert m["min_separation_m"] == pytest.approx(math.hypot(3 * 10 * math.sin(math.radians(20)),
+                                                             10 * math.cos(math.radians(20))), abs=1e-6)
+    assert m["passed"]
+    # Host 1 (B1, B2): B2 is judged, in its slot; host 3 (B5 alone) has no pair.
+    m = metrics(paper, series(paper, _paper_tracks([1, 2])))
+    assert set(m["followers"]) == {"B2"} and m["passed"]
+    m = metrics(paper, series(paper, _paper_tracks([5])))
+    assert m["min_separation_m"] is None and m["followers"] == {} and m["passed"]

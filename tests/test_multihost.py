@@ -230,3 +230,22 @@ def test_only_names_the_flag_the_value_and_the_sysids(capsys):
     assert main(["run", str(CONFIG), "--only", "1", "--zenoh-connect", "tcp/10.231.1.1:7447",
                  "--start-utc", "yesterday", "--insecure"]) == 2
     assert "--start-utc yesterday" in capsys.readouterr().err
+
+
+def test_merging_refuses_folders_of_different_runs(tmp_path, capsys):
+    def host(name, scenario_text, vehicles):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "scenario.toml").write_text(scenario_text)
+        (d / "metrics.json").write_text(json.dumps({"vehicles": vehicles}))
+        return str(d)
+    text = CONFIG.read_text()
+    a, b = host("a", text, [1, 2]), host("b", text.replace("60.0", "61.0"), [3, 4, 5])
+    c = host("c", text, [2, 3])
+    out = str(tmp_path / "merged")
+    assert main(["report", a, b, "--out", out]) == 2
+    assert "not the scenario of" in capsys.readouterr().err
+    assert main(["report", a, c, "--out", out]) == 2
+    assert "vehicle 2 flown by" in capsys.readouterr().err
+    assert main(["report", a, c]) == 2
+    assert "--out" in capsys.readouterr().err

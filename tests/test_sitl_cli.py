@@ -200,3 +200,28 @@ def test_exits_when_its_parent_dies(procs):
     finally:
         comp.close()
         gcs.close()
+
+
+def test_only_some_vehicles_from_a_shared_start_instant(tmp_path):
+    # One host's share of a scenario: --only 2 flies B2 alone; --start-at holds it until
+    # the wall clock reads the instant, which is also the simulated UTC of t = 0.
+    scen = REPO / "configs" / "paper_v5.toml"
+    for args, code, word in ((["--only", "2,7"], 2, "'7'"), (["--only", "x"], 2, "--only x"),
+                             (["--only", "2", "--start-at", str(time.time() - 5)], 1, "passed")):
+        r = subprocess.run(CLI + ["--scenario", str(scen), "--duration", "0.1", *args], cwd=REPO,
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == code and word in r.stderr and "Traceback" not in r.stderr, r.stderr
+    import socket
+
+    from companion_support import free_port
+    from tlog_support import read_placed
+    start = round(time.time() + 8.0, 3)         # a loaded machine starts a SITL in 2-5 s
+    r = subprocess.run(CLI + ["--scenario", str(scen), "--only", "2", "--duration", "0.2",
+                              "--start-at", f"{start:.3f}", "--log-dir", str(tmp_path),
+                              "--companion-port", str(free_port(socket.SOCK_DGRAM)),
+                              "--gcs-port", str(free_port(socket.SOCK_DGRAM))],
+                       cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert time.time() >= start + 0.2             # 0.2 s simulated at x1 from the instant
+    assert sorted(p.name for p in tmp_path.glob("*.tlog")) == ["vehicle_2.tlog"]
+    assert read_placed(tmp_path / "vehicle_2.tlog", 2).first_utc_ms == round(start * 1000)
