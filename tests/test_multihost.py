@@ -5,7 +5,9 @@ One run serves both of the issue's checks, in windows that do not overlap: its f
 60 s are the paper's scenario exactly (nothing later can change them), judged by the
 paper's criteria; the link of host 2 then goes down, and after it comes back the
 formation is judged again. One run instead of two saves a start-up and a convergence
-(about half a minute on two cores).
+(some 40 s at x1). It runs at x1: at x2 every host kept the pace over the run, but on
+a loaded 2-core machine the three SITLs stalled for up to 1.3 s, out of step with each
+other, and the formation broke (README, "Several hosts").
 
 Split 2 + 2 + 1: host 1 flies B1 (the main leader) and B2, host 2 B3 and B4, host 3 B5.
 Every leader link but B2's crosses hosts (B3 -> B1, B4 -> B2, B5 -> B3). With host 2
@@ -43,7 +45,7 @@ AZ_CMD_DEG = {2: 20.0, 3: -20.0, 4: 20.0, 5: -20.0}
 D_E_M = 10.0
 SPEEDUP = 1.0            # x2 held the pace but not the hosts' step on a loaded 2-core machine
 DURATION_S = 80.0
-AHEAD_S = 10.0           # the start instant this far ahead: every host started by then
+AHEAD_S = 12.0           # the start instant this far ahead: every host started by then
 CUT_HOST = 2
 CUT_AT_S = 62.0          # simulated: after the paper's 60 s
 CUT_WALL_S = 3.0         # the link is down this long on the wall clock (the issue's 3 s)
