@@ -145,7 +145,7 @@ def cmd_run(args) -> int:
                                hosting=hosting)
     m = report(out, mode, pace=None if args.lockstep else pace.as_dict(),
                extra_failure=None if args.lockstep else pace.failure(),
-               vehicles=hosting.sysids if hosting is not None else None)
+               vehicles=hosting.sysids if hosting is not None else sc.sysids)
     wall = time.perf_counter() - t0
     print(summary(m))
     print(f"{mode} run of {m['duration_s']:.0f} s simulated in {wall:.2f} s wall; "
