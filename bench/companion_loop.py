@@ -22,6 +22,7 @@ Figures only, no pass/fail; on a 2-core machine the bench itself competes for th
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import select
 import socket
@@ -34,6 +35,9 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from companion.guidance import GuidanceParams
+from companion.interest import CellGeometry, interest_radius_m
+from companion.scenario import CompanionSettings
 from formation_testing.fake_autopilot import FakeAutopilot
 from messages.bus import VehicleState, encode_state, state_key
 
@@ -58,7 +62,16 @@ def _scenario(path: Path, peers: int, port: int) -> None:
 
 
 def _pos(k: int) -> np.ndarray:
-    return np.array([-10.0 * k, 12.0 * k * (1 if k % 2 else -1), -100.0])
+    """The companion at (-20, -24); its peers on rings of 12 m and 18 m around it, ten to
+    a ring (7.5 m apart at least, beyond d_N): all within the 20 m its bus interest
+    surely takes in (companion.interest), so it hears every one of them."""
+    centre = np.array([-20.0, -24.0, -100.0])
+    if k == SYSID:
+        return centre
+    j = k - 1 if k < SYSID else k - 2
+    a = math.radians(36.0 * (j % 10))
+    r = 12.0 + 6.0 * (j // 10)
+    return centre + np.array([r * math.cos(a), r * math.sin(a), 0.0])
 
 
 def _free_tcp() -> int:
@@ -127,8 +140,12 @@ def _child_env(zenoh_runtime: str | None) -> dict[str, str]:
 
 def _drive(child, fake, session, seconds, peers, rate_hz) -> dict:
     period = 1.0 / rate_hz
-    pubs = {k: session.declare_publisher(state_key(SWARM, k), express=True)
-            for k in range(1, peers + 2) if k != SYSID}
+    # Each peer's state on the key of the cell it is in, as a companion publishes it.
+    # The bench's scenario leaves [guidance] and [companion] at their defaults.
+    s = CompanionSettings()
+    geometry = CellGeometry.for_radius(interest_radius_m(GuidanceParams().d_n_m, s.speed_max_mps,
+                                                         s.state_rate_hz))
+    pubs = [k for k in range(1, peers + 2) if k != SYSID]
     own = _pos(SYSID) + np.array([0.0, 3.0, 0.0])
     vel = np.array([15.0, 0.0, 0.0])
     sent: dict[int, float] = {}
@@ -169,10 +186,12 @@ def _drive(child, fake, session, seconds, peers, rate_hz) -> dict:
         # Peers publish half a period later: their phases are independent of ours.
         listen_until(next_s + period / 2)
         t_peer_s = time.monotonic() - t0 + 1.0
-        for k, pub in pubs.items():
-            pub.put(encode_state(VehicleState(k, seq, fake.utc_s(t_peer_s),
-                                              tuple(_pos(k) + vel * t_peer_s),
-                                              tuple(vel), 47.4, 8.5, 100.0), SWARM))
+        for k in pubs:
+            p = _pos(k) + vel * t_peer_s
+            session.put(state_key(SWARM, k, geometry.cell_of(p)),
+                        encode_state(VehicleState(k, seq, fake.utc_s(t_peer_s), tuple(p),
+                                                  tuple(vel), 47.4, 8.5, 100.0), SWARM),
+                        express=True)
         next_s += period
         listen_until(next_s)
         # A fix whose setpoint never came is not a sample (the count says so).

@@ -1,5 +1,18 @@
-"""The companion's Zenoh side: one session, publishers declared once, subscribers whose
-samples wait in ring channels for the main loop, and a liveliness token.
+"""The companion's Zenoh side: one session, its publishers, the subscribers of its
+interest (companion.interest) whose samples wait in ring channels for the main loop, and
+a liveliness token.
+
+Interest: ``listen(sysids, cells)`` declares one subscriber per leader-chain vehicle
+(``vehicle_states_selector``) and per cell of its block (``cell_states_selector``),
+the new ones before the old ones go (so nothing in both is missed), and is a no-op
+when nothing changed. ``publish_state(state, cell)`` puts the state on its cell's key,
+the publisher re-declared when the cell changes, and every 1/SUMMARY_RATE_HZ of state
+time the same frame on the summary key. A state that matches two of our subscribers
+(a leader in our block) is delivered to each: the second copy is dropped before any
+check and counted bus_duplicates, so a signed state is never refused as its own replay;
+the same bytes twice through the same subscriber are a real replay and are checked as
+such. States from different subscribers are taken in sequence order, so a peer that
+changed cell between two states is not seen to go back in time.
 
 Why ring channels and no callbacks (docs/references.md, "Zenoh from Python"): a Python
 callback runs on a Zenoh thread where blocking or calling Zenoh can deadlock, and a live
@@ -42,31 +55,40 @@ from __future__ import annotations
 
 import json
 import os
-from collections import Counter
+from collections import Counter, OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
 import zenoh
 
+from companion.interest import StateGate
 from messages.bus import (
     INVALID,
+    SUMMARY_RATE_HZ,
+    Cell,
     VehicleState,
     VehicleStatus,
     alive_key,
     all_alive_selector,
     all_states_selector,
+    cell_states_selector,
     check_state,
     encode_state,
     encode_status,
     parse_key,
     state_key,
+    state_seq_hint,
     status_key,
+    summary_key,
+    vehicle_states_selector,
 )
 from messages.config import ConfigError
 from messages.signing import BusSigner
 
-STATE_RING = 1024      # >= 10 peers x 50 Hz x the longest loop stall we tolerate (2 s)
+STATE_RING = 256       # per subscriber: >= a cell's peers x their rate x the longest
+                       # loop stall we tolerate (2 s), e.g. 2 x 50 Hz x 2 s
 ALIVE_RING = 256
+RECENT_PER_PEER = 8    # the last distinct frames of each peer kept to spot duplicates
 # Zenoh's five tokio runtimes (app, acc, tx, rx, net; six threads by default) handed
 # over to one runtime with one worker thread. A companion moves about a thousand small
 # messages a second, and on a small onboard computer the extra workers cost more in
@@ -129,58 +151,101 @@ def as_arrays(s: VehicleState) -> VehicleState:
 
 class BusNode:
     """Vehicle ``sysid``'s presence on swarm ``swarm_id``. ``drain()`` returns what came
-    since the last call: (states of others, [(sysid, alive)]). Close it on every path."""
+    since the last call: (states of others, [(sysid, alive)]). It takes no states until
+    ``listen`` names some (``listen_all``: every state, for tools and tests that want the
+    old firehose). Close it on every path."""
 
     def __init__(self, config: zenoh.Config, swarm_id: str, sysid: int,
-                 signer: BusSigner | None = None):
+                 signer: BusSigner | None = None, listen_all: bool = False):
         self.swarm_id, self.sysid, self.signer = swarm_id, sysid, signer
         self.counters: Counter = Counter()
         try:
             self.session = zenoh.open(config)
         except Exception as e:  # noqa: BLE001 - e.g. a listen endpoint already in use
             raise ConfigError(f"cannot open the Zenoh session: {e}") from None
+        self._state_pub: zenoh.Publisher | None = None
+        self._pub_cell: Cell | None = None
+        self._subs: dict[str, tuple[int, zenoh.Subscriber]] = {}   # key expression -> (id, sub)
+        self._next_sub_id = 0
+        self._retired: list[tuple[int, zenoh.Sample]] = []   # read off undeclared subscribers
+        self._recent: dict[int, OrderedDict[bytes, set[int]]] = {}
+        self._summary_gate = StateGate(SUMMARY_RATE_HZ, 0.0)
         try:
             s = self.session
-            # Express: a state is sent at once, not batched with the next one (latency);
-            # DROP: a slow peer never blocks our control loop.
-            self._state_pub = s.declare_publisher(
-                state_key(swarm_id, sysid), congestion_control=zenoh.CongestionControl.DROP,
-                priority=zenoh.Priority.REAL_TIME, express=True)
+            self._summary_pub = s.declare_publisher(summary_key(swarm_id, sysid))
             self._status_pub = s.declare_publisher(status_key(swarm_id, sysid))
             self._token = s.liveliness().declare_token(alive_key(swarm_id, sysid))
-            self._states = s.declare_subscriber(all_states_selector(swarm_id),
-                                                zenoh.handlers.RingChannel(STATE_RING),
-                                                allowed_origin=zenoh.Locality.REMOTE)
             self._alive = s.liveliness().declare_subscriber(
                 all_alive_selector(swarm_id), zenoh.handlers.RingChannel(ALIVE_RING),
                 history=True)
+            if listen_all:
+                self._declare(all_states_selector(swarm_id))
         except Exception:
             self.session.close()
             raise
 
-    def publish_state(self, state: VehicleState) -> None:
-        self._state_pub.put(encode_state(state, self.swarm_id, self.signer))
+    # -- out ----------------------------------------------------------------------------
+    def publish_state(self, state: VehicleState, cell: Cell) -> None:
+        """Our state on cell's key (the cell we are in, companion.interest), and on the
+        summary key when one is due."""
+        frame = encode_state(state, self.swarm_id, self.signer)
+        if cell != self._pub_cell:
+            # Express: a state is sent at once, not batched with the next one (latency);
+            # DROP: a slow peer never blocks our control loop.
+            pub = self.session.declare_publisher(
+                state_key(self.swarm_id, self.sysid, cell),
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.REAL_TIME, express=True)
+            if self._state_pub is not None:
+                self._state_pub.undeclare()
+                self.counters["bus_cell_changes"] += 1
+            self._state_pub, self._pub_cell = pub, cell
+        assert self._state_pub is not None
+        self._state_pub.put(frame)
         self.counters["state_tx"] += 1
+        if self._summary_gate.due(state.time_utc_s):
+            self._summary_pub.put(frame)
 
     def publish_status(self, status: VehicleStatus) -> None:
         self._status_pub.put(encode_status(status, self.swarm_id))
 
+    # -- in -----------------------------------------------------------------------------
+    def listen(self, sysids, cells) -> None:
+        """Take the states of these vehicles (any cell) and of these cells (any vehicle),
+        and no others (Zenoh then sends us no others)."""
+        wanted = ({vehicle_states_selector(self.swarm_id, k) for k in sysids if k != self.sysid}
+                  | {cell_states_selector(self.swarm_id, c) for c in cells})
+        if wanted == set(self._subs):
+            return
+        for expr in sorted(wanted - set(self._subs)):
+            self._declare(expr)
+        for expr in set(self._subs) - wanted:
+            sub_id, sub = self._subs.pop(expr)
+            while (sample := sub.try_recv()) is not None:
+                self._retired.append((sub_id, sample))
+            sub.undeclare()
+        self.counters["bus_redeclarations"] += 1
+        self.counters["bus_subscriptions"] = len(self._subs)
+
+    def _declare(self, expr: str) -> None:
+        sub = self.session.declare_subscriber(expr, zenoh.handlers.RingChannel(STATE_RING),
+                                              allowed_origin=zenoh.Locality.REMOTE)
+        self._subs[expr] = (self._next_sub_id, sub)
+        self._next_sub_id += 1
+
     def drain(self) -> tuple[list[VehicleState], list[tuple[int, bool]]]:
+        samples, self._retired = self._retired, []
+        for sub_id, sub in self._subs.values():
+            while (sample := sub.try_recv()) is not None:
+                samples.append((sub_id, sample))
         states: list[VehicleState] = []
-        while (sample := self._states.try_recv()) is not None:
-            key = parse_key(str(sample.key_expr))
-            if key is None or key.kind != "state":
-                self.counters["bus_bad_key"] += 1
-                continue
-            if key.sysid == self.sysid:
-                continue               # another session using our sysid: not our data
-            self.counters["state_rx"] += 1
-            st, why = check_state(sample.payload.to_bytes(), self.swarm_id, key.sysid,
-                                  self.signer)
-            if st is None:             # garbage, other swarm, NaN/Inf, absurd values
-                self.counters["bus_dropped" if why == INVALID else f"bus_{why}"] += 1
-                continue
-            states.append(st)
+        data = [(sub_id, s, s.payload.to_bytes()) for sub_id, s in samples]
+        if len(self._subs) > 1:
+            data.sort(key=lambda x: state_seq_hint(x[2]))    # stable: one ring stays in order
+        for sub_id, sample, payload in data:
+            st = self._take(sub_id, sample, payload)
+            if st is not None:
+                states.append(st)
         alive: list[tuple[int, bool]] = []
         while (sample := self._alive.try_recv()) is not None:
             key = parse_key(str(sample.key_expr))
@@ -191,11 +256,36 @@ class BusNode:
                 alive.append((key.sysid, sample.kind == zenoh.SampleKind.PUT))
         return states, alive
 
+    def _take(self, sub_id: int, sample: zenoh.Sample, payload: bytes) -> VehicleState | None:
+        key = parse_key(str(sample.key_expr))
+        if key is None or key.kind != "state":
+            self.counters["bus_bad_key"] += 1
+            return None
+        if key.sysid == self.sysid:
+            return None                # another session using our sysid: not our data
+        self.counters["state_rx"] += 1
+        recent = self._recent.setdefault(key.sysid, OrderedDict())
+        via = recent.get(payload)
+        if via is not None and sub_id not in via:
+            via.add(sub_id)            # the same sample through a second subscriber
+            self.counters["bus_duplicates"] += 1
+            return None
+        recent[payload] = {sub_id}     # refused or not: one sample is judged, and counted, once
+        if len(recent) > RECENT_PER_PEER:
+            recent.popitem(last=False)
+        st, why = check_state(payload, self.swarm_id, key.sysid, self.signer)
+        if st is None:                 # garbage, other swarm, NaN/Inf, absurd values, replay
+            self.counters["bus_dropped" if why == INVALID else f"bus_{why}"] += 1
+        return st
+
     def close(self) -> None:
         # Undeclare first: a session closed with live subscribers can hang at exit.
-        for thing in (self._states, self._alive, self._token, self._state_pub, self._status_pub):
+        things: list = [sub for _, sub in self._subs.values()]
+        things += [self._alive, self._token, self._state_pub, self._summary_pub, self._status_pub]
+        for thing in things:
             try:
-                thing.undeclare()
+                if thing is not None:
+                    thing.undeclare()
             except Exception:  # noqa: BLE001 - already gone with a dead session
                 pass
         self.session.close()

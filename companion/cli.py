@@ -127,6 +127,7 @@ def _run(args, say) -> int:
             if not args.quiet:
                 say(f"{controller.node.name} on swarm {scenario.swarm_id!r}, autopilot {url}, "
                     f"output {node.output.setting}, guidance at {settings.rate_hz:g} Hz, "
+                    f"state at {settings.state_rate_hz:g} Hz, "
                     f"{_signing_words(link_key, bus_key)}")
             node.run(should_stop)
             if not args.quiet:

@@ -2,7 +2,8 @@
 
 One thread. Each turn waits (select) on the autopilot's socket for at most
 MAX_WAIT_S, then, in this order: reads every datagram (link records), acts on the newest
-own fix (guidance, setpoint out, own state published), drains the bus rings into the
+own fix (guidance, setpoint out, own state published at ``state_rate_hz`` in the
+cell it is in, companion.interest), drains the bus rings into the
 controller (states first, then liveliness), and runs what is due by the wall clock
 (lost link, command retries, OFFBOARD request, own HEARTBEAT, status). Guidance runs on
 every own fix placed by companion.fix, so its rate is the GLOBAL_POSITION_INT rate we
@@ -42,6 +43,7 @@ from pymavlink.dialects.v20 import common as mav
 from companion.attitude import ATTITUDE, OutputConfig, resolve_output
 from companion.commands import CommandQueue
 from companion.controller import ROLE_FOLLOWER, ROLE_MAIN_LEADER, Decision
+from companion.interest import Interest, StateGate
 from companion.link import AutopilotVersion, CommandAck, Heartbeat, LinkLost, LinkUp, OwnFix
 from messages.bus import VehicleState, VehicleStatus
 from messages.mavlink_profile import (
@@ -78,13 +80,17 @@ STATUS_COUNTERS = (
     # gauge, |autopilot UTC - this computer's UTC| at the last SYSTEM_TIME.
     "fix_stale", "fix_jumps", "fix_reanchored", "fix_invalid", "clock_steps",
     "clock_reanchored", "clock_unset", "clock_skew_ms",
+    # The bus interest (companion.interest): re-keyings of our state as we crossed a cell,
+    # changes of what we listen to, state subscribers now (a gauge), and copies of a
+    # state that came through two of them (dropped).
+    "bus_cell_changes", "bus_redeclarations", "bus_subscriptions", "bus_duplicates",
 )
 
 
 class Node:
     def __init__(self, link, bus, controller, settings, swarm_id: str, say=None,
                  print_interval_s: float = 0.0, clock=time.monotonic,
-                 output: OutputConfig | None = None):
+                 output: OutputConfig | None = None, interest: Interest | None = None):
         self.link, self.bus, self.controller = link, bus, controller
         self.settings, self.swarm_id, self.clock = settings, swarm_id, clock
         self.sysid = controller.sysid
@@ -112,6 +118,13 @@ class Node:
         self.output = output or OutputConfig()
         self.advertises_accel = False      # AUTOPILOT_VERSION's marker, per link-up
         self._next_status_s = self._next_heartbeat_s = self._next_print_s = clock()
+        # What we publish and listen to (companion.interest): our leader chain at once,
+        # the cells around us from the first fix.
+        self.interest = interest or Interest.for_vehicle(
+            controller.graph, self.sysid, controller.params.d_n_m, settings.speed_max_mps,
+            settings.state_rate_hz, controller.params.leader_weight)
+        self.state_gate = StateGate(settings.state_rate_hz, 1.0 / settings.rate_hz)
+        self.bus.listen(self.interest.sysids, self.interest.cells)
 
     # -- the loop ---------------------------------------------------------------------
     def run(self, should_stop) -> None:
@@ -215,14 +228,20 @@ class Node:
             self._setpoints_since_up += 1
             self._last_setpoint_s = self.clock()
             self._last_sp_vehicle_s = time_s
-        self.seq = (self.seq + 1) & 0xFFFFFFFF
-        (pn, pe, pd), (vn, ve, vd) = fix.pos_ned_m, fix.vel_ned_mps
-        state = VehicleState(self.sysid, self.seq, time_s, (float(pn), float(pe), float(pd)),
-                             (float(vn), float(ve), float(vd)), fix.lat_deg, fix.lon_deg, fix.alt_m)
-        try:
-            self.bus.publish_state(state)
-        except ValueError:             # breaks the bus contract (e.g. clock beyond range)
-            self.counters["state_refused"] += 1
+        self.interest.update(fix.pos_ned_m, decision.leader_sysid)
+        # The state at state_rate_hz, whatever the guidance rate: peers dead-reckon it.
+        if self.state_gate.due(time_s):
+            self.seq = (self.seq + 1) & 0xFFFFFFFF
+            (pn, pe, pd), (vn, ve, vd) = fix.pos_ned_m, fix.vel_ned_mps
+            state = VehicleState(self.sysid, self.seq, time_s, (float(pn), float(pe), float(pd)),
+                                 (float(vn), float(ve), float(vd)), fix.lat_deg, fix.lon_deg,
+                                 fix.alt_m)
+            try:
+                assert self.interest.cell is not None      # placed by update above
+                self.bus.publish_state(state, self.interest.cell)
+            except ValueError:         # breaks the bus contract (e.g. clock beyond range)
+                self.counters["state_refused"] += 1
+        self.bus.listen(self.interest.sysids, self.interest.cells)
 
     def output_kind(self) -> str:
         """What this vehicle is sent now: "acceleration" or "attitude"."""

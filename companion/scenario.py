@@ -12,6 +12,10 @@ Tables (the rest of the file belongs to the SITL and the swarm launcher):
     [companion]                  # this process's own settings, every key optional:
     rate_hz = 50.0               #   own-state stream asked of the autopilot; guidance runs
                                  #   on every own-state update
+    state_rate_hz = 10.0         #   own state published on the bus (<= rate_hz; at least
+                                 #   2 per max_state_age_s); peers are dead-reckoned between
+    speed_max_mps = 37.0         #   the fastest any vehicle of the swarm flies: sets the
+                                 #   bus interest radius (companion.interest)
     max_state_age_s = 0.5        #   a leader state older than this (vehicle clock) is dead
     liveliness_lease_s = 1.0     #   Zenoh lease: a silent companion is noticed in ~1 lease
     link_timeout_s = 2.0         #   no HEARTBEAT for this long: the autopilot link is lost
@@ -46,8 +50,9 @@ from companion.controller import FormationController
 from companion.fix import Origin
 from companion.graph import FormationGraph, load_graph
 from companion.guidance import GuidanceParams
+from companion.interest import Interest
 from companion.trajectory import load_trajectory
-from messages.bus import check_swarm_id
+from messages.bus import MAX_SPEED_MPS, check_swarm_id
 from messages.config import ConfigError, Section, load_toml
 from messages.signing import read_key_file
 
@@ -55,6 +60,8 @@ from messages.signing import read_key_file
 @dataclass(frozen=True)
 class CompanionSettings:
     rate_hz: float = 50.0
+    state_rate_hz: float = 10.0
+    speed_max_mps: float = 37.0
     max_state_age_s: float = 0.5
     liveliness_lease_s: float = 1.0
     link_timeout_s: float = 2.0
@@ -76,8 +83,18 @@ class CompanionSettings:
                 airframe=sec.string("airframe", "") if "airframe" in sec.table else "",
                 bank_max_deg=sec.number("bank_max_deg", d.bank_max_deg, lo=1.0, hi=80.0),
                 pitch_max_deg=sec.number("pitch_max_deg", d.pitch_max_deg, lo=1.0, hi=80.0),
-                pitch_tau_s=sec.number("pitch_tau_s", d.pitch_tau_s, lo=0.01, hi=10.0))
+                pitch_tau_s=sec.number("pitch_tau_s", d.pitch_tau_s, lo=0.01, hi=10.0),
+                state_rate_hz=sec.number("state_rate_hz", d.state_rate_hz, lo=1.0, hi=200.0),
+                speed_max_mps=sec.number("speed_max_mps", d.speed_max_mps, lo=1.0,
+                                         hi=MAX_SPEED_MPS))
         sec.check_no_unknown()
+        if s.state_rate_hz > s.rate_hz:
+            raise ConfigError(f"{sec.where}.state_rate_hz = {s.state_rate_hz:g}: expected at most "
+                              f"rate_hz = {s.rate_hz:g} (a state is published on a guidance tick)")
+        if s.state_rate_hz * s.max_state_age_s < 2.0:
+            raise ConfigError(f"{sec.where}.state_rate_hz = {s.state_rate_hz:g}: expected at least "
+                              f"2 / max_state_age_s = {2.0 / s.max_state_age_s:g} Hz (one lost "
+                              "state must not make a leader stale)")
         return s
 
 
@@ -110,6 +127,12 @@ class CompanionScenario:
         """The swarm key, or None without [security]; ConfigError naming the scenario key,
         the file and what was expected if it is missing, unreadable or not 32 bytes."""
         return None if self.key_file is None else read_key_file(self.key_file, self.key_where)
+
+    def interest(self, sysid: int) -> Interest:
+        """What vehicle sysid takes from the bus, and where its state goes (companion.interest)."""
+        return Interest.for_vehicle(self.graph, sysid, self.params.d_n_m,
+                                    self.settings.speed_max_mps, self.settings.state_rate_hz,
+                                    self.params.leader_weight)
 
     def controller(self, sysid: int) -> FormationController:
         if sysid not in self.graph.sysids:

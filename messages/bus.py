@@ -2,21 +2,40 @@
 
 Producers and consumers
 -----------------------
-Each companion k publishes its own ``state`` (>= the guidance rate) and ``status`` (2 Hz)
-and declares a liveliness token; every companion subscribes to the states of its swarm to
-read its leader and neighbours (paper section 2.1: "a follower can acquire ... its leader
-via communication"). Ground tools may subscribe to anything. Nothing here opens a session:
-this module is the contract, pure and socket-free.
+Each companion k publishes its own ``state`` (``[companion] state_rate_hz``), the same
+frame again as its ``summary`` (SUMMARY_RATE_HZ), its ``status`` (2 Hz), and declares a
+liveliness token. A companion does not take every other vehicle's state: it subscribes
+to what it needs (paper section 2.1: "a follower can acquire ... its leader via
+communication"), so that at constant density its inbound traffic does not grow with the
+swarm (companion.interest says which keys, and why that is enough):
+
+- its leader, and the next vehicles up its leader chain (the ones it re-links to if the
+  leader is lost), by sysid in whatever cell they are: ``vehicle_states_selector``;
+- the vehicles that can come near it: the states published in the 3 x 3 block of
+  horizontal cells around its own, ``cell_states_selector`` (collision avoidance (19)).
+
+Zenoh filters at the source: a state goes to a peer only if that peer declared a
+subscriber its key matches. The launcher and ground tools read the ``summary`` keys
+(``all_summaries_selector``); they may subscribe to anything. Nothing here opens a
+session: this module is the contract, pure and socket-free.
 
 Key layout (every key under ``swarm/<swarm_id>/``)
 --------------------------------------------------
-- ``swarm/<id>/vehicle/<sysid>/state``   FOLLOW_TARGET frame, see "State payload"
-- ``swarm/<id>/vehicle/<sysid>/status``  UTF-8 JSON, see "Status payload"
-- ``swarm/<id>/alive/<sysid>``           liveliness token (presence, no payload)
+- ``swarm/<id>/vehicle/<sysid>/state/<cell>`` FOLLOW_TARGET frame, see "State payload"
+- ``swarm/<id>/vehicle/<sysid>/summary``      the same frame, SUMMARY_RATE_HZ
+- ``swarm/<id>/vehicle/<sysid>/status``       UTF-8 JSON, see "Status payload"
+- ``swarm/<id>/alive/<sysid>``                liveliness token (presence, no payload)
 
 ``swarm_id`` is 1-32 characters of ``[A-Za-z0-9_-]`` (one key chunk, no wildcards);
 ``sysid`` is the MAVLink system id 1..254 in canonical decimal (no sign, no leading zero).
 ``parse_key`` returns None for any other key.
+
+Cells: ``<cell>`` is ``c<n>_<e>``, the horizontal cell of the scenario's shared NED frame
+(messages.frames; never a vehicle's own local frame) the sender is in, n = floor(north /
+L), e = floor(east / L), canonical decimal, |n|, |e| <= MAX_CELL_INDEX. The cell size L
+is not on the wire: every companion derives it from the scenario they share
+(companion.interest, with the hysteresis by which a sender changes cell). A state's key
+is where its sender says it is; the payload's position is what a receiver uses.
 
 State payload, version 2: one MAVLink 2 FOLLOW_TARGET (id 144, common.xml) frame
 -------------------------------------------------------------------------------
@@ -129,6 +148,12 @@ MIN_UTC_S = 946_684_800.0      # 2000-01-01T00:00:00Z
 MAX_UTC_S = 4_102_444_800.0    # 2100-01-01T00:00:00Z
 MAX_STATUS_BYTES = 4096
 MAX_STATUS_COUNTERS = 48         # version 1: 32
+# The summary stream (``.../summary``): every vehicle's state again, at this rate, for
+# the launcher and ground views, which need all N states but not at the guidance rate.
+# 10 Hz: the launcher times faults on the clock it reads there (0.1 s resolution against
+# faults given to 1 s) and a map redrawn at 10 Hz looks continuous.
+SUMMARY_RATE_HZ = 10.0
+MAX_CELL_INDEX = 9_999_999       # |pos| <= MAX_POS_M = 1e6 m in cells of >= 0.1 m
 ROLES = ("main_leader", "follower")
 # Whether a companion can place its own vehicle in the swarm's frame and clock (companion.fix).
 FIX_OK = "ok"
@@ -143,6 +168,8 @@ FIX_STATES = (FIX_OK, FIX_NO_POSITION, FIX_STALE_POSITION, FIX_POSITION_JUMP, FI
 
 _SWARM_ID_RE = re.compile(r"[A-Za-z0-9_-]{1,32}")
 _SYSID_RE = re.compile(r"[1-9][0-9]{0,2}")
+# A cell index in canonical decimal: no sign on zero, no leading zeros, at most 7 digits.
+_CELL_RE = re.compile(r"c(0|-?[1-9][0-9]{0,6})_(0|-?[1-9][0-9]{0,6})")
 _CAP_VALID = 0b11  # est_capabilities: POS (bit 0) | VEL (bit 1)
 _MAX_LO_M = 0.05   # float32 half-ulp at 1e6 m is 0.031 m
 _F32 = struct.Struct("<f")
@@ -181,9 +208,16 @@ def _array_at(name: str) -> slice:
 _TIMESTAMP, _CUSTOM, _LAT, _LON, _ALT, _CAPS = (
     _scalar_at(k) for k in ("timestamp", "custom_state", "lat", "lon", "alt", "est_capabilities"))
 _VEL, _ACC, _RATES, _Q, _COV = (_array_at(k) for k in ("vel", "acc", "rates", "attitude_q", "position_cov"))
+# custom_state's byte offset in the payload: the second field in wire order, after the
+# uint64 timestamp (asserted against pymavlink's table).
+_CUSTOM_OFFSET = 8
+assert _FT.ordered_fieldnames[:2] == ["timestamp", "custom_state"] and _FT.unpacker.format[:3] == "<QQ"
 
 
 # ----------------------------------------------------------------------------- keys
+
+Cell = tuple[int, int]     # (north index, east index) of a horizontal cell, see "Cells"
+
 
 def check_swarm_id(swarm_id: str) -> str:
     if not isinstance(swarm_id, str) or not _SWARM_ID_RE.fullmatch(swarm_id):
@@ -197,8 +231,22 @@ def _check_sysid(sysid: int) -> int:
     return sysid
 
 
-def state_key(swarm_id: str, sysid: int) -> str:
-    return f"swarm/{check_swarm_id(swarm_id)}/vehicle/{_check_sysid(sysid)}/state"
+def cell_chunk(cell: Cell) -> str:
+    """The key chunk of a cell: ``c<north>_<east>``, canonical decimal, e.g. ``c-3_12``."""
+    n, e = cell
+    for x in (n, e):
+        if isinstance(x, bool) or not isinstance(x, int) or abs(x) > MAX_CELL_INDEX:
+            raise ValueError(f"cell {cell!r}: expected two integers within +-{MAX_CELL_INDEX}")
+    return f"c{n}_{e}"
+
+
+def state_key(swarm_id: str, sysid: int, cell: Cell) -> str:
+    """Where vehicle ``sysid`` publishes its state while it is in ``cell``."""
+    return f"swarm/{check_swarm_id(swarm_id)}/vehicle/{_check_sysid(sysid)}/state/{cell_chunk(cell)}"
+
+
+def summary_key(swarm_id: str, sysid: int) -> str:
+    return f"swarm/{check_swarm_id(swarm_id)}/vehicle/{_check_sysid(sysid)}/summary"
 
 
 def status_key(swarm_id: str, sysid: int) -> str:
@@ -209,8 +257,24 @@ def alive_key(swarm_id: str, sysid: int) -> str:
     return f"swarm/{check_swarm_id(swarm_id)}/alive/{_check_sysid(sysid)}"
 
 
+def vehicle_states_selector(swarm_id: str, sysid: int) -> str:
+    """Vehicle ``sysid``'s states in whatever cell it is (a leader, followed by id)."""
+    return f"swarm/{check_swarm_id(swarm_id)}/vehicle/{_check_sysid(sysid)}/state/*"
+
+
+def cell_states_selector(swarm_id: str, cell: Cell) -> str:
+    """The states of every vehicle in ``cell`` (the neighbours, followed by place)."""
+    return f"swarm/{check_swarm_id(swarm_id)}/vehicle/*/state/{cell_chunk(cell)}"
+
+
 def all_states_selector(swarm_id: str) -> str:
-    return f"swarm/{check_swarm_id(swarm_id)}/vehicle/*/state"
+    """Every state at the full state rate: N - 1 streams into each subscriber. For tools
+    that must see everything at once; a view of the whole swarm wants the summaries."""
+    return f"swarm/{check_swarm_id(swarm_id)}/vehicle/*/state/*"
+
+
+def all_summaries_selector(swarm_id: str) -> str:
+    return f"swarm/{check_swarm_id(swarm_id)}/vehicle/*/summary"
 
 
 def all_status_selector(swarm_id: str) -> str:
@@ -224,8 +288,9 @@ def all_alive_selector(swarm_id: str) -> str:
 @dataclass(frozen=True)
 class BusKey:
     swarm_id: str
-    kind: str  # "state" | "status" | "alive"
+    kind: str  # "state" | "summary" | "status" | "alive"
     sysid: int
+    cell: Cell | None = None   # a state's cell; None for the other kinds
 
 
 def parse_key(key: str) -> BusKey | None:
@@ -235,12 +300,22 @@ def parse_key(key: str) -> BusKey | None:
     return _parse_key(key)
 
 
-@functools.lru_cache(maxsize=1024)
+@functools.lru_cache(maxsize=4096)
 def _parse_key(key: str) -> BusKey | None:
-    # Cached: a swarm uses a few dozen keys, each seen hundreds of times a second, and
-    # the answer is immutable. Bounded, since anyone on the bus can make up keys.
+    # Cached: a swarm uses a few hundred keys (sysid x cell), each seen many times a
+    # second, and the answer is immutable. Bounded, since anyone on the bus can make up keys.
     parts = key.split("/")
-    if len(parts) == 5 and parts[0] == "swarm" and parts[2] == "vehicle" and parts[4] in ("state", "status"):
+    cell = None
+    if len(parts) == 6 and parts[0] == "swarm" and parts[2] == "vehicle" and parts[4] == "state":
+        m = _CELL_RE.fullmatch(parts[5])
+        if m is None:
+            return None
+        cell = (int(m[1]), int(m[2]))
+        if max(map(abs, cell)) > MAX_CELL_INDEX:
+            return None
+        swarm, sysid_s, kind = parts[1], parts[3], "state"
+    elif len(parts) == 5 and parts[0] == "swarm" and parts[2] == "vehicle" \
+            and parts[4] in ("summary", "status"):
         swarm, sysid_s, kind = parts[1], parts[3], parts[4]
     elif len(parts) == 4 and parts[0] == "swarm" and parts[2] == "alive":
         swarm, sysid_s, kind = parts[1], parts[3], "alive"
@@ -251,7 +326,7 @@ def _parse_key(key: str) -> BusKey | None:
     sysid = int(sysid_s)
     if not SYSID_MIN <= sysid <= SYSID_MAX:
         return None
-    return BusKey(swarm, kind, sysid)
+    return BusKey(swarm, kind, sysid, cell)
 
 
 def swarm_tag(swarm_id: str) -> int:
@@ -347,6 +422,13 @@ def encode_state(state: VehicleState, swarm_id: str, signer: BusSigner | None = 
         vel=list(state.vel_ned_mps), acc=hi, attitude_q=[0.0] * 4, rates=lo,
         position_cov=[0.0] * 3, custom_state=custom)
     return bytes(msg.pack(mav))
+
+
+def state_seq_hint(data: bytes) -> int:
+    """The seq a state frame claims (custom_state's low 32 bits), read without checking
+    anything, or 0: for ordering frames before they are checked, never for trusting one."""
+    at = 10 + _CUSTOM_OFFSET
+    return int.from_bytes(data[at:at + 4], "little") if len(data) >= at + 4 else 0
 
 
 # Why check_state refused a frame.

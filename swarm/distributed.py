@@ -40,7 +40,7 @@ from pathlib import Path
 import zenoh
 
 from companion.bus_node import ZenohOptions, as_arrays, zenoh_config
-from messages.bus import all_alive_selector, all_states_selector, decode_state, parse_key
+from messages.bus import all_alive_selector, all_summaries_selector, decode_state, parse_key
 from messages.lifecycle import PARENT_PID_ENV
 from messages.signing import BusSigner
 from swarm.faults import JOURNAL, KillCompanion, LinkCut, LoseVehicle
@@ -157,7 +157,9 @@ def sitl_cmd(scenario: Scenario, out_dir: Path, ports: Ports, duration_s: float,
 
 
 class _Watcher:
-    """The launcher's own Zenoh session: who is alive, and the latest state of each."""
+    """The launcher's own Zenoh session: who is alive, and the latest state of each, from
+    the summary keys (messages.bus SUMMARY_RATE_HZ): the launcher needs every vehicle,
+    not every state, and so stays off the companions' full-rate streams."""
 
     def __init__(self, scenario: Scenario, ports: Ports, bus_key: bytes | None):
         opts = ZenohOptions(connect=[_endpoint(ports.zenoh)], multicast=False)
@@ -171,7 +173,7 @@ class _Watcher:
         self._alive_sub = self.session.liveliness().declare_subscriber(
             all_alive_selector(self.swarm_id), handler=zenoh.handlers.RingChannel(256), history=True)
         self._state_sub = self.session.declare_subscriber(
-            all_states_selector(self.swarm_id), handler=zenoh.handlers.RingChannel(1024))
+            all_summaries_selector(self.swarm_id), handler=zenoh.handlers.RingChannel(1024))
 
     def poll(self) -> None:
         while (s := self._alive_sub.try_recv()) is not None:

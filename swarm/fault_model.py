@@ -4,6 +4,13 @@ Pure and seeded: every random draw comes from a numpy Generator seeded by the fa
 ``seed`` and its index in the plan, drawn in the runner's fixed order, so a scenario
 gives the same run every time.
 
+- ``InterestModel``: what the distributed bus does before any fault: a companion
+  publishes its state at ``state_rate_hz`` (companion.interest.StateGate on its fixes'
+  UTC), in the cell it is in, and receives a state only if its interest (its leader
+  chain, the 3 x 3 cells around it: companion.interest) names the sender or the
+  sender's cell, as Zenoh filters at the source; the same rule, on the same fixes, as
+  companion.node, so lockstep and distributed runs see the same peers. Lockstep
+  follows each vehicle's interest with the leader its controller chose last tick.
 - ``BusModel.deliver(j, i, state, t)``: the hook swarm.lockstep calls for every ordered
   pair (sender j, receiver i) each tick, with the state j published now (None if it
   published nothing). ``t`` is the run's simulated time; the states it carries are
@@ -41,6 +48,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from companion.interest import StateGate
 from messages.bus import VehicleState
 from sitl.turbulence import DrydenTurbulence, to_ned
 from swarm.faults import (
@@ -60,6 +68,29 @@ OFFBOARD_RETRY_S = 1.0        # companion.node: ask again this often while refus
 
 def _rng(fault_index: int, seed: int) -> np.random.Generator:
     return np.random.default_rng([seed, fault_index])
+
+
+class InterestModel:
+    def __init__(self, companion, sysids: list[int], controllers, tick_s: float):
+        """companion: the scenario's companion.scenario.CompanionScenario; tick_s: the
+        guidance period (the fixes' interval)."""
+        self.interests = [companion.interest(s) for s in sysids]
+        self.gates = [StateGate(companion.settings.state_rate_hz, tick_s) for _ in sysids]
+        self.controllers = controllers
+        self.counters: Counter[str] = Counter()
+
+    def publishes(self, i: int, fix) -> bool:
+        """Companion i's own fix: its interest follows it; True if a state goes out."""
+        self.interests[i].update(fix.pos_ned_m, self.controllers[i].leader_sysid)
+        return self.gates[i].due(fix.time_utc_s)
+
+    def wants(self, i: int, j: int) -> bool:
+        """Receiver i is subscribed to what sender j publishes now."""
+        if self.interests[i].wants(self.controllers[j].sysid, self.interests[j].cell):
+            self.counters["delivered"] += 1
+            return True
+        self.counters["filtered"] += 1
+        return False
 
 
 class BusModel:

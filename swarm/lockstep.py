@@ -2,8 +2,9 @@
 
 The same objects as a distributed run: the SITL's Fleet (plant + BTT autopilot) and one
 FormationController per vehicle. Each guidance tick (rate_hz, 50 by default) every
-vehicle "publishes" its state (the bus model hands it to the others at once, unless a
-fault drops or delays it: swarm.fault_model), every controller decides, its setpoint goes
+vehicle "publishes" its state at the state rate, and the bus model hands it at once to
+the others whose interest it matches, unless a fault drops or delays it
+(swarm.fault_model), every controller decides, its setpoint goes
 to the vehicle's own mode logic (sitl.vehicle_logic, as in the SITL: OFFBOARD falls
 back to HOLD when setpoints stop), and the fleet steps one tick. The vehicles fly
 their companion mode from t = 0: OFFBOARD on a px4 vehicle, GUIDED on an ardupilot one
@@ -44,7 +45,7 @@ from sitl.modes import Mode
 from sitl.params import param_table_for
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4, VehicleControl
-from swarm.fault_model import BusModel, CompanionModel, WindModel
+from swarm.fault_model import BusModel, CompanionModel, InterestModel, WindModel
 from swarm.faults import JOURNAL, BusDrop, BusLatency
 from swarm.scenario import Scenario
 
@@ -136,6 +137,8 @@ class _Lockstep:
         if bus is None and plan.of(BusDrop, BusLatency):
             bus = BusModel(plan, self.sysids)
         self.bus = bus
+        self.interest = InterestModel(scenario.companion, self.sysids, self.controllers,
+                                      1.0 / scenario.rate_hz)
         self.comps = CompanionModel(plan, self.sysids, scenario.companion.settings.liveliness_lease_s)
         wind = plan.wind
         self.wind = WindModel(wind, n, plan.faults.index(wind)) if wind is not None else None
@@ -204,7 +207,7 @@ class _Lockstep:
         published: list[VehicleState | None] = []
         for i, s in enumerate(self.sysids):
             fix = self.own[i]
-            if not self.comps.running(i, t) or fix is None:
+            if not self.comps.running(i, t) or fix is None or not self.interest.publishes(i, fix):
                 published.append(None)
                 continue
             st = VehicleState(s, k + 1, fix.time_utc_s, fix.pos_ned_m, fix.vel_ned_mps,
@@ -217,6 +220,8 @@ class _Lockstep:
         for j, st in enumerate(published):
             if j == i:
                 continue
+            if st is not None and not self.interest.wants(i, j):
+                st = None                      # not subscribed: Zenoh never sends it
             if self.bus is None:
                 arrived = [] if st is None else [st]
             else:

@@ -24,6 +24,7 @@ import threading
 import time
 
 import zenoh
+from companion_support import FAR_CELL
 from test_security_codec import rebuild_with_seq
 
 from messages.bus import (
@@ -101,7 +102,7 @@ class Attacker:
             frame = old
         else:
             frame = rebuild_with_seq(old, last.seq + SEQ_AHEAD)
-        self.session.put(state_key(self.swarm, 1), frame)
+        self.session.put(state_key(self.swarm, 1, FAR_CELL), frame)
         self.sent[kind] += 1
 
     def close(self) -> None:

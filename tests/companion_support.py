@@ -25,6 +25,10 @@ REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "configs" / "paper_v5.toml"
 
 # The paper's initial conditions (29)-(33), by sysid: (leader, az_deg, pos, speed).
+# A cell far from every test's vehicles: a state keyed there reaches a follower only
+# through its leader-chain subscription, by sysid (companion.interest).
+FAR_CELL = (9999, 9999)
+
 PAPER_VEHICLES = {
     1: (None, 0.0, [0.0, 100.0, -100.0], 15.0),
     2: (1, 20.0, [-20.0, 95.0, -90.0], 16.0),

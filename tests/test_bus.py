@@ -20,14 +20,19 @@ from messages.bus import (
     alive_key,
     all_alive_selector,
     all_states_selector,
+    all_summaries_selector,
+    cell_states_selector,
     decode_state,
     decode_status,
     encode_state,
     encode_status,
     parse_key,
     state_key,
+    state_seq_hint,
     status_key,
+    summary_key,
     swarm_tag,
+    vehicle_states_selector,
 )
 
 B2 = VehicleState(sysid=2, seq=70_000, time_utc_s=1_767_225_612.345,   # 2026-01-01T00:00:12.345Z
@@ -38,25 +43,38 @@ B2 = VehicleState(sysid=2, seq=70_000, time_utc_s=1_767_225_612.345,   # 2026-01
 # ------------------------------------------------------------------ keys
 
 def test_keys_and_parser():
-    assert state_key("paper", 2) == "swarm/paper/vehicle/2/state"
+    assert state_key("paper", 2, (0, 0)) == "swarm/paper/vehicle/2/state/c0_0"
+    assert state_key("paper", 2, (-3, 12)) == "swarm/paper/vehicle/2/state/c-3_12"
+    assert summary_key("paper", 2) == "swarm/paper/vehicle/2/summary"
     assert status_key("paper", 12) == "swarm/paper/vehicle/12/status"
     assert alive_key("paper", 254) == "swarm/paper/alive/254"
-    assert all_states_selector("paper") == "swarm/paper/vehicle/*/state"
+    assert all_states_selector("paper") == "swarm/paper/vehicle/*/state/*"
+    assert vehicle_states_selector("paper", 7) == "swarm/paper/vehicle/7/state/*"
+    assert cell_states_selector("paper", (1, -1)) == "swarm/paper/vehicle/*/state/c1_-1"
+    assert all_summaries_selector("paper") == "swarm/paper/vehicle/*/summary"
     assert all_alive_selector("paper") == "swarm/paper/alive/*"
-    for k in (state_key("a-b_1", 7), status_key("x", 1), alive_key("x", 200)):
+    make = {"summary": summary_key, "status": status_key, "alive": alive_key}
+    for k in (summary_key("a-b_1", 7), status_key("x", 1), alive_key("x", 200)):
         parsed = parse_key(k)
-        make = {"state": state_key, "status": status_key, "alive": alive_key}
-        assert parsed is not None
+        assert parsed is not None and parsed.cell is None
         assert parse_key(make[parsed.kind](parsed.swarm_id, parsed.sysid)) == parsed
-    assert parse_key("swarm/paper/vehicle/2/state") == BusKey("paper", "state", 2)
+    assert parse_key("swarm/paper/vehicle/2/state/c-3_12") == BusKey("paper", "state", 2, (-3, 12))
+    assert parse_key(state_key("p", 9, (9_999_999, -9_999_999))).cell == (9_999_999, -9_999_999)
 
 
 @pytest.mark.parametrize("key", [
-    "", "swarm", "swarm/paper/vehicle/2", "swarm/paper/vehicle/2/state/x", "swarm//vehicle/2/state",
-    "swarm/paper/vehicle/02/state", "swarm/paper/vehicle/0/state", "swarm/paper/vehicle/255/state",
-    "swarm/paper/vehicle/-1/state", "swarm/paper/vehicle/x/state", "swarm/pa*per/vehicle/2/state",
+    "", "swarm", "swarm/paper/vehicle/2", "swarm/paper/vehicle/2/state/x", "swarm//vehicle/2/state/c0_0",
+    "swarm/paper/vehicle/02/state/c0_0", "swarm/paper/vehicle/0/state/c0_0",
+    "swarm/paper/vehicle/255/state/c0_0", "swarm/paper/vehicle/-1/state/c0_0",
+    "swarm/paper/vehicle/x/state/c0_0", "swarm/pa*per/vehicle/2/state/c0_0",
     "swarm/paper/vehicle/2/pose", "swarm/paper/alive/2/x", "swarms/paper/alive/2", "swarm/paper/alive/",
-    "swarm/" + "a" * 33 + "/alive/1", "swarm/paper/vehicle/*/state",
+    "swarm/" + "a" * 33 + "/alive/1", "swarm/paper/vehicle/*/state/c0_0",
+    # version 1's key, without a cell; cells not in canonical decimal, or too far
+    "swarm/paper/vehicle/2/state", "swarm/paper/vehicle/2/state/c-0_0", "swarm/paper/vehicle/2/state/c01_0",
+    "swarm/paper/vehicle/2/state/c+1_0", "swarm/paper/vehicle/2/state/c1_", "swarm/paper/vehicle/2/state/c1",
+    "swarm/paper/vehicle/2/state/c10000000_0", "swarm/paper/vehicle/2/state/c*",
+    "swarm/paper/vehicle/2/state/0_0",
+    "swarm/paper/vehicle/2/state/c0_0/x", "swarm/paper/vehicle/2/summary/c0_0",
 ])
 def test_parser_rejects_malformed_keys(key):
     assert parse_key(key) is None
@@ -65,7 +83,18 @@ def test_parser_rejects_malformed_keys(key):
 @pytest.mark.parametrize("bad", ["", "a/b", "a*", "x" * 33, "$x"])
 def test_key_builders_refuse_bad_swarm_ids(bad):
     with pytest.raises(ValueError):
-        state_key(bad, 1)
+        state_key(bad, 1, (0, 0))
+
+
+@pytest.mark.parametrize("cell", [(0.0, 0), (True, 0), (10_000_000, 0), (0, -10_000_000)])
+def test_key_builders_refuse_bad_cells(cell):
+    with pytest.raises(ValueError):
+        state_key("paper", 1, cell)
+
+
+def test_seq_hint_reads_the_claimed_seq_without_trusting_it():
+    assert state_seq_hint(encode_state(B2, "paper")) == 70_000
+    assert state_seq_hint(b"\xfd\x00") == 0
 
 
 def test_key_builders_refuse_bad_sysids():

@@ -8,7 +8,7 @@ import os
 
 import numpy as np
 import pytest
-from companion_support import BusWatcher, swarm_id, wait_for, write_scenario
+from companion_support import FAR_CELL, BusWatcher, swarm_id, wait_for, write_scenario
 from numpy.testing import assert_allclose
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -146,7 +146,7 @@ def test_bad_payloads_dropped_counted_and_command_finite(tmp_path, companions):
     cs = companions(path, [2])
     b2 = cs[2]
     watcher = BusWatcher(swarm, list(companions.ports.values()))
-    key1 = state_key(swarm, 1)
+    key1 = state_key(swarm, 1, FAR_CELL)
     try:
         def good(seq, t_s):
             return encode_state(VehicleState(1, seq, UTC_START_S + t_s, (0.0, 100.0, -100.0),

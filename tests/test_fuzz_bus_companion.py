@@ -11,13 +11,14 @@ import math
 import os
 import random
 
-from companion_support import wait_for
+from companion_support import FAR_CELL, wait_for
 from fuzz_support import (
     hostile_states,
 )
 
+from companion.scenario import load_companion_scenario
 from formation_testing.fake_autopilot import UTC_START_S
-from messages.bus import VehicleState, decode_state, encode_state, state_key, swarm_tag
+from messages.bus import VehicleState, cell_chunk, decode_state, encode_state, state_key, swarm_tag
 
 SEED = 7031
 
@@ -25,7 +26,7 @@ SEED = 7031
 def test_bus_fuzz_dropped_counted_and_command_finite(flown):
     c = flown(2, [1, 2])                       # B2 follows B1; B1 is the test's session
     swarm, w = c.swarm, c.watcher
-    key1 = state_key(swarm, 1)
+    key1 = state_key(swarm, 1, FAR_CELL)     # B1 is followed by sysid, in any cell
     seq = [0]
 
     def b1_state() -> bytes:
@@ -60,10 +61,13 @@ def test_bus_fuzz_dropped_counted_and_command_finite(flown):
         payloads.append((key1, bytes(b)))
     tag = swarm_tag(swarm)
     payloads += [(key1, p) for p in hostile_states(rng, 250, 1, tag, 10**6)]
-    payloads += [(state_key(swarm, k), p) for k in (3, 77, 254)
+    # Others reach B2 only from the cells around it (companion.interest): B2's own cell.
+    here = load_companion_scenario(c.path).interest(2).geometry.cell_of(c.pos(c.t_s))
+    payloads += [(state_key(swarm, k, here), p) for k in (3, 77, 254)
                  for p in hostile_states(rng, 30, k, tag, 1)]
-    payloads += [(state_key(swarm, 2), good)] * 10          # its own key: not ours to read
-    bad_keys = [f"swarm/{swarm}/vehicle/{k}/state" for k in ("01", "0", "255", "x", "1e1")]
+    payloads += [(state_key(swarm, 2, here), good)] * 10     # its own key: not ours to read
+    bad_keys = [f"swarm/{swarm}/vehicle/{k}/state/{cell_chunk(here)}"
+                for k in ("01", "0", "255", "x", "1e1")]
     payloads += [(k, good) for k in bad_keys]
     rng.shuffle(payloads)
 

@@ -10,7 +10,7 @@ import dataclasses
 import os
 
 import numpy as np
-from companion_support import BusWatcher, free_port, swarm_id, wait_for, write_scenario
+from companion_support import FAR_CELL, BusWatcher, free_port, swarm_id, wait_for, write_scenario
 from inproc_companion import InProc
 from numpy.testing import assert_allclose
 from test_security_codec import rebuild_with_seq
@@ -78,7 +78,7 @@ def test_forged_and_replayed_states_ignored_counted_command_unaffected(tmp_path,
             rounds += 1                       # until routes are up, puts may go nowhere
             for frames in attacks.values():
                 for f in frames:
-                    attacker.put(state_key(swarm, 1), f)
+                    attacker.put(state_key(swarm, 1, FAR_CELL), f)
             for _ in range(5):
                 b2.step()
             return all(c[k] >= len(v) for k, v in attacks.items())

@@ -161,7 +161,7 @@ def test_two_bus_sessions_meet_on_loopback_and_decode_states(formation_zenoh):
                          vel_ned_mps=(15.0, 0.0, 0.0), lat_deg=47.0, lon_deg=8.0, alt_m=100.0)
 
     def publish_and_read():
-        here.session.put(state_key(swarm, 4), encode_state(state, swarm))
+        here.session.put(state_key(swarm, 4, (0, -1)), encode_state(state, swarm))
         there.poll(swarm)
         return there.states.get((swarm, 4))
     got = wait_for(publish_and_read, 10.0, "the state across the two sessions")
