@@ -85,8 +85,8 @@ from messages.bus import (
 from messages.config import ConfigError
 from messages.signing import BusSigner
 
-STATE_RING = 256       # per subscriber: >= a cell's peers x their rate x the longest
-                       # loop stall we tolerate (2 s), e.g. 2 x 50 Hz x 2 s
+STATE_RING = 1024      # per subscriber: >= 10 peers x 50 Hz x the longest loop stall we
+                       # tolerate (2 s): one cell, or one key, may carry all of them
 ALIVE_RING = 256
 RECENT_PER_PEER = 8    # the last distinct frames of each peer kept to spot duplicates
 # Zenoh's five tokio runtimes (app, acc, tx, rx, net; six threads by default) handed
@@ -205,6 +205,14 @@ class BusNode:
         self.counters["state_tx"] += 1
         if self._summary_gate.due(state.time_utc_s):
             self._summary_pub.put(frame)
+
+    def state_matched(self) -> bool:
+        """Whether some other session subscribes to our state's key now: Zenoh sends a
+        state only then (it filters at the source)."""
+        if self._state_pub is None:
+            return False
+        status = self._state_pub.matching_status
+        return bool(status.matching)  # type: ignore[attr-defined]  # the 1.10 stub says bool; it is a MatchingStatus
 
     def publish_status(self, status: VehicleStatus) -> None:
         self._status_pub.put(encode_status(status, self.swarm_id))

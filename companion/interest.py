@@ -26,8 +26,8 @@ A companion needs two kinds of peer state:
 
        R = d_N + 2 v_max (T + 2 BUS_LATENCY_S)
 
-   must be in view. With the paper's d_N = 5 m, v_max = 37 m/s (below) and 10 Hz
-   states: R = 5 + 74 * 0.2 = 19.8 m.
+   must be in view. With the paper's d_N = 5 m, v_max = 37 m/s (below) and the
+   default 25 Hz states: R = 5 + 74 * (0.04 + 0.1) = 15.36 m.
 
 Cells. The shared NED frame (messages.frames) is cut into horizontal squares of side
 L; a vehicle publishes in its cell and listens to the 3 x 3 block around its own.
@@ -40,8 +40,8 @@ from us. So the block shows every peer within L - 2h, and choosing
 
     L = ceil(R / (1 - 2 HYSTERESIS_FRACTION)),   h = HYSTERESIS_FRACTION * L
 
-(whole metres) makes L - 2h >= R. For the numbers above: L = ceil(19.8 / 0.8) = 25 m,
-h = 2.5 m, in view at least to 20 m. A block is 3L = 75 m across, so in a V of 10 m
+(whole metres) makes L - 2h >= R. For the numbers above: L = ceil(15.36 / 0.8) = 20 m,
+h = 2 m, in view at least to 16 m. A block is 3L = 60 m across, so in a V of 10 m
 spacing a vehicle hears about a dozen peers however long the arms are.
 
 speed_max_mps, the fastest any vehicle of the swarm flies ([companion] speed_max_mps):

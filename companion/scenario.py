@@ -12,8 +12,10 @@ Tables (the rest of the file belongs to the SITL and the swarm launcher):
     [companion]                  # this process's own settings, every key optional:
     rate_hz = 50.0               #   own-state stream asked of the autopilot; guidance runs
                                  #   on every own-state update
-    state_rate_hz = 10.0         #   own state published on the bus (<= rate_hz; at least
+    state_rate_hz = 25.0         #   own state published on the bus (<= rate_hz; at least
                                  #   2 per max_state_age_s); peers are dead-reckoned between
+                                 #   (25: the lowest rate measured to keep every bundled
+                                 #   scenario's criteria, README "State rate")
     speed_max_mps = 37.0         #   the fastest any vehicle of the swarm flies: sets the
                                  #   bus interest radius (companion.interest)
     max_state_age_s = 0.5        #   a leader state older than this (vehicle clock) is dead
@@ -60,7 +62,7 @@ from messages.signing import read_key_file
 @dataclass(frozen=True)
 class CompanionSettings:
     rate_hz: float = 50.0
-    state_rate_hz: float = 10.0
+    state_rate_hz: float = 25.0
     speed_max_mps: float = 37.0
     max_state_age_s: float = 0.5
     liveliness_lease_s: float = 1.0

@@ -33,6 +33,11 @@ def _sync(c, others) -> None:
              3.0, f"companion {c.sysid} to hold its peers' newest states", c.step)
 
 
+# A state on every fix (rate_hz): these tests fly one fix at a time and check what each
+# companion holds against what it was sent.
+EVERY_FIX = {"state_rate_hz": 50.0}
+
+
 def _expected(path, c, watcher, t_s):
     """The controller called directly on the states c holds (decoded from what the test's
     own session received) and c's own state, the fix it placed at vehicle time t_s (its
@@ -47,11 +52,18 @@ def _expected(path, c, watcher, t_s):
             # The test's session may get a sample a moment after the companion's did.
             watcher.drain()
             decoded = (decode_state(p, watcher.swarm, sysid)
-                       for p in watcher.state_payloads[sysid])
+                       for p in watcher.state_payloads.get(sysid, []))
             return next((s for s in decoded if s is not None and s.seq == seq), None)
         st = wait_for(seen, 3.0, f"the test's session to receive {sysid}'s state {held.seq}")
         assert ctl.on_state(as_arrays(st))
     return ctl.update(fix.time_utc_s, fix.pos_ned_m, fix.vel_ned_mps)
+
+
+def _heard(c, cs):
+    """The companions among cs whose states c takes (its bus interest, companion.interest):
+    B1 and B4 of the paper's V are 46 m apart, out of each other's cells."""
+    return [o for o in cs if o is not c and o.node.interest.cell is not None
+            and c.node.interest.wants(o.sysid, o.node.interest.cell)]
 
 
 def _setpoint(msg) -> np.ndarray:
@@ -59,10 +71,12 @@ def _setpoint(msg) -> np.ndarray:
 
 
 def _mesh(cs, watcher, t0_s=1.0):
-    """Fly rounds until every companion holds a state of every other one."""
+    """Fly rounds until every companion holds a state of every one it listens to."""
     t = t0_s
     def done():
-        return all(len(c.node.controller.peers) == len(cs) - 1 for c in cs)
+        watcher.drain()                 # and the test's session hears them all too
+        return all(set(c.node.controller.peers) == {o.sysid for o in _heard(c, cs)}
+                   and watcher.state_payloads.get(c.sysid) for c in cs)
     while not done():
         for c in cs:
             c.fly(t)
@@ -72,7 +86,7 @@ def _mesh(cs, watcher, t0_s=1.0):
 
 
 def test_two_companions_follower_command_from_leader_state(tmp_path, companions):
-    path = write_scenario(tmp_path / "s.toml", swarm_id(), [1, 2])
+    path = write_scenario(tmp_path / "s.toml", swarm_id(), [1, 2], companion=EVERY_FIX)
     cs = companions(path, [1, 2])
     watcher = BusWatcher(cs[1].scenario.swarm_id, list(companions.ports.values()))
     try:
@@ -89,14 +103,14 @@ def test_two_companions_follower_command_from_leader_state(tmp_path, companions)
 
 
 def test_three_companions_chain_commands_match_controller(tmp_path, companions):
-    path = write_scenario(tmp_path / "s.toml", swarm_id(), [1, 2, 4])
+    path = write_scenario(tmp_path / "s.toml", swarm_id(), [1, 2, 4], companion=EVERY_FIX)
     cs = companions(path, [1, 2, 4])
     watcher = BusWatcher(cs[1].scenario.swarm_id, list(companions.ports.values()))
     try:
         t = _mesh(list(cs.values()), watcher)
         order = [cs[1], cs[2], cs[4]]
         for i, c in enumerate(order):
-            _sync(c, [o for o in order if o is not c and o.node.seq > 0])
+            _sync(c, [o for o in _heard(c, order) if o.node.seq > 0])
             t_c = t + 0.005 * i
             sp = c.fly(t_c)
             d = _expected(path, c, watcher, t_c)
@@ -109,7 +123,7 @@ def test_three_companions_chain_commands_match_controller(tmp_path, companions):
 
 
 def test_vanished_liveliness_reattaches_before_the_state_ages(tmp_path, companions):
-    path = write_scenario(tmp_path / "s.toml", swarm_id(), [1, 2, 4])
+    path = write_scenario(tmp_path / "s.toml", swarm_id(), [1, 2, 4], companion=EVERY_FIX)
     cs = companions(path, [1, 2, 4])
     watcher = BusWatcher(cs[1].scenario.swarm_id, list(companions.ports.values()))
     try:

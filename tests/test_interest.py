@@ -33,6 +33,9 @@ def test_radius_and_cell_size_from_the_parameters():
     assert interest_radius_m(5.0, 37.0, 50.0) == pytest.approx(5.0 + 74.0 * 0.12)   # 13.88
     g = CellGeometry.for_radius(19.8)
     assert (g.cell_m, g.hysteresis_m, g.in_view_m) == (25.0, 2.5, 20.0)
+    assert interest_radius_m(5.0, 37.0, 25.0) == pytest.approx(15.36)   # the default rate
+    g = CellGeometry.for_radius(15.36)                   # ceil(19.2) = 20
+    assert (g.cell_m, g.hysteresis_m, g.in_view_m) == (20.0, 2.0, 16.0)
     g = CellGeometry.for_radius(13.88)                   # ceil(17.35) = 18
     assert (g.cell_m, g.hysteresis_m) == (18.0, pytest.approx(1.8))
     assert g.in_view_m >= 13.88

@@ -24,7 +24,8 @@ WRONG = bytes(32)
 
 
 def signed_scenario(tmp_path, swarm: str, sysids) -> tuple:
-    path = write_scenario(tmp_path / "s.toml", swarm, sysids)
+    # A state on every fix: the tests compare what B2 holds with what B1 was just sent.
+    path = write_scenario(tmp_path / "s.toml", swarm, sysids, companion={"state_rate_hz": 50.0})
     key = os.urandom(32)
     (tmp_path / "swarm.key").write_bytes(key)
     path.write_text(path.read_text() + '\n[security]\nkey_file = "swarm.key"\n')
@@ -125,7 +126,8 @@ def test_a_companion_without_the_key_takes_no_signed_state(tmp_path, companions)
     its own unsigned states are refused by keyed ones."""
     swarm = swarm_id()
     signed_path, _ = signed_scenario(tmp_path, swarm, [1, 2])
-    plain_path = write_scenario(tmp_path / "plain.toml", swarm, [1, 2])
+    plain_path = write_scenario(tmp_path / "plain.toml", swarm, [1, 2],
+                                companion={"state_rate_hz": 50.0})
     c1 = companions(signed_path, [1])[1]
     c2 = InProc(plain_path, 2, free_port(), [companions.ports[1]])
     try:
