@@ -7,8 +7,11 @@ minimum separation, and the acceptance verdict, each beside its tolerance. ``--r
 none`` leaves the key out (a baseline tree that has no such key, run with its
 PYTHONPATH first on the path).
 
-    python bench/state_rate.py --rates 50 25 10 5
-    PYTHONPATH=/tmp/base python bench/state_rate.py --rates none
+    python -m bench.state_rate --rates 50 25 20 15 10 5
+    cd /tmp/base && PYTHONPATH=/tmp/base python /path/to/repo/bench/state_rate.py --rates none
+
+(the baseline from its own tree: ``python -m`` and a script's folder come before
+PYTHONPATH on the path, so run elsewhere the flights would be this tree's).
 """
 from __future__ import annotations
 

@@ -103,7 +103,9 @@ signature); a timestamp not newer than the newest accepted from the same (sysid,
 link_id), or a first one more than a minute behind the receiver's wall clock
 ("replayed"). The receiver's table lives in its BusSigner and survives a peer's
 restart, so a captured state can never be replayed to that receiver; the payload seq is
-still checked by the controller (newest wins). A process without the key can neither
+still checked by the controller (newest wins). The summary carries the very frame of
+a state (signed once), so a reader of both a state key and the summary key sees the
+second copy as a replay: read one or the other. A process without the key can neither
 inject a state nor replay one. Liveliness tokens and status payloads are NOT signed: use
 Zenoh's transport security (TLS, user/password, access control; see README "Security")
 to keep strangers off the bus altogether.

@@ -508,7 +508,7 @@ def _usable(sc) -> None:
     """What load accepted, the programs can use: the swarm id makes bus keys, and the
     main leader's trajectory is finite over the run."""
     from messages.bus import state_key
-    state_key(sc.companion.swarm_id, sc.sysids[0])     # ValueError for a bad id
+    state_key(sc.companion.swarm_id, sc.sysids[0], (0, 0))     # ValueError for a bad id
     for t in (0.0, sc.duration_s / 2, sc.duration_s):
         leader = sc.companion.trajectory.at(t)
         assert all(math.isfinite(x) for v in vars(leader).values()
