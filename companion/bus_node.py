@@ -167,8 +167,10 @@ class BusNode:
         self._pub_cell: Cell | None = None
         self._subs: dict[str, tuple[int, zenoh.Subscriber]] = {}   # key expression -> (id, sub)
         self._next_sub_id = 0
+        self._listening: tuple | None = None
         self._retired: list[tuple[int, zenoh.Sample]] = []   # read off undeclared subscribers
         self._recent: dict[int, OrderedDict[bytes, set[int]]] = {}
+        # Slots of UTC: 10 a second on average from states at any rate above it.
         self._summary_gate = StateGate(SUMMARY_RATE_HZ, 0.0)
         try:
             s = self.session
@@ -220,7 +222,11 @@ class BusNode:
     # -- in -----------------------------------------------------------------------------
     def listen(self, sysids, cells) -> None:
         """Take the states of these vehicles (any cell) and of these cells (any vehicle),
-        and no others (Zenoh then sends us no others)."""
+        and no others (Zenoh then sends us no others). Called on every fix: the same sets
+        as last time cost one comparison."""
+        if (sysids, cells) == self._listening:
+            return
+        self._listening = (sysids, cells)
         wanted = ({vehicle_states_selector(self.swarm_id, k) for k in sysids if k != self.sysid}
                   | {cell_states_selector(self.swarm_id, c) for c in cells})
         if wanted == set(self._subs):

@@ -133,20 +133,22 @@ def chain_interest(chain: tuple[int, ...], leader: int | None, spares: int = LIN
 
 
 class StateGate:
-    """Whether a fix's state goes out: the first fix at least one period (1/rate_hz) after
-    the last state, less half a fix interval (tick_s), so that fixes a little early
-    (jitter, ms stamps) still go: at rate_hz = 1/tick_s every fix is sent, at a fifth of
-    it every fifth."""
+    """Whether a fix's state goes out: the first fix in each 1/rate_hz slot of UTC, the
+    slots' edges half a fix interval (tick_s) early, so a fix stamped a little early
+    (jitter, ms stamps) still opens its slot. At rate_hz = 1/tick_s every fix goes, at a
+    fifth of it every fifth, at 10 Hz from 25 Hz fixes every second or third: 10 a
+    second on average, whatever the ratio."""
 
     def __init__(self, rate_hz: float, tick_s: float):
         self.rate_hz = rate_hz
-        self._gap_s = 1.0 / rate_hz - 0.5 * tick_s
-        self._last_s: float | None = None
+        self._lead_s = 0.5 * tick_s
+        self._slot: int | None = None
 
     def due(self, time_utc_s: float) -> bool:
-        if self._last_s is not None and time_utc_s - self._last_s < self._gap_s:
+        slot = math.floor((time_utc_s + self._lead_s) * self.rate_hz)
+        if slot == self._slot:
             return False
-        self._last_s = time_utc_s
+        self._slot = slot
         return True
 
 

@@ -77,9 +77,12 @@ def test_lossy_bus_keeps_the_v_and_counts_what_it_lost(tmp_path):
     rc, out, m = _run(tmp_path, "paper_v5_lossy_bus", "--lockstep")
     assert rc == 0 and m["passed"], m["failures"]
     bus = m["fault_journal"]["bus"]
-    # 5 senders x 4 receivers x 3001 ticks; 20 % dropped (binomial, 4 sigma = 0.012).
-    assert bus["sent"] == 5 * 4 * 3001
-    assert bus["dropped"] / bus["sent"] == pytest.approx(0.2, abs=0.012)
+    # 5 senders, 1501 states each (25 Hz over 60 s), each offered to the receivers whose
+    # bus interest takes it (companion.interest): always down the chains (B1 to B2..B5,
+    # B2 to B4, B3 to B5: 6 links), all 20 pairs while they are within a cell of each
+    # other. 20 % of those dropped (binomial over > 9000, 4 sigma < 0.017).
+    assert 6 * 1501 <= bus["sent"] <= 20 * 1501
+    assert bus["dropped"] / bus["sent"] == pytest.approx(0.2, abs=0.017)
     assert bus["delivered"] <= bus["sent"] - bus["dropped"]
     stale = sum(c["states_stale"] for c in m["fault_journal"]["controllers"].values())
     assert bus["reordered"] > 0 and stale >= bus["reordered"]

@@ -133,6 +133,17 @@ def test_state_gate_keeps_its_rate_under_jitter(rate_hz, jitter_s, expected):
     assert sent == 10 * expected                              # 500 fixes at 50 Hz: 10 s
 
 
+def test_state_gate_keeps_a_rate_that_does_not_divide_the_fixes():
+    # 10 Hz out of 25 Hz states (the summary): every 2nd or 3rd, 100 in 10 s; 20 Hz out
+    # of 50 Hz fixes: alternately every 2nd and 3rd, 200 in 10 s.
+    t0 = 1_767_225_600.0
+    summary = StateGate(10.0, 0.0)
+    assert sum(summary.due(t0 + 0.04 * k) for k in range(250)) == 100
+    gate = StateGate(20.0, 0.02)
+    sent = [k for k in range(500) if gate.due(t0 + 0.02 * k)]
+    assert len(sent) == 200 and set(b - a for a, b in zip(sent, sent[1:])) == {2, 3}
+
+
 def test_state_rate_settings_refused_with_the_key_and_the_bound():
     ok = CompanionSettings.from_section(Section({"state_rate_hz": 25.0}, "s.toml: companion"))
     assert ok.state_rate_hz == 25.0 and ok.speed_max_mps == 37.0
