@@ -62,15 +62,16 @@ def _scenario(path: Path, peers: int, port: int) -> None:
 
 
 def _pos(k: int) -> np.ndarray:
-    """The companion at (-20, -24); its peers on rings of 12 m and 18 m around it, ten to
-    a ring (7.5 m apart at least, beyond d_N): all within the 20 m its bus interest
-    surely takes in (companion.interest), so it hears every one of them."""
+    """The companion at (-20, -24); its peers on rings of 12 m and 15 m around it, ten to
+    a ring, the second turned by 18 deg (5.2 m apart at least, beyond d_N): all within
+    the 16 m its bus interest surely takes in at the default 25 Hz (companion.interest),
+    so it hears every one of them."""
     centre = np.array([-20.0, -24.0, -100.0])
     if k == SYSID:
         return centre
     j = k - 1 if k < SYSID else k - 2
-    a = math.radians(36.0 * (j % 10))
-    r = 12.0 + 6.0 * (j // 10)
+    a = math.radians(36.0 * (j % 10) + 18.0 * (j // 10))
+    r = 12.0 + 3.0 * (j // 10)
     return centre + np.array([r * math.cos(a), r * math.sin(a), 0.0])
 
 

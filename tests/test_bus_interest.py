@@ -120,3 +120,10 @@ def test_a_state_through_two_subscribers_is_taken_once_and_is_no_replay(five):
     c = s.nodes[5].counters
     assert c["bus_replayed"] == 0 and c["bus_dropped"] == 0
     assert c["state_rx"] == len(seqs) + c["bus_duplicates"]
+
+
+def test_the_status_names_the_interest_counters_within_the_contract():
+    from companion.node import STATUS_COUNTERS
+    from messages.bus import MAX_STATUS_COUNTERS
+    new = {"bus_cell_changes", "bus_redeclarations", "bus_subscriptions", "bus_duplicates"}
+    assert new <= set(STATUS_COUNTERS) and len(STATUS_COUNTERS) <= MAX_STATUS_COUNTERS
