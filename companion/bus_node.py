@@ -216,6 +216,11 @@ class BusNode:
         status = self._state_pub.matching_status
         return bool(status.matching)  # type: ignore[attr-defined]  # the 1.10 stub says bool; it is a MatchingStatus
 
+    def summary_matched(self) -> bool:
+        """Whether some other session subscribes to our summary key now."""
+        status = self._summary_pub.matching_status
+        return bool(status.matching)  # type: ignore[attr-defined]  # the 1.10 stub says bool; it is a MatchingStatus
+
     def publish_status(self, status: VehicleStatus) -> None:
         self._status_pub.put(encode_status(status, self.swarm_id))
 

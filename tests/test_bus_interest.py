@@ -127,3 +127,32 @@ def test_the_status_names_the_interest_counters_within_the_contract():
     from messages.bus import MAX_STATUS_COUNTERS
     new = {"bus_cell_changes", "bus_redeclarations", "bus_subscriptions", "bus_duplicates"}
     assert new <= set(STATUS_COUNTERS) and len(STATUS_COUNTERS) <= MAX_STATUS_COUNTERS
+
+
+def test_the_summary_carries_every_vehicle_at_10_hz_to_a_ground_view(five):
+    import zenoh
+
+    from messages.bus import SUMMARY_RATE_HZ, all_summaries_selector, decode_state, parse_key
+    s = five
+    ground = s.nodes[6].session.declare_subscriber(all_summaries_selector(s.swarm),
+                                                   zenoh.handlers.RingChannel(1024))
+    try:
+        s.pos[7] = (500.0, 500.0)          # far from everyone: still in the ground view
+        wait_for(lambda: s.nodes[7].summary_matched(), 5.0, "the ground view's subscription")
+        got: list = []
+        for k in range(50):                # 2 s of states at 25 Hz
+            s.nodes[7].publish_state(VehicleState(7, 1000 + k, T0 + 0.04 * k, (500.0, 500.0, -100.0),
+                                                  (15.0, 0.0, 0.0), 47.4, 8.5, 100.0), (20, 20))
+
+        def twenty():
+            while (x := ground.try_recv()) is not None:
+                key = parse_key(str(x.key_expr))
+                assert key is not None and key.kind == "summary" and key.sysid == 7
+                got.append(decode_state(x.payload.to_bytes(), s.swarm, 7, BusSigner(s.key)))
+            return len(got) >= 20
+        wait_for(twenty, 5.0, "20 summaries")
+        assert SUMMARY_RATE_HZ == 10.0 and len(got) == 20            # 2 s at 10 Hz
+        assert all(st is not None for st in got)
+        assert [round(st.time_utc_s - T0, 2) for st in got[:4]] == [0.0, 0.12, 0.2, 0.32]
+    finally:
+        ground.undeclare()
