@@ -1,17 +1,18 @@
 """The I/O-only floor of a companion: the same sockets and messages, no work on them.
 
-    python -m bench.companion_floor --sysid K --swarm ID --mavlink udpin:HOST:PORT \
+    python -m bench.companion_floor --sysid K --config TOML --mavlink udpin:HOST:PORT \
                                     --zenoh-listen ENDPOINT
 
 What a companion cannot avoid paying, measured so that its own cost can be read against
 it (bench.companion_loop runs both, side by side): it waits on its autopilot socket,
 reads every datagram, and for each GLOBAL_POSITION_INT (found by its message id in the
-MAVLink 2 header, not decoded) sends one ready-made SET_POSITION_TARGET_LOCAL_NED and
-publishes one ready-made state on the bus; it takes every bus sample out of the same
-kind of ring channel, with the same Zenoh runtime and the same subscriptions
-(companion.bus_node), and copies its payload out, as a decoder must. A HEARTBEAT goes out
-once a second. No parsing, no guidance, no encoding: the rest of the companion's CPU is
-its own.
+MAVLink 2 header, not decoded) sends one ready-made SET_POSITION_TARGET_LOCAL_NED, and
+publishes one ready-made state at the scenario's state rate on its cell's key. It
+subscribes to what the companion would (companion.interest: its leader chain and the
+cells around its first fix, each in a ring channel with the same Zenoh runtime as
+companion.bus_node) and copies every payload out, as a decoder must. A HEARTBEAT goes
+out once a second. No parsing, no guidance, no encoding: the rest of the companion's
+CPU is its own.
 """
 from __future__ import annotations
 
@@ -19,17 +20,30 @@ import argparse
 import select
 import signal
 import socket
+import struct
 import sys
 import time
 
+import zenoh
 from pymavlink.dialects.v20 import common as mav
 
-from companion.bus_node import BusNode, ZenohOptions, use_one_zenoh_worker, zenoh_config
-from messages.bus import VehicleState, encode_state
+from companion.bus_node import ALIVE_RING, STATE_RING, ZenohOptions, use_one_zenoh_worker, zenoh_config
+from companion.interest import Interest, StateGate
+from companion.scenario import load_companion_scenario
+from messages.bus import (
+    VehicleState,
+    alive_key,
+    all_alive_selector,
+    cell_states_selector,
+    encode_state,
+    state_key,
+    vehicle_states_selector,
+)
+from messages.frames import geodetic_to_ned
 from messages.mavlink_profile import COMPANION_COMPID
 
 _GPI = mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
-_LEASE_S = 1.0
+_GPI_FIELDS = struct.Struct("<Iiii")            # time_boot_ms, lat, lon, alt (wire order)
 
 
 def _msgid(frame: bytes) -> int | None:
@@ -43,15 +57,20 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.companion_floor",
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("--sysid", type=int, required=True)
-    p.add_argument("--swarm", required=True)
+    p.add_argument("--config", required=True, metavar="TOML")
     p.add_argument("--mavlink", required=True, metavar="udpin:HOST:PORT")
     p.add_argument("--zenoh-listen", required=True, metavar="ENDPOINT")
     a = p.parse_args(argv)
     _, host, port = a.mavlink.split(":")
     use_one_zenoh_worker()
-    stop = []
+    stop: list[int] = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
 
+    sc = load_companion_scenario(a.config)
+    s, params = sc.settings, sc.params
+    interest = Interest.for_vehicle(sc.graph, a.sysid, params.d_n_m, s.speed_max_mps,
+                                    s.state_rate_hz, params.leader_weight)
+    gate = StateGate(s.state_rate_hz, 1.0 / s.rate_hz)
     out = mav.MAVLink(None, a.sysid, COMPANION_COMPID)
     setpoint = mav.MAVLink_set_position_target_local_ned_message(
         0, a.sysid, 1, mav.MAV_FRAME_LOCAL_NED, 0b0000110000111111, 0, 0, 0, 0, 0, 0,
@@ -59,9 +78,14 @@ def main(argv=None) -> int:
     heartbeat = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_ONBOARD_CONTROLLER,
                                               mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3).pack(out)
     state = encode_state(VehicleState(a.sysid, 1, 1_767_225_600.0, (0.0, 0.0, -100.0),
-                                      (15.0, 0.0, 0.0), 47.4, 8.5, 100.0), a.swarm)
-    bus = BusNode(zenoh_config(ZenohOptions(listen=[a.zenoh_listen], multicast=False), _LEASE_S),
-                  a.swarm, a.sysid)
+                                      (15.0, 0.0, 0.0), 47.4, 8.5, 100.0), sc.swarm_id)
+    session = zenoh.open(zenoh_config(ZenohOptions(listen=[a.zenoh_listen], multicast=False),
+                                      s.liveliness_lease_s))
+    token = session.liveliness().declare_token(alive_key(sc.swarm_id, a.sysid))
+    alive = session.liveliness().declare_subscriber(
+        all_alive_selector(sc.swarm_id), zenoh.handlers.RingChannel(ALIVE_RING), history=True)
+    subs: list = []
+    pub = None
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((host, int(port)))
     sock.setblocking(False)
@@ -78,18 +102,40 @@ def main(argv=None) -> int:
                     data, peer = sock.recvfrom(2048)
                 except BlockingIOError:
                     break
-                if _msgid(data) == _GPI:
-                    sock.sendto(setpoint, peer)
-                    bus._state_pub.put(state)          # the publisher the companion uses
-            while (sample := bus._states.try_recv()) is not None:
-                sample.payload.to_bytes()
-            while bus._alive.try_recv() is not None:
+                if _msgid(data) != _GPI:
+                    continue
+                sock.sendto(setpoint, peer)
+                boot_ms, lat, lon, alt = _GPI_FIELDS.unpack_from(data, 10)
+                if pub is None:
+                    # The companion's interest at its first fix; a bench's companion
+                    # flies a few metres, so it stays what it is.
+                    interest.update(geodetic_to_ned(lat * 1e-7, lon * 1e-7, alt * 1e-3,
+                                                    sc.origin.lat_deg, sc.origin.lon_deg,
+                                                    sc.origin.alt_m), None)
+                    assert interest.cell is not None
+                    pub = session.declare_publisher(
+                        state_key(sc.swarm_id, a.sysid, interest.cell),
+                        congestion_control=zenoh.CongestionControl.DROP,
+                        priority=zenoh.Priority.REAL_TIME, express=True)
+                    exprs = ({vehicle_states_selector(sc.swarm_id, k) for k in interest.sysids}
+                             | {cell_states_selector(sc.swarm_id, c) for c in interest.cells})
+                    subs = [session.declare_subscriber(e, zenoh.handlers.RingChannel(STATE_RING),
+                                                       allowed_origin=zenoh.Locality.REMOTE)
+                            for e in sorted(exprs)]
+                if gate.due(boot_ms / 1000.0):
+                    pub.put(state)
+            for sub in subs:
+                while (sample := sub.try_recv()) is not None:
+                    sample.payload.to_bytes()
+            while alive.try_recv() is not None:
                 pass
             if peer is not None and time.monotonic() >= next_hb:
                 next_hb += 1.0
                 sock.sendto(heartbeat, peer)
     finally:
-        bus.close()
+        for thing in [*subs, alive, token] + ([pub] if pub is not None else []):
+            thing.undeclare()
+        session.close()
         sock.close()
     return 0
 

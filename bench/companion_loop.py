@@ -27,6 +27,7 @@ Figures only, no pass/fail; on a 2-core machine the bench itself competes for th
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import select
 import socket
@@ -39,6 +40,9 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from companion.guidance import GuidanceParams
+from companion.interest import CellGeometry, interest_radius_m
+from companion.scenario import CompanionSettings
 from formation_testing.fake_autopilot import FakeAutopilot
 from messages.bus import VehicleState, encode_state, state_key
 
@@ -48,8 +52,9 @@ WARMUP_S = 3.0
 FLOOR = "I/O-only floor (bench.companion_floor)"
 
 
-def _scenario(path: Path, peers: int, port: int) -> None:
-    parts = [f'[swarm]\nid = "{SWARM}"\n', "[origin]\nlat_deg = 47.397742\nlon_deg = 8.545594\n"
+def _scenario(path: Path, peers: int, port: int, state_rate_hz: float) -> None:
+    parts = [f'[swarm]\nid = "{SWARM}"\n', f"[companion]\nstate_rate_hz = {state_rate_hz}\n",
+             "[origin]\nlat_deg = 47.397742\nlon_deg = 8.545594\n"
              "alt_m = 0.0\n", '[formation]\nmode = "leader"\nd_e_m = 10.0\n',
              '[trajectory]\nkind = "straight"\nspeed_mps = 15.0\n',
              "[[vehicles]]\nsysid = 1\nname = \"B1\"\npos_ned_m = [0.0, 0.0, -100.0]\n"
@@ -64,7 +69,17 @@ def _scenario(path: Path, peers: int, port: int) -> None:
 
 
 def _pos(k: int) -> np.ndarray:
-    return np.array([-10.0 * k, 12.0 * k * (1 if k % 2 else -1), -100.0])
+    """The companion at (-20, -24); its peers on rings of 12 m and 15 m around it, ten to
+    a ring, the second turned by 18 deg (5.2 m apart at least, beyond d_N): all within
+    the 16 m its bus interest surely takes in at the default 25 Hz (companion.interest),
+    so it hears every one of them."""
+    centre = np.array([-20.0, -24.0, -100.0])
+    if k == SYSID:
+        return centre
+    j = k - 1 if k < SYSID else k - 2
+    a = math.radians(36.0 * (j % 10) + 18.0 * (j // 10))
+    r = 12.0 + 3.0 * (j // 10)
+    return centre + np.array([r * math.cos(a), r * math.sin(a), 0.0])
 
 
 def _free_tcp() -> int:
@@ -102,11 +117,11 @@ def run(seconds: float, peers: int, rate_hz: float, zenoh_runtime: str | None = 
         port = udp.getsockname()[1]
         udp.close()
         path = Path(tmp) / "bench.toml"
-        _scenario(path, peers, port)
+        _scenario(path, peers, port, rate_hz / peer_every)
         zport = _free_tcp()
         if floor:
             cmd = [sys.executable, "-m", "bench.companion_floor", "--sysid", str(SYSID),
-                   "--swarm", SWARM, "--mavlink", f"udpin:127.0.0.1:{port}",
+                   "--config", str(path), "--mavlink", f"udpin:127.0.0.1:{port}",
                    "--zenoh-listen", f"tcp/127.0.0.1:{zport}"]
         else:
             cmd = [sys.executable, "-m", "companion.cli", "--sysid", str(SYSID), "--config", str(path),
@@ -141,8 +156,11 @@ def _child_env(zenoh_runtime: str | None) -> dict[str, str]:
 
 def _drive(child, fake, session, seconds, peers, rate_hz, peer_every) -> dict:
     period = 1.0 / rate_hz
-    pubs = {k: session.declare_publisher(state_key(SWARM, k), express=True)
-            for k in range(1, peers + 2) if k != SYSID}
+    # Each peer's state on the key of the cell it is in, as a companion publishes it.
+    # The bench's scenario leaves [guidance] and the rest of [companion] at their defaults.
+    geometry = CellGeometry.for_radius(interest_radius_m(
+        GuidanceParams().d_n_m, CompanionSettings().speed_max_mps, rate_hz / peer_every))
+    pubs = [k for k in range(1, peers + 2) if k != SYSID]
     own = _pos(SYSID) + np.array([0.0, 3.0, 0.0])
     vel = np.array([15.0, 0.0, 0.0])
     sent: dict[int, float] = {}
@@ -183,10 +201,12 @@ def _drive(child, fake, session, seconds, peers, rate_hz, peer_every) -> dict:
         # Peers publish half a period later: their phases are independent of ours.
         listen_until(next_s + period / 2)
         t_peer_s = time.monotonic() - t0 + 1.0
-        for k, pub in (pubs.items() if seq % peer_every == 0 else ()):
-            pub.put(encode_state(VehicleState(k, seq, fake.utc_s(t_peer_s),
-                                              tuple(_pos(k) + vel * t_peer_s),
-                                              tuple(vel), 47.4, 8.5, 100.0), SWARM))
+        for k in (pubs if seq % peer_every == 0 else ()):
+            p = _pos(k) + vel * t_peer_s
+            session.put(state_key(SWARM, k, geometry.cell_of(p)),
+                        encode_state(VehicleState(k, seq, fake.utc_s(t_peer_s), tuple(p),
+                                                  tuple(vel), 47.4, 8.5, 100.0), SWARM),
+                        express=True)
         next_s += period
         listen_until(next_s)
         # A fix whose setpoint never came is not a sample (the count says so).
@@ -207,8 +227,9 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=10.0, help="measurement window (after 3 s warm-up)")
     p.add_argument("--peers", type=int, default=10)
     p.add_argument("--rate", type=float, default=50.0, help="own-fix (and guidance) rate, Hz")
-    p.add_argument("--state-rate", type=float, default=None,
-                   help="the peers' state rate, Hz, a divisor of --rate (default: --rate)")
+    p.add_argument("--state-rate", type=float, default=CompanionSettings().state_rate_hz,
+                   help="the state rate of the companion and its peers, Hz, a divisor of "
+                        "--rate (default: the companion's, [companion] state_rate_hz)")
     p.add_argument("--rounds", type=int, default=3,
                    help="repeat the measurement (the machine's noise only adds: the "
                         "lowest round is the closest to the companion's own cost)")
@@ -216,7 +237,7 @@ def main(argv=None) -> int:
                    help="in every round, also measure with Zenoh's default runtimes "
                         "(ZENOH_RUNTIME='()') instead of the companion's one worker")
     a = p.parse_args(argv)
-    peer_every = max(1, round(a.rate / a.state_rate)) if a.state_rate else 1
+    peer_every = max(1, round(a.rate / a.state_rate))
     # (label, ZENOH_RUNTIME, floor): the floor first, so each companion round has its
     # floor measured just before it, under the same load.
     runs: list[tuple[str, str | None, bool]] = [
