@@ -29,9 +29,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from companion.attitude import ATTITUDE, resolve_output
+from companion.batch import FormationBatch, unsupported
 from companion.fix import FixSupervisor
 from messages.bus import VehicleState
 from messages.mavlink_profile import AUTOPILOT_COMPID
@@ -80,18 +82,20 @@ class _VehicleLog:
 
 
 def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
-                 progress=None, bus=None) -> LockstepResult:
+                 progress=None, bus=None, batched: bool | None = None) -> LockstepResult:
     """Fly the scenario; write vehicle_<sysid>.tlog files (and, with faults, faults.json)
     into out_dir.
 
     The scenario's [[faults]] are applied by swarm.fault_model. ``bus`` (optional)
     replaces the bus model: ``deliver(sender_index, receiver_index, state, time_s) ->
     list[VehicleState]`` returns what arrives now (state None: nothing sent this tick).
-    ``progress(time_s, fleet)`` is called about once a simulated second.
+    ``progress(time_s, fleet)`` is called about once a simulated second. ``batched``:
+    None decides the controllers as one batch where ``batch_refusal`` allows it, False
+    always one by one (the two agree: tests/test_batch.py).
     """
     t0 = time.perf_counter()
     duration = scenario.duration_s if duration_s is None else duration_s
-    run = _Lockstep(scenario, out_dir, bus)
+    run = _Lockstep(scenario, out_dir, bus, batched)
     dt = 1.0 / scenario.rate_hz
     n_ticks = int(round(duration / dt))
     per_second = int(round(scenario.rate_hz))
@@ -114,7 +118,7 @@ class _Lockstep:
     """The objects of one lockstep run and its per-tick steps, in the order a tick runs
     them: publish every state, deliver and decide, the vehicles' watchdogs, the log."""
 
-    def __init__(self, scenario: Scenario, out_dir: Path, bus):
+    def __init__(self, scenario: Scenario, out_dir: Path, bus, batched: bool | None = None):
         spec = scenario.sitl
         autopilot = load_autopilot(DEFAULT_AUTOPILOT)
         self.fleet = Fleet(load_airframe(DEFAULT_AIRFRAME), autopilot,
@@ -160,16 +164,22 @@ class _Lockstep:
         self.modes = [int(m) for m in self.cmd.mode]
         self.journal: dict = {"mode_changes": [], "setpoints_lost": 0, "setpoints_refused": 0}
         self.was_up = [True] * n
+        refusal = batch_refusal(scenario, self.controllers, self.output_kinds, self.bus)
+        self.batch = FormationBatch(self.controllers) if refusal is None and batched is not False \
+            else None
 
     def tick(self, k: int) -> None:
         t = self.fleet.time_s
         self._place(t)
-        published = self._publish(k, t)
-        lost_tokens = self.comps.tokens_lost(t)
-        for i, ctrl in enumerate(self.controllers):
-            if self.comps.alive(i, t):
-                self._deliver(i, ctrl, published, lost_tokens, t)
-                self._command(i, ctrl, t)
+        if self.batch is not None:
+            self._command_batch(t)
+        else:
+            published = self._publish(k, t)
+            lost_tokens = self.comps.tokens_lost(t)
+            for i, ctrl in enumerate(self.controllers):
+                if self.comps.alive(i, t):
+                    self._deliver(i, ctrl, published, lost_tokens, t)
+                    self._command(i, ctrl, t)
         self._watchdogs(t)
         _log_tick(k, t, self.fleet, self.cmd, self.logs, self.homes, self.origin,
                   LOCKSTEP_EPOCH_US, self.every, self.frames, self.vehicles)
@@ -207,8 +217,11 @@ class _Lockstep:
             if not self.comps.running(i, t) or fix is None:
                 published.append(None)
                 continue
-            st = VehicleState(s, k + 1, fix.time_utc_s, fix.pos_ned_m, fix.vel_ned_mps,
-                              fix.lat_deg, fix.lon_deg, fix.alt_m, True)
+            # As the bus codec hands states over, plain floats: the controllers' per-peer
+            # arithmetic on numpy scalars cost a third of a 101-vehicle run.
+            st = VehicleState(s, k + 1, fix.time_utc_s, tuple(fix.pos_ned_m.tolist()),
+                              tuple(fix.vel_ned_mps.tolist()), fix.lat_deg, fix.lon_deg, fix.alt_m,
+                              True)
             published.append(self.comps.publish(i, st, t))
         return published
 
@@ -252,6 +265,27 @@ class _Lockstep:
             self.journal["setpoints_refused"] += 1
         self.comps.setpoint_sent(i, self.vehicles[i], t)
 
+    def _command_batch(self, t: float) -> None:
+        """_publish, _deliver and _command for every vehicle at once (companion.batch):
+        with no faults and no bus model every controller holds the same states, every
+        companion runs and every link is up."""
+        own = self.own
+        has_fix = np.array([f is not None for f in own])
+        if not has_fix.any():
+            return
+        placed = [f for f in own if f is not None]
+        time_utc = np.zeros(len(own))
+        pos, vel = np.zeros((len(own), 3)), np.zeros((len(own), 3))
+        time_utc[has_fix] = [f.time_utc_s for f in placed]
+        pos[has_fix] = [f.pos_ned_m for f in placed]
+        vel[has_fix] = [f.vel_ned_mps for f in placed]
+        accel = self.batch.decide(has_fix, time_utc, pos, vel)
+        for i in np.flatnonzero(has_fix).tolist():
+            vc = self.vehicles[i]
+            if vc.take_accel(accel[i], t) is not None:
+                self.journal["setpoints_refused"] += 1
+            self.comps.setpoint_sent(i, vc, t)
+
     def _watchdogs(self, t: float) -> None:
         """The vehicles' offboard-loss watchdogs; mode changes go to the journal."""
         for i, vc in enumerate(self.vehicles):
@@ -260,6 +294,18 @@ class _Lockstep:
             if mode != self.modes[i]:
                 self.modes[i] = mode
                 self.journal["mode_changes"].append([round(t, 3), self.sysids[i], Mode(mode).name])
+
+
+def batch_refusal(scenario: Scenario, controllers, output_kinds, bus) -> str | None:
+    """Why this run's controllers are decided one by one (None: as one batch): the batch
+    assumes every controller hears every state at once and flies acceleration."""
+    if scenario.fault_plan:
+        return "faults"
+    if bus is not None:
+        return "a bus model"
+    if ATTITUDE in output_kinds:
+        return "attitude output"
+    return unsupported(controllers)
 
 
 def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet) -> None:
