@@ -9,6 +9,8 @@ import numpy as np
 
 matplotlib.use("Agg")  # headless: runs write files, they never open windows
 import matplotlib.pyplot as plt  # noqa: E402 - after use("Agg"), before any figure
+from matplotlib.collections import LineCollection  # noqa: E402 - after use("Agg")
+from mpl_toolkits.mplot3d.art3d import Line3DCollection  # noqa: E402 - after use("Agg")
 
 from swarm.metrics import RunSeries  # noqa: E402 - imports pyplot's users after the backend is set
 
@@ -19,6 +21,10 @@ _DPI = 110
 
 
 SNAPSHOT_S = 10.0
+# Above this many lines a figure draws them as one collection without a legend: a
+# 101-vehicle V's hundred legend entries (and matplotlib's search for the best place to
+# put them) took most of its figures' 11 s, and cannot be read anyway.
+MANY_LINES = 12
 
 
 def _save(fig, path: Path) -> None:
@@ -27,9 +33,38 @@ def _save(fig, path: Path) -> None:
     plt.close(fig)
 
 
+def _cycle_colours(n: int) -> list:
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    return [cycle[k % len(cycle)] for k in range(n)]
+
+
+def _many_follower_plot(ax, rs: RunSeries, field: str, command_field: str | None) -> None:
+    """Every follower's series as one LineCollection (in the colour cycle), the slots in
+    force as a second, dotted one; the title says how many."""
+    colours = _cycle_colours(len(rs.followers))
+    t = np.asarray(rs.t_s, float)
+    ax.add_collection(LineCollection(
+        [np.column_stack([t, getattr(f, field)]) for f in rs.followers], colors=colours, lw=0.8))
+    if command_field is not None:
+        ax.add_collection(LineCollection(
+            [np.column_stack([t, getattr(f, command_field)]) for f in rs.followers],
+            colors=colours, linestyles=":", lw=0.7))
+    ax.autoscale_view()
+    ax.text(0.99, 0.97, f"{len(rs.followers)} followers", transform=ax.transAxes,
+            ha="right", va="top", fontsize=8)
+
+
 def _follower_plot(rs: RunSeries, out: Path, name: str, field: str, ylabel: str, title: str,
                    command_field: str | None = None) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    if len(rs.followers) > MANY_LINES:
+        _many_follower_plot(ax, rs, field, command_field)
+        ax.set_xlabel("time, s")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.grid(True, alpha=0.3)
+        _save(fig, out / name)
+        return
     for f in rs.followers:
         line, = ax.plot(rs.t_s, getattr(f, field),
                         label=f"{rs.names[f.sysid]} (leader {rs.names[f.leader]})")
@@ -46,15 +81,26 @@ def _follower_plot(rs: RunSeries, out: Path, name: str, field: str, ylabel: str,
 def _trajectories_3d(rs: RunSeries, out: Path, title: str) -> None:
     fig = plt.figure(figsize=(6.4, 5.0))
     ax = fig.add_subplot(projection="3d")
-    for s, p in rs.pos_ned_m.items():
-        # North, East, altitude (up), as the paper draws its trajectories.
-        ax.plot(p[:, 0], p[:, 1], -p[:, 2], label=rs.names[s])
-        ax.scatter(p[-1, 0], p[-1, 1], -p[-1, 2], s=12)
+    if len(rs.pos_ned_m) > MANY_LINES:
+        tracks = [p * (1.0, 1.0, -1.0) for p in rs.pos_ned_m.values()]
+        colours = _cycle_colours(len(tracks))
+        ax.add_collection3d(Line3DCollection(tracks, colors=colours, lw=0.6))
+        ends = np.array([p[-1] for p in tracks])
+        ax.scatter(ends[:, 0], ends[:, 1], ends[:, 2], s=6, c=colours)
+        lo, hi = np.min([p.min(axis=0) for p in tracks], 0), np.max([p.max(axis=0) for p in tracks], 0)
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_zlim(lo[2] - 1.0, hi[2] + 1.0)
+    else:
+        for s, p in rs.pos_ned_m.items():
+            # North, East, altitude (up), as the paper draws its trajectories.
+            ax.plot(p[:, 0], p[:, 1], -p[:, 2], label=rs.names[s])
+            ax.scatter(p[-1, 0], p[-1, 1], -p[-1, 2], s=12)
+        ax.legend(fontsize=8)
     ax.set_xlabel("north, m")
     ax.set_ylabel("east, m")
     ax.set_zlabel("altitude, m")
     ax.set_title(f"{title}: trajectories (fig. 3)")
-    ax.legend(fontsize=8)
     _save(fig, out / FIGURES[0])
 
 
@@ -90,14 +136,24 @@ def _top_view(rs: RunSeries, out: Path, title: str) -> None:
     leader in its heading frame, each follower linked to its leader."""
     fig, (track, shape) = plt.subplots(1, 2, figsize=(9.6, 4.6),
                                        gridspec_kw={"width_ratios": [1, 1.2]})
-    for s, p in rs.pos_ned_m.items():
-        track.plot(p[:, 1], p[:, 0], label=rs.names[s], lw=0.8)
-        track.plot(p[-1, 1], p[-1, 0], "o", ms=3, color=track.lines[-1].get_color())
+    many = len(rs.pos_ned_m) > MANY_LINES
+    if many:
+        colours = _cycle_colours(len(rs.pos_ned_m))
+        track.add_collection(LineCollection([p[:, 1::-1] for p in rs.pos_ned_m.values()],
+                                            colors=colours, lw=0.6))
+        ends = np.array([p[-1] for p in rs.pos_ned_m.values()])
+        track.scatter(ends[:, 1], ends[:, 0], s=4, c=colours)
+        track.autoscale_view()
+    else:
+        for s, p in rs.pos_ned_m.items():
+            track.plot(p[:, 1], p[:, 0], label=rs.names[s], lw=0.8)
+            track.plot(p[-1, 1], p[-1, 0], "o", ms=3, color=track.lines[-1].get_color())
     track.set_xlabel("east, m")
     track.set_ylabel("north, m")
     track.set_title("ground tracks (dots: end)")
     track.grid(True, alpha=0.3)
-    track.legend(fontsize=7)
+    if not many:
+        track.legend(fontsize=7)
 
     # The graph in force at the end: after a departure its followers' new leaders, and
     # the departed vehicle left out of the shape.
@@ -114,11 +170,19 @@ def _top_view(rs: RunSeries, out: Path, title: str) -> None:
         dn, de = rs.pos_ned_m[sysid][-1, :2] - p_main[-1, :2]
         return -s_ * dn + c * de, c * dn + s_ * de
 
-    for f, leader in followers.items():
-        (x0, y0), (x1, y1) = rel(f), rel(leader)
-        shape.plot([x0, x1], [y0, y1], color="0.6", lw=1, zorder=1)
+    if many:   # one collection of links, one scatter of vehicles, no names
+        shape.add_collection(LineCollection([(rel(f), rel(leader)) for f, leader in followers.items()],
+                                            colors="0.6", lw=0.8, zorder=1))
+        shown = [k for k, sysid in enumerate(rs.pos_ned_m) if sysid not in gone]
+        xy = np.array([rel(sysid) for sysid in rs.pos_ned_m if sysid not in gone])
+        shape.scatter(xy[:, 0], xy[:, 1], s=14, marker="^", c=[colours[k] for k in shown], zorder=2)
+        shape.autoscale_view()
+    else:
+        for f, leader in followers.items():
+            (x0, y0), (x1, y1) = rel(f), rel(leader)
+            shape.plot([x0, x1], [y0, y1], color="0.6", lw=1, zorder=1)
     for k, sysid in enumerate(rs.pos_ned_m):
-        if sysid in gone:
+        if many or sysid in gone:
             continue
         x, y = rel(sysid)
         shape.plot(x, y, "^", ms=9, color=f"C{k}", zorder=2)
@@ -156,11 +220,12 @@ def _shape_over_time(rs: RunSeries, out: Path, title: str) -> None:
             return -s_ * dn + c * de, c * dn + s_ * de
 
         ax.plot(0.0, 0.0, "^", ms=6, color="C0")
-        for f in rs.followers:
-            if f.leader_t[k] < 0:
-                continue
-            ax.plot(*rel(f.slot_ned_m[k]), "o", ms=7, mfc="none", color="0.5")
-            ax.plot(*rel(rs.pos_ned_m[f.sysid][k]), "^", ms=5, color="C1")
+        shown = [f for f in rs.followers if f.leader_t[k] >= 0]
+        if shown:   # one artist for the slots, one for the vehicles: 101 x 2 took seconds
+            slots = np.array([rel(f.slot_ned_m[k]) for f in shown])
+            here = np.array([rel(rs.pos_ned_m[f.sysid][k]) for f in shown])
+            ax.plot(slots[:, 0], slots[:, 1], "o", ms=7, mfc="none", color="0.5", ls="none")
+            ax.plot(here[:, 0], here[:, 1], "^", ms=5, color="C1", ls="none")
         ax.set_title(f"t = {rs.t_s[k]:.0f} s", fontsize=9)
         ax.set_aspect("equal", adjustable="box")
         ax.grid(True, alpha=0.3)

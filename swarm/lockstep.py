@@ -25,6 +25,7 @@ plus simulated time; the main leader's virtual leader starts at that epoch.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -156,11 +157,11 @@ class _Lockstep:
         self.output_kinds = [resolve_output(o.setting, vc.autopilot, vc.firmware == PX4)
                              for o, vc in zip(self.outputs, self.vehicles)]
         out_dir.mkdir(parents=True, exist_ok=True)
-        self.logs = [_VehicleLog(out_dir / f"vehicle_{s}.tlog", s, LOCKSTEP_EPOCH_US)
-                     for s in self.sysids]
         self.homes = [v.home_ned_m for v in spec.vehicles]
         self.origin = spec.origin
         self.every = {b: max(1, int(round(scenario.rate_hz / hz))) for b, hz in LOG_STREAMS}
+        self.logs = _Logs([out_dir / f"vehicle_{s}.tlog" for s in self.sysids], self.sysids,
+                          self.homes, self.origin, self.every, self.frames)
         self.modes = [int(m) for m in self.cmd.mode]
         self.journal: dict = {"mode_changes": [], "setpoints_lost": 0, "setpoints_refused": 0}
         self.was_up = [True] * n
@@ -181,8 +182,9 @@ class _Lockstep:
                     self._deliver(i, ctrl, published, lost_tokens, t)
                     self._command(i, ctrl, t)
         self._watchdogs(t)
-        _log_tick(k, t, self.fleet, self.cmd, self.logs, self.homes, self.origin,
-                  LOCKSTEP_EPOCH_US, self.every, self.frames, self.vehicles)
+        if any(k % n == 0 for n in self.every.values()):
+            self.logs.write(k, t, streams.FleetSnapshot(self.fleet, self.cmd, LOCKSTEP_EPOCH_US),
+                            [(vc.autopilot, vc.custom_mode) for vc in self.vehicles])
 
     def _place(self, t: float) -> None:
         """Each vehicle's own fix as its companion gets it: the SITL's GLOBAL_POSITION_INT
@@ -206,8 +208,7 @@ class _Lockstep:
         self.fleet.step(self.cmd, dt)
 
     def close(self) -> None:
-        for log in self.logs:
-            log.writer.close()
+        self.logs.close()
 
     def _publish(self, k: int, t: float) -> list[VehicleState | None]:
         """Every running companion's state this tick (None where none is sent)."""
@@ -325,15 +326,76 @@ def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet) -> No
     (out_dir / JOURNAL).write_text(json.dumps(doc, indent=2) + "\n")
 
 
-def _log_tick(k, t, fleet, cmd, logs, homes, origin, epoch_us, every, frames,
-              vehicles=()) -> None:
+class _Logs:
+    """The vehicles' tlogs. Building and packing the messages (67 a vehicle-second) cost a
+    101-vehicle run a fifth of its time, so a forked child does it on the other core from
+    each logged tick's FleetSnapshot, with the same builders in the same order: the same
+    bytes as writing here (which it does where there is no fork)."""
+
+    def __init__(self, paths, sysids, homes, origin, every, frames):
+        self._args = (paths, sysids, homes, origin, every, frames)
+        self._conn = self._child = None
+        self._here: tuple | None = None
+        try:
+            ctx = multiprocessing.get_context("fork")
+        except ValueError:
+            self._here = _open_logs(*self._args)
+            return
+        receive, self._conn = ctx.Pipe(duplex=False)
+        self._child = ctx.Process(target=_log_child, args=(receive, *self._args), daemon=True)
+        self._child.start()
+        receive.close()
+
+    def write(self, k: int, t: float, snap, personalities) -> None:
+        if self._here is not None:
+            _log_snapshot(k, t, snap, personalities, *self._here)
+            return
+        try:
+            self._conn.send((k, t, snap, personalities))
+        except (BrokenPipeError, ConnectionResetError):
+            raise RuntimeError(f"the lockstep log writer died (exit code "
+                               f"{self._child.exitcode}); the tlogs are incomplete") from None
+
+    def close(self) -> None:
+        if self._here is not None:
+            for log in self._here[0]:
+                log.writer.close()
+            return
+        if self._conn is not None:
+            try:
+                self._conn.send(None)
+            except (BrokenPipeError, ConnectionResetError):
+                pass
+            self._conn.close()
+            self._conn = None
+            self._child.join()
+            if self._child.exitcode != 0:
+                raise RuntimeError(f"the lockstep log writer failed (exit code "
+                                   f"{self._child.exitcode}); the tlogs are incomplete")
+
+
+def _open_logs(paths, sysids, homes, origin, every, frames):
+    logs = [_VehicleLog(p, s, LOCKSTEP_EPOCH_US) for p, s in zip(paths, sysids)]
+    return logs, homes, origin, every, frames
+
+
+def _log_child(conn, *args) -> None:
+    here = _open_logs(*args)
+    try:
+        while (item := conn.recv()) is not None:
+            _log_snapshot(*item, *here)
+    except EOFError:        # the parent died: keep what was written
+        pass
+    finally:
+        for log in here[0]:
+            log.writer.close()
+
+
+def _log_snapshot(k, t, snap, personalities, logs, homes, origin, every, frames) -> None:
     due = [b for b, n in every.items() if k % n == 0]
-    if not due:
-        return
-    snap = streams.FleetSnapshot(fleet, cmd, epoch_us)
     for i, log in enumerate(logs):
         view = streams.view_of(snap, i, origin, homes[i], *frames[i])
-        if i < len(vehicles):    # the personality's HEARTBEAT, as the endpoint sends it
-            view.autopilot, view.custom_mode = vehicles[i].autopilot, vehicles[i].custom_mode
+        # The personality's HEARTBEAT, as the endpoint sends it.
+        view.autopilot, view.custom_mode = personalities[i]
         for builder in due:
             log.write(builder(view), t)
