@@ -149,3 +149,64 @@ def ned_vector_between(vec_ned, lat_from_deg: float, lon_from_deg: float,
     bn, be, bd = _ned_axes(lat_to_deg, lon_to_deg)
     return np.array([bn[0] * x + bn[1] * y + bn[2] * z, be[0] * x + be[1] * y,
                      bd[0] * x + bd[1] * y + bd[2] * z])
+
+
+# -- the same conversions over rows (the lockstep runner places 101 vehicles a tick) ----
+# Bit for bit the scalar functions' results, row by row (tests/test_frames.py): the same
+# operations in the same order, numpy doing only the correctly rounded ones (+ - * /
+# sqrt) and math's own sin, cos, atan2 and hypot doing the rest through np.frompyfunc,
+# since numpy's are not math's to the last bit (its atan2 differs in ~8 % of values).
+
+def _rowwise(fn, nargs: int):
+    ufunc = np.frompyfunc(fn, nargs, 1)
+    return lambda *a: ufunc(*a).astype(float)
+
+
+_sin, _cos = _rowwise(math.sin, 1), _rowwise(math.cos, 1)
+_atan2, _hypot = _rowwise(math.atan2, 2), _rowwise(math.hypot, 2)
+_radians, _degrees = _rowwise(math.radians, 1), _rowwise(math.degrees, 1)
+
+
+def _ned_axes_rows(lat_deg: np.ndarray, lon_deg: np.ndarray):
+    lat, lon = _radians(lat_deg), _radians(lon_deg)
+    sl, cl, so, co = _sin(lat), _cos(lat), _sin(lon), _cos(lon)
+    return (-sl * co, -sl * so, cl), (-so, co, np.zeros_like(co)), (-cl * co, -cl * so, -sl)
+
+
+def ned_to_geodetic_rows(pos_ned_m: np.ndarray, lat0_deg: float, lon0_deg: float,
+                         alt0_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``ned_to_geodetic`` of every row of an (N, 3) array: (lat, lon, alt) arrays."""
+    pos = np.asarray(pos_ned_m, dtype=float)
+    n, e, d = pos[:, 0], pos[:, 1], pos[:, 2]
+    (x0, y0, z0), (an, ae, ad) = _origin(lat0_deg, lon0_deg, alt0_m)
+    x = x0 + n * an[0] + e * ae[0] + d * ad[0]
+    y = y0 + n * an[1] + e * ae[1] + d * ad[1]
+    z = z0 + n * an[2] + e * ae[2] + d * ad[2]
+    # ecef_to_geodetic, step for step
+    p = _hypot(x, y)
+    b = WGS84_A_M * (1.0 - WGS84_F)
+    ep2 = WGS84_E2 / (1.0 - WGS84_E2)
+    th = _atan2(z * WGS84_A_M, p * b)
+    st, ct = _sin(th), _cos(th)
+    lat = _atan2(z + ep2 * b * st * st * st, p - WGS84_E2 * WGS84_A_M * ct * ct * ct)
+    for _ in range(_ECEF_ITERATIONS):
+        s = _sin(lat)
+        nn = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * s * s)
+        h = p / _cos(lat) - nn
+        lat = _atan2(z, p * (1.0 - WGS84_E2 * nn / (nn + h)))
+    s = _sin(lat)
+    nn = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * s * s)
+    return _degrees(lat), _degrees(_atan2(y, x)), p / _cos(lat) - nn
+
+
+def ned_vector_between_rows(vec_ned: np.ndarray, lat_from_deg: float, lon_from_deg: float,
+                            lat_to_deg: np.ndarray, lon_to_deg: np.ndarray) -> np.ndarray:
+    """``ned_vector_between`` of every row of an (N, 3) array, from one point to each
+    row's own (lat_to, lon_to): (N, 3)."""
+    v = np.asarray(vec_ned, dtype=float)
+    vn, ve, vd = v[:, 0], v[:, 1], v[:, 2]
+    an, ae, ad = _ned_axes(lat_from_deg, lon_from_deg)
+    x, y, z = (an[j] * vn + ae[j] * ve + ad[j] * vd for j in range(3))
+    bn, be, bd = _ned_axes_rows(np.asarray(lat_to_deg, float), np.asarray(lon_to_deg, float))
+    return np.column_stack([bn[0] * x + bn[1] * y + bn[2] * z, be[0] * x + be[1] * y,
+                            bd[0] * x + bd[1] * y + bd[2] * z])

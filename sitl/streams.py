@@ -15,7 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from messages.frames import ned_to_geodetic, ned_vector_between, quat_from_euler
+from messages.frames import (
+    ned_to_geodetic,
+    ned_to_geodetic_rows,
+    ned_vector_between,
+    ned_vector_between_rows,
+    quat_from_euler,
+)
 from messages.mavlink_profile import (
     ACCEL_SETPOINT_MARKER,
     ATTITUDE_TYPE_MASK,
@@ -243,6 +249,28 @@ def global_position_int(v: VehicleView):
         _u32(v.time_boot_ms), _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000),
         _i32(rel * 1000), _i16(vn * 100), _i16(ve * 100), _i16(vd * 100),
         _heading_cdeg(v.euler_rad[2]))
+
+
+def _ints(x: np.ndarray, lo: int, hi: int) -> list[int]:
+    """_clampi over an array: non-finite -> 0, rounded half to even as round() is, clamped."""
+    x = np.where(np.isfinite(x), x, 0.0)
+    return np.clip(np.rint(x), lo, hi).astype(np.int64).tolist()
+
+
+def global_position_int_fields(snap: FleetSnapshot, origin: Geo, boot_offsets_us) -> list[tuple]:
+    """Every vehicle's GLOBAL_POSITION_INT as (time_boot_ms, lat, lon, alt, vx, vy, vz):
+    the fields ``global_position_int(view_of(snap, i, ..., boot_offsets_us[i]))`` carries,
+    bit for bit (messages.frames' row functions; tests/test_streams.py), for a runner that
+    hands them to companion.fix without building 101 messages a tick."""
+    pos = np.array(snap.pos, dtype=float).reshape(-1, 3)
+    lat, lon, alt = ned_to_geodetic_rows(pos, origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
+    vel = ned_vector_between_rows(np.array(snap.vel, dtype=float).reshape(-1, 3),
+                                  origin.lat_deg, origin.lon_deg, lat, lon)
+    boot = [((snap.sim_us + int(b)) // 1000) & 0xFFFFFFFF for b in boot_offsets_us]
+    i32, i16 = (-2**31, 2**31 - 1), (-2**15, 2**15 - 1)
+    return list(zip(boot, _ints(lat * 1e7, *i32), _ints(lon * 1e7, *i32), _ints(alt * 1000, *i32),
+                    _ints(vel[:, 0] * 100, *i16), _ints(vel[:, 1] * 100, *i16),
+                    _ints(vel[:, 2] * 100, *i16)))
 
 
 def gps_raw_int(v: VehicleView):

@@ -135,6 +135,7 @@ class _Lockstep:
         self.fixes = [FixSupervisor(scenario.companion.origin) for _ in self.sysids]
         self.frames = [(v.local_origin_ned_m(spec.shared_frame),
                         int(round(v.boot_age_s(spec.shared_frame) * 1e6))) for v in spec.vehicles]
+        self.boot_offsets_us = [boot for _, boot in self.frames]
         self.own: list = [None] * n                 # each vehicle's placed fix this tick
         self._next_clock_s = 0.0
         plan = scenario.fault_plan
@@ -193,14 +194,14 @@ class _Lockstep:
         clock = t >= self._next_clock_s - 1e-9
         if clock:
             self._next_clock_s += SYSTEM_TIME_EVERY_S
+        # GLOBAL_POSITION_INT's fields for every vehicle at once, as its builder makes them.
+        fields = streams.global_position_int_fields(snap, self.origin, self.boot_offsets_us)
         for i, sup in enumerate(self.fixes):
-            view = streams.view_of(snap, i, self.origin, self.homes[i], *self.frames[i])
             if clock:
+                view = streams.view_of(snap, i, self.origin, self.homes[i], *self.frames[i])
                 st = streams.system_time(view)
                 sup.on_system_time(st.time_unix_usec, st.time_boot_ms, st.time_unix_usec / 1e6)
-            g = streams.global_position_int(view)
-            self.own[i] = sup.on_global_position(g.time_boot_ms, g.lat, g.lon, g.alt, g.vx, g.vy,
-                                                 g.vz, t)
+            self.own[i] = sup.on_global_position(*fields[i], t)
 
     def advance(self, dt: float) -> None:
         if self.wind is not None:
