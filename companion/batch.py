@@ -275,15 +275,19 @@ class FormationBatch:
         each row's in its peers' order of arrival. The distance test is math.dist's, as
         the per-vehicle controller's, on the few pairs numpy finds near the boundary."""
         d_n = self.params.d_n_m
-        dr = self.pos[None, :, :] + self.vel[None, :, :] * age[:, :, None]      # (rows, n, 3)
-        near = live & (_norm(
-            (dr - p[:, None, :]).reshape(-1, 3)).reshape(live.shape) < d_n * (1 + 1e-9) + 1e-9)
+        gap = self.pos[None, :, :] - p[:, None, :]                              # (rows, n, 3)
+        if age.any():
+            gap += self.vel[None, :, :] * age[:, :, None]
+        bound = d_n * (1 + 1e-9) + 1e-9
+        near = live & (np.einsum("ijk,ijk->ij", gap, gap) < bound * bound)
         qs, js = np.nonzero(near)
-        keep = [m for m, (q, j) in enumerate(zip(qs, js))
-                if math.dist(tuple(dr[q, j]), tuple(p[q])) < d_n]
+        if len(qs) == 0:
+            return None, None, None
+        dr = self.pos[js] + self.vel[js] * age[qs, js][:, None]                 # _extrapolated
+        keep = [m for m, (a, b) in enumerate(zip(dr.tolist(), p[qs].tolist()))
+                if math.dist(a, b) < d_n]
         if not keep:
             return None, None, None
-        qs, js = qs[keep], js[keep]
+        qs, js, dr = qs[keep], js[keep], dr[keep]
         order = np.lexsort((self.rank[js], qs))
-        qs, js = qs[order], js[order]
-        return qs, dr[qs, js], self.vel[js]
+        return qs[order], dr[order], self.vel[js[order]]

@@ -199,8 +199,11 @@ class FixSupervisor:
         self._stale_run = 0
         pos, vel, lat, lon, alt = place_global_position(self.origin, lat_e7, lon_e7, alt_mm,
                                                         vx_cms, vy_cms, vz_cms)
-        if not (math.isfinite(float(pos.sum() + vel.sum())) and math.hypot(*pos) <= MAX_POS_M
-                and math.hypot(*vel) <= MAX_SPEED_MPS):
+        # Plain floats: numpy's sum and element reads on 3-vectors cost more than the maths
+        # (the same additions, in the order numpy's sum of three makes them).
+        (pn, pe, pd), (vn, ve, vd) = pos.tolist(), vel.tolist()
+        if not (math.isfinite((pn + pe + pd) + (vn + ve + vd)) and math.hypot(pn, pe, pd) <= MAX_POS_M
+                and math.hypot(vn, ve, vd) <= MAX_SPEED_MPS):
             self.counters["fix_invalid"] += 1
             return None
         self._last_fix_ms = time_boot_ms

@@ -140,11 +140,15 @@ def _u32(x: int) -> int:
 VALUE_LIMIT = 1e9
 
 
-def _clean(a) -> list:
-    """A Fleet array as nested lists of finite floats: NaN, +-Inf -> 0, then clipped to
-    +-VALUE_LIMIT."""
+def finite_rows(a) -> np.ndarray:
+    """A Fleet array with NaN, +-Inf -> 0, then clipped to +-VALUE_LIMIT."""
     a = np.asarray(a, dtype=float)
-    return np.clip(np.where(np.isfinite(a), a, 0.0), -VALUE_LIMIT, VALUE_LIMIT).tolist()
+    return np.clip(np.where(np.isfinite(a), a, 0.0), -VALUE_LIMIT, VALUE_LIMIT)
+
+
+def _clean(a) -> list:
+    """A Fleet array as nested lists of finite floats (``finite_rows``)."""
+    return finite_rows(a).tolist()
 
 
 class FleetSnapshot:
@@ -257,16 +261,18 @@ def _ints(x: np.ndarray, lo: int, hi: int) -> list[int]:
     return np.clip(np.rint(x), lo, hi).astype(np.int64).tolist()
 
 
-def global_position_int_fields(snap: FleetSnapshot, origin: Geo, boot_offsets_us) -> list[tuple]:
+def global_position_int_fields(fleet, origin: Geo, boot_offsets_us) -> list[tuple]:
     """Every vehicle's GLOBAL_POSITION_INT as (time_boot_ms, lat, lon, alt, vx, vy, vz):
-    the fields ``global_position_int(view_of(snap, i, ..., boot_offsets_us[i]))`` carries,
-    bit for bit (messages.frames' row functions; tests/test_streams.py), for a runner that
-    hands them to companion.fix without building 101 messages a tick."""
-    pos = np.array(snap.pos, dtype=float).reshape(-1, 3)
+    the fields ``global_position_int(view_of(FleetSnapshot(fleet, ...), i, origin, ...,
+    boot_offsets_us[i]))`` carries, bit for bit (messages.frames' row functions;
+    tests/test_streams.py), for a runner that hands them to companion.fix without
+    building 101 views and messages a tick."""
+    sim_us = int(round(finite(fleet.time_s) * 1e6))
+    pos = finite_rows(fleet.pos_ned_m).reshape(-1, 3)
     lat, lon, alt = ned_to_geodetic_rows(pos, origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
-    vel = ned_vector_between_rows(np.array(snap.vel, dtype=float).reshape(-1, 3),
+    vel = ned_vector_between_rows(finite_rows(fleet.vel_ned_mps).reshape(-1, 3),
                                   origin.lat_deg, origin.lon_deg, lat, lon)
-    boot = [((snap.sim_us + int(b)) // 1000) & 0xFFFFFFFF for b in boot_offsets_us]
+    boot = [((sim_us + int(b)) // 1000) & 0xFFFFFFFF for b in boot_offsets_us]
     i32, i16 = (-2**31, 2**31 - 1), (-2**15, 2**15 - 1)
     return list(zip(boot, _ints(lat * 1e7, *i32), _ints(lon * 1e7, *i32), _ints(alt * 1000, *i32),
                     _ints(vel[:, 0] * 100, *i16), _ints(vel[:, 1] * 100, *i16),

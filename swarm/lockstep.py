@@ -190,12 +190,12 @@ class _Lockstep:
     def _place(self, t: float) -> None:
         """Each vehicle's own fix as its companion gets it: the SITL's GLOBAL_POSITION_INT
         (and SYSTEM_TIME once a second) through companion.fix. None where it refuses."""
-        snap = streams.FleetSnapshot(self.fleet, self.cmd, LOCKSTEP_EPOCH_US)
         clock = t >= self._next_clock_s - 1e-9
         if clock:
             self._next_clock_s += SYSTEM_TIME_EVERY_S
+            snap = streams.FleetSnapshot(self.fleet, self.cmd, LOCKSTEP_EPOCH_US)
         # GLOBAL_POSITION_INT's fields for every vehicle at once, as its builder makes them.
-        fields = streams.global_position_int_fields(snap, self.origin, self.boot_offsets_us)
+        fields = streams.global_position_int_fields(self.fleet, self.origin, self.boot_offsets_us)
         for i, sup in enumerate(self.fixes):
             if clock:
                 view = streams.view_of(snap, i, self.origin, self.homes[i], *self.frames[i])
