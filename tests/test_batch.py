@@ -1,0 +1,191 @@
+"""companion.batch: every controller decided at once equals each FormationController.
+
+The per-vehicle objects are the reference (tests/test_controller.py and
+tests/test_guidance.py check them against the paper's equations by hand); the batch
+must give their accelerations to 1e-9 m/s^2 on hand-made and random states, and a
+lockstep run must log the same values whichever path it takes.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.testing import assert_allclose
+from repo_support import REPO
+
+from companion.batch import FormationBatch, guidance_commands, unsupported
+from companion.controller import FormationController
+from companion.graph import load_graph
+from companion.guidance import GuidanceParams, Slot, guidance_command
+from companion.trajectory import StraightLevel
+from messages.bus import VehicleState
+
+DEG = math.pi / 180
+NORTH_15 = np.array([15.0, 0.0, 0.0])
+
+
+def _rows(cases, params):
+    """guidance_commands over the cases, and guidance_command on each."""
+    cols = list(zip(*cases))
+    pos, vel, rp, rv = (np.array(c, float) for c in cols[:4])
+    slots, ff, nbrs = cols[4], np.array(cols[5], float), cols[6]
+    nbr_row = [i for i, nb in enumerate(nbrs) for _ in nb]
+    batch = guidance_commands(pos, vel, rp, rv, np.array([s.d_e_m for s in slots]),
+                              np.array([s.az_cmd_rad for s in slots]),
+                              np.array([s.el_cmd_rad for s in slots]), params, ff,
+                              np.array(nbr_row, int),
+                              np.array([p for nb in nbrs for p, _ in nb], float).reshape(-1, 3),
+                              np.array([v for nb in nbrs for _, v in nb], float).reshape(-1, 3))
+    one = [guidance_command(np.array(c[0], float), np.array(c[1], float), np.array(c[2], float),
+                            np.array(c[3], float), c[4], params,
+                            np.array([p for p, _ in c[6]], float).reshape(-1, 3),
+                            np.array([v for _, v in c[6]], float).reshape(-1, 3),
+                            a_ff_ned_mps2=np.array(c[5], float)) for c in cases]
+    return batch, one
+
+
+def test_a_follower_three_metres_behind_its_slot_is_pulled_forward_by_f1_times_3():
+    # Leader north at 15 m/s; slot 10 m straight behind (Az_c = 0): the follower 13 m
+    # behind at the leader's velocity. (1): f1 (13 - 10) = 0.16 * 3 = 0.48 m/s^2 along
+    # s_LF (north); (3): no velocity error; (13): Az = El = 0 = the commands.
+    b, _ = _rows([([-13.0, 0, -100], NORTH_15, [0.0, 0, -100], NORTH_15, Slot(10.0), [0, 0, 0], [])],
+                 GuidanceParams())
+    assert_allclose(b.a_ned_mps2[0], [0.48, 0.0, 0.0], atol=1e-12)
+    assert_allclose([b.dist_m[0], b.az_rad[0], b.el_rad[0]], [13.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_rows_equal_guidance_command_on_hand_made_and_degenerate_states():
+    p = GuidanceParams(structure_ref_m=10.0)
+    slot = Slot(10.0, 20 * DEG, 5 * DEG)
+    cases = [
+        # in the paper's V, off the slot, climbing leader
+        ([-20, 95, -90], [16, 0, 0], [0, 100, -100], [15, 0, -1], slot, [0, 0, 0], []),
+        # on the leader (|s| = 0 with d_e > 0: no distance push)
+        ([0, 0, -100], NORTH_15, [0, 0, -100], NORTH_15, slot, [0, 0, 0], []),
+        # leader too slow for its velocity frame: no structure term
+        ([-10, 0, -100], [14, 1, 0], [0, 0, -100], [0.5, 0, 0], slot, [0, 0, 0], []),
+        # leader straight above: Az faded out
+        ([0, 0, -90], NORTH_15, [0, 0, -100], NORTH_15, slot, [0, 0, 0], []),
+        # the main leader on its virtual leader, with a feedforward, far off: saturated
+        ([-50, 30, -80], [10, 5, 2], [0, 0, -100], NORTH_15, Slot(0.0), [0.2, -0.4, 0], []),
+        # two neighbours, one coincident (pushed along the relative velocity)
+        ([-10, -3, -100], NORTH_15, [0, 0, -100], NORTH_15, slot, [0, 0, 0],
+         [([-11, -4, -100], [15, 0.5, 0]), ([-10, -3, -100], [15, -1, 0])]),
+        # azimuth error beyond 180 deg wraps
+        ([10, -1, -100], NORTH_15, [0, 0, -100], NORTH_15, Slot(10.0, 170 * DEG), [0, 0, 0], []),
+    ]
+    batch, one = _rows(cases, p)
+    for i, o in enumerate(one):
+        assert_allclose(batch.a_ned_mps2[i], o.a_ned_mps2, atol=1e-9, rtol=0)
+        assert_allclose([batch.dist_m[i], batch.az_rad[i], batch.el_rad[i]],
+                        [o.dist_m, o.az_rad, o.el_rad], atol=1e-9, rtol=0)
+
+
+def test_rows_equal_guidance_command_on_random_states():
+    rng = np.random.default_rng(12)
+    for params in (GuidanceParams(), GuidanceParams(structure_ref_m=10.0, a_min_mps2=(0.1, 0, 0.1, 0))):
+        cases = []
+        for _ in range(300):
+            nb = [(rng.normal(0, 4, 3).tolist(), rng.normal(15, 3, 3).tolist())
+                  for _ in range(rng.integers(0, 3))]
+            own = rng.normal(0, 3, 3)
+            nb = [((own + np.array(q)).tolist(), v) for q, v in nb]
+            slot = Slot(float(rng.choice([0.0, 10.0, 25.0])), float(rng.uniform(-np.pi, np.pi)),
+                        float(rng.uniform(-0.5, 0.5)))
+            cases.append((own.tolist(), rng.normal(15, 3, 3).tolist(),
+                           rng.normal(0, 30, 3).tolist(), rng.normal(12, 6, 3).tolist(), slot,
+                           rng.normal(0, 0.5, 3).tolist(), nb))
+        batch, one = _rows(cases, params)
+        for i, o in enumerate(one):
+            assert_allclose(batch.a_ned_mps2[i], o.a_ned_mps2, atol=1e-9, rtol=0)
+            assert_allclose([batch.dist_m[i], batch.az_rad[i], batch.el_rad[i]],
+                            [o.dist_m, o.az_rad, o.el_rad], atol=1e-9, rtol=0)
+
+
+# B1 main leader; a front-mode chain 1 <- 2 <- 4 <- 6 on the left, 1 <- 3 <- 5 on the right.
+DOC = {"formation": {"d_e_m": 10.0}, "vehicles": [
+    {"sysid": 1, "name": "B1"},
+    {"sysid": 2, "leader": 1, "az_cmd_deg": 20.0}, {"sysid": 3, "leader": 1, "az_cmd_deg": -20.0},
+    {"sysid": 4, "leader": 2, "az_cmd_deg": 20.0}, {"sysid": 5, "leader": 3, "az_cmd_deg": -20.0},
+    {"sysid": 6, "leader": 4, "az_cmd_deg": 20.0, "el_cmd_deg": 3.0}]}
+
+
+def _controllers(params):
+    graph = load_graph(DOC)
+    traj = StraightLevel(np.array([0.0, 0.0, -100.0]), 15.0, 0.0)
+    out = [FormationController(s, graph, params, traj if s == 1 else None, 0.5)
+           for s in graph.sysids]
+    for c in out:
+        c.start_utc_s = 100.0
+    return out
+
+
+def test_batch_decides_as_every_per_vehicle_controller_over_many_ticks():
+    """Random flights with missing fixes, a late vehicle, a leader whose fixes stop (its
+    followers walk up the chain, then hold), and vehicles close enough to push apart."""
+    params = GuidanceParams(structure_ref_m=10.0)
+    ones, batch = _controllers(params), FormationBatch(_controllers(params))
+    rng = np.random.default_rng(3)
+    n = len(ones)
+    slots = np.array([[0, 0], [-9.4, -3.4], [-9.4, 3.4], [-18.8, -6.8], [-18.8, 6.8], [-28.2, -10.3]])
+    seq = 0
+    for k in range(200):
+        t = 100.0 + 0.02 * k
+        has = rng.random(n) > 0.1
+        has[5] &= k > 20                        # B6 appears late (the peers' order changes)
+        has[1] &= not 80 <= k < 140             # B2 goes silent: B4 walks up to B1, then...
+        has[0] &= not 110 <= k < 170            # ...B1 too: B2's followers hold
+        times = t + rng.uniform(-0.004, 0.004, n)
+        pos = np.column_stack([slots + [15.0 * (t - 100.0), 0.0] + rng.normal(0, 2.5, (n, 2)),
+                               -100 + rng.normal(0, 1, n)])
+        vel = rng.normal([15, 0, 0], [1, 1, 0.3], (n, 3))
+        seq += 1
+        states = [VehicleState(c.sysid, seq, times[i], tuple(pos[i]), tuple(vel[i]), 0, 0, 0)
+                  for i, c in enumerate(ones)]
+        for i, c in enumerate(ones):
+            for j in range(n):
+                if has[j] and j != i:
+                    c.on_state(states[j])
+        want = [c.update(times[i], pos[i], vel[i]).accel_ned_mps2 if has[i] else np.zeros(3)
+                for i, c in enumerate(ones)]
+        got = batch.decide(has, times, pos, vel)
+        assert_allclose(got, np.array(want), atol=1e-9, rtol=0, err_msg=f"tick {k}")
+
+
+def test_what_the_batch_does_not_cover_is_said():
+    assert unsupported(_controllers(GuidanceParams())) is None
+    assert "slot_frame" in unsupported(_controllers(GuidanceParams(slot_frame="leader_path")))
+    assert "feedforward" in unsupported(_controllers(GuidanceParams(leader_feedforward=True)))
+    assert "leader_weight" in unsupported(_controllers(GuidanceParams(leader_weight=0.5)))
+
+
+def test_lockstep_paths_log_the_same_values(tmp_path):
+    """paper_v5 in leader mode, batched and one by one: every logged field equal (floats
+    to 1e-9: the batch's numpy norms and atan2 round differently from math's)."""
+    from pymavlink.dialects.v20 import common as mav
+
+    from swarm import scenario as scenario_mod
+    from swarm.lockstep import _Lockstep, run_lockstep
+    from swarm.logs import frames
+
+    sc = scenario_mod.load(REPO / "configs" / "paper_v5_leader_mode.toml")
+    for batched in (None, False):
+        run_lockstep(sc, tmp_path / str(batched), 10.0, batched=batched)
+    for s in sc.sysids:
+        logs = []
+        for batched in (None, False):
+            dec = mav.MAVLink(None)
+            data = (tmp_path / str(batched) / f"vehicle_{s}.tlog").read_bytes()
+            logs.append([(stamp, dec.decode(bytearray(f))) for stamp, f in frames(data)])
+        assert len(logs[0]) == len(logs[1]) > 600       # 67 messages a second
+        for (sa, a), (sb, b) in zip(*logs):
+            assert sa == sb and a.get_type() == b.get_type()
+            for f in a.get_fieldnames():
+                va, vb = getattr(a, f), getattr(b, f)
+                if isinstance(va, float):
+                    assert abs(va - vb) <= 1e-9, (s, a.get_type(), f)
+                else:
+                    assert va == vb, (s, a.get_type(), f)
+    run = _Lockstep(sc, tmp_path / "probe", None)
+    run.close()
+    assert run.batch is not None        # the straight leader-mode V takes the batch
