@@ -1,6 +1,7 @@
 """Benchmark of whole runs (issue: one command flies the paper's formation).
 
     python -m bench.swarm_runs [--skip-distributed] [--max-v 5,9,13,17]
+    python -m bench.swarm_runs --v101 [--baseline WORKTREE] [--rounds 3]
 
 Prints, for configs/paper_v5.toml:
 - lockstep wall time for 60 s simulated, logs, figures and metrics included (in this
@@ -14,6 +15,11 @@ Prints, for configs/paper_v5.toml:
   on average less than one 5 ms physics step behind the wall; deadline misses are
   printed too, but on this shared VM an idle pacing loop alone misses 4-9 % of 5 ms
   deadlines, see bench.sitl_mavlink).
+With --v101 (and nothing else): the whole `formation-swarm run configs/v101_leader.toml
+--lockstep` command (a 101-vehicle V, 60 s simulated, logs, figures and metrics), wall
+and CPU seconds each round; with --baseline, the same command run from an older
+checkout (`git worktree add /tmp/base-lock dd40f3e`) with PYTHONPATH pointing there,
+alternating with ours, on this checkout's config.
 A script that prints figures, not a test: the machine is shared and noisy.
 """
 from __future__ import annotations
@@ -21,7 +27,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
+import resource
 import shutil
 import subprocess
 import sys
@@ -31,6 +39,41 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "configs" / "paper_v5.toml"
+V101 = REPO / "configs" / "v101_leader.toml"
+
+
+def _command_once(root: Path, config: Path) -> tuple[float, float, int]:
+    """(wall s, CPU s of the command and its children, exit code) of one lockstep run
+    of ``config`` with the code of checkout ``root``."""
+    with tempfile.TemporaryDirectory() as d:
+        env = dict(os.environ, PYTHONPATH=str(root))
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        r = subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(config), "--lockstep",
+                            "--out", d, "--quiet"], cwd=root, env=env, stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, r.returncode
+
+
+def v101_figures(rounds: int, baseline: Path | None, baseline_rounds: int) -> None:
+    print(f"lockstep v101_leader (101 vehicles, 60 s simulated, logs + figures + metrics), "
+          f"whole command; {os.cpu_count()} cores, load average "
+          f"{' '.join(f'{x:.1f}' for x in os.getloadavg())}:")
+    ours, base = [], []
+    for k in range(rounds):
+        wall, cpu, code = _command_once(REPO, V101)
+        ours.append(wall)
+        print(f"  this checkout, round {k + 1}: {wall:.2f} s wall, {cpu:.2f} s CPU, exit {code}")
+        if baseline is not None and k < baseline_rounds:
+            wall, cpu, code = _command_once(baseline, V101)
+            base.append(wall)
+            print(f"  baseline {baseline}, round {k + 1}: {wall:.2f} s wall, {cpu:.2f} s CPU, "
+                  f"exit {code}")
+    print(f"  this checkout: {min(ours):.2f}-{max(ours):.2f} s wall over {len(ours)} rounds"
+          + (f"; baseline {min(base):.2f}-{max(base):.2f} s; ratio of the best "
+             f"{min(base) / min(ours):.1f}x" if base else ""))
 
 
 def lockstep_figures() -> None:
@@ -136,7 +179,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip-distributed", action="store_true")
     ap.add_argument("--max-v", default="5,9,13,17", help="V sizes to try at 1x")
     ap.add_argument("--skip-margins", action="store_true", help="only the largest-V sweep")
+    ap.add_argument("--v101", action="store_true", help="only the 101-vehicle lockstep command")
+    ap.add_argument("--baseline", type=Path, help="--v101: an older checkout to run beside ours")
+    ap.add_argument("--rounds", type=int, default=3, help="--v101: rounds of ours")
+    ap.add_argument("--baseline-rounds", type=int, default=1,
+                    help="--v101: rounds of the baseline (it took minutes a round)")
     args = ap.parse_args(argv)
+    if args.v101:
+        v101_figures(args.rounds, args.baseline, args.baseline_rounds)
+        return 0
     if not args.skip_margins:
         lockstep_figures()
     if args.skip_distributed:

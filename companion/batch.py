@@ -261,13 +261,13 @@ class FormationBatch:
             ref_vel[hold] = self.hold_vel[hr]
             d_e[hold] = az_c[hold] = el_c[hold] = 0.0
         if is_main.any():
-            q = int(np.flatnonzero(is_main)[0])
+            m0 = int(np.flatnonzero(is_main)[0])
             ctrl = self.controllers[self.main]
             if ctrl.start_utc_s is None:
-                ctrl.start_utc_s = float(t[q])
-            vl = ctrl.trajectory.at(float(t[q]) - ctrl.start_utc_s)
-            ref_pos[q], ref_vel[q], ff[q] = vl.pos_ned_m, vl.vel_ned_mps, vl.acc_ned_mps2
-            d_e[q] = az_c[q] = el_c[q] = 0.0
+                ctrl.start_utc_s = float(t[m0])
+            vl = ctrl.trajectory.at(float(t[m0]) - ctrl.start_utc_s)
+            ref_pos[m0], ref_vel[m0], ff[m0] = vl.pos_ned_m, vl.vel_ned_mps, vl.acc_ned_mps2
+            d_e[m0] = az_c[m0] = el_c[m0] = 0.0
         return ref_pos, ref_vel, d_e, az_c, el_c, ff
 
     def _neighbours(self, rows, p, age, live):

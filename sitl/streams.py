@@ -261,7 +261,8 @@ def _ints(x: np.ndarray, lo: int, hi: int) -> list[int]:
     return np.clip(np.rint(x), lo, hi).astype(np.int64).tolist()
 
 
-def global_position_int_fields(fleet, origin: Geo, boot_offsets_us) -> list[tuple]:
+def global_position_int_fields(fleet, origin: Geo,
+                               boot_offsets_us) -> list[tuple[int, int, int, int, int, int, int]]:
     """Every vehicle's GLOBAL_POSITION_INT as (time_boot_ms, lat, lon, alt, vx, vy, vz):
     the fields ``global_position_int(view_of(FleetSnapshot(fleet, ...), i, origin, ...,
     boot_offsets_us[i]))`` carries, bit for bit (messages.frames' row functions;

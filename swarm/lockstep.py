@@ -29,6 +29,7 @@ import multiprocessing
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
@@ -281,6 +282,7 @@ class _Lockstep:
         time_utc[has_fix] = [f.time_utc_s for f in placed]
         pos[has_fix] = [f.pos_ned_m for f in placed]
         vel[has_fix] = [f.vel_ned_mps for f in placed]
+        assert self.batch is not None
         accel = self.batch.decide(has_fix, time_utc, pos, vel)
         for i in np.flatnonzero(has_fix).tolist():
             vc = self.vehicles[i]
@@ -335,7 +337,8 @@ class _Logs:
 
     def __init__(self, paths, sysids, homes, origin, every, frames):
         self._args = (paths, sysids, homes, origin, every, frames)
-        self._conn = self._child = None
+        self._conn: Any = None      # multiprocessing's Connection and ForkProcess
+        self._child: Any = None
         self._here: tuple | None = None
         try:
             ctx = multiprocessing.get_context("fork")
