@@ -29,6 +29,7 @@ import multiprocessing
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -185,7 +186,7 @@ class _Lockstep:
                     self._command(i, ctrl, t)
         self._watchdogs(t)
         if any(k % n == 0 for n in self.every.values()):
-            self.logs.write(k, t, streams.FleetSnapshot(self.fleet, self.cmd, LOCKSTEP_EPOCH_US),
+            self.logs.write(k, t, self.fleet, self.cmd,
                             [(vc.autopilot, vc.custom_mode) for vc in self.vehicles])
 
     def _place(self, t: float) -> None:
@@ -350,12 +351,17 @@ class _Logs:
         self._child.start()
         receive.close()
 
-    def write(self, k: int, t: float, snap, personalities) -> None:
+    def write(self, k: int, t: float, fleet, cmd, personalities) -> None:
         if self._here is not None:
+            snap = streams.FleetSnapshot(fleet, cmd, LOCKSTEP_EPOCH_US)
             _log_snapshot(k, t, snap, personalities, *self._here)
             return
+        # The arrays the snapshot reads, pickled as arrays (a FleetSnapshot's lists of
+        # floats cost the parent ten times more to send); the child makes the snapshot.
+        arrays = ({a: getattr(fleet, a) for a in _FLEET_ARRAYS},
+                  {a: getattr(cmd, a) for a in _COMMAND_ARRAYS if hasattr(cmd, a)})
         try:
-            self._conn.send((k, t, snap, personalities))
+            self._conn.send((k, t, arrays, personalities))
         except (BrokenPipeError, ConnectionResetError):
             raise RuntimeError(f"the lockstep log writer died (exit code "
                                f"{self._child.exitcode}); the tlogs are incomplete") from None
@@ -378,6 +384,12 @@ class _Logs:
                                    f"{self._child.exitcode}); the tlogs are incomplete")
 
 
+# What streams.FleetSnapshot reads of a Fleet and its Commands.
+_FLEET_ARRAYS = ("time_s", "pos_ned_m", "vel_ned_mps", "euler_rad", "quat_wxyz", "rates_body_rps",
+                 "airspeed_mps", "throttle")
+_COMMAND_ARRAYS = ("mode", "armed", "accel_ned_mps2", "hold_alt_m", "hold_speed_mps", "attitude")
+
+
 def _open_logs(paths, sysids, homes, origin, every, frames):
     logs = [_VehicleLog(p, s, LOCKSTEP_EPOCH_US) for p, s in zip(paths, sysids)]
     return logs, homes, origin, every, frames
@@ -387,7 +399,10 @@ def _log_child(conn, *args) -> None:
     here = _open_logs(*args)
     try:
         while (item := conn.recv()) is not None:
-            _log_snapshot(*item, *here)
+            k, t, (fleet, cmd), personalities = item
+            snap = streams.FleetSnapshot(SimpleNamespace(**fleet), SimpleNamespace(**cmd),
+                                         LOCKSTEP_EPOCH_US)
+            _log_snapshot(k, t, snap, personalities, *here)
     except EOFError:        # the parent died: keep what was written
         pass
     finally:

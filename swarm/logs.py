@@ -17,6 +17,7 @@ SYSTEM_TIME at t = 0 (sitl.endpoint, swarm.lockstep).
 """
 from __future__ import annotations
 
+import multiprocessing
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -114,8 +115,28 @@ def read_track(path: str | Path, sysid: int | None, origin: Origin,
                  sp[:, 0], sp[:, 1:4], bad)
 
 
+# From this many logs on, half are read in a forked child on the other core: decoding a
+# 101-vehicle run's logs took 3 s of its report.
+PARALLEL_FROM = 16
+
+
+def _read_tracks(jobs) -> list[Track]:
+    return [read_track(*job) for job in jobs]
+
+
 def read_run(out_dir: Path, sysids: list[int], origin: Origin) -> dict[int, Track]:
     paths = {s: Path(out_dir) / f"vehicle_{s}.tlog" for s in sysids}
     starts = [u for p in paths.values() if (u := first_stamp_us(p)) is not None]
     start = min(starts) if starts else None
-    return {s: read_track(p, s, origin, start) for s, p in paths.items()}
+    jobs = [(p, s, origin, start) for s, p in paths.items()]
+    if len(jobs) >= PARALLEL_FROM:
+        try:
+            ctx = multiprocessing.get_context("fork")
+        except ValueError:   # no fork on this platform: all of them here
+            ctx = None
+        if ctx is not None:
+            with ctx.Pool(1) as pool:
+                half = pool.apply_async(_read_tracks, (jobs[len(jobs) // 2:],))
+                tracks = _read_tracks(jobs[:len(jobs) // 2]) + half.get(timeout=600)
+            return dict(zip(paths, tracks))
+    return {s: read_track(*job) for s, job in zip(paths, jobs)}
