@@ -68,10 +68,11 @@ def _velocity_frame(vel: np.ndarray) -> np.ndarray:
     u, v, w = vel[:, 0], vel[:, 1], vel[:, 2]
     chi, gamma = np.arctan2(v, u), np.arctan2(-w, np.hypot(u, v))          # (6), (7)
     cc, sc, cg, sg = np.cos(chi), np.sin(chi), np.cos(gamma), np.sin(gamma)
-    z = np.zeros_like(u)
-    return np.stack([np.stack([cg * cc, cg * sc, -sg], -1),
-                     np.stack([-sc, cc, z], -1),
-                     np.stack([sg * cc, sg * sc, cg], -1)], -2)
+    T = np.empty((len(u), 3, 3))
+    T[:, 0, 0], T[:, 0, 1], T[:, 0, 2] = cg * cc, cg * sc, -sg
+    T[:, 1, 0], T[:, 1, 1], T[:, 1, 2] = -sc, cc, 0.0
+    T[:, 2, 0], T[:, 2, 1], T[:, 2, 2] = sg * cc, sg * sc, cg
+    return T
 
 
 def _wrap_pi(a: np.ndarray) -> np.ndarray:
@@ -217,13 +218,13 @@ class FormationBatch:
         return out
 
     def _share(self, has_fix, time_utc_s, pos, vel) -> None:
-        for j in np.flatnonzero(has_fix & ~self.have):
-            self.rank[j] = self._arrived
-            self._arrived += 1
-        self.have |= has_fix
-        self.t = np.where(has_fix, time_utc_s, self.t)
-        self.pos = np.where(has_fix[:, None], pos, self.pos)
-        self.vel = np.where(has_fix[:, None], vel, self.vel)
+        if not self.have.all():
+            for j in np.flatnonzero(has_fix & ~self.have):
+                self.rank[j] = self._arrived
+                self._arrived += 1
+            self.have |= has_fix
+        self.t[has_fix], self.pos[has_fix], self.vel[has_fix] = (
+            time_utc_s[has_fix], pos[has_fix], vel[has_fix])
 
     def _references(self, rows, t, p, v, age, live):
         """Each row's reference: its live leader at the composed slot (dead-reckoned to
@@ -250,10 +251,10 @@ class FormationBatch:
         ff = np.zeros((m, 3))
         # Hold: a virtual leader at our own horizontal position and the altitude we had,
         # with the horizontal velocity we had (controller._hold_decision).
-        new = rows[hold & ~self.holding[rows]]
-        self.hold_vel[new] = np.column_stack([v[hold & ~self.holding[rows]][:, :2],
-                                              np.zeros(len(new))])
-        self.hold_down[new] = p[hold & ~self.holding[rows]][:, 2]
+        if hold.any():
+            start = hold & ~self.holding[rows]
+            self.hold_vel[rows[start]] = np.column_stack([v[start][:, :2], np.zeros(start.sum())])
+            self.hold_down[rows[start]] = p[start][:, 2]
         self.holding[rows] = hold
         if hold.any():
             hr = rows[hold]

@@ -102,8 +102,11 @@ def ecef_to_geodetic(x: float, y: float, z: float) -> tuple[float, float, float]
     return math.degrees(lat), math.degrees(math.atan2(y, x)), p / math.cos(lat) - n
 
 
+@functools.lru_cache(maxsize=64)
 def _ned_axes(lat_deg: float, lon_deg: float):
-    """The ECEF unit vectors north, east, down at a geodetic point (rows of R_ecef->ned)."""
+    """The ECEF unit vectors north, east, down at a geodetic point (rows of R_ecef->ned).
+    Cached: one end of nearly every conversion is the swarm's origin (a velocity read at
+    the aircraft turned into the origin's axes, or the other way)."""
     lat, lon = math.radians(lat_deg), math.radians(lon_deg)
     sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
     return (-sl * co, -sl * so, cl), (-so, co, 0.0), (-cl * co, -cl * so, -sl)
@@ -121,7 +124,7 @@ def ned_to_geodetic(pos_ned_m, lat0_deg: float, lon0_deg: float,
     """The geodetic (WGS-84) position of a point ``pos_ned_m`` in the NED frame tangent
     to the ellipsoid at the origin (lat0, lon0, alt0). Exact: through ECEF, no flat-earth
     approximation (tests/test_frames.py compares it with pymap3d to 1 mm over 10 km)."""
-    n, e, d = (float(c) for c in pos_ned_m)
+    n, e, d = map(float, pos_ned_m)
     (x0, y0, z0), (an, ae, ad) = _origin(lat0_deg, lon0_deg, alt0_m)
     return ecef_to_geodetic(x0 + n * an[0] + e * ae[0] + d * ad[0],
                             y0 + n * an[1] + e * ae[1] + d * ad[1],
@@ -143,7 +146,7 @@ def ned_vector_between(vec_ned, lat_from_deg: float, lon_from_deg: float,
     """A vector (a velocity) given in the NED axes at one point, in the NED axes at
     another. The axes turn by about distance / 6371 km: 0.09 deg over 10 km, 2.4 cm/s
     at 15 m/s, so a velocity read at the aircraft is turned into the origin's frame."""
-    vn, ve, vd = (float(c) for c in vec_ned)
+    vn, ve, vd = map(float, vec_ned)
     an, ae, ad = _ned_axes(lat_from_deg, lon_from_deg)
     x, y, z = (an[j] * vn + ae[j] * ve + ad[j] * vd for j in range(3))
     bn, be, bd = _ned_axes(lat_to_deg, lon_to_deg)
