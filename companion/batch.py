@@ -63,7 +63,7 @@ def _saturate(a: np.ndarray, a_max, a_min=0.0) -> np.ndarray:
     return np.where((m <= a_min)[:, None], 0.0, a * scale[:, None])
 
 
-def _velocity_frame(vel: np.ndarray) -> np.ndarray:
+def velocity_frames(vel: np.ndarray) -> np.ndarray:
     """[T]^{vL L} of (8) for each row's leader velocity: (N, 3, 3)."""
     u, v, w = vel[:, 0], vel[:, 1], vel[:, 2]
     chi, gamma = np.arctan2(v, u), np.arctan2(-w, np.hypot(u, v))          # (6), (7)
@@ -115,7 +115,7 @@ def guidance_commands(pos: np.ndarray, vel: np.ndarray, ref_pos: np.ndarray, ref
     a1 = np.where((spring & (r < _EPS_M))[:, None], 0.0, a1)
     a2 = p.f2_per_s * (ref_vel - vel)                                           # (3)-(4)
     # (13)-(18), signed to reduce the errors (guidance's module docstring).
-    T = _velocity_frame(ref_vel)                                                # (5)-(8)
+    T = velocity_frames(ref_vel)                                                # (5)-(8)
     s_vl = np.einsum("nij,nj->ni", T, s)                                        # (9)-(10)
     x, y, z = s_vl[:, 0], s_vl[:, 1], s_vl[:, 2]
     h = np.hypot(x, y)                                                          # (14)

@@ -29,8 +29,9 @@ from typing import Any
 
 import numpy as np
 
+from companion.batch import velocity_frames
 from companion.graph import FormationGraph
-from companion.guidance import Slot, azimuth_elevation, slot_vector, velocity_frame_dcm
+from companion.guidance import Slot, slot_vector
 from companion.path_slot import Track as PathTrack
 from companion.path_slot import slot_on_track
 from swarm.faults import LoseVehicle
@@ -121,20 +122,26 @@ def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
         el = np.full(len(t), np.nan)
         slot_err = np.full(len(t), np.nan)
         slot_ned = np.full((len(t), 3), np.nan)
-        for k in np.flatnonzero(leader_t >= 0):
-            lead = leader_t[k]
-            s_lf = pos[lead][k] - pos[node.sysid][k]
-            dist[k] = math.hypot(*s_lf)
-            dv[k] = math.hypot(*(vel[lead][k] - vel[node.sysid][k]))
-            frame = velocity_frame_dcm(vel[lead][k])
-            az[k], el[k] = azimuth_elevation(frame @ s_lf)
-            slot = slot_of[int(seg_of[k])]
-            if on_path:
-                where = slot_on_track(paths[lead], float(t[k]), slot)[0]
-            else:
-                where = pos[lead][k] - frame.T @ slot_vector(slot)
-            slot_ned[k] = where
-            slot_err[k] = math.dist(pos[node.sysid][k], where)
+        # Every sample at once, one leader (and slot) at a time: per-sample 3-vector calls
+        # took a 101-vehicle report over a second.
+        for lead in np.unique(leader_t[leader_t >= 0]):
+            for k_seg in np.unique(seg_of[leader_t == lead]):
+                ks = np.flatnonzero((leader_t == lead) & (seg_of == k_seg))
+                p_l, p_f = pos[lead][ks], pos[node.sysid][ks]
+                s_lf = p_l - p_f
+                dist[ks] = np.linalg.norm(s_lf, axis=1)
+                dv[ks] = np.linalg.norm(vel[lead][ks] - vel[node.sysid][ks], axis=1)
+                frames = velocity_frames(vel[lead][ks])
+                s_vl = np.einsum("nij,nj->ni", frames, s_lf)
+                az[ks] = np.arctan2(s_vl[:, 1], s_vl[:, 0])
+                el[ks] = np.arctan2(-s_vl[:, 2], np.hypot(s_vl[:, 0], s_vl[:, 1]))
+                slot = slot_of[int(k_seg)]
+                if on_path:
+                    where = np.array([slot_on_track(paths[lead], float(t[k]), slot)[0] for k in ks])
+                else:
+                    where = p_l - np.einsum("nji,j->ni", frames, slot_vector(slot))
+                slot_ned[ks] = where
+                slot_err[ks] = np.linalg.norm(p_f - where, axis=1)
         followers.append(FollowerSeries(
             node.sysid, node.leader, node.slot.d_e_m, math.degrees(node.slot.az_cmd_rad),
             math.degrees(node.slot.el_cmd_rad), dist, dv, np.degrees(az), np.degrees(el),
