@@ -177,8 +177,11 @@ class FormationBatch:
         self.n = n = len(controllers)
         index = {c.sysid: i for i, c in enumerate(controllers)}
         self.main = next(i for i, c in enumerate(controllers) if c.is_main_leader)
-        self.chains = [[index[a] for a in c._chain] for c in controllers]
-        self.slots = [[c._slots[a] for a in c._chain] for c in controllers]
+        # Each one's chain up to the main leader and the slot composed to each ancestor,
+        # from the graph as FormationController takes them.
+        ups = [c.graph.chain(c.sysid)[1:] for c in controllers]
+        self.chains = [[index[a] for a in up] for up in ups]
+        self.slots = [[c.graph.slot_to(c.sysid, a) for a in up] for c, up in zip(controllers, ups)]
         self.leader = np.array([ch[0] if ch else i for i, ch in enumerate(self.chains)])
         first = [s[0] if s else None for s in self.slots]
         self.d_e = np.array([0.0 if s is None else s.d_e_m for s in first])
