@@ -21,6 +21,12 @@ what it publishes, is that vehicle's GLOBAL_POSITION_INT and SYSTEM_TIME (the SI
 builders) through companion.fix, the companion's own path: WGS-84 to the scenario frame,
 1e-7 deg and cm/s quantisation, UTC from SYSTEM_TIME. Simulated UTC is LOCKSTEP_EPOCH_US
 plus simulated time; the main leader's virtual leader starts at that epoch.
+
+At scale (docs/design.md, "Lockstep at scale"): with no faults and no bus model every
+controller hears every state at once, so companion.batch decides them all together
+(``batch_refusal`` says when it cannot); the GLOBAL_POSITION_INT fields every fix is
+placed from are computed for all vehicles at once, bit for bit the builder's; and a
+forked child builds and writes the tlogs.
 """
 from __future__ import annotations
 
