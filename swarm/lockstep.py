@@ -290,7 +290,8 @@ class _Lockstep:
         pos[has_fix] = [f.pos_ned_m for f in placed]
         vel[has_fix] = [f.vel_ned_mps for f in placed]
         assert self.batch is not None
-        accel = self.batch.decide(has_fix, time_utc, pos, vel)
+        # As lists of floats: take_accel's checks read every element (same values).
+        accel = self.batch.decide(has_fix, time_utc, pos, vel).tolist()
         for i in np.flatnonzero(has_fix).tolist():
             vc = self.vehicles[i]
             if vc.take_accel(accel[i], t) is not None:
