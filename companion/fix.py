@@ -199,8 +199,7 @@ class FixSupervisor:
         self._stale_run = 0
         pos, vel, lat, lon, alt = place_global_position(self.origin, lat_e7, lon_e7, alt_mm,
                                                         vx_cms, vy_cms, vz_cms)
-        # Plain floats for the checks: they run at 50 Hz, and numpy's per-call cost on
-        # 3-vectors is most of what they would take.
+        # Plain floats: numpy's sum and element reads on 3-vectors cost more than the maths.
         p, v = pos.tolist(), vel.tolist()
         if not (math.isfinite(p[0] + p[1] + p[2] + v[0] + v[1] + v[2])
                 and math.hypot(*p) <= MAX_POS_M and math.hypot(*v) <= MAX_SPEED_MPS):

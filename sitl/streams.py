@@ -15,7 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from messages.frames import ned_to_geodetic, ned_vector_between, quat_from_euler
+from messages.frames import (
+    ned_to_geodetic,
+    ned_to_geodetic_rows,
+    ned_vector_between,
+    ned_vector_between_rows,
+    quat_from_euler,
+)
 from messages.mavlink_profile import (
     ACCEL_SETPOINT_MARKER,
     ATTITUDE_TYPE_MASK,
@@ -134,11 +140,15 @@ def _u32(x: int) -> int:
 VALUE_LIMIT = 1e9
 
 
-def _clean(a) -> list:
-    """A Fleet array as nested lists of finite floats: NaN, +-Inf -> 0, then clipped to
-    +-VALUE_LIMIT."""
+def finite_rows(a) -> np.ndarray:
+    """A Fleet array with NaN, +-Inf -> 0, then clipped to +-VALUE_LIMIT."""
     a = np.asarray(a, dtype=float)
-    return np.clip(np.where(np.isfinite(a), a, 0.0), -VALUE_LIMIT, VALUE_LIMIT).tolist()
+    return np.clip(np.where(np.isfinite(a), a, 0.0), -VALUE_LIMIT, VALUE_LIMIT)
+
+
+def _clean(a) -> list:
+    """A Fleet array as nested lists of finite floats (``finite_rows``)."""
+    return finite_rows(a).tolist()
 
 
 class FleetSnapshot:
@@ -243,6 +253,31 @@ def global_position_int(v: VehicleView):
         _u32(v.time_boot_ms), _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000),
         _i32(rel * 1000), _i16(vn * 100), _i16(ve * 100), _i16(vd * 100),
         _heading_cdeg(v.euler_rad[2]))
+
+
+def _ints(x: np.ndarray, lo: int, hi: int) -> list[int]:
+    """_clampi over an array: non-finite -> 0, rounded half to even as round() is, clamped."""
+    x = np.where(np.isfinite(x), x, 0.0)
+    return np.clip(np.rint(x), lo, hi).astype(np.int64).tolist()
+
+
+def global_position_int_fields(fleet, origin: Geo,
+                               boot_offsets_us) -> list[tuple[int, int, int, int, int, int, int]]:
+    """Every vehicle's GLOBAL_POSITION_INT as (time_boot_ms, lat, lon, alt, vx, vy, vz):
+    the fields ``global_position_int(view_of(FleetSnapshot(fleet, ...), i, origin, ...,
+    boot_offsets_us[i]))`` carries, bit for bit (messages.frames' row functions;
+    tests/test_streams.py), for a runner that hands them to companion.fix without
+    building 101 views and messages a tick."""
+    sim_us = int(round(finite(fleet.time_s) * 1e6))
+    pos = finite_rows(fleet.pos_ned_m).reshape(-1, 3)
+    lat, lon, alt = ned_to_geodetic_rows(pos, origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
+    vel = ned_vector_between_rows(finite_rows(fleet.vel_ned_mps).reshape(-1, 3),
+                                  origin.lat_deg, origin.lon_deg, lat, lon)
+    boot = [((sim_us + int(b)) // 1000) & 0xFFFFFFFF for b in boot_offsets_us]
+    i32, i16 = (-2**31, 2**31 - 1), (-2**15, 2**15 - 1)
+    return list(zip(boot, _ints(lat * 1e7, *i32), _ints(lon * 1e7, *i32), _ints(alt * 1000, *i32),
+                    _ints(vel[:, 0] * 100, *i16), _ints(vel[:, 1] * 100, *i16),
+                    _ints(vel[:, 2] * 100, *i16)))
 
 
 def gps_raw_int(v: VehicleView):

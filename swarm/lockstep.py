@@ -22,17 +22,29 @@ what it publishes, is that vehicle's GLOBAL_POSITION_INT and SYSTEM_TIME (the SI
 builders) through companion.fix, the companion's own path: WGS-84 to the scenario frame,
 1e-7 deg and cm/s quantisation, UTC from SYSTEM_TIME. Simulated UTC is LOCKSTEP_EPOCH_US
 plus simulated time; the main leader's virtual leader starts at that epoch.
+
+At scale (docs/design.md, "Lockstep at scale"): with no faults and no bus model every
+controller holds the same states (each vehicle's latest at the state rate; the interest
+filter drops only peers too far to change a command), so companion.batch decides them
+all together (``batch_refusal`` says when it cannot); the GLOBAL_POSITION_INT fields every fix is
+placed from are computed for all vehicles at once, bit for bit the builder's; and a
+forked child builds and writes the tlogs.
 """
 from __future__ import annotations
 
 import json
+import multiprocessing
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from companion.attitude import ATTITUDE, resolve_output
+from companion.batch import FormationBatch, unsupported
 from companion.fix import FixSupervisor
 from messages.bus import VehicleState
 from messages.mavlink_profile import AUTOPILOT_COMPID
@@ -81,18 +93,20 @@ class _VehicleLog:
 
 
 def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
-                 progress=None, bus=None) -> LockstepResult:
+                 progress=None, bus=None, batched: bool | None = None) -> LockstepResult:
     """Fly the scenario; write vehicle_<sysid>.tlog files (and, with faults, faults.json)
     into out_dir.
 
     The scenario's [[faults]] are applied by swarm.fault_model. ``bus`` (optional)
     replaces the bus model: ``deliver(sender_index, receiver_index, state, time_s) ->
     list[VehicleState]`` returns what arrives now (state None: nothing sent this tick).
-    ``progress(time_s, fleet)`` is called about once a simulated second.
+    ``progress(time_s, fleet)`` is called about once a simulated second. ``batched``:
+    None decides the controllers as one batch where ``batch_refusal`` allows it, False
+    always one by one (the two agree: tests/test_batch.py).
     """
     t0 = time.perf_counter()
     duration = scenario.duration_s if duration_s is None else duration_s
-    run = _Lockstep(scenario, out_dir, bus)
+    run = _Lockstep(scenario, out_dir, bus, batched)
     dt = 1.0 / scenario.rate_hz
     n_ticks = int(round(duration / dt))
     per_second = int(round(scenario.rate_hz))
@@ -115,7 +129,7 @@ class _Lockstep:
     """The objects of one lockstep run and its per-tick steps, in the order a tick runs
     them: publish every state, deliver and decide, the vehicles' watchdogs, the log."""
 
-    def __init__(self, scenario: Scenario, out_dir: Path, bus):
+    def __init__(self, scenario: Scenario, out_dir: Path, bus, batched: bool | None = None):
         spec = scenario.sitl
         autopilot = load_autopilot(DEFAULT_AUTOPILOT)
         self.fleet = Fleet(load_airframe(DEFAULT_AIRFRAME), autopilot,
@@ -131,6 +145,7 @@ class _Lockstep:
         self.fixes = [FixSupervisor(scenario.companion.origin) for _ in self.sysids]
         self.frames = [(v.local_origin_ned_m(spec.shared_frame),
                         int(round(v.boot_age_s(spec.shared_frame) * 1e6))) for v in spec.vehicles]
+        self.boot_offsets_us = [boot for _, boot in self.frames]
         self.own: list = [None] * n                 # each vehicle's placed fix this tick
         self._next_clock_s = 0.0
         plan = scenario.fault_plan
@@ -155,43 +170,50 @@ class _Lockstep:
         self.output_kinds = [resolve_output(o.setting, vc.autopilot, vc.firmware == PX4)
                              for o, vc in zip(self.outputs, self.vehicles)]
         out_dir.mkdir(parents=True, exist_ok=True)
-        self.logs = [_VehicleLog(out_dir / f"vehicle_{s}.tlog", s, LOCKSTEP_EPOCH_US)
-                     for s in self.sysids]
         self.homes = [v.home_ned_m for v in spec.vehicles]
         self.origin = spec.origin
         self.every = {b: max(1, int(round(scenario.rate_hz / hz))) for b, hz in LOG_STREAMS}
+        self.logs = _Logs([out_dir / f"vehicle_{s}.tlog" for s in self.sysids], self.sysids,
+                          self.homes, self.origin, self.every, self.frames)
         self.modes = [int(m) for m in self.cmd.mode]
         self.journal: dict = {"mode_changes": [], "setpoints_lost": 0, "setpoints_refused": 0}
         self.was_up = [True] * n
+        refusal = batch_refusal(scenario, self.controllers, self.output_kinds, self.bus)
+        self.batch = FormationBatch(self.controllers) if refusal is None and batched is not False \
+            else None
 
     def tick(self, k: int) -> None:
         t = self.fleet.time_s
         self._place(t)
-        published = self._publish(k, t)
-        lost_tokens = self.comps.tokens_lost(t)
-        for i, ctrl in enumerate(self.controllers):
-            if self.comps.alive(i, t):
-                self._deliver(i, ctrl, published, lost_tokens, t)
-                self._command(i, ctrl, t)
+        if self.batch is not None:
+            self._command_batch(t)
+        else:
+            published = self._publish(k, t)
+            lost_tokens = self.comps.tokens_lost(t)
+            for i, ctrl in enumerate(self.controllers):
+                if self.comps.alive(i, t):
+                    self._deliver(i, ctrl, published, lost_tokens, t)
+                    self._command(i, ctrl, t)
         self._watchdogs(t)
-        _log_tick(k, t, self.fleet, self.cmd, self.logs, self.homes, self.origin,
-                  LOCKSTEP_EPOCH_US, self.every, self.frames, self.vehicles)
+        if any(k % n == 0 for n in self.every.values()):
+            self.logs.write(k, t, self.fleet, self.cmd,
+                            [(vc.autopilot, vc.custom_mode) for vc in self.vehicles])
 
     def _place(self, t: float) -> None:
         """Each vehicle's own fix as its companion gets it: the SITL's GLOBAL_POSITION_INT
         (and SYSTEM_TIME once a second) through companion.fix. None where it refuses."""
-        snap = streams.FleetSnapshot(self.fleet, self.cmd, LOCKSTEP_EPOCH_US)
         clock = t >= self._next_clock_s - 1e-9
         if clock:
             self._next_clock_s += SYSTEM_TIME_EVERY_S
+            snap = streams.FleetSnapshot(self.fleet, self.cmd, LOCKSTEP_EPOCH_US)
+        # GLOBAL_POSITION_INT's fields for every vehicle at once, as its builder makes them.
+        fields = streams.global_position_int_fields(self.fleet, self.origin, self.boot_offsets_us)
         for i, sup in enumerate(self.fixes):
-            view = streams.view_of(snap, i, self.origin, self.homes[i], *self.frames[i])
             if clock:
+                view = streams.view_of(snap, i, self.origin, self.homes[i], *self.frames[i])
                 st = streams.system_time(view)
                 sup.on_system_time(st.time_unix_usec, st.time_boot_ms, st.time_unix_usec / 1e6)
-            g = streams.global_position_int(view)
-            self.own[i] = sup.on_global_position(g.time_boot_ms, g.lat, g.lon, g.alt, g.vx, g.vy,
-                                                 g.vz, t)
+            self.own[i] = sup.on_global_position(*fields[i], t)
 
     def advance(self, dt: float) -> None:
         if self.wind is not None:
@@ -199,8 +221,7 @@ class _Lockstep:
         self.fleet.step(self.cmd, dt)
 
     def close(self) -> None:
-        for log in self.logs:
-            log.writer.close()
+        self.logs.close()
 
     def _publish(self, k: int, t: float) -> list[VehicleState | None]:
         """Every running companion's state this tick (None where none is sent)."""
@@ -210,8 +231,11 @@ class _Lockstep:
             if not self.comps.running(i, t) or fix is None or not self.interest.publishes(i, fix):
                 published.append(None)
                 continue
-            st = VehicleState(s, k + 1, fix.time_utc_s, fix.pos_ned_m, fix.vel_ned_mps,
-                              fix.lat_deg, fix.lon_deg, fix.alt_m, True)
+            # As the bus codec hands states over, plain floats: the controllers' per-peer
+            # arithmetic on numpy scalars cost a third of a 101-vehicle run.
+            st = VehicleState(s, k + 1, fix.time_utc_s, tuple(fix.pos_ned_m.tolist()),
+                              tuple(fix.vel_ned_mps.tolist()), fix.lat_deg, fix.lon_deg, fix.alt_m,
+                              True)
             published.append(self.comps.publish(i, st, t))
         return published
 
@@ -257,6 +281,33 @@ class _Lockstep:
             self.journal["setpoints_refused"] += 1
         self.comps.setpoint_sent(i, self.vehicles[i], t)
 
+    def _command_batch(self, t: float) -> None:
+        """_publish, _deliver and _command for every vehicle at once (companion.batch):
+        with no faults and no bus model every controller holds the same states, every
+        companion runs and every link is up."""
+        own = self.own
+        has_fix = np.array([f is not None for f in own])
+        if not has_fix.any():
+            return
+        placed = [f for f in own if f is not None]
+        time_utc = np.zeros(len(own))
+        pos, vel = np.zeros((len(own), 3)), np.zeros((len(own), 3))
+        time_utc[has_fix] = [f.time_utc_s for f in placed]
+        pos[has_fix] = [f.pos_ned_m for f in placed]
+        vel[has_fix] = [f.vel_ned_mps for f in placed]
+        assert self.batch is not None
+        # The states that go out this tick (the state rate): the batch's peers are these.
+        # Who hears whom needs no model here: every peer within the interest radius is
+        # heard, and the ones beyond it change no command (companion.interest).
+        shares = np.array([f is not None and self.interest.publishes(i, f) for i, f in enumerate(own)])
+        # As lists of floats: take_accel's checks read every element (same values).
+        accel = self.batch.decide(has_fix, time_utc, pos, vel, shares).tolist()
+        for i in np.flatnonzero(has_fix).tolist():
+            vc = self.vehicles[i]
+            if vc.take_accel(accel[i], t) is not None:
+                self.journal["setpoints_refused"] += 1
+            self.comps.setpoint_sent(i, vc, t)
+
     def _watchdogs(self, t: float) -> None:
         """The vehicles' offboard-loss watchdogs; mode changes go to the journal."""
         for i, vc in enumerate(self.vehicles):
@@ -265,6 +316,18 @@ class _Lockstep:
             if mode != self.modes[i]:
                 self.modes[i] = mode
                 self.journal["mode_changes"].append([round(t, 3), self.sysids[i], Mode(mode).name])
+
+
+def batch_refusal(scenario: Scenario, controllers, output_kinds, bus) -> str | None:
+    """Why this run's controllers are decided one by one (None: as one batch): the batch
+    assumes every controller hears every state at once and flies acceleration."""
+    if scenario.fault_plan:
+        return "faults"
+    if bus is not None:
+        return "a bus model"
+    if ATTITUDE in output_kinds:
+        return "attitude output"
+    return unsupported(controllers)
 
 
 def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet) -> None:
@@ -284,15 +347,91 @@ def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet) -> No
     (out_dir / JOURNAL).write_text(json.dumps(doc, indent=2) + "\n")
 
 
-def _log_tick(k, t, fleet, cmd, logs, homes, origin, epoch_us, every, frames,
-              vehicles=()) -> None:
+class _Logs:
+    """The vehicles' tlogs. Building and packing the messages (67 a vehicle-second) cost a
+    101-vehicle run a fifth of its time, so a forked child does it on the other core from
+    each logged tick's FleetSnapshot, with the same builders in the same order: the same
+    bytes as writing here (which it does where there is no fork)."""
+
+    def __init__(self, paths, sysids, homes, origin, every, frames):
+        self._args = (paths, sysids, homes, origin, every, frames)
+        self._conn: Any = None      # multiprocessing's Connection and ForkProcess
+        self._child: Any = None
+        self._here: tuple | None = None
+        try:
+            ctx = multiprocessing.get_context("fork")
+        except ValueError:
+            self._here = _open_logs(*self._args)
+            return
+        receive, self._conn = ctx.Pipe(duplex=False)
+        self._child = ctx.Process(target=_log_child, args=(receive, *self._args), daemon=True)
+        self._child.start()
+        receive.close()
+
+    def write(self, k: int, t: float, fleet, cmd, personalities) -> None:
+        if self._here is not None:
+            snap = streams.FleetSnapshot(fleet, cmd, LOCKSTEP_EPOCH_US)
+            _log_snapshot(k, t, snap, personalities, *self._here)
+            return
+        # The arrays the snapshot reads, pickled as arrays (a FleetSnapshot's lists of
+        # floats cost the parent ten times more to send); the child makes the snapshot.
+        arrays = ({a: getattr(fleet, a) for a in _FLEET_ARRAYS},
+                  {a: getattr(cmd, a) for a in _COMMAND_ARRAYS if hasattr(cmd, a)})
+        try:
+            self._conn.send((k, t, arrays, personalities))
+        except (BrokenPipeError, ConnectionResetError):
+            raise RuntimeError(f"the lockstep log writer died (exit code "
+                               f"{self._child.exitcode}); the tlogs are incomplete") from None
+
+    def close(self) -> None:
+        if self._here is not None:
+            for log in self._here[0]:
+                log.writer.close()
+            return
+        if self._conn is not None:
+            try:
+                self._conn.send(None)
+            except (BrokenPipeError, ConnectionResetError):
+                pass
+            self._conn.close()
+            self._conn = None
+            self._child.join()
+            if self._child.exitcode != 0:
+                raise RuntimeError(f"the lockstep log writer failed (exit code "
+                                   f"{self._child.exitcode}); the tlogs are incomplete")
+
+
+# What streams.FleetSnapshot reads of a Fleet and its Commands.
+_FLEET_ARRAYS = ("time_s", "pos_ned_m", "vel_ned_mps", "euler_rad", "quat_wxyz", "rates_body_rps",
+                 "airspeed_mps", "throttle")
+_COMMAND_ARRAYS = ("mode", "armed", "accel_ned_mps2", "hold_alt_m", "hold_speed_mps", "attitude")
+
+
+def _open_logs(paths, sysids, homes, origin, every, frames):
+    logs = [_VehicleLog(p, s, LOCKSTEP_EPOCH_US) for p, s in zip(paths, sysids)]
+    return logs, homes, origin, every, frames
+
+
+def _log_child(conn, *args) -> None:
+    here = _open_logs(*args)
+    try:
+        while (item := conn.recv()) is not None:
+            k, t, (fleet, cmd), personalities = item
+            snap = streams.FleetSnapshot(SimpleNamespace(**fleet), SimpleNamespace(**cmd),
+                                         LOCKSTEP_EPOCH_US)
+            _log_snapshot(k, t, snap, personalities, *here)
+    except EOFError:        # the parent died: keep what was written
+        pass
+    finally:
+        for log in here[0]:
+            log.writer.close()
+
+
+def _log_snapshot(k, t, snap, personalities, logs, homes, origin, every, frames) -> None:
     due = [b for b, n in every.items() if k % n == 0]
-    if not due:
-        return
-    snap = streams.FleetSnapshot(fleet, cmd, epoch_us)
     for i, log in enumerate(logs):
         view = streams.view_of(snap, i, origin, homes[i], *frames[i])
-        if i < len(vehicles):    # the personality's HEARTBEAT, as the endpoint sends it
-            view.autopilot, view.custom_mode = vehicles[i].autopilot, vehicles[i].custom_mode
+        # The personality's HEARTBEAT, as the endpoint sends it.
+        view.autopilot, view.custom_mode = personalities[i]
         for builder in due:
             log.write(builder(view), t)
