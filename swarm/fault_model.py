@@ -82,6 +82,10 @@ class InterestModel:
     def publishes(self, i: int, fix) -> bool:
         """Companion i's own fix: its interest follows it; True if a state goes out."""
         self.interests[i].update(fix.pos_ned_m, self.controllers[i].leader_sysid)
+        return self.state_due(i, fix)
+
+    def state_due(self, i: int, fix) -> bool:
+        """The state rate alone (companion.interest.StateGate): True if a state goes out."""
         return self.gates[i].due(fix.time_utc_s)
 
     def wants(self, i: int, j: int) -> bool:

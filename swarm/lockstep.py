@@ -299,7 +299,7 @@ class _Lockstep:
         # The states that go out this tick (the state rate): the batch's peers are these.
         # Who hears whom needs no model here: every peer within the interest radius is
         # heard, and the ones beyond it change no command (companion.interest).
-        shares = np.array([f is not None and self.interest.publishes(i, f) for i, f in enumerate(own)])
+        shares = np.array([f is not None and self.interest.state_due(i, f) for i, f in enumerate(own)])
         # As lists of floats: take_accel's checks read every element (same values).
         accel = self.batch.decide(has_fix, time_utc, pos, vel, shares).tolist()
         for i in np.flatnonzero(has_fix).tolist():
