@@ -13,9 +13,10 @@ Tables (the rest of the file belongs to the SITL and the swarm launcher):
     rate_hz = 50.0               #   own-state stream asked of the autopilot; guidance runs
                                  #   on every own-state update
     state_rate_hz = 25.0         #   own state published on the bus (<= rate_hz; at least
-                                 #   2 per max_state_age_s); peers are dead-reckoned between
-                                 #   (25: the lowest rate measured to keep every bundled
-                                 #   scenario's criteria, README "State rate")
+                                 #   2 per max_state_age_s); peers are dead-reckoned between.
+                                 #   Default STATE_RATE_HZ (25), or PATH_SLOT_STATE_RATE_HZ
+                                 #   (50) with [guidance] slot_frame = "leader_path" (README,
+                                 #   "The bus: who hears whom", has the measurements)
     speed_max_mps = 37.0         #   the fastest any vehicle of the swarm flies: sets the
                                  #   bus interest radius (companion.interest)
     max_state_age_s = 0.5        #   a leader state older than this (vehicle clock) is dead
@@ -58,11 +59,19 @@ from messages.bus import MAX_SPEED_MPS, check_swarm_id
 from messages.config import ConfigError, Section, load_toml
 from messages.signing import read_key_file
 
+# The bus state rate by default. The paper's straight formations keep their criteria
+# down to 5 Hz (lockstep), so 25 Hz has a margin of five in rate. Slots on the leader's
+# path differentiate the leader's states: the nine-vehicle turn fails from 20 Hz down in
+# lockstep and, distributed at x2, its fourth rank (B8) drifts 16 m at 25 Hz and holds
+# within 1.6 m at 50 Hz; so such formations publish at the guidance rate.
+STATE_RATE_HZ = 25.0
+PATH_SLOT_STATE_RATE_HZ = 50.0
+
 
 @dataclass(frozen=True)
 class CompanionSettings:
     rate_hz: float = 50.0
-    state_rate_hz: float = 25.0
+    state_rate_hz: float = STATE_RATE_HZ
     speed_max_mps: float = 37.0
     max_state_age_s: float = 0.5
     liveliness_lease_s: float = 1.0
@@ -74,8 +83,14 @@ class CompanionSettings:
     pitch_tau_s: float = 0.5
 
     @classmethod
-    def from_section(cls, sec: Section) -> "CompanionSettings":
+    def from_section(cls, sec: Section, path_slots: bool = False) -> "CompanionSettings":
+        """``path_slots``: the formation flies slots on the leader's path, whose default
+        state rate is PATH_SLOT_STATE_RATE_HZ (capped at rate_hz)."""
         d = cls()
+        if path_slots:
+            rate = sec.table.get("rate_hz", d.rate_hz)
+            cap = rate if isinstance(rate, (int, float)) and not isinstance(rate, bool) else d.rate_hz
+            d = cls(state_rate_hz=min(PATH_SLOT_STATE_RATE_HZ, float(cap)))
         s = cls(rate_hz=sec.number("rate_hz", d.rate_hz, lo=1.0, hi=200.0),
                 max_state_age_s=sec.number("max_state_age_s", d.max_state_age_s, positive=True),
                 liveliness_lease_s=sec.number("liveliness_lease_s", d.liveliness_lease_s,
@@ -166,7 +181,8 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
         raise ConfigError(f"{where}: vehicles (sysid {graph.main_leader}).pos_ned_m = {start!r}: "
                           "expected [n, e, d] (the main leader's start is the trajectory's)")
     trajectory = load_trajectory(root.sub("trajectory", required=False), np.array(start, float))
-    settings = CompanionSettings.from_section(root.sub("companion", required=False))
+    settings = CompanionSettings.from_section(root.sub("companion", required=False),
+                                              path_slots=params.slot_frame == "leader_path")
     outputs = _outputs(doc, where, settings)
     airframe = (Path(path).parent / settings.airframe) if settings.airframe else DEFAULT_AIRFRAME
     o = root.sub("origin")

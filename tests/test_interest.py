@@ -153,3 +153,21 @@ def test_state_rate_settings_refused_with_the_key_and_the_bound():
         CompanionSettings.from_section(Section({"state_rate_hz": 3.0}, "s.toml: companion"))
     with pytest.raises(ConfigError, match=r"speed_max_mps"):
         CompanionSettings.from_section(Section({"speed_max_mps": 0.0}, "s.toml: companion"))
+
+
+def test_slots_on_the_leader_path_publish_at_the_guidance_rate_by_default():
+    # Path slots differentiate the leader's states (companion/path_slot.py): 50 Hz unless
+    # the scenario says otherwise, and never above its own rate_hz.
+    from repo_support import REPO
+
+    from companion.scenario import load_companion_scenario
+
+    def rate(table, path_slots):
+        return CompanionSettings.from_section(Section(table, "s.toml: companion"),
+                                              path_slots=path_slots).state_rate_hz
+
+    assert rate({}, False) == 25.0 and rate({}, True) == 50.0
+    assert rate({"state_rate_hz": 10.0}, True) == 10.0
+    assert rate({"rate_hz": 40.0}, True) == 40.0
+    assert load_companion_scenario(REPO / "configs" / "v9_turn.toml").settings.state_rate_hz == 50.0
+    assert load_companion_scenario(REPO / "configs" / "paper_v5.toml").settings.state_rate_hz == 25.0
