@@ -62,8 +62,7 @@ from messages.signing import read_key_file
 # The bus state rate by default. The paper's straight formations keep their criteria
 # down to 5 Hz (lockstep), so 25 Hz has a margin of five in rate. Slots on the leader's
 # path differentiate the leader's states: the nine-vehicle turn fails from 20 Hz down in
-# lockstep and, distributed at x2, its fourth rank (B8) drifts 16 m at 25 Hz and holds
-# within 1.6 m at 50 Hz; so such formations publish at the guidance rate.
+# lockstep, so 25 Hz has no margin for them, and they publish at the guidance rate.
 STATE_RATE_HZ = 25.0
 PATH_SLOT_STATE_RATE_HZ = 50.0
 
