@@ -65,7 +65,7 @@ from messages.bus import (
     MAX_SPEED_MPS,
     MIN_UTC_S,
 )
-from messages.frames import geodetic_to_ned, ned_vector_between
+from messages.frames import geodetic_to_ned, geodetic_to_ned_rows, ned_vector_between, ned_vectors_to
 
 JUMP_GATE_M = 20.0          # 50 Hz fixes of a 15 m/s aircraft: 30 cm apart
 JUMP_ACCEL_MPS2 = 2 * 9.81  # what the aircraft can do between two fixes
@@ -106,6 +106,21 @@ def place_global_position(origin: Origin, lat_e7: int, lon_e7: int, alt_mm: int,
     pos = geodetic_to_ned(lat, lon, alt, origin.lat_deg, origin.lon_deg, origin.alt_m)
     vel = ned_vector_between((vx_cms * 0.01, vy_cms * 0.01, vz_cms * 0.01), lat, lon,
                              origin.lat_deg, origin.lon_deg)
+    return pos, vel, lat, lon, alt
+
+
+def place_global_position_rows(origin: Origin, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms, vz_cms):
+    """``place_global_position`` of many messages' fields at once (arrays of N): (pos (N, 3),
+    vel (N, 3), lat, lon, alt), bit for bit the same numbers, for a runner that places a
+    whole fleet's fixes each tick (swarm.lockstep)."""
+    lat = np.asarray(lat_e7, float) * 1e-7
+    lon = np.asarray(lon_e7, float) * 1e-7
+    alt = np.asarray(alt_mm, float) * 1e-3
+    pos = geodetic_to_ned_rows(lat, lon, alt, origin.lat_deg, origin.lon_deg, origin.alt_m)
+    vel = ned_vectors_to(np.column_stack([np.asarray(vx_cms, float) * 0.01,
+                                          np.asarray(vy_cms, float) * 0.01,
+                                          np.asarray(vz_cms, float) * 0.01]),
+                         lat, lon, origin.lat_deg, origin.lon_deg)
     return pos, vel, lat, lon, alt
 
 
@@ -172,8 +187,10 @@ class FixSupervisor:
     # -- the position -----------------------------------------------------------------
     def on_global_position(self, time_boot_ms: int, lat_e7: int, lon_e7: int, alt_mm: int,
                            vx_cms: int, vy_cms: int, vz_cms: int,
-                           wall_s: float) -> PlacedFix | None:
-        """The fix placed and timed, or None (and ``state`` says why)."""
+                           wall_s: float, placed=None) -> PlacedFix | None:
+        """The fix placed and timed, or None (and ``state`` says why). ``placed``: what
+        place_global_position gives for these fields, if the caller has it already
+        (place_global_position_rows' row)."""
         if not (-900_000_000 <= lat_e7 <= 900_000_000 and -1_800_000_000 <= lon_e7 <= 1_800_000_000):
             self.counters["fix_invalid"] += 1
             return None
@@ -195,10 +212,10 @@ class FixSupervisor:
             self._track = self._candidate = None
             self._stale_run = 0
             return self.on_global_position(time_boot_ms, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms,
-                                           vz_cms, wall_s)
+                                           vz_cms, wall_s, placed)
         self._stale_run = 0
-        pos, vel, lat, lon, alt = place_global_position(self.origin, lat_e7, lon_e7, alt_mm,
-                                                        vx_cms, vy_cms, vz_cms)
+        pos, vel, lat, lon, alt = placed if placed is not None else place_global_position(
+            self.origin, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms, vz_cms)
         # Plain floats: numpy's sum and element reads on 3-vectors cost more than the maths.
         p, v = pos.tolist(), vel.tolist()
         if not (math.isfinite(p[0] + p[1] + p[2] + v[0] + v[1] + v[2])

@@ -213,3 +213,32 @@ def ned_vector_between_rows(vec_ned: np.ndarray, lat_from_deg: float, lon_from_d
     bn, be, bd = _ned_axes_rows(np.asarray(lat_to_deg, float), np.asarray(lon_to_deg, float))
     return np.column_stack([bn[0] * x + bn[1] * y + bn[2] * z, be[0] * x + be[1] * y,
                             bd[0] * x + bd[1] * y + bd[2] * z])
+
+
+def geodetic_to_ned_rows(lat_deg: np.ndarray, lon_deg: np.ndarray, alt_m: np.ndarray,
+                         lat0_deg: float, lon0_deg: float, alt0_m: float) -> np.ndarray:
+    """``geodetic_to_ned`` of every element of three arrays: (N, 3), bit for bit."""
+    lat, lon = _radians(np.asarray(lat_deg, float)), _radians(np.asarray(lon_deg, float))
+    alt = np.asarray(alt_m, float)
+    # geodetic_to_ecef, step for step
+    s = _sin(lat)
+    n = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * s * s)
+    r = (n + alt) * _cos(lat)
+    x, y, z = r * _cos(lon), r * _sin(lon), (n * (1.0 - WGS84_E2) + alt) * s
+    (x0, y0, z0), (an, ae, ad) = _origin(lat0_deg, lon0_deg, alt0_m)
+    dx, dy, dz = x - x0, y - y0, z - z0
+    return np.column_stack([an[0] * dx + an[1] * dy + an[2] * dz, ae[0] * dx + ae[1] * dy,
+                            ad[0] * dx + ad[1] * dy + ad[2] * dz])
+
+
+def ned_vectors_to(vec_ned: np.ndarray, lat_from_deg: np.ndarray, lon_from_deg: np.ndarray,
+                   lat_to_deg: float, lon_to_deg: float) -> np.ndarray:
+    """``ned_vector_between`` of every row of an (N, 3) array, each from its own point
+    (lat_from, lon_from) to one point: (N, 3), bit for bit."""
+    v = np.asarray(vec_ned, dtype=float)
+    vn, ve, vd = v[:, 0], v[:, 1], v[:, 2]
+    an, ae, ad = _ned_axes_rows(np.asarray(lat_from_deg, float), np.asarray(lon_from_deg, float))
+    x, y, z = (an[j] * vn + ae[j] * ve + ad[j] * vd for j in range(3))
+    bn, be, bd = _ned_axes(lat_to_deg, lon_to_deg)
+    return np.column_stack([bn[0] * x + bn[1] * y + bn[2] * z, be[0] * x + be[1] * y,
+                            bd[0] * x + bd[1] * y + bd[2] * z])

@@ -45,7 +45,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from companion.attitude import ATTITUDE, resolve_output
 from companion.batch import FormationBatch, unsupported
-from companion.fix import FixSupervisor
+from companion.fix import FixSupervisor, place_global_position_rows
 from messages.bus import VehicleState
 from messages.mavlink_profile import AUTOPILOT_COMPID
 from sitl import streams
@@ -208,12 +208,19 @@ class _Lockstep:
             snap = streams.FleetSnapshot(self.fleet, self.cmd, LOCKSTEP_EPOCH_US)
         # GLOBAL_POSITION_INT's fields for every vehicle at once, as its builder makes them.
         fields = streams.global_position_int_fields(self.fleet, self.origin, self.boot_offsets_us)
+        # ...and placed in the scenario frame at once, bit for bit what each companion.fix
+        # would work out from them itself (every supervisor has the scenario's origin).
+        pos, vel, lat, lon, alt = place_global_position_rows(
+            self.fixes[0].origin, *(np.array(c) for c in list(zip(*fields))[1:]))
+        pos_l, vel_l = list(pos), list(vel)
+        lat_l, lon_l, alt_l = lat.tolist(), lon.tolist(), alt.tolist()
         for i, sup in enumerate(self.fixes):
             if clock:
                 view = streams.view_of(snap, i, self.origin, self.homes[i], *self.frames[i])
                 st = streams.system_time(view)
                 sup.on_system_time(st.time_unix_usec, st.time_boot_ms, st.time_unix_usec / 1e6)
-            self.own[i] = sup.on_global_position(*fields[i], t)
+            self.own[i] = sup.on_global_position(*fields[i], t, placed=(
+                pos_l[i], vel_l[i], lat_l[i], lon_l[i], alt_l[i]))
 
     def advance(self, dt: float) -> None:
         if self.wind is not None:
