@@ -170,9 +170,13 @@ class Fleet:
         self.thrust_cmd_n = np.zeros(self.n)
         self.wind_ned_mps = np.zeros((self.n, 3))
         self.rejected_commands = 0
+        trims: dict = {}               # (speed, altitude) -> Trim: a V starts most vehicles alike
         for i, ic in enumerate(initial):
             alt = self.origin_alt_m - float(ic.pos_ned_m[2])
-            trim = trim_level(airframe, ic.speed_mps, alt_amsl_m=alt)
+            key = (float(ic.speed_mps), alt)
+            if key not in trims:
+                trims[key] = trim_level(airframe, ic.speed_mps, alt_amsl_m=alt)
+            trim = trims[key]
             self.x[i] = trim.state(np.asarray(ic.pos_ned_m, dtype=float), ic.heading_rad)
             self.surfaces_rad[i] = trim.surfaces_rad
             self.thrust_cmd_n[i] = trim.thrust_n
