@@ -65,7 +65,7 @@ from messages.bus import (
     MAX_SPEED_MPS,
     MIN_UTC_S,
 )
-from messages.frames import geodetic_to_ned, geodetic_to_ned_rows, ned_vector_between, ned_vectors_to
+from messages.frames import geodetic_to_ned, geodetic_to_ned_rows, ned_vector_between, ned_vector_between_rows
 
 JUMP_GATE_M = 20.0          # 50 Hz fixes of a 15 m/s aircraft: 30 cm apart
 JUMP_ACCEL_MPS2 = 2 * 9.81  # what the aircraft can do between two fixes
@@ -117,10 +117,10 @@ def place_global_position_rows(origin: Origin, lat_e7, lon_e7, alt_mm, vx_cms, v
     lon = np.asarray(lon_e7, float) * 1e-7
     alt = np.asarray(alt_mm, float) * 1e-3
     pos = geodetic_to_ned_rows(lat, lon, alt, origin.lat_deg, origin.lon_deg, origin.alt_m)
-    vel = ned_vectors_to(np.column_stack([np.asarray(vx_cms, float) * 0.01,
-                                          np.asarray(vy_cms, float) * 0.01,
-                                          np.asarray(vz_cms, float) * 0.01]),
-                         lat, lon, origin.lat_deg, origin.lon_deg)
+    vel = ned_vector_between_rows(np.column_stack([np.asarray(vx_cms, float) * 0.01,
+                                                   np.asarray(vy_cms, float) * 0.01,
+                                                   np.asarray(vz_cms, float) * 0.01]),
+                                  lat, lon, origin.lat_deg, origin.lon_deg)
     return pos, vel, lat, lon, alt
 
 

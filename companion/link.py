@@ -70,6 +70,7 @@ MAX_DATAGRAMS_PER_POLL = 256      # a flood can't starve the bus and the status
 RCVBUF_BYTES = 1 << 20
 SERIAL_READ_BYTES = 4096
 _FLOAT32X3 = struct.Struct("<3f")  # a setpoint's acceleration as the wire carries it
+MAX_MUTED_STREAMS = 64            # PX4's onboard link streams about a dozen
 SYSTEM_TIME_HZ = 1.0              # asked of the autopilot: PX4's default, ArduPilot's EXTRA3
 # termios speeds a companion's UART may run at (PX4 TELEM2 and ArduPilot SERIALn_BAUD
 # offer 57600..921600; 1500000 for fast onboard links).
@@ -183,7 +184,9 @@ class AutopilotLink:
             mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
         }
         self._wanted = frozenset(self._decoders)
-        self.unread_ids: set[int] = set()      # message ids that came and were not read
+        # Message ids that came and were not read since the last mute_unread_streams;
+        # None: not collected (the node does not mute streams).
+        self.unread_ids: set[int] | None = None
 
     def fileno(self) -> int:
         if self.serial_fd is not None:
@@ -324,11 +327,14 @@ class AutopilotLink:
 
     def mute_unread_streams(self, submit, muted: set[int]) -> None:
         """Ask the autopilot to stop each stream that came and is not read (interval -1),
-        once per id in ``muted`` (the caller's; cleared at link-up). Only for a link that
+        once per id in ``muted`` (the caller's; cleared at link-up), at most
+        MAX_MUTED_STREAMS of them: anyone on the link can make up ids. Only for a link that
         serves the companion alone: a stream switched off is off for everyone on it."""
-        for msgid in sorted(self.unread_ids - muted):
+        assert self.unread_ids is not None
+        for msgid in sorted(self.unread_ids - muted)[:max(0, MAX_MUTED_STREAMS - len(muted))]:
             muted.add(msgid)
             submit(mav.MAV_CMD_SET_MESSAGE_INTERVAL, (msgid, -1))
+        self.unread_ids.clear()
 
     def request_streams(self, submit, rate_hz: float) -> None:
         """Ask for what the companion reads: its position at the guidance rate, UTC at 1 Hz."""

@@ -99,11 +99,8 @@ class Node:
         self.sysid = controller.sysid
         self.say = say or (lambda text: None)
         self.print_interval_s = print_interval_s
-        # Streams we do not read, asked off (a link of our own: --mute-unread-streams).
-        # Each one wakes the loop: PX4 and our SITL send ~270 messages/s on an onboard
-        # link, of which the companion reads ~50.
-        self.mute_unread = mute_unread_streams
         self._muted: set[int] = set()
+        self.mute_unread = mute_unread_streams
         self.commands = CommandQueue(link.send_command)
         self.counters: Counter = Counter()
         self.latencies_s: deque[float] = deque(maxlen=LATENCY_SAMPLES)
@@ -133,6 +130,17 @@ class Node:
             settings.state_rate_hz, controller.params.leader_weight)
         self.state_gate = StateGate(settings.state_rate_hz, 1.0 / settings.rate_hz)
         self.bus.listen(self.interest.sysids, self.interest.cells)
+
+    @property
+    def mute_unread(self) -> bool:
+        """Streams we do not read are asked off (a link of our own: --mute-unread-streams).
+        Each one wakes the loop: PX4 and our SITL send ~270 messages/s on an onboard link,
+        of which the companion reads ~50. Only then does the link collect their ids."""
+        return self.link.unread_ids is not None
+
+    @mute_unread.setter
+    def mute_unread(self, on: bool) -> None:
+        self.link.unread_ids = set() if on else None
 
     # -- the loop ---------------------------------------------------------------------
     def run(self, should_stop) -> None:
@@ -189,7 +197,8 @@ class Node:
         self._stream_gap = False
         self.link.request_streams(self.commands.submit, self.settings.rate_hz)
         self._muted.clear()            # the autopilot may have restarted with its defaults
-        self.link.unread_ids.clear()
+        if self.link.unread_ids is not None:
+            self.link.unread_ids.clear()
         if self.output.setting == "auto":
             self.advertises_accel = False
             self.commands.submit(mav.MAV_CMD_REQUEST_MESSAGE,
@@ -270,7 +279,7 @@ class Node:
         lost = self.link.tick()
         if lost is not None:
             self._link_lost(lost)
-        if self.mute_unread and self.link.up and len(self.link.unread_ids) > len(self._muted):
+        if self.link.up and self.link.unread_ids:
             self.link.mute_unread_streams(self.commands.submit, self._muted)
             self.counters["streams_muted"] = len(self._muted)
         self._maybe_offboard(now_s)

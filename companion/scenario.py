@@ -84,13 +84,11 @@ class CompanionSettings:
     @classmethod
     def from_section(cls, sec: Section, path_slots: bool = False) -> "CompanionSettings":
         """``path_slots``: the formation flies slots on the leader's path, whose default
-        state rate is PATH_SLOT_STATE_RATE_HZ (capped at rate_hz)."""
+        state rate is PATH_SLOT_STATE_RATE_HZ. Either default is capped at rate_hz."""
         d = cls()
-        if path_slots:
-            rate = sec.table.get("rate_hz", d.rate_hz)
-            cap = rate if isinstance(rate, (int, float)) and not isinstance(rate, bool) else d.rate_hz
-            d = cls(state_rate_hz=min(PATH_SLOT_STATE_RATE_HZ, float(cap)))
-        s = cls(rate_hz=sec.number("rate_hz", d.rate_hz, lo=1.0, hi=200.0),
+        rate_hz = sec.number("rate_hz", d.rate_hz, lo=1.0, hi=200.0)
+        state_default = min(PATH_SLOT_STATE_RATE_HZ if path_slots else STATE_RATE_HZ, rate_hz)
+        s = cls(rate_hz=rate_hz,
                 max_state_age_s=sec.number("max_state_age_s", d.max_state_age_s, positive=True),
                 liveliness_lease_s=sec.number("liveliness_lease_s", d.liveliness_lease_s,
                                               lo=0.1, hi=60.0),
@@ -100,7 +98,7 @@ class CompanionSettings:
                 bank_max_deg=sec.number("bank_max_deg", d.bank_max_deg, lo=1.0, hi=80.0),
                 pitch_max_deg=sec.number("pitch_max_deg", d.pitch_max_deg, lo=1.0, hi=80.0),
                 pitch_tau_s=sec.number("pitch_tau_s", d.pitch_tau_s, lo=0.01, hi=10.0),
-                state_rate_hz=sec.number("state_rate_hz", d.state_rate_hz, lo=1.0, hi=200.0),
+                state_rate_hz=sec.number("state_rate_hz", state_default, lo=1.0, hi=200.0),
                 speed_max_mps=sec.number("speed_max_mps", d.speed_max_mps, lo=1.0,
                                          hi=MAX_SPEED_MPS))
         sec.check_no_unknown()

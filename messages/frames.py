@@ -202,17 +202,24 @@ def ned_to_geodetic_rows(pos_ned_m: np.ndarray, lat0_deg: float, lon0_deg: float
     return _degrees(lat), _degrees(_atan2(y, x)), p / _cos(lat) - nn
 
 
-def ned_vector_between_rows(vec_ned: np.ndarray, lat_from_deg: float, lon_from_deg: float,
-                            lat_to_deg: np.ndarray, lon_to_deg: np.ndarray) -> np.ndarray:
-    """``ned_vector_between`` of every row of an (N, 3) array, from one point to each
-    row's own (lat_to, lon_to): (N, 3)."""
+def ned_vector_between_rows(vec_ned: np.ndarray, lat_from_deg, lon_from_deg,
+                            lat_to_deg, lon_to_deg) -> np.ndarray:
+    """``ned_vector_between`` of every row of an (N, 3) array: (N, 3), bit for bit. Each
+    end is one point (floats) or one per row (arrays of N)."""
     v = np.asarray(vec_ned, dtype=float)
     vn, ve, vd = v[:, 0], v[:, 1], v[:, 2]
-    an, ae, ad = _ned_axes(lat_from_deg, lon_from_deg)
+    an, ae, ad = _axes_of(lat_from_deg, lon_from_deg)
     x, y, z = (an[j] * vn + ae[j] * ve + ad[j] * vd for j in range(3))
-    bn, be, bd = _ned_axes_rows(np.asarray(lat_to_deg, float), np.asarray(lon_to_deg, float))
+    bn, be, bd = _axes_of(lat_to_deg, lon_to_deg)
     return np.column_stack([bn[0] * x + bn[1] * y + bn[2] * z, be[0] * x + be[1] * y,
                             bd[0] * x + bd[1] * y + bd[2] * z])
+
+
+def _axes_of(lat_deg, lon_deg):
+    """The NED axes of one point (cached) or of one point per row."""
+    if np.ndim(lat_deg) == 0:
+        return _ned_axes(float(lat_deg), float(lon_deg))
+    return _ned_axes_rows(np.asarray(lat_deg, float), np.asarray(lon_deg, float))
 
 
 def geodetic_to_ned_rows(lat_deg: np.ndarray, lon_deg: np.ndarray, alt_m: np.ndarray,
@@ -230,15 +237,3 @@ def geodetic_to_ned_rows(lat_deg: np.ndarray, lon_deg: np.ndarray, alt_m: np.nda
     return np.column_stack([an[0] * dx + an[1] * dy + an[2] * dz, ae[0] * dx + ae[1] * dy,
                             ad[0] * dx + ad[1] * dy + ad[2] * dz])
 
-
-def ned_vectors_to(vec_ned: np.ndarray, lat_from_deg: np.ndarray, lon_from_deg: np.ndarray,
-                   lat_to_deg: float, lon_to_deg: float) -> np.ndarray:
-    """``ned_vector_between`` of every row of an (N, 3) array, each from its own point
-    (lat_from, lon_from) to one point: (N, 3), bit for bit."""
-    v = np.asarray(vec_ned, dtype=float)
-    vn, ve, vd = v[:, 0], v[:, 1], v[:, 2]
-    an, ae, ad = _ned_axes_rows(np.asarray(lat_from_deg, float), np.asarray(lon_from_deg, float))
-    x, y, z = (an[j] * vn + ae[j] * ve + ad[j] * vd for j in range(3))
-    bn, be, bd = _ned_axes(lat_to_deg, lon_to_deg)
-    return np.column_stack([bn[0] * x + bn[1] * y + bn[2] * z, be[0] * x + be[1] * y,
-                            bd[0] * x + bd[1] * y + bd[2] * z])

@@ -226,3 +226,23 @@ def test_mute_unread_streams_asks_each_unread_stream_off_once_and_again_after_a_
     # A re-made link may be a rebooted autopilot with its default streams: ask again.
     wait_for(lambda: not c.link.up, 3.0, "the link to be declared lost", c.step)
     wait_for(lambda: len(fly()) == 2, 5.0, "LOCAL_POSITION_NED asked off again")
+
+
+def test_mute_asks_off_at_most_max_muted_streams_whatever_ids_come():
+    # Anyone on the link can make up message ids: 100 of them give 64 requests, lowest ids
+    # first, and none again for ids already asked.
+    from companion.fix import Origin
+    from companion.link import MAX_MUTED_STREAMS, AutopilotLink, MavlinkUrl
+
+    link = AutopilotLink(MavlinkUrl("udpin", "127.0.0.1", 0), 1, 1.0, Origin(47.0, 8.0, 0.0))
+    try:
+        link.unread_ids = set(range(1000, 1100))
+        muted: set[int] = set()
+        asked: list = []
+        link.mute_unread_streams(lambda c, p: asked.append(p), muted)
+        assert MAX_MUTED_STREAMS == 64 and asked == [(k, -1) for k in range(1000, 1064)]
+        link.unread_ids |= {1000, 2000}
+        link.mute_unread_streams(lambda c, p: asked.append(p), muted)
+        assert len(asked) == 64 and not link.unread_ids
+    finally:
+        link.close()

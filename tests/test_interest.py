@@ -169,5 +169,6 @@ def test_slots_on_the_leader_path_publish_at_the_guidance_rate_by_default():
     assert rate({}, False) == 25.0 and rate({}, True) == 50.0
     assert rate({"state_rate_hz": 10.0}, True) == 10.0
     assert rate({"rate_hz": 40.0}, True) == 40.0
+    assert rate({"rate_hz": 10.0}, False) == 10.0     # either default is capped at rate_hz
     assert load_companion_scenario(REPO / "configs" / "v9_turn.toml").settings.state_rate_hz == 50.0
     assert load_companion_scenario(REPO / "configs" / "paper_v5.toml").settings.state_rate_hz == 25.0
