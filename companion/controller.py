@@ -212,19 +212,25 @@ class FormationController:
                 return ancestor, self._slots[ancestor]
         return None, None
 
-    def _neighbours(self, pos: np.ndarray, time_s: float):
+    def _neighbours(self, pos, time_s: float):
+        """The peers within d_N now, as lists of positions and velocities (plain floats).
+        live_state's test and _extrapolated's sum written out: this runs for every peer on
+        every tick, and the calls were half of a guidance tick."""
         own = (float(pos[0]), float(pos[1]), float(pos[2]))
+        d_n, max_age, gone = self.params.d_n_m, self.max_state_age_s, self.gone
         pos_list, vel_list = [], []
         for sysid, st in self.peers.items():
-            if self.live_state(sysid, time_s) is None:
+            age = time_s - st.time_utc_s
+            if not st.valid or abs(age) > max_age or sysid in gone:
                 continue
-            p = self._extrapolated(st, time_s)
-            if math.dist(p, own) < self.params.d_n_m:
+            (pn, pe, pd), v = st.pos_ned_m, st.vel_ned_mps
+            p = (pn + v[0] * age, pe + v[1] * age, pd + v[2] * age)
+            if math.dist(p, own) < d_n:
                 pos_list.append(p)
-                vel_list.append(st.vel_ned_mps)
+                vel_list.append(v)
         if not pos_list:
             return None, None
-        return np.array(pos_list, float), np.array(vel_list, float)
+        return pos_list, vel_list
 
     def update(self, time_utc_s: float, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray) -> Decision:
         time_s = time_utc_s
@@ -266,11 +272,10 @@ class FormationController:
     def _follow_slot(self, time_s, pos, vel, leader, slot, nbr_pos, nbr_vel) -> GuidanceOutput:
         """The paper's law (21) about a slot in the leader's velocity frame (8)."""
         st = self.peers[leader]
-        vel_leader = np.asarray(st.vel_ned_mps, float)
-        ff = (self._slot_feedforward(leader, vel_leader, slot)
+        ff = (self._slot_feedforward(leader, np.asarray(st.vel_ned_mps, float), slot)
               if self.params.leader_feedforward else None)
-        leader_pos = np.array(self._extrapolated(st, time_s))
-        return guidance_command(pos, vel, leader_pos, vel_leader, slot, self.params,
+        return guidance_command(pos, vel, self._extrapolated(st, time_s), st.vel_ned_mps,
+                                slot, self.params,
                                 nbr_pos, nbr_vel, a_ff_ned_mps2=ff)
 
     def _follow_path(self, time_s, pos, vel, leader, slot, nbr_pos, nbr_vel,
@@ -308,4 +313,5 @@ class FormationController:
 def _finite(a: np.ndarray) -> np.ndarray:
     """No NaN or Inf ever leaves the companion: a non-finite command becomes zero."""
     a = np.asarray(a, dtype=float)
-    return a if np.all(np.isfinite(a)) else np.zeros(3)
+    x, y, z = a.tolist()
+    return a if math.isfinite(x + y + z) else np.zeros(3)

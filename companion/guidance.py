@@ -1,6 +1,7 @@
 """The formation flight controller of the paper, section 2: four behaviours, (1)-(23).
 
-Pure functions over numpy arrays in the local-level NED frame L (messages.frames). No
+Pure functions in the local-level NED frame L (messages.frames): numpy arrays in and
+out, 3-tuples of floats inside (``Vec``, "geometry" says why). No
 clocks, sockets or state: the companion loop and the in-process runner both call
 ``guidance_command`` with the latest own / leader / neighbour states.
 
@@ -44,6 +45,7 @@ Degenerate inputs give finite output, never NaN:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -152,17 +154,55 @@ class GuidanceParams:
 
 
 # ------------------------------------------------------------------ geometry (5)-(12)
+# The maths run on 3-tuples of floats (Vec), the public functions take and give numpy
+# arrays. Why: a guidance tick is a few hundred operations on 3-vectors, and numpy's
+# per-call overhead, paid on a cache that went cold while the loop slept, was most of
+# the companion's CPU (README, performance: 5x what the same float maths cost).
+
+Vec = tuple[float, float, float]
+Vector = np.ndarray | Vec          # what the public functions take
+_ZERO: Vec = (0.0, 0.0, 0.0)
+
+
+def _vec(v) -> Vec:
+    """Any 3-vector (numpy array, list, tuple) as a tuple of floats."""
+    if type(v) is tuple:
+        return v
+    x, y, z = v.tolist() if isinstance(v, np.ndarray) else v
+    return float(x), float(y), float(z)
+
+
+def _velocity_frame(vel_leader: Vec) -> tuple[Vec, Vec, Vec]:
+    """The rows of [T]^{vL L} (8), from the leader's heading chi (6) and flight path gamma (7)."""
+    chi, gamma = course_and_flight_path(vel_leader)
+    cc, sc, cg, sg = math.cos(chi), math.sin(chi), math.cos(gamma), math.sin(gamma)
+    return (cg * cc, cg * sc, -sg), (-sc, cc, 0.0), (sg * cc, sg * sc, cg)
+
+
+def _rotate(T: tuple[Vec, Vec, Vec], v: Vec) -> Vec:
+    """T @ v."""
+    (a, b, c), (d, e, f), (g, h, i) = T
+    x, y, z = v
+    return a * x + b * y + c * z, d * x + e * y + f * z, g * x + h * y + i * z
+
+
+def _rotate_back(T: tuple[Vec, Vec, Vec], v: Vec) -> Vec:
+    """T.T @ v (T is a rotation: its inverse)."""
+    (a, b, c), (d, e, f), (g, h, i) = T
+    x, y, z = v
+    return a * x + d * y + g * z, b * x + e * y + h * z, c * x + f * y + i * z
+
+
+def _sub(a: Vec, b: Vec) -> Vec:
+    return a[0] - b[0], a[1] - b[1], a[2] - b[2]
+
 
 def velocity_frame_dcm(vel_leader_ned_mps: np.ndarray) -> np.ndarray:
     """[T]^{vL L} of (8), from the leader's heading chi (6) and flight path gamma (7)."""
-    chi, gamma = course_and_flight_path(vel_leader_ned_mps)
-    cc, sc, cg, sg = math.cos(chi), math.sin(chi), math.cos(gamma), math.sin(gamma)
-    return np.array([[cg * cc, cg * sc, -sg],
-                     [-sc, cc, 0.0],
-                     [sg * cc, sg * sc, cg]])
+    return np.array(_velocity_frame(_vec(vel_leader_ned_mps)))
 
 
-def azimuth_elevation(s_vl: np.ndarray) -> tuple[float, float]:
+def azimuth_elevation(s_vl) -> tuple[float, float]:
     """Az (11) and El (12) of a vector in the leader velocity frame (atan2, docs/design.md errata)."""
     x, y, z = s_vl
     return math.atan2(y, x), math.atan2(-z, math.hypot(x, y))
@@ -189,46 +229,95 @@ def wrap_pi(angle_rad: float) -> float:
 
 # ----------------------------------------------------------------------- behaviours
 
+def _distance_adjustment(pos_leader: Vec, pos: Vec, d_e_m: float, f1: float) -> Vec:
+    sx, sy, sz = _sub(pos_leader, pos)                                         # (2)
+    # The |s_LF| s/|s_LF| part is f1 s, written without the division.
+    if d_e_m > 0.0:
+        r = math.hypot(sx, sy, sz)
+        if r < _EPS_M:
+            return _ZERO  # no direction to push along (see module docstring)
+        k = f1 * d_e_m / r
+        return f1 * sx - k * sx, f1 * sy - k * sy, f1 * sz - k * sz
+    return f1 * sx, f1 * sy, f1 * sz
+
+
 def distance_adjustment(pos_leader_ned_m: np.ndarray, pos_ned_m: np.ndarray,
                         d_e_m: float, f1_per_s2: float) -> np.ndarray:
     """a1 (1): along s_LF with magnitude f1 (|s_LF| - d_e), s_LF by (2)."""
-    s = np.asarray(pos_leader_ned_m, float) - np.asarray(pos_ned_m, float)  # (2)
-    r = _norm(s)
-    a = f1_per_s2 * s  # the |s_LF| s/|s_LF| part, written without the division
-    if d_e_m > 0.0:
-        if r < _EPS_M:
-            return np.zeros(3)  # no direction to push along (see module docstring)
-        a = a - f1_per_s2 * d_e_m * s / r
-    return a
+    return np.array(_distance_adjustment(_vec(pos_leader_ned_m), _vec(pos_ned_m), d_e_m, f1_per_s2))
+
+
+def _velocity_alignment(vel_leader: Vec, vel: Vec, f2: float) -> Vec:
+    dx, dy, dz = _sub(vel_leader, vel)                                         # (4)
+    return f2 * dx, f2 * dy, f2 * dz
 
 
 def velocity_alignment(vel_leader_ned_mps: np.ndarray, vel_ned_mps: np.ndarray,
                        f2_per_s: float) -> np.ndarray:
     """a2 (3) with a constant gain: f2(|v|) v/|v| = f2 v_LF, v_LF by (4); no division."""
-    return f2_per_s * (np.asarray(vel_leader_ned_mps, float) - np.asarray(vel_ned_mps, float))
+    return np.array(_velocity_alignment(_vec(vel_leader_ned_mps), _vec(vel_ned_mps), f2_per_s))
+
+
+def _structure_forming(pos_leader: Vec, pos: Vec, vel_leader: Vec, slot: Slot,
+                       params: GuidanceParams, T: tuple[Vec, Vec, Vec]) -> Vec:
+    if slot.d_e_m <= 0.0 or _norm(vel_leader) < params.v_leader_min_mps:
+        return _ZERO
+    s = _rotate(T, _sub(pos_leader, pos))                                      # (9)-(10)
+    x, y, _ = s
+    az, el = azimuth_elevation(s)                                              # (11)-(12)
+    h = math.hypot(x, y)  # |s_LFp|, the projection (14) onto the tangential plane
+    # An angle error e at distance d is d*e metres: gains scaled by d_e keep the pull per
+    # metre of the slot the same at every distance (structure_ref_m, GuidanceParams).
+    k = slot.d_e_m / params.structure_ref_m if params.structure_ref_m > 0.0 else 1.0
+    a_x = a_y = 0.0
+    if h > _EPS_M:
+        # (15): e_Az = s_LFp x n = (y, -x, 0) / h
+        fade = min(1.0, h / params.az_taper_m)
+        g = fade * k * params.f3_mps2_per_rad * wrap_pi(slot.az_cmd_rad - az) / h
+        a_x, a_y = g * y, -g * x
+    fade_el = min(1.0, _norm(s) / params.az_taper_m)
+    a_z = fade_el * k * params.f4_mps2_per_rad * (slot.el_cmd_rad - el)        # (16): e_El = n
+    return _rotate_back(T, (a_x, a_y, a_z))                                    # (17)-(18)
 
 
 def structure_forming(pos_leader_ned_m: np.ndarray, pos_ned_m: np.ndarray,
                       vel_leader_ned_mps: np.ndarray, slot: Slot, params: GuidanceParams) -> np.ndarray:
     """a3 (13)-(18), signed so it reduces the angle errors (module docstring)."""
-    if slot.d_e_m <= 0.0 or _norm(vel_leader_ned_mps) < params.v_leader_min_mps:
-        return np.zeros(3)
-    T = velocity_frame_dcm(vel_leader_ned_mps)                                  # (5)-(8)
-    s = T @ (np.asarray(pos_leader_ned_m, float) - np.asarray(pos_ned_m, float))  # (9)-(10)
-    x, y, _ = s
-    az, el = azimuth_elevation(s)                                              # (11)-(12)
-    h = math.hypot(x, y)  # |s_LFp|, the projection (14) onto the tangential plane
-    a_vl = np.zeros(3)
-    # An angle error e at distance d is d*e metres: gains scaled by d_e keep the pull per
-    # metre of the slot the same at every distance (structure_ref_m, GuidanceParams).
-    k = slot.d_e_m / params.structure_ref_m if params.structure_ref_m > 0.0 else 1.0
-    if h > _EPS_M:
-        e_az = np.array([y, -x, 0.0]) / h                                      # (15): s_LFp x n
-        fade = min(1.0, h / params.az_taper_m)
-        a_vl += fade * k * params.f3_mps2_per_rad * wrap_pi(slot.az_cmd_rad - az) * e_az
-    fade_el = min(1.0, _norm(s) / params.az_taper_m)
-    a_vl[2] += fade_el * k * params.f4_mps2_per_rad * (slot.el_cmd_rad - el)   # (16): e_El = n
-    return T.T @ a_vl                                                          # (17)-(18)
+    vl = _vec(vel_leader_ned_mps)
+    return np.array(_structure_forming(_vec(pos_leader_ned_m), _vec(pos_ned_m), vl, slot,
+                                       params, _velocity_frame(vl)))
+
+
+def _collision_avoidance(pos: Vec, nbr_pos: Sequence, fs: float, d_n_m: float,
+                         vel: Vec | None, nbr_vel: Sequence | None) -> Vec:
+    ax = ay = az = 0.0
+    if fs == 0.0:
+        return _ZERO
+    px, py, pz = pos
+    for j, (nx, ny, nz) in enumerate(nbr_pos):
+        sx, sy, sz = nx - px, ny - py, nz - pz                                 # (20)
+        r = math.hypot(sx, sy, sz)
+        if r >= d_n_m:                                                         # not in N_F
+            continue
+        if r > _EPS_M:
+            k = fs * (r - d_n_m) / r                                           # (19)
+            ax, ay, az = ax + k * sx, ay + k * sy, az + k * sz
+        elif vel is not None and nbr_vel is not None:
+            # Coincident: use the relative velocity; the neighbour, doing the same with
+            # the opposite sign, is pushed the other way.
+            dx, dy, dz = _sub(_vec(nbr_vel[j]), vel)
+            n = math.hypot(dx, dy, dz)
+            if n > _EPS_M:
+                k = fs * (0.0 - d_n_m) / n
+                ax, ay, az = ax + k * dx, ay + k * dy, az + k * dz
+    return ax, ay, az
+
+
+def _rows(a) -> list:
+    """Neighbour rows (an (N, 3) array, a list of 3-vectors, or one 3-vector) as a list."""
+    if isinstance(a, np.ndarray):
+        return np.asarray(a, float).reshape(-1, 3).tolist()
+    return list(a)
 
 
 def collision_avoidance(pos_ned_m: np.ndarray, nbr_pos_ned_m: np.ndarray, fs_per_s2: float,
@@ -239,33 +328,26 @@ def collision_avoidance(pos_ned_m: np.ndarray, nbr_pos_ned_m: np.ndarray, fs_per
     |s| < d_N makes the factor negative, so each term points away from the neighbour:
     repulsive only, as the paper says. Neighbour arrays are (N, 3), N may be 0.
     """
-    nbr = np.asarray(nbr_pos_ned_m, float).reshape(-1, 3)
-    if nbr.shape[0] == 0 or fs_per_s2 == 0.0:
-        return np.zeros(3)
-    s = nbr - np.asarray(pos_ned_m, float)                                     # (20)
-    r = np.linalg.norm(s, axis=1)
-    a = np.zeros(3)
-    for j in np.flatnonzero(r < d_n_m):                                        # N_F
-        if r[j] > _EPS_M:
-            a += fs_per_s2 * (r[j] - d_n_m) * s[j] / r[j]                      # (19)
-        elif vel_ned_mps is not None and nbr_vel_ned_mps is not None:
-            # Coincident: use the relative velocity; the neighbour, doing the same with
-            # the opposite sign, is pushed the other way.
-            dv = np.asarray(nbr_vel_ned_mps, float).reshape(-1, 3)[j] - np.asarray(vel_ned_mps, float)
-            n = _norm(dv)
-            if n > _EPS_M:
-                a += fs_per_s2 * (0.0 - d_n_m) * dv / n
+    nbr = np.asarray(nbr_pos_ned_m, float).reshape(-1, 3).tolist()
+    nvel = None if nbr_vel_ned_mps is None else np.asarray(nbr_vel_ned_mps, float).reshape(-1, 3).tolist()
+    return np.array(_collision_avoidance(_vec(pos_ned_m), nbr, fs_per_s2, d_n_m,
+                                         None if vel_ned_mps is None else _vec(vel_ned_mps), nvel))
+
+
+def _saturate(a: Vec, a_max: float, a_min: float = 0.0) -> Vec:
+    m = math.hypot(a[0], a[1], a[2])
+    if m <= a_min:
+        return _ZERO
+    if m > a_max:
+        k = a_max / m
+        return a[0] * k, a[1] * k, a[2] * k
     return a
 
 
 def saturate(a: np.ndarray, a_max: float, a_min: float = 0.0) -> np.ndarray:
     """(22)-(23) as docs/design.md reads them: keep the direction, clamp |a| to a_max, and give
     zero below the dead band a_min."""
-    a = np.asarray(a, float)
-    m = _norm(a)
-    if m <= a_min:
-        return np.zeros(3)
-    return a * (a_max / m) if m > a_max else a.copy()
+    return np.array(_saturate(_vec(np.asarray(a, float)), a_max, a_min))
 
 
 # ------------------------------------------------------------------------- the sum
@@ -285,12 +367,12 @@ class GuidanceOutput:
     el_rad: float
 
 
-def guidance_command(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray,
-                     pos_leader_ned_m: np.ndarray, vel_leader_ned_mps: np.ndarray,
+def guidance_command(pos_ned_m: Vector, vel_ned_mps: Vector,
+                     pos_leader_ned_m: Vector, vel_leader_ned_mps: Vector,
                      slot: Slot, params: GuidanceParams,
-                     nbr_pos_ned_m: np.ndarray | None = None,
-                     nbr_vel_ned_mps: np.ndarray | None = None,
-                     a_ff_ned_mps2: np.ndarray | None = None) -> GuidanceOutput:
+                     nbr_pos_ned_m: np.ndarray | Sequence[Vector] | None = None,
+                     nbr_vel_ned_mps: np.ndarray | Sequence[Vector] | None = None,
+                     a_ff_ned_mps2: Vector | None = None) -> GuidanceOutput:
     """a = sat(a1) + sat(a2) + sat(a3) + sat(a4) (21)-(23), then |a| <= a_total_max.
 
     For the main leader, pass the virtual leader's state (companion.trajectory) and
@@ -299,17 +381,22 @@ def guidance_command(pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray,
     virtual leader's own acceleration, so the main leader tracks turns without lag.
     """
     p = params
+    pos, vel = _vec(pos_ned_m), _vec(vel_ned_mps)
+    pos_l, vel_l = _vec(pos_leader_ned_m), _vec(vel_leader_ned_mps)
+    T = _velocity_frame(vel_l)
     raw = (
-        distance_adjustment(pos_leader_ned_m, pos_ned_m, slot.d_e_m, p.f1_per_s2),
-        velocity_alignment(vel_leader_ned_mps, vel_ned_mps, p.f2_per_s),
-        structure_forming(pos_leader_ned_m, pos_ned_m, vel_leader_ned_mps, slot, p),
-        collision_avoidance(pos_ned_m, np.zeros((0, 3)) if nbr_pos_ned_m is None else nbr_pos_ned_m,
-                            p.fs_per_s2, p.d_n_m, vel_ned_mps, nbr_vel_ned_mps),
+        _distance_adjustment(pos_l, pos, slot.d_e_m, p.f1_per_s2),
+        _velocity_alignment(vel_l, vel, p.f2_per_s),
+        _structure_forming(pos_l, pos, vel_l, slot, p, T),
+        _collision_avoidance(pos, () if nbr_pos_ned_m is None else _rows(nbr_pos_ned_m),
+                             p.fs_per_s2, p.d_n_m, vel,
+                             None if nbr_vel_ned_mps is None else _rows(nbr_vel_ned_mps)),
     )
-    beh = np.array([saturate(a, p.a_max_mps2[i], p.a_min_mps2[i]) for i, a in enumerate(raw)])
-    ff = np.zeros(3) if a_ff_ned_mps2 is None else np.asarray(a_ff_ned_mps2, float)
-    total = saturate(beh.sum(axis=0) + ff, p.a_total_max_mps2)                 # (21)
-    s_vl = velocity_frame_dcm(vel_leader_ned_mps) @ (np.asarray(pos_leader_ned_m, float)
-                                                     - np.asarray(pos_ned_m, float))
+    beh = [_saturate(a, p.a_max_mps2[i], p.a_min_mps2[i]) for i, a in enumerate(raw)]
+    fx, fy, fz = _ZERO if a_ff_ned_mps2 is None else _vec(a_ff_ned_mps2)
+    (b1, b2, b3), (c1, c2, c3), (d1, d2, d3), (e1, e2, e3) = beh
+    total = _saturate((b1 + c1 + d1 + e1 + fx, b2 + c2 + d2 + e2 + fy, b3 + c3 + d3 + e3 + fz),
+                      p.a_total_max_mps2)                                          # (21)
+    s_vl = _rotate(T, _sub(pos_l, pos))
     az, el = azimuth_elevation(s_vl)
-    return GuidanceOutput(total, beh, _norm(s_vl), az, el)
+    return GuidanceOutput(np.array(total), np.array(beh), _norm(s_vl), az, el)

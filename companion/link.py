@@ -52,16 +52,19 @@ from pymavlink.dialects.v20 import common as mav
 
 from companion.fix import FixSupervisor, Origin, PlacedFix
 from messages.config import ConfigError
-from messages.mavlink_datagram import StreamFramer, datagram_messages
+from messages.mavlink_datagram import FrameFields, StreamFramer, datagram_messages, scalar_positions
 from messages.mavlink_profile import (
     AUTOPILOT_COMPID,
     AUTOPILOT_PX4,
     COMPANION_COMPID,
     Px4Mode,
     advertises_accel_setpoints,
+    attitude_target_frame,
     decode_px4_custom_mode,
     encode_attitude_target,
     encode_setpoint,
+    setpoint_accel,
+    setpoint_frame,
 )
 from messages.signing import AUTOPILOT_LINK_ID, SignatureFirstMAVLink, keep_near_wall_clock, setup_signing
 
@@ -70,6 +73,10 @@ MAX_DATAGRAMS_PER_POLL = 256      # a flood can't starve the bus and the status
 RCVBUF_BYTES = 1 << 20
 SERIAL_READ_BYTES = 4096
 _FLOAT32X3 = struct.Struct("<3f")  # a setpoint's acceleration as the wire carries it
+_GPI = mav.MAVLink_global_position_int_message
+_GPI_ID = _GPI.id
+_GPI_BOOT, _GPI_LAT, _GPI_LON, _GPI_ALT, _GPI_VX, _GPI_VY, _GPI_VZ = scalar_positions(
+    _GPI, "time_boot_ms", "lat", "lon", "alt", "vx", "vy", "vz")
 MAX_MUTED_STREAMS = 64            # PX4's onboard link streams about a dozen
 SYSTEM_TIME_HZ = 1.0              # asked of the autopilot: PX4's default, ArduPilot's EXTRA3
 # termios speeds a companion's UART may run at (PX4 TELEM2 and ArduPilot SERIALn_BAUD
@@ -184,6 +191,9 @@ class AutopilotLink:
             mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
         }
         self._wanted = frozenset(self._decoders)
+        # The 50 Hz ones read without pymavlink's message object (messages.mavlink_datagram);
+        # a signed link's frames all go through pymavlink's signature check.
+        self._as_fields = frozenset() if self.signed else frozenset({_GPI_ID})
         # Message ids that came and were not read since the last mute_unread_streams;
         # None: not collected (the node does not mute streams).
         self.unread_ids: set[int] | None = None
@@ -240,13 +250,25 @@ class AutopilotLink:
             self._messages(self.framer.feed(data), None, time.perf_counter(), out)
 
     def _datagram(self, data: bytes, addr, rx_perf_s: float, out: list) -> None:
-        msgs, cut_short = datagram_messages(self.mav, data, self._wanted, self.unread_ids)
+        msgs, cut_short = datagram_messages(self.mav, data, self._wanted, self.unread_ids,
+                                            self._as_fields)
         if cut_short:
             self.counters["mav_bad"] += 1
         self._messages(msgs, addr, rx_perf_s, out)
 
     def _messages(self, msgs, addr, rx_perf_s: float, out: list) -> None:
         for msg in msgs:
+            if type(msg) is FrameFields:   # an unsigned GLOBAL_POSITION_INT (as_fields)
+                if msg.src_system != self.sysid or msg.src_component != AUTOPILOT_COMPID:
+                    self.counters["mav_other_src"] += 1
+                    continue
+                self.counters["mav_msgs"] += 1
+                t = msg.fields
+                record = self._place(t[_GPI_BOOT], t[_GPI_LAT], t[_GPI_LON], t[_GPI_ALT],
+                                     t[_GPI_VX], t[_GPI_VY], t[_GPI_VZ], rx_perf_s)
+                if record is not None:
+                    out.append(record)
+                continue
             if isinstance(msg, mav.MAVLink_bad_data) and msg.reason == "Invalid signature":
                 # Unsigned (not HEARTBEAT/RADIO_STATUS), or signed but not with our key,
                 # or an old timestamp (a replay).
@@ -293,8 +315,11 @@ class AutopilotLink:
         return AutopilotVersion(advertises_accel_setpoints(msg.flight_custom_version))
 
     def _global_position(self, msg, _addr, rx_perf_s: float, _out):
-        fix = self.fix.on_global_position(msg.time_boot_ms, msg.lat, msg.lon, msg.alt, msg.vx,
-                                          msg.vy, msg.vz, self.clock())
+        return self._place(msg.time_boot_ms, msg.lat, msg.lon, msg.alt, msg.vx, msg.vy, msg.vz,
+                           rx_perf_s)
+
+    def _place(self, time_boot_ms, lat, lon, alt, vx, vy, vz, rx_perf_s: float) -> OwnFix | None:
+        fix = self.fix.on_global_position(time_boot_ms, lat, lon, alt, vx, vy, vz, self.clock())
         if fix is None:
             return None
         self.last_time_boot_ms = fix.time_boot_ms
@@ -349,13 +374,23 @@ class AutopilotLink:
             keep_near_wall_clock(self.mav)
         try:
             buf = msg.pack(self.mav)
+        except (ValueError, TypeError, OverflowError, struct.error):   # a field out of range
+            self.counters["mav_tx_err"] += 1
+            return False
+        return self._write(buf)
+
+    def _write(self, buf: bytes) -> bool:
+        """One frame out, numbered with our next sequence number (self.mav.seq)."""
+        if self.peer is None:
+            return False
+        try:
             if self.serial_fd is not None:
                 if os.write(self.serial_fd, buf) != len(buf):
                     raise BlockingIOError       # UART buffer full: a frame cut is a frame lost
             else:
                 assert self.sock is not None
                 self.sock.sendto(buf, self.peer)
-        except (OSError, ValueError, TypeError, OverflowError):   # struct errors, ICMP
+        except OSError:                # ICMP port unreachable, a full UART
             self.counters["mav_tx_err"] += 1
             return False
         self.mav.seq = (self.mav.seq + 1) & 0xFF
@@ -364,27 +399,37 @@ class AutopilotLink:
     def send_setpoint(self, accel_ned_mps2) -> bool:
         """SET_POSITION_TARGET_LOCAL_NED (messages.mavlink_profile); False if refused
         (non-finite or absurd: never on the wire) or not sent."""
+        boot_ms = self.last_time_boot_ms
         try:
-            msg = encode_setpoint(accel_ned_mps2, self.last_time_boot_ms, self.sysid, AUTOPILOT_COMPID)
+            a = setpoint_accel(accel_ned_mps2)
+            if self.signed:
+                ok = self._send(encode_setpoint(a, boot_ms, self.sysid, AUTOPILOT_COMPID))
+            else:
+                ok = self._write(setpoint_frame(a, boot_ms, self.sysid, AUTOPILOT_COMPID,
+                                                self.mav.seq, self.sysid, COMPANION_COMPID))
         except ValueError:
             self.counters["setpoints_refused"] += 1
             return False
-        ok = self._send(msg)
         if ok:
             self.counters["setpoints_tx"] += 1
-            self.last_setpoint_ned_mps2 = _FLOAT32X3.unpack(_FLOAT32X3.pack(msg.afx, msg.afy, msg.afz))
+            self.last_setpoint_ned_mps2 = _FLOAT32X3.unpack(_FLOAT32X3.pack(*a))
         return ok
 
     def send_attitude(self, roll_rad: float, pitch_rad: float, throttle: float) -> bool:
         """SET_ATTITUDE_TARGET (messages.mavlink_profile); False if not finite (never on
         the wire) or not sent. Counted as a setpoint too."""
+        boot_ms = self.last_time_boot_ms
         try:
-            msg = encode_attitude_target(roll_rad, pitch_rad, throttle, self.last_time_boot_ms,
-                                         self.sysid, AUTOPILOT_COMPID)
+            if self.signed:
+                ok = self._send(encode_attitude_target(roll_rad, pitch_rad, throttle, boot_ms,
+                                                       self.sysid, AUTOPILOT_COMPID))
+            else:
+                ok = self._write(attitude_target_frame(
+                    roll_rad, pitch_rad, throttle, boot_ms, self.sysid, AUTOPILOT_COMPID,
+                    self.mav.seq, self.sysid, COMPANION_COMPID))
         except ValueError:
             self.counters["setpoints_refused"] += 1
             return False
-        ok = self._send(msg)
         if ok:
             self.counters["setpoints_tx"] += 1
             self.counters["attitude_tx"] += 1

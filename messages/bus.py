@@ -132,13 +132,14 @@ import re
 import struct
 import zlib
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Mapping
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 if TYPE_CHECKING:     # the codec itself needs no numpy; runners may hand it arrays
     import numpy as np
 
+from messages.mavlink_datagram import frame_fields, pack_frame, scalar_positions, wire_positions
 from messages.mavlink_profile import COMPANION_COMPID, SYSID_MAX, SYSID_MIN
 from messages.signing import SIGNATURE_BLOCK_BYTES, BusSigner, signature_timestamp, signature_valid
 
@@ -180,25 +181,8 @@ _IFLAG_SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED   # 0x01
 # FOLLOW_TARGET's wire layout, from pymavlink's own tables (fields in wire order, each
 # field's element count): where each field sits in the tuple its unpacker returns.
 _FT = mavlink2.MAVLink_follow_target_message
-_FT_CRC_EXTRA = bytes([_FT.crc_extra])
-_FT_SIZE = _FT.unpacker.size
-
-
-def _wire_positions(msg_class) -> dict[str, int | slice]:
-    at, i = {}, 0
-    for name, n in zip(msg_class.ordered_fieldnames, msg_class.lengths):
-        at[name] = i if n == 1 else slice(i, i + n)
-        i += n
-    return at
-
-
-_AT = _wire_positions(_FT)
-
-
-def _scalar_at(name: str) -> int:
-    at = _AT[name]
-    assert isinstance(at, int), name
-    return at
+_FT_VALUES = sum(_FT.lengths)
+_AT = wire_positions(_FT)
 
 
 def _array_at(name: str) -> slice:
@@ -207,8 +191,8 @@ def _array_at(name: str) -> slice:
     return at
 
 
-_TIMESTAMP, _CUSTOM, _LAT, _LON, _ALT, _CAPS = (
-    _scalar_at(k) for k in ("timestamp", "custom_state", "lat", "lon", "alt", "est_capabilities"))
+_TIMESTAMP, _CUSTOM, _LAT, _LON, _ALT, _CAPS = scalar_positions(
+    _FT, "timestamp", "custom_state", "lat", "lon", "alt", "est_capabilities")
 _VEL, _ACC, _RATES, _Q, _COV = (_array_at(k) for k in ("vel", "acc", "rates", "attitude_q", "position_cov"))
 # custom_state's byte offset in the payload: the second field in wire order, after the
 # uint64 timestamp (asserted against pymavlink's table).
@@ -410,18 +394,23 @@ def encode_state(state: VehicleState, swarm_id: str, signer: BusSigner | None = 
     hi = [_f32(p) for p in state.pos_ned_m]
     lo = [p - h for p, h in zip(state.pos_ned_m, hi)]
     custom = (state.seq & 0xFFFFFFFF) | (STATE_VERSION << 32) | (swarm_tag(swarm_id) << 40)
+    caps = _CAP_VALID if state.valid else 0
+    lat, lon = round(state.lat_deg * 1e7), round(state.lon_deg * 1e7)
+    if signer is None:             # every state at the state rate: pymavlink's object costs
+        wire: list = [0.0] * _FT_VALUES
+        wire[_TIMESTAMP], wire[_CUSTOM] = round(state.time_utc_s * 1000.0), custom
+        wire[_LAT], wire[_LON], wire[_ALT], wire[_CAPS] = lat, lon, state.alt_m, caps
+        wire[_VEL], wire[_ACC], wire[_RATES] = state.vel_ned_mps, hi, lo
+        return pack_frame(_FT, tuple(wire), state.seq, state.sysid, COMPANION_COMPID)
     mav = mavlink2.MAVLink(None, srcSystem=state.sysid, srcComponent=COMPANION_COMPID)
     mav.seq = state.seq & 0xFF
-    if signer is not None:
-        mav.signing.secret_key = signer.key
-        mav.signing.link_id = signer.link_id
-        mav.signing.timestamp = signer.next_timestamp()
-        mav.signing.sign_outgoing = True
+    mav.signing.secret_key = signer.key
+    mav.signing.link_id = signer.link_id
+    mav.signing.timestamp = signer.next_timestamp()
+    mav.signing.sign_outgoing = True
     msg = mav.follow_target_encode(
-        timestamp=round(state.time_utc_s * 1000.0),
-        est_capabilities=_CAP_VALID if state.valid else 0,
-        lat=round(state.lat_deg * 1e7), lon=round(state.lon_deg * 1e7), alt=state.alt_m,
-        vel=list(state.vel_ned_mps), acc=hi, attitude_q=[0.0] * 4, rates=lo,
+        timestamp=round(state.time_utc_s * 1000.0), est_capabilities=caps, lat=lat, lon=lon,
+        alt=state.alt_m, vel=list(state.vel_ned_mps), acc=hi, attitude_q=[0.0] * 4, rates=lo,
         position_cov=[0.0] * 3, custom_state=custom)
     return bytes(msg.pack(mav))
 
@@ -480,7 +469,7 @@ def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None,
         link_id, stamp = signature_timestamp(buf)
         if not signer.is_fresh(buf[5], link_id, stamp):
             return None, REPLAYED
-    t = _follow_target_fields(buf)
+    t = frame_fields(buf, _FT)         # pymavlink's decode minus its object: 5x as fast
     if t is None:
         return None, INVALID
     sysid = buf[5]
@@ -504,25 +493,6 @@ def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None,
     if signer is not None:
         signer.accept(sysid, *signature_timestamp(buf))
     return state, None
-
-
-def _follow_target_fields(frame: bytearray) -> tuple[Any, ...] | None:
-    """The unpacked payload of one MAVLink 2 frame whose length the caller checked, in
-    wire order, or None if it is not a FOLLOW_TARGET with a good CRC. What pymavlink's
-    MAVLink.decode does for this message, with pymavlink's CRC (CRC-16/MCRF4XX over
-    header and payload, then CRC_EXTRA) and unpacker, minus its generic message object,
-    which made the decode five times as slow: a receiver decodes every peer's state.
-    A payload shorter than the message had its trailing zeros cut (MAVLink 2): padded
-    back; a longer one (extensions we don't know) is cut to ours, as pymavlink does."""
-    n = frame[1]
-    if frame[7] | (frame[8] << 8) | (frame[9] << 16) != mavlink2.MAVLINK_MSG_ID_FOLLOW_TARGET:
-        return None
-    crc = mavlink2.x25crc(frame[1:10 + n])
-    crc.accumulate(_FT_CRC_EXTRA)
-    if crc.crc != frame[10 + n] | (frame[11 + n] << 8):
-        return None
-    payload = bytes(frame[10:10 + min(n, _FT_SIZE)])
-    return _FT.unpacker.unpack(payload + bytes(_FT_SIZE - len(payload)))
 
 
 # --------------------------------------------------------------------------- status

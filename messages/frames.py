@@ -57,7 +57,7 @@ def euler_from_quat(q: np.ndarray) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
-def course_and_flight_path(vel_ned_mps: np.ndarray) -> tuple[float, float]:
+def course_and_flight_path(vel_ned_mps) -> tuple[float, float]:
     """Heading chi (6) and flight-path angle gamma (7) of a NED velocity.
 
     Paper erratum: (6) is written with atan; atan2 covers every heading.

@@ -21,8 +21,20 @@ are most of the cost of a frame: an autopilot streams a dozen messages a compani
 no use for (PX4's onboard link sends ATTITUDE, VFR_HUD, ... at up to 50 Hz each). Safe
 on a datagram, whose frame boundaries are given; not on a byte stream (StreamFramer),
 where a false start's length must not be believed unchecked.
+
+``as_fields``: the message ids (of those wanted) whose unsigned MAVLink 2 frames come
+back as ``FrameFields`` (header ids and the payload's fields in wire order) instead of
+a message object: ``frame_fields`` does what pymavlink's ``decode`` does for them (CRC
+with CRC_EXTRA, the class's own unpacker, zero padding) minus the generic object, which
+was half the cost of reading a 50 Hz GLOBAL_POSITION_INT on a loop whose caches went
+cold while it slept (README, performance). ``pack_frame`` is the same for sending: what
+pymavlink's ``pack`` gives, bit for bit, for an unsigned frame (tests/test_mavlink_datagram.py).
+Signed frames always go through pymavlink (its signing is the one we trust).
 """
 from __future__ import annotations
+
+import struct
+from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -31,13 +43,75 @@ _SIGNED = mav.MAVLINK_IFLAG_SIGNED
 _V1_OVERHEAD = mav.HEADER_LEN_V1 + 2                            # header 6 + CRC 2
 _V2_OVERHEAD = mav.HEADER_LEN_V2 + 2                            # header 10 + CRC 2
 _SIGNATURE = mav.MAVLINK_SIGNATURE_BLOCK_LEN                    # 13
+_CRC = struct.Struct("<H")
+
+
+class FrameFields(NamedTuple):
+    """One unsigned MAVLink 2 frame read without pymavlink's message object."""
+    msgid: int
+    src_system: int
+    src_component: int
+    fields: tuple[Any, ...]      # the payload's fields in wire order (ordered_fieldnames)
+
+
+def wire_positions(msgtype: type[mav.MAVLink_message]) -> dict[str, int | slice]:
+    """Where each field of msgtype sits among its unpacker's values (wire order; an
+    array field is a slice), from pymavlink's own tables."""
+    at: dict[str, int | slice] = {}
+    i = 0
+    for name, n in zip(msgtype.ordered_fieldnames, msgtype.lengths):
+        at[name] = i if n == 1 else slice(i, i + n)
+        i += n
+    return at
+
+
+def scalar_positions(msgtype: type[mav.MAVLink_message], *names: str) -> tuple[int, ...]:
+    """wire_positions of scalar fields (an array field's name is a programming error)."""
+    at = wire_positions(msgtype)
+    out = tuple(at[name] for name in names)
+    if not all(isinstance(i, int) for i in out):
+        raise TypeError(f"{msgtype.__name__}: an array among {names}")
+    return out  # type: ignore[return-value]  # all ints, checked above
+
+
+def frame_fields(frame, msgtype: type[mav.MAVLink_message]) -> tuple[Any, ...] | None:
+    """The payload of one whole MAVLink 2 frame (its length checked by the caller)
+    unpacked in wire order, or None if its id is not msgtype's or its CRC is bad. A
+    payload shorter than the message had its trailing zeros cut (MAVLink 2): padded
+    back; a longer one (extensions we don't know) is cut to ours, as pymavlink does."""
+    n = frame[1]
+    if frame[7] | (frame[8] << 8) | (frame[9] << 16) != msgtype.id:
+        return None
+    crc = mav.x25crc(frame[1:10 + n])
+    crc.accumulate(msgtype.crc_extra.to_bytes(1, "little"))
+    if crc.crc != frame[10 + n] | (frame[11 + n] << 8):
+        return None
+    size = msgtype.unpacker.size
+    payload = bytes(frame[10:10 + min(n, size)])
+    return msgtype.unpacker.unpack(payload + bytes(size - len(payload)))
+
+
+def pack_frame(msgtype: type[mav.MAVLink_message], wire_values: tuple, seq: int,
+               src_system: int, src_component: int) -> bytes:
+    """An unsigned MAVLink 2 frame of msgtype from its fields in wire order, as
+    pymavlink's ``pack`` makes it: trailing zeros of the payload cut (one byte kept),
+    CRC over header and payload, then CRC_EXTRA. Raises struct.error (and OverflowError)
+    for a value its field cannot hold, as ``pack`` does."""
+    payload = msgtype.unpacker.pack(*wire_values).rstrip(b"\0") or b"\0"
+    mid = msgtype.id
+    frame = bytes((_V2, len(payload), 0, 0, seq & 0xFF, src_system, src_component,
+                   mid & 0xFF, (mid >> 8) & 0xFF, mid >> 16)) + payload
+    crc = mav.x25crc(frame[1:])
+    crc.accumulate(msgtype.crc_extra.to_bytes(1, "little"))
+    return frame + _CRC.pack(crc.crc)
 
 
 def datagram_messages(parser: mav.MAVLink, data: bytes, wanted: frozenset[int] | None = None,
-                      passed_over: set[int] | None = None) -> tuple[list, bool]:
+                      passed_over: set[int] | None = None,
+                      as_fields: frozenset[int] = frozenset()) -> tuple[list, bool]:
     """(messages, cut_short) of one datagram, decoded by ``parser``; with ``wanted``, only
-    the frames of those message ids, the ids of the others added to ``passed_over``.
-    Never raises."""
+    the frames of those message ids, the ids of the others added to ``passed_over``; the
+    unsigned MAVLink 2 frames of ``as_fields`` ids as FrameFields. Never raises."""
     out: list = []
     i, n = 0, len(data)
     while i < n:
@@ -65,6 +139,15 @@ def datagram_messages(parser: mav.MAVLink, data: bytes, wanted: frozenset[int] |
             if msgid not in wanted:
                 if passed_over is not None:
                     passed_over.add(msgid)
+                i += length
+                continue
+        if flags == 0 and magic == _V2 and as_fields:
+            msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+            if msgid in as_fields:
+                fields = frame_fields(data[i:i + length], mav.mavlink_map[msgid])
+                out.append(FrameFields(msgid, data[i + 5], data[i + 6], fields) if fields is not None
+                           else mav.MAVLink_bad_data(bytearray(data[i:i + length]),
+                                                     f"invalid MAVLink CRC in msgID {msgid}"))
                 i += length
                 continue
         frame = bytearray(data[i:i + length])

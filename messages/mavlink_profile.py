@@ -24,6 +24,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from messages.frames import euler_from_quat, quat_from_euler
+from messages.mavlink_datagram import pack_frame
 
 # --- Setpoint ---------------------------------------------------------------------------
 SETPOINT_FRAME = mavlink2.MAV_FRAME_LOCAL_NED  # 1
@@ -93,14 +94,37 @@ def encode_setpoint(accel_ned_mps2, time_boot_ms: int, target_system: int,
     Raises ValueError for a setpoint the vehicle would refuse, so the bug shows at the
     sender.
     """
-    a = np.reshape(accel_ned_mps2, 3).tolist()
+    a = setpoint_accel(accel_ned_mps2)
+    return mavlink2.MAVLink_set_position_target_local_ned_message(
+        int(time_boot_ms) & 0xFFFFFFFF, target_system, target_component, SETPOINT_FRAME,
+        SETPOINT_TYPE_MASK, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, a[0], a[1], a[2], 0.0, 0.0)
+
+
+def setpoint_accel(accel_ned_mps2) -> list[float]:
+    """The acceleration a setpoint carries, as floats; ValueError if the vehicle would
+    refuse it (accel_refusal)."""
+    a = [float(v) for v in np.reshape(accel_ned_mps2, 3).tolist()]
     reason = accel_refusal(a)
     if reason is not None:
         raise ValueError(f"setpoint {a}: {reason}")
-    return mavlink2.MAVLink_set_position_target_local_ned_message(
-        int(time_boot_ms) & 0xFFFFFFFF, target_system, target_component, SETPOINT_FRAME,
-        SETPOINT_TYPE_MASK, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-        float(a[0]), float(a[1]), float(a[2]), 0.0, 0.0)
+    return a
+
+
+_SPT = mavlink2.MAVLink_set_position_target_local_ned_message
+assert _SPT.ordered_fieldnames == [
+    "time_boot_ms", "x", "y", "z", "vx", "vy", "vz", "afx", "afy", "afz", "yaw", "yaw_rate",
+    "type_mask", "target_system", "target_component", "coordinate_frame"]
+
+
+def setpoint_frame(accel_ned_mps2, time_boot_ms: int, target_system: int, target_component: int,
+                   seq: int, src_system: int, src_component: int) -> bytes:
+    """encode_setpoint's message packed, unsigned, by a sender whose next sequence number
+    is ``seq``: the same bytes as pymavlink's pack (messages.mavlink_datagram.pack_frame),
+    a fifth of the cost on a 50 Hz loop. Raises ValueError as encode_setpoint does."""
+    a = setpoint_accel(accel_ned_mps2)
+    return pack_frame(_SPT, (int(time_boot_ms) & 0xFFFFFFFF, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                             a[0], a[1], a[2], 0.0, 0.0, SETPOINT_TYPE_MASK, target_system,
+                             target_component, SETPOINT_FRAME), seq, src_system, src_component)
 
 
 def accel_refusal(a) -> str | None:
@@ -249,12 +273,33 @@ def encode_attitude_target(roll_rad: float, pitch_rad: float, throttle: float,
                            ) -> mavlink2.MAVLink_set_attitude_target_message:
     """SET_ATTITUDE_TARGET for a roll, pitch (yaw 0: neither autopilot controls it) and a
     throttle 0..1. Raises ValueError for a non-finite value (never on the wire)."""
+    q, thrust = _attitude_values(roll_rad, pitch_rad, throttle)
+    return mavlink2.MAVLink_set_attitude_target_message(
+        int(time_boot_ms) & 0xFFFFFFFF, target_system, target_component, ATTITUDE_TYPE_MASK,
+        q, 0.0, 0.0, 0.0, thrust)
+
+
+def _attitude_values(roll_rad: float, pitch_rad: float, throttle: float) -> tuple[list[float], float]:
     if not all(math.isfinite(v) for v in (roll_rad, pitch_rad, throttle)):
         raise ValueError(f"attitude {roll_rad}, {pitch_rad}, {throttle}: not finite")
     q = [float(v) for v in quat_from_euler(roll_rad, pitch_rad, 0.0)]
-    return mavlink2.MAVLink_set_attitude_target_message(
-        int(time_boot_ms) & 0xFFFFFFFF, target_system, target_component, ATTITUDE_TYPE_MASK,
-        q, 0.0, 0.0, 0.0, float(min(max(throttle, 0.0), 1.0)))
+    return q, float(min(max(throttle, 0.0), 1.0))
+
+
+_SAT = mavlink2.MAVLink_set_attitude_target_message
+assert _SAT.ordered_fieldnames == [
+    "time_boot_ms", "q", "body_roll_rate", "body_pitch_rate", "body_yaw_rate", "thrust",
+    "target_system", "target_component", "type_mask"]
+
+
+def attitude_target_frame(roll_rad: float, pitch_rad: float, throttle: float, time_boot_ms: int,
+                          target_system: int, target_component: int, seq: int, src_system: int,
+                          src_component: int) -> bytes:
+    """encode_attitude_target's message packed, unsigned, as setpoint_frame is."""
+    q, thrust = _attitude_values(roll_rad, pitch_rad, throttle)
+    return pack_frame(_SAT, (int(time_boot_ms) & 0xFFFFFFFF, *q, 0.0, 0.0, 0.0, thrust,
+                             target_system, target_component, ATTITUDE_TYPE_MASK),
+                      seq, src_system, src_component)
 
 
 @dataclass(frozen=True)

@@ -121,6 +121,20 @@ def test_state_round_trip_within_the_documented_precision():
     assert got.alt_m == pytest.approx(590.5, abs=1e-4)
 
 
+def test_an_unsigned_state_frame_is_what_pymavlink_packs_for_its_fields():
+    """encode_state packs unsigned frames itself (speed): pymavlink's FOLLOW_TARGET of the
+    same fields, from our sysid and with the state's seq as the frame's, is the oracle."""
+    raw = mavlink2.MAVLink(None).parse_buffer(encode_state(B2, "paper"))[0]
+    src = mavlink2.MAVLink(None, srcSystem=2, srcComponent=191)
+    src.seq = 70_000 & 0xFF
+    ref = src.follow_target_encode(raw.timestamp, raw.est_capabilities, raw.lat, raw.lon, raw.alt,
+                                   raw.vel, raw.acc, raw.attitude_q, raw.rates, raw.position_cov,
+                                   raw.custom_state)
+    assert encode_state(B2, "paper") == bytes(ref.pack(src))
+    assert raw.est_capabilities == 3 and raw.lat == 471234567 and raw.lon == 87654321
+    assert raw.get_seq() == 70_000 % 256 and raw.get_srcComponent() == 191
+
+
 def test_position_is_exact_to_well_below_a_centimetre_even_far_out():
     # float32 alone would be off by up to 3 cm at 1e6 m (half ulp 0.031 m); hi + lo is not.
     far = VehicleState(3, 1, 1_767_225_600.0, (577_000.123, -577_000.987, -577_000.004), (0.0, 0.0, 0.0),

@@ -30,6 +30,8 @@ from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
+from messages.mavlink_datagram import frame_fields
+
 from messages.bus import (
     COMPANION_COMPID,
     MAX_POS_M,
@@ -197,7 +199,7 @@ def test_state_fields_unpacked_as_pymavlink_decodes_them(vel, acc, rates, custom
     """The bus decoder unpacks FOLLOW_TARGET itself (speed); pymavlink's MAVLink.decode is
     the oracle: same values field for field, and None exactly where pymavlink refuses
     (CRC, another message). A zero tail is cut from the payload by MAVLink 2."""
-    from messages.bus import _AT, _follow_target_fields
+    from messages.bus import _AT
     frame = bytearray(_raw_frame(3, 1234, 3, lat, 5, 1.5, vel, acc, [0.0] * 4, rates,
                                  [0.0] * 3, 0 if zero_tail else custom))
     if damage == "flip":
@@ -219,7 +221,7 @@ def test_state_fields_unpacked_as_pymavlink_decodes_them(vel, acc, rates, custom
             ref = None
     except mavlink2.MAVError:
         ref = None
-    ours = _follow_target_fields(bytearray(frame))
+    ours = frame_fields(bytearray(frame), mavlink2.MAVLink_follow_target_message)
     if ref is None:
         assert ours is None
         return

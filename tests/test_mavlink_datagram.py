@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mav
 
-from messages.mavlink_datagram import datagram_messages
+from messages.mavlink_datagram import FrameFields, datagram_messages, pack_frame
 from messages.signing import SignatureFirstMAVLink, setup_signing
 
 KEY = bytes(range(32))
@@ -153,3 +153,60 @@ def test_a_frame_cut_short_is_said_whether_wanted_or_not():
     for wanted in (frozenset({_HB}), frozenset({_LPN})):
         _, cut = datagram_messages(mav.MAVLink(None), GOOD[1] + GOOD[0][:-1], wanted)
         assert cut
+
+
+# -- as_fields and pack_frame: pymavlink's decode and pack are the oracles -------------
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(_piece(), min_size=1, max_size=4))
+def test_as_fields_gives_what_pymavlink_decodes_field_for_field(pieces):
+    """The same frames refused (bad CRC) and accepted, each accepted one's fields equal to
+    the message object's, in wire order; signed frames still come as message objects."""
+    data = b"".join(pieces)
+    ids = frozenset({_LPN, _HB})
+    every, cut = datagram_messages(mav.MAVLink(None), data)
+    fast, cut_fast = datagram_messages(mav.MAVLink(None), data, as_fields=ids)
+    assert cut_fast == cut and len(fast) == len(every)
+    for f, m in zip(fast, every):
+        if isinstance(f, FrameFields):
+            assert m.get_msgId() == f.msgid and not m.get_signed()
+            assert (f.src_system, f.src_component) == (m.get_srcSystem(), m.get_srcComponent())
+            assert list(f.fields) == [getattr(m, k) for k in type(m).ordered_fieldnames]
+        else:
+            assert type(f) is type(m) and _reason(f) == _reason(m)
+            if isinstance(m, mav.MAVLink_bad_data) and "CRC" in m.reason:
+                assert "CRC" in f.reason
+
+
+def test_a_payload_cut_by_mavlink2_is_padded_back_and_an_unknown_extension_cut():
+    # LOCAL_POSITION_NED with vz = 0: its last four bytes are zeros, cut on the wire.
+    frame = _SRC.local_position_ned_encode(7, 1.0, 2.0, 3.0, 4.0, 5.0, 0.0).pack(_SRC)
+    assert frame[1] == 24
+    (f,), _ = datagram_messages(mav.MAVLink(None), frame, as_fields=frozenset({_LPN}))
+    assert f.fields == (7, 1.0, 2.0, 3.0, 4.0, 5.0, 0.0)
+    body = bytes(frame[10:-2]) + bytes(4) + b"\x01\x02"      # 30 bytes: 2 we don't know
+    head = bytes([0xFD, len(body)]) + frame[2:10]
+    crc = mav.x25crc(head[1:] + body)
+    crc.accumulate(bytes([mav.MAVLink_local_position_ned_message.crc_extra]))
+    (g,), _ = datagram_messages(mav.MAVLink(None), head + body + crc.crc.to_bytes(2, "little"),
+                                as_fields=frozenset({_LPN}))
+    assert g.fields == f.fields
+
+
+_f32 = st.floats(width=32, allow_nan=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(seq=st.integers(0, 255), boot=st.integers(0, 2**32 - 1), a=st.lists(_f32, min_size=3, max_size=3),
+       q=st.lists(_f32, min_size=4, max_size=4), thrust=_f32, ids=st.integers(0, 255))
+def test_pack_frame_is_pymavlinks_pack_bit_for_bit(seq, boot, a, q, thrust, ids):
+    """Including the zero tail MAVLink 2 cuts (a = 0 and ids = 0 end in zeros)."""
+    src = mav.MAVLink(None, 7, 191)
+    src.seq = seq
+    spt = mav.MAVLink_set_position_target_local_ned_message(
+        boot, ids, ids, 1, 3135, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, *a, 0.0, 0.0)
+    sat = mav.MAVLink_set_attitude_target_message(boot, ids, ids, ids, q, 0.0, 0.0, 0.0, thrust)
+    for msg in (spt, sat):
+        wire = [getattr(msg, k) for k in type(msg).ordered_fieldnames]
+        flat = [v for w in wire for v in (w if isinstance(w, list) else [w])]
+        assert pack_frame(type(msg), tuple(flat), seq, 7, 191) == bytes(msg.pack(src))

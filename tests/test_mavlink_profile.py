@@ -81,3 +81,25 @@ def test_default_rates_give_the_companion_30_hz_or_more_of_state():
         assert mp.COMPANION_STREAM_RATES_HZ[name] >= 30.0
     assert mp.COMPANION_STREAM_RATES_HZ["HEARTBEAT"] == 1.0
     assert set(mp.GCS_STREAM_RATES_HZ) == set(mp.COMPANION_STREAM_RATES_HZ)
+
+
+@pytest.mark.parametrize("seq", [0, 1, 255])
+def test_unsigned_frames_are_the_encoded_messages_packed_by_pymavlink(seq):
+    """setpoint_frame and attitude_target_frame (the companion's 50 Hz path, no message
+    object) against encode_* packed by pymavlink with that sequence number."""
+    src = mav.MAVLink(None, 3, 191)
+    src.seq = seq
+    a = np.array([0.25, -1.5, 3.0])
+    assert mp.setpoint_frame(a, 123456, 3, 1, seq, 3, 191) == bytes(
+        mp.encode_setpoint(a, 123456, 3, 1).pack(src))
+    assert mp.attitude_target_frame(0.3, -0.1, 0.6, 99, 3, 1, seq, 3, 191) == bytes(
+        mp.encode_attitude_target(0.3, -0.1, 0.6, 99, 3, 1).pack(src))
+
+
+def test_unsigned_frames_refuse_what_the_encoders_refuse():
+    with pytest.raises(ValueError, match="not finite"):
+        mp.setpoint_frame([math.nan, 0.0, 0.0], 1, 3, 1, 0, 3, 191)
+    with pytest.raises(ValueError, match="100"):
+        mp.setpoint_frame([101.0, 0.0, 0.0], 1, 3, 1, 0, 3, 191)
+    with pytest.raises(ValueError, match="not finite"):
+        mp.attitude_target_frame(0.1, math.inf, 0.5, 1, 3, 1, 0, 3, 191)
