@@ -149,6 +149,11 @@ def as_arrays(s: VehicleState) -> VehicleState:
                         lat_deg=s.lat_deg, lon_deg=s.lon_deg, alt_m=s.alt_m, valid=s.valid)
 
 
+def _seq_of(item: tuple) -> int:
+    """The seq hint of a drained (sub_id, sample, payload)."""
+    return state_seq_hint(item[2])
+
+
 class BusNode:
     """Vehicle ``sysid``'s presence on swarm ``swarm_id``. ``drain()`` returns what came
     since the last call: (states of others, [(sysid, alive)]). It takes no states until
@@ -260,7 +265,7 @@ class BusNode:
         states: list[VehicleState] = []
         data = [(sub_id, s, s.payload.to_bytes()) for sub_id, s in samples]
         if len(self._subs) > 1:
-            data.sort(key=lambda x: state_seq_hint(x[2]))    # stable: one ring stays in order
+            data.sort(key=_seq_of)     # stable: one ring stays in order
         for sub_id, sample, payload in data:
             st = self._take(sub_id, sample, payload)
             if st is not None:

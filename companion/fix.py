@@ -65,7 +65,12 @@ from messages.bus import (
     MAX_SPEED_MPS,
     MIN_UTC_S,
 )
-from messages.frames import geodetic_to_ned, geodetic_to_ned_rows, ned_vector_between, ned_vector_between_rows
+from messages.frames import (
+    geodetic_to_ned_rows,
+    geodetic_to_ned_xyz,
+    ned_vector_between_rows,
+    ned_vector_between_xyz,
+)
 
 JUMP_GATE_M = 20.0          # 50 Hz fixes of a 15 m/s aircraft: 30 cm apart
 JUMP_ACCEL_MPS2 = 2 * 9.81  # what the aircraft can do between two fixes
@@ -102,10 +107,17 @@ def place_global_position(origin: Origin, lat_e7: int, lon_e7: int, alt_mm: int,
                           vy_cms: int, vz_cms: int) -> tuple[np.ndarray, np.ndarray, float, float, float]:
     """GLOBAL_POSITION_INT's fields -> (pos_ned_m, vel_ned_mps in the origin's axes, lat,
     lon, alt). The one conversion from an autopilot's position to the shared frame."""
+    p, v, lat, lon, alt = _place_floats(origin, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms, vz_cms)
+    return np.array(p), np.array(v), lat, lon, alt
+
+
+def _place_floats(origin: Origin, lat_e7: int, lon_e7: int, alt_mm: int, vx_cms: int,
+                  vy_cms: int, vz_cms: int):
+    """place_global_position with tuples of floats (what the supervisor reads)."""
     lat, lon, alt = lat_e7 * 1e-7, lon_e7 * 1e-7, alt_mm * 1e-3
-    pos = geodetic_to_ned(lat, lon, alt, origin.lat_deg, origin.lon_deg, origin.alt_m)
-    vel = ned_vector_between((vx_cms * 0.01, vy_cms * 0.01, vz_cms * 0.01), lat, lon,
-                             origin.lat_deg, origin.lon_deg)
+    pos = geodetic_to_ned_xyz(lat, lon, alt, origin.lat_deg, origin.lon_deg, origin.alt_m)
+    vel = ned_vector_between_xyz((vx_cms * 0.01, vy_cms * 0.01, vz_cms * 0.01), lat, lon,
+                                 origin.lat_deg, origin.lon_deg)
     return pos, vel, lat, lon, alt
 
 
@@ -214,10 +226,14 @@ class FixSupervisor:
             return self.on_global_position(time_boot_ms, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms,
                                            vz_cms, wall_s, placed)
         self._stale_run = 0
-        pos, vel, lat, lon, alt = placed if placed is not None else place_global_position(
-            self.origin, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms, vz_cms)
-        # Plain floats: numpy's sum and element reads on 3-vectors cost more than the maths.
-        p, v = pos.tolist(), vel.tolist()
+        if placed is not None:
+            pos, vel, lat, lon, alt = placed
+            p, v = pos.tolist(), vel.tolist()
+        else:
+            # Plain floats: numpy's sum and element reads on 3-vectors cost more than the maths.
+            p, v, lat, lon, alt = _place_floats(self.origin, lat_e7, lon_e7, alt_mm, vx_cms,
+                                                vy_cms, vz_cms)
+            pos = vel = None
         if not (math.isfinite(p[0] + p[1] + p[2] + v[0] + v[1] + v[2])
                 and math.hypot(*p) <= MAX_POS_M and math.hypot(*v) <= MAX_SPEED_MPS):
             self.counters["fix_invalid"] += 1
@@ -232,7 +248,9 @@ class FixSupervisor:
         self.state = FIX_OK
         self._last_good_wall_s = wall_s
         assert self.offset_ms is not None
-        return PlacedFix((time_boot_ms + self.offset_ms) / 1000.0, time_boot_ms, pos, vel, lat, lon, alt)
+        return PlacedFix((time_boot_ms + self.offset_ms) / 1000.0, time_boot_ms,
+                         np.array(p) if pos is None else pos, np.array(v) if vel is None else vel,
+                         lat, lon, alt)
 
     def _refuse(self, state: str) -> PlacedFix | None:
         """None, with ``state`` saying why (counted once per change)."""

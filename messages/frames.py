@@ -134,11 +134,17 @@ def ned_to_geodetic(pos_ned_m, lat0_deg: float, lon0_deg: float,
 def geodetic_to_ned(lat_deg: float, lon_deg: float, alt_m: float, lat0_deg: float,
                     lon0_deg: float, alt0_m: float) -> np.ndarray:
     """Inverse of ``ned_to_geodetic``: a geodetic position in the NED frame of the origin."""
+    return np.array(geodetic_to_ned_xyz(lat_deg, lon_deg, alt_m, lat0_deg, lon0_deg, alt0_m))
+
+
+def geodetic_to_ned_xyz(lat_deg: float, lon_deg: float, alt_m: float, lat0_deg: float,
+                        lon0_deg: float, alt0_m: float) -> tuple[float, float, float]:
+    """``geodetic_to_ned`` as a tuple of floats (a 50 Hz loop that reads the numbers)."""
     x, y, z = geodetic_to_ecef(lat_deg, lon_deg, alt_m)
     (x0, y0, z0), (an, ae, ad) = _origin(lat0_deg, lon0_deg, alt0_m)
     dx, dy, dz = x - x0, y - y0, z - z0
-    return np.array([an[0] * dx + an[1] * dy + an[2] * dz, ae[0] * dx + ae[1] * dy,
-                     ad[0] * dx + ad[1] * dy + ad[2] * dz])
+    return (an[0] * dx + an[1] * dy + an[2] * dz, ae[0] * dx + ae[1] * dy,
+            ad[0] * dx + ad[1] * dy + ad[2] * dz)
 
 
 def ned_vector_between(vec_ned, lat_from_deg: float, lon_from_deg: float,
@@ -146,12 +152,19 @@ def ned_vector_between(vec_ned, lat_from_deg: float, lon_from_deg: float,
     """A vector (a velocity) given in the NED axes at one point, in the NED axes at
     another. The axes turn by about distance / 6371 km: 0.09 deg over 10 km, 2.4 cm/s
     at 15 m/s, so a velocity read at the aircraft is turned into the origin's frame."""
+    return np.array(ned_vector_between_xyz(vec_ned, lat_from_deg, lon_from_deg, lat_to_deg,
+                                           lon_to_deg))
+
+
+def ned_vector_between_xyz(vec_ned, lat_from_deg: float, lon_from_deg: float,
+                           lat_to_deg: float, lon_to_deg: float) -> tuple[float, float, float]:
+    """``ned_vector_between`` as a tuple of floats."""
     vn, ve, vd = map(float, vec_ned)
     an, ae, ad = _ned_axes(lat_from_deg, lon_from_deg)
     x, y, z = (an[j] * vn + ae[j] * ve + ad[j] * vd for j in range(3))
     bn, be, bd = _ned_axes(lat_to_deg, lon_to_deg)
-    return np.array([bn[0] * x + bn[1] * y + bn[2] * z, be[0] * x + be[1] * y,
-                     bd[0] * x + bd[1] * y + bd[2] * z])
+    return (bn[0] * x + bn[1] * y + bn[2] * z, be[0] * x + be[1] * y,
+            bd[0] * x + bd[1] * y + bd[2] * z)
 
 
 # -- the same conversions over rows (the lockstep runner places 101 vehicles a tick) ----

@@ -30,8 +30,6 @@ from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
-from messages.mavlink_datagram import frame_fields
-
 from messages.bus import (
     COMPANION_COMPID,
     MAX_POS_M,
@@ -52,6 +50,7 @@ from messages.bus import (
     swarm_tag,
 )
 from messages.config import ConfigError
+from messages.mavlink_datagram import frame_fields
 from messages.mavlink_profile import (
     SETPOINT_ACCEL_ABSURD_MPS2,
     SETPOINT_FRAME,
