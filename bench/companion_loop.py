@@ -1,7 +1,7 @@
 """Benchmark of one formation-companion process: latency, CPU share, memory.
 
     python -m bench.companion_loop [--seconds 10] [--peers 10] [--rate 50] [--rounds 3]
-                              [--vs-zenoh-defaults]
+                              [--vs-zenoh-defaults] [--mesh-links N]
 
 Runs the real program (``python -m companion.cli``) as a child process, with a fake
 autopilot on loopback UDP feeding it GLOBAL_POSITION_INT (+ LOCAL_POSITION_NED, which it
@@ -105,12 +105,13 @@ def _mem_kib(pid: int) -> dict[str, int]:
 
 
 def run(seconds: float, peers: int, rate_hz: float, zenoh_runtime: str | None = None,
-        floor: bool = False, peer_every: int = 1) -> dict:
+        floor: bool = False, peer_every: int = 1, idle_links: int = 0) -> dict:
     """One measurement. ``zenoh_runtime``: the child's ZENOH_RUNTIME (None: the
     companion's own choice, companion.bus_node.ONE_WORKER_ZENOH_RUNTIME; "()": Zenoh's
     defaults). ``floor``: run bench.companion_floor instead of the companion.
     ``peer_every``: the peers publish every that many own fixes (the state rate is
-    rate_hz / peer_every)."""
+    rate_hz / peer_every). ``idle_links``: that many more Zenoh sessions connected to
+    the companion that publish nothing (the links a peer mesh gives each member)."""
     with tempfile.TemporaryDirectory() as tmp:
         udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         udp.bind(("127.0.0.1", 0))
@@ -135,9 +136,12 @@ def run(seconds: float, peers: int, rate_hz: float, zenoh_runtime: str | None = 
         cfg.insert_json5("connect/endpoints", f'["tcp/127.0.0.1:{zport}"]')
         fake = FakeAutopilot(SYSID, ("127.0.0.1", port))
         session = zenoh.open(cfg)
+        idle = [zenoh.open(cfg) for _ in range(idle_links)]
         try:
             return _drive(child, fake, session, seconds, peers, rate_hz, peer_every)
         finally:
+            for s in idle:
+                s.close()
             session.close()
             fake.close()
             child.terminate()
@@ -236,22 +240,28 @@ def main(argv=None) -> int:
     p.add_argument("--vs-zenoh-defaults", action="store_true",
                    help="in every round, also measure with Zenoh's default runtimes "
                         "(ZENOH_RUNTIME='()') instead of the companion's one worker")
+    p.add_argument("--mesh-links", type=int, default=0, metavar="N",
+                   help="in every round, also measure the companion with N more Zenoh "
+                        "sessions linked to it that publish nothing: what a peer mesh of "
+                        "N + 2 members costs each one in keep-alives alone")
     a = p.parse_args(argv)
     peer_every = max(1, round(a.rate / a.state_rate))
     # (label, ZENOH_RUNTIME, floor): the floor first, so each companion round has its
     # floor measured just before it, under the same load.
-    runs: list[tuple[str, str | None, bool]] = [
-        (FLOOR, None, True), ("companion, one Zenoh worker (its default)", None, False)]
+    runs: list[tuple[str, str | None, bool, int]] = [
+        (FLOOR, None, True, 0), ("companion, one Zenoh worker (its default)", None, False, 0)]
     if a.vs_zenoh_defaults:
-        runs.append(("companion, Zenoh's default runtimes", "()", False))
+        runs.append(("companion, Zenoh's default runtimes", "()", False, 0))
+    if a.mesh_links:
+        runs.append((f"companion with {a.mesh_links} idle mesh links", None, False, a.mesh_links))
     print(f"formation-companion at {a.rate:g} Hz, {a.peers} peers at {a.rate / peer_every:g} Hz, "
           f"{a.seconds:g} s window "
           f"(after {WARMUP_S:g} s warm-up)")
-    cpu: dict[str, list[float]] = {label: [] for label, _, _ in runs}
+    cpu: dict[str, list[float]] = {label: [] for label, _, _, _ in runs}
     for k in range(a.rounds):
-        for label, runtime, floor in runs:
+        for label, runtime, floor, links in runs:
             print(f" round {k + 1}, {label}")
-            r = run(a.seconds, a.peers, a.rate, runtime, floor, peer_every)
+            r = run(a.seconds, a.peers, a.rate, runtime, floor, peer_every, links)
             cpu[label].append(r["cpu_share"])
             _print(r)
     for label, shares in cpu.items():
@@ -259,7 +269,7 @@ def main(argv=None) -> int:
         print(f"CPU, {label}, {len(pct)} rounds: lowest {pct.min():.1f} %, median "
               f"{np.median(pct):.1f} %, highest {pct.max():.1f} %")
     floor_cpu = np.array(cpu[FLOOR])
-    for label, _, floor in runs[1:]:
+    for label, *_ in runs[1:]:
         mine = np.array(cpu[label])
         print(f"CPU, {label} / floor, round by round: {', '.join(f'{x:.2f}' for x in mine / floor_cpu)};"
               f" above the floor: {', '.join(f'{100 * x:.1f}' for x in mine - floor_cpu)} %"

@@ -1,11 +1,15 @@
 """Distributed run: one formation-sitl for every vehicle, one formation-companion each.
 
 Real processes on real links: MAVLink 2 over UDP on loopback between each vehicle and
-its companion, a Zenoh bus in peer mode between the companions (nothing to install or
-start: companion 1 listens on a loopback TCP endpoint, the others connect to it and the
-peers mesh by gossip; multicast scouting stays off so two runs on one machine never
-meet). The launcher watches the bus (liveliness, states) for progress, starts the SITL
-once every companion is on the bus, and ends every child on every exit path: the run's
+its companion, a Zenoh bus between the companions through a router the launcher opens
+on a free loopback TCP port (swarm.router: eclipse-zenoh's own, nothing to install);
+every companion is a client of it, as on several hosts; multicast scouting stays off
+so two runs on one machine never meet. Why not peers: peers that meet at one entry
+peer mesh by gossip, so each companion held a link to every other one, and the links'
+keep-alives alone cost a companion of a 31-vehicle swarm 2 % of a core more than one
+with a single link (README, performance): its cost grew with the swarm. The launcher
+watches the bus (liveliness, states) for progress, starts the SITL once every companion
+is on the bus, and ends every child on every exit path: the run's
 end, an error, Ctrl-C. Children also die with the launcher (PR_SET_PDEATHSIG), so a
 SIGKILLed launcher leaves no process behind.
 
@@ -53,6 +57,7 @@ from messages.signing import BusSigner
 from swarm.faults import JOURNAL, KillCompanion, LinkCut, LoseVehicle
 from swarm.progress import EVERY_S, progress_line
 from swarm.relay import UdpRelay
+from swarm.router import Router
 from swarm.scenario import Scenario
 from swarm.security import RunKeys, run_keys
 
@@ -134,14 +139,14 @@ class Hosting:
 class Ports:
     companion_base: int     # vehicle K <-> its companion on companion_base + K - 1
     gcs: int
-    zenoh: int              # companion 1's Zenoh listen port (one host)
-    router: str | None = None   # several hosts: every session a client of this router
+    zenoh: int              # one host: the run's router listens here
+    router: str | None = None   # every session a client of this router (run_distributed
+                                # sets it: the swarm's, or tcp/127.0.0.1:zenoh)
 
     def bus_options(self) -> ZenohOptions:
         """The launcher's own Zenoh session, on the bus as the companions are."""
-        if self.router is not None:
-            return ZenohOptions(connect=[self.router], multicast=False, mode="client")
-        return ZenohOptions(connect=[_endpoint(self.zenoh)], multicast=False)
+        assert self.router is not None
+        return ZenohOptions(connect=[self.router], multicast=False, mode="client")
 
     @classmethod
     def free(cls, n_vehicles: int) -> "Ports":
@@ -187,13 +192,10 @@ def companion_cmd(scenario: Scenario, sysid: int, ports: Ports,
            "--mute-unread-streams"]
     if keys is not None and keys.origin in ("run", "given"):
         cmd += ["--bus-key", str(keys.key_file)]
-    if ports.router is not None:
-        # A client talks to its router only: the hosts' traffic goes through it, and no
-        # session tries the other hosts' addresses (a peer would, from gossip).
-        return cmd + ["--zenoh-connect", ports.router, "--zenoh-mode", "client"]
-    if sysid == scenario.sysids[0]:
-        return cmd + ["--zenoh-listen", _endpoint(ports.zenoh)]
-    return cmd + ["--zenoh-connect", _endpoint(ports.zenoh)]
+    # A client talks to its router only: one link whatever the swarm's size, and no
+    # session tries the other hosts' addresses (a peer would, from gossip).
+    assert ports.router is not None
+    return cmd + ["--zenoh-connect", ports.router, "--zenoh-mode", "client"]
 
 
 def sitl_cmd(scenario: Scenario, out_dir: Path, ports: Ports, duration_s: float,
@@ -325,8 +327,21 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
         keys = run_keys(scenario.companion.key_file, scenario.companion.key_where, out_dir,
                         insecure=False)
     ports = ports or Ports.free(max(scenario.sysids))
+    router = None
     if hosting is not None:
         ports = replace(ports, router=hosting.router)
+    else:
+        router = Router([_endpoint(ports.zenoh)], scenario.companion.settings.liveliness_lease_s)
+        ports = replace(ports, router=_endpoint(ports.zenoh))
+    try:
+        return _fly(scenario, out_dir, duration, speedup, show, ports, keys, hosting)
+    finally:
+        if router is not None:         # after every companion is gone (run.close)
+            router.close()
+
+
+def _fly(scenario: Scenario, out_dir: Path, duration: float, speedup: float, show,
+         ports: Ports, keys: RunKeys, hosting: Hosting | None) -> Pace:
     run = _DistributedRun(scenario, out_dir, ports, keys, show, hosting)
     try:
         run.start_companions()
