@@ -6,8 +6,8 @@ on a free loopback TCP port (swarm.router: eclipse-zenoh's own, nothing to insta
 every companion is a client of it, as on several hosts; multicast scouting stays off
 so two runs on one machine never meet. Why not peers: peers that meet at one entry
 peer mesh by gossip, so each companion held a link to every other one, and the links'
-keep-alives alone cost a companion of a 31-vehicle swarm 2 % of a core more than one
-with a single link (README, performance): its cost grew with the swarm. The launcher
+keep-alives alone cost a companion of a 31-vehicle swarm 1-2 % of a core more than
+one with a single link (docs/references.md, Zenoh): its cost grew with the swarm. The launcher
 watches the bus (liveliness, states) for progress, starts the SITL once every companion
 is on the bus, and ends every child on every exit path: the run's
 end, an error, Ctrl-C. Children also die with the launcher (PR_SET_PDEATHSIG), so a
