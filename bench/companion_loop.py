@@ -1,7 +1,7 @@
 """Benchmark of one formation-companion process: latency, CPU share, memory.
 
     python -m bench.companion_loop [--seconds 10] [--peers 10] [--rate 50] [--rounds 3]
-                              [--vs-zenoh-defaults] [--mesh-links N]
+                              [--vs-zenoh-defaults] [--mesh-links N] [--baseline WORKTREE]
 
 Runs the real program (``python -m companion.cli``) as a child process, with a fake
 autopilot on loopback UDP feeding it GLOBAL_POSITION_INT (+ LOCAL_POSITION_NED, which it
@@ -105,13 +105,15 @@ def _mem_kib(pid: int) -> dict[str, int]:
 
 
 def run(seconds: float, peers: int, rate_hz: float, zenoh_runtime: str | None = None,
-        floor: bool = False, peer_every: int = 1, idle_links: int = 0) -> dict:
+        floor: bool = False, peer_every: int = 1, idle_links: int = 0,
+        checkout: Path | None = None) -> dict:
     """One measurement. ``zenoh_runtime``: the child's ZENOH_RUNTIME (None: the
     companion's own choice, companion.bus_node.ONE_WORKER_ZENOH_RUNTIME; "()": Zenoh's
     defaults). ``floor``: run bench.companion_floor instead of the companion.
     ``peer_every``: the peers publish every that many own fixes (the state rate is
     rate_hz / peer_every). ``idle_links``: that many more Zenoh sessions connected to
-    the companion that publish nothing (the links a peer mesh gives each member)."""
+    the companion that publish nothing (the links a peer mesh gives each member).
+    ``checkout``: run the companion of that source tree (an older commit's worktree)."""
     with tempfile.TemporaryDirectory() as tmp:
         udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         udp.bind(("127.0.0.1", 0))
@@ -128,8 +130,11 @@ def run(seconds: float, peers: int, rate_hz: float, zenoh_runtime: str | None = 
             cmd = [sys.executable, "-m", "companion.cli", "--sysid", str(SYSID), "--config", str(path),
                    "--mavlink", f"udpin:127.0.0.1:{port}", "--no-multicast",
                    "--zenoh-listen", f"tcp/127.0.0.1:{zport}"]
-        child = subprocess.Popen(cmd, stdin=subprocess.DEVNULL,
-            stderr=subprocess.PIPE, text=True, env=_child_env(zenoh_runtime))
+        env = _child_env(zenoh_runtime)
+        if checkout is not None:       # -m puts the working directory first on sys.path
+            env["PYTHONPATH"] = str(checkout)
+        child = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, cwd=checkout,
+            stderr=subprocess.PIPE, text=True, env=env)
         cfg = zenoh.Config()
         cfg.insert_json5("mode", '"peer"')
         cfg.insert_json5("scouting/multicast/enabled", "false")
@@ -244,24 +249,31 @@ def main(argv=None) -> int:
                    help="in every round, also measure the companion with N more Zenoh "
                         "sessions linked to it that publish nothing: what a peer mesh of "
                         "N + 2 members costs each one in keep-alives alone")
+    p.add_argument("--baseline", type=Path, metavar="WORKTREE",
+                   help="in every round, also measure the companion of an older checkout "
+                        "(git worktree add /tmp/base COMMIT), beside this one's")
     a = p.parse_args(argv)
     peer_every = max(1, round(a.rate / a.state_rate))
     # (label, ZENOH_RUNTIME, floor): the floor first, so each companion round has its
     # floor measured just before it, under the same load.
-    runs: list[tuple[str, str | None, bool, int]] = [
-        (FLOOR, None, True, 0), ("companion, one Zenoh worker (its default)", None, False, 0)]
+    runs: list[tuple[str, str | None, bool, int, Path | None]] = [
+        (FLOOR, None, True, 0, None),
+        ("companion, one Zenoh worker (its default)", None, False, 0, None)]
     if a.vs_zenoh_defaults:
-        runs.append(("companion, Zenoh's default runtimes", "()", False, 0))
+        runs.append(("companion, Zenoh's default runtimes", "()", False, 0, None))
     if a.mesh_links:
-        runs.append((f"companion with {a.mesh_links} idle mesh links", None, False, a.mesh_links))
+        runs.append((f"companion with {a.mesh_links} idle mesh links", None, False, a.mesh_links,
+                     None))
+    if a.baseline:
+        runs.append((f"companion of {a.baseline}", None, False, 0, a.baseline.resolve()))
     print(f"formation-companion at {a.rate:g} Hz, {a.peers} peers at {a.rate / peer_every:g} Hz, "
           f"{a.seconds:g} s window "
           f"(after {WARMUP_S:g} s warm-up)")
-    cpu: dict[str, list[float]] = {label: [] for label, _, _, _ in runs}
+    cpu: dict[str, list[float]] = {label: [] for label, *_ in runs}
     for k in range(a.rounds):
-        for label, runtime, floor, links in runs:
+        for label, runtime, floor, links, checkout in runs:
             print(f" round {k + 1}, {label}")
-            r = run(a.seconds, a.peers, a.rate, runtime, floor, peer_every, links)
+            r = run(a.seconds, a.peers, a.rate, runtime, floor, peer_every, links, checkout)
             cpu[label].append(r["cpu_share"])
             _print(r)
     for label, shares in cpu.items():
@@ -274,6 +286,10 @@ def main(argv=None) -> int:
         print(f"CPU, {label} / floor, round by round: {', '.join(f'{x:.2f}' for x in mine / floor_cpu)};"
               f" above the floor: {', '.join(f'{100 * x:.1f}' for x in mine - floor_cpu)} %"
               f"   (target: companion <= 4 %)")
+    if a.baseline:
+        ours, base = np.array(cpu[runs[1][0]]), np.array(cpu[runs[-1][0]])
+        print(f"CPU, companion of {a.baseline} / this one, round by round: "
+              f"{', '.join(f'{x:.2f}' for x in base / ours)}")
     return 0
 
 
