@@ -3,8 +3,10 @@
 A .tlog is what QGroundControl writes: per record a big-endian uint64 timestamp (us)
 then one raw MAVLink frame. pymavlink's mavutil reads these files (tests check it does);
 here the records are split by their headers and only the messages the report needs are
-decoded, by pymavlink's own MAVLink.decode (CRC checked, MAVLink 2 zero-truncation
-undone), which is several times faster than mavutil.recv_match over every message.
+decoded, all frames of a type at once by numpy as pymavlink's MAVLink.decode does (CRC
+checked, MAVLink 2 zero-truncation undone; any frame that is not plain unsigned MAVLink 2
+with a good CRC by MAVLink.decode itself), several times faster than mavutil.recv_match
+over every message.
 A torn last record (a process killed mid-write) ends the reading; bad frames are
 skipped and counted.
 
@@ -24,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from companion.fix import Origin, place_global_position
+from companion.fix import Origin, place_global_position_rows
 
 _V2, _V1 = 0xFD, 0xFE
 _SIGNED = 0x01
@@ -81,42 +83,150 @@ def read_track(path: str | Path, sysid: int | None, origin: Origin,
                start_us: int | None = None) -> Track:
     """``start_us``: the run's start (default: this log's first record)."""
     data = Path(path).read_bytes()
-    decoder = mav.MAVLink(None)
-    decoder.robust_parsing = True
-    rows: dict[int, tuple] = {}
-    sps: dict[int, tuple] = {}
-    bad = 0
-    want = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED}
-    for stamp, frame in frames(data):
-        if start_us is None:
-            start_us = stamp
-        if _msgid(frame) not in want:
-            continue
-        try:
-            msg = decoder.decode(bytearray(frame))
-        except Exception:  # noqa: BLE001 - pymavlink raises MAVError, struct and index errors
-            bad += 1
-            continue
-        if sysid is not None and msg.get_srcSystem() != sysid:
-            continue
+    starts, stamps, msgids = _records(data)
+    if start_us is None and len(stamps):
+        start_us = int(stamps[0])
+    buf = np.frombuffer(data, np.uint8)
+    gpi = _decoded(buf, data, starts[msgids == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT],
+                   mav.MAVLink_global_position_int_message)
+    ptl = _decoded(buf, data, starts[msgids == mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED],
+                   mav.MAVLink_position_target_local_ned_message)
+    bad = gpi.bad + ptl.bad
+
+    def rows(dec: _Decoded, keep: np.ndarray):
         # The vehicle sends the same stream on two links (companion, GCS): keep one row
-        # per time_boot_ms, timed by its stamp.
-        t_s = (stamp - start_us) / 1e6
-        if msg.get_msgId() == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            if msg.time_boot_ms not in rows:
-                pos, vel, *_ = place_global_position(origin, msg.lat, msg.lon, msg.alt,
-                                                     msg.vx, msg.vy, msg.vz)
-                rows[msg.time_boot_ms] = (t_s, *pos, *vel)
-        elif msg.type_mask & 0x0FFF == 0x0C3F:
-            sps.setdefault(msg.time_boot_ms, (t_s, msg.afx, msg.afy, msg.afz))
-    a = np.array([rows[k] for k in sorted(rows)], dtype=float).reshape(-1, 7)
-    sp = np.array([sps[k] for k in sorted(sps)], dtype=float).reshape(-1, 4)
-    return Track(sysid if sysid is not None else -1, a[:, 0], a[:, 1:4], a[:, 4:7],
-                 sp[:, 0], sp[:, 1:4], bad)
+        # per time_boot_ms (the first in the file), timed by its stamp.
+        keep = keep & (dec.sysid == sysid) if sysid is not None else keep
+        at = np.flatnonzero(keep)
+        _, first = np.unique(dec.fields["time_boot_ms"][at], return_index=True)
+        at = at[first]                                  # sorted by time_boot_ms
+        t_s = (stamps[msgids == dec.msgid][at] - (0 if start_us is None else start_us)) / 1e6
+        return at, t_s
+
+    at, t_s = rows(gpi, gpi.ok)
+    f = gpi.fields[at]
+    pos, vel, *_ = place_global_position_rows(origin, f["lat"], f["lon"], f["alt"],
+                                              f["vx"], f["vy"], f["vz"])
+    sp_at, sp_t = rows(ptl, ptl.ok & (ptl.fields["type_mask"] & 0x0FFF == 0x0C3F))
+    sp = ptl.fields[sp_at]
+    acc = np.column_stack([sp["afx"], sp["afy"], sp["afz"]]).astype(float).reshape(-1, 3)
+    return Track(sysid if sysid is not None else -1, t_s, np.asarray(pos, float).reshape(-1, 3),
+                 np.asarray(vel, float).reshape(-1, 3), sp_t, acc, bad)
 
 
-# From this many logs on, half are read in a forked child on the other core: decoding a
-# 101-vehicle run's logs took 3 s of its report.
+def _records(data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(offset of each complete record's frame, its stamp in us, its message id), as
+    ``frames`` splits them. Only the walk from header to header is per record here; the
+    rest is numpy over all of them (a 101-vehicle run's report read 400,000 records)."""
+    offsets = []
+    i, n = 0, len(data)
+    while i + 16 <= n:
+        magic = data[i + 8]
+        if magic == _V2:
+            length = 12 + data[i + 9] + (13 if data[i + 10] & _SIGNED else 0)
+        elif magic == _V1:
+            length = 8 + data[i + 9]
+        else:
+            break               # lost sync: not a tlog record boundary
+        if i + 8 + length > n:
+            break               # torn last record
+        offsets.append(i)
+        i += 8 + length
+    rec = np.array(offsets, dtype=np.int64)
+    buf = np.frombuffer(data, np.uint8)
+    # Big-endian uint64 stamps; a run's are far below 2**63.
+    stamps = np.zeros(len(rec), np.int64)
+    for k in range(8):
+        stamps = (stamps << 8) | buf[rec + k]
+    f = rec + 8
+    v2 = buf[f] == _V2 if len(f) else np.zeros(0, bool)
+    ids = np.where(v2, buf[np.minimum(f + 7, len(buf) - 1)].astype(np.int64)
+                   | (buf[np.minimum(f + 8, len(buf) - 1)].astype(np.int64) << 8)
+                   | (buf[np.minimum(f + 9, len(buf) - 1)].astype(np.int64) << 16),
+                   buf[np.minimum(f + 5, len(buf) - 1)].astype(np.int64))
+    return f, stamps, ids
+
+
+@dataclass
+class _Decoded:
+    msgid: int
+    fields: np.ndarray        # structured, one row per frame (zeros where not ok)
+    sysid: np.ndarray
+    ok: np.ndarray            # decoded (CRC good, or pymavlink took it)
+    bad: int
+
+
+def _x25(rows: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """MAVLink's CRC-16/MCRF4XX (X.25) of each row's first ``lengths`` bytes, as
+    pymavlink's x25crc: crc = 0xFFFF, then per byte tmp = b ^ (crc & 0xFF),
+    tmp ^= tmp << 4 (8 bits), crc = crc >> 8 ^ tmp << 8 ^ tmp << 3 ^ tmp >> 4."""
+    crc = np.full(len(rows), 0xFFFF, np.int64)
+    for c in range(rows.shape[1]):
+        tmp = (rows[:, c].astype(np.int64) ^ crc) & 0xFF
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        new = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+        crc = np.where(c < lengths, new, crc)
+    return crc
+
+
+def _decoded(buf: np.ndarray, data: bytes, at: np.ndarray, msgtype) -> _Decoded:
+    """The frames of one message type starting at offsets ``at``, decoded all at once:
+    unsigned MAVLink 2 frames whose CRC checks (every frame a run writes) by numpy, as
+    pymavlink's MAVLink.decode would (zero-truncated payloads padded back); any other
+    (MAVLink 1, signed, bad CRC) by MAVLink.decode itself, a raise counted as bad."""
+    names = msgtype.ordered_fieldnames
+    codes = msgtype.unpacker.format.lstrip("<")
+    dtype = np.dtype([(nm, "<" + code) for nm, code in zip(names, codes)])
+    size = dtype.itemsize
+    m = len(at)
+    fields = np.zeros(m, dtype)
+    sysid = np.zeros(m, np.int64)
+    ok = np.zeros(m, bool)
+    if m == 0:
+        return _Decoded(msgtype.id, fields, sysid, ok, 0)
+    last = len(buf) - 1
+    mlen = buf[np.minimum(at + 1, last)].astype(np.int64)
+    fast = (buf[at] == _V2) & (buf[np.minimum(at + 2, last)] & _SIGNED == 0)
+    # CRC over header[1:] + payload, then crc_extra.
+    span = 9 + mlen
+    cols = np.arange(9 + 255 + 1)[: int(span.max()) + 1]
+    idx = np.minimum(at[:, None] + 1 + cols[None, :], last)
+    rows = buf[idx]
+    rows[np.arange(m), span] = msgtype.crc_extra
+    crc_at = np.minimum(at + 10 + mlen, last - 1)
+    crc = buf[crc_at].astype(np.int64) | (buf[crc_at + 1].astype(np.int64) << 8)
+    fast &= _x25(rows, span + 1) == crc
+    pc = np.arange(size)
+    payload = np.where(pc[None, :] < mlen[:, None],
+                       buf[np.minimum(at[:, None] + 10 + pc[None, :], last)], 0).astype(np.uint8)
+    fields[fast] = np.ascontiguousarray(payload[fast]).view(dtype).reshape(-1)
+    sysid[fast] = buf[at[fast] + 5]
+    ok[fast] = True
+    bad = 0
+    slow = np.flatnonzero(~fast)
+    if len(slow):
+        decoder = mav.MAVLink(None)
+        decoder.robust_parsing = True
+        for r in slow.tolist():
+            a = int(at[r])
+            v2 = data[a] == _V2
+            length = (12 + data[a + 1] + (13 if data[a + 2] & _SIGNED else 0)) if v2 \
+                else 8 + data[a + 1]
+            try:
+                msg = decoder.decode(bytearray(data[a:a + length]))
+            except Exception:  # noqa: BLE001 - pymavlink raises MAVError, struct and index errors
+                bad += 1
+                continue
+            if msg.get_msgId() != msgtype.id:
+                continue
+            fields[r] = tuple(getattr(msg, nm) for nm in names)
+            sysid[r] = msg.get_srcSystem()
+            ok[r] = True
+    return _Decoded(msgtype.id, fields, sysid, ok, bad)
+
+
+# From this many logs on, half are read in a forked child on the other core: a
+# 101-vehicle run's logs take 0.6 s to read (3 s when each frame went through pymavlink).
 PARALLEL_FROM = 16
 
 
