@@ -29,8 +29,15 @@ class TlogWriter:
         self._buf = bytearray()
 
     def record(self, frame: bytes, sim_time_s: float) -> None:
-        self._buf += _STAMP.pack(self.epoch_us + int(sim_time_s * 1e6))
-        self._buf += frame
+        self.write_records(self.stamped(frame, sim_time_s))
+
+    def stamped(self, frame: bytes, sim_time_s: float) -> bytes:
+        """The record of ``frame`` at ``sim_time_s``: its stamp, then the frame."""
+        return _STAMP.pack(self.epoch_us + int(sim_time_s * 1e6)) + frame
+
+    def write_records(self, records: bytes) -> None:
+        """Whole records (``stamped``), one after the other."""
+        self._buf += records
         if len(self._buf) >= FLUSH_BYTES:
             self.flush()
 

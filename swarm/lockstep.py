@@ -57,6 +57,7 @@ from sitl.modes import Mode
 from sitl.params import param_table_for
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4, VehicleControl
+from swarm import tlog_rows
 from swarm.fault_model import BusModel, CompanionModel, InterestModel, WindModel
 from swarm.faults import JOURNAL, BusDrop, BusLatency
 from swarm.scenario import Scenario
@@ -356,19 +357,20 @@ def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet) -> No
 
 class _Logs:
     """The vehicles' tlogs. Building and packing the messages (67 a vehicle-second) cost a
-    101-vehicle run a fifth of its time, so a forked child does it on the other core from
-    each logged tick's FleetSnapshot, with the same builders in the same order: the same
-    bytes as writing here (which it does where there is no fork)."""
+    101-vehicle run a fifth of its time, so a forked child does it on the other core, and
+    packs them all at once (swarm.tlog_rows) from each logged tick's fleet arrays: the
+    same bytes as the builders in the same order (which it does here where there is no
+    fork)."""
 
     def __init__(self, paths, sysids, homes, origin, every, frames):
         self._args = (paths, sysids, homes, origin, every, frames)
         self._conn: Any = None      # multiprocessing's Connection and ForkProcess
         self._child: Any = None
-        self._here: tuple | None = None
+        self._here: _TlogBatch | None = None
         try:
             ctx = multiprocessing.get_context("fork")
         except ValueError:
-            self._here = _open_logs(*self._args)
+            self._here = _TlogBatch(*self._args)
             return
         receive, self._conn = ctx.Pipe(duplex=False)
         self._child = ctx.Process(target=_log_child, args=(receive, *self._args), daemon=True)
@@ -376,14 +378,14 @@ class _Logs:
         receive.close()
 
     def write(self, k: int, t: float, fleet, cmd, personalities) -> None:
+        # The arrays the builders read, copied (the fleet steps in place) and, to the
+        # child, pickled as arrays (a FleetSnapshot's lists of floats cost the parent ten
+        # times more to send).
+        arrays = ({a: np.array(getattr(fleet, a)) for a in _FLEET_ARRAYS},
+                  {a: np.array(getattr(cmd, a)) for a in _COMMAND_ARRAYS if hasattr(cmd, a)})
         if self._here is not None:
-            snap = streams.FleetSnapshot(fleet, cmd, LOCKSTEP_EPOCH_US)
-            _log_snapshot(k, t, snap, personalities, *self._here)
+            self._here.add(k, t, arrays, personalities)
             return
-        # The arrays the snapshot reads, pickled as arrays (a FleetSnapshot's lists of
-        # floats cost the parent ten times more to send); the child makes the snapshot.
-        arrays = ({a: getattr(fleet, a) for a in _FLEET_ARRAYS},
-                  {a: getattr(cmd, a) for a in _COMMAND_ARRAYS if hasattr(cmd, a)})
         try:
             self._conn.send((k, t, arrays, personalities))
         except (BrokenPipeError, ConnectionResetError):
@@ -392,8 +394,7 @@ class _Logs:
 
     def close(self) -> None:
         if self._here is not None:
-            for log in self._here[0]:
-                log.writer.close()
+            self._here.close()
             return
         if self._conn is not None:
             try:
@@ -412,33 +413,80 @@ class _Logs:
 _FLEET_ARRAYS = ("time_s", "pos_ned_m", "vel_ned_mps", "euler_rad", "quat_wxyz", "rates_body_rps",
                  "airspeed_mps", "throttle")
 _COMMAND_ARRAYS = ("mode", "armed", "accel_ned_mps2", "hold_alt_m", "hold_speed_mps", "attitude")
+# Logged ticks packed at once: numpy's per-call cost spread over this many ticks' rows.
+BATCH_TICKS = 50
 
 
-def _open_logs(paths, sysids, homes, origin, every, frames):
-    logs = [_VehicleLog(p, s, LOCKSTEP_EPOCH_US) for p, s in zip(paths, sysids)]
-    return logs, homes, origin, every, frames
+class _TlogBatch:
+    """The open tlogs and the logged ticks not yet written. Every BATCH_TICKS ticks (and
+    at close) each stream's records for all of them are made at once; each vehicle's
+    file then gets its records tick by tick in LOG_STREAMS order, as one write."""
+
+    def __init__(self, paths, sysids, homes, origin, every, frames):
+        self.logs = [_VehicleLog(p, s, LOCKSTEP_EPOCH_US) for p, s in zip(paths, sysids)]
+        self.sysids, self.homes, self.origin, self.every, self.frames = (
+            sysids, homes, origin, every, frames)
+        self.pending: list = []
+
+    def add(self, k: int, t: float, arrays, personalities) -> None:
+        self.pending.append((k, t, arrays, personalities))
+        if len(self.pending) >= BATCH_TICKS:
+            self.flush()
+
+    def flush(self) -> None:
+        pending, self.pending = self.pending, []
+        if not pending:
+            return
+        n = len(self.logs)
+        made: dict = {}      # builder -> (records, index of each pending tick in them)
+        for builder in self.every:
+            due = [m for m, (k, *_) in enumerate(pending) if k % self.every[builder] == 0]
+            if not due:
+                continue
+            if builder.__name__ in tlog_rows.MAKERS:
+                rows = tlog_rows.rows_of([(pending[m][1], *pending[m][2]) for m in due],
+                                         LOCKSTEP_EPOCH_US, self.sysids, self.homes,
+                                         [o for o, _ in self.frames], [b for _, b in self.frames])
+                recs = tlog_rows.records(builder.__name__, rows, self.origin, AUTOPILOT_COMPID)
+            else:
+                recs = self._by_builder(builder, [pending[m] for m in due])
+            made[builder] = (recs, {m: j for j, m in enumerate(due)})
+        for i, log in enumerate(self.logs):
+            parts = []
+            for m in range(len(pending)):
+                for recs, at in made.values():
+                    j = at.get(m)
+                    if j is not None:
+                        parts.append(recs[j * n + i])
+            log.writer.write_records(b"".join(parts))
+
+    def _by_builder(self, builder, ticks) -> list[bytes]:
+        """The builder's record for every vehicle of each tick (the 1 Hz streams)."""
+        recs = []
+        for _, t, (fleet, cmd), personalities in ticks:
+            snap = streams.FleetSnapshot(SimpleNamespace(**fleet), SimpleNamespace(**cmd),
+                                         LOCKSTEP_EPOCH_US)
+            for i, log in enumerate(self.logs):
+                view = streams.view_of(snap, i, self.origin, self.homes[i], *self.frames[i])
+                # The personality's HEARTBEAT, as the endpoint sends it.
+                view.autopilot, view.custom_mode = personalities[i]
+                recs.append(log.writer.stamped(builder(view).pack(log.mav), t))
+        return recs
+
+    def close(self) -> None:
+        try:
+            self.flush()
+        finally:
+            for log in self.logs:
+                log.writer.close()
 
 
 def _log_child(conn, *args) -> None:
-    here = _open_logs(*args)
+    batch = _TlogBatch(*args)
     try:
         while (item := conn.recv()) is not None:
-            k, t, (fleet, cmd), personalities = item
-            snap = streams.FleetSnapshot(SimpleNamespace(**fleet), SimpleNamespace(**cmd),
-                                         LOCKSTEP_EPOCH_US)
-            _log_snapshot(k, t, snap, personalities, *here)
+            batch.add(*item)
     except EOFError:        # the parent died: keep what was written
         pass
     finally:
-        for log in here[0]:
-            log.writer.close()
-
-
-def _log_snapshot(k, t, snap, personalities, logs, homes, origin, every, frames) -> None:
-    due = [b for b, n in every.items() if k % n == 0]
-    for i, log in enumerate(logs):
-        view = streams.view_of(snap, i, origin, homes[i], *frames[i])
-        # The personality's HEARTBEAT, as the endpoint sends it.
-        view.autopilot, view.custom_mode = personalities[i]
-        for builder in due:
-            log.write(builder(view), t)
+        batch.close()
