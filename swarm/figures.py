@@ -113,10 +113,11 @@ def _follower_figures(rs: RunSeries, out: Path, title: str) -> None:
                    f"{title}: azimuth (fig. 6)", "az_cmd_t_deg")
     _follower_plot(rs, out, FIGURES[7], "slot_err_m", "distance to slot, m",
                    f"{title}: slot error (slot frame of the scenario)")
-    _shape_over_time(rs, out, title)
 
 
-def _elevation_top_separation(rs: RunSeries, out: Path, title: str) -> None:
+def _elevation_top_separation_shape(rs: RunSeries, out: Path, title: str) -> None:
+    """The child's share (write_figures): about half the drawing time of a 101-vehicle
+    run's figures (0.7 s of 1.4 s), the shape over time alone a quarter."""
     _follower_plot(rs, out, FIGURES[4], "el_deg", "El, deg",
                    f"{title}: elevation (fig. 7)", "el_cmd_t_deg")
 
@@ -129,6 +130,7 @@ def _elevation_top_separation(rs: RunSeries, out: Path, title: str) -> None:
     ax.set_title(f"{title}: minimum separation between any two vehicles")
     ax.grid(True, alpha=0.3)
     _save(fig, out / FIGURES[6])
+    _shape_over_time(rs, out, title)
 
 
 def _top_view(rs: RunSeries, out: Path, title: str) -> None:
@@ -253,7 +255,7 @@ def _in_child(job, rs: RunSeries, out: Path, title: str):
 
 def write_figures(rs: RunSeries, out: Path, title: str) -> list[Path]:
     out = Path(out)
-    child = _in_child(_elevation_top_separation, rs, out, title)
+    child = _in_child(_elevation_top_separation_shape, rs, out, title)
     _trajectories_3d(rs, out, title)
     _follower_figures(rs, out, title)
     if child is not None:
@@ -261,5 +263,5 @@ def write_figures(rs: RunSeries, out: Path, title: str) -> list[Path]:
         if child.exitcode != 0:  # the child failed or hung: draw its share here
             if child.is_alive():
                 child.kill()
-            _elevation_top_separation(rs, out, title)
+            _elevation_top_separation_shape(rs, out, title)
     return [out / n for n in FIGURES]
