@@ -45,7 +45,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from companion.attitude import ATTITUDE, resolve_output
 from companion.batch import FormationBatch, unsupported
-from companion.fix import FixSupervisor, place_global_position_rows
+from companion.fix import FixSupervisor
 from messages.bus import VehicleState
 from messages.mavlink_profile import AUTOPILOT_COMPID
 from sitl import streams
@@ -57,7 +57,7 @@ from sitl.modes import Mode
 from sitl.params import param_table_for
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4, VehicleControl
-from swarm import tlog_rows
+from swarm import fix_rows, tlog_rows
 from swarm.fault_model import BusModel, CompanionModel, InterestModel, WindModel
 from swarm.faults import JOURNAL, BusDrop, BusLatency
 from swarm.scenario import Scenario
@@ -207,12 +207,14 @@ class _Lockstep:
         if clock:
             self._next_clock_s += SYSTEM_TIME_EVERY_S
             snap = streams.FleetSnapshot(self.fleet, self.cmd, LOCKSTEP_EPOCH_US)
-        # GLOBAL_POSITION_INT's fields for every vehicle at once, as its builder makes them.
-        fields = streams.global_position_int_fields(self.fleet, self.origin, self.boot_offsets_us)
+        # GLOBAL_POSITION_INT's fields for every vehicle at once, as its builder makes them
+        # (swarm.fix_rows: compiled, bit for bit streams.global_position_int_fields)...
+        fields = fix_rows.global_position_int_rows(self.fleet, self.origin, self.boot_offsets_us)
         # ...and placed in the scenario frame at once, bit for bit what each companion.fix
         # would work out from them itself (every supervisor has the scenario's origin).
-        pos, vel, lat, lon, alt = place_global_position_rows(
-            self.fixes[0].origin, *(np.array(c) for c in list(zip(*fields))[1:]))
+        pos, vel, lat, lon, alt = fix_rows.place_global_position_rows(
+            self.fixes[0].origin, *fields[:, 1:].T)
+        rows = fields.tolist()
         pos_l, vel_l = list(pos), list(vel)
         lat_l, lon_l, alt_l = lat.tolist(), lon.tolist(), alt.tolist()
         for i, sup in enumerate(self.fixes):
@@ -220,7 +222,8 @@ class _Lockstep:
                 view = streams.view_of(snap, i, self.origin, self.homes[i], *self.frames[i])
                 st = streams.system_time(view)
                 sup.on_system_time(st.time_unix_usec, st.time_boot_ms, st.time_unix_usec / 1e6)
-            self.own[i] = sup.on_global_position(*fields[i], t, placed=(
+            boot, la, lo, al, vx, vy, vz = rows[i]
+            self.own[i] = sup.on_global_position(boot, la, lo, al, vx, vy, vz, t, placed=(
                 pos_l[i], vel_l[i], lat_l[i], lon_l[i], alt_l[i]))
 
     def advance(self, dt: float) -> None:

@@ -1,0 +1,148 @@
+"""The lockstep's fix path for every vehicle at once, compiled.
+
+Each tick the lockstep runner makes every vehicle's GLOBAL_POSITION_INT fields from the
+plant (``sitl.streams.global_position_int_fields``: the plant's NED point on WGS-84,
+its velocity in the NED axes there, quantised) and places them back in the scenario
+frame as each companion does (``companion.fix.place_global_position_rows``). Those
+work row-wise through numpy plus ``np.frompyfunc`` over math's sin, cos and atan2
+(numpy's own differ from math's in the last bit), which cost a 101-vehicle run a fifth
+of its time in per-element Python calls. Here the same operations run in the same
+order in numba, which calls the C library's sin, cos, atan2 and sqrt as CPython's math
+does (no fast-math, no fused multiply-add), so the results are bit for bit the same
+(tests/test_fix_rows.py, against the scalar and the row functions). math.hypot is
+CPython's own algorithm, not the C library's, so p = hypot(x, y) stays math's.
+
+The geodesy is messages.frames' (WGS-84 through ECEF, Bowring's latitude and one
+fixed-point step); the quantisation is the builder's (sitl.streams._ints, _i32, _i16).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from messages.frames import _ECEF_ITERATIONS, WGS84_A_M, WGS84_E2, WGS84_F, _origin
+from sitl.streams import finite_rows
+
+_hypot = np.frompyfunc(math.hypot, 2, 1)
+_B = WGS84_A_M * (1.0 - WGS84_F)           # ecef_to_geodetic's constants, as it has them
+_EP2 = WGS84_E2 / (1.0 - WGS84_E2)
+
+
+@njit(cache=True)
+def _ecef_to_geodetic_rows(x, y, z, p, a, e2, b, ep2, iterations):
+    """messages.frames.ecef_to_geodetic after p = hypot(x, y), row by row: (lat deg,
+    lon deg, alt m)."""
+    n_rows = x.shape[0]
+    lat_deg, lon_deg, alt = np.empty(n_rows), np.empty(n_rows), np.empty(n_rows)
+    for i in range(n_rows):
+        th = math.atan2(z[i] * a, p[i] * b)
+        st, ct = math.sin(th), math.cos(th)
+        lat = math.atan2(z[i] + ep2 * b * st * st * st, p[i] - e2 * a * ct * ct * ct)
+        for _ in range(iterations):
+            s = math.sin(lat)
+            nn = a / math.sqrt(1.0 - e2 * s * s)
+            h = p[i] / math.cos(lat) - nn
+            lat = math.atan2(z[i], p[i] * (1.0 - e2 * nn / (nn + h)))
+        s = math.sin(lat)
+        nn = a / math.sqrt(1.0 - e2 * s * s)
+        lat_deg[i] = math.degrees(lat)
+        lon_deg[i] = math.degrees(math.atan2(y[i], x[i]))
+        alt[i] = p[i] / math.cos(lat) - nn
+    return lat_deg, lon_deg, alt
+
+
+@njit(cache=True)
+def _turn_to_rows(v, an, ae, ad, lat_deg, lon_deg):
+    """messages.frames.ned_vector_between_rows from one point's axes (an, ae, ad: the
+    origin's, ae[2] = 0) to each row's own point's."""
+    out = np.empty((v.shape[0], 3))
+    for i in range(v.shape[0]):
+        vn, ve, vd = v[i, 0], v[i, 1], v[i, 2]
+        x = an[0] * vn + ae[0] * ve + ad[0] * vd
+        y = an[1] * vn + ae[1] * ve + ad[1] * vd
+        z = an[2] * vn + ae[2] * ve + ad[2] * vd
+        lat, lon = math.radians(lat_deg[i]), math.radians(lon_deg[i])
+        sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
+        out[i, 0] = -sl * co * x + -sl * so * y + cl * z
+        out[i, 1] = -so * x + co * y
+        out[i, 2] = -cl * co * x + -cl * so * y + -sl * z
+    return out
+
+
+@njit(cache=True)
+def _place_rows(lat_deg, lon_deg, alt, v, x0, y0, z0, an, ae, ad, a, e2):
+    """messages.frames.geodetic_to_ned_rows, then ned_vector_between_rows from each
+    row's point's axes to the origin's (an, ae, ad): (pos (N, 3), vel (N, 3))."""
+    n_rows = lat_deg.shape[0]
+    pos, vel = np.empty((n_rows, 3)), np.empty((n_rows, 3))
+    for i in range(n_rows):
+        lat, lon = math.radians(lat_deg[i]), math.radians(lon_deg[i])
+        s = math.sin(lat)
+        n = a / math.sqrt(1.0 - e2 * s * s)
+        r = (n + alt[i]) * math.cos(lat)
+        dx = r * math.cos(lon) - x0
+        dy = r * math.sin(lon) - y0
+        dz = (n * (1.0 - e2) + alt[i]) * s - z0
+        pos[i, 0] = an[0] * dx + an[1] * dy + an[2] * dz
+        pos[i, 1] = ae[0] * dx + ae[1] * dy
+        pos[i, 2] = ad[0] * dx + ad[1] * dy + ad[2] * dz
+        # The row's own axes (_ned_axes_rows: east's down component a zero array).
+        sl, cl, so, co = s, math.cos(lat), math.sin(lon), math.cos(lon)
+        vn, ve, vd = v[i, 0], v[i, 1], v[i, 2]
+        x = -sl * co * vn + -so * ve + -cl * co * vd
+        y = -sl * so * vn + co * ve + -cl * so * vd
+        z = cl * vn + 0.0 * ve + -sl * vd
+        vel[i, 0] = an[0] * x + an[1] * y + an[2] * z
+        vel[i, 1] = ae[0] * x + ae[1] * y
+        vel[i, 2] = ad[0] * x + ad[1] * y + ad[2] * z
+    return pos, vel
+
+
+def _axes(origin_lat: float, origin_lon: float, origin_alt: float):
+    (x0, y0, z0), axes = _origin(origin_lat, origin_lon, origin_alt)
+    an, ae, ad = (np.array(a, float) for a in axes)
+    return x0, y0, z0, an, ae, ad
+
+
+# The builder's clamps (sitl.streams._i32, _i16) of lat, lon, alt, vx, vy, vz.
+_LO = np.array([-2**31] * 3 + [-2**15] * 3, float)
+_HI = np.array([2**31 - 1] * 3 + [2**15 - 1] * 3, float)
+
+
+def global_position_int_rows(fleet, origin, boot_offsets_us) -> np.ndarray:
+    """sitl.streams.global_position_int_fields, bit for bit, as one (N, 7) int64 array:
+    time_boot_ms, lat, lon, alt, vx, vy, vz."""
+    t = float(fleet.time_s)
+    sim_us = int(round(t * 1e6)) if math.isfinite(t) else 0
+    pos = finite_rows(fleet.pos_ned_m).reshape(-1, 3)
+    x0, y0, z0, an, ae, ad = _axes(origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
+    n, e, d = pos[:, 0], pos[:, 1], pos[:, 2]
+    # ned_to_geodetic_rows' ECEF point, as it sums it
+    x = x0 + n * an[0] + e * ae[0] + d * ad[0]
+    y = y0 + n * an[1] + e * ae[1] + d * ad[1]
+    z = z0 + n * an[2] + e * ae[2] + d * ad[2]
+    p = _hypot(x, y).astype(float)
+    lat, lon, alt = _ecef_to_geodetic_rows(x, y, z, p, WGS84_A_M, WGS84_E2, _B, _EP2,
+                                           _ECEF_ITERATIONS)
+    vel = _turn_to_rows(finite_rows(fleet.vel_ned_mps).reshape(-1, 3), an, ae, ad, lat, lon)
+    out = np.empty((len(pos), 7), np.int64)
+    out[:, 0] = (sim_us + np.asarray(boot_offsets_us, np.int64)) // 1000 & 0xFFFFFFFF
+    # sitl.streams._ints over the six at once: non-finite -> 0, round half to even, clamp.
+    scaled = np.column_stack([lat * 1e7, lon * 1e7, alt * 1000, vel * 100])
+    out[:, 1:] = np.clip(np.rint(np.where(np.isfinite(scaled), scaled, 0.0)), _LO, _HI)
+    return out
+
+
+def place_global_position_rows(origin, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms, vz_cms):
+    """companion.fix.place_global_position_rows, bit for bit: (pos (N, 3), vel (N, 3),
+    lat, lon, alt)."""
+    lat = np.asarray(lat_e7, float) * 1e-7
+    lon = np.asarray(lon_e7, float) * 1e-7
+    alt = np.asarray(alt_mm, float) * 1e-3
+    v = np.column_stack([np.asarray(vx_cms, float) * 0.01, np.asarray(vy_cms, float) * 0.01,
+                         np.asarray(vz_cms, float) * 0.01])
+    x0, y0, z0, an, ae, ad = _axes(origin.lat_deg, origin.lon_deg, origin.alt_m)
+    pos, vel = _place_rows(lat, lon, alt, v, x0, y0, z0, an, ae, ad, WGS84_A_M, WGS84_E2)
+    return pos, vel, lat, lon, alt

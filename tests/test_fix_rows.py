@@ -1,0 +1,49 @@
+"""swarm.fix_rows: the lockstep's compiled fix path gives, bit for bit, what the
+builder's fields and the companion's placement give (sitl.streams, companion.fix): row
+functions and scalar ones alike, over positions from the ground to 10 km, 500 km out,
+velocities to beyond the int16 cm/s range, and values the builders clean."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from companion.fix import Origin, place_global_position, place_global_position_rows
+from sitl import streams
+from swarm import fix_rows
+
+GEO = streams.Geo(47.397742, 8.545594, 488.0)
+ORIGIN = Origin(47.397742, 8.545594, 488.0)
+
+
+def _fleet(rng, n):
+    pos = np.column_stack([rng.uniform(-5e5, 5e5, (n, 2)), rng.uniform(-1e4, 50.0, n)])
+    fleet = SimpleNamespace(time_s=12.345678, pos_ned_m=pos, vel_ned_mps=rng.normal(0, 40, (n, 3)))
+    fleet.pos_ned_m[0] = [np.nan, 1e12, -100.0]
+    fleet.vel_ned_mps[1] = [400.0, -np.inf, -0.0]
+    fleet.pos_ned_m[2] = [0.0, 0.0, 0.0]
+    fleet.vel_ned_mps[3] = [0.0, -0.0, 0.0]
+    return fleet
+
+
+def test_fields_equal_the_builders_row_function():
+    rng = np.random.default_rng(3)
+    fleet = _fleet(rng, 5000)
+    boot = rng.integers(0, 10**8, 5000).tolist()
+    rows = fix_rows.global_position_int_rows(fleet, GEO, boot)
+    assert [tuple(r) for r in rows.tolist()] == streams.global_position_int_fields(fleet, GEO, boot)
+
+
+def test_placement_equals_the_companions_row_and_scalar_functions():
+    rng = np.random.default_rng(4)
+    fleet = _fleet(rng, 5000)
+    fields = np.array(streams.global_position_int_fields(fleet, GEO, [0] * 5000)).T[1:]
+    fields[:, 5] = [0, 0, 0, 0, 0, 0]          # a vehicle at rest, signed zeros
+    got = fix_rows.place_global_position_rows(ORIGIN, *fields)
+    want = place_global_position_rows(ORIGIN, *fields)
+    for g, w in zip(got, want):
+        assert g.tobytes() == w.tobytes()
+    for i in range(0, 5000, 97):
+        pos, vel, lat, lon, alt = place_global_position(ORIGIN, *(int(f[i]) for f in fields))
+        assert got[0][i].tobytes() == pos.tobytes() and got[1][i].tobytes() == vel.tobytes()
+        assert (got[2][i], got[3][i], got[4][i]) == (lat, lon, alt)
