@@ -376,6 +376,7 @@ class _Logs:
             self._here = _TlogBatch(*self._args)
             return
         receive, self._conn = ctx.Pipe(duplex=False)
+        _widen(self._conn)
         self._child = ctx.Process(target=_log_child, args=(receive, *self._args), daemon=True)
         self._child.start()
         receive.close()
@@ -410,6 +411,22 @@ class _Logs:
             if self._child.exitcode != 0:
                 raise RuntimeError(f"the lockstep log writer failed (exit code "
                                    f"{self._child.exitcode}); the tlogs are incomplete")
+
+
+# A logged tick's arrays are 22 kB for 101 vehicles: the default 64 kB pipe filled while
+# the child packed a batch, and the parent stopped at send() (0.7 s of a run); a pipe
+# that holds a batch and more lets the parent run on.
+PIPE_BYTES = 1 << 20
+
+
+def _widen(conn) -> None:
+    """The pipe behind ``conn`` made PIPE_BYTES deep where the system allows (Linux: up
+    to /proc/sys/fs/pipe-max-size, 1 MiB by default); elsewhere left as it is."""
+    try:
+        import fcntl
+        fcntl.fcntl(conn.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+    except (ImportError, AttributeError, OSError):
+        pass
 
 
 # What streams.FleetSnapshot reads of a Fleet and its Commands.
