@@ -217,7 +217,7 @@ class FormationBatch:
         live = self.have[None, :] & (np.abs(t[:, None] - self.t[None, :]) <= self.max_age_s)
         live[np.arange(len(rows)), rows] = False          # a controller ignores its own state
         ref_pos, ref_vel, d_e, az_c, el_c, ff = self._references(rows, t, p, v, age, live)
-        nbr = self._neighbours(rows, p, age, live)
+        nbr = self._neighbours(rows, t, p, age, live)
         g = guidance_commands(p, v, ref_pos, ref_vel, d_e, az_c, el_c, self.params, ff, *nbr)
         a = g.a_ned_mps2
         a[~np.all(np.isfinite(a), axis=1)] = 0.0          # controller._finite
@@ -278,16 +278,24 @@ class FormationBatch:
             d_e[m0] = az_c[m0] = el_c[m0] = 0.0
         return ref_pos, ref_vel, d_e, az_c, el_c, ff
 
-    def _neighbours(self, rows, p, age, live):
+    def _neighbours(self, rows, t, p, age, live):
         """(19)'s pairs: every live peer whose dead-reckoned position is closer than d_N,
         each row's in its peers' order of arrival. The distance test is math.dist's, as
-        the per-vehicle controller's, on the few pairs numpy finds near the boundary."""
+        the per-vehicle controller's, on the pairs a cheap screen cannot rule out."""
         d_n = self.params.d_n_m
-        gap = self.pos[None, :, :] - p[:, None, :]                              # (rows, n, 3)
-        if age.any():
-            gap += self.vel[None, :, :] * age[:, :, None]
-        bound = d_n * (1 + 1e-9) + 1e-9
-        near = live & (np.einsum("ijk,ijk->ij", gap, gap) < bound * bound)
+        # The screen: every peer dead-reckoned to the first row's time (age[0]), each
+        # other row's time differing by at most dt (the ages clip 1-Lipschitz, so a peer
+        # moves at most |v| dt more); squared distances by |a|^2 + |b|^2 - 2 a.b about
+        # the rows' centroid (an (n, n) product, not (n, n, 3) differences: a fifth of
+        # the cost), and a slack far above their rounding (1e-12 of the squares, 1 mm).
+        q = self.pos + self.vel * age[0][:, None]
+        centre = p.mean(axis=0)
+        pa, pb = p - centre, q - centre
+        na, nb = np.einsum("ij,ij->i", pa, pa), np.einsum("ij,ij->i", pb, pb)
+        d2 = na[:, None] + nb[None, :] - 2.0 * (pa @ pb.T)
+        slack = float(np.abs(self.vel).sum(axis=1).max() * np.abs(t - t[0]).max())
+        reach = d_n + 1e-3 + slack
+        near = live & (d2 < reach * reach + 1e-12 * (na[:, None] + nb[None, :]))
         qs, js = np.nonzero(near)
         if len(qs) == 0:
             return None, None, None

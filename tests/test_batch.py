@@ -189,3 +189,39 @@ def test_lockstep_paths_log_the_same_values(tmp_path):
     run = _Lockstep(sc, tmp_path / "probe", None)
     run.close()
     assert run.batch is not None        # the straight leader-mode V takes the batch
+
+
+def test_neighbour_pairs_are_every_live_pair_within_d_n_dead_reckoned():
+    # The batch screens pairs by a cheap bound before math.dist; the pairs it returns
+    # must be exactly those a brute force over every live pair finds: peer j
+    # dead-reckoned to row i's time (age clipped to +-0.5 s), closer than d_N = 5 m.
+    params = GuidanceParams(structure_ref_m=10.0)
+    batch = FormationBatch(_controllers(params))
+    rng = np.random.default_rng(8)
+    n = batch.n
+    found = 0
+    for k in range(300):
+        t_peer = 100.0 + rng.uniform(-0.7, 0.1, n)
+        pos = rng.normal(0, 4.0, (n, 3)) + [1e4, -3e3, -100]     # far from the origin
+        vel = rng.normal([15, 0, 0], [5, 5, 1], (n, 3))
+        batch._share(rng.random(n) > 0.2, t_peer, pos, vel)
+        rows = np.flatnonzero(rng.random(n) > 0.3)
+        if len(rows) == 0:
+            continue
+        # Odd rounds: the rows' own times differ (the screen's slack); even: one time.
+        t = 100.0 + rng.uniform(-0.01, 0.01, len(rows)) * (k % 2)
+        p = rng.normal(0, 4.0, (len(rows), 3)) + [1e4, -3e3, -100]
+        age = np.clip(t[:, None] - batch.t[None, :], -0.5, 0.5)
+        live = batch.have[None, :] & (np.abs(t[:, None] - batch.t[None, :]) <= 0.5)
+        live[np.arange(len(rows)), rows] = False
+        want = []
+        for q in range(len(rows)):
+            for j in range(n):
+                dr = [float(batch.pos[j, c] + batch.vel[j, c] * age[q, j]) for c in range(3)]
+                if live[q, j] and math.dist(dr, p[q].tolist()) < 5.0:
+                    want.append((q, dr))
+        qs, drs, _ = batch._neighbours(rows, t, p, age, live)
+        got = [] if qs is None else list(zip(qs.tolist(), drs.tolist()))
+        assert sorted(got) == sorted(want), f"round {k}"
+        found += len(want)
+    assert found > 500          # the pairs were there to find
