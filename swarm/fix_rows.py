@@ -111,12 +111,10 @@ _LO = np.array([-2**31] * 3 + [-2**15] * 3, float)
 _HI = np.array([2**31 - 1] * 3 + [2**15 - 1] * 3, float)
 
 
-def global_position_int_rows(fleet, origin, boot_offsets_us) -> np.ndarray:
-    """sitl.streams.global_position_int_fields, bit for bit, as one (N, 7) int64 array:
-    time_boot_ms, lat, lon, alt, vx, vy, vz."""
-    t = float(fleet.time_s)
-    sim_us = int(round(t * 1e6)) if math.isfinite(t) else 0
-    pos = finite_rows(fleet.pos_ned_m).reshape(-1, 3)
+def geodetic_rows(pos: np.ndarray, vel: np.ndarray, origin):
+    """messages.frames.ned_to_geodetic_rows of (N, 3) plant positions about ``origin``
+    (a streams.Geo), and ned_vector_between_rows of the velocities from the origin's
+    axes to each point's, bit for bit: (lat deg, lon deg, alt m, vel (N, 3))."""
     x0, y0, z0, an, ae, ad = _axes(origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
     n, e, d = pos[:, 0], pos[:, 1], pos[:, 2]
     # ned_to_geodetic_rows' ECEF point, as it sums it
@@ -126,7 +124,16 @@ def global_position_int_rows(fleet, origin, boot_offsets_us) -> np.ndarray:
     p = _hypot(x, y).astype(float)
     lat, lon, alt = _ecef_to_geodetic_rows(x, y, z, p, WGS84_A_M, WGS84_E2, _B, _EP2,
                                            _ECEF_ITERATIONS)
-    vel = _turn_to_rows(finite_rows(fleet.vel_ned_mps).reshape(-1, 3), an, ae, ad, lat, lon)
+    return lat, lon, alt, _turn_to_rows(np.ascontiguousarray(vel), an, ae, ad, lat, lon)
+
+
+def global_position_int_rows(fleet, origin, boot_offsets_us) -> np.ndarray:
+    """sitl.streams.global_position_int_fields, bit for bit, as one (N, 7) int64 array:
+    time_boot_ms, lat, lon, alt, vx, vy, vz."""
+    t = float(fleet.time_s)
+    sim_us = int(round(t * 1e6)) if math.isfinite(t) else 0
+    pos = finite_rows(fleet.pos_ned_m).reshape(-1, 3)
+    lat, lon, alt, vel = geodetic_rows(pos, finite_rows(fleet.vel_ned_mps).reshape(-1, 3), origin)
     out = np.empty((len(pos), 7), np.int64)
     out[:, 0] = (sim_us + np.asarray(boot_offsets_us, np.int64)) // 1000 & 0xFFFFFFFF
     # sitl.streams._ints over the six at once: non-finite -> 0, round half to even, clamp.

@@ -24,10 +24,10 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from messages.frames import ned_to_geodetic_rows, ned_vector_between_rows
 from messages.mavlink_profile import ATTITUDE_TYPE_MASK, SETPOINT_FRAME, SETPOINT_TYPE_MASK
 from sitl.modes import Mode
 from sitl.streams import HOLD_TARGET_MASK, finite_rows
+from swarm import fix_rows
 
 _STAMP = 8                      # a tlog record's big-endian uint64 stamp
 _HEADER = 10                    # MAVLink 2: magic, len, incompat, compat, seq, sys, comp, id x3
@@ -179,11 +179,10 @@ _I32, _I16 = (-2**31, 2**31 - 1), (-2**15, 2**15 - 1)
 
 
 def global_position_int(r: Rows, origin) -> dict:
-    """streams.global_position_int: the WGS-84 point of the plant's position (the row
-    functions of messages.frames, bit for bit the scalar ones), the velocity in the NED
-    axes there, the altitude above home, the heading."""
-    lat, lon, alt = ned_to_geodetic_rows(r.pos, origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
-    vel = ned_vector_between_rows(r.vel, origin.lat_deg, origin.lon_deg, lat, lon)
+    """streams.global_position_int: the WGS-84 point of the plant's position (messages.frames'
+    conversions, compiled: swarm.fix_rows, bit for bit), the velocity in the NED axes
+    there, the altitude above home, the heading."""
+    lat, lon, alt, vel = fix_rows.geodetic_rows(r.pos, r.vel, origin)
     return dict(time_boot_ms=r.boot_ms, lat=_ints(lat * 1e7, *_I32), lon=_ints(lon * 1e7, *_I32),
                 alt=_ints(alt * 1000, *_I32),
                 relative_alt=_ints((r.home[:, 2] - r.pos[:, 2]) * 1000, *_I32),
@@ -237,7 +236,7 @@ def attitude_target(r: Rows) -> dict:
 
 
 def vfr_hud(r: Rows, origin) -> dict:
-    _, _, alt = ned_to_geodetic_rows(r.pos, origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
+    _, _, alt, _ = fix_rows.geodetic_rows(r.pos, r.vel, origin)
     return dict(airspeed=r.airspeed, groundspeed=_hypot(r.vel[:, 0], r.vel[:, 1]),
                 heading=_ints(np.degrees(r.euler[:, 2]) % 360.0, 0, 359),
                 throttle=_ints(_clamp01(r.throttle) * 100, 0, 2**16 - 1), alt=alt,
