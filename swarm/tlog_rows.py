@@ -28,6 +28,7 @@ from messages.mavlink_profile import ATTITUDE_TYPE_MASK, SETPOINT_FRAME, SETPOIN
 from sitl.modes import Mode
 from sitl.streams import HOLD_TARGET_MASK, finite_rows
 from swarm import fix_rows
+from swarm.logs import x25_rows
 
 _STAMP = 8                      # a tlog record's big-endian uint64 stamp
 _HEADER = 10                    # MAVLink 2: magic, len, incompat, compat, seq, sys, comp, id x3
@@ -49,19 +50,6 @@ def _ints(x: np.ndarray, lo: int, hi: int) -> np.ndarray:
     """``sitl.streams._clampi``: round half to even as round() does, then clamp (inputs
     finite)."""
     return np.clip(np.rint(x), lo, hi).astype(np.int64)
-
-
-def x25_rows(rows: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """MAVLink's CRC-16/MCRF4XX (X.25) of each row's first ``lengths`` bytes, as
-    pymavlink's x25crc: crc = 0xFFFF, then per byte tmp = b ^ (crc & 0xFF),
-    tmp ^= tmp << 4 (8 bits), crc = crc >> 8 ^ tmp << 8 ^ tmp << 3 ^ tmp >> 4."""
-    crc = np.full(len(rows), 0xFFFF, np.int64)
-    for c in range(rows.shape[1]):
-        tmp = (rows[:, c].astype(np.int64) ^ crc) & 0xFF
-        tmp = (tmp ^ (tmp << 4)) & 0xFF
-        new = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
-        crc = np.where(c < lengths, new, crc)
-    return crc
 
 
 class FramePacker:
@@ -110,7 +98,7 @@ class FramePacker:
         crc_in = np.zeros((m, _HEADER - 1 + self.size + 1), np.uint8)
         crc_in[:, :_HEADER - 1 + self.size] = rec[:, 9:18 + self.size]
         crc_in[np.arange(m), _HEADER - 1 + plen] = self.msgtype.crc_extra
-        crc = x25_rows(crc_in, _HEADER - 1 + plen + 1)
+        crc = x25_rows(crc_in, _HEADER - 1 + plen + 1)     # swarm.logs: MAVLink's CRC
         end = _STAMP + _HEADER + plen
         rows = np.arange(m)
         rec[rows, end] = crc & 0xFF

@@ -12,6 +12,7 @@ from sitl import streams
 from sitl.modes import Mode
 from sitl.tlog import TlogWriter
 from swarm import tlog_rows
+from swarm.logs import x25_rows
 
 EPOCH_US = 1_767_225_600_000_000
 ORIGIN = streams.Geo(47.397742, 8.545594, 488.0)
@@ -21,7 +22,7 @@ def test_x25_is_crc16_mcrf4xx():
     # The catalogued check value of CRC-16/MCRF4XX: "123456789" -> 0x6F91; and the
     # empty prefix leaves the initial 0xFFFF.
     rows = np.frombuffer(b"123456789", np.uint8).reshape(1, 9).repeat(2, axis=0)
-    assert tlog_rows.x25_rows(rows, np.array([9, 0])).tolist() == [0x6F91, 0xFFFF]
+    assert x25_rows(rows, np.array([9, 0])).tolist() == [0x6F91, 0xFFFF]
 
 
 def _tick(rng, n, t):
