@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from messages.frames import _ECEF_ITERATIONS, WGS84_A_M, WGS84_E2, WGS84_F, _origin
-from sitl.streams import finite_rows
+from sitl.streams import VALUE_LIMIT
 
 _hypot = np.frompyfunc(math.hypot, 2, 1)
 _B = WGS84_A_M * (1.0 - WGS84_F)           # ecef_to_geodetic's constants, as it has them
@@ -106,25 +106,79 @@ def _axes(origin_lat: float, origin_lon: float, origin_alt: float):
     return x0, y0, z0, an, ae, ad
 
 
-# The builder's clamps (sitl.streams._i32, _i16) of lat, lon, alt, vx, vy, vz.
-_LO = np.array([-2**31] * 3 + [-2**15] * 3, float)
-_HI = np.array([2**31 - 1] * 3 + [2**15 - 1] * 3, float)
+@njit(cache=True)
+def _finite(v, limit):
+    """sitl.streams.finite_rows of one value: NaN, +-Inf -> 0, then clipped to +-limit."""
+    if not np.isfinite(v):
+        return 0.0
+    if v < -limit:
+        return -limit
+    if v > limit:
+        return limit
+    return v
+
+
+@njit(cache=True)
+def _ecef_rows(pos, x0, y0, z0, an, ae, ad, limit):
+    """The cleaned plant positions' ECEF points, summed as ned_to_geodetic_rows sums them."""
+    n_rows = pos.shape[0]
+    x, y, z = np.empty(n_rows), np.empty(n_rows), np.empty(n_rows)
+    for i in range(n_rows):
+        n, e, d = _finite(pos[i, 0], limit), _finite(pos[i, 1], limit), _finite(pos[i, 2], limit)
+        x[i] = x0 + n * an[0] + e * ae[0] + d * ad[0]
+        y[i] = y0 + n * an[1] + e * ae[1] + d * ad[1]
+        z[i] = z0 + n * an[2] + e * ae[2] + d * ad[2]
+    return x, y, z
+
+
+@njit(cache=True)
+def _clean_rows(a, limit):
+    out = np.empty_like(a)
+    for i in range(a.shape[0]):
+        for k in range(a.shape[1]):
+            out[i, k] = _finite(a[i, k], limit)
+    return out
+
+
+@njit(cache=True)
+def _quantised(v, lo, hi):
+    """sitl.streams._clampi of a scaled value: non-finite -> 0, round half to even, clamp."""
+    if not np.isfinite(v):
+        v = 0.0
+    r = np.rint(v)
+    if r < lo:
+        r = lo
+    elif r > hi:
+        r = hi
+    return np.int64(r)
+
+
+@njit(cache=True)
+def _gpi_fields(lat, lon, alt, vel, out):
+    """GLOBAL_POSITION_INT's lat, lon (1e-7 deg), alt (mm), vx, vy, vz (cm/s) into
+    out[:, 1:], clamped to int32 and int16 as the builder clamps them."""
+    i32, i16 = 2.0**31, 2.0**15
+    for i in range(lat.shape[0]):
+        out[i, 1] = _quantised(lat[i] * 1e7, -i32, i32 - 1)
+        out[i, 2] = _quantised(lon[i] * 1e7, -i32, i32 - 1)
+        out[i, 3] = _quantised(alt[i] * 1000, -i32, i32 - 1)
+        for k in range(3):
+            out[i, 4 + k] = _quantised(vel[i, k] * 100, -i16, i16 - 1)
 
 
 def geodetic_rows(pos: np.ndarray, vel: np.ndarray, origin):
     """messages.frames.ned_to_geodetic_rows of (N, 3) plant positions about ``origin``
     (a streams.Geo), and ned_vector_between_rows of the velocities from the origin's
-    axes to each point's, bit for bit: (lat deg, lon deg, alt m, vel (N, 3))."""
+    axes to each point's, bit for bit, both cleaned first as sitl.streams.finite_rows
+    cleans them: (lat deg, lon deg, alt m, vel (N, 3))."""
     x0, y0, z0, an, ae, ad = _axes(origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
-    n, e, d = pos[:, 0], pos[:, 1], pos[:, 2]
-    # ned_to_geodetic_rows' ECEF point, as it sums it
-    x = x0 + n * an[0] + e * ae[0] + d * ad[0]
-    y = y0 + n * an[1] + e * ae[1] + d * ad[1]
-    z = z0 + n * an[2] + e * ae[2] + d * ad[2]
+    x, y, z = _ecef_rows(np.asarray(pos, float).reshape(-1, 3), x0, y0, z0, an, ae, ad,
+                         VALUE_LIMIT)
     p = _hypot(x, y).astype(float)
     lat, lon, alt = _ecef_to_geodetic_rows(x, y, z, p, WGS84_A_M, WGS84_E2, _B, _EP2,
                                            _ECEF_ITERATIONS)
-    return lat, lon, alt, _turn_to_rows(np.ascontiguousarray(vel), an, ae, ad, lat, lon)
+    v = _clean_rows(np.asarray(vel, float).reshape(-1, 3), VALUE_LIMIT)
+    return lat, lon, alt, _turn_to_rows(v, an, ae, ad, lat, lon)
 
 
 def global_position_int_rows(fleet, origin, boot_offsets_us) -> np.ndarray:
@@ -132,13 +186,10 @@ def global_position_int_rows(fleet, origin, boot_offsets_us) -> np.ndarray:
     time_boot_ms, lat, lon, alt, vx, vy, vz."""
     t = float(fleet.time_s)
     sim_us = int(round(t * 1e6)) if math.isfinite(t) else 0
-    pos = finite_rows(fleet.pos_ned_m).reshape(-1, 3)
-    lat, lon, alt, vel = geodetic_rows(pos, finite_rows(fleet.vel_ned_mps).reshape(-1, 3), origin)
-    out = np.empty((len(pos), 7), np.int64)
+    lat, lon, alt, vel = geodetic_rows(fleet.pos_ned_m, fleet.vel_ned_mps, origin)
+    out = np.empty((len(lat), 7), np.int64)
     out[:, 0] = (sim_us + np.asarray(boot_offsets_us, np.int64)) // 1000 & 0xFFFFFFFF
-    # sitl.streams._ints over the six at once: non-finite -> 0, round half to even, clamp.
-    scaled = np.column_stack([lat * 1e7, lon * 1e7, alt * 1000, vel * 100])
-    out[:, 1:] = np.clip(np.rint(np.where(np.isfinite(scaled), scaled, 0.0)), _LO, _HI)
+    _gpi_fields(lat, lon, alt, vel, out)
     return out
 
 
