@@ -321,12 +321,15 @@ class _Lockstep:
 
     def _watchdogs(self, t: float) -> None:
         """The vehicles' offboard-loss watchdogs; mode changes go to the journal."""
-        for i, vc in enumerate(self.vehicles):
+        for vc in self.vehicles:
             vc.tick(t)
-            mode = int(self.cmd.mode[i])
-            if mode != self.modes[i]:
-                self.modes[i] = mode
-                self.journal["mode_changes"].append([round(t, 3), self.sysids[i], Mode(mode).name])
+        modes = self.cmd.mode.tolist()     # one read of the modes, not one a vehicle
+        if modes != self.modes:
+            for i, mode in enumerate(modes):
+                if mode != self.modes[i]:
+                    self.modes[i] = mode
+                    self.journal["mode_changes"].append([round(t, 3), self.sysids[i],
+                                                         Mode(mode).name])
 
 
 def batch_refusal(scenario: Scenario, controllers, output_kinds, bus) -> str | None:
@@ -382,13 +385,14 @@ class _Logs:
         receive.close()
 
     def write(self, k: int, t: float, fleet, cmd, personalities) -> None:
-        # The arrays the builders read, copied (the fleet steps in place) and, to the
-        # child, pickled as arrays (a FleetSnapshot's lists of floats cost the parent ten
-        # times more to send).
-        arrays = ({a: np.array(getattr(fleet, a)) for a in _FLEET_ARRAYS},
-                  {a: np.array(getattr(cmd, a)) for a in _COMMAND_ARRAYS if hasattr(cmd, a)})
+        # The arrays the builders read: to the child pickled as arrays (a FleetSnapshot's
+        # lists of floats cost the parent ten times more to send), here copied (the fleet
+        # steps in place before the batch is packed).
+        arrays = ({a: getattr(fleet, a) for a in _FLEET_ARRAYS},
+                  {a: getattr(cmd, a) for a in _COMMAND_ARRAYS if hasattr(cmd, a)})
         if self._here is not None:
-            self._here.add(k, t, arrays, personalities)
+            self._here.add(k, t, tuple({a: np.array(v) for a, v in d.items()} for d in arrays),
+                           personalities)
             return
         try:
             self._conn.send((k, t, arrays, personalities))
