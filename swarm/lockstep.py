@@ -45,7 +45,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from companion.attitude import ATTITUDE, resolve_output
 from companion.batch import FormationBatch, unsupported
-from companion.fix import FixSupervisor, place_global_position_rows
+from companion.fix import FixSupervisor
 from messages.bus import VehicleState
 from messages.mavlink_profile import AUTOPILOT_COMPID
 from sitl import streams
@@ -57,6 +57,7 @@ from sitl.modes import Mode
 from sitl.params import param_table_for
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4, VehicleControl
+from swarm import fix_rows, tlog_rows
 from swarm.fault_model import BusModel, CompanionModel, InterestModel, WindModel
 from swarm.faults import JOURNAL, BusDrop, BusLatency
 from swarm.scenario import Scenario
@@ -206,12 +207,14 @@ class _Lockstep:
         if clock:
             self._next_clock_s += SYSTEM_TIME_EVERY_S
             snap = streams.FleetSnapshot(self.fleet, self.cmd, LOCKSTEP_EPOCH_US)
-        # GLOBAL_POSITION_INT's fields for every vehicle at once, as its builder makes them.
-        fields = streams.global_position_int_fields(self.fleet, self.origin, self.boot_offsets_us)
+        # GLOBAL_POSITION_INT's fields for every vehicle at once, as its builder makes them
+        # (swarm.fix_rows: compiled, bit for bit streams.global_position_int_fields)...
+        fields = fix_rows.global_position_int_rows(self.fleet, self.origin, self.boot_offsets_us)
         # ...and placed in the scenario frame at once, bit for bit what each companion.fix
         # would work out from them itself (every supervisor has the scenario's origin).
-        pos, vel, lat, lon, alt = place_global_position_rows(
-            self.fixes[0].origin, *(np.array(c) for c in list(zip(*fields))[1:]))
+        pos, vel, lat, lon, alt = fix_rows.place_global_position_rows(
+            self.fixes[0].origin, *fields[:, 1:].T)
+        rows = fields.tolist()
         pos_l, vel_l = list(pos), list(vel)
         lat_l, lon_l, alt_l = lat.tolist(), lon.tolist(), alt.tolist()
         for i, sup in enumerate(self.fixes):
@@ -219,7 +222,8 @@ class _Lockstep:
                 view = streams.view_of(snap, i, self.origin, self.homes[i], *self.frames[i])
                 st = streams.system_time(view)
                 sup.on_system_time(st.time_unix_usec, st.time_boot_ms, st.time_unix_usec / 1e6)
-            self.own[i] = sup.on_global_position(*fields[i], t, placed=(
+            boot, la, lo, al, vx, vy, vz = rows[i]
+            self.own[i] = sup.on_global_position(boot, la, lo, al, vx, vy, vz, t, placed=(
                 pos_l[i], vel_l[i], lat_l[i], lon_l[i], alt_l[i]))
 
     def advance(self, dt: float) -> None:
@@ -317,12 +321,15 @@ class _Lockstep:
 
     def _watchdogs(self, t: float) -> None:
         """The vehicles' offboard-loss watchdogs; mode changes go to the journal."""
-        for i, vc in enumerate(self.vehicles):
+        for vc in self.vehicles:
             vc.tick(t)
-            mode = int(self.cmd.mode[i])
-            if mode != self.modes[i]:
-                self.modes[i] = mode
-                self.journal["mode_changes"].append([round(t, 3), self.sysids[i], Mode(mode).name])
+        modes = self.cmd.mode.tolist()     # one read of the modes, not one a vehicle
+        if modes != self.modes:
+            for i, mode in enumerate(modes):
+                if mode != self.modes[i]:
+                    self.modes[i] = mode
+                    self.journal["mode_changes"].append([round(t, 3), self.sysids[i],
+                                                         Mode(mode).name])
 
 
 def batch_refusal(scenario: Scenario, controllers, output_kinds, bus) -> str | None:
@@ -356,34 +363,37 @@ def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet) -> No
 
 class _Logs:
     """The vehicles' tlogs. Building and packing the messages (67 a vehicle-second) cost a
-    101-vehicle run a fifth of its time, so a forked child does it on the other core from
-    each logged tick's FleetSnapshot, with the same builders in the same order: the same
-    bytes as writing here (which it does where there is no fork)."""
+    101-vehicle run a fifth of its time, so a forked child does it on the other core, and
+    packs them all at once (swarm.tlog_rows) from each logged tick's fleet arrays: the
+    same bytes as the builders in the same order (which it does here where there is no
+    fork)."""
 
     def __init__(self, paths, sysids, homes, origin, every, frames):
         self._args = (paths, sysids, homes, origin, every, frames)
         self._conn: Any = None      # multiprocessing's Connection and ForkProcess
         self._child: Any = None
-        self._here: tuple | None = None
+        self._here: _TlogBatch | None = None
         try:
             ctx = multiprocessing.get_context("fork")
         except ValueError:
-            self._here = _open_logs(*self._args)
+            self._here = _TlogBatch(*self._args)
             return
         receive, self._conn = ctx.Pipe(duplex=False)
+        _widen(self._conn)
         self._child = ctx.Process(target=_log_child, args=(receive, *self._args), daemon=True)
         self._child.start()
         receive.close()
 
     def write(self, k: int, t: float, fleet, cmd, personalities) -> None:
-        if self._here is not None:
-            snap = streams.FleetSnapshot(fleet, cmd, LOCKSTEP_EPOCH_US)
-            _log_snapshot(k, t, snap, personalities, *self._here)
-            return
-        # The arrays the snapshot reads, pickled as arrays (a FleetSnapshot's lists of
-        # floats cost the parent ten times more to send); the child makes the snapshot.
+        # The arrays the builders read: to the child pickled as arrays (a FleetSnapshot's
+        # lists of floats cost the parent ten times more to send), here copied (the fleet
+        # steps in place before the batch is packed).
         arrays = ({a: getattr(fleet, a) for a in _FLEET_ARRAYS},
                   {a: getattr(cmd, a) for a in _COMMAND_ARRAYS if hasattr(cmd, a)})
+        if self._here is not None:
+            self._here.add(k, t, tuple({a: np.array(v) for a, v in d.items()} for d in arrays),
+                           personalities)
+            return
         try:
             self._conn.send((k, t, arrays, personalities))
         except (BrokenPipeError, ConnectionResetError):
@@ -392,8 +402,7 @@ class _Logs:
 
     def close(self) -> None:
         if self._here is not None:
-            for log in self._here[0]:
-                log.writer.close()
+            self._here.close()
             return
         if self._conn is not None:
             try:
@@ -408,37 +417,100 @@ class _Logs:
                                    f"{self._child.exitcode}); the tlogs are incomplete")
 
 
+# A logged tick's arrays are 22 kB for 101 vehicles: the default 64 kB pipe filled while
+# the child packed a batch, and the parent stopped at send() (0.7 s of a run); a pipe
+# that holds a batch and more lets the parent run on.
+PIPE_BYTES = 1 << 20
+
+
+def _widen(conn) -> None:
+    """The pipe behind ``conn`` made PIPE_BYTES deep where the system allows (Linux: up
+    to /proc/sys/fs/pipe-max-size, 1 MiB by default); elsewhere left as it is."""
+    try:
+        import fcntl
+        fcntl.fcntl(conn.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+    except (ImportError, AttributeError, OSError):
+        pass
+
+
 # What streams.FleetSnapshot reads of a Fleet and its Commands.
 _FLEET_ARRAYS = ("time_s", "pos_ned_m", "vel_ned_mps", "euler_rad", "quat_wxyz", "rates_body_rps",
                  "airspeed_mps", "throttle")
 _COMMAND_ARRAYS = ("mode", "armed", "accel_ned_mps2", "hold_alt_m", "hold_speed_mps", "attitude")
+# Logged ticks packed at once: numpy's per-call cost spread over this many ticks' rows.
+BATCH_TICKS = 50
 
 
-def _open_logs(paths, sysids, homes, origin, every, frames):
-    logs = [_VehicleLog(p, s, LOCKSTEP_EPOCH_US) for p, s in zip(paths, sysids)]
-    return logs, homes, origin, every, frames
+class _TlogBatch:
+    """The open tlogs and the logged ticks not yet written. Every BATCH_TICKS ticks (and
+    at close) each stream's records for all of them are made at once; each vehicle's
+    file then gets its records tick by tick in LOG_STREAMS order, as one write."""
+
+    def __init__(self, paths, sysids, homes, origin, every, frames):
+        self.logs = [_VehicleLog(p, s, LOCKSTEP_EPOCH_US) for p, s in zip(paths, sysids)]
+        self.sysids, self.homes, self.origin, self.every, self.frames = (
+            sysids, homes, origin, every, frames)
+        self.pending: list = []
+
+    def add(self, k: int, t: float, arrays, personalities) -> None:
+        self.pending.append((k, t, arrays, personalities))
+        if len(self.pending) >= BATCH_TICKS:
+            self.flush()
+
+    def flush(self) -> None:
+        pending, self.pending = self.pending, []
+        if not pending:
+            return
+        n = len(self.logs)
+        made: dict = {}      # builder -> (records, index of each pending tick in them)
+        for builder in self.every:
+            due = [m for m, (k, *_) in enumerate(pending) if k % self.every[builder] == 0]
+            if not due:
+                continue
+            if builder.__name__ in tlog_rows.MAKERS:
+                rows = tlog_rows.rows_of([(pending[m][1], *pending[m][2]) for m in due],
+                                         LOCKSTEP_EPOCH_US, self.sysids, self.homes,
+                                         [o for o, _ in self.frames], [b for _, b in self.frames])
+                recs = tlog_rows.records(builder.__name__, rows, self.origin, AUTOPILOT_COMPID)
+            else:
+                recs = self._by_builder(builder, [pending[m] for m in due])
+            made[builder] = (recs, {m: j for j, m in enumerate(due)})
+        for i, log in enumerate(self.logs):
+            parts = []
+            for m in range(len(pending)):
+                for recs, at in made.values():
+                    j = at.get(m)
+                    if j is not None:
+                        parts.append(recs[j * n + i])
+            log.writer.write_records(b"".join(parts))
+
+    def _by_builder(self, builder, ticks) -> list[bytes]:
+        """The builder's record for every vehicle of each tick (the 1 Hz streams)."""
+        recs = []
+        for _, t, (fleet, cmd), personalities in ticks:
+            snap = streams.FleetSnapshot(SimpleNamespace(**fleet), SimpleNamespace(**cmd),
+                                         LOCKSTEP_EPOCH_US)
+            for i, log in enumerate(self.logs):
+                view = streams.view_of(snap, i, self.origin, self.homes[i], *self.frames[i])
+                # The personality's HEARTBEAT, as the endpoint sends it.
+                view.autopilot, view.custom_mode = personalities[i]
+                recs.append(log.writer.stamped(builder(view).pack(log.mav), t))
+        return recs
+
+    def close(self) -> None:
+        try:
+            self.flush()
+        finally:
+            for log in self.logs:
+                log.writer.close()
 
 
 def _log_child(conn, *args) -> None:
-    here = _open_logs(*args)
+    batch = _TlogBatch(*args)
     try:
         while (item := conn.recv()) is not None:
-            k, t, (fleet, cmd), personalities = item
-            snap = streams.FleetSnapshot(SimpleNamespace(**fleet), SimpleNamespace(**cmd),
-                                         LOCKSTEP_EPOCH_US)
-            _log_snapshot(k, t, snap, personalities, *here)
+            batch.add(*item)
     except EOFError:        # the parent died: keep what was written
         pass
     finally:
-        for log in here[0]:
-            log.writer.close()
-
-
-def _log_snapshot(k, t, snap, personalities, logs, homes, origin, every, frames) -> None:
-    due = [b for b, n in every.items() if k % n == 0]
-    for i, log in enumerate(logs):
-        view = streams.view_of(snap, i, origin, homes[i], *frames[i])
-        # The personality's HEARTBEAT, as the endpoint sends it.
-        view.autopilot, view.custom_mode = personalities[i]
-        for builder in due:
-            log.write(builder(view), t)
+        batch.close()
