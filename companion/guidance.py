@@ -157,7 +157,8 @@ class GuidanceParams:
 # The maths run on 3-tuples of floats (Vec), the public functions take and give numpy
 # arrays. Why: a guidance tick is a few hundred operations on 3-vectors, and numpy's
 # per-call overhead, paid on a cache that went cold while the loop slept, was most of
-# the companion's CPU (README, performance: 5x what the same float maths cost).
+# the companion's CPU (docs/references.md, "Costs measured": the same maths on floats
+# cost a fifth, hot or cold).
 
 Vec = tuple[float, float, float]
 Vector = np.ndarray | Vec          # what the public functions take
@@ -383,7 +384,7 @@ def guidance_command(pos_ned_m: Vector, vel_ned_mps: Vector,
     p = params
     pos, vel = _vec(pos_ned_m), _vec(vel_ned_mps)
     pos_l, vel_l = _vec(pos_leader_ned_m), _vec(vel_leader_ned_mps)
-    T = _velocity_frame(vel_l)
+    T = _velocity_frame(vel_l)                                                     # (5)-(8)
     raw = (
         _distance_adjustment(pos_l, pos, slot.d_e_m, p.f1_per_s2),
         _velocity_alignment(vel_l, vel, p.f2_per_s),
