@@ -226,14 +226,13 @@ class FixSupervisor:
             return self.on_global_position(time_boot_ms, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms,
                                            vz_cms, wall_s, placed)
         self._stale_run = 0
+        # Plain floats: numpy's sum and element reads on 3-vectors cost more than the maths.
         if placed is not None:
             pos, vel, lat, lon, alt = placed
             p, v = pos.tolist(), vel.tolist()
         else:
-            # Plain floats: numpy's sum and element reads on 3-vectors cost more than the maths.
             p, v, lat, lon, alt = _place_floats(self.origin, lat_e7, lon_e7, alt_mm, vx_cms,
                                                 vy_cms, vz_cms)
-            pos = vel = None
         if not (math.isfinite(p[0] + p[1] + p[2] + v[0] + v[1] + v[2])
                 and math.hypot(*p) <= MAX_POS_M and math.hypot(*v) <= MAX_SPEED_MPS):
             self.counters["fix_invalid"] += 1
@@ -248,8 +247,9 @@ class FixSupervisor:
         self.state = FIX_OK
         self._last_good_wall_s = wall_s
         assert self.offset_ms is not None
-        return PlacedFix((time_boot_ms + self.offset_ms) / 1000.0, time_boot_ms,
-                         np.array(p) if pos is None else pos, np.array(v) if vel is None else vel,
+        if placed is None:             # the arrays only for a fix taken
+            pos, vel = np.array(p), np.array(v)
+        return PlacedFix((time_boot_ms + self.offset_ms) / 1000.0, time_boot_ms, pos, vel,
                          lat, lon, alt)
 
     def _refuse(self, state: str) -> PlacedFix | None:

@@ -133,16 +133,13 @@ def datagram_messages(parser: mav.MAVLink, data: bytes, wanted: frozenset[int] |
             length = data[i + 1] + _V1_OVERHEAD
         if n - i < length:
             return out, True
-        if wanted is not None:
-            msgid = (data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16 if magic == _V2
-                     else data[i + 5])
-            if msgid not in wanted:
-                if passed_over is not None:
-                    passed_over.add(msgid)
-                i += length
-                continue
-        if flags == 0 and magic == _V2 and as_fields:
-            msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+        msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16 if magic == _V2 else data[i + 5]
+        if wanted is not None and msgid not in wanted:
+            if passed_over is not None:
+                passed_over.add(msgid)
+            i += length
+            continue
+        if flags == 0 and magic == _V2:
             if msgid in as_fields:
                 fields = frame_fields(data[i:i + length], mav.mavlink_map[msgid])
                 out.append(FrameFields(msgid, data[i + 5], data[i + 6], fields) if fields is not None

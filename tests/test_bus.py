@@ -123,16 +123,16 @@ def test_state_round_trip_within_the_documented_precision():
 
 def test_an_unsigned_state_frame_is_what_pymavlink_packs_for_its_fields():
     """encode_state packs unsigned frames itself (speed): pymavlink's FOLLOW_TARGET of the
-    same fields, from our sysid and with the state's seq as the frame's, is the oracle."""
-    raw = mavlink2.MAVLink(None).parse_buffer(encode_state(B2, "paper"))[0]
+    contract's fields for B2, worked out here, from its sysid with the state's seq as the
+    frame's, is the oracle."""
+    f32 = [struct.unpack("<f", struct.pack("<f", p))[0] for p in B2.pos_ned_m]   # hi
     src = mavlink2.MAVLink(None, srcSystem=2, srcComponent=191)
     src.seq = 70_000 & 0xFF
-    ref = src.follow_target_encode(raw.timestamp, raw.est_capabilities, raw.lat, raw.lon, raw.alt,
-                                   raw.vel, raw.acc, raw.attitude_q, raw.rates, raw.position_cov,
-                                   raw.custom_state)
+    ref = src.follow_target_encode(
+        1_767_225_612_345, 3, 471234567, 87654321, 590.5, list(B2.vel_ned_mps), f32,
+        [0.0] * 4, [p - h for p, h in zip(B2.pos_ned_m, f32)], [0.0] * 3,
+        70_000 | (2 << 32) | (swarm_tag("paper") << 40))
     assert encode_state(B2, "paper") == bytes(ref.pack(src))
-    assert raw.est_capabilities == 3 and raw.lat == 471234567 and raw.lon == 87654321
-    assert raw.get_seq() == 70_000 % 256 and raw.get_srcComponent() == 191
 
 
 def test_position_is_exact_to_well_below_a_centimetre_even_far_out():
