@@ -9,10 +9,11 @@ reads every datagram, and for each GLOBAL_POSITION_INT (found by its message id 
 MAVLink 2 header, not decoded) sends one ready-made SET_POSITION_TARGET_LOCAL_NED, and
 publishes one ready-made state at the scenario's state rate on its cell's key. It
 subscribes to what the companion would (companion.interest: its leader chain and the
-cells around its first fix, each in a ring channel with the same Zenoh runtime as
-companion.bus_node) and copies every payload out, as a decoder must. A HEARTBEAT goes
-out once a second. No parsing, no guidance, no encoding: the rest of the companion's
-CPU is its own.
+cells around it, placed at the state rate and re-declared as it crosses cells, each in
+a ring channel with the same Zenoh runtime as companion.bus_node) and copies every
+payload out, as a decoder must, counting them: it takes in as many states as the
+companion does, or it is no floor. A HEARTBEAT goes out once a second. No parsing,
+no guidance, no encoding: the rest of the companion's CPU is its own.
 """
 from __future__ import annotations
 
@@ -84,8 +85,9 @@ def main(argv=None) -> int:
     token = session.liveliness().declare_token(alive_key(sc.swarm_id, a.sysid))
     alive = session.liveliness().declare_subscriber(
         all_alive_selector(sc.swarm_id), zenoh.handlers.RingChannel(ALIVE_RING), history=True)
-    subs: list = []
-    pub = None
+    subs: dict[str, zenoh.Subscriber] = {}
+    pub, pub_cell, listened = None, None, None
+    received = 0
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((host, int(port)))
     sock.setblocking(False)
@@ -106,34 +108,49 @@ def main(argv=None) -> int:
                     continue
                 sock.sendto(setpoint, peer)
                 boot_ms, lat, lon, alt = _GPI_FIELDS.unpack_from(data, 10)
-                if pub is None:
-                    # The companion's interest at its first fix; a bench's companion
-                    # flies a few metres, so it stays what it is.
+                if gate.due(boot_ms / 1000.0):
+                    # Follow the interest as the companion does (it moves at the
+                    # bench's 15 m/s, so its block changes every second or so): the
+                    # same cells listened to, so the same states sent to us.
                     interest.update(geodetic_to_ned(lat * 1e-7, lon * 1e-7, alt * 1e-3,
                                                     sc.origin.lat_deg, sc.origin.lon_deg,
                                                     sc.origin.alt_m), None)
                     assert interest.cell is not None
-                    pub = session.declare_publisher(
-                        state_key(sc.swarm_id, a.sysid, interest.cell),
-                        congestion_control=zenoh.CongestionControl.DROP,
-                        priority=zenoh.Priority.REAL_TIME, express=True)
-                    exprs = ({vehicle_states_selector(sc.swarm_id, k) for k in interest.sysids}
-                             | {cell_states_selector(sc.swarm_id, c) for c in interest.cells})
-                    subs = [session.declare_subscriber(e, zenoh.handlers.RingChannel(STATE_RING),
-                                                       allowed_origin=zenoh.Locality.REMOTE)
-                            for e in sorted(exprs)]
-                if gate.due(boot_ms / 1000.0):
+                    if interest.cell != pub_cell:
+                        if pub is not None:
+                            pub.undeclare()
+                        pub_cell = interest.cell
+                        pub = session.declare_publisher(
+                            state_key(sc.swarm_id, a.sysid, pub_cell),
+                            congestion_control=zenoh.CongestionControl.DROP,
+                            priority=zenoh.Priority.REAL_TIME, express=True)
+                    if interest.cells is not listened:
+                        listened = interest.cells
+                        exprs = ({vehicle_states_selector(sc.swarm_id, k) for k in interest.sysids}
+                                 | {cell_states_selector(sc.swarm_id, c) for c in listened})
+                        for e in exprs - subs.keys():      # the new ones before the old go
+                            subs[e] = session.declare_subscriber(
+                                e, zenoh.handlers.RingChannel(STATE_RING),
+                                allowed_origin=zenoh.Locality.REMOTE)
+                        for e in subs.keys() - exprs:
+                            sub = subs.pop(e)
+                            while sub.try_recv() is not None:
+                                received += 1
+                            sub.undeclare()
+                    assert pub is not None
                     pub.put(state)
-            for sub in subs:
+            for sub in subs.values():
                 while (sample := sub.try_recv()) is not None:
                     sample.payload.to_bytes()
+                    received += 1
             while alive.try_recv() is not None:
                 pass
             if peer is not None and time.monotonic() >= next_hb:
                 next_hb += 1.0
                 sock.sendto(heartbeat, peer)
     finally:
-        for thing in [*subs, alive, token] + ([pub] if pub is not None else []):
+        print(f"floor: {received} states received", file=sys.stderr)
+        for thing in [*subs.values(), alive, token] + ([pub] if pub is not None else []):
             thing.undeclare()
         session.close()
         sock.close()

@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import select
 import socket
 import subprocess
@@ -151,9 +152,21 @@ def run(seconds: float, peers: int, rate_hz: float, zenoh_runtime: str | None = 
             fake.close()
             child.terminate()
             _, err = child.communicate(timeout=10)
-            inside = [line for line in err.splitlines() if "latency" in line]
-            if inside:
-                print("  companion's own figure (whole run):", inside[-1].split(": ", 1)[1])
+            _print_child_figures(err)
+
+
+def _print_child_figures(err: str) -> None:
+    """What the child said of the whole run: its latency, and the states it took in (the
+    floor must take in as many as the companion, or it is no floor)."""
+    received = None
+    for line in err.splitlines():
+        if "latency" in line:
+            print("  companion's own figure (whole run):", line.split(": ", 1)[1])
+        elif (m := re.search(r"states tx \d+ rx (\d+)", line)) or \
+                (m := re.search(r"floor: (\d+) states received", line)):
+            received = m.group(1)      # the last status line is the whole run's
+    if received is not None:
+        print(f"  states received      {received} (whole run)")
 
 
 def _child_env(zenoh_runtime: str | None) -> dict[str, str]:
