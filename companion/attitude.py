@@ -43,6 +43,7 @@ from companion.guidance import velocity_frame_dcm
 from messages.config import ConfigError, Section, load_toml
 from messages.distribution import AIRFRAME, config_file
 from messages.frames import G_MPS2, GRAVITY_NED_MPS2, course_and_flight_path
+from messages.mavlink_profile import AUTOPILOT_ARDUPILOT
 
 OUTPUTS = ("auto", "acceleration", "attitude")
 ACCELERATION, ATTITUDE = "acceleration", "attitude"
@@ -174,7 +175,6 @@ def resolve_output(setting: str, autopilot: int, advertises_accel: bool) -> str:
     PX4 (or other non-ArduPilot) vehicle that advertises acceleration setpoints
     (messages.mavlink_profile.ACCEL_SETPOINT_MARKER in AUTOPILOT_VERSION), attitude on
     every other, which is what ArduPlane and stock PX4 fixed-wing fly."""
-    from messages.mavlink_profile import AUTOPILOT_ARDUPILOT
     if setting == ACCELERATION or setting == ATTITUDE:
         return setting
     if autopilot != AUTOPILOT_ARDUPILOT and advertises_accel:

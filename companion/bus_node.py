@@ -175,6 +175,10 @@ class BusNode:
         self._listening: tuple | None = None
         self._retired: list[tuple[int, zenoh.Sample]] = []   # read off undeclared subscribers
         self._recent: dict[int, OrderedDict[bytes, set[int]]] = {}
+        # Whose states can come through two subscribers: a vehicle's that has (or had) a
+        # subscriber of its own, since a state key matches one cell subscriber only.
+        # None: anyone's (listen_all's selector matches every key).
+        self._two_ways: set[int] | None = None if listen_all else set()
         # Slots of UTC: 10 a second on average from states at any rate above it.
         self._summary_gate = StateGate(SUMMARY_RATE_HZ, 0.0)
         try:
@@ -237,6 +241,8 @@ class BusNode:
         if (sysids, cells) == self._listening:
             return
         self._listening = (sysids, cells)
+        if self._two_ways is not None:
+            self._two_ways.update(sysids)
         wanted = ({vehicle_states_selector(self.swarm_id, k) for k in sysids if k != self.sysid}
                   | {cell_states_selector(self.swarm_id, c) for c in cells})
         if wanted == set(self._subs):
@@ -288,15 +294,16 @@ class BusNode:
         if key.sysid == self.sysid:
             return None                # another session using our sysid: not our data
         self.counters["state_rx"] += 1
-        recent = self._recent.setdefault(key.sysid, OrderedDict())
-        via = recent.get(payload)
-        if via is not None and sub_id not in via:
-            via.add(sub_id)            # the same sample through a second subscriber
-            self.counters["bus_duplicates"] += 1
-            return None
-        recent[payload] = {sub_id}     # refused or not: one sample is judged, and counted, once
-        if len(recent) > RECENT_PER_PEER:
-            recent.popitem(last=False)
+        if self._two_ways is None or key.sysid in self._two_ways:
+            recent = self._recent.setdefault(key.sysid, OrderedDict())
+            via = recent.get(payload)
+            if via is not None and sub_id not in via:
+                via.add(sub_id)        # the same sample through a second subscriber
+                self.counters["bus_duplicates"] += 1
+                return None
+            recent[payload] = {sub_id}     # refused or not: one sample is judged, and counted, once
+            if len(recent) > RECENT_PER_PEER:
+                recent.popitem(last=False)
         st, why = check_state(payload, self.swarm_id, key.sysid, self.signer)
         if st is None:                 # garbage, other swarm, NaN/Inf, absurd values, replay
             self.counters["bus_dropped" if why == INVALID else f"bus_{why}"] += 1

@@ -162,11 +162,12 @@ class Interest:
     sysids: frozenset[int] = frozenset()
     cells: frozenset[Cell] = frozenset()
     tracker: CellTracker = field(init=False)
+    _leader: int | None = field(init=False, repr=False)
 
     def __post_init__(self):
         self.tracker = CellTracker(self.geometry)
-        self.sysids = chain_interest(self.chain, self.chain[0] if self.chain else None,
-                                     also=self.also)
+        self._leader = self.chain[0] if self.chain else None
+        self.sysids = chain_interest(self.chain, self._leader, also=self.also)
 
     @classmethod
     def for_vehicle(cls, graph: FormationGraph, sysid: int, d_n_m: float, speed_max_mps: float,
@@ -185,7 +186,9 @@ class Interest:
         if self.tracker.update(pos_ned_m):
             assert self.tracker.cell is not None
             self.cells = block(self.tracker.cell)
-        self.sysids = chain_interest(self.chain, leader, also=self.also)
+        if leader != self._leader:     # on every fix: a new set only when it changes
+            self._leader = leader
+            self.sysids = chain_interest(self.chain, leader, also=self.also)
 
     def wants(self, sysid: int, cell: Cell | None) -> bool:
         """A state of sysid published in cell reaches us."""

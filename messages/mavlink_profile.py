@@ -103,7 +103,9 @@ def encode_setpoint(accel_ned_mps2, time_boot_ms: int, target_system: int,
 def setpoint_accel(accel_ned_mps2) -> list[float]:
     """The acceleration a setpoint carries, as floats; ValueError if the vehicle would
     refuse it (accel_refusal)."""
-    a = [float(v) for v in np.reshape(accel_ned_mps2, 3).tolist()]
+    # asarray and the method, not np.reshape's Python wrapper: this runs twice a turn
+    # at 50 Hz, mostly cold (docs/references.md, "Costs measured").
+    a = np.asarray(accel_ned_mps2, float).reshape(3).tolist()
     reason = accel_refusal(a)
     if reason is not None:
         raise ValueError(f"setpoint {a}: {reason}")
@@ -129,7 +131,8 @@ def setpoint_frame(accel_ned_mps2, time_boot_ms: int, target_system: int, target
 
 def accel_refusal(a) -> str | None:
     """Why an acceleration vector can't be a setpoint, or None if it can."""
-    ax, ay, az = (float(v) for v in a)
+    ax, ay, az = a
+    ax, ay, az = float(ax), float(ay), float(az)
     if not (math.isfinite(ax) and math.isfinite(ay) and math.isfinite(az)):
         return "acceleration not finite"
     if math.sqrt(ax * ax + ay * ay + az * az) > SETPOINT_ACCEL_ABSURD_MPS2:
