@@ -150,7 +150,8 @@ def main(argv=None) -> int:
                 sock.sendto(heartbeat, peer)
     finally:
         print(f"floor: {received} states received", file=sys.stderr)
-        for thing in [*subs.values(), alive, token] + ([pub] if pub is not None else []):
+        things: list = [*subs.values(), alive, token] + ([pub] if pub is not None else [])
+        for thing in things:
             thing.undeclare()
         session.close()
         sock.close()
