@@ -69,6 +69,11 @@ STOP_GRACE_S = 5.0
 # timeouts judged on the wall) mean nothing (issue: the launcher must say so).
 PACE_MIN_FRACTION = 0.9
 PACE_MIN_WALL_S = 1.0      # shorter windows are all start-up noise: not judged
+# A run whose SITL ran this far behind its own schedule on average fails too, even if
+# it caught up by the end: a tenth of a second is five guidance periods, and half of
+# the companion's SETPOINT_LIVE_S, so the companions' wall-clock checks were judged
+# against vehicles that late.
+PACE_MAX_LAG_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -77,7 +82,8 @@ class Pace:
     state time over the launcher's wall clock, from the first state to the last; and the
     SITL's own account (sitl.host.PacingStats, from its sitl_pacing.json), if it wrote one:
     its real-time factor, missed deadlines and lag. The run fails when either real-time
-    factor is below PACE_MIN_FRACTION of the one asked."""
+    factor is below PACE_MIN_FRACTION of the one asked, or the SITL's mean lag is above
+    PACE_MAX_LAG_S."""
     requested: float
     sim_s: float
     wall_s: float
@@ -94,11 +100,27 @@ class Pace:
         return self.sitl["sim_s"] / self.sitl["wall_s"]
 
     @property
-    def fell_behind(self) -> bool:
+    def sitl_lag_s(self) -> float | None:
+        """The SITL's mean lag behind its schedule, if it ran long enough to judge."""
+        if self.sitl is None or self.sitl_achieved is None:
+            return None
+        return float(self.sitl["lag_mean_s"])
+
+    @property
+    def too_slow(self) -> bool:
         low = PACE_MIN_FRACTION * self.requested
         bus = self.wall_s >= PACE_MIN_WALL_S and self.achieved < low
         sitl = self.sitl_achieved
         return bus or (sitl is not None and sitl < low)
+
+    @property
+    def too_late(self) -> bool:
+        lag = self.sitl_lag_s
+        return lag is not None and lag > PACE_MAX_LAG_S
+
+    @property
+    def fell_behind(self) -> bool:
+        return self.too_slow or self.too_late
 
     def line(self) -> str:
         out = (f"real-time factor x{self.achieved:.2f} achieved of x{self.requested:g} asked "
@@ -114,15 +136,19 @@ class Pace:
     def failure(self) -> str | None:
         if not self.fell_behind:
             return None
+        advice = "the machine could not keep up (fewer vehicles, a lower --speedup, or --lockstep)"
+        if not self.too_slow:
+            return (f"the SITL ran a mean {1e3 * (self.sitl_lag_s or 0.0):.0f} ms behind its "
+                    f"schedule, above the {1e3 * PACE_MAX_LAG_S:.0f} ms bound: {advice}")
         sitl = self.sitl_achieved
         ran = min(self.achieved, sitl) if sitl is not None else self.achieved
         return (f"the simulation ran at x{ran:.2f}, below {100 * PACE_MIN_FRACTION:.0f} % "
-                f"of the x{self.requested:g} asked: the machine could not keep up (fewer "
-                f"vehicles, a lower --speedup, or --lockstep)")
+                f"of the x{self.requested:g} asked: {advice}")
 
     def as_dict(self) -> dict:
         return {"requested": self.requested, "achieved": self.achieved, "sim_s": self.sim_s,
                 "wall_s": self.wall_s, "min_fraction": PACE_MIN_FRACTION,
+                "max_lag_s": PACE_MAX_LAG_S,
                 "fell_behind": self.fell_behind, "sitl": self.sitl}
 
 

@@ -9,7 +9,7 @@ import pytest
 from repo_support import REPO
 
 from swarm import scenario as scenario_mod
-from swarm.distributed import PACE_MIN_FRACTION, Pace
+from swarm.distributed import PACE_MAX_LAG_S, PACE_MIN_FRACTION, Pace
 from swarm.progress import progress_line
 
 
@@ -70,3 +70,22 @@ def test_pace_also_judged_by_the_sitls_own_clock():
     assert not ok.fell_behind and ok.failure() is None
     assert "missed deadlines 2.0 %" in ok.line() and "mean lag 3.5 ms" in ok.line()
     assert ok.as_dict()["sitl"]["missed"] == 160
+
+
+def test_pace_fails_a_sitl_that_ran_late_though_it_kept_the_rate():
+    # 2026-12-16's 31-vehicle run: 40 s simulated in 40.007 s of the SITL's wall (x1.00)
+    # and on the bus, but its ticks ran a mean 662 ms behind their schedule, every one
+    # of its 7536 misses of 8000 counted. x1.00 passes the rate; 662 ms is above the
+    # 100 ms bound, and the failure says which bound, and by how much.
+    late = Pace(1.0, 40.0, 40.0, _sitl(40.0, 40.007, missed=7536, lag_mean_s=0.662))
+    assert late.sitl_achieved == pytest.approx(1.0, abs=1e-3) and not late.too_slow
+    assert late.too_late and late.fell_behind
+    assert "662 ms behind" in late.failure() and "100 ms bound" in late.failure()
+    assert PACE_MAX_LAG_S == 0.1
+    # 18 ms (the worst mean lag of the firmware fleets at x4) is within it.
+    assert not Pace(4.0, 40.0, 10.0, _sitl(40.0, 10.0, lag_mean_s=0.018)).fell_behind
+    # Both wrong: the rate is what the failure names first.
+    both = Pace(1.0, 40.0, 50.0, _sitl(40.0, 50.0, lag_mean_s=0.5))
+    assert both.too_slow and both.too_late and "x0.80" in both.failure()
+    # A SITL too short to judge is judged on neither.
+    assert not Pace(1.0, 0.5, 0.5, _sitl(0.5, 0.5, lag_mean_s=0.3)).fell_behind
