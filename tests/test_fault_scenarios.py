@@ -147,7 +147,8 @@ def test_link_cut_distributed_hold_then_offboard_and_no_collision(tmp_path):
     j = json.loads((out / "faults.json").read_text())
     (t_cut, what_cut), (t_end, what_end) = j["applied"]
     assert (what_cut, what_end) == ("link_cut 3", "link_cut 3 ends")
-    assert 30.0 <= t_cut and 3.0 <= t_end - t_cut
+    # The journal keeps ms (round(t, 3)): 33.135 - 30.135 is 2.9999999999999964 in floats.
+    assert 30.0 <= t_cut and t_end - t_cut >= 3.0 - 1e-9
     modes = _modes(out / "vehicle_3.tlog", 3)
     # The first HOLD after the cut and the first OFFBOARD after that. (A CPU-starved
     # companion at x4 can miss the 0.5 s setpoint timeout later on too, once seen in a
