@@ -74,9 +74,9 @@ def test_pace_also_judged_by_the_sitls_own_clock():
 
 def test_pace_fails_a_sitl_that_ran_late_though_it_kept_the_rate():
     # 2026-12-16's 31-vehicle run: 40 s simulated in 40.007 s of the SITL's wall (x1.00)
-    # and on the bus, but its ticks ran a mean 662 ms behind their schedule, every one
-    # of its 7536 misses of 8000 counted. x1.00 passes the rate; 662 ms is above the
-    # 100 ms bound, and the failure says which bound, and by how much.
+    # and on the bus, but its ticks ran a mean 662 ms behind their schedule, 7536 of
+    # its 8000 late. x1.00 passes the rate; 662 ms is above the 100 ms bound, and the
+    # failure names the bound and the lag.
     late = Pace(1.0, 40.0, 40.0, _sitl(40.0, 40.007, missed=7536, lag_mean_s=0.662))
     assert late.sitl_achieved == pytest.approx(1.0, abs=1e-3) and not late.too_slow
     assert late.too_late and late.fell_behind
