@@ -60,11 +60,11 @@ from messages.mavlink_profile import (
     Px4Mode,
     advertises_accel_setpoints,
     attitude_target_frame,
+    checked_setpoint_frame,
     decode_px4_custom_mode,
     encode_attitude_target,
     encode_setpoint,
     setpoint_accel,
-    setpoint_frame,
 )
 from messages.signing import AUTOPILOT_LINK_ID, SignatureFirstMAVLink, keep_near_wall_clock, setup_signing
 
@@ -405,8 +405,8 @@ class AutopilotLink:
             if self.signed:
                 ok = self._send(encode_setpoint(a, boot_ms, self.sysid, AUTOPILOT_COMPID))
             else:
-                ok = self._write(setpoint_frame(a, boot_ms, self.sysid, AUTOPILOT_COMPID,
-                                                self.mav.seq, self.sysid, COMPANION_COMPID))
+                ok = self._write(checked_setpoint_frame(a, boot_ms, self.sysid, AUTOPILOT_COMPID,
+                                                        self.mav.seq, self.sysid, COMPANION_COMPID))
         except ValueError:
             self.counters["setpoints_refused"] += 1
             return False

@@ -103,8 +103,8 @@ def encode_setpoint(accel_ned_mps2, time_boot_ms: int, target_system: int,
 def setpoint_accel(accel_ned_mps2) -> list[float]:
     """The acceleration a setpoint carries, as floats; ValueError if the vehicle would
     refuse it (accel_refusal)."""
-    # asarray and the method, not np.reshape's Python wrapper: this runs twice a turn
-    # at 50 Hz, mostly cold (docs/references.md, "Costs measured").
+    # asarray and the method, not np.reshape's Python wrapper: this runs every turn at
+    # 50 Hz, mostly cold (docs/references.md, "Costs measured").
     a = np.asarray(accel_ned_mps2, float).reshape(3).tolist()
     reason = accel_refusal(a)
     if reason is not None:
@@ -123,7 +123,15 @@ def setpoint_frame(accel_ned_mps2, time_boot_ms: int, target_system: int, target
     """encode_setpoint's message packed, unsigned, by a sender whose next sequence number
     is ``seq``: the same bytes as pymavlink's pack (messages.mavlink_datagram.pack_frame),
     a fifth of the cost on a 50 Hz loop. Raises ValueError as encode_setpoint does."""
-    a = setpoint_accel(accel_ned_mps2)
+    return checked_setpoint_frame(setpoint_accel(accel_ned_mps2), time_boot_ms, target_system,
+                                  target_component, seq, src_system, src_component)
+
+
+def checked_setpoint_frame(a: list[float], time_boot_ms: int, target_system: int,
+                           target_component: int, seq: int, src_system: int,
+                           src_component: int) -> bytes:
+    """setpoint_frame of an acceleration setpoint_accel gave (a sender that keeps the
+    floats it sent checks them once)."""
     return pack_frame(_SPT, (int(time_boot_ms) & 0xFFFFFFFF, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                              a[0], a[1], a[2], 0.0, 0.0, SETPOINT_TYPE_MASK, target_system,
                              target_component, SETPOINT_FRAME), seq, src_system, src_component)
