@@ -28,7 +28,13 @@ import time
 import zenoh
 from pymavlink.dialects.v20 import common as mav
 
-from companion.bus_node import ALIVE_RING, STATE_RING, ZenohOptions, use_one_zenoh_worker, zenoh_config
+from companion.bus_node import (
+    ALIVE_RING,
+    STATE_RING,
+    ZenohOptions,
+    use_companion_runtime,
+    zenoh_config,
+)
 from companion.interest import Interest, StateGate
 from companion.scenario import load_companion_scenario
 from messages.bus import (
@@ -63,7 +69,6 @@ def main(argv=None) -> int:
     p.add_argument("--zenoh-listen", required=True, metavar="ENDPOINT")
     a = p.parse_args(argv)
     _, host, port = a.mavlink.split(":")
-    use_one_zenoh_worker()
     stop: list[int] = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
 
@@ -80,8 +85,9 @@ def main(argv=None) -> int:
                                               mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3).pack(out)
     state = encode_state(VehicleState(a.sysid, 1, 1_767_225_600.0, (0.0, 0.0, -100.0),
                                       (15.0, 0.0, 0.0), 47.4, 8.5, 100.0), sc.swarm_id)
-    session = zenoh.open(zenoh_config(ZenohOptions(listen=[a.zenoh_listen], multicast=False),
-                                      s.liveliness_lease_s))
+    cfg = zenoh_config(ZenohOptions(listen=[a.zenoh_listen], multicast=False), s.liveliness_lease_s)
+    use_companion_runtime(cfg, len(sc.graph.sysids))
+    session = zenoh.open(cfg)
     token = session.liveliness().declare_token(alive_key(sc.swarm_id, a.sysid))
     alive = session.liveliness().declare_subscriber(
         all_alive_selector(sc.swarm_id), zenoh.handlers.RingChannel(ALIVE_RING), history=True)

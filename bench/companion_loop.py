@@ -109,7 +109,7 @@ def run(seconds: float, peers: int, rate_hz: float, zenoh_runtime: str | None = 
         floor: bool = False, peer_every: int = 1, idle_links: int = 0,
         checkout: Path | None = None) -> dict:
     """One measurement. ``zenoh_runtime``: the child's ZENOH_RUNTIME (None: the
-    companion's own choice, companion.bus_node.ONE_WORKER_ZENOH_RUNTIME; "()": Zenoh's
+    companion's own choice, companion.bus_node.zenoh_runtime; "()": Zenoh's
     defaults). ``floor``: run bench.companion_floor instead of the companion.
     ``peer_every``: the peers publish every that many own fixes (the state rate is
     rate_hz / peer_every). ``idle_links``: that many more Zenoh sessions connected to
@@ -257,7 +257,7 @@ def main(argv=None) -> int:
                         "lowest round is the closest to the companion's own cost)")
     p.add_argument("--vs-zenoh-defaults", action="store_true",
                    help="in every round, also measure with Zenoh's default runtimes "
-                        "(ZENOH_RUNTIME='()') instead of the companion's one worker")
+                        "(ZENOH_RUNTIME='()') instead of the companion's own")
     p.add_argument("--mesh-links", type=int, default=0, metavar="N",
                    help="in every round, also measure the companion with N more Zenoh "
                         "sessions linked to it that publish nothing: what a peer mesh of "
@@ -271,7 +271,7 @@ def main(argv=None) -> int:
     # floor measured just before it, under the same load.
     runs: list[tuple[str, str | None, bool, int, Path | None]] = [
         (FLOOR, None, True, 0, None),
-        ("companion, one Zenoh worker (its default)", None, False, 0, None)]
+        ("companion, its own Zenoh runtime", None, False, 0, None)]
     if a.vs_zenoh_defaults:
         runs.append(("companion, Zenoh's default runtimes", "()", False, 0, None))
     if a.mesh_links:

@@ -89,20 +89,48 @@ STATE_RING = 1024      # per subscriber: >= 10 peers x 50 Hz x the longest loop 
                        # tolerate (2 s): one cell, or one key, may carry all of them
 ALIVE_RING = 256
 RECENT_PER_PEER = 8    # the last distinct frames of each peer kept to spot duplicates
-# Zenoh's five tokio runtimes (app, acc, tx, rx, net; six threads by default) handed
-# over to one runtime with one worker thread. A companion moves about a thousand small
-# messages a second, and on a small onboard computer the extra workers cost more in
-# wake-ups than they give: a tenth of the companion's CPU at 10 peers x 50 Hz
+# Zenoh's five tokio runtimes (app, acc, tx, rx, net; six threads by default): app, acc,
+# tx and net handed over to one runtime with one worker thread. A companion moves about a
+# thousand small messages a second, and on a small onboard computer the extra workers cost
+# more in wake-ups than they give: a tenth of the companion's CPU at 10 peers x 50 Hz
 # (README, performance). The RON syntax is the zenoh-runtime crate's.
-ONE_WORKER_ZENOH_RUNTIME = ("(app: (worker_threads: 1), acc: (handover: app), "
-                            "tx: (handover: app), rx: (handover: app), net: (handover: app))")
+#
+# rx keeps a pool of its own, one worker more than the links that can go silent at once.
+# Zenoh closes the link of a peer that stopped answering (out of radio range, a cable
+# pulled) on an rx worker when its lease runs out, and with data still unsent to it that
+# close blocks the worker in the kernel for up to Zenoh's TCP linger of 10 s, or until the
+# link is back (docs/references.md, "Zenoh from Python"). With every rx worker blocked so,
+# nothing is received from anyone, however healthy their links.
+ONE_WORKER = "app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), net: (handover: app)"
 
 
-def use_one_zenoh_worker(environ=os.environ) -> None:
-    """Make this process's Zenoh runtimes ONE_WORKER_ZENOH_RUNTIME, unless the user set
-    ZENOH_RUNTIME. Call before the process opens its first session: Zenoh reads the
-    variable once, when it starts its runtimes."""
-    environ.setdefault("ZENOH_RUNTIME", ONE_WORKER_ZENOH_RUNTIME)
+def zenoh_runtime(rx_workers: int, one_worker: bool = True) -> str:
+    """The ZENOH_RUNTIME value: ``rx_workers`` rx threads and, with ``one_worker``, the
+    other runtimes on one thread (a companion's; a router keeps Zenoh's other defaults)."""
+    if rx_workers < 1:
+        raise ValueError(f"rx_workers {rx_workers}: expected at least 1")
+    rx = f"rx: (worker_threads: {rx_workers})"
+    return f"({ONE_WORKER}, {rx})" if one_worker else f"({rx})"
+
+
+def rx_workers_for(cfg: zenoh.Config, swarm_size: int) -> int:
+    """One more than the links that can go silent at once: a client's one link (the
+    router), or in peer (or router) mode one to each other member of the swarm."""
+    mode = json.loads(cfg.get_json("mode"))
+    return 2 if mode == "client" else max(2, swarm_size)
+
+
+def use_zenoh_runtime(runtime: str, environ=os.environ) -> str:
+    """Make ``runtime`` (a ``zenoh_runtime`` value) this process's ZENOH_RUNTIME, unless
+    the user set one; the one in force. Call before the process opens its first session:
+    Zenoh reads the variable once, when it starts its runtimes."""
+    return environ.setdefault("ZENOH_RUNTIME", runtime)
+
+
+def use_companion_runtime(cfg: zenoh.Config, swarm_size: int, environ=os.environ) -> str:
+    """A companion's runtimes (``use_zenoh_runtime``) for its session's ``cfg`` in a swarm
+    of ``swarm_size`` vehicles."""
+    return use_zenoh_runtime(zenoh_runtime(rx_workers_for(cfg, swarm_size)), environ)
 
 
 @dataclass

@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args, say) -> int:
-    from companion.bus_node import BusNode, ZenohOptions, use_one_zenoh_worker, zenoh_config
+    from companion.bus_node import BusNode, ZenohOptions, use_companion_runtime, zenoh_config
     from companion.link import AutopilotLink, parse_mavlink_url
     from companion.node import Node
     from companion.scenario import load_companion_scenario
@@ -114,7 +114,7 @@ def _run(args, say) -> int:
         say(UNSIGNED_WARNING)
     link = AutopilotLink(url, args.sysid, settings.link_timeout_s, scenario.origin,
                          signing_key=link_key)
-    use_one_zenoh_worker()
+    use_companion_runtime(zcfg, len(scenario.graph.sysids))
     watchdog = LoopWatchdog(LOOP_WATCHDOG_S)
 
     def should_stop() -> bool:

@@ -3,7 +3,7 @@
     formation-swarm run SCENARIO [--lockstep] [--speedup X] [--duration S] [--out DIR]
                                  [--insecure | --bus-key FILE] [--quiet]
                                  [--only K,K... --zenoh-connect EP --start-utc T]
-    formation-swarm router --listen EP [--listen EP]... [--lease S]
+    formation-swarm router --listen EP [--listen EP]... [--lease S] [--rx-workers N]
     formation-swarm report DIR [DIR... --out MERGED]
     formation-swarm scenarios
     formation-swarm init DIR [--force]
@@ -83,6 +83,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="e.g. tcp/10.0.0.1:7447 (repeatable)")
     rtr.add_argument("--lease", type=float, default=None, metavar="S",
                      help="Zenoh transport lease, s (default the companions' 1 s)")
+    rtr.add_argument("--rx-workers", type=int, default=None, metavar="N",
+                     help="Zenoh receive threads: routing goes on while up to N - 1 "
+                          "sessions behind one link go silent at once (default 32)")
     rep = sub.add_parser("report", help="redraw figures and metrics from a run folder's logs")
     rep.add_argument("dir", nargs="+",
                      help="a run folder, or the folders of every host of one run")
@@ -235,12 +238,13 @@ def _run_keys(sc, out: Path, insecure: bool, show, bus_key: str | None = None,
 
 
 def cmd_router(args) -> int:
-    from swarm.router import DEFAULT_LEASE_S, serve
+    from swarm.router import DEFAULT_LEASE_S, DEFAULT_RX_WORKERS, serve
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     serve(args.listen, DEFAULT_LEASE_S if args.lease is None else args.lease, stop,
-          lambda line: print(f"formation-swarm router: {line}", flush=True))
+          lambda line: print(f"formation-swarm router: {line}", flush=True),
+          DEFAULT_RX_WORKERS if args.rx_workers is None else args.rx_workers)
     return 0
 
 

@@ -12,6 +12,15 @@ Lease: the router's ``transport/link/tx/lease`` is ``lease_s``, like the compani
 router within about a lease and connects again when the network is back (under a
 second, measured through a veth link set down for 3 s), and the router drops a silent
 host's liveliness tokens within a lease, so the other hosts' followers re-link at once.
+
+Receive workers: Zenoh's router closes the link of a host that went silent (its network
+down) on one of its rx workers, and with data still unsent to that host the close blocks
+the worker for up to Zenoh's TCP linger of 10 s, or until the network is back; one worker
+per session behind the silent link (companion.bus_node, ``ONE_WORKER``). Zenoh's default
+of two rx workers then stops all routing while a host with two sessions is cut off: the
+other hosts' states stop too. So the router runs ``rx_workers`` of them (``--rx-workers``,
+DEFAULT_RX_WORKERS), one more than the most sessions one host holds (its companions and
+its launcher's); ZENOH_RUNTIME, when the user sets it, wins.
 """
 from __future__ import annotations
 
@@ -19,10 +28,12 @@ import threading
 
 import zenoh
 
-from companion.bus_node import ZenohOptions, zenoh_config
+from companion.bus_node import ZenohOptions, use_zenoh_runtime, zenoh_config, zenoh_runtime
 from messages.config import ConfigError
 
 DEFAULT_LEASE_S = 1.0         # = [companion] liveliness_lease_s's default
+DEFAULT_RX_WORKERS = 32       # hosts of up to 31 sessions each (idle threads cost nothing
+                              # measurable: router CPU the same with 2 and 64, docs/references.md)
 
 
 def router_config(listen: list[str], lease_s: float) -> zenoh.Config:
@@ -38,8 +49,9 @@ class Router:
     """An open router session; ``close()`` on every path."""
 
     def __init__(self, listen: list[str], lease_s: float = DEFAULT_LEASE_S):
-        # Zenoh's own runtimes, not the companions' one worker: a router serves every
-        # host, and one of them cut off must not slow the routing for the others.
+        # The process's runtimes are whoever opened its first session's: serve() sizes
+        # the rx pool of a router between hosts; a launcher's router on loopback, where
+        # no link goes silent, has Zenoh's defaults.
         cfg = router_config(listen, lease_s)
         try:
             self.session = zenoh.open(cfg)
@@ -55,11 +67,17 @@ class Router:
         self.session.close()
 
 
-def serve(listen: list[str], lease_s: float, stop: threading.Event, show) -> None:
-    """Route until ``stop`` is set (SIGINT, SIGTERM, the parent's death)."""
+def serve(listen: list[str], lease_s: float, stop: threading.Event, show,
+          rx_workers: int = DEFAULT_RX_WORKERS) -> None:
+    """Route until ``stop`` is set (SIGINT, SIGTERM, the parent's death). Opens the
+    process's first Zenoh session: its runtimes are chosen here (module doc)."""
+    if not 2 <= rx_workers <= 1024:
+        raise ConfigError(f"--rx-workers {rx_workers}: expected 2..1024")
+    runtime = use_zenoh_runtime(zenoh_runtime(rx_workers, one_worker=False))
     router = Router(listen, lease_s)
     try:
-        show(f"router {router.zid} listening on {', '.join(listen)} (lease {lease_s:g} s)")
+        show(f"router {router.zid} listening on {', '.join(listen)} (lease {lease_s:g} s, "
+             f"ZENOH_RUNTIME={runtime})")
         stop.wait()
     finally:
         router.close()

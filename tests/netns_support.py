@@ -206,34 +206,94 @@ def three_hosts(request):
     yield holder["ns"]
 
 
-def observe_liveliness(endpoint: str, swarm_id: str, out: Path, stop_after_s: float) -> None:
-    """A Zenoh client of the router that writes every liveliness change of the swarm,
-    one ``<wall UTC s> <PUT|DELETE> <sysid>`` line each, flushed as it comes: what the
-    bus itself saw of a host going away and coming back. Runs as a process inside the
-    router's namespace (``python tests/netns_support.py observe ...``)."""
+PING_HZ = 25.0                   # a ping session's put rate: 40 ms between two pings
+
+
+def ping_key(swarm_id: str, sysid: int) -> str:
+    """Where ``ping`` puts: the test's own key, under the swarm's prefix."""
+    return f"swarm/{swarm_id}/netns-test/ping/{sysid}"
+
+
+def _watch(session, swarm_id: str, out: Path, stop_after_s: float) -> None:
+    """Write every liveliness change of the swarm and every ping, one ``<wall UTC s>
+    <PUT|DELETE|PING> <sysid>`` line each, flushed as it comes."""
     import zenoh
 
-    from companion.bus_node import ZenohOptions, zenoh_config
     from messages.bus import all_alive_selector, parse_key
 
-    session = zenoh.open(zenoh_config(ZenohOptions(connect=[endpoint], multicast=False,
-                                                   mode="client"), 1.0))
-    sub = session.liveliness().declare_subscriber(
+    alive = session.liveliness().declare_subscriber(
         all_alive_selector(swarm_id), zenoh.handlers.FifoChannel(1024), history=True)
+    pings = session.declare_subscriber(ping_key(swarm_id, 0).rsplit("/", 1)[0] + "/*",
+                                       zenoh.handlers.FifoChannel(4096))
     end = time.monotonic() + stop_after_s
     with open(out, "w") as f:
         print(f"{time.time():.3f} READY 0", file=f, flush=True)
         while time.monotonic() < end:
-            sample = sub.try_recv()
-            if sample is None:
-                time.sleep(0.01)        # polling interval only: times are the samples'
-                continue
-            key = parse_key(str(sample.key_expr))
-            if key is not None:
-                kind = "PUT" if sample.kind == zenoh.SampleKind.PUT else "DELETE"
-                print(f"{time.time():.3f} {kind} {key.sysid}", file=f, flush=True)
-    sub.undeclare()
+            got = False
+            while (sample := alive.try_recv()) is not None:
+                got = True
+                key = parse_key(str(sample.key_expr))
+                if key is not None:
+                    kind = "PUT" if sample.kind == zenoh.SampleKind.PUT else "DELETE"
+                    print(f"{time.time():.3f} {kind} {key.sysid}", file=f)
+            while (sample := pings.try_recv()) is not None:
+                got = True
+                print(f"{time.time():.3f} PING {str(sample.key_expr).rsplit('/', 1)[1]}", file=f)
+            f.flush()
+            if not got:
+                time.sleep(0.005)   # polling interval only: times are the samples'
+    alive.undeclare()
+    pings.undeclare()
     session.close()
+
+
+def observe_liveliness(endpoint: str, swarm_id: str, out: Path, stop_after_s: float) -> None:
+    """A Zenoh client of the router that writes what the bus itself saw of a host going
+    away and coming back (``_watch``). Runs as a process inside the router's namespace
+    (``python tests/netns_support.py observe ...``)."""
+    import zenoh
+
+    from companion.bus_node import ZenohOptions, zenoh_config
+
+    _watch(zenoh.open(zenoh_config(ZenohOptions(connect=[endpoint], multicast=False,
+                                                mode="client"), 1.0)),
+           swarm_id, out, stop_after_s)
+
+
+def peer_hub(listen: list[str], swarm_id: str, out: Path, stop_after_s: float,
+             swarm_size: int) -> None:
+    """A Zenoh peer listening on ``listen``, with the Zenoh runtimes a companion in a peer
+    swarm of ``swarm_size`` runs (companion.bus_node), writing what it hears (``_watch``)."""
+    import zenoh
+
+    from companion.bus_node import ZenohOptions, use_companion_runtime, zenoh_config
+
+    cfg = zenoh_config(ZenohOptions(listen=listen, multicast=False, mode="peer"), 1.0)
+    use_companion_runtime(cfg, swarm_size)
+    _watch(zenoh.open(cfg), swarm_id, out, stop_after_s)
+
+
+def ping(endpoint: str, swarm_id: str, sysids: list[int]) -> None:
+    """One Zenoh client session per sysid, each holding its liveliness token and putting
+    on its ``ping_key`` at PING_HZ, until killed: the sessions of one host."""
+    import zenoh
+
+    from companion.bus_node import ZenohOptions, zenoh_config
+    from messages.bus import alive_key
+
+    sessions = [zenoh.open(zenoh_config(ZenohOptions(connect=[endpoint], multicast=False,
+                                                     mode="client"), 1.0)) for _ in sysids]
+    tokens = [s.liveliness().declare_token(alive_key(swarm_id, k)) for s, k in zip(sessions, sysids)]
+    pubs = [s.declare_publisher(ping_key(swarm_id, k), express=True,
+                                congestion_control=zenoh.CongestionControl.DROP)
+            for s, k in zip(sessions, sysids)]
+    print(f"pinging as {sysids}, {len(tokens)} tokens", flush=True)
+    due = time.monotonic()
+    while True:
+        for pub in pubs:
+            pub.put(b"ping")
+        due += 1.0 / PING_HZ
+        time.sleep(max(0.0, due - time.monotonic()))
 
 
 def read_liveliness(path: Path) -> list[tuple[float, str, int]]:
@@ -244,8 +304,17 @@ def read_liveliness(path: Path) -> list[tuple[float, str, int]]:
     return rows
 
 
+USAGE = """usage: netns_support.py observe ENDPOINT SWARM_ID OUT_FILE SECONDS
+       netns_support.py hub ENDPOINT[,ENDPOINT...] SWARM_ID OUT_FILE SECONDS SWARM_SIZE
+       netns_support.py ping ENDPOINT SWARM_ID SYSID..."""
+
 if __name__ == "__main__":
-    if len(sys.argv) == 6 and sys.argv[1] == "observe":
-        observe_liveliness(sys.argv[2], sys.argv[3], Path(sys.argv[4]), float(sys.argv[5]))
+    cmd, args = (sys.argv[1], sys.argv[2:]) if len(sys.argv) > 1 else ("", [])
+    if cmd == "observe" and len(args) == 4:
+        observe_liveliness(args[0], args[1], Path(args[2]), float(args[3]))
+    elif cmd == "hub" and len(args) == 5:
+        peer_hub(args[0].split(","), args[1], Path(args[2]), float(args[3]), int(args[4]))
+    elif cmd == "ping" and len(args) >= 3:
+        ping(args[0], args[1], [int(k) for k in args[2:]])
     else:
-        sys.exit("usage: netns_support.py observe ENDPOINT SWARM_ID OUT_FILE SECONDS")
+        sys.exit(USAGE)

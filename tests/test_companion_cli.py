@@ -132,16 +132,18 @@ def _thread_names(pid: int) -> list[str]:
 
 
 @pytest.mark.parametrize("user_runtime", [None, "(rx: (worker_threads: 2))"])
-def test_zenoh_runs_on_one_worker_unless_the_user_says(tmp_path, procs, monkeypatch,
-                                                      user_runtime):
+def test_zenoh_runs_on_one_worker_and_an_rx_pool_unless_the_user_says(
+        tmp_path, procs, monkeypatch, user_runtime):
     """Zenoh's runtimes (threads named app-N, acc-N, tx-N, rx-N, net-N) are handed over to
-    one 'app' worker by default; a ZENOH_RUNTIME of the user's own is left alone."""
+    one 'app' worker by default, but for rx: a peer in a swarm of 3 keeps 3 rx workers,
+    one for each other member that can go silent and one to go on hearing the rest
+    (companion.bus_node); a ZENOH_RUNTIME of the user's own is left alone."""
     if user_runtime is None:
         monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
     else:
         monkeypatch.setenv("ZENOH_RUNTIME", user_runtime)
     swarm = swarm_id()
-    path = write_scenario(tmp_path / "s.toml", swarm, [1, 2])
+    path = write_scenario(tmp_path / "s.toml", swarm, [1, 2, 3])
     z = free_port()
     comp = procs.companion(1, path, free_port(socket.SOCK_DGRAM), z, [])
     watcher = BusWatcher(swarm, [z])
@@ -152,6 +154,8 @@ def test_zenoh_runs_on_one_worker_unless_the_user_says(tmp_path, procs, monkeypa
     finally:
         watcher.close()
     if user_runtime is None:
-        assert {n.split("-")[0] for n in zenoh} == {"app"}, zenoh
+        # (app-N: the app runtime's blocking-task threads are named like its workers)
+        assert {n.split("-")[0] for n in zenoh if not n.startswith("rx-")} == {"app"}, zenoh
+        assert [n for n in zenoh if n.startswith("rx-")] == ["rx-0", "rx-1", "rx-2"], zenoh
     else:
         assert ["rx-0", "rx-1"] == [n for n in zenoh if n.startswith("rx-")], zenoh
