@@ -164,7 +164,8 @@ def test_paper_v_over_three_hosts_with_one_link_down(three_hosts, tmp_path):
         assert gone and down_wall < gone[0] < up_wall + 2.0, f"B{s} left the bus at {gone}"
         back = [t_ for t_ in back if t_ > gone[0]]
         assert back and back[0] - up_wall < 5.0, f"B{s} back at {back}"
-    assert {s for _, kind, s in events if kind == "DELETE"} == set(SPLIT[CUT_HOST])
+    assert {s for _, kind, s in events if kind == "DELETE"} == set(SPLIT[CUT_HOST]), \
+        [(round(t_ - down_wall, 3), kind, s) for t_, kind, s in events]   # s after the cut
 
     # Simulated time of the cut: the wall clock from the shared start instant, x speedup.
     cut_from, cut_to = ((w - start) * SPEEDUP for w in (down_wall, up_wall))
