@@ -95,29 +95,34 @@ RECENT_PER_PEER = 8    # the last distinct frames of each peer kept to spot dupl
 # more in wake-ups than they give: a tenth of the companion's CPU at 10 peers x 50 Hz
 # (README, performance). The RON syntax is the zenoh-runtime crate's.
 #
-# rx keeps a pool of its own, one worker more than the links that can go silent at once.
-# Zenoh closes the link of a peer that stopped answering (out of radio range, a cable
-# pulled) on an rx worker when its lease runs out, and with data still unsent to it that
-# close blocks the worker in the kernel for up to Zenoh's TCP linger of 10 s, or until the
-# link is back (docs/references.md, "Zenoh from Python"). With every rx worker blocked so,
-# nothing is received from anyone, however healthy their links.
+# In a peer mesh rx keeps a pool of its own, one worker more than the links that can go
+# silent at once. Zenoh closes the link of a peer that stopped answering (out of radio
+# range, a cable pulled) on an rx worker when its lease runs out, and with data still
+# unsent to it that close blocks the worker in the kernel for up to Zenoh's TCP linger of
+# 10 s, or until the link is back (docs/references.md, "Zenoh from Python"). With every rx
+# worker blocked so, nothing is received from anyone, however healthy their links. A
+# client has one link, the router's: silent, there is no one else to hear, and rx stays on
+# the one worker (a separate pair cost each of 31 clients 0.1-0.2 % of a core more).
 ONE_WORKER = "app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), net: (handover: app)"
 
 
 def zenoh_runtime(rx_workers: int, one_worker: bool = True) -> str:
-    """The ZENOH_RUNTIME value: ``rx_workers`` rx threads and, with ``one_worker``, the
-    other runtimes on one thread (a companion's; a router keeps Zenoh's other defaults)."""
+    """The ZENOH_RUNTIME value: ``rx_workers`` rx threads (1: rx on the one worker too)
+    and, with ``one_worker``, the other runtimes on one thread (a companion's; a router
+    keeps Zenoh's other defaults)."""
     if rx_workers < 1:
         raise ValueError(f"rx_workers {rx_workers}: expected at least 1")
-    rx = f"rx: (worker_threads: {rx_workers})"
-    return f"({ONE_WORKER}, {rx})" if one_worker else f"({rx})"
+    if not one_worker:
+        return f"(rx: (worker_threads: {rx_workers}))"
+    rx = "rx: (handover: app)" if rx_workers == 1 else f"rx: (worker_threads: {rx_workers})"
+    return f"({ONE_WORKER}, {rx})"
 
 
 def rx_workers_for(cfg: zenoh.Config, swarm_size: int) -> int:
-    """One more than the links that can go silent at once: a client's one link (the
-    router), or in peer (or router) mode one to each other member of the swarm."""
+    """A client's 1 (its one link is the router's), or in peer (or router) mode one more
+    than the links that can go silent at once: one to each other member of the swarm."""
     mode = json.loads(cfg.get_json("mode"))
-    return 2 if mode == "client" else max(2, swarm_size)
+    return 1 if mode == "client" else max(2, swarm_size)
 
 
 def use_zenoh_runtime(runtime: str, environ=os.environ) -> str:

@@ -21,7 +21,7 @@ def _cfg(mode):
 
 
 def test_a_client_has_one_link_a_peer_one_per_other_member():
-    assert rx_workers_for(_cfg("client"), 31) == 2          # the router's link + 1
+    assert rx_workers_for(_cfg("client"), 31) == 1          # the router's link alone
     assert rx_workers_for(_cfg("peer"), 31) == 31           # 30 others + 1
     assert rx_workers_for(_cfg(None), 5) == 5               # no mode given: a peer
     assert rx_workers_for(_cfg("peer"), 1) == 2             # alone: never fewer than 2
@@ -34,6 +34,9 @@ def test_runtime_strings():
     assert zenoh_runtime(3) == ("(app: (worker_threads: 1), acc: (handover: app), "
                                 "tx: (handover: app), net: (handover: app), "
                                 "rx: (worker_threads: 3))")
+    assert zenoh_runtime(1) == ("(app: (worker_threads: 1), acc: (handover: app), "
+                                "tx: (handover: app), net: (handover: app), "
+                                "rx: (handover: app))")
     assert zenoh_runtime(32, one_worker=False) == "(rx: (worker_threads: 32))"
     with pytest.raises(ValueError, match="rx_workers 0"):
         zenoh_runtime(0)
@@ -41,8 +44,8 @@ def test_runtime_strings():
 
 def test_the_users_zenoh_runtime_wins():
     env: dict[str, str] = {}
-    assert use_companion_runtime(_cfg("client"), 9, env) == zenoh_runtime(2)
-    assert env == {"ZENOH_RUNTIME": zenoh_runtime(2)}
+    assert use_companion_runtime(_cfg("client"), 9, env) == zenoh_runtime(1)
+    assert env == {"ZENOH_RUNTIME": zenoh_runtime(1)}
     mine = {"ZENOH_RUNTIME": "()"}
     assert use_zenoh_runtime(zenoh_runtime(5), mine) == "()"
     assert mine == {"ZENOH_RUNTIME": "()"}
