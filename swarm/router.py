@@ -15,12 +15,12 @@ host's liveliness tokens within a lease, so the other hosts' followers re-link a
 
 Receive workers: Zenoh's router closes the link of a host that went silent (its network
 down) on one of its rx workers, and with data still unsent to that host the close blocks
-the worker for up to Zenoh's TCP linger of 10 s, or until the network is back; one worker
-per session behind the silent link (companion.bus_node, ``ONE_WORKER``). Zenoh's default
-of two rx workers then stops all routing while a host with two sessions is cut off: the
-other hosts' states stop too. So the router runs ``rx_workers`` of them (``--rx-workers``,
-DEFAULT_RX_WORKERS), one more than the most sessions one host holds (its companions and
-its launcher's); ZENOH_RUNTIME, when the user sets it, wins.
+the worker for up to Zenoh's TCP linger of 10 s, or until the network is back: one
+worker per session behind the silent link (docs/references.md, "Zenoh from Python").
+Zenoh's default of two rx workers then stops all routing while a host with two sessions
+is cut off: the other hosts' states stop too. So the router runs ``rx_workers`` of them
+(``--rx-workers``, DEFAULT_RX_WORKERS), one more than the most sessions one host holds
+(its companions and its launcher's); ZENOH_RUNTIME, when the user sets it, wins.
 """
 from __future__ import annotations
 
@@ -49,9 +49,9 @@ class Router:
     """An open router session; ``close()`` on every path."""
 
     def __init__(self, listen: list[str], lease_s: float = DEFAULT_LEASE_S):
-        # The process's runtimes are whoever opened its first session's: serve() sizes
-        # the rx pool of a router between hosts; a launcher's router on loopback, where
-        # no link goes silent, has Zenoh's defaults.
+        # A process's first session fixes its runtimes: serve() sizes the rx pool of a
+        # router between hosts; a launcher's router on loopback, where no link goes
+        # silent, runs with whatever its process has.
         cfg = router_config(listen, lease_s)
         try:
             self.session = zenoh.open(cfg)
