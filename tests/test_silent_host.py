@@ -5,8 +5,9 @@ one of its receive (rx) workers, and with data still unsent to that session the 
 blocks the worker in the kernel for up to Zenoh's TCP linger of 10 s, or until the link
 is back: one blocked worker per silent session. With Zenoh's default of two rx workers, a
 host of three sessions cut off stops every other host's traffic through the same process
-for as long as the cut (measured before the fix: 2.1-2.3 s of a 3 s cut, 8.3 s of a 9 s
-one, in the router and in a peer alike). The router (swarm.router) and a peer-mode
+from its lease's end until its link is back (measured before the fix, a router: 2.1-2.3 s of a 3 s cut, 8.3 s
+of a 9 s one; these tests with the old runtimes: 3.1 s through the router and 3.3 s
+through the peer, of their 4 s cut). The router (swarm.router) and a peer-mode
 companion (companion.bus_node) run more rx workers than the sessions that can go silent
 at once; these tests cut host 2's link for CUT_S and judge the traffic of hosts 1 and 3.
 
@@ -14,8 +15,8 @@ Hosts: Linux network namespaces (tests/netns_support.py). Host 2 holds SILENT se
 more than Zenoh's default rx workers; hosts 1 and 3 one each. Every session pings at
 25 Hz (40 ms apart) and holds a liveliness token. Numbers: the lease is 1 s, so host 2's
 tokens go 1 s after the cut (we allow 2.5 s on a loaded machine); a healthy ping stream
-has 40 ms gaps, and we allow MAX_GAP_S = 0.5 s (half a lease: a stall of one is what
-broke test_multihost in CI, the router's keep-alive checks firing when it woke).
+has 40 ms gaps, and we allow MAX_GAP_S = 0.5 s, half a lease (a stall longer than a
+lease is what broke test_multihost in CI: the router's lease checks fired when it woke).
 """
 from __future__ import annotations
 
