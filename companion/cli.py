@@ -17,13 +17,11 @@ the Zenoh session closed.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 
 from messages.config import ConfigError
 from messages.distribution import resolve_scenario, version
-from messages.lifecycle import LoopWatchdog, die_with_parent
+from messages.lifecycle import LoopWatchdog, die_with_parent, stop_on_signals
 
 PRINT_INTERVAL_S = 5.0
 # Whole seconds (signal.alarm). A turn of the loop takes well under a millisecond and
@@ -106,9 +104,7 @@ def _run(args, say) -> int:
                                      False if args.no_multicast else None, args.zenoh_mode),
                         settings.liveliness_lease_s)
 
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     orphaned = die_with_parent()
     if bus_key is None:                # a warning, not a status line: --quiet keeps it
         say(UNSIGNED_WARNING)

@@ -14,15 +14,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
 from messages.config import ConfigError
 from messages.distribution import resolve_scenario, version
-from messages.lifecycle import PACING_FILE, die_with_parent
+from messages.lifecycle import PACING_FILE, die_with_parent, stop_on_signals
 from sitl.host import StartMissed
 
 
@@ -137,9 +135,7 @@ def _run(args) -> int:
     key = read_signing_key(args.signing_key) if args.signing_key else None
     airframe, autopilot = load_airframe(args.airframe), load_autopilot(args.autopilot)
 
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     orphaned = die_with_parent()
     host = build_host(spec, airframe, autopilot, speedup=args.speedup,
                       links=LinkOptions(args.companion_host, args.gcs_host, args.companion_port,

@@ -31,6 +31,7 @@ import threading
 import time
 from dataclasses import dataclass
 
+from messages.lifecycle import StopEvent
 from sitl.endpoint import MAX_DATAGRAM, Endpoint
 from sitl.streams import FleetSnapshot
 
@@ -77,7 +78,7 @@ class Host:
     """Steps ``fleet`` with ``cmd`` and serves ``endpoints`` until ``stop`` is set."""
 
     def __init__(self, fleet, cmd, endpoints: list[Endpoint], speedup: float = 1.0,
-                 stop: threading.Event | None = None, max_lag_s: float = 1.0,
+                 stop: threading.Event | StopEvent | None = None, max_lag_s: float = 1.0,
                  watchdog=None, clock=time.monotonic):
         if not speedup > 0:
             raise ValueError(f"speedup {speedup}: expected > 0")

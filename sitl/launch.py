@@ -11,6 +11,7 @@ from pathlib import Path
 
 from messages.config import ConfigError
 from messages.distribution import AIRFRAME, AUTOPILOT, config_file
+from messages.lifecycle import StopEvent
 from messages.mavlink_profile import SETPOINT_TIMEOUT_DEFAULT_S
 from messages.signing import read_key_file
 from sitl.endpoint import Endpoint, default_links
@@ -40,7 +41,7 @@ def read_signing_key(path) -> bytes:
 def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
                links: LinkOptions | None = None, signing_key: bytes | None = None,
                log_dir=None, setpoint_timeout_s: float = SETPOINT_TIMEOUT_DEFAULT_S,
-               stop: threading.Event | None = None, watchdog=None,
+               stop: threading.Event | StopEvent | None = None, watchdog=None,
                firmware: str = PX4, utc_start_s: float | None = None) -> Host:
     """``firmware``: the personality of vehicles whose scenario entry names none.
     ``utc_start_s``: the simulated UTC at the run's start (default: the wall clock now).

@@ -31,9 +31,7 @@ from __future__ import annotations
 import argparse
 import re
 import shutil
-import signal
 import sys
-import threading
 import time
 from datetime import datetime
 from pathlib import Path
@@ -238,10 +236,9 @@ def _run_keys(sc, out: Path, insecure: bool, show, bus_key: str | None = None,
 
 
 def cmd_router(args) -> int:
+    from messages.lifecycle import stop_on_signals
     from swarm.router import DEFAULT_LEASE_S, DEFAULT_RX_WORKERS, serve
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_on_signals()
     serve(args.listen, DEFAULT_LEASE_S if args.lease is None else args.lease, stop,
           lambda line: print(f"formation-swarm router: {line}", flush=True),
           DEFAULT_RX_WORKERS if args.rx_workers is None else args.rx_workers)

@@ -30,6 +30,7 @@ import zenoh
 
 from companion.bus_node import ZenohOptions, use_zenoh_runtime, zenoh_config, zenoh_runtime
 from messages.config import ConfigError
+from messages.lifecycle import StopEvent
 
 DEFAULT_LEASE_S = 1.0         # = [companion] liveliness_lease_s's default
 DEFAULT_RX_WORKERS = 32       # hosts of up to 31 sessions each (idle threads cost nothing
@@ -67,7 +68,7 @@ class Router:
         self.session.close()
 
 
-def serve(listen: list[str], lease_s: float, stop: threading.Event, show,
+def serve(listen: list[str], lease_s: float, stop: threading.Event | StopEvent, show,
           rx_workers: int = DEFAULT_RX_WORKERS) -> None:
     """Route until ``stop`` is set (SIGINT, SIGTERM, the parent's death). Opens the
     process's first Zenoh session: its runtimes are chosen here (module doc)."""
