@@ -39,7 +39,7 @@ class StopEvent:
     futex. That is what a child of a dying launcher gets: PR_SET_PDEATHSIG fires each time
     the thread the child counts as its parent exits and the child passes to another of
     the launcher's threads, so a multi-threaded launcher SIGKILLed sends a burst (1-4
-    SIGTERMs in 5 tries with 40 threads, always 1 with none). Seen in CI and reproduced:
+    SIGTERMs in 5 tries with 40 threads, 1 in each of 3 with none). Seen in CI, reproduced:
     formation-sitl alive 5 s after its launcher's SIGKILL, py-spy showing four nested
     handlers in ``Event.set``. Here the lock is an RLock, so a nested ``set`` goes through.
     """
