@@ -209,8 +209,8 @@ def three_hosts(request):
 PING_HZ = 25.0                   # a ping session's put rate: 40 ms between two pings
 
 
-def ping_key(swarm_id: str, sysid: int) -> str:
-    """Where ``ping`` puts: the test's own key, under the swarm's prefix."""
+def ping_key(swarm_id: str, sysid: int | str) -> str:
+    """Where ``ping`` puts: the test's own key, under the swarm's prefix ("*": all)."""
     return f"swarm/{swarm_id}/netns-test/ping/{sysid}"
 
 
@@ -223,8 +223,7 @@ def _watch(session, swarm_id: str, out: Path, stop_after_s: float) -> None:
 
     alive = session.liveliness().declare_subscriber(
         all_alive_selector(swarm_id), zenoh.handlers.FifoChannel(1024), history=True)
-    pings = session.declare_subscriber(ping_key(swarm_id, 0).rsplit("/", 1)[0] + "/*",
-                                       zenoh.handlers.FifoChannel(4096))
+    pings = session.declare_subscriber(ping_key(swarm_id, "*"), zenoh.handlers.FifoChannel(4096))
     end = time.monotonic() + stop_after_s
     with open(out, "w") as f:
         print(f"{time.time():.3f} READY 0", file=f, flush=True)

@@ -35,7 +35,8 @@ SUPPORT = str(REPO / "tests" / "netns_support.py")
 SWARM = "silenthost"
 SILENT = [21, 22, 23]            # host 2's sessions: one more than Zenoh's 2 rx workers
 HEALTHY = {1: [11], 3: [31]}     # host -> its sessions
-SWARM_SIZE = 5                   # every session above
+HEALTHY_SESSIONS = [s for v in HEALTHY.values() for s in v]
+SWARM_SIZE = len(SILENT) + len(HEALTHY_SESSIONS)
 STEADY_S = 3.0                   # pinging this long before the cut
 CUT_S = 4.0                      # host 2's link down this long (wall clock)
 AFTER_S = 4.0                    # and judged this long after it comes back
@@ -57,7 +58,7 @@ def _start_pings(ns, tmp_path, seen):
         host = ns.hosts[k - 1]
         ns.python(host.ns, [SUPPORT, "ping", host.router_endpoint, SWARM, *map(str, sysids)],
                   tmp_path / f"ping{k}.log")
-    want = set(SILENT) | {s for v in HEALTHY.values() for s in v}
+    want = set(SILENT) | set(HEALTHY_SESSIONS)
     wait_for(lambda: seen.exists() and want <= {s for _, kind, s in read_liveliness(seen)
                                                if kind == "PUT"}, 30.0, "every session's token")
 
@@ -75,7 +76,7 @@ def _cut_and_judge(ns, seen):
     wait_for(lambda: time.time() >= up + AFTER_S, AFTER_S + 5.0, "the time after")
     rows = read_liveliness(seen)
 
-    for s in (s for v in HEALTHY.values() for s in v):
+    for s in HEALTHY_SESSIONS:
         t = [t_ for t_, kind, k in rows if kind == "PING" and k == s and down - 1.0 <= t_ <= up + AFTER_S]
         assert t, f"no ping from {s}"
         gaps = [(b - a, a - down) for a, b in zip(t, t[1:])]
