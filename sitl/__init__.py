@@ -3,7 +3,8 @@
 The numba kernels are cached on disk, but numba keys each cached function on its own
 file only: a change to a callee in another module (autopilot.py under fleet.py's
 step_fleet) would leave a stale kernel. The cache directory is therefore keyed on a hash
-of every source file in this package, set before numba is first imported here.
+of every source file in this package, set before numba is first imported here; so are
+the trims (sitl.trim.trim_level_cached).
 """
 from __future__ import annotations
 
@@ -18,18 +19,26 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
-def _numba_cache_dir() -> str:
+def _sources_digest() -> str:
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256()
     for path in sorted(here.glob("*.py")):
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+SOURCES_DIGEST = _sources_digest()
+
+
+def cache_dir(kind: str) -> Path:
+    """Where ``kind`` ("numba", "trim") is cached for this package's sources exactly."""
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-    return str(base / "formation-flight" / f"numba-{digest.hexdigest()[:16]}")
+    return base / "formation-flight" / f"{kind}-{SOURCES_DIGEST}"
 
 
 if "NUMBA_CACHE_DIR" not in os.environ:
-    os.environ["NUMBA_CACHE_DIR"] = _numba_cache_dir()
+    os.environ["NUMBA_CACHE_DIR"] = str(cache_dir("numba"))
     try:
         import numba.core.config as _numba_config
         # numba reads the variable once, at its own import; set the module value too.

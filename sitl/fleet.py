@@ -154,7 +154,7 @@ class Fleet:
 
     def __init__(self, airframe: Airframe, autopilot: AutopilotParams,
                  initial: list[InitialCondition], origin_alt_m: float = 0.0):
-        from sitl.trim import trim_level  # trim imports dynamics only; avoids a cycle
+        from sitl.trim import trim_level_cached  # trim imports dynamics only; avoids a cycle
 
         self.n = len(initial)
         self.airframe = airframe
@@ -175,7 +175,7 @@ class Fleet:
             alt = self.origin_alt_m - float(ic.pos_ned_m[2])
             key = (float(ic.speed_mps), alt)
             if key not in trims:
-                trims[key] = trim_level(airframe, ic.speed_mps, alt_amsl_m=alt)
+                trims[key] = trim_level_cached(airframe, ic.speed_mps, alt_amsl_m=alt)
             trim = trims[key]
             self.x[i] = trim.state(np.asarray(ic.pos_ned_m, dtype=float), ic.heading_rad)
             self.surfaces_rad[i] = trim.surfaces_rad

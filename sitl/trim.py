@@ -8,14 +8,17 @@ precision. ``python -m sitl.trim`` prints the paper MAV's trim at 15 m/s.
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from messages.distribution import AIRFRAME, config_file
 from messages.frames import quat_from_euler
+from sitl import cache_dir
 from sitl.airframe import Airframe, airframe_record, load_airframe
 from sitl.dynamics import N_STATE, PD, PN, Q0, Q3, THRUST, P, Q, R, U, W, derivatives, isa_density
 
@@ -49,6 +52,10 @@ DYNAMIC_STATES = [U, 4, W, P, Q, R, THRUST]  # 4 is V; quaternion rates are zero
 
 def trim_level(af: Airframe, airspeed_mps: float, gamma_rad: float = 0.0,
                alt_amsl_m: float = 0.0) -> Trim:
+    # Here, not at the top: scipy.optimize takes 0.3 s to import, and a cached trim
+    # (trim_level_cached) needs none of it.
+    from scipy.optimize import least_squares
+
     rec = airframe_record(af)[0]
     rho = isa_density(alt_amsl_m)
     wind = np.zeros(3)
@@ -73,6 +80,37 @@ def trim_level(af: Airframe, airspeed_mps: float, gamma_rad: float = 0.0,
     res = float(np.max(np.abs(dx[DYNAMIC_STATES])))
     alpha, de, thrust = (float(v) for v in sol.x)
     return Trim(airspeed_mps, gamma_rad, alpha, de, thrust, thrust / af.thrust_max_n, res)
+
+
+_TRIM_FIELDS = ("alpha_rad", "elevator_rad", "thrust_n", "throttle", "residual")
+
+
+def trim_level_cached(af: Airframe, airspeed_mps: float, gamma_rad: float = 0.0,
+                      alt_amsl_m: float = 0.0) -> Trim:
+    """trim_level's Trim, the same bits, kept on disk (sitl.cache_dir: keyed on this
+    package's sources) by the airframe, the condition and the solver's version: a
+    lockstep run's five trims and scipy.optimize's import were a quarter of a second
+    of a command that takes two. A cache that cannot be read or written is skipped."""
+    import scipy
+    key = hashlib.sha256(airframe_record(af).tobytes() + repr(
+        (float(airspeed_mps), float(gamma_rad), float(alt_amsl_m), scipy.__version__,
+         np.__version__)).encode()).hexdigest()[:24]
+    path = cache_dir("trim") / f"{key}.json"
+    try:
+        got = json.loads(path.read_text())
+        return Trim(float(airspeed_mps), float(gamma_rad),
+                    *(float.fromhex(got[f]) for f in _TRIM_FIELDS))
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    trim = trim_level(af, airspeed_mps, gamma_rad, alt_amsl_m)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({f: float(getattr(trim, f)).hex() for f in _TRIM_FIELDS}))
+        os.replace(tmp, path)      # whole or not at all, for a run reading it meanwhile
+    except OSError:
+        pass
+    return trim
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -28,12 +28,11 @@ controller holds the same states (each vehicle's latest at the state rate; the i
 filter drops only peers too far to change a command), so companion.batch decides them
 all together (``batch_refusal`` says when it cannot); the GLOBAL_POSITION_INT fields every fix is
 placed from are computed for all vehicles at once, bit for bit the builder's; and a
-forked child builds and writes the tlogs.
+child (swarm.children) builds and writes the tlogs.
 """
 from __future__ import annotations
 
 import json
-import multiprocessing
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,7 +56,7 @@ from sitl.modes import Mode
 from sitl.params import param_table_for
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4, VehicleControl
-from swarm import fix_rows, tlog_rows
+from swarm import children, fix_rows, tlog_rows
 from swarm.fault_model import BusModel, CompanionModel, InterestModel, WindModel
 from swarm.faults import JOURNAL, BusDrop, BusLatency
 from swarm.scenario import Scenario
@@ -363,19 +362,18 @@ def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet) -> No
 
 class _Logs:
     """The vehicles' tlogs. Building and packing the messages (67 a vehicle-second) cost a
-    101-vehicle run a fifth of its time, so a forked child does it on the other core, and
+    101-vehicle run a fifth of its time, so a child (swarm.children) does it on the other core, and
     packs them all at once (swarm.tlog_rows) from each logged tick's fleet arrays: the
     same bytes as the builders in the same order (which it does here where there is no
     fork)."""
 
     def __init__(self, paths, sysids, homes, origin, every, frames):
         self._args = (paths, sysids, homes, origin, every, frames)
-        self._conn: Any = None      # multiprocessing's Connection and ForkProcess
+        self._conn: Any = None      # multiprocessing's Connection and Process
         self._child: Any = None
         self._here: _TlogBatch | None = None
-        try:
-            ctx = multiprocessing.get_context("fork")
-        except ValueError:
+        ctx = children.context()
+        if ctx is None:
             self._here = _TlogBatch(*self._args)
             return
         receive, self._conn = ctx.Pipe(duplex=False)

@@ -19,7 +19,6 @@ SYSTEM_TIME at t = 0 (sitl.endpoint, swarm.lockstep).
 """
 from __future__ import annotations
 
-import multiprocessing
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +27,7 @@ from numba import njit
 from pymavlink.dialects.v20 import common as mav
 
 from companion.fix import Origin
+from swarm import children
 from swarm.fix_rows import place_global_position_rows
 
 _V2, _V1 = 0xFD, 0xFE
@@ -237,7 +237,7 @@ def _decoded(buf: np.ndarray, data: bytes, at: np.ndarray, msgtype) -> _Decoded:
     return _Decoded(msgtype.id, fields, sysid, ok, bad)
 
 
-# From this many logs on, half are read in a forked child on the other core: a
+# From this many logs on, half are read in a child (swarm.children) on the other core: a
 # 101-vehicle run's logs take 0.25 s to read (3 s when each frame went through pymavlink).
 PARALLEL_FROM = 16
 
@@ -252,11 +252,8 @@ def read_run(out_dir: Path, sysids: list[int], origin: Origin) -> dict[int, Trac
     start = min(starts) if starts else None
     jobs = [(p, s, origin, start) for s, p in paths.items()]
     if len(jobs) >= PARALLEL_FROM:
-        try:
-            ctx = multiprocessing.get_context("fork")
-        except ValueError:   # no fork on this platform: all of them here
-            ctx = None
-        if ctx is not None:
+        ctx = children.context()
+        if ctx is not None:       # else no fork server on this platform: all of them here
             with ctx.Pool(1) as pool:
                 half = pool.apply_async(_read_tracks, (jobs[len(jobs) // 2:],))
                 tracks = _read_tracks(jobs[:len(jobs) // 2]) + half.get(timeout=600)

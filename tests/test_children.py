@@ -1,0 +1,48 @@
+"""swarm.children: the launcher's helpers come from the fork server, so a lock held by
+another thread of the launcher at the moment a helper starts is not held in the helper.
+
+Forked from this process, the child below would inherit LOCK taken and wait for ever
+(a thread that no longer exists there holds it): the deadlock a fork of a threaded
+process risks with malloc's, logging's or any library's lock.
+"""
+from __future__ import annotations
+
+import os
+import threading
+
+from swarm import children
+
+LOCK = threading.Lock()
+
+
+def _take_the_lock(queue) -> None:
+    with LOCK:
+        queue.put((os.getpid(), os.getppid()))
+
+
+def test_a_lock_another_thread_holds_is_free_in_a_helper():
+    ctx = children.context()
+    assert ctx is not None                      # Linux: the fork server is there
+    held, release = threading.Event(), threading.Event()
+
+    def holder():
+        with LOCK:
+            held.set()
+            release.wait(30.0)
+
+    t = threading.Thread(target=holder, daemon=True)
+    t.start()
+    assert held.wait(10.0)
+    queue = ctx.SimpleQueue()
+    child = ctx.Process(target=_take_the_lock, args=(queue,), daemon=True)
+    try:
+        child.start()
+        child.join(60.0)
+        assert child.exitcode == 0, "the helper never took the lock this process holds"
+        pid, parent = queue.get()
+        assert parent != os.getpid()            # forked by the server, not by us
+    finally:
+        release.set()
+        t.join(5.0)
+        if child.is_alive():
+            child.kill()
