@@ -11,10 +11,10 @@ over rows. tests/test_batch.py checks both against the per-vehicle objects to 1e
 
 What it covers, ``unsupported`` says (else None): the paper's slot frame (8) with or
 without ``structure_ref_m``, acceleration output; not the leader's-path slots, the
-leader feedforward or the leader-weight blend, whose per-peer memory (tracks, filtered
-accelerations) the per-vehicle controller keeps. The results equal the per-vehicle ones
-up to float reassociation (numpy's norms, atan2 and 3x3 products are not math's), a few
-1e-16 relative.
+leader feedforward or the leader-weight blend of a front-mode chain, whose per-peer
+memory (tracks, filtered accelerations) the per-vehicle controller keeps. The results
+equal the per-vehicle ones up to float reassociation (numpy's norms, atan2 and 3x3
+products are not math's), a few 1e-16 relative.
 """
 from __future__ import annotations
 
@@ -43,10 +43,14 @@ def unsupported(controllers: list[FormationController]) -> str | None:
         return f"slot_frame {p.slot_frame!r}"
     if p.leader_feedforward:
         return "leader_feedforward"
-    if p.leader_weight > 0.0:
-        return "leader_weight > 0"
     if sum(c.is_main_leader for c in controllers) != 1:
         return "not exactly one main leader"
+    # The blend is the controller's own only where a follower's leader is not the main
+    # leader (FormationController.update): in leader mode it never happens.
+    main = next(c.sysid for c in controllers if c.is_main_leader)
+    if p.leader_weight > 0.0 and any(c.graph.chain(c.sysid)[1:2] not in ((), (main,))
+                                     for c in controllers):
+        return "leader_weight > 0 in front mode"
     return None
 
 

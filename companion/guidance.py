@@ -107,19 +107,24 @@ class GuidanceParams:
     # slot rotating with the leader's velocity frame) forward, so a follower keeps its
     # slot through a turn instead of trailing it (companion.controller estimates both).
     leader_feedforward: bool = False
-    # Not in the paper, for formations that turn and for big ones (README, "Formations
-    # that turn"). slot_frame "leader_velocity" is the paper's (8); "leader_path" puts
-    # the slot on the leader's past track (companion.path_slot) and flies to it as a
-    # point, stiff in metres. structure_ref_m > 0 scales f3, f4 by d_e / structure_ref_m,
-    # so the structure term's lateral stiffness in metres is the same at any distance
-    # (0: the paper's constant angle gains). leader_weight > 0 blends, by that weight,
-    # the main leader's reference (at the composed slot) into a front-mode follower's
-    # own leader's: predecessor-and-leader information, against errors adding up down a
-    # chain (0: predecessor only, the paper's front mode).
+    # Not in the paper, for formations that turn and for big ones (docs/scenarios.md,
+    # "Formations that turn"). slot_frame "leader_velocity" is the paper's (8);
+    # "leader_path" puts the slot on the leader's past track (companion.path_slot) and
+    # flies to it as a point, stiff in metres. structure_ref_m > 0 scales f3, f4 by
+    # d_e / structure_ref_m, so the structure term's lateral stiffness in metres is the
+    # same at any distance (0: the paper's constant angle gains). leader_weight > 0
+    # blends, by that weight, the main leader's reference (at the composed slot) into a
+    # front-mode follower's own leader's: predecessor-and-leader information, against
+    # errors adding up down a chain (0: predecessor only, the paper's front mode).
+    # Both are on by default, at the paper's own spacing and half and half: with the
+    # paper's values a 31-vehicle V in leader mode ends 2.7 deg (7 m) off at its tail and
+    # a 15-vehicle front-mode chain 0.51 m off at its seventh rank, from 30 s; with these
+    # any V, echelon or line of that size is within 0.5 m and 2 deg (tests/
+    # test_new_scenario.py). PAPER holds the paper's law, which its scenarios name.
     slot_frame: str = "leader_velocity"
     path_preview_s: float = 0.5
-    structure_ref_m: float = 0.0
-    leader_weight: float = 0.0
+    structure_ref_m: float = 10.0
+    leader_weight: float = 0.5
 
     @classmethod
     def from_section(cls, sec: Section) -> "GuidanceParams":
@@ -151,6 +156,11 @@ class GuidanceParams:
         )
         sec.check_no_unknown()
         return p
+
+
+# The paper's law exactly: constant angle gains, each front-mode follower on the one
+# ahead only. The paper's scenarios (configs/paper_v5*.toml) write these out.
+PAPER = GuidanceParams(structure_ref_m=0.0, leader_weight=0.0)
 
 
 # ------------------------------------------------------------------ geometry (5)-(12)

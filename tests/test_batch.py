@@ -8,15 +8,17 @@ lockstep run must log the same values whichever path it takes.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
+import pytest
 from numpy.testing import assert_allclose
 from repo_support import REPO
 
 from companion.batch import FormationBatch, guidance_commands, unsupported
 from companion.controller import FormationController
 from companion.graph import load_graph
-from companion.guidance import GuidanceParams, Slot, guidance_command
+from companion.guidance import PAPER, GuidanceParams, Slot, guidance_command
 from companion.trajectory import StraightLevel
 from messages.bus import VehicleState
 
@@ -49,13 +51,13 @@ def test_a_follower_three_metres_behind_its_slot_is_pulled_forward_by_f1_times_3
     # behind at the leader's velocity. (1): f1 (13 - 10) = 0.16 * 3 = 0.48 m/s^2 along
     # s_LF (north); (3): no velocity error; (13): Az = El = 0 = the commands.
     b, _ = _rows([([-13.0, 0, -100], NORTH_15, [0.0, 0, -100], NORTH_15, Slot(10.0), [0, 0, 0], [])],
-                 GuidanceParams())
+                 PAPER)
     assert_allclose(b.a_ned_mps2[0], [0.48, 0.0, 0.0], atol=1e-12)
     assert_allclose([b.dist_m[0], b.az_rad[0], b.el_rad[0]], [13.0, 0.0, 0.0], atol=1e-12)
 
 
 def test_rows_equal_guidance_command_on_hand_made_and_degenerate_states():
-    p = GuidanceParams(structure_ref_m=10.0)
+    p = replace(PAPER, structure_ref_m=10.0)
     slot = Slot(10.0, 20 * DEG, 5 * DEG)
     cases = [
         # in the paper's V, off the slot, climbing leader
@@ -83,7 +85,7 @@ def test_rows_equal_guidance_command_on_hand_made_and_degenerate_states():
 
 def test_rows_equal_guidance_command_on_random_states():
     rng = np.random.default_rng(12)
-    for params in (GuidanceParams(), GuidanceParams(structure_ref_m=10.0, a_min_mps2=(0.1, 0, 0.1, 0))):
+    for params in (PAPER, replace(PAPER, structure_ref_m=10.0, a_min_mps2=(0.1, 0, 0.1, 0))):
         cases = []
         for _ in range(300):
             nb = [(rng.normal(0, 4, 3).tolist(), rng.normal(15, 3, 3).tolist())
@@ -110,8 +112,13 @@ DOC = {"formation": {"d_e_m": 10.0}, "vehicles": [
     {"sysid": 6, "leader": 4, "az_cmd_deg": 20.0, "el_cmd_deg": 3.0}]}
 
 
-def _controllers(params):
-    graph = load_graph(DOC)
+# The same vehicles in leader mode: every follower on B1 at its composed slot, where the
+# leader-weight blend (FormationController.update) never applies.
+LEADER_DOC = {**DOC, "formation": {"d_e_m": 10.0, "mode": "leader"}}
+
+
+def _controllers(params, doc=DOC):
+    graph = load_graph(doc)
     traj = StraightLevel(np.array([0.0, 0.0, -100.0]), 15.0, 0.0)
     out = [FormationController(s, graph, params, traj if s == 1 else None, 0.5)
            for s in graph.sysids]
@@ -120,11 +127,13 @@ def _controllers(params):
     return out
 
 
-def test_batch_decides_as_every_per_vehicle_controller_over_many_ticks():
+@pytest.mark.parametrize("params, doc", [(replace(PAPER, structure_ref_m=10.0), DOC),
+                                         (GuidanceParams(), LEADER_DOC)],
+                         ids=["front mode, scaled gains", "leader mode, the defaults"])
+def test_batch_decides_as_every_per_vehicle_controller_over_many_ticks(params, doc):
     """Random flights with missing fixes, a late vehicle, a leader whose fixes stop (its
     followers walk up the chain, then hold), and vehicles close enough to push apart."""
-    params = GuidanceParams(structure_ref_m=10.0)
-    ones, batch = _controllers(params), FormationBatch(_controllers(params))
+    ones, batch = _controllers(params, doc), FormationBatch(_controllers(params, doc))
     rng = np.random.default_rng(3)
     n = len(ones)
     slots = np.array([[0, 0], [-9.4, -3.4], [-9.4, 3.4], [-18.8, -6.8], [-18.8, 6.8], [-28.2, -10.3]])
@@ -153,10 +162,11 @@ def test_batch_decides_as_every_per_vehicle_controller_over_many_ticks():
 
 
 def test_what_the_batch_does_not_cover_is_said():
-    assert unsupported(_controllers(GuidanceParams())) is None
-    assert "slot_frame" in unsupported(_controllers(GuidanceParams(slot_frame="leader_path")))
-    assert "feedforward" in unsupported(_controllers(GuidanceParams(leader_feedforward=True)))
-    assert "leader_weight" in unsupported(_controllers(GuidanceParams(leader_weight=0.5)))
+    assert unsupported(_controllers(PAPER)) is None
+    assert "slot_frame" in unsupported(_controllers(replace(PAPER, slot_frame="leader_path")))
+    assert "feedforward" in unsupported(_controllers(replace(PAPER, leader_feedforward=True)))
+    assert "leader_weight" in unsupported(_controllers(replace(PAPER, leader_weight=0.5)))
+    assert unsupported(_controllers(GuidanceParams(), LEADER_DOC)) is None
 
 
 def test_lockstep_paths_log_the_same_values(tmp_path):
@@ -195,7 +205,7 @@ def test_neighbour_pairs_are_every_live_pair_within_d_n_dead_reckoned():
     # The batch screens pairs by a cheap bound before math.dist; the pairs it returns
     # must be exactly those a brute force over every live pair finds: peer j
     # dead-reckoned to row i's time (age clipped to +-0.5 s), closer than d_N = 5 m.
-    params = GuidanceParams(structure_ref_m=10.0)
+    params = replace(PAPER, structure_ref_m=10.0)
     batch = FormationBatch(_controllers(params))
     rng = np.random.default_rng(8)
     n = batch.n

@@ -7,7 +7,7 @@ import numpy as np
 
 from companion.controller import GUIDANCE_FORMATION, GUIDANCE_HOLD, FormationController
 from companion.graph import load_graph
-from companion.guidance import GuidanceParams
+from companion.guidance import PAPER
 from companion.trajectory import StraightLevel
 from messages.bus import VehicleState
 
@@ -24,7 +24,7 @@ def _state(sysid, seq, t, pos):
 
 
 def _b4(max_age=0.5):
-    return FormationController(4, load_graph(DOC), GuidanceParams(), None, max_age)
+    return FormationController(4, load_graph(DOC), PAPER, None, max_age)
 
 
 def test_follows_its_own_leader_while_it_is_fresh():
@@ -102,7 +102,7 @@ def test_vanished_token_drops_the_leader_and_a_new_token_starts_it_afresh():
 
 
 def test_main_leader_flies_the_virtual_leader():
-    c = FormationController(1, load_graph(DOC), GuidanceParams(),
+    c = FormationController(1, load_graph(DOC), PAPER,
                             StraightLevel((0.0, 0.0, -100.0), 15.0, 0.0))
     c.start_utc_s = 1_767_225_600.0            # the formation engaged then (UTC)
     t2 = 1_767_225_602.0
@@ -116,7 +116,7 @@ def test_main_leader_flies_the_virtual_leader():
 
 def test_main_leader_virtual_leader_starts_at_its_first_fix_without_an_engage_time():
     # UTC clock: the virtual leader's t = 0 is the first own fix (the formation engaged).
-    c = FormationController(1, load_graph(DOC), GuidanceParams(),
+    c = FormationController(1, load_graph(DOC), PAPER,
                             StraightLevel((0.0, 0.0, -100.0), 15.0, 0.0))
     d = c.update(1_767_225_600.5, np.array([0.0, 0.0, -100.0]), NORTH)
     np.testing.assert_allclose(d.accel_ned_mps2, 0.0, atol=1e-12)
@@ -130,7 +130,7 @@ def test_a_peer_state_from_the_future_is_not_live():
     # A leader whose clock stepped 10 s ahead publishes states 10 s "newer" than ours:
     # dead-reckoning would never age them out, so beyond max_state_age_s either way
     # they are not followed.
-    c = FormationController(2, load_graph(DOC), GuidanceParams(), max_state_age_s=0.5)
+    c = FormationController(2, load_graph(DOC), PAPER, max_state_age_s=0.5)
     t = 1_767_225_610.0
     assert c.on_state(_state(1, 1, t + 10.0, [10.0, 0.0, -100.0]))
     assert c.live_state(1, t) is None and c.live_state(1, t + 9.6) is not None

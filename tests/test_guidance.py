@@ -7,6 +7,7 @@ above it, not taken from the code.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from companion.guidance import (
+    PAPER,
     GuidanceParams,
     Slot,
     azimuth_elevation,
@@ -121,7 +123,7 @@ def test_wrap_pi():
 
 # ------------------------------------------------------------------ (13)-(18)
 
-P2 = GuidanceParams(f3_mps2_per_rad=2.0, f4_mps2_per_rad=2.0)
+P2 = replace(PAPER, f3_mps2_per_rad=2.0, f4_mps2_per_rad=2.0)
 
 
 def test_structure_forming_azimuth_pushes_towards_the_commanded_side():
@@ -207,11 +209,11 @@ def test_sum_is_per_behaviour_saturated_then_bounded():
     # Leader 1000 m ahead, same velocity, Az_c = El_c = 0: only a1 = 0.16 (1000 - 10) = 158.4
     # north, capped at a1_max 4; total 4 <= 6. With a_total_max 3: (3, 0, 0).
     args = (np.zeros(3), NORTH_15, np.array([1000.0, 0, 0]), NORTH_15, Slot(10.0))
-    out = guidance_command(*args, GuidanceParams())
+    out = guidance_command(*args, PAPER)
     assert_allclose(out.behaviours_mps2[0], [4.0, 0, 0])
     assert_allclose(out.a_ned_mps2, [4.0, 0, 0])
     assert out.dist_m == pytest.approx(1000.0)
-    out = guidance_command(*args, GuidanceParams(a_total_max_mps2=3.0))
+    out = guidance_command(*args, replace(PAPER, a_total_max_mps2=3.0))
     assert_allclose(out.a_ned_mps2, [3.0, 0, 0])
 
 
@@ -223,7 +225,7 @@ def test_paper_b2_initial_command_by_hand():
     #      = (0.040392, -0.161568, 0); El = 25.8769 deg = 0.451634 rad -> 1.6 * -0.451634 = -0.722614 in z
     #  sum = (1.24380, 0.28928, -1.62432), |sum| = 2.0689 < 6.
     out = guidance_command(np.array([-20.0, 95, -90]), np.array([16.0, 0, 0]),
-                           np.array([0.0, 100, -100]), NORTH_15, Slot(10.0, 20 * DEG), GuidanceParams())
+                           np.array([0.0, 100, -100]), NORTH_15, Slot(10.0, 20 * DEG), PAPER)
     assert_allclose(out.behaviours_mps2[0], [1.80341, 0.45085, -0.90171], atol=1e-5)
     assert_allclose(out.behaviours_mps2[2], [0.040392, -0.161568, -0.722614], atol=1e-5)
     assert_allclose(out.a_ned_mps2, [1.24380, 0.28928, -1.62432], atol=1e-4)
@@ -240,7 +242,7 @@ def test_paper_b2_initial_command_by_hand():
 ])
 def test_degenerate_geometry_is_finite(pos_f, pos_l, vel_l):
     out = guidance_command(np.array(pos_f, float), np.zeros(3), np.array(pos_l, float),
-                           np.array(vel_l, float), Slot(10.0, 20 * DEG, 5 * DEG), GuidanceParams(),
+                           np.array(vel_l, float), Slot(10.0, 20 * DEG, 5 * DEG), PAPER,
                            np.array([pos_f], float), np.zeros((1, 3)))
     assert np.isfinite(out.a_ned_mps2).all() and np.isfinite(out.behaviours_mps2).all()
     assert math.isfinite(out.az_rad) and math.isfinite(out.el_rad)
@@ -260,7 +262,7 @@ vec = st.tuples(coord, coord, coord).map(np.array)
 @settings(max_examples=200, deadline=None)
 @given(vec, vec, vec, vec, st.floats(0, 50), st.floats(-math.pi, math.pi), st.floats(-1.5, 1.5))
 def test_any_finite_input_gives_a_bounded_finite_command(pf, vf, pl, vl, d_e, az, el):
-    p = GuidanceParams()
+    p = PAPER
     out = guidance_command(pf, vf / 100, pl, vl / 100, Slot(d_e, az, el), p, pl[None, :] + 1.0, vl[None, :])
     assert np.isfinite(out.a_ned_mps2).all()
     assert np.linalg.norm(out.a_ned_mps2) <= p.a_total_max_mps2 + 1e-9
@@ -268,7 +270,7 @@ def test_any_finite_input_gives_a_bounded_finite_command(pf, vf, pl, vl, d_e, az
 
 # ------------------------------------------------------------------ closed loop
 
-def fly(slot, params=GuidanceParams(), pf=(-20.0, 95, -90), vf=(16.0, 0, 0), pl=(0.0, 100, -100),
+def fly(slot, params=PAPER, pf=(-20.0, 95, -90), vf=(16.0, 0, 0), pl=(0.0, 100, -100),
         vl=(15.0, 0, 0), t_end=60.0, dt=0.02):
     """Point-mass double integrator follower (a = command), leader flying straight."""
     pf, vf, pl, vl = (np.array(x, float) for x in (pf, vf, pl, vl))
@@ -304,10 +306,10 @@ def test_the_papers_literal_sign_drives_the_azimuth_away():
     # (distance right, velocities equal) the error grows instead of shrinking.
     slot = Slot(10.0, 20 * DEG)
     start = -slot_vector(Slot(10.0, 15 * DEG))
-    literal = GuidanceParams(f3_mps2_per_rad=-1.6)
+    literal = replace(PAPER, f3_mps2_per_rad=-1.6)
     _, hist = fly(slot, literal, pf=start, vf=(15.0, 0, 0), pl=(0.0, 0, 0), t_end=10.0)
     assert abs(hist[-1].az_rad - slot.az_cmd_rad) > 3 * abs(hist[0].az_rad - slot.az_cmd_rad)
-    _, hist = fly(slot, GuidanceParams(), pf=start, vf=(15.0, 0, 0), pl=(0.0, 0, 0), t_end=10.0)
+    _, hist = fly(slot, PAPER, pf=start, vf=(15.0, 0, 0), pl=(0.0, 0, 0), t_end=10.0)
     assert abs(hist[-1].az_rad - slot.az_cmd_rad) < 0.5 * abs(hist[0].az_rad - slot.az_cmd_rad)
 
 

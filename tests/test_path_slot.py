@@ -3,12 +3,13 @@ by hand, and the paper's slot (8)-(12) in straight flight."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from companion.guidance import GuidanceParams, Slot, slot_vector, structure_forming, velocity_frame_dcm
+from companion.guidance import PAPER, Slot, slot_vector, structure_forming, velocity_frame_dcm
 from companion.path_slot import Track, along_track_delay_s, slot_on_track
 
 V, R = 15.0, 63.0
@@ -110,8 +111,8 @@ def test_scaled_structure_gains_give_the_same_pull_per_metre_at_any_distance():
         leader = np.array([0.0, 0.0, -100.0])
         follower = leader - np.array([d_e, 2.0, 0.0])        # slot straight behind, 2 m west
         return structure_forming(leader, follower, np.array([15.0, 0.0, 0.0]), Slot(d_e), params)
-    paper = GuidanceParams()
-    scaled = GuidanceParams(structure_ref_m=10.0)
+    paper = PAPER
+    scaled = replace(PAPER, structure_ref_m=10.0)
     # By hand: Az = atan2(2, d) for s_LF = (d, 2, 0); a3 = f3 (0 - Az) e_Az, e_Az = (y, -x)/h.
     for d_e in (10.0, 100.0):
         az = math.atan2(2.0, d_e)
@@ -129,7 +130,7 @@ def _controller(**params):
     from companion.graph import load_graph
     doc = {"formation": {"d_e_m": 10.0}, "vehicles": [
         {"sysid": 1, "name": "B1"}, {"sysid": 2, "name": "B2", "leader": 1, "az_cmd_deg": 20.0}]}
-    return FormationController(2, load_graph(doc), GuidanceParams(**params), None, 0.5)
+    return FormationController(2, load_graph(doc), replace(PAPER, **params), None, 0.5)
 
 
 def _feed(c, f, t_end: float):
@@ -184,7 +185,7 @@ def test_predecessor_and_leader_blend_in_straight_flight_keeps_the_v():
         {"sysid": 4, "leader": 2, "az_cmd_deg": 20.0}]}
     north = np.array([15.0, 0.0, 0.0])
     for frame in ("leader_velocity", "leader_path"):
-        c = FormationController(4, load_graph(doc), GuidanceParams(slot_frame=frame, leader_weight=0.5),
+        c = FormationController(4, load_graph(doc), replace(PAPER, slot_frame=frame, leader_weight=0.5),
                                 None, 0.5)
         for k in range(200):
             t = k * 0.02

@@ -10,7 +10,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from companion.graph import load_graph
-from companion.guidance import GuidanceParams, Slot, guidance_command
+from companion.guidance import PAPER, Slot, guidance_command
 from companion.trajectory import ConstantRateTurn, StraightLevel, WaypointPath, load_trajectory
 from messages.config import ConfigError, Section
 
@@ -119,7 +119,7 @@ def test_load_trajectory():
 # --------------------------------------------------------- the main leader flies it
 
 def fly_main_leader(traj, p0, v0, t_end, feedforward=True, dt=0.02):
-    p, v, params = np.array(p0, float), np.array(v0, float), GuidanceParams()
+    p, v, params = np.array(p0, float), np.array(v0, float), PAPER
     for k in range(int(round(t_end / dt))):
         vl = traj.at(k * dt)
         a = guidance_command(p, v, vl.pos_ned_m, vl.vel_ned_mps, Slot(0.0), params,
@@ -194,7 +194,7 @@ def test_the_papers_five_point_masses_form_the_v(mode):
     graph = load_graph(doc, "paper_v")
     pos = {v["sysid"]: np.array(v["pos_ned_m"], float) for v in doc["vehicles"]}
     vel = {v["sysid"]: np.array(v["vel_body_mps"], float) for v in doc["vehicles"]}
-    traj, params, dt, min_sep = StraightLevel(tuple(pos[1])), GuidanceParams(), 0.04, math.inf
+    traj, params, dt, min_sep = StraightLevel(tuple(pos[1])), PAPER, 0.04, math.inf
     for k in range(int(60 / dt)):
         vl, acc, outs = traj.at(k * dt), {}, {}
         for n in graph.nodes:
