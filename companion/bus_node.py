@@ -42,7 +42,7 @@ command-line endpoints override the file's; tests/test_security_zenoh.py proves 
                                      dictionary_file: "swarm_users.txt" } } } }
 
 - ``configs/zenoh/mtls.json5``, mutual TLS on ``tls/HOST:PORT`` endpoints; every node's
-  certificate is signed by the swarm's CA (README "Security" has the openssl lines)::
+  certificate is signed by the swarm's CA (docs/security.md has the openssl lines)::
 
     { mode: "peer", scouting: { multicast: { enabled: false } },
       listen: { endpoints: ["tls/127.0.0.1:0"] },
@@ -93,7 +93,7 @@ RECENT_PER_PEER = 8    # the last distinct frames of each peer kept to spot dupl
 # tx and net handed over to one runtime with one worker thread. A companion moves about a
 # thousand small messages a second, and on a small onboard computer the extra workers cost
 # more in wake-ups than they give: a tenth of the companion's CPU at 10 peers x 50 Hz
-# (README, performance). The RON syntax is the zenoh-runtime crate's.
+# (docs/performance.md). The RON syntax is the zenoh-runtime crate's.
 #
 # In a peer mesh rx keeps a pool of its own, one worker more than the links that can go
 # silent at once. Zenoh closes the link of a peer that stopped answering (out of radio

@@ -107,8 +107,8 @@ class GuidanceParams:
     # slot rotating with the leader's velocity frame) forward, so a follower keeps its
     # slot through a turn instead of trailing it (companion.controller estimates both).
     leader_feedforward: bool = False
-    # Not in the paper, for formations that turn and for big ones (README, "Formations
-    # that turn"). slot_frame "leader_velocity" is the paper's (8); "leader_path" puts
+    # Not in the paper, for formations that turn and for big ones (docs/scenarios.md,
+    # "Formations that turn"). slot_frame "leader_velocity" is the paper's (8); "leader_path" puts
     # the slot on the leader's past track (companion.path_slot) and flies to it as a
     # point, stiff in metres. structure_ref_m > 0 scales f3, f4 by d_e / structure_ref_m,
     # so the structure term's lateral stiffness in metres is the same at any distance

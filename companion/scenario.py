@@ -15,8 +15,9 @@ Tables (the rest of the file belongs to the SITL and the swarm launcher):
     state_rate_hz = 25.0         #   own state published on the bus (<= rate_hz; at least
                                  #   2 per max_state_age_s); peers are dead-reckoned between.
                                  #   Default STATE_RATE_HZ (25), or PATH_SLOT_STATE_RATE_HZ
-                                 #   (50) with [guidance] slot_frame = "leader_path" (README,
-                                 #   "The bus: who hears whom", has the measurements)
+                                 #   (50) with [guidance] slot_frame = "leader_path"
+                                 #   (docs/companion.md, "The bus: who hears whom", has
+                                 #   the measurements)
     speed_max_mps = 37.0         #   the fastest any vehicle of the swarm flies: sets the
                                  #   bus interest radius (companion.interest)
     max_state_age_s = 0.5        #   a leader state older than this (vehicle clock) is dead

@@ -17,7 +17,7 @@ from typing import Any, Sequence
 @dataclass
 class RunResult:
     returncode: int       # 0 all criteria met, 1 one failed (or a process did), 2 bad input
-    run_dir: Path         # tlogs, figures, metrics.json, scenario.toml (README's table)
+    run_dir: Path         # tlogs, figures, metrics.json, scenario.toml (docs/cli.md's table)
     metrics: dict[str, Any] | None    # metrics.json, None if the run wrote none
     output: str           # what formation-swarm printed, stdout and stderr
 

@@ -107,7 +107,7 @@ still checked by the controller (newest wins). The summary carries the very fram
 a state (signed once), so a reader of both a state key and the summary key sees the
 second copy as a replay: read one or the other. A process without the key can neither
 inject a state nor replay one. Liveliness tokens and status payloads are NOT signed: use
-Zenoh's transport security (TLS, user/password, access control; see README "Security")
+Zenoh's transport security (TLS, user/password, access control; see docs/security.md)
 to keep strangers off the bus altogether.
 
 Status payload, version 2 (UTF-8 JSON object, <= 4096 bytes)

@@ -27,7 +27,7 @@ back as ``FrameFields`` (header ids and the payload's fields in wire order) inst
 a message object: ``frame_fields`` does what pymavlink's ``decode`` does for them (CRC
 with CRC_EXTRA, the class's own unpacker, zero padding) minus the generic object, which
 was half the cost of reading a 50 Hz GLOBAL_POSITION_INT on a loop whose caches went
-cold while it slept (README, performance). ``pack_frame`` is the same for sending: what
+cold while it slept (docs/performance.md). ``pack_frame`` is the same for sending: what
 pymavlink's ``pack`` gives, bit for bit, for an unsigned frame (tests/test_mavlink_datagram.py).
 Signed frames always go through pymavlink (its signing is the one we trust).
 """

@@ -7,7 +7,7 @@ paper's criteria; the link of host 2 then goes down, and after it comes back the
 formation is judged again. One run instead of two saves a start-up and a convergence
 (some 40 s at x1). It runs at x1: at x2 every host kept the pace over the run, but on
 a loaded 2-core machine the three SITLs stalled for up to 1.3 s, out of step with each
-other, and the formation broke (README, "Several hosts").
+other, and the formation broke (docs/several-hosts.md).
 
 Split 2 + 2 + 1: host 1 flies B1 (the main leader) and B2, host 2 B3 and B4, host 3 B5.
 Every leader link but B2's crosses hosts (B3 -> B1, B4 -> B2, B5 -> B3). With host 2

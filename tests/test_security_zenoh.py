@@ -81,7 +81,7 @@ def _openssl(*args, cwd) -> None:
 
 
 def _make_ca_and_node(d, prefix: str = "") -> None:
-    """A CA and one node certificate it signs (for 127.0.0.1), as README shows."""
+    """A CA and one node certificate it signs (for 127.0.0.1), as docs/security.md shows."""
     ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
     _openssl("req", "-x509", *ec, "-keyout", f"{prefix}ca_key.pem", "-out", f"{prefix}ca.pem",
              "-days", "1", "-subj", "/CN=swarm-ca", cwd=d)
