@@ -76,7 +76,9 @@ def v101_figures(rounds: int, baseline: Path | None, baseline_rounds: int) -> No
              f"{min(base) / min(ours):.1f}x" if base else ""))
 
 
-def lockstep_figures() -> None:
+def lockstep_figures() -> dict[str, float]:
+    """Lockstep paper_v5: the run and the run with its report in this process (median of
+    3, after a warm-up), and the whole command; printed, and returned in seconds."""
     from swarm import scenario as scenario_mod
     from swarm.lockstep import run_lockstep
     from swarm.report import SCENARIO_COPY, report
@@ -101,8 +103,10 @@ def lockstep_figures() -> None:
         subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(PAPER), "--lockstep",
                         "--out", str(out / "cmd"), "--quiet"], check=True,
                        stdout=subprocess.DEVNULL)
+        command_s = time.perf_counter() - t0
         print(f"  whole command `formation-swarm run configs/paper_v5.toml --lockstep`: "
-              f"{time.perf_counter() - t0:.2f} s wall (interpreter start and imports included)")
+              f"{command_s:.2f} s wall (interpreter start and imports included)")
+    return {"run_s": run_s, "total_s": total_s, "command_s": command_s}
 
 
 def _sitl_summary(log: Path) -> tuple[float, float, str]:
