@@ -172,12 +172,13 @@ ROWS = [
 ]
 
 
-def machine_line(minutes: float) -> str:
-    load = " ".join(f"{x:.1f}" for x in os.getloadavg())
+def machine_line(minutes: float, load_start: float) -> str:
+    """The machine, the date and how busy the machine was: a figure's noise is its own."""
     return (f"Measured on {datetime.date.today().isoformat()}, {os.cpu_count()} cores "
             f"({platform.machine()}, Python {platform.python_version()}), shared with other "
-            f"work and noisy (±15–30 % between runs; load average {load} at the end), "
-            f"`python -m bench.all` taking {minutes:.1f} min.")
+            f"work and noisy (±15–30 % between runs; 1-minute load average {load_start:.1f} "
+            f"at the start, {os.getloadavg()[0]:.1f} at the end), `python -m bench.all` "
+            f"taking {minutes:.1f} min.")
 
 
 def table(rows: list[tuple[Row, str]]) -> str:
@@ -196,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"--only: unknown {', '.join(sorted(unknown))}; expected some of "
               f"{', '.join(r.key for r in ROWS)}", file=sys.stderr)
         return 2
-    t0 = time.monotonic()
+    t0, load0 = time.monotonic(), os.getloadavg()[0]
     done = []
     for row in ROWS:
         if keys and row.key not in keys:
@@ -204,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench.all: {row.key} ...", file=sys.stderr, flush=True)
         with contextlib.redirect_stdout(sys.stderr):   # the scripts' own lines
             done.append((row, row.measure()))
-    print(machine_line((time.monotonic() - t0) / 60.0))
+    print(machine_line((time.monotonic() - t0) / 60.0, load0))
     print()
     print(table(done))
     return 0
