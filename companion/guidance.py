@@ -116,11 +116,12 @@ class GuidanceParams:
     # blends, by that weight, the main leader's reference (at the composed slot) into a
     # front-mode follower's own leader's: predecessor-and-leader information, against
     # errors adding up down a chain (0: predecessor only, the paper's front mode).
-    # Both are on by default, at the paper's own spacing and half and half: with the
-    # paper's values a 31-vehicle V in leader mode ends 2.7 deg (7 m) off at its tail and
-    # a 15-vehicle front-mode chain 0.51 m off at its seventh rank, from 30 s; with these
-    # any V, echelon or line of that size is within 0.5 m and 2 deg (tests/
-    # test_new_scenario.py). PAPER holds the paper's law, which its scenarios name.
+    # Both are on by default, at the paper's own spacing and half and half: on the
+    # paper's law a 31-vehicle front-mode V started 3 m back and 2 m out of its slots is
+    # still 4.8 m and 14 deg off at its tail after 30 s, a 15-vehicle one 0.51 m at its
+    # seventh rank; with these, Vs, echelons and lines of 15 and 31 in either mode are
+    # within 0.5 m and 2 deg (tests/test_new_scenario.py). PAPER holds the paper's law,
+    # which the paper's scenarios name.
     slot_frame: str = "leader_velocity"
     path_preview_s: float = 0.5
     structure_ref_m: float = 10.0

@@ -7,6 +7,7 @@
     formation-swarm report DIR [DIR... --out MERGED]
     formation-swarm scenarios
     formation-swarm init DIR [--force]
+    formation-swarm new NAME --shape v|echelon|line --vehicles N --spacing M [--mode front|leader]
 
 `run` flies every vehicle of the scenario: by default as real processes (one
 formation-sitl for all vehicles, one formation-companion per vehicle, on UDP and a Zenoh
@@ -60,7 +61,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="distributed mode: x real time (default 1)")
     run.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
     run.add_argument("--out", help="run folder (default: a new folder under runs/)")
-    run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.add_argument("--quiet", action="store_true",
+                     help="print only the verdict line and the failed criteria")
     run.add_argument("--insecure", action="store_true",
                      help="distributed mode: no swarm key for the run (an unsigned bus: any "
                           "process that reaches it can steer the aircraft); a scenario's "
@@ -89,6 +91,27 @@ def _parser() -> argparse.ArgumentParser:
                      help="a run folder, or the folders of every host of one run")
     rep.add_argument("--out", help="with several folders: merge them into this one")
     sub.add_parser("scenarios", help="list the scenarios bundled with the package")
+    new = sub.add_parser("new", help="write a scenario file for a formation of any size")
+    new.add_argument("name", metavar="NAME", help="the swarm id and, by default, the file NAME.toml")
+    new.add_argument("--shape", required=True, choices=("v", "echelon", "line"))
+    new.add_argument("--vehicles", required=True, type=int, metavar="N", help="sysids 1..N, B1 leads")
+    new.add_argument("--spacing", required=True, type=float, metavar="M",
+                     help="m between a follower and the one ahead in its arm")
+    new.add_argument("--mode", default="front", choices=("front", "leader"),
+                     help="front: each follows the one ahead (default); leader: all follow B1")
+    new.add_argument("--az-deg", type=float, default=20.0,
+                     help="the arms' azimuth from the leader, deg (v, echelon; default 20)")
+    new.add_argument("--side", default="right", choices=("left", "right"), help="echelon's side")
+    new.add_argument("--firmware", default="px4", choices=("px4", "ardupilot", "mixed"),
+                     help="SITL personality of every vehicle (mixed: B1 and odd sysids ardupilot)")
+    new.add_argument("--speed", type=float, default=15.0, help="m/s (default 15)")
+    new.add_argument("--alt", type=float, default=100.0, help="m above the origin (default 100)")
+    new.add_argument("--start-back", type=float, default=3.0, metavar="M",
+                     help="each follower starts this far behind its slot (default 3)")
+    new.add_argument("--start-out", type=float, default=2.0, metavar="M",
+                     help="... and this far outside it (default 2)")
+    new.add_argument("--out", metavar="FILE", help="where to write (default NAME.toml here)")
+    new.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
     init = sub.add_parser("init", help="copy the bundled configs into a folder, to edit")
     init.add_argument("dir")
     init.add_argument("--force", action="store_true", help="overwrite files already there")
@@ -115,6 +138,8 @@ def _progress(quiet: bool):
 
 
 def cmd_run(args) -> int:
+    from swarm import children
+    children.start()     # before any thread of ours; it imports matplotlib meanwhile
     from swarm import scenario as scenario_mod
     from swarm.progress import Progress
     from swarm.report import SCENARIO_COPY, report, summary
@@ -148,18 +173,23 @@ def cmd_run(args) -> int:
                extra_failure=None if args.lockstep else pace.failure(),
                vehicles=hosting.sysids if hosting is not None else sc.sysids)
     wall = time.perf_counter() - t0
-    print(summary(m))
-    print(f"{mode} run of {m['duration_s']:.0f} s simulated in {wall:.2f} s wall; "
-          f"logs, figures and metrics.json in {out}/")
-    if not args.lockstep:
-        print(pace.line())
-    if m["passed"]:
-        print("acceptance: PASS")
-        return 0
-    print("acceptance: FAIL")
+    if not args.quiet:
+        print(summary(m))
+        print(f"{mode} run of {m['duration_s']:.0f} s simulated in {wall:.2f} s wall; "
+              f"logs, figures and metrics.json in {out}/")
+        if not args.lockstep:
+            print(pace.line())
+    return _verdict(m, out if args.quiet else None)
+
+
+def _verdict(m: dict, out: Path | None = None) -> int:
+    """The acceptance line (with the run folder, when nothing else said where it is) and
+    each failed criterion; the exit status."""
+    where = f" ({out}/)" if out is not None else ""
+    print(f"acceptance: {'PASS' if m['passed'] else 'FAIL'}{where}")
     for f in m["failures"]:
         print(f"  - {f}")
-    return 1
+    return 0 if m["passed"] else 1
 
 
 def _hosting(args, sc):
@@ -246,6 +276,8 @@ def cmd_router(args) -> int:
 
 
 def cmd_report(args) -> int:
+    from swarm import children
+    children.start()
     from swarm.report import merge, report, summary
     dirs = [Path(d) for d in args.dir]
     for d in dirs:
@@ -283,8 +315,26 @@ def cmd_init(args) -> int:
     return 0
 
 
+def cmd_new(args) -> int:
+    from swarm import scenario as scenario_mod
+    from swarm.new_scenario import scenario_text
+    text = scenario_text(args.name, args.shape, args.vehicles, args.spacing, mode=args.mode,
+                         az_deg=args.az_deg, side=args.side, firmware=args.firmware,
+                         speed_mps=args.speed, alt_m=args.alt, start_back_m=args.start_back,
+                         start_out_m=args.start_out)
+    path = Path(args.out) if args.out else Path(f"{args.name}.toml")
+    if path.exists() and not args.force:
+        raise ConfigError(f"{path}: already exists: expected a new file (or --force)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    sc = scenario_mod.load(path)        # what run will read: a file new wrote always loads
+    print(f"{path} written: {len(sc.sysids)} vehicles; fly it with "
+          f"`formation-swarm run {path} --lockstep`")
+    return 0
+
+
 COMMANDS = {"run": cmd_run, "router": cmd_router, "report": cmd_report,
-            "scenarios": cmd_scenarios, "init": cmd_init}
+            "scenarios": cmd_scenarios, "init": cmd_init, "new": cmd_new}
 
 
 def main(argv: list[str] | None = None) -> int:
