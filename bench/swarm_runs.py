@@ -2,6 +2,7 @@
 
     python -m bench.swarm_runs [--skip-distributed] [--max-v 5,9,13,17]
     python -m bench.swarm_runs --v101 [--baseline WORKTREE] [--rounds 3]
+    python -m bench.swarm_runs --paper-command [--baseline WORKTREE] [--rounds 5]
 
 Prints, for configs/paper_v5.toml:
 - lockstep wall time for 60 s simulated, logs, figures and metrics included (in this
@@ -15,11 +16,12 @@ Prints, for configs/paper_v5.toml:
   on average less than one 5 ms physics step behind the wall; deadline misses are
   printed too, but on this shared VM an idle pacing loop alone misses 4-9 % of 5 ms
   deadlines, see bench.sitl_mavlink).
-With --v101 (and nothing else): the whole `formation-swarm run configs/v101_leader.toml
---lockstep` command (a 101-vehicle V, 60 s simulated, logs, figures and metrics), wall
-and CPU seconds each round; with --baseline, the same command run from an older
-checkout (`git worktree add /tmp/base-lock dd40f3e`) with PYTHONPATH pointing there,
-alternating with ours, on this checkout's config.
+With --v101 or --paper-command (and nothing else): the whole `formation-swarm run
+configs/v101_leader.toml --lockstep` (or paper_v5.toml) command, 60 s simulated, logs,
+figures and metrics, wall and CPU seconds each round (the CPU of the command and the
+children it waits for: a fork server's children are not among them); with --baseline,
+the same command run from an older checkout (`git worktree add /tmp/base COMMIT`) with
+PYTHONPATH pointing there, alternating with ours, on this checkout's config.
 A script that prints figures, not a test: the machine is shared and noisy.
 """
 from __future__ import annotations
@@ -31,6 +33,7 @@ import os
 import re
 import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -57,23 +60,28 @@ def _command_once(root: Path, config: Path) -> tuple[float, float, int]:
     return wall, cpu, r.returncode
 
 
-def v101_figures(rounds: int, baseline: Path | None, baseline_rounds: int) -> None:
-    print(f"lockstep v101_leader (101 vehicles, 60 s simulated, logs + figures + metrics), "
-          f"whole command; {os.cpu_count()} cores, load average "
+def command_figures(config: Path, rounds: int, baseline: Path | None, baseline_rounds: int) -> None:
+    """The whole lockstep command for ``config``, round by round, alternating with the
+    same command from ``baseline`` (an older checkout) when given; medians at the end."""
+    print(f"lockstep {config.stem}, whole command (logs + figures + metrics); "
+          f"{os.cpu_count()} cores, load average "
           f"{' '.join(f'{x:.1f}' for x in os.getloadavg())}:")
     ours, base = [], []
     for k in range(rounds):
-        wall, cpu, code = _command_once(REPO, V101)
+        wall, cpu, code = _command_once(REPO, config)
         ours.append(wall)
         print(f"  this checkout, round {k + 1}: {wall:.2f} s wall, {cpu:.2f} s CPU, exit {code}")
         if baseline is not None and k < baseline_rounds:
-            wall, cpu, code = _command_once(baseline, V101)
+            wall, cpu, code = _command_once(baseline, config)
             base.append(wall)
             print(f"  baseline {baseline}, round {k + 1}: {wall:.2f} s wall, {cpu:.2f} s CPU, "
                   f"exit {code}")
-    print(f"  this checkout: {min(ours):.2f}-{max(ours):.2f} s wall over {len(ours)} rounds"
-          + (f"; baseline {min(base):.2f}-{max(base):.2f} s; ratio of the best "
-             f"{min(base) / min(ours):.1f}x" if base else ""))
+    med = statistics.median
+    print(f"  this checkout: median {med(ours):.2f} s, {min(ours):.2f}-{max(ours):.2f} s wall "
+          f"over {len(ours)} rounds" + (f"; baseline median {med(base):.2f} s, "
+                                         f"{min(base):.2f}-{max(base):.2f} s; ratio of the "
+                                         f"medians {med(base) / med(ours):.2f}x" if base else ""))
+    print(f"  load average at the end {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
 
 
 def lockstep_figures() -> dict[str, float]:
@@ -184,13 +192,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-v", default="5,9,13,17", help="V sizes to try at 1x")
     ap.add_argument("--skip-margins", action="store_true", help="only the largest-V sweep")
     ap.add_argument("--v101", action="store_true", help="only the 101-vehicle lockstep command")
-    ap.add_argument("--baseline", type=Path, help="--v101: an older checkout to run beside ours")
-    ap.add_argument("--rounds", type=int, default=3, help="--v101: rounds of ours")
-    ap.add_argument("--baseline-rounds", type=int, default=1,
-                    help="--v101: rounds of the baseline (it took minutes a round)")
+    ap.add_argument("--paper-command", action="store_true",
+                    help="only the paper_v5 lockstep command, round by round")
+    ap.add_argument("--baseline", type=Path,
+                    help="--v101, --paper-command: an older checkout to run beside ours")
+    ap.add_argument("--rounds", type=int, default=3, help="--v101, --paper-command: rounds of ours")
+    ap.add_argument("--baseline-rounds", type=int, default=None,
+                    help="rounds of the baseline (default: as many as ours; 1 with --v101, "
+                         "whose old baselines took minutes a round)")
     args = ap.parse_args(argv)
-    if args.v101:
-        v101_figures(args.rounds, args.baseline, args.baseline_rounds)
+    if args.v101 or args.paper_command:
+        rounds_base = args.baseline_rounds if args.baseline_rounds is not None else (
+            1 if args.v101 else args.rounds)
+        command_figures(V101 if args.v101 else PAPER, args.rounds, args.baseline, rounds_base)
         return 0
     if not args.skip_margins:
         lockstep_figures()

@@ -89,6 +89,10 @@ class Slot:
 SLOT_FRAMES = ("leader_velocity", "leader_path")
 
 
+# leader_weight's default with slot_frame = "leader_path" (GuidanceParams.from_section).
+LEADER_WEIGHT_ON_PATH = 0.0
+
+
 @dataclass(frozen=True)
 class GuidanceParams:
     """Gains and bounds of (1)-(23); per-vehicle d_e / Az_c / El_c live in Slot."""
@@ -120,8 +124,9 @@ class GuidanceParams:
     # paper's law a 31-vehicle front-mode V started 3 m back and 2 m out of its slots is
     # still 4.8 m and 14 deg off at its tail after 30 s, a 15-vehicle one 0.51 m at its
     # seventh rank; with these, Vs, echelons and lines of 15 and 31 in either mode are
-    # within 0.5 m and 2 deg (tests/test_new_scenario.py). PAPER holds the paper's law,
-    # which the paper's scenarios name.
+    # within 0.5 m and 2 deg (tests/test_new_scenario.py). From a scenario file,
+    # leader_weight defaults to 0 with slot_frame = "leader_path", where it made turns
+    # worse. PAPER holds the paper's law, which the paper's scenarios name.
     slot_frame: str = "leader_velocity"
     path_preview_s: float = 0.5
     structure_ref_m: float = 10.0
@@ -138,6 +143,10 @@ class GuidanceParams:
             if a_min[i] >= a_max[i]:
                 raise ConfigError(f"{sec.where}.a{i + 1}_min_mps2 = {a_min[i]!r}: expected a number "
                                   f"< a{i + 1}_max_mps2 = {a_max[i]!r}")
+        slot_frame = sec.string("slot_frame", d.slot_frame, choices=SLOT_FRAMES)
+        # On the leader's path the blend costs a turning V: v9_turn's innermost follower
+        # 1.98 m off its distance with it, 1.48 m without (docs/scenarios.md).
+        weight = LEADER_WEIGHT_ON_PATH if slot_frame == "leader_path" else d.leader_weight
         p = cls(
             f1_per_s2=sec.number("f1_per_s2", d.f1_per_s2, lo=0.0),
             f2_per_s=sec.number("f2_per_s", d.f2_per_s, lo=0.0),
@@ -150,10 +159,10 @@ class GuidanceParams:
             v_leader_min_mps=sec.number("v_leader_min_mps", d.v_leader_min_mps, positive=True),
             az_taper_m=sec.number("az_taper_m", d.az_taper_m, positive=True),
             leader_feedforward=sec.boolean("leader_feedforward", d.leader_feedforward),
-            slot_frame=sec.string("slot_frame", d.slot_frame, choices=SLOT_FRAMES),
+            slot_frame=slot_frame,
             path_preview_s=sec.number("path_preview_s", d.path_preview_s, lo=0.0, hi=2.0),
             structure_ref_m=sec.number("structure_ref_m", d.structure_ref_m, lo=0.0),
-            leader_weight=sec.number("leader_weight", d.leader_weight, lo=0.0, hi=1.0),
+            leader_weight=sec.number("leader_weight", weight, lo=0.0, hi=1.0),
         )
         sec.check_no_unknown()
         return p

@@ -23,7 +23,7 @@ import multiprocessing
 from typing import Any
 
 # What the children run, imported once in the fork server rather than in each child.
-PRELOAD = ["swarm.cli", "swarm.plots", "swarm.lockstep", "swarm.logs"]
+PRELOAD = ["swarm.plots", "swarm.lockstep", "swarm.logs"]
 
 # multiprocessing's ForkServerContext, which exists only where the platform has one.
 _context: Any = None
