@@ -126,7 +126,9 @@ def guidance_commands(pos: np.ndarray, vel: np.ndarray, ref_pos: np.ndarray, ref
     az, el = np.arctan2(y, x), np.arctan2(-z, h)                                # (11)-(12)
     k = d_e_m / p.structure_ref_m if p.structure_ref_m > 0.0 else np.ones(n)
     safe_h = np.where(h > _EPS_M, h, 1.0)
-    e_az = np.stack([y, -x, np.zeros(n)], -1) / safe_h[:, None]                 # (15)
+    e_az = np.empty((n, 3))
+    e_az[:, 0], e_az[:, 1], e_az[:, 2] = y, -x, 0.0
+    e_az /= safe_h[:, None]                                                     # (15)
     fade = np.minimum(1.0, h / p.az_taper_m)
     g_az = np.where(h > _EPS_M, fade * k * p.f3_mps2_per_rad * _wrap_pi(az_cmd_rad - az), 0.0)
     a_vl = g_az[:, None] * e_az
@@ -217,7 +219,10 @@ class FormationBatch:
         t, p, v = time_utc_s[rows], pos[rows], vel[rows]
         # Dead-reckoned both ways, as controller._extrapolated: a state newer than our fix
         # is taken back to our time.
-        age = np.clip(t[:, None] - self.t[None, :], -self.max_age_s, self.max_age_s)  # (rows, n)
+        # np.clip's value without its Python wrapper, which cost ten times the two ufuncs
+        # on arrays this small.
+        age = np.minimum(np.maximum(t[:, None] - self.t[None, :], -self.max_age_s),
+                         self.max_age_s)                                          # (rows, n)
         live = self.have[None, :] & (np.abs(t[:, None] - self.t[None, :]) <= self.max_age_s)
         live[np.arange(len(rows)), rows] = False          # a controller ignores its own state
         ref_pos, ref_vel, d_e, az_c, el_c, ff = self._references(rows, t, p, v, age, live)
