@@ -3,8 +3,9 @@
     python -m bench.all [--only KEY,KEY...]
 
 Runs the fast options of the other bench scripts one after another (about four minutes
-on the 2-core development machine), their own output on stderr, then prints on stdout
-the line naming the machine and the date and one table row a figure:
+on the 2-core development machine, seven when others load it), their own output on
+stderr, then prints on stdout the line naming the machine and the date and one table
+row a figure:
 | figure | value | what it means for you | command |, the command being the one that
 reproduces that figure alone. Nothing is compared with an older tree and nothing is
 asserted: the figures are this tree's on this machine now, with the machine's noise.
