@@ -448,8 +448,19 @@ def check_state(data: bytes, swarm_id: str, expected_sysid: int | None = None,
         return None, INVALID
 
 
+def peek_state(data: bytes, swarm_id: str) -> VehicleState | None:
+    """The state in one frame of this contract, signed or not, its signature NOT
+    checked: what a ground view without the key (or whose key refuses the frame) can
+    still draw, marked unverified. Never for control: anyone can forge what this takes.
+    Every other check of ``check_state`` holds. Never raises."""
+    try:
+        return _decode_state(data, swarm_id, None, None, peek=True)[0]
+    except Exception:  # noqa: BLE001 - arbitrary bytes may break pymavlink in any way
+        return None
+
+
 def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None,
-                  signer: BusSigner | None) -> tuple[VehicleState | None, str | None]:
+                  signer: BusSigner | None, peek: bool = False) -> tuple[VehicleState | None, str | None]:
     buf = bytearray(data)
     # MAVLink 2 only, incompat_flags 0 or SIGNED, exactly one frame: header 10 + payload
     # + CRC 2 (+ signature block 13).
@@ -458,7 +469,9 @@ def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None,
     signed = buf[2] == _IFLAG_SIGNED
     if len(buf) != 12 + buf[1] + (SIGNATURE_BLOCK_BYTES if signed else 0):
         return None, INVALID
-    if signer is None:
+    if peek:
+        pass
+    elif signer is None:
         if signed:                 # no key to check it with: not ours to trust
             return None, INVALID
     elif not signed:

@@ -3,8 +3,12 @@
     formation-swarm run SCENARIO [--lockstep] [--speedup X] [--duration S] [--out DIR]
                                  [--insecure | --bus-key FILE] [--quiet]
                                  [--only K,K... --zenoh-connect EP --start-utc T]
+                                 [--watch [--watch-port P] [--watch-listen ADDR]]
+    formation-swarm watch [SCENARIO] [--swarm ID] --zenoh-connect EP [--bus-key FILE]
+                          [--port P] [--listen ADDR]
+    formation-swarm view RUN_DIR [--port P] [--listen ADDR] [--speed X]
     formation-swarm router --listen EP [--listen EP]... [--lease S] [--rx-workers N]
-    formation-swarm report DIR [DIR... --out MERGED]
+    formation-swarm report DIR [DIR... --out MERGED] [--mcap]
     formation-swarm scenarios
     formation-swarm init DIR [--force]
 
@@ -25,6 +29,11 @@ Several hosts: a `router` runs where every host reaches it; each host runs
 FILE` with the same scenario, start instant T (UTC, seconds since 1970 or ISO 8601, far
 enough ahead for every host to be ready) and key file; `report HOSTDIR... --out MERGED`
 judges the whole swarm from the hosts' folders.
+
+Watching (docs/watch.md): `watch` serves a page on http://127.0.0.1:PORT/ that draws a
+swarm live from its bus (read only: the summary, status and liveliness keys); `run
+--watch` serves the same page for the run it flies; `view` plays a finished run from
+its tlogs; `report DIR --mcap` writes run.mcap for Foxglove.
 """
 from __future__ import annotations
 
@@ -35,6 +44,7 @@ import sys
 import time
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 from messages.config import ConfigError, parse_sysids
 from messages.distribution import bundled_scenarios, copy_configs, resolve_scenario, version
@@ -56,8 +66,9 @@ def _parser() -> argparse.ArgumentParser:
                           "scenario's name (e.g. paper_v5)")
     run.add_argument("--lockstep", action="store_true",
                      help="one process, no network, deterministic")
-    run.add_argument("--speedup", type=float, default=1.0,
-                     help="distributed mode: x real time (default 1)")
+    run.add_argument("--speedup", type=float, default=None,
+                     help="distributed mode: x real time (default 1); lockstep: pace the "
+                          "run to x real time (default: as fast as it goes)")
     run.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
     run.add_argument("--out", help="run folder (default: a new folder under runs/)")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -68,6 +79,13 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--bus-key", metavar="FILE",
                      help="distributed mode: sign the bus with this 32-byte key (the same "
                           "file on every host of a run over several hosts)")
+    watch_opts = run.add_argument_group("watching the run in a browser (docs/watch.md)")
+    watch_opts.add_argument("--watch", action="store_true",
+                            help="serve the live formation page while the run flies")
+    watch_opts.add_argument("--watch-port", type=int, default=0, metavar="P",
+                            help="its port (default: a free one; the URL is printed)")
+    watch_opts.add_argument("--watch-listen", default="127.0.0.1", metavar="ADDR",
+                            help="its address (default 127.0.0.1: this machine only)")
     hosts = run.add_argument_group("several hosts (distributed mode)")
     hosts.add_argument("--only", metavar="K,K...",
                        help="fly only these vehicles here (default: all of the scenario)")
@@ -88,6 +106,28 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("dir", nargs="+",
                      help="a run folder, or the folders of every host of one run")
     rep.add_argument("--out", help="with several folders: merge them into this one")
+    rep.add_argument("--mcap", action="store_true",
+                     help="also write run.mcap for Foxglove (LocationFix per vehicle, a "
+                          "SceneUpdate of aircraft and slots, the formation errors)")
+    wat = sub.add_parser("watch", help="draw a flying swarm from its bus in a browser page")
+    wat.add_argument("config", metavar="SCENARIO", nargs="?",
+                     help="the swarm's scenario (its slots, names and swarm id); without "
+                          "it, --swarm and no slots are drawn")
+    wat.add_argument("--swarm", metavar="ID", help="swarm id (default: the scenario's)")
+    wat.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
+                     required=True, help="where the swarm's bus is, e.g. tcp/10.0.0.1:7447")
+    wat.add_argument("--bus-key", metavar="FILE",
+                     help="the swarm key: check the states' signatures (without it every "
+                          "signed state is drawn as unverified)")
+    wat.add_argument("--port", type=int, default=0, help="the page's port (default: a free one)")
+    wat.add_argument("--listen", default="127.0.0.1", metavar="ADDR",
+                     help="the page's address (default 127.0.0.1: this machine only)")
+    vw = sub.add_parser("view", help="replay a finished run from its tlogs in a browser page")
+    vw.add_argument("dir", metavar="RUN_DIR")
+    vw.add_argument("--port", type=int, default=0, help="the page's port (default: a free one)")
+    vw.add_argument("--listen", default="127.0.0.1", metavar="ADDR",
+                    help="the page's address (default 127.0.0.1: this machine only)")
+    vw.add_argument("--speed", type=float, default=1.0, help="playback x real time (default 1)")
     sub.add_parser("scenarios", help="list the scenarios bundled with the package")
     init = sub.add_parser("init", help="copy the bundled configs into a folder, to edit")
     init.add_argument("dir")
@@ -125,8 +165,10 @@ def cmd_run(args) -> int:
         sc.companion.output_for(sysid)
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration {args.duration}: expected > 0 s")
-    if not args.speedup > 0:
+    if args.speedup is not None and not args.speedup > 0:
         raise ConfigError(f"--speedup {args.speedup}: expected > 0")
+    speedup = 1.0 if args.speedup is None else args.speedup
+    _check_port(args.watch_port, "--watch-port")
     hosting = _hosting(args, sc)
     out = _run_dir(args.out, sc.name)
     out.mkdir(parents=True, exist_ok=True)
@@ -134,19 +176,41 @@ def cmd_run(args) -> int:
     show = _progress(args.quiet)
     progress = Progress(sc, show) if show else None
     t0 = time.perf_counter()
-    if args.lockstep:
-        from swarm.lockstep import run_lockstep
-        mode = "lockstep"
-        run_lockstep(sc, out, args.duration, progress=progress.lockstep if progress else None)
-    else:
-        from swarm.distributed import run_distributed
-        mode = "distributed"
-        keys = _run_keys(sc, out, args.insecure, show, args.bus_key, hosting is not None)
-        pace = run_distributed(sc, out, args.duration, args.speedup, show=show, keys=keys,
-                               hosting=hosting)
-    m = report(out, mode, pace=None if args.lockstep else pace.as_dict(),
-               extra_failure=None if args.lockstep else pace.failure(),
-               vehicles=hosting.sysids if hosting is not None else sc.sysids)
+    page: Any = None           # the watch page (--watch), whichever kind the run has
+    try:
+        if args.lockstep:
+            from swarm.lockstep import run_lockstep
+            mode = "lockstep"
+            observe = None
+            if args.watch:
+                from swarm.watch import LockstepWatch
+                page = LockstepWatch(sc, args.watch_listen, args.watch_port, args.speedup)
+                observe = page.observe
+                print(f"watch: {page.server.url}", flush=True)
+            run_lockstep(sc, out, args.duration, progress=progress.lockstep if progress else None,
+                         observe=observe)
+        else:
+            from swarm.distributed import run_distributed
+            mode = "distributed"
+            keys = _run_keys(sc, out, args.insecure, show, args.bus_key, hosting is not None)
+            on_bus = None
+            if args.watch:
+                from swarm.watch import LiveWatch
+                page = LiveWatch(sc, sc.companion.swarm_id, keys.bus_key, args.watch_listen,
+                                 args.watch_port, sc.companion.settings.liveliness_lease_s)
+                on_bus = lambda ep, utc0: page.attach([ep], utc0)   # noqa: E731
+                print(f"watch: {page.server.url}", flush=True)
+            pace = run_distributed(sc, out, args.duration, speedup, show=show, keys=keys,
+                                   hosting=hosting, on_bus=on_bus)
+        m = report(out, mode, pace=None if args.lockstep else pace.as_dict(),
+                   extra_failure=None if args.lockstep else pace.failure(),
+                   vehicles=hosting.sysids if hosting is not None else sc.sysids)
+        if page is not None:
+            from swarm.watch import final_of
+            page.server.finish(final_of(m))
+    finally:
+        if page is not None:
+            page.close()
     wall = time.perf_counter() - t0
     print(summary(m))
     print(f"{mode} run of {m['duration_s']:.0f} s simulated in {wall:.2f} s wall; "
@@ -235,6 +299,67 @@ def _run_keys(sc, out: Path, insecure: bool, show, bus_key: str | None = None,
     return keys
 
 
+def _check_port(port: int, flag: str) -> None:
+    if not 0 <= port <= 65535:
+        raise ConfigError(f"{flag} {port}: expected a TCP port in 0..65535 (0: a free one)")
+
+
+def _serve_until_stopped(what, url: str) -> int:
+    from messages.lifecycle import stop_on_signals
+    stop = stop_on_signals()
+    print(f"{url}  (Ctrl-C to stop)", flush=True)
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        what.close()
+    return 0
+
+
+def cmd_watch(args) -> int:
+    from messages.bus import check_swarm_id
+    from swarm import scenario as scenario_mod
+    from swarm.watch import LiveWatch
+    _check_port(args.port, "--port")
+    sc = scenario_mod.load(resolve_scenario(args.config)) if args.config else None
+    swarm = args.swarm or (sc.companion.swarm_id if sc is not None else None)
+    if swarm is None:
+        raise ConfigError("watch: expected a SCENARIO or --swarm ID (which swarm to draw)")
+    try:
+        check_swarm_id(swarm)
+    except ValueError as e:
+        raise ConfigError(f"--swarm: {e}") from None
+    for ep in args.zenoh_connect:
+        if not re.fullmatch(r"(tcp|tls|quic|udp)/[^/\s]+:\d{1,5}", ep):
+            raise ConfigError(f"--zenoh-connect {ep}: expected an endpoint like tcp/10.0.0.1:7447")
+    key = None
+    if args.bus_key is not None:
+        from messages.signing import read_key_file
+        key = read_key_file(Path(args.bus_key), "--bus-key")
+    lease = sc.companion.settings.liveliness_lease_s if sc is not None else 1.0
+    w = LiveWatch(sc, swarm, key, args.listen, args.port, lease)
+    try:
+        w.attach(args.zenoh_connect)
+    except Exception:
+        w.close()
+        raise
+    return _serve_until_stopped(w, f"watch: {w.server.url}")
+
+
+def cmd_view(args) -> int:
+    from swarm.watch import Replay
+    _check_port(args.port, "--port")
+    d = Path(args.dir)
+    if not d.is_dir():
+        raise ConfigError(f"{d}: not a run folder")
+    if not (d / "scenario.toml").is_file():
+        raise ConfigError(f"{d}: no scenario.toml: not a run folder of formation-swarm run")
+    if not (0 < args.speed <= 1000):
+        raise ConfigError(f"--speed {args.speed}: expected a number in (0, 1000]")
+    r = Replay(d, args.listen, args.port, args.speed)
+    return _serve_until_stopped(r, f"view: {r.server.url}")
+
+
 def cmd_router(args) -> int:
     from messages.lifecycle import stop_on_signals
     from swarm.router import DEFAULT_LEASE_S, DEFAULT_RX_WORKERS, serve
@@ -257,6 +382,10 @@ def cmd_report(args) -> int:
     d = dirs[0] if args.out is None else Path(args.out)
     m = report(d) if args.out is None else merge(dirs, d)
     print(summary(m))
+    if args.mcap:
+        from swarm.mcap_export import write_mcap
+        path = write_mcap(d)
+        print(f"Foxglove: {path}")
     print(f"figures and metrics.json rewritten in {d}/; acceptance: "
           f"{'PASS' if m['passed'] else 'FAIL'}")
     for f in m["failures"]:
@@ -283,7 +412,8 @@ def cmd_init(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "router": cmd_router, "report": cmd_report,
+COMMANDS = {"run": cmd_run, "watch": cmd_watch, "view": cmd_view, "router": cmd_router,
+            "report": cmd_report,
             "scenarios": cmd_scenarios, "init": cmd_init}
 
 

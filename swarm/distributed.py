@@ -342,10 +342,13 @@ def _stop(procs: list[subprocess.Popen]) -> None:
 
 def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
                     speedup: float = 1.0, show=None, ports: Ports | None = None,
-                    keys: RunKeys | None = None, hosting: Hosting | None = None) -> Pace:
+                    keys: RunKeys | None = None, hosting: Hosting | None = None,
+                    on_bus=None) -> Pace:
     """Fly the scenario (``hosting``: this host's share of it); the pace the simulation
-    achieved. ``keys``: swarm.security.run_keys; by default the scenario's key, or else
-    a fresh one made in out_dir (a signed bus unless the caller chose otherwise)."""
+    achieved. ``on_bus(router_endpoint, utc_start_s)`` is called once the SITL is
+    started (swarm.watch's page joins the bus there: ``run --watch``). ``keys``:
+    swarm.security.run_keys; by default the scenario's key, or else a fresh one made in
+    out_dir (a signed bus unless the caller chose otherwise)."""
     duration = scenario.duration_s if duration_s is None else duration_s
     scenario.fault_plan.check_mode("distributed", str(scenario.path))
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -360,14 +363,14 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
         router = Router([_endpoint(ports.zenoh)], scenario.companion.settings.liveliness_lease_s)
         ports = replace(ports, router=_endpoint(ports.zenoh))
     try:
-        return _fly(scenario, out_dir, duration, speedup, show, ports, keys, hosting)
+        return _fly(scenario, out_dir, duration, speedup, show, ports, keys, hosting, on_bus)
     finally:
         if router is not None:         # after every companion is gone (run.close)
             router.close()
 
 
 def _fly(scenario: Scenario, out_dir: Path, duration: float, speedup: float, show,
-         ports: Ports, keys: RunKeys, hosting: Hosting | None) -> Pace:
+         ports: Ports, keys: RunKeys, hosting: Hosting | None, on_bus=None) -> Pace:
     run = _DistributedRun(scenario, out_dir, ports, keys, show, hosting)
     try:
         run.start_companions()
@@ -386,6 +389,9 @@ def _fly(scenario: Scenario, out_dir: Path, duration: float, speedup: float, sho
                 show(f"{len(run.companions)} companions on the bus, "
                      f"{hosting.start_utc_s - time.time():.1f} s before the start instant "
                      f"{hosting.start_utc_s:.3f} (x{speedup:g}, {duration:g} s simulated)")
+        if on_bus is not None:
+            assert ports.router is not None
+            on_bus(ports.router, run.utc_start_s)
         while sitl.poll() is None:
             run.watch()
         if sitl.returncode != 0:

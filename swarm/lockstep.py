@@ -94,7 +94,8 @@ class _VehicleLog:
 
 
 def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
-                 progress=None, bus=None, batched: bool | None = None) -> LockstepResult:
+                 progress=None, bus=None, batched: bool | None = None,
+                 observe=None) -> LockstepResult:
     """Fly the scenario; write vehicle_<sysid>.tlog files (and, with faults, faults.json)
     into out_dir.
 
@@ -103,7 +104,8 @@ def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = N
     list[VehicleState]`` returns what arrives now (state None: nothing sent this tick).
     ``progress(time_s, fleet)`` is called about once a simulated second. ``batched``:
     None decides the controllers as one batch where ``batch_refusal`` allows it, False
-    always one by one (the two agree: tests/test_batch.py).
+    always one by one (the two agree: tests/test_batch.py). ``observe(time_s, fleet,
+    modes)`` is called every tick (swarm.watch's page: ``run --lockstep --watch``).
     """
     t0 = time.perf_counter()
     duration = scenario.duration_s if duration_s is None else duration_s
@@ -114,6 +116,8 @@ def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = N
     try:
         for k in range(n_ticks + 1):
             run.tick(k)
+            if observe is not None:
+                observe(run.fleet.time_s, run.fleet, run.cmd.mode)
             if progress is not None and k % per_second == 0:
                 progress(run.fleet.time_s, run.fleet)
             if k < n_ticks:

@@ -1,0 +1,303 @@
+"""What the watch page draws, worked out from what the watcher last saw of each vehicle.
+
+Pure: no sockets, no clocks of its own (the caller passes its times), so a test can
+hand it made-up states and check every number. The page (swarm/watch_page/index.html)
+only scales and pans what this module gives it.
+
+Two views of the top plane, both centred on the main leader:
+
+- "leader": the main leader's horizontal velocity frame, forward up, right to the
+  right: companion.guidance.velocity_frame_dcm of the main leader's velocity with its
+  vertical part removed (the top view of the paper's (8), so a V reads as a V
+  whatever way it flies);
+- "north": north up, east to the right, metres from the main leader.
+
+Slots are where each follower should be, relative to the leader it follows NOW: the
+status says which one (companion.controller re-links up the chain when a leader is
+lost); a leader up the chain gets the composed slot (companion.graph.slot_to), the
+same the metrics judge after a departure. The slot lies in that leader's velocity
+frame (guidance (8), the paper's) or on its past track (slot_frame "leader_path",
+companion.path_slot), as swarm.metrics places it. Errors are those of swarm.progress
+and swarm.metrics: |s_LF| - d_e, Az and El of s_LF in the leader's velocity frame
+minus their commands, and |p_F - slot|.
+
+A vehicle's colour on the page is its ``state``: ``formation`` (flying its slot, or
+the main leader flying its path), ``hold`` (a follower with no live leader: the
+controller holds course, speed and altitude), ``bad_fix`` (its companion refuses its
+own fix, or its state says its estimate is unusable), ``no_bus`` (nothing heard from
+it for NO_BUS_S, or its liveliness token is gone). Whether its states were checked
+against the swarm key (``verified``) is drawn apart from the state.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from companion.graph import FormationGraph
+from companion.guidance import Slot, azimuth_elevation, slot_vector, velocity_frame_dcm, wrap_pi
+from companion.path_slot import Track as PathTrack
+from companion.path_slot import slot_on_track
+from messages.bus import FIX_OK, VehicleStatus
+
+FORMATION, HOLD, BAD_FIX, NO_BUS = "formation", "hold", "bad_fix", "no_bus"
+STATES = (FORMATION, HOLD, BAD_FIX, NO_BUS)
+# Nothing heard for this long (wall): the vehicle is drawn as off the bus. Summaries
+# come at 10 Hz (messages.bus SUMMARY_RATE_HZ): 15 of them missed.
+NO_BUS_S = 1.5
+# A state older than this against the newest one is not dead-reckoned further: it is
+# drawn where it was last seen (and is off the bus by then anyway).
+DEAD_RECKON_MAX_S = 1.0
+TRAIL_S = 10.0               # the short trail behind each aircraft
+TRAIL_EVERY_S = 0.5
+COUNTER_WINDOW_S = 10.0      # "counters that moved": over the last this many seconds
+# Counters that move all the time in a healthy run, and gauges: not news when they move.
+STEADY_COUNTERS = frozenset((
+    "link_up", "in_offboard", "guidance_runs", "setpoints_tx", "state_tx", "state_rx",
+    "states_accepted", "mav_datagrams", "bus_signed", "clock_skew_ms", "bus_subscriptions",
+    "streams_muted", "cmd_ok", "offboard_requests", "offboard_entries", "bus_cell_changes",
+    "bus_redeclarations"))
+# in_offboard's gauge values (companion.node STATUS_COUNTERS).
+OFFBOARD_NAMES = {0: "not in companion mode", 1: "companion mode", 2: "released"}
+
+
+@dataclass
+class Seen:
+    """One vehicle as the watcher last saw it. ``verified``: True for a state whose
+    signature the swarm key checked, False for one it could not check (no key, or the
+    key refused it), None on an unsigned bus (nothing to check)."""
+    sysid: int
+    time_utc_s: float
+    pos_ned_m: np.ndarray
+    vel_ned_mps: np.ndarray
+    wall_s: float                      # when it arrived (the caller's monotonic clock)
+    valid: bool = True
+    verified: bool | None = None
+    status: VehicleStatus | None = None
+    mode: str | None = None            # the vehicle's mode where the caller knows it
+    leader: int | None = None          # the leader in force where no status says it
+    alive: bool = True                 # its liveliness token (True where none is kept)
+
+
+# ------------------------------------------------------------------ pure geometry
+
+def view_frame(vel_ned_mps) -> np.ndarray:
+    """The 2 x 2 rotation from (north, east) to (forward, right) of the main leader's
+    horizontal velocity frame: the top rows of velocity_frame_dcm of its velocity
+    without its vertical part."""
+    v = np.array([float(vel_ned_mps[0]), float(vel_ned_mps[1]), 0.0])
+    return velocity_frame_dcm(v)[:2, :2]
+
+
+def to_views(points_ned_m: np.ndarray, origin_ned_m, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(north, east) and (forward, right) of each row, metres from ``origin``."""
+    ne = np.asarray(points_ned_m, float).reshape(-1, 3)[:, :2] - np.asarray(origin_ned_m, float)[:2]
+    return ne, ne @ rot.T
+
+
+def slot_position(leader_pos_ned_m, leader_vel_ned_mps, slot: Slot) -> np.ndarray:
+    """Where the follower sits in its slot: p_L - [T]^T s_LF (guidance (8), s_LF =
+    p_L - p_F), as swarm.metrics places it."""
+    T = velocity_frame_dcm(np.asarray(leader_vel_ned_mps, float))
+    return np.asarray(leader_pos_ned_m, float) - T.T @ slot_vector(slot)
+
+
+def follower_errors(pos_ned_m, leader_pos_ned_m, leader_vel_ned_mps, slot: Slot,
+                    slot_ned_m) -> dict[str, float]:
+    """The follower's distance (m), azimuth and elevation (deg) errors against the slot,
+    as swarm.progress.errors signs them, its distance, Az and El, and |p_F - slot|."""
+    p, pl = np.asarray(pos_ned_m, float), np.asarray(leader_pos_ned_m, float)
+    s = pl - p
+    az, el = azimuth_elevation(velocity_frame_dcm(np.asarray(leader_vel_ned_mps, float)) @ s)
+    dist = float(np.linalg.norm(s))
+    return {"dist_m": dist, "az_deg": math.degrees(az), "el_deg": math.degrees(el),
+            "d_err_m": dist - slot.d_e_m,
+            "az_err_deg": math.degrees(wrap_pi(az - slot.az_cmd_rad)),
+            "el_err_deg": math.degrees(el - slot.el_cmd_rad),
+            "slot_err_m": float(np.linalg.norm(p - np.asarray(slot_ned_m, float)))}
+
+
+def slot_for(graph: FormationGraph, sysid: int, leader: int | None) -> Slot | None:
+    """sysid's slot behind ``leader``: its own if that is its configured leader, the
+    composed one if the leader is further up its chain (after a loss), else None."""
+    if leader is None or sysid not in graph.sysids:
+        return None
+    node = graph.node(sysid)
+    if leader == node.leader:
+        return node.slot
+    if leader in graph.chain(sysid)[1:]:
+        return graph.slot_to(sysid, leader)
+    return None
+
+
+def closest_pair(pos: dict[int, np.ndarray]) -> tuple[int, int, float] | None:
+    """(a, b, distance) of the two vehicles nearest each other, a < b; None under two."""
+    ids = sorted(pos)
+    if len(ids) < 2:
+        return None
+    p = np.array([pos[s] for s in ids], float)
+    d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
+    d[np.diag_indices(len(ids))] = np.inf
+    i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+    a, b = sorted((ids[int(i)], ids[int(j)]))
+    return a, b, float(d[i, j])
+
+
+def vehicle_state(seen: Seen, now_wall_s: float, is_main_leader: bool) -> str:
+    """One of STATES (module doc)."""
+    if not seen.alive or now_wall_s - seen.wall_s > NO_BUS_S:
+        return NO_BUS
+    st = seen.status
+    if not seen.valid or (st is not None and st.fix != FIX_OK):
+        return BAD_FIX
+    if st is not None and st.role == "follower" and st.leader_sysid is None and not is_main_leader:
+        return HOLD
+    return FORMATION
+
+
+def moved_counters(history: deque, now_s: float) -> dict[str, int]:
+    """Counters (not STEADY_COUNTERS) that went up over the window held in ``history``
+    ((time, counters) pairs, oldest first): name -> how much."""
+    if len(history) < 2:
+        return {}
+    (_, old), (_, new) = history[0], history[-1]
+    return {k: int(v - old.get(k, 0)) for k, v in new.items()
+            if k not in STEADY_COUNTERS and v > old.get(k, 0)}
+
+
+def mode_of(seen: Seen) -> str | None:
+    if seen.mode is not None:
+        return seen.mode
+    if seen.status is not None and "in_offboard" in seen.status.counters:
+        return OFFBOARD_NAMES.get(int(seen.status.counters["in_offboard"]), "?")
+    return None
+
+
+def _r(x: float, nd: int = 3) -> float | None:
+    return round(float(x), nd) if math.isfinite(x) else None
+
+
+# ------------------------------------------------------------------ the model
+
+@dataclass
+class _History:
+    trail: deque = field(default_factory=deque)        # (utc, pos) every TRAIL_EVERY_S
+    counters: deque = field(default_factory=deque)     # (utc, counters)
+    path: PathTrack | None = None                      # leader_path slots: its track
+
+
+class Picture:
+    """The page's frames from successive sightings: keeps what a frame needs of the
+    past (trails, counters' history, leaders' tracks for path slots)."""
+
+    def __init__(self, graph: FormationGraph | None, d_n_m: float | None = None,
+                 slot_frame: str = "leader_velocity", path_horizon_s: float = 60.0):
+        self.graph = graph
+        self.d_n_m = d_n_m
+        self.on_path = slot_frame == "leader_path"
+        self.path_horizon_s = path_horizon_s
+        self.names = {n.sysid: n.name for n in graph.nodes} if graph is not None else {}
+        self.main = graph.main_leader if graph is not None else None
+        self._hist: dict[int, _History] = {}
+        self._t_last: float | None = None
+
+    def reset(self) -> None:
+        """Forget the past (a replay seeked backwards)."""
+        self._hist.clear()
+        self._t_last = None
+
+    def frame(self, seen: dict[int, Seen], now_wall_s: float, t_s: float | None = None) -> dict[str, Any]:
+        """One frame of the page (JSON-ready). ``t_s``: the run's time to show (else
+        the newest state's UTC)."""
+        live = {s: v for s, v in seen.items() if now_wall_s - v.wall_s <= NO_BUS_S and v.alive}
+        t_ref = max((v.time_utc_s for v in live.values()), default=None)
+        if t_ref is None:
+            t_ref = max((v.time_utc_s for v in seen.values()), default=0.0)
+        if self._t_last is not None and t_ref < self._t_last - 1e-9:
+            self.reset()
+        self._t_last = t_ref
+        pos, vel = {}, {}
+        for s, v in seen.items():
+            age = t_ref - v.time_utc_s
+            ahead = age if 0.0 <= age <= DEAD_RECKON_MAX_S else 0.0
+            pos[s] = np.asarray(v.pos_ned_m, float) + np.asarray(v.vel_ned_mps, float) * ahead
+            vel[s] = np.asarray(v.vel_ned_mps, float)
+            self._remember(s, v, t_ref, pos[s])
+        main = self.main if self.main in pos else (min(pos) if pos else None)
+        origin = pos[main] if main is not None else np.zeros(3)
+        rot = view_frame(vel[main]) if main is not None else np.eye(2)
+        heading = math.degrees(math.atan2(vel[main][1], vel[main][0])) if main is not None else 0.0
+        vehicles, slot_errs = [], []
+        for s in sorted(seen):
+            row = self._vehicle(s, seen[s], pos, vel, origin, rot, heading, now_wall_s, t_ref)
+            if row["err"] is not None and row["state"] != NO_BUS:
+                slot_errs.append(row["err"]["slot_err_m"])
+            vehicles.append(row)
+        pair = closest_pair({s: p for s, p in pos.items() if s in live})
+        return {
+            "t_s": _r(t_s if t_s is not None else t_ref), "utc_s": _r(t_ref),
+            "main_leader": main, "heading_deg": _r(heading, 2), "d_n_m": self.d_n_m,
+            "vehicles": vehicles,
+            "closest": None if pair is None else {"a": pair[0], "b": pair[1], "d_m": _r(pair[2])},
+            "slot_err_max_m": _r(max(slot_errs)) if slot_errs else None,
+            "slot_err_rms_m": _r(math.sqrt(sum(e * e for e in slot_errs) / len(slot_errs)))
+            if slot_errs else None,
+        }
+
+    def _remember(self, s: int, v: Seen, t_ref: float, p: np.ndarray) -> None:
+        h = self._hist.setdefault(s, _History())
+        if not h.trail or t_ref - h.trail[-1][0] >= TRAIL_EVERY_S - 1e-9:
+            h.trail.append((t_ref, p.copy()))
+        while h.trail and h.trail[0][0] < t_ref - TRAIL_S:
+            h.trail.popleft()
+        if v.status is not None and (not h.counters or h.counters[-1][1] is not v.status.counters):
+            h.counters.append((v.time_utc_s, v.status.counters))
+            while len(h.counters) > 2 and h.counters[1][0] <= v.time_utc_s - COUNTER_WINDOW_S:
+                h.counters.popleft()
+        if self.on_path:
+            if h.path is None:
+                h.path = PathTrack(horizon_s=self.path_horizon_s)
+            h.path.add(v.time_utc_s, v.pos_ned_m, v.vel_ned_mps)
+
+    def _vehicle(self, s, v: Seen, pos, vel, origin, rot, heading, now_wall_s, t_ref) -> dict[str, Any]:
+        st = v.status
+        leader = st.leader_sysid if st is not None else v.leader
+        if st is None and leader is None and self.graph is not None and s in self.graph.sysids:
+            leader = self.graph.node(s).leader
+        state = vehicle_state(v, now_wall_s, s == self.main)
+        ne, fr = to_views(pos[s][None, :], origin, rot)
+        course = math.degrees(math.atan2(vel[s][1], vel[s][0]))
+        slot_row, err = None, None
+        slot = slot_for(self.graph, s, leader) if self.graph is not None else None
+        if slot is not None and leader is not None and leader in pos:
+            lh = self._hist.get(leader)
+            if self.on_path and lh is not None and lh.path is not None and len(lh.path) >= 2:
+                where = np.asarray(slot_on_track(lh.path, t_ref, slot)[0], float)
+            else:
+                where = slot_position(pos[leader], vel[leader], slot)
+            sne, sfr = to_views(where[None, :], origin, rot)
+            slot_row = {"ne": [_r(sne[0, 0], 2), _r(sne[0, 1], 2)],
+                        "fr": [_r(sfr[0, 0], 2), _r(sfr[0, 1], 2)]}
+            err = {k: _r(x, 4) for k, x in
+                   follower_errors(pos[s], pos[leader], vel[leader], slot, where).items()}
+        h = self._hist.get(s)
+        trail = np.array([p for _, p in h.trail]) if h is not None and h.trail else np.zeros((0, 3))
+        tne, tfr = to_views(trail, origin, rot) if len(trail) else (np.zeros((0, 2)), np.zeros((0, 2)))
+        return {
+            "sysid": s, "name": self.names.get(s, f"#{s}"), "state": state,
+            "verified": v.verified, "bus_signed": None if st is None else st.counters.get("bus_signed"),
+            "mode": mode_of(v), "fix": None if st is None else st.fix,
+            "leader": leader, "leader_name": None if leader is None else self.names.get(leader, f"#{leader}"),
+            "ne": [_r(ne[0, 0], 2), _r(ne[0, 1], 2)], "fr": [_r(fr[0, 0], 2), _r(fr[0, 1], 2)],
+            "pos_ned_m": [_r(x, 2) for x in pos[s]], "alt_m": _r(-pos[s][2], 2),
+            "course_deg": _r(course, 1), "course_fr_deg": _r(course - heading, 1),
+            "speed_mps": _r(float(np.linalg.norm(vel[s])), 2),
+            "slot": slot_row, "err": err,
+            "a_mps2": None if st is None else [_r(a, 2) for a in st.a_behaviours_mps2],
+            "a_total_mps2": None if st is None else _r(st.a_total_mps2, 2),
+            "moved": moved_counters(h.counters, t_ref) if h is not None else {},
+            "trail_ne": np.round(tne, 1).tolist(), "trail_fr": np.round(tfr, 1).tolist(),
+        }
