@@ -151,7 +151,8 @@ def test_picture_frame_of_a_v_flying_east():
     # Course east = 90 deg north-up, 0 in the leader's frame.
     assert rows[4]["course_deg"] == pytest.approx(90.0) and rows[4]["course_fr_deg"] == pytest.approx(0.0)
     # Closest: B1-B2, 10 m apart (B2-B4 is hypot(BEHIND, LEFT + 1) = 10.36 m).
-    assert f["closest"]["a"] == 1 and f["closest"]["b"] == 2 and f["closest"]["d_m"] == pytest.approx(10.0, abs=1e-3)
+    assert (f["closest"]["a"], f["closest"]["b"]) == (1, 2)
+    assert f["closest"]["d_m"] == pytest.approx(10.0, abs=1e-3)
     assert f["slot_err_max_m"] == pytest.approx(1.0, abs=1e-3)
     assert f["slot_err_rms_m"] == pytest.approx(math.sqrt(0.5), abs=1e-3)
 
