@@ -49,7 +49,7 @@ from messages.bus import (
     peek_state,
 )
 from messages.signing import BusSigner
-from swarm.watch_model import Picture, Seen
+from swarm.watch_model import NO_BUS_S, Picture, Seen
 
 FRAME_HZ = 15.0           # frames a second to the page: above the 10 Hz summaries, so
                           # no summary waits more than a frame to be drawn
@@ -287,9 +287,14 @@ class Drops:
     replayed: int = 0          # signed with the key, but not newer than the last taken
     bad_status: int = 0
     unverified: int = 0        # states drawn without a signature check (not drops)
+    unverified_ignored: int = 0   # states of less standing than the ones coming (_STANDING)
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
+
+
+# How much a state is worth: checked by the key, signed but not checked, unsigned.
+_STANDING = {True: 2, False: 1, None: 0}
 
 
 class BusView:
@@ -335,8 +340,12 @@ class BusView:
             self.drops.unverified += 1
         with self.lock:
             old = self.seen.get(k.sysid)
-            if old is not None and st.time_utc_s < old.time_utc_s and verified is not True:
-                return                    # an older copy: newest wins
+            if old is not None and _STANDING[verified] < _STANDING[old.verified] \
+                    and self.clock() - old.wall_s <= NO_BUS_S:
+                # A vehicle the key vouches for is not moved by states it does not, nor
+                # one whose states come signed by unsigned ones (a signed swarm sends none).
+                self.drops.unverified_ignored += 1
+                return
             self.seen[k.sysid] = Seen(k.sysid, st.time_utc_s, np.array(st.pos_ned_m, float),
                                       np.array(st.vel_ned_mps, float), self.clock(), st.valid,
                                       verified, self.statuses.get(k.sysid),
