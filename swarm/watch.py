@@ -385,7 +385,11 @@ class BusView:
 
         from companion.bus_node import ZenohOptions, zenoh_config
         opts = ZenohOptions(connect=list(connect), multicast=False, mode="client")
-        self._session = zenoh.open(zenoh_config(opts, lease_s))
+        try:
+            self._session = zenoh.open(zenoh_config(opts, lease_s))
+        except zenoh.ZError as e:
+            raise RuntimeError(f"cannot join the bus at {', '.join(connect)}: {e} (is the "
+                               "swarm's router or a companion listening there?)") from None
         ring = zenoh.handlers.RingChannel
         self._subs = [
             ("summary", self._session.declare_subscriber(all_summaries_selector(self.swarm_id),

@@ -4,6 +4,7 @@ the mcap package's own reader. The run: the bundled paper_v5, lockstep, into a f
 of the test's own (a run of a bundled scenario, as someone would mail it)."""
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -101,9 +102,10 @@ def test_report_mcap_reads_back_with_the_mcap_reader(run_dir):
         reader = reader_mod.make_reader(f)
         summary = reader.get_summary()
         by_topic = {c.topic: c for c in summary.channels.values()}
-        fixes = [t for t, c in by_topic.items() if summary.schemas[c.schema_id].name == "foxglove.LocationFix"]
+        schema = {t: summary.schemas[c.schema_id].name for t, c in by_topic.items()}
+        fixes = [t for t, name in schema.items() if name == "foxglove.LocationFix"]
         assert sorted(fixes) == sorted(f"/vehicle/{n}/fix" for n in names)      # one per vehicle
-        assert summary.schemas[by_topic["/scene"].schema_id].name == "foxglove.SceneUpdate"
+        assert schema["/scene"] == "foxglove.SceneUpdate"
         # Times on the run's UTC clock: a lockstep run flies from its fixed epoch
         # (2026-01-01T00:00:00Z), for DURATION_S at the report's 10 Hz grid.
         start_ns = LOCKSTEP_EPOCH_US * 1000
@@ -119,7 +121,6 @@ def test_report_mcap_reads_back_with_the_mcap_reader(run_dir):
         assert f"slot {n}".encode() in last
     for n in names:
         assert f"aircraft {n}".encode() in last
-    import json
     row = json.loads(errors[-1].data)
     assert sorted(row["followers"]) == sorted(followers)
     assert errors[-1].log_time == start_ns + int(DURATION_S * 1e9)
