@@ -66,6 +66,7 @@ def fly(config: Path, duration: float, speedup: float, watch: bool) -> dict:
             if keys.key_file is not None:
                 cmd += ["--bus-key", str(keys.key_file)]
             p = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, cwd=REPO)
+            assert p.stdout is not None
             url = p.stdout.readline().split()[1]
             got.update(proc=p, viewer=Viewer(url), cpu0=cpu_s(p.pid), wall0=time.monotonic())
         pace = run_distributed(sc, out, duration, speedup, keys=keys, ports=ports,
