@@ -51,11 +51,12 @@ from messages.bus import (
 from messages.signing import BusSigner
 from swarm.watch_model import NO_BUS_S, Picture, Seen
 
-FRAME_HZ = 15.0           # frames a second to the page: above the 10 Hz summaries, so
-                          # no summary waits more than a frame to be drawn
+FRAME_HZ = 10.0           # frames a second to the page: the summaries' rate (messages.bus
+                          # SUMMARY_RATE_HZ), each vehicle's newest dead-reckoned to the newest
 KEEPALIVE_S = 5.0         # an SSE comment this often when nothing changes (proxies, and
                           # a viewer that left is noticed by the failed write)
 PAGE = "index.html"
+POLLED_S = 5.0            # /frame.json asked for this recently: someone is looking
 
 
 def page_bytes() -> bytes:
@@ -76,6 +77,7 @@ class _Board:
         self.closed = False
         self.viewers = 0
         self.final_sent = 0
+        self.polled_s = -math.inf      # when /frame.json was last asked for
 
     def put(self, frame: dict | None = None, final: dict | None = None) -> None:
         with self.cond:
@@ -113,6 +115,13 @@ class WatchServer:
         host, port = self.httpd.server_address[:2]
         name = host.decode() if isinstance(host, bytes) else str(host)
         return f"http://{name}:{port}/"
+
+    def watched(self) -> bool:
+        """Whether anyone looks (a viewer on /events, or /frame.json asked for in the
+        last POLLED_S), or no frame was made yet (the first viewer gets one at once):
+        frames are made only for someone."""
+        b = self.board
+        return b.viewers > 0 or b.frame is None or time.monotonic() - b.polled_s < POLLED_S
 
     def publish(self, frame: dict) -> None:
         self.board.put(frame=frame)
@@ -155,6 +164,7 @@ class _Handler(BaseHTTPRequestHandler):
         if path in ("/", "/index.html"):
             self._send(self.server_ref.page, "text/html; charset=utf-8")
         elif path == "/frame.json":
+            self.board.polled_s = time.monotonic()
             with self.board.cond:
                 body = self.board.frame or b"null"
             self._send(body, "application/json")
@@ -444,9 +454,13 @@ class LiveWatch:
 
     def step(self) -> None:
         self.view.poll()
+        if not self.server.watched():
+            return                    # nobody looks: no frame to make
         seen = self.view.snapshot()
         frame = self.picture.frame(seen, time.monotonic())
-        if self.utc_start_s is not None and frame["utc_s"] is not None and seen:
+        if seen and frame["utc_s"] is not None:
+            if self.utc_start_s is None:      # a swarm joined in flight: time since first seen
+                self.utc_start_s = frame["utc_s"]
             frame["t_s"] = round(frame["utc_s"] - self.utc_start_s, 3)
         frame["drops"] = self.view.drops.as_dict()
         self.server.publish(frame)

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.batch import velocity_frames
 from companion.graph import FormationGraph
 from companion.guidance import Slot, azimuth_elevation, slot_vector, velocity_frame_dcm, wrap_pi
 from companion.path_slot import Track as PathTrack
@@ -52,7 +53,7 @@ NO_BUS_S = 1.5
 # drawn where it was last seen (and is off the bus by then anyway).
 DEAD_RECKON_MAX_S = 1.0
 TRAIL_S = 10.0               # the short trail behind each aircraft
-TRAIL_EVERY_S = 0.5
+TRAIL_EVERY_S = 1.0
 COUNTER_WINDOW_S = 10.0      # "counters that moved": over the last this many seconds
 # Counters that move all the time in a healthy run, and gauges: not news when they move.
 STEADY_COUNTERS = frozenset((
@@ -186,12 +187,26 @@ def _r(x: float, nd: int = 3) -> float | None:
 class _History:
     trail: deque = field(default_factory=deque)        # (utc, pos) every TRAIL_EVERY_S
     counters: deque = field(default_factory=deque)     # (utc, counters)
+    moved: dict = field(default_factory=dict)          # moved_counters of the newest status
+    moved_of: Any = None                               # ... which that was
     path: PathTrack | None = None                      # leader_path slots: its track
+
+
+def _rows(a: np.ndarray, nd: int) -> list:
+    """Rows rounded to nd decimals, as lists (None where not finite), for JSON."""
+    a = np.round(np.asarray(a, float), nd)
+    out = a.tolist()
+    if not np.all(np.isfinite(a)):
+        out = [[x if math.isfinite(x) else None for x in row] if isinstance(row, list)
+               else (row if math.isfinite(row) else None) for row in out]
+    return out
 
 
 class Picture:
     """The page's frames from successive sightings: keeps what a frame needs of the
-    past (trails, counters' history, leaders' tracks for path slots)."""
+    past (trails, counters' history, leaders' tracks for path slots). Every vehicle's
+    numbers are worked out at once (arrays), as the scalar functions above define
+    them: a frame of a 31-vehicle swarm is a few hundred microseconds, not tens of ms."""
 
     def __init__(self, graph: FormationGraph | None, d_n_m: float | None = None,
                  slot_frame: str = "leader_velocity", path_horizon_s: float = 60.0):
@@ -203,47 +218,131 @@ class Picture:
         self.main = graph.main_leader if graph is not None else None
         self._hist: dict[int, _History] = {}
         self._t_last: float | None = None
+        self._slots: dict[tuple[int, int | None], tuple[Slot, np.ndarray] | None] = {}
 
     def reset(self) -> None:
         """Forget the past (a replay seeked backwards)."""
         self._hist.clear()
         self._t_last = None
 
+    def _slot(self, s: int, leader: int | None) -> tuple[Slot, np.ndarray] | None:
+        """slot_for and its slot_vector, once per (vehicle, leader)."""
+        key = (s, leader)
+        if key not in self._slots:
+            slot = slot_for(self.graph, s, leader) if self.graph is not None else None
+            self._slots[key] = None if slot is None else (slot, slot_vector(slot))
+        return self._slots[key]
+
+    def _leader(self, s: int, v: Seen) -> int | None:
+        if v.status is not None:
+            return v.status.leader_sysid
+        if v.leader is None and self.graph is not None and s in self.graph.sysids:
+            return self.graph.node(s).leader
+        return v.leader
+
     def frame(self, seen: dict[int, Seen], now_wall_s: float, t_s: float | None = None) -> dict[str, Any]:
         """One frame of the page (JSON-ready). ``t_s``: the run's time to show (else
         the newest state's UTC)."""
-        live = {s: v for s, v in seen.items() if now_wall_s - v.wall_s <= NO_BUS_S and v.alive}
-        t_ref = max((v.time_utc_s for v in live.values()), default=None)
+        ids = sorted(seen)
+        live = {s for s in ids if now_wall_s - seen[s].wall_s <= NO_BUS_S and seen[s].alive}
+        t_ref = max((seen[s].time_utc_s for s in live), default=None)
         if t_ref is None:
             t_ref = max((v.time_utc_s for v in seen.values()), default=0.0)
         if self._t_last is not None and t_ref < self._t_last - 1e-9:
             self.reset()
         self._t_last = t_ref
-        pos, vel = {}, {}
-        for s, v in seen.items():
+        n = len(ids)
+        at = {s: i for i, s in enumerate(ids)}
+        P, V = np.zeros((n, 3)), np.zeros((n, 3))
+        for i, s in enumerate(ids):
+            v = seen[s]
             age = t_ref - v.time_utc_s
             ahead = age if 0.0 <= age <= DEAD_RECKON_MAX_S else 0.0
-            pos[s] = np.asarray(v.pos_ned_m, float) + np.asarray(v.vel_ned_mps, float) * ahead
-            vel[s] = np.asarray(v.vel_ned_mps, float)
-            self._remember(s, v, t_ref, pos[s])
-        main = self.main if self.main in pos else (min(pos) if pos else None)
-        origin = pos[main] if main is not None else np.zeros(3)
-        rot = view_frame(vel[main]) if main is not None else np.eye(2)
-        heading = math.degrees(math.atan2(vel[main][1], vel[main][0])) if main is not None else 0.0
+            V[i] = v.vel_ned_mps
+            P[i] = np.asarray(v.pos_ned_m, float) + V[i] * ahead
+            self._remember(s, v, t_ref, P[i])
+        main: int | None = self.main if self.main in at else (ids[0] if ids else None)
+        origin = P[at[main]] if main is not None else np.zeros(3)
+        rot = view_frame(V[at[main]]) if main is not None else np.eye(2)
+        heading = math.degrees(math.atan2(V[at[main]][1], V[at[main]][0])) if main is not None else 0.0
+        ne, fr = to_views(P, origin, rot)
+        course = np.degrees(np.arctan2(V[:, 1], V[:, 0])) if n else np.zeros(0)
+        speed = np.linalg.norm(V, axis=1)
+        leaders = [self._leader(s, seen[s]) for s in ids]
+        # Followers with a slot behind a leader in sight: all their slots and errors at once.
+        fol = [(i, at[lead], slot) for i, (s, lead) in enumerate(zip(ids, leaders))
+               if lead is not None and lead in at and (slot := self._slot(s, lead)) is not None]
+        slot_ne = slot_fr = err = None
+        if fol:
+            fi = np.array([f[0] for f in fol])
+            li = np.array([f[1] for f in fol])
+            slots = [f[2][0] for f in fol]
+            S = np.array([f[2][1] for f in fol])
+            T = velocity_frames(V[li])
+            where = P[li] - np.einsum("kji,kj->ki", T, S)
+            if self.on_path:
+                for k, (i, j, (sl, _)) in enumerate(fol):
+                    lh = self._hist.get(ids[j])
+                    if lh is not None and lh.path is not None and len(lh.path) >= 2:
+                        where[k] = np.asarray(slot_on_track(lh.path, t_ref, sl)[0], float)
+            slot_ne, slot_fr = to_views(where, origin, rot)
+            s_lf = P[li] - P[fi]
+            s_vl = np.einsum("kij,kj->ki", T, s_lf)
+            dist = np.linalg.norm(s_lf, axis=1)
+            az = np.arctan2(s_vl[:, 1], s_vl[:, 0])
+            el = np.arctan2(-s_vl[:, 2], np.hypot(s_vl[:, 0], s_vl[:, 1]))
+            d_e = np.array([sl.d_e_m for sl in slots])
+            az_c = np.array([sl.az_cmd_rad for sl in slots])
+            el_c = np.array([sl.el_cmd_rad for sl in slots])
+            az_err = np.remainder(az - az_c + math.pi, 2 * math.pi) - math.pi
+            err = np.column_stack([dist, np.degrees(az), np.degrees(el), dist - d_e,
+                                   np.degrees(az_err), np.degrees(el - el_c),
+                                   np.linalg.norm(P[fi] - where, axis=1)])
+        row_of = {f[0]: k for k, f in enumerate(fol)}
+        # The trails, every vehicle's at once.
+        trails = [np.array([p for _, p in self._hist[s].trail]) for s in ids]
+        lens = [len(t) for t in trails]
+        tne, tfr = to_views(np.concatenate(trails) if n else np.zeros((0, 3)), origin, rot)
+        cuts = np.cumsum([0] + lens)
+        ne_l, fr_l, pos_l = _rows(ne, 2), _rows(fr, 2), _rows(P, 2)
+        course_l, speed_l = _rows(course, 1), _rows(speed, 2)
+        tne_l, tfr_l = _rows(tne, 1), _rows(tfr, 1)
+        err_l = _rows(err, 4) if err is not None else []
+        sne_l = _rows(slot_ne, 2) if slot_ne is not None else []
+        sfr_l = _rows(slot_fr, 2) if slot_fr is not None else []
         vehicles, slot_errs = [], []
-        for s in sorted(seen):
-            row = self._vehicle(s, seen[s], pos, vel, origin, rot, heading, now_wall_s, t_ref)
-            if row["err"] is not None and row["state"] != NO_BUS:
-                slot_errs.append(row["err"]["slot_err_m"])
-            vehicles.append(row)
-        pair = closest_pair({s: p for s, p in pos.items() if s in live})
+        for i, s in enumerate(ids):
+            v, st, lead = seen[s], seen[s].status, leaders[i]
+            state = vehicle_state(v, now_wall_s, s == self.main)
+            r = row_of.get(i)
+            e = None if r is None else dict(zip(_ERR_KEYS, err_l[r]))
+            if e is not None and state != NO_BUS and e["slot_err_m"] is not None:
+                slot_errs.append(float(e["slot_err_m"]))
+            vehicles.append({
+                "sysid": s, "name": self.names.get(s, f"#{s}"), "state": state,
+                "verified": v.verified,
+                "bus_signed": None if st is None else st.counters.get("bus_signed"),
+                "mode": mode_of(v), "fix": None if st is None else st.fix,
+                "leader": lead, "leader_name": None if lead is None else self.names.get(lead, f"#{lead}"),
+                "ne": ne_l[i], "fr": fr_l[i], "pos_ned_m": pos_l[i],
+                "alt_m": None if pos_l[i][2] is None else -pos_l[i][2],
+                "course_deg": course_l[i],
+                "course_fr_deg": None if course_l[i] is None else round(course_l[i] - heading, 1),
+                "speed_mps": speed_l[i],
+                "slot": None if r is None else {"ne": sne_l[r], "fr": sfr_l[r]}, "err": e,
+                "a_mps2": None if st is None else [round(float(a), 2) for a in st.a_behaviours_mps2],
+                "a_total_mps2": None if st is None else round(float(st.a_total_mps2), 2),
+                "moved": self._hist[s].moved,
+                "trail_ne": tne_l[cuts[i]:cuts[i + 1]], "trail_fr": tfr_l[cuts[i]:cuts[i + 1]],
+            })
+        pair = closest_pair({s: P[at[s]] for s in live})
         return {
             "t_s": _r(t_s if t_s is not None else t_ref), "utc_s": _r(t_ref),
             "main_leader": main, "heading_deg": _r(heading, 2), "d_n_m": self.d_n_m,
             "vehicles": vehicles,
             "closest": None if pair is None else {"a": pair[0], "b": pair[1], "d_m": _r(pair[2])},
             "slot_err_max_m": _r(max(slot_errs)) if slot_errs else None,
-            "slot_err_rms_m": _r(math.sqrt(sum(e * e for e in slot_errs) / len(slot_errs)))
+            "slot_err_rms_m": _r(math.sqrt(sum(x * x for x in slot_errs) / len(slot_errs)))
             if slot_errs else None,
         }
 
@@ -253,51 +352,16 @@ class Picture:
             h.trail.append((t_ref, p.copy()))
         while h.trail and h.trail[0][0] < t_ref - TRAIL_S:
             h.trail.popleft()
-        if v.status is not None and (not h.counters or h.counters[-1][1] is not v.status.counters):
+        if v.status is not None and v.status is not h.moved_of:
+            h.moved_of = v.status
             h.counters.append((v.time_utc_s, v.status.counters))
             while len(h.counters) > 2 and h.counters[1][0] <= v.time_utc_s - COUNTER_WINDOW_S:
                 h.counters.popleft()
+            h.moved = moved_counters(h.counters, v.time_utc_s)
         if self.on_path:
             if h.path is None:
                 h.path = PathTrack(horizon_s=self.path_horizon_s)
             h.path.add(v.time_utc_s, v.pos_ned_m, v.vel_ned_mps)
 
-    def _vehicle(self, s, v: Seen, pos, vel, origin, rot, heading, now_wall_s, t_ref) -> dict[str, Any]:
-        st = v.status
-        leader = st.leader_sysid if st is not None else v.leader
-        if st is None and leader is None and self.graph is not None and s in self.graph.sysids:
-            leader = self.graph.node(s).leader
-        state = vehicle_state(v, now_wall_s, s == self.main)
-        ne, fr = to_views(pos[s][None, :], origin, rot)
-        course = math.degrees(math.atan2(vel[s][1], vel[s][0]))
-        slot_row, err = None, None
-        slot = slot_for(self.graph, s, leader) if self.graph is not None else None
-        if slot is not None and leader is not None and leader in pos:
-            lh = self._hist.get(leader)
-            if self.on_path and lh is not None and lh.path is not None and len(lh.path) >= 2:
-                where = np.asarray(slot_on_track(lh.path, t_ref, slot)[0], float)
-            else:
-                where = slot_position(pos[leader], vel[leader], slot)
-            sne, sfr = to_views(where[None, :], origin, rot)
-            slot_row = {"ne": [_r(sne[0, 0], 2), _r(sne[0, 1], 2)],
-                        "fr": [_r(sfr[0, 0], 2), _r(sfr[0, 1], 2)]}
-            err = {k: _r(x, 4) for k, x in
-                   follower_errors(pos[s], pos[leader], vel[leader], slot, where).items()}
-        h = self._hist.get(s)
-        trail = np.array([p for _, p in h.trail]) if h is not None and h.trail else np.zeros((0, 3))
-        tne, tfr = to_views(trail, origin, rot) if len(trail) else (np.zeros((0, 2)), np.zeros((0, 2)))
-        return {
-            "sysid": s, "name": self.names.get(s, f"#{s}"), "state": state,
-            "verified": v.verified, "bus_signed": None if st is None else st.counters.get("bus_signed"),
-            "mode": mode_of(v), "fix": None if st is None else st.fix,
-            "leader": leader, "leader_name": None if leader is None else self.names.get(leader, f"#{leader}"),
-            "ne": [_r(ne[0, 0], 2), _r(ne[0, 1], 2)], "fr": [_r(fr[0, 0], 2), _r(fr[0, 1], 2)],
-            "pos_ned_m": [_r(x, 2) for x in pos[s]], "alt_m": _r(-pos[s][2], 2),
-            "course_deg": _r(course, 1), "course_fr_deg": _r(course - heading, 1),
-            "speed_mps": _r(float(np.linalg.norm(vel[s])), 2),
-            "slot": slot_row, "err": err,
-            "a_mps2": None if st is None else [_r(a, 2) for a in st.a_behaviours_mps2],
-            "a_total_mps2": None if st is None else _r(st.a_total_mps2, 2),
-            "moved": moved_counters(h.counters, t_ref) if h is not None else {},
-            "trail_ne": np.round(tne, 1).tolist(), "trail_fr": np.round(tfr, 1).tolist(),
-        }
+
+_ERR_KEYS = ("dist_m", "az_deg", "el_deg", "d_err_m", "az_err_deg", "el_err_deg", "slot_err_m")

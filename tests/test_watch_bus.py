@@ -12,6 +12,7 @@ import os
 import random
 import subprocess
 import sys
+import time
 import urllib.request
 
 import zenoh
@@ -68,9 +69,12 @@ def test_watch_signed_swarm_with_and_without_the_key_and_hostile_bus(tmp_path):
         tokens = [session.liveliness().declare_token(alive_key(swarm, s)) for s in V]
         t = [0.0]
         seq = [0]
+        t_start = time.monotonic()
 
         def publish():
-            t[0] += 0.1
+            # Stamped on the wall clock, as a companion's are: a frame of now is one of
+            # the newest states.
+            t[0] = time.monotonic() - t_start
             seq[0] += 1
             for s in V:
                 pos = (15.0 * t[0] - 10.0 * s, 10.0 * s, -100.0)
@@ -89,7 +93,7 @@ def test_watch_signed_swarm_with_and_without_the_key_and_hostile_bus(tmp_path):
         f = wait_for(lambda: drawn(url_nokey, False), 30.0, "5 vehicles drawn unverified without the key")
         assert all(r["state"] == "formation" for r in f["vehicles"])
         f = wait_for(lambda: drawn(url_key, True), 30.0, "5 vehicles drawn verified with the key")
-        before = f["drops"]
+        assert not any(f["drops"].values())         # genuine signed states: nothing refused
 
         # The hostile corpus on the watched keys: garbage bytes, mutated genuine frames,
         # well-formed states with hostile values, MAVLink datagrams of every kind,
@@ -113,25 +117,30 @@ def test_watch_signed_swarm_with_and_without_the_key_and_hostile_bus(tmp_path):
         bad += [(status_key(swarm, 3), b'{"v": 2, "sysid": NaN}')] * 5
         bad += [(f"swarm/{swarm}/vehicle/{k}/summary", good) for k in ("01", "0", "255", "x")]
         rng.shuffle(bad)
-        for k, payload in bad:
-            session.put(k, payload)
+        for k, payload in bad:       # BLOCK: a burst the default would drop in part
+            session.put(k, payload, congestion_control=zenoh.CongestionControl.BLOCK)
         odd = [session.liveliness().declare_token(f"swarm/{swarm}/alive/{k}") for k in ("0", "x", "999")]
 
         def recovered(url, verified):
             """Every vehicle drawn where its genuine states put it, at their time."""
             f = drawn(url, verified)
-            return f and f["utc_s"] > UTC0 + t[0] - 1.0 and all(
+            return f and f["utc_s"] > UTC0 + t[0] - 0.5 and all(
                 all(math.isfinite(x) for x in r["pos_ned_m"])
                 and abs(r["pos_ned_m"][1] - 10.0 * r["sysid"]) < 1.0 for r in f["vehicles"]) and f
         for url, verified in ((url_nokey, False), (url_key, True)):
             f = wait_for(lambda: recovered(url, verified), 20.0, f"frames going on after the corpus ({url})")
             assert {r["sysid"] for r in f["vehicles"]} == set(V)
         assert p_nokey.poll() is None and p_key.poll() is None
-        drops = f["drops"]             # the keyed watcher's
-        assert drops["bad_state"] - before["bad_state"] >= 100         # at least the random bytes
-        assert drops["bad_status"] - before["bad_status"] >= 60
-        assert drops["bad_key"] - before["bad_key"] >= 4
-        assert drops["unverified_ignored"] - before["unverified_ignored"] >= 1   # the forgeries
+        # The keyed watcher counts every refusal, once the corpus has all come through
+        # (the bus delivers each key's samples in order, not all keys' in one order).
+        def counted():
+            publish()
+            d = _frame(url_key)["drops"]
+            return d["bad_status"] == 65 and d["bad_key"] == 4 + len(odd) and d
+        drops = wait_for(counted, 20.0, "the keyed watcher's drops to count the whole corpus")
+        assert drops["bad_state"] >= 100 + 150          # the random bytes, the hostile values
+        assert drops["unverified_ignored"] >= 20         # the unsigned forgeries of B5
+        assert drops["replayed"] == 0
         for tok in tokens + odd:
             tok.undeclare()
     finally:
