@@ -60,9 +60,9 @@ STEADY_COUNTERS = frozenset((
     "link_up", "in_offboard", "guidance_runs", "setpoints_tx", "state_tx", "state_rx",
     "states_accepted", "mav_datagrams", "bus_signed", "clock_skew_ms", "bus_subscriptions",
     "streams_muted", "cmd_ok", "offboard_requests", "offboard_entries", "bus_cell_changes",
-    "bus_redeclarations"))
+    "bus_redeclarations", "bus_duplicates"))
 # in_offboard's gauge values (companion.node STATUS_COUNTERS).
-OFFBOARD_NAMES = {0: "not in companion mode", 1: "companion mode", 2: "released"}
+OFFBOARD_NAMES = {0: "other", 1: "companion", 2: "released"}
 
 
 @dataclass
@@ -300,7 +300,8 @@ class Picture:
                                    np.linalg.norm(P[fi] - where, axis=1)])
         row_of = {f[0]: k for k, f in enumerate(fol)}
         # The trails, every vehicle's at once.
-        trails = [np.array([p for _, p in self._hist[s].trail]) for s in ids]
+        # (Each ends where its aircraft is now, not at its last sample.)
+        trails = [np.array([p for _, p in self._hist[s].trail] + [P[i]]) for i, s in enumerate(ids)]
         lens = [len(t) for t in trails]
         tne, tfr = to_views(np.concatenate(trails) if n else np.zeros((0, 3)), origin, rot)
         cuts = np.cumsum([0] + lens)

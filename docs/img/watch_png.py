@@ -4,8 +4,7 @@
 
 Flies paper_v5 distributed at x2 with --watch into a temporary folder, loads the page
 in Debian's headless chromium (selenium, the test extra: pip install -e '.[test]'),
-waits for the run's time --at, and saves the window, its colours reduced to a palette
-so the file stays small. Needs chromium and chromium-driver (apt-get install chromium
+waits for the run's time --at, and saves the window. Needs chromium and chromium-driver (apt-get install chromium
 chromium-driver).
 """
 from __future__ import annotations
@@ -39,8 +38,9 @@ def main() -> int:
         opts = webdriver.ChromeOptions()
         opts.binary_location = _first(BROWSER_PATHS)
         for f in CHROMIUM_FLAGS:
-            opts.add_argument(f)
-        opts.add_argument("--window-size=1300,860")
+            if not f.startswith("--window-size"):
+                opts.add_argument(f)
+        opts.add_argument("--window-size=1400,880")
         opts.add_argument(f"--user-data-dir={d}/chromium")
         drv = webdriver.Chrome(service=Service(_first(DRIVER_PATHS)), options=opts)
         try:
@@ -57,7 +57,7 @@ def main() -> int:
             drv.quit()
             run.terminate()
             run.wait(timeout=30)
-    img = Image.open(io.BytesIO(png)).convert("RGB").quantize(colors=64)
+    img = Image.open(io.BytesIO(png)).convert("RGB")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     img.save(args.out, optimize=True)
     print(f"{args.out}: {args.out.stat().st_size / 1e3:.0f} kB")
