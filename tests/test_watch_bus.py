@@ -155,3 +155,23 @@ def test_watch_signed_swarm_with_and_without_the_key_and_hostile_bus(tmp_path):
         log.close()
         session.close()
     assert all(p.returncode == 0 for p in procs), (tmp_path / "watch.log").read_text()
+
+
+def test_watch_and_view_bad_input_is_one_line_and_exit_2(tmp_path):
+    cases = [
+        (["watch", "--zenoh-connect", "tcp/127.0.0.1:7447"], "expected a SCENARIO or --swarm ID"),
+        (["watch", "paper_v5", "--zenoh-connect", "nowhere"], "--zenoh-connect nowhere: expected"),
+        (["watch", "paper_v5", "--swarm", "a/b", "--zenoh-connect", "tcp/127.0.0.1:7447"], "--swarm"),
+        (["watch", "paper_v5", "--zenoh-connect", "tcp/127.0.0.1:7447", "--port", "70000"],
+         "--port 70000: expected a TCP port"),
+        (["watch", "paper_v5", "--zenoh-connect", "tcp/127.0.0.1:7447", "--bus-key",
+          str(tmp_path / "none.key")], "--bus-key: cannot read"),
+        (["view", str(tmp_path)], "no scenario.toml"),
+        (["view", str(tmp_path / "missing")], "not a run folder"),
+        (["run", "paper_v5", "--watch", "--watch-port", "-1"], "--watch-port -1"),
+    ]
+    for args, says in cases:
+        r = subprocess.run([sys.executable, "-m", "swarm.cli", *args], capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode == 2 and says in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -13,7 +13,7 @@ import pytest
 
 from companion.graph import FormationGraph, VehicleNode
 from companion.guidance import Slot
-from messages.bus import VehicleStatus
+from messages.bus import VehicleState, VehicleStatus
 from swarm.watch import ReplayClock
 from swarm.watch_model import (
     BAD_FIX,
@@ -186,3 +186,22 @@ def test_replay_clock():
         c.set_speed(0.0, 400.0)
     with pytest.raises(ValueError):
         c.seek(math.nan, 400.0)
+
+
+def test_peek_state_reads_a_signed_frame_it_cannot_check():
+    """What a watcher without the key draws, unverified: the state's content; never a
+    frame that breaks the contract otherwise (a bad CRC, another swarm)."""
+    import os
+
+    from messages.bus import decode_state, encode_state, peek_state
+    from messages.signing import BusSigner
+    st = VehicleState(3, 7, 1.8e9, (1.0, 2.0, -100.0), (15.0, 0.0, 0.0), 47.39, 8.54, 500.0)
+    signed = encode_state(st, "sw", BusSigner(os.urandom(32)))
+    assert decode_state(signed, "sw") is None                # no key: not to be trusted...
+    seen = peek_state(signed, "sw")                          # ...but drawn
+    assert seen is not None and seen.sysid == 3 and seen.pos_ned_m == pytest.approx((1.0, 2.0, -100.0))
+    assert peek_state(signed, "other") is None                # another swarm's tag
+    broken = bytearray(signed)
+    broken[12] ^= 0x01                                         # a payload byte: the CRC fails
+    assert peek_state(bytes(broken), "sw") is None
+    assert peek_state(b"\xfd" + bytes(40), "sw") is None
