@@ -326,9 +326,8 @@ class BusView:
 
     # The decoders: what one sample of each key does to the view.
     def take_summary(self, key: str, data: bytes) -> None:
-        k = parse_key(key)
-        if k is None or k.swarm_id != self.swarm_id or k.kind != "summary":
-            self.drops.bad_key += 1
+        k = self._key(key, "summary")
+        if k is None:
             return
         verified: bool | None
         if self.signer is not None:
@@ -361,10 +360,17 @@ class BusView:
                                       verified, self.statuses.get(k.sysid),
                                       alive=self.alive.get(k.sysid, True))
 
-    def take_status(self, key: str, data: bytes) -> None:
+    def _key(self, key: str, kind: str):
+        """The parsed key if it is one of this swarm's of this kind, else None (counted)."""
         k = parse_key(key)
-        if k is None or k.swarm_id != self.swarm_id or k.kind != "status":
+        if k is None or k.swarm_id != self.swarm_id or k.kind != kind:
             self.drops.bad_key += 1
+            return None
+        return k
+
+    def take_status(self, key: str, data: bytes) -> None:
+        k = self._key(key, "status")
+        if k is None:
             return
         st = decode_status(data, self.swarm_id, k.sysid)
         if st is None:
@@ -376,9 +382,8 @@ class BusView:
                 self.seen[k.sysid].status = st
 
     def take_alive(self, key: str, present: bool) -> None:
-        k = parse_key(key)
-        if k is None or k.swarm_id != self.swarm_id or k.kind != "alive":
-            self.drops.bad_key += 1
+        k = self._key(key, "alive")
+        if k is None:
             return
         with self.lock:
             self.alive[k.sysid] = present

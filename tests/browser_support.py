@@ -4,6 +4,7 @@ the page, its DOM and its pixels. Skips, saying why, where there is no browser."
 from __future__ import annotations
 
 import shutil
+import subprocess
 import tempfile
 import time
 
@@ -59,3 +60,17 @@ def wait_js(drv, script: str, timeout_s: float, what: str):
             raise AssertionError(f"timed out after {timeout_s} s waiting for {what} "
                                  f"(last value {value!r})")
         time.sleep(0.05)
+
+
+def stop(*procs: subprocess.Popen, grace_s: float = 10.0) -> None:
+    """SIGTERM the processes still running (the watch commands stop on it and exit 0),
+    SIGKILL any that do not end within grace_s."""
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()

@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 import pytest
-from browser_support import browser, wait_js  # noqa: F401 - browser is a fixture
+from browser_support import browser, stop, wait_js  # noqa: F401 - browser is a fixture
 
 # The page's colours (swarm/watch_page/index.html): aircraft in formation, slots.
 FORMATION_RGB = (0x1A, 0x98, 0x50)
@@ -65,13 +65,7 @@ def test_run_watch_draws_the_v_and_ends_on_metrics(tmp_path, browser):  # noqa: 
         rest = p.stdout.read()
         assert p.wait(timeout=60) in (0, 1), rest        # 1: a criterion failed (a loaded machine)
     finally:
-        if p.poll() is None:
-            p.terminate()
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop(p, grace_s=15.0)
         log.close()
     m = json.loads((out / "metrics.json").read_text())
     shown = browser.execute_script("""

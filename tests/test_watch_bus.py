@@ -16,6 +16,7 @@ import time
 import urllib.request
 
 import zenoh
+from browser_support import stop
 from companion_support import free_port, swarm_id, wait_for, zenoh_config
 from fuzz_support import corpus, hostile_states
 
@@ -144,14 +145,7 @@ def test_watch_signed_swarm_with_and_without_the_key_and_hostile_bus(tmp_path):
         for tok in tokens + odd:
             tok.undeclare()
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop(*procs)
         log.close()
         session.close()
     assert all(p.returncode == 0 for p in procs), (tmp_path / "watch.log").read_text()

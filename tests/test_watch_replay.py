@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from browser_support import browser, wait_js  # noqa: F401 - browser is a fixture
+from browser_support import browser, stop, wait_js  # noqa: F401 - browser is a fixture
 from pymavlink import mavutil
 
 from messages.frames import geodetic_to_ned
@@ -78,12 +78,7 @@ def test_view_plays_a_run_and_seeks_to_50_s(run_dir, browser):  # noqa: F811 - t
             for shown, w in zip((n, e, alt), want):
                 assert abs(float(shown) - w) <= 0.05 + 0.02, (sysid, (n, e, alt), want)
     finally:
-        p.terminate()
-        try:
-            p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+        stop(p)
     assert p.returncode == 0, p.stderr.read()
 
 

@@ -4,8 +4,8 @@
 
 Flies paper_v5 distributed at x2 with --watch into a temporary folder, loads the page
 in Debian's headless chromium (selenium, the test extra: pip install -e '.[test]'),
-waits for the run's time --at, and saves the window. Needs chromium and chromium-driver (apt-get install chromium
-chromium-driver).
+waits for the run's time --at, and saves the window. Needs chromium and
+chromium-driver (apt-get install chromium chromium-driver).
 """
 from __future__ import annotations
 
