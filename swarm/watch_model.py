@@ -52,7 +52,7 @@ NO_BUS_S = 1.5
 # A state older than this against the newest one is not dead-reckoned further: it is
 # drawn where it was last seen (and is off the bus by then anyway).
 DEAD_RECKON_MAX_S = 1.0
-TRAIL_S = 10.0               # the short trail behind each aircraft
+TRAIL_S = 6.0                # the short trail behind each aircraft (90 m at 15 m/s)
 TRAIL_EVERY_S = 1.0
 COUNTER_WINDOW_S = 10.0      # "counters that moved": over the last this many seconds
 # Counters that move all the time in a healthy run, and gauges: not news when they move.
