@@ -70,6 +70,13 @@ def test_view_plays_a_run_and_seeks_to_50_s(run_dir, browser):  # noqa: F811 - t
             return [...document.querySelectorAll('#vehicles tbody tr')].map(tr => [
                 Number(tr.dataset.sysid), tr.querySelector('.n').textContent,
                 tr.querySelector('.e').textContent, tr.querySelector('.alt').textContent]);""")
+        # North up: the same aircraft and slots, drawn in the other frame.
+        browser.find_element("id", "frame-toggle").click()
+        wait_js(browser, "return document.getElementById('top').dataset.view === 'north'", 10,
+                "the north-up view")
+        top = browser.execute_script("const c = document.getElementById('top');"
+                                     "return [c.dataset.aircraft, c.dataset.slots]")
+        assert top == ["5", "4"]
         sc = scenario_mod.load(run_dir / "scenario.toml")
         assert sorted(r[0] for r in rows) == sc.sysids
         for sysid, n, e, alt in rows:
