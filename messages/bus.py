@@ -554,11 +554,20 @@ def _status_problem(s: VehicleStatus) -> str | None:
             isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
             and 0 <= a < 1e4 for a in mags):
         return "bad acceleration magnitudes"
-    if not isinstance(s.counters, Mapping) or len(s.counters) > MAX_STATUS_COUNTERS or not all(
-            isinstance(k, str) and _COUNTER_RE.fullmatch(k) and is_int(v) and 0 <= v < 2**63
-            for k, v in s.counters.items()):
+    if not isinstance(s.counters, Mapping) or len(s.counters) > MAX_STATUS_COUNTERS:
         return "bad counters"
+    for k, v in s.counters.items():
+        # One loop, names checked once each (a few dozen names repeat in every status):
+        # a ground view decodes every vehicle's status twice a second.
+        if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**63
+                and isinstance(k, str) and _counter_name_ok(k)):
+            return "bad counters"
     return None
+
+
+@functools.lru_cache(maxsize=1024)
+def _counter_name_ok(name: str) -> bool:
+    return _COUNTER_RE.fullmatch(name) is not None
 
 
 def encode_status(status: VehicleStatus, swarm_id: str) -> bytes:
