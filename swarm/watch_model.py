@@ -189,6 +189,8 @@ class _History:
     counters: deque = field(default_factory=deque)     # (utc, counters)
     moved: dict = field(default_factory=dict)          # moved_counters of the newest status
     moved_of: Any = None                               # ... which that was
+    row: dict = field(default_factory=dict)            # Picture._of_status's fields
+    row_of: Any = None                                 # ... of this (status, mode)
     path: PathTrack | None = None                      # leader_path slots: its track
 
 
@@ -307,13 +309,16 @@ class Picture:
         cuts = np.cumsum([0] + lens)
         ne_l, fr_l, pos_l = _rows(ne, 2), _rows(fr, 2), _rows(P, 2)
         course_l, speed_l = _rows(course, 1), _rows(speed, 2)
-        tne_l, tfr_l = _rows(tne, 1), _rows(tfr, 1)
+        # Trails in whole decimetres: ints are a third of a float's cost to encode, and
+        # the trail is half the frame's numbers.
+        tne_l = np.round(tne * 10.0).astype(int).tolist()
+        tfr_l = np.round(tfr * 10.0).astype(int).tolist()
         err_l = _rows(err, 4) if err is not None else []
         sne_l = _rows(slot_ne, 2) if slot_ne is not None else []
         sfr_l = _rows(slot_fr, 2) if slot_fr is not None else []
         vehicles, slot_errs = [], []
         for i, s in enumerate(ids):
-            v, st, lead = seen[s], seen[s].status, leaders[i]
+            v, lead = seen[s], leaders[i]
             state = vehicle_state(v, now_wall_s, s == self.main)
             r = row_of.get(i)
             e = None if r is None else dict(zip(_ERR_KEYS, err_l[r]))
@@ -322,8 +327,7 @@ class Picture:
             vehicles.append({
                 "sysid": s, "name": self.names.get(s, f"#{s}"), "state": state,
                 "verified": v.verified,
-                "bus_signed": None if st is None else st.counters.get("bus_signed"),
-                "mode": mode_of(v), "fix": None if st is None else st.fix,
+                **self._of_status(s, v),
                 "leader": lead, "leader_name": None if lead is None else self.names.get(lead, f"#{lead}"),
                 "ne": ne_l[i], "fr": fr_l[i], "pos_ned_m": pos_l[i],
                 "alt_m": None if pos_l[i][2] is None else -pos_l[i][2],
@@ -331,10 +335,8 @@ class Picture:
                 "course_fr_deg": None if course_l[i] is None else round(course_l[i] - heading, 1),
                 "speed_mps": speed_l[i],
                 "slot": None if r is None else {"ne": sne_l[r], "fr": sfr_l[r]}, "err": e,
-                "a_mps2": None if st is None else [round(float(a), 2) for a in st.a_behaviours_mps2],
-                "a_total_mps2": None if st is None else round(float(st.a_total_mps2), 2),
                 "moved": self._hist[s].moved,
-                "trail_ne": tne_l[cuts[i]:cuts[i + 1]], "trail_fr": tfr_l[cuts[i]:cuts[i + 1]],
+                "trail_ne_dm": tne_l[cuts[i]:cuts[i + 1]], "trail_fr_dm": tfr_l[cuts[i]:cuts[i + 1]],
             })
         pair = closest_pair({s: P[at[s]] for s in live})
         return {
@@ -346,6 +348,19 @@ class Picture:
             "slot_err_rms_m": _r(math.sqrt(sum(x * x for x in slot_errs) / len(slot_errs)))
             if slot_errs else None,
         }
+
+    def _of_status(self, s: int, v: Seen) -> dict[str, Any]:
+        """A row's fields from the vehicle's status and mode, made once per status (they
+        change twice a second, the frame ten times)."""
+        h = self._hist[s]
+        if h.row_of is None or h.row_of[0] is not v.status or h.row_of[1] != v.mode:
+            st = v.status
+            h.row_of = (v.status, v.mode)
+            h.row = {"bus_signed": None if st is None else st.counters.get("bus_signed"),
+                     "mode": mode_of(v), "fix": None if st is None else st.fix,
+                     "a_mps2": None if st is None else [round(float(a), 2) for a in st.a_behaviours_mps2],
+                     "a_total_mps2": None if st is None else round(float(st.a_total_mps2), 2)}
+        return h.row
 
     def _remember(self, s: int, v: Seen, t_ref: float, p: np.ndarray) -> None:
         h = self._hist.setdefault(s, _History())
