@@ -448,8 +448,19 @@ def check_state(data: bytes, swarm_id: str, expected_sysid: int | None = None,
         return None, INVALID
 
 
+def peek_state(data: bytes, swarm_id: str) -> VehicleState | None:
+    """The state in one frame of this contract, signed or not, its signature NOT
+    checked: what a ground view without the key (or whose key refuses the frame) can
+    still draw, marked unverified. Never for control: anyone can forge what this takes.
+    Every other check of ``check_state`` holds. Never raises."""
+    try:
+        return _decode_state(data, swarm_id, None, None, peek=True)[0]
+    except Exception:  # noqa: BLE001 - arbitrary bytes may break pymavlink in any way
+        return None
+
+
 def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None,
-                  signer: BusSigner | None) -> tuple[VehicleState | None, str | None]:
+                  signer: BusSigner | None, peek: bool = False) -> tuple[VehicleState | None, str | None]:
     buf = bytearray(data)
     # MAVLink 2 only, incompat_flags 0 or SIGNED, exactly one frame: header 10 + payload
     # + CRC 2 (+ signature block 13).
@@ -458,7 +469,9 @@ def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None,
     signed = buf[2] == _IFLAG_SIGNED
     if len(buf) != 12 + buf[1] + (SIGNATURE_BLOCK_BYTES if signed else 0):
         return None, INVALID
-    if signer is None:
+    if peek:
+        pass
+    elif signer is None:
         if signed:                 # no key to check it with: not ours to trust
             return None, INVALID
     elif not signed:
@@ -541,11 +554,20 @@ def _status_problem(s: VehicleStatus) -> str | None:
             isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
             and 0 <= a < 1e4 for a in mags):
         return "bad acceleration magnitudes"
-    if not isinstance(s.counters, Mapping) or len(s.counters) > MAX_STATUS_COUNTERS or not all(
-            isinstance(k, str) and _COUNTER_RE.fullmatch(k) and is_int(v) and 0 <= v < 2**63
-            for k, v in s.counters.items()):
+    if not isinstance(s.counters, Mapping) or len(s.counters) > MAX_STATUS_COUNTERS:
         return "bad counters"
+    for k, v in s.counters.items():
+        # One loop, names checked once each (a few dozen names repeat in every status):
+        # a ground view decodes every vehicle's status twice a second.
+        if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**63
+                and isinstance(k, str) and _counter_name_ok(k)):
+            return "bad counters"
     return None
+
+
+@functools.lru_cache(maxsize=1024)
+def _counter_name_ok(name: str) -> bool:
+    return _COUNTER_RE.fullmatch(name) is not None
 
 
 def encode_status(status: VehicleStatus, swarm_id: str) -> bytes:
