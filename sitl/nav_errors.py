@@ -1,0 +1,270 @@
+"""Navigation errors: what a vehicle's EKF reports, given what the plant flies.
+
+Pure numpy, seeded, no clock: ``NavErrors.step(t_s, pos, vel)`` takes the plant's true
+NED position and velocity of N vehicles at simulated time t_s and leaves in
+``est_pos`` / ``est_vel`` what the autopilot's EKF outputs (GLOBAL_POSITION_INT,
+LOCAL_POSITION_NED, VFR_HUD) and in ``raw_*`` the latest GNSS fix (GPS_RAW_INT). The
+plant is never touched. The MAVLink host (sitl.host) and the lockstep runner
+(swarm.lockstep) both step this one object, before the telemetry is built, so both
+report identically.
+
+The model, per vehicle and NED axis (docs/sitl.md, "Navigation errors"; the numbers
+of each class and their sources: docs/references.md):
+
+- Bias: a first-order Gauss-Markov process of standard deviation sigma and
+  correlation time tau, stepped exactly over any dt:
+      x <- e^(-dt/tau) x + sigma sqrt(1 - e^(-2 dt/tau)) w,   w ~ N(0, 1).
+  A part is common to the swarm: bias_i = sqrt(rho) c + sqrt(1 - rho) e_i, c one
+  process shared by every vehicle of the class, e_i each vehicle's own, all of unit
+  variance times sigma. Then var(bias_i) = sigma^2 and corr(bias_i, bias_j) = rho,
+  so the relative error a formation feels has sigma_rel = sigma sqrt(2 (1 - rho)).
+- Raw fixes: at the GNSS rate, on epochs of the run's clock (every receiver on GPS
+  time), each the true position at the epoch plus the bias, white noise and any
+  injected glitch; it reaches the autopilot ``lag_s`` later (GPS_RAW_INT then
+  carries it, its time_usec the epoch's).
+- EKF output: the filter fuses each fix at its own (delayed) time and propagates to
+  now on the inertial sensors, so its output is current, smooth, and its error is the
+  GNSS error low-passed: e <- e + (1 - e^(-dt/tau_ekf)) (e_fix - e), with e_fix the
+  last fused fix's error. The inertial propagation is taken as perfect over the
+  filter's horizon (seconds), so truth + e is the output.
+- Innovation checks, as ArduPilot's EKF3 makes them: a fix whose horizontal
+  innovation exceeds ``gate_sigmas`` times its 1-sigma accuracy is rejected (the
+  output coasts); one beyond ``glitch_radius_m`` (EK3_GLITCH_RAD, 25 m) resets the
+  filter to the GNSS position at once, a step in the output; rejected for
+  ``reset_timeout_s`` in a row, the filter also resets to it.
+- GNSS off (SIM_GPS1_ENABLE 0): no fixes, GPS_RAW_INT says NO_FIX, the output coasts
+  with the last error (no dead-reckoning drift is modelled).
+
+``ideal`` vehicles with no glitch are passed through bit for bit (the arrays' own
+values), so a run with the model off reports what it reported before this module.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+GNSS_CLASSES = ("ideal", "rtk", "standard")
+GATE_SIGMAS = 5.0              # EK3_POS_I_GATE 500: 5 standard deviations
+GLITCH_RADIUS_M = 25.0         # EK3_GLITCH_RAD default
+RESET_TIMEOUT_S = 10.0         # EKF3's GPS retry time when it has airspeed
+EKF_TAU_S = 1.0                # the output's time constant on GNSS (a modelling choice)
+FIX_NONE, FIX_3D, FIX_RTK_FIXED = 0, 3, 6   # GPS_FIX_TYPE values used
+
+
+@dataclass(frozen=True)
+class GnssClass:
+    """One receiver class's numbers (docs/references.md for their sources)."""
+    name: str
+    bias_h_m: float          # 1-sigma Gauss-Markov bias per horizontal axis
+    bias_v_m: float          # ... vertical
+    tau_h_s: float           # its correlation time, horizontal
+    tau_v_s: float
+    noise_h_m: float         # white noise per fix, per horizontal axis
+    noise_v_m: float
+    vel_noise_mps: float     # white noise per fix, per velocity axis
+    rate_hz: float           # fixes a second
+    lag_s: float             # fix epoch to its arrival at the autopilot
+    common_fraction: float   # rho: the bias's share common to nearby receivers
+    fix_type: int
+    satellites: int
+    hdop: float
+
+    @property
+    def h_acc_m(self) -> float:
+        """1-sigma horizontal (radial) error of a raw fix, as h_acc reports it."""
+        return math.sqrt(2.0 * (self.bias_h_m ** 2 + self.noise_h_m ** 2))
+
+    @property
+    def v_acc_m(self) -> float:
+        return math.hypot(self.bias_v_m, self.noise_v_m)
+
+    @property
+    def vel_acc_mps(self) -> float:
+        return math.sqrt(2.0) * self.vel_noise_mps
+
+    @property
+    def relative_sigma_m(self) -> float:
+        """1-sigma per horizontal axis of the bias difference of two vehicles."""
+        return self.bias_h_m * math.sqrt(2.0 * (1.0 - self.common_fraction))
+
+
+CLASSES: dict[str, GnssClass] = {
+    # Today's output: the plant's position, no errors. What GPS_RAW_INT claims stays as
+    # it was (3D fix, 12 satellites, HDOP 0.8, VDOP 1.2).
+    "ideal": GnssClass("ideal", 0.0, 0.0, 60.0, 60.0, 0.0, 0.0, 0.0, 5.0, 0.0, 0.0,
+                       FIX_3D, 12, 0.8),
+    # u-blox ZED-F9P class RTK fixed: 0.01 m + 1 ppm CEP, 10 Hz.
+    "rtk": GnssClass("rtk", 0.01, 0.015, 60.0, 60.0, 0.005, 0.01, 0.02, 10.0, 0.11, 0.5,
+                     FIX_RTK_FIXED, 28, 0.6),
+    # u-blox M8/M9 single frequency, no SBAS: 2.5 m CEP (GPS + GLONASS), 0.05 m/s.
+    "standard": GnssClass("standard", 2.1, 3.2, 60.0, 60.0, 0.3, 0.5, 0.05, 5.0, 0.11, 0.8,
+                          FIX_3D, 14, 0.9),
+}
+
+
+def gnss_class(name: str) -> GnssClass:
+    try:
+        return CLASSES[name]
+    except KeyError:
+        raise ValueError(f"gps = {name!r}: expected one of {', '.join(GNSS_CLASSES)}") from None
+
+
+def gm_step(x: np.ndarray, sigma, tau_s, dt_s: float, w: np.ndarray) -> np.ndarray:
+    """Exact first-order Gauss-Markov step of x over dt_s, driven by unit normals w."""
+    phi = np.exp(-dt_s / np.asarray(tau_s, dtype=float))
+    return phi * x + np.asarray(sigma, dtype=float) * np.sqrt(-np.expm1(-2.0 * dt_s / np.asarray(tau_s, dtype=float))) * w
+
+
+@dataclass
+class RawFix:
+    """The latest GNSS fix that reached the autopilot (NED, the scenario frame)."""
+    time_s: float
+    pos_ned_m: np.ndarray
+    vel_ned_mps: np.ndarray
+
+
+class NavErrors:
+    """N vehicles' navigation errors; ``classes`` one GnssClass a vehicle."""
+
+    def __init__(self, classes: list[GnssClass], rng: np.random.Generator,
+                 common_fraction: float | None = None):
+        n = len(classes)
+        self.n = n
+        self.rng = rng
+        self.classes = list(classes)
+        if common_fraction is not None:
+            if not 0.0 <= common_fraction <= 1.0:
+                raise ValueError(f"common_fraction = {common_fraction}: expected 0..1")
+            self.classes = [replace(c, common_fraction=common_fraction) for c in self.classes]
+        self.glitch_ned_m = np.zeros((n, 3))
+        self.enabled = np.ones(n, dtype=bool)
+        self._apply_classes()
+        # Each class's shared process, one row per class name, and each vehicle's own,
+        # both of unit variance, started stationary (no warm-up).
+        self._group = np.array([sorted({c.name for c in self.classes}).index(c.name)
+                                for c in self.classes], dtype=int)
+        self._common = rng.standard_normal((self._group.max() + 1 if n else 0, 3))
+        self._own = rng.standard_normal((n, 3))
+        self.t_s: float | None = None
+        self.est_pos = np.zeros((n, 3))
+        self.est_vel = np.zeros((n, 3))
+        self.err_pos = np.zeros((n, 3))      # the EKF output's error now
+        self.err_vel = np.zeros((n, 3))
+        self._target = np.zeros((n, 3))      # the last fused fix's error
+        self._vtarget = np.zeros((n, 3))
+        self._next_epoch = np.zeros(n)
+        self._queue: list[deque] = [deque() for _ in range(n)]
+        self.raw: list[RawFix | None] = [None] * n
+        self._rejected_since = np.full(n, np.nan)
+        self.counters = {"fixes": 0, "rejected": 0, "resets": 0}
+        self.resets = np.zeros(n, dtype=int)
+
+    def _apply_classes(self) -> None:
+        c = self.classes
+        self.sigma = np.array([[k.bias_h_m, k.bias_h_m, k.bias_v_m] for k in c]).reshape(-1, 3)
+        self.tau = np.array([[k.tau_h_s, k.tau_h_s, k.tau_v_s] for k in c]).reshape(-1, 3)
+        self.noise = np.array([[k.noise_h_m, k.noise_h_m, k.noise_v_m] for k in c]).reshape(-1, 3)
+        self.vel_noise = np.array([k.vel_noise_mps for k in c])
+        self.rate_hz = np.array([k.rate_hz for k in c])
+        self.lag_s = np.array([k.lag_s for k in c])
+        self.rho = np.array([k.common_fraction for k in c])
+
+    # -- run-time changes (PARAM_SET) ---------------------------------------------------
+    def set_class_value(self, i: int, **values) -> None:
+        """Vehicle i's class with some numbers changed (SIM_GPS1_NOISE, _HZ, _LAG_MS)."""
+        self.classes[i] = replace(self.classes[i], **values)
+        self._apply_classes()
+
+    @property
+    def passthrough(self) -> np.ndarray:
+        """Vehicles whose output is the plant's, bit for bit."""
+        ideal = np.array([c.name == "ideal" for c in self.classes], dtype=bool)
+        return ideal & self.enabled & ~np.any(self.glitch_ned_m != 0.0, axis=1) & \
+            ~np.any(self.err_pos != 0.0, axis=1) & ~np.any(self.err_vel != 0.0, axis=1)
+
+    def bias(self) -> np.ndarray:
+        """(N, 3) bias now, m."""
+        rho = self.rho[:, None]
+        unit = np.sqrt(rho) * self._common[self._group] + np.sqrt(1.0 - rho) * self._own
+        return self.sigma * unit
+
+    # -- stepping -------------------------------------------------------------------------
+    def step(self, t_s: float, pos: np.ndarray, vel: np.ndarray) -> None:
+        pos = np.asarray(pos, dtype=float).reshape(self.n, 3)
+        vel = np.asarray(vel, dtype=float).reshape(self.n, 3)
+        if self.t_s is None:
+            self.t_s = t_s
+            self._next_epoch[:] = t_s
+        dt = t_s - self.t_s
+        if dt > 0.0:
+            self._common = gm_step(self._common, 1.0, self._group_tau(), dt,
+                                   self.rng.standard_normal(self._common.shape))
+            self._own = gm_step(self._own, 1.0, self.tau, dt, self.rng.standard_normal((self.n, 3)))
+            a = -np.expm1(-dt / EKF_TAU_S)
+            self.err_pos += a * (self._target - self.err_pos)
+            self.err_vel += a * (self._vtarget - self.err_vel)
+        self.t_s = t_s
+        self._fixes(t_s, pos, vel)
+        through = self.passthrough
+        self.est_pos = np.where(through[:, None], pos, pos + self.err_pos)
+        self.est_vel = np.where(through[:, None], vel, vel + self.err_vel)
+
+    def _group_tau(self) -> np.ndarray:
+        tau = np.zeros((self._common.shape[0], 3))
+        for i, g in enumerate(self._group):
+            tau[g] = self.tau[i]
+        return tau
+
+    def _fixes(self, t_s: float, pos: np.ndarray, vel: np.ndarray) -> None:
+        """Make the fixes due at this epoch, deliver the ones whose lag has passed."""
+        due = np.flatnonzero(t_s + 1e-9 >= self._next_epoch)
+        if len(due):
+            bias = self.bias()
+            w = self.rng.standard_normal((len(due), 3))
+            wv = self.rng.standard_normal((len(due), 3))
+            for k, i in enumerate(due.tolist()):
+                period = 1.0 / self.rate_hz[i]
+                # The next epoch on the run's grid of this rate.
+                self._next_epoch[i] = (math.floor(t_s / period + 1e-6) + 1) * period
+                if not self.enabled[i]:
+                    continue
+                err = bias[i] + self.noise[i] * w[k] + self.glitch_ned_m[i]
+                verr = self.vel_noise[i] * wv[k]
+                self._queue[i].append((t_s + self.lag_s[i], t_s, pos[i] + err, vel[i] + verr,
+                                       err, verr))
+        for i, q in enumerate(self._queue):
+            while q and q[0][0] <= t_s + 1e-9:
+                _, t_fix, p, v, err, verr = q.popleft()
+                self.raw[i] = RawFix(t_fix, p, v)
+                self._fuse(i, t_s, err, verr)
+
+    def _fuse(self, i: int, t_s: float, err: np.ndarray, verr: np.ndarray) -> None:
+        self.counters["fixes"] += 1
+        innov = math.hypot(err[0] - self.err_pos[i, 0], err[1] - self.err_pos[i, 1])
+        gate = GATE_SIGMAS * max(self.classes[i].h_acc_m, 0.5)
+        since = self._rejected_since[i]
+        if innov > GLITCH_RADIUS_M or (innov > gate and not math.isnan(since)
+                                        and t_s - since >= RESET_TIMEOUT_S):
+            # Reset to the GNSS position: the output steps there at once.
+            self.err_pos[i] = err
+            self._target[i] = err
+            self._vtarget[i] = verr
+            self._rejected_since[i] = np.nan
+            self.counters["resets"] += 1
+            self.resets[i] += 1
+        elif innov > gate:
+            self.counters["rejected"] += 1
+            if math.isnan(since):
+                self._rejected_since[i] = t_s
+        else:
+            self._target[i] = err
+            self._vtarget[i] = verr
+            self._rejected_since[i] = np.nan
+
+    def fix_type(self, i: int) -> int:
+        if not self.enabled[i] or self.raw[i] is None:
+            return FIX_NONE
+        return self.classes[i].fix_type
