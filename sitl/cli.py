@@ -27,7 +27,9 @@ from sitl.host import StartMissed
 def _parser() -> argparse.ArgumentParser:
     from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
     from sitl.scenario_file import DEFAULT_ORIGIN
+    from sitl.nav_errors import GNSS_CLASSES
     from sitl.vehicle_logic import FIRMWARES, PX4
+    from sitl.wind import TURBULENCE
 
     p = argparse.ArgumentParser(prog="formation-sitl", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -79,6 +81,17 @@ def _parser() -> argparse.ArgumentParser:
                           "simulated t = 0 paced from that instant, so SITLs on several "
                           "hosts given the same instant run in step (sets --utc-start too, "
                           "unless given); fails if the instant passed before it was ready")
+    fld = p.add_argument_group("field conditions (docs/sitl.md)")
+    fld.add_argument("--gps", choices=GNSS_CLASSES, metavar="CLASS",
+                     help="every vehicle's GNSS class: ideal, rtk or standard (default: the "
+                          "scenario's [navigation] gps, else standard)")
+    fld.add_argument("--wind", metavar="SPEED@FROM",
+                     help="steady wind, m/s from a direction in deg (e.g. 5@90: 5 m/s from the east)")
+    fld.add_argument("--turbulence", choices=TURBULENCE, metavar="LEVEL",
+                     help="Dryden turbulence: none, light, moderate or severe")
+    fld.add_argument("--seed", type=int, metavar="N",
+                     help="seed of every random process (default: the scenario's, else 0); "
+                          "written to field.json in --log-dir")
     run.add_argument("--airframe", default=str(DEFAULT_AIRFRAME))
     run.add_argument("--autopilot", default=str(DEFAULT_AUTOPILOT))
     run.add_argument("--quiet", action="store_true", help="no start-up and summary lines")
@@ -127,6 +140,7 @@ def _run(args) -> int:
                               args.heading, args.speed)
         spec.vehicles[0].armed = not args.disarmed
     spec.shared_frame = args.shared_frame
+    _field_options(spec.field, args)
     for flag, value in (("--utc-start", args.utc_start), ("--start-at", args.start_at)):
         if value is not None and not 946684800 <= value <= 4102444800:
             raise ConfigError(f"{flag} {value}: expected seconds since 1970 between 2000 "
@@ -168,6 +182,21 @@ def _run(args) -> int:
         if bad:
             say(f"formation-sitl: sysid {ep.sysid} refused/dropped: {bad}")
     return 0
+
+
+def _field_options(field, args) -> None:
+    """--gps, --wind, --turbulence, --seed over the scenario's field conditions."""
+    from sitl.field import parse_wind
+    if args.gps is not None:
+        field.gps, field.vehicle_gps = args.gps, {}
+    if args.wind is not None:
+        field.wind_speed_mps, field.wind_from_deg = parse_wind(args.wind)
+    if args.turbulence is not None:
+        field.turbulence = args.turbulence
+    if args.seed is not None:
+        if not 0 <= args.seed < 2 ** 63:
+            raise ConfigError(f"--seed {args.seed}: expected 0..2^63-1")
+        field.seed = args.seed
 
 
 if __name__ == "__main__":

@@ -44,7 +44,7 @@ class LinkConfig:
 
 def default_links(companion: tuple[str, int], gcs: tuple[str, int]) -> list[LinkConfig]:
     return [LinkConfig("companion", companion, dict(COMPANION_STREAM_RATES_HZ)),
-            LinkConfig("gcs", gcs, dict(GCS_STREAM_RATES_HZ))]
+            LinkConfig("gcs", gcs, dict(GCS_STREAM_RATES_HZ) | streams.GCS_FIELD_RATES_HZ)]
 
 
 @dataclass
@@ -200,7 +200,9 @@ class Endpoint:
             for msgid, interval in link.interval_s.items():
                 if interval > 0.0 and now + 1e-9 >= due[msgid]:
                     due[msgid] = max(due[msgid] + interval, now)
-                    out.append(streams.STREAM_BUILDERS[msgid](self.view()))
+                    msg = streams.STREAM_BUILDERS[msgid](self.view())
+                    if msg is not None:        # another personality's message
+                        out.append(msg)
             if out:
                 self._send_streams(link, out)
             if link.param_queue:
@@ -329,7 +331,7 @@ class Endpoint:
         elif c == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
             result, after = self._get_interval(link, p[0])
         elif c == mav.MAV_CMD_REQUEST_MESSAGE:
-            after = self._requested(p[0])
+            after = self._requested(link, p[0])
             result = ACCEPTED if after is not None else DENIED
         elif c == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:   # pre-2019 clients
             result, after = ACCEPTED, streams.autopilot_version(self.view(), self.sysid)
@@ -343,18 +345,22 @@ class Endpoint:
             self._send(link, after, addr)
         self._report(text, now)
 
-    def _requested(self, msgid: float):
+    def _requested(self, link: Link, msgid: float):
         if not _is_int(msgid):
             return None
         msgid = int(msgid)
         if msgid == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return streams.autopilot_version(self.view(), self.sysid)
         builder = streams.STREAM_BUILDERS.get(msgid)
+        if msgid in streams.GCS_ONLY and link.cfg.name != "gcs":
+            return None
         return builder(self.view()) if builder is not None else None
 
     def _set_interval(self, link: Link, msgid: float, interval_us: float, now: float) -> int:
         if not (_is_int(msgid) and int(msgid) in streams.STREAM_BUILDERS and _is_int(interval_us)):
             return DENIED
+        if int(msgid) in streams.GCS_ONLY and link.cfg.name != "gcs":
+            return DENIED              # the truth never reaches a companion
         msgid, interval_us = int(msgid), int(interval_us)
         if interval_us == -1:
             link.interval_s[msgid] = 0.0

@@ -79,7 +79,7 @@ class Host:
 
     def __init__(self, fleet, cmd, endpoints: list[Endpoint], speedup: float = 1.0,
                  stop: threading.Event | StopEvent | None = None, max_lag_s: float = 1.0,
-                 watchdog=None, clock=time.monotonic):
+                 watchdog=None, clock=time.monotonic, field=None):
         if not speedup > 0:
             raise ValueError(f"speedup {speedup}: expected > 0")
         self.fleet, self.cmd, self.endpoints = fleet, cmd, endpoints
@@ -88,6 +88,7 @@ class Host:
         self.max_lag_s = max_lag_s
         self.watchdog = watchdog          # callable returning True to stop the host
         self.clock = clock
+        self.field = field              # sitl.field: navigation errors and wind, or None
         for ep in endpoints:            # setpoint loss judged on our wall clock too
             ep.control.watch_wall_clock(clock, self.speedup)
         self.stats = PacingStats()
@@ -106,7 +107,9 @@ class Host:
         self.ready = threading.Event()             # set once sockets are serving
 
     def _snapshot(self) -> None:
-        snap = FleetSnapshot(self.fleet, self.cmd, self.epoch_us)
+        if self.field is not None:
+            self.field.after_step(self.fleet)
+        snap = FleetSnapshot(self.fleet, self.cmd, self.epoch_us, self.field)
         for ep in self.endpoints:
             ep.after_step(snap)
 
@@ -166,6 +169,8 @@ class Host:
                         break
                 for ep in self.endpoints:
                     ep.before_step()
+                if self.field is not None:
+                    self.field.before_step(self.fleet, dt)
                 self.fleet.step(self.cmd, dt)
                 k += 1
                 self._snapshot()

@@ -15,6 +15,7 @@ from messages.lifecycle import StopEvent
 from messages.mavlink_profile import SETPOINT_TIMEOUT_DEFAULT_S
 from messages.signing import read_key_file
 from sitl.endpoint import Endpoint, default_links
+from sitl.field import Field, FieldParams
 from sitl.host import Host
 from sitl.params import param_table_for
 from sitl.scenario_file import ScenarioSpec
@@ -59,6 +60,9 @@ def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
     warm = Fleet(airframe, autopilot, ics[:1], origin_alt_m=spec.origin.alt_amsl_m)
     warm.step(Commands.for_fleet(warm), warm.dt_s)
     cmd = Commands.for_fleet(fleet)
+    field = Field(spec.field, [v.sysid for v in spec.vehicles])
+    if log_dir is not None:
+        field.write(log_dir)
     epoch_us = int(round((time.time() if utc_start_s is None else utc_start_s) * 1e6))
     if log_dir is not None:
         Path(log_dir).mkdir(parents=True, exist_ok=True)
@@ -77,6 +81,7 @@ def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
                     if log_dir is not None else None)
             fw = v.firmware or firmware
             params = param_table_for(fw, autopilot, setpoint_timeout_s)
+            params.attach(FieldParams(field, i, spec.origin))
             endpoints.append(Endpoint(
                 v.sysid, i, fleet, cmd, params, spec.origin, v.home_ned_m,
                 default_links((links.companion_host, cport), (links.gcs_host, gport)),
@@ -87,4 +92,4 @@ def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
         for ep in endpoints:
             ep.close()
         raise ConfigError(f"cannot open the vehicles' UDP sockets: {e}") from None
-    return Host(fleet, cmd, endpoints, speedup=speedup, stop=stop, watchdog=watchdog)
+    return Host(fleet, cmd, endpoints, speedup=speedup, stop=stop, watchdog=watchdog, field=field)

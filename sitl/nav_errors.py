@@ -129,11 +129,17 @@ class RawFix:
 class NavErrors:
     """N vehicles' navigation errors; ``classes`` one GnssClass a vehicle."""
 
-    def __init__(self, classes: list[GnssClass], rng: np.random.Generator,
+    def __init__(self, classes: list[GnssClass], seed: int, sysids: list[int] | None = None,
                  common_fraction: float | None = None):
+        """Random draws: the shared processes from (seed, 0), vehicle sysid's own from
+        (seed, sysid), so a swarm split over several hosts given one seed still shares
+        its common error, and a vehicle's errors do not depend on who else is simulated."""
         n = len(classes)
         self.n = n
-        self.rng = rng
+        self.seed = int(seed)
+        self.sysids = list(range(1, n + 1)) if sysids is None else list(sysids)
+        self._rng_common = np.random.default_rng([self.seed, 0])
+        self._rngs = [np.random.default_rng([self.seed, s]) for s in self.sysids]
         self.classes = list(classes)
         if common_fraction is not None:
             if not 0.0 <= common_fraction <= 1.0:
@@ -146,8 +152,8 @@ class NavErrors:
         # both of unit variance, started stationary (no warm-up).
         self._group = np.array([sorted({c.name for c in self.classes}).index(c.name)
                                 for c in self.classes], dtype=int)
-        self._common = rng.standard_normal((self._group.max() + 1 if n else 0, 3))
-        self._own = rng.standard_normal((n, 3))
+        self._common = self._rng_common.standard_normal((self._group.max() + 1 if n else 0, 3))
+        self._own = self._normals(1)
         self.t_s: float | None = None
         self.est_pos = np.zeros((n, 3))
         self.est_vel = np.zeros((n, 3))
@@ -201,8 +207,8 @@ class NavErrors:
         dt = t_s - self.t_s
         if dt > 0.0:
             self._common = gm_step(self._common, 1.0, self._group_tau(), dt,
-                                   self.rng.standard_normal(self._common.shape))
-            self._own = gm_step(self._own, 1.0, self.tau, dt, self.rng.standard_normal((self.n, 3)))
+                                   self._rng_common.standard_normal(self._common.shape))
+            self._own = gm_step(self._own, 1.0, self.tau, dt, self._normals(1))
             a = -np.expm1(-dt / EKF_TAU_S)
             self.err_pos += a * (self._target - self.err_pos)
             self.err_vel += a * (self._vtarget - self.err_vel)
@@ -211,6 +217,14 @@ class NavErrors:
         through = self.passthrough
         self.est_pos = np.where(through[:, None], pos, pos + self.err_pos)
         self.est_vel = np.where(through[:, None], vel, vel + self.err_vel)
+
+    def _normals(self, k: int, rows=None) -> np.ndarray:
+        """(len(rows), 3 k) unit normals, each vehicle's from its own generator."""
+        rows = range(self.n) if rows is None else rows
+        out = np.empty((len(rows), 3 * k))
+        for r, i in enumerate(rows):
+            out[r] = self._rngs[i].standard_normal(3 * k)
+        return out
 
     def _group_tau(self) -> np.ndarray:
         tau = np.zeros((self._common.shape[0], 3))
@@ -223,8 +237,8 @@ class NavErrors:
         due = np.flatnonzero(t_s + 1e-9 >= self._next_epoch)
         if len(due):
             bias = self.bias()
-            w = self.rng.standard_normal((len(due), 3))
-            wv = self.rng.standard_normal((len(due), 3))
+            draws = self._normals(2, due.tolist())
+            w, wv = draws[:, :3], draws[:, 3:]
             for k, i in enumerate(due.tolist()):
                 period = 1.0 / self.rate_hz[i]
                 # The next epoch on the run's grid of this rate.

@@ -52,6 +52,12 @@ class ParamTable:
             raise ValueError(f"param ids collide: {self.ids}")
         self._field_of = dict(zip(self.ids, self._fields))
 
+    def attach(self, extra) -> None:
+        """More parameters after the autopilot's (sitl.field.FieldParams: SIM_*):
+        ``extra.ids``, ``extra.value(id)``, ``extra.set(id, value) -> why not | None``."""
+        self._extra = extra
+        self.ids = self.ids + [p for p in extra.ids if p not in self.ids]
+
     def __len__(self) -> int:
         return len(self.ids)
 
@@ -62,6 +68,9 @@ class ParamTable:
             return None
 
     def value(self, param_id: str) -> float:
+        extra = getattr(self, "_extra", None)
+        if extra is not None and param_id in extra.ids:
+            return extra.value(param_id)
         if param_id == self.timeout_param:
             return self.setpoint_timeout_s
         return float(getattr(self.autopilot, self._field_of[param_id]))
@@ -74,6 +83,9 @@ class ParamTable:
         value = float(value)
         if not math.isfinite(value):
             return f"{param_id}: value not finite"
+        extra = getattr(self, "_extra", None)
+        if extra is not None and param_id in extra.ids:
+            return extra.set(param_id, value)
         if param_id == self.timeout_param:
             lo, hi = SETPOINT_TIMEOUT_RANGE_S
             if not lo <= value <= hi:

@@ -18,6 +18,10 @@ one function (``load_scenario``) so it is easy to align later. Accepted for now:
     firmware = "px4"                  # optional: "px4" or "ardupilot", the personality
                                       # (default: formation-sitl --firmware, else px4)
 
+    gps = "standard"                  # optional: this vehicle's GNSS class (sitl.field)
+
+    [navigation], [environment]       # field conditions: sitl.field
+
 Other tables and keys are the companion's and are not checked here.
 
 Frames and clocks (as real aircraft have them, unless ``shared_frame``): each vehicle's
@@ -30,6 +34,7 @@ origin and every ``time_boot_ms`` from the run's start.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -37,6 +42,7 @@ import numpy as np
 
 from messages.config import ConfigError, Section, load_toml, parse_sysids
 from messages.mavlink_profile import GCS_PORT, SYSID_MAX, SYSID_MIN, companion_port
+from sitl.field import FieldSpec, load_field
 from sitl.streams import Geo
 from sitl.vehicle_logic import FIRMWARES
 
@@ -80,6 +86,7 @@ class ScenarioSpec:
     origin: Geo
     vehicles: list[VehicleSpec]
     shared_frame: bool = False     # the old bench view (module docstring)
+    field: FieldSpec = dataclasses.field(default_factory=FieldSpec)   # GNSS, wind, seed
 
 
 def load_scenario(path) -> ScenarioSpec:
@@ -111,7 +118,7 @@ def load_scenario(path) -> ScenarioSpec:
         vehicles.append(VehicleSpec(sysid, np.array(pos), u, heading,
                                     None if cport <= 0 else cport, None if gport <= 0 else gport,
                                     firmware=firmware))
-    return ScenarioSpec(origin, vehicles)
+    return ScenarioSpec(origin, vehicles, field=load_field(doc.table, path, tables))
 
 
 def only_vehicles(spec: ScenarioSpec, text: str) -> list[VehicleSpec]:

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as apm
 from pymavlink.dialects.v20 import common as mav
 
 from messages.frames import (
@@ -66,6 +67,20 @@ class Geo:
 
 
 @dataclass
+class GnssReport:
+    """What GPS_RAW_INT carries of a receiver's latest fix (sitl.nav_errors)."""
+    fix_type: int
+    age_s: float                           # now less the fix's epoch, s
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_mps: tuple[float, float, float]
+    satellites: int
+    hdop: float
+    h_acc_m: float
+    v_acc_m: float
+    vel_acc_mps: float
+
+
+@dataclass
 class VehicleView:
     """One vehicle at one instant; every float finite (``view_of`` guarantees it).
 
@@ -100,6 +115,13 @@ class VehicleView:
     custom_mode: int | None = None
     attitude_sp: tuple[float, float, float] = (0.0, 0.0, 0.0)   # roll, pitch, throttle
     local_origin_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # Field conditions (sitl.field): what the plant flies, beside the estimate above;
+    # the GNSS receiver's latest fix (None: the plant's position, today's GPS_RAW_INT).
+    true_pos_ned_m: tuple[float, float, float] | None = None
+    true_vel_ned_mps: tuple[float, float, float] | None = None
+    accel_body_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gnss: "GnssReport | None" = None
     _geo_cache: tuple[float, float, float] | None = None
 
     def geo(self) -> tuple[float, float, float]:
@@ -157,11 +179,18 @@ class FleetSnapshot:
     Reading numpy rows one vehicle at a time costs ~1 us an element; one ``tolist`` per
     array per tick keeps the per-vehicle cost to list indexing."""
 
-    def __init__(self, fleet, cmd, epoch_us: int):
+    def __init__(self, fleet, cmd, epoch_us: int, field=None):
         self.sim_us = int(round(finite(fleet.time_s) * 1e6))
         self.epoch_us = epoch_us
         self.pos = _clean(fleet.pos_ned_m)
         self.vel = _clean(fleet.vel_ned_mps)
+        # sitl.field's estimate in place of the plant's position (identical where ideal).
+        self.field = field if field is not None and field.modelled else None
+        if self.field is not None:
+            self.true_pos, self.true_vel = self.pos, self.vel
+            self.pos, self.vel = _clean(field.nav.est_pos), _clean(field.nav.est_vel)
+            self.accel = _clean(fleet.accel_body_mps2)
+            self.wind = _clean(fleet.wind_ned_mps)
         self.euler = _clean(fleet.euler_rad)
         self.quat = _clean(fleet.quat_wxyz)
         self.rates = _clean(fleet.rates_body_rps)
@@ -186,7 +215,7 @@ def view_of(snap: FleetSnapshot, i: int, origin: Geo, home_ned_m, local_origin_n
     q = snap.quat[i]
     qn = math.sqrt(sum(v * v for v in q))
     q = tuple(v / qn for v in q) if qn > 1e-6 else (1.0, 0.0, 0.0, 0.0)
-    return VehicleView(
+    view = VehicleView(
         time_boot_ms=(snap.sim_us + boot_offset_us) // 1000,
         time_unix_usec=snap.epoch_us + snap.sim_us,
         pos_ned_m=tuple(snap.pos[i]), vel_ned_mps=tuple(snap.vel[i]),
@@ -196,6 +225,24 @@ def view_of(snap: FleetSnapshot, i: int, origin: Geo, home_ned_m, local_origin_n
         accel_sp_ned_mps2=tuple(snap.accel_sp[i]), hold_alt_m=snap.hold_alt[i],
         hold_speed_mps=snap.hold_speed[i], attitude_sp=tuple(snap.attitude_sp[i]),
         local_origin_ned_m=tuple(local_origin_ned_m))
+    if snap.field is not None:
+        _add_field(view, snap, i)
+    return view
+
+
+def _add_field(view: VehicleView, snap: FleetSnapshot, i: int) -> None:
+    view.true_pos_ned_m, view.true_vel_ned_mps = tuple(snap.true_pos[i]), tuple(snap.true_vel[i])
+    view.accel_body_mps2, view.wind_ned_mps = tuple(snap.accel[i]), tuple(snap.wind[i])
+    nav = snap.field.nav
+    if nav.passthrough[i]:
+        return                    # today's GPS_RAW_INT: the plant's position, now
+    c, raw = nav.classes[i], nav.raw[i]
+    if raw is None or not nav.enabled[i]:
+        view.gnss = GnssReport(0, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0, 99.99, 0.0, 0.0, 0.0)
+        return
+    view.gnss = GnssReport(nav.fix_type(i), snap.sim_us * 1e-6 - raw.time_s, tuple(finite_rows(raw.pos_ned_m).tolist()),
+                           tuple(finite_rows(raw.vel_ned_mps).tolist()), c.satellites, c.hdop,
+                           c.h_acc_m, c.v_acc_m, c.vel_acc_mps)
 
 
 def _geo(v: VehicleView, ned) -> tuple[float, float, float]:
@@ -281,12 +328,64 @@ def global_position_int_fields(fleet, origin: Geo,
 
 
 def gps_raw_int(v: VehicleView):
+    if v.gnss is not None:
+        return _gps_raw_int_fix(v, v.gnss)
     lat, lon, alt = v.geo()
     vn, ve, _ = v.vel_ned_mps
     cog = _clampi(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999)
     return mav.MAVLink_gps_raw_int_message(
         v.time_unix_usec, mav.GPS_FIX_TYPE_3D_FIX, _i32(lat * 1e7), _i32(lon * 1e7),
         _i32(alt * 1000), 80, 120, _u16(math.hypot(vn, ve) * 100), cog, 12)
+
+
+def _gps_raw_int_fix(v: VehicleView, g: GnssReport):
+    """The receiver's own fix: its epoch's time, its position, its accuracy (sitl.nav_errors)."""
+    if g.fix_type == 0:
+        return mav.MAVLink_gps_raw_int_message(v.time_unix_usec, 0, 0, 0, 0, 65535, 65535, 65535,
+                                               65535, 0, 0, 0, 0, 0, 0, 0)
+    lat, lon, alt = _geo(v, g.pos_ned_m)
+    vn, ve, _ = g.vel_ned_mps
+    cog = _clampi(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0, 0, 35999)
+    stamp = v.time_unix_usec - int(round(g.age_s * 1e6))
+    # VDOP taken as 1.5 HDOP, the open-sky ratio (docs/references.md).
+    return mav.MAVLink_gps_raw_int_message(
+        stamp, g.fix_type, _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000),
+        _u16(g.hdop * 100), _u16(1.5 * g.hdop * 100), _u16(math.hypot(vn, ve) * 100), cog,
+        g.satellites, _i32(alt * 1000), _u32(g.h_acc_m * 1000), _u32(g.v_acc_m * 1000),
+        _u32(g.vel_acc_mps * 1000), 0, 0)
+
+
+def sim_state(v: VehicleView):
+    """What the plant flies (SIM_STATE, common.xml), for the ground station's link only:
+    the truth beside the estimate, in every tlog; lat/lon also as 1e-7 deg integers
+    (the float fields are 0.4 m coarse at this latitude)."""
+    pos = v.true_pos_ned_m if v.true_pos_ned_m is not None else v.pos_ned_m
+    vel = v.true_vel_ned_mps if v.true_vel_ned_mps is not None else v.vel_ned_mps
+    lat, lon, alt = _geo(v, pos)
+    vn, ve, vd = ned_vector_between(vel, v.origin.lat_deg, v.origin.lon_deg, lat, lon)
+    roll, pitch, yaw = v.euler_rad
+    return mav.MAVLink_sim_state_message(
+        *v.quat_wxyz, roll, pitch, yaw, *v.accel_body_mps2, *v.rates_body_rps, lat, lon, alt,
+        0.0, 0.0, vn, ve, vd, _i32(lat * 1e7), _i32(lon * 1e7))
+
+
+def wind_cov(v: VehicleView):
+    """PX4's wind estimate (WIND_COV): the air's velocity at the vehicle, NED."""
+    if v.autopilot != AUTOPILOT_PX4:
+        return None
+    wn, we, wd = v.wind_ned_mps
+    _, _, alt = v.geo()
+    return mav.MAVLink_wind_cov_message(v.time_unix_usec, wn, we, wd, 0.0, 0.0, alt, 0.0, 0.0)
+
+
+def wind(v: VehicleView):
+    """ArduPilot's WIND (ardupilotmega.xml): speed and the direction it blows FROM, deg."""
+    if v.autopilot != AUTOPILOT_ARDUPILOT:
+        return None
+    wn, we, wd = v.wind_ned_mps
+    speed = math.hypot(wn, we)
+    frm = math.degrees(math.atan2(-we, -wn)) % 360.0 if speed > 0 else 0.0
+    return apm.MAVLink_wind_message(frm, speed, -wd)
 
 
 def vfr_hud(v: VehicleView):
@@ -381,8 +480,15 @@ STREAM_BUILDERS = {
     mav.MAVLINK_MSG_ID_ATTITUDE_TARGET: attitude_target,
     mav.MAVLINK_MSG_ID_HOME_POSITION: home_position,
     mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: gps_global_origin,
+    mav.MAVLINK_MSG_ID_SIM_STATE: sim_state,
+    mav.MAVLINK_MSG_ID_WIND_COV: wind_cov,
+    apm.MAVLINK_MSG_ID_WIND: wind,
 }
+# Only on the ground station's link: the truth no companion may see.
+GCS_ONLY = {mav.MAVLINK_MSG_ID_SIM_STATE}
+# On the ground station's link by default (the personality's wind message, the truth).
+GCS_FIELD_RATES_HZ = {"SIM_STATE": 10.0, "WIND_COV": 1.0, "WIND": 1.0}
 
 
 def msgid_of(name: str) -> int:
-    return getattr(mav, f"MAVLINK_MSG_ID_{name}")
+    return getattr(mav, f"MAVLINK_MSG_ID_{name}", None) or getattr(apm, f"MAVLINK_MSG_ID_{name}")

@@ -50,7 +50,7 @@ import numpy as np
 
 from companion.interest import StateGate
 from messages.bus import VehicleState
-from sitl.turbulence import DrydenTurbulence, to_ned
+from sitl.wind import Wind
 from swarm.faults import (
     BusDrop,
     BusLatency,
@@ -201,19 +201,8 @@ class CompanionModel:
         self.last_ask_s[i] = -math.inf
 
 
-class WindModel:
-    def __init__(self, wind, n: int, fault_index: int):
-        self.steady = np.array(wind.steady_ned_mps, dtype=float)
-        self.turb = (None if wind.turbulence == "none"
-                     else DrydenTurbulence(wind.turbulence, n, _rng(fault_index, wind.seed)))
-        self.n = n
+class WindModel(Wind):
+    """The wind fault: sitl.wind's model, its generator the fault's."""
 
-    def update(self, fleet, dt_s: float) -> None:
-        """fleet.wind_ned_mps for the next step, from the fleet's present state."""
-        wind = np.broadcast_to(self.steady, (self.n, 3)).copy()
-        if self.turb is not None:
-            air = fleet.vel_ned_mps - fleet.wind_ned_mps
-            course = np.arctan2(air[:, 1], air[:, 0])
-            agl = -fleet.pos_ned_m[:, 2]          # homes are on the ground at the origin
-            wind += to_ned(self.turb.step(fleet.airspeed_mps, dt_s, agl), course)
-        fleet.wind_ned_mps[:] = wind
+    def __init__(self, wind, n: int, fault_index: int):
+        super().__init__(wind.steady_ned_mps, wind.turbulence, n, _rng(fault_index, wind.seed))

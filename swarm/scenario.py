@@ -33,10 +33,10 @@ from sitl.scenario_file import ScenarioSpec, load_scenario
 from swarm.faults import FaultPlan, load_faults
 
 _TOP_LEVEL = {"swarm", "origin", "run", "formation", "trajectory", "guidance", "companion",
-              "acceptance", "vehicles", "faults", "security"}
+              "acceptance", "vehicles", "faults", "security", "navigation", "environment"}
 _VEHICLE_KEYS = {"sysid", "name", "leader", "d_e_m", "az_cmd_deg", "el_cmd_deg", "pos_ned_m",
                  "vel_body_mps", "heading_deg", "companion_port", "gcs_port", "firmware",
-                 "output"}
+                 "output", "gps"}
 
 
 @dataclass(frozen=True)
