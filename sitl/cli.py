@@ -26,8 +26,8 @@ from sitl.host import StartMissed
 
 def _parser() -> argparse.ArgumentParser:
     from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
-    from sitl.scenario_file import DEFAULT_ORIGIN
     from sitl.nav_errors import GNSS_CLASSES
+    from sitl.scenario_file import DEFAULT_ORIGIN
     from sitl.vehicle_logic import FIRMWARES, PX4
     from sitl.wind import TURBULENCE
 

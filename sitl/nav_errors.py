@@ -114,8 +114,9 @@ def gnss_class(name: str) -> GnssClass:
 
 def gm_step(x: np.ndarray, sigma, tau_s, dt_s: float, w: np.ndarray) -> np.ndarray:
     """Exact first-order Gauss-Markov step of x over dt_s, driven by unit normals w."""
-    phi = np.exp(-dt_s / np.asarray(tau_s, dtype=float))
-    return phi * x + np.asarray(sigma, dtype=float) * np.sqrt(-np.expm1(-2.0 * dt_s / np.asarray(tau_s, dtype=float))) * w
+    tau = np.asarray(tau_s, dtype=float)
+    gain = np.asarray(sigma, dtype=float) * np.sqrt(-np.expm1(-2.0 * dt_s / tau))
+    return np.exp(-dt_s / tau) * x + gain * w
 
 
 @dataclass

@@ -48,7 +48,7 @@ def test_common_fraction_is_the_correlation_between_two_vehicles():
     std = CLASSES["standard"]
     a, b = [], []
     for seed in range(300):
-        nav = NavErrors([std, std], np.random.default_rng(seed), common_fraction=0.8)
+        nav = NavErrors([std, std], seed, common_fraction=0.8)
         bias = nav.bias()
         a.append(bias[0, :2])
         b.append(bias[1, :2])
@@ -60,7 +60,7 @@ def test_common_fraction_is_the_correlation_between_two_vehicles():
 
 def test_raw_fixes_come_at_the_rate_and_arrive_after_the_lag():
     std = CLASSES["standard"]            # 5 Hz, 0.11 s
-    nav = NavErrors([std], np.random.default_rng(3))
+    nav = NavErrors([std], 3)
     seen = []
     for k in range(101):                 # 2 s at 50 Hz
         t = k * 0.02
@@ -82,7 +82,7 @@ def test_ekf_output_is_current_and_filters_the_white_noise():
     from dataclasses import replace
     cls = replace(CLASSES["standard"], bias_h_m=0.0, bias_v_m=0.0, noise_h_m=1.0, lag_s=0.0)
     n = 200
-    nav = NavErrors([cls] * n, np.random.default_rng(4))
+    nav = NavErrors([cls] * n, 4)
     errs = []
     for k in range(0, 3001):             # 60 s at 50 Hz
         t = k * 0.02
@@ -109,7 +109,7 @@ def _run(nav, t0, t1, glitch_at=None, clear_at=None, glitch=(30.0, 0.0, 0.0)):
 
 
 def test_a_glitch_beyond_the_glitch_radius_resets_the_ekf_both_ways():
-    nav = NavErrors([CLASSES["ideal"]], np.random.default_rng(5))
+    nav = NavErrors([CLASSES["ideal"]], 5)
     out = dict(_run(nav, 0.0, 6.0, glitch_at=2.0, clear_at=3.0))
     assert out[1.98] == 0.0
     # The glitched fix made at 2.0 s arrives at once (ideal: no lag) and is > 25 m off.
@@ -119,7 +119,7 @@ def test_a_glitch_beyond_the_glitch_radius_resets_the_ekf_both_ways():
 
 
 def test_a_glitch_inside_the_radius_is_rejected_then_taken_after_the_timeout():
-    nav = NavErrors([CLASSES["ideal"]], np.random.default_rng(6))
+    nav = NavErrors([CLASSES["ideal"]], 6)
     out = dict(_run(nav, 0.0, 14.0, glitch_at=1.0, glitch=(10.0, 0.0, 0.0)))
     assert out[1.0 + RESET_TIMEOUT_S - 0.02] == 0.0       # coasting on the last good fix
     assert out[1.0 + RESET_TIMEOUT_S] == pytest.approx(10.0)
@@ -127,7 +127,7 @@ def test_a_glitch_inside_the_radius_is_rejected_then_taken_after_the_timeout():
 
 
 def test_ideal_is_the_plant_bit_for_bit():
-    nav = NavErrors([CLASSES["ideal"]] * 3, np.random.default_rng(7))
+    nav = NavErrors([CLASSES["ideal"]] * 3, 7)
     pos = np.array([[0.1, 0.2, -100.3], [1e3 / 3, -7.0, -50.0], [5.5, 6.6, -7.7]])
     vel = np.array([[15.0, 0.1, -0.2], [14.0, 1.0 / 3, 0.0], [0.0, 0.0, 0.0]])
     for k in range(20):
