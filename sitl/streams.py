@@ -241,7 +241,8 @@ def _add_field(view: VehicleView, snap: FleetSnapshot, i: int) -> None:
         view.gnss = GnssReport(0, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0, 99.99, 0.0, 0.0, 0.0)
         return
     view.gnss = GnssReport(nav.fix_type(i), snap.sim_us * 1e-6 - raw.time_s,
-                           tuple(finite_rows(raw.pos_ned_m).tolist()), tuple(finite_rows(raw.vel_ned_mps).tolist()), c.satellites, c.hdop,
+                           tuple(finite_rows(raw.pos_ned_m).tolist()),
+                           tuple(finite_rows(raw.vel_ned_mps).tolist()), c.satellites, c.hdop,
                            c.h_acc_m, c.v_acc_m, c.vel_acc_mps)
 
 
