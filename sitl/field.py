@@ -104,6 +104,7 @@ class Field:
         self.wind = Wind(steady, spec.turbulence, len(sysids),
                          np.random.default_rng([spec.seed, _TURBULENCE_STREAM]))
         self.modelled = False
+        self._wind_set = False
 
     @property
     def ideal(self) -> bool:
@@ -111,7 +112,10 @@ class Field:
         return bool(np.all(self.nav.passthrough)) and self.wind.still
 
     def before_step(self, fleet, dt_s: float) -> None:
-        if not self.wind.still or np.any(fleet.wind_ned_mps):
+        # Once a wind was set, calm is set too (a PARAM_SET back to 0); never before, so
+        # another writer of fleet.wind_ned_mps (the lockstep's wind fault) keeps its own.
+        if not self.wind.still or self._wind_set:
+            self._wind_set = True
             self.wind.update(fleet, dt_s)
 
     def after_step(self, fleet) -> None:

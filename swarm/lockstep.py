@@ -51,6 +51,8 @@ from messages.mavlink_profile import AUTOPILOT_COMPID
 from sitl import streams
 from sitl.airframe import load_airframe
 from sitl.autopilot import load_autopilot
+from messages.config import ConfigError
+from sitl.field import Field
 from sitl.fleet import Commands, Fleet, InitialCondition
 from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
 from sitl.modes import Mode
@@ -158,6 +160,14 @@ class _Lockstep:
         self.comps = CompanionModel(plan, self.sysids, scenario.companion.settings.liveliness_lease_s)
         wind = plan.wind
         self.wind = WindModel(wind, n, plan.faults.index(wind)) if wind is not None else None
+        # Field conditions (sitl.field), the SITL's own: errors on what each vehicle
+        # reports, the scenario's wind in the plant; truth logged beside (SIM_STATE).
+        self.field = Field(spec.field, self.sysids)
+        if self.wind is not None and not self.field.wind.still:
+            raise ConfigError(f"{scenario.path}: a kind = \"wind\" fault and [environment] "
+                              "wind both given: expected one of them")
+        self.field.write(out_dir)
+        self.truth = not self.field.ideal
         # The SITL's own parameter tables, so the watchdog reads COM_OF_LOSS_T (px4) or
         # GUIDED_TIMEOUT (ardupilot) as it does there.
         firmwares = [v.firmware or PX4 for v in spec.vehicles]
@@ -173,7 +183,8 @@ class _Lockstep:
         out_dir.mkdir(parents=True, exist_ok=True)
         self.homes = [v.home_ned_m for v in spec.vehicles]
         self.origin = spec.origin
-        self.every = {b: max(1, int(round(scenario.rate_hz / hz))) for b, hz in LOG_STREAMS}
+        log_streams = LOG_STREAMS + (FIELD_LOG_STREAMS if self.truth else ())
+        self.every = {b: max(1, int(round(scenario.rate_hz / hz))) for b, hz in log_streams}
         self.logs = _Logs([out_dir / f"vehicle_{s}.tlog" for s in self.sysids], self.sysids,
                           self.homes, self.origin, self.every, self.frames)
         self.modes = [int(m) for m in self.cmd.mode]
@@ -197,19 +208,22 @@ class _Lockstep:
                     self._command(i, ctrl, t)
         self._watchdogs(t)
         if any(k % n == 0 for n in self.every.values()):
-            self.logs.write(k, t, self.fleet, self.cmd,
-                            [(vc.autopilot, vc.custom_mode) for vc in self.vehicles])
+            self.logs.write(k, t, self._reported(), self.cmd,
+                            [(vc.autopilot, vc.custom_mode) for vc in self.vehicles],
+                            field_arrays(self.field, self.fleet) if self.truth else None)
 
     def _place(self, t: float) -> None:
         """Each vehicle's own fix as its companion gets it: the SITL's GLOBAL_POSITION_INT
         (and SYSTEM_TIME once a second) through companion.fix. None where it refuses."""
+        self.field.after_step(self.fleet)
         clock = t >= self._next_clock_s - 1e-9
         if clock:
             self._next_clock_s += SYSTEM_TIME_EVERY_S
             snap = streams.FleetSnapshot(self.fleet, self.cmd, LOCKSTEP_EPOCH_US)
         # GLOBAL_POSITION_INT's fields for every vehicle at once, as its builder makes them
         # (swarm.fix_rows: compiled, bit for bit streams.global_position_int_fields)...
-        fields = fix_rows.global_position_int_rows(self.fleet, self.origin, self.boot_offsets_us)
+        fields = fix_rows.global_position_int_rows(self._reported(), self.origin,
+                                                   self.boot_offsets_us)
         # ...and placed in the scenario frame at once, bit for bit what each companion.fix
         # would work out from them itself (every supervisor has the scenario's origin).
         pos, vel, lat, lon, alt = fix_rows.place_global_position_rows(
@@ -226,9 +240,17 @@ class _Lockstep:
             self.own[i] = sup.on_global_position(boot, la, lo, al, vx, vy, vz, t, placed=(
                 pos_l[i], vel_l[i], lat_l[i], lon_l[i], alt_l[i]))
 
+    def _reported(self):
+        """The fleet as its vehicles report it: the EKF's position and velocity where
+        the navigation errors are modelled (sitl.field), else the fleet itself."""
+        if not self.field.modelled:
+            return self.fleet
+        return _Reported(self.fleet, self.field.nav.est_pos, self.field.nav.est_vel)
+
     def advance(self, dt: float) -> None:
         if self.wind is not None:
             self.wind.update(self.fleet, dt)
+        self.field.before_step(self.fleet, dt)
         self.fleet.step(self.cmd, dt)
 
     def close(self) -> None:
@@ -384,11 +406,11 @@ class _Logs:
         self._child.start()
         receive.close()
 
-    def write(self, k: int, t: float, fleet, cmd, personalities) -> None:
+    def write(self, k: int, t: float, fleet, cmd, personalities, truth=None) -> None:
         # The arrays the builders read: to the child pickled as arrays (a FleetSnapshot's
         # lists of floats cost the parent ten times more to send), here copied (the fleet
         # steps in place before the batch is packed).
-        arrays = ({a: getattr(fleet, a) for a in _FLEET_ARRAYS},
+        arrays = ({a: getattr(fleet, a) for a in _FLEET_ARRAYS} | (truth or {}),
                   {a: getattr(cmd, a) for a in _COMMAND_ARRAYS if hasattr(cmd, a)})
         if self._here is not None:
             self._here.add(k, t, tuple({a: np.array(v) for a, v in d.items()} for d in arrays),
@@ -488,10 +510,14 @@ class _TlogBatch:
         """The builder's record for every vehicle of each tick (the 1 Hz streams)."""
         recs = []
         for _, t, (fleet, cmd), personalities in ticks:
+            if builder is streams.sim_state:       # the plant's, not the estimate
+                fleet = fleet | {"pos_ned_m": fleet["true_pos"], "vel_ned_mps": fleet["true_vel"]}
             snap = streams.FleetSnapshot(SimpleNamespace(**fleet), SimpleNamespace(**cmd),
                                          LOCKSTEP_EPOCH_US)
             for i, log in enumerate(self.logs):
                 view = streams.view_of(snap, i, self.origin, self.homes[i], *self.frames[i])
+                if "gnss" in fleet:
+                    _field_view(view, fleet, i)
                 # The personality's HEARTBEAT, as the endpoint sends it.
                 view.autopilot, view.custom_mode = personalities[i]
                 recs.append(log.writer.stamped(builder(view).pack(log.mav), t))
@@ -503,6 +529,54 @@ class _TlogBatch:
         finally:
             for log in self.logs:
                 log.writer.close()
+
+
+class _Reported:
+    """A Fleet's arrays with the reported position and velocity in place of the plant's."""
+
+    def __init__(self, fleet, pos, vel):
+        self._fleet, self.pos_ned_m, self.vel_ned_mps = fleet, pos, vel
+
+    def __getattr__(self, name):
+        return getattr(self._fleet, name)
+
+
+# Logged beside LOG_STREAMS when field conditions are modelled (sitl.field): the truth
+# (SIM_STATE, as the SITL's GCS link carries it) and the receiver's raw fix.
+FIELD_LOG_STREAMS = ((streams.sim_state, 10.0), (streams.gps_raw_int, 5.0))
+_GNSS_COLUMNS = 14
+
+
+def field_arrays(field, fleet) -> dict:
+    """What the field's log streams need of one tick, as arrays (the log child has no
+    Field): the truth, and each vehicle's GnssReport as a row (NaN: passthrough)."""
+    nav = field.nav
+    gnss = np.full((nav.n, _GNSS_COLUMNS), np.nan)
+    for i in range(nav.n):
+        if nav.passthrough[i]:
+            continue
+        c, raw = nav.classes[i], nav.raw[i]
+        if raw is None or not nav.enabled[i]:
+            gnss[i] = 0.0
+            continue
+        gnss[i] = [nav.fix_type(i), fleet.time_s - raw.time_s, *raw.pos_ned_m, *raw.vel_ned_mps,
+                   c.satellites, c.hdop, c.h_acc_m, c.v_acc_m, c.vel_acc_mps]
+    return {"true_pos": fleet.pos_ned_m, "true_vel": fleet.vel_ned_mps,
+            "accel_body_mps2": fleet.accel_body_mps2, "wind_ned_mps": fleet.wind_ned_mps,
+            "gnss": gnss}
+
+
+def _field_view(view, fleet: dict, i: int) -> None:
+    """A log view's field conditions from field_arrays' row i."""
+    view.accel_body_mps2 = tuple(streams.finite_rows(fleet["accel_body_mps2"][i]).tolist())
+    view.true_pos_ned_m = tuple(streams.finite_rows(fleet["true_pos"][i]).tolist())
+    view.true_vel_ned_mps = tuple(streams.finite_rows(fleet["true_vel"][i]).tolist())
+    g = fleet["gnss"][i]
+    if np.isnan(g[0]):
+        return
+    view.gnss = streams.GnssReport(int(g[0]), float(g[1]), tuple(g[2:5].tolist()),
+                                   tuple(g[5:8].tolist()), int(g[8]), float(g[9]), float(g[10]),
+                                   float(g[11]), float(g[12]))
 
 
 def _log_child(conn, *args) -> None:
