@@ -544,7 +544,7 @@ class _Reported:
 # Logged beside LOG_STREAMS when field conditions are modelled (sitl.field): the truth
 # (SIM_STATE, as the SITL's GCS link carries it) and the receiver's raw fix.
 FIELD_LOG_STREAMS = ((streams.sim_state, 10.0), (streams.gps_raw_int, 5.0))
-_GNSS_COLUMNS = 14
+_GNSS_COLUMNS = 13
 
 
 def field_arrays(field, fleet) -> dict:

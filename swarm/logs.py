@@ -44,6 +44,9 @@ class Track:
     sp_t_s: np.ndarray        # POSITION_TARGET_LOCAL_NED times
     sp_accel_ned_mps2: np.ndarray  # (m, 3) acceleration setpoint in force (OFFBOARD rows)
     bad_frames: int = 0
+    # What the plant flew (SIM_STATE: the SITL's GCS link, or a lockstep log of a run
+    # with field conditions), a Track of its own; None where the log has none.
+    truth: "Track | None" = None
 
     def at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Position and velocity linearly interpolated at the given times."""
@@ -112,8 +115,23 @@ def read_track(path: str | Path, sysid: int | None, origin: Origin,
     sp_at, sp_t = rows(ptl, ptl.ok & (ptl.fields["type_mask"] & 0x0FFF == 0x0C3F))
     sp = ptl.fields[sp_at]
     acc = np.column_stack([sp["afx"], sp["afy"], sp["afz"]]).astype(float).reshape(-1, 3)
-    return Track(sysid if sysid is not None else -1, t_s, np.asarray(pos, float).reshape(-1, 3),
-                 np.asarray(vel, float).reshape(-1, 3), sp_t, acc, bad)
+    sid = sysid if sysid is not None else -1
+    track = Track(sid, t_s, np.asarray(pos, float).reshape(-1, 3),
+                  np.asarray(vel, float).reshape(-1, 3), sp_t, acc, bad)
+    sim = _decoded(buf, data, starts[msgids == mav.MAVLINK_MSG_ID_SIM_STATE],
+                   mav.MAVLink_sim_state_message)
+    keep = sim.ok & (sim.sysid == sysid) if sysid is not None else sim.ok
+    if np.count_nonzero(keep) >= 2:
+        g = sim.fields[keep]
+        st = (stamps[msgids == sim.msgid][keep] - (0 if start_us is None else start_us)) / 1e6
+        # The integer lat/lon (1e-7 deg); the float ones are 0.4 m coarse.
+        tpos, tvel, *_ = place_global_position_rows(
+            origin, g["lat_int"], g["lon_int"], g["alt"].astype(float) * 1000.0,
+            g["vn"].astype(float) * 100.0, g["ve"].astype(float) * 100.0,
+            g["vd"].astype(float) * 100.0)
+        track.truth = Track(sid, st, np.asarray(tpos, float).reshape(-1, 3),
+                            np.asarray(tvel, float).reshape(-1, 3), sp_t, acc, sim.bad)
+    return track
 
 
 def _records(data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

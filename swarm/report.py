@@ -47,8 +47,18 @@ def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
     if empty:
         raise RuntimeError(f"{run_dir}: no position telemetry logged for sysid(s) "
                            f"{', '.join(map(str, empty))}")
-    rs = series(sc, tracks)
-    m = metrics(sc, rs)
+    # Judged on the truth where the logs carry it (SIM_STATE), the estimate beside it;
+    # the figures show the truth.
+    truth = {s: tr.truth for s, tr in tracks.items()}
+    if all(t is not None and len(t.t_s) >= 2 for t in truth.values()):
+        rs = series(sc, truth)  # type: ignore[arg-type]
+        m = metrics(sc, rs)
+        m["judged_on"] = "truth (SIM_STATE)"
+        m["estimated"] = estimated_summary(metrics(sc, series(sc, tracks)))
+    else:
+        rs = series(sc, tracks)
+        m = metrics(sc, rs)
+        m["judged_on"] = "reported (GLOBAL_POSITION_INT)"
     m["mode"] = mode if mode is not None else old.get("mode")
     if "hosts" in old:        # a merged folder: what each host's own run measured
         m["hosts"] = old["hosts"]
@@ -67,6 +77,17 @@ def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
     m["figures"] = [] if partial else [p.name for p in write_figures(rs, run_dir, sc.name)]
     (run_dir / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     return m
+
+
+def estimated_summary(m: dict) -> dict:
+    """The formation as its vehicles' EKFs saw it: closest pair and each follower's
+    worst errors, from GLOBAL_POSITION_INT (beside the truth's, in metrics.json)."""
+    keys = ("slot_err_max_m", "slot_err_rms_m", "distance_err_max_m", "azimuth_err_max_deg",
+            "elevation_err_max_deg")
+    return {"min_separation_m": m["min_separation_m"],
+            "min_separation_t_s": m["min_separation_t_s"],
+            "followers": {name: {k: f[k] for k in keys if k in f}
+                          for name, f in m["followers"].items()}}
 
 
 def merge(host_dirs: list[Path], out_dir: Path) -> dict:
