@@ -153,6 +153,7 @@ def one_vehicle(sysid: int = 1, companion_port: int | None = None, gcs_port: int
     spec.vehicles[0].companion_port = companion_port
     spec.vehicles[0].gcs_port = gcs_port
     spec.vehicles[0].armed = armed
+    spec.field.gps = "ideal"       # these tests' figures are of the plant's exact position
     return spec
 
 

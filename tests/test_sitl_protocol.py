@@ -166,7 +166,9 @@ def test_refused_setpoints_are_counted_and_explained(vehicles):
 
 def test_param_set_and_read_round_trip(vehicles):
     v, comp, _ = vehicles(sysid=SYSID)
-    n = len(dataclasses.fields(v.host.fleet.autopilot[0])) + 1     # + COM_OF_LOSS_T
+    from sitl.field import FieldParams
+    # + COM_OF_LOSS_T, + the simulator's own SIM_* (sitl.field)
+    n = len(dataclasses.fields(v.host.fleet.autopilot[0])) + 1 + len(FieldParams.ids)
     comp.send(mav.MAVLink_param_request_list_message(*T))
     values = {}
     while len(values) < n:

@@ -1,0 +1,108 @@
+"""An independent reading of a standard-GNSS lockstep run's tlogs (pymavlink's own
+reader, none of swarm.logs): each vehicle's GLOBAL_POSITION_INT minus its SIM_STATE has
+the documented sigma and correlation time, the pairwise error the documented common
+fraction, and GPS_RAW_INT's h_acc matches the raw fixes' error (docs/sitl.md,
+"Navigation errors"). 600 s of the paper's V in lockstep: marked slow."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from messages.frames import geodetic_to_ned_rows
+from sitl.nav_errors import CLASSES, EKF_TAU_S
+from tests.repo_support import REPO
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+
+STD = CLASSES["standard"]
+DURATION_S = 600.0
+LAT0, LON0 = 47.397742, 8.545594
+
+
+def _read(path):
+    """{time_us: (lat, lon, alt)} of GLOBAL_POSITION_INT and SIM_STATE, and GPS_RAW_INT rows."""
+    m = mavutil.mavlink_connection(str(path), dialect="common")
+    gpi, sim, raw = {}, {}, []
+    while (msg := m.recv_match(type=["GLOBAL_POSITION_INT", "SIM_STATE", "GPS_RAW_INT"])) is not None:
+        t = int(round(msg._timestamp * 1e6))
+        if msg.get_type() == "GLOBAL_POSITION_INT":
+            gpi[t] = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+        elif msg.get_type() == "SIM_STATE":
+            sim[t] = (msg.lat_int * 1e-7, msg.lon_int * 1e-7, float(msg.alt))
+        else:
+            raw.append((t, msg.time_usec, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, msg.h_acc))
+    return gpi, sim, raw
+
+
+def _ned(rows):
+    a = np.asarray(rows, float)
+    return geodetic_to_ned_rows(a[:, 0], a[:, 1], a[:, 2], LAT0, LON0, 0.0)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    from swarm import scenario as scenario_mod
+    from swarm.lockstep import run_lockstep
+    text = (REPO / "configs" / "paper_v5.toml").read_text().replace('gps = "ideal"', 'gps = "standard"')
+    path = tmp_path_factory.mktemp("std") / "v5_standard.toml"
+    path.write_text(text)
+    out = path.parent / "run"
+    run_lockstep(scenario_mod.load(path), out, DURATION_S)
+    errs, raws = {}, {}
+    for s in range(1, 6):
+        gpi, sim, raw = _read(out / f"vehicle_{s}.tlog")
+        common = sorted(set(gpi) & set(sim))
+        errs[s] = _ned([gpi[t] for t in common]) - _ned([sim[t] for t in common])
+        times = np.array(common) / 1e6
+        raws[s] = (raw, sim)
+    return times - times[0], errs, raws
+
+
+def test_ekf_error_has_the_documented_sigma(run):
+    _, errs, _ = run
+    phi = math.exp(-1.0 / (STD.rate_hz * EKF_TAU_S))
+    sigma = math.sqrt(STD.bias_h_m ** 2 + STD.noise_h_m ** 2 * (1 - phi) / (1 + phi))
+    horiz = np.concatenate([e[:, :2] for e in errs.values()])
+    assert np.std(horiz) == pytest.approx(sigma, rel=0.30)
+
+
+def test_ekf_error_has_the_documented_correlation_time(run):
+    t, errs, _ = run
+    dt = float(np.median(np.diff(t)))
+    acf = np.zeros(int(4 * STD.tau_h_s / dt))
+    count = 0
+    for e in errs.values():
+        for k in range(2):
+            x = e[:, k] - e[:, k].mean()
+            full = np.correlate(x, x, "full")[len(x) - 1:] / (np.arange(len(x), 0, -1))
+            acf += full[:len(acf)] / full[0]
+            count += 1
+    acf /= count
+    tau = np.argmax(acf < math.exp(-1.0)) * dt
+    assert STD.tau_h_s / 2 <= tau <= STD.tau_h_s * 2
+
+
+def test_pairwise_error_matches_the_common_fraction(run):
+    _, errs, _ = run
+    diffs = [errs[i][:, :2] - errs[j][:, :2] for i in errs for j in errs if i < j]
+    assert np.std(np.concatenate(diffs)) == pytest.approx(STD.relative_sigma_m, rel=0.30)
+
+
+def test_gps_raw_int_h_acc_matches_the_raw_fixes_error(run):
+    _, _, raws = run
+    radial, h_acc = [], set()
+    for raw, sim in raws.values():
+        sim_t = np.array(sorted(sim))
+        for _, epoch_us, la, lo, al, acc in raw:
+            # The truth at the fix's epoch: the SIM_STATE logged at that instant.
+            k = np.searchsorted(sim_t, epoch_us)
+            if k < len(sim_t) and sim_t[k] == epoch_us:
+                d = _ned([(la, lo, al)]) - _ned([sim[int(sim_t[k])]])
+                radial.append(math.hypot(d[0, 0], d[0, 1]))
+                h_acc.add(acc)
+    assert h_acc == {round(STD.h_acc_m * 1000)}
+    assert len(radial) > 500
+    assert math.sqrt(np.mean(np.square(radial))) == pytest.approx(STD.h_acc_m, rel=0.30)
