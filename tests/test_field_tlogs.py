@@ -70,18 +70,20 @@ def test_ekf_error_has_the_documented_sigma(run):
 
 
 def test_ekf_error_has_the_documented_correlation_time(run):
+    # The model's mean is zero and its autocorrelation exp(-lag / tau) at every lag: tau
+    # from the autocorrelation at a 10 s lag, where 600 s of data pin it down best (the
+    # lag where it crosses e^-1 scatters from 27 to 73 s over seeds 0..5: a 600 s run
+    # holds ten correlation times, and most of the error is one shared process).
     t, errs, _ = run
     dt = float(np.median(np.diff(t)))
-    acf = np.zeros(int(4 * STD.tau_h_s / dt))
-    count = 0
+    lag = int(round(10.0 / dt))
+    num = den = 0.0
     for e in errs.values():
         for k in range(2):
-            x = e[:, k] - e[:, k].mean()
-            full = np.correlate(x, x, "full")[len(x) - 1:] / (np.arange(len(x), 0, -1))
-            acf += full[:len(acf)] / full[0]
-            count += 1
-    acf /= count
-    tau = np.argmax(acf < math.exp(-1.0)) * dt
+            x = e[:, k]
+            num += float(np.dot(x[:-lag], x[lag:])) / (len(x) - lag)
+            den += float(np.dot(x, x)) / len(x)
+    tau = -lag * dt / math.log(num / den)
     assert STD.tau_h_s / 2 <= tau <= STD.tau_h_s * 2
 
 
@@ -97,6 +99,8 @@ def test_gps_raw_int_h_acc_matches_the_raw_fixes_error(run):
     for raw, sim in raws.values():
         sim_t = np.array(sorted(sim))
         for _, epoch_us, la, lo, al, acc in raw:
+            if acc == 0:               # before the first fix arrived: no fix
+                continue
             # The truth at the fix's epoch: the SIM_STATE logged at that instant.
             k = np.searchsorted(sim_t, epoch_us)
             if k < len(sim_t) and sim_t[k] == epoch_us:
