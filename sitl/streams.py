@@ -184,11 +184,13 @@ class FleetSnapshot:
         self.epoch_us = epoch_us
         self.pos = _clean(fleet.pos_ned_m)
         self.vel = _clean(fleet.vel_ned_mps)
-        # sitl.field's estimate in place of the plant's position (identical where ideal).
-        self.field = field if field is not None and field.modelled else None
-        if self.field is not None:
+        # sitl.field's estimate in place of the plant's position where it is modelled,
+        # the truth and the air beside it.
+        self.field = field
+        if field is not None:
             self.true_pos, self.true_vel = self.pos, self.vel
-            self.pos, self.vel = _clean(field.nav.est_pos), _clean(field.nav.est_vel)
+            if field.modelled:
+                self.pos, self.vel = _clean(field.nav.est_pos), _clean(field.nav.est_vel)
             self.accel = _clean(fleet.accel_body_mps2)
             self.wind = _clean(fleet.wind_ned_mps)
         self.euler = _clean(fleet.euler_rad)
@@ -234,7 +236,7 @@ def _add_field(view: VehicleView, snap: FleetSnapshot, i: int) -> None:
     view.true_pos_ned_m, view.true_vel_ned_mps = tuple(snap.true_pos[i]), tuple(snap.true_vel[i])
     view.accel_body_mps2, view.wind_ned_mps = tuple(snap.accel[i]), tuple(snap.wind[i])
     nav = snap.field.nav
-    if nav.passthrough[i]:
+    if not snap.field.modelled or nav.passthrough[i]:
         return                    # today's GPS_RAW_INT: the plant's position, now
     c, raw = nav.classes[i], nav.raw[i]
     if raw is None or not nav.enabled[i]:
