@@ -354,8 +354,8 @@ def _gps_raw_int_fix(v: VehicleView, g: GnssReport):
     return mav.MAVLink_gps_raw_int_message(
         stamp, g.fix_type, _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000),
         _u16(g.hdop * 100), _u16(1.5 * g.hdop * 100), _u16(math.hypot(vn, ve) * 100), cog,
-        g.satellites, _i32(alt * 1000), _u32(g.h_acc_m * 1000), _u32(g.v_acc_m * 1000),
-        _u32(g.vel_acc_mps * 1000), 0, 0)
+        g.satellites, _i32(alt * 1000), _clampi(g.h_acc_m * 1000, 0, 2**32 - 1),
+        _clampi(g.v_acc_m * 1000, 0, 2**32 - 1), _clampi(g.vel_acc_mps * 1000, 0, 2**32 - 1), 0, 0)
 
 
 def sim_state(v: VehicleView):

@@ -47,11 +47,11 @@ from companion.attitude import ATTITUDE, resolve_output
 from companion.batch import FormationBatch, unsupported
 from companion.fix import FixSupervisor
 from messages.bus import VehicleState
+from messages.config import ConfigError
 from messages.mavlink_profile import AUTOPILOT_COMPID
 from sitl import streams
 from sitl.airframe import load_airframe
 from sitl.autopilot import load_autopilot
-from messages.config import ConfigError
 from sitl.field import Field
 from sitl.fleet import Commands, Fleet, InitialCondition
 from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
