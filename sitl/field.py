@@ -174,10 +174,10 @@ class FieldParams:
             return f"{pid} = {value:g}: expected a whole number"
         nav, i = self.field.nav, self.i
         if pid == "SIM_GPS1_ENABLE":
-            nav.enabled[i] = bool(value)
+            nav.set_enabled(i, bool(value))
         elif pid.startswith("SIM_GPS1_GLTCH_"):
             self.glitch_deg["XYZ".index(pid[-1])] = value
-            nav.glitch_ned_m[i] = self._glitch_ned()
+            nav.set_glitch(i, self._glitch_ned())
         elif pid == "SIM_GPS1_NOISE":
             nav.set_class_value(i, noise_h_m=value)
         elif pid == "SIM_GPS1_LAG_MS":

@@ -49,6 +49,7 @@ import numpy as np
 GNSS_CLASSES = ("ideal", "rtk", "standard")
 GATE_SIGMAS = 5.0              # EK3_POS_I_GATE 500: 5 standard deviations
 GLITCH_RADIUS_M = 25.0         # EK3_GLITCH_RAD default
+NORMALS_BLOCK = 3 * 512       # unit normals drawn from a vehicle's generator at a time
 RESET_TIMEOUT_S = 10.0         # EKF3's GPS retry time when it has airspeed
 EKF_TAU_S = 1.0                # the output's time constant on GNSS (a modelling choice)
 FIX_NONE, FIX_3D, FIX_RTK_FIXED = 0, 3, 6   # GPS_FIX_TYPE values used
@@ -141,6 +142,7 @@ class NavErrors:
         self.sysids = list(range(1, n + 1)) if sysids is None else list(sysids)
         self._rng_common = np.random.default_rng([self.seed, 0])
         self._rngs = [np.random.default_rng([self.seed, s]) for s in self.sysids]
+        self._bufs = [(np.empty(0), 0) for _ in self.sysids]
         self.classes = list(classes)
         if common_fraction is not None:
             if not 0.0 <= common_fraction <= 1.0:
@@ -164,6 +166,7 @@ class NavErrors:
         self._vtarget = np.zeros((n, 3))
         self._next_epoch = np.zeros(n)
         self._queue: list[deque] = [deque() for _ in range(n)]
+        self._next_release = math.inf
         self.raw: list[RawFix | None] = [None] * n
         self._rejected_since = np.full(n, np.nan)
         self.counters = {"fixes": 0, "rejected": 0, "resets": 0}
@@ -178,6 +181,11 @@ class NavErrors:
         self.rate_hz = np.array([k.rate_hz for k in c])
         self.lag_s = np.array([k.lag_s for k in c])
         self.rho = np.array([k.common_fraction for k in c])
+        self._ideal = np.array([k.name == "ideal" for k in c], dtype=bool)
+        self._all_ideal = bool(np.all(self._ideal))
+        self._all_true = np.ones(len(c), dtype=bool)
+        self._steps: dict = {}          # dt -> the step's constant factors
+        self._touched = getattr(self, "_touched", False)
 
     # -- run-time changes (PARAM_SET) ---------------------------------------------------
     def set_class_value(self, i: int, **values) -> None:
@@ -188,9 +196,21 @@ class NavErrors:
     @property
     def passthrough(self) -> np.ndarray:
         """Vehicles whose output is the plant's, bit for bit."""
-        ideal = np.array([c.name == "ideal" for c in self.classes], dtype=bool)
-        return ideal & self.enabled & ~np.any(self.glitch_ned_m != 0.0, axis=1) & \
+        if self._all_ideal and not self._touched:
+            return self._all_true       # the common case, checked every physics step
+        self._touched = True
+        return self._ideal & self.enabled & ~np.any(self.glitch_ned_m != 0.0, axis=1) & \
             ~np.any(self.err_pos != 0.0, axis=1) & ~np.any(self.err_vel != 0.0, axis=1)
+
+    def set_glitch(self, i: int, ned_m) -> None:
+        """Vehicle i's fixes offset by ``ned_m`` from now on (SIM_GPS1_GLTCH_*)."""
+        self.glitch_ned_m[i] = ned_m
+        self._touched = True
+
+    def set_enabled(self, i: int, on: bool) -> None:
+        """Vehicle i's receiver on or off (SIM_GPS1_ENABLE)."""
+        self.enabled[i] = on
+        self._touched = True
 
     def bias(self) -> np.ndarray:
         """(N, 3) bias now, m."""
@@ -205,26 +225,42 @@ class NavErrors:
         if self.t_s is None:
             self.t_s = t_s
             self._next_epoch[:] = t_s
+            self._next_epoch_min = t_s
         dt = t_s - self.t_s
         if dt > 0.0:
-            self._common = gm_step(self._common, 1.0, self._group_tau(), dt,
-                                   self._rng_common.standard_normal(self._common.shape))
-            self._own = gm_step(self._own, 1.0, self.tau, dt, self._normals(1))
-            a = -np.expm1(-dt / EKF_TAU_S)
+            f = self._steps.get(dt)
+            if f is None:
+                tau_c = self._group_tau()
+                f = self._steps[dt] = (np.exp(-dt / tau_c), np.sqrt(-np.expm1(-2.0 * dt / tau_c)),
+                                       np.exp(-dt / self.tau), np.sqrt(-np.expm1(-2.0 * dt / self.tau)),
+                                       -math.expm1(-dt / EKF_TAU_S))
+            phi_c, g_c, phi_o, g_o, a = f
+            # gm_step, with the factors of this dt computed once.
+            self._common = phi_c * self._common + g_c * self._rng_common.standard_normal(
+                self._common.shape)
+            self._own = phi_o * self._own + g_o * self._normals(1)
             self.err_pos += a * (self._target - self.err_pos)
             self.err_vel += a * (self._vtarget - self.err_vel)
         self.t_s = t_s
         self._fixes(t_s, pos, vel)
         through = self.passthrough
-        self.est_pos = np.where(through[:, None], pos, pos + self.err_pos)
-        self.est_vel = np.where(through[:, None], vel, vel + self.err_vel)
+        if not through.any():
+            self.est_pos, self.est_vel = pos + self.err_pos, vel + self.err_vel
+        else:
+            self.est_pos = np.where(through[:, None], pos, pos + self.err_pos)
+            self.est_vel = np.where(through[:, None], vel, vel + self.err_vel)
 
     def _normals(self, k: int, rows=None) -> np.ndarray:
-        """(len(rows), 3 k) unit normals, each vehicle's from its own generator."""
+        """(len(rows), 3 k) unit normals, each vehicle's the next of its own generator's
+        stream (drawn NORMALS_BLOCK at a time: the same numbers, fewer calls)."""
         rows = range(self.n) if rows is None else rows
         out = np.empty((len(rows), 3 * k))
         for r, i in enumerate(rows):
-            out[r] = self._rngs[i].standard_normal(3 * k)
+            buf, at = self._bufs[i]
+            if at + 3 * k > len(buf):
+                buf, at = np.concatenate([buf[at:], self._rngs[i].standard_normal(NORMALS_BLOCK)]), 0
+            out[r] = buf[at:at + 3 * k]
+            self._bufs[i] = (buf, at + 3 * k)
         return out
 
     def _group_tau(self) -> np.ndarray:
@@ -235,7 +271,10 @@ class NavErrors:
 
     def _fixes(self, t_s: float, pos: np.ndarray, vel: np.ndarray) -> None:
         """Make the fixes due at this epoch, deliver the ones whose lag has passed."""
-        due = np.flatnonzero(t_s + 1e-9 >= self._next_epoch)
+        if t_s + 1e-9 >= self._next_epoch_min:
+            due = np.flatnonzero(t_s + 1e-9 >= self._next_epoch)
+        else:
+            due = ()
         if len(due):
             bias = self.bias()
             draws = self._normals(2, due.tolist())
@@ -244,17 +283,24 @@ class NavErrors:
                 period = 1.0 / self.rate_hz[i]
                 # The next epoch on the run's grid of this rate.
                 self._next_epoch[i] = (math.floor(t_s / period + 1e-6) + 1) * period
+                self._next_epoch_min = float(self._next_epoch.min())
                 if not self.enabled[i]:
                     continue
                 err = bias[i] + self.noise[i] * w[k] + self.glitch_ned_m[i]
                 verr = self.vel_noise[i] * wv[k]
                 self._queue[i].append((t_s + self.lag_s[i], t_s, pos[i] + err, vel[i] + verr,
                                        err, verr))
+                self._next_release = min(self._next_release, t_s + self.lag_s[i])
+        if t_s + 1e-9 < self._next_release:
+            return
+        self._next_release = math.inf
         for i, q in enumerate(self._queue):
             while q and q[0][0] <= t_s + 1e-9:
                 _, t_fix, p, v, err, verr = q.popleft()
                 self.raw[i] = RawFix(t_fix, p, v)
                 self._fuse(i, t_s, err, verr)
+            if q:
+                self._next_release = min(self._next_release, q[0][0])
 
     def _fuse(self, i: int, t_s: float, err: np.ndarray, verr: np.ndarray) -> None:
         self.counters["fixes"] += 1

@@ -99,9 +99,9 @@ def _run(nav, t0, t1, glitch_at=None, clear_at=None, glitch=(30.0, 0.0, 0.0)):
     for k in range(int(round(t0 / 0.02)), int(round(t1 / 0.02)) + 1):
         t = k * 0.02
         if glitch_at is not None and abs(t - glitch_at) < 1e-9:
-            nav.glitch_ned_m[0] = glitch
+            nav.set_glitch(0, glitch)
         if clear_at is not None and abs(t - clear_at) < 1e-9:
-            nav.glitch_ned_m[0] = 0.0
+            nav.set_glitch(0, (0.0, 0.0, 0.0))
         truth = np.array([[15.0 * t, 0.0, -100.0]])
         nav.step(t, truth, np.array([[15.0, 0.0, 0.0]]))
         out.append((t, float(nav.est_pos[0, 0] - truth[0, 0])))
