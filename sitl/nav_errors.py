@@ -274,7 +274,7 @@ class NavErrors:
         if t_s + 1e-9 >= self._next_epoch_min:
             due = np.flatnonzero(t_s + 1e-9 >= self._next_epoch)
         else:
-            due = ()
+            due = np.zeros(0, dtype=np.intp)
         if len(due):
             bias = self.bias()
             draws = self._normals(2, due.tolist())

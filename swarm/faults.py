@@ -40,6 +40,13 @@ bad table names the key, the value and what was expected (messages.config.Sectio
     # sysid (only that sender), from_s, until_s, seed as for bus_drop
 
     [[faults]]
+    kind = "gps_glitch"          # vehicle sysid's GNSS fixes offset by offset_m (NED) from
+    sysid = 4                    # at_s for duration_s: SIM_GPS1_GLTCH_* on the SITL (by
+    at_s = 30.0                  # PARAM_SET over its ground-station link in a distributed
+    duration_s = 0.8             # run), so its EKF and its companion see what they would
+    offset_m = [30.0, 0.0, 0.0]
+
+    [[faults]]
     kind = "wind"                # at most one: steady NED wind plus Dryden turbulence
     steady_ned_mps = [0.0, 0.0, 0.0]
     turbulence = "moderate"      # "none" (default), "light", "moderate", "severe"
@@ -56,6 +63,7 @@ never silently ignored):
     bus_latency      bus model                        -
     position_noise   bus model                        -
     wind             fleet.wind_ned_mps every tick    -
+    gps_glitch       sitl.field's glitch              PARAM_SET SIM_GPS1_GLTCH_* (GCS link)
 
 The lost or killed vehicle leaves the formation: its followers re-attach up the chain
 (companion.controller), and swarm.metrics judges them against companion.graph's
@@ -70,7 +78,7 @@ from messages.config import ConfigError, Section
 from sitl.turbulence import W20_KT
 
 KINDS = ("kill_companion", "lose_vehicle", "link_cut", "bus_drop", "bus_latency",
-         "position_noise", "wind")
+         "position_noise", "wind", "gps_glitch")
 DIRECTIONS = ("both", "from", "to")
 TURBULENCE = ("none",) + tuple(W20_KT)
 LOCKSTEP_ONLY = ("bus_drop", "bus_latency", "position_noise", "wind")
@@ -150,6 +158,18 @@ class Wind:
     kind: str = "wind"
 
 
+@dataclass(frozen=True)
+class GpsGlitch:
+    sysid: int
+    at_s: float
+    duration_s: float
+    offset_ned_m: tuple[float, float, float]
+    kind: str = "gps_glitch"
+
+    def holds(self, t_s: float) -> bool:
+        return self.at_s <= t_s < self.at_s + self.duration_s
+
+
 def on_link(fault, sender: int, receiver: int) -> bool:
     """Does a bus fault with (sysid, direction) touch the link sender -> receiver?"""
     if fault.sysid is None:
@@ -161,7 +181,8 @@ def on_link(fault, sender: int, receiver: int) -> bool:
     return fault.sysid in (sender, receiver)
 
 
-Fault = KillCompanion | LoseVehicle | LinkCut | BusDrop | BusLatency | PositionNoise | Wind
+Fault = (KillCompanion | LoseVehicle | LinkCut | BusDrop | BusLatency | PositionNoise | Wind
+         | GpsGlitch)
 
 
 @dataclass(frozen=True)
@@ -190,7 +211,7 @@ class FaultPlan:
         for f in self.faults:
             if isinstance(f, (KillCompanion, LoseVehicle)):
                 out.append((f.at_s, f"{f.kind} {f.sysid}"))
-            elif isinstance(f, LinkCut):
+            elif isinstance(f, (LinkCut, GpsGlitch)):
                 out.append((f.at_s, f"{f.kind} {f.sysid} for {f.duration_s:g} s"))
         return sorted(out)
 
@@ -256,6 +277,13 @@ def parse_fault(sec: Section, sysids: tuple[int, ...], main_leader: int) -> Faul
                 raise ConfigError(f"{sec.where}.jitter_ms = {jitter!r}: expected <= mean_ms = "
                                   f"{mean!r} (a state cannot arrive before it is sent)")
             f = BusLatency(mean / 1000.0, jitter / 1000.0, on, direction, _window(sec), _seed(sec))
+    elif kind == "gps_glitch":
+        offset = sec.vector("offset_m", 3)
+        if max(abs(v) for v in offset) > 10_000.0:
+            raise ConfigError(f"{sec.where}.offset_m = {offset!r}: expected components within "
+                              "+-10 km")
+        f = GpsGlitch(_vehicle(sec, sysids), sec.number("at_s", lo=0.0),
+                      sec.number("duration_s", positive=True), (offset[0], offset[1], offset[2]))
     elif kind == "position_noise":
         f = PositionNoise(sec.number("sigma_m", lo=0.0, hi=1000.0),
                           _optional_vehicle(sec, sysids), _window(sec), _seed(sec))

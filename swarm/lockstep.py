@@ -61,7 +61,7 @@ from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4, VehicleControl
 from swarm import fix_rows, tlog_rows
 from swarm.fault_model import BusModel, CompanionModel, InterestModel, WindModel
-from swarm.faults import JOURNAL, BusDrop, BusLatency
+from swarm.faults import JOURNAL, BusDrop, BusLatency, GpsGlitch
 from swarm.scenario import Scenario
 
 # What the lockstep tlogs hold, as (builder, Hz): enough for the figures and metrics and
@@ -124,7 +124,7 @@ def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = N
         run.close()
     if scenario.fault_plan:
         _write_journal(out_dir, scenario.fault_plan, run.journal, run.bus, run.comps,
-                       run.controllers, run.fleet)
+                       run.controllers, run.fleet, run.fixes)
     return LockstepResult(out_dir, run.fleet.time_s, time.perf_counter() - t0, n_ticks)
 
 
@@ -167,7 +167,9 @@ class _Lockstep:
             raise ConfigError(f"{scenario.path}: a kind = \"wind\" fault and [environment] "
                               "wind both given: expected one of them")
         self.field.write(out_dir)
-        self.truth = not self.field.ideal
+        self.glitches = plan.of(GpsGlitch)
+        self._glitch_on: dict[int, bool] = {}
+        self.truth = not self.field.ideal or bool(self.glitches)
         # The SITL's own parameter tables, so the watchdog reads COM_OF_LOSS_T (px4) or
         # GUIDED_TIMEOUT (ardupilot) as it does there.
         firmwares = [v.firmware or PX4 for v in spec.vehicles]
@@ -215,6 +217,7 @@ class _Lockstep:
     def _place(self, t: float) -> None:
         """Each vehicle's own fix as its companion gets it: the SITL's GLOBAL_POSITION_INT
         (and SYSTEM_TIME once a second) through companion.fix. None where it refuses."""
+        self._glitches(t)
         self.field.after_step(self.fleet)
         clock = t >= self._next_clock_s - 1e-9
         if clock:
@@ -239,6 +242,15 @@ class _Lockstep:
             boot, la, lo, al, vx, vy, vz = rows[i]
             self.own[i] = sup.on_global_position(boot, la, lo, al, vx, vy, vz, t, placed=(
                 pos_l[i], vel_l[i], lat_l[i], lon_l[i], alt_l[i]))
+
+    def _glitches(self, t: float) -> None:
+        """gps_glitch faults: each vehicle's SITL glitch on for its window (sitl.field)."""
+        for f in self.glitches:
+            on = f.holds(t)
+            if on != self._glitch_on.get(id(f), False):
+                self._glitch_on[id(f)] = on
+                self.field.nav.set_glitch(self.sysids.index(f.sysid),
+                                          f.offset_ned_m if on else (0.0, 0.0, 0.0))
 
     def _reported(self):
         """The fleet as its vehicles report it: the EKF's position and velocity where
@@ -366,7 +378,7 @@ def batch_refusal(scenario: Scenario, controllers, output_kinds, bus) -> str | N
     return unsupported(controllers)
 
 
-def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet) -> None:
+def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet, fixes=()) -> None:
     """faults.json: what the faults did, for the report (swarm.report reads it)."""
     refused = {c.node.name: {"states_stale": c.counters.states_stale,
                              "states_ignored": c.counters.states_ignored,
@@ -379,7 +391,10 @@ def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet) -> No
            "setpoints_lost": journal["setpoints_lost"],
            "setpoints_refused_by_vehicles": int(fleet.rejected_commands)
                                             + journal["setpoints_refused"],
-           "mode_changes": journal["mode_changes"]}
+           "mode_changes": journal["mode_changes"],
+           # Each companion's own fix supervision (companion.fix): jumps refused, ...
+           "fixes": {c.node.name: dict(sup.counters) for c, sup in zip(controllers, fixes)
+                     if sup.counters}}
     (out_dir / JOURNAL).write_text(json.dumps(doc, indent=2) + "\n")
 
 
