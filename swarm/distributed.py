@@ -54,7 +54,8 @@ from companion.bus_node import ZenohOptions, as_arrays, zenoh_config
 from messages.bus import all_alive_selector, all_summaries_selector, decode_state, parse_key
 from messages.lifecycle import PACING_FILE, PARENT_PID_ENV
 from messages.signing import BusSigner
-from swarm.faults import JOURNAL, KillCompanion, LinkCut, LoseVehicle
+from swarm.faults import JOURNAL, GpsGlitch, KillCompanion, LinkCut, LoseVehicle
+from swarm.gcs_link import GcsLink, glitch_params
 from swarm.progress import EVERY_S, progress_line
 from swarm.relay import UdpRelay
 from swarm.router import Router
@@ -287,6 +288,11 @@ class _Injector:
         ours = [f for f in plan.of(KillCompanion, LoseVehicle, LinkCut) if f.sysid in companions]
         self.pending = sorted(ours, key=lambda f: f.at_s)
         self.cuts = [c for c in plan.of(LinkCut) if c.sysid in companions]
+        # gps_glitch: PARAM_SETs over the SITL's GCS link (swarm.gcs_link), on and off.
+        self.glitches = [(f, "on") for f in plan.of(GpsGlitch) if f.sysid in companions]
+        self.glitches_all = list(self.glitches)
+        self.gcs: GcsLink | None = None
+        self.lat_deg = scenario.sitl.origin.lat_deg
         self.departed: set[int] = set()
         self.stopped: set[int] = set()
         self.applied: list = []
@@ -294,7 +300,9 @@ class _Injector:
 
     def silent(self, t_s: float) -> set[int]:
         """Vehicles whose bus state is expected to stop: departed, or cut now."""
-        return self.departed | {c.sysid for c in self.cuts if c.at_s <= t_s}
+        # A glitched vehicle's companion refuses its fix and stops publishing for a while.
+        return self.departed | {c.sysid for c in self.cuts if c.at_s <= t_s} | \
+            {f.sysid for f, _ in self.glitches_all if f.at_s <= t_s}
 
     def apply(self, t_s: float) -> None:
         while self.pending and self.pending[0].at_s <= t_s:
@@ -309,6 +317,7 @@ class _Injector:
                 if isinstance(f, LoseVehicle):
                     self.stopped.add(f.sysid)
             self._record(t_s, f"{f.kind} {f.sysid}")
+        self._glitches(t_s)
         for c in self.cuts:
             relay = self.relays[c.sysid]
             # The cut lasts its duration from when it really began: the launcher reads
@@ -316,6 +325,27 @@ class _Injector:
             if relay.cut.is_set() and t_s >= self.cut_started[c.sysid] + c.duration_s:
                 relay.cut.clear()
                 self._record(t_s, f"link_cut {c.sysid} ends")
+
+    def _glitches(self, t_s: float) -> None:
+        if self.gcs is None:
+            return
+        self.gcs.poll()
+        left = []
+        for f, step in self.glitches:
+            due = f.at_s if step == "on" else f.at_s + f.duration_s
+            if t_s < due:
+                left.append((f, step))
+                continue
+            offset = f.offset_ned_m if step == "on" else (0.0, 0.0, 0.0)
+            sent = [self.gcs.param_set(f.sysid, k, v)
+                    for k, v in glitch_params(offset, self.lat_deg).items()]
+            if not all(sent):            # not heard on the GCS port yet: next poll
+                left.append((f, step))
+                continue
+            self._record(t_s, f"gps_glitch {f.sysid} {step}")
+            if step == "on":
+                left.append((f, "off"))
+        self.glitches = left
 
     def _record(self, t_s: float, what: str) -> None:
         self.applied.append([round(t_s, 3), what])
@@ -433,6 +463,10 @@ class _DistributedRun:
                                                   stdout=f, stderr=subprocess.STDOUT, env=self.env)
             self.procs.append(self.companions[s])
         self.injector = _Injector(scenario, self.companions, self.relays, self.show)
+        if self.injector.glitches:
+            key = (self.keys.key_file.read_bytes() if self.keys.links_signed
+                   and self.keys.key_file is not None else None)
+            self.injector.gcs = GcsLink(ports.gcs, key)
         self.watcher = _Watcher(scenario, ports, self.keys.bus_key)
 
     def wait_for_bus(self, until_utc_s: float | None = None) -> None:
@@ -513,6 +547,8 @@ class _DistributedRun:
         _stop(self.procs)
         for r in self.relays.values():
             r.close()
+        if self.injector is not None and self.injector.gcs is not None:
+            self.injector.gcs.close()
         for f in self.files:
             f.close()
         if self.injector is not None and self.scenario.fault_plan:
