@@ -83,10 +83,20 @@ def firmware_args(firmware: str) -> list[str]:
 
 
 def _scenario_text(origin: tuple[float, float, float], starts: list[_Start],
-                   ports: dict[int, VehiclePorts]) -> str:
-    """The SITL's scenario format (sitl/scenario_file.py): origin and vehicles only."""
+                   ports: dict[int, VehiclePorts], field=None) -> str:
+    """The SITL's scenario format (sitl/scenario_file.py): origin, vehicles and the
+    scenario's field conditions (sitl.field: [navigation], [environment])."""
     lines = ["[origin]", f"lat_deg = {origin[0]!r}", f"lon_deg = {origin[1]!r}",
              f"alt_m = {origin[2]!r}"]
+    if field is not None:
+        lines += ["", "[navigation]", f"seed = {field.seed}"]
+        if field.gps is not None:
+            lines.append(f"gps = {field.gps!r}".replace("'", '"'))
+        if field.common_fraction is not None:
+            lines.append(f"common_fraction = {field.common_fraction!r}")
+        lines += ["", "[environment]", f"wind_speed_mps = {field.wind_speed_mps!r}",
+                  f"wind_from_deg = {field.wind_from_deg!r}",
+                  f'turbulence = "{field.turbulence}"']
     for v in starts:
         lines += ["", "[[vehicles]]", f"sysid = {v.sysid}",
                   f"pos_ned_m = [{', '.join(repr(float(x)) for x in v.pos_ned_m)}]",
@@ -94,6 +104,8 @@ def _scenario_text(origin: tuple[float, float, float], starts: list[_Start],
                   f"heading_deg = {math.degrees(v.heading_rad)!r}",
                   f"companion_port = {ports[v.sysid].companion}",
                   f"gcs_port = {ports[v.sysid].gcs}"]
+        if field is not None and v.sysid in field.vehicle_gps:
+            lines.append(f'gps = "{field.vehicle_gps[v.sysid]}"')
     return "\n".join(lines) + "\n"
 
 
@@ -105,15 +117,22 @@ class Sitl:
                  speedup: float = 1.0, signing_key: bytes | str | Path | None = None,
                  scenario: str | Path | None = None, companion_ports: Ports = None,
                  gcs_ports: Ports = None, duration_s: float | None = None, tlogs: bool = False,
-                 extra_args: Sequence[str] = (), start_timeout_s: float = START_TIMEOUT_S):
+                 extra_args: Sequence[str] = (), start_timeout_s: float = START_TIMEOUT_S,
+                 gps: str | None = None):
         from messages.distribution import resolve_scenario
         from sitl.scenario_file import DEFAULT_ORIGIN, load_scenario
 
         self.workdir = workdir
         workdir.mkdir(parents=True, exist_ok=True)
         args = firmware_args(firmware)
+        # Field conditions (docs/sitl.md): standard GNSS unless the scenario or ``gps``
+        # says otherwise ("ideal": the plant's exact position).
+        if gps is not None:
+            args += ["--gps", gps]
+        field = None
         if scenario is not None:
             spec = load_scenario(resolve_scenario(scenario))
+            field = spec.field
             origin = (spec.origin.lat_deg, spec.origin.lon_deg, spec.origin.alt_amsl_m)
             starts = [_Start(v.sysid, [float(x) for x in v.pos_ned_m], v.speed_mps, v.heading_rad,
                              (v.companion_port, v.gcs_port)) for v in spec.vehicles]
@@ -137,7 +156,7 @@ class Sitl:
                 g = _port_for(gcs_ports, i, v.sysid) or v.file_ports[1]
                 self.ports[v.sysid] = VehiclePorts(self._hold(c), self._hold(g))
             self.scenario_path = workdir / "vehicles.toml"
-            self.scenario_path.write_text(_scenario_text(origin, starts, self.ports))
+            self.scenario_path.write_text(_scenario_text(origin, starts, self.ports, field))
             cmd = [sys.executable, "-m", "sitl.cli", "--scenario", str(self.scenario_path),
                    "--speedup", repr(float(speedup)), *args]
             if self.signing_key is not None:

@@ -71,7 +71,7 @@ def test_a_scenario_file_gives_the_starts_and_its_own_ports(formation_sitl, tmp_
         vel_body_mps = [18.0, 0.0, 0.0]
         heading_deg = 90.0
         """))
-    sitl = formation_sitl(scenario=path, speedup=2.0)
+    sitl = formation_sitl(scenario=path, speedup=2.0, gps="ideal")   # exact positions below
     assert sitl.sysids == [1, 7] and sitl.ports[1].companion == mine
     conn = sitl.connect(7)
     first = wait_message(conn, "LOCAL_POSITION_NED")
