@@ -76,3 +76,45 @@ def test_a_wind_change_shows_in_vfr_hud_and_wind_cov(vehicles):  # noqa: F811
     hud = comp.wait("VFR_HUD", 10.0, cond=lambda m: m.airspeed - m.groundspeed > 7.0)
     assert hud.airspeed - hud.groundspeed == pytest.approx(8.0, abs=1.0)
     assert math.isfinite(hud.airspeed)
+
+
+def test_ardupilot_reports_a_wind_change_as_wind(tmp_path):
+    # ArduPlane's WIND (ardupilotmega.xml): the direction it blows FROM, the speed.
+    import socket
+
+    from pymavlink.dialects.v20 import ardupilotmega as apm
+
+    from tests.sitl_support import Client, ThreadedVehicles, one_vehicle
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.5)
+    comp = Client()
+    v = ThreadedVehicles(one_vehicle(SYSID, comp.port, sock.getsockname()[1]), 5.0,
+                         firmware="ardupilot")
+    try:
+        parser = apm.MAVLink(None)
+        parser.robust_parsing = True
+
+        def wind_until(cond, wall_s=10.0):
+            import time
+            deadline = time.monotonic() + wall_s
+            while time.monotonic() < deadline:
+                try:
+                    data, addr = sock.recvfrom(4096)
+                except TimeoutError:
+                    continue
+                for m in parser.parse_buffer(data) or []:
+                    if m.get_type() == "WIND" and cond(m):
+                        return m, addr
+            raise AssertionError("no such WIND")
+
+        _, addr = wind_until(lambda m: m.speed == 0.0)
+        for name, value in (("SIM_WIND_SPD", 6.0), ("SIM_WIND_DIR", 270.0)):
+            sock.sendto(mav.MAVLink_param_set_message(*T, name.encode(), value,
+                                                      mav.MAV_PARAM_TYPE_REAL32).pack(parser), addr)
+        w, _ = wind_until(lambda m: abs(m.speed - 6.0) < 1e-3)
+        assert w.direction == pytest.approx(270.0, abs=0.01) and w.speed_z == 0.0
+    finally:
+        v.stop()
+        comp.close()
+        sock.close()
