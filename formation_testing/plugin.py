@@ -8,7 +8,8 @@ they start is stopped at the end of the test that asked for it:
   scenario=None, companion_ports=None, gcs_ports=None, duration_s=None, tlogs=False,
   extra_args=(), gps=None)`` -> ``Sitl``: one formation-sitl process on free loopback
   ports, already streaming, with ``standard`` GNSS errors and still air unless the
-  scenario or ``gps`` ("ideal", "rtk", "standard") says otherwise (docs/sitl.md); ``.connect(sysid, link="companion"|"gcs")`` gives a pymavlink
+  scenario or ``gps`` ("ideal", "rtk", "standard") says otherwise (docs/sitl.md);
+  ``.connect(sysid, link="companion"|"gcs")`` gives a pymavlink
   connection that has seen the vehicle's HEARTBEAT; ``.ports[sysid]``; ``.stop()``.
 - ``formation_zenoh(connect=None, signing_key=None)`` -> ``Bus``: a Zenoh session on a
   loopback bus (listening on a free port, or joining ``connect``), multicast off.
