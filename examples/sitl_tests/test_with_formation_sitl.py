@@ -17,7 +17,9 @@ PX4_OFFBOARD = 6 << 16                      # PX4 custom_mode: main mode 6 in bi
 
 
 def test_a_vehicle_streams_where_it_flies(formation_sitl):
-    sitl = formation_sitl(vehicles=2, firmware="px4", speedup=2.0)
+    # gps="ideal": exact positions, for the exact numbers below. By default the SITL's
+    # GNSS errs as a standard receiver's does (metres; formation-flight's docs/sitl.md).
+    sitl = formation_sitl(vehicles=2, firmware="px4", speedup=2.0, gps="ideal")
     conn = sitl.connect(sysid=2)            # listens on vehicle 2's companion port
     first = wait_message(conn, "LOCAL_POSITION_NED")
     msg = wait_message(conn, "LOCAL_POSITION_NED",
