@@ -49,6 +49,9 @@ OUTPUTS = ("auto", "acceleration", "attitude")
 ACCELERATION, ATTITUDE = "acceleration", "attitude"
 SEA_LEVEL_RHO_KGM3 = 1.225      # ISA sea level
 MIN_SPEED_MPS = 1.0             # below this the velocity frame is undefined: fly level
+# Airspeed and ground speed closer than this (still air: they agree to rounding; a
+# float32 VFR_HUD sampled at 10 Hz is a few cm/s off) and the ground speed is used.
+AIRSPEED_AGREE_MPS = 0.1
 DEFAULT_AIRFRAME = config_file(AIRFRAME)   # the bundled one: a checkout's or the wheel's
 
 
@@ -133,14 +136,21 @@ class AttitudeCommand:
 
 
 def attitude_command(a_ned_mps2, vel_ned_mps, airframe: AirframeModel,
-                     limits: AttitudeLimits, rho_kgm3: float = SEA_LEVEL_RHO_KGM3
-                     ) -> AttitudeCommand:
+                     limits: AttitudeLimits, rho_kgm3: float = SEA_LEVEL_RHO_KGM3,
+                     airspeed_mps: float | None = None) -> AttitudeCommand:
     """Roll, pitch and throttle for the acceleration ``a_ned_mps2`` (21), flying at
-    ``vel_ned_mps`` (see the module docstring for the law)."""
+    ``vel_ned_mps`` (see the module docstring for the law). ``airspeed_mps``, the
+    vehicle's own (VFR_HUD), sets the aerodynamic terms (dynamic pressure, lift lag)
+    where it differs from the ground speed by more than AIRSPEED_AGREE_MPS: in a wind;
+    the kinematics (flight path, its rate) stay on the ground velocity."""
     v = np.asarray(vel_ned_mps, dtype=float)
     speed = float(np.linalg.norm(v))
     if not math.isfinite(speed) or speed < MIN_SPEED_MPS:
         v, speed = np.array([MIN_SPEED_MPS, 0.0, 0.0]), MIN_SPEED_MPS
+    air = speed
+    if (airspeed_mps is not None and math.isfinite(airspeed_mps) and airspeed_mps >= MIN_SPEED_MPS
+            and abs(airspeed_mps - speed) > AIRSPEED_AGREE_MPS):
+        air = float(airspeed_mps)
     gamma = float(course_and_flight_path(v)[1])
     a_comp = np.asarray(a_ned_mps2, dtype=float) - GRAVITY_NED_MPS2       # (24)
     ax, ay, az = (float(c) for c in velocity_frame_dcm(v) @ a_comp)   # plain floats: cheaper
@@ -149,7 +159,7 @@ def attitude_command(a_ned_mps2, vel_ned_mps, airframe: AirframeModel,
     phi_c = min(max(phi, -limits.bank_max_rad), limits.bank_max_rad)
     cos_phi = max(math.cos(phi_c), 0.1)
     lift_mps2 = -az / cos_phi                                              # (28), vertical kept
-    qbar_s = 0.5 * rho_kgm3 * speed * speed * airframe.area_m2
+    qbar_s = 0.5 * rho_kgm3 * air * air * airframe.area_m2
     m = airframe.mass_kg
     n_level = math.cos(gamma) / cos_phi
     c_l = m * lift_mps2 / qbar_s
@@ -162,7 +172,7 @@ def attitude_command(a_ned_mps2, vel_ned_mps, airframe: AirframeModel,
     # the rest (0.5 % for the paper MAV, a third of the pitch model's error without it).
     lift_level = m * n_level * G_MPS2 - max(thrust_n, 0.0) * math.sin(alpha)
     alpha_trim, _ = airframe.trim_alpha_elevator(lift_level / qbar_s)
-    z_alpha = qbar_s * airframe.c_l_alpha / (m * speed)
+    z_alpha = qbar_s * airframe.c_l_alpha / (m * air)
     gamma_dot_c = (lift_mps2 * cos_phi - G_MPS2 * math.cos(gamma)) / speed
     gamma_c = gamma + (limits.pitch_tau_s + 1.0 / z_alpha) * gamma_dot_c
     theta_c = gamma_c + alpha_trim * math.cos(phi_c)
@@ -189,8 +199,9 @@ class OutputConfig:
     airframe: AirframeModel | None = None
     limits: AttitudeLimits = AttitudeLimits()
 
-    def command(self, a_ned_mps2, vel_ned_mps, alt_amsl_m: float) -> AttitudeCommand:
+    def command(self, a_ned_mps2, vel_ned_mps, alt_amsl_m: float,
+                airspeed_mps: float | None = None) -> AttitudeCommand:
         if self.airframe is None:
             raise ConfigError("attitude output needs an airframe ([companion] airframe)")
         return attitude_command(a_ned_mps2, vel_ned_mps, self.airframe, self.limits,
-                                isa_density_kgm3(alt_amsl_m))
+                                isa_density_kgm3(alt_amsl_m), airspeed_mps)

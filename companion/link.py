@@ -39,6 +39,7 @@ clock to read.
 """
 from __future__ import annotations
 
+import math
 import os
 import socket
 import struct
@@ -183,12 +184,14 @@ class AutopilotLink:
         self.last_heartbeat_s: float | None = None
         self.last_time_boot_ms = 0
         self.last_setpoint_ned_mps2: tuple[float, float, float] | None = None   # as sent (float32)
+        self.airspeed_mps: float | None = None    # VFR_HUD's: the attitude law's, in a wind
         self._decoders = {
             mav.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
             mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position,
             mav.MAVLINK_MSG_ID_SYSTEM_TIME: self._system_time,
             mav.MAVLINK_MSG_ID_COMMAND_ACK: self._command_ack,
             mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
+            mav.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
         }
         self._wanted = frozenset(self._decoders)
         # The 50 Hz ones read without pymavlink's message object (messages.mavlink_datagram);
@@ -325,6 +328,11 @@ class AutopilotLink:
         self.last_time_boot_ms = fix.time_boot_ms
         return OwnFix(fix.time_utc_s, fix.time_boot_ms, fix.pos_ned_m, fix.vel_ned_mps,
                       fix.lat_deg, fix.lon_deg, fix.alt_m, rx_perf_s)
+
+    def _vfr_hud(self, msg, *_):
+        a = float(msg.airspeed)
+        self.airspeed_mps = a if math.isfinite(a) and 0.0 <= a < 200.0 else None
+        return None
 
     def _system_time(self, msg, *_):
         self.fix.on_system_time(msg.time_unix_usec, msg.time_boot_ms, self.utc_clock())

@@ -270,7 +270,8 @@ class Node:
     def _send_output(self, decision: Decision, fix: OwnFix) -> bool:
         if self.output_kind() == ATTITUDE:
             # The fix's own altitude AMSL sets the air density of the attitude law.
-            att = self.output.command(decision.accel_ned_mps2, fix.vel_ned_mps, fix.alt_m)
+            att = self.output.command(decision.accel_ned_mps2, fix.vel_ned_mps, fix.alt_m,
+                                      self.link.airspeed_mps)
             return self.link.send_attitude(att.roll_rad, att.pitch_rad, att.throttle)
         return self.link.send_setpoint(decision.accel_ned_mps2)
 

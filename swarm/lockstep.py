@@ -318,7 +318,8 @@ class _Lockstep:
         vc = self.vehicles[i]
         if self.output_kinds[i] == ATTITUDE:
             att = self.outputs[i].command(a, fix.vel_ned_mps,
-                                          self.origin.alt_amsl_m - fix.pos_ned_m[2])
+                                          self.origin.alt_amsl_m - fix.pos_ned_m[2],
+                                          float(self.fleet.airspeed_mps[i]))   # its VFR_HUD
             refused = vc.take_attitude(att.roll_rad, att.pitch_rad, att.throttle, t)
         else:
             refused = vc.take_accel(a, t)

@@ -202,3 +202,18 @@ def test_output_config_errors_name_the_key(tmp_path):
                           companion={"output": '"attitude"', "bank_max_deg": 90})
     with pytest.raises(ConfigError, match="bank_max_deg = 90"):
         load_companion_scenario(path)
+
+
+def test_in_a_crosswind_the_aerodynamics_follow_the_airspeed(airframe):
+    # A 5 m/s crosswind at 15 m/s airspeed: the vehicle crabs, ground speed
+    # sqrt(15^2 - 5^2). Level and unaccelerated, lift and drag are the air's: the same
+    # pitch and throttle as at 15 m/s in still air. On the ground speed alone it would
+    # pitch up for the 11 % of dynamic pressure it thinks it lacks.
+    ground = math.sqrt(15.0 ** 2 - 5.0 ** 2)
+    still = attitude_command([0.0, 0.0, 0.0], [15.0, 0.0, 0.0], airframe, LIMITS)
+    crab = attitude_command([0.0, 0.0, 0.0], [ground, 0.0, 0.0], airframe, LIMITS,
+                            airspeed_mps=15.0)
+    naive = attitude_command([0.0, 0.0, 0.0], [ground, 0.0, 0.0], airframe, LIMITS)
+    assert crab.pitch_rad == pytest.approx(still.pitch_rad, abs=1e-12)
+    assert crab.throttle == pytest.approx(still.throttle, abs=1e-12)
+    assert naive.pitch_rad > still.pitch_rad + math.radians(0.5)
