@@ -490,7 +490,7 @@ STREAM_BUILDERS = {
 # Only on the ground station's link: the truth no companion may see.
 GCS_ONLY = {mav.MAVLINK_MSG_ID_SIM_STATE}
 # On the ground station's link by default (the personality's wind message, the truth).
-GCS_FIELD_RATES_HZ = {"SIM_STATE": 10.0, "WIND_COV": 1.0, "WIND": 1.0}
+GCS_FIELD_RATES_HZ = {"SIM_STATE": 5.0, "WIND_COV": 1.0, "WIND": 1.0}
 
 
 def msgid_of(name: str) -> int:

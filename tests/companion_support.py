@@ -54,7 +54,9 @@ def write_scenario(path: Path, swarm: str, sysids, ports: dict[int, int] | None 
     them), companion_port per vehicle from ``ports``, one gcs_port for all."""
     lines = [f'[swarm]\nid = "{swarm}"\n', "[origin]\nlat_deg = 47.397742\n"
              "lon_deg = 8.545594\nalt_m = 0.0\n", '[formation]\nmode = "front"\nd_e_m = 10.0\n',
-             '[trajectory]\nkind = "straight"\nspeed_mps = 15.0\n']
+             '[trajectory]\nkind = "straight"\nspeed_mps = 15.0\n',
+             # The paper's figures: exact positions (docs/sitl.md, "Navigation errors").
+             '[navigation]\ngps = "ideal"\n']
     if companion:
         lines.append("[companion]\n" + "".join(f"{k} = {v}\n" for k, v in companion.items()))
     for k in sysids:
