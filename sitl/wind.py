@@ -18,6 +18,11 @@ import numpy as np
 from sitl.turbulence import W20_KT, DrydenParams, DrydenTurbulence, mil_f_8785c_low_altitude, to_ned
 
 TURBULENCE = ("none",) + tuple(W20_KT)     # SIM_WIND_TURB 0, 1, 2, 3
+# The gusts are stepped at most this often (held between): their filters' bandwidth is
+# Va / L, under 0.2 rad/s at 100 m, and their discretisation is exact at any step, so
+# 50 Hz is the same field as 200 Hz at a quarter of the cost (0.5 ms a step for five
+# vehicles at 200 Hz was 15 times the plant's own step). The lockstep steps at 50 Hz.
+TURBULENCE_DT_S = 0.02
 
 
 def steady_ned(speed_mps: float, from_deg: float) -> tuple[float, float, float]:
@@ -43,6 +48,8 @@ class Wind:
             if lv not in TURBULENCE:
                 raise ValueError(f"turbulence = {lv!r}: expected one of {', '.join(TURBULENCE)}")
         self.rng = rng
+        self._gust = np.zeros((n, 3))
+        self._since_s = 0.0
         self.turb: DrydenTurbulence | None = None
         if any(lv != "none" for lv in self.levels):
             self._start_turbulence()
@@ -82,16 +89,25 @@ class Wind:
         """fleet.wind_ned_mps for the next step, from the fleet's present state."""
         wind = self.steady.copy()
         if self.turb is not None and any(lv != "none" for lv in self.levels):
-            air = fleet.vel_ned_mps - fleet.wind_ned_mps
-            course = np.arctan2(air[:, 1], air[:, 0])
-            agl = -fleet.pos_ned_m[:, 2]          # homes are on the ground at the origin
-            if len(set(self.levels)) == 1:
-                self.turb.severity = self.levels[0]
-                gust = self.turb.step(fleet.airspeed_mps, dt_s, agl)
-            else:
-                self.turb.severity = None
-                self.turb.params = self._params(agl)
-                on = np.array([lv != "none" for lv in self.levels], dtype=float)
-                gust = self.turb.step(fleet.airspeed_mps, dt_s) * on[:, None]
-            wind += to_ned(gust, course)
+            self._since_s += dt_s
+            if self._since_s >= TURBULENCE_DT_S - 1e-9:
+                step, self._since_s = self._since_s, 0.0
+                self._gust = self._step_gust(fleet, step)
+            wind += self._gust
         fleet.wind_ned_mps[:] = wind
+
+    def _step_gust(self, fleet, dt_s: float) -> np.ndarray:
+        """The gust now, NED, and the filters advanced by dt_s."""
+        assert self.turb is not None
+        air = fleet.vel_ned_mps - fleet.wind_ned_mps
+        course = np.arctan2(air[:, 1], air[:, 0])
+        agl = -fleet.pos_ned_m[:, 2]          # homes are on the ground at the origin
+        if len(set(self.levels)) == 1:
+            self.turb.severity = self.levels[0]
+            gust = self.turb.step(fleet.airspeed_mps, dt_s, agl)
+        else:
+            self.turb.severity = None
+            self.turb.params = self._params(agl)
+            on = np.array([lv != "none" for lv in self.levels], dtype=float)
+            gust = self.turb.step(fleet.airspeed_mps, dt_s) * on[:, None]
+        return to_ned(gust, course)
