@@ -43,6 +43,8 @@ def unsupported(controllers: list[FormationController]) -> str | None:
         return f"slot_frame {p.slot_frame!r}"
     if p.leader_feedforward:
         return "leader_feedforward"
+    if p.d_n_sigmas > 0.0:
+        return "d_n_sigmas > 0 (each pair's own collision radius)"
     if p.leader_weight > 0.0:
         return "leader_weight > 0"
     if sum(c.is_main_leader for c in controllers) != 1:

@@ -179,7 +179,8 @@ def as_arrays(s: VehicleState) -> VehicleState:
     return VehicleState(sysid=s.sysid, seq=s.seq, time_utc_s=s.time_utc_s,
                         pos_ned_m=np.array(s.pos_ned_m, float),
                         vel_ned_mps=np.array(s.vel_ned_mps, float),
-                        lat_deg=s.lat_deg, lon_deg=s.lon_deg, alt_m=s.alt_m, valid=s.valid)
+                        lat_deg=s.lat_deg, lon_deg=s.lon_deg, alt_m=s.alt_m, valid=s.valid,
+                        pos_sigma_m=s.pos_sigma_m)
 
 
 def _seq_of(item: tuple) -> int:

@@ -105,6 +105,8 @@ class FormationController:
         self.trajectory = trajectory
         self.max_state_age_s = max_state_age_s
         self.peers: dict[int, VehicleState] = {}
+        self.pos_sigma_m = 0.0                      # our own, as update() was last told
+        self._nbr_d_n: list[float] | None = None    # the near peers' pair radii, if grown
         self.peer_accel: dict[int, np.ndarray] = {}
         self.gone: set[int] = set()
         self._stale_run: dict[int, int] = {}
@@ -218,21 +220,33 @@ class FormationController:
         every tick, and the calls were half of a guidance tick."""
         own = (float(pos[0]), float(pos[1]), float(pos[2]))
         d_n, max_age, gone = self.params.d_n_m, self.max_state_age_s, self.gone
+        k = self.params.d_n_sigmas
         pos_list, vel_list = [], []
+        radii: list[float] | None = [] if k > 0.0 else None
+        self._nbr_d_n = radii
         for sysid, st in self.peers.items():
             age = time_s - st.time_utc_s
             if not st.valid or abs(age) > max_age or sysid in gone:
                 continue
             (pn, pe, pd), v = st.pos_ned_m, st.vel_ned_mps
             p = (pn + v[0] * age, pe + v[1] * age, pd + v[2] * age)
+            if radii is not None:       # the pair's radius grows with both uncertainties
+                d_n = self.params.d_n_m + k * math.hypot(self.pos_sigma_m, st.pos_sigma_m)
             if math.dist(p, own) < d_n:
                 pos_list.append(p)
                 vel_list.append(v)
+                if radii is not None:
+                    radii.append(d_n)
         if not pos_list:
+            self._nbr_d_n = None
             return None, None
         return pos_list, vel_list
 
-    def update(self, time_utc_s: float, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray) -> Decision:
+    def update(self, time_utc_s: float, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray,
+               pos_sigma_m: float = 0.0) -> Decision:
+        """``pos_sigma_m``: our own position's 1-sigma horizontal error per axis (what we
+        publish; GuidanceParams.d_n_sigmas uses it)."""
+        self.pos_sigma_m = float(pos_sigma_m) if math.isfinite(pos_sigma_m) else 0.0
         time_s = time_utc_s
         pos = np.asarray(pos_ned_m, dtype=float)
         vel = np.asarray(vel_ned_mps, dtype=float)
@@ -242,7 +256,8 @@ class FormationController:
                 self.start_utc_s = time_utc_s
             vl = self.trajectory.at(time_utc_s - self.start_utc_s)
             out = guidance_command(pos, vel, vl.pos_ned_m, vl.vel_ned_mps, Slot(0.0), self.params,
-                                   nbr_pos, nbr_vel, a_ff_ned_mps2=vl.acc_ned_mps2)
+                                   nbr_pos, nbr_vel, a_ff_ned_mps2=vl.acc_ned_mps2,
+                               nbr_d_n_m=self._nbr_d_n)
             return Decision(_finite(out.a_ned_mps2), ROLE_MAIN_LEADER, GUIDANCE_FORMATION, None, out)
 
         leader, slot = self.choose_leader(time_s)
@@ -276,7 +291,8 @@ class FormationController:
               if self.params.leader_feedforward else None)
         return guidance_command(pos, vel, self._extrapolated(st, time_s), st.vel_ned_mps,
                                 slot, self.params,
-                                nbr_pos, nbr_vel, a_ff_ned_mps2=ff)
+                                nbr_pos, nbr_vel, a_ff_ned_mps2=ff,
+                               nbr_d_n_m=self._nbr_d_n)
 
     def _follow_path(self, time_s, pos, vel, leader, slot, nbr_pos, nbr_vel,
                      blend) -> GuidanceOutput:
@@ -292,7 +308,8 @@ class FormationController:
             ref_p, ref_v, ref_a = ((1 - w) * ref_p + w * mp, (1 - w) * ref_v + w * mv,
                                    (1 - w) * ref_a + w * ma)
         out = guidance_command(pos, vel, ref_p, ref_v, Slot(0.0), self.params,
-                               nbr_pos, nbr_vel, a_ff_ned_mps2=ref_a)
+                               nbr_pos, nbr_vel, a_ff_ned_mps2=ref_a,
+                               nbr_d_n_m=self._nbr_d_n)
         st = self.peers[leader]
         s_vl = velocity_frame_dcm(np.asarray(st.vel_ned_mps, float)) @ (
             np.array(self._extrapolated(st, time_s)) - pos)
@@ -306,7 +323,8 @@ class FormationController:
         # avoidance still works.
         target = np.array([pos[0], pos[1], h.down_m])
         out = guidance_command(pos, vel, target, h.vel_ned_mps, Slot(0.0), self.params,
-                               nbr_pos, nbr_vel)
+                               nbr_pos, nbr_vel,
+                               nbr_d_n_m=self._nbr_d_n)
         return Decision(_finite(out.a_ned_mps2), ROLE_FOLLOWER, GUIDANCE_HOLD, None, out)
 
 

@@ -120,6 +120,10 @@ class GuidanceParams:
     path_preview_s: float = 0.5
     structure_ref_m: float = 0.0
     leader_weight: float = 0.0
+    # Not in the paper: (19)'s radius for a pair grows by this many combined standard
+    # deviations of the two positions, d_N + k sqrt(sigma_i^2 + sigma_j^2) (sigma each
+    # vehicle's published 1-sigma horizontal error per axis); 0 = off, the paper's d_N.
+    d_n_sigmas: float = 0.0
 
     @classmethod
     def from_section(cls, sec: Section) -> "GuidanceParams":
@@ -148,6 +152,7 @@ class GuidanceParams:
             path_preview_s=sec.number("path_preview_s", d.path_preview_s, lo=0.0, hi=2.0),
             structure_ref_m=sec.number("structure_ref_m", d.structure_ref_m, lo=0.0),
             leader_weight=sec.number("leader_weight", d.leader_weight, lo=0.0, hi=1.0),
+            d_n_sigmas=sec.number("d_n_sigmas", d.d_n_sigmas, lo=0.0, hi=10.0),
         )
         sec.check_no_unknown()
         return p
@@ -290,12 +295,17 @@ def structure_forming(pos_leader_ned_m: np.ndarray, pos_ned_m: np.ndarray,
 
 
 def _collision_avoidance(pos: Vec, nbr_pos: Sequence, fs: float, d_n_m: float,
-                         vel: Vec | None, nbr_vel: Sequence | None) -> Vec:
+                         vel: Vec | None, nbr_vel: Sequence | None,
+                         nbr_d_n_m: Sequence[float] | None = None) -> Vec:
+    """``nbr_d_n_m``: each neighbour's own radius (GuidanceParams.d_n_sigmas), or None:
+    d_n_m for all (the paper's)."""
     ax = ay = az = 0.0
     if fs == 0.0:
         return _ZERO
     px, py, pz = pos
     for j, (nx, ny, nz) in enumerate(nbr_pos):
+        if nbr_d_n_m is not None:
+            d_n_m = nbr_d_n_m[j]
         sx, sy, sz = nx - px, ny - py, nz - pz                                 # (20)
         r = math.hypot(sx, sy, sz)
         if r >= d_n_m:                                                         # not in N_F
@@ -373,7 +383,8 @@ def guidance_command(pos_ned_m: Vector, vel_ned_mps: Vector,
                      slot: Slot, params: GuidanceParams,
                      nbr_pos_ned_m: np.ndarray | Sequence[Vector] | None = None,
                      nbr_vel_ned_mps: np.ndarray | Sequence[Vector] | None = None,
-                     a_ff_ned_mps2: Vector | None = None) -> GuidanceOutput:
+                     a_ff_ned_mps2: Vector | None = None,
+                     nbr_d_n_m: Sequence[float] | None = None) -> GuidanceOutput:
     """a = sat(a1) + sat(a2) + sat(a3) + sat(a4) (21)-(23), then |a| <= a_total_max.
 
     For the main leader, pass the virtual leader's state (companion.trajectory) and
@@ -391,7 +402,7 @@ def guidance_command(pos_ned_m: Vector, vel_ned_mps: Vector,
         _structure_forming(pos_l, pos, vel_l, slot, p, T),
         _collision_avoidance(pos, () if nbr_pos_ned_m is None else _rows(nbr_pos_ned_m),
                              p.fs_per_s2, p.d_n_m, vel,
-                             None if nbr_vel_ned_mps is None else _rows(nbr_vel_ned_mps)),
+                             None if nbr_vel_ned_mps is None else _rows(nbr_vel_ned_mps), nbr_d_n_m),
     )
     beh = [_saturate(a, p.a_max_mps2[i], p.a_min_mps2[i]) for i, a in enumerate(raw)]
     fx, fy, fz = _ZERO if a_ff_ned_mps2 is None else _vec(a_ff_ned_mps2)

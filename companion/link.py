@@ -185,6 +185,9 @@ class AutopilotLink:
         self.last_time_boot_ms = 0
         self.last_setpoint_ned_mps2: tuple[float, float, float] | None = None   # as sent (float32)
         self.airspeed_mps: float | None = None    # VFR_HUD's: the attitude law's, in a wind
+        # GPS_RAW_INT's h_acc as a 1-sigma error per horizontal axis (h_acc / sqrt 2, h_acc
+        # being the radial 1-sigma), m; 0: not reported. What we publish (VehicleState).
+        self.pos_sigma_m = 0.0
         self._decoders = {
             mav.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
             mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position,
@@ -192,6 +195,7 @@ class AutopilotLink:
             mav.MAVLINK_MSG_ID_COMMAND_ACK: self._command_ack,
             mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
             mav.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
+            mav.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw,
         }
         self._wanted = frozenset(self._decoders)
         # The 50 Hz ones read without pymavlink's message object (messages.mavlink_datagram);
@@ -328,6 +332,12 @@ class AutopilotLink:
         self.last_time_boot_ms = fix.time_boot_ms
         return OwnFix(fix.time_utc_s, fix.time_boot_ms, fix.pos_ned_m, fix.vel_ned_mps,
                       fix.lat_deg, fix.lon_deg, fix.alt_m, rx_perf_s)
+
+    def _gps_raw(self, msg, *_):
+        h_acc = getattr(msg, "h_acc", 0)         # a MAVLink 2 extension: 0 if absent
+        ok = msg.fix_type >= mav.GPS_FIX_TYPE_3D_FIX and 0 < h_acc < 1_000_000
+        self.pos_sigma_m = h_acc / 1000.0 / math.sqrt(2.0) if ok else 0.0
+        return None
 
     def _vfr_hud(self, msg, *_):
         a = float(msg.airspeed)

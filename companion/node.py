@@ -239,7 +239,8 @@ class Node:
                 self.say(f"vehicle left {name} while our setpoints were flowing: someone "
                          f"else chose its mode; not asking for {name} again until the "
                          "autopilot link is re-made")
-        decision = self.controller.update(time_s, fix.pos_ned_m, fix.vel_ned_mps)
+        decision = self.controller.update(time_s, fix.pos_ned_m, fix.vel_ned_mps,
+                                          self.link.pos_sigma_m)
         self.decision = decision
         self.counters["guidance_runs"] += 1
         if self._send_output(decision, fix):
@@ -254,7 +255,7 @@ class Node:
             (pn, pe, pd), (vn, ve, vd) = fix.pos_ned_m, fix.vel_ned_mps
             state = VehicleState(self.sysid, self.seq, time_s, (float(pn), float(pe), float(pd)),
                                  (float(vn), float(ve), float(vd)), fix.lat_deg, fix.lon_deg,
-                                 fix.alt_m)
+                                 fix.alt_m, pos_sigma_m=self.link.pos_sigma_m)
             try:
                 assert self.interest.cell is not None      # placed by update above
                 self.bus.publish_state(state, self.interest.cell)

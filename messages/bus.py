@@ -58,7 +58,7 @@ vel[3]          vel_ned_mps, NED, m/s (float32)                              |v|
 acc[3]          REPURPOSED: float32(pos_ned_m), the high part                see below
 rates[3]        REPURPOSED: float32(pos_ned_m - acc), the low part           see below
 attitude_q[4]   0,0,0,0 (the standard "unknown")                             -
-position_cov[3] 0,0,0 (unknown)                                              -
+position_cov[3] pos_sigma_m^2 (north, east; 0: unknown), 0 (down)           float32
 custom_state    bits 0-31 VehicleState.seq, bits 32-39 STATE_VERSION,        exact
                 bits 40-63 swarm_tag(swarm_id) (CRC-32 of the id, low 24 bits)
 =============== ============================================================ =============
@@ -147,6 +147,7 @@ STATE_VERSION = 2
 STATUS_VERSION = 2
 MAX_POS_M = 1e6
 MAX_SPEED_MPS = 100.0
+MAX_POS_SIGMA_M = 1000.0      # a published position uncertainty beyond this is nonsense
 MIN_UTC_S = 946_684_800.0      # 2000-01-01T00:00:00Z
 MAX_UTC_S = 4_102_444_800.0    # 2100-01-01T00:00:00Z
 MAX_STATUS_BYTES = 4096
@@ -346,6 +347,9 @@ class VehicleState:
     lon_deg: float
     alt_m: float
     valid: bool = True
+    # 1-sigma horizontal position error per axis, m, as the sender's receiver reports it
+    # (GPS_RAW_INT h_acc / sqrt 2); 0: unknown. FOLLOW_TARGET position_cov[0..1] = sigma^2.
+    pos_sigma_m: float = 0.0
 
 
 def _finite(*xs: float) -> bool:
@@ -377,6 +381,10 @@ def _state_problem(s: VehicleState) -> str | None:
         return "lat/lon out of range"
     if abs(s.alt_m) > MAX_POS_M:
         return "alt_m out of range"
+    sigma = s.pos_sigma_m
+    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or \
+            not (math.isfinite(sigma) and 0.0 <= sigma <= MAX_POS_SIGMA_M):
+        return "pos_sigma_m out of range"
     return None
 
 
@@ -401,6 +409,8 @@ def encode_state(state: VehicleState, swarm_id: str, signer: BusSigner | None = 
         wire[_TIMESTAMP], wire[_CUSTOM] = round(state.time_utc_s * 1000.0), custom
         wire[_LAT], wire[_LON], wire[_ALT], wire[_CAPS] = lat, lon, state.alt_m, caps
         wire[_VEL], wire[_ACC], wire[_RATES] = state.vel_ned_mps, hi, lo
+        var = state.pos_sigma_m * state.pos_sigma_m
+        wire[_COV] = (var, var, 0.0)
         return pack_frame(_FT, tuple(wire), state.seq, state.sysid, COMPANION_COMPID)
     mav = mavlink2.MAVLink(None, srcSystem=state.sysid, srcComponent=COMPANION_COMPID)
     mav.seq = state.seq & 0xFF
@@ -411,7 +421,7 @@ def encode_state(state: VehicleState, swarm_id: str, signer: BusSigner | None = 
     msg = mav.follow_target_encode(
         timestamp=round(state.time_utc_s * 1000.0), est_capabilities=caps, lat=lat, lon=lon,
         alt=state.alt_m, vel=list(state.vel_ned_mps), acc=hi, attitude_q=[0.0] * 4, rates=lo,
-        position_cov=[0.0] * 3, custom_state=custom)
+        position_cov=[state.pos_sigma_m ** 2, state.pos_sigma_m ** 2, 0.0], custom_state=custom)
     return bytes(msg.pack(mav))
 
 
@@ -484,10 +494,14 @@ def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None,
     hi, lo, vel = t[_ACC], t[_RATES], t[_VEL]
     if not _finite(t[_ALT], *vel, *hi, *lo, *t[_Q], *t[_COV]) or max(map(abs, lo)) > _MAX_LO_M:
         return None, INVALID
+    cov = t[_COV]
+    if not (0.0 <= cov[0] <= MAX_POS_SIGMA_M ** 2):
+        return None, INVALID
     state = VehicleState(
         sysid=sysid, seq=custom & 0xFFFFFFFF, time_utc_s=t[_TIMESTAMP] / 1000.0,
         pos_ned_m=tuple(map(operator.add, hi, lo)), vel_ned_mps=vel,
-        lat_deg=t[_LAT] / 1e7, lon_deg=t[_LON] / 1e7, alt_m=t[_ALT], valid=caps == _CAP_VALID)
+        lat_deg=t[_LAT] / 1e7, lon_deg=t[_LON] / 1e7, alt_m=t[_ALT], valid=caps == _CAP_VALID,
+        pos_sigma_m=math.sqrt(cov[0]))
     if _state_problem(state):
         return None, INVALID
     if signer is not None:

@@ -33,6 +33,7 @@ forked child builds and writes the tlogs.
 from __future__ import annotations
 
 import json
+import math
 import multiprocessing
 import time
 from dataclasses import dataclass
@@ -243,6 +244,14 @@ class _Lockstep:
             self.own[i] = sup.on_global_position(boot, la, lo, al, vx, vy, vz, t, placed=(
                 pos_l[i], vel_l[i], lat_l[i], lon_l[i], alt_l[i]))
 
+    def _pos_sigma(self, i: int) -> float:
+        """What companion i reads of its receiver's accuracy, as companion.link does from
+        GPS_RAW_INT: h_acc / sqrt 2 with a 3D fix, else 0 (the ideal class reports none)."""
+        nav = self.field.nav
+        if not self.field.modelled or nav.passthrough[i] or nav.fix_type(i) < 3:
+            return 0.0
+        return round(nav.classes[i].h_acc_m * 1000.0) / 1000.0 / math.sqrt(2.0)
+
     def _glitches(self, t: float) -> None:
         """gps_glitch faults: each vehicle's SITL glitch on for its window (sitl.field)."""
         for f in self.glitches:
@@ -280,7 +289,7 @@ class _Lockstep:
             # arithmetic on numpy scalars cost a third of a 101-vehicle run.
             st = VehicleState(s, k + 1, fix.time_utc_s, tuple(fix.pos_ned_m.tolist()),
                               tuple(fix.vel_ned_mps.tolist()), fix.lat_deg, fix.lon_deg, fix.alt_m,
-                              True)
+                              True, self._pos_sigma(i))
             published.append(self.comps.publish(i, st, t))
         return published
 
@@ -314,7 +323,8 @@ class _Lockstep:
         fix = self.own[i]
         if fix is None:
             return
-        a = ctrl.update(fix.time_utc_s, fix.pos_ned_m, fix.vel_ned_mps).accel_ned_mps2
+        a = ctrl.update(fix.time_utc_s, fix.pos_ned_m, fix.vel_ned_mps,
+                        self._pos_sigma(i)).accel_ned_mps2
         vc = self.vehicles[i]
         if self.output_kinds[i] == ATTITUDE:
             att = self.outputs[i].command(a, fix.vel_ned_mps,
