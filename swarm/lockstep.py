@@ -23,6 +23,13 @@ builders) through companion.fix, the companion's own path: WGS-84 to the scenari
 1e-7 deg and cm/s quantisation, UTC from SYSTEM_TIME. Simulated UTC is LOCKSTEP_EPOCH_US
 plus simulated time; the main leader's virtual leader starts at that epoch.
 
+Field conditions (sitl.field, docs/sitl.md), the SITL's own objects: each tick the
+navigation errors are stepped from the plant before the fixes are built, so every
+GLOBAL_POSITION_INT (the fix path above, and the tlogs) is the EKF's estimate, and the
+scenario's wind is set in the plant before each step; where they are modelled the tlogs
+also carry the truth (SIM_STATE) and the receiver's fixes (GPS_RAW_INT). An ``ideal``
+scenario in still air logs exactly what it did before the model existed.
+
 At scale (docs/design.md, "Lockstep at scale"): with no faults and no bus model every
 controller holds the same states (each vehicle's latest at the state rate; the interest
 filter drops only peers too far to change a command), so companion.batch decides them
