@@ -239,7 +239,8 @@ class Node:
                 self.say(f"vehicle left {name} while our setpoints were flowing: someone "
                          f"else chose its mode; not asking for {name} again until the "
                          "autopilot link is re-made")
-        decision = self.controller.update(time_s, fix.pos_ned_m, fix.vel_ned_mps)
+        decision = self.controller.update(time_s, fix.pos_ned_m, fix.vel_ned_mps,
+                                          self.link.pos_sigma_m)
         self.decision = decision
         self.counters["guidance_runs"] += 1
         if self._send_output(decision, fix):
@@ -254,7 +255,7 @@ class Node:
             (pn, pe, pd), (vn, ve, vd) = fix.pos_ned_m, fix.vel_ned_mps
             state = VehicleState(self.sysid, self.seq, time_s, (float(pn), float(pe), float(pd)),
                                  (float(vn), float(ve), float(vd)), fix.lat_deg, fix.lon_deg,
-                                 fix.alt_m)
+                                 fix.alt_m, pos_sigma_m=self.link.pos_sigma_m)
             try:
                 assert self.interest.cell is not None      # placed by update above
                 self.bus.publish_state(state, self.interest.cell)
@@ -270,7 +271,8 @@ class Node:
     def _send_output(self, decision: Decision, fix: OwnFix) -> bool:
         if self.output_kind() == ATTITUDE:
             # The fix's own altitude AMSL sets the air density of the attitude law.
-            att = self.output.command(decision.accel_ned_mps2, fix.vel_ned_mps, fix.alt_m)
+            att = self.output.command(decision.accel_ned_mps2, fix.vel_ned_mps, fix.alt_m,
+                                      self.link.airspeed_mps)
             return self.link.send_attitude(att.roll_rad, att.pitch_rad, att.throttle)
         return self.link.send_setpoint(decision.accel_ned_mps2)
 

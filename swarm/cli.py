@@ -144,6 +144,9 @@ def _parser() -> argparse.ArgumentParser:
     new.add_argument("--side", default="right", choices=("left", "right"), help="echelon's side")
     new.add_argument("--firmware", default="px4", choices=("px4", "ardupilot", "mixed"),
                      help="SITL personality of every vehicle (mixed: B1 and odd sysids ardupilot)")
+    new.add_argument("--gps", default="ideal", choices=("ideal", "rtk", "standard"),
+                     help="every vehicle's GNSS class (default ideal: exact positions, what "
+                          "the guidance alone achieves)")
     new.add_argument("--speed", type=float, default=15.0, help="m/s (default 15)")
     new.add_argument("--alt", type=float, default=100.0, help="m above the origin (default 100)")
     new.add_argument("--start-back", type=float, default=3.0, metavar="M",
@@ -450,7 +453,7 @@ def cmd_new(args) -> int:
     text = scenario_text(args.name, args.shape, args.vehicles, args.spacing, mode=args.mode,
                          az_deg=args.az_deg, side=args.side, firmware=args.firmware,
                          speed_mps=args.speed, alt_m=args.alt, start_back_m=args.start_back,
-                         start_out_m=args.start_out)
+                         start_out_m=args.start_out, gps=args.gps)
     path = Path(args.out) if args.out else Path(f"{args.name}.toml")
     if path.exists() and not args.force:
         raise ConfigError(f"{path}: already exists: expected a new file (or --force)")

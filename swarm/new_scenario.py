@@ -14,7 +14,9 @@ spacing; leader mode has every follower follow B1 at its composed slot. The same
 shape either way. Each follower starts ``start_back_m`` behind and ``start_out_m``
 outside its slot (away from B1's track), level at the trajectory's speed, so a run
 shows the formation forming; the gains are left to the defaults, which fly any of
-these shapes (docs/scenarios.md, "Guidance defaults").
+these shapes (docs/scenarios.md, "Guidance defaults"). The vehicles know their positions
+exactly (``gps = "ideal"``) unless ``gps`` names a receiver class, whose errors then set
+the acceptance bounds written.
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ from messages.config import ConfigError
 SHAPES = ("v", "echelon", "line")
 MODES = ("front", "leader")
 FIRMWARES = ("px4", "ardupilot", "mixed")
+GPS = ("ideal", "rtk", "standard")          # sitl.nav_errors' classes
 D_N_DEFAULT_M = 5.0        # companion.guidance.GuidanceParams.d_n_m
 # The collision radius must stay below the closest two slots (docs/design.md, (19));
 # this much below, or the new file sets d_n_m itself.
@@ -107,7 +110,7 @@ def _vec(v) -> str:
 def scenario_text(name: str, shape: str, n: int, spacing_m: float, *, mode: str = "front",
                   az_deg: float = 20.0, side: str = "right", firmware: str = "px4",
                   speed_mps: float = 15.0, alt_m: float = 100.0, start_back_m: float = 3.0,
-                  start_out_m: float = 2.0, duration_s: float = 60.0) -> str:
+                  start_out_m: float = 2.0, duration_s: float = 60.0, gps: str = "ideal") -> str:
     """The TOML text of the scenario (checked by swarm.scenario.load in the tests)."""
     try:
         check_swarm_id(name)
@@ -116,6 +119,8 @@ def scenario_text(name: str, shape: str, n: int, spacing_m: float, *, mode: str 
                           "(it is the swarm id, a key chunk of the bus)") from None
     if firmware not in FIRMWARES:
         raise ConfigError(f"--firmware {firmware}: expected one of {', '.join(FIRMWARES)}")
+    if gps not in GPS:
+        raise ConfigError(f"--gps {gps}: expected one of {', '.join(GPS)}")
     for flag, v, lo, hi in (("--speed", speed_mps, 11.0, 30.0), ("--alt", alt_m, 20.0, 5000.0),
                             ("--start-back", start_back_m, 0.0, 50.0),
                             ("--start-out", start_out_m, 0.0, 50.0),
@@ -176,6 +181,15 @@ def scenario_text(name: str, shape: str, n: int, spacing_m: float, *, mode: str 
     L += [
         _kv('# slot_frame = "leader_velocity"', 'the paper\'s (8); "leader_path" holds in turns'),
         "",
+        _kv("[navigation]", "what each vehicle knows of its position (docs/sitl.md)"),
+        _kv(f'gps = "{gps}"', '"ideal": exact; "rtk"; "standard": a single-frequency receiver'),
+        _kv("# seed = 0", "the GNSS errors' random draws"),
+        "",
+        _kv("# [environment]", "still air unless set"),
+        "# wind_speed_mps = 5.0",
+        _kv("# wind_from_deg = 90.0", "where it blows from"),
+        _kv('# turbulence = "light"', '"none" | "light" | "moderate" | "severe"'),
+        "",
         "[companion]",
         _kv('# output = "auto"', '"acceleration" | "attitude" | "auto": what the autopilot flies'),
         _kv("# state_rate_hz = 25.0", "own state on the bus"),
@@ -205,15 +219,20 @@ def scenario_text(name: str, shape: str, n: int, spacing_m: float, *, mode: str 
         if fw_of[s.sysid] != "px4":
             L.append(f'firmware = "{fw_of[s.sysid]}"')
         L.append("")
-    L += [
-        _kv("[acceptance]", "formation-swarm run exits 1 when one fails"),
-        _kv("from_s = 30.0", "the steady window: from here to the end"),
-        _kv("distance_tol_m = 0.5", "| |s_LF| - d_e |"),
-        "azimuth_tol_deg = 2.0",
-        "elevation_tol_deg = 2.0",
-        _kv("min_separation_m = 2.0", "any two vehicles, the whole run"),
-        _kv("# slot_tol_m = 0.5", "distance to the slot"),
-        "# settle_max_s = 30.0",
-        "",
-    ]
+    L.append(_kv("[acceptance]", "formation-swarm run exits 1 when one fails"))
+    if gps == "standard":
+        # The bounds paper_v5_field was measured to (true positions; docs/sitl.md): the
+        # relative error of two standard receivers, not the guidance, sets them.
+        L += [_kv("from_s = 40.0", "the steady window: from here to the end"),
+              _kv("slot_tol_m = 7.0", "true slot error, as paper_v5_field (docs/sitl.md)"),
+              _kv("distance_tol_m = 4.0", "| |s_LF| - d_e |, true positions")]
+    else:
+        L += [_kv("from_s = 30.0", "the steady window: from here to the end"),
+              _kv("distance_tol_m = 0.5", "| |s_LF| - d_e |"),
+              "azimuth_tol_deg = 2.0",
+              "elevation_tol_deg = 2.0",
+              _kv("# slot_tol_m = 0.5", "distance to the slot")]
+    L += [_kv("min_separation_m = 2.0", "any two vehicles, the whole run"),
+          "# settle_max_s = 30.0",
+          ""]
     return "\n".join(L)
