@@ -461,9 +461,11 @@ class VehicleControl:
         attitude timeout (ArduPilot)."""
         if self.firmware == ARDUPILOT:
             if self.mode == Mode.ATTITUDE and self._stream_lost(now_s):
-                # Back to the GUIDED circle, where the vehicle is now.
-                pos, _, _, alt = self._state()
-                self.nav.start_loiter((pos[0], pos[1]), alt, mode=mission_exec.GUIDED)
+                # Back to navigating: the GUIDED circle about the point GUIDED was
+                # entered at (ModeGuided::update falls back to calc_nav_roll).
+                if self.nav.mode is None:
+                    pos, _, _, alt = self._state()
+                    self.nav.start_loiter((pos[0], pos[1]), alt, mode=mission_exec.GUIDED)
                 self._nav_on()
                 return (f"GUIDED attitude older than {self.params.setpoint_timeout_s:g} s: "
                         "loitering")

@@ -13,6 +13,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 from sitl_support import all_finite, vehicles
 
+from sitl.modes import Mode
+
 FIXTURES = (vehicles,)      # pytest finds the fixture by this module's name for it
 
 SYSID = 4
@@ -64,10 +66,12 @@ def test_ardupilot_looks_like_arduplane(vehicles):
     p = gcs.wait("PARAM_VALUE", cond=lambda m: m.param_id == "GUIDED_TIMEOUT")
     assert p.param_value == pytest.approx(3.0)
     # Every one of ArduPlane's listed modes is taken; TRAINING (3) is not one we have.
+    # AUTO with no mission ends it at once and changes to RTL, as ArduPlane's
+    # exit_mission_callback does.
     for number in (0, 1, 2, 5, 6, 7, 10, 11, 12):
         assert comp.command(mav.MAV_CMD_DO_SET_MODE, 1, number, target=T).result == \
             mav.MAV_RESULT_ACCEPTED
-        heartbeat_mode(comp, number)
+        heartbeat_mode(comp, RTL if number == 10 else number)
     assert comp.command(mav.MAV_CMD_DO_SET_MODE, 1, 3, target=T).result == mav.MAV_RESULT_DENIED
     # The deprecated SET_MODE message (custom_mode is the number) and MAVLink 2's
     # DO_SET_STANDARD_MODE (safe recovery: RTL; position hold: LOITER).
@@ -77,7 +81,10 @@ def test_ardupilot_looks_like_arduplane(vehicles):
                        target=T)
     assert ack.result == mav.MAV_RESULT_ACCEPTED
     heartbeat_mode(comp, RTL)
-    # Outside GUIDED an attitude is not flown; an acceleration setpoint never is.
+    # Outside GUIDED an attitude is not flown; an acceleration setpoint never is. (In
+    # FBWA with no stick: RTL would bank into its loiter.)
+    assert comp.command(mav.MAV_CMD_DO_SET_MODE, 1, 5, target=T).result == \
+        mav.MAV_RESULT_ACCEPTED
     before = dict(v.endpoints[0].counters)
     comp.setpoint([0.0, 3.0, 0.0], target=T)
     # Refusal notices come at most once a simulated second: send until one says so.
@@ -108,10 +115,11 @@ def test_ardupilot_guided_flies_attitudes_then_levels_after_guided_timeout(vehic
     target = comp.wait("ATTITUDE_TARGET", cond=lambda m: abs(m.q[1] - q_of(30.0, 2.0)[1]) < 1e-4)
     assert target.thrust == pytest.approx(0.25, abs=1e-6)
     roll_reaches(comp, 30.0, keep=lambda: attitude(comp, 30.0))
-    # The stream stops: after GUIDED_TIMEOUT (1 s, simulated) level, held flight, and
-    # still in GUIDED, as ArduPlane does.
+    # The stream stops: after GUIDED_TIMEOUT (1 s, simulated) the vehicle navigates
+    # again (the circle about where GUIDED was entered), still in GUIDED, as ArduPlane
+    # does: the attitude is no longer the one it was sent.
     comp.wait("STATUSTEXT", cond=lambda m: "GUIDED attitude older than 1 s" in m.text)
-    roll_reaches(comp, 0.0, tol_deg=2.0)
+    assert v.endpoints[0].control.mode == Mode.NAV
     assert heartbeat_mode(comp, GUIDED).custom_mode == GUIDED
 
 

@@ -166,7 +166,9 @@ def test_refused_setpoints_are_counted_and_explained(vehicles):
 
 def test_param_set_and_read_round_trip(vehicles):
     v, comp, _ = vehicles(sysid=SYSID)
-    n = len(dataclasses.fields(v.host.fleet.autopilot[0])) + 1     # + COM_OF_LOSS_T
+    # + COM_OF_LOSS_T + PX4's navigation parameters (NAV_ACC_RAD, NPFG_PERIOD, ...)
+    from sitl.params import PX4_NAV_PARAMS
+    n = len(dataclasses.fields(v.host.fleet.autopilot[0])) + 1 + len(PX4_NAV_PARAMS)
     comp.send(mav.MAVLink_param_request_list_message(*T))
     values = {}
     while len(values) < n:

@@ -18,7 +18,9 @@ from sitl.vehicle_logic import ACCEPTED, DENIED, FORCE_DISARM_MAGIC, TEMPORARILY
 
 @pytest.fixture
 def control(autopilot_params):
-    fleet = SimpleNamespace(altitude_m=np.array([123.0]), airspeed_mps=np.array([16.5]))
+    fleet = SimpleNamespace(altitude_m=np.array([123.0]), airspeed_mps=np.array([16.5]),
+                            pos_ned_m=np.array([[0.0, 0.0, -123.0]]),
+                            vel_ned_mps=np.array([[16.5, 0.0, 0.0]]))
     cmd = SimpleNamespace(mode=np.zeros(1, np.int8), armed=np.ones(1, bool),
                           accel_ned_mps2=np.zeros((1, 3)), hold_alt_m=np.array([100.0]),
                           hold_speed_mps=np.array([15.0]))
@@ -55,7 +57,8 @@ def test_a_sped_up_sitl_catching_up_does_not_fail_safe_on_setpoints_in_flight(co
 
 def test_mode_numbers(control):
     assert control.set_mode(0, 4, 3, 0.0)[0] == DENIED          # custom-mode flag missing
-    assert control.set_mode(1, 4, 4, 0.0)[0] == DENIED          # AUTO/MISSION: not here
+    # AUTO/MISSION with no mission: commander refuses the switch for now.
+    assert control.set_mode(1, 4, 4, 0.0)[0] == TEMPORARILY_REJECTED
     assert control.set_mode(1 | 128, 4, 3, 0.0)[0] == ACCEPTED  # MAVSDK's stop(): hold
     assert control.set_mode(math.nan, 4, 3, 0.0)[0] == DENIED
 
