@@ -219,9 +219,15 @@ def heartbeat(v: VehicleView):
                                          state, 3)
 
 
+# No fence here: not present, not enabled, and not failed. ArduPilot sets the health bit
+# of a fence that has not failed (GCS_Common update_sensor_status_flags), and MAVProxy's
+# fence module reads a clear health bit as "fence breach".
+_HEALTH = _SENSORS | mav.MAV_SYS_STATUS_GEOFENCE
+
+
 def sys_status(v: VehicleView):
     drop = 0 if v.rx_total == 0 else 10000.0 * v.rx_errors / v.rx_total
-    return mav.MAVLink_sys_status_message(_SENSORS, _SENSORS, _SENSORS, 100, 12600, -1, -1,
+    return mav.MAVLink_sys_status_message(_SENSORS, _SENSORS, _HEALTH, 100, 12600, -1, -1,
                                           _u16(drop), _u16(v.rx_errors), 0, 0, 0, 0)
 
 

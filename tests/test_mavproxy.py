@@ -30,11 +30,11 @@ MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
 class MavProxy:
     """mavproxy.py as a child process: commands on stdin, its output lines in a queue."""
 
-    def __init__(self, port: int, cwd: Path):
+    def __init__(self, port: int, cwd: Path, modules: str = "mode,param,arm,cmdlong,misc"):
         self.proc = subprocess.Popen(
             [sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{port}", "--no-state",
              f"--target-system={SYSID}", "--default-modules=",
-             "--load-module=mode,param,arm,cmdlong,misc"],
+             f"--load-module={modules}"],
             cwd=cwd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             text=True, bufsize=1)
         self.lines: queue.Queue[str] = queue.Queue()
@@ -62,6 +62,14 @@ class MavProxy:
                 return line
         raise AssertionError(f"MAVProxy printed no {pattern!r} in {timeout_s} s; "
                              f"last lines: {self.seen[-15:]}")
+
+    def drain(self) -> list[str]:
+        """Every line printed so far and not yet read (kept in ``seen``)."""
+        while True:
+            try:
+                self.seen.append(self.lines.get_nowait())
+            except queue.Empty:
+                return self.seen
 
     def close(self) -> None:
         self.proc.kill()
