@@ -105,6 +105,8 @@ class Navigator:
         return self.origin.alt_amsl_m - self.home_ned[2]
 
     def loiter_radius(self, item_radius: float = 0.0) -> tuple[float, int]:
+        if not math.isfinite(item_radius):
+            item_radius = 0.0
         r = item_radius if item_radius else (self.p("WP_LOITER_RAD") if self.ardupilot
                                              else self.p("NAV_LOITER_RAD"))
         return max(abs(r), 1.0), (-1 if r < 0 else 1)

@@ -250,8 +250,9 @@ class MissionProtocol:
             return mi.UNSUPPORTED
         if positional and it.frame not in mi.POSITION_FRAMES:
             return mi.UNSUPPORTED_FRAME
-        if not all(math.isfinite(v) for v in (it.param1, it.param2, it.param3, it.param4, it.z)):
-            return mi.INVALID
+        # NaN params mean "unchanged" (MAVSDK sends a NaN yaw); a NaN altitude is no item.
+        if not math.isfinite(it.z):
+            return mav.MAV_MISSION_INVALID_PARAM7
         return mi.ACCEPTED
 
     # -- the state machine ----------------------------------------------------------------

@@ -150,3 +150,25 @@ class FlightLog:
                 return
         raise AssertionError(f"flight not done in {timeout_s} s: reached {self.reached}, "
                              f"texts {self.texts[-8:]}")
+
+
+def circles_home(client, radius_m: float, rel_alt_m: float, speedup: float,
+                 within_sim_s: float = 120.0) -> None:
+    """On a circle of ``radius_m`` (within 5 m) about home at ``rel_alt_m`` (within 5 m)
+    for 10 s of the vehicle's clock, within ``within_sim_s`` simulated seconds."""
+    ok_since = t0 = None
+    deadline = time.monotonic() + within_sim_s / speedup * 3 + 10.0
+    while time.monotonic() < deadline:
+        for m in client.recv(0.2):
+            if m.get_type() != "GLOBAL_POSITION_INT":
+                continue
+            t = m.time_boot_ms / 1000.0
+            t0 = t if t0 is None else t0
+            n, e = ne_of(m.lat / 1e7, m.lon / 1e7)
+            good = (abs(math.hypot(n, e) - radius_m) < 5.0
+                    and abs(m.relative_alt / 1000.0 - rel_alt_m) < 5.0)
+            ok_since = (ok_since or t) if good else None
+            if ok_since is not None and t - ok_since >= 10.0:
+                return
+            assert t - t0 < within_sim_s, f"not circling home within {within_sim_s} s"
+    raise AssertionError("no circle about home")

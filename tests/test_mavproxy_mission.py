@@ -7,13 +7,11 @@ the end of the mission in RTL (ArduPlane's rule), and ``mode RTL`` circling home
 WP_LOITER_RAD (60 m)."""
 from __future__ import annotations
 
-import math
 import re
 import shutil
-import time
 
 import pytest
-from mission_support import FlightLog, latlon, leg_errors, ne_of
+from mission_support import FlightLog, circles_home, latlon, leg_errors
 from pymavlink.dialects.v20 import common as mav
 from sitl_support import Client, ThreadedVehicles, one_vehicle
 from test_mavproxy import MAVPROXY, SYSID, MavProxy, _free_udp_port
@@ -95,33 +93,13 @@ def test_mavproxy_loads_lists_and_flies_a_mission(tmp_path):
         watcher.wait("HEARTBEAT", 5.0, cond=lambda m: m.custom_mode == LOITER)
         mp.send("mode RTL")
         watcher.wait("HEARTBEAT", 5.0, cond=lambda m: m.custom_mode == RTL)
-        _circles_home(watcher, 60.0, 100.0)
+        circles_home(watcher, 60.0, 100.0, SPEEDUP)
     finally:
         mp.close()
         vehicle.stop()
         watcher.close()
 
 
-def _circles_home(watcher, radius_m: float, rel_alt_m: float, sim_s: float = 40.0) -> None:
-    """Within ``sim_s`` of simulated time the vehicle is on a circle of ``radius_m`` about
-    home (distance within 5 m for a full 10 s of the vehicle's clock) at ``rel_alt_m``."""
-    ok_since = None
-    t0 = None
-    deadline = time.monotonic() + sim_s / SPEEDUP * 3 + 10.0
-    while time.monotonic() < deadline:
-        for m in watcher.recv(0.2):
-            if m.get_type() != "GLOBAL_POSITION_INT":
-                continue
-            t = m.time_boot_ms / 1000.0
-            t0 = t if t0 is None else t0
-            n, e = ne_of(m.lat / 1e7, m.lon / 1e7)
-            good = abs(math.hypot(n, e) - radius_m) < 5.0 and \
-                abs(m.relative_alt / 1000.0 - rel_alt_m) < 5.0
-            ok_since = (ok_since or t) if good else None
-            if ok_since is not None and t - ok_since >= 10.0:
-                return
-            assert t - t0 < sim_s + 60.0, "not circling home"
-    raise AssertionError("no circle about home")
 
 
 def test_mavproxy_sees_no_fence_breach(tmp_path):
