@@ -44,12 +44,14 @@ ARDUPLANE_DEFAULTS = {"WP_RADIUS": 90.0, "WP_LOITER_RAD": 60.0, "RTL_RADIUS": 0.
                       "NAVL1_PERIOD": 17.0, "NAVL1_DAMPING": 0.75, "LIM_ROLL_CD": 4500.0,
                       "ALT_HOLD_RTL": 10000.0, "AIRSPEED_CRUISE": 15.0, "AIRSPEED_MIN": 9.0,
                       "AIRSPEED_MAX": 22.0, "TECS_CLMB_MAX": 5.0, "TECS_SINK_MAX": 5.0,
-                      "TECS_TIME_CONST": 5.0}
+                      "TECS_TIME_CONST": 5.0, "LIM_PITCH_MAX": 2000.0, "LIM_PITCH_MIN": -2500.0,
+                      "THR_FAILSAFE": 1.0, "FS_SHORT_TIMEOUT": 1.5, "FS_LONG_TIMEOUT": 5.0}
 PX4_DEFAULTS = {"NAV_ACC_RAD": 10.0, "NAV_LOITER_RAD": 80.0, "NPFG_PERIOD": 10.0,
                 "NPFG_DAMPING": 0.7, "NPFG_SW_DST_MLT": 0.32, "FW_R_LIM": 50.0,
                 "RTL_RETURN_ALT": 60.0, "FW_AIRSPD_TRIM": 15.0, "FW_AIRSPD_MIN": 10.0,
                 "FW_AIRSPD_MAX": 20.0, "FW_T_CLMB_MAX": 5.0, "FW_T_SINK_MAX": 5.0,
-                "FW_T_ALT_TC": 5.0}
+                "FW_T_ALT_TC": 5.0, "FW_P_LIM_MAX": 30.0, "FW_P_LIM_MIN": -30.0,
+                "COM_RC_LOSS_T": 0.5, "NAV_RCL_ACT": 2.0}
 
 
 @dataclass

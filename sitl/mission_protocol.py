@@ -46,6 +46,7 @@ import math
 import struct
 import zlib
 from dataclasses import dataclass, replace
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -95,9 +96,13 @@ class _Ext:
     fmt = ""
     extra: tuple = ()
 
-    def pack(self, mav_, force_mavlink1=False):  # noqa: D401 - pymavlink's signature
-        return self._pack(mav_, self.crc_extra, struct.pack(self.fmt, *self._wire()),
-                          force_mavlink1=force_mavlink1)
+    def _wire(self) -> tuple:
+        raise NotImplementedError
+
+    def pack(self, mav_, force_mavlink1=False):
+        msg: Any = self                  # a pymavlink message (the subclasses' other base)
+        return msg._pack(mav_, msg.crc_extra, struct.pack(self.fmt, *self._wire()),
+                         force_mavlink1=force_mavlink1)
 
 
 class MissionCurrent(_Ext, mav.MAVLink_mission_current_message):

@@ -35,7 +35,10 @@ from pymavlink.dialects.v20 import common as mav
 
 from messages.frames import ned_to_geodetic
 from messages.mavlink_profile import (
+    ALTCTL_MODE,
     ARDUPLANE_MODE_AUTO,
+    ARDUPLANE_MODE_CIRCLE,
+    ARDUPLANE_MODE_FBWA,
     ARDUPLANE_MODE_GUIDED,
     ARDUPLANE_MODE_LOITER,
     ARDUPLANE_MODE_RTL,
@@ -46,19 +49,22 @@ from messages.mavlink_profile import (
     HOLD_MODE,
     MISSION_MODE,
     OFFBOARD_MODE,
+    PX4_MAIN_MODE_ALTCTL,
     PX4_MAIN_MODE_AUTO,
     PX4_MAIN_MODE_OFFBOARD,
+    PX4_MAIN_MODE_STABILIZED,
     PX4_SUB_MODE_AUTO_LOITER,
     PX4_SUB_MODE_AUTO_MISSION,
     PX4_SUB_MODE_AUTO_RTL,
     RTL_MODE,
+    STABILIZED_MODE,
     Px4Mode,
     accel_refusal,
     encode_px4_custom_mode,
     validate_attitude_target,
     validate_setpoint,
 )
-from sitl import mission_exec
+from sitl import mission_exec, pilot
 from sitl.mission_protocol import MissionProtocol
 from sitl.modes import Mode
 
@@ -101,6 +107,11 @@ class VehicleControl:
         # the endpoint sends them, the lockstep runner may read them.
         self.texts: list[str] = []
         self.reached: list[int] = []
+        self._stick: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._stick_s: float | None = None
+        self._stick_wall_s: float | None = None
+        self._fs_stage = 0            # ArduPlane RC failsafe: 0 none, 1 short, 2 long
+        self._alt_hold_m: float | None = None
         self.last_setpoint_s: float | None = None
         # A sped-up SITL that fell behind catches up by stepping back to back: simulated
         # time then races ahead of the companions, whose setpoints are still on their way
@@ -177,12 +188,20 @@ class VehicleControl:
         self._wall_clock, self._speedup = clock, float(speedup)
 
     def _stream_lost(self, now_s: float) -> bool:
-        if self.setpoint_live(now_s):
-            return False
-        if self._wall_clock is None or self.last_setpoint_wall_s is None:
+        if self.last_setpoint_s is None:
             return True
-        wall_age_s = self._wall_clock() - self.last_setpoint_wall_s
-        return wall_age_s * self._speedup > self.params.setpoint_timeout_s
+        return self._lost(self.last_setpoint_s, self.last_setpoint_wall_s, now_s,
+                          self.params.setpoint_timeout_s)
+
+    def _lost(self, last_s: float, last_wall_s: float | None, now_s: float,
+              timeout_s: float) -> bool:
+        """A stream silent for longer than ``timeout_s`` in simulated time and, when the
+        wall clock is watched, on the wall clock times the speedup too."""
+        if now_s - last_s <= timeout_s:
+            return False
+        if self._wall_clock is None or last_wall_s is None:
+            return True
+        return (self._wall_clock() - last_wall_s) * self._speedup > timeout_s
 
     def _setpoint_taken(self, now_s: float) -> None:
         self.last_setpoint_s = now_s
@@ -277,6 +296,14 @@ class VehicleControl:
         if main == PX4_MAIN_MODE_AUTO and sub == PX4_SUB_MODE_AUTO_RTL:
             self.start_rtl()
             return ACCEPTED, None
+        if main in (PX4_MAIN_MODE_STABILIZED, PX4_MAIN_MODE_ALTCTL):
+            if self._stick_lost(now_s, self.nav.p("COM_RC_LOSS_T")):
+                return TEMPORARILY_REJECTED, "Manual control lost: mode not available"
+            self.nav.stop()
+            self.px4_mode = STABILIZED_MODE if main == PX4_MAIN_MODE_STABILIZED else ALTCTL_MODE
+            self._alt_hold_m = None
+            self._pilot_step(now_s)
+            return ACCEPTED, None
         if main == PX4_MAIN_MODE_OFFBOARD:
             if not self.setpoint_live(now_s):
                 return TEMPORARILY_REJECTED, "Offboard refused: no setpoint stream"
@@ -327,9 +354,102 @@ class VehicleControl:
         return self.start_mission(now_s)
 
     def manual_control(self, msg, now_s: float) -> None:
-        """MANUAL_CONTROL (a ground station's virtual joystick)."""
-        self._stick = (msg.x, msg.y, msg.z, msg.r)
+        """MANUAL_CONTROL (a ground station's virtual joystick): the sticks, flown in
+        FBWA (ArduPlane) and Stabilized / Altitude (PX4)."""
+        self.take_sticks(msg.x, msg.y, msg.z, msg.r, now_s)
+
+    def take_sticks(self, x: float, y: float, z: float, r: float, now_s: float) -> None:
+        """The sticks from any transport (the lockstep runner may call this directly)."""
+        self._stick = (float(x), float(y), float(z), float(r))
         self._stick_s = now_s
+        self._stick_wall_s = self._wall_clock() if self._wall_clock is not None else None
+
+    @property
+    def stick_mode(self) -> str | None:
+        """The mode that flies the sticks now, if any."""
+        if self.firmware == ARDUPILOT:
+            return "fbwa" if self.ap_mode == ARDUPLANE_MODE_FBWA else None
+        if self.px4_mode == STABILIZED_MODE:
+            return "stabilized"
+        return "altitude" if self.px4_mode == ALTCTL_MODE else None
+
+    def _stick_lost(self, now_s: float, timeout_s: float) -> bool:
+        return self._stick_s is None or self._lost(self._stick_s, self._stick_wall_s, now_s,
+                                                   timeout_s)
+
+    def _pilot_step(self, now_s: float) -> str | None:
+        """Fly the sticks in a stick mode; the RC failsafe when they stop."""
+        p = self.nav.p
+        if self._stick_s is None:
+            return None
+        if self.firmware == ARDUPILOT:
+            if p("THR_FAILSAFE") == 0 or (self.stick_mode is None and self._fs_stage == 0):
+                pass
+            elif self._stick_lost(now_s, p("FS_LONG_TIMEOUT")) and self._fs_stage < 2:
+                self._fs_stage = 2
+                self.start_rtl()
+                return "Failsafe. Long event on: type=2/reason=3"
+            elif self._stick_lost(now_s, p("FS_SHORT_TIMEOUT")) and self._fs_stage == 0:
+                self._fs_stage = 1
+                pos, _, _, alt = self._state()
+                self.nav.start_loiter((pos[0], pos[1]), alt)
+                self._nav_on(ap_mode=ARDUPLANE_MODE_CIRCLE)
+                return "Failsafe. Short event on: type=1/reason=3"
+            elif self._fs_stage == 2 and not self._stick_lost(now_s, p("FS_SHORT_TIMEOUT")):
+                self._fs_stage = 0        # the RC is back; RTL stays until the pilot changes
+            elif self._fs_stage == 1 and not self._stick_lost(now_s, p("FS_SHORT_TIMEOUT")):
+                self._fs_stage = 0
+                self.nav.stop()
+                self.ap_mode = ARDUPLANE_MODE_FBWA
+                return "Failsafe. Short event off: reason=3"
+        elif self.stick_mode is not None and self._stick_lost(now_s, p("COM_RC_LOSS_T")):
+            if int(p("NAV_RCL_ACT")) == 2:
+                self.start_rtl()
+                return "Failsafe activated: manual control lost, Return"
+            self.px4_loiter_here()
+            return "Failsafe activated: manual control lost, Hold"
+        mode = self.stick_mode
+        if mode is None or self._stick_lost(now_s, 0.5 if self.firmware == PX4 else 1.0):
+            return None
+        x, y, z, _ = self._stick
+        i = self.i
+        if mode == "altitude":
+            self._altitude_mode(now_s, x, y, z)
+            return None
+        if self.firmware == ARDUPILOT:
+            att = pilot.attitude_from_sticks(x, y, z, p("LIM_ROLL_CD") / 100.0,
+                                             p("LIM_PITCH_MAX") / 100.0, p("LIM_PITCH_MIN") / 100.0)
+        else:
+            att = pilot.attitude_from_sticks(x, y, z, p("FW_R_LIM"), p("FW_P_LIM_MAX"),
+                                             p("FW_P_LIM_MIN"))
+        row = self.cmd.attitude[i]
+        row[0], row[1], row[2] = att
+        self.cmd.mode[i] = Mode.ATTITUDE
+        return None
+
+    def _altitude_mode(self, now_s: float, x: float, y: float, z: float) -> None:
+        from sitl import navigation
+        p = self.nav.p
+        pos, vel, airspeed, alt = self._state()
+        climb_dem, speed_dem = pilot.altitude_mode_targets(
+            x, z, p("FW_T_CLMB_MAX"), p("FW_T_SINK_MAX"), p("FW_AIRSPD_MIN"),
+            p("FW_AIRSPD_TRIM"), p("FW_AIRSPD_MAX"))
+        sh = self.nav.speed_height()
+        if abs(climb_dem) < 1e-6:
+            if self._alt_hold_m is None:
+                self._alt_hold_m = alt
+            up = navigation.vertical_accel(alt, -vel[2], self._alt_hold_m, sh)
+        else:
+            self._alt_hold_m = None
+            up = min(max((climb_dem + vel[2]) / (0.2 * sh.time_const_s), -sh.accel_max_mps2),
+                     sh.accel_max_mps2)
+        roll = pilot.attitude_from_sticks(x, y, z, p("FW_R_LIM"), 0.0, 0.0)[0]
+        lateral = navigation.G * math.tan(roll)
+        a = navigation.accel_command(vel, lateral, up, navigation.along_accel(airspeed, speed_dem, sh),
+                                     self.nav.bank_limit_rad())
+        row = self.cmd.accel_ned_mps2[self.i]
+        row[0], row[1], row[2] = a
+        self.cmd.mode[self.i] = Mode.NAV
 
     def start_rtl(self) -> None:
         pos, _, _, alt = self._state()
@@ -427,9 +547,10 @@ class VehicleControl:
         if number == ARDUPLANE_MODE_RTL:
             self.start_rtl()
             return ACCEPTED, None
-        if number == ARDUPLANE_MODE_LOITER or number == ARDUPLANE_MODE_GUIDED:
-            # Both circle where they were entered (ModeLoiter, ModeGuided::_enter);
-            # GUIDED flies a live attitude target over that.
+        if number in (ARDUPLANE_MODE_LOITER, ARDUPLANE_MODE_GUIDED, ARDUPLANE_MODE_CIRCLE):
+            # All circle where they were entered (ModeLoiter, ModeGuided::_enter; CIRCLE
+            # banks gently without a position, a loiter here); GUIDED flies a live
+            # attitude target over that.
             pos, _, _, alt = self._state()
             self.nav.start_loiter((pos[0], pos[1]), alt,
                                   mode=mission_exec.GUIDED if number == ARDUPLANE_MODE_GUIDED
@@ -459,8 +580,12 @@ class VehicleControl:
     def tick(self, now_s: float) -> str | None:
         """Once per physics step, before it: the offboard loss watchdog (PX4), the GUIDED
         attitude timeout (ArduPilot)."""
+        text = self._pilot_step(now_s)
+        if text is not None:
+            return text
         if self.firmware == ARDUPILOT:
-            if self.mode == Mode.ATTITUDE and self._stream_lost(now_s):
+            if (self.mode == Mode.ATTITUDE and self.ap_mode == ARDUPLANE_MODE_GUIDED
+                    and self._stream_lost(now_s)):
                 # Back to navigating: the GUIDED circle about the point GUIDED was
                 # entered at (ModeGuided::update falls back to calc_nav_roll).
                 if self.nav.mode is None:
