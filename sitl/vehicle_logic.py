@@ -8,9 +8,13 @@ times out exactly like a real-time one.
 PX4 rules kept:
 - OFFBOARD needs a live setpoint stream to be entered (TEMPORARILY_REJECTED otherwise,
   as commander answers a mode switch it refuses) and falls back to hold when the stream
-  has been silent for longer than COM_OF_LOSS_T.
+  has been silent for longer than COM_OF_LOSS_T (the wings-level hold, Mode.HOLD).
 - Disarming in the air is DENIED unless forced (param2 = 21196).
-- Hold (AUTO/LOITER) captures the current altitude and airspeed on entry.
+- Hold (AUTO/LOITER) entered by a mode change circles where it was entered at
+  NAV_LOITER_RAD; Mission (AUTO/MISSION) flies the stored mission (TEMPORARILY_REJECTED
+  with none); Return (AUTO/RTL) flies home (sitl.mission_exec).
+- Stabilized and Altitude fly MANUAL_CONTROL's sticks (sitl.pilot) and need them live
+  to be entered; their loss for COM_RC_LOSS_T is NAV_RCL_ACT (Return).
 - OFFBOARD flies the kind of setpoint that came last: an acceleration
   (SET_POSITION_TARGET_LOCAL_NED, our BTT autopilot) or an attitude (SET_ATTITUDE_TARGET,
   as PX4 fixed-wing flies it); either keeps the stream live.
@@ -18,14 +22,20 @@ PX4 rules kept:
 The ``ardupilot`` personality is an ArduPlane as a client sees it (ArduPlane/
 GCS_Mavlink.cpp, mode.h):
 - its own custom_mode numbers (messages.mavlink_profile.ARDUPLANE_MODES); every one is
-  accepted. With no RC, mission or rally points here, every mode but GUIDED flies the
-  hold (wings level, altitude and airspeed held), which is what LOITER and RTL look like
-  from far enough away.
+  accepted. AUTO flies the mission (with none it ends at once in RTL, as ArduPlane's
+  exit_mission_callback), RTL flies home, LOITER, CIRCLE and GUIDED circle where they
+  were entered, FBWA flies MANUAL_CONTROL's sticks (with the short and long RC
+  failsafes); the other modes fly the wings-level hold.
 - GUIDED flies SET_ATTITUDE_TARGET; one that is older than GUIDED_TIMEOUT (default 3 s)
-  is dropped and the vehicle flies level, held flight, still in GUIDED. GUIDED needs no
-  stream to be entered.
+  is dropped and the vehicle navigates again (its GUIDED circle), still in GUIDED.
+  GUIDED needs no stream to be entered; DO_REPOSITION and a MISSION_ITEM with
+  current = 2 move its circle.
 - SET_ATTITUDE_TARGET outside GUIDED, and acceleration-only setpoints in any mode, are
   not flown (ArduPlane ignores them; we count them).
+
+The lockstep runner drives missions through the same object: ``VehicleControl(...,
+origin=spec.origin, home_ned_m=v.home_ned_m)``, ``vc.mission.load(items)`` (ArduPlane's
+with item 0 = home), ``vc.start_mission(t)``; each ``vc.tick(t)`` then flies it.
 """
 from __future__ import annotations
 
