@@ -54,6 +54,11 @@ PX4_DEFAULTS = {"NAV_ACC_RAD": 10.0, "NAV_LOITER_RAD": 80.0, "NPFG_PERIOD": 10.0
                 "COM_RC_LOSS_T": 0.5, "NAV_RCL_ACT": 2.0}
 
 
+def _int(v: float, default: int = 0) -> int:
+    """An item's parameter as an integer; NaN, Inf or absurd: ``default``."""
+    return int(v) if math.isfinite(v) and abs(v) < 2**31 else default
+
+
 @dataclass
 class Goal:
     """What is flown now: a line a->b, or a circle; at ``alt`` (AMSL), ``speed`` (m/s)."""
@@ -194,7 +199,7 @@ class Navigator:
                 self._do_jump(it)
                 continue
             if it.command == mi.DO_CHANGE_SPEED:
-                if int(it.param1) == mi.SPEED_TYPE_AIRSPEED and it.param2 > 0:
+                if _int(it.param1) == mi.SPEED_TYPE_AIRSPEED and it.param2 > 0:
                     lo, hi = ((self.p("AIRSPEED_MIN"), self.p("AIRSPEED_MAX")) if self.ardupilot
                               else (self.p("FW_AIRSPD_MIN"), self.p("FW_AIRSPD_MAX")))
                     self._speed = min(max(it.param2, lo), hi)
@@ -227,7 +232,7 @@ class Navigator:
 
     def _do_jump(self, it: MissionItem) -> None:
         proto = self.protocol
-        target, repeats = int(it.param1), int(it.param2)
+        target, repeats = _int(it.param1, -1), _int(it.param2, 0)
         left = self._jumps.get(it.seq, repeats)
         if (left > 0 or repeats < 0) and proto.first_seq <= target < proto.count:
             if repeats >= 0:

@@ -242,6 +242,8 @@ class MissionProtocol:
     def _check_item(self, it: MissionItem) -> int:
         """The MAV_MISSION_RESULT a firmware gives an item it parses."""
         positional = it.command in _POSITION_COMMANDS
+        if positional and not math.isfinite(it.z):
+            return mav.MAV_MISSION_INVALID_PARAM7
         if self.ardupilot:
             if positional or it.frame in mi.POSITION_FRAMES:
                 if it.frame not in mi.POSITION_FRAMES | {mi.FRAME_MISSION} and positional:
@@ -255,9 +257,7 @@ class MissionProtocol:
             return mi.UNSUPPORTED
         if positional and it.frame not in mi.POSITION_FRAMES:
             return mi.UNSUPPORTED_FRAME
-        # NaN params mean "unchanged" (MAVSDK sends a NaN yaw); a NaN altitude is no item.
-        if not math.isfinite(it.z):
-            return mav.MAV_MISSION_INVALID_PARAM7
+        # NaN params mean "unchanged" (MAVSDK sends a NaN yaw): taken.
         return mi.ACCEPTED
 
     # -- the state machine ----------------------------------------------------------------

@@ -39,6 +39,7 @@ with item 0 = home), ``vc.start_mission(t)``; each ``vc.tick(t)`` then flies it.
 """
 from __future__ import annotations
 
+import logging
 import math
 
 from pymavlink.dialects.v20 import common as mav
@@ -77,6 +78,8 @@ from messages.mavlink_profile import (
 from sitl import mission_exec, pilot
 from sitl.mission_protocol import MissionProtocol
 from sitl.modes import Mode
+
+log = logging.getLogger(__name__)
 
 PX4, ARDUPILOT = "px4", "ardupilot"
 FIRMWARES = (PX4, ARDUPILOT)
@@ -515,7 +518,19 @@ class VehicleControl:
         if force:
             self.nav._next_s = -1e9
         pos, vel, airspeed, alt = self._state()
-        a = self.nav.update(now_s, pos, vel, airspeed, alt)
+        try:
+            a = self.nav.update(now_s, pos, vel, airspeed, alt)
+        except (ArithmeticError, ValueError, IndexError):
+            # A mission the checks let through and the navigator can't fly: never stop
+            # the host for it; the vehicle flies the wings-level hold and says so.
+            log.exception("vehicle %d: navigation failed", self.i)
+            self.enter_hold()
+            self.texts.append("Navigation error: holding")
+            return
+        if a is not None and not all(math.isfinite(v) for v in a):
+            self.enter_hold()
+            self.texts.append("Navigation error: holding")
+            return
         ev = self.nav.take_events()
         self.texts.extend(ev.text)
         self.reached.extend(ev.reached)

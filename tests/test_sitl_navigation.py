@@ -184,3 +184,18 @@ def test_px4_ends_in_a_loiter_and_reposition_moves_it(flight):
     f.run(150.0)
     d = [math.hypot(n, e - 300.0) for n, e, _ in f.track[-200:]]
     assert max(abs(x - 80.0) for x in d) < 4.0
+
+
+def test_hostile_item_parameters_fly_without_a_nan(flight):
+    # What the protocol lets through (ArduPlane stores any command and parameter): a
+    # DO_JUMP to NaN, an infinite speed, a NaN loiter radius and time.
+    nan, inf = float("nan"), float("inf")
+    f = flight("ardupilot")
+    f.vc.mission.load(renumber([item(0), item(0, JUMP, frame=mav.MAV_FRAME_MISSION, p1=nan, p2=inf),
+                                item(0, SPEED, frame=mav.MAV_FRAME_MISSION, p1=nan, p2=inf),
+                                item(0, TIME, n=300, p1=nan, p3=nan)]))
+    f.vc.start_mission(0.0)
+    f.run(60.0)
+    assert np.isfinite(f.cmd.accel_ned_mps2).all() and np.isfinite(f.fleet.x).all()
+    d = [math.hypot(n - 300.0, e) for n, e, _ in f.track[-100:]]
+    assert max(abs(x - 60.0) for x in d) < 10.0      # the NaN radius is WP_LOITER_RAD
