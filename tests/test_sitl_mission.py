@@ -139,6 +139,7 @@ def _with(it, **kw):
 def test_arduplane_re_requests_every_second_and_cancels_after_8_s(vehicles):
     v, comp, gcs = vehicles(speedup=8.0, sysid=SYSID, firmware="ardupilot")
     seen: list = []
+    comp.wait("ATTITUDE", 2.0, collect=seen)          # the clock before the first request
     comp.send(mav.MAVLink_mission_count_message(*T, 3, 0))
     ack = comp.wait("MISSION_ACK", 5.0, collect=seen)
     assert ack.type == mav.MAV_MISSION_OPERATION_CANCELLED
@@ -210,6 +211,11 @@ def test_set_current_and_capabilities(vehicles):
         mav.MAV_RESULT_DENIED
     comp.send(mav.MAVLink_mission_set_current_message(*T, 9))
     comp.wait("STATUSTEXT", cond=lambda m: "Not in list" in m.text)
+    # MISSION_START from item 2: Mission mode (PX4 main 4, sub 4), MISSION_CURRENT 2.
+    assert comp.command(mav.MAV_CMD_MISSION_START, 2, target=T).result == mav.MAV_RESULT_ACCEPTED
+    comp.wait("HEARTBEAT", 5.0, cond=lambda m: m.custom_mode == (4 << 16) | (4 << 24))
+    cur = comp.wait("MISSION_CURRENT", 5.0, cond=lambda m: m.seq == 2)
+    assert (cur.mission_state, cur.mission_mode) == (mav.MISSION_STATE_ACTIVE, 1)
     comp.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, target=T)
     caps = comp.wait("AUTOPILOT_VERSION").capabilities
     assert caps & mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT

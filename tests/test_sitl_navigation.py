@@ -199,3 +199,16 @@ def test_hostile_item_parameters_fly_without_a_nan(flight):
     assert np.isfinite(f.cmd.accel_ned_mps2).all() and np.isfinite(f.fleet.x).all()
     d = [math.hypot(n - 300.0, e) for n, e, _ in f.track[-100:]]
     assert max(abs(x - 60.0) for x in d) < 10.0      # the NaN radius is WP_LOITER_RAD
+
+
+def test_arduplane_guided_circles_its_entry_point_and_moves_to_a_guided_target(flight):
+    f = flight("ardupilot")
+    assert f.vc.set_mode(1, 15, 0, 0.0)[0] == mav.MAV_RESULT_ACCEPTED       # GUIDED
+    f.run(60.0)
+    d = [math.hypot(n, e) for n, e, _ in f.track[-100:]]       # entered at (0, 0)
+    assert max(abs(x - 60.0) for x in d) < 5.0
+    # "Fly here": a MISSION_ITEM with current = 2 moves the circle.
+    assert f.vc.guided_position(item(0, n=400, e=200, current=2))
+    f.run(120.0)
+    d = [math.hypot(n - 400.0, e - 200.0) for n, e, _ in f.track[-100:]]
+    assert max(abs(x - 60.0) for x in d) < 5.0

@@ -30,7 +30,6 @@ class Pilot:
         self.c = client
         self.next_s = 0.0
         self.yaw0 = None
-        self.max_roll = 0.0
         self.heading = 0.0
         self.alts: list[float] = []
 
@@ -46,7 +45,6 @@ class Pilot:
                     yaw = math.degrees(m.yaw)
                     self.yaw0 = yaw if self.yaw0 is None else self.yaw0
                     self.heading = _wrap_deg(yaw - self.yaw0)
-                    self.max_roll = max(self.max_roll, abs(math.degrees(m.roll)))
                     if until(self, m):
                         return m
                 elif m.get_type() == "GLOBAL_POSITION_INT":
@@ -64,13 +62,13 @@ def test_a_pilot_flies_two_60_degree_turns_then_the_rc_failsafe(vehicles, firmwa
     assert comp.command(mav.MAV_CMD_DO_SET_MODE, *mode, target=T).result == mav.MAV_RESULT_ACCEPTED
     limit = 45.0 if ardu else 50.0                         # LIM_ROLL_CD / FW_R_LIM
     # Right stick at 60 %: bank 0.6 x the limit, held until 60 deg of heading change.
-    pilot.fly(600, lambda p, m: p.heading >= 60.0)
-    assert pilot.max_roll == pytest.approx(0.6 * limit, abs=3.0)
+    # (The bank is read once the turn is well on: the roll-in's overshoot has died out.)
+    m = pilot.fly(600, lambda p, m: p.heading >= 60.0)
+    assert math.degrees(m.roll) == pytest.approx(0.6 * limit, abs=2.0)
     # Level, then left until the heading is back where it started.
-    pilot.max_roll = 0.0
     pilot.fly(0, lambda p, m: abs(math.degrees(m.roll)) < 2.0)
-    pilot.fly(-600, lambda p, m: p.heading <= 0.0)
-    assert pilot.max_roll == pytest.approx(0.6 * limit, abs=3.0)
+    m = pilot.fly(-600, lambda p, m: p.heading <= 0.0)
+    assert math.degrees(m.roll) == pytest.approx(-0.6 * limit, abs=2.0)
     last = pilot.fly(0, lambda p, m: abs(math.degrees(m.roll)) < 2.0)
     assert abs(pilot.heading) < 8.0                       # the roll-out's overshoot
     assert max(pilot.alts) - min(pilot.alts) < 30.0

@@ -76,7 +76,9 @@ def test_every_command_is_acked_to_its_sender(vehicles):
     comp.wait("HEARTBEAT", cond=lambda m: m.base_mode & 128)
     ack(mav.MAV_CMD_DO_SET_MODE, 1, 4, 3, result=mav.MAV_RESULT_ACCEPTED)
     ack(mav.MAV_CMD_DO_SET_MODE, 1, 6, result=mav.MAV_RESULT_TEMPORARILY_REJECTED)  # no stream
-    ack(mav.MAV_CMD_DO_SET_MODE, 1, 2, result=mav.MAV_RESULT_DENIED)          # ALTCTL: absent
+    # ALTCTL needs a live manual control input (MANUAL_CONTROL), as PX4's commander.
+    ack(mav.MAV_CMD_DO_SET_MODE, 1, 2, result=mav.MAV_RESULT_TEMPORARILY_REJECTED)
+    ack(mav.MAV_CMD_DO_SET_MODE, 1, 5, result=mav.MAV_RESULT_DENIED)          # ACRO: absent
     ack(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 31, 100000, result=mav.MAV_RESULT_ACCEPTED)
     ack(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 100000, result=mav.MAV_RESULT_DENIED)
     ack(mav.MAV_CMD_NAV_TAKEOFF, result=mav.MAV_RESULT_UNSUPPORTED)
