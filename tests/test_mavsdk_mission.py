@@ -112,23 +112,29 @@ def test_mavsdk_mission_plugin_on_px4_then_return_from_mid_mission():
     try:
         sdk, system = _connect(port)
         mission, action = Mission(system), Action(system)
+        # Four waypoints with a speed each: MAVSDK writes each as a NAV_WAYPOINT and a
+        # DO_CHANGE_SPEED (ground speed type, which a fixed wing does not fly): 8 items.
         corners = [(400, 0), (400, 400), (0, 400), (0, 0)]
         plan = []
-        for n, e in corners:
+        for k, (n, e) in enumerate(corners):
             lat, lon = latlon(n, e)
             plan.append(MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=100.0,
-                                    is_fly_through=True, acceptance_radius_m=20.0))
+                                    is_fly_through=True, acceptance_radius_m=20.0,
+                                    speed_m_s=15.0 + k))
         mission.upload_mission(MissionPlan(plan))
+        stored = vehicle.endpoints[0].control.mission.items
+        assert [it.command for it in stored] == [WP, SPEED] * 4
         back = mission.download_mission().mission_items
         assert len(back) == len(plan)
         for b, p in zip(back, plan):
             assert b.latitude_deg == pytest.approx(p.latitude_deg, abs=1e-7)
             assert b.longitude_deg == pytest.approx(p.longitude_deg, abs=1e-7)
             assert b.relative_altitude_m == pytest.approx(100.0, abs=1e-3)
+            assert (b.speed_m_s, b.acceptance_radius_m) == (p.speed_m_s, 20.0)
         mission.start_mission()
         log = FlightLog()
-        log.listen(listener, lambda lg: 1 in lg.reached, 60.0)
-        assert log.reached == [0, 1]
+        log.listen(listener, lambda lg: 2 in lg.reached, 60.0)
+        assert log.reached == [0, 2]                    # the waypoints' raw seqs
         prog = mission.mission_progress()
         assert prog.total == 4 and prog.current >= 1
         # Return from mid-mission: home at max(100 m, RTL_RETURN_ALT 60 m), then the
