@@ -152,11 +152,13 @@ def test_takeoff_and_land_in_the_air(flight):
     # and loiter over the land point instead.
     f = flight("ardupilot")
     f.vc.mission.load(renumber([item(0), item(0, mav.MAV_CMD_NAV_TAKEOFF, alt=100.0),
-                                item(0, n=300), item(0, mav.MAV_CMD_NAV_LAND, n=600)]))
+                                item(0, n=300), item(0, 31000, frame=mav.MAV_FRAME_MISSION),
+                                item(0, mav.MAV_CMD_NAV_LAND, n=600)]))
     f.vc.start_mission(0.0)
     f.run(120.0)
     assert f.reached[:2] == [1, 2]
     assert any("already flying" in t for t in f.texts)
+    assert "Skipping invalid cmd #3" in f.texts          # ArduPlane stores it, then skips
     assert any("no ground model" in t for t in f.texts)
     d = [math.hypot(n - 600.0, e) for n, e, _ in f.track[-200:]]
     assert max(abs(x - 60.0) for x in d) < 5.0
