@@ -101,6 +101,7 @@ class Navigator:
         self._next_s = -1e9
         self._cmd = (0.0, 0.0, 0.0)
         self.last_reached: int | None = None
+        self._ne_cache: dict[tuple[int, int], tuple[float, float]] = {}
 
     # -- parameters ------------------------------------------------------------------
     def p(self, name: str) -> float:
@@ -135,10 +136,16 @@ class Navigator:
 
     # -- frames ------------------------------------------------------------------------
     def item_ne(self, it: MissionItem) -> tuple[float, float]:
-        n, e, _ = geodetic_to_ned_xyz(it.lat_deg, it.lon_deg, self.origin.alt_amsl_m,
-                                      self.origin.lat_deg, self.origin.lon_deg,
-                                      self.origin.alt_amsl_m)
-        return n, e
+        key = (it.x, it.y)
+        ne = self._ne_cache.get(key)
+        if ne is None:
+            n, e, _ = geodetic_to_ned_xyz(it.lat_deg, it.lon_deg, self.origin.alt_amsl_m,
+                                          self.origin.lat_deg, self.origin.lon_deg,
+                                          self.origin.alt_amsl_m)
+            ne = self._ne_cache[key] = (n, e)
+            if len(self._ne_cache) > 4096:      # a mission is at most a few hundred items
+                self._ne_cache.clear()
+        return ne
 
     def item_alt(self, it: MissionItem, here_alt: float) -> float:
         if it.frame in mi.AMSL_FRAMES:

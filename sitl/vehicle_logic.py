@@ -517,6 +517,8 @@ class VehicleControl:
             return
         if force:
             self.nav._next_s = -1e9
+        elif now_s < self.nav._next_s:
+            return                        # between guidance updates the command holds
         pos, vel, airspeed, alt = self._state()
         try:
             a = self.nav.update(now_s, pos, vel, airspeed, alt)
