@@ -218,6 +218,11 @@ def test_set_current_and_capabilities(vehicles):
     assert (cur.mission_state, cur.mission_mode) == (mav.MISSION_STATE_ACTIVE, 1)
     comp.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, target=T)
     caps = comp.wait("AUTOPILOT_VERSION").capabilities
+    # The navigation parameters by the firmware's names, settable.
+    comp.send(mav.MAVLink_param_set_message(*T, b"NPFG_PERIOD", 12.0, mav.MAV_PARAM_TYPE_REAL32))
+    comp.wait("PARAM_VALUE", cond=lambda m: m.param_id == "NPFG_PERIOD" and m.param_value == 12.0)
+    comp.send(mav.MAVLink_param_request_read_message(*T, b"NAV_LOITER_RAD", -1))
+    assert comp.wait("PARAM_VALUE", cond=lambda m: m.param_id == "NAV_LOITER_RAD").param_value == 80.0
     assert caps & mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
     assert caps & mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
 

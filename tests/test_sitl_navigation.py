@@ -214,3 +214,25 @@ def test_arduplane_guided_circles_its_entry_point_and_moves_to_a_guided_target(f
     f.run(120.0)
     d = [math.hypot(n - 400.0, e - 200.0) for n, e, _ in f.track[-100:]]
     assert max(abs(x - 60.0) for x in d) < 5.0
+
+
+def test_amsl_and_relative_frames_and_the_rtl_altitude_parameter(flight):
+    # Home at 0 m AMSL. An AMSL waypoint (MAV_FRAME_GLOBAL_INT) at 130 m, then a float
+    # relative one (MAV_FRAME_GLOBAL_RELATIVE_ALT) at 80 m above home.
+    f = flight("ardupilot")
+    f.vc.mission.load(renumber([item(0), item(0, n=600, alt=130.0, frame=mav.MAV_FRAME_GLOBAL_INT),
+                                item(0, n=1200, alt=80.0,
+                                     frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT)]))
+    f.vc.start_mission(0.0)
+    f.run(200.0, until=lambda fl: 1 in fl.reached)
+    assert float(f.fleet.altitude_m[0]) == pytest.approx(130.0, abs=3.0)
+    f.run(200.0, until=lambda fl: 2 in fl.reached)
+    assert float(f.fleet.altitude_m[0]) == pytest.approx(80.0, abs=3.0)
+    # ALT_HOLD_RTL (cm above home), set as PARAM_SET sets it: RTL climbs to 120 m.
+    assert f.vc.params.set("ALT_HOLD_RTL", 12000.0) is None
+    assert f.vc.params.set("ALT_HOLD_RTL", -5.0) is not None        # below -1: refused
+    f.vc.start_rtl()
+    f.run(120.0)
+    assert float(f.fleet.altitude_m[0]) == pytest.approx(120.0, abs=2.0)
+    d = [math.hypot(n, e) for n, e, _ in f.track[-100:]]
+    assert max(abs(x - 60.0) for x in d) < 5.0
