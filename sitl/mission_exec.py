@@ -392,10 +392,13 @@ class Navigator:
             return self._cmd
         self._next_s = now_s + 1.0 / NAV_RATE_HZ - 1e-9
         if self.mode == AUTO and not self.complete:
-            if self.protocol.version != self._version:       # uploaded, set current
+            if self.protocol.version != self._version:
+                # Changed from outside (an upload, MISSION_SET_CURRENT): fly the current
+                # item afresh from here, as both firmwares restart a leg from where the
+                # vehicle is.
                 self._version = self.protocol.version
-                if self._seq != self.protocol.current_seq:
-                    self._seq = -1
+                self._seq = -1
+                self._prev_ne = (pos[0], pos[1])
             if not self.protocol.mission:
                 self.start_loiter((pos[0], pos[1]), alt)
             else:
