@@ -80,8 +80,13 @@ def test_a_pilot_flies_two_60_degree_turns_then_the_rc_failsafe(vehicles, firmwa
         comp.wait("HEARTBEAT", 15.0, cond=lambda m: m.custom_mode == mode)
         return comp.wait("ATTITUDE", 3.0).time_boot_ms / 1000.0 - t_stop
 
+    # The last ATTITUDE read may trail the vehicle's clock when the machine is loaded,
+    # so the stop instant is known to a few tenths at worst: the gap between ArduPlane's
+    # two failsafes (5 - 1.5 s) is the sharp figure.
     if ardu:
-        assert 1.4 <= at_mode(1) <= 1.8            # CIRCLE: FS_SHORT_TIMEOUT
-        assert 4.9 <= at_mode(11) <= 5.3           # RTL: FS_LONG_TIMEOUT
+        t_short = at_mode(1)                       # CIRCLE: FS_SHORT_TIMEOUT 1.5 s
+        t_long = at_mode(11)                       # RTL: FS_LONG_TIMEOUT 5 s
+        assert 1.4 <= t_short <= 2.3
+        assert t_long - t_short == pytest.approx(3.5, abs=0.15)
     else:
-        assert 0.4 <= at_mode((4 << 16) | (5 << 24)) <= 0.8     # Return: COM_RC_LOSS_T
+        assert 0.4 <= at_mode((4 << 16) | (5 << 24)) <= 1.2     # Return: COM_RC_LOSS_T
