@@ -46,6 +46,7 @@ def _wpl(path) -> list[tuple]:
     return rows
 
 
+@pytest.mark.slow         # ~30 s: a 2.5 km mission at x8, from MAVProxy's start
 def test_mavproxy_loads_lists_and_flies_a_mission(tmp_path):
     if not MAVPROXY.exists() and shutil.which("mavproxy.py") is None:
         pytest.skip("mavproxy not installed (pip install -e '.[test]')")

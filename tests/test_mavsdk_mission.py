@@ -60,6 +60,7 @@ def _connect(port: int):
     return sdk, system
 
 
+@pytest.mark.slow         # 15-45 s each: a 2 km mission at x8 (the machine's load decides)
 @pytest.mark.parametrize("firmware", ["px4", "ardupilot"])
 def test_mavsdk_mission_raw_uploads_downloads_and_flies(firmware):
     from mavsdk.plugins.mission_raw import MissionRaw
