@@ -8,9 +8,13 @@ times out exactly like a real-time one.
 PX4 rules kept:
 - OFFBOARD needs a live setpoint stream to be entered (TEMPORARILY_REJECTED otherwise,
   as commander answers a mode switch it refuses) and falls back to hold when the stream
-  has been silent for longer than COM_OF_LOSS_T.
+  has been silent for longer than COM_OF_LOSS_T (the wings-level hold, Mode.HOLD).
 - Disarming in the air is DENIED unless forced (param2 = 21196).
-- Hold (AUTO/LOITER) captures the current altitude and airspeed on entry.
+- Hold (AUTO/LOITER) entered by a mode change circles where it was entered at
+  NAV_LOITER_RAD; Mission (AUTO/MISSION) flies the stored mission (TEMPORARILY_REJECTED
+  with none); Return (AUTO/RTL) flies home (sitl.mission_exec).
+- Stabilized and Altitude fly MANUAL_CONTROL's sticks (sitl.pilot) and need them live
+  to be entered; their loss for COM_RC_LOSS_T is NAV_RCL_ACT (Return).
 - OFFBOARD flies the kind of setpoint that came last: an acceleration
   (SET_POSITION_TARGET_LOCAL_NED, our BTT autopilot) or an attitude (SET_ATTITUDE_TARGET,
   as PX4 fixed-wing flies it); either keeps the stream live.
@@ -18,39 +22,64 @@ PX4 rules kept:
 The ``ardupilot`` personality is an ArduPlane as a client sees it (ArduPlane/
 GCS_Mavlink.cpp, mode.h):
 - its own custom_mode numbers (messages.mavlink_profile.ARDUPLANE_MODES); every one is
-  accepted. With no RC, mission or rally points here, every mode but GUIDED flies the
-  hold (wings level, altitude and airspeed held), which is what LOITER and RTL look like
-  from far enough away.
+  accepted. AUTO flies the mission (with none it ends at once in RTL, as ArduPlane's
+  exit_mission_callback), RTL flies home, LOITER, CIRCLE and GUIDED circle where they
+  were entered, FBWA flies MANUAL_CONTROL's sticks (with the short and long RC
+  failsafes); the other modes fly the wings-level hold.
 - GUIDED flies SET_ATTITUDE_TARGET; one that is older than GUIDED_TIMEOUT (default 3 s)
-  is dropped and the vehicle flies level, held flight, still in GUIDED. GUIDED needs no
-  stream to be entered.
+  is dropped and the vehicle navigates again (its GUIDED circle), still in GUIDED.
+  GUIDED needs no stream to be entered; DO_REPOSITION and a MISSION_ITEM with
+  current = 2 move its circle.
 - SET_ATTITUDE_TARGET outside GUIDED, and acceleration-only setpoints in any mode, are
   not flown (ArduPlane ignores them; we count them).
+
+The lockstep runner drives missions through the same object: ``VehicleControl(...,
+origin=spec.origin, home_ned_m=v.home_ned_m)``, ``vc.mission.load(items)`` (ArduPlane's
+with item 0 = home), ``vc.start_mission(t)``; each ``vc.tick(t)`` then flies it.
 """
 from __future__ import annotations
 
+import logging
 import math
 
 from pymavlink.dialects.v20 import common as mav
 
+from messages.frames import ned_to_geodetic
 from messages.mavlink_profile import (
+    ALTCTL_MODE,
+    ARDUPLANE_MODE_AUTO,
+    ARDUPLANE_MODE_CIRCLE,
+    ARDUPLANE_MODE_FBWA,
     ARDUPLANE_MODE_GUIDED,
     ARDUPLANE_MODE_LOITER,
     ARDUPLANE_MODE_RTL,
     ARDUPLANE_MODES,
     AUTOPILOT_ARDUPILOT,
+    AUTOPILOT_COMPID,
     AUTOPILOT_PX4,
     HOLD_MODE,
+    MISSION_MODE,
     OFFBOARD_MODE,
+    PX4_MAIN_MODE_ALTCTL,
     PX4_MAIN_MODE_AUTO,
     PX4_MAIN_MODE_OFFBOARD,
+    PX4_MAIN_MODE_STABILIZED,
     PX4_SUB_MODE_AUTO_LOITER,
+    PX4_SUB_MODE_AUTO_MISSION,
+    PX4_SUB_MODE_AUTO_RTL,
+    RTL_MODE,
+    STABILIZED_MODE,
+    Px4Mode,
     accel_refusal,
     encode_px4_custom_mode,
     validate_attitude_target,
     validate_setpoint,
 )
+from sitl import mission_exec, pilot
+from sitl.mission_protocol import MissionProtocol
 from sitl.modes import Mode
+
+log = logging.getLogger(__name__)
 
 PX4, ARDUPILOT = "px4", "ardupilot"
 FIRMWARES = (PX4, ARDUPILOT)
@@ -69,11 +98,33 @@ class VehicleControl:
     setpoint's kind. ArduPilot: GUIDED with a live attitude flies Mode.ATTITUDE; every
     other case Mode.HOLD."""
 
-    def __init__(self, fleet, cmd, i: int, params, firmware: str = PX4):
+    def __init__(self, fleet, cmd, i: int, params, firmware: str = PX4, origin=None,
+                 home_ned_m=(0.0, 0.0, 0.0), sysid: int = 1):
+        """``origin`` (a sitl.streams.Geo) and ``home_ned_m`` (plant frame) place the
+        mission's items and home; without them the origin is 0 N 0 E at the fleet's
+        origin altitude."""
         if firmware not in FIRMWARES:
             raise ValueError(f"firmware {firmware!r}: expected one of {', '.join(FIRMWARES)}")
         self.fleet, self.cmd, self.i, self.params = fleet, cmd, i, params
         self.firmware = firmware
+        if origin is None:
+            from sitl.streams import Geo
+            origin = Geo(0.0, 0.0, float(getattr(fleet, "origin_alt_m", 0.0)))
+        self.origin, self.home_ned_m = origin, tuple(float(v) for v in home_ned_m)
+        self.mission = MissionProtocol(firmware, sysid, AUTOPILOT_COMPID, self.home_geo)
+        self.nav = mission_exec.Navigator(firmware, self.mission, getattr(params, "nav", {}),
+                                          origin, self.home_ned_m)
+        self.mission.status = self.nav.mission_status
+        self.px4_mode = HOLD_MODE
+        # What the vehicle says by itself (STATUSTEXT lines, MISSION_ITEM_REACHED seqs):
+        # the endpoint sends them, the lockstep runner may read them.
+        self.texts: list[str] = []
+        self.reached: list[int] = []
+        self._stick: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._stick_s: float | None = None
+        self._stick_wall_s: float | None = None
+        self._fs_stage = 0            # ArduPlane RC failsafe: 0 none, 1 short, 2 long
+        self._alt_hold_m: float | None = None
         self.last_setpoint_s: float | None = None
         # A sped-up SITL that fell behind catches up by stepping back to back: simulated
         # time then races ahead of the companions, whose setpoints are still on their way
@@ -93,8 +144,19 @@ class VehicleControl:
 
     @property
     def offboard(self) -> bool:
-        """PX4: in OFFBOARD (the kernel flies either setpoint kind; HOLD is AUTO/LOITER)."""
-        return self.firmware == PX4 and self.mode != Mode.HOLD
+        """PX4: in OFFBOARD (the kernel flies either setpoint kind)."""
+        return self.firmware == PX4 and self.px4_mode == OFFBOARD_MODE
+
+    def home_geo(self) -> tuple[float, float, float]:
+        """Home as (lat deg, lon deg, alt AMSL m)."""
+        o = self.origin
+        return ned_to_geodetic(self.home_ned_m, o.lat_deg, o.lon_deg, o.alt_amsl_m)
+
+    def _state(self):
+        """Position (N, E, D), velocity (N, E, D), airspeed, altitude AMSL, as floats."""
+        f, i = self.fleet, self.i
+        return (tuple(float(v) for v in f.pos_ned_m[i]), tuple(float(v) for v in f.vel_ned_mps[i]),
+                float(f.airspeed_mps[i]), float(f.altitude_m[i]))
 
     @property
     def autopilot(self) -> int:
@@ -106,7 +168,7 @@ class VehicleControl:
         """HEARTBEAT.custom_mode, in the firmware's numbering."""
         if self.firmware == ARDUPILOT:
             return self.ap_mode
-        return encode_px4_custom_mode(OFFBOARD_MODE if self.offboard else HOLD_MODE)
+        return encode_px4_custom_mode(self.px4_mode)
 
     @property
     def in_companion_mode(self) -> bool:
@@ -139,12 +201,20 @@ class VehicleControl:
         self._wall_clock, self._speedup = clock, float(speedup)
 
     def _stream_lost(self, now_s: float) -> bool:
-        if self.setpoint_live(now_s):
-            return False
-        if self._wall_clock is None or self.last_setpoint_wall_s is None:
+        if self.last_setpoint_s is None:
             return True
-        wall_age_s = self._wall_clock() - self.last_setpoint_wall_s
-        return wall_age_s * self._speedup > self.params.setpoint_timeout_s
+        return self._lost(self.last_setpoint_s, self.last_setpoint_wall_s, now_s,
+                          self.params.setpoint_timeout_s)
+
+    def _lost(self, last_s: float, last_wall_s: float | None, now_s: float,
+              timeout_s: float) -> bool:
+        """A stream silent for longer than ``timeout_s`` in simulated time and, when the
+        wall clock is watched, on the wall clock times the speedup too."""
+        if now_s - last_s <= timeout_s:
+            return False
+        if self._wall_clock is None or last_wall_s is None:
+            return True
+        return (self._wall_clock() - last_wall_s) * self._speedup > timeout_s
 
     def _setpoint_taken(self, now_s: float) -> None:
         self.last_setpoint_s = now_s
@@ -152,6 +222,11 @@ class VehicleControl:
             self.last_setpoint_wall_s = self._wall_clock()
 
     def enter_hold(self) -> None:
+        """The wings-level hold (altitude and airspeed held): the offboard-loss fallback
+        and every mode without navigation. PX4 says Hold."""
+        if self.firmware == PX4:
+            self.px4_mode = HOLD_MODE
+        self.nav.stop()
         i = self.i
         if self.mode != Mode.HOLD:
             alt = float(self.fleet.altitude_m[i])
@@ -227,14 +302,248 @@ class VehicleControl:
             return self._set_ardupilot_mode(main_mode, now_s)
         main, sub = int(main_mode), int(sub_mode)
         if main == PX4_MAIN_MODE_AUTO and sub == PX4_SUB_MODE_AUTO_LOITER:
-            self.enter_hold()
+            self.px4_loiter_here()
+            return ACCEPTED, None
+        if main == PX4_MAIN_MODE_AUTO and sub == PX4_SUB_MODE_AUTO_MISSION:
+            return self.start_mission(now_s)
+        if main == PX4_MAIN_MODE_AUTO and sub == PX4_SUB_MODE_AUTO_RTL:
+            self.start_rtl()
+            return ACCEPTED, None
+        if main in (PX4_MAIN_MODE_STABILIZED, PX4_MAIN_MODE_ALTCTL):
+            if self._stick_lost(now_s, self.nav.p("COM_RC_LOSS_T")):
+                return TEMPORARILY_REJECTED, "Manual control lost: mode not available"
+            self.nav.stop()
+            self.px4_mode = STABILIZED_MODE if main == PX4_MAIN_MODE_STABILIZED else ALTCTL_MODE
+            self._alt_hold_m = None
+            self._pilot_step(now_s)
             return ACCEPTED, None
         if main == PX4_MAIN_MODE_OFFBOARD:
             if not self.setpoint_live(now_s):
                 return TEMPORARILY_REJECTED, "Offboard refused: no setpoint stream"
+            self.nav.stop()
+            self.px4_mode = OFFBOARD_MODE
             self.cmd.mode[self.i] = self._kind
             return ACCEPTED, None
-        return DENIED, f"mode {main}/{sub} not available (hold, offboard)"
+        return DENIED, f"mode {main}/{sub} not available (hold, mission, return, offboard)"
+
+    # -- navigation modes ---------------------------------------------------------------
+    def _nav_on(self, px4_mode: Px4Mode | None = None, ap_mode: int | None = None) -> None:
+        if self.firmware == PX4 and px4_mode is not None:
+            self.px4_mode = px4_mode
+        if self.firmware == ARDUPILOT and ap_mode is not None:
+            self.ap_mode = ap_mode
+        self.cmd.mode[self.i] = Mode.NAV
+        self._nav_step(self.fleet.time_s if hasattr(self.fleet, "time_s") else 0.0, force=True)
+
+    def px4_loiter_here(self) -> None:
+        pos, _, _, alt = self._state()
+        self.nav.start_loiter((pos[0], pos[1]), alt)
+        self._nav_on(px4_mode=HOLD_MODE)
+
+    def start_mission(self, now_s: float) -> tuple[int, str | None]:
+        """AUTO (ArduPlane) / Mission (PX4) from the current item: what a mode change or
+        MAV_CMD_MISSION_START does. The lockstep runner calls this after
+        ``mission.load(items)``."""
+        pos, _, _, alt = self._state()
+        if not self.nav.start_auto(pos, alt):
+            if self.firmware == PX4:
+                return TEMPORARILY_REJECTED, "Mission mode: no valid mission"
+            # ArduPlane takes AUTO with nothing to fly and ends the mission at once.
+            self.nav.mode, self.nav.started = mission_exec.AUTO, True
+            self.nav._end_of_mission(pos, alt)
+            self.texts.extend(self.nav.take_events().text)
+            self._nav_on(ap_mode=ARDUPLANE_MODE_RTL)
+            return ACCEPTED, None
+        self._nav_on(px4_mode=MISSION_MODE, ap_mode=ARDUPLANE_MODE_AUTO)
+        return ACCEPTED, None
+
+    def start_mission_from(self, first: float, now_s: float) -> tuple[int, str | None]:
+        """MAV_CMD_MISSION_START: param1 the first item (0: the current one)."""
+        if math.isfinite(first) and first >= 1 and float(first).is_integer():
+            if not self.mission.set_current(int(first)):
+                return DENIED, f"Mission start: item {first:g} not in the mission"
+        if not self.mission.mission:
+            return DENIED, "Mission start: no mission"
+        return self.start_mission(now_s)
+
+    def manual_control(self, msg, now_s: float) -> None:
+        """MANUAL_CONTROL (a ground station's virtual joystick): the sticks, flown in
+        FBWA (ArduPlane) and Stabilized / Altitude (PX4)."""
+        self.take_sticks(msg.x, msg.y, msg.z, msg.r, now_s)
+
+    def take_sticks(self, x: float, y: float, z: float, r: float, now_s: float) -> None:
+        """The sticks from any transport (the lockstep runner may call this directly)."""
+        self._stick = (float(x), float(y), float(z), float(r))
+        self._stick_s = now_s
+        self._stick_wall_s = self._wall_clock() if self._wall_clock is not None else None
+
+    @property
+    def stick_mode(self) -> str | None:
+        """The mode that flies the sticks now, if any."""
+        if self.firmware == ARDUPILOT:
+            return "fbwa" if self.ap_mode == ARDUPLANE_MODE_FBWA else None
+        if self.px4_mode == STABILIZED_MODE:
+            return "stabilized"
+        return "altitude" if self.px4_mode == ALTCTL_MODE else None
+
+    def _stick_lost(self, now_s: float, timeout_s: float) -> bool:
+        return self._stick_s is None or self._lost(self._stick_s, self._stick_wall_s, now_s,
+                                                   timeout_s)
+
+    def _pilot_step(self, now_s: float) -> str | None:
+        """Fly the sticks in a stick mode; the RC failsafe when they stop."""
+        p = self.nav.p
+        if self._stick_s is None:
+            return None
+        if self.firmware == ARDUPILOT:
+            if p("THR_FAILSAFE") == 0 or (self.stick_mode is None and self._fs_stage == 0):
+                pass
+            elif self._stick_lost(now_s, p("FS_LONG_TIMEOUT")) and self._fs_stage < 2:
+                self._fs_stage = 2
+                self.start_rtl()
+                return "Failsafe. Long event on: type=2/reason=3"
+            elif self._stick_lost(now_s, p("FS_SHORT_TIMEOUT")) and self._fs_stage == 0:
+                self._fs_stage = 1
+                pos, _, _, alt = self._state()
+                self.nav.start_loiter((pos[0], pos[1]), alt)
+                self._nav_on(ap_mode=ARDUPLANE_MODE_CIRCLE)
+                return "Failsafe. Short event on: type=1/reason=3"
+            elif self._fs_stage == 2 and not self._stick_lost(now_s, p("FS_SHORT_TIMEOUT")):
+                self._fs_stage = 0        # the RC is back; RTL stays until the pilot changes
+            elif self._fs_stage == 1 and not self._stick_lost(now_s, p("FS_SHORT_TIMEOUT")):
+                self._fs_stage = 0
+                self.nav.stop()
+                self.ap_mode = ARDUPLANE_MODE_FBWA
+                return "Failsafe. Short event off: reason=3"
+        elif self.stick_mode is not None and self._stick_lost(now_s, p("COM_RC_LOSS_T")):
+            if int(p("NAV_RCL_ACT")) == 2:
+                self.start_rtl()
+                return "Failsafe activated: manual control lost, Return"
+            self.px4_loiter_here()
+            return "Failsafe activated: manual control lost, Hold"
+        mode = self.stick_mode
+        if mode is None or self._stick_lost(now_s, 0.5 if self.firmware == PX4 else 1.0):
+            return None
+        x, y, z, _ = self._stick
+        i = self.i
+        if mode == "altitude":
+            self._altitude_mode(now_s, x, y, z)
+            return None
+        if self.firmware == ARDUPILOT:
+            att = pilot.attitude_from_sticks(x, y, z, p("LIM_ROLL_CD") / 100.0,
+                                             p("LIM_PITCH_MAX") / 100.0, p("LIM_PITCH_MIN") / 100.0)
+        else:
+            att = pilot.attitude_from_sticks(x, y, z, p("FW_R_LIM"), p("FW_P_LIM_MAX"),
+                                             p("FW_P_LIM_MIN"))
+        row = self.cmd.attitude[i]
+        row[0], row[1], row[2] = att
+        self.cmd.mode[i] = Mode.ATTITUDE
+        return None
+
+    def _altitude_mode(self, now_s: float, x: float, y: float, z: float) -> None:
+        from sitl import navigation
+        p = self.nav.p
+        pos, vel, airspeed, alt = self._state()
+        climb_dem, speed_dem = pilot.altitude_mode_targets(
+            x, z, p("FW_T_CLMB_MAX"), p("FW_T_SINK_MAX"), p("FW_AIRSPD_MIN"),
+            p("FW_AIRSPD_TRIM"), p("FW_AIRSPD_MAX"))
+        sh = self.nav.speed_height()
+        if abs(climb_dem) < 1e-6:
+            if self._alt_hold_m is None:
+                self._alt_hold_m = alt
+            up = navigation.vertical_accel(alt, -vel[2], self._alt_hold_m, sh)
+        else:
+            self._alt_hold_m = None
+            up = min(max((climb_dem + vel[2]) / (0.2 * sh.time_const_s), -sh.accel_max_mps2),
+                     sh.accel_max_mps2)
+        roll = pilot.attitude_from_sticks(x, y, z, p("FW_R_LIM"), 0.0, 0.0)[0]
+        lateral = navigation.G * math.tan(roll)
+        a = navigation.accel_command(vel, lateral, up, navigation.along_accel(airspeed, speed_dem, sh),
+                                     self.nav.bank_limit_rad())
+        row = self.cmd.accel_ned_mps2[self.i]
+        row[0], row[1], row[2] = a
+        self.cmd.mode[self.i] = Mode.NAV
+
+    def start_rtl(self) -> None:
+        pos, _, _, alt = self._state()
+        self.nav.start_rtl(pos, alt)
+        self._nav_on(px4_mode=RTL_MODE, ap_mode=ARDUPLANE_MODE_RTL)
+
+    def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float | None,
+                   change_mode: bool) -> tuple[int, str | None]:
+        """MAV_CMD_DO_REPOSITION: ArduPlane moves its GUIDED circle (entering GUIDED if
+        asked); PX4 loiters there in Hold. NaN latitude/longitude keeps the position."""
+        from messages.frames import geodetic_to_ned_xyz
+        pos, _, _, alt = self._state()
+        in_guided = self.firmware == ARDUPILOT and self.ap_mode == ARDUPLANE_MODE_GUIDED
+        in_hold = self.firmware == PX4 and self.px4_mode == HOLD_MODE
+        if not (change_mode or in_guided or in_hold):
+            return mav.MAV_RESULT_FAILED if self.firmware == ARDUPILOT else DENIED, \
+                "Reposition: not in GUIDED/Hold and no mode change asked"
+        o = self.origin
+        if math.isfinite(lat_deg) and math.isfinite(lon_deg):
+            n, e, _ = geodetic_to_ned_xyz(lat_deg, lon_deg, o.alt_amsl_m, o.lat_deg, o.lon_deg,
+                                          o.alt_amsl_m)
+        else:
+            n, e = pos[0], pos[1]
+        target_alt = alt_amsl_m if alt_amsl_m is not None and math.isfinite(alt_amsl_m) else alt
+        self.nav.start_loiter((n, e), target_alt,
+                              mode=mission_exec.GUIDED if self.firmware == ARDUPILOT
+                              else mission_exec.LOITER)
+        self._nav_on(px4_mode=HOLD_MODE, ap_mode=ARDUPLANE_MODE_GUIDED)
+        return ACCEPTED, None
+
+    def guided_position(self, item) -> bool:
+        """ArduPlane's GUIDED position target: a MISSION_ITEM(_INT) with current = 2, in
+        GUIDED: the circle moves there. False if not in GUIDED (ArduPlane then ignores it)."""
+        if self.firmware != ARDUPILOT or self.ap_mode != ARDUPLANE_MODE_GUIDED:
+            return False
+        _, _, _, alt = self._state()
+        self.nav.start_loiter(self.nav.item_ne(item), self.nav.item_alt(item, alt),
+                              mode=mission_exec.GUIDED)
+        self._nav_on()
+        return True
+
+    def set_mission_current(self, seq: float) -> tuple[int, str | None]:
+        """MAV_CMD_DO_SET_MISSION_CURRENT / MISSION_SET_CURRENT."""
+        if not (math.isfinite(seq) and float(seq).is_integer() and self.mission.set_current(int(seq))):
+            return (mav.MAV_RESULT_FAILED if self.firmware == ARDUPILOT else DENIED,
+                    f"Set mission current {seq:g}: not in the mission")
+        self.nav.complete = False
+        return ACCEPTED, None
+
+    def _nav_step(self, now_s: float, force: bool = False) -> None:
+        if self.nav.mode is None or self.mode not in (Mode.NAV,):
+            return
+        if force:
+            self.nav._next_s = -1e9
+        elif now_s < self.nav._next_s:
+            return                        # between guidance updates the command holds
+        pos, vel, airspeed, alt = self._state()
+        try:
+            a = self.nav.update(now_s, pos, vel, airspeed, alt)
+        except (ArithmeticError, ValueError, IndexError):
+            # A mission the checks let through and the navigator can't fly: never stop
+            # the host for it; the vehicle flies the wings-level hold and says so.
+            log.exception("vehicle %d: navigation failed", self.i)
+            self.enter_hold()
+            self.texts.append("Navigation error: holding")
+            return
+        if a is not None and not all(math.isfinite(v) for v in a):
+            self.enter_hold()
+            self.texts.append("Navigation error: holding")
+            return
+        ev = self.nav.take_events()
+        self.texts.extend(ev.text)
+        self.reached.extend(ev.reached)
+        if ev.mode == mission_exec.RTL:
+            if self.firmware == PX4:
+                self.px4_mode = RTL_MODE
+            else:
+                self.ap_mode = ARDUPLANE_MODE_RTL
+        if a is not None:
+            row = self.cmd.accel_ned_mps2[self.i]
+            row[0], row[1], row[2] = a
 
     def set_standard_mode(self, standard_mode: float, now_s: float) -> tuple[int, str | None]:
         """MAV_CMD_DO_SET_STANDARD_MODE (MAVLink 2's firmware-neutral modes): the ones
@@ -250,17 +559,35 @@ class VehicleControl:
             number = ARDUPLANE_MODE_RTL if sm == mav.MAV_STANDARD_MODE_SAFE_RECOVERY \
                 else ARDUPLANE_MODE_LOITER
             return self._set_ardupilot_mode(number, now_s)
-        self.enter_hold()
+        if sm == mav.MAV_STANDARD_MODE_SAFE_RECOVERY:
+            self.start_rtl()
+        else:
+            self.px4_loiter_here()
         return ACCEPTED, None
 
     def _set_ardupilot_mode(self, number: float, now_s: float) -> tuple[int, str | None]:
         if not float(number).is_integer() or int(number) not in ARDUPLANE_MODES:
             return DENIED, f"mode {number:g} not available"
-        self.ap_mode = int(number)
-        if self.ap_mode == ARDUPLANE_MODE_GUIDED and self.setpoint_live(now_s):
-            self.cmd.mode[self.i] = Mode.ATTITUDE
-        else:
-            self.enter_hold()
+        number = int(number)
+        if number == ARDUPLANE_MODE_AUTO:
+            return self.start_mission(now_s)
+        if number == ARDUPLANE_MODE_RTL:
+            self.start_rtl()
+            return ACCEPTED, None
+        if number in (ARDUPLANE_MODE_LOITER, ARDUPLANE_MODE_GUIDED, ARDUPLANE_MODE_CIRCLE):
+            # All circle where they were entered (ModeLoiter, ModeGuided::_enter; CIRCLE
+            # banks gently without a position, a loiter here); GUIDED flies a live
+            # attitude target over that.
+            pos, _, _, alt = self._state()
+            self.nav.start_loiter((pos[0], pos[1]), alt,
+                                  mode=mission_exec.GUIDED if number == ARDUPLANE_MODE_GUIDED
+                                  else mission_exec.LOITER)
+            self._nav_on(ap_mode=number)
+            if number == ARDUPLANE_MODE_GUIDED and self.setpoint_live(now_s):
+                self.cmd.mode[self.i] = Mode.ATTITUDE
+            return ACCEPTED, None
+        self.enter_hold()
+        self.ap_mode = number
         return ACCEPTED, None
 
     def arm_disarm(self, arm: float, force: float) -> tuple[int, str | None]:
@@ -280,14 +607,25 @@ class VehicleControl:
     def tick(self, now_s: float) -> str | None:
         """Once per physics step, before it: the offboard loss watchdog (PX4), the GUIDED
         attitude timeout (ArduPilot)."""
+        text = self._pilot_step(now_s)
+        if text is not None:
+            return text
         if self.firmware == ARDUPILOT:
-            if self.mode == Mode.ATTITUDE and self._stream_lost(now_s):
-                self.enter_hold()
+            if (self.mode == Mode.ATTITUDE and self.ap_mode == ARDUPLANE_MODE_GUIDED
+                    and self._stream_lost(now_s)):
+                # Back to navigating: the GUIDED circle about the point GUIDED was
+                # entered at (ModeGuided::update falls back to calc_nav_roll).
+                if self.nav.mode is None:
+                    pos, _, _, alt = self._state()
+                    self.nav.start_loiter((pos[0], pos[1]), alt, mode=mission_exec.GUIDED)
+                self._nav_on()
                 return (f"GUIDED attitude older than {self.params.setpoint_timeout_s:g} s: "
-                        "level hold")
+                        "loitering")
+            self._nav_step(now_s)
             return None
         if self.offboard and self._stream_lost(now_s):
             self.enter_hold()
             return (f"Offboard setpoints lost for {self.params.setpoint_timeout_s:g} s: "
                     "holding")
+        self._nav_step(now_s)
         return None

@@ -76,7 +76,9 @@ def test_every_command_is_acked_to_its_sender(vehicles):
     comp.wait("HEARTBEAT", cond=lambda m: m.base_mode & 128)
     ack(mav.MAV_CMD_DO_SET_MODE, 1, 4, 3, result=mav.MAV_RESULT_ACCEPTED)
     ack(mav.MAV_CMD_DO_SET_MODE, 1, 6, result=mav.MAV_RESULT_TEMPORARILY_REJECTED)  # no stream
-    ack(mav.MAV_CMD_DO_SET_MODE, 1, 2, result=mav.MAV_RESULT_DENIED)          # ALTCTL: absent
+    # ALTCTL needs a live manual control input (MANUAL_CONTROL), as PX4's commander.
+    ack(mav.MAV_CMD_DO_SET_MODE, 1, 2, result=mav.MAV_RESULT_TEMPORARILY_REJECTED)
+    ack(mav.MAV_CMD_DO_SET_MODE, 1, 5, result=mav.MAV_RESULT_DENIED)          # ACRO: absent
     ack(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 31, 100000, result=mav.MAV_RESULT_ACCEPTED)
     ack(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 100000, result=mav.MAV_RESULT_DENIED)
     ack(mav.MAV_CMD_NAV_TAKEOFF, result=mav.MAV_RESULT_UNSUPPORTED)
@@ -167,8 +169,10 @@ def test_refused_setpoints_are_counted_and_explained(vehicles):
 def test_param_set_and_read_round_trip(vehicles):
     v, comp, _ = vehicles(sysid=SYSID)
     from sitl.field import FieldParams
-    # + COM_OF_LOSS_T, + the simulator's own SIM_* (sitl.field)
-    n = len(dataclasses.fields(v.host.fleet.autopilot[0])) + 1 + len(FieldParams.ids)
+    from sitl.params import PX4_NAV_PARAMS
+    # + COM_OF_LOSS_T, + PX4's navigation parameters (NAV_ACC_RAD, NPFG_PERIOD, ...), + the
+    # simulator's own SIM_* (sitl.field)
+    n = len(dataclasses.fields(v.host.fleet.autopilot[0])) + 1 + len(PX4_NAV_PARAMS) + len(FieldParams.ids)
     comp.send(mav.MAVLink_param_request_list_message(*T))
     values = {}
     while len(values) < n:
