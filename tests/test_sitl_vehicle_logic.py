@@ -9,7 +9,12 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
-from messages.mavlink_profile import SETPOINT_TIMEOUT_PARAM, encode_setpoint
+from messages.mavlink_profile import (
+    AUTOPILOT_ARDUPILOT,
+    AUTOPILOT_PX4,
+    SETPOINT_TIMEOUT_PARAM,
+    encode_setpoint,
+)
 from sitl import streams
 from sitl.modes import Mode
 from sitl.params import ParamTable, default_validator, param_id_for
@@ -117,11 +122,20 @@ def test_builders_pack_finite_messages_whatever_the_plant_says(value):
     packer, parser = mav.MAVLink(None, 1, 1), mav.MAVLink(None, 2, 1)
     builders = list(streams.STREAM_BUILDERS.values()) + [
         lambda v: streams.autopilot_version(v, 1)]
-    for build in builders:
-        (msg,) = parser.parse_buffer(build(view).pack(packer))   # packs: ints in range
-        for name in msg.get_fieldnames():
-            vals = np.atleast_1d(np.asarray(getattr(msg, name), dtype=object))
-            assert all(not isinstance(x, float) or math.isfinite(x) for x in vals), (msg, name)
+    built = set()
+    # Each personality's own messages (WIND is ArduPilot's, WIND_COV PX4's: a builder
+    # gives None for the other).
+    for view.autopilot in (AUTOPILOT_PX4, AUTOPILOT_ARDUPILOT):
+        for k, build in enumerate(builders):
+            out = build(view)
+            if out is None:
+                continue
+            built.add(k)
+            (msg,) = parser.parse_buffer(out.pack(packer))   # packs: ints in range
+            for name in msg.get_fieldnames():
+                vals = np.atleast_1d(np.asarray(getattr(msg, name), dtype=object))
+                assert all(not isinstance(x, float) or math.isfinite(x) for x in vals), (msg, name)
+    assert built == set(range(len(builders)))           # every builder built for one of them
 
 
 def test_builders_hand_computed_values():
