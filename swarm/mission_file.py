@@ -148,7 +148,9 @@ def _read_plan(path: Path, text: str) -> Mission:
         raise ConfigError(f"{path}: fileType = {doc.get('fileType') if isinstance(doc, dict) else doc!r}:"
                           " expected 'Plan' (a QGroundControl .plan)")
     mission = doc.get("mission")
-    items = mission.get("items") if isinstance(mission, dict) else None
+    if not isinstance(mission, dict):
+        mission = {}
+    items = mission.get("items")
     if not isinstance(items, list) or not items:
         raise ConfigError(f"{path}: mission.items: missing or empty (expected a list of "
                           "mission items)")
