@@ -51,9 +51,16 @@ def companion_port(sysid: int) -> int:
 
 
 # --- PX4 custom_mode --------------------------------------------------------------------
+# PX4's commander (px4_custom_mode.h): main modes and AUTO's sub modes.
+PX4_MAIN_MODE_MANUAL = 1
+PX4_MAIN_MODE_ALTCTL = 2
+PX4_MAIN_MODE_POSCTL = 3
 PX4_MAIN_MODE_AUTO = 4
-PX4_SUB_MODE_AUTO_LOITER = 3
 PX4_MAIN_MODE_OFFBOARD = 6
+PX4_MAIN_MODE_STABILIZED = 7
+PX4_SUB_MODE_AUTO_LOITER = 3
+PX4_SUB_MODE_AUTO_MISSION = 4
+PX4_SUB_MODE_AUTO_RTL = 5
 
 
 @dataclass(frozen=True)
@@ -64,6 +71,10 @@ class Px4Mode:
 
 HOLD_MODE = Px4Mode(PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LOITER)   # "Hold" in MAVSDK/QGC
 OFFBOARD_MODE = Px4Mode(PX4_MAIN_MODE_OFFBOARD, 0)
+MISSION_MODE = Px4Mode(PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_MISSION)   # "Mission"
+RTL_MODE = Px4Mode(PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_RTL)           # "Return"
+STABILIZED_MODE = Px4Mode(PX4_MAIN_MODE_STABILIZED, 0)
+ALTCTL_MODE = Px4Mode(PX4_MAIN_MODE_ALTCTL, 0)                         # "Altitude"
 
 
 def encode_px4_custom_mode(mode: Px4Mode) -> int:
@@ -228,6 +239,9 @@ ARDUPLANE_MODES: dict[int, str] = {
     0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 5: "FBWA", 6: "FBWB", 7: "CRUISE",
     10: "AUTO", 11: "RTL", 12: "LOITER", 15: "GUIDED",
 }
+ARDUPLANE_MODE_MANUAL = 0
+ARDUPLANE_MODE_FBWA = 5
+ARDUPLANE_MODE_AUTO = 10
 ARDUPLANE_MODE_RTL = 11
 ARDUPLANE_MODE_LOITER = 12
 ARDUPLANE_MODE_GUIDED = 15
