@@ -34,7 +34,7 @@ from pymavlink import mavwp
 from pymavlink.dialects.v20 import common as mav
 
 from messages.config import ConfigError
-from messages.mission_item import DEG_E7, MissionItem
+from messages.mission import DEG_E7, MissionItem
 from sitl.vehicle_logic import ARDUPILOT, FIRMWARES, PX4
 
 C = mav
