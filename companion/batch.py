@@ -47,6 +47,8 @@ def unsupported(controllers: list[FormationController]) -> str | None:
         return "leader_weight > 0"
     if sum(c.is_main_leader for c in controllers) != 1:
         return "not exactly one main leader"
+    if any(c.is_main_leader and not hasattr(c.trajectory, "at") for c in controllers):
+        return "the main leader is flown by its autopilot"
     return None
 
 

@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args, say) -> int:
     from companion.bus_node import BusNode, ZenohOptions, use_companion_runtime, zenoh_config
     from companion.link import AutopilotLink, parse_mavlink_url
-    from companion.node import Node
+    from companion.node import node_class
     from companion.scenario import load_companion_scenario
     from messages.mavlink_profile import companion_port
     from messages.signing import BusSigner, read_key_file
@@ -121,7 +121,7 @@ def _run(args, say) -> int:
         bus = BusNode(zcfg, scenario.swarm_id, args.sysid,
                       BusSigner(bus_key) if bus_key is not None else None)
         try:
-            node = Node(link, bus, controller, settings, scenario.swarm_id, say,
+            node = node_class(scenario, args.sysid)(link, bus, controller, settings, scenario.swarm_id, say,
                         0.0 if args.quiet else PRINT_INTERVAL_S,
                         output=scenario.output_for(args.sysid),
                         mute_unread_streams=args.mute_unread_streams)

@@ -238,6 +238,10 @@ class FormationController:
         vel = np.asarray(vel_ned_mps, dtype=float)
         nbr_pos, nbr_vel = self._neighbours(pos, time_s)
         if self.is_main_leader:
+            if not hasattr(self.trajectory, "at"):
+                # kind = "autopilot" (companion.trajectory.AutopilotFlown): nothing to fly.
+                raise RuntimeError(f"{self.node.name} is flown by its own autopilot: its "
+                                   "companion decides nothing")
             if self.start_utc_s is None:
                 self.start_utc_s = time_utc_s
             vl = self.trajectory.at(time_utc_s - self.start_utc_s)

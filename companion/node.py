@@ -47,6 +47,7 @@ from companion.interest import Interest, StateGate
 from companion.link import AutopilotVersion, CommandAck, Heartbeat, LinkLost, LinkUp, OwnFix
 from messages.bus import VehicleState, VehicleStatus
 from messages.mavlink_profile import (
+    ARDUPLANE_MODES,
     AUTOPILOT_ARDUPILOT,
     SETPOINT_TIMEOUT_DEFAULT_S,
     companion_mode_name,
@@ -247,7 +248,11 @@ class Node:
             self._setpoints_since_up += 1
             self._last_setpoint_s = self.clock()
             self._last_sp_vehicle_s = time_s
-        self.interest.update(fix.pos_ned_m, decision.leader_sysid)
+        self._publish_state(fix, decision.leader_sysid)
+
+    def _publish_state(self, fix: OwnFix, leader_sysid: int | None) -> None:
+        time_s = fix.time_utc_s
+        self.interest.update(fix.pos_ned_m, leader_sysid)
         # The state at state_rate_hz, whatever the guidance rate: peers dead-reckon it.
         if self.state_gate.due(time_s):
             self.seq = (self.seq + 1) & 0xFFFFFFFF
@@ -365,6 +370,93 @@ class Node:
                 f"setpoints {c['setpoints_tx']}, states tx {c['state_tx']} rx {c['state_rx']} "
                 f"dropped {c['bus_dropped']}, mav bad {c['mav_bad']}"
                 f"{'' if c['bus_signed'] else ', bus UNSIGNED'}")
+
+
+# Commands that change a vehicle's mode: never sent for a leader its autopilot flies.
+MODE_COMMANDS = frozenset({mav.MAV_CMD_DO_SET_MODE, mav.MAV_CMD_DO_SET_STANDARD_MODE,
+                           mav.MAV_CMD_MISSION_START, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+                           mav.MAV_CMD_NAV_LOITER_UNLIM, mav.MAV_CMD_DO_REPOSITION})
+
+
+class _ObservingLink:
+    """An AutopilotLink with its steering half cut off: no send_setpoint, no
+    send_attitude (AttributeError), and mode commands refused and counted. Everything
+    else (poll, tick, HEARTBEAT, stream requests) is the link's own."""
+
+    _CUT = frozenset({"send_setpoint", "send_attitude"})
+
+    def __init__(self, link):
+        object.__setattr__(self, "_link", link)
+
+    def __getattr__(self, name: str):
+        if name in self._CUT:
+            raise AttributeError(f"{name}: a leader flown by its autopilot is sent nothing")
+        return getattr(self._link, name)
+
+    def __setattr__(self, name: str, value) -> None:
+        setattr(self._link, name, value)
+
+    def fileno(self) -> int:
+        return self._link.fileno()
+
+    def send_command(self, command: int, params: tuple[float, ...], confirmation: int = 0) -> bool:
+        if command in MODE_COMMANDS:
+            self._link.counters["mode_commands_refused"] += 1
+            return False
+        return self._link.send_command(command, params, confirmation)
+
+
+class AutopilotLeaderNode(Node):
+    """The main leader of a ``[trajectory] kind = "autopilot"`` scenario: its own
+    autopilot flies it (a mission in AUTO, RTL, LOITER, a pilot), whatever it does. The
+    companion publishes its state, from its own fix, and its status, and nothing goes
+    to the vehicle but its HEARTBEAT and stream requests: the link it holds has no
+    setpoint path (``_ObservingLink``) and it never asks for a mode. Its followers take
+    it as any leader, by its state on the bus."""
+
+    def __init__(self, link, bus, controller, settings, swarm_id: str, say=None,
+                 print_interval_s: float = 0.0, clock=time.monotonic,
+                 output: OutputConfig | None = None, interest: Interest | None = None,
+                 mute_unread_streams: bool = False):
+        if not controller.is_main_leader:
+            raise ValueError(f"{controller.node.name}: only the main leader is flown by its "
+                             "autopilot")
+        super().__init__(_ObservingLink(link), bus, controller, settings, swarm_id, say,
+                         print_interval_s, clock, output, interest, mute_unread_streams)
+
+    def _act(self, fix: OwnFix) -> None:
+        self.last_fix = fix
+        self.own_time_s = fix.time_utc_s
+        self._publish_state(fix, None)
+
+    def _maybe_offboard(self, now_s: float) -> None:
+        return                          # the vehicle's mode is its own (and its pilot's)
+
+    def _heartbeat(self, hb: Heartbeat) -> None:
+        self.vehicle = hb               # no OFFBOARD bookkeeping: we never ask for it
+
+    def status_line(self) -> str:
+        c = self.all_counters()
+        fix = self.link.fix.state
+        return (f"t={self.own_time_s:.3f} UTC {'link up' if c['link_up'] else 'no link'}, "
+                f"main leader flown by its autopilot (mode {self._mode_text()}), "
+                f"setpoints {c['setpoints_tx']}, states tx {c['state_tx']} rx {c['state_rx']}"
+                f"{'' if fix == 'ok' else f'; own fix refused: {fix}'}"
+                f"{'' if c['bus_signed'] else ', bus UNSIGNED'}")
+
+    def _mode_text(self) -> str:
+        hb = self.vehicle
+        if hb is None:
+            return "unknown"
+        if hb.autopilot == AUTOPILOT_ARDUPILOT:
+            return ARDUPLANE_MODES.get(hb.custom_mode, str(hb.custom_mode))
+        return f"{hb.mode.main_mode}/{hb.mode.sub_mode}"
+
+
+def node_class(scenario, sysid: int) -> type[Node]:
+    """The loop vehicle ``sysid`` of ``scenario`` runs: AutopilotLeaderNode for a main
+    leader its autopilot flies, else Node."""
+    return AutopilotLeaderNode if scenario.flown_by_autopilot(sysid) else Node
 
 
 def _in_mode(hb: Heartbeat) -> bool:

@@ -54,7 +54,7 @@ from companion.fix import Origin
 from companion.graph import FormationGraph, load_graph
 from companion.guidance import GuidanceParams
 from companion.interest import Interest
-from companion.trajectory import load_trajectory
+from companion.trajectory import AutopilotFlown, load_trajectory
 from messages.bus import MAX_SPEED_MPS, check_swarm_id
 from messages.config import ConfigError, Section, load_toml
 from messages.signing import read_key_file
@@ -124,6 +124,7 @@ class CompanionScenario:
     key_where: str = ""            # "<file>: security.key_file = '...'" for errors
     outputs: tuple = ()            # ((sysid, "auto" | "acceleration" | "attitude"), ...)
     airframe_file: Path = DEFAULT_AIRFRAME   # [companion] airframe, resolved
+    mission_file: Path | None = None         # [trajectory] mission_file, resolved
 
     def output_for(self, sysid: int) -> OutputConfig:
         """Vehicle ``sysid``'s output, with the airframe model the attitude law needs
@@ -147,6 +148,11 @@ class CompanionScenario:
         return Interest.for_vehicle(self.graph, sysid, self.params.d_n_m,
                                     self.settings.speed_max_mps, self.settings.state_rate_hz,
                                     self.params.leader_weight)
+
+    def flown_by_autopilot(self, sysid: int) -> bool:
+        """Vehicle ``sysid`` is the main leader of a kind = "autopilot" scenario: its own
+        autopilot flies it and its companion steers nothing."""
+        return sysid == self.graph.main_leader and isinstance(self.trajectory, AutopilotFlown)
 
     def controller(self, sysid: int) -> FormationController:
         if sysid not in self.graph.sysids:
@@ -195,8 +201,10 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
                               "32-byte key file (relative to the scenario)")
         key_file = Path(path).parent / name          # an absolute name stays absolute
         key_where = f"{where}: security.key_file = {name!r}"
+    mission = (Path(path).parent / trajectory.mission_file
+               if isinstance(trajectory, AutopilotFlown) and trajectory.mission_file else None)
     return CompanionScenario(swarm_id, graph, params, trajectory, settings, origin, key_file,
-                             key_where, outputs, airframe)
+                             key_where, outputs, airframe, mission)
 
 
 def _outputs(doc, where: str, settings: CompanionSettings) -> tuple:

@@ -31,6 +31,12 @@ Three kinds (TOML [trajectory], every key optional):
     speed_mps = 15.0           # all kinds
     course_deg = 0.0           # straight / turn: initial course (0 = north)
     start_ned_m = [0, 100, -100]  # straight / turn; default: the main leader's pos_ned_m
+    kind = "autopilot"         # no virtual leader: the main leader's own autopilot flies it
+    mission_file = "missions/survey.plan"  # optional: uploaded to it and flown in AUTO
+                               #   from t = 0 (swarm.mission_file; relative to the scenario).
+                               #   Its companion publishes state and status and sends no
+                               #   setpoint and no mode change (companion.node
+                               #   AutopilotLeaderNode); no other key goes with this kind
 """
 from __future__ import annotations
 
@@ -41,7 +47,8 @@ import numpy as np
 
 from messages.config import ConfigError, Section
 
-KINDS = ("straight", "turn", "waypoints")
+KINDS = ("straight", "turn", "waypoints", "autopilot")
+AUTOPILOT = "autopilot"
 
 
 @dataclass(frozen=True)
@@ -198,13 +205,35 @@ class WaypointPath:
         return VirtualLeaderState(t_s, pos, v * u, v * v * k)
 
 
-Trajectory = StraightLevel | ConstantRateTurn | WaypointPath
+@dataclass(frozen=True)
+class AutopilotFlown:
+    """kind = "autopilot": no trajectory of ours. The main leader flies whatever its own
+    autopilot flies; ``mission_file`` (as written, relative to the scenario; "" for none)
+    is what the launcher uploads to it. Has no ``at``: nothing may steer by it."""
+    mission_file: str = ""
+
+
+Trajectory = StraightLevel | ConstantRateTurn | WaypointPath | AutopilotFlown
 
 
 def load_trajectory(sec: Section, main_start_ned_m) -> Trajectory:
     """From the [trajectory] table (keys in the module docstring); main_start_ned_m is
     the main leader's initial pos_ned_m, the default start."""
     kind = sec.string("kind", "straight", choices=KINDS)
+    if kind == AUTOPILOT:
+        mission = sec.string("mission_file", "")
+        if "mission_file" in sec.table and not mission:
+            raise ConfigError(f"{sec.where}.mission_file = '': expected the path of a .plan or "
+                              ".waypoints file (relative to the scenario), or no key")
+        others = sorted(set(sec.table) - {"kind", "mission_file"})
+        if others:
+            raise ConfigError(f"{sec.where}: {', '.join(others)}: not with kind = 'autopilot' "
+                              "(the leader's autopilot flies its own path and speed; only "
+                              "mission_file goes with it)")
+        return AutopilotFlown(mission)
+    if "mission_file" in sec.table:
+        raise ConfigError(f"{sec.where}.mission_file: only with kind = 'autopilot' (kind is "
+                          f"{kind!r}: the companion flies that path itself)")
     speed = sec.number("speed_mps", 15.0, positive=True, hi=100.0)
     if kind == "waypoints":
         # Section has no list-of-vectors getter; _raw marks the key read for check_no_unknown.

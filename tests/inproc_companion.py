@@ -10,7 +10,7 @@ from companion_support import PAPER_VEHICLES, free_port, wait_for
 
 from companion.bus_node import BusNode, ZenohOptions, zenoh_config
 from companion.link import AutopilotLink, MavlinkUrl
-from companion.node import Node
+from companion.node import node_class
 from companion.scenario import load_companion_scenario
 from formation_testing.fake_autopilot import FakeAutopilot
 from messages.signing import BusSigner, setup_signing
@@ -32,7 +32,9 @@ class InProc:
                                                      multicast=False), s.liveliness_lease_s),
                            self.scenario.swarm_id, sysid,
                            BusSigner(self.key) if self.key is not None else None)
-        self.node = Node(self.link, self.bus, self.scenario.controller(sysid), s,
+        # The loop the CLI would run: AutopilotLeaderNode for a leader its autopilot flies.
+        loop = node_class(self.scenario, sysid)
+        self.node = loop(self.link, self.bus, self.scenario.controller(sysid), s,
                          self.scenario.swarm_id,
                          output=self.scenario.output_for(sysid) if output else None)
         self.fake = FakeAutopilot(sysid, self.link.sock.getsockname(), firmware)
