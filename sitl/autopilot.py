@@ -67,6 +67,7 @@ N_INTEGRATORS = 4
 # numba compares the kernel's int8 mode with a plain int constant.
 _OFFBOARD = int(Mode.OFFBOARD)
 _ATTITUDE = int(Mode.ATTITUDE)
+_NAV = int(Mode.NAV)
 
 
 @dataclass(frozen=True)
@@ -311,7 +312,7 @@ def autopilot_update(x, surfaces, integ, mode, accel_ned, attitude, armed, hold_
     if mode == _ATTITUDE:
         return _attitude_update(x, integ, attitude, armed, roll, pitch, va_safe, wind_ned,
                                 surfaces, rho, af, ap, dt, surface_cmd)
-    if mode == _OFFBOARD:
+    if mode == _OFFBOARD or mode == _NAV:
         ax, ay, az = limit_command(accel_ned, ap)
     else:
         ax, ay, az = hold_command(x, hold_alt_m, hold_speed_mps, va, origin_alt_m, ap)

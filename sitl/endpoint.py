@@ -12,6 +12,7 @@ truncated frame never swallows the next datagram), any failure is counted in
 from __future__ import annotations
 
 import logging
+import math
 import socket
 from collections import Counter
 from dataclasses import dataclass, field
@@ -70,7 +71,12 @@ class Endpoint:
         # Its own frame and clock (sitl.scenario_file, "Frames and clocks").
         self.local_origin_ned_m = tuple(local_origin_ned_m)
         self.boot_offset_us = int(round(boot_age_s * 1e6))
-        self.control = VehicleControl(fleet, cmd, index, params, firmware)
+        self.control = VehicleControl(fleet, cmd, index, params, firmware, origin, home_ned_m,
+                                      sysid)
+        self._mission_peer: tuple[Link, tuple] | None = None   # the upload partner's link
+        self._mission_current_due_s = 0.0
+        self._announced_seq = -1
+        self._reached_repeats = 0          # PX4 repeats the last ITEM_REACHED 10 times
         self.tlog = tlog
         self.counters: Counter = Counter()
         self.snap: streams.FleetSnapshot | None = None   # the latest tick's (host sets it)
@@ -210,9 +216,45 @@ class Endpoint:
                     self._send(link, self._param_value(idx), addr)
 
     def before_step(self) -> None:
-        text = self.control.tick(self.fleet.time_s)
+        now = self.fleet.time_s
+        text = self.control.tick(now)
         if text:
             self.statustext(text, mav.MAV_SEVERITY_WARNING)
+        self._mission_outputs(now)
+
+    def _broadcast(self, msg) -> None:
+        for link in self.links:
+            self._send(link, msg)
+
+    def _mission_outputs(self, now: float) -> None:
+        """What the mission and the navigator said this tick, the transfer timers, and
+        MISSION_CURRENT: at 1 Hz and at once when the current item changes."""
+        c = self.control
+        while c.texts:
+            self.statustext(c.texts.pop(0))
+        reached = c.reached
+        while reached:
+            self._broadcast(mav.MAVLink_mission_item_reached_message(reached.pop(0)))
+            self._reached_repeats = 0
+        if self._mission_peer is not None:
+            for out in c.mission.poll(now):
+                self._mission_send(self._mission_peer, out)
+        seq = c.mission.current_seq
+        if seq != self._announced_seq or now + 1e-9 >= self._mission_current_due_s:
+            self._announced_seq = seq
+            self._mission_current_due_s = now + 1.0
+            self._broadcast(c.mission.mission_current())
+            last = c.nav.last_reached
+            if c.firmware == PX4 and last is not None and self._reached_repeats < 10 \
+                    and c.mission.mission:
+                self._reached_repeats += 1
+                self._broadcast(mav.MAVLink_mission_item_reached_message(last))
+
+    def _mission_send(self, peer, msg) -> None:
+        if msg.get_type() == "STATUSTEXT":
+            self._broadcast(msg)
+        else:
+            self._send(peer[0], msg, peer[1])
 
     # -- receiving --------------------------------------------------------------------
     def poll(self, link: Link, buf: bytearray) -> None:
@@ -301,12 +343,42 @@ class Endpoint:
                 else:
                     main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
                 self._report(self.control.set_mode(msg.base_mode, main, sub, now)[1], now)
+        elif mid in _MISSION_MSGIDS:
+            if self._for_us(msg):
+                self._mission_message(link, msg, addr, now)
+        elif mid == mav.MAVLINK_MSG_ID_MANUAL_CONTROL:
+            if msg.target == self.sysid:
+                self.control.manual_control(msg, now)
         elif mid == mav.MAVLINK_MSG_ID_TIMESYNC:
             if msg.tc1 == 0:    # a request: answer with our boot clock (simulated ns)
                 boot_ns = int(now * 1e9) + self.boot_offset_us * 1000
                 self._send(link, mav.MAVLink_timesync_message(boot_ns, msg.ts1), addr)
         else:
             self.counters["rx_ignored"] += 1
+
+    def _mission_message(self, link: Link, msg, addr, now: float) -> None:
+        c = self.control
+        t = msg.get_type()
+        if t == "MISSION_SET_CURRENT":
+            result, text = c.set_mission_current(msg.seq)
+            if result == ACCEPTED:
+                self._announced_seq = -1          # MISSION_CURRENT goes out this tick
+            elif c.firmware == PX4:
+                self.statustext("WPM: WP CURR CMD: Not in list", mav.MAV_SEVERITY_CRITICAL)
+            return
+        if (t in ("MISSION_ITEM", "MISSION_ITEM_INT") and c.firmware == ARDUPILOT
+                and c.mission.upload is None and msg.current == 2):
+            # ArduPlane's GUIDED position target ("fly here"), acknowledged as accepted.
+            from messages.mission import MissionItem
+            ok = c.guided_position(MissionItem.from_msg(msg))
+            self._send(link, mav.MAVLink_mission_ack_message(
+                msg.get_srcSystem(), msg.get_srcComponent(),
+                mav.MAV_MISSION_ACCEPTED if ok else mav.MAV_MISSION_ERROR, 0), addr)
+            return
+        if t in ("MISSION_COUNT", "MISSION_ITEM", "MISSION_ITEM_INT"):
+            self._mission_peer = (link, addr)
+        for out in c.mission.handle(msg, now):
+            self._mission_send((link, addr), out)
 
     def _report(self, text: str | None, now: float) -> None:
         if text:
@@ -331,6 +403,17 @@ class Endpoint:
         elif c == mav.MAV_CMD_REQUEST_MESSAGE:
             after = self._requested(p[0])
             result = ACCEPTED if after is not None else DENIED
+        elif c == mav.MAV_CMD_MISSION_START:
+            result, text = self.control.start_mission_from(p[0], now)
+        elif c == mav.MAV_CMD_DO_SET_MISSION_CURRENT:
+            result, text = self.control.set_mission_current(p[0])
+            if result == ACCEPTED:
+                self._announced_seq = -1
+        elif c == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self.control.start_rtl()
+            result = ACCEPTED
+        elif c == mav.MAV_CMD_DO_REPOSITION:
+            result, text = self._reposition(msg, p)
         elif c == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:   # pre-2019 clients
             result, after = ACCEPTED, streams.autopilot_version(self.view(), self.sysid)
         else:
@@ -342,6 +425,22 @@ class Endpoint:
         if after is not None:
             self._send(link, after, addr)
         self._report(text, now)
+
+    def _reposition(self, msg, p):
+        """DO_REPOSITION: COMMAND_INT carries lat/lon as deg x 1e7 in x, y and the
+        altitude in z in its frame; COMMAND_LONG degrees in params 5, 6 and AMSL in 7."""
+        if msg.get_type() == "COMMAND_INT":
+            lat, lon, z = msg.x / 1e7, msg.y / 1e7, msg.z
+            if msg.x == 0 and msg.y == 0:
+                lat = lon = math.nan
+            home_alt = self.control.nav.home_alt
+            alt = z + home_alt if msg.frame in (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                                mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) else z
+        else:
+            lat, lon, alt = msg.param5, msg.param6, msg.param7
+        change = bool(int(p[1]) & mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE) if math.isfinite(p[1]) \
+            else False
+        return self.control.reposition(lat, lon, alt, change)
 
     def _requested(self, msgid: float):
         if not _is_int(msgid):
@@ -399,6 +498,14 @@ class Endpoint:
             self._notice(reason, now)
         # Accepted or not, the reply carries the value in force (PX4 does the same).
         self._send(link, self._param_value(idx), addr)
+
+
+_MISSION_MSGIDS = frozenset({
+    mav.MAVLINK_MSG_ID_MISSION_COUNT, mav.MAVLINK_MSG_ID_MISSION_ITEM,
+    mav.MAVLINK_MSG_ID_MISSION_ITEM_INT, mav.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,
+    mav.MAVLINK_MSG_ID_MISSION_REQUEST, mav.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
+    mav.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, mav.MAVLINK_MSG_ID_MISSION_SET_CURRENT,
+    mav.MAVLINK_MSG_ID_MISSION_ACK})
 
 
 def _text(v) -> str:

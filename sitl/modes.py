@@ -14,3 +14,5 @@ class Mode(IntEnum):
     OFFBOARD = 1    # fly the companion's acceleration setpoint
     ATTITUDE = 2    # hold the companion's roll, pitch and throttle (PX4 OFFBOARD attitude,
                     # ArduPlane GUIDED with SET_ATTITUDE_TARGET)
+    NAV = 3         # fly the navigator's acceleration (AUTO, RTL, LOITER / Hold:
+                    # sitl.mission_exec), through the same path as OFFBOARD

@@ -33,11 +33,56 @@ def param_id_for(field_name: str) -> str:
     return pid
 
 
+# Navigation parameters by firmware, with the firmware's names, defaults and ranges
+# (docs/references.md, "Navigation parameters"): (default, min, max). The cruise airspeed
+# is the paper MAV's trim speed, not the firmware's default for a larger airframe.
+ARDUPLANE_NAV_PARAMS: dict[str, tuple[float, float, float]] = {
+    "WP_RADIUS": (90.0, 1.0, 32767.0),          # m, turn anticipation bound
+    "WP_LOITER_RAD": (60.0, -32767.0, 32767.0),  # m, sign = direction (+ clockwise)
+    "RTL_RADIUS": (0.0, -32767.0, 32767.0),      # m, 0: WP_LOITER_RAD
+    "NAVL1_PERIOD": (17.0, 1.0, 60.0),           # s
+    "NAVL1_DAMPING": (0.75, 0.6, 1.0),
+    "LIM_ROLL_CD": (4500.0, 0.0, 9000.0),        # cdeg
+    "LIM_PITCH_MAX": (2000.0, 0.0, 9000.0),      # cdeg
+    "LIM_PITCH_MIN": (-2500.0, -9000.0, 0.0),    # cdeg
+    "ALT_HOLD_RTL": (10000.0, -1.0, 100000.0),   # cm above home, -1: the current altitude
+    "AIRSPEED_CRUISE": (15.0, 5.0, 100.0),       # m/s
+    "AIRSPEED_MIN": (9.0, 5.0, 100.0),           # m/s
+    "AIRSPEED_MAX": (22.0, 5.0, 100.0),          # m/s
+    "TECS_CLMB_MAX": (5.0, 0.1, 20.0),           # m/s
+    "TECS_SINK_MAX": (5.0, 0.0, 20.0),           # m/s
+    "TECS_TIME_CONST": (5.0, 3.0, 10.0),         # s
+    "THR_FAILSAFE": (1.0, 0.0, 2.0),             # RC failsafe on
+    "FS_SHORT_TIMEOUT": (1.5, 1.0, 100.0),       # s: CIRCLE
+    "FS_LONG_TIMEOUT": (5.0, 1.0, 300.0),        # s: RTL
+}
+PX4_NAV_PARAMS: dict[str, tuple[float, float, float]] = {
+    "NAV_ACC_RAD": (10.0, 0.05, 200.0),          # m
+    "NAV_LOITER_RAD": (80.0, 25.0, 1000.0),      # m
+    "NPFG_PERIOD": (10.0, 1.0, 100.0),           # s
+    "NPFG_DAMPING": (0.7, 0.1, 1.0),
+    "NPFG_SW_DST_MLT": (0.32, 0.0, 1.0),
+    "FW_R_LIM": (50.0, 35.0, 65.0),              # deg
+    "FW_P_LIM_MAX": (30.0, 0.0, 60.0),           # deg
+    "FW_P_LIM_MIN": (-30.0, -60.0, 0.0),         # deg
+    "RTL_RETURN_ALT": (60.0, 0.0, 150.0),        # m above home
+    "FW_AIRSPD_TRIM": (15.0, 0.5, 40.0),         # m/s
+    "FW_AIRSPD_MIN": (10.0, 0.5, 40.0),          # m/s
+    "FW_AIRSPD_MAX": (20.0, 0.5, 40.0),          # m/s
+    "FW_T_CLMB_MAX": (5.0, 1.0, 15.0),           # m/s
+    "FW_T_SINK_MAX": (5.0, 2.0, 15.0),           # m/s
+    "FW_T_ALT_TC": (5.0, 2.0, 10.0),             # s
+    "COM_RC_LOSS_T": (0.5, 0.0, 35.0),           # s
+    "NAV_RCL_ACT": (2.0, 0.0, 6.0),              # 2: Return
+}
+
+
 class ParamTable:
     """One vehicle's parameters, in a fixed order (param_index is stable)."""
 
     def __init__(self, autopilot, setpoint_timeout_s: float = SETPOINT_TIMEOUT_DEFAULT_S,
-                 validate=None, timeout_param: str = SETPOINT_TIMEOUT_PARAM):
+                 validate=None, timeout_param: str = SETPOINT_TIMEOUT_PARAM,
+                 nav: dict[str, tuple[float, float, float]] | None = None):
         """``validate(params)`` raises (ValueError or ConfigError) for a set the autopilot
         can't use; sitl.autopilot.validate_autopilot by default. ``timeout_param`` names
         the setpoint timeout as the firmware does: PX4's COM_OF_LOSS_T, ArduPlane's
@@ -47,7 +92,9 @@ class ParamTable:
         self._validate = validate
         self._fields = [f.name for f in dataclasses.fields(autopilot)]
         self.timeout_param = timeout_param
-        self.ids = [param_id_for(n) for n in self._fields] + [timeout_param]
+        self._nav_spec = dict(nav or {})
+        self.nav = {k: v[0] for k, v in self._nav_spec.items()}
+        self.ids = [param_id_for(n) for n in self._fields] + [timeout_param] + list(self.nav)
         if len(set(self.ids)) != len(self.ids):
             raise ValueError(f"param ids collide: {self.ids}")
         self._field_of = dict(zip(self.ids, self._fields))
@@ -64,6 +111,8 @@ class ParamTable:
     def value(self, param_id: str) -> float:
         if param_id == self.timeout_param:
             return self.setpoint_timeout_s
+        if param_id in self.nav:
+            return self.nav[param_id]
         return float(getattr(self.autopilot, self._field_of[param_id]))
 
     def set(self, param_id: str, value: float) -> str | None:
@@ -79,6 +128,12 @@ class ParamTable:
             if not lo <= value <= hi:
                 return f"{param_id} = {value:g}: expected {lo:g}..{hi:g} s"
             self.setpoint_timeout_s = value
+            return None
+        if param_id in self.nav:
+            _, lo, hi = self._nav_spec[param_id]
+            if not lo <= value <= hi:
+                return f"{param_id} = {value:g}: expected {lo:g}..{hi:g}"
+            self.nav[param_id] = value
             return None
         name = self._field_of[param_id]
         candidate = dataclasses.replace(self.autopilot, **{name: value})
@@ -104,6 +159,6 @@ def param_table_for(firmware: str, autopilot, setpoint_timeout_s: float | None =
     from sitl.vehicle_logic import ARDUPILOT
     if firmware == ARDUPILOT:
         return ParamTable(autopilot, GUIDED_TIMEOUT_DEFAULT_S, default_validator,
-                          GUIDED_TIMEOUT_PARAM)
+                          GUIDED_TIMEOUT_PARAM, ARDUPLANE_NAV_PARAMS)
     timeout = SETPOINT_TIMEOUT_DEFAULT_S if setpoint_timeout_s is None else setpoint_timeout_s
-    return ParamTable(autopilot, timeout, default_validator)
+    return ParamTable(autopilot, timeout, default_validator, nav=PX4_NAV_PARAMS)

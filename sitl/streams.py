@@ -306,7 +306,7 @@ def extended_sys_state(v: VehicleView):
 def position_target_local_ned(v: VehicleView):
     """The setpoint in force: the acceleration in OFFBOARD, the hold targets in hold."""
     t = _u32(v.time_boot_ms)
-    if v.mode == Mode.OFFBOARD:
+    if v.mode in (Mode.OFFBOARD, Mode.NAV):
         return mav.MAVLink_position_target_local_ned_message(
             t, SETPOINT_FRAME, SETPOINT_TYPE_MASK, 0, 0, 0, 0, 0, 0, *v.accel_sp_ned_mps2, 0, 0)
     yaw = v.euler_rad[2]
@@ -353,7 +353,9 @@ def autopilot_version(v: VehicleView, sysid: int):
     """PX4 personality: flight_custom_version carries ACCEL_SETPOINT_MARKER (it flies
     acceleration-only setpoints; messages.mavlink_profile). ArduPilot personality: no
     marker, flight_sw_version 4.6.0 official, as an ArduPlane of that version reports."""
+    # MISSION_INT: QGroundControl sends MISSION_ITEM_INT only when this bit is set.
     caps = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
             | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
             | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
             | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET)

@@ -33,23 +33,33 @@ import math
 
 from pymavlink.dialects.v20 import common as mav
 
+from messages.frames import ned_to_geodetic
 from messages.mavlink_profile import (
+    ARDUPLANE_MODE_AUTO,
     ARDUPLANE_MODE_GUIDED,
     ARDUPLANE_MODE_LOITER,
     ARDUPLANE_MODE_RTL,
     ARDUPLANE_MODES,
     AUTOPILOT_ARDUPILOT,
+    AUTOPILOT_COMPID,
     AUTOPILOT_PX4,
     HOLD_MODE,
+    MISSION_MODE,
     OFFBOARD_MODE,
     PX4_MAIN_MODE_AUTO,
     PX4_MAIN_MODE_OFFBOARD,
     PX4_SUB_MODE_AUTO_LOITER,
+    PX4_SUB_MODE_AUTO_MISSION,
+    PX4_SUB_MODE_AUTO_RTL,
+    RTL_MODE,
+    Px4Mode,
     accel_refusal,
     encode_px4_custom_mode,
     validate_attitude_target,
     validate_setpoint,
 )
+from sitl import mission_exec
+from sitl.mission_protocol import MissionProtocol
 from sitl.modes import Mode
 
 PX4, ARDUPILOT = "px4", "ardupilot"
@@ -69,11 +79,28 @@ class VehicleControl:
     setpoint's kind. ArduPilot: GUIDED with a live attitude flies Mode.ATTITUDE; every
     other case Mode.HOLD."""
 
-    def __init__(self, fleet, cmd, i: int, params, firmware: str = PX4):
+    def __init__(self, fleet, cmd, i: int, params, firmware: str = PX4, origin=None,
+                 home_ned_m=(0.0, 0.0, 0.0), sysid: int = 1):
+        """``origin`` (a sitl.streams.Geo) and ``home_ned_m`` (plant frame) place the
+        mission's items and home; without them the origin is 0 N 0 E at the fleet's
+        origin altitude."""
         if firmware not in FIRMWARES:
             raise ValueError(f"firmware {firmware!r}: expected one of {', '.join(FIRMWARES)}")
         self.fleet, self.cmd, self.i, self.params = fleet, cmd, i, params
         self.firmware = firmware
+        if origin is None:
+            from sitl.streams import Geo
+            origin = Geo(0.0, 0.0, float(getattr(fleet, "origin_alt_m", 0.0)))
+        self.origin, self.home_ned_m = origin, tuple(float(v) for v in home_ned_m)
+        self.mission = MissionProtocol(firmware, sysid, AUTOPILOT_COMPID, self.home_geo)
+        self.nav = mission_exec.Navigator(firmware, self.mission, getattr(params, "nav", {}),
+                                          origin, self.home_ned_m)
+        self.mission.status = self.nav.mission_status
+        self.px4_mode = HOLD_MODE
+        # What the vehicle says by itself (STATUSTEXT lines, MISSION_ITEM_REACHED seqs):
+        # the endpoint sends them, the lockstep runner may read them.
+        self.texts: list[str] = []
+        self.reached: list[int] = []
         self.last_setpoint_s: float | None = None
         # A sped-up SITL that fell behind catches up by stepping back to back: simulated
         # time then races ahead of the companions, whose setpoints are still on their way
@@ -93,8 +120,19 @@ class VehicleControl:
 
     @property
     def offboard(self) -> bool:
-        """PX4: in OFFBOARD (the kernel flies either setpoint kind; HOLD is AUTO/LOITER)."""
-        return self.firmware == PX4 and self.mode != Mode.HOLD
+        """PX4: in OFFBOARD (the kernel flies either setpoint kind)."""
+        return self.firmware == PX4 and self.px4_mode == OFFBOARD_MODE
+
+    def home_geo(self) -> tuple[float, float, float]:
+        """Home as (lat deg, lon deg, alt AMSL m)."""
+        o = self.origin
+        return ned_to_geodetic(self.home_ned_m, o.lat_deg, o.lon_deg, o.alt_amsl_m)
+
+    def _state(self):
+        """Position (N, E, D), velocity (N, E, D), airspeed, altitude AMSL, as floats."""
+        f, i = self.fleet, self.i
+        return (tuple(float(v) for v in f.pos_ned_m[i]), tuple(float(v) for v in f.vel_ned_mps[i]),
+                float(f.airspeed_mps[i]), float(f.altitude_m[i]))
 
     @property
     def autopilot(self) -> int:
@@ -106,7 +144,7 @@ class VehicleControl:
         """HEARTBEAT.custom_mode, in the firmware's numbering."""
         if self.firmware == ARDUPILOT:
             return self.ap_mode
-        return encode_px4_custom_mode(OFFBOARD_MODE if self.offboard else HOLD_MODE)
+        return encode_px4_custom_mode(self.px4_mode)
 
     @property
     def in_companion_mode(self) -> bool:
@@ -152,6 +190,11 @@ class VehicleControl:
             self.last_setpoint_wall_s = self._wall_clock()
 
     def enter_hold(self) -> None:
+        """The wings-level hold (altitude and airspeed held): the offboard-loss fallback
+        and every mode without navigation. PX4 says Hold."""
+        if self.firmware == PX4:
+            self.px4_mode = HOLD_MODE
+        self.nav.stop()
         i = self.i
         if self.mode != Mode.HOLD:
             alt = float(self.fleet.altitude_m[i])
@@ -227,14 +270,133 @@ class VehicleControl:
             return self._set_ardupilot_mode(main_mode, now_s)
         main, sub = int(main_mode), int(sub_mode)
         if main == PX4_MAIN_MODE_AUTO and sub == PX4_SUB_MODE_AUTO_LOITER:
-            self.enter_hold()
+            self.px4_loiter_here()
+            return ACCEPTED, None
+        if main == PX4_MAIN_MODE_AUTO and sub == PX4_SUB_MODE_AUTO_MISSION:
+            return self.start_mission(now_s)
+        if main == PX4_MAIN_MODE_AUTO and sub == PX4_SUB_MODE_AUTO_RTL:
+            self.start_rtl()
             return ACCEPTED, None
         if main == PX4_MAIN_MODE_OFFBOARD:
             if not self.setpoint_live(now_s):
                 return TEMPORARILY_REJECTED, "Offboard refused: no setpoint stream"
+            self.nav.stop()
+            self.px4_mode = OFFBOARD_MODE
             self.cmd.mode[self.i] = self._kind
             return ACCEPTED, None
-        return DENIED, f"mode {main}/{sub} not available (hold, offboard)"
+        return DENIED, f"mode {main}/{sub} not available (hold, mission, return, offboard)"
+
+    # -- navigation modes ---------------------------------------------------------------
+    def _nav_on(self, px4_mode: Px4Mode | None = None, ap_mode: int | None = None) -> None:
+        if self.firmware == PX4 and px4_mode is not None:
+            self.px4_mode = px4_mode
+        if self.firmware == ARDUPILOT and ap_mode is not None:
+            self.ap_mode = ap_mode
+        self.cmd.mode[self.i] = Mode.NAV
+        self._nav_step(self.fleet.time_s if hasattr(self.fleet, "time_s") else 0.0, force=True)
+
+    def px4_loiter_here(self) -> None:
+        pos, _, _, alt = self._state()
+        self.nav.start_loiter((pos[0], pos[1]), alt)
+        self._nav_on(px4_mode=HOLD_MODE)
+
+    def start_mission(self, now_s: float) -> tuple[int, str | None]:
+        """AUTO (ArduPlane) / Mission (PX4) from the current item: what a mode change or
+        MAV_CMD_MISSION_START does. The lockstep runner calls this after
+        ``mission.load(items)``."""
+        pos, _, _, alt = self._state()
+        if not self.nav.start_auto(pos, alt):
+            if self.firmware == PX4:
+                return TEMPORARILY_REJECTED, "Mission mode: no valid mission"
+            # ArduPlane takes AUTO with nothing to fly and ends the mission at once.
+            self.nav.mode, self.nav.started = mission_exec.AUTO, True
+            self.nav._end_of_mission(pos, alt)
+            self.texts.extend(self.nav.take_events().text)
+            self._nav_on(ap_mode=ARDUPLANE_MODE_RTL)
+            return ACCEPTED, None
+        self._nav_on(px4_mode=MISSION_MODE, ap_mode=ARDUPLANE_MODE_AUTO)
+        return ACCEPTED, None
+
+    def start_mission_from(self, first: float, now_s: float) -> tuple[int, str | None]:
+        """MAV_CMD_MISSION_START: param1 the first item (0: the current one)."""
+        if math.isfinite(first) and first >= 1 and float(first).is_integer():
+            if not self.mission.set_current(int(first)):
+                return DENIED, f"Mission start: item {first:g} not in the mission"
+        if not self.mission.mission:
+            return DENIED, "Mission start: no mission"
+        return self.start_mission(now_s)
+
+    def manual_control(self, msg, now_s: float) -> None:
+        """MANUAL_CONTROL (a ground station's virtual joystick)."""
+        self._stick = (msg.x, msg.y, msg.z, msg.r)
+        self._stick_s = now_s
+
+    def start_rtl(self) -> None:
+        pos, _, _, alt = self._state()
+        self.nav.start_rtl(pos, alt)
+        self._nav_on(px4_mode=RTL_MODE, ap_mode=ARDUPLANE_MODE_RTL)
+
+    def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float | None,
+                   change_mode: bool) -> tuple[int, str | None]:
+        """MAV_CMD_DO_REPOSITION: ArduPlane moves its GUIDED circle (entering GUIDED if
+        asked); PX4 loiters there in Hold. NaN latitude/longitude keeps the position."""
+        from messages.frames import geodetic_to_ned_xyz
+        pos, _, _, alt = self._state()
+        in_guided = self.firmware == ARDUPILOT and self.ap_mode == ARDUPLANE_MODE_GUIDED
+        in_hold = self.firmware == PX4 and self.px4_mode == HOLD_MODE
+        if not (change_mode or in_guided or in_hold):
+            return mav.MAV_RESULT_FAILED if self.firmware == ARDUPILOT else DENIED, \
+                "Reposition: not in GUIDED/Hold and no mode change asked"
+        o = self.origin
+        if math.isfinite(lat_deg) and math.isfinite(lon_deg):
+            n, e, _ = geodetic_to_ned_xyz(lat_deg, lon_deg, o.alt_amsl_m, o.lat_deg, o.lon_deg,
+                                          o.alt_amsl_m)
+        else:
+            n, e = pos[0], pos[1]
+        target_alt = alt_amsl_m if alt_amsl_m is not None and math.isfinite(alt_amsl_m) else alt
+        self.nav.start_loiter((n, e), target_alt,
+                              mode=mission_exec.GUIDED if self.firmware == ARDUPILOT
+                              else mission_exec.LOITER)
+        self._nav_on(px4_mode=HOLD_MODE, ap_mode=ARDUPLANE_MODE_GUIDED)
+        return ACCEPTED, None
+
+    def guided_position(self, item) -> bool:
+        """ArduPlane's GUIDED position target: a MISSION_ITEM(_INT) with current = 2, in
+        GUIDED: the circle moves there. False if not in GUIDED (ArduPlane then ignores it)."""
+        if self.firmware != ARDUPILOT or self.ap_mode != ARDUPLANE_MODE_GUIDED:
+            return False
+        _, _, _, alt = self._state()
+        self.nav.start_loiter(self.nav.item_ne(item), self.nav.item_alt(item, alt),
+                              mode=mission_exec.GUIDED)
+        self._nav_on()
+        return True
+
+    def set_mission_current(self, seq: float) -> tuple[int, str | None]:
+        """MAV_CMD_DO_SET_MISSION_CURRENT / MISSION_SET_CURRENT."""
+        if not (math.isfinite(seq) and float(seq).is_integer() and self.mission.set_current(int(seq))):
+            return (mav.MAV_RESULT_FAILED if self.firmware == ARDUPILOT else DENIED,
+                    f"Set mission current {seq:g}: not in the mission")
+        self.nav.complete = False
+        return ACCEPTED, None
+
+    def _nav_step(self, now_s: float, force: bool = False) -> None:
+        if self.nav.mode is None or self.mode not in (Mode.NAV,):
+            return
+        if force:
+            self.nav._next_s = -1e9
+        pos, vel, airspeed, alt = self._state()
+        a = self.nav.update(now_s, pos, vel, airspeed, alt)
+        ev = self.nav.take_events()
+        self.texts.extend(ev.text)
+        self.reached.extend(ev.reached)
+        if ev.mode == mission_exec.RTL:
+            if self.firmware == PX4:
+                self.px4_mode = RTL_MODE
+            else:
+                self.ap_mode = ARDUPLANE_MODE_RTL
+        if a is not None:
+            row = self.cmd.accel_ned_mps2[self.i]
+            row[0], row[1], row[2] = a
 
     def set_standard_mode(self, standard_mode: float, now_s: float) -> tuple[int, str | None]:
         """MAV_CMD_DO_SET_STANDARD_MODE (MAVLink 2's firmware-neutral modes): the ones
@@ -250,17 +412,34 @@ class VehicleControl:
             number = ARDUPLANE_MODE_RTL if sm == mav.MAV_STANDARD_MODE_SAFE_RECOVERY \
                 else ARDUPLANE_MODE_LOITER
             return self._set_ardupilot_mode(number, now_s)
-        self.enter_hold()
+        if sm == mav.MAV_STANDARD_MODE_SAFE_RECOVERY:
+            self.start_rtl()
+        else:
+            self.px4_loiter_here()
         return ACCEPTED, None
 
     def _set_ardupilot_mode(self, number: float, now_s: float) -> tuple[int, str | None]:
         if not float(number).is_integer() or int(number) not in ARDUPLANE_MODES:
             return DENIED, f"mode {number:g} not available"
-        self.ap_mode = int(number)
-        if self.ap_mode == ARDUPLANE_MODE_GUIDED and self.setpoint_live(now_s):
-            self.cmd.mode[self.i] = Mode.ATTITUDE
-        else:
-            self.enter_hold()
+        number = int(number)
+        if number == ARDUPLANE_MODE_AUTO:
+            return self.start_mission(now_s)
+        if number == ARDUPLANE_MODE_RTL:
+            self.start_rtl()
+            return ACCEPTED, None
+        if number == ARDUPLANE_MODE_LOITER or number == ARDUPLANE_MODE_GUIDED:
+            # Both circle where they were entered (ModeLoiter, ModeGuided::_enter);
+            # GUIDED flies a live attitude target over that.
+            pos, _, _, alt = self._state()
+            self.nav.start_loiter((pos[0], pos[1]), alt,
+                                  mode=mission_exec.GUIDED if number == ARDUPLANE_MODE_GUIDED
+                                  else mission_exec.LOITER)
+            self._nav_on(ap_mode=number)
+            if number == ARDUPLANE_MODE_GUIDED and self.setpoint_live(now_s):
+                self.cmd.mode[self.i] = Mode.ATTITUDE
+            return ACCEPTED, None
+        self.enter_hold()
+        self.ap_mode = number
         return ACCEPTED, None
 
     def arm_disarm(self, arm: float, force: float) -> tuple[int, str | None]:
@@ -282,12 +461,17 @@ class VehicleControl:
         attitude timeout (ArduPilot)."""
         if self.firmware == ARDUPILOT:
             if self.mode == Mode.ATTITUDE and self._stream_lost(now_s):
-                self.enter_hold()
+                # Back to the GUIDED circle, where the vehicle is now.
+                pos, _, _, alt = self._state()
+                self.nav.start_loiter((pos[0], pos[1]), alt, mode=mission_exec.GUIDED)
+                self._nav_on()
                 return (f"GUIDED attitude older than {self.params.setpoint_timeout_s:g} s: "
-                        "level hold")
+                        "loitering")
+            self._nav_step(now_s)
             return None
         if self.offboard and self._stream_lost(now_s):
             self.enter_hold()
             return (f"Offboard setpoints lost for {self.params.setpoint_timeout_s:g} s: "
                     "holding")
+        self._nav_step(now_s)
         return None

@@ -1,0 +1,446 @@
+"""The navigation modes of one vehicle: AUTO / Mission (the stored mission flown item by
+item), RTL, LOITER / Hold and ArduPlane's GUIDED position, as ArduPlane and PX4 fly them
+(docs/sitl.md, "Navigation modes"; docs/references.md, "Missions").
+
+``Navigator.update(now_s, pos_ned, vel_ned, airspeed, alt_amsl)`` returns the NED
+acceleration the BTT inner loop flies (sitl.navigation), and queues what the vehicle
+says about it (``events``: MISSION_ITEM_REACHED seqs, STATUSTEXT lines, a mode change
+the firmware makes by itself). Pure: no sockets, clocks or fleet; positions are in the
+plant's NED frame, items converted with the scenario origin.
+
+Item rules kept:
+- NAV_WAYPOINT: done within its acceptance radius (param2, else ArduPlane's L1 turn
+  distance: min(WP_RADIUS, L1) scaled by the turn angle below 90 deg; PX4's max(NAV_ACC_RAD,
+  NPFG switch distance)) or, ArduPlane, once past the leg's finish line (the line
+  through the waypoint at right angles to the leg).
+- NAV_LOITER_UNLIM forever; NAV_LOITER_TURNS p1 turns once on the circle, then (ArduPlane)
+  out when the course points at the next waypoint; NAV_LOITER_TIME p1 s from arrival.
+  Radius |p3| (0: WP_LOITER_RAD / NAV_LOITER_RAD), p3 < 0 counter-clockwise.
+- NAV_RETURN_TO_LAUNCH: ArduPlane flies home and loiters (in AUTO); PX4 switches to
+  Return. DO_JUMP p1 target, p2 repeats (-1 forever); DO_CHANGE_SPEED airspeed (p1 0,
+  p2 m/s, within the airspeed limits; other types ignored). Other commands: ArduPlane
+  skips them ("Skipping invalid cmd"); PX4 refused them at upload.
+- The vehicles start airborne: NAV_TAKEOFF is skipped by ArduPlane ("already flying")
+  and flown as a waypoint by PX4 (as PX4 treats a takeoff item in the air); NAV_LAND is
+  not flown (no ground model): the vehicle says so and loiters over the land point.
+- End of mission: ArduPlane changes to RTL, PX4 loiters at the last item's position.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from messages import mission as mi
+from messages.frames import geodetic_to_ned_xyz
+from messages.mission import MissionItem
+from sitl import navigation as nav
+
+NAV_RATE_HZ = 50.0
+LOITER_EXIT_HEADING_DEG = 10.0
+
+AUTO, RTL, LOITER, GUIDED = "auto", "rtl", "loiter", "guided"
+
+ARDUPLANE_DEFAULTS = {"WP_RADIUS": 90.0, "WP_LOITER_RAD": 60.0, "RTL_RADIUS": 0.0,
+                      "NAVL1_PERIOD": 17.0, "NAVL1_DAMPING": 0.75, "LIM_ROLL_CD": 4500.0,
+                      "ALT_HOLD_RTL": 10000.0, "AIRSPEED_CRUISE": 15.0, "AIRSPEED_MIN": 9.0,
+                      "AIRSPEED_MAX": 22.0, "TECS_CLMB_MAX": 5.0, "TECS_SINK_MAX": 5.0,
+                      "TECS_TIME_CONST": 5.0}
+PX4_DEFAULTS = {"NAV_ACC_RAD": 10.0, "NAV_LOITER_RAD": 80.0, "NPFG_PERIOD": 10.0,
+                "NPFG_DAMPING": 0.7, "NPFG_SW_DST_MLT": 0.32, "FW_R_LIM": 50.0,
+                "RTL_RETURN_ALT": 60.0, "FW_AIRSPD_TRIM": 15.0, "FW_AIRSPD_MIN": 10.0,
+                "FW_AIRSPD_MAX": 20.0, "FW_T_CLMB_MAX": 5.0, "FW_T_SINK_MAX": 5.0,
+                "FW_T_ALT_TC": 5.0}
+
+
+@dataclass
+class Goal:
+    """What is flown now: a line a->b, or a circle; at ``alt`` (AMSL), ``speed`` (m/s)."""
+    kind: str                                 # "line" or "circle"
+    a: tuple[float, float] = (0.0, 0.0)
+    b: tuple[float, float] = (0.0, 0.0)
+    radius: float = 0.0
+    direction: int = 1
+    alt: float = 0.0
+
+
+@dataclass
+class Events:
+    reached: list[int] = field(default_factory=list)
+    text: list[str] = field(default_factory=list)
+    mode: str | None = None                   # a mode the firmware switches to itself
+
+
+class Navigator:
+    """``params`` maps firmware parameter names to values (sitl.params.ParamTable.nav);
+    ``protocol`` is the vehicle's sitl.mission_protocol.MissionProtocol; ``origin`` the
+    scenario's Geo; ``home_ned`` the home in the plant frame."""
+
+    def __init__(self, firmware: str, protocol, params: dict, origin, home_ned):
+        self.ardupilot = firmware == "ardupilot"
+        self.protocol, self.params = protocol, params
+        self.origin, self.home_ned = origin, tuple(home_ned)
+        self.mode: str | None = None
+        self.goal: Goal | None = None
+        self.events = Events()
+        self.started = False                  # the mission has been started at least once
+        self.complete = False
+        self._version = -1
+        self._seq = -1                        # the item the goal was built for
+        self._prev_ne: tuple[float, float] | None = None
+        self._item_start_s = 0.0
+        self._loiter: dict = {}
+        self._jumps: dict[int, int] = {}
+        self._speed: float | None = None      # DO_CHANGE_SPEED's airspeed, None: cruise
+        self._next_s = -1e9
+        self._cmd = (0.0, 0.0, 0.0)
+        self.last_reached: int | None = None
+
+    # -- parameters ------------------------------------------------------------------
+    def p(self, name: str) -> float:
+        defaults = ARDUPLANE_DEFAULTS if self.ardupilot else PX4_DEFAULTS
+        return float(self.params.get(name, defaults[name]))
+
+    @property
+    def home_alt(self) -> float:
+        return self.origin.alt_amsl_m - self.home_ned[2]
+
+    def loiter_radius(self, item_radius: float = 0.0) -> tuple[float, int]:
+        r = item_radius if item_radius else (self.p("WP_LOITER_RAD") if self.ardupilot
+                                             else self.p("NAV_LOITER_RAD"))
+        return max(abs(r), 1.0), (-1 if r < 0 else 1)
+
+    def cruise(self) -> float:
+        if self._speed is not None:
+            return self._speed
+        return self.p("AIRSPEED_CRUISE") if self.ardupilot else self.p("FW_AIRSPD_TRIM")
+
+    def speed_height(self) -> nav.SpeedHeight:
+        if self.ardupilot:
+            return nav.SpeedHeight(self.p("TECS_CLMB_MAX"), self.p("TECS_SINK_MAX"),
+                                   self.p("TECS_TIME_CONST"))
+        return nav.SpeedHeight(self.p("FW_T_CLMB_MAX"), self.p("FW_T_SINK_MAX"),
+                               self.p("FW_T_ALT_TC"))
+
+    def bank_limit_rad(self) -> float:
+        return math.radians(self.p("LIM_ROLL_CD") / 100.0 if self.ardupilot else self.p("FW_R_LIM"))
+
+    # -- frames ------------------------------------------------------------------------
+    def item_ne(self, it: MissionItem) -> tuple[float, float]:
+        n, e, _ = geodetic_to_ned_xyz(it.lat_deg, it.lon_deg, self.origin.alt_amsl_m,
+                                      self.origin.lat_deg, self.origin.lon_deg,
+                                      self.origin.alt_amsl_m)
+        return n, e
+
+    def item_alt(self, it: MissionItem, here_alt: float) -> float:
+        if it.frame in mi.AMSL_FRAMES:
+            return it.z
+        if it.frame in mi.RELATIVE_FRAMES:
+            return self.home_alt + it.z
+        return here_alt
+
+    def _has_position(self, it: MissionItem) -> bool:
+        return it.frame in mi.POSITION_FRAMES and not (it.x == 0 and it.y == 0)
+
+    # -- mode entry ---------------------------------------------------------------------
+    def start_auto(self, pos, alt) -> bool:
+        """Enter AUTO / Mission at the current item; False with no mission."""
+        if not self.protocol.mission:
+            return False
+        self.mode, self.started, self.complete = AUTO, True, False
+        if self.protocol.current_seq >= self.protocol.count:
+            self.protocol.set_current(self.protocol.first_seq)
+        self._seq, self._prev_ne = -1, (pos[0], pos[1])
+        self._version = self.protocol.version
+        return True
+
+    def start_loiter(self, center_ne, alt, item_radius: float = 0.0, mode: str = LOITER) -> None:
+        r, d = self.loiter_radius(item_radius)
+        self.mode = mode
+        self.goal = Goal("circle", a=tuple(center_ne), radius=r, direction=d, alt=alt)
+
+    def start_rtl(self, pos, alt) -> None:
+        self.mode = RTL
+        self._rtl_goal(pos, alt)
+
+    def _rtl_goal(self, pos, alt) -> None:
+        home = (self.home_ned[0], self.home_ned[1])
+        if self.ardupilot:
+            cm = self.p("ALT_HOLD_RTL")
+            rtl_alt = alt if cm < 0 else self.home_alt + cm / 100.0
+        else:
+            rtl_alt = max(alt, self.home_alt + self.p("RTL_RETURN_ALT"))
+        self.goal = Goal("line", a=(pos[0], pos[1]), b=home, alt=rtl_alt)
+        self._loiter = {"home": True}
+
+    def stop(self) -> None:
+        """Leave the navigation modes (the vehicle flies something else)."""
+        self.mode, self.goal = None, None
+
+    # -- the mission ---------------------------------------------------------------------
+    def _begin_item(self, now_s, pos, alt) -> None:
+        """Make the current item the goal, running DO items and skips on the way."""
+        proto = self.protocol
+        for _ in range(proto.count + 1):          # at most one pass over the list
+            seq = proto.current_seq
+            if seq >= proto.count:
+                self._end_of_mission(pos, alt)
+                return
+            it = proto.items[seq]
+            if it.command == mi.DO_JUMP:
+                self._do_jump(it)
+                continue
+            if it.command == mi.DO_CHANGE_SPEED:
+                if int(it.param1) == mi.SPEED_TYPE_AIRSPEED and it.param2 > 0:
+                    lo, hi = ((self.p("AIRSPEED_MIN"), self.p("AIRSPEED_MAX")) if self.ardupilot
+                              else (self.p("FW_AIRSPD_MIN"), self.p("FW_AIRSPD_MAX")))
+                    self._speed = min(max(it.param2, lo), hi)
+                    self.events.text.append(f"Set airspeed {self._speed:.0f} m/s")
+                if seq + 1 < proto.count:
+                    proto.set_current(seq + 1)
+                else:
+                    self._past_end(seq)
+                continue
+            if it.command not in mi.NAV_COMMANDS:
+                if self.ardupilot:
+                    self.events.text.append(f"Skipping invalid cmd #{seq}")
+                if seq + 1 < proto.count:
+                    proto.set_current(seq + 1)
+                    continue
+                self._past_end(seq)
+                continue
+            if it.command == mi.NAV_TAKEOFF and self.ardupilot:
+                self.events.text.append(f"Takeoff #{seq}: already flying, skipped")
+                self._done(seq, pos)
+                continue
+            self._seq = seq
+            self._item_start_s = now_s
+            self._loiter = {}
+            self._goal_for(it, pos, alt)
+            return
+
+    def _past_end(self, seq: int) -> None:
+        self.protocol.current_seq = self.protocol.count     # sentinel: past the last item
+
+    def _do_jump(self, it: MissionItem) -> None:
+        proto = self.protocol
+        target, repeats = int(it.param1), int(it.param2)
+        left = self._jumps.get(it.seq, repeats)
+        if (left > 0 or repeats < 0) and proto.first_seq <= target < proto.count:
+            if repeats >= 0:
+                self._jumps[it.seq] = left - 1
+            self.events.text.append(f"Jump to #{target}, {left - 1 if repeats >= 0 else -1} left")
+            proto.set_current(target)
+        elif it.seq + 1 < proto.count:
+            proto.set_current(it.seq + 1)
+        else:
+            self._past_end(it.seq)
+
+    def _goal_for(self, it: MissionItem, pos, alt) -> None:
+        here = (pos[0], pos[1])
+        target = self.item_ne(it) if self._has_position(it) else here
+        tgt_alt = self.item_alt(it, alt)
+        if it.command in (mi.NAV_WAYPOINT, mi.NAV_TAKEOFF):
+            a = self._prev_ne if self._prev_ne is not None else here
+            self.goal = Goal("line", a=a, b=target, alt=tgt_alt)
+        elif it.command in mi.LOITER_COMMANDS:
+            r, d = self.loiter_radius(it.param3)
+            self.goal = Goal("circle", a=target, radius=r, direction=d, alt=tgt_alt)
+        elif it.command == mi.NAV_RETURN_TO_LAUNCH:
+            if self.ardupilot:
+                self._rtl_goal(pos, alt)
+            else:
+                self.events.mode = RTL
+                self.start_rtl(pos, alt)
+        elif it.command == mi.NAV_LAND:
+            self.events.text.append(f"Land #{it.seq} not flown: no ground model, loitering")
+            r, d = self.loiter_radius()
+            self.goal = Goal("circle", a=target, radius=r, direction=d, alt=tgt_alt)
+
+    def _done(self, seq: int, pos) -> None:
+        """Item ``seq`` complete: reached, and on to the next."""
+        it = self.protocol.items[seq]
+        self.events.reached.append(seq)
+        self.last_reached = seq
+        if self._has_position(it):
+            self._prev_ne = self.item_ne(it)
+        else:
+            self._prev_ne = (pos[0], pos[1])
+        if seq + 1 < self.protocol.count:
+            self.protocol.set_current(seq + 1)
+        else:
+            self._past_end(seq)
+        self._seq = -1
+
+    def _end_of_mission(self, pos, alt) -> None:
+        self.complete = True
+        if self.ardupilot:
+            self.events.text.append("Mission complete, changing mode to RTL")
+            self.events.mode = RTL
+            self.start_rtl(pos, alt)
+            return
+        last = self.protocol.mission[-1] if self.protocol.mission else None
+        center = self.item_ne(last) if last is not None and self._has_position(last) \
+            else (pos[0], pos[1])
+        # PX4 keeps the last item as current and loiters there (still in Mission).
+        self.protocol.current_seq = max(self.protocol.count - 1, 0)
+        self.start_loiter(center, alt if last is None else self.item_alt(last, alt), mode=AUTO)
+
+    def _next_nav_bearing_turn(self, seq: int, a, b) -> float:
+        """The turn at b between this leg and the next waypoint's (deg); 90 if none."""
+        items = self.protocol.items
+        for k in range(seq + 1, len(items)):
+            it = items[k]
+            if it.command in mi.NAV_COMMANDS:
+                if it.command != mi.NAV_WAYPOINT or not self._has_position(it):
+                    return 90.0
+                c = self.item_ne(it)
+                h1 = math.atan2(b[1] - a[1], b[0] - a[0])
+                h2 = math.atan2(c[1] - b[1], c[0] - b[0])
+                return abs(math.degrees((h2 - h1 + math.pi) % (2 * math.pi) - math.pi))
+        return 90.0
+
+    def _next_position(self, seq: int):
+        items = self.protocol.items
+        for k in range(seq + 1, len(items)):
+            if items[k].command in mi.NAV_COMMANDS and self._has_position(items[k]):
+                return self.item_ne(items[k])
+        return None
+
+    def _verify(self, now_s, pos, vel, alt) -> None:
+        """Is the current item done?"""
+        seq = self._seq
+        it = self.protocol.items[seq]
+        g = self.goal
+        if g is None:
+            return
+        gs = max(math.hypot(vel[0], vel[1]), 0.1)
+        if g.kind == "line" and it.command in (mi.NAV_WAYPOINT, mi.NAV_TAKEOFF):
+            dist = math.hypot(g.b[0] - pos[0], g.b[1] - pos[1])
+            if self.ardupilot:
+                if it.param2 > 0:
+                    acc = it.param2
+                else:
+                    turn = self._next_nav_bearing_turn(seq, g.a, g.b)
+                    acc = nav.l1_turn_distance(self.p("WP_RADIUS"), turn, self.p("NAVL1_PERIOD"),
+                                               self.p("NAVL1_DAMPING"), gs)
+                if dist <= acc:
+                    self.events.text.append(f"Reached waypoint #{seq} dist {dist:.0f}m")
+                    self._done(seq, pos)
+                elif nav.along_track_m(pos, g.a, g.b) >= math.hypot(g.b[0] - g.a[0],
+                                                                     g.b[1] - g.a[1]) > 1.0:
+                    self.events.text.append(f"Passed waypoint #{seq} dist {dist:.0f}m")
+                    self._done(seq, pos)
+            else:
+                acc = max(it.param2 if it.param2 > 0 else self.p("NAV_ACC_RAD"),
+                          nav.npfg_switch_distance(500.0, gs, self.p("NPFG_PERIOD"),
+                                                   self.p("NPFG_DAMPING"),
+                                                   self.p("NPFG_SW_DST_MLT")))
+                if dist <= acc:
+                    self._done(seq, pos)
+            return
+        if g.kind != "circle" or it.command not in (mi.NAV_LOITER_TURNS, mi.NAV_LOITER_TIME):
+            return
+        d = math.hypot(pos[0] - g.a[0], pos[1] - g.a[1])
+        on_circle = abs(d - g.radius) < max(0.1 * g.radius, 5.0)
+        lo = self._loiter
+        ang = math.atan2(pos[1] - g.a[1], pos[0] - g.a[0])
+        if "arrived_s" not in lo:
+            if on_circle:
+                lo["arrived_s"], lo["last_ang"], lo["sum"] = now_s, ang, 0.0
+            return
+        step = (ang - lo["last_ang"] + math.pi) % (2 * math.pi) - math.pi
+        lo["sum"] += step * g.direction
+        lo["last_ang"] = ang
+        if it.command == mi.NAV_LOITER_TIME:
+            done = now_s - lo["arrived_s"] >= it.param1
+        else:
+            done = lo["sum"] >= 2 * math.pi * max(it.param1, 0.0)
+        if done and self.ardupilot:
+            nxt = self._next_position(seq)
+            if nxt is not None:
+                course = math.atan2(vel[1], vel[0])
+                bearing = math.atan2(nxt[1] - pos[1], nxt[0] - pos[0])
+                off = abs(math.degrees((course - bearing + math.pi) % (2 * math.pi) - math.pi))
+                done = off <= LOITER_EXIT_HEADING_DEG
+        if done:
+            self.events.text.append(f"Reached command #{seq}")
+            self._done(seq, pos)
+
+    # -- the loop -------------------------------------------------------------------------
+    def update(self, now_s: float, pos, vel, airspeed: float, alt: float):
+        """The acceleration (N, E, D m/s^2) to fly now, or None outside the navigation
+        modes. Guidance runs at NAV_RATE_HZ; between its updates the last command holds."""
+        if self.mode is None:
+            return None
+        if now_s < self._next_s:
+            return self._cmd
+        self._next_s = now_s + 1.0 / NAV_RATE_HZ - 1e-9
+        if self.mode == AUTO and not self.complete:
+            if self.protocol.version != self._version:       # uploaded, set current
+                self._version = self.protocol.version
+                if self._seq != self.protocol.current_seq:
+                    self._seq = -1
+            if not self.protocol.mission:
+                self.start_loiter((pos[0], pos[1]), alt)
+            else:
+                if self._seq < 0:
+                    self._begin_item(now_s, pos, alt)
+                    self._version = self.protocol.version
+                if self.mode == AUTO and not self.complete and self._seq >= 0:
+                    self._verify(now_s, pos, vel, alt)
+                    if self._seq < 0:
+                        self._begin_item(now_s, pos, alt)
+                    self._version = self.protocol.version
+        if self.mode == RTL or (self.mode == AUTO and self._loiter.get("home")):
+            self._rtl_arrival(pos)
+        self._cmd = self._fly(pos, vel, airspeed, alt)
+        return self._cmd
+
+    def _rtl_arrival(self, pos) -> None:
+        """RTL: once home is within the loiter radius (ArduPlane) or the acceptance
+        radius (PX4), circle it."""
+        g = self.goal
+        if g is None or g.kind != "line":
+            return
+        dist = math.hypot(g.b[0] - pos[0], g.b[1] - pos[1])
+        if self.ardupilot:
+            rr = self.p("RTL_RADIUS")
+            r, d = self.loiter_radius(rr)
+        else:
+            r, d = self.loiter_radius()
+        if dist <= max(r, 2.0 * self.p("NAV_ACC_RAD") if not self.ardupilot else r):
+            self.goal = Goal("circle", a=g.b, radius=r, direction=d, alt=g.alt)
+
+    def _fly(self, pos, vel, airspeed, alt):
+        g = self.goal
+        if g is None:
+            return (0.0, 0.0, 0.0)
+        ne, v = (pos[0], pos[1]), (vel[0], vel[1])
+        if self.ardupilot:
+            period, damp = self.p("NAVL1_PERIOD"), self.p("NAVL1_DAMPING")
+            lat = (nav.l1_waypoint(ne, v, g.a, g.b, period, damp) if g.kind == "line"
+                   else nav.l1_loiter(ne, v, g.a, g.radius, g.direction, period, damp))
+        else:
+            period, damp = self.p("NPFG_PERIOD"), self.p("NPFG_DAMPING")
+            lat = (nav.npfg_line(ne, v, g.a, g.b, period, damp) if g.kind == "line"
+                   else nav.npfg_loiter(ne, v, g.a, g.radius, g.direction, period, damp))
+        sh = self.speed_height()
+        up = nav.vertical_accel(alt, -vel[2], g.alt, sh)
+        along = nav.along_accel(airspeed, self.cruise(), sh)
+        return nav.accel_command(vel, lat, up, along, self.bank_limit_rad())
+
+    # -- what MISSION_CURRENT says --------------------------------------------------------
+    def mission_status(self) -> tuple[int, int]:
+        """(mission_state, mission_mode) for MISSION_CURRENT."""
+        if not self.protocol.mission:
+            return mi.STATE_NO_MISSION, 0
+        in_mission = 1 if self.mode == AUTO else 2
+        if self.complete:
+            return mi.STATE_COMPLETE, in_mission
+        if not self.started:
+            return mi.STATE_NOT_STARTED, in_mission
+        return (mi.STATE_ACTIVE if self.mode == AUTO else mi.STATE_PAUSED), in_mission
+
+    def take_events(self) -> Events:
+        ev, self.events = self.events, Events()
+        return ev
