@@ -17,7 +17,7 @@ from messages.signing import read_key_file
 from sitl.endpoint import Endpoint, default_links
 from sitl.host import Host
 from sitl.params import param_table_for
-from sitl.scenario_file import ScenarioSpec
+from sitl.scenario_file import ScenarioSpec, apply_params
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4
 
@@ -62,6 +62,15 @@ def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
     epoch_us = int(round((time.time() if utc_start_s is None else utc_start_s) * 1e6))
     if log_dir is not None:
         Path(log_dir).mkdir(parents=True, exist_ok=True)
+    # The scenario's PARAMs, set before a socket opens or anything streams: a refused
+    # one is a ConfigError (exit 2) with nothing to close.
+    tables = []
+    for i, v in enumerate(spec.vehicles):
+        table = param_table_for(v.firmware or firmware, autopilot, setpoint_timeout_s)
+        apply_params(table, v)
+        if table.autopilot is not autopilot:
+            fleet.set_params(i, table.autopilot)
+        tables.append(table)
     endpoints = []
     try:
         for i, v in enumerate(spec.vehicles):
@@ -76,7 +85,7 @@ def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
             tlog = (TlogWriter(Path(log_dir) / f"vehicle_{v.sysid}.tlog", epoch_us)
                     if log_dir is not None else None)
             fw = v.firmware or firmware
-            params = param_table_for(fw, autopilot, setpoint_timeout_s)
+            params = tables[i]
             endpoints.append(Endpoint(
                 v.sysid, i, fleet, cmd, params, spec.origin, v.home_ned_m,
                 default_links((links.companion_host, cport), (links.gcs_host, gport)),

@@ -17,6 +17,9 @@ one function (``load_scenario``) so it is easy to align later. Accepted for now:
     gcs_port = 14550                  # optional
     firmware = "px4"                  # optional: "px4" or "ardupilot", the personality
                                       # (default: formation-sitl --firmware, else px4)
+    params = { WP_LOITER_RAD = 150, LIM_ROLL_CD = 2000 }   # optional: PARAMs set at start,
+                                      # firmware names, checked against the personality's
+                                      # table (sitl.params) as a PARAM_SET would be
 
 Other tables and keys are the companion's and are not checked here.
 
@@ -31,12 +34,13 @@ origin and every ``time_boot_ms`` from the run's start.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from messages.config import ConfigError, Section, load_toml, parse_sysids
 from messages.mavlink_profile import GCS_PORT, SYSID_MAX, SYSID_MIN, companion_port
+from sitl.params import PARAM_ID_MAX_LEN
 from sitl.streams import Geo
 from sitl.vehicle_logic import FIRMWARES
 
@@ -54,6 +58,8 @@ class VehicleSpec:
     gcs_port: int | None = None           # None: 14550
     armed: bool = True
     firmware: str | None = None           # None: the --firmware default
+    params: dict[str, float] = field(default_factory=dict)   # PARAMs set at start
+    where: str = ""                       # "<file>: vehicles[k]", for errors
 
     @property
     def home_ned_m(self) -> tuple[float, float, float]:
@@ -110,8 +116,40 @@ def load_scenario(path) -> ScenarioSpec:
         firmware = (v.string("firmware", choices=FIRMWARES) if "firmware" in v.table else None)
         vehicles.append(VehicleSpec(sysid, np.array(pos), u, heading,
                                     None if cport <= 0 else cport, None if gport <= 0 else gport,
-                                    firmware=firmware))
+                                    firmware=firmware, params=_params(v), where=v.where))
     return ScenarioSpec(origin, vehicles)
+
+
+def _params(v: Section) -> dict[str, float]:
+    """[[vehicles]] params: PARAM names (16 characters at most, as PARAM_SET carries
+    them) to finite numbers. Whether the personality has them is apply_params's to say."""
+    if "params" not in v.table:
+        return {}
+    table = v.table["params"]
+    if not isinstance(table, dict):
+        raise ConfigError(f"{v.where}.params = {table!r}: expected a table of PARAM = number, "
+                          "e.g. params = { WP_LOITER_RAD = 150 }")
+    out = {}
+    sec = Section(table, f"{v.where}.params")
+    for name in table:
+        if not (0 < len(name) <= PARAM_ID_MAX_LEN):
+            raise ConfigError(f"{sec.where}.{name}: expected a PARAM name of 1-"
+                              f"{PARAM_ID_MAX_LEN} characters")
+        out[name] = sec.number(name)
+    return out
+
+
+def apply_params(table, vehicle: VehicleSpec) -> None:
+    """Set ``vehicle.params`` in its personality's ParamTable (sitl.params) as PARAM_SETs
+    would, in the scenario's order; ConfigError naming the vehicle, the PARAM and why
+    the table refused it (unknown to the firmware, out of its range)."""
+    for name, value in vehicle.params.items():
+        why = table.set(name, value)
+        if why is not None:
+            known = ", ".join(table.ids)
+            raise ConfigError(f"{vehicle.where}.params.{name} = {value:g}: {why}"
+                              + (f" (this personality's PARAMs: {known})"
+                                 if name not in table.ids else ""))
 
 
 def only_vehicles(spec: ScenarioSpec, text: str) -> list[VehicleSpec]:

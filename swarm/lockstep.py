@@ -55,11 +55,13 @@ from sitl.fleet import Commands, Fleet, InitialCondition
 from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
 from sitl.modes import Mode
 from sitl.params import param_table_for
+from sitl.scenario_file import apply_params
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4, VehicleControl
 from swarm import fix_rows, tlog_rows
 from swarm.fault_model import BusModel, CompanionModel, InterestModel, WindModel
 from swarm.faults import JOURNAL, BusDrop, BusLatency
+from swarm.mission_client import start_mission_in_process
 from swarm.scenario import Scenario
 
 # What the lockstep tlogs hold, as (builder, Hz): enough for the figures and metrics and
@@ -161,11 +163,24 @@ class _Lockstep:
         # The SITL's own parameter tables, so the watchdog reads COM_OF_LOSS_T (px4) or
         # GUIDED_TIMEOUT (ardupilot) as it does there.
         firmwares = [v.firmware or PX4 for v in spec.vehicles]
-        self.vehicles = [VehicleControl(self.fleet, self.cmd, i,
-                                        param_table_for(fw, autopilot), fw)
-                         for i, fw in enumerate(firmwares)]
-        for vc in self.vehicles:    # px4: OFFBOARD already (cmd.mode); ardupilot: GUIDED
-            if not vc.in_companion_mode:
+        tables = [param_table_for(fw, autopilot) for fw in firmwares]
+        for i, (table, v) in enumerate(zip(tables, spec.vehicles)):
+            apply_params(table, v)         # [[vehicles]] params, as the SITL sets them
+            if table.autopilot is not autopilot:
+                self.fleet.set_params(i, table.autopilot)
+        self.vehicles = [VehicleControl(self.fleet, self.cmd, i, table, fw, origin=spec.origin,
+                                        home_ned_m=v.home_ned_m, sysid=v.sysid)
+                         for i, (table, fw, v) in enumerate(zip(tables, firmwares, spec.vehicles))]
+        # A main leader its own autopilot flies (kind = "autopilot") has no companion
+        # controller deciding for it: it boots in hold, as the SITL boots, and flies its
+        # mission in AUTO from t = 0 if the scenario gives one.
+        self.flown = [scenario.companion.flown_by_autopilot(s) for s in self.sysids]
+        for i, vc in enumerate(self.vehicles):
+            if self.flown[i]:
+                self.cmd.mode[i] = Mode.HOLD
+                if scenario.mission is not None:
+                    start_mission_in_process(vc, scenario.mission, 0.0)
+            elif not vc.in_companion_mode:   # px4: OFFBOARD already (cmd.mode); ardupilot: GUIDED
                 vc.enter_companion_mode(0.0)
         self.outputs = [scenario.companion.output_for(s) for s in self.sysids]
         self.output_kinds = [resolve_output(o.setting, vc.autopilot, vc.firmware == PX4)

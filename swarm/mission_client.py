@@ -33,6 +33,7 @@ import struct
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -268,6 +269,41 @@ def run_in_process(transfer, vehicle, now_s: float = 0.0, max_rounds: int = 1000
     raise RuntimeError("mission transfer did not end in process")
 
 
+class MissionRefused(RuntimeError):
+    """The vehicle did not take the mission, or holds another one, or refused AUTO."""
+
+
+def _outcome(sysid: int, up: MissionUpload, dl: MissionDownload, sent: list,
+             home_first: bool) -> None:
+    if not up.ok:
+        raise MissionRefused(f"vehicle {sysid}: mission upload failed: {up.error}")
+    if not dl.ok:
+        raise MissionRefused(f"vehicle {sysid}: mission check-back failed: {dl.error}")
+    diff = same_mission(sent, dl.items, home_first)
+    if diff is not None:
+        raise MissionRefused(f"vehicle {sysid}: the mission read back is not the one sent: {diff}")
+
+
+def start_mission_in_process(vehicle, mission, now_s: float) -> None:
+    """Lockstep: upload ``mission`` (swarm.mission_file.Mission) to a SITL vehicle
+    (sitl.vehicle_logic.VehicleControl) through its own mission protocol handler, read it
+    back, and put it in AUTO (ArduPlane) / Mission (PX4) as the ground station's
+    DO_SET_MODE would. MissionRefused if any step fails."""
+    from sitl.vehicle_logic import ARDUPILOT
+    proto = vehicle.mission
+    sent = mission.items(vehicle.firmware, vehicle.home_geo())
+    up = MissionUpload(proto.sysid, proto.compid, items=sent)
+    run_in_process(up, proto, now_s)
+    dl = MissionDownload(proto.sysid, proto.compid)
+    run_in_process(dl, proto, now_s)
+    _outcome(proto.sysid, up, dl, sent, vehicle.firmware == ARDUPILOT)
+    cmd = start_mode_command(vehicle.autopilot, proto.sysid, proto.compid)
+    result, why = vehicle.set_mode(cmd.param1, cmd.param2, cmd.param3, now_s)
+    if result != mav.MAV_RESULT_ACCEPTED:
+        raise MissionRefused(f"vehicle {proto.sysid}: the mission mode was refused "
+                             f"({result}: {why})")
+
+
 # ---------------------------------------------------------------------------- the edge
 
 class MissionLink:
@@ -283,7 +319,7 @@ class MissionLink:
         self.mav = mav.MAVLink(None, GCS_SYSID, GCS_COMPID)
         self.mav.robust_parsing = True
         self.peers: dict[int, tuple[str, int]] = {}
-        self.heartbeats: dict[int, object] = {}
+        self.heartbeats: dict[int, Any] = {}
         self.acks: list = []
 
     def close(self) -> None:
@@ -313,7 +349,7 @@ class MissionLink:
                         self.acks.append(m)
                 out.append(m)
 
-    def wait_heartbeat(self, sysid: int, timeout_s: float) -> object:
+    def wait_heartbeat(self, sysid: int, timeout_s: float) -> Any:
         deadline = self.clock() + timeout_s
         while sysid not in self.heartbeats:
             if self.clock() > deadline:
@@ -359,3 +395,41 @@ class MissionLink:
                     if a.get_srcSystem() == sysid and a.command == cmd.command:
                         return int(a.result)
         return -1
+
+
+def start_mission_over_udp(link: MissionLink, sysid: int, firmware: str, mission,
+                           heartbeat_timeout_s: float = 30.0) -> float:
+    """Distributed: as a ground station on the SITL's GCS link, wait for the vehicle's
+    HEARTBEAT, upload ``mission``, read it back, then DO_SET_MODE to AUTO / Mission and
+    wait for the HEARTBEAT that says so. Returns the wall-clock seconds it took.
+    MissionRefused if any step fails."""
+    from messages.mavlink_profile import (
+        ARDUPLANE_MODE_AUTO,
+        AUTOPILOT_ARDUPILOT,
+        MISSION_MODE,
+        encode_px4_custom_mode,
+    )
+    from sitl.vehicle_logic import ARDUPILOT
+    t0 = link.clock()
+    hb = link.wait_heartbeat(sysid, heartbeat_timeout_s)
+    home = None    # ArduPilot fills its own home into item 0
+    sent = mission.items(firmware, home)
+    up = MissionUpload(sysid, items=sent)
+    link.run(up)
+    dl = MissionDownload(sysid)
+    link.run(dl)
+    _outcome(sysid, up, dl, sent, firmware == ARDUPILOT)
+    result = link.command(sysid, start_mode_command(hb.autopilot, sysid))
+    if result != mav.MAV_RESULT_ACCEPTED:
+        raise MissionRefused(f"vehicle {sysid}: DO_SET_MODE to the mission mode answered "
+                             f"{result}")
+    want = (ARDUPLANE_MODE_AUTO if hb.autopilot == AUTOPILOT_ARDUPILOT
+            else encode_px4_custom_mode(MISSION_MODE))
+    deadline = link.clock() + 3 * TIMEOUT_S
+    while link.heartbeats[sysid].custom_mode != want:
+        if link.clock() > deadline:
+            raise MissionRefused(f"vehicle {sysid}: accepted the mission mode but its HEARTBEAT "
+                                 f"says custom_mode {link.heartbeats[sysid].custom_mode}")
+        link._wait(0.02)
+        link._read()
+    return link.clock() - t0

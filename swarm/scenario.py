@@ -20,23 +20,29 @@ Readers: sitl.scenario_file (origin, vehicles' starts and ports), companion.scen
     recover_max_s = 15.0         # after each fault event (swarm.faults), every follower
                                  # settled again within this long
     [[faults]]                   # swarm.faults: parsed and checked here, before a run
+
+Also checked here, before a run: each vehicle's ``params`` against its personality's
+PARAM table (sitl.scenario_file.apply_params), and ``[trajectory] mission_file``
+(swarm.mission_file) for the main leader's firmware.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from companion.graph import vehicle_sections
 from companion.scenario import CompanionScenario, load_companion_scenario
 from messages.config import ConfigError, Section, load_toml
-from sitl.scenario_file import ScenarioSpec, load_scenario
+from sitl.scenario_file import ScenarioSpec, apply_params, load_scenario
+from sitl.vehicle_logic import PX4
 from swarm.faults import FaultPlan, load_faults
+from swarm.mission_file import Mission, load_mission
 
 _TOP_LEVEL = {"swarm", "origin", "run", "formation", "trajectory", "guidance", "companion",
               "acceptance", "vehicles", "faults", "security"}
 _VEHICLE_KEYS = {"sysid", "name", "leader", "d_e_m", "az_cmd_deg", "el_cmd_deg", "pos_ned_m",
                  "vel_body_mps", "heading_deg", "companion_port", "gcs_port", "firmware",
-                 "output"}
+                 "output", "params"}
 
 
 @dataclass(frozen=True)
@@ -75,6 +81,13 @@ class Scenario:
     acceptance: Acceptance
     faults: list = field(default_factory=list)        # the raw [[faults]] tables
     fault_plan: FaultPlan = field(default_factory=FaultPlan)
+    mission: Mission | None = None    # [trajectory] mission_file, read for the main leader
+
+    def leader_firmware(self) -> str:
+        """The main leader's personality, as the launcher's SITL runs it (px4 unless
+        its [[vehicles]] entry names one)."""
+        main = self.companion.graph.main_leader
+        return next(v.firmware or PX4 for v in self.sitl.vehicles if v.sysid == main)
 
     @property
     def sysids(self) -> list[int]:
@@ -109,4 +122,24 @@ def load(path: str | Path) -> Scenario:
     if not isinstance(faults, list) or not all(isinstance(f, dict) for f in faults):
         raise ConfigError(f"{path}: faults = {faults!r}: expected [[faults]] tables")
     plan = load_faults(faults, str(path), comp.graph.sysids, comp.graph.main_leader)
-    return Scenario(path, comp.swarm_id, sitl, comp, duration, rate, acceptance, faults, plan)
+    check_params(sitl)
+    scenario = Scenario(path, comp.swarm_id, sitl, comp, duration, rate, acceptance, faults, plan)
+    if comp.mission_file is not None:
+        # Read and checked now: a bad mission is refused before anything flies.
+        scenario = replace(scenario, mission=load_mission(comp.mission_file,
+                                                          scenario.leader_firmware()))
+    return scenario
+
+
+def check_params(spec: ScenarioSpec) -> None:
+    """Every vehicle's [[vehicles]] params against its personality's table, as the SITL
+    will set them (formation-swarm's SITL runs px4 unless a vehicle names its firmware)."""
+    if not any(v.params for v in spec.vehicles):
+        return
+    from sitl.autopilot import load_autopilot  # numba: only for a scenario that sets PARAMs
+    from sitl.launch import DEFAULT_AUTOPILOT
+    from sitl.params import param_table_for
+    autopilot = load_autopilot(DEFAULT_AUTOPILOT)
+    for v in spec.vehicles:
+        if v.params:
+            apply_params(param_table_for(v.firmware or PX4, autopilot), v)
