@@ -131,6 +131,7 @@ def cmd_run(args) -> int:
     out = _run_dir(args.out, sc.name)
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(sc.path, out / SCENARIO_COPY)
+    _copy_mission(sc, out)
     show = _progress(args.quiet)
     progress = Progress(sc, show) if show else None
     t0 = time.perf_counter()
@@ -160,6 +161,17 @@ def cmd_run(args) -> int:
     for f in m["failures"]:
         print(f"  - {f}")
     return 1
+
+
+def _copy_mission(sc, out: Path) -> None:
+    """The mission file beside the scenario's copy, under the name the scenario gives
+    it, so the run folder reads back as it flew (the report loads its scenario.toml)."""
+    if sc.mission is None:
+        return
+    dest = (out / sc.companion.trajectory.mission_file).resolve()
+    if out.resolve() in dest.parents:     # a name leading out of the folder stays unwritten
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(sc.companion.mission_file, dest)
 
 
 def _hosting(args, sc):

@@ -209,7 +209,8 @@ class _Lockstep:
             for i, ctrl in enumerate(self.controllers):
                 if self.comps.alive(i, t):
                     self._deliver(i, ctrl, published, lost_tokens, t)
-                    self._command(i, ctrl, t)
+                    if not self.flown[i]:        # its companion sends nothing
+                        self._command(i, ctrl, t)
         self._watchdogs(t)
         if any(k % n == 0 for n in self.every.values()):
             self.logs.write(k, t, self.fleet, self.cmd,
