@@ -40,6 +40,11 @@ bad table names the key, the value and what was expected (messages.config.Sectio
     # sysid (only that sender), from_s, until_s, seed as for bus_drop
 
     [[faults]]
+    kind = "leader_rtl"          # the main leader's autopilot is put in RTL at at_s, as a
+    at_s = 120.0                 # ground station would (DO_SET_MODE): only for a leader
+                                 # its autopilot flies ([trajectory] kind = "autopilot")
+
+    [[faults]]
     kind = "wind"                # at most one: steady NED wind plus Dryden turbulence
     steady_ned_mps = [0.0, 0.0, 0.0]
     turbulence = "moderate"      # "none" (default), "light", "moderate", "severe"
@@ -56,6 +61,7 @@ never silently ignored):
     bus_latency      bus model                        -
     position_noise   bus model                        -
     wind             fleet.wind_ned_mps every tick    -
+    leader_rtl       DO_SET_MODE in process           DO_SET_MODE over the GCS link
 
 The lost or killed vehicle leaves the formation: its followers re-attach up the chain
 (companion.controller), and swarm.metrics judges them against companion.graph's
@@ -70,7 +76,7 @@ from messages.config import ConfigError, Section
 from sitl.turbulence import W20_KT
 
 KINDS = ("kill_companion", "lose_vehicle", "link_cut", "bus_drop", "bus_latency",
-         "position_noise", "wind")
+         "position_noise", "wind", "leader_rtl")
 DIRECTIONS = ("both", "from", "to")
 TURBULENCE = ("none",) + tuple(W20_KT)
 LOCKSTEP_ONLY = ("bus_drop", "bus_latency", "position_noise", "wind")
@@ -161,7 +167,14 @@ def on_link(fault, sender: int, receiver: int) -> bool:
     return fault.sysid in (sender, receiver)
 
 
-Fault = KillCompanion | LoseVehicle | LinkCut | BusDrop | BusLatency | PositionNoise | Wind
+@dataclass(frozen=True)
+class LeaderRtl:
+    at_s: float
+    kind: str = "leader_rtl"
+
+
+Fault = (KillCompanion | LoseVehicle | LinkCut | BusDrop | BusLatency | PositionNoise | Wind
+         | LeaderRtl)
 
 
 @dataclass(frozen=True)
@@ -192,6 +205,8 @@ class FaultPlan:
                 out.append((f.at_s, f"{f.kind} {f.sysid}"))
             elif isinstance(f, LinkCut):
                 out.append((f.at_s, f"{f.kind} {f.sysid} for {f.duration_s:g} s"))
+            elif isinstance(f, LeaderRtl):
+                out.append((f.at_s, f.kind))
         return sorted(out)
 
     def check_mode(self, mode: str, where: str) -> None:
@@ -238,6 +253,8 @@ def parse_fault(sec: Section, sysids: tuple[int, ...], main_leader: int) -> Faul
             raise ConfigError(f"{sec.where}.sysid = {s}: the main leader; losing it needs a "
                               "promotion this system does not model (expected a follower)")
         f = (KillCompanion if kind == "kill_companion" else LoseVehicle)(s, sec.number("at_s", lo=0.0))
+    elif kind == "leader_rtl":
+        f = LeaderRtl(sec.number("at_s", lo=0.0))
     elif kind == "link_cut":
         f = LinkCut(_vehicle(sec, sysids), sec.number("at_s", lo=0.0),
                     sec.number("duration_s", positive=True))
@@ -289,5 +306,8 @@ def load_faults(raw, where: str, sysids, main_leader: int) -> FaultPlan:
                 raise ConfigError(f"{where}: faults: sysid {f.sysid} leaves twice "
                                   f"({gone[f.sysid]}, {f.kind}); expected once")
             gone[f.sysid] = f.kind
+    if len([f for f in faults if isinstance(f, LeaderRtl)]) > 1:
+        raise ConfigError(f"{where}: faults: more than one kind = \"leader_rtl\" table "
+                          "(expected at most one: RTL is entered once)")
     return FaultPlan(faults)
 

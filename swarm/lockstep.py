@@ -60,8 +60,8 @@ from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4, VehicleControl
 from swarm import fix_rows, tlog_rows
 from swarm.fault_model import BusModel, CompanionModel, InterestModel, WindModel
-from swarm.faults import JOURNAL, BusDrop, BusLatency
-from swarm.mission_client import start_mission_in_process
+from swarm.faults import JOURNAL, BusDrop, BusLatency, LeaderRtl
+from swarm.mission_client import RTL, set_mode_in_process, start_mission_in_process
 from swarm.scenario import Scenario
 
 # What the lockstep tlogs hold, as (builder, Hz): enough for the figures and metrics and
@@ -175,6 +175,8 @@ class _Lockstep:
         # controller deciding for it: it boots in hold, as the SITL boots, and flies its
         # mission in AUTO from t = 0 if the scenario gives one.
         self.flown = [scenario.companion.flown_by_autopilot(s) for s in self.sysids]
+        rtl = plan.of(LeaderRtl)
+        self.rtl_at_s: float | None = rtl[0].at_s if rtl else None
         for i, vc in enumerate(self.vehicles):
             if self.flown[i]:
                 self.cmd.mode[i] = Mode.HOLD
@@ -211,6 +213,7 @@ class _Lockstep:
                     self._deliver(i, ctrl, published, lost_tokens, t)
                     if not self.flown[i]:        # its companion sends nothing
                         self._command(i, ctrl, t)
+        self._leader_rtl(t)
         self._watchdogs(t)
         if any(k % n == 0 for n in self.every.values()):
             self.logs.write(k, t, self.fleet, self.cmd,
@@ -334,6 +337,14 @@ class _Lockstep:
             if vc.take_accel(accel[i], t) is not None:
                 self.journal["setpoints_refused"] += 1
             self.comps.setpoint_sent(i, vc, t)
+
+    def _leader_rtl(self, t: float) -> None:
+        """The leader_rtl fault: the ground station's DO_SET_MODE RTL, once, at its time."""
+        if self.rtl_at_s is not None and t >= self.rtl_at_s - 1e-9:
+            self.rtl_at_s = None
+            main = self.flown.index(True)
+            set_mode_in_process(self.vehicles[main], RTL, t)
+            self.journal["mode_changes"].append([round(t, 3), self.sysids[main], "RTL (leader_rtl)"])
 
     def _watchdogs(self, t: float) -> None:
         """The vehicles' offboard-loss watchdogs; mode changes go to the journal."""

@@ -219,21 +219,40 @@ def same_mission(sent: list[MissionItem], got: list[MissionItem], home_first: bo
     return None
 
 
-def start_mode_command(firmware_autopilot: int, target_system: int, target_component: int = 1):
-    """COMMAND_LONG MAV_CMD_DO_SET_MODE asking for the mission mode: ArduPlane AUTO
-    (custom mode 10), PX4 AUTO/MISSION (main 4, sub 4)."""
+MISSION, RTL = "mission", "rtl"      # the modes a ground station puts a leader in here
+
+
+def set_mode_command(autopilot: int, target_system: int, mode: str = MISSION,
+                     target_component: int = 1):
+    """COMMAND_LONG MAV_CMD_DO_SET_MODE as a ground station sends it: the mission mode
+    (ArduPlane AUTO, custom mode 10; PX4 AUTO/MISSION, main 4 sub 4) or RTL (ArduPlane
+    RTL 11; PX4 AUTO/RTL, main 4 sub 5). ``autopilot``: HEARTBEAT.autopilot."""
     from messages.mavlink_profile import (
         ARDUPLANE_MODE_AUTO,
+        ARDUPLANE_MODE_RTL,
         AUTOPILOT_ARDUPILOT,
         PX4_MAIN_MODE_AUTO,
         PX4_SUB_MODE_AUTO_MISSION,
+        PX4_SUB_MODE_AUTO_RTL,
     )
     base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED
-    main, sub = ((ARDUPLANE_MODE_AUTO, 0) if firmware_autopilot == AUTOPILOT_ARDUPILOT
-                 else (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_MISSION))
+    if autopilot == AUTOPILOT_ARDUPILOT:
+        main, sub = (ARDUPLANE_MODE_AUTO if mode == MISSION else ARDUPLANE_MODE_RTL), 0
+    else:
+        main = PX4_MAIN_MODE_AUTO
+        sub = PX4_SUB_MODE_AUTO_MISSION if mode == MISSION else PX4_SUB_MODE_AUTO_RTL
     return mav.MAVLink_command_long_message(target_system, target_component,
                                             mav.MAV_CMD_DO_SET_MODE, 0, base, main, sub,
                                             0, 0, 0, 0)
+
+
+def set_mode_in_process(vehicle, mode: str, now_s: float) -> None:
+    """Lockstep: the DO_SET_MODE a ground station would send, to a SITL VehicleControl."""
+    cmd = set_mode_command(vehicle.autopilot, vehicle.mission.sysid, mode)
+    result, why = vehicle.set_mode(cmd.param1, cmd.param2, cmd.param3, now_s)
+    if result != mav.MAV_RESULT_ACCEPTED:
+        raise MissionRefused(f"vehicle {vehicle.mission.sysid}: {mode} mode refused "
+                             f"({result}: {why})")
 
 
 def wire(msg, src_system: int, src_component: int):
@@ -297,11 +316,7 @@ def start_mission_in_process(vehicle, mission, now_s: float) -> None:
     dl = MissionDownload(proto.sysid, proto.compid)
     run_in_process(dl, proto, now_s)
     _outcome(proto.sysid, up, dl, sent, vehicle.firmware == ARDUPILOT)
-    cmd = start_mode_command(vehicle.autopilot, proto.sysid, proto.compid)
-    result, why = vehicle.set_mode(cmd.param1, cmd.param2, cmd.param3, now_s)
-    if result != mav.MAV_RESULT_ACCEPTED:
-        raise MissionRefused(f"vehicle {proto.sysid}: the mission mode was refused "
-                             f"({result}: {why})")
+    set_mode_in_process(vehicle, MISSION, now_s)
 
 
 # ---------------------------------------------------------------------------- the edge
@@ -419,7 +434,7 @@ def start_mission_over_udp(link: MissionLink, sysid: int, firmware: str, mission
     dl = MissionDownload(sysid)
     link.run(dl)
     _outcome(sysid, up, dl, sent, firmware == ARDUPILOT)
-    result = link.command(sysid, start_mode_command(hb.autopilot, sysid))
+    result = link.command(sysid, set_mode_command(hb.autopilot, sysid, MISSION))
     if result != mav.MAV_RESULT_ACCEPTED:
         raise MissionRefused(f"vehicle {sysid}: DO_SET_MODE to the mission mode answered "
                              f"{result}")

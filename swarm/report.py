@@ -34,7 +34,7 @@ def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
     the ones flown into this folder (a host's share), by default what its metrics.json
     says, else all the scenario's."""
     run_dir = Path(run_dir)
-    sc = scenario_mod.load(run_dir / SCENARIO_COPY)
+    sc = scenario_mod.load(run_dir / SCENARIO_COPY, read_mission=False)
     old = (json.loads((run_dir / "metrics.json").read_text())
            if (run_dir / "metrics.json").exists() else {})
     vehicles = vehicles or old.get("vehicles") or sc.sysids

@@ -35,7 +35,7 @@ from companion.scenario import CompanionScenario, load_companion_scenario
 from messages.config import ConfigError, Section, load_toml
 from sitl.scenario_file import ScenarioSpec, apply_params, load_scenario
 from sitl.vehicle_logic import PX4
-from swarm.faults import FaultPlan, load_faults
+from swarm.faults import FaultPlan, LeaderRtl, load_faults
 from swarm.mission_file import Mission, load_mission
 
 _TOP_LEVEL = {"swarm", "origin", "run", "formation", "trajectory", "guidance", "companion",
@@ -94,7 +94,9 @@ class Scenario:
         return [v.sysid for v in self.sitl.vehicles]
 
 
-def load(path: str | Path) -> Scenario:
+def load(path: str | Path, read_mission: bool = True) -> Scenario:
+    """``read_mission`` False: [trajectory] mission_file is not read (a run folder's
+    report needs the scenario, not the mission its leader was sent)."""
     path = Path(path)
     doc = load_toml(path)
     unknown = sorted(set(doc) - _TOP_LEVEL)
@@ -123,8 +125,12 @@ def load(path: str | Path) -> Scenario:
         raise ConfigError(f"{path}: faults = {faults!r}: expected [[faults]] tables")
     plan = load_faults(faults, str(path), comp.graph.sysids, comp.graph.main_leader)
     check_params(sitl)
+    if plan.of(LeaderRtl) and not comp.flown_by_autopilot(comp.graph.main_leader):
+        raise ConfigError(f"{path}: faults: kind = \"leader_rtl\" needs a main leader its "
+                          "autopilot flies ([trajectory] kind = \"autopilot\"): a companion "
+                          "that steers its leader would be released by the mode change")
     scenario = Scenario(path, comp.swarm_id, sitl, comp, duration, rate, acceptance, faults, plan)
-    if comp.mission_file is not None:
+    if comp.mission_file is not None and read_mission:
         # Read and checked now: a bad mission is refused before anything flies.
         scenario = replace(scenario, mission=load_mission(comp.mission_file,
                                                           scenario.leader_firmware()))
