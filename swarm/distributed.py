@@ -49,18 +49,34 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import zenoh
+from pymavlink.dialects.v20 import common as mav
 
 from companion.bus_node import ZenohOptions, as_arrays, zenoh_config
-from messages.bus import all_alive_selector, all_summaries_selector, decode_state, parse_key
+from messages.bus import (
+    all_alive_selector,
+    all_status_selector,
+    all_summaries_selector,
+    decode_state,
+    decode_status,
+    parse_key,
+)
 from messages.lifecycle import PACING_FILE, PARENT_PID_ENV
 from messages.signing import BusSigner
-from swarm.faults import JOURNAL, KillCompanion, LinkCut, LoseVehicle
+from swarm.faults import JOURNAL, KillCompanion, LeaderRtl, LinkCut, LoseVehicle
+from swarm.mission_client import (
+    RTL,
+    MissionLink,
+    companion_commands_in_tlog,
+    set_mode_command,
+    start_mission_over_udp,
+)
 from swarm.progress import EVERY_S, progress_line
 from swarm.relay import UdpRelay
 from swarm.router import Router
 from swarm.scenario import Scenario
 from swarm.security import RunKeys, run_keys
 
+GROUND_JOURNAL = "ground_station.json"   # what the run's ground station did (a mission)
 START_TIMEOUT_S = 60.0     # companions on the bus (first start compiles nothing, but
                            # imports numpy, zenoh and pymavlink: a few seconds on CI)
 STOP_GRACE_S = 5.0
@@ -253,10 +269,14 @@ class _Watcher:
         self.session = zenoh.open(zenoh_config(opts, scenario.companion.settings.liveliness_lease_s))
         self.alive: set[int] = set()
         self.states: dict = {}
+        self.statuses: dict = {}      # the latest VehicleStatus of each companion
         self._alive_sub = self.session.liveliness().declare_subscriber(
             all_alive_selector(self.swarm_id), handler=zenoh.handlers.RingChannel(256), history=True)
         self._state_sub = self.session.declare_subscriber(
             all_summaries_selector(self.swarm_id), handler=zenoh.handlers.RingChannel(1024))
+        # Statuses come at ~2 Hz a companion: cheap, and they say what each one sent.
+        self._status_sub = self.session.declare_subscriber(
+            all_status_selector(self.swarm_id), handler=zenoh.handlers.RingChannel(256))
 
     def poll(self) -> None:
         while (s := self._alive_sub.try_recv()) is not None:
@@ -267,9 +287,13 @@ class _Watcher:
             st = decode_state(s.payload.to_bytes(), self.swarm_id, signer=self.signer)
             if st is not None:
                 self.states[st.sysid] = as_arrays(st)
+        while (s := self._status_sub.try_recv()) is not None:
+            status = decode_status(s.payload.to_bytes(), self.swarm_id)
+            if status is not None:
+                self.statuses[status.sysid] = status
 
     def close(self) -> None:
-        for sub in (self._alive_sub, self._state_sub):
+        for sub in (self._alive_sub, self._state_sub, self._status_sub):
             try:
                 sub.undeclare()
             except Exception:  # noqa: BLE001 - closing on an error path
@@ -277,14 +301,71 @@ class _Watcher:
         self.session.close()
 
 
+class _GroundStation:
+    """The run's ground station on the SITL's GCS link (swarm.mission_client): for a
+    main leader its autopilot flies, it uploads the scenario's mission, reads it back and
+    starts AUTO / Mission as soon as the vehicle's HEARTBEAT comes, and sends the
+    leader_rtl fault's DO_SET_MODE. Bound before the SITL starts, so the first HEARTBEAT
+    finds it."""
+
+    def __init__(self, scenario: Scenario, port: int):
+        self.scenario = scenario
+        self.sysid = scenario.companion.graph.main_leader
+        self.link = MissionLink(port)
+        self.journal: dict = {"sysid": self.sysid, "firmware": scenario.leader_firmware()}
+
+    def start_mission(self, show=None) -> None:
+        mission = self.scenario.mission
+        if mission is None:
+            return
+        wall_s = start_mission_over_udp(self.link, self.sysid, self.scenario.leader_firmware(),
+                                        mission, START_TIMEOUT_S)
+        n = len(mission.steps)
+        self.journal.update({"mission": str(mission.path), "items": n,
+                             "upload_to_auto_wall_s": round(wall_s, 3)})
+        if show:
+            show(f"vehicle {self.sysid}: mission of {n} items uploaded, read back equal, "
+                 f"{'AUTO' if self.scenario.leader_firmware() == 'ardupilot' else 'Mission'} "
+                 f"{1e3 * wall_s:.0f} ms (wall) after its first HEARTBEAT")
+
+    def set_mode(self, mode: str) -> str:
+        """DO_SET_MODE ``mode``; what the vehicle answered, in words."""
+        hb = self.link.heartbeats.get(self.sysid)
+        if hb is None:
+            return "no HEARTBEAT from the leader on the GCS link"
+        result = self.link.command(self.sysid, set_mode_command(hb.autopilot, self.sysid, mode))
+        self.journal.setdefault("commands", []).append([mode, result])
+        entry = mav.enums["MAV_RESULT"].get(result)
+        return f"DO_SET_MODE {mode}: {entry.name if entry is not None else 'no answer'}"
+
+    def drain(self) -> None:
+        self.link.discard()
+
+    def close(self, out_dir: Path, status=None) -> None:
+        """``status``: the leader companion's last VehicleStatus seen on the bus. The
+        journal gets its counters and what its vehicle's tlog says reached it."""
+        self.link.close()
+        if status is not None:
+            c = status.counters
+            self.journal["leader_companion"] = {k: c.get(k, 0) for k in (
+                "setpoints_tx", "offboard_requests", "state_tx", "link_up")}
+        tlog = out_dir / f"vehicle_{self.sysid}.tlog"
+        if tlog.exists():
+            self.journal["from_leader_companion_in_tlog"] = companion_commands_in_tlog(
+                tlog, self.sysid)
+
+
 class _Injector:
     """Applies the timed faults of a distributed run as the simulated clock passes them."""
 
     def __init__(self, scenario: Scenario, companions: dict[int, subprocess.Popen],
-                 relays: dict[int, UdpRelay], show=None):
+                 relays: dict[int, UdpRelay], show=None, ground=None):
+        """``ground``: the run's ground station (_GroundStation), for leader_rtl."""
         plan = scenario.fault_plan
-        self.companions, self.relays, self.show = companions, relays, show
+        self.companions, self.relays, self.show, self.ground = companions, relays, show, ground
         ours = [f for f in plan.of(KillCompanion, LoseVehicle, LinkCut) if f.sysid in companions]
+        if ground is not None:
+            ours += plan.of(LeaderRtl)
         self.pending = sorted(ours, key=lambda f: f.at_s)
         self.cuts = [c for c in plan.of(LinkCut) if c.sysid in companions]
         self.departed: set[int] = set()
@@ -299,6 +380,9 @@ class _Injector:
     def apply(self, t_s: float) -> None:
         while self.pending and self.pending[0].at_s <= t_s:
             f = self.pending.pop(0)
+            if isinstance(f, LeaderRtl):
+                self._record(t_s, f"{f.kind}: {self.ground.set_mode(RTL)}")
+                continue
             if isinstance(f, LinkCut):
                 self.relays[f.sysid].cut.set()
                 self.cut_started[f.sysid] = t_s
@@ -386,6 +470,8 @@ def _fly(scenario: Scenario, out_dir: Path, duration: float, speedup: float, sho
                 show(f"{len(run.companions)} companions on the bus, "
                      f"{hosting.start_utc_s - time.time():.1f} s before the start instant "
                      f"{hosting.start_utc_s:.3f} (x{speedup:g}, {duration:g} s simulated)")
+        if run.ground is not None:
+            run.ground.start_mission(show)    # AUTO at the first HEARTBEAT: t = 0 + a few ms
         while sitl.poll() is None:
             run.watch()
         if sitl.returncode != 0:
@@ -413,6 +499,7 @@ class _DistributedRun:
         self.files: list = []
         self.watcher: _Watcher | None = None
         self.injector: _Injector | None = None
+        self.ground: _GroundStation | None = None
         self.t = 0.0
         self.next_show = 0.0
         self._first: tuple[float, float] | None = None   # (wall, newest state time)
@@ -432,7 +519,11 @@ class _DistributedRun:
             self.companions[s] = subprocess.Popen(companion_cmd(scenario, s, ports, port, self.keys),
                                                   stdout=f, stderr=subprocess.STDOUT, env=self.env)
             self.procs.append(self.companions[s])
-        self.injector = _Injector(scenario, self.companions, self.relays, self.show)
+        main = scenario.companion.graph.main_leader
+        if (main in self.sysids and scenario.companion.flown_by_autopilot(main)
+                and (scenario.mission is not None or scenario.fault_plan.of(LeaderRtl))):
+            self.ground = _GroundStation(scenario, ports.gcs)
+        self.injector = _Injector(scenario, self.companions, self.relays, self.show, self.ground)
         self.watcher = _Watcher(scenario, ports, self.keys.bus_key)
 
     def wait_for_bus(self, until_utc_s: float | None = None) -> None:
@@ -473,6 +564,8 @@ class _DistributedRun:
                       if s not in injector.departed], self.out_dir)
         time.sleep(0.05)
         watcher.poll()
+        if self.ground is not None:
+            self.ground.drain()       # the GCS streams: read only while a command waits
         silent = injector.silent(self.t)
         # This host's own vehicles time its faults: another host's states stop
         # whenever the network between them does.
@@ -507,10 +600,16 @@ class _DistributedRun:
     def close(self) -> None:
         if self.watcher is not None:
             self.watcher.close()
+
         if self.injector is not None:
             for s in self.injector.stopped:          # a stopped process cannot act on SIGTERM
                 self.companions[s].kill()
         _stop(self.procs)
+        if self.ground is not None:       # after the SITL: its tlogs are complete
+            self.ground.close(self.out_dir, self.watcher.statuses.get(self.ground.sysid)
+                              if self.watcher is not None else None)
+            (self.out_dir / GROUND_JOURNAL).write_text(json.dumps(self.ground.journal, indent=2)
+                                                       + "\n")
         for r in self.relays.values():
             r.close()
         for f in self.files:

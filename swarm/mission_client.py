@@ -364,6 +364,16 @@ class MissionLink:
                         self.acks.append(m)
                 out.append(m)
 
+    def discard(self) -> None:
+        """Drop what came in unread (the GCS streams), parsing none of it."""
+        while True:
+            try:
+                self.sock.recvfrom(4096)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                continue
+
     def wait_heartbeat(self, sysid: int, timeout_s: float) -> Any:
         deadline = self.clock() + timeout_s
         while sysid not in self.heartbeats:
@@ -416,7 +426,8 @@ def start_mission_over_udp(link: MissionLink, sysid: int, firmware: str, mission
                            heartbeat_timeout_s: float = 30.0) -> float:
     """Distributed: as a ground station on the SITL's GCS link, wait for the vehicle's
     HEARTBEAT, upload ``mission``, read it back, then DO_SET_MODE to AUTO / Mission and
-    wait for the HEARTBEAT that says so. Returns the wall-clock seconds it took.
+    wait for the HEARTBEAT that says so. Returns the wall-clock seconds from the first
+    HEARTBEAT to that one.
     MissionRefused if any step fails."""
     from messages.mavlink_profile import (
         ARDUPLANE_MODE_AUTO,
@@ -425,8 +436,8 @@ def start_mission_over_udp(link: MissionLink, sysid: int, firmware: str, mission
         encode_px4_custom_mode,
     )
     from sitl.vehicle_logic import ARDUPILOT
-    t0 = link.clock()
     hb = link.wait_heartbeat(sysid, heartbeat_timeout_s)
+    t0 = link.clock()
     home = None    # ArduPilot fills its own home into item 0
     sent = mission.items(firmware, home)
     up = MissionUpload(sysid, items=sent)
@@ -448,3 +459,31 @@ def start_mission_over_udp(link: MissionLink, sysid: int, firmware: str, mission
         link._wait(0.02)
         link._read()
     return link.clock() - t0
+
+
+def companion_commands_in_tlog(tlog_path, sysid: int) -> dict[str, int]:
+    """What reached vehicle ``sysid`` from its companion (component 191), counted from
+    the SITL's tlog (which records what it receives): setpoints, attitude targets and
+    mode changes (DO_SET_MODE and the like in COMMAND_LONG/COMMAND_INT, SET_MODE)."""
+    from pymavlink import mavutil
+
+    from companion.node import MODE_COMMANDS
+    from messages.mavlink_profile import COMPANION_COMPID
+    out = {"setpoints": 0, "attitude_targets": 0, "mode_changes": 0, "messages": 0}
+    log = mavutil.mavlink_connection(str(tlog_path), robust_parsing=True)
+    try:
+        while (m := log.recv_match()) is not None:
+            if m.get_srcComponent() != COMPANION_COMPID or m.get_srcSystem() != sysid:
+                continue
+            out["messages"] += 1
+            t = m.get_type()
+            if t == "SET_POSITION_TARGET_LOCAL_NED":
+                out["setpoints"] += 1
+            elif t == "SET_ATTITUDE_TARGET":
+                out["attitude_targets"] += 1
+            elif t == "SET_MODE" or (t in ("COMMAND_LONG", "COMMAND_INT")
+                                     and m.command in MODE_COMMANDS):
+                out["mode_changes"] += 1
+    finally:
+        log.close()
+    return out
