@@ -138,3 +138,49 @@ def test_formation_sitl_sets_params_before_it_streams(tmp_path):
 def test_px4_mission_mode_number():
     # What the distributed launcher waits for in the HEARTBEAT: PX4 AUTO (4) / MISSION (4).
     assert encode_px4_custom_mode(MISSION_MODE) == (4 << 16) | (4 << 24)
+
+
+def test_leader_rtl_fault_keys(tmp_path):
+    text = (CONFIGS / "faults" / "paper_v5_mission_rtl.toml").read_text().replace(
+        '"../missions/paper_v5_survey.plan"', f'"{CONFIGS / "missions" / "paper_v5_survey.plan"}"')
+    p = tmp_path / "rtl.toml"
+    p.write_text(text)
+    sc = scenario_mod.load(p)
+    assert sc.fault_plan.events() == [(60.0, "leader_rtl")]
+    p.write_text(text + '\n[[faults]]\nkind = "leader_rtl"\nat_s = 90.0\n')
+    with pytest.raises(ConfigError, match="more than one kind = \"leader_rtl\""):
+        scenario_mod.load(p)
+    # A leader its companion steers would be released by the mode change: refused.
+    paper = (CONFIGS / "paper_v5.toml").read_text() + '\n[[faults]]\nkind = "leader_rtl"\nat_s = 9.0\n'
+    p.write_text(paper)
+    with pytest.raises(ConfigError, match="needs a main leader its autopilot flies"):
+        scenario_mod.load(p)
+
+
+def _with_plan(tmp_path, old, new):
+    plan = tmp_path / "bad.plan"
+    plan.write_text((CONFIGS / "missions" / "paper_v5_survey.plan").read_text().replace(old, new, 1))
+    text = (CONFIGS / "paper_v5_mission.toml").read_text().replace(
+        '"missions/paper_v5_survey.plan"', f'"{plan}"')
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return plan, p
+
+
+def test_bad_mission_file_is_a_config_error_at_load(tmp_path):
+    plan, p = _with_plan(tmp_path, '"command": 16', '"command": 22')
+    with pytest.raises(ConfigError) as e:
+        scenario_mod.load(p)
+    assert str(e.value).startswith(f"{plan}: mission item 1 (doJumpId 1): command "
+                                   "MAV_CMD_NAV_TAKEOFF is not flown by a ardupilot vehicle")
+
+
+def test_cli_exit_2_on_a_bad_mission_before_anything_flies(tmp_path):
+    plan, p = _with_plan(tmp_path, "47.4013398", "97.4013398")
+    r = subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(p), "--out",
+                        str(tmp_path / "run")], capture_output=True, text=True, timeout=60,
+                       cwd=REPO)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "latitude 97.4013398" in lines[0] and "item 1" in lines[0], r.stderr
+    assert not (tmp_path / "run").exists()
