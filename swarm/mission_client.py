@@ -198,7 +198,7 @@ def _f32(v: float) -> float:
 
 def _comparable(item: MissionItem) -> tuple:
     frame = _SAME_FRAME.get(item.frame, item.frame)
-    if item.command not in mm.NAV_COMMANDS and item.command != mav.MAV_CMD_NAV_LOITER_TO_ALT:
+    if item.command not in mm.NAV_COMMANDS:
         frame = None           # a DO command's frame means nothing; firmwares rewrite it
     return (item.seq, frame, item.command, item.autocontinue,
             *(_f32(p) for p in (item.param1, item.param2, item.param3, item.param4)),

@@ -34,29 +34,26 @@ from pymavlink import mavwp
 from pymavlink.dialects.v20 import common as mav
 
 from messages.config import ConfigError
+from messages import mission as mm
 from messages.mission import DEG_E7, MissionItem
 from sitl.vehicle_logic import ARDUPILOT, FIRMWARES, PX4
 
 C = mav
-# Commands that carry a position in params 5-7 (x, y, z).
-POSITIONAL = frozenset({C.MAV_CMD_NAV_WAYPOINT, C.MAV_CMD_NAV_LOITER_UNLIM,
-                        C.MAV_CMD_NAV_LOITER_TURNS, C.MAV_CMD_NAV_LOITER_TIME,
-                        C.MAV_CMD_NAV_LOITER_TO_ALT})
-# What each personality flies in AUTO (ArduPlane: commands_logic.cpp; PX4: navigator's
-# mission feasibility check), less what this SITL cannot fly: it starts airborne and
-# has no ground (no TAKEOFF, no LAND) and no terrain model.
-_COMMON = POSITIONAL | {C.MAV_CMD_NAV_RETURN_TO_LAUNCH, C.MAV_CMD_DO_JUMP,
-                        C.MAV_CMD_DO_CHANGE_SPEED}
+# Commands that need a position in params 5-7 (x, y, z).
+POSITIONAL = frozenset({mm.NAV_WAYPOINT, mm.NAV_LOITER_UNLIM, mm.NAV_LOITER_TURNS,
+                        mm.NAV_LOITER_TIME, mm.NAV_LAND})
+# What each personality of this SITL flies in AUTO / Mission (sitl.mission_exec: the
+# navigation commands of messages.mission, DO_JUMP, DO_CHANGE_SPEED). ArduPlane would
+# store any other command and skip it in flight, PX4 refuse the upload: refusing it
+# here says so before anything flies, for both.
 SUPPORTED_COMMANDS = {
-    PX4: _COMMON,
-    # CONTINUE_AND_CHANGE_ALT is ArduPlane's alone.
-    ARDUPILOT: _COMMON | {C.MAV_CMD_NAV_CONTINUE_AND_CHANGE_ALT},
+    PX4: frozenset(mm.NAV_COMMANDS | {mm.DO_JUMP, mm.DO_CHANGE_SPEED}),
+    ARDUPILOT: frozenset(mm.NAV_COMMANDS | {mm.DO_JUMP, mm.DO_CHANGE_SPEED}),
 }
-GLOBAL_FRAMES = frozenset({C.MAV_FRAME_GLOBAL, C.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                           C.MAV_FRAME_GLOBAL_INT, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
+GLOBAL_FRAMES = mm.POSITION_FRAMES
 # A command without a position (DO_*, RTL) ignores its frame; ground stations write
 # MISSION (QGC) or a global one (Mission Planner).
-NON_POSITIONAL_FRAMES = GLOBAL_FRAMES | {C.MAV_FRAME_MISSION}
+NON_POSITIONAL_FRAMES = GLOBAL_FRAMES | {mm.FRAME_MISSION}
 SPEED_UNCHANGED = (-1.0, -2.0)     # DO_CHANGE_SPEED param2: no change / back to default
 
 
@@ -307,6 +304,8 @@ def _check(mission: Mission, firmware: str) -> None:
         elif s.frame not in NON_POSITIONAL_FRAMES:
             raise ConfigError(f"{what} ({cname}): frame {frame_name(s.frame)}: expected "
                               "MAV_FRAME_MISSION or a global frame")
+        else:      # a position the command may use (TAKEOFF's), or zeros: in range either way
+            _check_lat_lon(f"{what} ({cname})", s.lat_deg, s.lon_deg)
         if s.command == C.MAV_CMD_DO_CHANGE_SPEED:
             speed = s.params[1]
             if speed not in SPEED_UNCHANGED and not 0.0 < speed <= 100.0:

@@ -76,11 +76,11 @@ def test_wpl_read_through_mavwp(tmp_path):
 
 
 @pytest.mark.parametrize("items, firmware, words", [
-    # unknown for the firmware: LOITER_TURNS... is flown by both; TAKEOFF by neither here
-    ([_wp(1, 47.4, 8.55, command=mav.MAV_CMD_NAV_TAKEOFF)], "px4",
-     ["item 1 (doJumpId 1)", "MAV_CMD_NAV_TAKEOFF", "not flown by a px4 vehicle"]),
-    ([_wp(1, 47.4, 8.55), _wp(2, 47.4, 8.56, command=mav.MAV_CMD_NAV_CONTINUE_AND_CHANGE_ALT)],
-     "px4", ["item 2 (doJumpId 2)", "MAV_CMD_NAV_CONTINUE_AND_CHANGE_ALT", "px4"]),
+    # Commands this SITL's personalities do not fly: refused before anything flies.
+    ([_wp(1, 47.4, 8.55, command=mav.MAV_CMD_NAV_LOITER_TO_ALT)], "px4",
+     ["item 1 (doJumpId 1)", "MAV_CMD_NAV_LOITER_TO_ALT", "not flown by a px4 vehicle"]),
+    ([_wp(1, 47.4, 8.55), _wp(2, 47.4, 8.56, command=mav.MAV_CMD_NAV_SPLINE_WAYPOINT)],
+     "ardupilot", ["item 2 (doJumpId 2)", "MAV_CMD_NAV_SPLINE_WAYPOINT", "ardupilot"]),
     ([_wp(1, 47.4, 8.55, frame=10)], "ardupilot",
      ["item 1 (doJumpId 1)", "frame MAV_FRAME_GLOBAL_TERRAIN_ALT", "expected"]),
     ([_wp(1, 91.0, 8.55)], "px4", ["item 1", "latitude 91.0", "-90..90"]),
@@ -133,7 +133,7 @@ def test_plan_nan_and_bad_json(tmp_path):
 @pytest.mark.parametrize("line, words", [
     ("1\t0\t3\t16\t0\t0\t0\t0\t47.4\t8.55\t100.0", ["line 1", "11 values"]),
     ("1\t0\t3\t16\t0\t0\t0\t0\tnan\t8.55\t100.0\t1", ["line 1", "nan", "finite"]),
-    ("1\t0\t3\t22\t0\t0\t0\t0\t47.4\t8.55\t100.0\t1", ["line 1", "MAV_CMD_NAV_TAKEOFF"]),
+    ("1\t0\t3\t31\t0\t0\t0\t0\t47.4\t8.55\t100.0\t1", ["line 1", "MAV_CMD_NAV_LOITER_TO_ALT"]),
     ("1\t0\t3\t16\t0\t0\t0\t0\t47.4\t200.0\t100.0\t1", ["line 1", "longitude 200.0"]),
     ("1\t0\t3\t177\t7\t1\t0\t0\t0\t0\t0\t1", ["line 1", "MAV_CMD_DO_JUMP", "p1 = 7"]),
     ("1\t0\tx\t16\t0\t0\t0\t0\t47.4\t8.55\t100.0\t1", ["line 1"]),

@@ -168,11 +168,11 @@ def _with_plan(tmp_path, old, new):
 
 
 def test_bad_mission_file_is_a_config_error_at_load(tmp_path):
-    plan, p = _with_plan(tmp_path, '"command": 16', '"command": 22')
+    plan, p = _with_plan(tmp_path, '"command": 16', '"command": 31')
     with pytest.raises(ConfigError) as e:
         scenario_mod.load(p)
     assert str(e.value).startswith(f"{plan}: mission item 1 (doJumpId 1): command "
-                                   "MAV_CMD_NAV_TAKEOFF is not flown by a ardupilot vehicle")
+                                   "MAV_CMD_NAV_LOITER_TO_ALT is not flown by a ardupilot vehicle")
 
 
 def test_cli_exit_2_on_a_bad_mission_before_anything_flies(tmp_path):

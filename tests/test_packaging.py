@@ -30,7 +30,7 @@ PROJECT_TOPS = {"sitl", "companion", "messages", "swarm", "formation_testing", "
 def _repo_configs() -> dict[str, bytes]:
     root = REPO / "configs"
     return {p.relative_to(root).as_posix(): p.read_bytes() for p in root.rglob("*")
-            if p.is_file() and p.suffix in (".toml", ".json5")}
+            if p.is_file() and p.suffix in (".toml", ".json5", ".plan", ".waypoints")}
 
 
 def _run(cmd, cwd, env, timeout=120, **kw) -> subprocess.CompletedProcess:
