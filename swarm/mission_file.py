@@ -33,8 +33,8 @@ from pathlib import Path
 from pymavlink import mavwp
 from pymavlink.dialects.v20 import common as mav
 
-from messages.config import ConfigError
 from messages import mission as mm
+from messages.config import ConfigError
 from messages.mission import DEG_E7, MissionItem
 from sitl.vehicle_logic import ARDUPILOT, FIRMWARES, PX4
 
