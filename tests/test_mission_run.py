@@ -184,3 +184,23 @@ def test_cli_exit_2_on_a_bad_mission_before_anything_flies(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "latitude 97.4013398" in lines[0] and "item 1" in lines[0], r.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_run_folder_keeps_the_mission_and_reads_without_it(tmp_path):
+    from swarm.cli import _copy_mission
+    sc = scenario_mod.load(CONFIGS / "paper_v5_mission.toml")
+    out = tmp_path / "run"
+    out.mkdir()
+    _copy_mission(sc, out)
+    assert (out / "missions" / "paper_v5_survey.plan").read_bytes() == \
+        (CONFIGS / "missions" / "paper_v5_survey.plan").read_bytes()
+    # A name leading out of the run folder is not written there; the folder's scenario
+    # still reads for a report.
+    rtl = scenario_mod.load(CONFIGS / "faults" / "paper_v5_mission_rtl.toml")
+    other = tmp_path / "run2"
+    other.mkdir()
+    _copy_mission(rtl, other)
+    assert not (tmp_path / "missions").exists() and list(other.iterdir()) == []
+    (other / "scenario.toml").write_text((CONFIGS / "faults" / "paper_v5_mission_rtl.toml")
+                                         .read_text())
+    assert scenario_mod.load(other / "scenario.toml", read_mission=False).mission is None
