@@ -126,9 +126,12 @@ def _run(args, say) -> int:
                         output=scenario.output_for(args.sysid),
                         mute_unread_streams=args.mute_unread_streams)
             if not args.quiet:
+                steering = ("flown by its own autopilot: nothing sent to it"
+                            if scenario.flown_by_autopilot(args.sysid)
+                            else f"output {node.output.setting}, guidance at "
+                                 f"{settings.rate_hz:g} Hz")
                 say(f"{controller.node.name} on swarm {scenario.swarm_id!r}, autopilot {url}, "
-                    f"output {node.output.setting}, guidance at {settings.rate_hz:g} Hz, "
-                    f"state at {settings.state_rate_hz:g} Hz, "
+                    f"{steering}, state at {settings.state_rate_hz:g} Hz, "
                     f"{_signing_words(link_key, bus_key)}")
             node.run(should_stop)
             if not args.quiet:
