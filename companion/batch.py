@@ -53,6 +53,8 @@ def unsupported(controllers: list[FormationController]) -> str | None:
     if p.leader_weight > 0.0 and any(c.graph.chain(c.sysid)[1:2] not in ((), (main,))
                                      for c in controllers):
         return "leader_weight > 0 in front mode"
+    if any(c.is_main_leader and not hasattr(c.trajectory, "at") for c in controllers):
+        return "the main leader is flown by its autopilot"
     return None
 
 

@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args, say) -> int:
     from companion.bus_node import BusNode, ZenohOptions, use_companion_runtime, zenoh_config
     from companion.link import AutopilotLink, parse_mavlink_url
-    from companion.node import Node
+    from companion.node import node_class
     from companion.scenario import load_companion_scenario
     from messages.mavlink_profile import companion_port
     from messages.signing import BusSigner, read_key_file
@@ -121,14 +121,17 @@ def _run(args, say) -> int:
         bus = BusNode(zcfg, scenario.swarm_id, args.sysid,
                       BusSigner(bus_key) if bus_key is not None else None)
         try:
-            node = Node(link, bus, controller, settings, scenario.swarm_id, say,
+            node = node_class(scenario, args.sysid)(link, bus, controller, settings, scenario.swarm_id, say,
                         0.0 if args.quiet else PRINT_INTERVAL_S,
                         output=scenario.output_for(args.sysid),
                         mute_unread_streams=args.mute_unread_streams)
             if not args.quiet:
+                steering = ("flown by its own autopilot: nothing sent to it"
+                            if scenario.flown_by_autopilot(args.sysid)
+                            else f"output {node.output.setting}, guidance at "
+                                 f"{settings.rate_hz:g} Hz")
                 say(f"{controller.node.name} on swarm {scenario.swarm_id!r}, autopilot {url}, "
-                    f"output {node.output.setting}, guidance at {settings.rate_hz:g} Hz, "
-                    f"state at {settings.state_rate_hz:g} Hz, "
+                    f"{steering}, state at {settings.state_rate_hz:g} Hz, "
                     f"{_signing_words(link_key, bus_key)}")
             node.run(should_stop)
             if not args.quiet:
