@@ -59,16 +59,18 @@ from messages.mavlink_profile import AUTOPILOT_COMPID
 from sitl import streams
 from sitl.airframe import load_airframe
 from sitl.autopilot import load_autopilot
-from sitl.field import Field
+from sitl.field import Field, FieldParams
 from sitl.fleet import Commands, Fleet, InitialCondition
 from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
 from sitl.modes import Mode
 from sitl.params import param_table_for
+from sitl.scenario_file import apply_params
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4, VehicleControl
 from swarm import children, fix_rows, tlog_rows
 from swarm.fault_model import BusModel, CompanionModel, InterestModel, WindModel
-from swarm.faults import JOURNAL, BusDrop, BusLatency, GpsGlitch
+from swarm.faults import JOURNAL, BusDrop, BusLatency, GpsGlitch, LeaderRtl
+from swarm.mission_client import RTL, set_mode_in_process, start_mission_in_process
 from swarm.scenario import Scenario
 
 # What the lockstep tlogs hold, as (builder, Hz): enough for the figures and metrics and
@@ -184,11 +186,27 @@ class _Lockstep:
         # The SITL's own parameter tables, so the watchdog reads COM_OF_LOSS_T (px4) or
         # GUIDED_TIMEOUT (ardupilot) as it does there.
         firmwares = [v.firmware or PX4 for v in spec.vehicles]
-        self.vehicles = [VehicleControl(self.fleet, self.cmd, i,
-                                        param_table_for(fw, autopilot), fw)
-                         for i, fw in enumerate(firmwares)]
-        for vc in self.vehicles:    # px4: OFFBOARD already (cmd.mode); ardupilot: GUIDED
-            if not vc.in_companion_mode:
+        tables = [param_table_for(fw, autopilot) for fw in firmwares]
+        for i, (table, v) in enumerate(zip(tables, spec.vehicles)):
+            table.attach(FieldParams(self.field, i, spec.origin))   # SIM_*, as in the SITL
+            apply_params(table, v)         # [[vehicles]] params, as the SITL sets them
+            if table.autopilot is not autopilot:
+                self.fleet.set_params(i, table.autopilot)
+        self.vehicles = [VehicleControl(self.fleet, self.cmd, i, table, fw, origin=spec.origin,
+                                        home_ned_m=v.home_ned_m, sysid=v.sysid)
+                         for i, (table, fw, v) in enumerate(zip(tables, firmwares, spec.vehicles))]
+        # A main leader its own autopilot flies (kind = "autopilot") has no companion
+        # controller deciding for it: it boots in hold, as the SITL boots, and flies its
+        # mission in AUTO from t = 0 if the scenario gives one.
+        self.flown = [scenario.companion.flown_by_autopilot(s) for s in self.sysids]
+        rtl = plan.of(LeaderRtl)
+        self.rtl_at_s: float | None = rtl[0].at_s if rtl else None
+        for i, vc in enumerate(self.vehicles):
+            if self.flown[i]:
+                self.cmd.mode[i] = Mode.HOLD
+                if scenario.mission is not None:
+                    start_mission_in_process(vc, scenario.mission, 0.0)
+            elif not vc.in_companion_mode:   # px4: OFFBOARD already (cmd.mode); ardupilot: GUIDED
                 vc.enter_companion_mode(0.0)
         self.outputs = [scenario.companion.output_for(s) for s in self.sysids]
         self.output_kinds = [resolve_output(o.setting, vc.autopilot, vc.firmware == PX4)
@@ -218,7 +236,9 @@ class _Lockstep:
             for i, ctrl in enumerate(self.controllers):
                 if self.comps.alive(i, t):
                     self._deliver(i, ctrl, published, lost_tokens, t)
-                    self._command(i, ctrl, t)
+                    if not self.flown[i]:        # its companion sends nothing
+                        self._command(i, ctrl, t)
+        self._leader_rtl(t)
         self._watchdogs(t)
         if any(k % n == 0 for n in self.every.values()):
             self.logs.write(k, t, self._reported(), self.cmd,
@@ -373,6 +393,14 @@ class _Lockstep:
             if vc.take_accel(accel[i], t) is not None:
                 self.journal["setpoints_refused"] += 1
             self.comps.setpoint_sent(i, vc, t)
+
+    def _leader_rtl(self, t: float) -> None:
+        """The leader_rtl fault: the ground station's DO_SET_MODE RTL, once, at its time."""
+        if self.rtl_at_s is not None and t >= self.rtl_at_s - 1e-9:
+            self.rtl_at_s = None
+            main = self.flown.index(True)
+            set_mode_in_process(self.vehicles[main], RTL, t)
+            self.journal["mode_changes"].append([round(t, 3), self.sysids[main], "RTL (leader_rtl)"])
 
     def _watchdogs(self, t: float) -> None:
         """The vehicles' offboard-loss watchdogs; mode changes go to the journal."""
