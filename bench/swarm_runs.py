@@ -47,7 +47,10 @@ V101 = REPO / "configs" / "v101_leader.toml"
 
 def _command_once(root: Path, config: Path) -> tuple[float, float, int]:
     """(wall s, CPU s of the command and its children, exit code) of one lockstep run
-    of ``config`` with the code of checkout ``root``."""
+    of ``config`` with the code of checkout ``root``, from that checkout's own copy of
+    the scenario where it has one (an older reader may not know a newer file's keys)."""
+    own = root / config.relative_to(REPO) if config.is_relative_to(REPO) else config
+    config = own if own.is_file() else config
     with tempfile.TemporaryDirectory() as d:
         env = dict(os.environ, PYTHONPATH=str(root))
         before = resource.getrusage(resource.RUSAGE_CHILDREN)

@@ -30,7 +30,6 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from pymavlink import mavwp
 from pymavlink.dialects.v20 import common as mav
 
 from messages import mission as mm
@@ -226,6 +225,10 @@ def _read_plan(path: Path, text: str) -> Mission:
 def _read_wpl(path: Path, head: str) -> Mission:
     if not head.startswith("QGC WPL 110"):
         raise ConfigError(f"{path}: {head.splitlines()[0]!r}: expected the 'QGC WPL 110' format")
+    # Here, not at the top: mavwp brings mavutil and every MAVLink 1 dialect (40 ms), which
+    # a .plan or a scenario without a mission never needs.
+    from pymavlink import mavwp
+
     loader = mavwp.MAVWPLoader()
     try:
         loader.load(str(path))

@@ -25,16 +25,18 @@ SNAPSHOT_S = 10.0
 MANY_LINES = 12
 
 
-# The margins of a 6.4 x 3.8 in figure with one axes (the time series), fixed rather than
-# found by tight_layout, which measured every label and was half of such a figure's cost.
-_SINGLE_AXES = {"left": 0.11, "right": 0.98, "bottom": 0.13, "top": 0.92}
+# Each figure's margins, fixed for its size and layout rather than found by
+# tight_layout, which measured every label and was half of a time series' cost and a
+# third of the others'.
+_SINGLE_AXES = {"left": 0.11, "right": 0.98, "bottom": 0.13, "top": 0.92}   # 6.4 x 3.8 in
+_TRAJECTORIES = {"left": 0.02, "right": 0.95, "bottom": 0.04, "top": 0.95}  # 6.4 x 5.0, 3-D
+_TOP_VIEW = {"left": 0.07, "right": 0.99, "bottom": 0.11, "top": 0.87, "wspace": 0.25}
+_SHAPES = {"left": 0.09, "right": 0.99, "bottom": 0.1, "top": 0.86, "wspace": 0.08,
+           "hspace": 0.25}
 
 
-def _save(fig, path: Path, margins: dict | None = None) -> None:
-    if margins is None:
-        fig.tight_layout()
-    else:
-        fig.subplots_adjust(**margins)
+def _save(fig, path: Path, margins: dict) -> None:
+    fig.subplots_adjust(**margins)
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
@@ -107,7 +109,7 @@ def _trajectories_3d(rs: RunSeries, out: Path, title: str) -> None:
     ax.set_ylabel("east, m")
     ax.set_zlabel("altitude, m")
     ax.set_title(f"{title}: trajectories (fig. 3)")
-    _save(fig, out / FIGURES[0])
+    _save(fig, out / FIGURES[0], _TRAJECTORIES)
 
 
 def _min_separation(rs: RunSeries, out: Path, title: str) -> None:
@@ -125,9 +127,12 @@ def _distance(rs: RunSeries, out: Path, title: str) -> None:
                    f"{title}: distance to leader (fig. 4)", "d_e_t")
 
 
-def _speed_azimuth_elevation_slot(rs: RunSeries, out: Path, title: str) -> None:
+def _speed(rs: RunSeries, out: Path, title: str) -> None:
     _follower_plot(rs, out, FIGURES[2], "diff_speed_mps", "|v_LF|, m/s",
                    f"{title}: differential speed (fig. 5)")
+
+
+def _azimuth_elevation_slot(rs: RunSeries, out: Path, title: str) -> None:
     _follower_plot(rs, out, FIGURES[3], "az_deg", "Az, deg",
                    f"{title}: azimuth (fig. 6)", "az_cmd_t_deg")
     _follower_plot(rs, out, FIGURES[4], "el_deg", "El, deg",
@@ -200,7 +205,7 @@ def _top_view(rs: RunSeries, out: Path, title: str) -> None:
     shape.set_title(f"shape at t = {rs.t_s[-1]:.0f} s (lines: follower to leader{left})")
     shape.grid(True, alpha=0.3)
     fig.suptitle(f"{title}: top view")
-    _save(fig, out / FIGURES[5])
+    _save(fig, out / FIGURES[5], _TOP_VIEW)
 
 
 def _shape_over_time(rs: RunSeries, out: Path, title: str) -> None:
@@ -239,13 +244,14 @@ def _shape_over_time(rs: RunSeries, out: Path, title: str) -> None:
     fig.supxlabel("right of the main leader, m")
     fig.supylabel("ahead, m")
     fig.suptitle(f"{title}: vehicles (triangles) and their slots (rings) every {SNAPSHOT_S:g} s")
-    _save(fig, out / FIGURES[8])
+    _save(fig, out / FIGURES[8], _SHAPES)
 
 
-# The figures in two shares of about equal drawing time, one a core (paper_v5: 0.8 s and
-# 0.8 s of a loaded machine's 1.6 s; a 101-vehicle V's are alike in proportion).
-SHARES = ((_trajectories_3d, _shape_over_time, _distance, _min_separation),
-          (_top_view, _speed_azimuth_elevation_slot))
+# The figures in two shares of about equal drawing time, one a core (paper_v5, quiet: the
+# shape over time 0.30 s, the top view 0.18 s, the 3-D tracks 0.15 s, each time series
+# 0.085 s).
+SHARES = ((_shape_over_time, _distance, _min_separation, _speed),
+          (_trajectories_3d, _top_view, _azimuth_elevation_slot))
 
 
 def draw_share(k: int, rs: RunSeries, out: Path, title: str) -> None:
