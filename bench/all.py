@@ -80,8 +80,9 @@ def lockstep() -> str:
 
 def distributed() -> str:
     with tempfile.TemporaryDirectory() as d:
+        # Not --quiet: that prints the verdict alone, and the pace line is read here.
         r = _child(["-m", "swarm.cli", "run", "configs/paper_v5.toml", "--speedup", "4",
-                    "--quiet", "--out", str(Path(d) / "run")], 180)
+                    "--out", str(Path(d) / "run")], 180)
     pace = re.search(r"real-time factor x([\d.]+) achieved", r.stdout)
     sitl = re.search(r"missed deadlines ([\d.]+) %, mean lag ([\d.]+) ms", r.stdout)
     if not pace:
