@@ -82,11 +82,16 @@ class _Board:
     def put(self, frame: dict | None = None, final: dict | None = None) -> None:
         with self.cond:
             if frame is not None:
-                self.frame = json.dumps(frame, allow_nan=False, separators=(",", ":")).encode()
+                self.frame = _FRAME_JSON.encode(frame).encode()
             if final is not None:
                 self.final = json.dumps(final, allow_nan=False).encode()
             self.version += 1
             self.cond.notify_all()
+
+
+# One encoder for every frame: json.dumps makes a new one each call and checks the frame
+# for cycles, which it cannot have (plain dicts and lists built fresh each frame).
+_FRAME_JSON = json.JSONEncoder(allow_nan=False, separators=(",", ":"), check_circular=False)
 
 
 class WatchServer:
