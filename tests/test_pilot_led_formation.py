@@ -11,13 +11,13 @@ from B1's companion in B1's tlog.
 """
 from __future__ import annotations
 
-import itertools
 import socket
 import threading
 import time
 
 import numpy as np
 import pytest
+from judge_support import judged
 from pymavlink.dialects.v20 import common as mav
 from repo_support import REPO
 
@@ -143,20 +143,13 @@ def test_a_v_follows_a_leader_a_pilot_flies_through_two_60_degree_turns(tmp_path
 
     tracks = read_run(out, sc.sysids, sc.companion.origin)
     t = np.arange(30.0, min(tr.t_s[-1] for tr in tracks.values()), 0.1)
-    pos = {s: tr.at(t)[0] for s, tr in tracks.items()}
     vel_b1 = tracks[1].at(t)[1]
     heading = np.degrees(np.unwrap(np.arctan2(vel_b1[:, 1], vel_b1[:, 0])))
     # The pilot's two turns, seen in B1's own track: 60 deg right, then back.
     right = heading[(t > 50.0) & (t < 58.0)].mean() - heading[t < 34.0].mean()
     back = heading[t > 78.0].mean() - heading[(t > 50.0) & (t < 58.0)].mean()
     assert right == pytest.approx(60.0, abs=6.0) and back == pytest.approx(-60.0, abs=6.0)
-    worst = {}
-    for node in sc.companion.graph.nodes:
-        if node.leader is not None:
-            d = np.linalg.norm(pos[node.leader] - pos[node.sysid], axis=1)
-            worst[node.name] = float(np.max(np.abs(d - node.slot.d_e_m)))
-    closest = min(float(np.min(np.linalg.norm(pos[a] - pos[b], axis=1)))
-                  for a, b in itertools.combinations(pos, 2))
+    worst, closest = judged(sc, tracks, 30.0)
     print(f"\nworst distance error from 30 s {worst}, closest pair {closest:.2f} m, "
           f"pace x{pace.achieved:.2f}")
     assert max(worst.values()) <= 2.0, worst

@@ -5,11 +5,11 @@ each follower against the vehicle ahead of it in its arm (its leader in the grap
 the closest pair, computed from the tracks read back from the .tlog files."""
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
 import pytest
+from judge_support import judged
 from repo_support import REPO
 
 from swarm import scenario as scenario_mod
@@ -23,21 +23,6 @@ def fly(name: str, tmp_path, duration_s: float | None = None):
     sc = scenario_mod.load(CONFIGS / name)
     run_lockstep(sc, tmp_path, duration_s)
     return sc, read_run(tmp_path, sc.sysids, sc.companion.origin)
-
-
-def judged(sc, tracks, from_s: float):
-    """Worst |distance to leader - d_e| per follower, and the closest pair, from from_s."""
-    t_end = min(tr.t_s[-1] for tr in tracks.values())
-    t = np.arange(from_s, t_end, 0.1)
-    pos = {s: tr.at(t)[0] for s, tr in tracks.items()}
-    worst = {}
-    for node in sc.companion.graph.nodes:
-        if node.leader is not None:
-            d = np.linalg.norm(pos[node.leader] - pos[node.sysid], axis=1)
-            worst[node.name] = float(np.max(np.abs(d - node.slot.d_e_m)))
-    closest = min(float(np.min(np.linalg.norm(pos[a] - pos[b], axis=1)))
-                  for a, b in itertools.combinations(pos, 2))
-    return worst, closest
 
 
 @pytest.mark.parametrize("name", ["v9_turn.toml", "paper_v5_orbit.toml", "v9_s_turn.toml"])
