@@ -39,7 +39,11 @@ HEALTHY_SESSIONS = [s for v in HEALTHY.values() for s in v]
 SWARM_SIZE = len(SILENT) + len(HEALTHY_SESSIONS)
 STEADY_S = 3.0                   # pinging this long before the cut
 CUT_S = 4.0                      # host 2's link down this long (wall clock)
-AFTER_S = 4.0                    # and judged this long after it comes back
+# A cut-off client retries its router on Zenoh's default backoff (connect/retry:
+# 1 s, doubling, at most 4 s apart), so it may be back up to 4 s after its link, plus
+# the handshake: it must be within BACK_MAX_S, and the judging runs past that.
+BACK_MAX_S = 5.0
+AFTER_S = BACK_MAX_S + 1.0       # judged this long after the link comes back
 MAX_GAP_S = 0.5
 
 
@@ -91,7 +95,7 @@ def _cut_and_judge(ns, seen):
         gone = [t_ for t_, kind, k in rows if kind == "DELETE" and k == s]
         back = [t_ for t_, kind, k in rows if kind == "PUT" and k == s and t_ > up]
         assert gone and down < gone[0] < down + 2.5, f"session {s} left at {[g - down for g in gone]}"
-        assert back and back[0] - up < 5.0, f"session {s} back at {[b - up for b in back]}"
+        assert back and back[0] - up < BACK_MAX_S, f"session {s} back at {[b - up for b in back]}"
 
 
 def test_router_routes_on_while_a_host_of_three_sessions_is_cut_off(hosts, tmp_path):
