@@ -133,20 +133,21 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("scenarios", help="list the scenarios bundled with the package")
     new = sub.add_parser("new", help="write a scenario file for a formation of any size")
     new.add_argument("name", metavar="NAME", help="the swarm id and, by default, the file NAME.toml")
-    new.add_argument("--shape", required=True, choices=("v", "echelon", "line"))
+    new.add_argument("--shape", required=True, help="v, echelon or line")
     new.add_argument("--vehicles", required=True, type=int, metavar="N", help="sysids 1..N, B1 leads")
     new.add_argument("--spacing", required=True, type=float, metavar="M",
                      help="m between a follower and the one ahead in its arm")
-    new.add_argument("--mode", default="front", choices=("front", "leader"),
+    new.add_argument("--mode", default="front",
                      help="front: each follows the one ahead (default); leader: all follow B1")
     new.add_argument("--az-deg", type=float, default=20.0,
                      help="the arms' azimuth from the leader, deg (v, echelon; default 20)")
-    new.add_argument("--side", default="right", choices=("left", "right"), help="echelon's side")
-    new.add_argument("--firmware", default="px4", choices=("px4", "ardupilot", "mixed"),
-                     help="SITL personality of every vehicle (mixed: B1 and odd sysids ardupilot)")
-    new.add_argument("--gps", default="ideal", choices=("ideal", "rtk", "standard"),
-                     help="every vehicle's GNSS class (default ideal: exact positions, what "
-                          "the guidance alone achieves)")
+    new.add_argument("--side", default="right", help="echelon's side: left or right")
+    new.add_argument("--firmware", default="px4",
+                     help="px4, ardupilot or mixed: every vehicle's SITL personality (mixed: B1 "
+                          "and the odd sysids ardupilot)")
+    new.add_argument("--gps", default="ideal",
+                     help="every vehicle's GNSS class: ideal, rtk or standard (default "
+                          "ideal: exact positions, what the guidance alone achieves)")
     new.add_argument("--speed", type=float, default=15.0, help="m/s (default 15)")
     new.add_argument("--alt", type=float, default=100.0, help="m above the origin (default 100)")
     new.add_argument("--start-back", type=float, default=3.0, metavar="M",

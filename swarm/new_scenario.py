@@ -23,14 +23,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from companion.guidance import GuidanceParams
 from messages.bus import check_swarm_id
 from messages.config import ConfigError
+from sitl.nav_errors import GNSS_CLASSES
 
 SHAPES = ("v", "echelon", "line")
 MODES = ("front", "leader")
 FIRMWARES = ("px4", "ardupilot", "mixed")
-GPS = ("ideal", "rtk", "standard")          # sitl.nav_errors' classes
-D_N_DEFAULT_M = 5.0        # companion.guidance.GuidanceParams.d_n_m
+D_N_DEFAULT_M = GuidanceParams.d_n_m
 # The collision radius must stay below the closest two slots (docs/design.md, (19));
 # this much below, or the new file sets d_n_m itself.
 D_N_MARGIN = 0.75
@@ -119,8 +120,8 @@ def scenario_text(name: str, shape: str, n: int, spacing_m: float, *, mode: str 
                           "(it is the swarm id, a key chunk of the bus)") from None
     if firmware not in FIRMWARES:
         raise ConfigError(f"--firmware {firmware}: expected one of {', '.join(FIRMWARES)}")
-    if gps not in GPS:
-        raise ConfigError(f"--gps {gps}: expected one of {', '.join(GPS)}")
+    if gps not in GNSS_CLASSES:
+        raise ConfigError(f"--gps {gps}: expected one of {', '.join(GNSS_CLASSES)}")
     for flag, v, lo, hi in (("--speed", speed_mps, 11.0, 30.0), ("--alt", alt_m, 20.0, 5000.0),
                             ("--start-back", start_back_m, 0.0, 50.0),
                             ("--start-out", start_out_m, 0.0, 50.0),

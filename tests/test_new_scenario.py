@@ -84,6 +84,11 @@ def test_a_tight_formation_gets_a_collision_radius_below_its_closest_slots(tmp_p
     (["new", "x", "--shape", "v", "--vehicles", "5", "--spacing", "0"], "--spacing 0"),
     (["new", "x", "--shape", "v", "--vehicles", "5", "--spacing", "nan"], "--spacing nan"),
     (["new", "x", "--shape", "v", "--vehicles", "5", "--spacing", "10", "--az-deg", "95"], "--az-deg"),
+    (["new", "x", "--shape", "star", "--vehicles", "5", "--spacing", "10"], "--shape star"),
+    (["new", "x", "--shape", "v", "--vehicles", "5", "--spacing", "10", "--mode", "ring"], "--mode ring"),
+    (["new", "x", "--shape", "v", "--vehicles", "5", "--spacing", "10", "--gps", "dgps"], "--gps dgps"),
+    (["new", "x", "--shape", "v", "--vehicles", "5", "--spacing", "10", "--firmware", "inav"],
+     "--firmware inav"),
 ])
 def test_bad_options_are_one_line_errors(args, word, capsys, tmp_path):
     assert main([*args, "--out", str(tmp_path / "x.toml")]) == 2
