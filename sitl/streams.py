@@ -204,8 +204,8 @@ class FleetSnapshot:
         self.hold_alt = _clean(cmd.hold_alt_m)
         self.hold_speed = _clean(cmd.hold_speed_mps)
         att = getattr(cmd, "attitude", None)
-        self.attitude_sp = (_clean(att) if att is not None and len(att) == len(self.mode)
-                            else [[0.0, 0.0, 0.0]] * len(self.mode))
+        self.attitude_sp: list = (_clean(att) if att is not None and len(att) == len(self.mode)
+                                  else [[0.0, 0.0, 0.0]] * len(self.mode))
 
 
 def view_of(snap: FleetSnapshot, i: int, origin: Geo, home_ned_m, local_origin_ned_m=(0.0, 0.0, 0.0),
