@@ -8,8 +8,11 @@ that then takes the same lock (malloc's, a logging handler's, the import lock) n
 runs. They now come from multiprocessing's fork server, a fresh interpreter that is
 spawned (fork + exec) and forks each child from its own single thread. It is started
 at the top of a command (``start``), before any thread of ours, and imports what the
-children run while the run flies, matplotlib among it: a figure painter forked from it
-starts drawing at once, and the launcher never imports matplotlib at all.
+children run (``PRELOAD``) while the launcher imports its own: a child cannot start
+before that import ends, so the lockstep log writer's modules are preloaded and
+matplotlib is not (its import would hold the log writer back by half a second); the
+figure painter (swarm.figures) imports matplotlib itself, started early enough that
+the import overlaps the run. The launcher never imports matplotlib at all.
 
 Where the platform has no fork server (Windows), ``context`` is None and callers do the
 work in their own process. As under multiprocessing's spawn method, each child imports
@@ -22,16 +25,19 @@ from __future__ import annotations
 import multiprocessing
 from typing import Any
 
-# What the children run, imported once in the fork server rather than in each child.
-PRELOAD = ["swarm.plots", "swarm.lockstep", "swarm.logs"]
+# What the children run, imported once in the fork server rather than in each child:
+# the lockstep log writer and the log reader (a command that draws at once, such as
+# `report`, adds swarm.plots).
+PRELOAD = ("swarm.lockstep", "swarm.logs")
 
 # multiprocessing's ForkServerContext, which exists only where the platform has one.
 _context: Any = None
 _tried = False
 
 
-def context() -> Any:
-    """The fork-server context (its server started on first use), or None."""
+def context(preload: tuple[str, ...] = PRELOAD) -> Any:
+    """The fork-server context (its server started on first use), or None. ``preload``
+    counts only on the first call, before the server starts."""
     global _context, _tried
     if not _tried:
         _tried = True
@@ -39,14 +45,14 @@ def context() -> Any:
             ctx = multiprocessing.get_context("forkserver")
         except ValueError:
             return None
-        ctx.set_forkserver_preload(PRELOAD)
+        ctx.set_forkserver_preload(list(preload))
         _context = ctx
     return _context
 
 
-def start() -> None:
+def start(preload: tuple[str, ...] = PRELOAD) -> None:
     """Start the fork server now, so that its imports overlap the caller's work."""
-    if context() is None:
+    if context(preload) is None:
         return
     from multiprocessing import forkserver
     forkserver.ensure_running()

@@ -183,8 +183,9 @@ def _progress(quiet: bool):
 
 def cmd_run(args) -> int:
     from swarm import children
-    children.start()     # before any thread of ours; it imports matplotlib meanwhile
+    children.start()     # before any thread of ours; it imports the log writer's modules
     from swarm import scenario as scenario_mod
+    from swarm.figures import Painter
     from swarm.progress import Progress
     from swarm.report import SCENARIO_COPY, report, summary
 
@@ -207,6 +208,7 @@ def cmd_run(args) -> int:
     progress = Progress(sc, show) if show else None
     t0 = time.perf_counter()
     page: Any = None           # the watch page (--watch), whichever kind the run has
+    painter = Painter()        # started while the run flies: matplotlib's import off its path
     try:
         if args.lockstep:
             from swarm.lockstep import run_lockstep
@@ -218,7 +220,7 @@ def cmd_run(args) -> int:
                 observe = page.observe
                 print(f"watch: {page.server.url}", flush=True)
             run_lockstep(sc, out, args.duration, progress=progress.lockstep if progress else None,
-                         observe=observe)
+                         observe=observe, started=painter.start)
         else:
             from swarm.distributed import run_distributed
             mode = "distributed"
@@ -230,15 +232,17 @@ def cmd_run(args) -> int:
                                  args.watch_port, sc.companion.settings.liveliness_lease_s)
                 on_bus = lambda ep, utc0: page.attach([ep], utc0)   # noqa: E731
                 print(f"watch: {page.server.url}", flush=True)
+            painter.start()
             pace = run_distributed(sc, out, args.duration, speedup, show=show, keys=keys,
                                    hosting=hosting, on_bus=on_bus)
         m = report(out, mode, pace=None if args.lockstep else pace.as_dict(),
                    extra_failure=None if args.lockstep else pace.failure(),
-                   vehicles=hosting.sysids if hosting is not None else sc.sysids)
+                   vehicles=hosting.sysids if hosting is not None else sc.sysids, painter=painter)
         if page is not None:
             from swarm.watch import final_of
             page.server.finish(final_of(m))
     finally:
+        painter.close()
         if page is not None:
             page.close()
     wall = time.perf_counter() - t0
@@ -418,7 +422,8 @@ def cmd_router(args) -> int:
 
 def cmd_report(args) -> int:
     from swarm import children
-    children.start()
+    children.start(children.PRELOAD + ("swarm.plots",))   # the figures are drawn at once
+    from swarm.figures import Painter
     from swarm.report import merge, report, summary
     dirs = [Path(d) for d in args.dir]
     for d in dirs:
@@ -428,7 +433,11 @@ def cmd_report(args) -> int:
         raise ConfigError(f"report {' '.join(args.dir)}: several folders (one run's hosts) "
                           "are merged: expected --out MERGED")
     d = dirs[0] if args.out is None else Path(args.out)
-    m = report(d) if args.out is None else merge(dirs, d)
+    painter = Painter().start()     # matplotlib (preloaded) while the logs are read
+    try:
+        m = report(d, painter=painter) if args.out is None else merge(dirs, d, painter)
+    finally:
+        painter.close()
     print(summary(m))
     if args.mcap:
         from swarm.mcap_export import write_mcap

@@ -1,13 +1,20 @@
 """The figures of a run, by name, and where they are drawn.
 
-swarm.plots draws them (matplotlib). Here they are handed to two painters from the fork
-server (swarm.children), one share each (swarm.plots.SHARES, about equal drawing time),
-so a run's figures take half the time on two cores and the launcher itself never
-imports matplotlib. A painter that fails or hangs has its share drawn here instead.
+swarm.plots draws them (matplotlib), in two shares of about equal drawing time
+(swarm.plots.SHARES), one a core. A ``Painter`` is a child of the fork server
+(swarm.children) that imports matplotlib as soon as it starts, which a launcher does
+while the run flies, so the half second of that import is off the run's path; given the
+run's series it forks once and the two processes draw a share each. The launcher itself
+never imports matplotlib. A painter that fails or hangs has its shares drawn here
+instead.
 """
 from __future__ import annotations
 
+import os
+import signal
+import time
 from pathlib import Path
+from typing import Any
 
 from swarm import children
 from swarm.metrics import RunSeries
@@ -20,25 +27,106 @@ PAINTER_TIMEOUT_S = 120.0
 
 
 def _paint(k: int, rs: RunSeries, out: Path, title: str) -> None:
-    from swarm.plots import draw_share  # imported by the fork server already
+    from swarm.plots import draw_share
     draw_share(k, rs, out, title)
 
 
-def write_figures(rs: RunSeries, out: Path, title: str) -> list[Path]:
-    out = Path(out)
-    ctx = children.context()
-    if ctx is None:
+def _painter(conn) -> None:
+    """A painter's life: matplotlib imported, then one run's figures; sends the shares
+    it drew."""
+    import swarm.plots  # noqa: F401 - the import is the point: it overlaps the run
+    job = conn.recv()
+    if job is None:
+        return
+    rs, out, title = job
+    # The second share in a fork of this process (single-threaded, matplotlib loaded):
+    # forked here, not by the fork server, so it need not import matplotlib again.
+    # (os.fork: multiprocessing lets no daemonic process have children.)
+    pid = os.fork()
+    if pid == 0:
+        code = 1
+        try:
+            _paint(1, rs, out, title)
+            code = 0
+        finally:
+            os._exit(code)
+    drawn = []
+    try:
+        _paint(0, rs, out, title)
+        drawn.append(0)
+    finally:
+        if _reaped(pid, PAINTER_TIMEOUT_S) == 0:
+            drawn.append(1)
+        conn.send(drawn)
+
+
+def _reaped(pid: int, timeout_s: float) -> int | None:
+    """The exit code of child ``pid`` within ``timeout_s`` (None: killed, still running)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            return os.waitstatus_to_exitcode(status)
+        if time.monotonic() > deadline:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+            return None
+        time.sleep(0.005)
+
+
+class Painter:
+    """One run's figure painter, started before the run's series exist (``start``) and
+    given them once (``draw``). Where the platform has no fork server, ``draw`` paints
+    in this process."""
+
+    def __init__(self) -> None:
+        self._conn: Any = None
+        self._process: Any = None
+
+    def start(self) -> Painter:
+        ctx = children.context()
+        if ctx is None or self._process is not None:
+            return self
+        self._conn, theirs = ctx.Pipe()
+        self._process = ctx.Process(target=_painter, args=(theirs,), daemon=True)
+        self._process.start()
+        theirs.close()
+        return self
+
+    def draw(self, rs: RunSeries, out: Path, title: str) -> list[Path]:
+        """Every figure of ``rs`` into ``out``; the painter is done after it."""
+        out = Path(out)
+        self.start()
+        drawn: list[int] = []
+        if self._process is not None:
+            try:
+                self._conn.send((rs, out, title))
+                if self._conn.poll(PAINTER_TIMEOUT_S):
+                    drawn = self._conn.recv()
+            except (EOFError, OSError):       # it died: what it did not draw is drawn here
+                pass
+            self.close()
         for k in range(N_SHARES):
-            _paint(k, rs, out, title)
+            if k not in drawn:
+                _paint(k, rs, out, title)
         return [out / n for n in FIGURES]
-    painters = [ctx.Process(target=_paint, args=(k, rs, out, title), daemon=True)
-                for k in range(N_SHARES)]
-    for p in painters:
-        p.start()
-    for k, p in enumerate(painters):
-        p.join(timeout=PAINTER_TIMEOUT_S)
-        if p.exitcode != 0:
-            if p.is_alive():
-                p.kill()
-            _paint(k, rs, out, title)
-    return [out / n for n in FIGURES]
+
+    def close(self) -> None:
+        """Stop the painter (without drawing, if ``draw`` was never called)."""
+        if self._process is None:
+            return
+        try:
+            self._conn.send(None)
+        except OSError:
+            pass
+        self._conn.close()
+        self._process.join(5.0)
+        if self._process.is_alive():
+            self._process.kill()
+            self._process.join()
+        self._process = None
+
+
+def write_figures(rs: RunSeries, out: Path, title: str, painter: Painter | None = None) -> list[Path]:
+    """Every figure of ``rs`` into ``out``, by ``painter`` if one was started early."""
+    return (painter or Painter()).draw(rs, out, title)

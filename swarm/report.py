@@ -19,7 +19,7 @@ from pathlib import Path
 from messages.config import ConfigError
 from swarm import scenario as scenario_mod
 from swarm.faults import JOURNAL
-from swarm.figures import write_figures
+from swarm.figures import Painter, write_figures
 from swarm.logs import read_run
 from swarm.metrics import metrics, series
 
@@ -27,12 +27,14 @@ SCENARIO_COPY = "scenario.toml"
 
 
 def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
-           extra_failure: str | None = None, vehicles: list[int] | None = None) -> dict:
+           extra_failure: str | None = None, vehicles: list[int] | None = None,
+           painter: Painter | None = None) -> dict:
     """Figures and metrics.json from the folder's logs. ``pace`` (a distributed run's
     swarm.distributed.Pace) goes into metrics.json, and ``extra_failure`` (the pace
     falling behind) into its failures; a later ``report DIR`` keeps both. ``vehicles``:
     the ones flown into this folder (a host's share), by default what its metrics.json
-    says, else all the scenario's."""
+    says, else all the scenario's. ``painter``: the figures' painter, if the caller
+    started one early (swarm.figures); else one is started here."""
     run_dir = Path(run_dir)
     sc = scenario_mod.load(run_dir / SCENARIO_COPY, read_mission=False)
     old = (json.loads((run_dir / "metrics.json").read_text())
@@ -74,7 +76,10 @@ def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
     if journal.exists():      # what the faults did (swarm.lockstep / swarm.distributed)
         m["fault_journal"] = json.loads(journal.read_text())
     partial = set(vehicles) != set(sc.sysids)
-    m["figures"] = [] if partial else [p.name for p in write_figures(rs, run_dir, sc.name)]
+    if partial and painter is not None:
+        painter.close()
+    m["figures"] = [] if partial else [p.name for p in write_figures(rs, run_dir, sc.name,
+                                                                      painter)]
     (run_dir / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     return m
 
@@ -90,7 +95,7 @@ def estimated_summary(m: dict) -> dict:
                           for name, f in m["followers"].items()}}
 
 
-def merge(host_dirs: list[Path], out_dir: Path) -> dict:
+def merge(host_dirs: list[Path], out_dir: Path, painter: Painter | None = None) -> dict:
     """The hosts' folders of one run gathered into ``out_dir`` and judged as one swarm.
     Each must have flown the same scenario (byte for byte) and its own vehicles; a
     host's pace falling behind fails the whole run, as it would on one host."""
@@ -131,7 +136,7 @@ def merge(host_dirs: list[Path], out_dir: Path) -> dict:
             {"mode": "distributed", "applied": sorted(applied)}, indent=2) + "\n")
     (out_dir / "metrics.json").write_text(json.dumps({"hosts": hosts}) + "\n")
     return report(out_dir, "distributed", extra_failure="; ".join(failures) or None,
-                  vehicles=sorted(owner))
+                  vehicles=sorted(owner), painter=painter)
 
 
 def summary(m: dict) -> str:

@@ -1,0 +1,55 @@
+"""swarm.figures: the painter started before the series exist draws every figure, and a
+painter that dies or is never used loses no figure and leaves no process behind."""
+from __future__ import annotations
+
+import os
+import signal
+
+import pytest
+from repo_support import REPO
+
+from swarm import children
+from swarm import scenario as scenario_mod
+from swarm.figures import FIGURES, Painter
+from swarm.lockstep import run_lockstep
+from swarm.logs import read_run
+from swarm.metrics import series
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def run_series(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    sc = scenario_mod.load(REPO / "configs" / "paper_v5.toml")
+    run_lockstep(sc, out, duration_s=4.0)
+    return sc, series(sc, read_run(out, sc.sysids, sc.companion.origin))
+
+
+def _drawn(out) -> list[str]:
+    return sorted(p.name for p in out.iterdir() if p.read_bytes()[:8] == PNG_MAGIC)
+
+
+def test_a_painter_started_early_draws_every_figure(run_series, tmp_path):
+    sc, rs = run_series
+    painter = Painter().start()
+    paths = painter.draw(rs, tmp_path, sc.name)
+    assert sorted(p.name for p in paths) == sorted(FIGURES)
+    assert _drawn(tmp_path) == sorted(FIGURES)
+
+
+def test_a_dead_painter_loses_no_figure(run_series, tmp_path):
+    sc, rs = run_series
+    assert children.context() is not None       # Linux: there is a fork server
+    painter = Painter().start()
+    os.kill(painter._process.pid, signal.SIGKILL)
+    painter._process.join(30.0)
+    painter.draw(rs, tmp_path, sc.name)          # drawn here instead
+    assert _drawn(tmp_path) == sorted(FIGURES)
+
+
+def test_a_painter_never_given_a_run_stops_on_close():
+    painter = Painter().start()
+    process = painter._process
+    painter.close()
+    assert process.exitcode == 0
