@@ -106,7 +106,7 @@ class _VehicleLog:
 
 def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
                  progress=None, bus=None, batched: bool | None = None,
-                 observe=None) -> LockstepResult:
+                 observe=None, started=None) -> LockstepResult:
     """Fly the scenario; write vehicle_<sysid>.tlog files (and, with faults, faults.json)
     into out_dir.
 
@@ -117,10 +117,15 @@ def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = N
     None decides the controllers as one batch where ``batch_refusal`` allows it, False
     always one by one (the two agree: tests/test_batch.py). ``observe(time_s, fleet,
     modes)`` is called every tick (swarm.watch's page: ``run --lockstep --watch``).
+    ``started()`` is called once the run's own child (the log writer) has started and
+    before the first tick: the launcher starts its figure painter there, when the fork
+    server is ready and the run is about to keep this core busy.
     """
     t0 = time.perf_counter()
     duration = scenario.duration_s if duration_s is None else duration_s
     run = _Lockstep(scenario, out_dir, bus, batched)
+    if started is not None:
+        started()
     dt = 1.0 / scenario.rate_hz
     n_ticks = int(round(duration / dt))
     per_second = int(round(scenario.rate_hz))
@@ -463,6 +468,7 @@ class _Logs:
         if ctx is None:
             self._here = _TlogBatch(*self._args)
             return
+        self._stack = _TickStack(BATCH_TICKS)
         receive, self._conn = ctx.Pipe(duplex=False)
         _widen(self._conn)
         self._child = ctx.Process(target=_log_child, args=(receive, *self._args), daemon=True)
@@ -479,8 +485,13 @@ class _Logs:
             self._here.add(k, t, tuple({a: np.array(v) for a, v in d.items()} for d in arrays),
                            personalities)
             return
+        self._stack.add(k, t, arrays, personalities)
+        if self._stack.full:
+            self._send(self._stack.take())
+
+    def _send(self, item) -> None:
         try:
-            self._conn.send((k, t, arrays, personalities))
+            self._conn.send(item)
         except (BrokenPipeError, ConnectionResetError):
             raise RuntimeError(f"the lockstep log writer died (exit code "
                                f"{self._child.exitcode}); the tlogs are incomplete") from None
@@ -491,8 +502,10 @@ class _Logs:
             return
         if self._conn is not None:
             try:
+                if self._stack.ticks:
+                    self._send(self._stack.take())
                 self._conn.send(None)
-            except (BrokenPipeError, ConnectionResetError):
+            except (BrokenPipeError, ConnectionResetError, RuntimeError):
                 pass
             self._conn.close()
             self._conn = None
@@ -500,6 +513,47 @@ class _Logs:
             if self._child.exitcode != 0:
                 raise RuntimeError(f"the lockstep log writer failed (exit code "
                                    f"{self._child.exitcode}); the tlogs are incomplete")
+
+
+class _TickStack:
+    """Logged ticks' arrays stacked for one send to the log child, each name's rows of
+    ``size`` ticks in one array: pickled tick by tick, a dozen arrays of five rows cost
+    the parent more than the child spent packing them. What is not an array (the
+    fleet's time) is kept as it is."""
+
+    def __init__(self, size: int):
+        self.size = size
+        self.ticks: list = []          # (k, t, personalities) of each tick stacked
+        self._rows: tuple = ()         # per dict: name -> (size, ...) array or list
+
+    @property
+    def full(self) -> bool:
+        return len(self.ticks) >= self.size
+
+    def add(self, k: int, t: float, arrays: tuple, personalities) -> None:
+        j = len(self.ticks)
+        if j == 0:
+            self._rows = tuple({a: np.empty((self.size, *np.shape(v)), np.asarray(v).dtype)
+                                if isinstance(v, np.ndarray) else [None] * self.size
+                                for a, v in d.items()} for d in arrays)
+        for rows, d in zip(self._rows, arrays):
+            for a, v in d.items():
+                rows[a][j] = v
+        self.ticks.append((k, t, personalities))
+
+    def take(self) -> tuple:
+        """What goes down the pipe: (ticks, each dict's stacked rows), and empty again."""
+        m = len(self.ticks)
+        item = (self.ticks, tuple({a: r[:m] for a, r in rows.items()} for rows in self._rows))
+        self.ticks, self._rows = [], ()
+        return item
+
+
+def unstacked(item):
+    """_TickStack.take's item as the ticks it holds: (k, t, arrays, personalities)."""
+    ticks, stacked = item
+    for j, (k, t, personalities) in enumerate(ticks):
+        yield k, t, tuple({a: r[j] for a, r in rows.items()} for rows in stacked), personalities
 
 
 # A logged tick's arrays are 22 kB for 101 vehicles: the default 64 kB pipe filled while
@@ -646,7 +700,8 @@ def _log_child(conn, *args) -> None:
     batch = _TlogBatch(*args)
     try:
         while (item := conn.recv()) is not None:
-            batch.add(*item)
+            for tick in unstacked(item):
+                batch.add(*tick)
     except EOFError:        # the parent died: keep what was written
         pass
     finally:
