@@ -33,9 +33,10 @@ scenario in still air logs exactly what it did before the model existed.
 At scale (docs/design.md, "Lockstep at scale"): with no faults and no bus model every
 controller holds the same states (each vehicle's latest at the state rate; the interest
 filter drops only peers too far to change a command), so companion.batch decides them
-all together (``batch_refusal`` says when it cannot); the GLOBAL_POSITION_INT fields every fix is
-placed from are computed for all vehicles at once, bit for bit the builder's; and a
-child (swarm.children) builds and writes the tlogs.
+all together (``batch_refusal`` says when it cannot), compiled (swarm.decide_rows); the
+GLOBAL_POSITION_INT fields every fix is placed from are computed for all vehicles at
+once, bit for bit the builder's; and a child (swarm.children) builds and writes the
+tlogs.
 """
 from __future__ import annotations
 
@@ -51,7 +52,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from companion.attitude import ATTITUDE, resolve_output
-from companion.batch import FormationBatch, unsupported
+from companion.batch import unsupported
 from companion.fix import FixSupervisor
 from messages.bus import VehicleState
 from messages.config import ConfigError
@@ -68,6 +69,7 @@ from sitl.scenario_file import apply_params
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4, VehicleControl
 from swarm import children, fix_rows, tlog_rows
+from swarm.decide_rows import CompiledBatch
 from swarm.fault_model import BusModel, CompanionModel, InterestModel, WindModel
 from swarm.faults import JOURNAL, BusDrop, BusLatency, GpsGlitch, LeaderRtl
 from swarm.mission_client import RTL, set_mode_in_process, start_mission_in_process
@@ -227,7 +229,7 @@ class _Lockstep:
         self.journal: dict = {"mode_changes": [], "setpoints_lost": 0, "setpoints_refused": 0}
         self.was_up = [True] * n
         refusal = batch_refusal(scenario, self.controllers, self.output_kinds, self.bus)
-        self.batch = FormationBatch(self.controllers) if refusal is None and batched is not False \
+        self.batch = CompiledBatch(self.controllers) if refusal is None and batched is not False \
             else None
 
     def tick(self, k: int) -> None:

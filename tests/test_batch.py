@@ -12,14 +12,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from batch_support import DOC, LEADER_DOC, random_flight
+from batch_support import controllers as _controllers
 from numpy.testing import assert_allclose
 from repo_support import REPO
 
 from companion.batch import FormationBatch, guidance_commands, unsupported
-from companion.controller import FormationController
-from companion.graph import load_graph
 from companion.guidance import PAPER, GuidanceParams, Slot, guidance_command
-from companion.trajectory import StraightLevel
 from messages.bus import VehicleState
 
 DEG = math.pi / 180
@@ -104,29 +103,6 @@ def test_rows_equal_guidance_command_on_random_states():
                             [o.dist_m, o.az_rad, o.el_rad], atol=1e-9, rtol=0)
 
 
-# B1 main leader; a front-mode chain 1 <- 2 <- 4 <- 6 on the left, 1 <- 3 <- 5 on the right.
-DOC = {"formation": {"d_e_m": 10.0}, "vehicles": [
-    {"sysid": 1, "name": "B1"},
-    {"sysid": 2, "leader": 1, "az_cmd_deg": 20.0}, {"sysid": 3, "leader": 1, "az_cmd_deg": -20.0},
-    {"sysid": 4, "leader": 2, "az_cmd_deg": 20.0}, {"sysid": 5, "leader": 3, "az_cmd_deg": -20.0},
-    {"sysid": 6, "leader": 4, "az_cmd_deg": 20.0, "el_cmd_deg": 3.0}]}
-
-
-# The same vehicles in leader mode: every follower on B1 at its composed slot, where the
-# leader-weight blend (FormationController.update) never applies.
-LEADER_DOC = {**DOC, "formation": {"d_e_m": 10.0, "mode": "leader"}}
-
-
-def _controllers(params, doc=DOC):
-    graph = load_graph(doc)
-    traj = StraightLevel(np.array([0.0, 0.0, -100.0]), 15.0, 0.0)
-    out = [FormationController(s, graph, params, traj if s == 1 else None, 0.5)
-           for s in graph.sysids]
-    for c in out:
-        c.start_utc_s = 100.0
-    return out
-
-
 @pytest.mark.parametrize("params, doc", [(replace(PAPER, structure_ref_m=10.0), DOC),
                                          (GuidanceParams(), LEADER_DOC)],
                          ids=["front mode, scaled gains", "leader mode, the defaults"])
@@ -134,22 +110,9 @@ def test_batch_decides_as_every_per_vehicle_controller_over_many_ticks(params, d
     """Random flights with missing fixes, a late vehicle, a leader whose fixes stop (its
     followers walk up the chain, then hold), and vehicles close enough to push apart."""
     ones, batch = _controllers(params, doc), FormationBatch(_controllers(params, doc))
-    rng = np.random.default_rng(3)
     n = len(ones)
-    slots = np.array([[0, 0], [-9.4, -3.4], [-9.4, 3.4], [-18.8, -6.8], [-18.8, 6.8], [-28.2, -10.3]])
-    seq = 0
-    for k in range(200):
-        t = 100.0 + 0.02 * k
-        has = rng.random(n) > 0.1
-        has[5] &= k > 20                        # B6 appears late (the peers' order changes)
-        has[1] &= not 80 <= k < 140             # B2 goes silent: B4 walks up to B1, then...
-        has[0] &= not 110 <= k < 170            # ...B1 too: B2's followers hold
-        times = t + rng.uniform(-0.004, 0.004, n)
-        pos = np.column_stack([slots + [15.0 * (t - 100.0), 0.0] + rng.normal(0, 2.5, (n, 2)),
-                               -100 + rng.normal(0, 1, n)])
-        vel = rng.normal([15, 0, 0], [1, 1, 0.3], (n, 3))
-        seq += 1
-        states = [VehicleState(c.sysid, seq, times[i], tuple(pos[i]), tuple(vel[i]), 0, 0, 0)
+    for k, (has, times, pos, vel) in enumerate(random_flight()):
+        states = [VehicleState(c.sysid, k + 1, times[i], tuple(pos[i]), tuple(vel[i]), 0, 0, 0)
                   for i, c in enumerate(ones)]
         for i, c in enumerate(ones):
             for j in range(n):
