@@ -17,6 +17,7 @@ fixed-point step); the quantisation is the builder's (sitl.streams._ints, _i32, 
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -100,9 +101,14 @@ def _place_rows(lat_deg, lon_deg, alt, v, x0, y0, z0, an, ae, ad, a, e2):
     return pos, vel
 
 
+@functools.lru_cache(maxsize=64)
 def _axes(origin_lat: float, origin_lon: float, origin_alt: float):
+    """An origin's ECEF point and NED axes as the kernels take them (a run has a few
+    origins, placed against every tick: worked out once; the arrays are only read)."""
     (x0, y0, z0), axes = _origin(origin_lat, origin_lon, origin_alt)
     an, ae, ad = (np.array(a, float) for a in axes)
+    for a in (an, ae, ad):
+        a.flags.writeable = False
     return x0, y0, z0, an, ae, ad
 
 

@@ -16,6 +16,11 @@ from swarm.figures import FIGURES  # noqa: E402 - after use("Agg")
 from swarm.metrics import RunSeries  # noqa: E402 - imports pyplot's users after the backend is set
 
 _DPI = 110
+# Titles at the top of their axes (plus axes.titlepad), not placed by measuring every
+# tick label of the top axis to clear it (none of these axes has top tick labels): that
+# measuring was a sixth of the figures' drawing time. The 3-D axes keep the automatic
+# placement (their top is inside the drawing).
+plt.rcParams["axes.titley"] = 1.0
 
 
 SNAPSHOT_S = 10.0
@@ -87,6 +92,11 @@ def _follower_plot(rs: RunSeries, out: Path, name: str, field: str, ylabel: str,
 
 
 def _trajectories_3d(rs: RunSeries, out: Path, title: str) -> None:
+    with plt.rc_context({"axes.titley": None}):      # placed as matplotlib places it
+        _trajectories_3d_drawn(rs, out, title)
+
+
+def _trajectories_3d_drawn(rs: RunSeries, out: Path, title: str) -> None:
     fig = plt.figure(figsize=(6.4, 5.0))
     ax = fig.add_subplot(projection="3d")
     if len(rs.pos_ned_m) > MANY_LINES:
