@@ -23,6 +23,7 @@ swarm.lockstep.run_lockstep or swarm.report.report keeps its work under
 from __future__ import annotations
 
 import multiprocessing
+import threading
 from typing import Any
 
 # What the children run, imported once in the fork server rather than in each child:
@@ -56,3 +57,41 @@ def start(preload: tuple[str, ...] = PRELOAD) -> None:
         return
     from multiprocessing import forkserver
     forkserver.ensure_running()
+
+
+class Starting:
+    """A child of the fork server being started on a thread of its own (``start_soon``):
+    the fork server answers only once its preload is imported, and the caller need not
+    wait for that. ``wait`` returns once the child runs, or raises why it could not."""
+
+    def __init__(self, process, closing=()):
+        self.process = process
+        self._closing = closing
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._start, name="child-start", daemon=True)
+        self._thread.start()
+
+    def _start(self) -> None:
+        try:
+            self.process.start()
+        except BaseException as e:     # noqa: BLE001 - handed to wait(), not swallowed
+            self._error = e
+        finally:
+            # The child has its copies of these (or never will): ours closed, so that a
+            # writer to a pipe whose reader never started gets EPIPE, not a wait for ever.
+            for conn in self._closing:
+                conn.close()
+
+    def wait(self, timeout_s: float | None = None) -> None:
+        self._thread.join(timeout_s)
+        if self._thread.is_alive():
+            raise RuntimeError(f"{self.process.name}: the fork server did not start it within "
+                               f"{timeout_s} s")
+        if self._error is not None:
+            raise RuntimeError(f"{self.process.name} could not start: {self._error}") from self._error
+
+
+def start_soon(process, closing=()) -> Starting:
+    """Start ``process``, a Process of ``context()``, without waiting for the fork server.
+    ``closing``: this process's copies of the child's ends of its pipes."""
+    return Starting(process, closing)

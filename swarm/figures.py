@@ -82,15 +82,17 @@ class Painter:
     def __init__(self) -> None:
         self._conn: Any = None
         self._process: Any = None
+        self._starting: Any = None
 
     def start(self) -> Painter:
+        """Start it (without waiting for the fork server: children.start_soon)."""
         ctx = children.context()
         if ctx is None or self._process is not None:
             return self
         self._conn, theirs = ctx.Pipe()
-        self._process = ctx.Process(target=_painter, args=(theirs,), daemon=True)
-        self._process.start()
-        theirs.close()
+        self._process = ctx.Process(target=_painter, args=(theirs,), daemon=True,
+                                    name="figure painter")
+        self._starting = children.start_soon(self._process, closing=(theirs,))
         return self
 
     def draw(self, rs: RunSeries, out: Path, title: str) -> list[Path]:
@@ -100,11 +102,12 @@ class Painter:
         drawn: list[int] = []
         if self._process is not None:
             try:
+                self._starting.wait(PAINTER_TIMEOUT_S)
                 self._conn.send((rs, out, title))
                 if self._conn.poll(PAINTER_TIMEOUT_S):
                     drawn = self._conn.recv()
-            except (EOFError, OSError):       # it died: what it did not draw is drawn here
-                pass
+            except (EOFError, OSError, RuntimeError):  # it died or never started: what it
+                pass                                    # did not draw is drawn here
             self.close()
         for k in range(N_SHARES):
             if k not in drawn:
@@ -120,6 +123,11 @@ class Painter:
         except OSError:
             pass
         self._conn.close()
+        try:
+            self._starting.wait(PAINTER_TIMEOUT_S)
+        except RuntimeError:
+            self._process = None
+            return
         self._process.join(5.0)
         if self._process.is_alive():
             self._process.kill()

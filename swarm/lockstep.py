@@ -473,9 +473,10 @@ class _Logs:
         self._stack = _TickStack(BATCH_TICKS)
         receive, self._conn = ctx.Pipe(duplex=False)
         _widen(self._conn)
-        self._child = ctx.Process(target=_log_child, args=(receive, *self._args), daemon=True)
-        self._child.start()
-        receive.close()
+        self._child = ctx.Process(target=_log_child, args=(receive, *self._args), daemon=True,
+                                  name="lockstep log writer")
+        # The run starts at once; what it logs meanwhile waits in the pipe.
+        self._starting = children.start_soon(self._child, closing=(receive,))
 
     def write(self, k: int, t: float, fleet, cmd, personalities, truth=None) -> None:
         # The arrays the builders read: to the child pickled as arrays (a FleetSnapshot's
@@ -495,6 +496,7 @@ class _Logs:
         try:
             self._conn.send(item)
         except (BrokenPipeError, ConnectionResetError):
+            self._starting.wait(CHILD_START_TIMEOUT_S)    # raises if it never started
             raise RuntimeError(f"the lockstep log writer died (exit code "
                                f"{self._child.exitcode}); the tlogs are incomplete") from None
 
@@ -507,10 +509,11 @@ class _Logs:
                 if self._stack.ticks:
                     self._send(self._stack.take())
                 self._conn.send(None)
-            except (BrokenPipeError, ConnectionResetError, RuntimeError):
+            except (BrokenPipeError, ConnectionResetError):
                 pass
             self._conn.close()
             self._conn = None
+            self._starting.wait(CHILD_START_TIMEOUT_S)    # raises if it never started
             self._child.join()
             if self._child.exitcode != 0:
                 raise RuntimeError(f"the lockstep log writer failed (exit code "
@@ -557,6 +560,8 @@ def unstacked(item):
     for j, (k, t, personalities) in enumerate(ticks):
         yield k, t, tuple({a: r[j] for a, r in rows.items()} for rows in stacked), personalities
 
+
+CHILD_START_TIMEOUT_S = 120.0   # the fork server's preload, on a machine that is very busy
 
 # A logged tick's arrays are 22 kB for 101 vehicles: the default 64 kB pipe filled while
 # the child packed a batch, and the parent stopped at send() (0.7 s of a run); a pipe

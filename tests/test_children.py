@@ -46,3 +46,24 @@ def test_a_lock_another_thread_holds_is_free_in_a_helper():
         t.join(5.0)
         if child.is_alive():
             child.kill()
+
+
+def test_a_log_writer_that_cannot_start_fails_the_run_with_a_reason(tmp_path, monkeypatch):
+    """The lockstep starts its log writer without waiting for the fork server; if the
+    writer never starts, the run says so instead of waiting on a pipe no one reads."""
+    import pytest
+    from repo_support import REPO
+
+    from swarm import scenario as scenario_mod
+    from swarm.lockstep import run_lockstep
+
+    ctx = children.context()
+
+    class Refused(ctx.Process):
+        def start(self):
+            raise OSError("no more processes")
+
+    monkeypatch.setattr(ctx, "Process", Refused)
+    sc = scenario_mod.load(REPO / "configs" / "paper_v5.toml")
+    with pytest.raises(RuntimeError, match="log writer could not start: no more processes"):
+        run_lockstep(sc, tmp_path, duration_s=30.0)

@@ -42,6 +42,7 @@ def test_a_dead_painter_loses_no_figure(run_series, tmp_path):
     sc, rs = run_series
     assert children.context() is not None       # Linux: there is a fork server
     painter = Painter().start()
+    painter._starting.wait(60.0)                 # started on a thread of its own
     os.kill(painter._process.pid, signal.SIGKILL)
     painter._process.join(30.0)
     painter.draw(rs, tmp_path, sc.name)          # drawn here instead
@@ -53,3 +54,16 @@ def test_a_painter_never_given_a_run_stops_on_close():
     process = painter._process
     painter.close()
     assert process.exitcode == 0
+
+
+def test_a_painter_that_cannot_start_loses_no_figure(run_series, tmp_path, monkeypatch):
+    sc, rs = run_series
+    ctx = children.context()
+
+    class Refused(ctx.Process):
+        def start(self):
+            raise OSError("no more processes")
+
+    monkeypatch.setattr(ctx, "Process", Refused)
+    Painter().start().draw(rs, tmp_path, sc.name)       # drawn here instead
+    assert _drawn(tmp_path) == sorted(FIGURES)
