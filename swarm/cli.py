@@ -39,13 +39,14 @@ its tlogs; `report DIR --mcap` writes run.mcap for Foxglove.
 from __future__ import annotations
 
 import argparse
+import gc
 import re
 import shutil
 import sys
 import time
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from messages.config import ConfigError, parse_sysids
 from messages.distribution import bundled_scenarios, copy_configs, resolve_scenario, version
@@ -220,7 +221,8 @@ def cmd_run(args) -> int:
                 observe = page.observe
                 print(f"watch: {page.server.url}", flush=True)
             run_lockstep(sc, out, args.duration, progress=progress.lockstep if progress else None,
-                         observe=observe, started=painter.start)
+                         observe=observe,
+                         started=lambda: _frozen(painter.start, args.own_process))
         else:
             from swarm.distributed import run_distributed
             mode = "distributed"
@@ -253,6 +255,17 @@ def cmd_run(args) -> int:
         if not args.lockstep:
             print(pace.line())
     return _verdict(m, out if args.quiet else None)
+
+
+def _frozen(then: Callable[[], object], own_process: bool) -> None:
+    """In a process that is the command's own, what it has made so far (the modules,
+    numba's registries, the run's start-up) lives until it exits: moved out of the
+    collector's sight (gc.freeze), so that no collection walks it again, nor the one at
+    exit (0.1 s of a paper_v5 command). Not in a longer-lived caller's process, where
+    it would keep what the caller later drops."""
+    if own_process:
+        gc.freeze()
+    then()
 
 
 def _verdict(m: dict, out: Path | None = None) -> int:
@@ -492,7 +505,11 @@ COMMANDS = {"run": cmd_run, "watch": cmd_watch, "view": cmd_view, "router": cmd_
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line; ``argv`` None: sys.argv, and this process is the command's own
+    (the console script, ``python -m swarm.cli``), which it may keep from the collector
+    (_frozen). Callers in a longer-lived process pass ``argv``."""
     args = _parser().parse_args(argv)
+    args.own_process = argv is None
     try:
         return COMMANDS[args.command](args)
     except ConfigError as e:

@@ -170,6 +170,7 @@ class _Lockstep:
                         int(round(v.boot_age_s(spec.shared_frame) * 1e6))) for v in spec.vehicles]
         self.boot_offsets_us = [boot for _, boot in self.frames]
         self.own: list = [None] * n                 # each vehicle's placed fix this tick
+        self._placed: tuple = ()                    # _place's (pos, vel) rows of them
         self._next_clock_s = 0.0
         plan = scenario.fault_plan
         if bus is None and plan.of(BusDrop, BusLatency):
@@ -270,6 +271,7 @@ class _Lockstep:
         pos, vel, lat, lon, alt = fix_rows.place_global_position_rows(
             self.fixes[0].origin, *fields[:, 1:].T)
         rows = fields.tolist()
+        self._placed = pos, vel            # the fixes' arrays are these rows (_command_batch)
         pos_l, vel_l = list(pos), list(vel)
         lat_l, lon_l, alt_l = lat.tolist(), lon.tolist(), alt.tolist()
         for i, sup in enumerate(self.fixes):
@@ -380,14 +382,18 @@ class _Lockstep:
         companion runs and every link is up."""
         own = self.own
         has_fix = np.array([f is not None for f in own])
-        if not has_fix.any():
-            return
-        placed = [f for f in own if f is not None]
-        time_utc = np.zeros(len(own))
-        pos, vel = np.zeros((len(own), 3)), np.zeros((len(own), 3))
-        time_utc[has_fix] = [f.time_utc_s for f in placed]
-        pos[has_fix] = [f.pos_ned_m for f in placed]
-        vel[has_fix] = [f.vel_ned_mps for f in placed]
+        if has_fix.all():      # as on most ticks: the placed rows are the fixes' arrays
+            time_utc = np.array([f.time_utc_s for f in own])
+            pos, vel = (a.copy() for a in self._placed)
+        else:
+            if not has_fix.any():
+                return
+            placed = [f for f in own if f is not None]
+            time_utc = np.zeros(len(own))
+            pos, vel = np.zeros((len(own), 3)), np.zeros((len(own), 3))
+            time_utc[has_fix] = [f.time_utc_s for f in placed]
+            pos[has_fix] = [f.pos_ned_m for f in placed]
+            vel[has_fix] = [f.vel_ned_mps for f in placed]
         assert self.batch is not None
         # The states that go out this tick (the state rate): the batch's peers are these.
         # Who hears whom needs no model here: every peer within the interest radius is

@@ -16,6 +16,9 @@ from swarm.figures import FIGURES  # noqa: E402 - after use("Agg")
 from swarm.metrics import RunSeries  # noqa: E402 - imports pyplot's users after the backend is set
 
 _DPI = 110
+# zlib's level for the PNGs: at 3 a figure is about a tenth larger than at Pillow's
+# default 6 and is written in a third of the time (a tenth of the figures' drawing).
+_PNG_COMPRESS_LEVEL = 3
 # Titles at the top of their axes (plus axes.titlepad), not placed by measuring every
 # tick label of the top axis to clear it (none of these axes has top tick labels): that
 # measuring was a sixth of the figures' drawing time. The 3-D axes keep the automatic
@@ -42,7 +45,7 @@ _SHAPES = {"left": 0.09, "right": 0.99, "bottom": 0.1, "top": 0.86, "wspace": 0.
 
 def _save(fig, path: Path, margins: dict) -> None:
     fig.subplots_adjust(**margins)
-    fig.savefig(path, dpi=_DPI)
+    fig.savefig(path, dpi=_DPI, pil_kwargs={"compress_level": _PNG_COMPRESS_LEVEL})
     plt.close(fig)
 
 
@@ -224,8 +227,10 @@ def _shape_over_time(rs: RunSeries, out: Path, title: str) -> None:
     glance whether a turning formation held."""
     step = max(1, int(round(SNAPSHOT_S / (rs.t_s[1] - rs.t_s[0])))) if len(rs.t_s) > 1 else 1
     ks = list(range(0, len(rs.t_s), step))[1:] or [len(rs.t_s) - 1]
-    cols = min(len(ks), 5)
-    rows = (len(ks) + cols - 1) // cols
+    # At most 5 a row, the rows as full as they can be: six snapshots are 3 x 2, not a
+    # row of five and one alone beside four empty panels.
+    rows = -(-len(ks) // 5)
+    cols = -(-len(ks) // rows)
     fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.9 * rows), squeeze=False,
                              sharex=True, sharey=True)
     main = next(s for s in rs.pos_ned_m if s not in {f.sysid for f in rs.followers})
