@@ -27,9 +27,10 @@ import threading
 from typing import Any
 
 # What the children run, imported once in the fork server rather than in each child:
-# the lockstep log writer and the log reader (a command that draws at once, such as
-# `report`, adds swarm.plots).
-PRELOAD = ("swarm.lockstep", "swarm.logs")
+# the lockstep log writer and the log reader, and the writer's compiled kernels loaded
+# (swarm.warm_children: two thirds of a writer's CPU were numba's start in it). A
+# command that draws at once, such as `report`, adds swarm.plots.
+PRELOAD = ("swarm.lockstep", "swarm.logs", "swarm.warm_children")
 
 # multiprocessing's ForkServerContext, which exists only where the platform has one.
 _context: Any = None

@@ -1,0 +1,20 @@
+"""The lockstep log writer's compiled kernels, loaded in the fork server (which imports
+this module: swarm.children.PRELOAD), so that every writer forked from it has them.
+
+In a fresh process numba's first call of any kernel loads its typing and lowering
+registries (a quarter of a second, scipy.linalg's import among them), then that
+kernel's cache. The writer did this as it started, on the core that its run's figure
+painter shares with it while the run itself keeps the other busy; the fork server does
+it while the launcher is still importing, on a core that is idle then.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from sitl.streams import Geo
+from swarm import fix_rows
+from swarm.logs import x25_rows
+
+# The kernels called with the argument types the writer calls them with.
+x25_rows(np.zeros((1, 8), np.uint8), np.array([4], np.int64))
+fix_rows.geodetic_rows(np.zeros((1, 3)), np.zeros((1, 3)), Geo(0.0, 0.0, 0.0))
