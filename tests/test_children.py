@@ -67,3 +67,22 @@ def test_a_log_writer_that_cannot_start_fails_the_run_with_a_reason(tmp_path, mo
     sc = scenario_mod.load(REPO / "configs" / "paper_v5.toml")
     with pytest.raises(RuntimeError, match="log writer could not start: no more processes"):
         run_lockstep(sc, tmp_path, duration_s=30.0)
+
+
+def test_the_log_writer_child_writes_the_bytes_the_run_would_write_itself(tmp_path, monkeypatch):
+    """The writer gets logged ticks stacked 50 at a time down a pipe, from a fork server
+    that loaded its kernels before it forked; where there is no fork server the run packs
+    every tick itself. Both must be the same tlogs, byte for byte."""
+    from repo_support import REPO
+
+    from swarm import scenario as scenario_mod
+    from swarm.lockstep import run_lockstep
+
+    sc = scenario_mod.load(REPO / "configs" / "paper_v5.toml")
+    run_lockstep(sc, tmp_path / "child", duration_s=8.0)
+    monkeypatch.setattr(children, "context", lambda *a, **k: None)
+    run_lockstep(sc, tmp_path / "here", duration_s=8.0)
+    for s in sc.sysids:
+        a = (tmp_path / "child" / f"vehicle_{s}.tlog").read_bytes()
+        b = (tmp_path / "here" / f"vehicle_{s}.tlog").read_bytes()
+        assert len(a) > 10_000 and a == b
