@@ -352,17 +352,18 @@ class BusView:
             return
         if verified is False:
             self.drops.unverified += 1
+        now = self.clock()
         with self.lock:
             old = self.seen.get(k.sysid)
             if old is not None and _STANDING[verified] < _STANDING[old.verified] \
-                    and self.clock() - old.wall_s <= NO_BUS_S:
+                    and now - old.wall_s <= NO_BUS_S:
                 # A vehicle the key vouches for is not moved by states it does not, nor
                 # one whose states come signed by unsigned ones (a signed swarm sends none).
                 self.drops.unverified_ignored += 1
                 return
-            self.seen[k.sysid] = Seen(k.sysid, st.time_utc_s, np.array(st.pos_ned_m, float),
-                                      np.array(st.vel_ned_mps, float), self.clock(), st.valid,
-                                      verified, self.statuses.get(k.sysid),
+            # The codec's tuples as they are: the frame makes one array of them all.
+            self.seen[k.sysid] = Seen(k.sysid, st.time_utc_s, st.pos_ned_m, st.vel_ned_mps,
+                                      now, st.valid, verified, self.statuses.get(k.sysid),
                                       alive=self.alive.get(k.sysid, True))
 
     def _key(self, key: str, kind: str):

@@ -4,7 +4,8 @@ Pure: no sockets, no clocks of its own (the caller passes its times), so a test 
 hand it made-up states and check every number. The page (swarm/watch_page/index.html)
 only scales and pans what this module gives it.
 
-Two views of the top plane, both centred on the main leader:
+Two views of the top plane, both centred on the main leader (a frame carries north and
+east; the page turns them into the leader's frame by its heading, ``leader_view``):
 
 - "leader": the main leader's horizontal velocity frame, forward up, right to the
   right: companion.guidance.velocity_frame_dcm of the main leader's velocity with its
@@ -72,8 +73,8 @@ class Seen:
     key refused it), None on an unsigned bus (nothing to check)."""
     sysid: int
     time_utc_s: float
-    pos_ned_m: np.ndarray
-    vel_ned_mps: np.ndarray
+    pos_ned_m: np.ndarray | tuple[float, float, float]
+    vel_ned_mps: np.ndarray | tuple[float, float, float]
     wall_s: float                      # when it arrived (the caller's monotonic clock)
     valid: bool = True
     verified: bool | None = None
@@ -97,6 +98,16 @@ def to_views(points_ned_m: np.ndarray, origin_ned_m, rot: np.ndarray) -> tuple[n
     """(north, east) and (forward, right) of each row, metres from ``origin``."""
     ne = np.asarray(points_ned_m, float).reshape(-1, 3)[:, :2] - np.asarray(origin_ned_m, float)[:2]
     return ne, ne @ rot.T
+
+
+def leader_view(ne_m, heading_deg: float) -> np.ndarray:
+    """(forward, right) of (north, east) points in the frame of a leader whose course is
+    ``heading_deg``: the turn the page makes (to_views' second part, with view_frame of
+    a velocity of that course), forward = n cos h + e sin h, right = -n sin h + e cos h."""
+    h = math.radians(heading_deg)
+    c, s = math.cos(h), math.sin(h)
+    p = np.asarray(ne_m, float).reshape(-1, 2)
+    return np.column_stack([p[:, 0] * c + p[:, 1] * s, -p[:, 0] * s + p[:, 1] * c])
 
 
 def slot_position(leader_pos_ned_m, leader_vel_ned_mps, slot: Slot) -> np.ndarray:
@@ -244,37 +255,40 @@ class Picture:
 
     def frame(self, seen: dict[int, Seen], now_wall_s: float, t_s: float | None = None) -> dict[str, Any]:
         """One frame of the page (JSON-ready). ``t_s``: the run's time to show (else
-        the newest state's UTC)."""
+        the newest state's UTC). Points are north, east metres from the main leader
+        (``ne``, ``slot.ne``, ``trail_ne_dm`` in decimetres); the page turns them into
+        the main leader's frame by ``heading_deg`` (leader_view is that turn)."""
         ids = sorted(seen)
-        live = {s for s in ids if now_wall_s - seen[s].wall_s <= NO_BUS_S and seen[s].alive}
+        vs = [seen[s] for s in ids]
+        live = {s for s, v in zip(ids, vs) if now_wall_s - v.wall_s <= NO_BUS_S and v.alive}
         t_ref = max((seen[s].time_utc_s for s in live), default=None)
         if t_ref is None:
-            t_ref = max((v.time_utc_s for v in seen.values()), default=0.0)
+            t_ref = max((v.time_utc_s for v in vs), default=0.0)
         if self._t_last is not None and t_ref < self._t_last - 1e-9:
             self.reset()
         self._t_last = t_ref
         n = len(ids)
         at = {s: i for i, s in enumerate(ids)}
-        P, V = np.zeros((n, 3)), np.zeros((n, 3))
+        if n:
+            V = np.array([v.vel_ned_mps for v in vs], float).reshape(n, 3)
+            age = t_ref - np.array([v.time_utc_s for v in vs], float)
+            ahead = np.where((age >= 0.0) & (age <= DEAD_RECKON_MAX_S), age, 0.0)
+            P = np.array([v.pos_ned_m for v in vs], float).reshape(n, 3) + V * ahead[:, None]
+        else:
+            P, V = np.zeros((0, 3)), np.zeros((0, 3))
         for i, s in enumerate(ids):
-            v = seen[s]
-            age = t_ref - v.time_utc_s
-            ahead = age if 0.0 <= age <= DEAD_RECKON_MAX_S else 0.0
-            V[i] = v.vel_ned_mps
-            P[i] = np.asarray(v.pos_ned_m, float) + V[i] * ahead
-            self._remember(s, v, t_ref, P[i])
+            self._remember(s, vs[i], t_ref, P[i])
         main: int | None = self.main if self.main in at else (ids[0] if ids else None)
         origin = P[at[main]] if main is not None else np.zeros(3)
-        rot = view_frame(V[at[main]]) if main is not None else np.eye(2)
         heading = math.degrees(math.atan2(V[at[main]][1], V[at[main]][0])) if main is not None else 0.0
-        ne, fr = to_views(P, origin, rot)
+        ne = P[:, :2] - origin[:2]
         course = np.degrees(np.arctan2(V[:, 1], V[:, 0])) if n else np.zeros(0)
         speed = np.linalg.norm(V, axis=1)
-        leaders = [self._leader(s, seen[s]) for s in ids]
+        leaders = [self._leader(s, v) for s, v in zip(ids, vs)]
         # Followers with a slot behind a leader in sight: all their slots and errors at once.
         fol = [(i, at[lead], slot) for i, (s, lead) in enumerate(zip(ids, leaders))
                if lead is not None and lead in at and (slot := self._slot(s, lead)) is not None]
-        slot_ne = slot_fr = err = None
+        slot_ne = err = None
         if fol:
             fi = np.array([f[0] for f in fol])
             li = np.array([f[1] for f in fol])
@@ -287,7 +301,7 @@ class Picture:
                     lh = self._hist.get(ids[j])
                     if lh is not None and lh.path is not None and len(lh.path) >= 2:
                         where[k] = np.asarray(slot_on_track(lh.path, t_ref, sl)[0], float)
-            slot_ne, slot_fr = to_views(where, origin, rot)
+            slot_ne = where[:, :2] - origin[:2]
             s_lf = P[li] - P[fi]
             s_vl = np.einsum("kij,kj->ki", T, s_lf)
             dist = np.linalg.norm(s_lf, axis=1)
@@ -301,47 +315,41 @@ class Picture:
                                    np.degrees(az_err), np.degrees(el - el_c),
                                    np.linalg.norm(P[fi] - where, axis=1)])
         row_of = {f[0]: k for k, f in enumerate(fol)}
-        # The trails, every vehicle's at once.
-        # (Each ends where its aircraft is now, not at its last sample.)
-        trails = [np.array([p for _, p in self._hist[s].trail] + [P[i]]) for i, s in enumerate(ids)]
-        lens = [len(t) for t in trails]
-        tne, tfr = to_views(np.concatenate(trails) if n else np.zeros((0, 3)), origin, rot)
-        cuts = np.cumsum([0] + lens)
-        ne_l, fr_l, pos_l = _rows(ne, 2), _rows(fr, 2), _rows(P, 2)
+        # The trails, every vehicle's at once, in whole decimetres (ints are a third of a
+        # float's cost to encode, and the trail is half the frame's numbers). Each ends
+        # where its aircraft is now, not at its last sample.
+        trails = [[p for _, p in self._hist[s].trail] for s in ids]
+        cuts = np.cumsum([0] + [len(t) + 1 for t in trails])
+        tp = np.array([p for t, now in zip(trails, P) for p in (*t, now)], float).reshape(-1, 3)
+        tne_l = np.round((tp[:, :2] - origin[:2]) * 10.0).astype(int).tolist() if n else []
+        ne_l, pos_l = _rows(ne, 2), _rows(P, 2)
         course_l, speed_l = _rows(course, 1), _rows(speed, 2)
-        # Trails in whole decimetres: ints are a third of a float's cost to encode, and
-        # the trail is half the frame's numbers.
-        tne_l = np.round(tne * 10.0).astype(int).tolist()
-        tfr_l = np.round(tfr * 10.0).astype(int).tolist()
         err_l = _rows(err, 4) if err is not None else []
         sne_l = _rows(slot_ne, 2) if slot_ne is not None else []
-        sfr_l = _rows(slot_fr, 2) if slot_fr is not None else []
         vehicles, slot_errs = [], []
+        names, hist = self.names, self._hist
         for i, s in enumerate(ids):
-            v, lead = seen[s], leaders[i]
+            v, lead = vs[i], leaders[i]
             state = vehicle_state(v, now_wall_s, s == self.main)
             r = row_of.get(i)
             e = None if r is None else dict(zip(_ERR_KEYS, err_l[r]))
             if e is not None and state != NO_BUS and e["slot_err_m"] is not None:
                 slot_errs.append(float(e["slot_err_m"]))
-            vehicles.append({
-                "sysid": s, "name": self.names.get(s, f"#{s}"), "state": state,
-                "verified": v.verified,
-                **self._of_status(s, v),
-                "leader": lead, "leader_name": None if lead is None else self.names.get(lead, f"#{lead}"),
-                "ne": ne_l[i], "fr": fr_l[i], "pos_ned_m": pos_l[i],
-                "alt_m": None if pos_l[i][2] is None else -pos_l[i][2],
-                "course_deg": course_l[i],
-                "course_fr_deg": None if course_l[i] is None else round(course_l[i] - heading, 1),
-                "speed_mps": speed_l[i],
-                "slot": None if r is None else {"ne": sne_l[r], "fr": sfr_l[r]}, "err": e,
-                "moved": self._hist[s].moved,
-                "trail_ne_dm": tne_l[cuts[i]:cuts[i + 1]], "trail_fr_dm": tfr_l[cuts[i]:cuts[i + 1]],
-            })
+            row = {"sysid": s, "name": names.get(s, f"#{s}"), "state": state,
+                   "verified": v.verified}
+            row.update(self._of_status(s, v))
+            z = pos_l[i][2]
+            row.update({
+                "leader": lead, "leader_name": None if lead is None else names.get(lead, f"#{lead}"),
+                "ne": ne_l[i], "pos_ned_m": pos_l[i], "alt_m": None if z is None else -z,
+                "course_deg": course_l[i], "speed_mps": speed_l[i],
+                "slot": None if r is None else {"ne": sne_l[r]}, "err": e,
+                "moved": hist[s].moved, "trail_ne_dm": tne_l[cuts[i]:cuts[i + 1]]})
+            vehicles.append(row)
         pair = closest_pair({s: P[at[s]] for s in live})
         return {
             "t_s": _r(t_s if t_s is not None else t_ref), "utc_s": _r(t_ref),
-            "main_leader": main, "heading_deg": _r(heading, 2), "d_n_m": self.d_n_m,
+            "main_leader": main, "heading_deg": _r(heading, 4), "d_n_m": self.d_n_m,
             "vehicles": vehicles,
             "closest": None if pair is None else {"a": pair[0], "b": pair[1], "d_m": _r(pair[2])},
             "slot_err_max_m": _r(max(slot_errs)) if slot_errs else None,

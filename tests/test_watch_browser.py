@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 from browser_support import browser, stop, wait_js  # noqa: F401 - browser is a fixture
 
+from swarm.watch_model import to_views, view_frame
+
 # The page's colours (swarm/watch_page/index.html): aircraft in formation, slots.
 FORMATION_RGB = (0x1A, 0x98, 0x50)
 SLOT_RGB = (0xC5, 0x1B, 0x7D)
@@ -57,6 +59,18 @@ def test_run_watch_draws_the_v_and_ends_on_metrics(tmp_path, browser):  # noqa: 
             "tr => [tr.querySelector('.name').textContent, tr.querySelector('.state').textContent])")
         # A signed run watched with its key: verified, flying the formation.
         assert sorted(rows) == [[f"B{k}", "formation"] for k in range(1, 6)], rows
+        # The page turns the frame's north-east points into the main leader's frame
+        # itself: as view_frame does for a velocity of the frame's heading, and so that
+        # every follower of the V is drawn behind the main leader (forward < 0).
+        h, main, pts = browser.execute_script(
+            "const t = turner(last); return [last.heading_deg, last.main_leader,"
+            " last.vehicles.map(v => [v.sysid, v.ne, t(v.ne)])]")
+        ne, fr = np.array([p[1] for p in pts]), np.array([p[2] for p in pts])
+        course = np.radians(h)
+        _, want = to_views(np.column_stack([ne, np.zeros(len(ne))]), [0.0, 0.0, 0.0],
+                           view_frame([np.cos(course), np.sin(course), 0.0]))
+        assert fr == pytest.approx(want, abs=1e-9)
+        assert all(f[0] < 0.0 for (s, _, _), f in zip(pts, fr) if s != main), pts
         png = browser.find_element("id", "top").screenshot_as_png
         (tmp_path / "watch.png").write_bytes(png)
         assert blobs(png, FORMATION_RGB) == 5, tmp_path / "watch.png"

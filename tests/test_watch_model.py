@@ -25,6 +25,7 @@ from swarm.watch_model import (
     Seen,
     closest_pair,
     follower_errors,
+    leader_view,
     moved_counters,
     slot_for,
     slot_position,
@@ -52,6 +53,20 @@ def test_view_frame_turns_north_east_into_forward_right():
     # Flying north-east (45 deg): a point 1 m north is cos 45 forward and sin 45 left.
     _, fr = to_views(np.array([[1.0, 0.0, 0.0]]), [0.0, 0.0, 0.0], view_frame([1.0, 1.0, 0.0]))
     assert fr[0] == pytest.approx([math.sqrt(0.5), -math.sqrt(0.5)])
+
+
+def test_leader_view_is_the_turn_of_view_frame():
+    """The page's turn of north-east points into the leader's frame: flying east, 10 m
+    north is 10 m left; flying north-east, 1 m north is cos 45 forward and sin 45 left;
+    and it is to_views' (forward, right) for any course."""
+    assert leader_view([10.0, 0.0], 90.0)[0] == pytest.approx([0.0, -10.0], abs=1e-12)
+    assert leader_view([[1.0, 0.0]], 45.0)[0] == pytest.approx([math.sqrt(0.5), -math.sqrt(0.5)])
+    rng = np.random.default_rng(23)
+    pts = rng.normal(0.0, 50.0, (20, 3))
+    for course in (-170.0, -35.0, 0.0, 12.5, 123.0):
+        v = 15.0 * np.array([math.cos(math.radians(course)), math.sin(math.radians(course)), 0.4])
+        ne, fr = to_views(pts, [0.0, 0.0, 0.0], view_frame(v))
+        assert leader_view(ne, course) == pytest.approx(fr, abs=1e-9)
 
 
 def test_slot_position_behind_and_left_of_the_leader():
@@ -143,13 +158,15 @@ def test_picture_frame_of_a_v_flying_east():
     rows = {r["sysid"]: r for r in f["vehicles"]}
     assert rows[1]["slot"] is None and rows[1]["state"] == FORMATION
     # In the leader's frame B2's slot is BEHIND back and LEFT left; north-up it is north-west.
-    assert rows[2]["slot"]["fr"] == pytest.approx([-BEHIND, -LEFT], abs=0.006)
+    assert leader_view(rows[2]["slot"]["ne"], f["heading_deg"])[0] == pytest.approx(
+        [-BEHIND, -LEFT], abs=0.006)
     assert rows[2]["slot"]["ne"] == pytest.approx([LEFT, -BEHIND], abs=0.006)
     assert rows[2]["err"]["slot_err_m"] == pytest.approx(0.0, abs=1e-4)
     assert rows[4]["err"]["slot_err_m"] == pytest.approx(1.0, abs=1e-4)
     assert rows[4]["leader_name"] == "B2"
     # Course east = 90 deg north-up, 0 in the leader's frame.
-    assert rows[4]["course_deg"] == pytest.approx(90.0) and rows[4]["course_fr_deg"] == pytest.approx(0.0)
+    assert rows[4]["course_deg"] == pytest.approx(90.0)
+    assert rows[4]["course_deg"] - f["heading_deg"] == pytest.approx(0.0)
     # Closest: B1-B2, 10 m apart (B2-B4 is hypot(BEHIND, LEFT + 1) = 10.36 m).
     assert (f["closest"]["a"], f["closest"]["b"]) == (1, 2)
     assert f["closest"]["d_m"] == pytest.approx(10.0, abs=1e-3)
