@@ -54,6 +54,7 @@ command-line endpoints override the file's; tests/test_security_zenoh.py proves 
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections import Counter, OrderedDict
 from dataclasses import dataclass, field
@@ -62,6 +63,7 @@ import numpy as np
 import zenoh
 
 from companion.interest import StateGate
+from companion.radio import Radio, RadioPort
 from messages.bus import (
     INVALID,
     SUMMARY_RATE_HZ,
@@ -195,9 +197,12 @@ class BusNode:
     old firehose). Close it on every path."""
 
     def __init__(self, config: zenoh.Config, swarm_id: str, sysid: int,
-                 signer: BusSigner | None = None, listen_all: bool = False):
+                 signer: BusSigner | None = None, listen_all: bool = False,
+                 radio: Radio | None = None):
         self.swarm_id, self.sysid, self.signer = swarm_id, sysid, signer
         self.counters: Counter = Counter()
+        # The scenario's [radio] (companion.radio): None is the bus as it is, untouched.
+        self.air = RadioPort(radio, sysid) if radio is not None else None
         try:
             self.session = zenoh.open(config)
         except Exception as e:  # noqa: BLE001 - e.g. a listen endpoint already in use
@@ -246,10 +251,37 @@ class BusNode:
                 self.counters["bus_cell_changes"] += 1
             self._state_pub, self._pub_cell = pub, cell
         assert self._state_pub is not None
-        self._state_pub.put(frame)
+        if self.air is None:
+            self._state_pub.put(frame)
+        else:
+            self._air_send(state.time_utc_s, frame)
         self.counters["state_tx"] += 1
         if self._summary_gate.due(state.time_utc_s):
             self._summary_pub.put(frame)
+
+    def _air_send(self, t_s: float, frame: bytes) -> None:
+        """Through the radio's queue: at once, later (held here until its time), or lost."""
+        assert self.air is not None and self._state_pub is not None
+        self._air_flush(t_s)
+        wait = self.air.send(t_s, len(frame))
+        if wait is None:
+            return
+        key = str(self._state_pub.key_expr)
+        if wait == 0.0 and not len(self.air.tx_waiting):
+            self._state_pub.put(frame)
+        else:
+            self.air.tx_waiting.push(t_s + wait, (key, frame))
+
+    def _air_flush(self, now_s: float) -> None:
+        """Queued states whose time has come, each on the key it was published for."""
+        if self.air is None:
+            return
+        for key, frame in self.air.tx_waiting.due(now_s):
+            if self._state_pub is not None and key == str(self._state_pub.key_expr):
+                self._state_pub.put(frame)
+            else:                       # we changed cell since: its own key, same options
+                self.session.put(key, frame, congestion_control=zenoh.CongestionControl.DROP,
+                                 priority=zenoh.Priority.REAL_TIME, express=True)
 
     def state_matched(self) -> bool:
         """Whether some other session subscribes to our state's key now: Zenoh sends a
@@ -297,7 +329,9 @@ class BusNode:
         self._subs[expr] = (self._next_sub_id, sub)
         self._next_sub_id += 1
 
-    def drain(self) -> tuple[list[VehicleState], list[tuple[int, bool]]]:
+    def drain(self, now_s: float = 0.0) -> tuple[list[VehicleState], list[tuple[int, bool]]]:
+        """``now_s``: the vehicle's clock (its last fix's UTC), by which the radio, if
+        there is one, holds what it heard and lets our queued states go."""
         samples, self._retired = self._retired, []
         for sub_id, sub in self._subs.values():
             while (sample := sub.try_recv()) is not None:
@@ -306,10 +340,13 @@ class BusNode:
         data = [(sub_id, s, s.payload.to_bytes()) for sub_id, s in samples]
         if len(self._subs) > 1:
             data.sort(key=_seq_of)     # stable: one ring stays in order
-        for sub_id, sample, payload in data:
-            st = self._take(sub_id, sample, payload)
-            if st is not None:
-                states.append(st)
+        if self.air is None:
+            for sub_id, sample, payload in data:
+                st = self._take(sub_id, sample, payload)
+                if st is not None:
+                    states.append(st)
+        else:
+            states = self._air_hear(now_s, data)
         alive: list[tuple[int, bool]] = []
         while (sample := self._alive.try_recv()) is not None:
             key = parse_key(str(sample.key_expr))
@@ -320,7 +357,33 @@ class BusNode:
                 alive.append((key.sysid, sample.kind == zenoh.SampleKind.PUT))
         return states, alive
 
+    def _air_hear(self, now_s: float, data: list) -> list[VehicleState]:
+        """The radio between the bus and our checks: each first copy of a state lost or
+        held (companion.radio.link_fate), then what is due taken as without a radio."""
+        assert self.air is not None
+        self._air_flush(now_s)
+        for sub_id, sample, payload in data:
+            sysid = self._first_copy(sub_id, sample, payload)
+            if sysid is not None:
+                self.air.hear(now_s, (sysid, payload))
+        states = []
+        for sysid, payload in self.air.rx_held.due(now_s):
+            st = self._check(sysid, payload)
+            if st is not None:
+                self.air.meter.took(st.sysid, st.seq, now_s - st.time_utc_s if now_s > 0
+                                    else math.nan)
+                states.append(st)
+        for name, value in self.air.counters().items():   # gauges of the meter's totals
+            self.counters[name] = value
+        return states
+
     def _take(self, sub_id: int, sample: zenoh.Sample, payload: bytes) -> VehicleState | None:
+        sysid = self._first_copy(sub_id, sample, payload)
+        return None if sysid is None else self._check(sysid, payload)
+
+    def _first_copy(self, sub_id: int, sample: zenoh.Sample, payload: bytes) -> int | None:
+        """The sender's sysid, if this is a state of another vehicle not seen before
+        through another subscriber; None (and counted) if not."""
         key = parse_key(str(sample.key_expr))
         if key is None or key.kind != "state":
             self.counters["bus_bad_key"] += 1
@@ -338,7 +401,10 @@ class BusNode:
             recent[payload] = {sub_id}     # refused or not: one sample is judged, and counted, once
             if len(recent) > RECENT_PER_PEER:
                 recent.popitem(last=False)
-        st, why = check_state(payload, self.swarm_id, key.sysid, self.signer)
+        return key.sysid
+
+    def _check(self, sysid: int, payload: bytes) -> VehicleState | None:
+        st, why = check_state(payload, self.swarm_id, sysid, self.signer)
         if st is None:                 # garbage, other swarm, NaN/Inf, absurd values, replay
             self.counters["bus_dropped" if why == INVALID else f"bus_{why}"] += 1
         return st

@@ -119,7 +119,7 @@ def _run(args, say) -> int:
 
     try:
         bus = BusNode(zcfg, scenario.swarm_id, args.sysid,
-                      BusSigner(bus_key) if bus_key is not None else None)
+                      BusSigner(bus_key) if bus_key is not None else None, radio=scenario.radio)
         try:
             node = node_class(scenario, args.sysid)(link, bus, controller, settings, scenario.swarm_id, say,
                         0.0 if args.quiet else PRINT_INTERVAL_S,
@@ -157,6 +157,13 @@ def _keys(args, scenario, read_key_file) -> tuple[bytes | None, bytes | None]:
     key = (read_key_file(args.signing_key, "--signing-key") if args.signing_key
            else scenario.signing_key())
     return key, key
+
+
+def _radio_words(radio) -> str:
+    if radio is None:
+        return ""
+    return (f", radio {radio.kind} (drop {100 * radio.drop:g} %, {1e3 * radio.latency_s:g} "
+            f"+- {1e3 * radio.jitter_s:g} ms, {radio.bandwidth_Bps:.0f} B/s, seed {radio.seed})")
 
 
 def _signing_words(link_key: bytes | None, bus_key: bytes | None) -> str:

@@ -87,6 +87,10 @@ STATUS_COUNTERS = (
     "bus_cell_changes", "bus_redeclarations", "bus_subscriptions", "bus_duplicates",
     # Streams asked off (--mute-unread-streams): a gauge, since the last link-up.
     "streams_muted",
+    # The scenario's [radio] (companion.radio; zero without one): peers' states missing
+    # by sequence number and states taken, the sum of their ages (ms, by our clock) at
+    # the taking, and our own states the radio's queue had no room for.
+    "radio_lost", "radio_heard", "radio_age_ms_sum", "radio_tx_dropped",
 )
 
 
@@ -179,7 +183,7 @@ class Node:
 
     # -- inputs -----------------------------------------------------------------------
     def _bus(self) -> None:
-        states, alive = self.bus.drain()
+        states, alive = self.bus.drain(self.own_time_s)
         # States first, then liveliness: a DELETE is the newest news about a peer, and
         # the controller forgets a vanished peer's state (a restarted companion counts
         # seq from 1 again).

@@ -31,6 +31,7 @@ Tables (the rest of the file belongs to the SITL and the swarm launcher):
     pitch_max_deg = 30.0         #   attitude output: pitch limit
     pitch_tau_s = 0.5            #   the autopilot's pitch time constant (ArduPlane
                                  #   PTCH2SRV_TCONST, PX4 FW_P_TC)
+    [radio]                      # optional: the bus as a radio (companion.radio)
     [security]                   # optional: signed links and bus states
     key_file = "swarm.key"       #   32-byte swarm key, relative to this file; read when
                                  #   the process starts (signing_key())
@@ -55,6 +56,7 @@ from companion.fix import Origin
 from companion.graph import FormationGraph, load_graph
 from companion.guidance import GuidanceParams
 from companion.interest import Interest
+from companion.radio import Radio, load_radio
 from companion.trajectory import AutopilotFlown, load_trajectory
 from messages.bus import MAX_SPEED_MPS, check_swarm_id
 from messages.config import ConfigError, Section, load_toml
@@ -126,6 +128,7 @@ class CompanionScenario:
     outputs: tuple = ()            # ((sysid, "auto" | "acceleration" | "attitude"), ...)
     airframe_file: Path = DEFAULT_AIRFRAME   # [companion] airframe, resolved
     mission_file: Path | None = None         # [trajectory] mission_file, resolved
+    radio: Radio | None = None               # [radio]; None: the bus untouched
 
     def output_for(self, sysid: int) -> OutputConfig:
         """Vehicle ``sysid``'s output, with the airframe model the attitude law needs
@@ -204,8 +207,9 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
         key_where = f"{where}: security.key_file = {name!r}"
     mission = (Path(path).parent / trajectory.mission_file
                if isinstance(trajectory, AutopilotFlown) and trajectory.mission_file else None)
+    radio = load_radio(root.sub("radio", required=False), len(graph.sysids))
     return CompanionScenario(swarm_id, graph, params, trajectory, settings, origin, key_file,
-                             key_where, outputs, airframe, mission)
+                             key_where, outputs, airframe, mission, radio)
 
 
 def _outputs(doc, where: str, settings: CompanionSettings) -> tuple:

@@ -117,9 +117,9 @@ Status payload, version 2 (UTF-8 JSON object, <= 4096 bytes)
 exactly these keys (a new field is a new version); role is one of ROLES; fix is one of
 FIX_STATES (why the sender does, or does not, place itself: companion.fix); time_utc_s
 is the sender's last own fix, 0 before it has one; a_mps2 are the saturated behaviour
-magnitudes of (21)-(23); at most MAX_STATUS_COUNTERS counters (48: the companion's 44
-and room to grow; 48 names of 32 characters with 19-digit values still fit the 4096
-bytes).
+magnitudes of (21)-(23); at most MAX_STATUS_COUNTERS counters (48: the companion's 48,
+its radio's four the last of the room; 48 names of 32 characters with 19-digit values
+still fit the 4096 bytes).
 Human- and tool-readable; it is not on the control path, so JSON's cost does not matter.
 """
 from __future__ import annotations

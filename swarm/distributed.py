@@ -25,6 +25,11 @@ that vehicle and its companion before the start and drops everything in it, both
 for the cut. Bus and plant faults are lockstep-only and refused here. What was applied,
 and when, goes to faults.json in the run folder.
 
+The radio (``[radio]``, companion.radio): every companion applies it in its own bus
+session, the loss and latency of what it hears and the budget of what it sends, so it
+holds as well on several hosts. The launcher writes radio.json at the end: the radio,
+its seed and what the companions saw (their last statuses' radio_* counters).
+
 Several hosts (``Hosting``; docs/design.md, "Several hosts"): this launcher flies only
 its share of the vehicles (a formation-sitl --only for them, their companions), every
 Zenoh session of the host (companions and the launcher's own) is a client of the
@@ -52,6 +57,8 @@ import zenoh
 from pymavlink.dialects.v20 import common as mav
 
 from companion.bus_node import ZenohOptions, as_arrays, zenoh_config
+from companion.radio import RADIO_FILE
+from companion.radio import seen as radio_seen
 from messages.bus import (
     all_alive_selector,
     all_status_selector,
@@ -664,6 +671,14 @@ class _DistributedRun:
             self.injector.gcs.close()
         for f in self.files:
             f.close()
+        radio = self.scenario.companion.radio
+        if radio is not None and self.watcher is not None:
+            # What the companions saw, from their last statuses: the launcher's own
+            # session is not behind a radio.
+            ours = {s: st.counters for s, st in self.watcher.statuses.items() if s in self.sysids}
+            (self.out_dir / RADIO_FILE).write_text(json.dumps(
+                {**radio.as_dict(), "swarm_size": len(self.scenario.sysids),
+                 "seen": radio_seen(ours)}, indent=2) + "\n")
         if self.injector is not None and self.scenario.fault_plan:
             (self.out_dir / JOURNAL).write_text(json.dumps(self.injector.journal(), indent=2) + "\n")
 

@@ -64,8 +64,8 @@ never silently ignored):
     kill_companion   controller stops, token DELETE   SIGKILL of the companion process
     lose_vehicle     controller stops, token lapses   SIGSTOP of the companion process
     link_cut         no setpoints, no own fix         UDP relay drops both ways
-    bus_drop         bus model                        -
-    bus_latency      bus model                        -
+    bus_drop         bus model                        - ([radio] drop: companion.radio)
+    bus_latency      bus model                        - ([radio] latency_ms)
     position_noise   bus model                        -
     wind             fleet.wind_ned_mps every tick    -
     gps_glitch       sitl.field's glitch              PARAM_SET SIM_GPS1_GLTCH_* (GCS link)
@@ -236,7 +236,8 @@ class FaultPlan:
             if bad:
                 raise ConfigError(f"{where}: faults {', '.join(sorted(set(bad)))} are modelled "
                                   "in lockstep only (the bus and the plant are not "
-                                  "interposed in a distributed run): use --lockstep")
+                                  "interposed in a distributed run): use --lockstep, or "
+                                  "for the bus a [radio] table (docs/scenarios.md)")
 
 
 def _window(sec: Section) -> Window:

@@ -124,6 +124,13 @@ def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = N
     server is ready and the run is about to keep this core busy.
     """
     t0 = time.perf_counter()
+    if scenario.companion.radio is not None:
+        # Its budget and its queue live in the companions' bus sessions; a lockstep run
+        # has none. Its loss and latency alone are the bus_drop and bus_latency faults.
+        raise ConfigError(f"{scenario.path}: radio.class = {scenario.companion.radio.kind!r}: "
+                          "the radio is modelled in distributed runs only (expected no "
+                          "[radio] table with --lockstep; its loss and latency are the "
+                          "bus_drop and bus_latency faults there)")
     duration = scenario.duration_s if duration_s is None else duration_s
     run = _Lockstep(scenario, out_dir, bus, batched)
     if started is not None:

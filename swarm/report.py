@@ -16,6 +16,7 @@ import json
 import shutil
 from pathlib import Path
 
+from companion.radio import RADIO_FILE
 from messages.config import ConfigError
 from swarm import scenario as scenario_mod
 from swarm.faults import JOURNAL
@@ -75,6 +76,8 @@ def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
     journal = run_dir / JOURNAL
     if journal.exists():      # what the faults did (swarm.lockstep / swarm.distributed)
         m["fault_journal"] = json.loads(journal.read_text())
+    if (run_dir / RADIO_FILE).exists():   # the radio, and the loss and latency it saw
+        m["radio"] = json.loads((run_dir / RADIO_FILE).read_text())
     partial = set(vehicles) != set(sc.sysids)
     if partial and painter is not None:
         painter.close()
@@ -93,6 +96,22 @@ def estimated_summary(m: dict) -> dict:
             "min_separation_t_s": m["min_separation_t_s"],
             "followers": {name: {k: f[k] for k in keys if k in f}
                           for name, f in m["followers"].items()}}
+
+
+def radio_line(r: dict) -> str:
+    """The radio a run flew over and what its companions saw, in one line."""
+    seen = r.get("seen", {})
+
+    def pct(x):
+        return "-" if x is None else f"{100 * x:.1f} %"
+
+    def ms(x):
+        return "-" if x is None else f"{x:.0f} ms"
+    return (f"radio {r['class']} (drop {100 * r['drop']:g} %, latency {r['latency_ms']:g} +- "
+            f"{r['jitter_ms']:g} ms, {r['bandwidth_Bps']:.0f} B/s a vehicle, seed {r['seed']}): "
+            f"seen loss {pct(seen.get('loss'))} of {seen.get('lost', 0) + seen.get('heard', 0)} "
+            f"states, mean age {ms(seen.get('age_mean_ms'))}, "
+            f"{seen.get('tx_dropped', 0)} own states over budget")
 
 
 def merge(host_dirs: list[Path], out_dir: Path, painter: Painter | None = None) -> dict:
@@ -156,6 +175,8 @@ def summary(m: dict) -> str:
     for name, missing in m.get("not_judged", {}).items():
         lines.append(f"{name:>8} not judged here: no track of {', '.join(missing)} "
                      "(flown on another host; judge the hosts' folders merged)")
+    if "radio" in m:
+        lines.append(radio_line(m["radio"]))
     if m["min_separation_m"] is None:
         lines.append(f"minimum separation: one vehicle only (errors from "
                      f"{m['steady_from_s']:.0f} s to the end)")

@@ -39,7 +39,8 @@ from swarm.faults import FaultPlan, LeaderRtl, load_faults
 from swarm.mission_file import Mission, load_mission
 
 _TOP_LEVEL = {"swarm", "origin", "run", "formation", "trajectory", "guidance", "companion",
-              "acceptance", "vehicles", "faults", "security", "navigation", "environment"}
+              "acceptance", "vehicles", "faults", "security", "navigation", "environment",
+              "radio"}
 _VEHICLE_KEYS = {"sysid", "name", "leader", "d_e_m", "az_cmd_deg", "el_cmd_deg", "pos_ned_m",
                  "vel_body_mps", "heading_deg", "companion_port", "gcs_port", "firmware",
                  "output", "gps", "params"}
