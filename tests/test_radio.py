@@ -165,3 +165,19 @@ def test_seen_sums_the_companions_counters():
     assert s["age_mean_ms"] == pytest.approx((80 * 160 + 70 * 150) / 150)
     assert s["vehicles"]["2"]["loss"] == pytest.approx(0.2) and s["tx_dropped"] == 2
     assert seen({})["loss"] is None
+
+
+def test_a_radio_is_refused_in_lockstep_and_a_bad_one_names_its_key(tmp_path, capsys):
+    from repo_support import REPO
+
+    from swarm.cli import main
+    config = REPO / "configs" / "faults" / "paper_v5_field_radio.toml"
+    assert main(["run", str(config), "--lockstep", "--out", str(tmp_path / "a"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "radio.class = 'wifi_mesh': the radio is modelled in distributed runs only" in err
+    assert "Traceback" not in err
+    bad = tmp_path / "bad.toml"
+    bad.write_text(config.read_text().replace("drop = 0.2 ", "drop = 1.5 "))
+    assert main(["run", str(bad), "--out", str(tmp_path / "b"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "radio.drop = 1.5: expected a fraction in [0, 1)" in err and "Traceback" not in err

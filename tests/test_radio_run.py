@@ -1,0 +1,41 @@
+"""configs/faults/paper_v5_field_radio.toml distributed: the field V over a WiFi mesh
+losing 20 % of the states, 150 ms late, holds within paper_v5_field's bounds, and the
+run says what loss and latency its companions saw (radio.json, metrics.json)."""
+from __future__ import annotations
+
+import json
+
+import pytest
+from repo_support import REPO, our_processes
+
+from swarm.cli import main
+from swarm.report import radio_line
+
+CONFIG = REPO / "configs" / "faults" / "paper_v5_field_radio.toml"
+
+
+@pytest.mark.timeout(120)
+def test_field_v_over_a_lossy_late_mesh_holds_and_reports_what_it_saw(tmp_path):
+    # A private copy: its path marks our children in /proc. At x4: the radio runs on the
+    # vehicles' clock, so it is the same radio in simulated time as at x1.
+    config = tmp_path / "radio_ci.toml"
+    config.write_text(CONFIG.read_text().replace('id = "paper_v5_field_radio"', 'id = "ci_radio"'))
+    out = tmp_path / "run"
+    assert main(["run", str(config), "--speedup", "4", "--out", str(out), "--quiet"]) == 0
+    assert our_processes(str(config)) == []
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["passed"], m["failures"]
+    r = json.loads((out / "radio.json").read_text())
+    assert m["radio"] == r
+    assert (r["class"], r["drop"], r["latency_ms"], r["seed"]) == ("wifi_mesh", 0.2, 150.0, 1)
+    seen = r["seen"]
+    # Five companions hear four peers at 25 Hz for about 60 s: ~24 000 states judged;
+    # the binomial sigma of a 20 % loss over them is 0.003.
+    assert seen["lost"] + seen["heard"] > 20_000
+    assert abs(seen["loss"] - 0.2) < 0.015
+    # 150 +- 5 ms, released on the receiver's next fix after it (a 20 ms grid) and aged
+    # by its clock, which is its last fix's: 150..150 + 20 + 20 ms.
+    assert 150.0 <= seen["age_mean_ms"] <= 195.0
+    assert seen["tx_dropped"] == 0                 # 75 kB/s a vehicle: far above 3 kB/s
+    assert set(seen["vehicles"]) == {"1", "2", "3", "4", "5"}
+    assert "radio wifi_mesh (drop 20 %, latency 150 +- 5 ms" in radio_line(r)
