@@ -10,15 +10,17 @@ docs/scenarios.md, "[radio]") names a class and, optionally, overrides:
     jitter_ms = 5.0              # <= latency_ms
     bandwidth_Bps = 2000.0       # the vehicle's transmit budget, bytes/s (default: its
                                  # share of the class's channel, below)
-    queue_max_s = 0.25           # a frame waits at most this long in the radio's queue
+    queue_max_s = 0.25           # a state finding more than this much of the budget queued
+                                 # ahead of it is lost
     seed = 0                     # every companion draws from default_rng([seed, sysid])
 
 Where each effect is applied (the companion's own bus session, companion.bus_node):
 
 - Sending: every state the companion puts pays its size plus the class's per-frame
   overhead into a token bucket of ``bandwidth_Bps`` (``Shaper``). A state that finds
-  too few tokens waits in the radio's queue, and is lost if it would wait longer than
-  ``queue_max_s``; queued states go out when their time comes.
+  too few tokens waits in the radio's queue, and is lost if what waits ahead of it
+  would take longer than ``queue_max_s`` to send; queued states go out when their time
+  comes.
 - Hearing: each state from a peer is lost with probability ``drop`` and otherwise held
   ``latency_ms + jitter_ms * U(-1, 1)`` before the companion's checks see it, each link
   (sender, receiver) drawing on its own, as swarm.fault_model.BusModel does in lockstep.
@@ -141,8 +143,9 @@ def load_radio(sec: Section, swarm_size: int) -> Radio | None:
 class Shaper:
     """A token bucket of ``rate_Bps`` holding at most ``burst_B``, with a queue: a frame
     that finds fewer tokens than its size waits until they have accrued (the tokens go
-    into debt by its size), unless the bytes waiting, itself included, exceed
-    ``queue_B``: then it is lost. ``offer`` returns the wait in seconds, or None."""
+    into debt by its size), unless more than ``queue_B`` bytes already wait ahead of it
+    (a debt beyond ``queue_B``): then it is lost. ``offer`` returns the wait in seconds,
+    its own air time included, or None."""
 
     def __init__(self, rate_Bps: float, burst_B: float, queue_B: float):
         if not rate_Bps > 0:
@@ -160,11 +163,11 @@ class Shaper:
         if self.tokens_B >= size_B - 1e-9:      # float sums of the accrual: a nanobyte is none
             self.tokens_B -= size_B
             return 0.0
-        waiting_B = size_B - self.tokens_B
-        if waiting_B > self.queue_B + 1e-9:
+        if -self.tokens_B > self.queue_B + 1e-9:   # the bytes queued ahead of it
             return None
+        wait_s = (size_B - self.tokens_B) / self.rate_Bps   # until its last byte is paid
         self.tokens_B -= size_B
-        return waiting_B / self.rate_Bps
+        return wait_s
 
 
 def link_fate(rng: np.random.Generator, drop: float, latency_s: float,

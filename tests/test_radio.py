@@ -26,11 +26,12 @@ def test_token_bucket_sends_waits_and_drops_by_hand():
     b = Shaper(1000.0, 100.0, 500.0)
     assert b.offer(0.0, 100) == 0.0           # paid from the bucket, now empty
     assert b.offer(0.0, 100) == pytest.approx(0.1)    # 100 B to accrue at 1000 B/s
-    assert b.offer(0.0, 300) == pytest.approx(0.4)    # 100 waiting + its own 300
-    assert b.offer(0.0, 200) is None          # 400 + 200 = 600 B > the 500 B queue
-    # At 0.5 s the 400 B of debt are paid and 100 B accrued: the bucket is full again.
-    assert b.offer(0.5, 100) == 0.0
-    assert b.offer(0.5, 1) == pytest.approx(0.001)
+    assert b.offer(0.0, 300) == pytest.approx(0.4)    # 100 ahead + its own 300
+    assert b.offer(0.0, 200) == pytest.approx(0.6)    # 400 ahead (<= 500) + its 200
+    assert b.offer(0.0, 1) is None            # 600 B ahead > the 500 B queue: lost
+    # At 0.7 s the 600 B of debt are paid and 100 B accrued: the bucket is full again.
+    assert b.offer(0.7, 100) == 0.0
+    assert b.offer(0.7, 1) == pytest.approx(0.001)
     # Idle for 10 s: the bucket holds its depth, not 10 s of budget.
     b.offer(10.0, 0)
     assert b.tokens_B == pytest.approx(100.0)
@@ -39,13 +40,15 @@ def test_token_bucket_sends_waits_and_drops_by_hand():
 def test_token_bucket_throughput_is_its_rate():
     # 100 B frames at 50 Hz (5000 B/s offered) into 1000 B/s for 10 s: what passes is
     # the depth (100 B), plus 1000 B/s over the 9.98 s from the first frame to the
-    # last, plus what waits in the queue at the end (400-500 B, the queue less at most
-    # one frame): 10 480..10 580 B, i.e. 105 frames of 100 B (104.8..105.8).
+    # last, plus the debt at the end. A frame goes while at most 500 B wait ahead, and
+    # 20 B accrue between two offers, so the debt after the last one admitted is
+    # 580..600 B, and after the last offer 480..600 B: 10 560..10 680 B, i.e. 106
+    # frames of 100 B (105.6..106.8).
     b = Shaper(1000.0, 100.0, 500.0)
     waits = [b.offer(k / 50.0, 100) for k in range(500)]
     sent = [w for w in waits if w is not None]
-    assert len(sent) == 105
-    assert max(sent) <= 0.5 + 1e-9            # none waited beyond the 500 B queue
+    assert len(sent) == 106
+    assert max(sent) <= 0.6 + 1e-9            # 500 B ahead and its own 100 at most
     # A slower offer than the rate passes whole, without waiting: 10 frames/s of 50 B.
     b = Shaper(1000.0, 100.0, 500.0)
     assert all(b.offer(k / 10.0, 50) == 0.0 for k in range(100))

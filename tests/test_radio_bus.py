@@ -106,12 +106,14 @@ def test_sent_states_capped_at_the_budget(pair):
     # A signed state is 118 B (MAVLink 2 FOLLOW_TARGET: 93 B of payload, 10 of header, 2
     # of CRC, 13 of signature), 208 B with the mesh's 90 B of overhead, offered at
     # 5200 B/s into 1000 B/s. What passes: the bucket's depth (0.1 s, 100 B) + 1000 B/s
-    # x 10 s + at most the queue (0.25 s, 250 B): 10 100..10 350 B = 48.6..49.8
-    # states of 208 B, that is 49 of the 251, state 0 included.
+    # x 10 s + the debt at the end. A state goes while at most the queue (0.25 s, 250
+    # B) waits ahead, and 40 B accrue between two offers, so the debt after the last
+    # one admitted is 418..458 B, and after the last offer 210..458 B: 10 310..10 558 B
+    # = 49.6..50.8 states of 208 B, that is 50 of the 251, state 0 included.
     dropped = p.tx.air.tx_dropped
-    assert n + 1 - dropped == 49
-    sent = 49 - len(p.tx.air.tx_waiting)          # the queue's last one may still wait
-    assert sent in (48, 49)
+    assert n + 1 - dropped == 50
+    sent = 50 - len(p.tx.air.tx_waiting)          # at most 458 B wait: two states
+    assert sent in (48, 49, 50)
     wait_for(lambda: len(p.got) >= sent, 5.0, f"{sent} states received",
              lambda: p.drain(T0 + PERIOD_S * n))  # a receiver without radio: clock unused
     assert len(p.got) == sent

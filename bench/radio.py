@@ -1,0 +1,141 @@
+"""The bus as a radio (companion.radio): what each class carries, and what the field V
+loses over it.
+
+Capacity (no processes, the vehicles' clock simulated): one vehicle's radio is offered
+signed states (their real bytes, messages.bus.encode_state) at a state rate for 60 s,
+with the class's budget for a swarm of N; a rate is carried when at least 99 % of its
+states get through the vehicle's queue. Printed: the budget, the bytes a state costs on
+the air, the highest rate carried at each N, and the largest swarm that carries the
+default 25 Hz.
+
+Flights (``--fly``): ``paper_v5_field`` distributed at x1 with no radio, over the WiFi
+mesh at 20 % loss and 150 ms (configs/faults/paper_v5_field_radio.toml), and with
+``--sik`` over the SiK class at its defaults, at 25 Hz and at 10 Hz: worst true slot
+error, closest pair (truth), the loss and age the companions saw, and the pace.
+
+    python -m bench.radio
+    python -m bench.radio --fly --sik
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from companion.radio import CLASSES, Radio, RadioPort, share_Bps
+from companion.scenario import STATE_RATE_HZ
+from messages.bus import VehicleState, encode_state
+from messages.signing import BusSigner
+
+REPO = Path(__file__).resolve().parent.parent
+RATES_HZ = (4.0, 5.0, 10.0, 15.0, 20.0, 25.0, 50.0)
+MIN_RATE_HZ = 4.0      # 2 / max_state_age_s (0.5 s): the least companion.scenario allows
+SIZES = (2, 5, 9, 15, 31)
+CARRIED = 0.99
+SECONDS = 60.0
+
+
+def state_bytes(signed: bool = True) -> int:
+    st = VehicleState(2, 1, 1.8e9, (1.0, 2.0, -100.0), (15.0, 0.0, 0.0), 47.4, 8.5, 100.0)
+    return len(encode_state(st, "bench", BusSigner(bytes(32)) if signed else None))
+
+
+def through(kind: str, n: int, rate_hz: float, frame_B: int) -> tuple[float, float]:
+    """(share of states through the queue, their mean wait in ms) at ``rate_hz``."""
+    cls = CLASSES[kind]
+    radio = Radio(kind, 0.0, 0.0, 0.0, share_Bps(cls, n), cls.overhead_B, 0.25, 0)
+    port = RadioPort(radio, 2)
+    waits = [port.send(1.8e9 + k / rate_hz, frame_B) for k in range(int(SECONDS * rate_hz))]
+    sent = [w for w in waits if w is not None]
+    return len(sent) / len(waits), 1e3 * sum(sent) / max(1, len(sent))
+
+
+def capacity() -> None:
+    frame = state_bytes()
+    print(f"a signed state: {frame} B (unsigned {state_bytes(False)} B)")
+    for kind, cls in CLASSES.items():
+        per_state = frame + cls.overhead_B
+        print(f"\n{kind}: {cls.source}; {per_state} B a state on the air "
+              f"({frame} + {cls.overhead_B} of overhead)")
+        for n in SIZES:
+            ok = [r for r in RATES_HZ if through(kind, n, r, frame)[0] >= CARRIED]
+            f25, w25 = through(kind, n, STATE_RATE_HZ, frame)
+            print(f"  N = {n:3d}: {share_Bps(cls, n):9.0f} B/s a vehicle (budget / state "
+                  f"{share_Bps(cls, n) / per_state:.1f} Hz); carries up to "
+                  f"{max(ok) if ok else 0:g} Hz of {', '.join(f'{r:g}' for r in RATES_HZ)}; "
+                  f"at {STATE_RATE_HZ:g} Hz {100 * f25:.1f} % through, mean wait {w25:.0f} ms")
+        for rate in (STATE_RATE_HZ, MIN_RATE_HZ):
+            n = 1
+            while through(kind, n + 1, rate, frame)[0] >= CARRIED and n < 10_000:
+                n += 1
+            print(f"  largest swarm carrying {rate:g} Hz: {n} vehicles")
+
+
+def with_radio(text: str, table: str | None, state_rate_hz: float | None = None) -> str:
+    """paper_v5_field's text with a [radio] table (and a state rate) before its vehicles."""
+    at = text.index("\n[[vehicles]]")
+    extra = ""
+    if table:
+        extra += f"\n[radio]\n{table}\n"
+    if state_rate_hz is not None:
+        extra += f"\n[companion]\nstate_rate_hz = {state_rate_hz}\n"
+    return text[:at] + "\n" + extra + text[at:]
+
+
+def fly(name: str, text: str, work: Path) -> dict:
+    cfg = work / f"{name}.toml"
+    cfg.write_text(text)
+    out = work / name
+    load = os.getloadavg()
+    proc = subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(cfg), "--speedup", "1",
+                           "--out", str(out), "--quiet"], capture_output=True, text=True)
+    if proc.returncode not in (0, 1):
+        raise SystemExit(f"{cfg}: exit {proc.returncode}\n{proc.stderr}")
+    m = json.loads((out / "metrics.json").read_text())
+    seen = m.get("radio", {}).get("seen", {})
+    return {"name": name, "pass": proc.returncode == 0,
+            "slot": max(f["slot_err_max_m"] for f in m["followers"].values()),
+            "sep": m["min_separation_m"], "loss": seen.get("loss"),
+            "age": seen.get("age_mean_ms"), "tx_dropped": seen.get("tx_dropped"),
+            "pace": m["pace"]["achieved"] if "pace" in m else None, "load": load,
+            "failures": m["failures"]}
+
+
+def flights(sik: bool) -> None:
+    field = (REPO / "configs" / "paper_v5_field.toml").read_text()
+    radio = (REPO / "configs" / "faults" / "paper_v5_field_radio.toml").read_text()
+    runs = [("no_radio", field), ("wifi_20pc_150ms", radio)]
+    if sik:
+        runs += [("sik_25hz", with_radio(field, 'class = "sik_57k6"\nseed = 1')),
+                 ("sik_10hz", with_radio(field, 'class = "sik_57k6"\nseed = 1', 10.0))]
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, text in runs:
+            r = fly(name, text, Path(tmp))
+            pct = "-" if r["loss"] is None else f"{100 * r['loss']:.1f} %"
+            age = "-" if r["age"] is None else f"{r['age']:.0f} ms"
+            print(f"{name:16s} {'PASS' if r['pass'] else 'FAIL'}  worst true slot error "
+                  f"{r['slot']:.2f} m, closest pair {r['sep']:.2f} m; seen loss {pct}, mean age "
+                  f"{age}, own states over budget {r['tx_dropped']}; x{r['pace']:.2f} "
+                  f"(load {r['load'][0]:.1f} {r['load'][1]:.1f} {r['load'][2]:.1f})")
+            for f in r["failures"]:
+                print(f"    - {f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--fly", action="store_true", help="also fly paper_v5_field at x1, with "
+                    "and without the WiFi mesh at 20 %% loss and 150 ms")
+    ap.add_argument("--sik", action="store_true", help="with --fly: over SiK too, 25 and 10 Hz")
+    args = ap.parse_args()
+    capacity()
+    if args.fly:
+        print()
+        flights(args.sik)
+
+
+if __name__ == "__main__":
+    main()
