@@ -285,3 +285,12 @@ def seen(counters: dict[int, dict]) -> dict:
     n = lost + heard
     return {"loss": lost / n if n else None, "age_mean_ms": age_ms / heard if heard else None,
             "lost": lost, "heard": heard, "tx_dropped": dropped, "vehicles": per}
+
+
+def merge_seen(hosts: list[dict]) -> dict:
+    """The ``seen`` of several hosts' runs (each its own vehicles') as one swarm's."""
+    counters = {int(s): {"radio_lost": v["lost"], "radio_heard": v["heard"],
+                         "radio_age_ms_sum": round((v["age_mean_ms"] or 0.0) * v["heard"]),
+                         "radio_tx_dropped": v["tx_dropped"]}
+                for h in hosts for s, v in h["vehicles"].items()}
+    return seen(counters)

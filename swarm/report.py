@@ -16,7 +16,7 @@ import json
 import shutil
 from pathlib import Path
 
-from companion.radio import RADIO_FILE
+from companion.radio import RADIO_FILE, merge_seen
 from messages.config import ConfigError
 from swarm import scenario as scenario_mod
 from swarm.faults import JOURNAL
@@ -153,6 +153,11 @@ def merge(host_dirs: list[Path], out_dir: Path, painter: Painter | None = None) 
     if applied:
         (out_dir / JOURNAL).write_text(json.dumps(
             {"mode": "distributed", "applied": sorted(applied)}, indent=2) + "\n")
+    radios = [json.loads((d / RADIO_FILE).read_text()) for d in map(Path, host_dirs)
+              if (d / RADIO_FILE).exists()]
+    if radios:                # one radio (one scenario); what each host's companions saw
+        (out_dir / RADIO_FILE).write_text(json.dumps(
+            {**radios[0], "seen": merge_seen([r["seen"] for r in radios])}, indent=2) + "\n")
     (out_dir / "metrics.json").write_text(json.dumps({"hosts": hosts}) + "\n")
     return report(out_dir, "distributed", extra_failure="; ".join(failures) or None,
                   vehicles=sorted(owner), painter=painter)

@@ -15,6 +15,7 @@ from companion.radio import (
     Shaper,
     link_fate,
     load_radio,
+    merge_seen,
     seen,
     share_Bps,
 )
@@ -168,6 +169,11 @@ def test_seen_sums_the_companions_counters():
     assert s["age_mean_ms"] == pytest.approx((80 * 160 + 70 * 150) / 150)
     assert s["vehicles"]["2"]["loss"] == pytest.approx(0.2) and s["tx_dropped"] == 2
     assert seen({})["loss"] is None
+    # Two hosts, one vehicle each: the swarm's as if one launcher had read both.
+    one, two = seen({2: c[2]}), seen({3: c[3]})
+    merged = merge_seen([one, two])
+    assert merged["loss"] == pytest.approx(0.25) and merged["lost"] == 50
+    assert merged["age_mean_ms"] == pytest.approx(s["age_mean_ms"])
 
 
 def test_a_radio_is_refused_in_lockstep_and_a_bad_one_names_its_key(tmp_path, capsys):
