@@ -13,8 +13,14 @@ mesh at 20 % loss and 150 ms (configs/faults/paper_v5_field_radio.toml), and wit
 ``--sik`` over the SiK class at its defaults, at 25 Hz and at 10 Hz: worst true slot
 error, closest pair (truth), the loss and age the companions saw, and the pace.
 
+Lockstep (``--lockstep-seeds K``): the same loss and latency as the lockstep bus faults
+(bus_drop 0.2, bus_latency 150 +- 5 ms; no budget) on ``paper_v5_field`` for navigation
+seeds 0..K-1, and on ``v9_turn``, each beside the clean bus: deterministic, so the
+difference is the loss and latency alone, over several GNSS error histories.
+
     python -m bench.radio
     python -m bench.radio --fly --sik
+    python -m bench.radio --lockstep-seeds 5
 """
 from __future__ import annotations
 
@@ -125,16 +131,66 @@ def flights(sik: bool) -> None:
                 print(f"    - {f}")
 
 
+LOSSY_FAULTS = """
+[[faults]]
+kind = "bus_drop"
+fraction = 0.2
+seed = 1
+
+[[faults]]
+kind = "bus_latency"
+mean_ms = 150.0
+jitter_ms = 5.0
+seed = 2
+"""
+
+
+def _lockstep_run(cfg: Path, text: str) -> tuple[bool, float, float, list[str]]:
+    cfg.write_text(text)
+    out = cfg.with_suffix("")
+    proc = subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(cfg), "--lockstep",
+                           "--out", str(out), "--quiet"], capture_output=True, text=True)
+    if proc.returncode not in (0, 1):
+        raise SystemExit(f"{cfg}: exit {proc.returncode}\n{proc.stderr}")
+    m = json.loads((out / "metrics.json").read_text())
+    return (proc.returncode == 0, max(f["slot_err_max_m"] for f in m["followers"].values()),
+            m["min_separation_m"], m["failures"])
+
+
+def lockstep(seeds: int) -> None:
+    """paper_v5_field on ``seeds`` navigation seeds, and the nine-vehicle turn (ideal GNSS,
+    slots on the leader's path), each clean and lossy."""
+    field = (REPO / "configs" / "paper_v5_field.toml").read_text()
+    turn = (REPO / "configs" / "v9_turn.toml").read_text()
+    runs = [(f"paper_v5_field seed {k}", field.replace("seed = 0", f"seed = {k}", 1))
+            for k in range(seeds)] + [("v9_turn", turn)]
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, (name, base) in enumerate(runs):
+            got = {how: _lockstep_run(Path(tmp) / f"{how}_{i}.toml", text)
+                   for how, text in (("clean", base), ("lossy", base + LOSSY_FAULTS))}
+            print(f"{name:22s} " + "; ".join(
+                f"{how} {'PASS' if ok else 'FAIL'} slot {slot:.2f} m, closest {sep:.2f} m"
+                for how, (ok, slot, sep, _) in got.items()))
+            for f in got["lossy"][3]:
+                print(f"    - lossy: {f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--fly", action="store_true", help="also fly paper_v5_field at x1, with "
                     "and without the WiFi mesh at 20 %% loss and 150 ms")
     ap.add_argument("--sik", action="store_true", help="with --fly: over SiK too, 25 and 10 Hz")
+    ap.add_argument("--lockstep-seeds", type=int, default=0, metavar="K",
+                    help="also the lockstep bus faults of the same loss and latency, "
+                         "navigation seeds 0..K-1, beside the clean bus")
     args = ap.parse_args()
     capacity()
     if args.fly:
         print()
         flights(args.sik)
+    if args.lockstep_seeds:
+        print()
+        lockstep(args.lockstep_seeds)
 
 
 if __name__ == "__main__":
