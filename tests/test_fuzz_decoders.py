@@ -486,6 +486,7 @@ _OPTIONAL = {
     "origin": ["lat_deg", "lon_deg", "alt_m"],
     "swarm": ["id"],
     "acceptance": ["from_s", "settle_max_s", "min_separation_m"],
+    "radio": ["class", "drop", "latency_ms", "jitter_ms", "bandwidth_Bps", "queue_max_s", "seed"],
 }
 _VEHICLE_OPTIONAL = ["sysid", "name", "leader", "d_e_m", "az_cmd_deg", "el_cmd_deg",
                      "pos_ned_m", "vel_body_mps", "heading_deg", "companion_port", "gcs_port"]
@@ -502,7 +503,10 @@ _RELATED = {"sysid": ("leader", "sysid", "vehicles"), "leader": ("leader", "cycl
             "d_e_m": ("d_e_m", "d_n_m"), "az_cmd_deg": ("az_cmd_deg", "d_n_m"),
             "el_cmd_deg": ("el_cmd_deg", "d_n_m"), "mode": ("mode", "d_n_m"),
             "kind": ("kind", "waypoints_ned_m"), "a4_min_mps2": ("a4_min_mps2",),
-            "a1_max_mps2": ("a1_max_mps2", "a1_min_mps2")}
+            "a1_max_mps2": ("a1_max_mps2", "a1_min_mps2"),
+            # A [radio] key alone: the table's class is missing, and said so.
+            **{k: ("class",) for k in ("drop", "latency_ms", "jitter_ms", "bandwidth_Bps",
+                                       "queue_max_s", "seed")}}
 
 
 def _usable(sc) -> None:
