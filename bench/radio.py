@@ -2,11 +2,14 @@
 loses over it.
 
 Capacity (no processes, the vehicles' clock simulated): one vehicle's radio is offered
-signed states (their real bytes, messages.bus.encode_state) at a state rate for 60 s,
-with the class's budget for a swarm of N; a rate is carried when at least 99 % of its
-states get through the vehicle's queue. Printed: the budget, the bytes a state costs on
-the air, the highest rate carried at each N, and the largest swarm that carries the
-default 25 Hz.
+signed states (their real bytes, messages.bus.encode_state) at a state rate for 600 s,
+with the class's budget for a swarm of N, its bucket empty at the start (no credit of
+depth to spend); a rate is carried when every state gets through the vehicle's queue
+and none waits longer than the next state takes to come. A share of states through
+would not do: a budget a little short of the rate keeps its queue full, every state
+``queue_max_s`` late, while 99 % still get through. Printed: the budget, the bytes a
+state costs on the air, the highest rate carried at each N, and the largest swarm that
+carries the default 25 Hz and the least rate the companion allows.
 
 Flights (``--fly``): ``paper_v5_field`` distributed at x1 with no radio, over the WiFi
 mesh at 20 % loss and 150 ms (configs/faults/paper_v5_field_radio.toml), and with
@@ -41,8 +44,8 @@ REPO = Path(__file__).resolve().parent.parent
 RATES_HZ = (4.0, 5.0, 10.0, 15.0, 20.0, 25.0, 50.0)
 MIN_RATE_HZ = 4.0      # 2 / max_state_age_s (0.5 s): the least companion.scenario allows
 SIZES = (2, 5, 9, 15, 31)
-CARRIED = 0.99
-SECONDS = 60.0
+SECONDS = 600.0        # long enough for a budget 0.1 % short to show (its queue grows
+                       # by 0.6 s of waiting)
 
 
 def state_bytes(signed: bool = True) -> int:
@@ -51,13 +54,19 @@ def state_bytes(signed: bool = True) -> int:
 
 
 def through(kind: str, n: int, rate_hz: float, frame_B: int) -> tuple[float, float]:
-    """(share of states through the queue, their mean wait in ms) at ``rate_hz``."""
+    """(share of states through the queue, their longest wait in ms) at ``rate_hz``."""
     cls = CLASSES[kind]
     radio = Radio(kind, 0.0, 0.0, 0.0, share_Bps(cls, n), cls.overhead_B, 0.25, 0)
     port = RadioPort(radio, 2)
+    port.shaper.tokens_B = 0.0          # no depth to spend: what the budget sustains
     waits = [port.send(1.8e9 + k / rate_hz, frame_B) for k in range(int(SECONDS * rate_hz))]
     sent = [w for w in waits if w is not None]
-    return len(sent) / len(waits), 1e3 * sum(sent) / max(1, len(sent))
+    return len(sent) / len(waits), 1e3 * max(sent, default=0.0)
+
+
+def carried(kind: str, n: int, rate_hz: float, frame_B: int) -> bool:
+    share, wait_ms = through(kind, n, rate_hz, frame_B)
+    return share == 1.0 and wait_ms <= 1e3 / rate_hz
 
 
 def capacity() -> None:
@@ -68,15 +77,15 @@ def capacity() -> None:
         print(f"\n{kind}: {cls.source}; {per_state} B a state on the air "
               f"({frame} + {cls.overhead_B} of overhead)")
         for n in SIZES:
-            ok = [r for r in RATES_HZ if through(kind, n, r, frame)[0] >= CARRIED]
+            ok = [r for r in RATES_HZ if carried(kind, n, r, frame)]
             f25, w25 = through(kind, n, STATE_RATE_HZ, frame)
             print(f"  N = {n:3d}: {share_Bps(cls, n):9.0f} B/s a vehicle (budget / state "
                   f"{share_Bps(cls, n) / per_state:.1f} Hz); carries up to "
                   f"{max(ok) if ok else 0:g} Hz of {', '.join(f'{r:g}' for r in RATES_HZ)}; "
-                  f"at {STATE_RATE_HZ:g} Hz {100 * f25:.1f} % through, mean wait {w25:.0f} ms")
+                  f"at {STATE_RATE_HZ:g} Hz {100 * f25:.1f} % through, longest wait {w25:.0f} ms")
         for rate in (STATE_RATE_HZ, MIN_RATE_HZ):
             n = 1
-            while through(kind, n + 1, rate, frame)[0] >= CARRIED and n < 10_000:
+            while carried(kind, n + 1, rate, frame) and n < 10_000:
                 n += 1
             print(f"  largest swarm carrying {rate:g} Hz: {n} vehicles")
 

@@ -365,7 +365,7 @@ class BusNode:
         for sub_id, sample, payload in data:
             sysid = self._first_copy(sub_id, sample, payload)
             if sysid is not None:
-                self.air.hear(now_s, (sysid, payload))
+                self.air.hear(now_s, sysid, (sysid, payload))
         states = []
         for sysid, payload in self.air.rx_held.due(now_s):
             st = self._check(sysid, payload)

@@ -132,7 +132,7 @@ def _run(args, say) -> int:
                                  f"{settings.rate_hz:g} Hz")
                 say(f"{controller.node.name} on swarm {scenario.swarm_id!r}, autopilot {url}, "
                     f"{steering}, state at {settings.state_rate_hz:g} Hz, "
-                    f"{_signing_words(link_key, bus_key)}")
+                    f"{_signing_words(link_key, bus_key)}{_radio_words(scenario.radio)}")
             node.run(should_stop)
             if not args.quiet:
                 say(f"stopping: {node.status_line()}")

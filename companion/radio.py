@@ -12,7 +12,8 @@ docs/scenarios.md, "[radio]") names a class and, optionally, overrides:
                                  # share of the class's channel, below)
     queue_max_s = 0.25           # a state finding more than this much of the budget queued
                                  # ahead of it is lost
-    seed = 0                     # every companion draws from default_rng([seed, sysid])
+    seed = 0                     # the link from vehicle J to vehicle K draws from
+                                 # default_rng([seed, K, J])
 
 Where each effect is applied (the companion's own bus session, companion.bus_node):
 
@@ -23,7 +24,8 @@ Where each effect is applied (the companion's own bus session, companion.bus_nod
   comes.
 - Hearing: each state from a peer is lost with probability ``drop`` and otherwise held
   ``latency_ms + jitter_ms * U(-1, 1)`` before the companion's checks see it, each link
-  (sender, receiver) drawing on its own, as swarm.fault_model.BusModel does in lockstep.
+  (sender, receiver) drawing on its own generator, so what one link does depends on
+  neither the order states of several peers arrive in nor how many peers there are.
 - Time: the vehicle's clock (its fixes' UTC, on which the states are stamped), so a run
   at x2 sees the same radio, in simulated seconds, as one at x1; frames are released
   on the companion's next turn after their time (a fix every 20 ms at 50 Hz).
@@ -240,8 +242,8 @@ class RadioPort:
     No sockets: companion.bus_node feeds it frames and the vehicle's clock."""
 
     def __init__(self, radio: Radio, sysid: int):
-        self.radio = radio
-        self.rng = np.random.default_rng([radio.seed, sysid])
+        self.radio, self.sysid = radio, sysid
+        self._links: dict[int, np.random.Generator] = {}
         self.shaper = Shaper(radio.bandwidth_Bps, BURST_S * radio.bandwidth_Bps,
                              radio.queue_max_s * radio.bandwidth_Bps)
         self.tx_waiting = HoldQueue()
@@ -256,9 +258,17 @@ class RadioPort:
             self.tx_dropped += 1
         return wait
 
-    def hear(self, now_s: float, item) -> None:
+    def link_rng(self, sender: int) -> np.random.Generator:
+        """The draws of the link from ``sender`` to us: default_rng([seed, us, sender])."""
+        rng = self._links.get(sender)
+        if rng is None:
+            rng = self._links[sender] = np.random.default_rng(
+                [self.radio.seed, self.sysid, sender])
+        return rng
+
+    def hear(self, now_s: float, sender: int, item) -> None:
         r = self.radio
-        delay = link_fate(self.rng, r.drop, r.latency_s, r.jitter_s)
+        delay = link_fate(self.link_rng(sender), r.drop, r.latency_s, r.jitter_s)
         if delay is not None:
             self.rx_held.push(now_s + delay, item)
 

@@ -113,11 +113,33 @@ def test_loss_meter_counts_gaps_late_arrivals_and_ages():
     assert m.heard == 8 and m.age_ms_sum == 1100
 
 
-def test_radio_port_seed_is_the_scenarios_and_the_vehicles():
+def test_radio_port_seed_is_the_scenarios_and_the_links():
     r = load_radio(Section({"class": "wifi_mesh", "drop": 0.5, "seed": 4}, "s.radio"), 5)
     a, b, c = RadioPort(r, 2), RadioPort(r, 2), RadioPort(r, 3)
-    draws = [p.rng.random(5).tolist() for p in (a, b, c)]
-    assert draws[0] == draws[1] != draws[2]
+    # The link 3 -> 2 is default_rng([4, 2, 3]) wherever it is made; 2 -> 3 is another.
+    want = np.random.default_rng([4, 2, 3]).random(5).tolist()
+    assert a.link_rng(3).random(5).tolist() == b.link_rng(3).random(5).tolist() == want
+    assert c.link_rng(2).random(5).tolist() != want
+    assert a.link_rng(5).random(5).tolist() != want
+
+
+def test_a_links_fates_do_not_depend_on_the_other_peers():
+    # Receiver 2 hears 40 states from 3, alone, then interleaved with 40 from 4 and 5:
+    # with 50 % loss, 3's states that get through (and their delays) are the same.
+    r = load_radio(Section({"class": "wifi_mesh", "drop": 0.5, "latency_ms": 100.0,
+                            "jitter_ms": 50.0, "seed": 9}, "s.radio"), 5)
+
+    def heard_from_3(senders):
+        port = RadioPort(r, 2)
+        for k in range(40):
+            for s in senders:
+                port.hear(k * 0.04, s, (s, k))
+        held = [(k, arrival) for arrival, _, (s, k) in port.rx_held._heap if s == 3]
+        return sorted(held)
+
+    alone, mixed = heard_from_3([3]), heard_from_3([4, 3, 5])
+    assert alone == mixed and 0 < len(alone) < 40
+    assert all(0.05 <= t - 0.04 * k <= 0.15 + 1e-9 for k, t in alone)   # 100 +- 50 ms
 
 
 def test_classes_shares_by_hand():
