@@ -16,12 +16,14 @@ CONFIG = REPO / "configs" / "faults" / "paper_v5_field_radio.toml"
 
 @pytest.mark.timeout(120)
 def test_field_v_over_a_lossy_late_mesh_holds_and_reports_what_it_saw(tmp_path):
-    # A private copy: its path marks our children in /proc. At x4: the radio runs on the
-    # vehicles' clock, so it is the same radio in simulated time as at x1.
+    # A private copy: its path marks our children in /proc. At x2: the radio runs on the
+    # vehicles' clock, so it is the same radio in simulated time as at x1. Not x4: the
+    # field plant (GNSS errors, turbulence) costs the SITL 0.2-0.3 of a core at x1
+    # here, and x4 fell behind (x2.3) on two cores shared with another run.
     config = tmp_path / "radio_ci.toml"
     config.write_text(CONFIG.read_text().replace('id = "paper_v5_field_radio"', 'id = "ci_radio"'))
     out = tmp_path / "run"
-    assert main(["run", str(config), "--speedup", "4", "--out", str(out), "--quiet"]) == 0
+    assert main(["run", str(config), "--speedup", "2", "--out", str(out), "--quiet"]) == 0
     assert our_processes(str(config)) == []
     m = json.loads((out / "metrics.json").read_text())
     assert m["passed"], m["failures"]
