@@ -145,11 +145,14 @@ def _speed(rs: RunSeries, out: Path, title: str) -> None:
                    f"{title}: differential speed (fig. 5)")
 
 
-def _azimuth_elevation_slot(rs: RunSeries, out: Path, title: str) -> None:
+def _azimuth_elevation(rs: RunSeries, out: Path, title: str) -> None:
     _follower_plot(rs, out, FIGURES[3], "az_deg", "Az, deg",
                    f"{title}: azimuth (fig. 6)", "az_cmd_t_deg")
     _follower_plot(rs, out, FIGURES[4], "el_deg", "El, deg",
                    f"{title}: elevation (fig. 7)", "el_cmd_t_deg")
+
+
+def _slot_error(rs: RunSeries, out: Path, title: str) -> None:
     _follower_plot(rs, out, FIGURES[7], "slot_err_m", "distance to slot, m",
                    f"{title}: slot error (slot frame of the scenario)")
 
@@ -262,11 +265,11 @@ def _shape_over_time(rs: RunSeries, out: Path, title: str) -> None:
     _save(fig, out / FIGURES[8], _SHAPES)
 
 
-# The figures in two shares of about equal drawing time, one a core (paper_v5, quiet: the
-# shape over time 0.30 s, the top view 0.18 s, the 3-D tracks 0.15 s, each time series
-# 0.085 s).
-SHARES = ((_shape_over_time, _distance, _min_separation, _speed),
-          (_trajectories_3d, _top_view, _azimuth_elevation_slot))
+# The figures in two shares of about equal drawing time, one a core (paper_v5, CPU
+# seconds: the shape over time 0.20, the top view 0.16, the 3-D tracks 0.14, each time
+# series 0.09-0.12; 0.54 and 0.58 in all).
+SHARES = ((_shape_over_time, _distance, _speed, _slot_error),
+          (_trajectories_3d, _top_view, _azimuth_elevation, _min_separation))
 
 
 def draw_share(k: int, rs: RunSeries, out: Path, title: str) -> None:
