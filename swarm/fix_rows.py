@@ -210,3 +210,43 @@ def place_global_position_rows(origin, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms, v
     x0, y0, z0, an, ae, ad = _axes(origin.lat_deg, origin.lon_deg, origin.alt_m)
     pos, vel = _place_rows(lat, lon, alt, v, x0, y0, z0, an, ae, ad, WGS84_A_M, WGS84_E2)
     return pos, vel, lat, lon, alt
+
+
+@njit(cache=True)
+def _fields_placed(x, y, z, p, vel, an, ae, ad, a, e2, b, ep2, iterations, limit, out,
+                   px0, py0, pz0, pan, pae, pad):
+    """global_position_int_rows after p = hypot(x, y), and place_global_position_rows of
+    the fields it writes into ``out``, in one call: the same kernels in the same order."""
+    lat, lon, alt = _ecef_to_geodetic_rows(x, y, z, p, a, e2, b, ep2, iterations)
+    v = _clean_rows(vel, limit)
+    _gpi_fields(lat, lon, alt, _turn_to_rows(v, an, ae, ad, lat, lon), out)
+    n_rows = out.shape[0]
+    f_lat, f_lon, f_alt, f_vel = np.empty(n_rows), np.empty(n_rows), np.empty(n_rows), np.empty((n_rows, 3))
+    for i in range(n_rows):
+        f_lat[i] = float(out[i, 1]) * 1e-7
+        f_lon[i] = float(out[i, 2]) * 1e-7
+        f_alt[i] = float(out[i, 3]) * 1e-3
+        for k in range(3):
+            f_vel[i, k] = float(out[i, 4 + k]) * 0.01
+    pos, placed_vel = _place_rows(f_lat, f_lon, f_alt, f_vel, px0, py0, pz0, pan, pae, pad, a, e2)
+    return pos, placed_vel, f_lat, f_lon, f_alt
+
+
+def placed_global_position_rows(fleet, origin, boot_offsets_us: np.ndarray, place_origin):
+    """global_position_int_rows(fleet, origin, boot_offsets_us), then
+    place_global_position_rows(place_origin, its fields), bit for bit, with a seventh of
+    the calls a tick (the lockstep's fix path, every tick): (fields (N, 7), pos, vel,
+    lat, lon, alt). ``boot_offsets_us``: an int64 array."""
+    t = float(fleet.time_s)
+    sim_us = int(round(t * 1e6)) if math.isfinite(t) else 0
+    x0, y0, z0, an, ae, ad = _axes(origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
+    x, y, z = _ecef_rows(np.asarray(fleet.pos_ned_m, float).reshape(-1, 3), x0, y0, z0, an, ae,
+                         ad, VALUE_LIMIT)
+    p = _hypot(x, y).astype(float)
+    out = np.empty((len(x), 7), np.int64)
+    out[:, 0] = (sim_us + boot_offsets_us) // 1000 & 0xFFFFFFFF
+    placed = _fields_placed(x, y, z, p, np.asarray(fleet.vel_ned_mps, float).reshape(-1, 3),
+                            an, ae, ad, WGS84_A_M, WGS84_E2, _B, _EP2, _ECEF_ITERATIONS,
+                            VALUE_LIMIT, out,
+                            *_axes(place_origin.lat_deg, place_origin.lon_deg, place_origin.alt_m))
+    return (out, *placed)

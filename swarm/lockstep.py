@@ -176,6 +176,7 @@ class _Lockstep:
         self.frames = [(v.local_origin_ned_m(spec.shared_frame),
                         int(round(v.boot_age_s(spec.shared_frame) * 1e6))) for v in spec.vehicles]
         self.boot_offsets_us = [boot for _, boot in self.frames]
+        self._boot_offsets = np.array(self.boot_offsets_us, np.int64)
         self.own: list = [None] * n                 # each vehicle's placed fix this tick
         self._placed: tuple = ()                    # _place's (pos, vel) rows of them
         self._next_clock_s = 0.0
@@ -270,13 +271,11 @@ class _Lockstep:
             self._next_clock_s += SYSTEM_TIME_EVERY_S
             snap = streams.FleetSnapshot(self.fleet, self.cmd, LOCKSTEP_EPOCH_US)
         # GLOBAL_POSITION_INT's fields for every vehicle at once, as its builder makes them
-        # (swarm.fix_rows: compiled, bit for bit streams.global_position_int_fields)...
-        fields = fix_rows.global_position_int_rows(self._reported(), self.origin,
-                                                   self.boot_offsets_us)
-        # ...and placed in the scenario frame at once, bit for bit what each companion.fix
-        # would work out from them itself (every supervisor has the scenario's origin).
-        pos, vel, lat, lon, alt = fix_rows.place_global_position_rows(
-            self.fixes[0].origin, *fields[:, 1:].T)
+        # (bit for bit streams.global_position_int_fields), and placed in the scenario
+        # frame, bit for bit what each companion.fix would work out from them itself
+        # (every supervisor has the scenario's origin): swarm.fix_rows, compiled.
+        fields, pos, vel, lat, lon, alt = fix_rows.placed_global_position_rows(
+            self._reported(), self.origin, self._boot_offsets, self.fixes[0].origin)
         rows = fields.tolist()
         self._placed = pos, vel            # the fixes' arrays are these rows (_command_batch)
         pos_l, vel_l = list(pos), list(vel)

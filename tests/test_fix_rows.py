@@ -47,3 +47,18 @@ def test_placement_equals_the_companions_row_and_scalar_functions():
         pos, vel, lat, lon, alt = place_global_position(ORIGIN, *(int(f[i]) for f in fields))
         assert got[0][i].tobytes() == pos.tobytes() and got[1][i].tobytes() == vel.tobytes()
         assert (got[2][i], got[3][i], got[4][i]) == (lat, lon, alt)
+
+
+def test_the_fused_path_is_the_two_row_functions_bit_for_bit():
+    """The lockstep's one call a tick: what the builder's rows and the companion's
+    placement of them give, every float's bits, cleaned values and clamps included."""
+    rng = np.random.default_rng(5)
+    fleet = _fleet(rng, 5000)
+    boot = rng.integers(0, 10**8, 5000)
+    fields, pos, vel, lat, lon, alt = fix_rows.placed_global_position_rows(fleet, GEO, boot,
+                                                                           ORIGIN)
+    want = fix_rows.global_position_int_rows(fleet, GEO, boot.tolist())
+    assert fields.dtype == np.int64 and np.array_equal(fields, want)
+    for got, expected in zip((pos, vel, lat, lon, alt),
+                             fix_rows.place_global_position_rows(ORIGIN, *want[:, 1:].T)):
+        assert np.array_equal(got.view(np.int64), np.asarray(expected, float).view(np.int64))
