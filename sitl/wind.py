@@ -72,7 +72,7 @@ class Wind:
 
     @property
     def still(self) -> bool:
-        return self.turb is None and not np.any(self.steady)
+        return self.turb is None and not self.steady.any()    # every physics step: no np.any wrapper
 
     def _params(self, agl: np.ndarray) -> DrydenParams:
         fields = {k: np.zeros(self.n) for k in DrydenParams.__dataclass_fields__}
