@@ -77,9 +77,9 @@ def main(argv=None) -> int:
     p.add_argument("--core", type=int, default=0, help="CPU to pin to (-1: don't pin)")
     args = p.parse_args(argv)
 
+    from messages.distribution import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
     from sitl.airframe import load_airframe
     from sitl.autopilot import load_autopilot
-    from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
 
     if args.core >= 0 and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {args.core})

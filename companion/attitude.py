@@ -41,7 +41,6 @@ import numpy as np
 
 from companion.guidance import velocity_frame_dcm
 from messages.config import ConfigError, Section, load_toml
-from messages.distribution import AIRFRAME, config_file
 from messages.frames import G_MPS2, GRAVITY_NED_MPS2, course_and_flight_path
 from messages.mavlink_profile import AUTOPILOT_ARDUPILOT
 
@@ -52,7 +51,6 @@ MIN_SPEED_MPS = 1.0             # below this the velocity frame is undefined: fl
 # Airspeed and ground speed closer than this (still air: they agree to rounding; a
 # float32 VFR_HUD sampled at 10 Hz is a few cm/s off) and the ground speed is used.
 AIRSPEED_AGREE_MPS = 0.1
-DEFAULT_AIRFRAME = config_file(AIRFRAME)   # the bundled one: a checkout's or the wheel's
 
 
 def isa_density_kgm3(alt_amsl_m: float) -> float:

@@ -45,7 +45,6 @@ from pathlib import Path
 import numpy as np
 
 from companion.attitude import (
-    DEFAULT_AIRFRAME,
     OUTPUTS,
     AttitudeLimits,
     OutputConfig,
@@ -60,6 +59,7 @@ from companion.radio import Radio, load_radio
 from companion.trajectory import AutopilotFlown, load_trajectory
 from messages.bus import MAX_SPEED_MPS, check_swarm_id
 from messages.config import ConfigError, Section, load_toml
+from messages.distribution import DEFAULT_AIRFRAME
 from messages.signing import read_key_file
 
 # The bus state rate by default. The paper's straight formations keep their criteria

@@ -59,6 +59,11 @@ def config_file(rel: str) -> Path:
     return _keep.enter_context(importlib.resources.as_file(_root().joinpath(*rel.split("/"))))
 
 
+# The bundled airframe and autopilot: a checkout's or the wheel's.
+DEFAULT_AIRFRAME = config_file(AIRFRAME)
+DEFAULT_AUTOPILOT = config_file(AUTOPILOT)
+
+
 @dataclass(frozen=True)
 class BundledScenario:
     name: str

@@ -25,7 +25,7 @@ from sitl.host import StartMissed
 
 
 def _parser() -> argparse.ArgumentParser:
-    from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
+    from messages.distribution import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
     from sitl.nav_errors import GNSS_CLASSES
     from sitl.scenario_file import DEFAULT_ORIGIN
     from sitl.vehicle_logic import FIRMWARES, PX4

@@ -10,7 +10,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from messages.config import ConfigError
-from messages.distribution import AIRFRAME, AUTOPILOT, config_file
 from messages.lifecycle import StopEvent
 from messages.mavlink_profile import SETPOINT_TIMEOUT_DEFAULT_S
 from messages.signing import read_key_file
@@ -21,9 +20,6 @@ from sitl.params import param_table_for
 from sitl.scenario_file import ScenarioSpec, apply_params
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4
-
-DEFAULT_AIRFRAME = config_file(AIRFRAME)
-DEFAULT_AUTOPILOT = config_file(AUTOPILOT)
 
 
 @dataclass

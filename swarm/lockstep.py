@@ -56,13 +56,13 @@ from companion.batch import unsupported
 from companion.fix import FixSupervisor
 from messages.bus import VehicleState
 from messages.config import ConfigError
+from messages.distribution import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
 from messages.mavlink_profile import AUTOPILOT_COMPID
 from sitl import streams
 from sitl.airframe import load_airframe
 from sitl.autopilot import load_autopilot
 from sitl.field import Field, FieldParams
 from sitl.fleet import Commands, Fleet, InitialCondition
-from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
 from sitl.modes import Mode
 from sitl.params import param_table_for
 from sitl.scenario_file import apply_params

@@ -143,8 +143,8 @@ def check_params(spec: ScenarioSpec) -> None:
     will set them (formation-swarm's SITL runs px4 unless a vehicle names its firmware)."""
     if not any(v.params for v in spec.vehicles):
         return
+    from messages.distribution import DEFAULT_AUTOPILOT
     from sitl.autopilot import load_autopilot  # numba: only for a scenario that sets PARAMs
-    from sitl.launch import DEFAULT_AUTOPILOT
     from sitl.params import param_table_for
     autopilot = load_autopilot(DEFAULT_AUTOPILOT)
     for v in spec.vehicles:

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from companion.attitude import (
-    DEFAULT_AIRFRAME,
     AttitudeLimits,
     attitude_command,
     isa_density_kgm3,
@@ -18,6 +17,7 @@ from companion.attitude import (
     resolve_output,
 )
 from messages.config import ConfigError
+from messages.distribution import DEFAULT_AIRFRAME
 from messages.mavlink_profile import AUTOPILOT_ARDUPILOT, AUTOPILOT_PX4
 
 G = 9.80665

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
+from messages.distribution import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
 from sitl.airframe import load_airframe
 from sitl.autopilot import load_autopilot
 from sitl.fleet import Commands, Fleet, InitialCondition
-from sitl.launch import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
 from sitl.modes import Mode
 from sitl.trim import trim_level
 

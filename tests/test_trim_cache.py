@@ -2,8 +2,8 @@
 second time; a cache file that cannot be read is solved again and rewritten."""
 from __future__ import annotations
 
+from messages.distribution import DEFAULT_AIRFRAME
 from sitl.airframe import load_airframe
-from sitl.launch import DEFAULT_AIRFRAME
 from sitl.trim import trim_level, trim_level_cached
 
 
