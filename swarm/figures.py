@@ -24,6 +24,7 @@ FIGURES = ("fig3_trajectories_3d.png", "fig4_distance.png", "fig5_diff_speed.png
            "slot_error.png", "shape_over_time.png")
 N_SHARES = 2
 PAINTER_TIMEOUT_S = 120.0
+PAINTER_NICE = 10          # added to the painter's niceness (os.nice)
 
 
 def _paint(k: int, rs: RunSeries, out: Path, title: str) -> None:
@@ -34,6 +35,10 @@ def _paint(k: int, rs: RunSeries, out: Path, title: str) -> None:
 def _painter(conn) -> None:
     """A painter's life: matplotlib imported, then one run's figures; sends the shares
     it drew."""
+    # Below the run in the scheduler's eyes: the import overlaps the run on a core its
+    # log writer shares (and a distributed run's companions), and must not take their
+    # time; once the run is over, nothing else wants the cores.
+    os.nice(PAINTER_NICE)
     import swarm.plots  # noqa: F401 - the import is the point: it overlaps the run
     job = conn.recv()
     if job is None:
