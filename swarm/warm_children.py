@@ -6,8 +6,16 @@ registries (a quarter of a second, scipy.linalg's import among them), then that
 kernel's cache. The writer did this as it started, on the core that its run's figure
 painter shares with it while the run itself keeps the other busy; the fork server does
 it while the launcher is still importing, on a core that is idle then.
+
+Last, the server's heap (everything imported and loaded so far) is frozen, as the gc
+module's documentation advises before forking: no child's collection walks it (nor
+writes its pages, which the children share with the server until then), and the
+server's own exit does not either (which kept a run's output pipe open a quarter of a
+second after the launcher had exited).
 """
 from __future__ import annotations
+
+import gc
 
 import numpy as np
 
@@ -18,3 +26,5 @@ from swarm.logs import x25_rows
 # The kernels called with the argument types the writer calls them with.
 x25_rows(np.zeros((1, 8), np.uint8), np.array([4], np.int64))
 fix_rows.geodetic_rows(np.zeros((1, 3)), np.zeros((1, 3)), Geo(0.0, 0.0, 0.0))
+
+gc.freeze()
