@@ -187,18 +187,6 @@ def geodetic_rows(pos: np.ndarray, vel: np.ndarray, origin):
     return lat, lon, alt, _turn_to_rows(v, an, ae, ad, lat, lon)
 
 
-def global_position_int_rows(fleet, origin, boot_offsets_us) -> np.ndarray:
-    """sitl.streams.global_position_int_fields, bit for bit, as one (N, 7) int64 array:
-    time_boot_ms, lat, lon, alt, vx, vy, vz."""
-    t = float(fleet.time_s)
-    sim_us = int(round(t * 1e6)) if math.isfinite(t) else 0
-    lat, lon, alt, vel = geodetic_rows(fleet.pos_ned_m, fleet.vel_ned_mps, origin)
-    out = np.empty((len(lat), 7), np.int64)
-    out[:, 0] = (sim_us + np.asarray(boot_offsets_us, np.int64)) // 1000 & 0xFFFFFFFF
-    _gpi_fields(lat, lon, alt, vel, out)
-    return out
-
-
 def place_global_position_rows(origin, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms, vz_cms):
     """companion.fix.place_global_position_rows, bit for bit: (pos (N, 3), vel (N, 3),
     lat, lon, alt)."""
@@ -215,8 +203,9 @@ def place_global_position_rows(origin, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms, v
 @njit(cache=True)
 def _fields_placed(x, y, z, p, vel, an, ae, ad, a, e2, b, ep2, iterations, limit, out,
                    px0, py0, pz0, pan, pae, pad):
-    """global_position_int_rows after p = hypot(x, y), and place_global_position_rows of
-    the fields it writes into ``out``, in one call: the same kernels in the same order."""
+    """GLOBAL_POSITION_INT's fields of geodetic_rows' points after p = hypot(x, y), into
+    ``out``, and place_global_position_rows of them, in one call: the same kernels in
+    the same order."""
     lat, lon, alt = _ecef_to_geodetic_rows(x, y, z, p, a, e2, b, ep2, iterations)
     v = _clean_rows(vel, limit)
     _gpi_fields(lat, lon, alt, _turn_to_rows(v, an, ae, ad, lat, lon), out)
@@ -233,10 +222,11 @@ def _fields_placed(x, y, z, p, vel, an, ae, ad, a, e2, b, ep2, iterations, limit
 
 
 def placed_global_position_rows(fleet, origin, boot_offsets_us: np.ndarray, place_origin):
-    """global_position_int_rows(fleet, origin, boot_offsets_us), then
-    place_global_position_rows(place_origin, its fields), bit for bit, with a seventh of
-    the calls a tick (the lockstep's fix path, every tick): (fields (N, 7), pos, vel,
-    lat, lon, alt). ``boot_offsets_us``: an int64 array."""
+    """sitl.streams.global_position_int_fields of the fleet about ``origin``, bit for
+    bit, as one (N, 7) int64 array (time_boot_ms, lat, lon, alt, vx, vy, vz), and
+    place_global_position_rows(place_origin, those fields), in two compiled calls (the
+    lockstep's fix path, every tick): (fields, pos, vel, lat, lon, alt).
+    ``boot_offsets_us``: an int64 array."""
     t = float(fleet.time_s)
     sim_us = int(round(t * 1e6)) if math.isfinite(t) else 0
     x0, y0, z0, an, ae, ad = _axes(origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)

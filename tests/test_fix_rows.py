@@ -29,9 +29,11 @@ def _fleet(rng, n):
 def test_fields_equal_the_builders_row_function():
     rng = np.random.default_rng(3)
     fleet = _fleet(rng, 5000)
-    boot = rng.integers(0, 10**8, 5000).tolist()
-    rows = fix_rows.global_position_int_rows(fleet, GEO, boot)
-    assert [tuple(r) for r in rows.tolist()] == streams.global_position_int_fields(fleet, GEO, boot)
+    boot = rng.integers(0, 10**8, 5000)
+    rows = fix_rows.placed_global_position_rows(fleet, GEO, boot, ORIGIN)[0]
+    assert rows.dtype == np.int64
+    want = streams.global_position_int_fields(fleet, GEO, boot.tolist())
+    assert [tuple(r) for r in rows.tolist()] == want
 
 
 def test_placement_equals_the_companions_row_and_scalar_functions():
@@ -49,16 +51,13 @@ def test_placement_equals_the_companions_row_and_scalar_functions():
         assert (got[2][i], got[3][i], got[4][i]) == (lat, lon, alt)
 
 
-def test_the_fused_path_is_the_two_row_functions_bit_for_bit():
-    """The lockstep's one call a tick: what the builder's rows and the companion's
-    placement of them give, every float's bits, cleaned values and clamps included."""
+def test_the_fused_path_places_the_builders_fields_as_the_companion_does_bit_for_bit():
+    """The lockstep's fix path: the companion's placement of the builder's own fields,
+    every float's bits, cleaned values and clamps included."""
     rng = np.random.default_rng(5)
     fleet = _fleet(rng, 5000)
     boot = rng.integers(0, 10**8, 5000)
-    fields, pos, vel, lat, lon, alt = fix_rows.placed_global_position_rows(fleet, GEO, boot,
-                                                                           ORIGIN)
-    want = fix_rows.global_position_int_rows(fleet, GEO, boot.tolist())
-    assert fields.dtype == np.int64 and np.array_equal(fields, want)
-    for got, expected in zip((pos, vel, lat, lon, alt),
-                             fix_rows.place_global_position_rows(ORIGIN, *want[:, 1:].T)):
+    _, pos, vel, lat, lon, alt = fix_rows.placed_global_position_rows(fleet, GEO, boot, ORIGIN)
+    fields = np.array(streams.global_position_int_fields(fleet, GEO, boot.tolist())).T[1:]
+    for got, expected in zip((pos, vel, lat, lon, alt), place_global_position_rows(ORIGIN, *fields)):
         assert np.array_equal(got.view(np.int64), np.asarray(expected, float).view(np.int64))
