@@ -119,9 +119,9 @@ def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = N
     None decides the controllers as one batch where ``batch_refusal`` allows it, False
     always one by one (the two agree: tests/test_batch.py). ``observe(time_s, fleet,
     modes)`` is called every tick (swarm.watch's page: ``run --lockstep --watch``).
-    ``started()`` is called once the run's own child (the log writer) has started and
-    before the first tick: the launcher starts its figure painter there, when the fork
-    server is ready and the run is about to keep this core busy.
+    ``started()`` is called once the run is set up (its log writer on its way from the
+    fork server) and before the first tick: the launcher starts its figure painter and
+    freezes its heap there, when the run is about to keep this core busy.
     """
     t0 = time.perf_counter()
     if scenario.companion.radio is not None:
