@@ -45,6 +45,31 @@ PAPER = REPO / "configs" / "paper_v5.toml"
 V101 = REPO / "configs" / "v101_leader.toml"
 
 
+# The command as users type it: the console script (``python -m swarm.cli`` differs: a
+# fork server runs the main module again, and swarm.cli is imported twice).
+_SCRIPT = Path(sys.executable).with_name("formation-swarm")
+_COMMAND = [sys.executable, str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-c",
+            "import sys; from swarm.cli import main; sys.exit(main())"]
+
+
+def _session_gone(sid: int, timeout_s: float = 10.0) -> None:
+    """Wait until no process of session ``sid`` is left (/proc/PID/stat field 6)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        left = False
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except OSError:     # it ended as we looked
+                continue
+            if int(fields[3]) == sid:
+                left = True
+                break
+        if not left:
+            return
+        time.sleep(0.01)
+
+
 def _command_once(root: Path, config: Path) -> tuple[float, float, int]:
     """(wall s, CPU s of the command and its children, exit code) of one lockstep run
     of ``config`` with the code of checkout ``root``, from that checkout's own copy of
@@ -55,12 +80,17 @@ def _command_once(root: Path, config: Path) -> tuple[float, float, int]:
         env = dict(os.environ, PYTHONPATH=str(root))
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        r = subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(config), "--lockstep",
-                            "--out", d, "--quiet"], cwd=root, env=env, stdout=subprocess.DEVNULL)
+        p = subprocess.Popen([*_COMMAND, "run", str(config), "--lockstep", "--out", d,
+                              "--quiet"], cwd=root, env=env,
+                             stdout=subprocess.DEVNULL, start_new_session=True)
+        code = p.wait()
         wall = time.perf_counter() - t0
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        # Its children that outlive it (a fork server exiting) would take the next round's
+        # time, whichever checkout that is: the next round starts when they are gone.
+        _session_gone(p.pid)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return wall, cpu, r.returncode
+    return wall, cpu, code
 
 
 def command_figures(config: Path, rounds: int, baseline: Path | None, baseline_rounds: int) -> None:

@@ -238,7 +238,7 @@ class FormationBatch:
         return out
 
     def _share(self, has_fix, time_utc_s, pos, vel) -> None:
-        if not self.have.all():
+        if self._arrived < self.n:           # not every row has been heard yet
             for j in np.flatnonzero(has_fix & ~self.have):
                 self.rank[j] = self._arrived
                 self._arrived += 1

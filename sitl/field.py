@@ -121,7 +121,7 @@ class Field:
     def after_step(self, fleet) -> None:
         """The errors stepped to the fleet's time; ``modelled`` False while every vehicle
         reports the plant's own state (the estimate is then not even computed)."""
-        self.modelled = not self.nav.passthrough.all()      # every physics step: no np.all wrapper
+        self.modelled = not self.nav.all_passthrough        # every physics step
         if self.modelled:
             self.nav.step(fleet.time_s, fleet.pos_ned_m, fleet.vel_ned_mps)
 

@@ -202,6 +202,14 @@ class NavErrors:
         return self._ideal & self.enabled & ~np.any(self.glitch_ned_m != 0.0, axis=1) & \
             ~np.any(self.err_pos != 0.0, axis=1) & ~np.any(self.err_vel != 0.0, axis=1)
 
+    @property
+    def all_passthrough(self) -> bool:
+        """Every vehicle's output is the plant's (passthrough.all(), without building it
+        in the common case)."""
+        if self._all_ideal and not self._touched:
+            return True
+        return bool(self.passthrough.all())
+
     def set_glitch(self, i: int, ned_m) -> None:
         """Vehicle i's fixes offset by ``ned_m`` from now on (SIM_GPS1_GLTCH_*)."""
         self.glitch_ned_m[i] = ned_m

@@ -260,7 +260,7 @@ class CompiledBatch(FormationBatch):
 
     def decide(self, has_fix, time_utc_s, pos, vel, shares=None):
         self._share(has_fix if shares is None else shares & has_fix, time_utc_s, pos, vel)
-        rows = np.flatnonzero(has_fix)
+        rows = has_fix.nonzero()[0]     # np.flatnonzero's value without its wrapper
         out = np.zeros((self.n, 3))
         if len(rows) == 0:
             return out

@@ -177,6 +177,8 @@ class _Lockstep:
                         int(round(v.boot_age_s(spec.shared_frame) * 1e6))) for v in spec.vehicles]
         self.boot_offsets_us = [boot for _, boot in self.frames]
         self._boot_offsets = np.array(self.boot_offsets_us, np.int64)
+        self._everyone = np.ones(n, bool)           # has_fix on a tick when all have one
+        self._everyone.flags.writeable = False
         self.own: list = [None] * n                 # each vehicle's placed fix this tick
         self._placed: tuple = ()                    # _place's (pos, vel) rows of them
         self._next_clock_s = 0.0
@@ -387,13 +389,16 @@ class _Lockstep:
         with no faults and no bus model every controller holds the same states, every
         companion runs and every link is up."""
         own = self.own
-        has_fix = np.array([f is not None for f in own])
-        if has_fix.all():      # as on most ticks: the placed rows are the fixes' arrays
+        fixed = [f is not None for f in own]
+        if all(fixed):      # as on most ticks: the placed rows are the fixes' arrays
+            has_fix, taking = self._everyone, range(len(own))
             time_utc = np.array([f.time_utc_s for f in own])
             pos, vel = (a.copy() for a in self._placed)
         else:
-            if not has_fix.any():
+            if not any(fixed):
                 return
+            has_fix = np.array(fixed)
+            taking = np.flatnonzero(has_fix).tolist()
             placed = [f for f in own if f is not None]
             time_utc = np.zeros(len(own))
             pos, vel = np.zeros((len(own), 3)), np.zeros((len(own), 3))
@@ -407,7 +412,7 @@ class _Lockstep:
         shares = np.array([f is not None and self.interest.state_due(i, f) for i, f in enumerate(own)])
         # As lists of floats: take_accel's checks read every element (same values).
         accel = self.batch.decide(has_fix, time_utc, pos, vel, shares).tolist()
-        for i in np.flatnonzero(has_fix).tolist():
+        for i in taking:
             vc = self.vehicles[i]
             if vc.take_accel(accel[i], t) is not None:
                 self.journal["setpoints_refused"] += 1

@@ -266,10 +266,11 @@ def _shape_over_time(rs: RunSeries, out: Path, title: str) -> None:
 
 
 # The figures in two shares of about equal drawing time, one a core (paper_v5, CPU
-# seconds: the shape over time 0.20, the top view 0.16, the 3-D tracks 0.14, each time
-# series 0.09-0.12; 0.54 and 0.58 in all).
-SHARES = ((_shape_over_time, _distance, _speed, _slot_error),
-          (_trajectories_3d, _top_view, _azimuth_elevation, _min_separation))
+# seconds, medians of five: the shape over time 0.19, the azimuth and elevation pair
+# 0.17, the top view 0.16, the 3-D tracks 0.14, the other time series 0.06-0.09; 0.50
+# and 0.48 in all).
+SHARES = ((_shape_over_time, _distance, _speed, _slot_error, _min_separation),
+          (_trajectories_3d, _top_view, _azimuth_elevation))
 
 
 def draw_share(k: int, rs: RunSeries, out: Path, title: str) -> None:
