@@ -179,6 +179,7 @@ class _Lockstep:
         self._boot_offsets = np.array(self.boot_offsets_us, np.int64)
         self._everyone = np.ones(n, bool)           # has_fix on a tick when all have one
         self._everyone.flags.writeable = False
+        self._all_rows = list(range(n))
         self.own: list = [None] * n                 # each vehicle's placed fix this tick
         self._placed: tuple = ()                    # _place's (pos, vel) rows of them
         self._next_clock_s = 0.0
@@ -391,7 +392,7 @@ class _Lockstep:
         own = self.own
         fixed = [f is not None for f in own]
         if all(fixed):      # as on most ticks: the placed rows are the fixes' arrays
-            has_fix, taking = self._everyone, range(len(own))
+            has_fix, taking = self._everyone, self._all_rows
             time_utc = np.array([f.time_utc_s for f in own])
             pos, vel = (a.copy() for a in self._placed)
         else:
