@@ -400,6 +400,12 @@ def cmd_watch(args) -> int:
         from messages.signing import read_key_file
         key = read_key_file(Path(args.bus_key), "--bus-key")
     lease = sc.companion.settings.liveliness_lease_s if sc is not None else 1.0
+    # A client's runtimes, as a companion's (one worker, rx handed over to it): Zenoh's
+    # default pools woke two rx threads and an app thread for the one link, and the
+    # watcher of a 31-vehicle swarm at x1 cost a tenth more (docs/watch.md). Here, not in
+    # LiveWatch: a launcher's `run --watch` must not hand its environment to its companions.
+    from companion.bus_node import use_zenoh_runtime, zenoh_runtime
+    use_zenoh_runtime(zenoh_runtime(1))
     w = LiveWatch(sc, swarm, key, args.listen, args.port, lease)
     try:
         w.attach(args.zenoh_connect)
