@@ -510,15 +510,22 @@ def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None,
     cov = t[_COV]
     if not (0.0 <= cov[0] <= MAX_POS_SIGMA_M ** 2):
         return None, INVALID
-    state = VehicleState(
-        sysid=sysid, seq=custom & 0xFFFFFFFF, time_utc_s=t[_TIMESTAMP] / 1000.0,
-        pos_ned_m=tuple(map(operator.add, hi, lo)), vel_ned_mps=vel,
-        lat_deg=t[_LAT] / 1e7, lon_deg=t[_LON] / 1e7, alt_m=t[_ALT], valid=caps == _CAP_VALID,
-        pos_sigma_m=math.sqrt(cov[0]))
-    if _state_problem(state):
+    # What _state_problem asks that the wire does not already answer (the test suite
+    # checks every state taken here against _state_problem): the fields are finite
+    # (checked above; hi + lo of finite float32 values is), the seq a uint32, the
+    # vectors of 3, sigma the root of a checked variance.
+    time_utc_s, pos = t[_TIMESTAMP] / 1000.0, tuple(map(operator.add, hi, lo))
+    lat, lon, alt = t[_LAT] / 1e7, t[_LON] / 1e7, t[_ALT]
+    if not (SYSID_MIN <= sysid <= SYSID_MAX and MIN_UTC_S <= time_utc_s <= MAX_UTC_S
+            and -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and abs(alt) <= MAX_POS_M
+            and math.hypot(*pos) <= MAX_POS_M and math.hypot(*vel) <= MAX_SPEED_MPS):
         return None, INVALID
+    state = VehicleState(
+        sysid=sysid, seq=custom & 0xFFFFFFFF, time_utc_s=time_utc_s, pos_ned_m=pos,
+        vel_ned_mps=vel, lat_deg=lat, lon_deg=lon, alt_m=alt, valid=caps == _CAP_VALID,
+        pos_sigma_m=math.sqrt(cov[0]))
     if signer is not None:
-        signer.accept(sysid, *signature_timestamp(buf))
+        signer.accept(sysid, link_id, stamp)
     return state, None
 
 

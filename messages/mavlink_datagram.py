@@ -74,6 +74,9 @@ def scalar_positions(msgtype: type[mav.MAVLink_message], *names: str) -> tuple[i
     return out  # type: ignore[return-value]  # all ints, checked above
 
 
+_CRC_EXTRA = [bytes((x,)) for x in range(256)]
+
+
 def frame_fields(frame, msgtype: type[mav.MAVLink_message]) -> tuple[Any, ...] | None:
     """The payload of one whole MAVLink 2 frame (its length checked by the caller)
     unpacked in wire order, or None if its id is not msgtype's or its CRC is bad. A
@@ -82,8 +85,7 @@ def frame_fields(frame, msgtype: type[mav.MAVLink_message]) -> tuple[Any, ...] |
     n = frame[1]
     if frame[7] | (frame[8] << 8) | (frame[9] << 16) != msgtype.id:
         return None
-    crc = mav.x25crc(frame[1:10 + n])
-    crc.accumulate(msgtype.crc_extra.to_bytes(1, "little"))
+    crc = mav.x25crc(bytes(frame[1:10 + n]) + _CRC_EXTRA[msgtype.crc_extra])   # one call, not two
     if crc.crc != frame[10 + n] | (frame[11 + n] << 8):
         return None
     size = msgtype.unpacker.size

@@ -17,6 +17,7 @@ from messages.bus import (
     BusKey,
     VehicleState,
     VehicleStatus,
+    _state_problem,
     alive_key,
     all_alive_selector,
     all_states_selector,
@@ -218,7 +219,9 @@ def test_the_forge_helper_makes_a_frame_that_decodes():
     {"timestamp": 12_345},                                     # ms since a start: not UTC
     {"custom_state": 5 | (1 << 32) | (swarm_tag("other") << 40)},   # other swarm
     {"est_capabilities": 0b111},                               # claims an acceleration
-    {"lat": 91 * 10**7},
+    {"lat": 91 * 10**7}, {"lon": -181 * 10**7},
+    {"alt": 1.5e6},                                            # beyond MAX_POS_M
+    {"timestamp": 4_102_444_801_000},                          # past 2100-01-01 (MAX_UTC_S)
 ])
 def test_decode_rejects_off_contract_frames_with_valid_crc(fields):
     assert decode_state(_forge(**fields), "paper") is None
@@ -312,3 +315,4 @@ def test_random_payloads_behind_a_valid_crc_never_raise(payload, sysid):
     if got is not None:
         assert all(math.isfinite(x) for x in (*got.pos_ned_m, *got.vel_ned_mps, got.time_utc_s))
         assert math.hypot(*got.vel_ned_mps) <= 100.0 and math.hypot(*got.pos_ned_m) <= 1e6
+        assert _state_problem(got) is None      # what decode takes, encode would send
