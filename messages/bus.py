@@ -577,18 +577,19 @@ def _status_problem(s: VehicleStatus) -> str | None:
         return "bad acceleration magnitudes"
     if not isinstance(s.counters, Mapping) or len(s.counters) > MAX_STATUS_COUNTERS:
         return "bad counters"
-    for k, v in s.counters.items():
-        # One loop, names checked once each (a few dozen names repeat in every status):
-        # a ground view decodes every vehicle's status twice a second.
-        if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**63
-                and isinstance(k, str) and _counter_name_ok(k)):
-            return "bad counters"
+    # The names as one tuple, checked once (every status of a swarm carries the same
+    # few dozen); a plain int first, as JSON decodes them: a ground view decodes every
+    # vehicle's status twice a second.
+    if not _counter_names_ok(tuple(s.counters)) or not all(
+            (type(v) is int or (isinstance(v, int) and not isinstance(v, bool))) and 0 <= v < 2**63
+            for v in s.counters.values()):
+        return "bad counters"
     return None
 
 
-@functools.lru_cache(maxsize=1024)
-def _counter_name_ok(name: str) -> bool:
-    return _COUNTER_RE.fullmatch(name) is not None
+@functools.lru_cache(maxsize=256)
+def _counter_names_ok(names: tuple) -> bool:
+    return all(isinstance(k, str) and _COUNTER_RE.fullmatch(k) is not None for k in names)
 
 
 def encode_status(status: VehicleStatus, swarm_id: str) -> bytes:

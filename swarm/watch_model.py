@@ -150,12 +150,17 @@ def closest_pair(pos: dict[int, np.ndarray]) -> tuple[int, int, float] | None:
     ids = sorted(pos)
     if len(ids) < 2:
         return None
-    p = np.array([pos[s] for s in ids], float)
-    d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
-    d[np.diag_indices(len(ids))] = np.inf
-    i, j = np.unravel_index(int(np.argmin(d)), d.shape)
-    a, b = sorted((ids[int(i)], ids[int(j)]))
-    return a, b, float(d[i, j])
+    return closest_rows(ids, np.array([pos[s] for s in ids], float))
+
+
+def closest_rows(ids: list[int], p: np.ndarray) -> tuple[int, int, float]:
+    """closest_pair of the vehicles ``ids`` (two or more) at the rows of ``p``."""
+    diff = p[:, None, :] - p[None, :, :]
+    d2 = (diff * diff).sum(axis=2)        # as np.linalg.norm sums them, without its sqrt of all
+    np.fill_diagonal(d2, np.inf)
+    i, j = divmod(int(np.argmin(d2)), len(ids))
+    a, b = sorted((ids[i], ids[j]))
+    return a, b, float(np.sqrt(d2[i, j]))
 
 
 def vehicle_state(seen: Seen, now_wall_s: float, is_main_leader: bool) -> str:
@@ -231,12 +236,15 @@ class Picture:
         self.main = graph.main_leader if graph is not None else None
         self._hist: dict[int, _History] = {}
         self._t_last: float | None = None
+        # _trail_points' (ids, points, cuts), None when a trail has changed since.
+        self._trails: tuple[list[int], np.ndarray, list[int]] | None = None
         self._slots: dict[tuple[int, int | None], tuple[Slot, np.ndarray] | None] = {}
 
     def reset(self) -> None:
         """Forget the past (a replay seeked backwards)."""
         self._hist.clear()
         self._t_last = None
+        self._trails = None
 
     def _slot(self, s: int, leader: int | None) -> tuple[Slot, np.ndarray] | None:
         """slot_for and its slot_vector, once per (vehicle, leader)."""
@@ -318,10 +326,11 @@ class Picture:
         # The trails, every vehicle's at once, in whole decimetres (ints are a third of a
         # float's cost to encode, and the trail is half the frame's numbers). Each ends
         # where its aircraft is now, not at its last sample.
-        trails = [[p for _, p in self._hist[s].trail] for s in ids]
-        cuts = np.cumsum([0] + [len(t) + 1 for t in trails])
-        tp = np.array([p for t, now in zip(trails, P) for p in (*t, now)], float).reshape(-1, 3)
-        tne_l = np.round((tp[:, :2] - origin[:2]) * 10.0).astype(int).tolist() if n else []
+        # The trails' points change once a TRAIL_EVERY_S; only "now" and the origin move
+        # every frame, so their array is made when a trail changed (_trail_points).
+        past, cuts = self._trail_points(ids)
+        tne_past = np.round((past[:, :2] - origin[:2]) * 10.0).astype(int).tolist()
+        tne_now = np.round((P[:, :2] - origin[:2]) * 10.0).astype(int).tolist() if n else []
         ne_l, pos_l = _rows(ne, 2), _rows(P, 2)
         course_l, speed_l = _rows(course, 1), _rows(speed, 2)
         err_l = _rows(err, 4) if err is not None else []
@@ -344,9 +353,11 @@ class Picture:
                 "ne": ne_l[i], "pos_ned_m": pos_l[i], "alt_m": None if z is None else -z,
                 "course_deg": course_l[i], "speed_mps": speed_l[i],
                 "slot": None if r is None else {"ne": sne_l[r]}, "err": e,
-                "moved": hist[s].moved, "trail_ne_dm": tne_l[cuts[i]:cuts[i + 1]]})
+                "moved": hist[s].moved,
+                "trail_ne_dm": tne_past[cuts[i]:cuts[i + 1]] + [tne_now[i]]})
             vehicles.append(row)
-        pair = closest_pair({s: P[at[s]] for s in live})
+        near = [s for s in ids if s in live]          # ids are sorted, as closest_pair's
+        pair = closest_rows(near, P[[at[s] for s in near]]) if len(near) >= 2 else None
         return {
             "t_s": _r(t_s if t_s is not None else t_ref), "utc_s": _r(t_ref),
             "main_leader": main, "heading_deg": _r(heading, 4), "d_n_m": self.d_n_m,
@@ -370,12 +381,26 @@ class Picture:
                      "a_total_mps2": None if st is None else round(float(st.a_total_mps2), 2)}
         return h.row
 
+    def _trail_points(self, ids: list[int]) -> tuple[np.ndarray, list[int]]:
+        """Every trail's points (not "now"), the vehicles' in ``ids`` order, as one (k, 3)
+        array, and where each vehicle's start and end in it."""
+        if self._trails is None or self._trails[0] != ids:
+            trails = [[p for _, p in self._hist[s].trail] for s in ids]
+            cuts = np.cumsum([0] + [len(t) for t in trails]).tolist()
+            pts = np.array([p for t in trails for p in t], float).reshape(-1, 3)
+            self._trails = (list(ids), pts, cuts)
+        return self._trails[1], self._trails[2]
+
     def _remember(self, s: int, v: Seen, t_ref: float, p: np.ndarray) -> None:
-        h = self._hist.setdefault(s, _History())
+        h = self._hist.get(s)
+        if h is None:                     # (setdefault would build a _History every call)
+            h = self._hist[s] = _History()
         if not h.trail or t_ref - h.trail[-1][0] >= TRAIL_EVERY_S - 1e-9:
             h.trail.append((t_ref, p.copy()))
+            self._trails = None
         while h.trail and h.trail[0][0] < t_ref - TRAIL_S:
             h.trail.popleft()
+            self._trails = None
         if v.status is not None and v.status is not h.moved_of:
             h.moved_of = v.status
             h.counters.append((v.time_utc_s, v.status.counters))
