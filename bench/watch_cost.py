@@ -137,10 +137,11 @@ class SwarmOnTheBus:
 
         from companion.bus_node import ZenohOptions, zenoh_config
         from messages.signing import BusSigner
-        from swarm.distributed import _free_port
         from swarm.router import Router
         self.sc, self.signer = sc, BusSigner(key)
-        self.endpoint = f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}"
+        with socket.socket() as s:           # a free loopback port for the router
+            s.bind(("127.0.0.1", 0))
+            self.endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
         self.router = Router([self.endpoint])
         opts = ZenohOptions(connect=[self.endpoint], multicast=False, mode="client")
         self.session = zenoh.open(zenoh_config(opts, 1.0))
