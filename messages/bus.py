@@ -524,7 +524,7 @@ def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None,
         sysid=sysid, seq=custom & 0xFFFFFFFF, time_utc_s=time_utc_s, pos_ned_m=pos,
         vel_ned_mps=vel, lat_deg=lat, lon_deg=lon, alt_m=alt, valid=caps == _CAP_VALID,
         pos_sigma_m=math.sqrt(cov[0]))
-    if signer is not None:
+    if signer is not None and not peek:     # (a peek checked no signature to accept)
         signer.accept(sysid, link_id, stamp)
     return state, None
 

@@ -83,16 +83,14 @@ class _Board:
     def put(self, frame: dict | None = None, final: dict | None = None) -> None:
         with self.cond:
             if frame is not None:
+                # orjson: a 31-vehicle frame (15 kB) in 37 us against the standard
+                # library's 305 us, ten times a second. A frame has no NaN or Inf to
+                # refuse (its numbers go through _rows and _r, which make them null).
                 self.frame = orjson.dumps(frame, option=orjson.OPT_SERIALIZE_NUMPY)
             if final is not None:
                 self.final = json.dumps(final, allow_nan=False).encode()
             self.version += 1
             self.cond.notify_all()
-
-
-# Frames by orjson: a 31-vehicle frame (15 kB) in 37 us against the standard library's
-# 305 us, ten times a second. The frame has no NaN or Inf to refuse (its numbers go
-# through _rows and _r, which make them null); orjson would write null too.
 
 
 class WatchServer:
