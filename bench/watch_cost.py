@@ -27,6 +27,7 @@ for a cheap one.
 from __future__ import annotations
 
 import argparse
+import heapq
 import json
 import os
 import socket
@@ -183,9 +184,9 @@ class SwarmOnTheBus:
               [(t0 + STATUS_INTERVAL_S * k / n, k, "status") for k in range(n)]
         counters = {c: 0 for c in STATUS_COUNTERS}
         try:
+            heapq.heapify(due)
             while not self.stop.is_set():
-                due.sort()
-                when, k, kind = due[0]
+                when, k, kind = heapq.heappop(due)
                 wait = when - time.time()
                 if wait > 0 and self.stop.wait(wait):
                     break
@@ -197,15 +198,15 @@ class SwarmOnTheBus:
                                       sc.companion.origin.lat_deg, sc.companion.origin.lon_deg,
                                       sc.companion.origin.alt_m - p[2])
                     summ[k].put(encode_state(st, swarm, self.signer))
-                    due[0] = (when + period, k, kind)
+                    heapq.heappush(due, (when + period, k, kind))
                 else:
-                    counters["state_tx"] = counters.get("state_tx", 0) + 25
+                    counters["state_tx"] += 25
                     lead = leaders.get(v.sysid)
                     status = VehicleStatus(v.sysid, seq[k], now,
                                            "follower" if lead else "main_leader", lead,
                                            (0.5, 0.2, 0.1, 0.0), 0.6, counters)
                     stat[k].put(encode_status(status, swarm))
-                    due[0] = (when + STATUS_INTERVAL_S, k, kind)
+                    heapq.heappush(due, (when + STATUS_INTERVAL_S, k, kind))
                 self.sent[kind] += 1
         finally:
             for t in tokens:
