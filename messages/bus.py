@@ -99,13 +99,17 @@ timestamp in 10 us since 2015-01-01 that strictly increases per sender, signatur
 SHA-256(key + header + payload + crc + link_id + timestamp)[:6]), and ``check_state``
 refuses, in this order: an unsigned frame ("unsigned"); a signature that is not the
 key's ("bad_signature": a wrong key, or any byte changed, e.g. a bumped seq under an old
-signature); a timestamp not newer than the newest accepted from the same (sysid,
-link_id), or a first one more than a minute behind the receiver's wall clock
-("replayed"). The receiver's table lives in its BusSigner and survives a peer's
-restart, so a captured state can never be replayed to that receiver; the payload seq is
-still checked by the controller (newest wins). The summary carries the very frame of
-a state (signed once), so a reader of both a state key and the summary key sees the
-second copy as a replay: read one or the other. A process without the key can neither
+signature); a timestamp already accepted from the same (sysid, link_id), or left of
+that stream's replay window (older than the 64th newest accepted, or more than 1 s
+behind the newest: messages.signing.REPLAY_WINDOW, REPLAY_WINDOW_S), or a first one more
+than a minute behind the receiver's wall clock ("replayed"). A genuine state that a
+radio delivers after a newer one is inside the window and taken: reordering is not a
+replay (RFC 4303's anti-replay window). The receiver's window lives in its BusSigner and
+survives a peer's restart, so a captured state is accepted at most once by that
+receiver; the payload seq is still checked by the controller (a late state never
+becomes the newest). The summary carries the very frame of a state (signed once), so a
+reader of both a state key and the summary key sees the second copy as a replay: read
+one or the other. A process without the key can neither
 inject a state nor replay one. Liveliness tokens and status payloads are NOT signed: use
 Zenoh's transport security (TLS, user/password, access control; see docs/security.md)
 to keep strangers off the bus altogether.
@@ -451,7 +455,8 @@ def decode_state(data: bytes, swarm_id: str, expected_sysid: int | None = None,
 def check_state(data: bytes, swarm_id: str, expected_sysid: int | None = None,
                 signer: BusSigner | None = None) -> tuple[VehicleState | None, str | None]:
     """(state, None) for a frame accepted, (None, one of REFUSALS) otherwise. With a
-    signer, an accepted frame's timestamp becomes its sender's newest. Never raises."""
+    signer, an accepted frame's timestamp is marked in its sender's replay window.
+    Never raises."""
     try:
         return _decode_state(data, swarm_id, expected_sysid, signer)
     except Exception:  # noqa: BLE001 - arbitrary bytes may break pymavlink in any way

@@ -4,10 +4,12 @@ companion's autopilot link and the bus state codec (messages.bus).
 What MAVLink 2 signing is (pymavlink computes and checks it): a signed frame has
 incompat flag 0x01 and 13 more bytes, link_id (1) + timestamp (6, little-endian, 10 us
 units since 2015-01-01 00:00 UTC) + signature (6), where signature = the first 6 bytes of
-SHA-256(secret_key + header + payload + crc + link_id + timestamp). A receiver keeps, per
-stream (link_id, sysid, compid), the newest timestamp it accepted and refuses one that
-is not newer (a replay); a stream it has never heard must not be more than a minute
-behind its own clock.
+SHA-256(secret_key + header + payload + crc + link_id + timestamp). A MAVLink receiver keeps,
+per stream (link_id, sysid, compid), the newest timestamp it accepted and refuses one
+that is not newer (a replay); a stream it has never heard must not be more than a minute
+behind its own clock. The bus (``BusSigner``) keeps a sliding window instead, as IPsec's
+anti-replay does (RFC 4303 section 3.4.3): a radio reorders states, and under the strict
+rule a genuine state overtaken by a newer one read as a replay.
 
 Why a parser subclass: pymavlink 2.4.50 records a packet's timestamp as the stream's
 newest BEFORE comparing the hash, so one forged packet with a future timestamp and a
@@ -22,6 +24,7 @@ link and every bus state; link ids keep the channels apart (``AUTOPILOT_LINK_ID`
 """
 from __future__ import annotations
 
+import bisect
 import hashlib
 import os
 import time
@@ -37,6 +40,12 @@ TICKS_PER_S = 100_000            # signing timestamps count 10 us
 KEY_BYTES = 32
 SIGNATURE_BLOCK_BYTES = 13       # link_id + 48-bit timestamp + 48-bit signature
 NEW_STREAM_MAX_LAG = 60 * TICKS_PER_S   # pymavlink's (and the spec's) one minute
+# The bus's replay window per (sysid, link_id): the last REPLAY_WINDOW timestamps it
+# accepted (RFC 4303's recommended 64; 6.4 s of states at 10 Hz, 1.3 s at 50 Hz), and no
+# further back than REPLAY_WINDOW_S behind the newest (a state that old is dead to every
+# controller: max_state_age_s is 0.5 s by default).
+REPLAY_WINDOW = 64
+REPLAY_WINDOW_S = 1.0
 AUTOPILOT_LINK_ID = 0            # the companion's MAVLink link to its autopilot
 BUS_LINK_ID = 1                  # the companion's bus states (messages.bus)
 
@@ -130,9 +139,17 @@ def write_new_key_file(path: str | Path, what: str) -> bytes:
 class BusSigner:
     """The swarm key as one bus participant holds it: signs its own states (a timestamp
     that strictly increases and stays at least the wall clock) and keeps, per (sysid,
-    link_id), the newest signature timestamp it accepted from the others, so a replayed
-    state is refused. Passed to messages.bus.encode_state / check_state; one per
-    process, used from one thread. ``clock`` is the wall clock (seconds, Unix epoch)."""
+    link_id), a replay window over the signature timestamps it accepted from the others.
+
+    The window (RFC 4303 section 3.4.3's, over timestamps instead of sequence numbers: a
+    sender's timestamps strictly increase, so each names one state): a timestamp newer
+    than the newest slides it; one inside it that was never accepted is taken (a genuine
+    state a radio delivered after a newer one); one already accepted (a duplicate, a
+    replay) or left of it (older than the REPLAY_WINDOW-th newest accepted, or more than
+    REPLAY_WINDOW_S behind the newest) is refused. Each timestamp is accepted at most
+    once, so no replay gets through. Passed to messages.bus.encode_state / check_state;
+    one per process, used from one thread. ``clock`` is the wall clock (seconds, Unix
+    epoch)."""
 
     def __init__(self, key: bytes, link_id: int = BUS_LINK_ID, clock=time.time):
         if not isinstance(key, (bytes, bytearray)) or len(key) != KEY_BYTES:
@@ -141,6 +158,8 @@ class BusSigner:
             raise ValueError(f"link_id {link_id}: expected 0..255")
         self.key, self.link_id, self.clock = bytes(key), link_id, clock
         self.newest: dict[tuple[int, int], int] = {}
+        # Per stream, the accepted timestamps inside the window, ascending.
+        self._window: dict[tuple[int, int], list[int]] = {}
         self._timestamp = 0
 
     def next_timestamp(self) -> int:
@@ -148,13 +167,28 @@ class BusSigner:
         return self._timestamp
 
     def is_fresh(self, sysid: int, link_id: int, timestamp: int) -> bool:
-        """Newer than the newest accepted from this (sysid, link_id); a stream heard
-        for the first time may be at most NEW_STREAM_MAX_LAG behind our clock."""
-        last = self.newest.get((sysid, link_id))
-        if last is not None:
-            return timestamp > last
-        return timestamp + NEW_STREAM_MAX_LAG >= signing_now(self.clock)
+        """Inside this (sysid, link_id)'s window and never accepted; a stream heard for
+        the first time may be at most NEW_STREAM_MAX_LAG behind our clock."""
+        seen = self._window.get((sysid, link_id))
+        if not seen:
+            return timestamp + NEW_STREAM_MAX_LAG >= signing_now(self.clock)
+        newest = seen[-1]
+        if timestamp > newest:
+            return True
+        if newest - timestamp > REPLAY_WINDOW_S * TICKS_PER_S:
+            return False
+        if len(seen) >= REPLAY_WINDOW and timestamp < seen[0]:
+            return False
+        i = bisect.bisect_left(seen, timestamp)
+        return i == len(seen) or seen[i] != timestamp
 
     def accept(self, sysid: int, link_id: int, timestamp: int) -> None:
         key = (sysid, link_id)
-        self.newest[key] = max(timestamp, self.newest.get(key, 0))
+        seen = self._window.setdefault(key, [])
+        if not seen or timestamp > seen[-1]:
+            seen.append(timestamp)
+        else:
+            bisect.insort(seen, timestamp)
+        if len(seen) > REPLAY_WINDOW:
+            del seen[0]
+        self.newest[key] = seen[-1]

@@ -17,7 +17,7 @@ from test_security_codec import rebuild_with_seq
 
 from companion.bus_node import as_arrays
 from companion.scenario import load_companion_scenario
-from messages.bus import decode_state, encode_state, state_key
+from messages.bus import VehicleState, decode_state, encode_state, state_key
 from messages.signing import BusSigner
 
 WRONG = bytes(32)
@@ -143,3 +143,40 @@ def test_a_companion_without_the_key_takes_no_signed_state(tmp_path, companions)
         assert 1 not in c2.node.controller.peers and 2 not in c1.node.controller.peers
     finally:
         c2.close()
+
+
+def test_a_genuine_state_a_radio_delivers_after_a_newer_one_is_taken_late(tmp_path, companions):
+    """Reordering is not a replay: B1's states 2 then 1, signed with the swarm key, reach
+    B2 over a real Zenoh session. Its bus takes both (bus_replayed does not move), its
+    controller keeps 2 as the newest and counts 1 stale; 1 once more is a duplicate."""
+    swarm = swarm_id()
+    path, key = signed_scenario(tmp_path, swarm, [1, 2])
+    b2 = companions(path, [2])[2]
+    radio = BusWatcher(swarm, list(companions.ports.values()))
+    try:
+        b2.fly(1.0)
+        t = b2.node.last_fix.time_utc_s
+        tx = BusSigner(key)
+        s1, s2 = (encode_state(VehicleState(1, seq, t + 0.02 * seq, (20.0 * seq, 100.0, -100.0),
+                                            (15.0, 0.0, 0.0), 47.3977, 8.5456, 100.0), swarm, tx)
+                  for seq in (1, 2))
+        ctl, c = b2.node.controller, b2.node.bus.counters
+        where = state_key(swarm, 1, FAR_CELL)
+
+        def holds_2():       # until Zenoh's routes are up a put may go nowhere: again
+            radio.put(where, s2)
+            for _ in range(5):
+                b2.step()
+            return 1 in ctl.peers and ctl.peers[1].seq == 2
+        wait_for(holds_2, 5.0, "B2 to take B1's state 2")
+        replayed, stale = c["bus_replayed"], ctl.counters.states_stale   # (2's extra copies)
+        radio.put(where, s1)
+        wait_for(lambda: ctl.counters.states_stale > stale, 3.0, "B2 to hear the late state 1",
+                 b2.step)
+        assert c["bus_replayed"] == replayed
+        assert ctl.peers[1].seq == 2 and ctl.peers[1].pos_ned_m[0] == 40.0
+        radio.put(where, s1)
+        wait_for(lambda: c["bus_replayed"] > replayed, 3.0, "B2 to refuse 1 a second time", b2.step)
+        assert ctl.counters.states_stale == stale + 1
+    finally:
+        radio.close()

@@ -21,6 +21,8 @@ from messages.bus import (
 from messages.signing import (
     BUS_LINK_ID,
     NEW_STREAM_MAX_LAG,
+    REPLAY_WINDOW,
+    REPLAY_WINDOW_S,
     SIGNING_EPOCH_S,
     TICKS_PER_S,
     BusSigner,
@@ -126,6 +128,68 @@ def test_streams_are_per_sysid_and_link_id():
     c = encode_state(state(sysid=1), SWARM, BusSigner(KEY, link_id=7, clock=clock))
     assert [check_state(f, SWARM, None, rx)[1] for f in (a, b, c)] == [None, None, None]
     assert [check_state(f, SWARM, None, rx)[1] for f in (a, b, c)] == [REPLAYED] * 3
+
+
+def _stream(n, dt_s=0.1):
+    """n genuine states of B1 signed dt_s apart on the sender's clock, as a 10 Hz sender
+    makes them, and the receiver's clock (at the last one's time)."""
+    clock = Clock()
+    tx = BusSigner(KEY, clock=clock)
+    frames = []
+    for k in range(n):
+        frames.append(encode_state(state(seq=k + 1), SWARM, tx))
+        clock.t += dt_s
+    return frames, clock
+
+
+def test_a_genuine_state_after_a_newer_one_is_taken_once():
+    # The radio delivers 1, 3, 2 (SiK's jitter): 2 is late, not a replay.
+    (s1, s2, s3), clock = _stream(3)
+    rx = BusSigner(KEY, clock=clock)
+    got = [check_state(f, SWARM, 1, rx) for f in (s1, s3, s2)]
+    assert [why for _, why in got] == [None, None, None]
+    assert [st.seq for st, _ in got] == [1, 3, 2]
+    # ...and each of them a second time is a duplicate: refused.
+    assert [check_state(f, SWARM, 1, rx)[1] for f in (s2, s1, s3)] == [REPLAYED] * 3
+    # The newest stays the newest: a late one does not move it back.
+    assert rx.newest[(1, BUS_LINK_ID)] == signature_timestamp(s3)[1]
+
+
+def test_the_window_holds_the_last_64_accepted_and_refuses_what_fell_out():
+    assert REPLAY_WINDOW == 64                       # RFC 4303's recommended width
+    frames, clock = _stream(REPLAY_WINDOW + 2, dt_s=0.01)   # 0.66 s: inside the 1 s span
+    rx = BusSigner(KEY, clock=clock)
+    skipped = frames[1]                              # lost on the radio, for now
+    for f in frames[:1] + frames[2:]:                # 65 accepted: the first one falls out
+        assert check_state(f, SWARM, 1, rx)[1] is None
+    assert check_state(frames[0], SWARM, 1, rx)[1] == REPLAYED     # left of the window
+    # Never accepted, but older than the 64th newest accepted: left of the window too.
+    assert check_state(skipped, SWARM, 1, rx)[1] == REPLAYED
+
+
+def test_the_window_spans_one_second_behind_the_newest():
+    assert REPLAY_WINDOW_S == 1.0
+    # States 0.1 s apart: the newest is at 1.5 s; 0.4 s is 1.1 s behind it, 0.6 s 0.9 s.
+    frames, clock = _stream(16)
+    rx = BusSigner(KEY, clock=clock)
+    assert check_state(frames[15], SWARM, 1, rx)[1] is None
+    assert check_state(frames[4], SWARM, 1, rx)[1] == REPLAYED
+    assert check_state(frames[6], SWARM, 1, rx)[1] is None
+    assert check_state(frames[6], SWARM, 1, rx)[1] == REPLAYED
+
+
+def test_a_forgery_inside_the_window_moves_nothing():
+    (s1, s2, s3), clock = _stream(3)
+    rx = BusSigner(KEY, clock=clock)
+    assert check_state(s1, SWARM, 1, rx)[1] is None and check_state(s3, SWARM, 1, rx)[1] is None
+    window = dict(rx.newest)
+    # s2 with its seq bumped under the old signature, and s2's timestamp under a wrong key.
+    assert check_state(rebuild_with_seq(s2, seq=77), SWARM, 1, rx)[1] == BAD_SIGNATURE
+    forger = BusSigner(WRONG, clock=Clock(T0 + 0.1))
+    assert check_state(encode_state(state(seq=2), SWARM, forger), SWARM, 1, rx)[1] == BAD_SIGNATURE
+    assert rx.newest == window
+    # The genuine s2 is still taken: the forgeries marked nothing in the window.
+    assert check_state(s2, SWARM, 1, rx)[1] is None
 
 
 def test_bad_keys_are_refused():
