@@ -275,7 +275,21 @@ def _verdict(m: dict, out: Path | None = None) -> int:
     print(f"acceptance: {'PASS' if m['passed'] else 'FAIL'}{where}")
     for f in m["failures"]:
         print(f"  - {f}")
+    for line in judged_lines(m):
+        print(f"  {line}")
     return 0 if m["passed"] else 1
+
+
+def judged_lines(m: dict) -> list[str]:
+    """What the verdict did not judge, said rather than counted as passed; and the
+    separation floor when it is the default one (metrics.separation_floor)."""
+    lines = []
+    if m.get("separation_floor_from", "acceptance.min_separation_m") != "acceptance.min_separation_m":
+        lines.append(f"separation judged against {m['separation_floor_m']:g} m "
+                     f"({m['separation_floor_from']})")
+    if m.get("not_judged_criteria"):
+        lines.append("not judged (no limit in [acceptance]): " + ", ".join(m["not_judged_criteria"]))
+    return lines
 
 
 def _copy_mission(sc, out: Path) -> None:

@@ -22,18 +22,26 @@ given are not all the scenario's): a follower is judged only where its track and
 leaders' are all there; the others are listed as not judged (``not_judged``), and the
 separation is over the vehicles given. The whole swarm is judged on the hosts' folders
 merged (swarm.report.merge).
+Separation is judged in every run: two vehicles closer than ``separation_floor`` (the
+scenario's ``acceptance.min_separation_m``, or DEFAULT_SEPARATION_SPANS wingspans of
+its airframe when it sets none) fail it, whatever else its [acceptance] table asks or
+forgot to ask; every other criterion it leaves unset is listed as not judged
+(``not_judged_criteria``), never counted as passed.
 Recovery: after each timed fault event (a departure, a link cut's start), each follower
 still in the formation is "recovered" at the first time after which all its tolerances
 hold to the end; ``recover_s`` is that time minus the event's (0 if it never left them).
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from companion.attitude import load_airframe_model
 from companion.batch import velocity_frames
 from companion.graph import FormationGraph
 from companion.guidance import Slot, slot_vector
@@ -44,6 +52,32 @@ from swarm.logs import Track
 from swarm.scenario import Acceptance, Scenario
 
 GRID_HZ = 10.0
+# Two vehicles closer than this many wingspans, centre to centre, fail any run whose
+# [acceptance] sets no min_separation_m: one span of clearance between the wingtips of
+# two aircraft side by side (1.22 m for the paper's 0.61 m MAV). Not d_n_m: that is
+# where collision avoidance starts to push, not a collision.
+DEFAULT_SEPARATION_SPANS = 2.0
+# The per-run criteria an [acceptance] table may set; those it leaves unset are named
+# in the verdict as not judged (separation always is).
+CRITERIA = ("distance_tol_m", "azimuth_tol_deg", "elevation_tol_deg", "diff_speed_max_mps",
+            "slot_tol_m", "distance_rms_max_m", "azimuth_rms_max_deg", "elevation_rms_max_deg",
+            "settle_max_s", "recover_max_s")
+
+
+@functools.lru_cache(maxsize=8)
+def _span_m(airframe_file: Path) -> float:
+    return load_airframe_model(airframe_file).span_m
+
+
+def separation_floor(scenario: Scenario) -> tuple[float, str]:
+    """The closest two vehicles may come in this scenario's runs, and where it comes
+    from: its acceptance.min_separation_m, or DEFAULT_SEPARATION_SPANS of its airframe's
+    span."""
+    if scenario.acceptance.min_separation_m is not None:
+        return scenario.acceptance.min_separation_m, "acceptance.min_separation_m"
+    airframe = Path(scenario.companion.airframe_file)
+    floor = DEFAULT_SEPARATION_SPANS * _span_m(airframe)
+    return floor, f"default: {DEFAULT_SEPARATION_SPANS:g} wingspans of {airframe.name}"
 
 
 @dataclass
@@ -273,6 +307,9 @@ def metrics(scenario: Scenario, rs: RunSeries) -> dict:
             row["recover_s"] = rec
         out["followers"][name] = row
     out["acceptance"] = asdict(acc)
+    out["separation_floor_m"], out["separation_floor_from"] = separation_floor(scenario)
+    out["not_judged_criteria"] = [c for c in CRITERIA if getattr(acc, c) is None
+                                  and not (c == "recover_max_s" and not event_times)]
     out["failures"] = check(acc, out)
     if short:
         out["failures"].insert(0, f"the run ({t_end:.1f} s) ends before the acceptance window "
@@ -307,8 +344,11 @@ def check(acc: Acceptance, m: dict) -> list[str]:
         if acc.settle_max_s is not None and (f["settling_time_s"] is None
                                              or f["settling_time_s"] > acc.settle_max_s):
             fails.append(f"{name}: settling time {f['settling_time_s']} s > {acc.settle_max_s} s")
-    if (acc.min_separation_m is not None and m["min_separation_m"] is not None
-            and m["min_separation_m"] < acc.min_separation_m):
+    floor = m.get("separation_floor_m", acc.min_separation_m)
+    if floor is not None and m["min_separation_m"] is not None and m["min_separation_m"] < floor:
+        source = m.get("separation_floor_from", "acceptance.min_separation_m")
+        bound = f"{floor} m" if source == "acceptance.min_separation_m" else \
+            f"{floor:.2f} m ({source}: the scenario sets no min_separation_m)"
         fails.append(f"minimum separation {m['min_separation_m']:.2f} m at "
-                     f"{m['min_separation_t_s']:.1f} s < {acc.min_separation_m} m")
+                     f"{m['min_separation_t_s']:.1f} s < {bound}")
     return fails

@@ -160,6 +160,31 @@ def test_recovery_after_each_event(paper):
     assert m["failures"] == ["B2: not recovered within 3.0 s of link cut of B3 at 3 s (took 4.0 s)"]
 
 
+def test_separation_is_judged_when_the_scenario_sets_no_floor(paper):
+    # No min_separation_m: the floor is two wingspans of the paper's MAV, b = 0.61 m
+    # (the paper's table 1), so 2 x 0.61 = 1.22 m between centres.
+    sc = with_acceptance(paper, distance_tol_m=0.5)
+    sep = np.r_[np.full(4, 8.0), 1.0, np.full(6, 8.0)]      # 1.0 m at 4 s
+    m = metrics(sc, run([follower(np.full(11, 10.0))], sep))
+    assert m["separation_floor_m"] == pytest.approx(1.22)
+    assert not m["passed"]
+    assert m["failures"] == ["minimum separation 1.00 m at 4.0 s < 1.22 m (default: 2 wingspans "
+                             "of paper_mav.toml: the scenario sets no min_separation_m)"]
+    # 1.3 m clears it; every criterion the table leaves unset is named, none passed by default.
+    sep[4] = 1.3
+    m = metrics(sc, run([follower(np.full(11, 10.0))], sep))
+    assert m["passed"] and m["failures"] == []
+    assert m["not_judged_criteria"] == [
+        "azimuth_tol_deg", "elevation_tol_deg", "diff_speed_max_mps", "slot_tol_m",
+        "distance_rms_max_m", "azimuth_rms_max_deg", "elevation_rms_max_deg", "settle_max_s"]
+    # A scenario's own floor wins, lower or higher.
+    m = metrics(with_acceptance(paper, min_separation_m=1.0), run([follower(np.full(11, 10.0))], sep))
+    assert m["passed"] and m["separation_floor_from"] == "acceptance.min_separation_m"
+    # recover_max_s is named only where there is an event to recover from.
+    m = metrics(sc, run([follower(np.full(11, 10.0))], sep, events=[(3.0, "link cut of B3")]))
+    assert m["not_judged_criteria"][-1] == "recover_max_s"
+
+
 def test_a_follower_gone_before_the_window_is_not_judged():
     acc = Acceptance(distance_tol_m=0.5)
     m = {"followers": {"B4": {"settling_time_s": None}}, "events": [], "steady_from_s": 40.0,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 
@@ -122,3 +123,35 @@ def test_a_bad_config_names_key_value_and_expectation(tmp_path):
     assert r.returncode == 2
     assert "f1_per_s2" in r.stderr and "'fast'" in r.stderr and "expected" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def _without_acceptance(tmp_path, name, edit=lambda text: text):
+    text = (CONFIGS / "paper_v5.toml").read_text()
+    text = edit(text[:text.index("[acceptance]")])          # the table is the file's last
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_scenario_without_acceptance_that_collides_fails_and_says_so(tmp_path, capsys):
+    # B3 starts 0.5 m east of B2, at its height and speed: closer than the default floor
+    # of two wingspans (2 x 0.61 m) at t = 0, whatever they do afterwards.
+    path = _without_acceptance(tmp_path, "collide", lambda t: t.replace(
+        "pos_ned_m = [-20.0, 105.0, -85.0]", "pos_ned_m = [-20.0, 95.5, -90.0]"))
+    assert main(["run", str(path), "--lockstep", "--duration", "3", "--quiet",
+                 "--out", str(tmp_path / "c")]) == 1
+    out = capsys.readouterr().out
+    assert "acceptance: FAIL" in out
+    assert re.search(r"minimum separation 0\.5\d m at 0\.\d s < 1\.22 m \(default: 2 wingspans", out), out
+    m = json.loads((tmp_path / "c" / "metrics.json").read_text())
+    assert m["passed"] is False and m["separation_floor_m"] == pytest.approx(1.22)
+
+
+def test_a_clean_scenario_without_acceptance_says_what_it_did_not_judge(tmp_path, capsys):
+    path = _without_acceptance(tmp_path, "clean")
+    assert main(["run", str(path), "--lockstep", "--duration", "3", "--quiet",
+                 "--out", str(tmp_path / "c")]) == 0
+    out = capsys.readouterr().out
+    assert "acceptance: PASS" in out
+    assert "separation judged against 1.22 m (default: 2 wingspans of paper_mav.toml)" in out
+    assert "not judged (no limit in [acceptance]): distance_tol_m, azimuth_tol_deg" in out
