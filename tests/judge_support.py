@@ -1,6 +1,6 @@
 """Formation errors worked out from the tlogs' tracks alone, independent of swarm.metrics:
 distances between logged positions, each follower against its leader in the graph, and
-the closest pair of any two vehicles."""
+the closest pair of any two vehicles; and a distributed run's verdict without its pace."""
 from __future__ import annotations
 
 import itertools
@@ -21,3 +21,14 @@ def judged(sc, tracks, from_s: float):
     closest = min(float(np.min(np.linalg.norm(pos[a] - pos[b], axis=1)))
                   for a, b in itertools.combinations(pos, 2))
     return worst, closest
+
+
+def criteria_failures(m: dict) -> list[str]:
+    """A distributed run's failed criteria, its pace aside (metrics.json's
+    ``pace_failure``, which the launcher adds to ``failures``). A test of the formation or
+    of a fault judges those, not how much of the asked speed-up a shared machine kept:
+    the simulation runs on its own clock either way, and the pace is printed (-s)."""
+    pace = m.get("pace_failure")
+    if pace:
+        print(f"\n(not judged here: {pace})")
+    return [f for f in m["failures"] if f != pace]

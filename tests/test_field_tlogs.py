@@ -15,7 +15,8 @@ from messages.frames import geodetic_to_ned_rows
 from sitl.nav_errors import CLASSES, EKF_TAU_S
 from tests.repo_support import REPO
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+# xdist: the module-scoped run is made once, on one worker
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900), pytest.mark.xdist_group("field_tlogs")]
 
 STD = CLASSES["standard"]
 DURATION_S = 600.0

@@ -15,6 +15,9 @@ from swarm.lockstep import run_lockstep
 from swarm.logs import read_run
 from swarm.metrics import series
 
+# xdist: the module-scoped run is made once, on one worker
+pytestmark = pytest.mark.xdist_group("figures")
+
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 

@@ -36,7 +36,8 @@ from tlog_support import read_placed
 
 from swarm.cli import main
 
-pytestmark = [pytest.mark.multihost, pytest.mark.timeout(240)]
+# xdist: one worker: one set of namespaces at a time, their swarms not sharing the cores
+pytestmark = [pytest.mark.multihost, pytest.mark.timeout(240), pytest.mark.xdist_group("netns")]
 
 CONFIG = REPO / "configs" / "paper_v5.toml"
 SPLIT = {1: [1, 2], 2: [3, 4], 3: [5]}      # host -> its vehicles

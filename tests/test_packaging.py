@@ -23,6 +23,9 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
+# xdist: one worker builds the wheel and its venv (session fixtures) once
+pytestmark = pytest.mark.xdist_group("packaging")
+
 REPO = Path(__file__).resolve().parents[1]
 PROJECT_TOPS = {"sitl", "companion", "messages", "swarm", "formation_testing", "formation_configs"}
 

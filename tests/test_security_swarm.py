@@ -17,6 +17,7 @@ import stat
 import pytest
 from attack_support import Attacker, fly_under_attack
 from companion_support import swarm_id, wait_for, write_scenario
+from judge_support import criteria_failures
 
 from companion.cli import UNSIGNED_WARNING
 from messages.config import ConfigError
@@ -206,7 +207,7 @@ def _cli_run_under_attack(tmp_path, monkeypatch, capsys, *options: str):
 def test_default_run_signs_the_bus_with_its_own_key_and_keeps_its_slots(tmp_path, monkeypatch,
                                                                         capsys):
     out, rc, m, attacker, err = _cli_run_under_attack(tmp_path, monkeypatch, capsys)
-    assert rc == 0 and m["passed"], m["failures"]
+    assert criteria_failures(m) == [] and rc == (0 if m["passed"] else 1), m["failures"]
     assert "WARNING" not in err, err
     key_path = out / RUN_KEY
     assert len(key_path.read_bytes()) == 32 and stat.S_IMODE(key_path.stat().st_mode) == 0o600

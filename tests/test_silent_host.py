@@ -29,7 +29,8 @@ from repo_support import REPO
 
 from swarm.router import DEFAULT_RX_WORKERS
 
-pytestmark = [pytest.mark.multihost, pytest.mark.timeout(120)]
+# xdist: one worker: one set of namespaces at a time, their swarms not sharing the cores
+pytestmark = [pytest.mark.multihost, pytest.mark.timeout(120), pytest.mark.xdist_group("netns")]
 
 SUPPORT = str(REPO / "tests" / "netns_support.py")
 SWARM = "silenthost"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+from judge_support import criteria_failures
 from repo_support import REPO, our_processes
 
 from swarm.cli import main
@@ -16,12 +17,13 @@ def test_distributed_paper_v5_meets_criteria_and_agrees_with_lockstep(tmp_path):
     config = tmp_path / "paper_v5_dist.toml"
     config.write_text(CONFIG.read_text().replace('id = "paper_v5"', 'id = "ci_dist"'))
     dist, lock = tmp_path / "dist", tmp_path / "lock"
-    assert main(["run", str(config), "--speedup", "4", "--out", str(dist), "--quiet"]) == 0
+    rc = main(["run", str(config), "--speedup", "4", "--out", str(dist), "--quiet"])
     assert our_processes(str(config)) == []   # nothing left behind
     assert main(["run", str(config), "--lockstep", "--out", str(lock), "--quiet"]) == 0
     d = json.loads((dist / "metrics.json").read_text())
     k = json.loads((lock / "metrics.json").read_text())
-    assert d["mode"] == "distributed" and d["passed"]
+    assert d["mode"] == "distributed" and criteria_failures(d) == [], d["failures"]
+    assert rc == (0 if d["passed"] else 1)
     # The agreement: steady-state errors within 0.3 m and 1 deg of lockstep's.
     for name, fd in d["followers"].items():
         fk = k["followers"][name]

@@ -16,6 +16,9 @@ from sitl.turbulence import (
     to_ned,
 )
 
+# xdist: the module-scoped run is made once, on one worker
+pytestmark = pytest.mark.xdist_group("turbulence")
+
 
 @pytest.mark.parametrize("severity,sigma_w,sigma_u", [("light", 0.77, 1.06),
                                                       ("moderate", 1.54, 2.13),

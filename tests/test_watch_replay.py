@@ -17,6 +17,9 @@ from messages.frames import geodetic_to_ned
 from swarm import scenario as scenario_mod
 from swarm.lockstep import LOCKSTEP_EPOCH_US
 
+# xdist: the module-scoped run is made once, on one worker
+pytestmark = pytest.mark.xdist_group("watch_replay")
+
 DURATION_S = 52.0
 SEEK_S = 50.0
 
