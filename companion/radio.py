@@ -50,10 +50,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from messages import run_folder
 from messages.config import ConfigError, Section
 
 IDEAL = "ideal"
-RADIO_FILE = "radio.json"   # a distributed run folder's: the radio, its seed, what was seen
+RADIO_FILE = run_folder.RADIO  # a distributed run folder's: the radio, its seed, what was seen
 QUEUE_MAX_S = 0.25     # half the controller's max_state_age_s default: a state queued
                        # longer is of little use to anyone
 BURST_S = 0.1          # the bucket's depth, as time of the budget: one TDM window of SiK

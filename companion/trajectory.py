@@ -241,7 +241,8 @@ def load_trajectory(sec: Section, main_start_ned_m) -> Trajectory:
         if not isinstance(raw, list) or len(raw) < 2:
             raise ConfigError(f"{sec.where}.waypoints_ned_m = {raw!r}: expected a list of at least "
                               "two [n, e, d] points")
-        pts = [Section({"p": p}, sec.where).vector("p", 3) for p in raw]
+        pts = [Section({"point": p}, f"{sec.where}.waypoints_ned_m[{i}]").vector("point", 3)
+               for i, p in enumerate(raw)]
         radius = sec.number("turn_radius_m", 100.0, positive=True)
         sec.check_no_unknown()
         try:

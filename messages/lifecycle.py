@@ -21,8 +21,10 @@ import threading
 import time
 from typing import Callable
 
+from messages import run_folder
+
 PARENT_PID_ENV = "FORMATION_PARENT_PID"
-PACING_FILE = "sitl_pacing.json"
+PACING_FILE = run_folder.SITL_PACING
 PR_SET_PDEATHSIG = 1
 STOP_WAKE_S = 0.1          # StopEvent.wait re-reads its flag at least this often
 

@@ -25,12 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
+from messages import run_folder
 from messages.config import ConfigError, Section
 from sitl.nav_errors import GNSS_CLASSES, NavErrors, gnss_class
 from sitl.wind import TURBULENCE, Wind, steady_ned
 
 DEFAULT_GPS = "standard"      # field conditions by default: a receiver as flown
-SEED_FILE = "field.json"
+SEED_FILE = run_folder.FIELD
 MAX_WIND_MPS = 30.0           # the MAV cruises at 15 m/s
 # Independent streams of the run's seed (NavErrors uses (seed, 0) and (seed, sysid)).
 _TURBULENCE_STREAM = 1000

@@ -9,6 +9,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from messages import run_folder
 from messages.config import ConfigError
 from messages.lifecycle import StopEvent
 from messages.mavlink_profile import SETPOINT_TIMEOUT_DEFAULT_S
@@ -83,7 +84,7 @@ def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
             if links.gcs_port is not None:
                 gport = links.gcs_port
             cmd.armed[i] = v.armed
-            tlog = (TlogWriter(Path(log_dir) / f"vehicle_{v.sysid}.tlog", epoch_us)
+            tlog = (TlogWriter(Path(log_dir) / run_folder.tlog_name(v.sysid), epoch_us)
                     if log_dir is not None else None)
             fw = v.firmware or firmware
             params = tables[i]

@@ -59,6 +59,7 @@ from pymavlink.dialects.v20 import common as mav
 from companion.bus_node import ZenohOptions, as_arrays, zenoh_config
 from companion.radio import RADIO_FILE
 from companion.radio import seen as radio_seen
+from messages import run_folder
 from messages.bus import (
     all_alive_selector,
     all_status_selector,
@@ -85,7 +86,7 @@ from swarm.router import Router
 from swarm.scenario import Scenario
 from swarm.security import RunKeys, run_keys
 
-GROUND_JOURNAL = "ground_station.json"   # what the run's ground station did (a mission)
+GROUND_JOURNAL = run_folder.GROUND_STATION   # what the run's ground station did (a mission)
 START_TIMEOUT_S = 60.0     # companions on the bus (first start compiles nothing, but
                            # imports numpy, zenoh and pymavlink: a few seconds on CI)
 STOP_GRACE_S = 5.0
@@ -358,7 +359,7 @@ class _GroundStation:
             c = status.counters
             self.journal["leader_companion"] = {k: c.get(k, 0) for k in (
                 "setpoints_tx", "offboard_requests", "state_tx", "link_up")}
-        tlog = out_dir / f"vehicle_{self.sysid}.tlog"
+        tlog = out_dir / run_folder.tlog_name(self.sysid)
         if tlog.exists():
             self.journal["from_leader_companion_in_tlog"] = companion_commands_in_tlog(
                 tlog, self.sysid)
@@ -564,7 +565,7 @@ class _DistributedRun:
                 self.relays[c.sysid] = UdpRelay(ports.companion_base + c.sysid - 1,
                                                 _free_port(socket.SOCK_DGRAM))
         for s in self.sysids:
-            f = open(self.out_dir / f"companion_{s}.log", "wb")
+            f = open(self.out_dir / run_folder.companion_log_name(s), "wb")
             self.files.append(f)
             port = self.relays[s].companion_addr[1] if s in self.relays else None
             self.companions[s] = subprocess.Popen(companion_cmd(scenario, s, ports, port, self.keys),
@@ -601,7 +602,7 @@ class _DistributedRun:
             self.watcher.poll()
 
     def start_sitl(self, duration: float, speedup: float) -> subprocess.Popen:
-        f = open(self.out_dir / "sitl.log", "wb")
+        f = open(self.out_dir / run_folder.SITL_LOG, "wb")
         self.files.append(f)
         self.utc_start_s = (round(time.time(), 3) if self.hosting is None
                             else self.hosting.start_utc_s)

@@ -80,6 +80,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from messages import run_folder
 from messages.config import ConfigError, Section
 from sitl.turbulence import W20_KT
 
@@ -89,7 +90,7 @@ DIRECTIONS = ("both", "from", "to")
 TURBULENCE = ("none",) + tuple(W20_KT)
 LOCKSTEP_ONLY = ("bus_drop", "bus_latency", "position_noise", "wind")
 FOREVER_S = float("inf")
-JOURNAL = "faults.json"       # a run folder's record of what the faults did
+JOURNAL = run_folder.FAULTS      # a run folder's record of what the faults did
 
 
 @dataclass(frozen=True)

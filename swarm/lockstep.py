@@ -54,6 +54,7 @@ from pymavlink.dialects.v20 import common as mav
 from companion.attitude import ATTITUDE, resolve_output
 from companion.batch import unsupported
 from companion.fix import FixSupervisor
+from messages import run_folder
 from messages.bus import VehicleState
 from messages.config import ConfigError
 from messages.distribution import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
@@ -235,7 +236,7 @@ class _Lockstep:
         self.origin = spec.origin
         log_streams = LOG_STREAMS + (FIELD_LOG_STREAMS if self.truth else ())
         self.every = {b: max(1, int(round(scenario.rate_hz / hz))) for b, hz in log_streams}
-        self.logs = _Logs([out_dir / f"vehicle_{s}.tlog" for s in self.sysids], self.sysids,
+        self.logs = _Logs([out_dir / run_folder.tlog_name(s) for s in self.sysids], self.sysids,
                           self.homes, self.origin, self.every, self.frames)
         self.modes = [int(m) for m in self.cmd.mode]
         self.journal: dict = {"mode_changes": [], "setpoints_lost": 0, "setpoints_refused": 0}

@@ -26,12 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
+from messages import run_folder
 from messages.config import ConfigError
 from messages.frames import ned_to_geodetic_rows
 from swarm import scenario as scenario_mod
 from swarm.logs import first_stamp_us, read_run
 
-MCAP_FILE = "run.mcap"
+MCAP_FILE = run_folder.MCAP
 ERRORS_SCHEMA_NAME = "formation_flight.FormationErrors"
 ENU_FRAME = "enu"
 

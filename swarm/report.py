@@ -17,6 +17,7 @@ import shutil
 from pathlib import Path
 
 from companion.radio import RADIO_FILE, merge_seen
+from messages import run_folder
 from messages.config import ConfigError
 from swarm import scenario as scenario_mod
 from swarm.faults import JOURNAL
@@ -24,7 +25,7 @@ from swarm.figures import Painter, write_figures
 from swarm.logs import read_run
 from swarm.metrics import metrics, series
 
-SCENARIO_COPY = "scenario.toml"
+SCENARIO_COPY = run_folder.SCENARIO_COPY
 
 
 def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
@@ -83,7 +84,7 @@ def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
         painter.close()
     m["figures"] = [] if partial else [p.name for p in write_figures(rs, run_dir, sc.name,
                                                                       painter)]
-    (run_dir / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
+    (run_dir / run_folder.METRICS).write_text(json.dumps(m, indent=2) + "\n")
     return m
 
 
@@ -158,7 +159,7 @@ def merge(host_dirs: list[Path], out_dir: Path, painter: Painter | None = None) 
     if radios:                # one radio (one scenario); what each host's companions saw
         (out_dir / RADIO_FILE).write_text(json.dumps(
             {**radios[0], "seen": merge_seen([r["seen"] for r in radios])}, indent=2) + "\n")
-    (out_dir / "metrics.json").write_text(json.dumps({"hosts": hosts}) + "\n")
+    (out_dir / run_folder.METRICS).write_text(json.dumps({"hosts": hosts}) + "\n")
     return report(out_dir, "distributed", extra_failure="; ".join(failures) or None,
                   vehicles=sorted(owner), painter=painter)
 

@@ -21,9 +21,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from messages import run_folder
 from messages.signing import read_key_file, write_new_key_file
 
-RUN_KEY = "swarm.key"      # the run folder's own key, made when the scenario names none
+RUN_KEY = run_folder.RUN_KEY     # the run folder's own key, made when the scenario names none
 
 
 @dataclass(frozen=True)
