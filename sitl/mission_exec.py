@@ -41,10 +41,10 @@ LOITER_EXIT_HEADING_DEG = 10.0
 AUTO, RTL, LOITER, GUIDED = "auto", "rtl", "loiter", "guided"
 
 ARDUPLANE_DEFAULTS = {"WP_RADIUS": 90.0, "WP_LOITER_RAD": 60.0, "RTL_RADIUS": 0.0,
-                      "NAVL1_PERIOD": 17.0, "NAVL1_DAMPING": 0.75, "LIM_ROLL_CD": 4500.0,
-                      "ALT_HOLD_RTL": 10000.0, "AIRSPEED_CRUISE": 15.0, "AIRSPEED_MIN": 9.0,
+                      "NAVL1_PERIOD": 17.0, "NAVL1_DAMPING": 0.75, "ROLL_LIMIT_DEG": 45.0,
+                      "RTL_ALTITUDE": 100.0, "AIRSPEED_CRUISE": 15.0, "AIRSPEED_MIN": 9.0,
                       "AIRSPEED_MAX": 22.0, "TECS_CLMB_MAX": 5.0, "TECS_SINK_MAX": 5.0,
-                      "TECS_TIME_CONST": 5.0, "LIM_PITCH_MAX": 2000.0, "LIM_PITCH_MIN": -2500.0,
+                      "TECS_TIME_CONST": 5.0, "PTCH_LIM_MAX_DEG": 20.0, "PTCH_LIM_MIN_DEG": -25.0,
                       "THR_FAILSAFE": 1.0, "FS_SHORT_TIMEOUT": 1.5, "FS_LONG_TIMEOUT": 5.0}
 PX4_DEFAULTS = {"NAV_ACC_RAD": 10.0, "NAV_LOITER_RAD": 80.0, "NPFG_PERIOD": 10.0,
                 "NPFG_DAMPING": 0.7, "NPFG_SW_DST_MLT": 0.32, "FW_R_LIM": 50.0,
@@ -132,7 +132,7 @@ class Navigator:
                                self.p("FW_T_ALT_TC"))
 
     def bank_limit_rad(self) -> float:
-        return math.radians(self.p("LIM_ROLL_CD") / 100.0 if self.ardupilot else self.p("FW_R_LIM"))
+        return math.radians(self.p("ROLL_LIMIT_DEG") if self.ardupilot else self.p("FW_R_LIM"))
 
     # -- frames ------------------------------------------------------------------------
     def item_ne(self, it: MissionItem) -> tuple[float, float]:
@@ -181,8 +181,8 @@ class Navigator:
     def _rtl_goal(self, pos, alt) -> None:
         home = (self.home_ned[0], self.home_ned[1])
         if self.ardupilot:
-            cm = self.p("ALT_HOLD_RTL")
-            rtl_alt = alt if cm < 0 else self.home_alt + cm / 100.0
+            above_m = self.p("RTL_ALTITUDE")
+            rtl_alt = alt if above_m < 0 else self.home_alt + above_m
         else:
             rtl_alt = max(alt, self.home_alt + self.p("RTL_RETURN_ALT"))
         self.goal = Goal("line", a=(pos[0], pos[1]), b=home, alt=rtl_alt)

@@ -36,16 +36,19 @@ def param_id_for(field_name: str) -> str:
 # Navigation parameters by firmware, with the firmware's names, defaults and ranges
 # (docs/references.md, "Navigation parameters"): (default, min, max). The cruise airspeed
 # is the paper MAV's trim speed, not the firmware's default for a larger airframe.
+# ArduPlane's are the names of 4.5 and later, which renamed the centidegree and
+# centimetre ones (ARDUPLANE_RENAMED_4_5); a PARAM_SET of an old name is refused, as
+# 4.5 refuses it (the conversion runs once, on the stored values, at the upgrade).
 ARDUPLANE_NAV_PARAMS: dict[str, tuple[float, float, float]] = {
     "WP_RADIUS": (90.0, 1.0, 32767.0),          # m, turn anticipation bound
     "WP_LOITER_RAD": (60.0, -32767.0, 32767.0),  # m, sign = direction (+ clockwise)
     "RTL_RADIUS": (0.0, -32767.0, 32767.0),      # m, 0: WP_LOITER_RAD
     "NAVL1_PERIOD": (17.0, 1.0, 60.0),           # s
     "NAVL1_DAMPING": (0.75, 0.6, 1.0),
-    "LIM_ROLL_CD": (4500.0, 0.0, 9000.0),        # cdeg
-    "LIM_PITCH_MAX": (2000.0, 0.0, 9000.0),      # cdeg
-    "LIM_PITCH_MIN": (-2500.0, -9000.0, 0.0),    # cdeg
-    "ALT_HOLD_RTL": (10000.0, -1.0, 100000.0),   # cm above home, -1: the current altitude
+    "ROLL_LIMIT_DEG": (45.0, 0.0, 90.0),         # deg
+    "PTCH_LIM_MAX_DEG": (20.0, 0.0, 90.0),       # deg
+    "PTCH_LIM_MIN_DEG": (-25.0, -90.0, 0.0),     # deg
+    "RTL_ALTITUDE": (100.0, -1.0, 1000.0),       # m above home, -1: the current altitude
     "AIRSPEED_CRUISE": (15.0, 5.0, 100.0),       # m/s
     "AIRSPEED_MIN": (9.0, 5.0, 100.0),           # m/s
     "AIRSPEED_MAX": (22.0, 5.0, 100.0),          # m/s
@@ -56,6 +59,10 @@ ARDUPLANE_NAV_PARAMS: dict[str, tuple[float, float, float]] = {
     "FS_SHORT_TIMEOUT": (1.5, 1.0, 100.0),       # s: CIRCLE
     "FS_LONG_TIMEOUT": (5.0, 1.0, 300.0),        # s: RTL
 }
+ARDUPLANE_RENAMED_4_5 = {"LIM_ROLL_CD": "ROLL_LIMIT_DEG", "LIM_PITCH_MAX": "PTCH_LIM_MAX_DEG",
+                         "LIM_PITCH_MIN": "PTCH_LIM_MIN_DEG", "ALT_HOLD_RTL": "RTL_ALTITUDE",
+                         "TRIM_ARSPD_CM": "AIRSPEED_CRUISE", "ARSPD_FBW_MIN": "AIRSPEED_MIN",
+                         "ARSPD_FBW_MAX": "AIRSPEED_MAX"}
 PX4_NAV_PARAMS: dict[str, tuple[float, float, float]] = {
     "NAV_ACC_RAD": (10.0, 0.05, 200.0),          # m
     "NAV_LOITER_RAD": (80.0, 25.0, 1000.0),      # m
@@ -82,17 +89,20 @@ class ParamTable:
 
     def __init__(self, autopilot, setpoint_timeout_s: float = SETPOINT_TIMEOUT_DEFAULT_S,
                  validate=None, timeout_param: str = SETPOINT_TIMEOUT_PARAM,
-                 nav: dict[str, tuple[float, float, float]] | None = None):
+                 nav: dict[str, tuple[float, float, float]] | None = None,
+                 renamed: dict[str, str] | None = None):
         """``validate(params)`` raises (ValueError or ConfigError) for a set the autopilot
         can't use; sitl.autopilot.validate_autopilot by default. ``timeout_param`` names
         the setpoint timeout as the firmware does: PX4's COM_OF_LOSS_T, ArduPlane's
-        GUIDED_TIMEOUT."""
+        GUIDED_TIMEOUT. ``renamed``: old name -> the firmware's current one, said in the
+        refusal of an old name."""
         self.autopilot = autopilot
         self.setpoint_timeout_s = float(setpoint_timeout_s)
         self._validate = validate
         self._fields = [f.name for f in dataclasses.fields(autopilot)]
         self.timeout_param = timeout_param
         self._nav_spec = dict(nav or {})
+        self._renamed = dict(renamed or {})
         self.nav = {k: v[0] for k, v in self._nav_spec.items()}
         self.ids = [param_id_for(n) for n in self._fields] + [timeout_param] + list(self.nav)
         if len(set(self.ids)) != len(self.ids):
@@ -128,6 +138,9 @@ class ParamTable:
         """Apply a PARAM_SET; None if accepted, else why not (the value is unchanged).
         On success for an autopilot field, ``self.autopilot`` is the new dataclass."""
         if param_id not in self.ids:
+            if param_id in self._renamed:
+                return (f"unknown parameter {param_id!r} (renamed {self._renamed[param_id]} in "
+                        "ArduPlane 4.5, in degrees, metres or m/s)")
             return f"unknown parameter {param_id!r}"
         value = float(value)
         if not math.isfinite(value):
@@ -171,6 +184,6 @@ def param_table_for(firmware: str, autopilot, setpoint_timeout_s: float | None =
     from sitl.vehicle_logic import ARDUPILOT
     if firmware == ARDUPILOT:
         return ParamTable(autopilot, GUIDED_TIMEOUT_DEFAULT_S, default_validator,
-                          GUIDED_TIMEOUT_PARAM, ARDUPLANE_NAV_PARAMS)
+                          GUIDED_TIMEOUT_PARAM, ARDUPLANE_NAV_PARAMS, ARDUPLANE_RENAMED_4_5)
     timeout = SETPOINT_TIMEOUT_DEFAULT_S if setpoint_timeout_s is None else setpoint_timeout_s
     return ParamTable(autopilot, timeout, default_validator, nav=PX4_NAV_PARAMS)

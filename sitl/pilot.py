@@ -5,8 +5,8 @@ Stabilized and Altitude modes fly them. Pure: sticks and limits in, setpoints ou
 MANUAL_CONTROL axes (common.xml): x pitch (+ forward, nose down), y roll (+ right),
 z throttle (0..1000 on both firmwares' fixed-wing mapping), r yaw; each +-1000.
 
-- ArduPlane FBWA (ArduPlane/mode_fbwa.cpp, Attitude.cpp): roll = stick x LIM_ROLL_CD;
-  pitch stick forward down to LIM_PITCH_MIN, back up to LIM_PITCH_MAX; throttle as the
+- ArduPlane FBWA (ArduPlane/mode_fbwa.cpp, Attitude.cpp): roll = stick x ROLL_LIMIT_DEG;
+  pitch stick forward down to PTCH_LIM_MIN_DEG, back up to PTCH_LIM_MAX_DEG; throttle as the
   stick (FBWA leaves the throttle to the pilot).
 - PX4 Stabilized (FixedwingAttitudeControl's manual attitude): roll = stick x FW_R_LIM,
   pitch = stick x FW_P_LIM_MAX/MIN (pulled back is nose up), throttle as the stick.

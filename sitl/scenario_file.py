@@ -17,7 +17,7 @@ one function (``load_scenario``) so it is easy to align later. Accepted for now:
     gcs_port = 14550                  # optional
     firmware = "px4"                  # optional: "px4" or "ardupilot", the personality
                                       # (default: formation-sitl --firmware, else px4)
-    params = { WP_LOITER_RAD = 150, LIM_ROLL_CD = 2000 }   # optional: PARAMs set at start,
+    params = { WP_LOITER_RAD = 150, ROLL_LIMIT_DEG = 20 }   # optional: PARAMs set at start,
                                       # firmware names, checked against the personality's
                                       # table (sitl.params) as a PARAM_SET would be
 

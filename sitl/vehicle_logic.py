@@ -430,8 +430,8 @@ class VehicleControl:
             self._altitude_mode(now_s, x, y, z)
             return None
         if self.firmware == ARDUPILOT:
-            att = pilot.attitude_from_sticks(x, y, z, p("LIM_ROLL_CD") / 100.0,
-                                             p("LIM_PITCH_MAX") / 100.0, p("LIM_PITCH_MIN") / 100.0)
+            att = pilot.attitude_from_sticks(x, y, z, p("ROLL_LIMIT_DEG"),
+                                             p("PTCH_LIM_MAX_DEG"), p("PTCH_LIM_MIN_DEG"))
         else:
             att = pilot.attitude_from_sticks(x, y, z, p("FW_R_LIM"), p("FW_P_LIM_MAX"),
                                              p("FW_P_LIM_MIN"))

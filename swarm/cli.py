@@ -94,6 +94,10 @@ def _parser() -> argparse.ArgumentParser:
                        help="fly only these vehicles here (default: all of the scenario)")
     hosts.add_argument("--zenoh-connect", metavar="ENDPOINT",
                        help="the swarm's router (formation-swarm router), e.g. tcp/10.0.0.1:7447")
+    hosts.add_argument("--zenoh-config", metavar="FILE",
+                       help="with --zenoh-connect: a Zenoh config file (TLS certificates, "
+                            "user/password) for the launcher's session and every companion's "
+                            "(configs/zenoh/aircraft.json5, docs/security.md)")
     hosts.add_argument("--start-utc", metavar="T",
                        help="the start instant every host is given: UTC as seconds since "
                             "1970 or ISO 8601 (2026-06-01T12:00:00Z)")
@@ -102,6 +106,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="e.g. tcp/10.0.0.1:7447 (repeatable)")
     rtr.add_argument("--lease", type=float, default=None, metavar="S",
                      help="Zenoh transport lease, s (default the companions' 1 s)")
+    rtr.add_argument("--zenoh-config", metavar="FILE",
+                     help="a Zenoh config file under --listen: TLS certificates, user/password "
+                          "(configs/zenoh/ground_router.json5, docs/security.md)")
     rtr.add_argument("--rx-workers", type=int, default=None, metavar="N",
                      help="Zenoh receive threads: routing goes on while up to N - 1 "
                           "sessions behind one link go silent at once (default 32)")
@@ -119,6 +126,9 @@ def _parser() -> argparse.ArgumentParser:
     wat.add_argument("--swarm", metavar="ID", help="swarm id (default: the scenario's)")
     wat.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
                      required=True, help="where the swarm's bus is, e.g. tcp/10.0.0.1:7447")
+    wat.add_argument("--zenoh-config", metavar="FILE",
+                     help="a Zenoh config file under --zenoh-connect: TLS certificates, "
+                          "user/password (as the companions')")
     wat.add_argument("--bus-key", metavar="FILE",
                      help="the swarm key: check the states' signatures (without it every "
                           "signed state is drawn as unverified)")
@@ -232,7 +242,8 @@ def cmd_run(args) -> int:
                 from swarm.watch import LiveWatch
                 page = LiveWatch(sc, sc.companion.swarm_id, keys.bus_key, args.watch_listen,
                                  args.watch_port, sc.companion.settings.liveliness_lease_s)
-                on_bus = lambda ep, utc0: page.attach([ep], utc0)   # noqa: E731
+                zcfg = hosting.zenoh_config if hosting is not None else None
+                on_bus = lambda ep, utc0: page.attach([ep], utc0, zcfg)   # noqa: E731
                 print(f"watch: {page.server.url}", flush=True)
             painter.start()
             pace = run_distributed(sc, out, args.duration, speedup, show=show, keys=keys,
@@ -294,7 +305,8 @@ def _hosting(args, sc):
     a bus of their own). Every flag it needs is checked before anything starts."""
     from swarm.distributed import Hosting
     given = [f for f, v in (("--only", args.only), ("--zenoh-connect", args.zenoh_connect),
-                            ("--start-utc", args.start_utc)) if v is not None]
+                            ("--start-utc", args.start_utc),
+                            ("--zenoh-config", args.zenoh_config)) if v is not None]
     if not given:
         return None
     if args.lockstep:
@@ -319,7 +331,20 @@ def _hosting(args, sc):
         raise ConfigError(f"{given[0]}: the hosts of one run must share a swarm key: expected "
                           "--bus-key FILE (the same file on every host), a scenario "
                           "[security] key_file, or --insecure")
-    return Hosting(sysids, args.zenoh_connect, start)
+    return Hosting(sysids, args.zenoh_connect, start,
+                   zenoh_config_file(args.zenoh_config, "--zenoh-config"))
+
+
+def zenoh_config_file(path: str | None, flag: str) -> str | None:
+    """A Zenoh config file checked now (one line naming it, before anything starts),
+    as an absolute path: the companions it is handed to may run elsewhere than here."""
+    if path is None:
+        return None
+    from companion.bus_node import ZenohOptions, zenoh_config
+    if not Path(path).is_file():
+        raise ConfigError(f"{flag} {path}: no such file (expected a Zenoh JSON5 config)")
+    zenoh_config(ZenohOptions(config_file=path), 1.0)     # a ConfigError naming the file
+    return str(Path(path).resolve())
 
 
 def parse_utc(text: str, flag: str) -> float:
@@ -408,7 +433,8 @@ def cmd_watch(args) -> int:
     use_zenoh_runtime(zenoh_runtime(1))
     w = LiveWatch(sc, swarm, key, args.listen, args.port, lease)
     try:
-        w.attach(args.zenoh_connect)
+        w.attach(args.zenoh_connect, config_file=zenoh_config_file(args.zenoh_config,
+                                                                   "--zenoh-config"))
     except Exception:
         w.close()
         raise
@@ -435,7 +461,8 @@ def cmd_router(args) -> int:
     stop = stop_on_signals()
     serve(args.listen, DEFAULT_LEASE_S if args.lease is None else args.lease, stop,
           lambda line: print(f"formation-swarm router: {line}", flush=True),
-          DEFAULT_RX_WORKERS if args.rx_workers is None else args.rx_workers)
+          DEFAULT_RX_WORKERS if args.rx_workers is None else args.rx_workers,
+          zenoh_config_file(args.zenoh_config, "--zenoh-config"))
     return 0
 
 

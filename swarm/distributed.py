@@ -185,6 +185,8 @@ class Hosting:
     router: str             # the swarm's Zenoh router, e.g. tcp/10.0.0.1:7447
     start_utc_s: float      # the shared start instant: simulated UTC of t = 0, and the
                             # wall-clock instant every host's SITL starts stepping
+    zenoh_config: str | None = None   # a Zenoh config file (TLS, user/password) for every
+                                      # session of this host: the companions' and its own
 
 
 @dataclass(frozen=True)
@@ -194,11 +196,13 @@ class Ports:
     zenoh: int              # one host: the run's router listens here
     router: str | None = None   # every session a client of this router (run_distributed
                                 # sets it: the swarm's, or tcp/127.0.0.1:zenoh)
+    zenoh_config: str | None = None   # several hosts: Hosting.zenoh_config
 
     def bus_options(self) -> ZenohOptions:
         """The launcher's own Zenoh session, on the bus as the companions are."""
         assert self.router is not None
-        return ZenohOptions(connect=[self.router], multicast=False, mode="client")
+        return ZenohOptions(config_file=self.zenoh_config, connect=[self.router],
+                            multicast=False, mode="client")
 
     @classmethod
     def free(cls, n_vehicles: int) -> "Ports":
@@ -247,6 +251,8 @@ def companion_cmd(scenario: Scenario, sysid: int, ports: Ports,
     # A client talks to its router only: one link whatever the swarm's size, and no
     # session tries the other hosts' addresses (a peer would, from gossip).
     assert ports.router is not None
+    if ports.zenoh_config is not None:
+        cmd += ["--zenoh-config", ports.zenoh_config]
     return cmd + ["--zenoh-connect", ports.router, "--zenoh-mode", "client"]
 
 
@@ -488,7 +494,7 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
     ports = ports or Ports.free(max(scenario.sysids))
     router = None
     if hosting is not None:
-        ports = replace(ports, router=hosting.router)
+        ports = replace(ports, router=hosting.router, zenoh_config=hosting.zenoh_config)
     else:
         router = Router([_endpoint(ports.zenoh)], scenario.companion.settings.liveliness_lease_s)
         ports = replace(ports, router=_endpoint(ports.zenoh))

@@ -37,23 +37,28 @@ DEFAULT_RX_WORKERS = 32       # hosts of up to 31 sessions each (idle threads co
                               # measurable: router CPU the same with 2 and 64, docs/references.md)
 
 
-def router_config(listen: list[str], lease_s: float) -> zenoh.Config:
-    """Router mode on ``listen``, multicast scouting off: only endpoints given meet."""
+def router_config(listen: list[str], lease_s: float,
+                  config_file: str | None = None) -> zenoh.Config:
+    """Router mode on ``listen``, multicast scouting off: only endpoints given meet.
+    ``config_file``: a Zenoh config under those (TLS certificates, user/password), as
+    the companions' --zenoh-config (configs/zenoh/ground_router.json5)."""
     if not listen:
         raise ConfigError("--listen: expected one or more endpoints, e.g. tcp/10.0.0.1:7447")
     if not 0.1 <= lease_s <= 60.0:
         raise ConfigError(f"--lease {lease_s}: expected 0.1..60 s")
-    return zenoh_config(ZenohOptions(listen=list(listen), multicast=False, mode="router"), lease_s)
+    return zenoh_config(ZenohOptions(config_file=config_file, listen=list(listen),
+                                     multicast=False, mode="router"), lease_s)
 
 
 class Router:
     """An open router session; ``close()`` on every path."""
 
-    def __init__(self, listen: list[str], lease_s: float = DEFAULT_LEASE_S):
+    def __init__(self, listen: list[str], lease_s: float = DEFAULT_LEASE_S,
+                 config_file: str | None = None):
         # A process's first session fixes its runtimes: serve() sizes the rx pool of a
         # router between hosts; a launcher's router on loopback, where no link goes
         # silent, runs with whatever its process has.
-        cfg = router_config(listen, lease_s)
+        cfg = router_config(listen, lease_s, config_file)
         try:
             self.session = zenoh.open(cfg)
         except Exception as e:  # noqa: BLE001 - zenoh raises ZError, e.g. an address not here
@@ -69,13 +74,13 @@ class Router:
 
 
 def serve(listen: list[str], lease_s: float, stop: threading.Event | StopEvent, show,
-          rx_workers: int = DEFAULT_RX_WORKERS) -> None:
+          rx_workers: int = DEFAULT_RX_WORKERS, config_file: str | None = None) -> None:
     """Route until ``stop`` is set (SIGINT, SIGTERM, the parent's death). Opens the
     process's first Zenoh session: its runtimes are chosen here (module doc)."""
     if not 2 <= rx_workers <= 1024:
         raise ConfigError(f"--rx-workers {rx_workers}: expected 2..1024")
     runtime = use_zenoh_runtime(zenoh_runtime(rx_workers, one_worker=False))
-    router = Router(listen, lease_s)
+    router = Router(listen, lease_s, config_file)
     try:
         show(f"router {router.zid} listening on {', '.join(listen)} (lease {lease_s:g} s, "
              f"ZENOH_RUNTIME={runtime})")

@@ -400,11 +400,15 @@ class BusView:
             return {s: Seen(**v.__dict__) for s, v in self.seen.items()}
 
     # The session.
-    def open(self, connect: list[str], lease_s: float = 1.0) -> "BusView":
+    def open(self, connect: list[str], lease_s: float = 1.0,
+             config_file: str | None = None) -> "BusView":
+        """A client of ``connect``; ``config_file``: a Zenoh config (TLS, user/password)
+        under the endpoints, as a companion's --zenoh-config."""
         import zenoh
 
         from companion.bus_node import ZenohOptions, zenoh_config
-        opts = ZenohOptions(connect=list(connect), multicast=False, mode="client")
+        opts = ZenohOptions(config_file=config_file, connect=list(connect), multicast=False,
+                            mode="client")
         try:
             self._session = zenoh.open(zenoh_config(opts, lease_s))
         except zenoh.ZError as e:
@@ -457,9 +461,10 @@ class LiveWatch:
         self.utc_start_s: float | None = None
         self.ticker: Ticker | None = None
 
-    def attach(self, connect: list[str], utc_start_s: float | None = None) -> None:
+    def attach(self, connect: list[str], utc_start_s: float | None = None,
+               config_file: str | None = None) -> None:
         self.utc_start_s = utc_start_s
-        self.view.open(connect, self.lease_s)
+        self.view.open(connect, self.lease_s, config_file)
         self.ticker = Ticker(self.step)
 
     def step(self) -> None:

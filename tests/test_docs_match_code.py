@@ -15,7 +15,6 @@ from collections import defaultdict
 from pathlib import Path
 
 import pytest
-
 from repo_support import REPO
 
 DOCS = REPO / "docs"

@@ -34,7 +34,7 @@ CONFIGS = REPO / "configs"
 def _scenario(tmp_path, params_line, firmware="ardupilot"):
     text = (CONFIGS / "paper_v5_mission.toml").read_text()
     text = text.replace('firmware = "ardupilot"', f'firmware = "{firmware}"')
-    text = text.replace("params = { LIM_ROLL_CD = 2000, WP_LOITER_RAD = 150 }", params_line)
+    text = text.replace("params = { ROLL_LIMIT_DEG = 20, WP_LOITER_RAD = 150 }", params_line)
     text = text.replace('mission_file = "missions/paper_v5_survey.plan"',
                         f'mission_file = "{CONFIGS / "missions" / "paper_v5_survey.plan"}"')
     p = tmp_path / "s.toml"
@@ -45,8 +45,12 @@ def _scenario(tmp_path, params_line, firmware="ardupilot"):
 @pytest.mark.parametrize("line, firmware, words", [
     ("params = { FOO_BAR = 1 }", "ardupilot", ["vehicles[0].params.FOO_BAR = 1",
                                               "unknown parameter 'FOO_BAR'", "WP_LOITER_RAD"]),
-    ("params = { LIM_ROLL_CD = 10000 }", "ardupilot", ["params.LIM_ROLL_CD = 10000",
-                                                       "expected 0..9000"]),
+    ("params = { ROLL_LIMIT_DEG = 100 }", "ardupilot", ["params.ROLL_LIMIT_DEG = 100",
+                                                        "expected 0..90"]),
+    # ArduPlane 4.5 renamed LIM_ROLL_CD (centidegrees) ROLL_LIMIT_DEG (degrees) and
+    # refuses the old name over MAVLink; the refusal says the new one.
+    ("params = { LIM_ROLL_CD = 2000 }", "ardupilot", ["params.LIM_ROLL_CD = 2000",
+                                                      "renamed ROLL_LIMIT_DEG in ArduPlane 4.5"]),
     # PX4 names its loiter radius NAV_LOITER_RAD: ArduPlane's name is unknown there.
     ("params = { WP_LOITER_RAD = 150 }", "px4", ["params.WP_LOITER_RAD", "unknown parameter"]),
     ('params = { WP_LOITER_RAD = "big" }', "ardupilot", ["params.WP_LOITER_RAD = 'big'",
@@ -61,13 +65,13 @@ def test_params_refused_at_load(tmp_path, line, firmware, words):
 
 
 def test_lockstep_sets_params_and_flies_the_mission_from_t0(tmp_path):
-    sc = scenario_mod.load(_scenario(tmp_path, "params = { LIM_ROLL_CD = 2000, "
+    sc = scenario_mod.load(_scenario(tmp_path, "params = { ROLL_LIMIT_DEG = 20, "
                                                "WP_LOITER_RAD = 150 }"))
     run = _Lockstep(sc, tmp_path / "run", None)
     try:
         leader = run.vehicles[0]
         assert leader.params.value("WP_LOITER_RAD") == 150.0
-        assert leader.params.value("LIM_ROLL_CD") == 2000.0
+        assert leader.params.value("ROLL_LIMIT_DEG") == 20.0
         # In AUTO before the first tick, with the file's 7 items after ArduPlane's home.
         assert leader.custom_mode == ARDUPLANE_MODE_AUTO
         stored = leader.mission.mission
@@ -109,7 +113,7 @@ def _free_udp() -> int:
 def test_formation_sitl_sets_params_before_it_streams(tmp_path):
     """Over formation-sitl's GCS link (real UDP): the scenario's PARAMs are the ones it
     reports from its first answer on."""
-    path = _scenario(tmp_path, "params = { LIM_ROLL_CD = 2000, WP_LOITER_RAD = 150 }")
+    path = _scenario(tmp_path, "params = { ROLL_LIMIT_DEG = 20, WP_LOITER_RAD = 150 }")
     gcs = _free_udp()
     link = MissionLink(gcs)
     p = subprocess.Popen([sys.executable, "-m", "sitl.cli", "--scenario", str(path),
@@ -121,14 +125,14 @@ def test_formation_sitl_sets_params_before_it_streams(tmp_path):
         got = {}
         deadline = time.monotonic() + 10.0
         while len(got) < 2 and time.monotonic() < deadline:
-            for name in ("WP_LOITER_RAD", "LIM_ROLL_CD"):
+            for name in ("WP_LOITER_RAD", "ROLL_LIMIT_DEG"):
                 if name not in got:
                     link.send(1, [mav.MAVLink_param_request_read_message(1, 1, name.encode(), -1)])
             link._wait(0.1)
             for m in link._read():
                 if m.get_type() == "PARAM_VALUE" and m.get_srcSystem() == 1:
                     got[m.param_id] = m.param_value
-        assert got == {"WP_LOITER_RAD": 150.0, "LIM_ROLL_CD": 2000.0}
+        assert got == {"WP_LOITER_RAD": 150.0, "ROLL_LIMIT_DEG": 20.0}
     finally:
         p.terminate()
         p.wait(10)

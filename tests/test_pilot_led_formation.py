@@ -49,7 +49,7 @@ def _wrap_deg(a: float) -> float:
 
 class Pilot:
     """B1's pilot on the ground-station port: FBWA, then the sticks (FBWA's roll is the
-    stick times LIM_ROLL_CD, 20 deg here; the pitch stick's forward is nose down)."""
+    stick times ROLL_LIMIT_DEG, 20 deg here; the pitch stick's forward is nose down)."""
 
     def __init__(self, port: int):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

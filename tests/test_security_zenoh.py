@@ -122,3 +122,81 @@ def test_mutual_tls_between_two_peers_and_strangers_refused(tmp_path, monkeypatc
         _refused(plain)
     ep2 = f"tls/127.0.0.1:{free_port()}"
     _delivers(_config(MTLS, listen=[ep2]), _config(MTLS, connect=[ep2]))
+
+
+AIRCRAFT = REPO / "configs" / "zenoh" / "aircraft.json5"
+GROUND_ROUTER = REPO / "configs" / "zenoh" / "ground_router.json5"
+
+
+def _deployed(src, d, endpoint: str | None = None):
+    """A copy of a deployment example with its /etc/formation/ files in ``d`` (one node
+    certificate serves the router and the aircraft here) and, for an aircraft, the
+    router's endpoint."""
+    text = (src.read_text().replace("/etc/formation/router_", "/etc/formation/node_")
+            .replace("/etc/formation/", f"{d}/"))
+    if endpoint is not None:
+        text = text.replace("tls/192.168.10.1:7447", endpoint)
+    out = d / src.name
+    out.write_text(text)
+    return out
+
+
+def _line(log, word: bytes, proc, what: str) -> None:
+    wait_for(lambda: proc.poll() is not None or word in log.read_bytes(), 30.0, what)
+    assert proc.poll() is None, log.read_text()
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command")
+@pytest.mark.timeout(60)
+def test_router_and_watch_take_the_deployment_zenoh_configs_over_tls(tmp_path):
+    """formation-swarm router --zenoh-config ground_router.json5 on a TLS endpoint; two
+    sessions built from aircraft.json5 as a companion builds them meet through it; one
+    without the swarm's certificate is refused; formation-swarm watch --zenoh-config
+    joins, and without it cannot."""
+    import sys
+    _make_ca_and_node(tmp_path)
+    ep = f"tls/127.0.0.1:{free_port()}"
+    router_cfg = _deployed(GROUND_ROUTER, tmp_path)
+    aircraft = _deployed(AIRCRAFT, tmp_path, ep)
+    log = tmp_path / "router.log"
+    procs = []
+    try:
+        with log.open("wb") as out:
+            procs.append(subprocess.Popen([sys.executable, "-m", "swarm.cli", "router", "--listen",
+                                           ep, "--zenoh-config", str(router_cfg)],
+                                          stdout=out, stderr=subprocess.STDOUT, cwd=REPO))
+        _line(log, b"listening on", procs[0], "the TLS router")
+        _delivers(_config(aircraft), _config(aircraft))            # through the router
+        no_cert = zenoh.Config()
+        no_cert.insert_json5("mode", '"client"')
+        no_cert.insert_json5("connect/endpoints", json.dumps([ep]))
+        no_cert.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(tmp_path / "ca.pem")))
+        _refused(no_cert)
+        watch = [sys.executable, "-m", "swarm.cli", "watch", "--swarm", swarm_id(),
+                 "--zenoh-connect", ep, "--port", "0"]
+        wlog = tmp_path / "watch.log"
+        with wlog.open("wb") as out:
+            procs.append(subprocess.Popen(watch + ["--zenoh-config", str(aircraft)], stdout=out,
+                                          stderr=subprocess.STDOUT, cwd=REPO))
+        _line(wlog, b"watch: http://", procs[1], "the watcher on the TLS bus")
+        plain = subprocess.run(watch, capture_output=True, text=True, timeout=30, cwd=REPO)
+        assert plain.returncode == 1 and "cannot join the bus" in plain.stderr, plain.stderr
+    finally:
+        for p in procs:
+            p.terminate()
+            p.wait(10)
+    assert procs[0].returncode == 0, log.read_text()       # SIGTERM ends the router cleanly
+
+
+def test_a_zenoh_config_is_for_a_run_over_several_hosts_and_must_be_a_zenoh_file(tmp_path, capsys):
+    from swarm.cli import main
+    scenario = str(REPO / "configs" / "paper_v5.toml")
+    assert main(["run", scenario, "--zenoh-config", str(AIRCRAFT), "--out", str(tmp_path / "a")]) == 2
+    assert "--zenoh-config: a run over several hosts needs --zenoh-connect" in capsys.readouterr().err
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: ")
+    assert main(["router", "--listen", "tcp/127.0.0.1:0", "--zenoh-config", str(bad)]) == 2
+    assert f"--zenoh-config {bad}" in capsys.readouterr().err
+    assert main(["router", "--listen", "tcp/127.0.0.1:0", "--zenoh-config",
+                 str(tmp_path / "none.json5")]) == 2
+    assert "no such file" in capsys.readouterr().err

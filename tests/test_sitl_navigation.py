@@ -228,9 +228,10 @@ def test_amsl_and_relative_frames_and_the_rtl_altitude_parameter(flight):
     assert float(f.fleet.altitude_m[0]) == pytest.approx(130.0, abs=3.0)
     f.run(200.0, until=lambda fl: 2 in fl.reached)
     assert float(f.fleet.altitude_m[0]) == pytest.approx(80.0, abs=3.0)
-    # ALT_HOLD_RTL (cm above home), set as PARAM_SET sets it: RTL climbs to 120 m.
-    assert f.vc.params.set("ALT_HOLD_RTL", 12000.0) is None
-    assert f.vc.params.set("ALT_HOLD_RTL", -5.0) is not None        # below -1: refused
+    # RTL_ALTITUDE (m above home; ALT_HOLD_RTL in cm before ArduPlane 4.5), set as
+    # PARAM_SET sets it: RTL climbs to 120 m.
+    assert f.vc.params.set("RTL_ALTITUDE", 120.0) is None
+    assert f.vc.params.set("RTL_ALTITUDE", -5.0) is not None        # below -1: refused
     f.vc.start_rtl()
     f.run(120.0)
     assert float(f.fleet.altitude_m[0]) == pytest.approx(120.0, abs=2.0)

@@ -60,7 +60,7 @@ def test_a_pilot_flies_two_60_degree_turns_then_the_rc_failsafe(vehicles, firmwa
     pilot.fly(0, lambda p, m: True)                       # the stream runs first (PX4's rule)
     mode = (1, 5) if ardu else (1, 7)                      # FBWA / Stabilized
     assert comp.command(mav.MAV_CMD_DO_SET_MODE, *mode, target=T).result == mav.MAV_RESULT_ACCEPTED
-    limit = 45.0 if ardu else 50.0                         # LIM_ROLL_CD / FW_R_LIM
+    limit = 45.0 if ardu else 50.0                         # ROLL_LIMIT_DEG / FW_R_LIM
     # Right stick at 60 %: bank 0.6 x the limit, held until 60 deg of heading change.
     # (The bank is read once the turn is well on: the roll-in's overshoot has died out.)
     m = pilot.fly(600, lambda p, m: p.heading >= 60.0)
