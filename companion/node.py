@@ -22,8 +22,9 @@ left in the mode they chose until the link is re-made (``released``). A vehicle 
 timed out on setpoints lost one way only is taken for that choice too: the safe side.
 
 ArduPilot (HEARTBEAT.autopilot 3): the same, with GUIDED (custom_mode 15) for OFFBOARD.
-ArduPlane stays in GUIDED when our attitudes stop (it levels off after GUIDED_TIMEOUT), so
-a vehicle that leaves GUIDED was always switched by someone else: released, gap or not.
+ArduPlane stays in GUIDED when our attitudes stop (after GUIDED_TIMEOUT it navigates its
+GUIDED loiter again), so a vehicle that leaves GUIDED was always switched by someone
+else: released, gap or not.
 
 Output (companion.attitude): ``acceleration`` sends SET_POSITION_TARGET_LOCAL_NED,
 ``attitude`` SET_ATTITUDE_TARGET; ``auto`` asks for AUTOPILOT_VERSION at link-up and

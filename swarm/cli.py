@@ -2,34 +2,38 @@
 
     formation-swarm run SCENARIO [--lockstep] [--speedup X] [--duration S] [--out DIR]
                                  [--insecure | --bus-key FILE] [--quiet]
-                                 [--only K,K... --zenoh-connect EP --start-utc T]
+                                 [--only K,K... --zenoh-connect EP --start-utc T
+                                  [--zenoh-config FILE]]
                                  [--watch [--watch-port P] [--watch-listen ADDR]]
-    formation-swarm watch [SCENARIO] [--swarm ID] --zenoh-connect EP [--bus-key FILE]
-                          [--port P] [--listen ADDR]
+    formation-swarm watch [SCENARIO] [--swarm ID] --zenoh-connect EP [--zenoh-config FILE]
+                          [--bus-key FILE] [--port P] [--listen ADDR]
     formation-swarm view RUN_DIR [--port P] [--listen ADDR] [--speed X]
-    formation-swarm router --listen EP [--listen EP]... [--lease S] [--rx-workers N]
+    formation-swarm router --listen EP [--listen EP]... [--zenoh-config FILE] [--lease S]
+                           [--rx-workers N]
     formation-swarm report DIR [DIR... --out MERGED] [--mcap]
     formation-swarm scenarios
     formation-swarm init DIR [--force]
     formation-swarm new NAME --shape v|echelon|line --vehicles N --spacing M [--mode front|leader]
 
 `run` flies every vehicle of the scenario: by default as real processes (one
-formation-sitl for all vehicles, one formation-companion per vehicle, on UDP and a Zenoh
-bus in peer mode: nothing else to install or start); with --lockstep in this one
+formation-sitl for all vehicles, one formation-companion per vehicle, on loopback UDP
+and a Zenoh bus through a router the launcher opens on a free loopback port, every
+companion its client: nothing else to install or start); with --lockstep in this one
 process, deterministic and as fast as the machine allows. Either way it writes one
 .tlog per vehicle, the paper's figures and metrics.json into the run folder, prints the
 acceptance verdict and exits 0 only if every criterion of the scenario holds (1
 otherwise, 2 for a bad config or option). SCENARIO is a TOML file, or the name of a
 scenario bundled with the package (`scenarios` lists them, `init` copies them all out
 for editing). A distributed run's bus is signed: with the scenario's [security]
-key_file, or else with a fresh key written into the run folder (swarm.security);
---insecure leaves it unsigned, and says so.
+key_file, or else with a fresh key written into the run folder as swarm.key (mode
+0600); --insecure leaves it unsigned, and says so.
 
 Several hosts: a `router` runs where every host reaches it; each host runs
 `run SCENARIO --only ITS,SYSIDS --zenoh-connect tcp/ROUTER:PORT --start-utc T --bus-key
 FILE` with the same scenario, start instant T (UTC, seconds since 1970 or ISO 8601, far
-enough ahead for every host to be ready) and key file; `report HOSTDIR... --out MERGED`
-judges the whole swarm from the hosts' folders.
+enough ahead for every host to be ready) and key file, and `--zenoh-config FILE` for
+TLS or a password between the hosts and the router (`router --zenoh-config`);
+`report HOSTDIR... --out MERGED` judges the whole swarm from the hosts' folders.
 
 Watching (docs/watch.md): `watch` serves a page on http://127.0.0.1:PORT/ that draws a
 swarm live from its bus (read only: the summary, status and liveliness keys); `run

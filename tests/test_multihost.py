@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -30,9 +31,10 @@ import time
 import numpy as np
 import pytest
 from companion_support import wait_for
-from netns_support import read_liveliness
+from netns_support import ROUTER_PORT, read_liveliness
 from repo_support import REPO
 from tlog_support import read_placed
+from tls_support import deployed, make_ca_and_node
 
 from swarm.cli import main
 
@@ -252,3 +254,71 @@ def test_merging_refuses_folders_of_different_runs(tmp_path, capsys):
     assert "vehicle 2 flown by" in capsys.readouterr().err
     assert main(["report", a, c]) == 2
     assert "--out" in capsys.readouterr().err
+
+
+TLS_SPLIT = {1: [1, 2, 3], 2: [4, 5]}   # host -> its vehicles: B4 -> B2 and B5 -> B3 cross
+TLS_DURATION_S = 30.0
+TLS_FROM_S = 25.0                        # the V closes within 20 s (README's figure)
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command")
+def test_paper_v_over_two_hosts_with_tls_between_router_and_companions(three_hosts, tmp_path):
+    """The deployment's own Zenoh configs (configs/zenoh/ground_router.json5 on the
+    router, aircraft.json5 on every host: `run --zenoh-config`, handed to each companion
+    and the launcher's own session) over mutual TLS; the followers whose leaders fly on
+    the other host close into the V. Short: 30 s at x1, judged from 25 s against the
+    paper's spacing with a metre's margin (the paper's 0.5 m is for 40 s on)."""
+    ns = three_hosts
+    hosts = ns.hosts[:2]
+    make_ca_and_node(tmp_path, ips=tuple(h.router_addr for h in hosts))
+    port = ROUTER_PORT + 1                # the other test's router may still hold 7447
+    endpoints = {h.k: f"tls/{h.router_addr}:{port}" for h in hosts}
+    router_cfg = deployed(REPO / "configs" / "zenoh" / "ground_router.json5", tmp_path)
+    aircraft = deployed(REPO / "configs" / "zenoh" / "aircraft.json5", tmp_path)
+    swarm_id = f"mt{os.getpid()}"
+    config = tmp_path / "paper_v5_tls.toml"
+    config.write_text(CONFIG.read_text().replace('id = "paper_v5"', f'id = "{swarm_id}"'))
+    key = tmp_path / "swarm.key"
+    key.write_bytes(os.urandom(32))
+    key.chmod(0o600)
+
+    router_log = tmp_path / "router.log"
+    listen = [a for ep in endpoints.values() for a in ("--listen", ep)]
+    router = ns.python(ns.router_ns, ["-m", "swarm.cli", "router", *listen,
+                                      "--zenoh-config", str(router_cfg)], router_log)
+    wait_for(lambda: router.poll() is not None or b"listening on" in router_log.read_bytes(),
+             30.0, "the TLS router")
+    assert router.poll() is None, router_log.read_text()
+    warm = subprocess.run([sys.executable, "-m", "sitl.cli", "--scenario", str(config),
+                           "--only", "1", "--duration", "0.05", "--quiet"],
+                          capture_output=True, text=True, timeout=180, cwd=REPO)
+    assert warm.returncode == 0, warm.stderr      # numba's kernels cached (the test above)
+    start = round(time.time() + AHEAD_S, 3)
+    dirs, launchers = {}, []
+    for host in hosts:
+        dirs[host.k] = tmp_path / f"host{host.k}"
+        launchers.append(ns.python(host.ns, [
+            "-m", "swarm.cli", "run", str(config), "--only", ",".join(map(str, TLS_SPLIT[host.k])),
+            "--zenoh-connect", endpoints[host.k], "--zenoh-config", str(aircraft),
+            "--start-utc", f"{start:.3f}", "--bus-key", str(key), "--speedup", "1",
+            "--duration", str(TLS_DURATION_S), "--out", str(dirs[host.k])],
+            tmp_path / f"host{host.k}.log"))
+    for host, p in zip(hosts, launchers):
+        p.wait(timeout=AHEAD_S + TLS_DURATION_S + 90.0)
+        log = (tmp_path / f"host{host.k}.log").read_text()
+        assert p.returncode in (0, 1), f"host {host.k}:\n{log}"   # 1: its 40 s window is past the end
+        assert (dirs[host.k] / "metrics.json").is_file(), log
+
+    t = np.arange(TLS_FROM_S, TLS_DURATION_S - 0.2, 1.0 / GRID_HZ)
+    pos, vel = {}, {}
+    for host, sysids in TLS_SPLIT.items():
+        for s in sysids:
+            placed = read_placed(dirs[host] / f"vehicle_{s}.tlog", s)
+            ts = placed.utc_ms / 1000.0 - start
+            pos[s] = np.column_stack([np.interp(t, ts, placed.pos_ned_m[:, k]) for k in range(3)])
+            vel[s] = np.column_stack([np.interp(t, ts, placed.vel_ned_mps[:, k]) for k in range(3)])
+    for f, lead in LEADER.items():
+        e_d, e_az, e_el, _ = _errors(pos, vel, f, lead, D_E_M, AZ_CMD_DEG[f])
+        assert e_d.max() <= 1.0 and e_az.max() <= 5.0 and e_el.max() <= 5.0, (
+            f"B{f} behind B{lead}: |d - d_e| {e_d.max():.2f} m, Az {e_az.max():.2f} deg, "
+            f"El {e_el.max():.2f} deg")

@@ -13,6 +13,7 @@ import subprocess
 import pytest
 import zenoh
 from companion_support import REPO, free_port, swarm_id, wait_for
+from tls_support import deployed, make_ca_and_node
 
 from companion.bus_node import ZenohOptions, zenoh_config
 
@@ -76,30 +77,11 @@ def test_user_password_between_two_peers_and_wrong_password_refused(tmp_path, mo
     _delivers(_config(USRPWD, listen=[ep2]), _config(USRPWD, connect=[ep2]))
 
 
-def _openssl(*args, cwd) -> None:
-    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True, timeout=30)
-
-
-def _make_ca_and_node(d, prefix: str = "") -> None:
-    """A CA and one node certificate it signs (for 127.0.0.1), as docs/security.md shows."""
-    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
-    _openssl("req", "-x509", *ec, "-keyout", f"{prefix}ca_key.pem", "-out", f"{prefix}ca.pem",
-             "-days", "1", "-subj", "/CN=swarm-ca", cwd=d)
-    _openssl("req", *ec, "-keyout", f"{prefix}node_key.pem", "-out", f"{prefix}node.csr",
-             "-subj", "/CN=swarm-node", cwd=d)
-    (d / "ext.cnf").write_text("subjectAltName=IP:127.0.0.1,DNS:localhost\n"
-                               "basicConstraints=CA:FALSE\n"
-                               "extendedKeyUsage=serverAuth,clientAuth\n")
-    _openssl("x509", "-req", "-in", f"{prefix}node.csr", "-CA", f"{prefix}ca.pem", "-CAkey",
-             f"{prefix}ca_key.pem", "-CAcreateserial", "-out", f"{prefix}node_cert.pem",
-             "-days", "1", "-extfile", "ext.cnf", cwd=d)
-
-
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command")
 def test_mutual_tls_between_two_peers_and_strangers_refused(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)                  # the example's relative certificate paths
-    _make_ca_and_node(tmp_path)
-    _make_ca_and_node(tmp_path, prefix="rogue_")            # another CA, another node
+    make_ca_and_node(tmp_path)
+    make_ca_and_node(tmp_path, prefix="rogue_")            # another CA, another node
     ep = f"tls/127.0.0.1:{free_port()}"
     listen_cfg = _config(MTLS, listen=[ep])
     with zenoh.open(listen_cfg) as listener:
@@ -128,19 +110,6 @@ AIRCRAFT = REPO / "configs" / "zenoh" / "aircraft.json5"
 GROUND_ROUTER = REPO / "configs" / "zenoh" / "ground_router.json5"
 
 
-def _deployed(src, d, endpoint: str | None = None):
-    """A copy of a deployment example with its /etc/formation/ files in ``d`` (one node
-    certificate serves the router and the aircraft here) and, for an aircraft, the
-    router's endpoint."""
-    text = (src.read_text().replace("/etc/formation/router_", "/etc/formation/node_")
-            .replace("/etc/formation/", f"{d}/"))
-    if endpoint is not None:
-        text = text.replace("tls/192.168.10.1:7447", endpoint)
-    out = d / src.name
-    out.write_text(text)
-    return out
-
-
 def _line(log, word: bytes, proc, what: str) -> None:
     wait_for(lambda: proc.poll() is not None or word in log.read_bytes(), 30.0, what)
     assert proc.poll() is None, log.read_text()
@@ -154,10 +123,10 @@ def test_router_and_watch_take_the_deployment_zenoh_configs_over_tls(tmp_path):
     without the swarm's certificate is refused; formation-swarm watch --zenoh-config
     joins, and without it cannot."""
     import sys
-    _make_ca_and_node(tmp_path)
+    make_ca_and_node(tmp_path)
     ep = f"tls/127.0.0.1:{free_port()}"
-    router_cfg = _deployed(GROUND_ROUTER, tmp_path)
-    aircraft = _deployed(AIRCRAFT, tmp_path, ep)
+    router_cfg = deployed(GROUND_ROUTER, tmp_path)
+    aircraft = deployed(AIRCRAFT, tmp_path, ep)
     log = tmp_path / "router.log"
     procs = []
     try:
