@@ -154,7 +154,7 @@ ROWS = [
     Row("lockstep", "lockstep `paper_v5`, 60 s simulated, logs, figures and metrics",
         "the paper's V flown and judged in seconds, the same bytes every time",
         f"`{PY} -m bench.swarm_runs --skip-distributed`", lockstep),
-    Row("distributed", "distributed `paper_v5` at ×4 (the README's first command)",
+    Row("distributed", "distributed `paper_v5` at ×4 (the README's first command at twice its speed-up)",
         "how fast the six processes and the Zenoh bus go here; a run that could not keep up "
         "fails and says so (a lower `--speedup`, or `--lockstep`)",
         "`.venv/bin/formation-swarm run configs/paper_v5.toml --speedup 4`", distributed),

@@ -269,7 +269,10 @@ def cmd_run(args) -> int:
               f"logs, figures and metrics.json in {out}/")
         if not args.lockstep:
             print(pace.line())
-    return _verdict(m, out if args.quiet else None)
+    code = _verdict(m, out if args.quiet else None)
+    if not args.lockstep and (advice := pace.advice()) is not None:
+        print(advice)            # the last line: what to do about a machine too busy
+    return code
 
 
 def _frozen(then: Callable[[], object], own_process: bool) -> None:

@@ -100,6 +100,11 @@ PACE_MIN_WALL_S = 1.0      # shorter windows are all start-up noise: not judged
 # the companion's SETPOINT_LIVE_S, so the companions' wall-clock checks were judged
 # against vehicles that late.
 PACE_MAX_LAG_S = 0.1
+# What a run that fell behind suggests in its last line: the largest of these below the
+# one asked that it kept with a fifth to spare (a busy machine's pace varies from run to
+# run by about that: docs/performance.md).
+SPEEDUP_STEPS = (8.0, 4.0, 3.0, 2.0, 1.5, 1.0)
+ADVICE_MARGIN = 0.8
 
 
 @dataclass(frozen=True)
@@ -170,6 +175,26 @@ class Pace:
         ran = min(self.achieved, sitl) if sitl is not None else self.achieved
         return (f"the simulation ran at x{ran:.2f}, below {100 * PACE_MIN_FRACTION:.0f} % "
                 f"of the x{self.requested:g} asked: {advice}")
+
+    def advice(self) -> str | None:
+        """What to do, said as the command's last line when the run fell behind: a
+        --speedup it would have kept, or what to change when even x1 was too much."""
+        if not self.fell_behind:
+            return None
+        sitl = self.sitl_achieved
+        kept = min(self.achieved, sitl) if sitl is not None else self.achieved
+        # Late but not slow: it kept the pace on average by running behind; half of it.
+        target = ADVICE_MARGIN * kept if self.too_slow else self.requested / 2
+        lower = [s for s in SPEEDUP_STEPS if s < self.requested and s <= target]
+        if not lower and self.requested > 1.0 and kept >= PACE_MIN_FRACTION:
+            lower = [1.0]
+        if lower:
+            return (f"this machine could not keep x{self.requested:g} (it kept "
+                    f"x{kept:.2f}): run it again with --speedup {lower[0]:g}, or with "
+                    "--lockstep (one process, no clock to keep)")
+        return (f"this machine could not keep x{self.requested:g} (it kept x{kept:.2f}): "
+                "fly fewer vehicles here, spread them over hosts (docs/several-hosts.md), "
+                "or run with --lockstep (one process, no clock to keep)")
 
     def as_dict(self) -> dict:
         return {"requested": self.requested, "achieved": self.achieved, "sim_s": self.sim_s,

@@ -89,3 +89,19 @@ def test_pace_fails_a_sitl_that_ran_late_though_it_kept_the_rate():
     assert both.too_slow and both.too_late and "x0.80" in both.failure()
     # A SITL too short to judge is judged on neither.
     assert not Pace(1.0, 0.5, 0.5, _sitl(0.5, 0.5, lag_mean_s=0.3)).fell_behind
+
+
+def test_a_run_that_fell_behind_says_what_to_do():
+    # performance.md's README run on a busy machine: x4 asked, x3.51 kept. A fifth
+    # under it is x2.81; the largest step below that is x2.
+    busy = Pace(4.0, 60.0, 60.0 / 3.51, _sitl(60.0, 60.0 / 3.51, lag_mean_s=0.127))
+    assert "--speedup 2," in busy.advice() and "x3.51" in busy.advice()
+    # Late only (the rate kept by running 127 ms behind): half the rate asked.
+    late = Pace(4.0, 60.0, 15.0, _sitl(60.0, 15.0, lag_mean_s=0.127))
+    assert not late.too_slow and "--speedup 2," in late.advice()
+    # x2 asked, x1.7 kept: 0.8 x 1.7 = 1.36, so x1 (1.5 is above it).
+    assert "--speedup 1," in Pace(2.0, 60.0, 60.0 / 1.7).advice()
+    # x1 asked and not kept: no lower pace to offer, the swarm is too big for here.
+    slow = Pace(1.0, 40.0, 50.0)
+    assert "--speedup" not in slow.advice() and "fewer vehicles" in slow.advice()
+    assert Pace(4.0, 60.0, 16.0).advice() is None        # kept: nothing to say
