@@ -322,3 +322,18 @@ def test_every_param_a_page_sets_in_a_scenario_or_mavproxy_is_the_sitls(page):
         typed |= set(re.findall(r"(\w+) *=", m.group(1))) - {"NAME"}
     typed |= set(re.findall(r"param (?:set|show) (\w+)", text))
     assert typed <= everything, f"{page}: PARAMs the SITL does not take: {sorted(typed - everything)}"
+
+
+def test_every_param_in_sitl_md_s_params_paragraphs_is_the_sitls():
+    """docs/sitl.md's paragraphs that list PARAMs to set at run time (the field
+    conditions' SIM_*): each backticked name is one both personalities take."""
+    accepted = _sitl_params()
+    both = accepted["ardupilot"] & accepted["px4"]
+    paragraphs = [p for p in (DOCS / "sitl.md").read_text().split("\n\n") if "PARAMs" in p]
+    named = {n for p in paragraphs for n in re.findall(r"`([A-Z][A-Z0-9]*(?:_[A-Z0-9]+)+)`", p)}
+    assert named, "docs/sitl.md names no PARAMs"
+    assert named <= both, f"docs/sitl.md PARAMs the SITL does not take: {sorted(named - both)}"
+
+
+def test_the_readme_stays_short():
+    assert len((REPO / "README.md").read_text().splitlines()) <= 250
