@@ -193,8 +193,9 @@ class Pace:
                     f"x{kept:.2f}): run it again with --speedup {lower[0]:g}, or with "
                     "--lockstep (one process, no clock to keep)")
         return (f"this machine could not keep x{self.requested:g} (it kept x{kept:.2f}): "
-                "fly fewer vehicles here, spread them over hosts (docs/several-hosts.md), "
-                "or run with --lockstep (one process, no clock to keep)")
+                "run it when other work here is done, fly fewer vehicles here or spread "
+                "them over hosts (docs/several-hosts.md), or run with --lockstep (one "
+                "process, no clock to keep)")
 
     def as_dict(self) -> dict:
         return {"requested": self.requested, "achieved": self.achieved, "sim_s": self.sim_s,
