@@ -2,34 +2,38 @@
 
     formation-swarm run SCENARIO [--lockstep] [--speedup X] [--duration S] [--out DIR]
                                  [--insecure | --bus-key FILE] [--quiet]
-                                 [--only K,K... --zenoh-connect EP --start-utc T]
+                                 [--only K,K... --zenoh-connect EP --start-utc T
+                                  [--zenoh-config FILE]]
                                  [--watch [--watch-port P] [--watch-listen ADDR]]
-    formation-swarm watch [SCENARIO] [--swarm ID] --zenoh-connect EP [--bus-key FILE]
-                          [--port P] [--listen ADDR]
+    formation-swarm watch [SCENARIO] [--swarm ID] --zenoh-connect EP [--zenoh-config FILE]
+                          [--bus-key FILE] [--port P] [--listen ADDR]
     formation-swarm view RUN_DIR [--port P] [--listen ADDR] [--speed X]
-    formation-swarm router --listen EP [--listen EP]... [--lease S] [--rx-workers N]
+    formation-swarm router --listen EP [--listen EP]... [--zenoh-config FILE] [--lease S]
+                           [--rx-workers N]
     formation-swarm report DIR [DIR... --out MERGED] [--mcap]
     formation-swarm scenarios
     formation-swarm init DIR [--force]
     formation-swarm new NAME --shape v|echelon|line --vehicles N --spacing M [--mode front|leader]
 
 `run` flies every vehicle of the scenario: by default as real processes (one
-formation-sitl for all vehicles, one formation-companion per vehicle, on UDP and a Zenoh
-bus in peer mode: nothing else to install or start); with --lockstep in this one
+formation-sitl for all vehicles, one formation-companion per vehicle, on loopback UDP
+and a Zenoh bus through a router the launcher opens on a free loopback port, every
+companion its client: nothing else to install or start); with --lockstep in this one
 process, deterministic and as fast as the machine allows. Either way it writes one
 .tlog per vehicle, the paper's figures and metrics.json into the run folder, prints the
 acceptance verdict and exits 0 only if every criterion of the scenario holds (1
 otherwise, 2 for a bad config or option). SCENARIO is a TOML file, or the name of a
 scenario bundled with the package (`scenarios` lists them, `init` copies them all out
 for editing). A distributed run's bus is signed: with the scenario's [security]
-key_file, or else with a fresh key written into the run folder (swarm.security);
---insecure leaves it unsigned, and says so.
+key_file, or else with a fresh key written into the run folder as swarm.key (mode
+0600); --insecure leaves it unsigned, and says so.
 
 Several hosts: a `router` runs where every host reaches it; each host runs
 `run SCENARIO --only ITS,SYSIDS --zenoh-connect tcp/ROUTER:PORT --start-utc T --bus-key
 FILE` with the same scenario, start instant T (UTC, seconds since 1970 or ISO 8601, far
-enough ahead for every host to be ready) and key file; `report HOSTDIR... --out MERGED`
-judges the whole swarm from the hosts' folders.
+enough ahead for every host to be ready) and key file, and `--zenoh-config FILE` for
+TLS or a password between the hosts and the router (`router --zenoh-config`);
+`report HOSTDIR... --out MERGED` judges the whole swarm from the hosts' folders.
 
 Watching (docs/watch.md): `watch` serves a page on http://127.0.0.1:PORT/ that draws a
 swarm live from its bus (read only: the summary, status and liveliness keys); `run
@@ -94,6 +98,10 @@ def _parser() -> argparse.ArgumentParser:
                        help="fly only these vehicles here (default: all of the scenario)")
     hosts.add_argument("--zenoh-connect", metavar="ENDPOINT",
                        help="the swarm's router (formation-swarm router), e.g. tcp/10.0.0.1:7447")
+    hosts.add_argument("--zenoh-config", metavar="FILE",
+                       help="with --zenoh-connect: a Zenoh config file (TLS certificates, "
+                            "user/password) for the launcher's session and every companion's "
+                            "(configs/zenoh/aircraft.json5, docs/security.md)")
     hosts.add_argument("--start-utc", metavar="T",
                        help="the start instant every host is given: UTC as seconds since "
                             "1970 or ISO 8601 (2026-06-01T12:00:00Z)")
@@ -102,6 +110,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="e.g. tcp/10.0.0.1:7447 (repeatable)")
     rtr.add_argument("--lease", type=float, default=None, metavar="S",
                      help="Zenoh transport lease, s (default the companions' 1 s)")
+    rtr.add_argument("--zenoh-config", metavar="FILE",
+                     help="a Zenoh config file under --listen: TLS certificates, user/password "
+                          "(configs/zenoh/ground_router.json5, docs/security.md)")
     rtr.add_argument("--rx-workers", type=int, default=None, metavar="N",
                      help="Zenoh receive threads: routing goes on while up to N - 1 "
                           "sessions behind one link go silent at once (default 32)")
@@ -119,6 +130,9 @@ def _parser() -> argparse.ArgumentParser:
     wat.add_argument("--swarm", metavar="ID", help="swarm id (default: the scenario's)")
     wat.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
                      required=True, help="where the swarm's bus is, e.g. tcp/10.0.0.1:7447")
+    wat.add_argument("--zenoh-config", metavar="FILE",
+                     help="a Zenoh config file under --zenoh-connect: TLS certificates, "
+                          "user/password (as the companions')")
     wat.add_argument("--bus-key", metavar="FILE",
                      help="the swarm key: check the states' signatures (without it every "
                           "signed state is drawn as unverified)")
@@ -232,7 +246,8 @@ def cmd_run(args) -> int:
                 from swarm.watch import LiveWatch
                 page = LiveWatch(sc, sc.companion.swarm_id, keys.bus_key, args.watch_listen,
                                  args.watch_port, sc.companion.settings.liveliness_lease_s)
-                on_bus = lambda ep, utc0: page.attach([ep], utc0)   # noqa: E731
+                zcfg = hosting.zenoh_config if hosting is not None else None
+                on_bus = lambda ep, utc0: page.attach([ep], utc0, zcfg)   # noqa: E731
                 print(f"watch: {page.server.url}", flush=True)
             painter.start()
             pace = run_distributed(sc, out, args.duration, speedup, show=show, keys=keys,
@@ -254,7 +269,10 @@ def cmd_run(args) -> int:
               f"logs, figures and metrics.json in {out}/")
         if not args.lockstep:
             print(pace.line())
-    return _verdict(m, out if args.quiet else None)
+    code = _verdict(m, out if args.quiet else None)
+    if not args.lockstep and (advice := pace.advice()) is not None:
+        print(advice)            # the last line: what to do about a machine too busy
+    return code
 
 
 def _frozen(then: Callable[[], object], own_process: bool) -> None:
@@ -308,7 +326,8 @@ def _hosting(args, sc):
     a bus of their own). Every flag it needs is checked before anything starts."""
     from swarm.distributed import Hosting
     given = [f for f, v in (("--only", args.only), ("--zenoh-connect", args.zenoh_connect),
-                            ("--start-utc", args.start_utc)) if v is not None]
+                            ("--start-utc", args.start_utc),
+                            ("--zenoh-config", args.zenoh_config)) if v is not None]
     if not given:
         return None
     if args.lockstep:
@@ -333,7 +352,20 @@ def _hosting(args, sc):
         raise ConfigError(f"{given[0]}: the hosts of one run must share a swarm key: expected "
                           "--bus-key FILE (the same file on every host), a scenario "
                           "[security] key_file, or --insecure")
-    return Hosting(sysids, args.zenoh_connect, start)
+    return Hosting(sysids, args.zenoh_connect, start,
+                   zenoh_config_file(args.zenoh_config, "--zenoh-config"))
+
+
+def zenoh_config_file(path: str | None, flag: str) -> str | None:
+    """A Zenoh config file checked now (one line naming it, before anything starts),
+    as an absolute path: the companions it is handed to may run elsewhere than here."""
+    if path is None:
+        return None
+    from companion.bus_node import ZenohOptions, zenoh_config
+    if not Path(path).is_file():
+        raise ConfigError(f"{flag} {path}: no such file (expected a Zenoh JSON5 config)")
+    zenoh_config(ZenohOptions(config_file=path), 1.0)     # a ConfigError naming the file
+    return str(Path(path).resolve())
 
 
 def parse_utc(text: str, flag: str) -> float:
@@ -422,7 +454,8 @@ def cmd_watch(args) -> int:
     use_zenoh_runtime(zenoh_runtime(1))
     w = LiveWatch(sc, swarm, key, args.listen, args.port, lease)
     try:
-        w.attach(args.zenoh_connect)
+        w.attach(args.zenoh_connect, config_file=zenoh_config_file(args.zenoh_config,
+                                                                   "--zenoh-config"))
     except Exception:
         w.close()
         raise
@@ -449,7 +482,8 @@ def cmd_router(args) -> int:
     stop = stop_on_signals()
     serve(args.listen, DEFAULT_LEASE_S if args.lease is None else args.lease, stop,
           lambda line: print(f"formation-swarm router: {line}", flush=True),
-          DEFAULT_RX_WORKERS if args.rx_workers is None else args.rx_workers)
+          DEFAULT_RX_WORKERS if args.rx_workers is None else args.rx_workers,
+          zenoh_config_file(args.zenoh_config, "--zenoh-config"))
     return 0
 
 

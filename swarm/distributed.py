@@ -59,6 +59,7 @@ from pymavlink.dialects.v20 import common as mav
 from companion.bus_node import ZenohOptions, as_arrays, zenoh_config
 from companion.radio import RADIO_FILE
 from companion.radio import seen as radio_seen
+from messages import run_folder
 from messages.bus import (
     all_alive_selector,
     all_status_selector,
@@ -85,7 +86,7 @@ from swarm.router import Router
 from swarm.scenario import Scenario
 from swarm.security import RunKeys, run_keys
 
-GROUND_JOURNAL = "ground_station.json"   # what the run's ground station did (a mission)
+GROUND_JOURNAL = run_folder.GROUND_STATION   # what the run's ground station did (a mission)
 START_TIMEOUT_S = 60.0     # companions on the bus (first start compiles nothing, but
                            # imports numpy, zenoh and pymavlink: a few seconds on CI)
 STOP_GRACE_S = 5.0
@@ -99,6 +100,11 @@ PACE_MIN_WALL_S = 1.0      # shorter windows are all start-up noise: not judged
 # the companion's SETPOINT_LIVE_S, so the companions' wall-clock checks were judged
 # against vehicles that late.
 PACE_MAX_LAG_S = 0.1
+# What a run that fell behind suggests in its last line: the largest of these below the
+# one asked that it kept with a fifth to spare (a busy machine's pace varies from run to
+# run by about that: docs/performance.md).
+SPEEDUP_STEPS = (8.0, 4.0, 3.0, 2.0, 1.5, 1.0)
+ADVICE_MARGIN = 0.8
 
 
 @dataclass(frozen=True)
@@ -170,6 +176,27 @@ class Pace:
         return (f"the simulation ran at x{ran:.2f}, below {100 * PACE_MIN_FRACTION:.0f} % "
                 f"of the x{self.requested:g} asked: {advice}")
 
+    def advice(self) -> str | None:
+        """What to do, said as the command's last line when the run fell behind: a
+        --speedup it would have kept, or what to change when even x1 was too much."""
+        if not self.fell_behind:
+            return None
+        sitl = self.sitl_achieved
+        kept = min(self.achieved, sitl) if sitl is not None else self.achieved
+        # Late but not slow: it kept the pace on average by running behind; half of it.
+        target = ADVICE_MARGIN * kept if self.too_slow else self.requested / 2
+        lower = [s for s in SPEEDUP_STEPS if s < self.requested and s <= target]
+        if not lower and self.requested > 1.0 and kept >= PACE_MIN_FRACTION:
+            lower = [1.0]
+        if lower:
+            return (f"this machine could not keep x{self.requested:g} (it kept "
+                    f"x{kept:.2f}): run it again with --speedup {lower[0]:g}, or with "
+                    "--lockstep (one process, no clock to keep)")
+        return (f"this machine could not keep x{self.requested:g} (it kept x{kept:.2f}): "
+                "run it when other work here is done, fly fewer vehicles here or spread "
+                "them over hosts (docs/several-hosts.md), or run with --lockstep (one "
+                "process, no clock to keep)")
+
     def as_dict(self) -> dict:
         return {"requested": self.requested, "achieved": self.achieved, "sim_s": self.sim_s,
                 "wall_s": self.wall_s, "min_fraction": PACE_MIN_FRACTION,
@@ -184,6 +211,8 @@ class Hosting:
     router: str             # the swarm's Zenoh router, e.g. tcp/10.0.0.1:7447
     start_utc_s: float      # the shared start instant: simulated UTC of t = 0, and the
                             # wall-clock instant every host's SITL starts stepping
+    zenoh_config: str | None = None   # a Zenoh config file (TLS, user/password) for every
+                                      # session of this host: the companions' and its own
 
 
 @dataclass(frozen=True)
@@ -193,11 +222,13 @@ class Ports:
     zenoh: int              # one host: the run's router listens here
     router: str | None = None   # every session a client of this router (run_distributed
                                 # sets it: the swarm's, or tcp/127.0.0.1:zenoh)
+    zenoh_config: str | None = None   # several hosts: Hosting.zenoh_config
 
     def bus_options(self) -> ZenohOptions:
         """The launcher's own Zenoh session, on the bus as the companions are."""
         assert self.router is not None
-        return ZenohOptions(connect=[self.router], multicast=False, mode="client")
+        return ZenohOptions(config_file=self.zenoh_config, connect=[self.router],
+                            multicast=False, mode="client")
 
     @classmethod
     def free(cls, n_vehicles: int) -> "Ports":
@@ -246,6 +277,8 @@ def companion_cmd(scenario: Scenario, sysid: int, ports: Ports,
     # A client talks to its router only: one link whatever the swarm's size, and no
     # session tries the other hosts' addresses (a peer would, from gossip).
     assert ports.router is not None
+    if ports.zenoh_config is not None:
+        cmd += ["--zenoh-config", ports.zenoh_config]
     return cmd + ["--zenoh-connect", ports.router, "--zenoh-mode", "client"]
 
 
@@ -358,7 +391,7 @@ class _GroundStation:
             c = status.counters
             self.journal["leader_companion"] = {k: c.get(k, 0) for k in (
                 "setpoints_tx", "offboard_requests", "state_tx", "link_up")}
-        tlog = out_dir / f"vehicle_{self.sysid}.tlog"
+        tlog = out_dir / run_folder.tlog_name(self.sysid)
         if tlog.exists():
             self.journal["from_leader_companion_in_tlog"] = companion_commands_in_tlog(
                 tlog, self.sysid)
@@ -487,7 +520,7 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
     ports = ports or Ports.free(max(scenario.sysids))
     router = None
     if hosting is not None:
-        ports = replace(ports, router=hosting.router)
+        ports = replace(ports, router=hosting.router, zenoh_config=hosting.zenoh_config)
     else:
         router = Router([_endpoint(ports.zenoh)], scenario.companion.settings.liveliness_lease_s)
         ports = replace(ports, router=_endpoint(ports.zenoh))
@@ -564,7 +597,7 @@ class _DistributedRun:
                 self.relays[c.sysid] = UdpRelay(ports.companion_base + c.sysid - 1,
                                                 _free_port(socket.SOCK_DGRAM))
         for s in self.sysids:
-            f = open(self.out_dir / f"companion_{s}.log", "wb")
+            f = open(self.out_dir / run_folder.companion_log_name(s), "wb")
             self.files.append(f)
             port = self.relays[s].companion_addr[1] if s in self.relays else None
             self.companions[s] = subprocess.Popen(companion_cmd(scenario, s, ports, port, self.keys),
@@ -601,7 +634,7 @@ class _DistributedRun:
             self.watcher.poll()
 
     def start_sitl(self, duration: float, speedup: float) -> subprocess.Popen:
-        f = open(self.out_dir / "sitl.log", "wb")
+        f = open(self.out_dir / run_folder.SITL_LOG, "wb")
         self.files.append(f)
         self.utc_start_s = (round(time.time(), 3) if self.hosting is None
                             else self.hosting.start_utc_s)
