@@ -3,11 +3,25 @@
 as an argument and never import it."""
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from repo_support import AIRFRAME_TOML, AUTOPILOT_TOML
 
 pytest_plugins = ("inproc_companion", "sitl_support", "fuzz_support", "netns_support")
+
+
+def pytest_xdist_auto_num_workers(config):
+    """How many workers ``-n auto`` (pyproject's addopts) starts: two a core, since half
+    the suite's time is spent waiting on real time (flights at x1-x4, MAVSDK, MAVProxy);
+    none with ``-s``, whose prints a worker would swallow; PYTEST_XDIST_AUTO_NUM_WORKERS
+    if set, as xdist's own rule has it."""
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return int(os.environ["PYTEST_XDIST_AUTO_NUM_WORKERS"])
+    if config.getoption("capture") == "no":
+        return 0
+    return 2 * len(os.sched_getaffinity(0))
 
 
 @pytest.fixture(scope="session")
