@@ -15,14 +15,17 @@ import logging
 import math
 import socket
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Any
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from messages.mavlink_datagram import datagram_messages
 from messages.mavlink_profile import AUTOPILOT_COMPID, COMPANION_STREAM_RATES_HZ, GCS_STREAM_RATES_HZ
 from messages.signing import SignatureFirstMAVLink, keep_near_wall_clock, setup_signing
-from sitl import streams
+from sitl import streams, telemetry_rows
+from sitl.telemetry import COLUMN, new_schedule_row
 from sitl.vehicle_logic import ACCEPTED, ARDUPILOT, DENIED, PX4, VehicleControl
 
 log = logging.getLogger(__name__)
@@ -31,7 +34,6 @@ MAX_DATAGRAM = 2048            # a MAVLink 2 frame is at most 280 bytes; a few p
 MAX_DATAGRAMS_PER_POLL = 256   # per socket and poll, so a flood can't starve the physics
 STATUSTEXT_INTERVAL_S = 1.0    # refusal notices, per vehicle (counts stay exact)
 PARAMS_PER_TICK = 8            # PARAM_REQUEST_LIST replies paced like PX4's
-STREAM_DATAGRAM_BYTES = 1472   # one Ethernet MTU of UDP payload, PX4's network buffer
 
 _EXTRA_REQUESTABLE = {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 
@@ -45,18 +47,20 @@ class LinkConfig:
 
 def default_links(companion: tuple[str, int], gcs: tuple[str, int]) -> list[LinkConfig]:
     return [LinkConfig("companion", companion, dict(COMPANION_STREAM_RATES_HZ)),
-            LinkConfig("gcs", gcs, dict(GCS_STREAM_RATES_HZ) | streams.GCS_FIELD_RATES_HZ)]
+            LinkConfig("gcs", gcs, dict(GCS_STREAM_RATES_HZ) | telemetry_rows.GCS_FIELD_RATES_HZ)]
 
 
 @dataclass
 class Link:
+    """One link; its streams' schedule rows (sitl.telemetry.COLUMN order, simulated s;
+    interval 0 = off) are views of the host's, once a host serves it."""
     cfg: LinkConfig
     sock: socket.socket
     mav: mav.MAVLink
-    default_interval_s: dict[int, float]
-    interval_s: dict[int, float] = field(default_factory=dict)   # 0 = off
-    next_due_s: dict[int, float] = field(default_factory=dict)
-    param_queue: list = field(default_factory=list)              # (index, addr)
+    default_interval: np.ndarray
+    interval: np.ndarray
+    next_due: np.ndarray
+    param_queue: list
 
 
 class Endpoint:
@@ -79,8 +83,11 @@ class Endpoint:
         self._reached_repeats = 0          # PX4 repeats the last ITEM_REACHED 10 times
         self.tlog = tlog
         self.counters: Counter = Counter()
-        self.snap: streams.FleetSnapshot | None = None   # the latest tick's (host sets it)
-        self._view: streams.VehicleView | None = None
+        self.telemetry: Any = None         # the host's sitl.telemetry.Telemetry
+        # Endpoints that may have news after the next step (a mode change to announce,
+        # PARAM_VALUEs queued): the host's set once it serves this one.
+        self.attention: set = set()
+        self.params_pending: set = set()
         self._last_notice_s = -1e9
         self._announced = (self.control.custom_mode, bool(cmd.armed[index]))
         self.links = [self._open(c, signing_key, k) for k, c in enumerate(links)]
@@ -98,17 +105,15 @@ class Endpoint:
         m = SignatureFirstMAVLink(None, self.sysid, AUTOPILOT_COMPID)
         if key is not None:
             setup_signing(m, key, link_id)   # unsigned: HEARTBEAT, RADIO_STATUS only
-        defaults = {streams.msgid_of(n): (1.0 / hz if hz > 0 else 0.0)
-                    for n, hz in cfg.rates_hz.items()}
-        # Spread first sends over each interval (deterministically, by sysid and
-        # message): with every phase at zero, all streams of all vehicles fall due in
-        # the same tick each second, a burst longer than a tick with 25+ vehicles.
-        phase = {k: (iv * ((self.sysid * 0.6180339887 + k * 0.7548776662) % 1.0)
-                     if iv > 0 else 0.0) for k, iv in defaults.items()}
-        # SYSTEM_TIME first, at t = 0: a client gets UTC at once, and the log's first
-        # record marks the run's start (swarm.logs reads the run's clock from it).
-        phase[mav.MAVLINK_MSG_ID_SYSTEM_TIME] = 0.0
-        return Link(cfg, sock, m, defaults, dict(defaults), phase)
+        # Every stream first due at t = 0, then on multiples of its interval, on every
+        # vehicle alike: a host packs each stream for all its vehicles in one call
+        # (sitl.telemetry), so streams falling due together cost once, and a link's
+        # streams of one tick share its datagrams. SYSTEM_TIME goes first (a client
+        # gets UTC at once; a log's first record marks the run's start, swarm.logs).
+        interval, next_due = new_schedule_row()
+        for name, hz in cfg.rates_hz.items():
+            interval[COLUMN[telemetry_rows.msgid_of(name)]] = 1.0 / hz if hz > 0 else 0.0
+        return Link(cfg, sock, m, interval.copy(), interval, next_due, [])
 
     def local_port(self, name: str) -> int:
         return next(link.sock.getsockname()[1] for link in self.links if link.cfg.name == name)
@@ -120,18 +125,9 @@ class Endpoint:
             self.tlog.close()
 
     # -- sending ----------------------------------------------------------------------
-    def view(self) -> streams.VehicleView:
-        if self._view is None:
-            assert self.snap is not None, "view() before the host's first tick"
-            v = streams.view_of(self.snap, self.index, self.origin, self.home_ned_m,
-                                self.local_origin_ned_m, self.boot_offset_us)
-            v.rx_errors = self.counters["rx_bad"]
-            v.rx_total = self.counters["rx_msgs"] + v.rx_errors
-            v.autopilot, v.custom_mode = self.control.autopilot, self.control.custom_mode
-            self._view = v
-        return self._view
-
     def _pack(self, link: Link, msg) -> bytes | None:
+        if link.mav.signing.sign_outgoing:
+            keep_near_wall_clock(link.mav)
         try:
             buf = msg.pack(link.mav)
         except Exception:          # a builder bug must not stop the host; count it
@@ -156,23 +152,9 @@ class Endpoint:
         if buf is not None:
             self._sendto(link, buf, 1, addr)
 
-    def _send_streams(self, link: Link, msgs: list) -> None:
-        """The streams due this tick, packed into as few datagrams as fit STREAM_DATAGRAM_BYTES,
-        as PX4 sends what one iteration of its MAVLink loop produced in one UDP packet: a
-        receiver wakes once per tick, not once per message."""
-        batch: list[bytes] = []
-        size = 0
-        for msg in msgs:
-            buf = self._pack(link, msg)
-            if buf is None:
-                continue
-            if batch and size + len(buf) > STREAM_DATAGRAM_BYTES:
-                self._sendto(link, b"".join(batch), len(batch))
-                batch, size = [], 0
-            batch.append(buf)
-            size += len(buf)
-        if batch:
-            self._sendto(link, b"".join(batch), len(batch))
+    def send_datagram(self, link: Link, data: bytes, n_msgs: int) -> None:
+        """A datagram of ``n_msgs`` stream frames (sitl.telemetry packed them)."""
+        self._sendto(link, data, n_msgs)
 
     def statustext(self, text: str, severity=mav.MAV_SEVERITY_INFO) -> None:
         msg = mav.MAVLink_statustext_message(severity, text.encode()[:50])
@@ -185,37 +167,34 @@ class Endpoint:
             self._last_notice_s = now_s
             self.statustext(text, mav.MAV_SEVERITY_WARNING)
 
-    def after_step(self, snap) -> None:
-        """After each physics step: due streams, queued PARAM_VALUEs."""
-        self.snap, self._view = snap, None
-        now = self.fleet.time_s
+    def announce(self) -> None:
+        """After a physics step, before the streams, if the mode or arming may have
+        changed (``changed``): a change brings the HEARTBEAT forward to now, not up to
+        1 s later, so a GCS (and MAVSDK's flight_mode) shows it at once; the 1 Hz phase
+        restarts."""
         state = (self.control.custom_mode, self.control.armed)
-        hb = mav.MAVLINK_MSG_ID_HEARTBEAT
         if state != self._announced:
-            # Mode or arming changed: a HEARTBEAT now, not up to 1 s later, so a GCS
-            # (and MAVSDK's flight_mode) shows it at once; the 1 Hz phase restarts.
             self._announced = state
             for link in self.links:
-                if link.interval_s.get(hb, 0.0) > 0.0:
-                    link.next_due_s[hb] = now
+                if link.interval[_HEARTBEAT] > 0.0:
+                    link.next_due[_HEARTBEAT] = self.fleet.time_s
+
+    def after_streams(self) -> bool:
+        """After a tick's streams: queued PARAM_VALUEs; False once none are left."""
+        left = False
         for link in self.links:
-            if link.mav.signing.sign_outgoing:
-                keep_near_wall_clock(link.mav)
-            due = link.next_due_s
-            out = []
-            for msgid, interval in link.interval_s.items():
-                if interval > 0.0 and now + 1e-9 >= due[msgid]:
-                    due[msgid] = max(due[msgid] + interval, now)
-                    msg = streams.STREAM_BUILDERS[msgid](self.view())
-                    if msg is not None:        # another personality's message
-                        out.append(msg)
-            if out:
-                self._send_streams(link, out)
             if link.param_queue:
                 batch, link.param_queue = (link.param_queue[:PARAMS_PER_TICK],
                                            link.param_queue[PARAMS_PER_TICK:])
                 for idx, addr in batch:
                     self._send(link, self._param_value(idx), addr)
+                left = left or bool(link.param_queue)
+        return left
+
+    def changed(self) -> None:
+        """The mode or arming may have changed (a command, a setpoint, the vehicle's own
+        logic): checked after the next physics step (the host's ``attention``)."""
+        self.attention.add(self)
 
     def before_step(self) -> None:
         now = self.fleet.time_s
@@ -223,6 +202,8 @@ class Endpoint:
         if text:
             self.statustext(text, mav.MAV_SEVERITY_WARNING)
         self._mission_outputs(now)
+        if (self.control.custom_mode, self.control.armed) != self._announced:
+            self.changed()
 
     def _broadcast(self, msg) -> None:
         for link in self.links:
@@ -289,6 +270,7 @@ class Endpoint:
                 self.counters["rx_unknown"] += 1
                 continue
             self.counters["rx_msgs"] += 1
+            self.changed()             # whatever it asked, looked at after the next step
             if self.tlog is not None:
                 self.tlog.record(msg.get_msgbuf(), self.fleet.time_s)
             try:
@@ -329,6 +311,7 @@ class Endpoint:
         elif mid == mav.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
             if self._for_us(msg):
                 link.param_queue = [(k, addr) for k in range(len(self.params))]
+                self.params_pending.add(self)
         elif mid == mav.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
             if self._for_us(msg):
                 idx = msg.param_index if msg.param_index >= 0 else self.params.index(
@@ -417,7 +400,7 @@ class Endpoint:
         elif c == mav.MAV_CMD_DO_REPOSITION:
             result, text = self._reposition(msg, p)
         elif c == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:   # pre-2019 clients
-            result, after = ACCEPTED, streams.autopilot_version(self.view(), self.sysid)
+            result, after = ACCEPTED, streams.autopilot_version(self.control.autopilot, self.sysid)
         else:
             result = mav.MAV_RESULT_UNSUPPORTED
         self.counters[f"cmd_{c}_result_{result}"] += 1
@@ -449,34 +432,33 @@ class Endpoint:
             return None
         msgid = int(msgid)
         if msgid == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return streams.autopilot_version(self.view(), self.sysid)
-        builder = streams.STREAM_BUILDERS.get(msgid)
-        if msgid in streams.GCS_ONLY and link.cfg.name != "gcs":
+            return streams.autopilot_version(self.control.autopilot, self.sysid)
+        if msgid not in COLUMN or (msgid in telemetry_rows.GCS_ONLY and link.cfg.name != "gcs"):
             return None
-        return builder(self.view()) if builder is not None else None
+        return self.telemetry.message(self, msgid)
 
     def _set_interval(self, link: Link, msgid: float, interval_us: float, now: float) -> int:
-        if not (_is_int(msgid) and int(msgid) in streams.STREAM_BUILDERS and _is_int(interval_us)):
+        if not (_is_int(msgid) and int(msgid) in COLUMN and _is_int(interval_us)):
             return DENIED
-        if int(msgid) in streams.GCS_ONLY and link.cfg.name != "gcs":
+        if int(msgid) in telemetry_rows.GCS_ONLY and link.cfg.name != "gcs":
             return DENIED              # the truth never reaches a companion
-        msgid, interval_us = int(msgid), int(interval_us)
+        c, interval_us = COLUMN[int(msgid)], int(interval_us)
         if interval_us == -1:
-            link.interval_s[msgid] = 0.0
+            link.interval[c] = 0.0
         elif interval_us == 0:
-            link.interval_s[msgid] = link.default_interval_s.get(msgid, 0.0)
+            link.interval[c] = link.default_interval[c]
         elif interval_us > 0:
             # Faster than the physics rate would only repeat the same state.
-            link.interval_s[msgid] = max(interval_us * 1e-6, self.fleet.dt_s)
+            link.interval[c] = max(interval_us * 1e-6, self.fleet.dt_s)
         else:
             return DENIED
-        link.next_due_s[msgid] = now
+        link.next_due[c] = now
         return ACCEPTED
 
     def _get_interval(self, link: Link, msgid: float):
-        if not (_is_int(msgid) and int(msgid) in streams.STREAM_BUILDERS):
+        if not (_is_int(msgid) and int(msgid) in COLUMN):
             return DENIED, None
-        s = link.interval_s.get(int(msgid), 0.0)
+        s = float(link.interval[COLUMN[int(msgid)]])
         return ACCEPTED, mav.MAVLink_message_interval_message(int(msgid),
                                                               round(s * 1e6) if s > 0 else -1)
 
@@ -506,6 +488,7 @@ class Endpoint:
         self._send(link, self._param_value(idx), addr)
 
 
+_HEARTBEAT = COLUMN[mav.MAVLINK_MSG_ID_HEARTBEAT]
 _MISSION_MSGIDS = frozenset({
     mav.MAVLINK_MSG_ID_MISSION_COUNT, mav.MAVLINK_MSG_ID_MISSION_ITEM,
     mav.MAVLINK_MSG_ID_MISSION_ITEM_INT, mav.MAVLINK_MSG_ID_MISSION_REQUEST_LIST,

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 from messages.lifecycle import StopEvent
 from sitl.endpoint import MAX_DATAGRAM, Endpoint
-from sitl.streams import FleetSnapshot
+from sitl.telemetry import Telemetry
 
 TLOG_FLUSH_TICKS = 10         # 50 ms of simulated time at 200 Hz
 WATCHDOG_PERIOD_S = 0.5       # how often ``watchdog`` (the parent-death check) runs
@@ -104,14 +104,26 @@ class Host:
             for link in ep.links:
                 self._sel.register(link.sock, selectors.EVENT_READ, (ep, link))
         self._buf = bytearray(MAX_DATAGRAM + 1)    # +1 tells an oversized datagram apart
+        self.telemetry = Telemetry(fleet, cmd, endpoints, self.epoch_us, field)
+        # Endpoints with news after the next step (sitl.endpoint: changed, params_pending).
+        self._attention: set = set(endpoints)
+        self._params_pending: set = set()
+        for ep in endpoints:
+            ep.attention, ep.params_pending = self._attention, self._params_pending
         self.ready = threading.Event()             # set once sockets are serving
 
     def _snapshot(self) -> None:
         if self.field is not None:
             self.field.after_step(self.fleet)
-        snap = FleetSnapshot(self.fleet, self.cmd, self.epoch_us, self.field)
-        for ep in self.endpoints:
-            ep.after_step(snap)
+        if self._attention:
+            for ep in self._attention:
+                ep.announce()
+            self._attention.clear()
+        self.telemetry.send()
+        if self._params_pending:
+            for ep in list(self._params_pending):
+                if not ep.after_streams():
+                    self._params_pending.discard(ep)
 
     def _poll(self, timeout_s: float) -> None:
         for key, _ in self._sel.select(timeout_s):

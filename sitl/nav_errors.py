@@ -168,6 +168,8 @@ class NavErrors:
         self._queue: list[deque] = [deque() for _ in range(n)]
         self._next_release = math.inf
         self.raw: list[RawFix | None] = [None] * n
+        # The same latest fixes as rows, for gnss_rows: time (NaN: none yet), pos, vel.
+        self._raw_rows = np.full((n, 7), np.nan)
         self._rejected_since = np.full(n, np.nan)
         self.counters = {"fixes": 0, "rejected": 0, "resets": 0}
         self.resets = np.zeros(n, dtype=int)
@@ -182,6 +184,9 @@ class NavErrors:
         self.lag_s = np.array([k.lag_s for k in c])
         self.rho = np.array([k.common_fraction for k in c])
         self._ideal = np.array([k.name == "ideal" for k in c], dtype=bool)
+        # What GPS_RAW_INT reports of each class (gnss_rows).
+        self._reported = np.array([[k.fix_type, k.satellites, k.hdop, k.h_acc_m, k.v_acc_m,
+                                    k.vel_acc_mps] for k in c], float).reshape(-1, 6)
         self._all_ideal = bool(np.all(self._ideal))
         self._all_true = np.ones(len(c), dtype=bool)
         self._steps: dict = {}          # dt -> the step's constant factors
@@ -306,6 +311,7 @@ class NavErrors:
             while q and q[0][0] <= t_s + 1e-9:
                 _, t_fix, p, v, err, verr = q.popleft()
                 self.raw[i] = RawFix(t_fix, p, v)
+                self._raw_rows[i, 0], self._raw_rows[i, 1:4], self._raw_rows[i, 4:] = t_fix, p, v
                 self._fuse(i, t_s, err, verr)
             if q:
                 self._next_release = min(self._next_release, q[0][0])
@@ -332,6 +338,21 @@ class NavErrors:
             self._target[i] = err
             self._vtarget[i] = verr
             self._rejected_since[i] = np.nan
+
+    def gnss_rows(self, now_s: float) -> np.ndarray:
+        """Every receiver's latest fix as GPS_RAW_INT reports it, one row a vehicle
+        (sitl.telemetry_rows.GNSS_COLUMNS: fix type, its age at ``now_s``, position,
+        velocity, satellites, HDOP, accuracies); all zeros with the receiver off or
+        before its first fix; NaN where the vehicle reports the plant's own state."""
+        raw, k = self._raw_rows, self._reported
+        out = np.zeros((self.n, 13))
+        fix = self.enabled & ~np.isnan(raw[:, 0])
+        out[fix, 0] = k[fix, 0]
+        out[fix, 1] = now_s - raw[fix, 0]
+        out[fix, 2:8] = raw[fix, 1:]
+        out[fix, 8:] = k[fix, 1:]
+        out[self.passthrough] = np.nan
+        return out
 
     def fix_type(self, i: int) -> int:
         if not self.enabled[i] or self.raw[i] is None:

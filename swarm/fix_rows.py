@@ -1,7 +1,7 @@
 """The lockstep's fix path for every vehicle at once, compiled.
 
 Each tick the lockstep runner makes every vehicle's GLOBAL_POSITION_INT fields from the
-plant (``sitl.streams.global_position_int_fields``: the plant's NED point on WGS-84,
+plant (``sitl.telemetry_rows.global_position_int``: the plant's NED point on WGS-84,
 its velocity in the NED axes there, quantised) and places them back in the scenario
 frame as each companion does (``companion.fix.place_global_position_rows``). Those
 work row-wise through numpy plus ``np.frompyfunc`` over math's sin, cos and atan2
@@ -13,7 +13,7 @@ does (no fast-math, no fused multiply-add), so the results are bit for bit the s
 CPython's own algorithm, not the C library's, so p = hypot(x, y) stays math's.
 
 The geodesy is messages.frames' (WGS-84 through ECEF, Bowring's latitude and one
-fixed-point step); the quantisation is the builder's (sitl.streams._ints, _i32, _i16).
+fixed-point step); the quantisation is the telemetry's (sitl.telemetry_rows.ints).
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from messages.frames import _ECEF_ITERATIONS, WGS84_A_M, WGS84_E2, WGS84_F, _origin
-from sitl.streams import VALUE_LIMIT
+from sitl.telemetry_rows import VALUE_LIMIT
 
 _hypot = np.frompyfunc(math.hypot, 2, 1)
 _B = WGS84_A_M * (1.0 - WGS84_F)           # ecef_to_geodetic's constants, as it has them
@@ -114,7 +114,7 @@ def _axes(origin_lat: float, origin_lon: float, origin_alt: float):
 
 @njit(cache=True)
 def _finite(v, limit):
-    """sitl.streams.finite_rows of one value: NaN, +-Inf -> 0, then clipped to +-limit."""
+    """sitl.telemetry_rows.finite_rows of one value: NaN, +-Inf -> 0, then clipped to +-limit."""
     if not np.isfinite(v):
         return 0.0
     if v < -limit:
@@ -148,7 +148,7 @@ def _clean_rows(a, limit):
 
 @njit(cache=True)
 def _quantised(v, lo, hi):
-    """sitl.streams._clampi of a scaled value: non-finite -> 0, round half to even, clamp."""
+    """sitl.telemetry_rows.ints of one scaled value: non-finite -> 0, round half to even, clamp."""
     if not np.isfinite(v):
         v = 0.0
     r = np.rint(v)
@@ -175,7 +175,7 @@ def _gpi_fields(lat, lon, alt, vel, out):
 def geodetic_rows(pos: np.ndarray, vel: np.ndarray, origin):
     """messages.frames.ned_to_geodetic_rows of (N, 3) plant positions about ``origin``
     (a streams.Geo), and ned_vector_between_rows of the velocities from the origin's
-    axes to each point's, bit for bit, both cleaned first as sitl.streams.finite_rows
+    axes to each point's, bit for bit, both cleaned first as sitl.telemetry_rows.finite_rows
     cleans them: (lat deg, lon deg, alt m, vel (N, 3))."""
     x0, y0, z0, an, ae, ad = _axes(origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
     x, y, z = _ecef_rows(np.asarray(pos, float).reshape(-1, 3), x0, y0, z0, an, ae, ad,
@@ -222,7 +222,7 @@ def _fields_placed(x, y, z, p, vel, an, ae, ad, a, e2, b, ep2, iterations, limit
 
 
 def placed_global_position_rows(fleet, origin, boot_offsets_us: np.ndarray, place_origin):
-    """sitl.streams.global_position_int_fields of the fleet about ``origin``, bit for
+    """GLOBAL_POSITION_INT's fields of the fleet about ``origin`` (sitl.telemetry_rows), bit for
     bit, as one (N, 7) int64 array (time_boot_ms, lat, lon, alt, vx, vy, vz), and
     place_global_position_rows(place_origin, those fields), in two compiled calls (the
     lockstep's fix path, every tick): (fields, pos, vel, lat, lon, alt).

@@ -45,7 +45,6 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -57,8 +56,6 @@ from companion.fix import FixSupervisor
 from messages.bus import VehicleState
 from messages.config import ConfigError
 from messages.distribution import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
-from messages.mavlink_profile import AUTOPILOT_COMPID
-from sitl import streams
 from sitl.airframe import load_airframe
 from sitl.autopilot import load_autopilot
 from sitl.field import Field, FieldParams
@@ -66,6 +63,7 @@ from sitl.fleet import Commands, Fleet, InitialCondition
 from sitl.modes import Mode
 from sitl.params import param_table_for
 from sitl.scenario_file import apply_params
+from sitl.telemetry import FleetRows
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4, VehicleControl
 from swarm import children, fix_rows, tlog_rows
@@ -75,12 +73,14 @@ from swarm.faults import JOURNAL, BusDrop, BusLatency, GpsGlitch, LeaderRtl
 from swarm.mission_client import RTL, set_mode_in_process, start_mission_in_process
 from swarm.scenario import Scenario
 
-# What the lockstep tlogs hold, as (builder, Hz): enough for the figures and metrics and
-# for a person opening the log in a ground station.
-LOG_STREAMS = ((streams.global_position_int, 25.0), (streams.local_position_ned, 5.0),
-               (streams.attitude, 10.0), (streams.position_target_local_ned, 10.0),
-               (streams.attitude_target, 10.0), (streams.vfr_hud, 5.0), (streams.heartbeat, 1.0),
-               (streams.system_time, 1.0))
+# What the lockstep tlogs hold, as (message id, Hz), in the order a tick's records are
+# written: enough for the figures and metrics and for a person opening the log in a
+# ground station.
+LOG_STREAMS = ((mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 25.0),
+               (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 5.0), (mav.MAVLINK_MSG_ID_ATTITUDE, 10.0),
+               (mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 10.0),
+               (mav.MAVLINK_MSG_ID_ATTITUDE_TARGET, 10.0), (mav.MAVLINK_MSG_ID_VFR_HUD, 5.0),
+               (mav.MAVLINK_MSG_ID_HEARTBEAT, 1.0), (mav.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0))
 SYSTEM_TIME_EVERY_S = 1.0     # what the companion asks of its autopilot (companion.link)
 
 
@@ -95,15 +95,6 @@ class LockstepResult:
     sim_s: float
     wall_s: float
     ticks: int
-
-
-class _VehicleLog:
-    def __init__(self, path: Path, sysid: int, epoch_us: int):
-        self.writer = TlogWriter(path, epoch_us)
-        self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=AUTOPILOT_COMPID)
-
-    def write(self, msg, sim_s: float) -> None:
-        self.writer.record(msg.pack(self.mav), sim_s)
 
 
 def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
@@ -272,7 +263,10 @@ class _Lockstep:
         clock = t >= self._next_clock_s - 1e-9
         if clock:
             self._next_clock_s += SYSTEM_TIME_EVERY_S
-            snap = streams.FleetSnapshot(self.fleet, self.cmd, LOCKSTEP_EPOCH_US)
+            now = FleetRows(self.fleet, self.cmd, LOCKSTEP_EPOCH_US, self.homes,
+                            [o for o, _ in self.frames], self._boot_offsets, self.sysids,
+                            [vc.autopilot for vc in self.vehicles])
+            unix_us, boot_ms = now.unix_us.tolist(), now.boot_ms.tolist()
         # GLOBAL_POSITION_INT's fields for every vehicle at once, as its builder makes them
         # (bit for bit streams.global_position_int_fields), and placed in the scenario
         # frame, bit for bit what each companion.fix would work out from them itself
@@ -284,10 +278,8 @@ class _Lockstep:
         pos_l, vel_l = list(pos), list(vel)
         lat_l, lon_l, alt_l = lat.tolist(), lon.tolist(), alt.tolist()
         for i, sup in enumerate(self.fixes):
-            if clock:
-                view = streams.view_of(snap, i, self.origin, self.homes[i], *self.frames[i])
-                st = streams.system_time(view)
-                sup.on_system_time(st.time_unix_usec, st.time_boot_ms, st.time_unix_usec / 1e6)
+            if clock:       # SYSTEM_TIME's fields
+                sup.on_system_time(unix_us[i], boot_ms[i], unix_us[i] / 1e6)
             boot, la, lo, al, vx, vy, vz = rows[i]
             self.own[i] = sup.on_global_position(boot, la, lo, al, vx, vy, vz, t, placed=(
                 pos_l[i], vel_l[i], lat_l[i], lon_l[i], alt_l[i]))
@@ -607,11 +599,12 @@ BATCH_TICKS = 50
 
 class _TlogBatch:
     """The open tlogs and the logged ticks not yet written. Every BATCH_TICKS ticks (and
-    at close) each stream's records for all of them are made at once; each vehicle's
-    file then gets its records tick by tick in LOG_STREAMS order, as one write."""
+    at close) each stream's records for all of them are made at once (swarm.tlog_rows);
+    each vehicle's file then gets its records tick by tick in LOG_STREAMS order, as one
+    write."""
 
     def __init__(self, paths, sysids, homes, origin, every, frames):
-        self.logs = [_VehicleLog(p, s, LOCKSTEP_EPOCH_US) for p, s in zip(paths, sysids)]
+        self.writers = [TlogWriter(p, LOCKSTEP_EPOCH_US) for p in paths]
         self.sysids, self.homes, self.origin, self.every, self.frames = (
             sysids, homes, origin, every, frames)
         self.pending: list = []
@@ -625,52 +618,23 @@ class _TlogBatch:
         pending, self.pending = self.pending, []
         if not pending:
             return
-        n = len(self.logs)
-        made: dict = {}      # builder -> (records, index of each pending tick in them)
-        for builder in self.every:
-            due = [m for m, (k, *_) in enumerate(pending) if k % self.every[builder] == 0]
-            if not due:
-                continue
-            if builder.__name__ in tlog_rows.MAKERS:
-                rows = tlog_rows.rows_of([(pending[m][1], *pending[m][2]) for m in due],
-                                         LOCKSTEP_EPOCH_US, self.sysids, self.homes,
-                                         [o for o, _ in self.frames], [b for _, b in self.frames])
-                recs = tlog_rows.records(builder.__name__, rows, self.origin, AUTOPILOT_COMPID)
-            else:
-                recs = self._by_builder(builder, [pending[m] for m in due])
-            made[builder] = (recs, {m: j for j, m in enumerate(due)})
-        for i, log in enumerate(self.logs):
-            parts = []
-            for m in range(len(pending)):
-                for recs, at in made.values():
-                    j = at.get(m)
-                    if j is not None:
-                        parts.append(recs[j * n + i])
-            log.writer.write_records(b"".join(parts))
-
-    def _by_builder(self, builder, ticks) -> list[bytes]:
-        """The builder's record for every vehicle of each tick (the 1 Hz streams)."""
-        recs = []
-        for _, t, (fleet, cmd), personalities in ticks:
-            if builder is streams.sim_state:       # the plant's, not the estimate
-                fleet = fleet | {"pos_ned_m": fleet["true_pos"], "vel_ned_mps": fleet["true_vel"]}
-            snap = streams.FleetSnapshot(SimpleNamespace(**fleet), SimpleNamespace(**cmd),
-                                         LOCKSTEP_EPOCH_US)
-            for i, log in enumerate(self.logs):
-                view = streams.view_of(snap, i, self.origin, self.homes[i], *self.frames[i])
-                if "gnss" in fleet:
-                    _field_view(view, fleet, i)
-                # The personality's HEARTBEAT, as the endpoint sends it.
-                view.autopilot, view.custom_mode = personalities[i]
-                recs.append(log.writer.stamped(builder(view).pack(log.mav), t))
-        return recs
+        due = [(msgid, [m for m, (k, *_) in enumerate(pending) if k % every == 0])
+               for msgid, every in self.every.items()]
+        rows = tlog_rows.rows_of([(t, *arrays, ps) for _, t, arrays, ps in pending],
+                                 LOCKSTEP_EPOCH_US, self.sysids, self.homes,
+                                 [o for o, _ in self.frames], [b for _, b in self.frames])
+        stamps = [LOCKSTEP_EPOCH_US + int(t * 1e6) for _, t, _, _ in pending]   # TlogWriter's
+        recs = tlog_rows.records([(m, d) for m, d in due if d], rows, len(self.writers), stamps,
+                                 self.origin)
+        for writer, data in zip(self.writers, recs):
+            writer.write_records(data)
 
     def close(self) -> None:
         try:
             self.flush()
         finally:
-            for log in self.logs:
-                log.writer.close()
+            for writer in self.writers:
+                writer.close()
 
 
 class _Reported:
@@ -685,40 +649,15 @@ class _Reported:
 
 # Logged beside LOG_STREAMS when field conditions are modelled (sitl.field): the truth
 # (SIM_STATE, as the SITL's GCS link carries it) and the receiver's raw fix.
-FIELD_LOG_STREAMS = ((streams.sim_state, 10.0), (streams.gps_raw_int, 5.0))
-_GNSS_COLUMNS = 13
+FIELD_LOG_STREAMS = ((mav.MAVLINK_MSG_ID_SIM_STATE, 10.0), (mav.MAVLINK_MSG_ID_GPS_RAW_INT, 5.0))
 
 
 def field_arrays(field, fleet) -> dict:
     """What the field's log streams need of one tick, as arrays (the log child has no
-    Field): the truth, and each vehicle's GnssReport as a row (NaN: passthrough)."""
-    nav = field.nav
-    gnss = np.full((nav.n, _GNSS_COLUMNS), np.nan)
-    for i in range(nav.n):
-        if nav.passthrough[i]:
-            continue
-        c, raw = nav.classes[i], nav.raw[i]
-        if raw is None or not nav.enabled[i]:
-            gnss[i] = 0.0
-            continue
-        gnss[i] = [nav.fix_type(i), fleet.time_s - raw.time_s, *raw.pos_ned_m, *raw.vel_ned_mps,
-                   c.satellites, c.hdop, c.h_acc_m, c.v_acc_m, c.vel_acc_mps]
+    Field): the truth, and the receivers' rows (NaN: passthrough)."""
     return {"true_pos": fleet.pos_ned_m, "true_vel": fleet.vel_ned_mps,
             "accel_body_mps2": fleet.accel_body_mps2, "wind_ned_mps": fleet.wind_ned_mps,
-            "gnss": gnss}
-
-
-def _field_view(view, fleet: dict, i: int) -> None:
-    """A log view's field conditions from field_arrays' row i."""
-    view.accel_body_mps2 = tuple(streams.finite_rows(fleet["accel_body_mps2"][i]).tolist())
-    view.true_pos_ned_m = tuple(streams.finite_rows(fleet["true_pos"][i]).tolist())
-    view.true_vel_ned_mps = tuple(streams.finite_rows(fleet["true_vel"][i]).tolist())
-    g = fleet["gnss"][i]
-    if np.isnan(g[0]):
-        return
-    view.gnss = streams.GnssReport(int(g[0]), float(g[1]), tuple(g[2:5].tolist()),
-                                   tuple(g[5:8].tolist()), int(g[8]), float(g[9]), float(g[10]),
-                                   float(g[11]), float(g[12]))
+            "gnss": field.nav.gnss_rows(fleet.time_s)}
 
 
 def _log_child(conn, *args) -> None:

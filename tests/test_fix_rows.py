@@ -7,9 +7,9 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
+import stream_support as streams
 
 from companion.fix import Origin, place_global_position, place_global_position_rows
-from sitl import streams
 from swarm import fix_rows
 
 GEO = streams.Geo(47.397742, 8.545594, 488.0)

@@ -15,7 +15,7 @@ from messages.mavlink_profile import (
     SETPOINT_TIMEOUT_PARAM,
     encode_setpoint,
 )
-from sitl import streams
+from sitl import streams, telemetry, telemetry_rows
 from sitl.modes import Mode
 from sitl.params import ParamTable, default_validator, param_id_for
 from sitl.vehicle_logic import ACCEPTED, DENIED, FORCE_DISARM_MAGIC, TEMPORARILY_REJECTED, VehicleControl
@@ -115,27 +115,27 @@ def _cmd_with(value):
                            hold_speed_mps=np.full(1, value))
 
 
+def _rows(fleet, cmd, epoch_us, home=(0.0, 0.0, 0.0), local=(0.0, 0.0, 0.0), boot_us=0,
+          autopilot=AUTOPILOT_PX4):
+    return telemetry.FleetRows(fleet, cmd, epoch_us, [home], [local], [boot_us], [1], [autopilot])
+
+
+def _msg(name: str, rows, origin):
+    return telemetry.message(telemetry_rows.msgid_of(name), rows, origin)
+
+
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf, 1e300, -1e300])
-def test_builders_pack_finite_messages_whatever_the_plant_says(value):
-    snap = streams.FleetSnapshot(_fleet_with(value), _cmd_with(value), epoch_us=0)
-    view = streams.view_of(snap, 0, streams.Geo(47.0, 8.0, 0.0), (0.0, 0.0, 0.0))
+def test_streams_pack_finite_messages_whatever_the_plant_says(value):
     packer, parser = mav.MAVLink(None, 1, 1), mav.MAVLink(None, 2, 1)
-    builders = list(streams.STREAM_BUILDERS.values()) + [
-        lambda v: streams.autopilot_version(v, 1)]
-    built = set()
-    # Each personality's own messages (WIND is ArduPilot's, WIND_COV PX4's: a builder
-    # gives None for the other).
-    for view.autopilot in (AUTOPILOT_PX4, AUTOPILOT_ARDUPILOT):
-        for k, build in enumerate(builders):
-            out = build(view)
-            if out is None:
-                continue
-            built.add(k)
+    for autopilot in (AUTOPILOT_PX4, AUTOPILOT_ARDUPILOT):
+        rows = _rows(_fleet_with(value), _cmd_with(value), 0, autopilot=autopilot)
+        msgs = [telemetry.message(m, rows, streams.Geo(47.0, 8.0, 0.0))
+                for m in telemetry_rows.FIELDS] + [streams.autopilot_version(autopilot, 1)]
+        for out in msgs:
             (msg,) = parser.parse_buffer(out.pack(packer))   # packs: ints in range
             for name in msg.get_fieldnames():
                 vals = np.atleast_1d(np.asarray(getattr(msg, name), dtype=object))
                 assert all(not isinstance(x, float) or math.isfinite(x) for x in vals), (msg, name)
-    assert built == set(range(len(builders)))           # every builder built for one of them
 
 
 def test_builders_hand_computed_values():
@@ -146,30 +146,29 @@ def test_builders_hand_computed_values():
     fleet.vel_ned_mps[:] = [0.0, 15.0, -1.0]          # east, climbing 1 m/s
     fleet.euler_rad[:] = [0.1, 0.05, math.pi / 2]
     fleet.quat_wxyz[:] = [2.0, 0.0, 0.0, 0.0]         # not unit: normalised
-    view = streams.view_of(streams.FleetSnapshot(fleet, _cmd_with(0.0), 10**15), 0,
-                           streams.Geo(47.0, 8.0, 20.0), (111.1708, 0.0, 0.0))
-    gpi = streams.global_position_int(view)
+    geo = streams.Geo(47.0, 8.0, 20.0)
+    view = _rows(fleet, _cmd_with(0.0), 10**15, home=(111.1708, 0.0, 0.0))
+    gpi = _msg("GLOBAL_POSITION_INT", view, geo)
     # AMSL 20 + 80 m, plus the tangent plane's rise over the ellipsoid 111 m out,
     # s^2 / (2 M) = 0.97 mm.
     assert gpi.time_boot_ms == 1500 and gpi.relative_alt == 80000 and gpi.alt == 100001
     assert abs(gpi.lat - 470010000) <= 2 and gpi.lon == 80000000
     assert (gpi.vx, gpi.vy, gpi.vz, gpi.hdg) == (0, 1500, -100, 9000)
-    hud = streams.vfr_hud(view)
+    hud = _msg("VFR_HUD", view, geo)
     assert hud.heading == 90 and hud.climb == 1.0 and hud.groundspeed == 15.0
-    assert streams.attitude_quaternion(view).q1 == 1.0
-    hb = streams.heartbeat(view)
-    assert hb.custom_mode == 6 << 16 and hb.base_mode & 128 and hb.base_mode & 1
-    assert streams.system_time(view).time_unix_usec == 10**15 + 1_500_000
+    assert _msg("ATTITUDE_QUATERNION", view, geo).q1 == 1.0
+    hb = _msg("HEARTBEAT", view, geo)
+    assert hb.base_mode & 128 and hb.base_mode & 1 and hb.system_status == mav.MAV_STATE_ACTIVE
+    assert _msg("SYSTEM_TIME", view, geo).time_unix_usec == 10**15 + 1_500_000
     # Its own frame about its home, its own boot 30 s before the run: LOCAL_POSITION_NED
     # starts from there, GPS_GLOBAL_ORIGIN says where that is, the clocks say when.
-    own = streams.view_of(streams.FleetSnapshot(fleet, _cmd_with(0.0), 10**15), 0,
-                          streams.Geo(47.0, 8.0, 20.0), (111.1708, 0.0, 0.0),
-                          local_origin_ned_m=(111.1708, 0.0, 0.0), boot_offset_us=30_000_000)
-    lp = streams.local_position_ned(own)
+    own = _rows(fleet, _cmd_with(0.0), 10**15, home=(111.1708, 0.0, 0.0),
+                local=(111.1708, 0.0, 0.0), boot_us=30_000_000)
+    lp = _msg("LOCAL_POSITION_NED", own, geo)
     assert (lp.x, lp.y, lp.z, lp.time_boot_ms) == (0.0, 0.0, -80.0, 31_500)
-    go = streams.gps_global_origin(own)
+    go = _msg("GPS_GLOBAL_ORIGIN", own, geo)
     assert abs(go.latitude - 470010000) <= 2 and go.longitude == 80000000 and go.altitude == 20001
-    home = streams.home_position(own)
+    home = _msg("HOME_POSITION", own, geo)
     assert (home.x, home.y, home.z) == (0.0, 0.0, 0.0) and abs(home.latitude - 470010000) <= 2
-    st = streams.system_time(own)
+    st = _msg("SYSTEM_TIME", own, geo)
     assert (st.time_unix_usec, st.time_boot_ms) == (10**15 + 1_500_000, 31_500)

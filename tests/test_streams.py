@@ -1,12 +1,15 @@
-"""sitl.streams.global_position_int_fields: every vehicle's GLOBAL_POSITION_INT fields at
-once are the builder's, bit for bit (the lockstep fix path uses them)."""
+"""sitl.telemetry_rows.global_position_int: every vehicle's GLOBAL_POSITION_INT fields at
+once, from the host's rows (sitl.telemetry.FleetRows), are the plain per-vehicle
+builder's (tests/stream_support.py), bit for bit, for 200 vehicles; and the row
+reference the lockstep's fix path is checked against (tests/test_fix_rows.py) is too."""
 from __future__ import annotations
 
 from types import SimpleNamespace
 
 import numpy as np
+import stream_support as streams
 
-from sitl import streams
+from sitl import telemetry, telemetry_rows
 
 
 def test_fields_equal_the_builders_for_every_vehicle():
@@ -25,8 +28,14 @@ def test_fields_equal_the_builders_for_every_vehicle():
     origin = streams.Geo(47.397742, 8.545594, 488.0)
     boot = rng.integers(0, 10**8, n).tolist()
     fields = streams.global_position_int_fields(fleet, origin, boot)
+    rows = telemetry.FleetRows(fleet, cmd, 0, np.zeros((n, 3)), np.zeros((n, 3)), boot,
+                               np.arange(1, n + 1), np.zeros(n))
+    fast = telemetry_rows.global_position_int(rows, origin)
     snap = streams.FleetSnapshot(fleet, cmd, 1_767_225_600_000_000)
     for i in range(n):
         g = streams.global_position_int(streams.view_of(snap, i, origin, (0.0, 0.0, 0.0),
                                                         (0.0, 0.0, 0.0), boot[i]))
         assert fields[i] == (g.time_boot_ms, g.lat, g.lon, g.alt, g.vx, g.vy, g.vz)
+        assert tuple(int(fast[k][i]) for k in ("time_boot_ms", "lat", "lon", "alt", "relative_alt",
+                                               "vx", "vy", "vz", "hdg")) == \
+            (g.time_boot_ms, g.lat, g.lon, g.alt, g.relative_alt, g.vx, g.vy, g.vz, g.hdg)
