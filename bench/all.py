@@ -10,7 +10,8 @@ row a figure:
 reproduces that figure alone. Nothing is compared with an older tree and nothing is
 asserted: the figures are this tree's on this machine now, with the machine's noise.
 ``--only`` picks rows by key (kernel, sitl, lockstep, distributed, companion, bus,
-state_rate, signing).
+state_rate, signing); the rows of docs/performance.md's quick set that a run did not
+measure are then listed on stderr, so an older figure is not taken for a new one.
 """
 from __future__ import annotations
 
@@ -210,7 +211,25 @@ def main(argv: list[str] | None = None) -> int:
     print(machine_line((time.monotonic() - t0) / 60.0, load0))
     print()
     print(table(done))
+    stale = not_remeasured(PAGE.read_text(), [r.figure for r, _ in done])
+    if stale:               # on stderr: stdout stays the table to paste
+        print("Not re-measured by this run (docs/performance.md's quick set still shows "
+              "an older value):", file=sys.stderr)
+        for figure in stale:
+            print(f"- {figure}", file=sys.stderr)
     return 0
+
+
+PAGE = REPO / "docs" / "performance.md"
+
+
+def not_remeasured(page: str, measured: list[str]) -> list[str]:
+    """The figures of the page's quick-set table that this run did not measure (a row
+    left out with --only, or one no longer in ROWS): their values are older."""
+    quick = page.split("## The quick set", 1)[-1].split("\n## ", 1)[0]
+    figures = [line.split("|")[1].strip() for line in quick.splitlines()
+               if line.startswith("| ") and not line.startswith(("| figure", "|---"))]
+    return [f for f in figures if f not in measured]
 
 
 if __name__ == "__main__":

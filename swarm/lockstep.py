@@ -268,7 +268,7 @@ class _Lockstep:
                             [vc.autopilot for vc in self.vehicles])
             unix_us, boot_ms = now.unix_us.tolist(), now.boot_ms.tolist()
         # GLOBAL_POSITION_INT's fields for every vehicle at once, as its builder makes them
-        # (bit for bit streams.global_position_int_fields), and placed in the scenario
+        # (bit for bit sitl.telemetry_rows.global_position_int), and placed in the scenario
         # frame, bit for bit what each companion.fix would work out from them itself
         # (every supervisor has the scenario's origin): swarm.fix_rows, compiled.
         fields, pos, vel, lat, lon, alt = fix_rows.placed_global_position_rows(
@@ -489,7 +489,7 @@ class _Logs:
         self._starting = children.start_soon(self._child, closing=(receive,))
 
     def write(self, k: int, t: float, fleet, cmd, personalities, truth=None) -> None:
-        # The arrays the builders read: to the child pickled as arrays (a FleetSnapshot's
+        # The arrays the streams read: to the child pickled as arrays (a FleetSnapshot's
         # lists of floats cost the parent ten times more to send), here copied (the fleet
         # steps in place before the batch is packed).
         arrays = ({a: getattr(fleet, a) for a in _FLEET_ARRAYS} | (truth or {}),
@@ -589,7 +589,7 @@ def _widen(conn) -> None:
         pass
 
 
-# What streams.FleetSnapshot reads of a Fleet and its Commands.
+# What sitl.telemetry.FleetRows reads of a Fleet and its Commands.
 _FLEET_ARRAYS = ("time_s", "pos_ned_m", "vel_ned_mps", "euler_rad", "quat_wxyz", "rates_body_rps",
                  "airspeed_mps", "throttle")
 _COMMAND_ARRAYS = ("mode", "armed", "accel_ned_mps2", "hold_alt_m", "hold_speed_mps", "attitude")

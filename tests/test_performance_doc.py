@@ -80,6 +80,7 @@ def test_the_quick_table_is_the_one_bench_all_prints():
 
 @pytest.mark.timeout(120)
 def test_bench_all_prints_the_machine_line_and_the_table_form():
+    from bench.all import ROWS
     r = subprocess.run([sys.executable, "-m", "bench.all", "--only", "signing"], cwd=REPO,
                        capture_output=True, text=True, timeout=100)
     assert r.returncode == 0, r.stderr
@@ -89,6 +90,9 @@ def test_bench_all_prints_the_machine_line_and_the_table_form():
     assert re.match(r"\| bus state signing .* \| encode [\d.]+ → [\d.]+ µs, check [\d.]+ → [\d.]+ µs \|",
                     lines[4])
     assert len(lines) == 5
+    # The quick set's other rows still show older values: said so, on stderr.
+    stale = r.stderr.split("Not re-measured by this run", 1)[1].splitlines()[1:]
+    assert stale == [f"- {row.figure}" for row in ROWS if row.key != "signing"]
 
 
 def test_bench_all_refuses_an_unknown_row_in_one_line():
