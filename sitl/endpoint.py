@@ -61,6 +61,9 @@ class Link:
     interval: np.ndarray
     next_due: np.ndarray
     param_queue: list
+    # Where the host keeps this link's seq (sitl.telemetry: its array and this link's
+    # row), so that a tick's streams read and advance it with no Python per link.
+    seq_at: tuple | None = None
 
 
 class Endpoint:
@@ -128,6 +131,8 @@ class Endpoint:
     def _pack(self, link: Link, msg) -> bytes | None:
         if link.mav.signing.sign_outgoing:
             keep_near_wall_clock(link.mav)
+        if link.seq_at is not None:
+            link.mav.seq = int(link.seq_at[0][link.seq_at[1]])
         try:
             buf = msg.pack(link.mav)
         except Exception:          # a builder bug must not stop the host; count it
@@ -135,6 +140,8 @@ class Endpoint:
             log.exception("sysid %d: could not pack %s", self.sysid, msg.get_type())
             return None
         link.mav.seq = (link.mav.seq + 1) & 0xFF
+        if link.seq_at is not None:
+            link.seq_at[0][link.seq_at[1]] = link.mav.seq
         if self.tlog is not None:
             self.tlog.record(buf, self.fleet.time_s)
         return buf

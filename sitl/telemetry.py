@@ -11,9 +11,10 @@ its signature. A link's frames of one tick go out in as few datagrams as fit
 STREAM_DATAGRAM_BYTES, as PX4 sends what one iteration of its MAVLink loop produced
 in one UDP packet: a receiver wakes once a tick, not once a message.
 
-The per-vehicle Python work left is one sendto a datagram and the bookkeeping of the
-links that sent something (their seq and signing timestamp live in their pymavlink
-objects, which the endpoint's other messages use too).
+The per-vehicle Python work left is one sendto a datagram, and on a signed link one
+hashlib call a frame. Each link's seq lives in one array here (the endpoint's other
+messages read and advance it there too); a signed link's timestamp stays in its
+pymavlink object, whose parser moves it on as signed frames arrive.
 """
 from __future__ import annotations
 
@@ -198,8 +199,10 @@ class Telemetry:
         # Each link's schedule rows, stacked; the links keep views of their rows.
         self.interval = np.array([link.interval for _, link in self.links]).reshape(-1, len(STREAM_IDS))
         self.next_due = np.array([link.next_due for _, link in self.links]).reshape(-1, len(STREAM_IDS))
+        self.seq = np.array([link.mav.seq for _, link in self.links], np.int64)
         for r, (_, link) in enumerate(self.links):
             link.interval, link.next_due = self.interval[r], self.next_due[r]
+            link.seq_at = (self.seq, r)
         self.vehicle_of_link = np.array([e for e, _ in self.links], np.int64)
         self._fleet_index = [ep.index for ep in endpoints]
         self._consts = ([ep.home_ned_m for ep in endpoints],
@@ -249,8 +252,9 @@ class Telemetry:
         counts = np.diff(np.r_[starts, f])
         rank = np.arange(f) - np.repeat(starts, counts)
         first = link_r[starts]
-        seq0 = np.array([self.links[r][1].mav.seq for r in first.tolist()], np.int64)
+        seq0 = self.seq[first]
         seq = (np.repeat(seq0, counts) + rank) & 0xFF
+        self.seq[first] = (seq0 + counts) & 0xFF
         incompat = self._incompat[link_r]
         for c in np.unique(col).tolist():
             sel = np.flatnonzero(col == c)
@@ -263,16 +267,13 @@ class Telemetry:
             mavlink_pack.frames(msgtype, make(sub, self.origin), len(sub.sysid), seq[sel],
                                 rows.sysid[veh[sel]],
                                 AUTOPILOT_COMPID, incompat[sel], out, lens, sel, src)
-        for j, r in enumerate(first.tolist()):
-            link = self.links[r][1]
-            link.mav.seq = (link.mav.seq + int(counts[j])) & 0xFF
-            if incompat[starts[j]]:
-                keep_near_wall_clock(link.mav)
-                s = link.mav.signing
-                rws = np.arange(starts[j], starts[j] + counts[j])
-                mavlink_pack.sign(out, lens, rws, s.secret_key, s.link_id,
-                                  s.timestamp + np.arange(counts[j]))
-                s.timestamp += int(counts[j])
+        for j in np.flatnonzero(incompat[starts]).tolist():     # the signed links
+            link = self.links[int(first[j])][1]
+            keep_near_wall_clock(link.mav)
+            s = link.mav.signing
+            mavlink_pack.sign(out, lens, np.arange(starts[j], starts[j] + counts[j]),
+                              s.secret_key, s.link_id, s.timestamp + np.arange(counts[j]))
+            s.timestamp += int(counts[j])
         stamps = None
         if self._tlogged:
             stamp = self.epoch_us + int(now * 1e6)       # sitl.tlog's stamp
