@@ -18,7 +18,6 @@ from __future__ import annotations
 import gc
 
 import numpy as np
-
 from pymavlink.dialects.v20 import common as mav
 
 from sitl import mavlink_pack
