@@ -163,3 +163,67 @@ def test_datagrams_keep_each_links_frames_together_and_under_the_size():
     assert rec.tobytes() == b"".join((f + 7).to_bytes(8, "big") + bytes([f + 1]) * int(n)
                                      for f, n in enumerate(lens))
     assert at.tolist() == np.r_[0, np.cumsum(lens + 8)].tolist()
+
+
+def test_a_hosts_datagrams_are_pymavlinks_frames_of_each_tick_signed_and_numbered():
+    """The whole host path (schedule, rows, packer, seq, signing, datagrams) over real
+    loopback UDP: every frame that arrives is what pymavlink packs of that tick's fields
+    for that link (its seq, its signature), seq counting on by one a frame per link."""
+    import socket
+
+    from messages.distribution import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
+    from sitl.airframe import load_airframe
+    from sitl.autopilot import load_autopilot
+    from sitl.launch import LinkOptions, build_host
+    from sitl.scenario_file import DEFAULT_ORIGIN, ScenarioSpec, VehicleSpec
+
+    n = 3
+    sinks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n + 1)]
+    host = None
+    try:
+        for s in sinks:
+            s.bind(("127.0.0.1", 0))
+            s.setblocking(False)
+        ports = [s.getsockname()[1] for s in sinks]
+        vehicles = [VehicleSpec(k + 1, np.array([60.0 * k, 0.0, -100.0]), companion_port=ports[k],
+                                gcs_port=ports[n], firmware="ardupilot" if k == 1 else None)
+                    for k in range(n)]
+        host = build_host(ScenarioSpec(DEFAULT_ORIGIN, vehicles), load_airframe(DEFAULT_AIRFRAME),
+                          load_autopilot(DEFAULT_AUTOPILOT), links=LinkOptions(), signing_key=KEY)
+        last_seq: dict = {}
+        checked = set()
+        for _ in range(60):
+            host.fleet.step(host.cmd, host.fleet.dt_s)
+            host._snapshot()
+            for port, s in zip(ports, sinks):
+                while True:
+                    try:
+                        data, addr = s.recvfrom(4096)
+                    except BlockingIOError:
+                        break
+                    at = 0
+                    while at < len(data):
+                        plen = data[at + 1]
+                        frame = data[at:at + 12 + plen + 13]
+                        at += len(frame)
+                        sysid, seq = frame[5], frame[4]
+                        msgid = int.from_bytes(frame[7:10], "little")
+                        link_id, stamp = frame[-13], int.from_bytes(frame[-12:-6], "little")
+                        key = (sysid, port)
+                        assert seq == (last_seq.get(key, seq - 1) + 1) & 0xFF, key
+                        last_seq[key] = seq
+                        ep = host.endpoints[sysid - 1]
+                        m = _link(sysid, seq, True, stamp)
+                        m.signing.link_id = link_id
+                        assert frame == host.telemetry.message(ep, msgid).pack(m), (sysid, msgid)
+                        checked.add((msgid, ep.control.autopilot))
+        # Every stream of both links (GPS_GLOBAL_ORIGIN is sent when asked for), on both
+        # personalities' vehicles.
+        assert {m for m, _ in checked} == set(telemetry_rows.FIELDS) - {
+            telemetry_rows.msgid_of("GPS_GLOBAL_ORIGIN")}
+        assert {a for _, a in checked} == {AUTOPILOT_PX4, AUTOPILOT_ARDUPILOT}
+    finally:
+        if host is not None:
+            host.close()
+        for s in sinks:
+            s.close()
