@@ -35,9 +35,10 @@ def _positions(path: Path, sysid: int) -> dict[int, np.ndarray]:
 
 
 def _at(track: dict[int, np.ndarray], t_ms: np.ndarray) -> np.ndarray:
-    """A track's positions linearly interpolated at the given times. Needed because
-    the SITL spreads each vehicle's stream phases, so two vehicles' samples rarely
-    share a time (lockstep logs do; distributed ones don't)."""
+    """A track's positions linearly interpolated at the given times, so that comparing
+    two vehicles of a distributed run does not rely on their samples sharing instants
+    (a stream may fall behind on one of them, or they may be flown by different
+    processes); lockstep logs share them by construction."""
     keys = np.array(sorted(track), dtype=float)
     pos = np.array([track[k] for k in sorted(track)])
     return np.column_stack([np.interp(t_ms, keys, pos[:, j]) for j in range(3)])
