@@ -56,7 +56,9 @@ def test_a_painter_never_given_a_run_stops_on_close():
     painter = Painter().start()
     process = painter._process
     painter.close()
-    assert process.exitcode == 0
+    # Stopped: by itself once its matplotlib import is done (exit 0), or killed after
+    # close's 5 s of grace when that import, at nice 10, still runs on a busy machine.
+    assert not process.is_alive() and process.exitcode in (0, -signal.SIGKILL)
 
 
 def test_a_painter_that_cannot_start_loses_no_figure(run_series, tmp_path, monkeypatch):

@@ -33,9 +33,11 @@ def test_field_v_over_a_lossy_late_mesh_holds_and_reports_what_it_saw(tmp_path):
     assert (r["class"], r["drop"], r["latency_ms"], r["seed"]) == ("wifi_mesh", 0.2, 150.0, 1)
     seen = r["seen"]
     # Five companions hear four peers at 25 Hz for about 60 s: ~24 000 states judged;
-    # the binomial sigma of a 20 % loss over them is 0.003.
+    # the binomial sigma of a 20 % loss over them is 0.003. Above it, the bus's own loss:
+    # 0.3 % on a quiet machine, 1.9 % once when four test workers shared the two cores
+    # (a companion that falls behind loses the oldest of its ring, companion.bus_node).
     assert seen["lost"] + seen["heard"] > 20_000
-    assert abs(seen["loss"] - 0.2) < 0.015
+    assert 0.2 - 0.01 < seen["loss"] < 0.2 + 0.01 + 0.02
     # 150 +- 5 ms, released on the receiver's next fix after it (a 20 ms grid) and aged
     # by its clock, which is its last fix's: 150..150 + 20 + 20 ms.
     assert 150.0 <= seen["age_mean_ms"] <= 195.0
