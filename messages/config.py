@@ -5,18 +5,42 @@ A bad config names the file, the key, the value and what was expected (docs/desi
 """
 from __future__ import annotations
 
+import copy
 import math
 import tomllib
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 
 class ConfigError(ValueError):
     """A config the program can't use; the message is meant for the user."""
 
 
+# Documents read in place of a file's own text (``overlaid``), by resolved path.
+_OVERLAYS: dict[Path, dict[str, Any]] = {}
+
+
+@contextmanager
+def overlaid(path: str | Path, doc: dict[str, Any]) -> Iterator[None]:
+    """While the block runs, ``load_toml(path)`` returns a copy of ``doc`` instead of the
+    file's text: a scenario with keys set on the command line (swarm.overrides) is read
+    by every reader of the file, each checking its own keys, and its relative names
+    (airframe, key_file, mission_file) still resolve beside the file."""
+    key = Path(path).resolve()
+    _OVERLAYS[key] = doc
+    try:
+        yield
+    finally:
+        del _OVERLAYS[key]
+
+
 def load_toml(path: str | Path) -> dict[str, Any]:
     path = Path(path)
+    if _OVERLAYS:
+        doc = _OVERLAYS.get(path.resolve())
+        if doc is not None:
+            return copy.deepcopy(doc)
     try:
         with path.open("rb") as f:
             return tomllib.load(f)

@@ -82,6 +82,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--bus-key", metavar="FILE",
                      help="distributed mode: sign the bus with this 32-byte key (the same "
                           "file on every host of a run over several hosts)")
+    _override_options(run)
     watch_opts = run.add_argument_group("watching the run in a browser (docs/watch.md)")
     watch_opts.add_argument("--watch", action="store_true",
                             help="serve the live formation page while the run flies")
@@ -163,6 +164,21 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _override_options(p: argparse.ArgumentParser) -> None:
+    """--set, --seed, --scatter-m (swarm.overrides), on run and campaign alike."""
+    g = p.add_argument_group("the scenario changed for this run (swarm.overrides, docs/campaigns.md)")
+    g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="set a scenario key, e.g. guidance.d_n_m=4 or vehicles.0.gps=rtk "
+                        "(repeatable; checked as the file's keys are)")
+    g.add_argument("--seed", type=int, metavar="K",
+                   help="derive every random process's seed from K (navigation errors, "
+                        "turbulence, radio, seeded faults, the start scatter), as a "
+                        "campaign's row K does")
+    g.add_argument("--scatter-m", type=float, metavar="X",
+                   help="move each vehicle's start by N(0, X^2) m per axis, drawn from "
+                        "the seed (default 0)")
+
+
 def _run_dir(out: str | None, name: str) -> Path:
     if out:
         return Path(out)
@@ -187,10 +203,14 @@ def cmd_run(args) -> int:
     children.start()     # before any thread of ours; it imports the log writer's modules
     from swarm import scenario as scenario_mod
     from swarm.figures import Painter
+    from swarm.overrides import Overrides
     from swarm.progress import Progress
     from swarm.report import SCENARIO_COPY, report, summary
-
-    sc = scenario_mod.load(resolve_scenario(args.config))
+    overrides = Overrides.of(args.set, args.seed, args.scatter_m)
+    if overrides and not args.lockstep:
+        raise ConfigError("--set, --seed, --scatter-m: expected --lockstep (a distributed "
+                          "run's processes read the scenario file itself)")
+    sc = scenario_mod.load(resolve_scenario(args.config), overrides=overrides)
     sc.companion.signing_key()   # [security] key_file: a bad key is an error before anything starts
     for sysid in sc.sysids:      # [companion] airframe: likewise
         sc.companion.output_for(sysid)
@@ -204,6 +224,7 @@ def cmd_run(args) -> int:
     out = _run_dir(args.out, sc.name)
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(sc.path, out / SCENARIO_COPY)
+    overrides.write(out)      # the report reads the scenario through them
     _copy_mission(sc, out)
     show = _progress(args.quiet)
     progress = Progress(sc, show) if show else None

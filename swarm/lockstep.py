@@ -91,22 +91,51 @@ LOCKSTEP_EPOCH_US = 1_767_225_600_000_000
 
 @dataclass
 class LockstepResult:
-    out_dir: Path
+    out_dir: Path | None
     sim_s: float
     wall_s: float
     ticks: int
+    # With out_dir None: each vehicle's log in memory (METRIC_STREAMS only), sysid -> bytes.
+    logs: dict[int, bytes] | None = None
+
+
+# What a run held in memory logs (a campaign's, swarm.campaign): what the metrics read
+# (swarm.logs: GLOBAL_POSITION_INT and, with field conditions, SIM_STATE), at the rates
+# of a written log, so that its tracks are those of a run folder's tlogs, bit for bit.
+METRIC_STREAMS = ((streams.global_position_int, 25.0),)
+METRIC_FIELD_STREAMS = ((streams.sim_state, 10.0),)
+
+
+class MemoryTlog:
+    """A TlogWriter's interface over a bytearray."""
+
+    def __init__(self, epoch_us: int):
+        self.epoch_us = int(epoch_us)
+        self.data = bytearray()
+
+    def stamped(self, frame: bytes, sim_time_s: float) -> bytes:
+        return TlogWriter.stamped(self, frame, sim_time_s)  # type: ignore[arg-type]
+
+    def write_records(self, records: bytes) -> None:
+        self.data += records
+
+    def record(self, frame: bytes, sim_time_s: float) -> None:
+        self.write_records(self.stamped(frame, sim_time_s))
+
+    def close(self) -> None:
+        pass
 
 
 class _VehicleLog:
-    def __init__(self, path: Path, sysid: int, epoch_us: int):
-        self.writer = TlogWriter(path, epoch_us)
+    def __init__(self, path: Path | None, sysid: int, epoch_us: int):
+        self.writer: Any = TlogWriter(path, epoch_us) if path is not None else MemoryTlog(epoch_us)
         self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=AUTOPILOT_COMPID)
 
     def write(self, msg, sim_s: float) -> None:
         self.writer.record(msg.pack(self.mav), sim_s)
 
 
-def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
+def run_lockstep(scenario: Scenario, out_dir: Path | None, duration_s: float | None = None,
                  progress=None, bus=None, batched: bool | None = None,
                  observe=None, started=None) -> LockstepResult:
     """Fly the scenario; write vehicle_<sysid>.tlog files (and, with faults, faults.json)
@@ -122,6 +151,8 @@ def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = N
     ``started()`` is called once the run is set up (its log writer on its way from the
     fork server) and before the first tick: the launcher starts its figure painter and
     freezes its heap there, when the run is about to keep this core busy.
+    ``out_dir`` None: nothing is written; the logs the metrics read are kept in memory
+    (``LockstepResult.logs``, METRIC_STREAMS), packed in this process.
     """
     t0 = time.perf_counter()
     if scenario.companion.radio is not None:
@@ -149,17 +180,19 @@ def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = N
                 run.advance(dt)
     finally:
         run.close()
-    if scenario.fault_plan:
+    if scenario.fault_plan and out_dir is not None:
         _write_journal(out_dir, scenario.fault_plan, run.journal, run.bus, run.comps,
                        run.controllers, run.fleet, run.fixes)
-    return LockstepResult(out_dir, run.fleet.time_s, time.perf_counter() - t0, n_ticks)
+    return LockstepResult(out_dir, run.fleet.time_s, time.perf_counter() - t0, n_ticks,
+                          run.logs.memory())
 
 
 class _Lockstep:
     """The objects of one lockstep run and its per-tick steps, in the order a tick runs
     them: publish every state, deliver and decide, the vehicles' watchdogs, the log."""
 
-    def __init__(self, scenario: Scenario, out_dir: Path, bus, batched: bool | None = None):
+    def __init__(self, scenario: Scenario, out_dir: Path | None, bus,
+                 batched: bool | None = None):
         spec = scenario.sitl
         autopilot = load_autopilot(DEFAULT_AUTOPILOT)
         self.fleet = Fleet(load_airframe(DEFAULT_AIRFRAME), autopilot,
@@ -198,7 +231,8 @@ class _Lockstep:
         if self.wind is not None and not self.field.wind.still:
             raise ConfigError(f"{scenario.path}: a kind = \"wind\" fault and [environment] "
                               "wind both given: expected one of them")
-        self.field.write(out_dir)
+        if out_dir is not None:
+            self.field.write(out_dir)
         self.glitches = plan.of(GpsGlitch)
         self._glitch_on: dict[int, bool] = {}
         self.truth = not self.field.ideal or bool(self.glitches)
@@ -230,13 +264,16 @@ class _Lockstep:
         self.outputs = [scenario.companion.output_for(s) for s in self.sysids]
         self.output_kinds = [resolve_output(o.setting, vc.autopilot, vc.firmware == PX4)
                              for o, vc in zip(self.outputs, self.vehicles)]
-        out_dir.mkdir(parents=True, exist_ok=True)
         self.homes = [v.home_ned_m for v in spec.vehicles]
         self.origin = spec.origin
-        log_streams = LOG_STREAMS + (FIELD_LOG_STREAMS if self.truth else ())
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            log_streams = LOG_STREAMS + (FIELD_LOG_STREAMS if self.truth else ())
+        else:
+            log_streams = METRIC_STREAMS + (METRIC_FIELD_STREAMS if self.truth else ())
         self.every = {b: max(1, int(round(scenario.rate_hz / hz))) for b, hz in log_streams}
-        self.logs = _Logs([out_dir / f"vehicle_{s}.tlog" for s in self.sysids], self.sysids,
-                          self.homes, self.origin, self.every, self.frames)
+        paths = [None if out_dir is None else out_dir / f"vehicle_{s}.tlog" for s in self.sysids]
+        self.logs = _Logs(paths, self.sysids, self.homes, self.origin, self.every, self.frames)
         self.modes = [int(m) for m in self.cmd.mode]
         self.journal: dict = {"mode_changes": [], "setpoints_lost": 0, "setpoints_refused": 0}
         self.was_up = [True] * n
@@ -484,7 +521,8 @@ class _Logs:
         self._conn: Any = None      # multiprocessing's Connection and Process
         self._child: Any = None
         self._here: _TlogBatch | None = None
-        ctx = children.context()
+        # In memory (a campaign's worker, one a core already): packed here, no child.
+        ctx = children.context() if None not in paths else None
         if ctx is None:
             self._here = _TlogBatch(*self._args)
             return
@@ -517,6 +555,12 @@ class _Logs:
             self._starting.wait(CHILD_START_TIMEOUT_S)    # raises if it never started
             raise RuntimeError(f"the lockstep log writer died (exit code "
                                f"{self._child.exitcode}); the tlogs are incomplete") from None
+
+    def memory(self) -> dict[int, bytes] | None:
+        """Each vehicle's log, sysid -> bytes, where they were kept in memory."""
+        if self._here is None or not isinstance(self._here.logs[0].writer, MemoryTlog):
+            return None
+        return {s: bytes(log.writer.data) for s, log in zip(self._here.sysids, self._here.logs)}
 
     def close(self) -> None:
         if self._here is not None:

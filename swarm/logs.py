@@ -87,7 +87,20 @@ def first_stamp_us(path: str | Path) -> int | None:
 def read_track(path: str | Path, sysid: int | None, origin: Origin,
                start_us: int | None = None) -> Track:
     """``start_us``: the run's start (default: this log's first record)."""
-    data = Path(path).read_bytes()
+    return track_of(Path(path).read_bytes(), sysid, origin, start_us)
+
+
+def tracks_of(logs: dict[int, bytes], origin: Origin) -> dict[int, Track]:
+    """``read_run`` of logs held in memory (swarm.lockstep's, out_dir None), sysid -> bytes."""
+    starts = [u for data in logs.values() if (u := next((st for st, _ in frames(data)), None))
+              is not None]
+    start = min(starts) if starts else None
+    return {s: track_of(data, s, origin, start) for s, data in logs.items()}
+
+
+def track_of(data: bytes, sysid: int | None, origin: Origin,
+             start_us: int | None = None) -> Track:
+    """``read_track`` of a log's bytes."""
     starts, stamps, msgids = _records(data)
     if start_us is None and len(stamps):
         start_us = int(stamps[0])

@@ -23,6 +23,7 @@ from swarm.faults import JOURNAL
 from swarm.figures import Painter, write_figures
 from swarm.logs import read_run
 from swarm.metrics import metrics, series
+from swarm.overrides import Overrides
 
 SCENARIO_COPY = "scenario.toml"
 
@@ -37,7 +38,8 @@ def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
     says, else all the scenario's. ``painter``: the figures' painter, if the caller
     started one early (swarm.figures); else one is started here."""
     run_dir = Path(run_dir)
-    sc = scenario_mod.load(run_dir / SCENARIO_COPY, read_mission=False)
+    sc = scenario_mod.load(run_dir / SCENARIO_COPY, read_mission=False,
+                           overrides=Overrides.read(run_dir))
     old = (json.loads((run_dir / "metrics.json").read_text())
            if (run_dir / "metrics.json").exists() else {})
     vehicles = vehicles or old.get("vehicles") or sc.sysids
@@ -46,22 +48,7 @@ def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
         raise RuntimeError(f"{run_dir}: no vehicle_<sysid>.tlog for sysid(s) "
                            f"{', '.join(map(str, missing))}")
     tracks = read_run(run_dir, vehicles, sc.companion.origin)
-    empty = [s for s, tr in tracks.items() if len(tr.t_s) < 2]
-    if empty:
-        raise RuntimeError(f"{run_dir}: no position telemetry logged for sysid(s) "
-                           f"{', '.join(map(str, empty))}")
-    # Judged on the truth where the logs carry it (SIM_STATE), the estimate beside it;
-    # the figures show the truth.
-    truth = {s: tr.truth for s, tr in tracks.items()}
-    if all(t is not None and len(t.t_s) >= 2 for t in truth.values()):
-        rs = series(sc, truth)  # type: ignore[arg-type]
-        m = metrics(sc, rs)
-        m["judged_on"] = "truth (SIM_STATE)"
-        m["estimated"] = estimated_summary(metrics(sc, series(sc, tracks)))
-    else:
-        rs = series(sc, tracks)
-        m = metrics(sc, rs)
-        m["judged_on"] = "reported (GLOBAL_POSITION_INT)"
+    rs, m = judge(sc, tracks, str(run_dir))
     m["mode"] = mode if mode is not None else old.get("mode")
     if "hosts" in old:        # a merged folder: what each host's own run measured
         m["hosts"] = old["hosts"]
@@ -85,6 +72,27 @@ def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
                                                                       painter)]
     (run_dir / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     return m
+
+
+def judge(sc, tracks: dict, where: str) -> tuple:
+    """(series, metrics) of a run's tracks (swarm.logs): judged on the truth where the
+    logs carry it (SIM_STATE), the estimate beside it; the figures show the truth. A
+    run folder's report and a campaign's row (swarm.campaign) both judge here."""
+    empty = [s for s, tr in tracks.items() if len(tr.t_s) < 2]
+    if empty:
+        raise RuntimeError(f"{where}: no position telemetry logged for sysid(s) "
+                           f"{', '.join(map(str, empty))}")
+    truth = {s: tr.truth for s, tr in tracks.items()}
+    if all(t is not None and len(t.t_s) >= 2 for t in truth.values()):
+        rs = series(sc, truth)
+        m = metrics(sc, rs)
+        m["judged_on"] = "truth (SIM_STATE)"
+        m["estimated"] = estimated_summary(metrics(sc, series(sc, tracks)))
+    else:
+        rs = series(sc, tracks)
+        m = metrics(sc, rs)
+        m["judged_on"] = "reported (GLOBAL_POSITION_INT)"
+    return rs, m
 
 
 def estimated_summary(m: dict) -> dict:

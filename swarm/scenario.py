@@ -19,6 +19,9 @@ Readers: sitl.scenario_file (origin, vehicles' starts and ports), companion.scen
     elevation_rms_max_deg = 2.0  # RMS elevation error over the window
     recover_max_s = 15.0         # after each fault event (swarm.faults), every follower
                                  # settled again within this long
+    campaign_runs = 200          # formation-swarm campaign (swarm.campaign): runs when
+    pass_rate = 0.99             # no --runs, and the pass rate the lower bound of its
+                                 # 95 % interval must clear; single runs ignore both
     [[faults]]                   # swarm.faults: parsed and checked here, before a run
 
 Also checked here, before a run: each vehicle's ``params`` against its personality's
@@ -32,11 +35,12 @@ from pathlib import Path
 
 from companion.graph import vehicle_sections
 from companion.scenario import CompanionScenario, load_companion_scenario
-from messages.config import ConfigError, Section, load_toml
+from messages.config import ConfigError, Section, load_toml, overlaid
 from sitl.scenario_file import ScenarioSpec, apply_params, load_scenario
 from sitl.vehicle_logic import PX4
 from swarm.faults import FaultPlan, LeaderRtl, load_faults
 from swarm.mission_file import Mission, load_mission
+from swarm.overrides import Overrides, format_value
 
 _TOP_LEVEL = {"swarm", "origin", "run", "formation", "trajectory", "guidance", "companion",
               "acceptance", "vehicles", "faults", "security", "navigation", "environment",
@@ -72,6 +76,23 @@ class Acceptance:
 
 
 @dataclass(frozen=True)
+class CampaignAcceptance:
+    """[acceptance]'s statistical keys, read by formation-swarm campaign only."""
+    campaign_runs: int | None = None
+    pass_rate: float | None = None
+
+    @classmethod
+    def from_section(cls, sec: Section) -> "CampaignAcceptance":
+        runs = sec.integer("campaign_runs", lo=1, hi=1_000_000) \
+            if "campaign_runs" in sec.table else None
+        rate = sec.number("pass_rate", lo=0.0, hi=1.0) if "pass_rate" in sec.table else None
+        if rate is not None and not rate < 1.0:
+            raise ConfigError(f"{sec.where}.pass_rate = {rate!r}: expected a fraction below 1 "
+                              "(no finite campaign bounds a pass rate of 1 from below)")
+        return cls(runs, rate)
+
+
+@dataclass(frozen=True)
 class Scenario:
     path: Path
     name: str
@@ -83,6 +104,8 @@ class Scenario:
     faults: list = field(default_factory=list)        # the raw [[faults]] tables
     fault_plan: FaultPlan = field(default_factory=FaultPlan)
     mission: Mission | None = None    # [trajectory] mission_file, read for the main leader
+    campaign: CampaignAcceptance = field(default_factory=CampaignAcceptance)
+    overrides: Overrides = field(default_factory=Overrides)   # what the file was read with
 
     def leader_firmware(self) -> str:
         """The main leader's personality, as the launcher's SITL runs it (px4 unless
@@ -95,10 +118,41 @@ class Scenario:
         return [v.sysid for v in self.sitl.vehicles]
 
 
-def load(path: str | Path, read_mission: bool = True) -> Scenario:
+def load(path: str | Path, read_mission: bool = True,
+         overrides: Overrides | None = None) -> Scenario:
     """``read_mission`` False: [trajectory] mission_file is not read (a run folder's
-    report needs the scenario, not the mission its leader was sent)."""
+    report needs the scenario, not the mission its leader was sent). ``overrides``
+    (swarm.overrides: --set, --seed, --scatter-m): the file's document changed before
+    every reader reads it, each checking it as it checks the file; a bad key or value
+    names the ``--set`` that brought it."""
     path = Path(path)
+    if not overrides:
+        return _load(path, read_mission)
+    doc = load_toml(path)
+    try:
+        with overlaid(path, overrides.apply(doc)):
+            return replace(_load(path, read_mission), overrides=overrides)
+    except ConfigError:
+        _blame(path, doc, overrides, read_mission)
+        raise
+
+
+def _blame(path: Path, doc: dict, overrides: Overrides, read_mission: bool) -> None:
+    """Raise ``error`` as the first ``--set`` after which the scenario no longer loads
+    (a file that fails by itself keeps its own error)."""
+    for n in range(len(overrides.sets) + 1):
+        partial = Overrides(overrides.sets[:n], overrides.seed, overrides.scatter_m)
+        try:
+            with overlaid(path, partial.apply(doc)):
+                _load(path, read_mission)
+        except ConfigError as first:
+            if n == 0:
+                return
+            key, value = overrides.sets[n - 1]
+            raise ConfigError(f"--set {key}={format_value(value)}: {first}") from None
+
+
+def _load(path: Path, read_mission: bool) -> Scenario:
     doc = load_toml(path)
     unknown = sorted(set(doc) - _TOP_LEVEL)
     if unknown:
@@ -120,7 +174,9 @@ def load(path: str | Path, read_mission: bool = True) -> Scenario:
         raise ConfigError(f"{path}: run.rate_hz = {rate}: expected a divisor of the 200 Hz "
                           "physics rate (e.g. 20, 25, 40, 50, 100)")
     run.check_no_unknown()
-    acceptance = Acceptance.from_section(root.sub("acceptance", required=False))
+    acc_sec = root.sub("acceptance", required=False)
+    campaign = CampaignAcceptance.from_section(acc_sec)
+    acceptance = Acceptance.from_section(acc_sec)
     faults = doc.get("faults", [])
     if not isinstance(faults, list) or not all(isinstance(f, dict) for f in faults):
         raise ConfigError(f"{path}: faults = {faults!r}: expected [[faults]] tables")
@@ -130,7 +186,8 @@ def load(path: str | Path, read_mission: bool = True) -> Scenario:
         raise ConfigError(f"{path}: faults: kind = \"leader_rtl\" needs a main leader its "
                           "autopilot flies ([trajectory] kind = \"autopilot\"): a companion "
                           "that steers its leader would be released by the mode change")
-    scenario = Scenario(path, comp.swarm_id, sitl, comp, duration, rate, acceptance, faults, plan)
+    scenario = Scenario(path, comp.swarm_id, sitl, comp, duration, rate, acceptance, faults, plan,
+                        campaign=campaign)
     if comp.mission_file is not None and read_mission:
         # Read and checked now: a bad mission is refused before anything flies.
         scenario = replace(scenario, mission=load_mission(comp.mission_file,
