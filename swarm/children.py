@@ -52,6 +52,13 @@ def context(preload: tuple[str, ...] = PRELOAD) -> Any:
     return _context
 
 
+def in_process() -> None:
+    """This process makes no children: callers do the work in it, as where there is no
+    fork server (a campaign's worker, swarm.campaign: one a core already)."""
+    global _context, _tried
+    _tried, _context = True, None
+
+
 def start(preload: tuple[str, ...] = PRELOAD) -> None:
     """Start the fork server now, so that its imports overlap the caller's work."""
     if context(preload) is None:

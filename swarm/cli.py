@@ -4,6 +4,11 @@
                                  [--insecure | --bus-key FILE] [--quiet]
                                  [--only K,K... --zenoh-connect EP --start-utc T]
                                  [--watch [--watch-port P] [--watch-listen ADDR]]
+                                 [--set KEY=VALUE]... [--seed K] [--scatter-m X]
+    formation-swarm campaign SCENARIO [--runs N] [--out DIR] [--jobs J] [--vary KEY=LO:HI]...
+                                      [--grid KEY=A,B,C]... [--keep none|worst|all]
+                                      [--resume DIR] [--cluster ADDRESS] [--set KEY=VALUE]...
+                                      [--scatter-m X] [--duration S] [--quiet]
     formation-swarm watch [SCENARIO] [--swarm ID] --zenoh-connect EP [--bus-key FILE]
                           [--port P] [--listen ADDR]
     formation-swarm view RUN_DIR [--port P] [--listen ADDR] [--speed X]
@@ -25,6 +30,11 @@ for editing). A distributed run's bus is signed: with the scenario's [security]
 key_file, or else with a fresh key written into the run folder (swarm.security);
 --insecure leaves it unsigned, and says so.
 
+`campaign` flies the scenario N times in lockstep over worker processes (or a Dask
+cluster), row K with --seed K and its drawn keys, and writes campaign.csv, campaign.json
+and figures; with [acceptance] pass_rate it exits 0 when the pass rate's 95 % lower
+bound clears it, 1 otherwise (docs/campaigns.md).
+
 Several hosts: a `router` runs where every host reaches it; each host runs
 `run SCENARIO --only ITS,SYSIDS --zenoh-connect tcp/ROUTER:PORT --start-utc T --bus-key
 FILE` with the same scenario, start instant T (UTC, seconds since 1970 or ISO 8601, far
@@ -40,6 +50,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import json
 import re
 import shutil
 import sys
@@ -98,6 +109,7 @@ def _parser() -> argparse.ArgumentParser:
     hosts.add_argument("--start-utc", metavar="T",
                        help="the start instant every host is given: UTC as seconds since "
                             "1970 or ISO 8601 (2026-06-01T12:00:00Z)")
+    _campaign_parser(sub)
     rtr = sub.add_parser("router", help="the Zenoh router of a swarm over several hosts")
     rtr.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                      help="e.g. tcp/10.0.0.1:7447 (repeatable)")
@@ -162,6 +174,42 @@ def _parser() -> argparse.ArgumentParser:
     init.add_argument("dir")
     init.add_argument("--force", action="store_true", help="overwrite files already there")
     return p
+
+
+def _campaign_parser(sub) -> None:
+    cam = sub.add_parser("campaign", help="fly a scenario over many seeds and conditions "
+                                          "(docs/campaigns.md)")
+    cam.add_argument("config", metavar="SCENARIO",
+                     help="scenario TOML or a bundled scenario's name, as for run")
+    cam.add_argument("--runs", type=int, metavar="N",
+                     help="how many runs (default: the scenario's [acceptance] campaign_runs)")
+    cam.add_argument("--out", metavar="DIR",
+                     help="the campaign's folder (default: a new folder under runs/)")
+    cam.add_argument("--jobs", type=int, metavar="J",
+                     help="worker processes (default: one a core)")
+    cam.add_argument("--vary", action="append", default=[], metavar="KEY=LO:HI",
+                     help="draw KEY uniformly in [LO, HI] for each run (repeatable)")
+    cam.add_argument("--grid", action="append", default=[], metavar="KEY=A,B,C",
+                     help="fly each value of KEY in turn, run k taking cell k mod cells "
+                          "of every --grid (repeatable)")
+    cam.add_argument("--keep", default="none", choices=("none", "worst", "all"),
+                     help="run folders written: none (default), the worst run's re-flown "
+                          "into DIR/worst, or every run's into DIR/runs/run_K")
+    cam.add_argument("--resume", metavar="DIR",
+                     help="carry on the campaign in DIR: fly only the runs not yet in its "
+                          "campaign.csv (same scenario and options; --runs may grow)")
+    cam.add_argument("--duration", type=float, metavar="S",
+                     help="simulated seconds of each run (default: the scenario's)")
+    cam.add_argument("--cluster", metavar="ADDRESS",
+                     help="fly the runs on this Dask scheduler (e.g. tcp://10.0.0.1:8786; "
+                          "the cluster extra)")
+    cam.add_argument("--quiet", action="store_true",
+                     help="no progress line; print only the summary")
+    cam.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="set a scenario key for every run (repeatable), as run --set")
+    cam.add_argument("--scatter-m", type=float, metavar="X",
+                     help="scatter every vehicle's start by N(0, X^2) m per axis, drawn "
+                          "from each run's seed")
 
 
 def _override_options(p: argparse.ArgumentParser) -> None:
@@ -276,6 +324,95 @@ def cmd_run(args) -> int:
         if not args.lockstep:
             print(pace.line())
     return _verdict(m, out if args.quiet else None)
+
+
+def cmd_campaign(args) -> int:
+    from swarm import children
+    children.start(children.PRELOAD + ("swarm.campaign", "swarm.report"))
+    from swarm import campaign as cmp
+    from swarm import campaign_report
+    from swarm import scenario as scenario_mod
+    from swarm.overrides import Overrides
+
+    path = resolve_scenario(args.config)
+    base = Overrides.of(args.set, None, args.scatter_m)
+    sc0 = scenario_mod.load(path, overrides=base)
+    runs = args.runs if args.runs is not None else sc0.campaign.campaign_runs
+    if runs is None:
+        raise ConfigError(f"{args.config}: expected --runs N or [acceptance] campaign_runs")
+    if not 1 <= runs <= 1_000_000:
+        raise ConfigError(f"--runs {runs}: expected 1..1000000")
+    jobs = args.jobs if args.jobs is not None else cmp.default_jobs()
+    if not 1 <= jobs <= 1024:
+        raise ConfigError(f"--jobs {jobs}: expected 1..1024")
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError(f"--duration {args.duration}: expected > 0 s")
+    plan = cmp.Plan(args.config, str(path), runs, base.sets,
+                    tuple(cmp.parse_vary(v) for v in args.vary),
+                    tuple(cmp.parse_grid(g) for g in args.grid), base.scatter_m, args.duration)
+    sc = cmp.check_plan(plan, lambda ov: scenario_mod.load(path, overrides=ov))
+    _lockstep_only(sc)
+    if args.resume and args.out and Path(args.resume) != Path(args.out):
+        raise ConfigError(f"--resume {args.resume} --out {args.out}: expected one folder")
+    out = Path(args.resume) if args.resume else cmp.campaign_dir(args.out, sc.name)
+    rows = cmp.start_or_resume(plan, out, bool(args.resume))
+    rate = sc.campaign.pass_rate
+    if rate is not None and runs / (runs + 1.959964 ** 2) < rate:
+        print(f"formation-swarm: {runs} runs cannot bound the pass rate above {rate} even "
+              f"with no failure (its 95 % lower bound is at most {runs / (runs + 3.8415):.4f})",
+              file=sys.stderr)
+    done = {r["run"] for r in rows}
+    pending = [k for k in range(runs) if k not in done]
+    progress = cmp.ProgressLine(runs, len(rows), sum(r["passed"] for r in rows), sys.stderr)
+    file = cmp.RowFile(out / cmp.CSV_FILE, plan.columns())
+    t0 = time.perf_counter()
+
+    def on_row(row: dict) -> None:
+        file.add(row)
+        rows.append(row)
+        if not args.quiet:
+            progress.add(row)
+    try:
+        cmp.fly_rows(plan, pending, on_row, jobs, args.cluster,
+                     out / "runs" if args.keep == "all" else None)
+    except KeyboardInterrupt:
+        file.close()
+        print(f"formation-swarm: campaign interrupted: {len(rows)} of {runs} runs in "
+              f"{out / cmp.CSV_FILE}; carry on with --resume {out}", file=sys.stderr)
+        return 130
+    file.close()
+    wall = time.perf_counter() - t0
+    rows.sort(key=lambda r: r["run"])
+    cmp.write_rows(out / cmp.CSV_FILE, plan.columns(), rows)
+    doc = campaign_report.summarize(plan, rows, sc.acceptance, sc.campaign)
+    doc["wall_s"] = wall
+    doc["jobs"] = None if args.cluster else jobs
+    doc["figures"] = [p.name for p in campaign_report.write_figures(plan, rows, doc,
+                                                                     sc.acceptance, out)]
+    if args.keep == "worst":
+        k = doc["worst"]["run"]
+        worst_ov = plan.overrides(k)
+        cmp.fly_scenario(scenario_mod.load(path, overrides=worst_ov), worst_ov,
+                         plan.duration_s, out / "worst")
+    (out / "campaign.json").write_text(json.dumps(doc, indent=1) + "\n")
+    for line in campaign_report.lines(doc):
+        print(line)
+    print(f"{len(pending)} runs flown in {wall:.1f} s wall on "
+          f"{'the cluster ' + args.cluster if args.cluster else f'{jobs} worker(s)'}; "
+          f"{cmp.CSV_FILE}, campaign.json and figures in {out}/")
+    verdict = campaign_report.verdict_line(doc)
+    if verdict is None:
+        return 0
+    print(verdict)
+    return 0 if doc["acceptance"]["passed"] else 1
+
+
+def _lockstep_only(sc) -> None:
+    """A campaign flies lockstep runs: what a lockstep run refuses is refused first."""
+    if sc.companion.radio is not None:
+        raise ConfigError(f"{sc.path}: radio.class = {sc.companion.radio.kind!r}: a campaign "
+                          "flies lockstep runs, where the radio is not modelled (expected "
+                          "no [radio] table)")
 
 
 def _frozen(then: Callable[[], object], own_process: bool) -> None:
@@ -527,8 +664,9 @@ def cmd_new(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "watch": cmd_watch, "view": cmd_view, "router": cmd_router,
-            "report": cmd_report, "scenarios": cmd_scenarios, "init": cmd_init, "new": cmd_new}
+COMMANDS = {"run": cmd_run, "campaign": cmd_campaign, "watch": cmd_watch, "view": cmd_view,
+            "router": cmd_router, "report": cmd_report, "scenarios": cmd_scenarios,
+            "init": cmd_init, "new": cmd_new}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -39,7 +39,7 @@ from swarm.faults import BusDrop, BusLatency, PositionNoise, Wind
 OVERRIDES_FILE = "overrides.json"
 SEED_MAX = 2 ** 63 - 1
 # SeedSequence spawn keys of the derived streams; a fault's is (FAULTS, its index).
-NAVIGATION, RADIO, SCATTER, FAULTS = 0, 1, 2, 3
+NAVIGATION, RADIO, SCATTER, FAULTS, VARY = 0, 1, 2, 3, 4    # VARY: a campaign's draws
 SEEDED_FAULTS = tuple(cls.kind for cls in (BusDrop, BusLatency, PositionNoise, Wind))
 _SEGMENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*|[0-9]+")
 
