@@ -135,8 +135,10 @@ def lines(doc: dict) -> list[str]:
     figs = ", ".join(f"{name} {w[key]:.3f} m" for name, key in
                      (("slot error", "slot_err_max_m"), ("closest pair", "min_separation_m"))
                      if w.get(key) is not None)
+    fails = w["failures"].split("; ") if w["failures"] else []
+    said = "; ".join(fails[:2]) + (f" (and {len(fails) - 2} more)" if len(fails) > 2 else "")
     out.append(f"worst run: {w['run']} (seed {w['seed']}): {figs}, "
-               f"{'PASS' if w['passed'] else 'FAIL'}" + (f": {w['failures']}" if w['failures'] else ""))
+               f"{'PASS' if w['passed'] else 'FAIL'}" + (f": {said}" if said else ""))
     out.append(f"  re-fly it: {w['command']}")
     return out
 
