@@ -1,6 +1,7 @@
 """Benchmark of campaigns (issue: a scenario flown over many seeds and conditions).
 
     python -m bench.campaign [--runs 100] [--loop-sample 10] [--jobs J] [--v31-runs 20]
+                             [--keep DIR]
 
 Prints, side by side in one session:
 - the wall time of ``formation-swarm campaign paper_v5_field --runs N --quiet`` (the
@@ -10,6 +11,7 @@ Prints, side by side in one session:
   half after, so both meet the same machine) and scaled to N, and the ratio;
 - the wall time of a ``--v31-runs`` campaign of v31_leader (31 vehicles);
 - the load average before and after: the machine is shared and the figures move with it.
+``--keep DIR``: the paper_v5_field campaign's folder is DIR, kept (``--resume`` it).
 A script that prints figures, not a test.
 """
 from __future__ import annotations
@@ -46,6 +48,7 @@ def main() -> None:
     ap.add_argument("--loop-sample", type=int, default=10)
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("--v31-runs", type=int, default=20)
+    ap.add_argument("--keep", metavar="DIR", help="keep the paper_v5_field campaign's folder here")
     args = ap.parse_args()
     jobs = [] if args.jobs is None else ["--jobs", str(args.jobs)]
     print(f"load average at start: {' '.join(f'{x:.1f}' for x in os.getloadavg())}", flush=True)
@@ -54,7 +57,7 @@ def main() -> None:
         half = args.loop_sample // 2
         loop = _loop(tmp, range(half))
         campaign = _timed([str(SCRIPT), "campaign", "paper_v5_field", "--runs", str(args.runs),
-                           "--quiet", "--out", str(tmp / "campaign"), *jobs])
+                           "--quiet", "--out", args.keep or str(tmp / "campaign"), *jobs])
         loop += _loop(tmp, range(half, args.loop_sample))
         scaled = statistics.mean(loop) * args.runs
         print(f"campaign paper_v5_field --runs {args.runs}: {campaign:.1f} s wall "

@@ -27,6 +27,7 @@ import multiprocessing
 import os
 import shlex
 import signal
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -138,12 +139,30 @@ def check_plan(plan: Plan, load: Callable[[Overrides], Any]) -> Any:
 
 # --- one row, in a worker ---------------------------------------------------------
 
-def worker_start() -> None:
+def worker_start(launcher_pid: int) -> None:
     """A worker's start: Ctrl-C is the launcher's to handle (a terminal sends it to the
-    whole group), and its runs make no child processes (it is one a core already)."""
+    whole group), its runs make no child processes (it is one a core already), and it
+    ends when the launcher is gone (killed, it cannot shut its pool down: the worker's
+    parent is the fork server, which outlives it too)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     from swarm import children
     children.in_process()
+    threading.Thread(target=_orphan_watch, args=(launcher_pid,), daemon=True,
+                     name="launcher watch").start()
+
+
+ORPHAN_POLL_S = 1.0
+
+
+def _orphan_watch(pid: int) -> None:
+    while True:
+        time.sleep(ORPHAN_POLL_S)
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        except PermissionError:     # alive, another user's (the pid reused): go on
+            pass
 
 
 def fly(task: dict) -> dict:
@@ -210,6 +229,11 @@ class RowFile:
 
     def __init__(self, path: Path, columns: list[str]):
         self.path, self.columns = path, columns
+        if path.exists():       # a row torn by a kill: cut back to the last whole line
+            data = path.read_bytes()
+            if data and not data.endswith(b"\n"):
+                with path.open("r+b") as f:
+                    f.truncate(data.rfind(b"\n") + 1)
         fresh = not path.exists() or path.stat().st_size == 0
         self._f = path.open("a", newline="")
         self._w = csv.DictWriter(self._f, columns, extrasaction="ignore")
@@ -312,7 +336,7 @@ def fly_rows(plan: Plan, pending: list[int], on_row: Callable[[dict], None], job
     from swarm import children
     ctx = children.context() or multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=ctx,
-                             initializer=worker_start) as pool:
+                             initializer=worker_start, initargs=(os.getpid(),)) as pool:
         futures = [pool.submit(fly, t) for t in tasks]
         try:
             for fut in as_completed(futures):

@@ -306,6 +306,9 @@ class _Lockstep:
         (and SYSTEM_TIME once a second) through companion.fix. None where it refuses."""
         self._glitches(t)
         self.field.after_step(self.fleet)
+        # Who reports the plant's own state, for this tick's readers (_pos_sigma): the
+        # property builds its array at every call, 5 % of a field run's time.
+        self._through = self.field.nav.passthrough
         clock = t >= self._next_clock_s - 1e-9
         if clock:
             self._next_clock_s += SYSTEM_TIME_EVERY_S
@@ -333,7 +336,7 @@ class _Lockstep:
         """What companion i reads of its receiver's accuracy, as companion.link does from
         GPS_RAW_INT: h_acc / sqrt 2 with a 3D fix, else 0 (the ideal class reports none)."""
         nav = self.field.nav
-        if not self.field.modelled or nav.passthrough[i] or nav.fix_type(i) < 3:
+        if not self.field.modelled or self._through[i] or nav.fix_type(i) < 3:
             return 0.0
         return round(nav.classes[i].h_acc_m * 1000.0) / 1000.0 / math.sqrt(2.0)
 
@@ -738,8 +741,9 @@ def field_arrays(field, fleet) -> dict:
     Field): the truth, and each vehicle's GnssReport as a row (NaN: passthrough)."""
     nav = field.nav
     gnss = np.full((nav.n, _GNSS_COLUMNS), np.nan)
+    through = nav.passthrough
     for i in range(nav.n):
-        if nav.passthrough[i]:
+        if through[i]:
             continue
         c, raw = nav.classes[i], nav.raw[i]
         if raw is None or not nav.enabled[i]:
