@@ -72,12 +72,14 @@ def yaw_quaternion(yaw_rad: float) -> tuple[float, float, float, float]:
 def write_mcap(run_dir: Path, out: Path | None = None) -> Path:
     """Write ``run_dir``/run.mcap (or ``out``) from the folder's tlogs; its path."""
     from swarm.metrics import _errors, series
+    from swarm.overrides import Overrides
     from swarm.report import SCENARIO_COPY
     fg = _foxglove()
     m, ch = fg.messages, fg.channels
     run_dir = Path(run_dir)
     out = Path(out) if out is not None else run_dir / MCAP_FILE
-    sc = scenario_mod.load(run_dir / SCENARIO_COPY)
+    sc = scenario_mod.load(run_dir / SCENARIO_COPY,
+                           overrides=Overrides.read(run_dir))   # run --set/--seed
     sysids = [s for s in sc.sysids if (run_dir / f"vehicle_{s}.tlog").is_file()]
     if not sysids:
         raise RuntimeError(f"{run_dir}: no vehicle_<sysid>.tlog to write an MCAP from")

@@ -577,9 +577,11 @@ class Replay:
         from swarm import scenario as scenario_mod
         from swarm.logs import first_stamp_us, read_run
         from swarm.metrics import formation_segments
+        from swarm.overrides import Overrides
         from swarm.report import SCENARIO_COPY
         self.run_dir = Path(run_dir)
-        sc = scenario_mod.load(self.run_dir / SCENARIO_COPY)
+        sc = scenario_mod.load(self.run_dir / SCENARIO_COPY,
+                               overrides=Overrides.read(self.run_dir))   # run --set/--seed
         old = {}
         if (self.run_dir / "metrics.json").is_file():
             old = json.loads((self.run_dir / "metrics.json").read_text())
