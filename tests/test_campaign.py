@@ -170,8 +170,14 @@ def _data_rows(path: Path) -> int:
 
 def test_ctrl_c_keeps_the_rows_and_resume_completes(tmp_path):
     out = tmp_path / "c"
-    args = ["campaign", "paper_v5_field", "--runs", "6", "--jobs", "1", "--out", str(out), *SHORT]
-    proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # pass_rate 0: no statistical bar, so a finished campaign exits 0 (paper_v5_field's
+    # own, 0.95, cannot be bounded by 6 runs).
+    args = ["campaign", "paper_v5_field", "--runs", "6", "--jobs", "1", "--out", str(out), *SHORT,
+            "--set", "acceptance.pass_rate=0"]
+    # SIGINT as a terminal's Ctrl-C delivers it, even when this test runs where it is
+    # ignored (a background job): Python installs its handler only if it is not.
+    proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 200.0
         while _data_rows(out / CSV_FILE) < 1:
@@ -189,7 +195,7 @@ def test_ctrl_c_keeps_the_rows_and_resume_completes(tmp_path):
     kept = read_rows(out / CSV_FILE)
     assert 1 <= len(kept) < 6
     res = _cli(["campaign", "paper_v5_field", "--runs", "6", "--jobs", "2", "--resume", str(out),
-                *SHORT])
+                *SHORT, "--set", "acceptance.pass_rate=0"])
     assert res.returncode == 0, res.stderr
     assert f"{6 - len(kept)} runs flown" in res.stdout
     rows = read_rows(out / CSV_FILE)
