@@ -20,9 +20,10 @@ COMPANION_LOG = "companion_{sysid}.log"  # distributed: each companion's output
 SITL_LOG = "sitl.log"                   # distributed: the SITL's output
 RUN_KEY = "swarm.key"                   # distributed: the run's own bus key (swarm.security)
 MCAP = "run.mcap"                       # report --mcap: the run for Foxglove
+OVERRIDES = "overrides.json"            # run --set/--seed/--scatter-m (swarm.overrides)
 
 FILES = (SCENARIO_COPY, TLOG, METRICS, FIELD, FAULTS, RADIO, GROUND_STATION, SITL_PACING,
-         COMPANION_LOG, SITL_LOG, RUN_KEY, MCAP)
+         COMPANION_LOG, SITL_LOG, RUN_KEY, MCAP, OVERRIDES)
 
 
 def tlog_name(sysid: int) -> str:

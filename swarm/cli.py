@@ -5,6 +5,11 @@
                                  [--only K,K... --zenoh-connect EP --start-utc T
                                   [--zenoh-config FILE]]
                                  [--watch [--watch-port P] [--watch-listen ADDR]]
+                                 [--set KEY=VALUE]... [--seed K] [--scatter-m X]
+    formation-swarm campaign SCENARIO [--runs N] [--out DIR] [--jobs J] [--vary KEY=LO:HI]...
+                                      [--grid KEY=A,B,C]... [--keep none|worst|all]
+                                      [--resume DIR] [--cluster ADDRESS] [--set KEY=VALUE]...
+                                      [--scatter-m X] [--duration S] [--quiet]
     formation-swarm watch [SCENARIO] [--swarm ID] --zenoh-connect EP [--zenoh-config FILE]
                           [--bus-key FILE] [--port P] [--listen ADDR]
     formation-swarm view RUN_DIR [--port P] [--listen ADDR] [--speed X]
@@ -27,6 +32,11 @@ scenario bundled with the package (`scenarios` lists them, `init` copies them al
 for editing). A distributed run's bus is signed: with the scenario's [security]
 key_file, or else with a fresh key written into the run folder as swarm.key (mode
 0600); --insecure leaves it unsigned, and says so.
+
+`campaign` flies the scenario N times in lockstep over worker processes (or a Dask
+cluster), row K with --seed K and its drawn keys, and writes campaign.csv, campaign.json
+and figures; with [acceptance] pass_rate it exits 0 when the pass rate's 95 % lower
+bound clears it, 1 otherwise (docs/campaigns.md).
 
 Several hosts: a `router` runs where every host reaches it; each host runs
 `run SCENARIO --only ITS,SYSIDS --zenoh-connect tcp/ROUTER:PORT --start-utc T --bus-key
@@ -86,6 +96,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--bus-key", metavar="FILE",
                      help="distributed mode: sign the bus with this 32-byte key (the same "
                           "file on every host of a run over several hosts)")
+    _override_options(run)
     watch_opts = run.add_argument_group("watching the run in a browser (docs/watch.md)")
     watch_opts.add_argument("--watch", action="store_true",
                             help="serve the live formation page while the run flies")
@@ -105,6 +116,7 @@ def _parser() -> argparse.ArgumentParser:
     hosts.add_argument("--start-utc", metavar="T",
                        help="the start instant every host is given: UTC as seconds since "
                             "1970 or ISO 8601 (2026-06-01T12:00:00Z)")
+    _campaign_parser(sub)
     rtr = sub.add_parser("router", help="the Zenoh router of a swarm over several hosts")
     rtr.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                      help="e.g. tcp/10.0.0.1:7447 (repeatable)")
@@ -177,6 +189,57 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _campaign_parser(sub) -> None:
+    cam = sub.add_parser("campaign", help="fly a scenario over many seeds and conditions "
+                                          "(docs/campaigns.md)")
+    cam.add_argument("config", metavar="SCENARIO",
+                     help="scenario TOML or a bundled scenario's name, as for run")
+    cam.add_argument("--runs", type=int, metavar="N",
+                     help="how many runs (default: the scenario's [acceptance] campaign_runs)")
+    cam.add_argument("--out", metavar="DIR",
+                     help="the campaign's folder (default: a new folder under runs/)")
+    cam.add_argument("--jobs", type=int, metavar="J",
+                     help="worker processes (default: one a core)")
+    cam.add_argument("--vary", action="append", default=[], metavar="KEY=LO:HI",
+                     help="draw KEY uniformly in [LO, HI] for each run (repeatable)")
+    cam.add_argument("--grid", action="append", default=[], metavar="KEY=A,B,C",
+                     help="fly each value of KEY in turn, run k taking cell k mod cells "
+                          "of every --grid (repeatable)")
+    cam.add_argument("--keep", default="none", choices=("none", "worst", "all"),
+                     help="run folders written: none (default), the worst run's re-flown "
+                          "into DIR/worst, or every run's into DIR/runs/run_K")
+    cam.add_argument("--resume", metavar="DIR",
+                     help="carry on the campaign in DIR: fly only the runs not yet in its "
+                          "campaign.csv (same scenario and options; --runs may grow)")
+    cam.add_argument("--duration", type=float, metavar="S",
+                     help="simulated seconds of each run (default: the scenario's)")
+    cam.add_argument("--cluster", metavar="ADDRESS",
+                     help="fly the runs on this Dask scheduler (e.g. tcp://10.0.0.1:8786; "
+                          "the cluster extra)")
+    cam.add_argument("--quiet", action="store_true",
+                     help="no progress line; print only the summary")
+    cam.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="set a scenario key for every run (repeatable), as run --set")
+    cam.add_argument("--scatter-m", type=float, metavar="X",
+                     help="scatter every vehicle's start by N(0, X^2) m per axis, drawn "
+                          "from each run's seed")
+
+
+def _override_options(p: argparse.ArgumentParser) -> None:
+    """--set, --seed, --scatter-m (swarm.overrides), on run and campaign alike."""
+    g = p.add_argument_group("the scenario changed for this run (swarm.overrides, docs/campaigns.md)")
+    g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="set a scenario key, e.g. guidance.d_n_m=4 or vehicles.0.gps=rtk "
+                        "(repeatable; checked as the file's keys are)")
+    g.add_argument("--seed", type=int, metavar="K",
+                   help="derive every random process's seed from K (navigation errors, "
+                        "turbulence, radio, seeded faults, the start scatter), as a "
+                        "campaign's row K does")
+    g.add_argument("--scatter-m", type=float, metavar="X",
+                   help="move each vehicle's start by N(0, X^2) m per axis, drawn from "
+                        "the seed (default 0)")
+
+
 def _run_dir(out: str | None, name: str) -> Path:
     if out:
         return Path(out)
@@ -201,10 +264,14 @@ def cmd_run(args) -> int:
     children.start()     # before any thread of ours; it imports the log writer's modules
     from swarm import scenario as scenario_mod
     from swarm.figures import Painter
+    from swarm.overrides import Overrides
     from swarm.progress import Progress
     from swarm.report import SCENARIO_COPY, report, summary
-
-    sc = scenario_mod.load(resolve_scenario(args.config))
+    overrides = Overrides.of(args.set, args.seed, args.scatter_m)
+    if overrides and not args.lockstep:
+        raise ConfigError("--set, --seed, --scatter-m: expected --lockstep (a distributed "
+                          "run's processes read the scenario file itself)")
+    sc = scenario_mod.load(resolve_scenario(args.config), overrides=overrides)
     sc.companion.signing_key()   # [security] key_file: a bad key is an error before anything starts
     for sysid in sc.sysids:      # [companion] airframe: likewise
         sc.companion.output_for(sysid)
@@ -218,6 +285,7 @@ def cmd_run(args) -> int:
     out = _run_dir(args.out, sc.name)
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(sc.path, out / SCENARIO_COPY)
+    overrides.write(out)      # the report reads the scenario through them
     _copy_mission(sc, out)
     show = _progress(args.quiet)
     progress = Progress(sc, show) if show else None
@@ -273,6 +341,11 @@ def cmd_run(args) -> int:
     if not args.lockstep and (advice := pace.advice()) is not None:
         print(advice)            # the last line: what to do about a machine too busy
     return code
+
+
+def cmd_campaign(args) -> int:
+    from swarm.campaign_command import campaign
+    return campaign(args)
 
 
 def _frozen(then: Callable[[], object], own_process: bool) -> None:
@@ -554,8 +627,9 @@ def cmd_new(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "watch": cmd_watch, "view": cmd_view, "router": cmd_router,
-            "report": cmd_report, "scenarios": cmd_scenarios, "init": cmd_init, "new": cmd_new}
+COMMANDS = {"run": cmd_run, "campaign": cmd_campaign, "watch": cmd_watch, "view": cmd_view,
+            "router": cmd_router, "report": cmd_report, "scenarios": cmd_scenarios,
+            "init": cmd_init, "new": cmd_new}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -92,13 +92,37 @@ LOCKSTEP_EPOCH_US = 1_767_225_600_000_000
 
 @dataclass
 class LockstepResult:
-    out_dir: Path
+    out_dir: Path | None
     sim_s: float
     wall_s: float
     ticks: int
+    # With out_dir None: each vehicle's log in memory (METRIC_STREAMS only), sysid -> bytes.
+    logs: dict[int, bytes] | None = None
 
 
-def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
+# What a run held in memory logs (a campaign's, swarm.campaign): what the metrics read
+# (swarm.logs: GLOBAL_POSITION_INT and, with field conditions, SIM_STATE), at the rates
+# of a written log, so that its tracks are those of a run folder's tlogs, bit for bit.
+METRIC_STREAMS = ((mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 25.0),)
+METRIC_FIELD_STREAMS = ((mav.MAVLINK_MSG_ID_SIM_STATE, 10.0),)
+
+
+class MemoryTlog:
+    """What _TlogBatch asks of a TlogWriter, over a bytearray: the records as a file
+    would hold them."""
+
+    def __init__(self, epoch_us: int):
+        self.epoch_us = int(epoch_us)
+        self.data = bytearray()
+
+    def write_records(self, records: bytes) -> None:
+        self.data += records
+
+    def close(self) -> None:
+        pass
+
+
+def run_lockstep(scenario: Scenario, out_dir: Path | None, duration_s: float | None = None,
                  progress=None, bus=None, batched: bool | None = None,
                  observe=None, started=None) -> LockstepResult:
     """Fly the scenario; write vehicle_<sysid>.tlog files (and, with faults, faults.json)
@@ -114,6 +138,8 @@ def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = N
     ``started()`` is called once the run is set up (its log writer on its way from the
     fork server) and before the first tick: the launcher starts its figure painter and
     freezes its heap there, when the run is about to keep this core busy.
+    ``out_dir`` None: nothing is written; the logs the metrics read are kept in memory
+    (``LockstepResult.logs``, METRIC_STREAMS), packed in this process.
     """
     t0 = time.perf_counter()
     if scenario.companion.radio is not None:
@@ -141,17 +167,19 @@ def run_lockstep(scenario: Scenario, out_dir: Path, duration_s: float | None = N
                 run.advance(dt)
     finally:
         run.close()
-    if scenario.fault_plan:
+    if scenario.fault_plan and out_dir is not None:
         _write_journal(out_dir, scenario.fault_plan, run.journal, run.bus, run.comps,
                        run.controllers, run.fleet, run.fixes)
-    return LockstepResult(out_dir, run.fleet.time_s, time.perf_counter() - t0, n_ticks)
+    return LockstepResult(out_dir, run.fleet.time_s, time.perf_counter() - t0, n_ticks,
+                          run.logs.memory())
 
 
 class _Lockstep:
     """The objects of one lockstep run and its per-tick steps, in the order a tick runs
     them: publish every state, deliver and decide, the vehicles' watchdogs, the log."""
 
-    def __init__(self, scenario: Scenario, out_dir: Path, bus, batched: bool | None = None):
+    def __init__(self, scenario: Scenario, out_dir: Path | None, bus,
+                 batched: bool | None = None):
         spec = scenario.sitl
         autopilot = load_autopilot(DEFAULT_AUTOPILOT)
         self.fleet = Fleet(load_airframe(DEFAULT_AIRFRAME), autopilot,
@@ -190,7 +218,8 @@ class _Lockstep:
         if self.wind is not None and not self.field.wind.still:
             raise ConfigError(f"{scenario.path}: a kind = \"wind\" fault and [environment] "
                               "wind both given: expected one of them")
-        self.field.write(out_dir)
+        if out_dir is not None:
+            self.field.write(out_dir)
         self.glitches = plan.of(GpsGlitch)
         self._glitch_on: dict[int, bool] = {}
         self.truth = not self.field.ideal or bool(self.glitches)
@@ -222,13 +251,16 @@ class _Lockstep:
         self.outputs = [scenario.companion.output_for(s) for s in self.sysids]
         self.output_kinds = [resolve_output(o.setting, vc.autopilot, vc.firmware == PX4)
                              for o, vc in zip(self.outputs, self.vehicles)]
-        out_dir.mkdir(parents=True, exist_ok=True)
         self.homes = [v.home_ned_m for v in spec.vehicles]
         self.origin = spec.origin
-        log_streams = LOG_STREAMS + (FIELD_LOG_STREAMS if self.truth else ())
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            log_streams = LOG_STREAMS + (FIELD_LOG_STREAMS if self.truth else ())
+        else:
+            log_streams = METRIC_STREAMS + (METRIC_FIELD_STREAMS if self.truth else ())
         self.every = {b: max(1, int(round(scenario.rate_hz / hz))) for b, hz in log_streams}
-        self.logs = _Logs([out_dir / run_folder.tlog_name(s) for s in self.sysids], self.sysids,
-                          self.homes, self.origin, self.every, self.frames)
+        paths = [None if out_dir is None else out_dir / run_folder.tlog_name(s) for s in self.sysids]
+        self.logs = _Logs(paths, self.sysids, self.homes, self.origin, self.every, self.frames)
         self.modes = [int(m) for m in self.cmd.mode]
         self.journal: dict = {"mode_changes": [], "setpoints_lost": 0, "setpoints_refused": 0}
         self.was_up = [True] * n
@@ -261,6 +293,9 @@ class _Lockstep:
         (and SYSTEM_TIME once a second) through companion.fix. None where it refuses."""
         self._glitches(t)
         self.field.after_step(self.fleet)
+        # Who reports the plant's own state, for this tick's readers (_pos_sigma): the
+        # property builds its array at every call, 5 % of a field run's time.
+        self._through = self.field.nav.passthrough
         clock = t >= self._next_clock_s - 1e-9
         if clock:
             self._next_clock_s += SYSTEM_TIME_EVERY_S
@@ -289,7 +324,7 @@ class _Lockstep:
         """What companion i reads of its receiver's accuracy, as companion.link does from
         GPS_RAW_INT: h_acc / sqrt 2 with a 3D fix, else 0 (the ideal class reports none)."""
         nav = self.field.nav
-        if not self.field.modelled or nav.passthrough[i] or nav.fix_type(i) < 3:
+        if not self.field.modelled or self._through[i] or nav.fix_type(i) < 3:
             return 0.0
         return round(nav.classes[i].h_acc_m * 1000.0) / 1000.0 / math.sqrt(2.0)
 
@@ -477,7 +512,8 @@ class _Logs:
         self._conn: Any = None      # multiprocessing's Connection and Process
         self._child: Any = None
         self._here: _TlogBatch | None = None
-        ctx = children.context()
+        # In memory (a campaign's worker, one a core already): packed here, no child.
+        ctx = children.context() if None not in paths else None
         if ctx is None:
             self._here = _TlogBatch(*self._args)
             return
@@ -510,6 +546,12 @@ class _Logs:
             self._starting.wait(CHILD_START_TIMEOUT_S)    # raises if it never started
             raise RuntimeError(f"the lockstep log writer died (exit code "
                                f"{self._child.exitcode}); the tlogs are incomplete") from None
+
+    def memory(self) -> dict[int, bytes] | None:
+        """Each vehicle's log, sysid -> bytes, where they were kept in memory."""
+        if self._here is None or not isinstance(self._here.writers[0], MemoryTlog):
+            return None
+        return {s: bytes(w.data) for s, w in zip(self._here.sysids, self._here.writers)}
 
     def close(self) -> None:
         if self._here is not None:
@@ -605,7 +647,8 @@ class _TlogBatch:
     write."""
 
     def __init__(self, paths, sysids, homes, origin, every, frames):
-        self.writers = [TlogWriter(p, LOCKSTEP_EPOCH_US) for p in paths]
+        self.writers: list[Any] = [TlogWriter(p, LOCKSTEP_EPOCH_US) if p is not None
+                                   else MemoryTlog(LOCKSTEP_EPOCH_US) for p in paths]
         self.sysids, self.homes, self.origin, self.every, self.frames = (
             sysids, homes, origin, every, frames)
         self.pending: list = []
