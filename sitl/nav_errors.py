@@ -188,7 +188,12 @@ class NavErrors:
         self._reported = np.array([[k.fix_type, k.satellites, k.hdop, k.h_acc_m, k.v_acc_m,
                                     k.vel_acc_mps] for k in c], float).reshape(-1, 6)
         self._all_ideal = bool(np.all(self._ideal))
+        self._none_ideal = not bool(np.any(self._ideal))
+        # Handed out by passthrough as they are: read-only, so no caller can change them.
         self._all_true = np.ones(len(c), dtype=bool)
+        self._all_false = np.zeros(len(c), dtype=bool)
+        self._all_true.setflags(write=False)
+        self._all_false.setflags(write=False)
         self._steps: dict = {}          # dt -> the step's constant factors
         self._touched = getattr(self, "_touched", False)
 
@@ -203,7 +208,9 @@ class NavErrors:
         """Vehicles whose output is the plant's, bit for bit."""
         if self._all_ideal and not self._touched:
             return self._all_true       # the common case, checked every physics step
-        self._touched = True
+        self._touched = True            # errors may be under way: later, check them
+        if self._none_ideal:            # the field's common case: only an ideal class
+            return self._all_false      # passes through, whatever the errors are
         return self._ideal & self.enabled & ~np.any(self.glitch_ned_m != 0.0, axis=1) & \
             ~np.any(self.err_pos != 0.0, axis=1) & ~np.any(self.err_vel != 0.0, axis=1)
 
@@ -213,6 +220,8 @@ class NavErrors:
         in the common case)."""
         if self._all_ideal and not self._touched:
             return True
+        if self._none_ideal:
+            return len(self._ideal) == 0
         return bool(self.passthrough.all())
 
     def set_glitch(self, i: int, ned_m) -> None:
