@@ -103,6 +103,13 @@ def test_sent_states_capped_at_the_budget(pair):
     n = 250                         # states 0..250 over 10 s
     for k in range(n + 1):
         p.publish(k)
+        # Each state the radio let go is received before the next is offered: offered all
+        # at once, a loaded machine's Zenoh dropped some at the source (the publisher's
+        # CongestionControl.DROP), which is the bus, not the budget under test. The budget
+        # runs on the states' own clock, so this pacing changes nothing it decides.
+        released = k + 1 - p.tx.air.tx_dropped - len(p.tx.air.tx_waiting)
+        wait_for(lambda: len(p.got) >= released, 5.0, f"the {released} states let go by {k}",
+                 lambda: p.drain(T0 + PERIOD_S * n))
     # A signed state is 118 B (MAVLink 2 FOLLOW_TARGET: 93 B of payload, 10 of header, 2
     # of CRC, 13 of signature), 208 B with the mesh's 90 B of overhead, offered at
     # 5200 B/s into 1000 B/s. What passes: the bucket's depth (0.1 s, 100 B) + 1000 B/s
