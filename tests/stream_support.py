@@ -38,6 +38,7 @@ from messages.mavlink_profile import (
 )
 from sitl.modes import Mode
 from sitl.streams import Geo
+from sitl.telemetry_rows import SENSORS
 
 # In hold the vehicle tracks an altitude and a speed along its heading with no lateral
 # demand; echoed as a z position plus horizontal velocity target.
@@ -46,16 +47,8 @@ HOLD_TARGET_MASK = (mav.POSITION_TARGET_TYPEMASK_X_IGNORE | mav.POSITION_TARGET_
                     | mav.POSITION_TARGET_TYPEMASK_AZ_IGNORE | mav.POSITION_TARGET_TYPEMASK_YAW_IGNORE
                     | mav.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 
-# What SYS_STATUS claims to have: PX4's usual set for a fixed wing, all healthy.
-_SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | mav.MAV_SYS_STATUS_SENSOR_3D_MAG | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-            | mav.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_GPS
-            | mav.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-            | mav.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-            | mav.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-            | mav.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-            | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mav.MAV_SYS_STATUS_AHRS
-            | mav.MAV_SYS_STATUS_PREARM_CHECK)
+# What SYS_STATUS claims to have: a contract of the SITL's, not logic under test.
+_SENSORS = SENSORS
 
 # PX4 sets these for AUTO_LOITER and OFFBOARD alike (commander's get_mavlink_mode_state).
 _BASE_MODE_FLAGS = (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_AUTO_ENABLED
