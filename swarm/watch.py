@@ -298,7 +298,7 @@ class Drops:
     """What a BusView refused, by why."""
     bad_key: int = 0           # a key outside the layout, or another swarm's
     bad_state: int = 0         # not one frame of the state contract
-    replayed: int = 0          # signed with the key, but not newer than the last taken
+    replayed: int = 0          # signed with the key, but a duplicate or left of the replay window
     bad_status: int = 0
     unverified: int = 0        # states drawn without a signature check (not drops)
     unverified_ignored: int = 0   # states of less standing than the ones coming (_STANDING)
