@@ -38,10 +38,37 @@ PAPER_VEHICLES = {
 }
 
 
+# Test ports come from below the kernel's ephemeral range (32768-60999 by default), one
+# band per xdist worker: a port the OS hands out for bind(0) and that the test closes
+# before its Zenoh session or SITL binds it could meanwhile be handed to another
+# worker's bind(0) or outgoing connection ("Address already in use", seen once on four
+# workers). Below that range nothing else is handed out, and the bands never overlap.
+PORT_BASE = 20000
+PORT_BAND = 1500                 # ports a worker cycles through (8 workers fit under 32768)
+_next_port: dict[int, int] = {}
+
+
+def _band() -> int:
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    k = int(worker[2:]) if worker[2:].isdigit() else 0
+    return PORT_BASE + PORT_BAND * (k % 8)
+
+
 def free_port(kind=socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A loopback port of this worker's band that nothing holds now (bound and closed
+    once to check; a port in TIME_WAIT or still bound is passed over)."""
+    base = _band()
+    for _ in range(PORT_BAND):
+        offset = _next_port.get(base, 0)
+        _next_port[base] = (offset + 1) % PORT_BAND
+        port = base + offset
+        with socket.socket(socket.AF_INET, kind) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    raise RuntimeError(f"no free port in {base}..{base + PORT_BAND - 1}")
 
 
 def swarm_id() -> str:

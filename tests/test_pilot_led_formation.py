@@ -29,12 +29,13 @@ from swarm.mission_client import companion_commands_in_tlog
 from swarm.report import SCENARIO_COPY, report
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
-# x2, not x3: in a full suite on four workers the machine kept x1.83 of x3, and what a
-# companion's wall-clock delay costs in simulated time grows with the speed-up (B2
-# 2.88 m off its distance; alone at x2 it keeps every follower within 1.01 m).
-SPEEDUP = 2.0
+# x1: in full suites on four workers the machine kept x1.83 of x3 and x1.84 of x2, and
+# what a companion's wall-clock delay costs in simulated time grows with the speed-up
+# (B2 2.88 m, B5 2.87 m off their distance; alone at x2 every follower kept within
+# 1.01 m). At x1 the SITL keeps its clock beside the other workers.
+SPEEDUP = 1.0
 DURATION_S = 85.0
-STICK_HZ = 25.0                   # wall clock: 12.5 a simulated second, far inside FS_SHORT_TIMEOUT
+STICK_HZ = 25.0                   # wall clock: 25 a simulated second, far inside FS_SHORT_TIMEOUT
 TURNS = ((35.0, 60.0), (60.0, 0.0))   # (from this simulated second, hold this heading, deg)
 
 
