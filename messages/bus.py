@@ -125,7 +125,9 @@ magnitudes of (21)-(23); at most MAX_STATUS_COUNTERS counters (48: the companion
 its radio's four the last of the room; 48 names of 32 characters with 19-digit values
 still fit the 4096 bytes).
 Human- and tool-readable; it is not on the control path, so JSON's cost does not matter.
-"""
+
+Over 500 lines: its split, the status payload's codec from the state's, waits for the
+package layout of issue 30 (part 4), so that code moves once."""
 from __future__ import annotations
 
 import functools

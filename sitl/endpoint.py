@@ -8,7 +8,9 @@ and in simulated time; MAV_CMD_SET_MESSAGE_INTERVAL changes the link it arrives 
 Everything a datagram can carry is distrusted: each datagram is parsed on its own (a
 truncated frame never swallows the next datagram), any failure is counted in
 ``counters`` and dropped, and no exception from a datagram reaches the host loop.
-"""
+
+Over 500 lines: its split, the command and parameter handlers from the links and their
+sockets, waits for the package layout of issue 30 (part 4), so that code moves once."""
 from __future__ import annotations
 
 import logging

@@ -36,7 +36,9 @@ GCS_Mavlink.cpp, mode.h):
 The lockstep runner drives missions through the same object: ``VehicleControl(...,
 origin=spec.origin, home_ned_m=v.home_ned_m)``, ``vc.mission.load(items)`` (ArduPlane's
 with item 0 = home), ``vc.start_mission(t)``; each ``vc.tick(t)`` then flies it.
-"""
+
+Over 500 lines: its split, the mission and navigation glue from the mode and watchdog
+rules, waits for the package layout of issue 30 (part 4), so that code moves once."""
 from __future__ import annotations
 
 import logging

@@ -48,8 +48,10 @@ TLS or a password between the hosts and the router (`router --zenoh-config`);
 Watching (docs/watch.md): `watch` serves a page on http://127.0.0.1:PORT/ that draws a
 swarm live from its bus (read only: the summary, status and liveliness keys); `run
 --watch` serves the same page for the run it flies; `view` plays a finished run from
-its tlogs; `report DIR --mcap` writes run.mcap for Foxglove.
-"""
+its tlogs; `report DIR --mcap` writes run.mcap for Foxglove."""
+# Over 500 lines: its split, the parser from the commands it runs, waits for the package
+# layout of issue 30 (part 4), so that code moves once. (A comment, not the docstring:
+# the docstring is --help's text.)
 from __future__ import annotations
 
 import argparse

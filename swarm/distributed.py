@@ -40,7 +40,9 @@ applied by the host that flies their vehicle, timed on its own vehicles' clock.
 Signing (swarm.security): the bus states are always signed unless the caller passes
 keys that say otherwise (formation-swarm run --insecure): with the scenario's key, as
 are the vehicle links; without one, with a fresh key the run writes into its folder.
-"""
+
+Over 500 lines: its split, the pace (Pace, Ports) from the processes it launches, waits
+for the package layout of issue 30 (part 4), so that code moves once."""
 from __future__ import annotations
 
 import json

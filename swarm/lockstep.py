@@ -37,7 +37,9 @@ all together (``batch_refusal`` says when it cannot), compiled (swarm.decide_row
 GLOBAL_POSITION_INT fields every fix is placed from are computed for all vehicles at
 once, bit for bit the builder's; and a child (swarm.children) builds and writes the
 tlogs.
-"""
+
+Over 500 lines: its split, the log writer (_Logs, _TlogBatch) from the tick loop, waits
+for the package layout of issue 30 (part 4), so that code moves once."""
 from __future__ import annotations
 
 import json

@@ -19,7 +19,9 @@ swarm key it checks each state's signature and marks it verified; a state it can
 check (no key, or the key refuses it) is still drawn, marked unverified
 (messages.bus.peek_state). Anything that is not a state, status or token of the
 contract is dropped and counted (``drops``), never raised.
-"""
+
+Over 500 lines: its split, the HTTP server from the live and replay feeds, waits for the
+package layout of issue 30 (part 4), so that code moves once."""
 from __future__ import annotations
 
 import json
