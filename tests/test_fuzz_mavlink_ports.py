@@ -183,10 +183,11 @@ def test_companion_port_fuzz_drops_counts_and_keeps_commanding(flown, stranger):
     after = c.status(lambda s: s.counters["setpoints_tx"] > st.counters["setpoints_tx"] + 20
                      and s.counters["state_tx"] > st.counters["state_tx"] + 20, 10.0,
                      "commanding and publishing after the fuzz")
-    stranger.drain()
+    # More than a hundred messages to judge, however slowly a loaded machine pumps.
+    wait_for(lambda: len(c.rx.msgs) + len(stranger.msgs) > 100, 20.0,
+             "a hundred messages from the companion", lambda: (c.pump(), stranger.drain()))
 
     sent_to_vehicle = c.rx.msgs + stranger.msgs
-    assert len(sent_to_vehicle) > 100
     assert all(all_finite(m) for m in sent_to_vehicle), \
         [m for m in sent_to_vehicle if not all_finite(m)][:3]
     sps = [m for _, m in c.fake.setpoints[n0:]]

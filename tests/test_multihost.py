@@ -48,7 +48,8 @@ AZ_CMD_DEG = {2: 20.0, 3: -20.0, 4: 20.0, 5: -20.0}
 D_E_M = 10.0
 SPEEDUP = 1.0            # x2 held the pace but not the hosts' step on a loaded 2-core machine
 DURATION_S = 80.0
-AHEAD_S = 12.0           # the start instant this far ahead: every host started by then
+AHEAD_S = 30.0           # the start instant this far ahead: every host started by then, on a
+                         # loaded CI machine too (12 s was not: companions missed the bus)
 CUT_HOST = 2
 CUT_AT_S = 62.0          # simulated: after the paper's 60 s
 CUT_WALL_S = 3.0         # the link is down this long on the wall clock (the issue's 3 s)

@@ -99,7 +99,13 @@ def test_ardupilot_looks_like_arduplane(vehicles):
     c = v.endpoints[0].counters
     assert 1 <= c["attitude_refused"] - before.get("attitude_refused", 0) <= sent
     assert c["setpoints_refused"] == before.get("setpoints_refused", 0) + 1
-    assert abs(math.degrees(comp.wait("ATTITUDE").roll)) < 2.0
+    # FBWA with the stick centred levels the wings (from RTL's bank, which takes a few
+    # simulated seconds, however loaded the machine) and stays level under the 30 deg
+    # targets still coming.
+    keep = lambda: attitude(comp, 30.0)                               # noqa: E731
+    roll_reaches(comp, 0.0, tol_deg=2.0, timeout_s=20.0, keep=keep)
+    for _ in range(10):
+        assert abs(math.degrees(comp.wait("ATTITUDE", cond=lambda m: keep() or True).roll)) < 2.0
 
 
 def test_ardupilot_guided_flies_attitudes_then_levels_after_guided_timeout(vehicles):
