@@ -45,6 +45,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from companion import law
 from companion.graph import FormationGraph
 from companion.guidance import (
     GuidanceOutput,
@@ -194,9 +195,7 @@ class FormationController:
             return None
         # Older than max_state_age_s is dead; as far ahead of our own clock is a peer on a
         # wrong clock (a 10 s step its companion has not caught), not a fresh state.
-        if abs(time_utc_s - st.time_utc_s) > self.max_state_age_s:
-            return None
-        return st
+        return st if law.live(time_utc_s, st.time_utc_s, self.max_state_age_s) else None
 
     def _extrapolated(self, st: VehicleState, time_utc_s: float) -> tuple[float, float, float]:
         """The peer's position dead-reckoned to time_utc_s (plain floats: it runs for every
@@ -204,9 +203,8 @@ class FormationController:
         than our fix (a peer simulated on another host whose clock runs a little ahead
         of ours, or our own fix read late) taken as it is would put that peer V * age
         ahead of where it is at our time: 7.5 m at 0.5 s and 15 m/s."""
-        age = min(max(time_utc_s - st.time_utc_s, -self.max_state_age_s), self.max_state_age_s)
-        (pn, pe, pd), (vn, ve, vd) = st.pos_ned_m, st.vel_ned_mps
-        return pn + vn * age, pe + ve * age, pd + vd * age
+        return law.dead_reckoned(time_utc_s, st.time_utc_s, st.pos_ned_m, st.vel_ned_mps,
+                                 self.max_state_age_s)
 
     def choose_leader(self, time_s: float) -> tuple[int | None, Slot | None]:
         for ancestor in self._chain:
@@ -215,9 +213,8 @@ class FormationController:
         return None, None
 
     def _neighbours(self, pos, time_s: float):
-        """The peers within d_N now, as lists of positions and velocities (plain floats).
-        live_state's test and _extrapolated's sum written out: this runs for every peer on
-        every tick, and the calls were half of a guidance tick."""
+        """The peers within d_N now, as lists of positions and velocities (plain floats),
+        in the order they were first heard (the order of (19)'s sum)."""
         own = (float(pos[0]), float(pos[1]), float(pos[2]))
         d_n, max_age, gone = self.params.d_n_m, self.max_state_age_s, self.gone
         k = self.params.d_n_sigmas
@@ -225,14 +222,13 @@ class FormationController:
         radii: list[float] | None = [] if k > 0.0 else None
         self._nbr_d_n = radii
         for sysid, st in self.peers.items():
-            age = time_s - st.time_utc_s
-            if not st.valid or abs(age) > max_age or sysid in gone:
+            if not st.valid or not law.live(time_s, st.time_utc_s, max_age) or sysid in gone:
                 continue
-            (pn, pe, pd), v = st.pos_ned_m, st.vel_ned_mps
-            p = (pn + v[0] * age, pe + v[1] * age, pd + v[2] * age)
+            v = st.vel_ned_mps
+            p = law.dead_reckoned(time_s, st.time_utc_s, st.pos_ned_m, v, max_age)
             if radii is not None:       # the pair's radius grows with both uncertainties
                 d_n = self.params.d_n_m + k * math.hypot(self.pos_sigma_m, st.pos_sigma_m)
-            if math.dist(p, own) < d_n:
+            if law.near(p, own, d_n):
                 pos_list.append(p)
                 vel_list.append(v)
                 if radii is not None:
@@ -285,7 +281,8 @@ class FormationController:
             if blend:
                 to_main = self._follow_slot(time_s, pos, vel, main, self._slots[main],
                                             nbr_pos, nbr_vel)
-                out = replace(out, a_ned_mps2=(1.0 - w) * out.a_ned_mps2 + w * to_main.a_ned_mps2)
+                out = replace(out, a_ned_mps2=np.array(law.blend(
+                    out.a_ned_mps2.tolist(), to_main.a_ned_mps2.tolist(), w)))
         return Decision(_finite(out.a_ned_mps2), ROLE_FOLLOWER, GUIDANCE_FORMATION, leader, out)
 
     def _follow_slot(self, time_s, pos, vel, leader, slot, nbr_pos, nbr_vel) -> GuidanceOutput:
@@ -325,8 +322,8 @@ class FormationController:
         # with the horizontal velocity we had: velocity alignment (3) holds course and
         # speed, distance adjustment (1) with d_e = 0 holds the altitude, and collision
         # avoidance still works.
-        target = np.array([pos[0], pos[1], h.down_m])
-        out = guidance_command(pos, vel, target, h.vel_ned_mps, Slot(0.0), self.params,
+        target, vel_held = law.hold_reference(pos.tolist(), h.vel_ned_mps, h.down_m)
+        out = guidance_command(pos, vel, target, vel_held, Slot(0.0), self.params,
                                nbr_pos, nbr_vel,
                                nbr_d_n_m=self._nbr_d_n)
         return Decision(_finite(out.a_ned_mps2), ROLE_FOLLOWER, GUIDANCE_HOLD, None, out)
@@ -334,6 +331,5 @@ class FormationController:
 
 def _finite(a: np.ndarray) -> np.ndarray:
     """No NaN or Inf ever leaves the companion: a non-finite command becomes zero."""
-    a = np.asarray(a, dtype=float)
-    x, y, z = a.tolist()
-    return a if math.isfinite(x + y + z) else np.zeros(3)
+    x, y, z = np.asarray(a, dtype=float).tolist()
+    return np.array(law.finite_or_zero((x, y, z)))

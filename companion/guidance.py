@@ -44,21 +44,15 @@ Degenerate inputs give finite output, never NaN:
 """
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from companion import law
 from messages.config import ConfigError, Section
-from messages.frames import course_and_flight_path
-
-_EPS_M = 1e-9
-
-
-def _norm(v) -> float:
-    """|v| of a 3-vector; np.linalg.norm costs ~3 us a call, a tenth of a guidance tick."""
-    return math.hypot(v[0], v[1], v[2])
 
 # Default gains: 15 m/s MAV, 10 m spacing, BTT inner loop settling lateral accel in ~0.5 s
 # (bandwidth ~4-8 rad/s). About the slot, with a straight leader, the follower's error is a
@@ -179,15 +173,27 @@ PAPER = GuidanceParams(structure_ref_m=0.0, leader_weight=0.0)
 
 
 # ------------------------------------------------------------------ geometry (5)-(12)
-# The maths run on 3-tuples of floats (Vec), the public functions take and give numpy
-# arrays. Why: a guidance tick is a few hundred operations on 3-vectors, and numpy's
-# per-call overhead, paid on a cache that went cold while the loop slept, was most of
-# the companion's CPU (docs/references.md, "Costs measured": the same maths on floats
-# cost a fifth, hot or cold).
+# The maths are companion.law's plain functions on 3-tuples of floats (Vec); these take
+# and give numpy arrays. Why tuples: a guidance tick is a few hundred operations on
+# 3-vectors, and numpy's per-call overhead, paid on a cache that went cold while the
+# loop slept, was most of the companion's CPU (docs/references.md, "Costs measured": the
+# same maths on floats cost a fifth, hot or cold). Why law: the lockstep runner
+# compiles the same functions (swarm.compiled_law).
 
 Vec = tuple[float, float, float]
 Vector = np.ndarray | Vec          # what the public functions take
 _ZERO: Vec = (0.0, 0.0, 0.0)
+
+
+def gains_of(params: GuidanceParams) -> tuple[float, ...]:
+    """The gains tuple companion.law's functions take (the order of law.GAINS)."""
+    return tuple(float(x) for x in (
+        params.f1_per_s2, params.f2_per_s, params.f3_mps2_per_rad, params.f4_mps2_per_rad,
+        params.fs_per_s2, *params.a_max_mps2, *params.a_min_mps2, params.a_total_max_mps2,
+        params.v_leader_min_mps, params.az_taper_m, params.structure_ref_m))
+
+
+_gains = functools.lru_cache(maxsize=64)(gains_of)     # a tick's params are few and hashable
 
 
 def _vec(v) -> Vec:
@@ -198,40 +204,14 @@ def _vec(v) -> Vec:
     return float(x), float(y), float(z)
 
 
-def _velocity_frame(vel_leader: Vec) -> tuple[Vec, Vec, Vec]:
-    """The rows of [T]^{vL L} (8), from the leader's heading chi (6) and flight path gamma (7)."""
-    chi, gamma = course_and_flight_path(vel_leader)
-    cc, sc, cg, sg = math.cos(chi), math.sin(chi), math.cos(gamma), math.sin(gamma)
-    return (cg * cc, cg * sc, -sg), (-sc, cc, 0.0), (sg * cc, sg * sc, cg)
-
-
-def _rotate(T: tuple[Vec, Vec, Vec], v: Vec) -> Vec:
-    """T @ v."""
-    (a, b, c), (d, e, f), (g, h, i) = T
-    x, y, z = v
-    return a * x + b * y + c * z, d * x + e * y + f * z, g * x + h * y + i * z
-
-
-def _rotate_back(T: tuple[Vec, Vec, Vec], v: Vec) -> Vec:
-    """T.T @ v (T is a rotation: its inverse)."""
-    (a, b, c), (d, e, f), (g, h, i) = T
-    x, y, z = v
-    return a * x + d * y + g * z, b * x + e * y + h * z, c * x + f * y + i * z
-
-
-def _sub(a: Vec, b: Vec) -> Vec:
-    return a[0] - b[0], a[1] - b[1], a[2] - b[2]
-
-
 def velocity_frame_dcm(vel_leader_ned_mps: np.ndarray) -> np.ndarray:
     """[T]^{vL L} of (8), from the leader's heading chi (6) and flight path gamma (7)."""
-    return np.array(_velocity_frame(_vec(vel_leader_ned_mps)))
+    return np.array(law.velocity_frame(_vec(vel_leader_ned_mps)))
 
 
 def azimuth_elevation(s_vl) -> tuple[float, float]:
     """Az (11) and El (12) of a vector in the leader velocity frame (atan2, docs/design.md errata)."""
-    x, y, z = s_vl
-    return math.atan2(y, x), math.atan2(-z, math.hypot(x, y))
+    return law.azimuth_elevation(_vec(s_vl))
 
 
 def slot_vector(slot: Slot) -> np.ndarray:
@@ -243,105 +223,36 @@ def slot_vector(slot: Slot) -> np.ndarray:
 
 def slot_from_vector(s_vl: np.ndarray) -> Slot:
     """The Slot whose slot_vector is s_vl (d_e = |s|, Az, El by (11)-(12))."""
-    az, el = azimuth_elevation(s_vl)
-    return Slot(_norm(s_vl), az, el)
+    x, y, z = _vec(s_vl)
+    az, el = law.azimuth_elevation((x, y, z))
+    return Slot(law.norm3(x, y, z), az, el)
 
 
-def wrap_pi(angle_rad: float) -> float:
-    """Angle in (-pi, pi]."""
-    a = math.remainder(angle_rad, 2 * math.pi)
-    return math.pi if a == -math.pi else a
+wrap_pi = law.wrap_pi
 
 
 # ----------------------------------------------------------------------- behaviours
 
-def _distance_adjustment(pos_leader: Vec, pos: Vec, d_e_m: float, f1: float) -> Vec:
-    sx, sy, sz = _sub(pos_leader, pos)                                         # (2)
-    # The |s_LF| s/|s_LF| part is f1 s, written without the division.
-    if d_e_m > 0.0:
-        r = math.hypot(sx, sy, sz)
-        if r < _EPS_M:
-            return _ZERO  # no direction to push along (see module docstring)
-        k = f1 * d_e_m / r
-        return f1 * sx - k * sx, f1 * sy - k * sy, f1 * sz - k * sz
-    return f1 * sx, f1 * sy, f1 * sz
-
-
 def distance_adjustment(pos_leader_ned_m: np.ndarray, pos_ned_m: np.ndarray,
                         d_e_m: float, f1_per_s2: float) -> np.ndarray:
     """a1 (1): along s_LF with magnitude f1 (|s_LF| - d_e), s_LF by (2)."""
-    return np.array(_distance_adjustment(_vec(pos_leader_ned_m), _vec(pos_ned_m), d_e_m, f1_per_s2))
-
-
-def _velocity_alignment(vel_leader: Vec, vel: Vec, f2: float) -> Vec:
-    dx, dy, dz = _sub(vel_leader, vel)                                         # (4)
-    return f2 * dx, f2 * dy, f2 * dz
+    s = law.sub(_vec(pos_leader_ned_m), _vec(pos_ned_m))
+    return np.array(law.distance_adjustment(s, d_e_m, f1_per_s2))
 
 
 def velocity_alignment(vel_leader_ned_mps: np.ndarray, vel_ned_mps: np.ndarray,
                        f2_per_s: float) -> np.ndarray:
     """a2 (3) with a constant gain: f2(|v|) v/|v| = f2 v_LF, v_LF by (4); no division."""
-    return np.array(_velocity_alignment(_vec(vel_leader_ned_mps), _vec(vel_ned_mps), f2_per_s))
-
-
-def _structure_forming(pos_leader: Vec, pos: Vec, vel_leader: Vec, slot: Slot,
-                       params: GuidanceParams, T: tuple[Vec, Vec, Vec]) -> Vec:
-    if slot.d_e_m <= 0.0 or _norm(vel_leader) < params.v_leader_min_mps:
-        return _ZERO
-    s = _rotate(T, _sub(pos_leader, pos))                                      # (9)-(10)
-    x, y, _ = s
-    az, el = azimuth_elevation(s)                                              # (11)-(12)
-    h = math.hypot(x, y)  # |s_LFp|, the projection (14) onto the tangential plane
-    # An angle error e at distance d is d*e metres: gains scaled by d_e keep the pull per
-    # metre of the slot the same at every distance (structure_ref_m, GuidanceParams).
-    k = slot.d_e_m / params.structure_ref_m if params.structure_ref_m > 0.0 else 1.0
-    a_x = a_y = 0.0
-    if h > _EPS_M:
-        # (15): e_Az = s_LFp x n = (y, -x, 0) / h
-        fade = min(1.0, h / params.az_taper_m)
-        g = fade * k * params.f3_mps2_per_rad * wrap_pi(slot.az_cmd_rad - az) / h
-        a_x, a_y = g * y, -g * x
-    fade_el = min(1.0, _norm(s) / params.az_taper_m)
-    a_z = fade_el * k * params.f4_mps2_per_rad * (slot.el_cmd_rad - el)        # (16): e_El = n
-    return _rotate_back(T, (a_x, a_y, a_z))                                    # (17)-(18)
+    return np.array(law.velocity_alignment(_vec(vel_leader_ned_mps), _vec(vel_ned_mps), f2_per_s))
 
 
 def structure_forming(pos_leader_ned_m: np.ndarray, pos_ned_m: np.ndarray,
                       vel_leader_ned_mps: np.ndarray, slot: Slot, params: GuidanceParams) -> np.ndarray:
     """a3 (13)-(18), signed so it reduces the angle errors (module docstring)."""
     vl = _vec(vel_leader_ned_mps)
-    return np.array(_structure_forming(_vec(pos_leader_ned_m), _vec(pos_ned_m), vl, slot,
-                                       params, _velocity_frame(vl)))
-
-
-def _collision_avoidance(pos: Vec, nbr_pos: Sequence, fs: float, d_n_m: float,
-                         vel: Vec | None, nbr_vel: Sequence | None,
-                         nbr_d_n_m: Sequence[float] | None = None) -> Vec:
-    """``nbr_d_n_m``: each neighbour's own radius (GuidanceParams.d_n_sigmas), or None:
-    d_n_m for all (the paper's)."""
-    ax = ay = az = 0.0
-    if fs == 0.0:
-        return _ZERO
-    px, py, pz = pos
-    for j, (nx, ny, nz) in enumerate(nbr_pos):
-        if nbr_d_n_m is not None:
-            d_n_m = nbr_d_n_m[j]
-        sx, sy, sz = nx - px, ny - py, nz - pz                                 # (20)
-        r = math.hypot(sx, sy, sz)
-        if r >= d_n_m:                                                         # not in N_F
-            continue
-        if r > _EPS_M:
-            k = fs * (r - d_n_m) / r                                           # (19)
-            ax, ay, az = ax + k * sx, ay + k * sy, az + k * sz
-        elif vel is not None and nbr_vel is not None:
-            # Coincident: use the relative velocity; the neighbour, doing the same with
-            # the opposite sign, is pushed the other way.
-            dx, dy, dz = _sub(_vec(nbr_vel[j]), vel)
-            n = math.hypot(dx, dy, dz)
-            if n > _EPS_M:
-                k = fs * (0.0 - d_n_m) / n
-                ax, ay, az = ax + k * dx, ay + k * dy, az + k * dz
-    return ax, ay, az
+    s = law.sub(_vec(pos_leader_ned_m), _vec(pos_ned_m))
+    return np.array(law.structure_forming(s, vl, law.velocity_frame(vl), slot.d_e_m,
+                                          slot.az_cmd_rad, slot.el_cmd_rad, _gains(params)))
 
 
 def _rows(a) -> list:
@@ -357,28 +268,22 @@ def collision_avoidance(pos_ned_m: np.ndarray, nbr_pos_ned_m: np.ndarray, fs_per
     """a4 (19)-(20): sum over neighbours closer than d_N of f_s (|s| - d_N) s/|s|.
 
     |s| < d_N makes the factor negative, so each term points away from the neighbour:
-    repulsive only, as the paper says. Neighbour arrays are (N, 3), N may be 0.
+    repulsive only, as the paper says. Neighbour arrays are (N, 3), N may be 0; without
+    velocities a coincident neighbour pushes nothing.
     """
-    nbr = np.asarray(nbr_pos_ned_m, float).reshape(-1, 3).tolist()
-    nvel = None if nbr_vel_ned_mps is None else np.asarray(nbr_vel_ned_mps, float).reshape(-1, 3).tolist()
-    return np.array(_collision_avoidance(_vec(pos_ned_m), nbr, fs_per_s2, d_n_m,
-                                         None if vel_ned_mps is None else _vec(vel_ned_mps), nvel))
-
-
-def _saturate(a: Vec, a_max: float, a_min: float = 0.0) -> Vec:
-    m = math.hypot(a[0], a[1], a[2])
-    if m <= a_min:
-        return _ZERO
-    if m > a_max:
-        k = a_max / m
-        return a[0] * k, a[1] * k, a[2] * k
-    return a
+    nbr = _rows(nbr_pos_ned_m)
+    if vel_ned_mps is None or nbr_vel_ned_mps is None:
+        vel, nvel = _ZERO, [_ZERO] * len(nbr)       # no relative velocity: no push
+    else:
+        vel, nvel = _vec(vel_ned_mps), _rows(nbr_vel_ned_mps)
+    return np.array(law.collision_avoidance(_vec(pos_ned_m), vel, nbr, nvel,
+                                            [float(d_n_m)] * len(nbr), len(nbr), fs_per_s2))
 
 
 def saturate(a: np.ndarray, a_max: float, a_min: float = 0.0) -> np.ndarray:
     """(22)-(23) as docs/design.md reads them: keep the direction, clamp |a| to a_max, and give
     zero below the dead band a_min."""
-    return np.array(_saturate(_vec(np.asarray(a, float)), a_max, a_min))
+    return np.array(law.saturate(_vec(np.asarray(a, float)), a_max, a_min))
 
 
 # ------------------------------------------------------------------------- the sum
@@ -405,30 +310,24 @@ def guidance_command(pos_ned_m: Vector, vel_ned_mps: Vector,
                      nbr_vel_ned_mps: np.ndarray | Sequence[Vector] | None = None,
                      a_ff_ned_mps2: Vector | None = None,
                      nbr_d_n_m: Sequence[float] | None = None) -> GuidanceOutput:
-    """a = sat(a1) + sat(a2) + sat(a3) + sat(a4) (21)-(23), then |a| <= a_total_max.
+    """a = sat(a1) + sat(a2) + sat(a3) + sat(a4) (21)-(23), then |a| <= a_total_max
+    (companion.law.command).
 
     For the main leader, pass the virtual leader's state (companion.trajectory) and
     Slot(0.0): (1) is then a linear spring onto the trajectory point. a_ff_ned_mps2 is an
     optional feedforward added to the sum before the total bound (not in the paper): the
     virtual leader's own acceleration, so the main leader tracks turns without lag.
+    ``nbr_d_n_m``: each neighbour's own radius (GuidanceParams.d_n_sigmas), or None:
+    the paper's d_N for all.
     """
-    p = params
     pos, vel = _vec(pos_ned_m), _vec(vel_ned_mps)
-    pos_l, vel_l = _vec(pos_leader_ned_m), _vec(vel_leader_ned_mps)
-    T = _velocity_frame(vel_l)                                                     # (5)-(8)
-    raw = (
-        _distance_adjustment(pos_l, pos, slot.d_e_m, p.f1_per_s2),
-        _velocity_alignment(vel_l, vel, p.f2_per_s),
-        _structure_forming(pos_l, pos, vel_l, slot, p, T),
-        _collision_avoidance(pos, () if nbr_pos_ned_m is None else _rows(nbr_pos_ned_m),
-                             p.fs_per_s2, p.d_n_m, vel,
-                             None if nbr_vel_ned_mps is None else _rows(nbr_vel_ned_mps), nbr_d_n_m),
-    )
-    beh = [_saturate(a, p.a_max_mps2[i], p.a_min_mps2[i]) for i, a in enumerate(raw)]
-    fx, fy, fz = _ZERO if a_ff_ned_mps2 is None else _vec(a_ff_ned_mps2)
-    (b1, b2, b3), (c1, c2, c3), (d1, d2, d3), (e1, e2, e3) = beh
-    total = _saturate((b1 + c1 + d1 + e1 + fx, b2 + c2 + d2 + e2 + fy, b3 + c3 + d3 + e3 + fz),
-                      p.a_total_max_mps2)                                          # (21)
-    s_vl = _rotate(T, _sub(pos_l, pos))
-    az, el = azimuth_elevation(s_vl)
-    return GuidanceOutput(np.array(total), np.array(beh), _norm(s_vl), az, el)
+    nbr = [] if nbr_pos_ned_m is None else _rows(nbr_pos_ned_m)
+    k = len(nbr)
+    # Without their velocities a coincident neighbour pushes nothing (no relative one).
+    nvel = [vel] * k if nbr_vel_ned_mps is None else _rows(nbr_vel_ned_mps)
+    radii = [params.d_n_m] * k if nbr_d_n_m is None else nbr_d_n_m
+    ff = _ZERO if a_ff_ned_mps2 is None else _vec(a_ff_ned_mps2)
+    total, beh, dist, az, el = law.command(
+        pos, vel, _vec(pos_leader_ned_m), _vec(vel_leader_ned_mps),
+        slot.d_e_m, slot.az_cmd_rad, slot.el_cmd_rad, ff, nbr, nvel, radii, k, _gains(params))
+    return GuidanceOutput(np.array(total), np.array(beh), dist, az, el)

@@ -1,264 +1,206 @@
-"""companion.batch's decisions compiled: FormationBatch.decide as one numba kernel.
+"""Every vehicle's formation controller of a lockstep run decided at once, compiled.
 
-companion.batch decides every vehicle of a lockstep run at once in numpy; on five
-vehicles each of its hundred-odd array operations costs more in numpy's per-call
-overhead than in arithmetic, and the decisions were half of a paper_v5 run's time. Here
-the same operations run in the same order in numba, element by element: the C
-library's atan2, sin, cos, hypot and sqrt, which are what numpy's ufuncs call for
-float64 on machines without AVX-512 (numpy's einsum over three elements and np.add.at
-add in the orders _dot3 and _dot3_strided write out; no fast-math, no fused
-multiply-add), so a decision is
-bit for bit companion.batch's where numpy's functions are the C library's
-(tests/test_decide_rows.py checks both, and says which holds on the machine).
+The lockstep runner flies one FormationController per vehicle; with many vehicles the
+Python per-vehicle calls (every controller keeping every peer's state, searching every
+peer for neighbours, (1)-(23) on 3-vectors) are nearly all of a run's time. When every
+controller holds the same peer states (one in-process bus that drops, delays and
+reorders nothing, no faults), they can be decided together: ``CompiledBatch`` keeps the
+one peer table they would all hold and decides every vehicle as its own
+FormationController would, in one numba kernel that calls companion.law's functions
+compiled (swarm.compiled_law): the law and the decision rules (freshness, dead
+reckoning, the neighbour test, hold, the leader-weight blend) are the controller's own,
+so the accelerations are the per-vehicle controllers' bit for bit
+(tests/test_decide_rows.py).
 
-Two things stay in Python: the main leader's virtual leader (its trajectory object),
-worked out before the kernel, and the one comparison the kernel cannot make as the
-per-vehicle controller makes it, math.dist(a, b) < d_N (CPython's own correctly
-rounded norm): the kernel's distance is within a few units in the last place of it,
-so a pair whose distance lies within NEAR_D_N_REL of d_N is decided by
-companion.batch itself, for that tick (it has never happened in a bundled scenario).
+What it handles is a list, ``HANDLED``: every GuidanceParams field either is one of
+them or has the reason it is refused in ``REFUSED`` (tests/test_decide_rows.py checks
+that every field is in one or the other, so a new field is never ignored silently).
 """
 from __future__ import annotations
 
-import math
+import dataclasses
 
 import numpy as np
 from numba import njit
 
-from companion.batch import FormationBatch
+from companion.controller import FormationController
+from companion.guidance import GuidanceParams, gains_of
+from swarm.compiled_law import law
 
-_EPS_M = 1e-9                 # as companion.guidance
-# Far above the kernel's distance error (a few 1e-16 relative), far below any margin
-# that matters (1e-12 of 5 m is 5 pm).
-NEAR_D_N_REL = 1e-12
-BOUNDARY = 1                  # the kernel's status: a pair at d_N, decide in numpy
-
-
-@njit(cache=True)
-def _dot3(a0, a1, a2, b0, b1, b2):
-    """numpy's einsum over three contiguous elements ("ij,ij->i", "nij,nj->ni"): two
-    lanes from zero, the first taking products 0 and 2, then the lanes' sum into a zero
-    output (so never -0.0)."""
-    lane0 = 0.0 + a0 * b0
-    lane0 = lane0 + a2 * b2
-    lane1 = 0.0 + a1 * b1
-    return (lane0 + lane1) + 0.0
-
-
-@njit(cache=True)
-def _dot3_strided(a0, a1, a2, b0, b1, b2):
-    """numpy's einsum over three strided elements ("nji,nj->ni"): in index order."""
-    acc = 0.0 + a0 * b0
-    acc = acc + a1 * b1
-    acc = acc + a2 * b2
-    return acc + 0.0
+# The GuidanceParams fields the kernel flies as the controller does, whatever their value.
+HANDLED = ("f1_per_s2", "f2_per_s", "f3_mps2_per_rad", "f4_mps2_per_rad", "fs_per_s2", "d_n_m",
+           "a_max_mps2", "a_min_mps2", "a_total_max_mps2", "v_leader_min_mps", "az_taper_m",
+           "structure_ref_m", "leader_weight",
+           "path_preview_s")       # only read on the leader's path, which REFUSED refuses
+# The fields whose non-default values it does not fly, and why (the controllers are then
+# decided one by one): each keeps per-peer memory the one peer table has no place for.
+REFUSED = {
+    "slot_frame": lambda p: p.slot_frame != "leader_velocity" and
+    f"slot_frame {p.slot_frame!r} (each follower's own tracks of its leaders)",
+    "leader_feedforward": lambda p: p.leader_feedforward and
+    "leader_feedforward (each follower's own filtered leader accelerations)",
+    "d_n_sigmas": lambda p: p.d_n_sigmas > 0.0 and
+    "d_n_sigmas > 0 (each pair's own collision radius)",
+}
+assert set(HANDLED) | set(REFUSED) == {f.name for f in dataclasses.fields(GuidanceParams)}
 
 
-@njit(cache=True)
-def _wrap_pi(a):
-    """companion.batch._wrap_pi (np.remainder is Python's float %)."""
-    if abs(a) <= math.pi:
-        r = a
-    else:
-        r = (a + math.pi) % (2 * math.pi) - math.pi
-    return math.pi if r <= -math.pi else r
-
-
-@njit(cache=True)
-def _min1(q):
-    """np.minimum(1.0, q), NaN kept."""
-    return q if (q < 1.0 or q != q) else 1.0
+def unsupported(controllers: list[FormationController]) -> str | None:
+    """Why these controllers cannot be decided as one batch (None: they can)."""
+    if not controllers:
+        return "no vehicles"
+    first = controllers[0]
+    p = first.params
+    if any(c.params != p for c in controllers):
+        return "the vehicles' guidance parameters differ"
+    if any(c.max_state_age_s != first.max_state_age_s for c in controllers):
+        return "the vehicles' max_state_age_s differ"
+    for why in REFUSED.values():
+        if reason := why(p):
+            return reason
+    if sum(c.is_main_leader for c in controllers) != 1:
+        return "not exactly one main leader"
+    if any(c.is_main_leader and not hasattr(c.trajectory, "at") for c in controllers):
+        return "the main leader is flown by its autopilot"
+    return None
 
 
 @njit(cache=True)
-def _saturate(a, a_max, a_min, out):
-    """companion.batch._saturate of one row into ``out``."""
-    m = math.sqrt(_dot3(a[0], a[1], a[2], a[0], a[1], a[2]))
-    scale = (a_max / (m if m > 0.0 else 1.0)) if m > a_max else 1.0
-    for c in range(3):
-        out[c] = 0.0 if m <= a_min else a[c] * scale
-
-
-@njit(cache=True)
-def _guidance_row(pos, vel, ref_pos, ref_vel, d_e, az_c, el_c, ff, pair_pos, pair_vel, n_pairs,
-                  f1, f2, f3, f4, fs, d_n, a_max, a_min, a_total_max, v_leader_min, az_taper,
-                  structure_ref, out):
-    """companion.batch.guidance_commands' row: (1)-(23) for one vehicle into ``out``."""
-    s = ref_pos - pos                                                           # (2)
-    r = math.sqrt(_dot3(s[0], s[1], s[2], s[0], s[1], s[2]))
-    a1 = np.empty(3)
-    safe_r = 1.0 if r < _EPS_M else r
-    for c in range(3):
-        a1[c] = f1 * s[c]
-        if d_e > 0.0:
-            a1[c] = a1[c] - (f1 * d_e) * s[c] / safe_r
-            if r < _EPS_M:
-                a1[c] = 0.0
-    a2 = np.empty(3)
-    for c in range(3):
-        a2[c] = f2 * (ref_vel[c] - vel[c])                                      # (3)-(4)
-    u, v, w = ref_vel[0], ref_vel[1], ref_vel[2]                                # (5)-(8)
-    chi, gamma = math.atan2(v, u), math.atan2(-w, math.hypot(u, v))
-    cc, sc, cg, sg = math.cos(chi), math.sin(chi), math.cos(gamma), math.sin(gamma)
-    T = np.empty((3, 3))
-    T[0, 0], T[0, 1], T[0, 2] = cg * cc, cg * sc, -sg
-    T[1, 0], T[1, 1], T[1, 2] = -sc, cc, 0.0
-    T[2, 0], T[2, 1], T[2, 2] = sg * cc, sg * sc, cg
-    x = _dot3(T[0, 0], T[0, 1], T[0, 2], s[0], s[1], s[2])                     # (9)-(10)
-    y = _dot3(T[1, 0], T[1, 1], T[1, 2], s[0], s[1], s[2])
-    z = _dot3(T[2, 0], T[2, 1], T[2, 2], s[0], s[1], s[2])
-    h = math.hypot(x, y)                                                        # (14)
-    az, el = math.atan2(y, x), math.atan2(-z, h)                                # (11)-(12)
-    k = d_e / structure_ref if structure_ref > 0.0 else 1.0
-    safe_h = h if h > _EPS_M else 1.0
-    e0, e1, e2 = y / safe_h, -x / safe_h, 0.0 / safe_h                          # (15)
-    fade = _min1(h / az_taper)
-    g_az = fade * k * f3 * _wrap_pi(az_c - az) if h > _EPS_M else 0.0
-    v0, v1, v2 = g_az * e0, g_az * e1, g_az * e2
-    fade_el = _min1(math.sqrt(_dot3(x, y, z, x, y, z)) / az_taper)
-    v2 += fade_el * k * f4 * (el_c - el)                                        # (16)
-    a3 = np.empty(3)
-    for c in range(3):                                                          # (17)-(18)
-        a3[c] = _dot3_strided(T[0, c], T[1, c], T[2, c], v0, v1, v2)
-    speed = math.sqrt(_dot3(u, v, w, u, v, w))
-    if d_e <= 0.0 or speed < v_leader_min:
-        a3[:] = 0.0
-    a4 = np.zeros(3)                                                            # (19)-(20)
-    if fs != 0.0:
-        for m in range(n_pairs):
-            sn = pair_pos[m] - pos
-            rn = math.sqrt(_dot3(sn[0], sn[1], sn[2], sn[0], sn[1], sn[2]))
-            dv = pair_vel[m] - vel
-            nv = math.sqrt(_dot3(dv[0], dv[1], dv[2], dv[0], dv[1], dv[2]))
-            apart = rn > _EPS_M
-            mag = rn - d_n if apart else -d_n
-            for c in range(3):
-                if apart:
-                    dirn = sn[c] / rn
-                elif nv > _EPS_M:
-                    dirn = dv[c] / nv
-                else:
-                    dirn = 0.0
-                a4[c] = a4[c] + ((fs * mag) * dirn if rn < d_n else 0.0)
-    total = np.empty(3)
-    part = np.empty(3)
-    _saturate(a1, a_max[0], a_min[0], total)
-    _saturate(a2, a_max[1], a_min[1], part)
-    total += part
-    _saturate(a3, a_max[2], a_min[2], part)
-    total += part
-    _saturate(a4, a_max[3], a_min[3], part)
-    total += part
-    total += ff
-    _saturate(total, a_total_max, 0.0, out)                                     # (21)
-    if not (np.isfinite(out[0]) and np.isfinite(out[1]) and np.isfinite(out[2])):
-        out[:] = 0.0                                                            # controller._finite
-
-
-@njit(cache=True)
-def _decide(rows, t, p, v, have, peer_t, peer_pos, peer_vel, by_rank, leader0, chains, chain_len,
+def _decide(rows, t, p, v, have, peer_t, peer_pos, peer_vel, by_rank, chains, chain_len,
             slot_d_e, slot_az, slot_el, main, vl_pos, vl_vel, vl_acc, holding, hold_vel,
-            hold_down, max_age, f1, f2, f3, f4, fs, d_n, a_max, a_min, a_total_max,
-            v_leader_min, az_taper, structure_ref, out):
-    """FormationBatch.decide after its _share: every row's acceleration into ``out``
-    (n, 3). Returns BOUNDARY, having changed nothing, where a pair lies at d_N."""
+            hold_down, max_age, d_n, weight, gains, out):
+    """Every row's acceleration into ``out`` (n, 3), as FormationController.update: leader
+    choice up the chain, hold with no live leader, the main leader on its virtual
+    leader, the leader-weight blend, (19)'s neighbours in their order of arrival."""
     m_rows = rows.shape[0]
     n = peer_t.shape[0]
-    age = np.empty((m_rows, n))
-    live = np.zeros((m_rows, n), np.bool_)
-    for q in range(m_rows):
-        for j in range(n):
-            dt = t[q] - peer_t[j]
-            # np.clip's order, NaN kept
-            age[q, j] = -max_age if dt < -max_age else (max_age if dt > max_age else dt)
-            live[q, j] = have[j] and abs(dt) <= max_age and j != rows[q]
-    # (19)'s pairs first (nothing is changed before the BOUNDARY return): each row's
-    # live peers closer than d_N, dead-reckoned to its time, in order of arrival.
-    pair_pos = np.empty((m_rows * n, 3))
-    pair_vel = np.empty((m_rows * n, 3))
-    first = np.zeros(m_rows + 1, np.int64)
-    n_pairs = 0
-    lo, hi = d_n * (1.0 - NEAR_D_N_REL), d_n * (1.0 + NEAR_D_N_REL)
-    for q in range(m_rows):
-        first[q] = n_pairs
-        for j in by_rank:
-            if not live[q, j]:
-                continue
-            dr = peer_pos[j] + peer_vel[j] * age[q, j]
-            d = math.sqrt((dr[0] - p[q, 0]) ** 2 + (dr[1] - p[q, 1]) ** 2 + (dr[2] - p[q, 2]) ** 2)
-            if d >= hi:
-                continue
-            if d > lo:
-                return BOUNDARY
-            pair_pos[n_pairs] = dr
-            pair_vel[n_pairs] = peer_vel[j]
-            n_pairs += 1
-    first[m_rows] = n_pairs
-    ref_pos, ref_vel, ff = np.empty(3), np.empty(3), np.zeros(3)
+    nbr_pos = np.empty((n, 3))
+    nbr_vel = np.empty((n, 3))
+    radii = np.full(n, d_n)
+    zero = (0.0, 0.0, 0.0)
     for q in range(m_rows):
         i = rows[q]
-        d_e, az_c, el_c = slot_d_e[i, 0], slot_az[i, 0], slot_el[i, 0]
-        lead = leader0[i]
-        hold = False
-        ff[:] = 0.0
-        if i != main and not live[q, lead]:          # the direct leader is not live: walk up
-            hold = True
-            for depth in range(1, chain_len[i]):
-                a = chains[i, depth]
-                if live[q, a]:
-                    lead, hold = a, False
-                    d_e, az_c, el_c = slot_d_e[i, depth], slot_az[i, depth], slot_el[i, depth]
-                    break
-        for c in range(3):
-            ref_pos[c] = peer_pos[lead, c] + peer_vel[lead, c] * age[q, lead]
-            ref_vel[c] = peer_vel[lead, c]
-        # Hold: a virtual leader at our own horizontal position and the altitude we had,
-        # with the horizontal velocity we had (controller._hold_decision).
-        if hold and not holding[i]:
-            hold_vel[i, 0], hold_vel[i, 1], hold_vel[i, 2] = v[q, 0], v[q, 1], 0.0
-            hold_down[i] = p[q, 2]
-        holding[i] = hold
-        if hold:
-            ref_pos[0], ref_pos[1], ref_pos[2] = p[q, 0], p[q, 1], hold_down[i]
-            ref_vel[:] = hold_vel[i]
-            d_e = az_c = el_c = 0.0
+        tq = t[q]
+        pos = (p[q, 0], p[q, 1], p[q, 2])
+        vel = (v[q, 0], v[q, 1], v[q, 2])
+        # (19)'s neighbours: every live peer whose dead-reckoned position is near.
+        k = 0
+        for j in by_rank:
+            if not have[j] or j == i or not law.live(tq, peer_t[j], max_age):
+                continue
+            pj = (peer_pos[j, 0], peer_pos[j, 1], peer_pos[j, 2])
+            vj = (peer_vel[j, 0], peer_vel[j, 1], peer_vel[j, 2])
+            dr = law.dead_reckoned(tq, peer_t[j], pj, vj, max_age)
+            if law.near(dr, pos, d_n):
+                nbr_pos[k, 0], nbr_pos[k, 1], nbr_pos[k, 2] = dr
+                nbr_vel[k, 0], nbr_vel[k, 1], nbr_vel[k, 2] = vj
+                k += 1
         if i == main:
-            ref_pos[:], ref_vel[:], ff[:] = vl_pos, vl_vel, vl_acc
-            d_e = az_c = el_c = 0.0
-        _guidance_row(p[q], v[q], ref_pos, ref_vel, d_e, az_c, el_c, ff,
-                      pair_pos[first[q]:first[q + 1]], pair_vel[first[q]:first[q + 1]],
-                      first[q + 1] - first[q], f1, f2, f3, f4, fs, d_n, a_max, a_min,
-                      a_total_max, v_leader_min, az_taper, structure_ref, out[i])
-    return 0
+            ref_pos = (vl_pos[0], vl_pos[1], vl_pos[2])
+            ref_vel = (vl_vel[0], vl_vel[1], vl_vel[2])
+            ff = (vl_acc[0], vl_acc[1], vl_acc[2])
+            a = law.command(pos, vel, ref_pos, ref_vel, 0.0, 0.0, 0.0, ff, nbr_pos, nbr_vel,
+                            radii, k, gains)[0]
+        else:
+            lead = -1                      # the first live vehicle up the chain
+            depth = 0
+            for d in range(chain_len[i]):
+                a_id = chains[i, d]
+                if have[a_id] and law.live(tq, peer_t[a_id], max_age):
+                    lead, depth = a_id, d
+                    break
+            if lead < 0:
+                if not holding[i]:
+                    hold_vel[i, 0], hold_vel[i, 1], hold_vel[i, 2] = vel[0], vel[1], 0.0
+                    hold_down[i] = pos[2]
+                holding[i] = True
+                ref_pos, ref_vel = law.hold_reference(
+                    pos, (hold_vel[i, 0], hold_vel[i, 1], hold_vel[i, 2]), hold_down[i])
+                a = law.command(pos, vel, ref_pos, ref_vel, 0.0, 0.0, 0.0, zero, nbr_pos,
+                                nbr_vel, radii, k, gains)[0]
+            else:
+                holding[i] = False
+                a = _follow(tq, pos, vel, lead, slot_d_e[i, depth], slot_az[i, depth],
+                            slot_el[i, depth], peer_t, peer_pos, peer_vel, max_age, nbr_pos,
+                            nbr_vel, radii, k, gains)
+                if weight > 0.0 and lead != main and have[main] and \
+                        law.live(tq, peer_t[main], max_age):
+                    top = chain_len[i] - 1
+                    b = _follow(tq, pos, vel, main, slot_d_e[i, top], slot_az[i, top],
+                                slot_el[i, top], peer_t, peer_pos, peer_vel, max_age, nbr_pos,
+                                nbr_vel, radii, k, gains)
+                    a = law.blend(a, b, weight)
+        a = law.finite_or_zero(a)
+        out[i, 0], out[i, 1], out[i, 2] = a
 
 
-class CompiledBatch(FormationBatch):
-    """FormationBatch whose decide runs _decide (companion.batch's decide otherwise: a
-    pair at d_N)."""
+@njit(cache=True)
+def _follow(tq, pos, vel, lead, d_e, az_c, el_c, peer_t, peer_pos, peer_vel, max_age,
+            nbr_pos, nbr_vel, radii, k, gains):
+    """The paper's law about a slot in the leader's velocity frame, the leader's state
+    dead-reckoned to our time (FormationController._follow_slot)."""
+    pl = (peer_pos[lead, 0], peer_pos[lead, 1], peer_pos[lead, 2])
+    vl = (peer_vel[lead, 0], peer_vel[lead, 1], peer_vel[lead, 2])
+    ref_pos = law.dead_reckoned(tq, peer_t[lead], pl, vl, max_age)
+    return law.command(pos, vel, ref_pos, vl, d_e, az_c, el_c, (0.0, 0.0, 0.0), nbr_pos,
+                       nbr_vel, radii, k, gains)[0]
 
-    def __init__(self, controllers):
-        super().__init__(controllers)
-        n = self.n
-        depth = max([len(c) for c in self.chains] + [1])
+
+class CompiledBatch:
+    """The decisions of a fleet's FormationControllers that all hear every state at once.
+
+    ``decide`` takes every vehicle's placed fix this tick (time UTC, position, velocity;
+    ``has_fix`` False where its companion placed none) and, as the lockstep runner does,
+    first shares the placed fixes as those vehicles' states, then decides every vehicle
+    with a fix as its FormationController.update would on the states it then holds.
+    Rows without a fix are zero. The controllers' own objects are read for their
+    configuration (and the main leader's start_utc_s), never updated."""
+
+    def __init__(self, controllers: list[FormationController]):
+        why = unsupported(controllers)
+        if why is not None:
+            raise ValueError(f"cannot batch these controllers: {why}")
+        self.controllers = controllers
+        self.params = p = controllers[0].params
+        self.max_age_s = controllers[0].max_state_age_s
+        self.n = n = len(controllers)
+        index = {c.sysid: i for i, c in enumerate(controllers)}
+        self.main = next(i for i, c in enumerate(controllers) if c.is_main_leader)
+        # Each one's chain up to the main leader and the slot composed to each ancestor,
+        # from the graph as FormationController takes them.
+        ups = [c.graph.chain(c.sysid)[1:] for c in controllers]
+        depth = max([len(u) for u in ups] + [1])
         self._chains = np.zeros((n, depth), np.int64)
-        self._chain_len = np.array([len(c) for c in self.chains], np.int64)
-        # Each one's slot to each ancestor up its chain (FormationBatch.slots), as arrays.
+        self._chain_len = np.array([len(u) for u in ups], np.int64)
         self._slot_d_e, self._slot_az, self._slot_el = np.zeros((3, n, depth))
-        for i, (chain, slots) in enumerate(zip(self.chains, self.slots)):
-            self._chains[i, :len(chain)] = chain
-            for d, s in enumerate(slots):
+        for i, (c, up) in enumerate(zip(controllers, ups)):
+            for d, a in enumerate(up):
+                s = c.graph.slot_to(c.sysid, a)
+                self._chains[i, d] = index[a]
                 self._slot_d_e[i, d], self._slot_az[i, d], self._slot_el[i, d] = (
                     s.d_e_m, s.az_cmd_rad, s.el_cmd_rad)
-        p = self.params
-        self._gains = (p.f1_per_s2, p.f2_per_s, p.f3_mps2_per_rad, p.f4_mps2_per_rad, p.fs_per_s2,
-                       p.d_n_m, np.array(p.a_max_mps2, float), np.array(p.a_min_mps2, float),
-                       p.a_total_max_mps2, p.v_leader_min_mps, p.az_taper_m, p.structure_ref_m)
+        self._gains = gains_of(p)
+        # The one peer table: each vehicle's last shared state (time, position, velocity).
+        self.have = np.zeros(n, bool)
+        self.t = np.zeros(n)
+        self.pos = np.zeros((n, 3))
+        self.vel = np.zeros((n, 3))
+        # Order of first arrival: a controller's peers dict lists peers (and so sums
+        # (19)'s neighbours) in that order.
+        self.rank = np.full(n, n, dtype=np.int64)
+        self._arrived = 0
         self._by_rank = np.arange(n)
         self._ranked = -1              # how many had arrived when _by_rank was sorted
+        self.holding = np.zeros(n, bool)
+        self.hold_vel = np.zeros((n, 3))
+        self.hold_down = np.zeros(n)
         self._no_vl = np.zeros(3)
-        self.fallbacks = 0             # ticks decided by companion.batch (a pair at d_N)
 
-    def decide(self, has_fix, time_utc_s, pos, vel, shares=None):
+    def decide(self, has_fix: np.ndarray, time_utc_s: np.ndarray, pos: np.ndarray,
+               vel: np.ndarray, shares: np.ndarray | None = None) -> np.ndarray:
+        """(N, 3) accelerations, NED; as FormationController.update's, rows with a fix.
+        ``shares``: the rows whose fix also goes out as their state this tick (the bus
+        state rate, companion.interest.StateGate); by default every row with a fix."""
         self._share(has_fix if shares is None else shares & has_fix, time_utc_s, pos, vel)
         rows = has_fix.nonzero()[0]     # np.flatnonzero's value without its wrapper
         out = np.zeros((self.n, 3))
@@ -276,13 +218,18 @@ class CompiledBatch(FormationBatch):
             vl = ctrl.trajectory.at(t_main - ctrl.start_utc_s)
             vl_pos, vl_vel, vl_acc = (np.asarray(x, float) for x in
                                       (vl.pos_ned_m, vl.vel_ned_mps, vl.acc_ned_mps2))
-        status = _decide(rows, time_utc_s[rows], pos[rows], vel[rows], self.have, self.t,
-                         self.pos, self.vel, self._by_rank, self.leader, self._chains,
-                         self._chain_len, self._slot_d_e, self._slot_az, self._slot_el,
-                         self.main, vl_pos, vl_vel, vl_acc,
-                         self.holding, self.hold_vel, self.hold_down, self.max_age_s,
-                         *self._gains, out)
-        if status == BOUNDARY:
-            self.fallbacks += 1
-            return super().decide(has_fix, time_utc_s, pos, vel, shares)
+        _decide(rows, time_utc_s[rows], pos[rows], vel[rows], self.have, self.t, self.pos,
+                self.vel, self._by_rank, self._chains, self._chain_len,
+                self._slot_d_e, self._slot_az, self._slot_el, self.main, vl_pos, vl_vel,
+                vl_acc, self.holding, self.hold_vel, self.hold_down, self.max_age_s,
+                self.params.d_n_m, self.params.leader_weight, self._gains, out)
         return out
+
+    def _share(self, has_fix, time_utc_s, pos, vel) -> None:
+        if self._arrived < self.n:           # not every row has been heard yet
+            for j in np.flatnonzero(has_fix & ~self.have):
+                self.rank[j] = self._arrived
+                self._arrived += 1
+            self.have |= has_fix
+        self.t[has_fix], self.pos[has_fix], self.vel[has_fix] = (
+            time_utc_s[has_fix], pos[has_fix], vel[has_fix])

@@ -32,8 +32,9 @@ scenario in still air logs exactly what it did before the model existed.
 
 At scale (docs/design.md, "Lockstep at scale"): with no faults and no bus model every
 controller holds the same states (each vehicle's latest at the state rate; the interest
-filter drops only peers too far to change a command), so companion.batch decides them
-all together (``batch_refusal`` says when it cannot), compiled (swarm.decide_rows); the
+filter drops only peers too far to change a command), so swarm.decide_rows decides them
+all together, compiled from the controller's own law (``batch_refusal`` says when it
+cannot); the
 GLOBAL_POSITION_INT fields every fix is placed from are computed for all vehicles at
 once, bit for bit the builder's; and a child (swarm.children) builds and writes the
 tlogs.
@@ -53,7 +54,6 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from companion.attitude import ATTITUDE, resolve_output
-from companion.batch import unsupported
 from companion.fix import FixSupervisor
 from messages import run_folder
 from messages.bus import VehicleState
@@ -70,7 +70,7 @@ from sitl.telemetry import FleetRows
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4, VehicleControl
 from swarm import children, fix_rows, tlog_rows
-from swarm.decide_rows import CompiledBatch
+from swarm.decide_rows import CompiledBatch, unsupported
 from swarm.fault_model import BusModel, CompanionModel, InterestModel, WindModel
 from swarm.faults import JOURNAL, BusDrop, BusLatency, GpsGlitch, LeaderRtl
 from swarm.mission_client import RTL, set_mode_in_process, start_mission_in_process
@@ -135,7 +135,7 @@ def run_lockstep(scenario: Scenario, out_dir: Path | None, duration_s: float | N
     list[VehicleState]`` returns what arrives now (state None: nothing sent this tick).
     ``progress(time_s, fleet)`` is called about once a simulated second. ``batched``:
     None decides the controllers as one batch where ``batch_refusal`` allows it, False
-    always one by one (the two agree: tests/test_batch.py). ``observe(time_s, fleet,
+    always one by one (the two agree bit for bit: tests/test_decide_rows.py). ``observe(time_s, fleet,
     modes)`` is called every tick (swarm.watch's page: ``run --lockstep --watch``).
     ``started()`` is called once the run is set up (its log writer on its way from the
     fork server) and before the first tick: the launcher starts its figure painter and
@@ -416,7 +416,7 @@ class _Lockstep:
         self.comps.setpoint_sent(i, self.vehicles[i], t)
 
     def _command_batch(self, t: float) -> None:
-        """_publish, _deliver and _command for every vehicle at once (companion.batch):
+        """_publish, _deliver and _command for every vehicle at once (swarm.decide_rows):
         with no faults and no bus model every controller holds the same states, every
         companion runs and every link is up."""
         own = self.own

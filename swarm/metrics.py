@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from companion.attitude import load_airframe_model
-from companion.batch import velocity_frames
+from companion.formation_geometry import velocity_frames
 from companion.graph import FormationGraph
 from companion.guidance import Slot, slot_vector
 from companion.path_slot import Track as PathTrack

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.batch import velocity_frames
+from companion.formation_geometry import velocity_frames
 from companion.graph import FormationGraph
 from companion.guidance import Slot, azimuth_elevation, slot_vector, velocity_frame_dcm, wrap_pi
 from companion.path_slot import Track as PathTrack

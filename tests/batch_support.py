@@ -1,4 +1,4 @@
-"""Controllers for the batch tests (tests/test_batch.py, tests/test_decide_rows.py): one
+"""Controllers for the batch tests (tests/test_decide_rows.py): one
 graph in front mode and in leader mode, and a random flight that exercises every path
 of a batch decision."""
 from __future__ import annotations

@@ -1,14 +1,14 @@
-"""swarm.decide_rows: the compiled batch decides as companion.batch does, bit for bit
-where numpy's float64 functions are the C library's (as on this project's machines:
-x86-64 without AVX-512), and within a few units in the last place elsewhere; a pair at
-exactly d_N is left to companion.batch.
+"""swarm.decide_rows: every controller decided at once, compiled, equals each
+FormationController, bit for bit.
 
-companion.batch is itself checked against every per-vehicle FormationController
-(tests/test_batch.py), and they against the paper's equations by hand."""
+The per-vehicle objects are the reference (tests/test_controller.py and
+tests/test_guidance.py check them against the paper's equations by hand); the batch
+runs the same law and decision rules compiled (companion.law), so it must give their
+accelerations exactly, on hand-made and random flights, and a lockstep run must log the
+same bytes whichever path it takes."""
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
+import dataclasses
 import math
 from dataclasses import replace
 
@@ -17,49 +17,49 @@ import pytest
 from batch_support import DOC, LEADER_DOC, random_flight
 from batch_support import controllers as make_controllers
 from numpy.testing import assert_allclose, assert_array_equal
+from repo_support import REPO
 
-from companion.batch import FormationBatch
 from companion.guidance import PAPER, GuidanceParams
-from swarm.decide_rows import CompiledBatch
+from messages.bus import VehicleState
+from swarm.decide_rows import HANDLED, REFUSED, CompiledBatch, unsupported
+
+CASES = [(replace(PAPER, structure_ref_m=10.0), DOC), (PAPER, DOC), (GuidanceParams(), DOC),
+         (GuidanceParams(), LEADER_DOC),
+         (GuidanceParams(a_min_mps2=(0.05, 0.0, 0.05, 0.0), d_n_m=8.0), DOC)]
+IDS = ["front mode, scaled gains", "front mode, the paper",
+       "front mode, the defaults (the leader-weight blend)", "leader mode, the defaults",
+       "dead bands and a wider d_N"]
 
 
-def _numpy_is_libm() -> bool:
-    """numpy's arctan2, sin, cos and hypot are the C library's on a sample."""
-    libm = ctypes.CDLL(ctypes.util.find_library("m"))
-    libm.hypot.restype, libm.hypot.argtypes = ctypes.c_double, [ctypes.c_double] * 2
-    x = np.random.default_rng(0).normal(0.0, 20.0, (2, 2000))
-    return (np.array_equal(np.arctan2(x[0], x[1]), [math.atan2(a, b) for a, b in x.T])
-            and np.array_equal(np.sin(x[0]), [math.sin(a) for a in x[0]])
-            and np.array_equal(np.cos(x[0]), [math.cos(a) for a in x[0]])
-            and np.array_equal(np.hypot(x[0], x[1]), [libm.hypot(a, b) for a, b in x.T]))
-
-
-EXACT = _numpy_is_libm()
-
-
-def _same(got, want, what: str) -> None:
-    if EXACT:
-        assert_array_equal(got.view(np.int64), want.view(np.int64), err_msg=what)
-    else:
-        assert_allclose(got, want, rtol=0, atol=1e-13, err_msg=what)
-
-
-@pytest.mark.parametrize("params, doc", [(replace(PAPER, structure_ref_m=10.0), DOC),
-                                         (PAPER, DOC), (GuidanceParams(), LEADER_DOC)],
-                         ids=["front mode, scaled gains", "front mode, the paper",
-                              "leader mode, the defaults"])
-def test_the_compiled_batch_decides_as_companion_batch_on_every_path(params, doc):
-    """The random flight's missing fixes, late vehicle, walk up the chain, hold and
-    close pairs, tick by tick."""
-    ref = FormationBatch(make_controllers(params, doc))
-    fast = CompiledBatch(make_controllers(params, doc))
+@pytest.mark.parametrize("params, doc", CASES, ids=IDS)
+def test_the_batch_decides_as_every_per_vehicle_controller_bit_for_bit(params, doc):
+    """Random flights with missing fixes, a late vehicle, a leader whose fixes stop (its
+    followers walk up the chain, then hold), and vehicles close enough to push apart."""
+    ones, batch = make_controllers(params, doc), CompiledBatch(make_controllers(params, doc))
+    n = len(ones)
+    pushed = holds = blended = 0
     for k, (has, times, pos, vel) in enumerate(random_flight(300, seed=7)):
-        want = ref.decide(has, times, pos, vel)
-        got = fast.decide(has, times, pos, vel)
-        _same(got, want, f"tick {k}")
-        assert_array_equal(fast.holding, ref.holding)
-        assert_array_equal(fast.hold_vel, ref.hold_vel)
-    assert fast.fallbacks == 0
+        states = [VehicleState(c.sysid, k + 1, times[i], tuple(pos[i]), tuple(vel[i]), 0, 0, 0)
+                  for i, c in enumerate(ones)]
+        for i, c in enumerate(ones):
+            for j in range(n):
+                if has[j] and j != i:
+                    c.on_state(states[j])
+        want = np.zeros((n, 3))
+        for i, c in enumerate(ones):
+            if has[i]:
+                d = c.update(times[i], pos[i], vel[i])
+                want[i] = d.accel_ned_mps2
+                pushed += bool(np.any(d.guidance.behaviours_mps2[3]))
+                holds += d.mode == "hold"
+                blended += (params.leader_weight > 0 and d.leader_sysid not in (None, 1)
+                            and c.live_state(1, times[i]) is not None)
+        got = batch.decide(has, times, pos, vel)
+        assert_array_equal(got.view(np.int64), want.view(np.int64), err_msg=f"tick {k}")
+        assert_array_equal(batch.holding, [c._hold is not None for c in ones])
+    assert pushed > 50 and holds > 20           # the flight went down every path
+    if params.leader_weight > 0 and doc is DOC:
+        assert blended > 100
 
 
 def test_a_follower_three_metres_behind_its_slot_gets_f1_times_three_along_the_slot():
@@ -81,16 +81,30 @@ def test_a_follower_three_metres_behind_its_slot_gets_f1_times_three_along_the_s
     assert_array_equal(a[2:], 0.0)                    # no fix: no decision
 
 
-def test_a_pair_exactly_at_d_n_is_decided_by_companion_batch():
-    # B2 and B3 exactly d_N = 5 m apart at one instant: math.dist says 5.0, not a
-    # neighbour; the kernel's own distance could round either way, so it hands the
-    # tick back.
-    ref, fast = (cls(make_controllers(PAPER)) for cls in (FormationBatch, CompiledBatch))
-    n = len(DOC["vehicles"])
-    has = np.ones(n, bool)
-    pos = np.array([[0.0, 0.0, -100.0], [-9.4, -2.5, -100.0], [-9.4, 2.5, -100.0],
-                    [-18.8, -7.0, -100.0], [-18.8, 7.0, -100.0], [-28.2, -10.3, -100.0]])
-    vel = np.tile([15.0, 0.0, 0.0], (n, 1))
-    times = np.full(n, 100.0)
-    _same(fast.decide(has, times, pos, vel), ref.decide(has, times, pos, vel), "at d_N")
-    assert fast.fallbacks == 1
+def test_every_guidance_parameter_is_handled_or_refused_with_a_reason():
+    fields = {f.name for f in dataclasses.fields(GuidanceParams)}
+    assert set(HANDLED) | set(REFUSED) == fields and not set(HANDLED) & set(REFUSED)
+    assert unsupported(make_controllers(PAPER)) is None
+    assert unsupported(make_controllers(GuidanceParams())) is None      # the blend is flown
+    assert "slot_frame" in unsupported(make_controllers(replace(PAPER, slot_frame="leader_path")))
+    assert "feedforward" in unsupported(make_controllers(replace(PAPER, leader_feedforward=True)))
+    assert "d_n_sigmas" in unsupported(make_controllers(replace(PAPER, d_n_sigmas=2.0)))
+
+
+@pytest.mark.parametrize("config", ["paper_v5_leader_mode.toml", "paper_v5_field.toml"])
+def test_lockstep_paths_log_the_same_bytes(tmp_path, config):
+    """A straight V batched and one by one: the same tlogs, byte for byte (the field run
+    too: its navigation errors and gusts are the same seeded draws on both paths)."""
+    from swarm import scenario as scenario_mod
+    from swarm.lockstep import _Lockstep, run_lockstep
+
+    sc = scenario_mod.load(REPO / "configs" / config)
+    for batched in (None, False):
+        run_lockstep(sc, tmp_path / str(batched), 10.0, batched=batched)
+    for s in sc.sysids:
+        a, b = ((tmp_path / str(batched) / f"vehicle_{s}.tlog").read_bytes()
+                for batched in (None, False))
+        assert len(a) > 10000 and a == b, f"vehicle {s}"
+    run = _Lockstep(sc, tmp_path / "probe", None)
+    run.close()
+    assert run.batch is not None        # the straight V takes the batch

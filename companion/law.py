@@ -1,0 +1,232 @@
+"""The paper's law (1)-(23) and the controller's decision rules, written once.
+
+Plain Python on floats and 3-tuples of floats: the companion process runs these
+functions as they are (companion.guidance, companion.controller), and the lockstep
+runner compiles the very same functions with numba (swarm.compiled_law rebinds this
+module's globals to their compiled twins), so there is no second copy of the law to
+keep in step. That fixes what may appear here: float arithmetic, ``%``, ``min``,
+``max``, ``abs``, ``math.sqrt``, ``atan2``, ``sin`` and ``cos`` (the C library's, in
+CPython and in numba alike), tuples and indexing. Norms are written as square roots of
+sums of squares because ``math.hypot`` is CPython's own correctly rounded algorithm in
+Python and the C library's in numba: the two differ in the last bit on about one call
+in two hundred, and then so would a decision. With that, a compiled call returns the
+plain call's floats bit for bit (tests/test_compiled_law.py checks it).
+
+Frames, signs and the degenerate cases are companion.guidance's module docstring's.
+``gains`` is the tuple guidance.gains_of(params) makes, in the order GAINS names.
+"""
+from __future__ import annotations
+
+import math
+
+EPS_M = 1e-9
+
+# The order of the gains tuple (guidance.gains_of): one homogeneous tuple of floats
+# compiles to one argument, where fifteen scalars would be fifteen.
+GAINS = ("f1_per_s2", "f2_per_s", "f3_mps2_per_rad", "f4_mps2_per_rad", "fs_per_s2",
+         "a1_max_mps2", "a2_max_mps2", "a3_max_mps2", "a4_max_mps2",
+         "a1_min_mps2", "a2_min_mps2", "a3_min_mps2", "a4_min_mps2",
+         "a_total_max_mps2", "v_leader_min_mps", "az_taper_m", "structure_ref_m")
+
+
+# ----------------------------------------------------------------- geometry (5)-(12)
+
+def norm3(x, y, z):
+    """|(x, y, z)|."""
+    return math.sqrt(x * x + y * y + z * z)
+
+
+def hypot2(x, y):
+    """|(x, y)|."""
+    return math.sqrt(x * x + y * y)
+
+
+def wrap_pi(angle_rad):
+    """The angle in (-pi, pi]; unchanged where no wrap is needed."""
+    if -math.pi < angle_rad <= math.pi:
+        return angle_rad
+    r = (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+    return math.pi if r <= -math.pi else r
+
+
+def velocity_frame(vel):
+    """The rows of [T]^{vL L} (8), from the heading chi (6) and flight path gamma (7)
+    of the leader's velocity (atan2: the paper's erratum, docs/design.md)."""
+    u, v, w = vel
+    chi, gamma = math.atan2(v, u), math.atan2(-w, hypot2(u, v))
+    cc, sc, cg, sg = math.cos(chi), math.sin(chi), math.cos(gamma), math.sin(gamma)
+    return (cg * cc, cg * sc, -sg), (-sc, cc, 0.0), (sg * cc, sg * sc, cg)
+
+
+def rotate(T, v):
+    """T @ v."""
+    (a, b, c), (d, e, f), (g, h, i) = T
+    x, y, z = v
+    return a * x + b * y + c * z, d * x + e * y + f * z, g * x + h * y + i * z
+
+
+def rotate_back(T, v):
+    """T.T @ v (T is a rotation: its inverse)."""
+    (a, b, c), (d, e, f), (g, h, i) = T
+    x, y, z = v
+    return a * x + d * y + g * z, b * x + e * y + h * z, c * x + f * y + i * z
+
+
+def azimuth_elevation(s_vl):
+    """Az (11) and El (12) of a vector in the leader velocity frame."""
+    x, y, z = s_vl
+    return math.atan2(y, x), math.atan2(-z, hypot2(x, y))
+
+
+def sub(a, b):
+    return a[0] - b[0], a[1] - b[1], a[2] - b[2]
+
+
+# ----------------------------------------------------------------------- behaviours
+
+def distance_adjustment(s, d_e_m, f1):
+    """a1 (1) for s = s_LF (2): f1 (|s| - d_e) s/|s|, written f1 s - f1 d_e s/|s| so that
+    d_e = 0 is the linear spring, smooth through 0; zero at |s| = 0 with d_e > 0."""
+    sx, sy, sz = s
+    if d_e_m > 0.0:
+        r = norm3(sx, sy, sz)
+        if r < EPS_M:
+            return 0.0, 0.0, 0.0
+        k = f1 * d_e_m / r
+        return f1 * sx - k * sx, f1 * sy - k * sy, f1 * sz - k * sz
+    return f1 * sx, f1 * sy, f1 * sz
+
+
+def velocity_alignment(vel_leader, vel, f2):
+    """a2 (3) with a constant gain: f2 v_LF, v_LF by (4)."""
+    dx, dy, dz = sub(vel_leader, vel)
+    return f2 * dx, f2 * dy, f2 * dz
+
+
+def structure_forming(s, vel_leader, T, d_e_m, az_cmd_rad, el_cmd_rad, gains):
+    """a3 (13)-(18), signed so that it reduces the angle errors; s = s_LF in L, T the
+    leader's velocity frame."""
+    f3, f4, v_min, taper, ref_m = gains[2], gains[3], gains[14], gains[15], gains[16]
+    u, v, w = vel_leader
+    if d_e_m <= 0.0 or norm3(u, v, w) < v_min:
+        return 0.0, 0.0, 0.0
+    s_vl = rotate(T, s)                                                        # (9)-(10)
+    x, y, z = s_vl
+    az, el = azimuth_elevation(s_vl)                                           # (11)-(12)
+    h = hypot2(x, y)                   # |s_LFp|, the projection (14) on the tangential plane
+    # An angle error e at distance d is d*e metres: gains scaled by d_e keep the pull per
+    # metre of the slot the same at every distance (GuidanceParams.structure_ref_m).
+    k = d_e_m / ref_m if ref_m > 0.0 else 1.0
+    a_x = a_y = 0.0
+    if h > EPS_M:
+        # (15): e_Az = s_LFp x n = (y, -x, 0) / h, faded out below az_taper_m
+        g = min(1.0, h / taper) * k * f3 * wrap_pi(az_cmd_rad - az) / h
+        a_x, a_y = g * y, -g * x
+    a_z = min(1.0, norm3(x, y, z) / taper) * k * f4 * (el_cmd_rad - el)       # (16): e_El = n
+    return rotate_back(T, (a_x, a_y, a_z))                                     # (17)-(18)
+
+
+def collision_avoidance(pos, vel, nbr_pos, nbr_vel, nbr_d_n_m, n, fs):
+    """a4 (19)-(20) over the first n neighbours (rows of nbr_pos / nbr_vel, each with its
+    own radius nbr_d_n_m[j]; the paper's d_N for all unless GuidanceParams.d_n_sigmas):
+    f_s (|s| - d_N) s/|s| for each closer than its d_N, repulsive only. A coincident
+    neighbour is pushed off along the relative velocity (it, doing the same, the other
+    way), or not at all if that is zero too."""
+    ax = ay = az = 0.0
+    if fs == 0.0:
+        return ax, ay, az
+    px, py, pz = pos
+    for j in range(n):
+        d_n_m = nbr_d_n_m[j]
+        sx, sy, sz = nbr_pos[j][0] - px, nbr_pos[j][1] - py, nbr_pos[j][2] - pz  # (20)
+        r = norm3(sx, sy, sz)
+        if r >= d_n_m:                                                         # not in N_F
+            continue
+        if r > EPS_M:
+            k = fs * (r - d_n_m) / r                                           # (19)
+            ax, ay, az = ax + k * sx, ay + k * sy, az + k * sz
+        else:
+            dx, dy, dz = nbr_vel[j][0] - vel[0], nbr_vel[j][1] - vel[1], nbr_vel[j][2] - vel[2]
+            m = norm3(dx, dy, dz)
+            if m > EPS_M:
+                k = fs * (0.0 - d_n_m) / m
+                ax, ay, az = ax + k * dx, ay + k * dy, az + k * dz
+    return ax, ay, az
+
+
+def saturate(a, a_max, a_min):
+    """(22)-(23) as docs/design.md reads them: the direction kept, |a| clamped to a_max,
+    zero at or below the dead band a_min."""
+    m = norm3(a[0], a[1], a[2])
+    if m <= a_min:
+        return 0.0, 0.0, 0.0
+    if m > a_max:
+        k = a_max / m
+        return a[0] * k, a[1] * k, a[2] * k
+    return a
+
+
+def command(pos, vel, ref_pos, ref_vel, d_e_m, az_cmd_rad, el_cmd_rad, a_ff,
+            nbr_pos, nbr_vel, nbr_d_n_m, n_nbr, gains):
+    """(21): sat(a1) + sat(a2) + sat(a3) + sat(a4) + a_ff, then |a| <= a_total_max.
+
+    Returns (a, (a1, a2, a3, a4) each after its saturation, |s_LF|, Az, El of the
+    reference); a_ff is a feedforward added before the total bound (not in the paper;
+    zeros for none)."""
+    T = velocity_frame(ref_vel)                                                # (5)-(8)
+    s = sub(ref_pos, pos)                                                      # (2)
+    b1 = saturate(distance_adjustment(s, d_e_m, gains[0]), gains[5], gains[9])
+    b2 = saturate(velocity_alignment(ref_vel, vel, gains[1]), gains[6], gains[10])
+    b3 = saturate(structure_forming(s, ref_vel, T, d_e_m, az_cmd_rad, el_cmd_rad, gains),
+                  gains[7], gains[11])
+    b4 = saturate(collision_avoidance(pos, vel, nbr_pos, nbr_vel, nbr_d_n_m, n_nbr, gains[4]),
+                  gains[8], gains[12])
+    total = saturate((b1[0] + b2[0] + b3[0] + b4[0] + a_ff[0],
+                      b1[1] + b2[1] + b3[1] + b4[1] + a_ff[1],
+                      b1[2] + b2[2] + b3[2] + b4[2] + a_ff[2]), gains[13], 0.0)
+    s_vl = rotate(T, s)
+    az, el = azimuth_elevation(s_vl)
+    return total, (b1, b2, b3, b4), norm3(s_vl[0], s_vl[1], s_vl[2]), az, el
+
+
+# ------------------------------------------------------------------ decision rules
+
+def live(time_utc_s, state_time_utc_s, max_age_s):
+    """A peer's state is live if it is at most max_age_s older or newer than our fix (as
+    far ahead of our clock is a peer on a wrong clock, not a fresh state)."""
+    return abs(time_utc_s - state_time_utc_s) <= max_age_s
+
+
+def dead_reckoned(time_utc_s, state_time_utc_s, pos, vel, max_age_s):
+    """A peer's position brought to our time: pos + vel * age, the age clipped to
+    +-max_age_s (backwards too: a state newer than our fix taken as it is would put the
+    peer V * age ahead of where it is at our time)."""
+    age = min(max(time_utc_s - state_time_utc_s, -max_age_s), max_age_s)
+    return pos[0] + vel[0] * age, pos[1] + vel[1] * age, pos[2] + vel[2] * age
+
+
+def near(a, b, d_n_m):
+    """Closer than d_N: a neighbour of (19)."""
+    return norm3(a[0] - b[0], a[1] - b[1], a[2] - b[2]) < d_n_m
+
+
+def hold_reference(pos, vel_held, down_held_m):
+    """Hold with no live leader: a virtual leader at our own horizontal position, at the
+    altitude we had, moving with the horizontal velocity we had. Velocity alignment (3)
+    holds course and speed, distance adjustment (1) with d_e = 0 the altitude, and
+    collision avoidance still acts."""
+    return (pos[0], pos[1], down_held_m), vel_held
+
+
+def blend(a, b, w):
+    """(1 - w) a + w b: a front-mode follower's command towards its own leader blended with
+    the one towards the main leader (GuidanceParams.leader_weight)."""
+    return ((1.0 - w) * a[0] + w * b[0], (1.0 - w) * a[1] + w * b[1],
+            (1.0 - w) * a[2] + w * b[2])
+
+
+def finite_or_zero(a):
+    """No NaN or Inf ever leaves the controller: a non-finite command becomes zero."""
+    if math.isfinite(a[0] + a[1] + a[2]):
+        return a
+    return 0.0, 0.0, 0.0

@@ -1,0 +1,140 @@
+"""swarm.compiled_law: companion.law compiled by numba returns the plain functions'
+floats bit for bit, on hand-made, degenerate and random geometry; and the law's
+functions give the paper's numbers worked out by hand.
+
+Only the plain functions are the reference; the compiled ones are the same code, so
+any difference would be a compiler's (a fused multiply-add, a different libm call)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion import law as plain
+from companion.guidance import PAPER, GuidanceParams, gains_of
+from swarm.compiled_law import law as compiled
+
+DEG = math.pi / 180
+NORTH_15 = (15.0, 0.0, 0.0)
+NONE = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+
+
+def bits(x):
+    """Every float of a nested tuple, as its 64 bits."""
+    flat = np.array(list(_flat(x)), float)
+    return flat.view(np.int64).tolist()
+
+
+def _flat(x):
+    if isinstance(x, tuple):
+        for y in x:
+            yield from _flat(y)
+    else:
+        yield float(x)
+
+
+def both(ref_pos, pos, vel, ref_vel, slot, ff=(0.0, 0.0, 0.0), nbrs=(), params=PAPER):
+    """law.command plain and compiled on the same case."""
+    g = gains_of(params)
+    npos = np.array([p for p, _ in nbrs], float).reshape(-1, 3)
+    nvel = np.array([v for _, v in nbrs], float).reshape(-1, 3)
+    radii = np.full(len(nbrs), params.d_n_m)
+    args = (tuple(map(float, pos)), tuple(map(float, vel)), tuple(map(float, ref_pos)),
+            tuple(map(float, ref_vel)), *map(float, slot), tuple(map(float, ff)))
+    a = plain.command(*args, npos.tolist(), nvel.tolist(), radii.tolist(), len(nbrs), g)
+    b = compiled.command(*args, npos, nvel, radii, len(nbrs), g)
+    return a, b
+
+
+def test_a_follower_three_metres_behind_its_slot_is_pulled_forward_by_f1_times_3():
+    # Leader north at 15 m/s; slot 10 m straight behind (Az_c = 0): the follower 13 m
+    # behind at the leader's velocity. (1): f1 (13 - 10) = 0.16 * 3 = 0.48 m/s^2 along
+    # s_LF (north); (3): no velocity error; (13): Az = El = 0 = the commands.
+    a, b = both((0.0, 0.0, -100.0), (-13.0, 0.0, -100.0), NORTH_15, NORTH_15, (10.0, 0.0, 0.0))
+    assert a[0] == pytest.approx((0.48, 0.0, 0.0), abs=1e-12)
+    assert (a[2], a[3], a[4]) == pytest.approx((13.0, 0.0, 0.0), abs=1e-12)
+    assert bits(a) == bits(b)
+
+
+SLOT = (10.0, 20 * DEG, 5 * DEG)
+CASES = {
+    "the paper's B2, off its slot, a climbing leader":
+        ((0, 100, -100), (-20, 95, -90), (16, 0, 0), (15, 0, -1), SLOT),
+    "on the leader (|s| = 0 with d_e > 0: no distance push)":
+        ((0, 0, -100), (0, 0, -100), NORTH_15, NORTH_15, SLOT),
+    "a leader too slow for its velocity frame":
+        ((0, 0, -100), (-10, 0, -100), (14, 1, 0), (0.5, 0, 0), SLOT),
+    "a leader straight above (Az faded out)":
+        ((0, 0, -100), (0, 0, -90), NORTH_15, NORTH_15, SLOT),
+    "a leader at rest":
+        ((0, 0, -100), (-10, 3, -100), NORTH_15, (0, 0, 0), SLOT),
+    "an azimuth error past 180 deg (wrapped)":
+        ((0, 0, -100), (10, -1, -100), NORTH_15, NORTH_15, (10.0, 170 * DEG, 0.0)),
+}
+
+
+@pytest.mark.parametrize("case", CASES, ids=list(CASES))
+def test_compiled_equals_plain_on_hand_made_and_degenerate_geometry(case):
+    ref_pos, pos, vel, ref_vel, slot = CASES[case]
+    a, b = both(ref_pos, pos, vel, ref_vel, slot)
+    assert bits(a) == bits(b)
+    assert all(math.isfinite(x) for x in _flat(a))
+
+
+def test_compiled_equals_plain_with_neighbours_coincident_and_a_feedforward():
+    # Two neighbours, one coincident (pushed along the relative velocity), the main
+    # leader on its virtual leader far off (saturated), a dead band on a1 and a3.
+    p = GuidanceParams(a_min_mps2=(0.1, 0.0, 0.1, 0.0))
+    nbrs = [((-11, -4, -100), (15, 0.5, 0)), ((-10, -3, -100), (15, -1, 0))]
+    a, b = both((0, 0, -100), (-10, -3, -100), NORTH_15, NORTH_15, SLOT, nbrs=nbrs, params=p)
+    assert bits(a) == bits(b)
+    assert a[1][3] != (0.0, 0.0, 0.0)                    # the push is there
+    a, b = both((0, 0, -100), (-50, 30, -80), (10, 5, 2), NORTH_15, (0.0, 0.0, 0.0),
+                ff=(0.2, -0.4, 0.0), params=p)
+    assert bits(a) == bits(b)
+    assert math.hypot(*a[0]) == pytest.approx(p.a_total_max_mps2)
+
+
+def test_compiled_equals_plain_on_random_states():
+    rng = np.random.default_rng(12)
+    for params in (PAPER, GuidanceParams(), GuidanceParams(a_min_mps2=(0.1, 0, 0.1, 0.2))):
+        for _ in range(400):
+            own = rng.normal(0, 3, 3)
+            nbrs = [((own + rng.normal(0, 4, 3)).tolist(), rng.normal(15, 3, 3).tolist())
+                    for _ in range(rng.integers(0, 4))]
+            slot = (float(rng.choice([0.0, 10.0, 25.0])), float(rng.uniform(-4, 4)),
+                    float(rng.uniform(-0.5, 0.5)))
+            a, b = both(rng.normal(0, 30, 3), own, rng.normal(15, 3, 3), rng.normal(12, 6, 3),
+                        slot, ff=rng.normal(0, 0.5, 3), nbrs=nbrs, params=params)
+            assert bits(a) == bits(b)
+
+
+def test_the_decision_rules_compiled_equal_plain():
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        t, ts = 100.0 + rng.uniform(-1, 1), 100.0 + rng.uniform(-1, 1)
+        p, v = tuple(rng.normal(0, 50, 3)), tuple(rng.normal(0, 15, 3))
+        q = tuple(rng.normal(0, 5, 3))
+        assert plain.live(t, ts, 0.5) == compiled.live(t, ts, 0.5)
+        assert bits(plain.dead_reckoned(t, ts, p, v, 0.5)) == \
+            bits(compiled.dead_reckoned(t, ts, p, v, 0.5))
+        assert plain.near(p, q, 40.0) == compiled.near(p, q, 40.0)
+        assert bits(plain.blend(p, v, 0.3)) == bits(compiled.blend(p, v, 0.3))
+        a = rng.uniform(-20, 20)
+        assert bits(plain.wrap_pi(a)) == bits(compiled.wrap_pi(a))
+
+
+def test_dead_reckoning_clips_the_age_both_ways():
+    # A state 0.2 s old moves on by v * 0.2; one 0.8 s old (or 0.8 s newer) by at most
+    # max_age = 0.5 s of its velocity.
+    assert plain.dead_reckoned(10.2, 10.0, (0, 0, 0), (15, 0, 0), 0.5) == pytest.approx((3, 0, 0))
+    assert plain.dead_reckoned(10.8, 10.0, (0, 0, 0), (15, 0, 0), 0.5) == pytest.approx((7.5, 0, 0))
+    assert plain.dead_reckoned(10.0, 10.8, (0, 0, 0), (15, 0, 0), 0.5) == pytest.approx((-7.5, 0, 0))
+    assert plain.live(10.5, 10.0, 0.5) and not plain.live(10.5001, 10.0, 0.5)
+
+
+def test_wrap_pi_is_half_open_at_minus_pi():
+    assert plain.wrap_pi(-math.pi) == math.pi
+    assert plain.wrap_pi(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
+    assert plain.wrap_pi(0.25) == 0.25                 # unchanged where no wrap is needed
