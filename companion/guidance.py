@@ -228,7 +228,7 @@ def slot_from_vector(s_vl: np.ndarray) -> Slot:
     return Slot(law.norm3(x, y, z), az, el)
 
 
-wrap_pi = law.wrap_pi
+wrap_pi = law.wrap_pi                   # messages.frames': the one angle wrap
 
 
 # ----------------------------------------------------------------------- behaviours

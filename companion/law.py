@@ -3,14 +3,15 @@
 Plain Python on floats and 3-tuples of floats: the companion process runs these
 functions as they are (companion.guidance, companion.controller), and the lockstep
 runner compiles the very same functions with numba (swarm.compiled_law rebinds this
-module's globals to their compiled twins), so there is no second copy of the law to
-keep in step. That fixes what may appear here: float arithmetic, ``%``, ``min``,
-``max``, ``abs``, ``math.sqrt``, ``atan2``, ``sin`` and ``cos`` (the C library's, in
-CPython and in numba alike), tuples and indexing. Norms are written as square roots of
-sums of squares because ``math.hypot`` is CPython's own correctly rounded algorithm in
-Python and the C library's in numba: the two differ in the last bit on about one call
-in two hundred, and then so would a decision. With that, a compiled call returns the
-plain call's floats bit for bit (tests/test_compiled_law.py checks it).
+module's globals to their compiled twins; messages.frames.wrap_pi, the one angle wrap,
+is compiled as it is), so there is no second copy of the law to keep in step. That
+fixes what may appear here: float arithmetic, ``%``, ``min``, ``max``, ``abs``,
+``math.sqrt``, ``atan2``, ``sin`` and ``cos`` (the C library's, in CPython and in numba
+alike), tuples and indexing. Norms are written as square roots of sums of squares
+because ``math.hypot`` is CPython's own correctly rounded algorithm in Python and the C
+library's in numba: the two differ in the last bit on about one call in two hundred,
+and then so would a decision. With that, a compiled call returns the plain call's
+floats bit for bit (tests/test_compiled_law.py checks it).
 
 Frames, signs and the degenerate cases are companion.guidance's module docstring's.
 ``gains`` is the tuple guidance.gains_of(params) makes, in the order GAINS names.
@@ -18,6 +19,8 @@ Frames, signs and the degenerate cases are companion.guidance's module docstring
 from __future__ import annotations
 
 import math
+
+from messages.frames import wrap_pi
 
 EPS_M = 1e-9
 
@@ -39,14 +42,6 @@ def norm3(x, y, z):
 def hypot2(x, y):
     """|(x, y)|."""
     return math.sqrt(x * x + y * y)
-
-
-def wrap_pi(angle_rad):
-    """The angle in (-pi, pi]; unchanged where no wrap is needed."""
-    if -math.pi < angle_rad <= math.pi:
-        return angle_rad
-    r = (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
-    return math.pi if r <= -math.pi else r
 
 
 def velocity_frame(vel):

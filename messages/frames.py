@@ -66,6 +66,16 @@ def course_and_flight_path(vel_ned_mps) -> tuple[float, float]:
     return math.atan2(v, u), math.atan2(-w, math.hypot(u, v))
 
 
+def wrap_pi(angle_rad):
+    """The angle in (-pi, pi]; unchanged where no wrap is needed. The one angle wrap of
+    the product: plain float arithmetic, so companion.law's compiled twin
+    (swarm.compiled_law) compiles it too."""
+    if -math.pi < angle_rad <= math.pi:
+        return angle_rad
+    r = (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+    return math.pi if r <= -math.pi else r
+
+
 # WGS-84 (NIMA TR8350.2): the ellipsoid GPS positions, and so GLOBAL_POSITION_INT, refer to.
 WGS84_A_M = 6378137.0
 WGS84_F = 1.0 / 298.257223563

@@ -31,7 +31,7 @@ import math
 from dataclasses import dataclass, field
 
 from messages import mission as mi
-from messages.frames import geodetic_to_ned_xyz
+from messages.frames import geodetic_to_ned_xyz, wrap_pi
 from messages.mission import MissionItem
 from sitl import navigation as nav
 
@@ -312,7 +312,7 @@ class Navigator:
                 c = self.item_ne(it)
                 h1 = math.atan2(b[1] - a[1], b[0] - a[0])
                 h2 = math.atan2(c[1] - b[1], c[0] - b[0])
-                return abs(math.degrees((h2 - h1 + math.pi) % (2 * math.pi) - math.pi))
+                return abs(math.degrees(wrap_pi(h2 - h1)))
         return 90.0
 
     def _next_position(self, seq: int):
@@ -364,7 +364,7 @@ class Navigator:
             if on_circle:
                 lo["arrived_s"], lo["last_ang"], lo["sum"] = now_s, ang, 0.0
             return
-        step = (ang - lo["last_ang"] + math.pi) % (2 * math.pi) - math.pi
+        step = wrap_pi(ang - lo["last_ang"])
         lo["sum"] += step * g.direction
         lo["last_ang"] = ang
         if it.command == mi.NAV_LOITER_TIME:
@@ -376,7 +376,7 @@ class Navigator:
             if nxt is not None:
                 course = math.atan2(vel[1], vel[0])
                 bearing = math.atan2(nxt[1] - pos[1], nxt[0] - pos[0])
-                off = abs(math.degrees((course - bearing + math.pi) % (2 * math.pi) - math.pi))
+                off = abs(math.degrees(wrap_pi(course - bearing)))
                 done = off <= LOITER_EXIT_HEADING_DEG
         if done:
             self.events.text.append(f"Reached command #{seq}")

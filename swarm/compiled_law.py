@@ -1,8 +1,9 @@
 """companion.law compiled with numba: the same functions, not a copy of them.
 
 Each plain function of companion.law is rebuilt from its own code object over a copy of
-the module's globals in which every one of those functions is replaced by its compiled
-twin, then handed to numba. A compiled function calling ``norm3`` therefore calls the
+the module's globals in which every one of those functions (and each plain function the
+law imports, messages.frames.wrap_pi) is replaced by its compiled twin, then handed to
+numba. A compiled function calling ``norm3`` therefore calls the
 compiled ``norm3``, and nothing of the law is written twice; the companion keeps no
 numba. tests/test_compiled_law.py checks the compiled calls against the plain ones bit
 for bit, on hand-made, degenerate and random geometry.
@@ -33,8 +34,13 @@ def _compiled(module: types.ModuleType) -> types.ModuleType:
         ns[name] = njit(cache=True)(rebuilt)        # bound before any is compiled: lazily
         setattr(out, name, ns[name])
     for name, value in vars(module).items():
-        if name not in plain and not name.startswith("__"):
-            setattr(out, name, value)
+        if name in plain or name.startswith("__"):
+            continue
+        if isinstance(value, types.FunctionType):
+            # A plain function the law imports (messages.frames.wrap_pi): compiled over
+            # its own module's globals, so it must call nothing plain itself.
+            value = ns[name] = njit(cache=True)(value)
+        setattr(out, name, value)
     return out
 
 

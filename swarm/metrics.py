@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from companion.attitude import load_airframe_model
-from companion.formation_geometry import velocity_frames
+from companion.formation_geometry import relative_to_leader, slot_errors, slot_points
 from companion.graph import FormationGraph
 from companion.guidance import Slot, slot_vector
 from companion.path_slot import Track as PathTrack
@@ -176,18 +176,13 @@ def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
             for k_seg in np.unique(seg_of[leader_t == lead]):
                 ks = np.flatnonzero((leader_t == lead) & (seg_of == k_seg))
                 p_l, p_f = pos[lead][ks], pos[node.sysid][ks]
-                s_lf = p_l - p_f
-                dist[ks] = np.linalg.norm(s_lf, axis=1)
+                dist[ks], az[ks], el[ks], frames = relative_to_leader(p_l, p_f, vel[lead][ks])
                 dv[ks] = np.linalg.norm(vel[lead][ks] - vel[node.sysid][ks], axis=1)
-                frames = velocity_frames(vel[lead][ks])
-                s_vl = np.einsum("nij,nj->ni", frames, s_lf)
-                az[ks] = np.arctan2(s_vl[:, 1], s_vl[:, 0])
-                el[ks] = np.arctan2(-s_vl[:, 2], np.hypot(s_vl[:, 0], s_vl[:, 1]))
                 slot = slot_of[int(k_seg)]
                 if on_path:
                     where = np.array([slot_on_track(paths[lead], float(t[k]), slot)[0] for k in ks])
                 else:
-                    where = p_l - np.einsum("nji,j->ni", frames, slot_vector(slot))
+                    where = slot_points(p_l, frames, slot_vector(slot))
                 slot_ned[ks] = where
                 slot_err[ks] = np.linalg.norm(p_f - where, axis=1)
         followers.append(FollowerSeries(
@@ -218,10 +213,9 @@ def _path_track(tr: Track) -> PathTrack:
 def _errors(f: FollowerSeries):
     """|distance|, |azimuth| and |elevation| errors against the slot in force (NaN where
     the follower is out of the formation)."""
-    wrapped = np.radians(f.az_deg - f.az_cmd_t_deg)
-    wrapped = (wrapped + math.pi) % (2.0 * math.pi) - math.pi
-    return (np.abs(f.dist_m - f.d_e_t), np.abs(np.degrees(wrapped)),
-            np.abs(f.el_deg - f.el_cmd_t_deg))
+    e_d, e_az, e_el = slot_errors(f.dist_m, np.radians(f.az_deg), np.radians(f.el_deg),
+                                  f.d_e_t, np.radians(f.az_cmd_t_deg), np.radians(f.el_cmd_t_deg))
+    return np.abs(e_d), np.abs(np.degrees(e_az)), np.abs(np.degrees(e_el))
 
 
 def settling_time(t: np.ndarray, f: FollowerSeries, acc: Acceptance,

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from companion.guidance import azimuth_elevation, velocity_frame_dcm, wrap_pi
+from companion.formation_geometry import relative_to_leader, slot_errors
 from swarm.scenario import Scenario
 
 EVERY_S = 5.0
@@ -24,16 +24,19 @@ DEFAULT_TOL = (0.5, 2.0, 2.0)      # distance m, azimuth deg, elevation deg
 def errors(scenario: Scenario, pos: dict, vel: dict) -> list[tuple[str, float, float, float]]:
     """(name, distance error m, azimuth error deg, elevation error deg) of each follower
     whose own and leader's states are known."""
-    out = []
-    for node in scenario.companion.graph.nodes:
-        slot = node.slot
-        if node.leader is None or slot is None or node.sysid not in pos or node.leader not in pos:
-            continue
-        s = np.asarray(pos[node.leader]) - np.asarray(pos[node.sysid])
-        az, el = azimuth_elevation(velocity_frame_dcm(np.asarray(vel[node.leader])) @ s)
-        out.append((node.name, float(np.linalg.norm(s)) - slot.d_e_m,
-                    math.degrees(wrap_pi(az - slot.az_cmd_rad)), math.degrees(el - slot.el_cmd_rad)))
-    return out
+    nodes = [n for n in scenario.companion.graph.nodes
+             if n.leader is not None and n.slot is not None and n.sysid in pos and n.leader in pos]
+    if not nodes:
+        return []
+    dist, az, el, _ = relative_to_leader(np.array([pos[n.leader] for n in nodes], float),
+                                         np.array([pos[n.sysid] for n in nodes], float),
+                                         np.array([vel[n.leader] for n in nodes], float))
+    slots = [n.slot for n in nodes if n.slot is not None]
+    e_d, e_az, e_el = slot_errors(dist, az, el, np.array([s.d_e_m for s in slots]),
+                                  np.array([s.az_cmd_rad for s in slots]),
+                                  np.array([s.el_cmd_rad for s in slots]))
+    return [(n.name, float(d), math.degrees(a), math.degrees(e))
+            for n, d, a, e in zip(nodes, e_d, e_az, e_el)]
 
 
 def follower_errors(rows: list[tuple[str, float, float, float]]) -> str:

@@ -38,9 +38,9 @@ from typing import Any
 
 import numpy as np
 
-from companion.formation_geometry import velocity_frames
+from companion.formation_geometry import relative_to_leader, slot_errors, slot_points
 from companion.graph import FormationGraph
-from companion.guidance import Slot, azimuth_elevation, slot_vector, velocity_frame_dcm, wrap_pi
+from companion.guidance import Slot, slot_vector, velocity_frame_dcm
 from companion.path_slot import Track as PathTrack
 from companion.path_slot import slot_on_track
 from messages.bus import FIX_OK, VehicleStatus
@@ -108,28 +108,6 @@ def leader_view(ne_m, heading_deg: float) -> np.ndarray:
     c, s = math.cos(h), math.sin(h)
     p = np.asarray(ne_m, float).reshape(-1, 2)
     return np.column_stack([p[:, 0] * c + p[:, 1] * s, -p[:, 0] * s + p[:, 1] * c])
-
-
-def slot_position(leader_pos_ned_m, leader_vel_ned_mps, slot: Slot) -> np.ndarray:
-    """Where the follower sits in its slot: p_L - [T]^T s_LF (guidance (8), s_LF =
-    p_L - p_F), as swarm.metrics places it."""
-    T = velocity_frame_dcm(np.asarray(leader_vel_ned_mps, float))
-    return np.asarray(leader_pos_ned_m, float) - T.T @ slot_vector(slot)
-
-
-def follower_errors(pos_ned_m, leader_pos_ned_m, leader_vel_ned_mps, slot: Slot,
-                    slot_ned_m) -> dict[str, float]:
-    """The follower's distance (m), azimuth and elevation (deg) errors against the slot,
-    as swarm.progress.errors signs them, its distance, Az and El, and |p_F - slot|."""
-    p, pl = np.asarray(pos_ned_m, float), np.asarray(leader_pos_ned_m, float)
-    s = pl - p
-    az, el = azimuth_elevation(velocity_frame_dcm(np.asarray(leader_vel_ned_mps, float)) @ s)
-    dist = float(np.linalg.norm(s))
-    return {"dist_m": dist, "az_deg": math.degrees(az), "el_deg": math.degrees(el),
-            "d_err_m": dist - slot.d_e_m,
-            "az_err_deg": math.degrees(wrap_pi(az - slot.az_cmd_rad)),
-            "el_err_deg": math.degrees(el - slot.el_cmd_rad),
-            "slot_err_m": float(np.linalg.norm(p - np.asarray(slot_ned_m, float)))}
 
 
 def slot_for(graph: FormationGraph, sysid: int, leader: int | None) -> Slot | None:
@@ -302,25 +280,19 @@ class Picture:
             li = np.array([f[1] for f in fol])
             slots = [f[2][0] for f in fol]
             S = np.array([f[2][1] for f in fol])
-            T = velocity_frames(V[li])
-            where = P[li] - np.einsum("kji,kj->ki", T, S)
+            dist, az, el, T = relative_to_leader(P[li], P[fi], V[li])
+            where = slot_points(P[li], T, S)
             if self.on_path:
                 for k, (i, j, (sl, _)) in enumerate(fol):
                     lh = self._hist.get(ids[j])
                     if lh is not None and lh.path is not None and len(lh.path) >= 2:
                         where[k] = np.asarray(slot_on_track(lh.path, t_ref, sl)[0], float)
             slot_ne = where[:, :2] - origin[:2]
-            s_lf = P[li] - P[fi]
-            s_vl = np.einsum("kij,kj->ki", T, s_lf)
-            dist = np.linalg.norm(s_lf, axis=1)
-            az = np.arctan2(s_vl[:, 1], s_vl[:, 0])
-            el = np.arctan2(-s_vl[:, 2], np.hypot(s_vl[:, 0], s_vl[:, 1]))
-            d_e = np.array([sl.d_e_m for sl in slots])
-            az_c = np.array([sl.az_cmd_rad for sl in slots])
-            el_c = np.array([sl.el_cmd_rad for sl in slots])
-            az_err = np.remainder(az - az_c + math.pi, 2 * math.pi) - math.pi
-            err = np.column_stack([dist, np.degrees(az), np.degrees(el), dist - d_e,
-                                   np.degrees(az_err), np.degrees(el - el_c),
+            e_d, e_az, e_el = slot_errors(dist, az, el, np.array([sl.d_e_m for sl in slots]),
+                                          np.array([sl.az_cmd_rad for sl in slots]),
+                                          np.array([sl.el_cmd_rad for sl in slots]))
+            err = np.column_stack([dist, np.degrees(az), np.degrees(el), e_d,
+                                   np.degrees(e_az), np.degrees(e_el),
                                    np.linalg.norm(P[fi] - where, axis=1)])
         row_of = {f[0]: k for k, f in enumerate(fol)}
         # The trails, every vehicle's at once, in whole decimetres (ints are a third of a

@@ -24,11 +24,9 @@ from swarm.watch_model import (
     Picture,
     Seen,
     closest_pair,
-    follower_errors,
     leader_view,
     moved_counters,
     slot_for,
-    slot_position,
     to_views,
     vehicle_state,
     view_frame,
@@ -67,38 +65,6 @@ def test_leader_view_is_the_turn_of_view_frame():
         v = 15.0 * np.array([math.cos(math.radians(course)), math.sin(math.radians(course)), 0.4])
         ne, fr = to_views(pts, [0.0, 0.0, 0.0], view_frame(v))
         assert leader_view(ne, course) == pytest.approx(fr, abs=1e-9)
-
-
-def test_slot_position_behind_and_left_of_the_leader():
-    north = slot_position([100.0, 50.0, -80.0], [15.0, 0.0, 0.0], SLOT)
-    assert north == pytest.approx([100.0 - BEHIND, 50.0 - LEFT, -80.0])
-    # Flying east, behind is west and left is north.
-    east = slot_position([0.0, 0.0, 0.0], [0.0, 15.0, 0.0], SLOT)
-    assert east == pytest.approx([LEFT, -BEHIND, 0.0])
-    # El_c = 30 deg puts it 10 sin 30 = 5 m below (NED down +), 10 cos 30 along the ground.
-    low = slot_position([0.0, 0.0, 0.0], [15.0, 0.0, 0.0], Slot(10.0, 0.0, math.radians(30.0)))
-    assert low == pytest.approx([-10 * math.cos(math.radians(30.0)), 0.0, 5.0])
-
-
-def test_follower_errors_in_its_slot_and_one_metre_behind_it():
-    leader, vel = np.array([0.0, 0.0, -100.0]), np.array([15.0, 0.0, 0.0])
-    slot = slot_position(leader, vel, SLOT)
-    e = follower_errors(slot, leader, vel, SLOT, slot)
-    assert e["d_err_m"] == pytest.approx(0.0, abs=1e-12)
-    assert e["az_err_deg"] == pytest.approx(0.0, abs=1e-9)
-    assert e["az_deg"] == pytest.approx(20.0)
-    assert e["slot_err_m"] == pytest.approx(0.0, abs=1e-12)
-    behind = slot + np.array([-1.0, 0.0, 0.0])
-    e = follower_errors(behind, leader, vel, SLOT, slot)
-    # s_LF = (BEHIND + 1, LEFT, 0): |s| = hypot(10.3969, 3.4202) = 10.9450 m, Az = atan(3.4202 / 10.3969).
-    assert e["dist_m"] == pytest.approx(math.hypot(BEHIND + 1, LEFT))
-    assert e["d_err_m"] == pytest.approx(math.hypot(BEHIND + 1, LEFT) - 10.0)
-    assert e["az_err_deg"] == pytest.approx(math.degrees(math.atan2(LEFT, BEHIND + 1)) - 20.0)
-    assert e["slot_err_m"] == pytest.approx(1.0)
-    # 2 m above the slot: El of s_LF = atan2(-2, 10) below zero (the follower is above).
-    above = slot + np.array([0.0, 0.0, -2.0])
-    e = follower_errors(above, leader, vel, SLOT, slot)
-    assert e["el_err_deg"] == pytest.approx(math.degrees(math.atan2(-2.0, 10.0)))
 
 
 def test_slot_behind_a_leader_up_the_chain_is_composed():
