@@ -337,3 +337,26 @@ def test_every_param_in_sitl_md_s_params_paragraphs_is_the_sitls():
 
 def test_the_readme_stays_short():
     assert len((REPO / "README.md").read_text().splitlines()) <= 250
+
+
+def test_every_equation_of_the_paper_is_in_design_md_s_table_and_its_functions_exist():
+    """docs/design.md, "The paper's equations in the code": (1)-(34) each in a row, and
+    every `module.function` (or `module.Class`) a row names importable; files it names
+    exist."""
+    import importlib
+    text = (DOCS / "design.md").read_text()
+    table = text.split("### The paper's equations in the code", 1)[1].split("\n### ", 1)[0]
+    rows = [r for r in table.splitlines() if r.startswith("| (")]
+    covered = set()
+    for row in rows:
+        eqs = row.split("|")[1]
+        for a, b in re.findall(r"\((\d+)\)(?:[–-]\((\d+)\))?", eqs):
+            covered.update(range(int(a), int(b or a) + 1))
+        for name in re.findall(r"`([\w./]+)`", row.split("|")[3]):
+            if "/" in name:
+                assert (REPO / name).is_file(), f"design.md's equation table: no file {name}"
+                continue
+            module, attr = name.rsplit(".", 1)
+            assert hasattr(importlib.import_module(module), attr), \
+                f"design.md's equation table: {name} does not exist"
+    assert covered == set(range(1, 35)), f"equations without a row: {sorted(set(range(1, 35)) - covered)}"
