@@ -65,12 +65,7 @@ from messages.bus import (
     MAX_SPEED_MPS,
     MIN_UTC_S,
 )
-from messages.frames import (
-    geodetic_to_ned_rows,
-    geodetic_to_ned_xyz,
-    ned_vector_between_rows,
-    ned_vector_between_xyz,
-)
+from messages.frames import geodetic_to_ned_xyz, ned_vector_between_xyz
 
 JUMP_GATE_M = 20.0          # 50 Hz fixes of a 15 m/s aircraft: 30 cm apart
 JUMP_ACCEL_MPS2 = 2 * 9.81  # what the aircraft can do between two fixes
@@ -106,7 +101,8 @@ class PlacedFix:
 def place_global_position(origin: Origin, lat_e7: int, lon_e7: int, alt_mm: int, vx_cms: int,
                           vy_cms: int, vz_cms: int) -> tuple[np.ndarray, np.ndarray, float, float, float]:
     """GLOBAL_POSITION_INT's fields -> (pos_ned_m, vel_ned_mps in the origin's axes, lat,
-    lon, alt). The one conversion from an autopilot's position to the shared frame."""
+    lon, alt). The one conversion from an autopilot's position to the shared frame (its
+    one fast copy, for a whole fleet's fixes at once: sitl.fix_kernels)."""
     p, v, lat, lon, alt = _place_floats(origin, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms, vz_cms)
     return np.array(p), np.array(v), lat, lon, alt
 
@@ -118,21 +114,6 @@ def _place_floats(origin: Origin, lat_e7: int, lon_e7: int, alt_mm: int, vx_cms:
     pos = geodetic_to_ned_xyz(lat, lon, alt, origin.lat_deg, origin.lon_deg, origin.alt_m)
     vel = ned_vector_between_xyz((vx_cms * 0.01, vy_cms * 0.01, vz_cms * 0.01), lat, lon,
                                  origin.lat_deg, origin.lon_deg)
-    return pos, vel, lat, lon, alt
-
-
-def place_global_position_rows(origin: Origin, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms, vz_cms):
-    """``place_global_position`` of many messages' fields at once (arrays of N): (pos (N, 3),
-    vel (N, 3), lat, lon, alt), bit for bit the same numbers, for a runner that places a
-    whole fleet's fixes each tick (swarm.lockstep)."""
-    lat = np.asarray(lat_e7, float) * 1e-7
-    lon = np.asarray(lon_e7, float) * 1e-7
-    alt = np.asarray(alt_mm, float) * 1e-3
-    pos = geodetic_to_ned_rows(lat, lon, alt, origin.lat_deg, origin.lon_deg, origin.alt_m)
-    vel = ned_vector_between_rows(np.column_stack([np.asarray(vx_cms, float) * 0.01,
-                                                   np.asarray(vy_cms, float) * 0.01,
-                                                   np.asarray(vz_cms, float) * 0.01]),
-                                  lat, lon, origin.lat_deg, origin.lon_deg)
     return pos, vel, lat, lon, alt
 
 
@@ -202,7 +183,7 @@ class FixSupervisor:
                            wall_s: float, placed=None) -> PlacedFix | None:
         """The fix placed and timed, or None (and ``state`` says why). ``placed``: what
         place_global_position gives for these fields, if the caller has it already
-        (place_global_position_rows' row)."""
+        (a row of a whole fleet's, placed at once: sitl.fix_kernels, swarm.lockstep)."""
         if not (-900_000_000 <= lat_e7 <= 900_000_000 and -1_800_000_000 <= lon_e7 <= 1_800_000_000):
             self.counters["fix_invalid"] += 1
             return None

@@ -11,8 +11,9 @@
 - Gravity in NED is ``[0, 0, +g]`` (24).
 - Angles are radians inside the code; degrees only at the edges (configs, reports, CLIs).
 
-Pure numpy; the sitl's compiled kernel has scalar twins of ``dcm_body_to_ned`` and
-``euler_from_quat`` that tests compare against these.
+Plain functions of one vector each; the sitl's compiled kernel has scalar twins of
+``dcm_body_to_ned`` and ``euler_from_quat``, and sitl.fix_kernels the geodesy below
+for many rows at once, each tested against these.
 """
 from __future__ import annotations
 
@@ -165,88 +166,3 @@ def ned_vector_between_xyz(vec_ned, lat_from_deg: float, lon_from_deg: float,
     bn, be, bd = _ned_axes(lat_to_deg, lon_to_deg)
     return (bn[0] * x + bn[1] * y + bn[2] * z, be[0] * x + be[1] * y,
             bd[0] * x + bd[1] * y + bd[2] * z)
-
-
-# -- the same conversions over rows (the lockstep runner places 101 vehicles a tick) ----
-# Bit for bit the scalar functions' results, row by row (tests/test_frames.py): the same
-# operations in the same order, numpy doing only the correctly rounded ones (+ - * /
-# sqrt) and math's own sin, cos, atan2 and hypot doing the rest through np.frompyfunc,
-# since numpy's are not math's to the last bit (its atan2 differs in ~8 % of values).
-
-def _rowwise(fn, nargs: int):
-    ufunc = np.frompyfunc(fn, nargs, 1)
-    return lambda *a: ufunc(*a).astype(float)
-
-
-_sin, _cos = _rowwise(math.sin, 1), _rowwise(math.cos, 1)
-_atan2, _hypot = _rowwise(math.atan2, 2), _rowwise(math.hypot, 2)
-_radians, _degrees = _rowwise(math.radians, 1), _rowwise(math.degrees, 1)
-
-
-def _ned_axes_rows(lat_deg: np.ndarray, lon_deg: np.ndarray):
-    lat, lon = _radians(lat_deg), _radians(lon_deg)
-    sl, cl, so, co = _sin(lat), _cos(lat), _sin(lon), _cos(lon)
-    return (-sl * co, -sl * so, cl), (-so, co, np.zeros_like(co)), (-cl * co, -cl * so, -sl)
-
-
-def ned_to_geodetic_rows(pos_ned_m: np.ndarray, lat0_deg: float, lon0_deg: float,
-                         alt0_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``ned_to_geodetic`` of every row of an (N, 3) array: (lat, lon, alt) arrays."""
-    pos = np.asarray(pos_ned_m, dtype=float)
-    n, e, d = pos[:, 0], pos[:, 1], pos[:, 2]
-    (x0, y0, z0), (an, ae, ad) = _origin(lat0_deg, lon0_deg, alt0_m)
-    x = x0 + n * an[0] + e * ae[0] + d * ad[0]
-    y = y0 + n * an[1] + e * ae[1] + d * ad[1]
-    z = z0 + n * an[2] + e * ae[2] + d * ad[2]
-    # ecef_to_geodetic, step for step
-    p = _hypot(x, y)
-    b = WGS84_A_M * (1.0 - WGS84_F)
-    ep2 = WGS84_E2 / (1.0 - WGS84_E2)
-    th = _atan2(z * WGS84_A_M, p * b)
-    st, ct = _sin(th), _cos(th)
-    lat = _atan2(z + ep2 * b * st * st * st, p - WGS84_E2 * WGS84_A_M * ct * ct * ct)
-    for _ in range(_ECEF_ITERATIONS):
-        s = _sin(lat)
-        nn = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * s * s)
-        h = p / _cos(lat) - nn
-        lat = _atan2(z, p * (1.0 - WGS84_E2 * nn / (nn + h)))
-    s = _sin(lat)
-    nn = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * s * s)
-    return _degrees(lat), _degrees(_atan2(y, x)), p / _cos(lat) - nn
-
-
-def ned_vector_between_rows(vec_ned: np.ndarray, lat_from_deg, lon_from_deg,
-                            lat_to_deg, lon_to_deg) -> np.ndarray:
-    """``ned_vector_between`` of every row of an (N, 3) array: (N, 3), bit for bit. Each
-    end is one point (floats) or one per row (arrays of N)."""
-    v = np.asarray(vec_ned, dtype=float)
-    vn, ve, vd = v[:, 0], v[:, 1], v[:, 2]
-    an, ae, ad = _axes_of(lat_from_deg, lon_from_deg)
-    x, y, z = (an[j] * vn + ae[j] * ve + ad[j] * vd for j in range(3))
-    bn, be, bd = _axes_of(lat_to_deg, lon_to_deg)
-    return np.column_stack([bn[0] * x + bn[1] * y + bn[2] * z, be[0] * x + be[1] * y,
-                            bd[0] * x + bd[1] * y + bd[2] * z])
-
-
-def _axes_of(lat_deg, lon_deg):
-    """The NED axes of one point (cached) or of one point per row."""
-    if np.ndim(lat_deg) == 0:
-        return _ned_axes(float(lat_deg), float(lon_deg))
-    return _ned_axes_rows(np.asarray(lat_deg, float), np.asarray(lon_deg, float))
-
-
-def geodetic_to_ned_rows(lat_deg: np.ndarray, lon_deg: np.ndarray, alt_m: np.ndarray,
-                         lat0_deg: float, lon0_deg: float, alt0_m: float) -> np.ndarray:
-    """``geodetic_to_ned`` of every element of three arrays: (N, 3), bit for bit."""
-    lat, lon = _radians(np.asarray(lat_deg, float)), _radians(np.asarray(lon_deg, float))
-    alt = np.asarray(alt_m, float)
-    # geodetic_to_ecef, step for step
-    s = _sin(lat)
-    n = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * s * s)
-    r = (n + alt) * _cos(lat)
-    x, y, z = r * _cos(lon), r * _sin(lon), (n * (1.0 - WGS84_E2) + alt) * s
-    (x0, y0, z0), (an, ae, ad) = _origin(lat0_deg, lon0_deg, alt0_m)
-    dx, dy, dz = x - x0, y - y0, z - z0
-    return np.column_stack([an[0] * dx + an[1] * dy + an[2] * dz, ae[0] * dx + ae[1] * dy,
-                            ad[0] * dx + ad[1] * dy + ad[2] * dz])
-

@@ -9,6 +9,7 @@ link_id, a 48-bit timestamp and the first 6 bytes of SHA-256(key + frame so far)
 (messages.signing): hashlib per frame, the one step left to Python (about 1 us a
 frame; numba has no SHA-256).
 
+The CRC is compiled once here (``x25_rows`` for the tlog reader, swarm.logs).
 ``frames`` packs rows into a (rows, MAX_FRAME) byte array and their lengths;
 ``datagrams`` lays out the frames of each link one after the other, cut into
 datagrams of at most a given size as PX4 fills its UDP buffer, and optionally each
@@ -71,12 +72,23 @@ def layout(msgtype) -> PayloadLayout:
 
 @njit(cache=True)
 def _x25(buf, n, crc):
-    """CRC-16/MCRF4XX (MAVLink's X.25) of buf[:n], continuing from ``crc``."""
+    """CRC-16/MCRF4XX (MAVLink's X.25) of buf[:n], continuing from ``crc``: pymavlink's
+    x25crc.accumulate, byte for byte."""
     for k in range(n):
         tmp = (buf[k] ^ (crc & 0xFF)) & 0xFF
         tmp = (tmp ^ (tmp << 4)) & 0xFF
         crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
     return crc
+
+
+@njit(cache=True)
+def x25_rows(rows, lengths):
+    """The CRC of each row's first ``lengths`` bytes, from 0xFFFF as a frame's starts
+    (the tlog reader checks every frame of a type at once: swarm.logs)."""
+    out = np.empty(rows.shape[0], np.int64)
+    for r in range(rows.shape[0]):
+        out[r] = _x25(rows[r], lengths[r], 0xFFFF)
+    return out
 
 
 @njit(cache=True)

@@ -163,7 +163,7 @@ class FleetRows:
     def pos_geodetic(self, origin):
         """telemetry_rows._geodetic of pos and vel, once a tick."""
         if self._geo is None:
-            from swarm.fix_rows import geodetic_rows
+            from sitl.fix_kernels import geodetic_rows
             self._geo = geodetic_rows(self.pos, self.vel, origin)
         return self._geo
 

@@ -7,7 +7,7 @@ origin)`` returns that message's fields by name as arrays, as its pymavlink cons
 takes them, for ``sitl.mavlink_pack`` to pack. Field values are worked out by the same
 floating-point operations as a per-vehicle build with Python's math would be (math's
 own sin, cos, atan2 and hypot, element by element, where numpy's could differ in the
-last bit; the geodesy compiled in swarm.fix_rows, bit for bit messages.frames'), so a
+last bit; the geodesy compiled in sitl.fix_kernels, bit for bit messages.frames'), so a
 frame is the one a per-vehicle build would make: tests/test_telemetry_rows.py packs
 the same fields with pymavlink and compares the bytes.
 
@@ -171,7 +171,7 @@ _I32, _I16, _U16, _U32 = (-2**31, 2**31 - 1), (-2**15, 2**15 - 1), (0, 2**16 - 1
 
 
 def _geodetic(ned: np.ndarray, vel: np.ndarray, origin):
-    from swarm.fix_rows import geodetic_rows  # compiled: loaded with the first frame
+    from sitl.fix_kernels import geodetic_rows  # compiled: loaded with the first frame
     return geodetic_rows(ned, vel, origin)
 
 

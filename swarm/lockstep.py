@@ -59,6 +59,7 @@ from messages import run_folder
 from messages.bus import VehicleState
 from messages.config import ConfigError
 from messages.distribution import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
+from sitl import fix_kernels
 from sitl.airframe import load_airframe
 from sitl.autopilot import load_autopilot
 from sitl.field import Field, FieldParams
@@ -69,7 +70,7 @@ from sitl.scenario_file import apply_params
 from sitl.telemetry import FleetRows
 from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4, VehicleControl
-from swarm import children, fix_rows, tlog_rows
+from swarm import children, tlog_rows
 from swarm.decide_rows import CompiledBatch
 from swarm.fault_model import BusModel, CompanionModel, InterestModel, WindModel
 from swarm.faults import JOURNAL, BusDrop, BusLatency, GpsGlitch, LeaderRtl
@@ -308,8 +309,8 @@ class _Lockstep:
         # GLOBAL_POSITION_INT's fields for every vehicle at once, as its builder makes them
         # (bit for bit sitl.telemetry_rows.global_position_int), and placed in the scenario
         # frame, bit for bit what each companion.fix would work out from them itself
-        # (every supervisor has the scenario's origin): swarm.fix_rows, compiled.
-        fields, pos, vel, lat, lon, alt = fix_rows.placed_global_position_rows(
+        # (every supervisor has the scenario's origin): sitl.fix_kernels, compiled.
+        fields, pos, vel, lat, lon, alt = fix_kernels.fleet_fixes(
             self._reported(), self.origin, self._boot_offsets, self.fixes[0].origin)
         rows = fields.tolist()
         self._placed = pos, vel            # the fixes' arrays are these rows (_command_batch)

@@ -11,11 +11,12 @@ A torn last record (a process killed mid-write) ends the reading; bad frames are
 skipped and counted.
 
 Frame and clock: positions come from GLOBAL_POSITION_INT placed in the scenario's
-``[origin]`` frame by the companion's own conversion (companion.fix), because each
-vehicle's LOCAL_POSITION_NED is about its own origin and its time_boot_ms about its own
-boot. Times are the records' stamps (the SITL's simulated UTC of each message) less the
-run's start, the earliest stamp of the run's logs: every vehicle's first record is its
-SYSTEM_TIME at t = 0 (sitl.endpoint, swarm.lockstep).
+``[origin]`` frame by the companion's own conversion (companion.fix, compiled for
+rows in sitl.fix_kernels), because each vehicle's LOCAL_POSITION_NED is about its own
+origin and its time_boot_ms about its own boot. Times are the records' stamps (the
+SITL's simulated UTC of each message) less the run's start, the earliest stamp of the
+run's logs: every vehicle's first record is its SYSTEM_TIME at t = 0 (sitl.endpoint,
+swarm.lockstep).
 """
 from __future__ import annotations
 
@@ -27,8 +28,9 @@ from numba import njit
 from pymavlink.dialects.v20 import common as mav
 
 from companion.fix import Origin
+from sitl.fix_kernels import place_global_position_rows
+from sitl.mavlink_pack import x25_rows
 from swarm import children
-from swarm.fix_rows import place_global_position_rows
 
 _V2, _V1 = 0xFD, 0xFE
 _SIGNED = 0x01
@@ -194,22 +196,6 @@ class _Decoded:
     sysid: np.ndarray
     ok: np.ndarray            # decoded (CRC good, or pymavlink took it)
     bad: int
-
-
-@njit(cache=True)
-def x25_rows(rows, lengths):
-    """MAVLink's CRC-16/MCRF4XX (X.25) of each row's first ``lengths`` bytes, as
-    pymavlink's x25crc: crc = 0xFFFF, then per byte tmp = b ^ (crc & 0xFF),
-    tmp ^= tmp << 4 (8 bits), crc = crc >> 8 ^ tmp << 8 ^ tmp << 3 ^ tmp >> 4."""
-    out = np.empty(rows.shape[0], np.int64)
-    for r in range(rows.shape[0]):
-        crc = 0xFFFF
-        for c in range(lengths[r]):
-            tmp = (int(rows[r, c]) ^ crc) & 0xFF
-            tmp = (tmp ^ (tmp << 4)) & 0xFF
-            crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
-        out[r] = crc
-    return out
 
 
 def _decoded(buf: np.ndarray, data: bytes, at: np.ndarray, msgtype) -> _Decoded:

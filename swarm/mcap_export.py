@@ -28,7 +28,8 @@ import numpy as np
 
 from messages import run_folder
 from messages.config import ConfigError
-from messages.frames import ned_to_geodetic_rows
+from sitl.fix_kernels import geodetic_rows
+from sitl.streams import Geo
 from swarm import scenario as scenario_mod
 from swarm.logs import first_stamp_us, read_run
 
@@ -100,7 +101,9 @@ def write_mcap(run_dir: Path, out: Path | None = None) -> Path:
         errors = fg.Channel("/formation/errors", message_encoding="json", context=ctx,
                             schema=fg.Schema(name=ERRORS_SCHEMA_NAME, encoding="jsonschema",
                                              data=json.dumps(_ERRORS_SCHEMA).encode()))
-        geo = {s: ned_to_geodetic_rows(rs.pos_ned_m[s], o.lat_deg, o.lon_deg, o.alt_m) for s in sysids}
+        here = Geo(o.lat_deg, o.lon_deg, o.alt_m)
+        geo = {s: geodetic_rows(rs.pos_ned_m[s], np.zeros_like(rs.pos_ned_m[s]), here)[:3]
+               for s in sysids}
         vel = {s: tracks[s].at(rs.t_s)[1] for s in sysids}
         errs = {f.sysid: _errors(f) for f in rs.followers}
         d_n = sc.companion.params.d_n_m

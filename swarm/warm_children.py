@@ -20,14 +20,12 @@ import gc
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from sitl import mavlink_pack
+from sitl import fix_kernels, mavlink_pack
 from sitl.streams import Geo
-from swarm import fix_rows
-from swarm.logs import x25_rows
 
 # The kernels called with the argument types the writer calls them with.
-x25_rows(np.zeros((1, 8), np.uint8), np.array([4], np.int64))
-fix_rows.geodetic_rows(np.zeros((1, 3)), np.zeros((1, 3)), Geo(0.0, 0.0, 0.0))
+mavlink_pack.x25_rows(np.zeros((1, 8), np.uint8), np.array([4], np.int64))
+fix_kernels.geodetic_rows(np.zeros((1, 3)), np.zeros((1, 3)), Geo(0.0, 0.0, 0.0))
 _out, _lens = np.zeros((1, mavlink_pack.MAX_FRAME), np.uint8), np.zeros(1, np.int64)
 mavlink_pack.frames(mav.MAVLink_system_time_message, {}, 1, [0], [1], 1, [0], _out, _lens, [0])
 mavlink_pack.datagrams(_out, _lens, np.zeros(1, np.int64), 2**62, mavlink_pack.stamp_bytes([0]))

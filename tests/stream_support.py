@@ -1,7 +1,7 @@
 """The plain reference the telemetry's fast path is checked against: each stream built
 for one vehicle at one instant with Python's math, as the SITL built them before
 sitl.telemetry packed every vehicle at once (tests/test_telemetry_rows.py,
-tests/test_streams.py, tests/test_fix_rows.py).
+tests/test_streams.py, tests/test_fix_kernels.py).
 
 Pure functions over a ``VehicleView`` (one vehicle at one instant, plain Python numbers),
 no sockets or clocks, so a test can call them with hand-made numbers. ``view_of`` is the
@@ -19,13 +19,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as apm
 from pymavlink.dialects.v20 import common as mav
 
-from messages.frames import (
-    ned_to_geodetic,
-    ned_to_geodetic_rows,
-    ned_vector_between,
-    ned_vector_between_rows,
-    quat_from_euler,
-)
+from messages.frames import ned_to_geodetic, ned_vector_between, quat_from_euler
 from messages.mavlink_profile import (
     ATTITUDE_TYPE_MASK,
     AUTOPILOT_ARDUPILOT,
@@ -300,29 +294,22 @@ def global_position_int(v: VehicleView):
         _heading_cdeg(v.euler_rad[2]))
 
 
-def _ints(x: np.ndarray, lo: int, hi: int) -> list[int]:
-    """_clampi over an array: non-finite -> 0, rounded half to even as round() is, clamped."""
-    x = np.where(np.isfinite(x), x, 0.0)
-    return np.clip(np.rint(x), lo, hi).astype(np.int64).tolist()
-
-
 def global_position_int_fields(fleet, origin: Geo,
                                boot_offsets_us) -> list[tuple[int, int, int, int, int, int, int]]:
-    """Every vehicle's GLOBAL_POSITION_INT as (time_boot_ms, lat, lon, alt, vx, vy, vz):
-    the fields ``global_position_int(view_of(FleetSnapshot(fleet, ...), i, origin, ...,
-    boot_offsets_us[i]))`` carries, bit for bit (messages.frames' row functions;
-    tests/test_streams.py), for a runner that hands them to companion.fix without
-    building 101 views and messages a tick."""
+    """Every vehicle's GLOBAL_POSITION_INT as (time_boot_ms, lat, lon, alt, vx, vy, vz),
+    one vehicle at a time as ``global_position_int`` builds them (the cleaned plant
+    position on WGS-84, its velocity turned into the axes there, quantised), without a
+    view and a message each: what a runner's fix path for a whole fleet must equal."""
     sim_us = int(round(finite(fleet.time_s) * 1e6))
-    pos = finite_rows(fleet.pos_ned_m).reshape(-1, 3)
-    lat, lon, alt = ned_to_geodetic_rows(pos, origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
-    vel = ned_vector_between_rows(finite_rows(fleet.vel_ned_mps).reshape(-1, 3),
-                                  origin.lat_deg, origin.lon_deg, lat, lon)
-    boot = [((sim_us + int(b)) // 1000) & 0xFFFFFFFF for b in boot_offsets_us]
-    i32, i16 = (-2**31, 2**31 - 1), (-2**15, 2**15 - 1)
-    return list(zip(boot, _ints(lat * 1e7, *i32), _ints(lon * 1e7, *i32), _ints(alt * 1000, *i32),
-                    _ints(vel[:, 0] * 100, *i16), _ints(vel[:, 1] * 100, *i16),
-                    _ints(vel[:, 2] * 100, *i16)))
+    o = origin
+    out = []
+    for p, v, b in zip(_clean(np.reshape(fleet.pos_ned_m, (-1, 3))),
+                       _clean(np.reshape(fleet.vel_ned_mps, (-1, 3))), boot_offsets_us):
+        lat, lon, alt = ned_to_geodetic(p, o.lat_deg, o.lon_deg, o.alt_amsl_m)
+        vn, ve, vd = ned_vector_between(v, o.lat_deg, o.lon_deg, lat, lon)
+        out.append((_u32((sim_us + int(b)) // 1000), _i32(lat * 1e7), _i32(lon * 1e7),
+                    _i32(alt * 1000), _i16(vn * 100), _i16(ve * 100), _i16(vd * 100)))
+    return out
 
 
 def gps_raw_int(v: VehicleView):

@@ -8,11 +8,10 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
 import pytest
 from companion_support import BusWatcher, swarm_id, wait_for, write_scenario
 
-from companion.fix import FixSupervisor, Origin, place_global_position, place_global_position_rows
+from companion.fix import FixSupervisor, Origin, place_global_position
 from messages.bus import decode_state
 
 O47 = Origin(47.0, 8.0, 0.0)
@@ -38,20 +37,6 @@ def test_placement_of_global_position_int_by_hand():
     assert pos == pytest.approx([90e-7 * M_DEG, 132e-7 * N_DEG, -100.0], abs=1e-4)
     assert vel == pytest.approx([15.0, -0.2, -1.0], abs=1e-5)
     assert (lat, lon, alt) == pytest.approx((47.000009, 8.0000132, 100.0), abs=1e-12)
-
-
-def test_placement_of_many_messages_at_once_is_bit_for_bit_the_one_by_one():
-    # Lockstep places a whole fleet per tick; its numbers must be the companion's own.
-    rng = np.random.default_rng(7)
-    n = 300
-    fields = [rng.integers(465_000_000, 475_000_000, n), rng.integers(75_000_000, 85_000_000, n),
-              rng.integers(-50_000, 3_000_000, n), rng.integers(-3000, 3000, n),
-              rng.integers(-3000, 3000, n), rng.integers(-500, 500, n)]
-    pos, vel, lat, lon, alt = place_global_position_rows(O47, *fields)
-    for i in range(n):
-        p1, v1, la1, lo1, al1 = place_global_position(O47, *(int(f[i]) for f in fields))
-        assert pos[i].tolist() == p1.tolist() and vel[i].tolist() == v1.tolist()
-        assert (lat[i], lon[i], alt[i]) == (la1, lo1, al1)
 
 
 def test_clock_from_system_time_and_no_clock_before_it():

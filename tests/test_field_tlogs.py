@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from messages.frames import geodetic_to_ned_rows
+from messages.frames import geodetic_to_ned
 from sitl.nav_errors import CLASSES, EKF_TAU_S
 from tests.repo_support import REPO
 
@@ -40,7 +40,7 @@ def _read(path):
 
 def _ned(rows):
     a = np.asarray(rows, float)
-    return geodetic_to_ned_rows(a[:, 0], a[:, 1], a[:, 2], LAT0, LON0, 0.0)
+    return np.array([geodetic_to_ned(lat, lon, alt, LAT0, LON0, 0.0) for lat, lon, alt in a])
 
 
 @pytest.fixture(scope="module")

@@ -80,19 +80,3 @@ def test_velocity_axes_turn_with_distance():
     assert v[1] == pytest.approx(-15 * math.sin(turn), abs=1e-3)   # 1.73 cm/s
     assert abs(v[1]) > 0.015
     assert np.linalg.norm(v) == pytest.approx(15.0, abs=1e-9)
-
-
-def test_row_conversions_equal_the_scalar_ones_bit_for_bit():
-    """The lockstep runner places its vehicles with the row functions: the same doubles
-    as the scalar functions, or a batched run would fly other numbers."""
-    from messages.frames import ned_to_geodetic_rows, ned_vector_between_rows
-    rng = np.random.default_rng(7)
-    pos = np.column_stack([rng.uniform(-5000, 5000, (400, 2)), rng.uniform(-800, 10, 400)])
-    vel = rng.normal(0, 20, (400, 3))
-    lat0, lon0, alt0 = 47.397742, 8.545594, 488.0
-    lat, lon, alt = ned_to_geodetic_rows(pos, lat0, lon0, alt0)
-    want = np.array([ned_to_geodetic(p, lat0, lon0, alt0) for p in pos])
-    assert np.array_equal(np.column_stack([lat, lon, alt]), want)
-    got = ned_vector_between_rows(vel, lat0, lon0, lat, lon)
-    want = np.array([ned_vector_between(v, lat0, lon0, a, b) for v, a, b in zip(vel, lat, lon)])
-    assert np.array_equal(got, want)

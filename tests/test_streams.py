@@ -1,7 +1,7 @@
 """sitl.telemetry_rows.global_position_int: every vehicle's GLOBAL_POSITION_INT fields at
 once, from the host's rows (sitl.telemetry.FleetRows), are the plain per-vehicle
-builder's (tests/stream_support.py), bit for bit, for 200 vehicles; and the row
-reference the lockstep's fix path is checked against (tests/test_fix_rows.py) is too."""
+builder's (tests/stream_support.py), bit for bit, for 200 vehicles, and so are the
+fields the lockstep's fix path is checked against (tests/test_fix_kernels.py)."""
 from __future__ import annotations
 
 from types import SimpleNamespace

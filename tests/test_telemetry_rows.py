@@ -148,6 +148,20 @@ def test_every_stream_packs_as_pymavlink_and_carries_the_builders_fields(autopil
                     assert plain.pack(m) == want, (msgtype.msgname, i, Mode(rows.mode[i]).name)
 
 
+def test_x25_is_crc16_mcrf4xx_as_pymavlink_computes_it():
+    from pymavlink.generator.mavcrc import x25crc
+
+    # The catalogued check value of CRC-16/MCRF4XX: "123456789" -> 0x6F91; and the
+    # empty prefix leaves the initial 0xFFFF.
+    rows = np.frombuffer(b"123456789", np.uint8).reshape(1, 9).repeat(2, axis=0)
+    assert mavlink_pack.x25_rows(rows, np.array([9, 0])).tolist() == [0x6F91, 0xFFFF]
+    rng = np.random.default_rng(9)
+    rows = rng.integers(0, 256, (300, 280), np.uint8)
+    lengths = rng.integers(0, 281, 300)
+    want = [x25crc(rows[r, :lengths[r]].tobytes()).crc for r in range(300)]
+    assert mavlink_pack.x25_rows(rows, lengths).tolist() == want
+
+
 def test_datagrams_keep_each_links_frames_together_and_under_the_size():
     lens = np.array([300, 300, 300, 300, 300, 40, 1500, 20])
     link = np.array([0, 0, 0, 0, 0, 1, 1, 2])

@@ -18,18 +18,10 @@ from sitl.streams import Geo
 from sitl.telemetry_rows import FIELDS, HOLD_TARGET_MASK
 from sitl.tlog import TlogWriter
 from swarm import lockstep, tlog_rows
-from swarm.logs import x25_rows
 
 EPOCH_US = 1_767_225_600_000_000
 ORIGIN = Geo(47.397742, 8.545594, 488.0)
 MODES = list(Mode)
-
-
-def test_x25_is_crc16_mcrf4xx():
-    # The catalogued check value of CRC-16/MCRF4XX: "123456789" -> 0x6F91; and the
-    # empty prefix leaves the initial 0xFFFF.
-    rows = np.frombuffer(b"123456789", np.uint8).reshape(1, 9).repeat(2, axis=0)
-    assert x25_rows(rows, np.array([9, 0])).tolist() == [0x6F91, 0xFFFF]
 
 
 def _tick(rng, n, t, truth):

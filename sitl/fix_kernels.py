@@ -1,19 +1,28 @@
-"""The lockstep's fix path for every vehicle at once, compiled.
+"""The fix path for many rows at once, compiled: the one fast copy of the WGS-84
+conversions a fix goes through, for the runners that work a whole fleet per call.
 
-Each tick the lockstep runner makes every vehicle's GLOBAL_POSITION_INT fields from the
-plant (``sitl.telemetry_rows.global_position_int``: the plant's NED point on WGS-84,
-its velocity in the NED axes there, quantised) and places them back in the scenario
-frame as each companion does (``companion.fix.place_global_position_rows``). Those
-work row-wise through numpy plus ``np.frompyfunc`` over math's sin, cos and atan2
-(numpy's own differ from math's in the last bit), which cost a 101-vehicle run a fifth
-of its time in per-element Python calls. Here the same operations run in the same
-order in numba, which calls the C library's sin, cos, atan2 and sqrt as CPython's math
-does (no fast-math, no fused multiply-add), so the results are bit for bit the same
-(tests/test_fix_rows.py, against the scalar and the row functions). math.hypot is
-CPython's own algorithm, not the C library's, so p = hypot(x, y) stays math's.
+- ``geodetic_rows``: the plant's NED points on WGS-84 and their velocities in the NED
+  axes there (messages.frames.ned_to_geodetic and ned_vector_between, row by row): the
+  SITL's GLOBAL_POSITION_INT and every other geodetic stream (sitl.telemetry_rows),
+  the MCAP export's fixes (swarm.mcap_export).
+- ``place_global_position_rows``: GLOBAL_POSITION_INT's fields placed back in the
+  scenario frame (companion.fix.place_global_position, row by row): the report's
+  tracks (swarm.logs).
+- ``fleet_fixes``: both in one call, the fields quantised between them as the
+  telemetry quantises them (sitl.telemetry_rows.ints): the lockstep's fix path,
+  every tick (swarm.lockstep).
+
+Each is bit for bit the plain per-vehicle functions (tests/test_fix_kernels.py, against
+messages.frames, companion.fix and the per-vehicle builders of tests/stream_support.py),
+so the lockstep flies the numbers a companion would: the same operations in the same
+order, in numba, which calls the C library's sin, cos, atan2 and sqrt as CPython's math
+does (no fast-math, no fused multiply-add). math.hypot is CPython's own algorithm, not
+the C library's (they differ in 0.3 % of values), so p = hypot(x, y) stays math's,
+through np.frompyfunc.
 
 The geodesy is messages.frames' (WGS-84 through ECEF, Bowring's latitude and one
-fixed-point step); the quantisation is the telemetry's (sitl.telemetry_rows.ints).
+fixed-point step); the cleaning (NaN, Inf -> 0, clipped to VALUE_LIMIT) and
+quantisation the telemetry's (sitl.telemetry_rows.finite_rows, ints).
 """
 from __future__ import annotations
 
@@ -56,7 +65,7 @@ def _ecef_to_geodetic_rows(x, y, z, p, a, e2, b, ep2, iterations):
 
 @njit(cache=True)
 def _turn_to_rows(v, an, ae, ad, lat_deg, lon_deg):
-    """messages.frames.ned_vector_between_rows from one point's axes (an, ae, ad: the
+    """messages.frames.ned_vector_between_xyz from one point's axes (an, ae, ad: the
     origin's, ae[2] = 0) to each row's own point's."""
     out = np.empty((v.shape[0], 3))
     for i in range(v.shape[0]):
@@ -74,8 +83,8 @@ def _turn_to_rows(v, an, ae, ad, lat_deg, lon_deg):
 
 @njit(cache=True)
 def _place_rows(lat_deg, lon_deg, alt, v, x0, y0, z0, an, ae, ad, a, e2):
-    """messages.frames.geodetic_to_ned_rows, then ned_vector_between_rows from each
-    row's point's axes to the origin's (an, ae, ad): (pos (N, 3), vel (N, 3))."""
+    """messages.frames.geodetic_to_ned_xyz, then ned_vector_between_xyz from each row's
+    point's axes to the origin's (an, ae, ad): (pos (N, 3), vel (N, 3))."""
     n_rows = lat_deg.shape[0]
     pos, vel = np.empty((n_rows, 3)), np.empty((n_rows, 3))
     for i in range(n_rows):
@@ -89,7 +98,7 @@ def _place_rows(lat_deg, lon_deg, alt, v, x0, y0, z0, an, ae, ad, a, e2):
         pos[i, 0] = an[0] * dx + an[1] * dy + an[2] * dz
         pos[i, 1] = ae[0] * dx + ae[1] * dy
         pos[i, 2] = ad[0] * dx + ad[1] * dy + ad[2] * dz
-        # The row's own axes (_ned_axes_rows: east's down component a zero array).
+        # The row's own axes (messages.frames._ned_axes: east's down component 0.0).
         sl, cl, so, co = s, math.cos(lat), math.sin(lon), math.cos(lon)
         vn, ve, vd = v[i, 0], v[i, 1], v[i, 2]
         x = -sl * co * vn + -so * ve + -cl * co * vd
@@ -126,7 +135,7 @@ def _finite(v, limit):
 
 @njit(cache=True)
 def _ecef_rows(pos, x0, y0, z0, an, ae, ad, limit):
-    """The cleaned plant positions' ECEF points, summed as ned_to_geodetic_rows sums them."""
+    """The cleaned plant positions' ECEF points, summed as ned_to_geodetic sums them."""
     n_rows = pos.shape[0]
     x, y, z = np.empty(n_rows), np.empty(n_rows), np.empty(n_rows)
     for i in range(n_rows):
@@ -173,10 +182,10 @@ def _gpi_fields(lat, lon, alt, vel, out):
 
 
 def geodetic_rows(pos: np.ndarray, vel: np.ndarray, origin):
-    """messages.frames.ned_to_geodetic_rows of (N, 3) plant positions about ``origin``
-    (a streams.Geo), and ned_vector_between_rows of the velocities from the origin's
-    axes to each point's, bit for bit, both cleaned first as sitl.telemetry_rows.finite_rows
-    cleans them: (lat deg, lon deg, alt m, vel (N, 3))."""
+    """messages.frames.ned_to_geodetic of each of N plant positions (N, 3) about
+    ``origin`` (a streams.Geo), and ned_vector_between of each velocity from the
+    origin's axes to its point's, bit for bit, both cleaned first as
+    sitl.telemetry_rows.finite_rows cleans them: (lat deg, lon deg, alt m, vel (N, 3))."""
     x0, y0, z0, an, ae, ad = _axes(origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
     x, y, z = _ecef_rows(np.asarray(pos, float).reshape(-1, 3), x0, y0, z0, an, ae, ad,
                          VALUE_LIMIT)
@@ -188,8 +197,8 @@ def geodetic_rows(pos: np.ndarray, vel: np.ndarray, origin):
 
 
 def place_global_position_rows(origin, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms, vz_cms):
-    """companion.fix.place_global_position_rows, bit for bit: (pos (N, 3), vel (N, 3),
-    lat, lon, alt)."""
+    """companion.fix.place_global_position of N messages' fields (arrays of N), bit for
+    bit: (pos (N, 3), vel (N, 3), lat, lon, alt)."""
     lat = np.asarray(lat_e7, float) * 1e-7
     lon = np.asarray(lon_e7, float) * 1e-7
     alt = np.asarray(alt_mm, float) * 1e-3
@@ -204,8 +213,8 @@ def place_global_position_rows(origin, lat_e7, lon_e7, alt_mm, vx_cms, vy_cms, v
 def _fields_placed(x, y, z, p, vel, an, ae, ad, a, e2, b, ep2, iterations, limit, out,
                    px0, py0, pz0, pan, pae, pad):
     """GLOBAL_POSITION_INT's fields of geodetic_rows' points after p = hypot(x, y), into
-    ``out``, and place_global_position_rows of them, in one call: the same kernels in
-    the same order."""
+    ``out``, and their placement (place_global_position_rows), in one call: the same
+    kernels in the same order."""
     lat, lon, alt = _ecef_to_geodetic_rows(x, y, z, p, a, e2, b, ep2, iterations)
     v = _clean_rows(vel, limit)
     _gpi_fields(lat, lon, alt, _turn_to_rows(v, an, ae, ad, lat, lon), out)
@@ -221,11 +230,12 @@ def _fields_placed(x, y, z, p, vel, an, ae, ad, a, e2, b, ep2, iterations, limit
     return pos, placed_vel, f_lat, f_lon, f_alt
 
 
-def placed_global_position_rows(fleet, origin, boot_offsets_us: np.ndarray, place_origin):
-    """GLOBAL_POSITION_INT's fields of the fleet about ``origin`` (sitl.telemetry_rows), bit for
-    bit, as one (N, 7) int64 array (time_boot_ms, lat, lon, alt, vx, vy, vz), and
-    place_global_position_rows(place_origin, those fields), in two compiled calls (the
-    lockstep's fix path, every tick): (fields, pos, vel, lat, lon, alt).
+def fleet_fixes(fleet, origin, boot_offsets_us: np.ndarray, place_origin):
+    """Every vehicle's fix: GLOBAL_POSITION_INT's fields of the fleet about ``origin``
+    (a streams.Geo; sitl.telemetry_rows.global_position_int's, bit for bit) as one (N, 7)
+    int64 array (time_boot_ms, lat, lon, alt, vx, vy, vz), and those fields placed about
+    ``place_origin`` (a companion.fix.Origin) as companion.fix.place_global_position
+    places them, in two compiled calls: (fields, pos, vel, lat, lon, alt).
     ``boot_offsets_us``: an int64 array."""
     t = float(fleet.time_s)
     sim_us = int(round(t * 1e6)) if math.isfinite(t) else 0
