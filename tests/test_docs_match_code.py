@@ -337,3 +337,52 @@ def test_every_param_in_sitl_md_s_params_paragraphs_is_the_sitls():
 
 def test_the_readme_stays_short():
     assert len((REPO / "README.md").read_text().splitlines()) <= 250
+
+
+# -- fast copies ----------------------------------------------------------------------
+
+def _fast_copy_rows() -> list[list[str]]:
+    """design.md's table of fast copies: (the copy, where the product runs it, the plain
+    function, the tests), header and rule rows dropped."""
+    rows = _table_rows((DOCS / "design.md").read_text())
+    start = next(k for k, r in enumerate(rows) if r[0] == "fast copy")
+    table = []
+    for r in rows[start + 2:]:
+        if len(r) != 4:
+            break
+        table.append(r)
+    return table
+
+
+def _resolve(names: list[str]) -> list[tuple[str, str]]:
+    """(module, attribute) of each dotted name; a bare name is in the module before it."""
+    import importlib
+    out, module = [], None
+    for name in names:
+        if "." in name:
+            module, name = name.rsplit(".", 1)
+        assert module is not None, name
+        assert hasattr(importlib.import_module(module), name), f"{module}.{name}"
+        out.append((module, name))
+    return out
+
+
+def test_every_fast_copy_in_design_md_is_run_by_the_product_and_tested_against_its_plain_function():
+    """A fast copy only the tests call, or one without its test, fails here."""
+    table = _fast_copy_rows()
+    assert table
+    product = {p: p.read_text() for d in ("companion", "sitl", "swarm", "messages")
+               for p in (REPO / d).rglob("*.py")}
+    for copy, _, plain, tests in table:
+        copies = _resolve(re.findall(r"`([^`]+)`", copy))
+        _resolve(re.findall(r"`([^`]+)`", plain))
+        files = [REPO / t for t in re.findall(r"tests/\w+\.py", tests)]
+        assert files and all(f.exists() for f in files), tests
+        for module, name in copies:
+            home = REPO / (module.replace(".", "/") + ".py")
+            m, last = re.escape(module), module.rsplit(".", 1)[1]
+            call = re.compile(rf"\b{last}\.{name}\b|from {m} import (?:\([^)]*|[^\n]*)\b{name}\b")
+            callers = [p for p, text in product.items() if p != home and call.search(text)]
+            assert callers, f"{module}.{name}: no product module calls it"
+            assert any(re.search(rf"\b{name}\b", f.read_text()) for f in files), \
+                f"{module}.{name}: not in {tests}"
