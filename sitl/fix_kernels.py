@@ -1,5 +1,7 @@
 """The fix path for many rows at once, compiled: the one fast copy of the WGS-84
-conversions a fix goes through, for the runners that work a whole fleet per call.
+conversions a fix goes through, for the runners that work a whole fleet per call
+(row-wise numpy, with math's sin, cos and atan2 through np.frompyfunc, cost a
+101-vehicle lockstep run a fifth of its time in per-element Python calls).
 
 - ``geodetic_rows``: the plant's NED points on WGS-84 and their velocities in the NED
   axes there (messages.frames.ned_to_geodetic and ned_vector_between, row by row): the
