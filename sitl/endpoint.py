@@ -26,7 +26,7 @@ from pymavlink.dialects.v20 import common as mav
 from messages.mavlink_datagram import datagram_messages
 from messages.mavlink_profile import AUTOPILOT_COMPID, COMPANION_STREAM_RATES_HZ, GCS_STREAM_RATES_HZ
 from messages.signing import SignatureFirstMAVLink, keep_near_wall_clock, setup_signing
-from sitl import streams, telemetry_rows
+from sitl import ftp, streams, telemetry_rows
 from sitl.telemetry import COLUMN, new_schedule_row
 from sitl.vehicle_logic import ACCEPTED, ARDUPILOT, DENIED, PX4, VehicleControl
 
@@ -94,6 +94,7 @@ class Endpoint:
         self.attention: set = set()
         self.params_pending: set = set()
         self._last_notice_s = -1e9
+        self._ftp: ftp.Server | None = None    # made by the first FTP request (ArduPilot)
         self._announced = (self.control.custom_mode, bool(cmd.armed[index]))
         self.links = [self._open(c, signing_key, k) for k, c in enumerate(links)]
 
@@ -343,12 +344,29 @@ class Endpoint:
         elif mid == mav.MAVLINK_MSG_ID_MANUAL_CONTROL:
             if msg.target == self.sysid:
                 self.control.manual_control(msg, now)
+        elif mid == mav.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
+            if self._for_us(msg):
+                self._file_transfer(link, msg, addr, now)
         elif mid == mav.MAVLINK_MSG_ID_TIMESYNC:
             if msg.tc1 == 0:    # a request: answer with our boot clock (simulated ns)
                 boot_ns = int(now * 1e9) + self.boot_offset_us * 1000
                 self._send(link, mav.MAVLink_timesync_message(boot_ns, msg.ts1), addr)
         else:
             self.counters["rx_ignored"] += 1
+
+    def _file_transfer(self, link: Link, msg, addr, now: float) -> None:
+        """MAVLink FTP (sitl.ftp), served as ArduPilot serves it; PX4's files are not
+        modelled, so that personality ignores it and does not claim the capability."""
+        if self.control.firmware != ARDUPILOT:
+            self.counters["rx_ignored"] += 1
+            return
+        if self._ftp is None:
+            self._ftp = ftp.Server(ftp.ParamTree(self.params.rows))
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        self.counters["ftp_requests"] += 1
+        for reply in self._ftp.handle((link.cfg.name, sysid, compid), ftp.parse(msg.payload), now):
+            self._send(link, mav.MAVLink_file_transfer_protocol_message(
+                0, sysid, compid, ftp.pack(reply)), addr)
 
     def _mission_message(self, link: Link, msg, addr, now: float) -> None:
         c = self.control

@@ -108,6 +108,7 @@ class ParamTable:
         if len(set(self.ids)) != len(self.ids):
             raise ValueError(f"param ids collide: {self.ids}")
         self._field_of = dict(zip(self.ids, self._fields))
+        self._boot: dict[str, float] | None = None   # the values before the first PARAM_SET
 
     def attach(self, extra) -> None:
         """More parameters after the autopilot's (sitl.field.FieldParams: SIM_*):
@@ -134,9 +135,20 @@ class ParamTable:
             return self.nav[param_id]
         return float(getattr(self.autopilot, self._field_of[param_id]))
 
+    def default(self, param_id: str) -> float:
+        """The value it booted with: this vehicle's default, as ArduPilot's are those
+        its defaults file set at boot (param.pck?withdefaults=1 sends them)."""
+        return self.value(param_id) if self._boot is None else self._boot[param_id]
+
+    def rows(self) -> list[tuple[str, float, float]]:
+        """(id, value, default) in param_index order."""
+        return [(p, self.value(p), self.default(p)) for p in self.ids]
+
     def set(self, param_id: str, value: float) -> str | None:
         """Apply a PARAM_SET; None if accepted, else why not (the value is unchanged).
         On success for an autopilot field, ``self.autopilot`` is the new dataclass."""
+        if self._boot is None and param_id in self.ids:
+            self._boot = {p: self.value(p) for p in self.ids}
         if param_id not in self.ids:
             if param_id in self._renamed:
                 return (f"unknown parameter {param_id!r} (renamed {self._renamed[param_id]} in "

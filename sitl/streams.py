@@ -27,8 +27,10 @@ def autopilot_version(autopilot: int, sysid: int):
             | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
             | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET)
     if autopilot == AUTOPILOT_ARDUPILOT:
+        # MAVLink FTP (sitl.ftp) is served on this personality only, as ArduPilot sets it.
         return mav.MAVLink_autopilot_version_message(
-            caps, 0x040600FF, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x10000 + sysid)
+            caps | mav.MAV_PROTOCOL_CAPABILITY_FTP, 0x040600FF, 0, 0, 0, [0] * 8, [0] * 8,
+            [0] * 8, 0, 0, 0x10000 + sysid)
     return mav.MAVLink_autopilot_version_message(
         caps, 0x01000000, 0, 0, 0, list(ACCEL_SETPOINT_MARKER), [0] * 8, [0] * 8, 0, 0,
         0x10000 + sysid)
