@@ -26,7 +26,8 @@ from pymavlink.dialects.v20 import common as mav
 from messages.mavlink_datagram import datagram_messages
 from messages.mavlink_profile import AUTOPILOT_COMPID, COMPANION_STREAM_RATES_HZ, GCS_STREAM_RATES_HZ
 from messages.signing import SignatureFirstMAVLink, keep_near_wall_clock, setup_signing
-from sitl import ftp, streams, telemetry_rows
+from sitl import failure_injection, ftp, streams, telemetry_rows
+from sitl import params as params_wire
 from sitl.telemetry import COLUMN, new_schedule_row
 from sitl.vehicle_logic import ACCEPTED, ARDUPILOT, DENIED, PX4, VehicleControl
 
@@ -63,6 +64,7 @@ class Link:
     interval: np.ndarray
     next_due: np.ndarray
     param_queue: list
+    muted: bool = False             # off by failure injection: sends and takes nothing
     # Where the host keeps this link's seq (sitl.telemetry: its array and this link's
     # row), so that a tick's streams read and advance it with no Python per link.
     seq_at: tuple | None = None
@@ -74,7 +76,7 @@ class Endpoint:
     def __init__(self, sysid: int, index: int, fleet, cmd, params, origin: streams.Geo,
                  home_ned_m, links: list[LinkConfig], epoch_us: int,
                  signing_key: bytes | None = None, tlog=None, firmware: str = PX4,
-                 local_origin_ned_m=(0.0, 0.0, 0.0), boot_age_s: float = 0.0):
+                 local_origin_ned_m=(0.0, 0.0, 0.0), boot_age_s: float = 0.0, nav=None):
         self.sysid, self.index, self.fleet, self.params = sysid, index, fleet, params
         self.origin, self.home_ned_m, self.epoch_us = origin, tuple(home_ned_m), epoch_us
         # Its own frame and clock (sitl.scenario_file, "Frames and clocks").
@@ -95,6 +97,7 @@ class Endpoint:
         self.params_pending: set = set()
         self._last_notice_s = -1e9
         self._ftp: ftp.Server | None = None    # made by the first FTP request (ArduPilot)
+        self.nav = nav                  # the host's sitl.nav_errors.NavErrors (failure injection)
         self._announced = (self.control.custom_mode, bool(cmd.armed[index]))
         self.links = [self._open(c, signing_key, k) for k, c in enumerate(links)]
 
@@ -150,6 +153,9 @@ class Endpoint:
         return buf
 
     def _sendto(self, link: Link, data: bytes, n_msgs: int, addr=None) -> None:
+        if link.muted:
+            self.counters["tx_muted"] += n_msgs
+            return
         try:
             link.sock.sendto(data, addr or link.cfg.remote)
             self.counters["tx_msgs"] += n_msgs
@@ -262,6 +268,9 @@ class Endpoint:
                 self.counters["rx_socket_errors"] += 1
                 continue
             self.counters["rx_datagrams"] += 1
+            if link.muted:
+                self.counters["rx_muted"] += 1
+                continue
             if n > MAX_DATAGRAM:
                 self.counters["rx_oversized"] += 1
                 continue
@@ -402,6 +411,7 @@ class Endpoint:
         p = [msg.param1, msg.param2, msg.param3, msg.param4]
         after = None                      # a message to send after the ACK
         text = None
+        injection = None                  # a failure to inject once the ACK is out
         if c == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             result, text = self.control.arm_disarm(p[0], p[1])
         elif c == mav.MAV_CMD_DO_SET_MODE:
@@ -426,6 +436,9 @@ class Endpoint:
             result = ACCEPTED
         elif c == mav.MAV_CMD_DO_REPOSITION:
             result, text = self._reposition(msg, p)
+        elif c == mav.MAV_CMD_INJECT_FAILURE:
+            result, injection = failure_injection.decide(
+                self.control.firmware == PX4, self._failure_injection_enabled(), *p[:3])
         elif c == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:   # pre-2019 clients
             result, after = ACCEPTED, streams.autopilot_version(self.control.autopilot, self.sysid)
         else:
@@ -436,7 +449,29 @@ class Endpoint:
         self._send(link, ack, addr)
         if after is not None:
             self._send(link, after, addr)
+        if injection is not None:
+            self._inject(injection, link)
         self._report(text, now)
+
+    def _failure_injection_enabled(self) -> bool:
+        return self.params.index("SYS_FAILURE_EN") is not None and \
+            self.params.value("SYS_FAILURE_EN") == 1.0
+
+    def _inject(self, injection: failure_injection.Injection, asker: Link) -> None:
+        """Apply an accepted MAV_CMD_INJECT_FAILURE to the receiver or the links."""
+        self.counters[f"injected_{injection.unit}_{injection.kind}"] += 1
+        if injection.unit == failure_injection.GPS:
+            if self.nav is None:
+                return
+            on = injection.kind == failure_injection.OK
+            self.nav.set_enabled(self.index, on or injection.kind == failure_injection.STUCK)
+            self.nav.set_stuck(self.index, injection.kind == failure_injection.STUCK,
+                               self.fleet.pos_ned_m[self.index], self.fleet.vel_ned_mps[self.index])
+            return
+        names = failure_injection.links_hit(injection, asker.cfg.name)
+        for link in self.links:
+            if link.cfg.name in names:
+                link.muted = injection.kind == failure_injection.OFF
 
     def _reposition(self, msg, p):
         """DO_REPOSITION: COMMAND_INT carries lat/lon as deg x 1e7 in x, y and the
@@ -492,8 +527,9 @@ class Endpoint:
     # -- parameters -------------------------------------------------------------------
     def _param_value(self, idx: int):
         pid = self.params.ids[idx]
-        return mav.MAVLink_param_value_message(pid.encode(), self.params.value(pid),
-                                               mav.MAV_PARAM_TYPE_REAL32, len(self.params), idx)
+        value, ptype = params_wire.to_wire(pid, self.params.value(pid),
+                                           self.control.firmware == PX4)
+        return mav.MAVLink_param_value_message(pid.encode(), value, ptype, len(self.params), idx)
 
     def _param_set(self, link: Link, msg, addr, now: float) -> None:
         pid = _text(msg.param_id)
@@ -503,7 +539,8 @@ class Endpoint:
             self._notice(f"Unknown parameter {pid[:30]}", now)
             return          # PX4 answers nothing for a name it doesn't have
         before = self.params.autopilot
-        reason = self.params.set(pid, msg.param_value)
+        reason = self.params.set(pid, params_wire.from_wire(
+            pid, msg.param_value, msg.param_type, self.control.firmware == PX4))
         if reason is None:
             self.counters["params_set"] += 1
             if self.params.autopilot is not before:

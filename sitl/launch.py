@@ -93,7 +93,7 @@ def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
                 default_links((links.companion_host, cport), (links.gcs_host, gport)),
                 epoch_us, signing_key, tlog, firmware=fw,
                 local_origin_ned_m=v.local_origin_ned_m(spec.shared_frame),
-                boot_age_s=v.boot_age_s(spec.shared_frame)))
+                boot_age_s=v.boot_age_s(spec.shared_frame), nav=field.nav))
     except OSError as e:
         for ep in endpoints:
             ep.close()

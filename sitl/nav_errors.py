@@ -150,6 +150,8 @@ class NavErrors:
             self.classes = [replace(c, common_fraction=common_fraction) for c in self.classes]
         self.glitch_ned_m = np.zeros((n, 3))
         self.enabled = np.ones(n, dtype=bool)
+        self.stuck = np.zeros(n, dtype=bool)         # repeating one fix (failure injection)
+        self._stuck_fix: list[tuple[np.ndarray, np.ndarray] | None] = [None] * n
         self._apply_classes()
         # Each class's shared process, one row per class name, and each vehicle's own,
         # both of unit variance, started stationary (no warm-up).
@@ -211,7 +213,8 @@ class NavErrors:
         self._touched = True            # errors may be under way: later, check them
         if self._none_ideal:            # the field's common case: only an ideal class
             return self._all_false      # passes through, whatever the errors are
-        return self._ideal & self.enabled & ~np.any(self.glitch_ned_m != 0.0, axis=1) & \
+        return self._ideal & self.enabled & ~self.stuck & \
+            ~np.any(self.glitch_ned_m != 0.0, axis=1) & \
             ~np.any(self.err_pos != 0.0, axis=1) & ~np.any(self.err_vel != 0.0, axis=1)
 
     @property
@@ -232,6 +235,21 @@ class NavErrors:
     def set_enabled(self, i: int, on: bool) -> None:
         """Vehicle i's receiver on or off (SIM_GPS1_ENABLE)."""
         self.enabled[i] = on
+        self._touched = True
+
+    def set_stuck(self, i: int, on: bool, pos_ned_m, vel_ned_mps) -> None:
+        """Vehicle i's receiver repeats its latest fix, freshly stamped, from now on
+        (PX4's GPS ``stuck`` failure): the modelled receiver's, or where none has been
+        made (a vehicle reporting the plant's own state), ``pos_ned_m``/``vel_ned_mps``,
+        the state it reports now."""
+        raw = self.raw[i]
+        self.stuck[i] = on
+        if not on:
+            self._stuck_fix[i] = None
+        elif raw is not None:
+            self._stuck_fix[i] = (raw.pos_ned_m.copy(), raw.vel_ned_mps.copy())
+        else:
+            self._stuck_fix[i] = (np.array(pos_ned_m, float), np.array(vel_ned_mps, float))
         self._touched = True
 
     def bias(self) -> np.ndarray:
@@ -308,10 +326,17 @@ class NavErrors:
                 self._next_epoch_min = float(self._next_epoch.min())
                 if not self.enabled[i]:
                     continue
-                err = bias[i] + self.noise[i] * w[k] + self.glitch_ned_m[i]
-                verr = self.vel_noise[i] * wv[k]
-                self._queue[i].append((t_s + self.lag_s[i], t_s, pos[i] + err, vel[i] + verr,
-                                       err, verr))
+                if self.stuck[i]:
+                    snap = self._stuck_fix[i]
+                    if snap is None:
+                        continue
+                    fix_p, fix_v = snap
+                    err, verr = fix_p - pos[i], fix_v - vel[i]
+                else:
+                    err = bias[i] + self.noise[i] * w[k] + self.glitch_ned_m[i]
+                    verr = self.vel_noise[i] * wv[k]
+                    fix_p, fix_v = pos[i] + err, vel[i] + verr
+                self._queue[i].append((t_s + self.lag_s[i], t_s, fix_p, fix_v, err, verr))
                 self._next_release = min(self._next_release, t_s + self.lag_s[i])
         if t_s + 1e-9 < self._next_release:
             return

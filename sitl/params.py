@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import struct
 import zlib
+
+from pymavlink.dialects.v20 import common as mav
 
 from messages.mavlink_profile import SETPOINT_TIMEOUT_DEFAULT_S, SETPOINT_TIMEOUT_PARAM
 
@@ -82,6 +85,12 @@ PX4_NAV_PARAMS: dict[str, tuple[float, float, float]] = {
     "COM_RC_LOSS_T": (0.5, 0.0, 35.0),           # s
     "NAV_RCL_ACT": (2.0, 0.0, 6.0),              # 2: Return
 }
+# PX4's failure injection switch (docs/references.md, "Failure injection"): MAV_CMD_INJECT_FAILURE
+# is refused unless it is 1. An INT32 on PX4, sent bytewise as PX4 sends its integers.
+PX4_FAILURE_PARAMS: dict[str, tuple[float, float, float]] = {
+    "SYS_FAILURE_EN": (0.0, 0.0, 1.0),
+}
+INT32_PARAMS = frozenset({"SYS_FAILURE_EN"})
 
 
 class ParamTable:
@@ -170,6 +179,8 @@ class ParamTable:
             _, lo, hi = self._nav_spec[param_id]
             if not lo <= value <= hi:
                 return f"{param_id} = {value:g}: expected {lo:g}..{hi:g}"
+            if param_id in INT32_PARAMS and not value.is_integer():
+                return f"{param_id} = {value:g}: expected a whole number"
             self.nav[param_id] = value
             return None
         name = self._field_of[param_id]
@@ -198,4 +209,24 @@ def param_table_for(firmware: str, autopilot, setpoint_timeout_s: float | None =
         return ParamTable(autopilot, GUIDED_TIMEOUT_DEFAULT_S, default_validator,
                           GUIDED_TIMEOUT_PARAM, ARDUPLANE_NAV_PARAMS, ARDUPLANE_RENAMED_4_5)
     timeout = SETPOINT_TIMEOUT_DEFAULT_S if setpoint_timeout_s is None else setpoint_timeout_s
-    return ParamTable(autopilot, timeout, default_validator, nav=PX4_NAV_PARAMS)
+    return ParamTable(autopilot, timeout, default_validator,
+                      nav=PX4_NAV_PARAMS | PX4_FAILURE_PARAMS)
+
+
+_I32, _F32 = struct.Struct("<i"), struct.Struct("<f")
+
+
+def to_wire(param_id: str, value: float, bytewise: bool) -> tuple[float, int]:
+    """PARAM_VALUE's (param_value, param_type): REAL32, or for an INT32 parameter on a
+    bytewise firmware (PX4) the integer's four bytes read as a float."""
+    if param_id in INT32_PARAMS and bytewise:
+        return _F32.unpack(_I32.pack(int(value)))[0], mav.MAV_PARAM_TYPE_INT32
+    return value, mav.MAV_PARAM_TYPE_REAL32
+
+
+def from_wire(param_id: str, wire: float, param_type: int, bytewise: bool) -> float:
+    """A PARAM_SET's value: an INT32 sent bytewise is unpacked; anything else is taken as
+    the number it says (pymavlink and MAVProxy send REAL32)."""
+    if param_id in INT32_PARAMS and bytewise and param_type == mav.MAV_PARAM_TYPE_INT32:
+        return float(_I32.unpack(_F32.pack(wire))[0])
+    return float(wire)

@@ -31,6 +31,7 @@ def autopilot_version(autopilot: int, sysid: int):
         return mav.MAVLink_autopilot_version_message(
             caps | mav.MAV_PROTOCOL_CAPABILITY_FTP, 0x040600FF, 0, 0, 0, [0] * 8, [0] * 8,
             [0] * 8, 0, 0, 0x10000 + sysid)
+    # PX4 puts an INT32 parameter's bytes in param_value (SYS_FAILURE_EN; sitl.params).
     return mav.MAVLink_autopilot_version_message(
-        caps, 0x01000000, 0, 0, 0, list(ACCEL_SETPOINT_MARKER), [0] * 8, [0] * 8, 0, 0,
-        0x10000 + sysid)
+        caps | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, 0x01000000, 0, 0, 0,
+        list(ACCEL_SETPOINT_MARKER), [0] * 8, [0] * 8, 0, 0, 0x10000 + sysid)
