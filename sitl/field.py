@@ -136,18 +136,20 @@ class FieldParams:
     them, on both personalities: ``ids``, ``value(id)``, ``set(id, value)`` for
     sitl.params.ParamTable. SIM_GPS1_GLTCH_X/Y are latitude/longitude offsets in degrees
     and _Z an altitude offset in m, as ArduPilot's; SIM_WIND_TURB is this SITL's Dryden
-    level 0..3 (none, light, moderate, severe)."""
+    level 0..3 (none, light, moderate, severe). SIM_GPS_DISABLE is the receiver switch
+    under its name before ArduPilot's per-receiver SIM_GPS1_* groups (1: off), the
+    same switch as SIM_GPS1_ENABLE read the other way."""
 
-    ids = ["SIM_GPS1_ENABLE", "SIM_GPS1_GLTCH_X", "SIM_GPS1_GLTCH_Y", "SIM_GPS1_GLTCH_Z",
+    ids = ["SIM_GPS1_ENABLE", "SIM_GPS_DISABLE", "SIM_GPS1_GLTCH_X", "SIM_GPS1_GLTCH_Y", "SIM_GPS1_GLTCH_Z",
            "SIM_GPS1_NOISE", "SIM_GPS1_LAG_MS", "SIM_GPS1_HZ", "SIM_GPS1_NUMSATS",
            "SIM_WIND_SPD", "SIM_WIND_DIR", "SIM_WIND_TURB"]
-    _RANGES = {"SIM_GPS1_ENABLE": (0, 1), "SIM_GPS1_GLTCH_X": (-1.0, 1.0),
+    _RANGES = {"SIM_GPS1_ENABLE": (0, 1), "SIM_GPS_DISABLE": (0, 1), "SIM_GPS1_GLTCH_X": (-1.0, 1.0),
                "SIM_GPS1_GLTCH_Y": (-1.0, 1.0), "SIM_GPS1_GLTCH_Z": (-1000.0, 1000.0),
                "SIM_GPS1_NOISE": (0.0, 100.0), "SIM_GPS1_LAG_MS": (0, 1000),
                "SIM_GPS1_HZ": (1, 20), "SIM_GPS1_NUMSATS": (0, 64),
                "SIM_WIND_SPD": (0.0, MAX_WIND_MPS), "SIM_WIND_DIR": (-360.0, 360.0),
                "SIM_WIND_TURB": (0, len(TURBULENCE) - 1)}
-    _INTEGER = {"SIM_GPS1_ENABLE", "SIM_GPS1_LAG_MS", "SIM_GPS1_HZ", "SIM_GPS1_NUMSATS",
+    _INTEGER = {"SIM_GPS1_ENABLE", "SIM_GPS_DISABLE", "SIM_GPS1_LAG_MS", "SIM_GPS1_HZ", "SIM_GPS1_NUMSATS",
                 "SIM_WIND_TURB"}
 
     def __init__(self, field_: Field, index: int, origin):
@@ -160,6 +162,7 @@ class FieldParams:
         nav, i = self.field.nav, self.i
         c = nav.classes[i]
         return float({"SIM_GPS1_ENABLE": float(nav.enabled[i]),
+                      "SIM_GPS_DISABLE": float(not nav.enabled[i]),
                       "SIM_GPS1_GLTCH_X": self.glitch_deg[0], "SIM_GPS1_GLTCH_Y": self.glitch_deg[1],
                       "SIM_GPS1_GLTCH_Z": self.glitch_deg[2], "SIM_GPS1_NOISE": c.noise_h_m,
                       "SIM_GPS1_LAG_MS": round(c.lag_s * 1000), "SIM_GPS1_HZ": c.rate_hz,
@@ -176,6 +179,8 @@ class FieldParams:
         nav, i = self.field.nav, self.i
         if pid == "SIM_GPS1_ENABLE":
             nav.set_enabled(i, bool(value))
+        elif pid == "SIM_GPS_DISABLE":
+            nav.set_enabled(i, not value)
         elif pid.startswith("SIM_GPS1_GLTCH_"):
             self.glitch_deg["XYZ".index(pid[-1])] = value
             nav.set_glitch(i, self._glitch_ned())

@@ -112,7 +112,7 @@ def test_what_is_not_injected_is_unsupported(vehicles, unit, ftype, instance):  
     assert comp.wait("GPS_RAW_INT", 3.0).fix_type >= mav.GPS_FIX_TYPE_3D_FIX
 
 
-def test_ardupilot_has_no_inject_failure_but_sim_gps1_enable(vehicles):  # noqa: F811
+def test_ardupilot_has_no_inject_failure_but_its_sim_gps_switches(vehicles):  # noqa: F811
     _, comp, _ = vehicles(speedup=2.0, sysid=SYSID, firmware="ardupilot")
     assert _inject(comp, GPS, OFF) == mav.MAV_RESULT_UNSUPPORTED
     comp.send(mav.MAVLink_param_set_message(*T, b"SYS_FAILURE_EN", 1.0, mav.MAV_PARAM_TYPE_REAL32))
@@ -122,6 +122,13 @@ def test_ardupilot_has_no_inject_failure_but_sim_gps1_enable(vehicles):  # noqa:
     assert p.param_id == "SIM_GPS1_ENABLE" and p.param_value == 0.0   # and no SYS_FAILURE_EN
     assert any(m.get_type() == "STATUSTEXT" and "SYS_FAILURE_EN" in m.text for m in seen)
     comp.wait("GPS_RAW_INT", 3.0, cond=lambda m: m.fix_type == mav.GPS_FIX_TYPE_NO_GPS)
+    # the same switch under its older name, the other way round
+    comp.send(mav.MAVLink_param_set_message(*T, b"SIM_GPS_DISABLE", 0.0, mav.MAV_PARAM_TYPE_REAL32))
+    assert comp.wait("PARAM_VALUE", 3.0).param_value == 0.0
+    comp.wait("GPS_RAW_INT", 3.0, cond=lambda m: m.fix_type >= mav.GPS_FIX_TYPE_3D_FIX)
+    comp.send(mav.MAVLink_param_request_read_message(*T, b"SIM_GPS1_ENABLE", -1))
+    assert comp.wait("PARAM_VALUE", 3.0, cond=lambda m: m.param_id == "SIM_GPS1_ENABLE"
+                     ).param_value == 1.0
 
 
 def _free_udp_port() -> int:
