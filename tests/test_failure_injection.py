@@ -150,9 +150,12 @@ def test_mavsdk_failure_plugin_turns_the_gps_off_and_on():
         assert int(sdk.add_any_connection(f"udpin://127.0.0.1:{port}")) == 0
         system = sdk.first_autopilot(10.0)
         assert system is not None, "MAVSDK did not discover the vehicle"
-        param, failure = Param(system), Failure(system)
+        param = Param(system)
         param.set_param_int("SYS_FAILURE_EN", 1)          # raises unless it took
         assert param.get_param_int("SYS_FAILURE_EN") == 1
+        # The plugin reads SYS_FAILURE_EN as it starts (and hears changes later on a
+        # callback thread): made after the set, its first inject waits for that read.
+        failure = Failure(system)
         failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)    # raises unless ACCEPTED
         gcs.wait("GPS_RAW_INT", 5.0, cond=lambda m: m.fix_type == mav.GPS_FIX_TYPE_NO_GPS)
         failure.inject(FailureUnit.SENSOR_GPS, FailureType.OK, 0)
