@@ -9,6 +9,8 @@ vehicle sends. Opcode and error numbers are the MAVLink enums MAV_FTP_OPCODE_* a
 MAV_FTP_ERR_*."""
 from __future__ import annotations
 
+import queue
+import socket
 import struct
 import zlib
 
@@ -302,3 +304,51 @@ def test_any_payload_gets_a_reply_within_the_protocol_or_none(payloads):
             assert r.req_opcode == req.opcode or r.seq == (req.seq + 1) & 0xFFFF
             assert r.session == req.session and r.size == len(r.data) <= 239
             assert len(ftp.pack(r)) == 251
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.timeout(60)
+def test_mavsdk_lists_and_downloads_the_parameter_file(tmp_path):
+    """MAVSDK's own FTP client (native, ComponentType ground station) on the GCS link:
+    the listing, and param.pck downloaded with ReadFile and with burst reads, each the
+    vehicle's own table."""
+    from MAVProxy.modules.lib.param_ftp import ftp_param_decode
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.ftp import FilesystemEntry, Ftp, FtpResult
+
+    port, comp = _free_udp_port(), Client()
+    v = ThreadedVehicles(one_vehicle(SYSID, comp.port, port), 1.0, firmware="ardupilot")
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        comp.wait("HEARTBEAT", 5.0)
+        n = len(v.endpoints[0].params)
+        truth = _param_values(comp, n)
+        assert int(sdk.add_any_connection(f"udpin://127.0.0.1:{port}")) == 0
+        system = sdk.first_autopilot(10.0)
+        assert system is not None, "MAVSDK did not discover the vehicle"
+        ftp = Ftp(system)
+        [root] = ftp.list_directory("/").entries
+        assert (root.name, root.entry_type) == ("@PARAM", FilesystemEntry.EntryType.DIRECTORY)
+        [pck] = ftp.list_directory("@PARAM").entries
+        assert (pck.name, pck.entry_type, pck.size_bytes) == (
+            "param.pck", FilesystemEntry.EntryType.FILE, 12 * n)
+        for burst in (False, True):
+            into = tmp_path / ("burst" if burst else "read")
+            into.mkdir()
+            results: queue.Queue = queue.Queue()
+            ftp.download_async("@PARAM/param.pck", str(into), burst,
+                               lambda r, _data, _ud: results.put(r))
+            while (r := results.get(timeout=15.0)) == FtpResult.NEXT:
+                pass
+            assert r == FtpResult.SUCCESS
+            pdata = ftp_param_decode((into / "param.pck").read_bytes())
+            assert {name.decode(): value for name, value, _ in pdata.params} == truth
+    finally:
+        sdk.destroy()
+        v.stop()
+        comp.close()
