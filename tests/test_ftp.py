@@ -352,3 +352,29 @@ def test_mavsdk_lists_and_downloads_the_parameter_file(tmp_path):
         sdk.destroy()
         v.stop()
         comp.close()
+
+
+def test_session_slots_are_taken_over_after_3_s_quiet_and_closed_after_20_s():
+    """ArduPilot's timers, on the server itself with the clock given: five sessions
+    busy refuse a sixth; 3 s after their last reply the sixth takes the oldest slot; a
+    session quiet for 20 s is closed (its next read finds nothing open)."""
+    from sitl import ftp
+    server = ftp.Server(ftp.ParamTree(lambda: [("AB_C", 1.0, 1.0)]))
+    peer = ("gcs", 255, 190)
+
+    def req(seq, session, opcode, name=b"", size=None):
+        return ftp.Frame(seq, session, opcode, len(name) if size is None else size, 0, 0, 0,
+                         name.ljust(239, b"\0"))
+
+    for s in range(5):
+        assert server.handle(peer, req(s, s, OPEN, PARAMS), 10.0 + s * 0.1)[0].opcode == ACK
+    busy = server.handle(peer, req(10, 9, OPEN, PARAMS), 12.0)[0]
+    assert busy.data == bytes([mav.MAV_FTP_ERR_NOSESSIONSAVAILABLE])
+    # session 0 replied last at 10.0 s: free from 13.0 s on, the others not yet
+    assert server.handle(peer, req(11, 9, OPEN, PARAMS), 13.05)[0].opcode == ACK
+    assert server.handle(peer, req(12, 8, OPEN, PARAMS), 13.05)[0].data == \
+        bytes([mav.MAV_FTP_ERR_NOSESSIONSAVAILABLE])
+    # session 1 (last reply 10.1 s) read at 30.0 s: still open; at 50.2 s, 20.2 s quiet
+    assert server.handle(peer, req(20, 1, READ, size=4), 30.0)[0].opcode == ACK
+    assert server.handle(peer, req(21, 1, READ, size=4), 50.2)[0].data == \
+        bytes([mav.MAV_FTP_ERR_INVALIDSESSION])
