@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import struct
 import zlib
+
+from pymavlink.dialects.v20 import common as mav
 
 from messages.mavlink_profile import SETPOINT_TIMEOUT_DEFAULT_S, SETPOINT_TIMEOUT_PARAM
 
@@ -82,6 +85,12 @@ PX4_NAV_PARAMS: dict[str, tuple[float, float, float]] = {
     "COM_RC_LOSS_T": (0.5, 0.0, 35.0),           # s
     "NAV_RCL_ACT": (2.0, 0.0, 6.0),              # 2: Return
 }
+# PX4's failure injection switch (docs/references.md, "Failure injection"): MAV_CMD_INJECT_FAILURE
+# is refused unless it is 1. An INT32 on PX4, sent bytewise as PX4 sends its integers.
+PX4_FAILURE_PARAMS: dict[str, tuple[float, float, float]] = {
+    "SYS_FAILURE_EN": (0.0, 0.0, 1.0),
+}
+INT32_PARAMS = frozenset({"SYS_FAILURE_EN"})
 
 
 class ParamTable:
@@ -108,6 +117,7 @@ class ParamTable:
         if len(set(self.ids)) != len(self.ids):
             raise ValueError(f"param ids collide: {self.ids}")
         self._field_of = dict(zip(self.ids, self._fields))
+        self._boot: dict[str, float] | None = None   # the values before the first PARAM_SET
 
     def attach(self, extra) -> None:
         """More parameters after the autopilot's (sitl.field.FieldParams: SIM_*):
@@ -134,9 +144,20 @@ class ParamTable:
             return self.nav[param_id]
         return float(getattr(self.autopilot, self._field_of[param_id]))
 
+    def default(self, param_id: str) -> float:
+        """The value it booted with: this vehicle's default, as ArduPilot's are those
+        its defaults file set at boot (param.pck?withdefaults=1 sends them)."""
+        return self.value(param_id) if self._boot is None else self._boot[param_id]
+
+    def rows(self) -> list[tuple[str, float, float]]:
+        """(id, value, default) in param_index order."""
+        return [(p, self.value(p), self.default(p)) for p in self.ids]
+
     def set(self, param_id: str, value: float) -> str | None:
         """Apply a PARAM_SET; None if accepted, else why not (the value is unchanged).
         On success for an autopilot field, ``self.autopilot`` is the new dataclass."""
+        if self._boot is None and param_id in self.ids:
+            self._boot = {p: self.value(p) for p in self.ids}
         if param_id not in self.ids:
             if param_id in self._renamed:
                 return (f"unknown parameter {param_id!r} (renamed {self._renamed[param_id]} in "
@@ -158,6 +179,8 @@ class ParamTable:
             _, lo, hi = self._nav_spec[param_id]
             if not lo <= value <= hi:
                 return f"{param_id} = {value:g}: expected {lo:g}..{hi:g}"
+            if param_id in INT32_PARAMS and not value.is_integer():
+                return f"{param_id} = {value:g}: expected a whole number"
             self.nav[param_id] = value
             return None
         name = self._field_of[param_id]
@@ -186,4 +209,24 @@ def param_table_for(firmware: str, autopilot, setpoint_timeout_s: float | None =
         return ParamTable(autopilot, GUIDED_TIMEOUT_DEFAULT_S, default_validator,
                           GUIDED_TIMEOUT_PARAM, ARDUPLANE_NAV_PARAMS, ARDUPLANE_RENAMED_4_5)
     timeout = SETPOINT_TIMEOUT_DEFAULT_S if setpoint_timeout_s is None else setpoint_timeout_s
-    return ParamTable(autopilot, timeout, default_validator, nav=PX4_NAV_PARAMS)
+    return ParamTable(autopilot, timeout, default_validator,
+                      nav=PX4_NAV_PARAMS | PX4_FAILURE_PARAMS)
+
+
+_I32, _F32 = struct.Struct("<i"), struct.Struct("<f")
+
+
+def to_wire(param_id: str, value: float, bytewise: bool) -> tuple[float, int]:
+    """PARAM_VALUE's (param_value, param_type): REAL32, or for an INT32 parameter on a
+    bytewise firmware (PX4) the integer's four bytes read as a float."""
+    if param_id in INT32_PARAMS and bytewise:
+        return _F32.unpack(_I32.pack(int(value)))[0], mav.MAV_PARAM_TYPE_INT32
+    return value, mav.MAV_PARAM_TYPE_REAL32
+
+
+def from_wire(param_id: str, wire: float, param_type: int, bytewise: bool) -> float:
+    """A PARAM_SET's value: an INT32 sent bytewise is unpacked; anything else is taken as
+    the number it says (pymavlink and MAVProxy send REAL32)."""
+    if param_id in INT32_PARAMS and bytewise and param_type == mav.MAV_PARAM_TYPE_INT32:
+        return float(_I32.unpack(_F32.pack(wire))[0])
+    return float(wire)
