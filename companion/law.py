@@ -200,6 +200,37 @@ def dead_reckoned(time_utc_s, state_time_utc_s, pos, vel, max_age_s):
     return pos[0] + vel[0] * age, pos[1] + vel[1] * age, pos[2] + vel[2] * age
 
 
+def course_rate(vel_then, vel_now, dt_s, v_min_mps):
+    """The horizontal course's rate of change (rad/s, positive turning right: clockwise
+    seen from above, as NED's course grows) between two velocities dt_s apart; zero
+    when either is slower than v_min_mps horizontally (no course to speak of)."""
+    if dt_s <= 0.0 or hypot2(vel_then[0], vel_then[1]) < v_min_mps or \
+            hypot2(vel_now[0], vel_now[1]) < v_min_mps:
+        return 0.0
+    turn = wrap_pi(math.atan2(vel_now[1], vel_now[0]) - math.atan2(vel_then[1], vel_then[0]))
+    return turn / dt_s
+
+
+def predicted(pos, vel, turn_rate_rps, dt_s):
+    """Position and velocity dt_s later for a coordinated turn: constant speed, the
+    horizontal velocity turning at turn_rate_rps, the climb rate held. Exact for a
+    steady turn and for straight flight (turn rate 0: pos + vel dt, as dead reckoning):
+
+        v(t) = R(w t) v,   p(t) = p + [sin(w t) v + (1 - cos(w t)) J v] / w
+
+    with R the rotation of (north, east) by w t and J v = (-v_e, v_n)."""
+    vn, ve, vd = vel
+    theta = turn_rate_rps * dt_s
+    if abs(theta) < 1e-9:
+        return ((pos[0] + vn * dt_s, pos[1] + ve * dt_s, pos[2] + vd * dt_s), vel)
+    s, c = math.sin(theta), math.cos(theta)
+    half = math.sin(0.5 * theta)
+    k1 = s / turn_rate_rps
+    k2 = 2.0 * half * half / turn_rate_rps          # (1 - cos) without its cancellation
+    return ((pos[0] + vn * k1 - ve * k2, pos[1] + ve * k1 + vn * k2, pos[2] + vd * dt_s),
+            (vn * c - ve * s, vn * s + ve * c, vd))
+
+
 def near(a, b, d_n_m):
     """Closer than d_N: a neighbour of (19)."""
     return norm3(a[0] - b[0], a[1] - b[1], a[2] - b[2]) < d_n_m

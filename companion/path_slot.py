@@ -26,49 +26,78 @@ import math
 
 import numpy as np
 
+from companion import law
 from companion.guidance import Slot, slot_vector, velocity_frame_dcm
 
 ACCEL_HALF_WINDOW_S = 0.1   # central difference of velocities: noise over 0.2 s, lag none
+# The turn rate the track is predicted at past its newest sample: the course change
+# over about this long before it (a lag of half of it; a GNSS velocity's noise of
+# 0.05 m/s at 15 m/s is 0.02 rad/s of rate over 0.2 s, against 0.24 rad/s in a 20 deg
+# banked turn).
+TURN_RATE_WINDOW_S = 0.2
+MIN_SPEED_MPS = 1.0         # slower than this a course, and so a turn rate, is noise
 
 
 class Track:
     """One vehicle's recent (time, position, velocity) samples, oldest first, kept for
-    ``horizon_s``. Times are whatever clock the caller uses, increasing."""
+    ``horizon_s``. Times are whatever clock the caller uses. A sample that arrives late
+    (after a newer one) is put in its place by its own time; past the newest sample the
+    track is predicted as a coordinated turn at the rate it was turning then
+    (law.predicted), so a state 150 ms old still puts the leader where it is now, in a
+    turn too."""
 
     def __init__(self, horizon_s: float):
         self.horizon_s = float(horizon_s)
         self.t: list[float] = []
         self.pos: list[tuple[float, float, float]] = []
         self.vel: list[tuple[float, float, float]] = []
+        self.turn_rate_rps = 0.0    # the newest samples' (TURN_RATE_WINDOW_S)
 
     def __len__(self) -> int:
         return len(self.t)
 
     def add(self, t_s: float, pos_ned_m, vel_ned_mps) -> None:
-        """Append a sample; one not newer than the last is ignored (a reordered state)."""
+        """A sample in its place by time; a second one at a time already held, or one
+        older than the horizon, is ignored."""
+        t_s = float(t_s)
+        p = (float(pos_ned_m[0]), float(pos_ned_m[1]), float(pos_ned_m[2]))
+        v = (float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2]))
         if self.t and t_s <= self.t[-1]:
-            return
-        self.t.append(float(t_s))
-        self.pos.append((float(pos_ned_m[0]), float(pos_ned_m[1]), float(pos_ned_m[2])))
-        self.vel.append((float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2])))
-        # Trim in blocks, so appending stays O(1) amortised.
-        if len(self.t) > 64 and self.t[0] < t_s - 2.0 * self.horizon_s:
-            k = bisect.bisect_left(self.t, t_s - self.horizon_s)
-            del self.t[:k], self.pos[:k], self.vel[:k]
+            k = bisect.bisect_left(self.t, t_s)
+            if self.t[k] == t_s or t_s < self.t[-1] - self.horizon_s:
+                return
+            self.t.insert(k, t_s)
+            self.pos.insert(k, p)
+            self.vel.insert(k, v)
+        else:
+            self.t.append(t_s)
+            self.pos.append(p)
+            self.vel.append(v)
+            # Trim in blocks, so appending stays O(1) amortised.
+            if len(self.t) > 64 and self.t[0] < t_s - 2.0 * self.horizon_s:
+                k = bisect.bisect_left(self.t, t_s - self.horizon_s)
+                del self.t[:k], self.pos[:k], self.vel[:k]
+        k = max(bisect.bisect_right(self.t, self.t[-1] - TURN_RATE_WINDOW_S) - 1, 0)
+        self.turn_rate_rps = law.course_rate(self.vel[k], self.vel[-1], self.t[-1] - self.t[k],
+                                             MIN_SPEED_MPS)
+
+    def predicted(self, t_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """Position and velocity at t_s past the newest sample: the coordinated turn."""
+        return law.predicted(self.pos[-1], self.vel[-1], self.turn_rate_rps, t_s - self.t[-1])
 
     def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Position and velocity at t_s: cubic Hermite between samples (positions and
-        velocities both honoured), straight-line extrapolation outside them."""
+        velocities both honoured), straight-line extrapolation before the oldest and
+        the coordinated turn past the newest (``predicted``)."""
         ts = self.t
         if not ts:
             raise ValueError("empty track")
-        if t_s <= ts[0] or len(ts) == 1:
-            k = 0 if t_s <= ts[0] else len(ts) - 1
-            v = np.array(self.vel[k])
-            return np.array(self.pos[k]) + v * (t_s - ts[k]), v
         if t_s >= ts[-1]:
-            v = np.array(self.vel[-1])
-            return np.array(self.pos[-1]) + v * (t_s - ts[-1]), v
+            ahead = self.predicted(t_s)
+            return np.array(ahead[0]), np.array(ahead[1])
+        if t_s <= ts[0]:
+            v0 = np.array(self.vel[0])
+            return np.array(self.pos[0]) + v0 * (t_s - ts[0]), v0
         k = bisect.bisect_right(ts, t_s) - 1
         h = ts[k + 1] - ts[k]
         u = (t_s - ts[k]) / h
@@ -80,13 +109,14 @@ class Track:
         return pos, v0 + (v1 - v0) * u
 
     def vel_at(self, t_s: float) -> tuple[float, float, float]:
-        """Velocity at t_s, linear between samples, held outside them (plain floats: the
-        slot needs nine of these a guidance tick)."""
+        """Velocity at t_s, linear between samples, held before the oldest, turning as
+        ``predicted`` past the newest (plain floats: the slot needs nine of these a
+        guidance tick)."""
         ts = self.t
+        if t_s >= ts[-1]:
+            return self.predicted(t_s)[1]
         if t_s <= ts[0]:
             return self.vel[0]
-        if t_s >= ts[-1]:
-            return self.vel[-1]
         k = bisect.bisect_right(ts, t_s) - 1
         u = (t_s - ts[k]) / (ts[k + 1] - ts[k])
         (a0, a1, a2), (b0, b1, b2) = self.vel[k], self.vel[k + 1]
@@ -95,11 +125,13 @@ class Track:
 
 def _kinematics(track: Track, t_s: float):
     """Velocity, acceleration, turn rate w = v x a / |v|^2 and dw/dt at t_s, by central
-    differences of velocities ACCEL_HALF_WINDOW_S apart (one-sided where the window
-    passes the samples held; zero with a single sample)."""
+    differences of velocities ACCEL_HALF_WINDOW_S apart: one-sided before the oldest
+    sample; past the newest the velocities are the predicted turn's, so there the
+    acceleration is its centripetal one and dw/dt fades to zero (a late leader state
+    no longer reads as the turn stopping)."""
     h = ACCEL_HALF_WINDOW_S
-    lo, hi = track.t[0], track.t[-1]
-    ts = [min(max(t_s + k * h, lo), hi) for k in (-2, -1, 0, 1, 2)]
+    lo = track.t[0]
+    ts = [max(t_s + k * h, lo) for k in (-2, -1, 0, 1, 2)]
     vs = [track.vel_at(t) for t in ts]
 
     def rate(i: int, j: int, f) -> tuple[float, float, float]:
@@ -132,7 +164,7 @@ def slot_on_track(track: Track, t_s: float, slot: Slot, v_min_mps: float = 1.0,
     frame_then = velocity_frame_dcm(np.array(v))
     r = frame_then.T @ np.array([0.0, -y, -z])   # follower's offset, NED
     pos, vel = p + r, np.array(v) + _cross(w, r)
-    v, a, w, w_dot = _kinematics(track, min(t_then + preview_s, track.t[-1]))
+    v, a, w, w_dot = _kinematics(track, t_then + preview_s)
     frame_ahead = velocity_frame_dcm(np.array(v))
     r = frame_ahead.T @ np.array([0.0, -y, -z])
     acc_ahead = np.array(a) + _cross(w_dot, r) + _cross(w, _cross(w, r))

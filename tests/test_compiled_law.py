@@ -138,3 +138,38 @@ def test_wrap_pi_is_half_open_at_minus_pi():
     assert plain.wrap_pi(-math.pi) == math.pi
     assert plain.wrap_pi(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
     assert plain.wrap_pi(0.25) == 0.25                 # unchanged where no wrap is needed
+
+
+def test_a_quarter_of_a_coordinated_turn_ends_on_its_circle():
+    # 15 m/s north, turning right at 0.24 rad/s: radius R = 15 / 0.24 = 62.5 m about
+    # (0, R). A quarter turn later (pi / 2 / 0.24 s) the aircraft is at (R, R) flying
+    # east, having climbed at its 1 m/s all the while; a quarter turn earlier it was at
+    # (-R, R), flying west.
+    w, quarter = 0.24, math.pi / 2 / 0.24
+    R = 15.0 / w
+    p, v = plain.predicted((0.0, 0.0, -100.0), (15.0, 0.0, -1.0), w, quarter)
+    assert p == pytest.approx((R, R, -100.0 - quarter), abs=1e-9)
+    assert v == pytest.approx((0.0, 15.0, -1.0), abs=1e-12)
+    p, v = plain.predicted((0.0, 0.0, -100.0), (15.0, 0.0, 0.0), w, -quarter)
+    assert p == pytest.approx((-R, R, -100.0), abs=1e-9)
+    assert v == pytest.approx((0.0, -15.0, 0.0), abs=1e-12)
+    # No turn: dead reckoning, bit for bit.
+    assert plain.predicted((1.0, 2.0, 3.0), (15.0, 1.0, 0.5), 0.0, 0.2) == \
+        ((1.0 + 15.0 * 0.2, 2.0 + 1.0 * 0.2, 3.0 + 0.5 * 0.2), (15.0, 1.0, 0.5))
+
+
+def test_the_course_rate_of_two_velocities_and_its_compiled_twin():
+    # North, then 0.2 s later 2.7 deg to the right: 0.0471 rad / 0.2 s = 0.2356 rad/s;
+    # across the +-180 deg cut the short way; none below the speed floor.
+    v0, v1 = (15.0, 0.0, 0.0), (15.0 * math.cos(0.0471), 15.0 * math.sin(0.0471), 0.0)
+    assert plain.course_rate(v0, v1, 0.2, 1.0) == pytest.approx(0.0471 / 0.2)
+    south_w, south_e = (-15.0, -0.1, 0.0), (-15.0, 0.1, 0.0)
+    assert plain.course_rate(south_w, south_e, 0.2, 1.0) == pytest.approx(
+        -2 * math.atan2(0.1, 15.0) / 0.2)
+    assert plain.course_rate((0.5, 0.0, 0.0), v1, 0.2, 1.0) == 0.0
+    rng = np.random.default_rng(9)
+    for _ in range(300):
+        a, b = tuple(rng.normal(0, 15, 3)), tuple(rng.normal(0, 15, 3))
+        w, dt = rng.normal(0, 0.3), rng.uniform(-1, 1)
+        assert bits(plain.course_rate(a, b, abs(dt), 1.0)) == bits(compiled.course_rate(a, b, abs(dt), 1.0))
+        assert bits(plain.predicted(a, b, w, dt)) == bits(compiled.predicted(a, b, w, dt))

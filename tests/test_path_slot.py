@@ -69,25 +69,47 @@ def test_straight_flight_gives_the_papers_slot():
     assert_allclose(a, np.zeros(3), atol=1e-9)
 
 
-def test_a_slot_ahead_of_the_track_extrapolates_straight_from_the_newest_sample():
+def test_past_the_newest_sample_the_track_turns_on_as_the_leader_turned():
+    # The circle is a coordinated turn (R, W constant): a second past the newest
+    # sample the track is where the circle is, R sin(W t), R (1 - cos W t), and moving
+    # along it, not dead-reckoned straight off it (which would be ~ V W / 2 = 1.8 m out).
     tr = filled(circle, t_end=2.0)
-    # Asked at t = 3 s, a second past the newest sample: dead-reckoned from it.
+    assert tr.turn_rate_rps == pytest.approx(W, rel=1e-9)
     p, v = tr.at(3.0)
-    p2, v2 = circle(2.0)
-    assert_allclose(p, p2 + v2 * 1.0)
-    assert_allclose(v, v2)
+    p3, v3 = circle(3.0)
+    assert_allclose(p, p3, atol=1e-9)
+    assert_allclose(v, v3, atol=1e-9)
+    # A straight track is dead-reckoned: the coordinated turn at rate 0.
+    line = filled(lambda t: (np.array([V * t, 0.0, -100.0]), np.array([V, 0.0, 0.0])), t_end=2.0)
+    assert line.turn_rate_rps == 0.0
+    assert_allclose(line.at(2.5)[0], [V * 2.5, 0.0, -100.0], atol=1e-12)
 
 
-def test_track_interpolation_is_exact_for_a_cubic_and_refuses_old_samples():
+def test_a_slot_in_a_turn_holds_when_the_newest_leader_state_is_late():
+    # The follower abeam (x = 0: its slot is "now" on the leader's track) with the
+    # newest sample 0.15 s old, as over a radio: the slot is the one an instant bus
+    # gives, on the circle, its acceleration the steady turn's centripetal V W.
+    slot = Slot(6.0, math.radians(90.0), 0.0)        # 6 m to the leader's left, abeam
+    fresh, late = filled(circle, t_end=10.0), filled(circle, t_end=9.85)
+    for got, want in zip(slot_on_track(late, 10.0, slot), slot_on_track(fresh, 10.0, slot)):
+        assert_allclose(got, want, atol=1e-6)
+    a = slot_on_track(late, 10.0, slot)[2]
+    # The slot 6 m outside a right turn of radius R: radius R + 6, rate W.
+    assert np.linalg.norm(a[:2]) == pytest.approx((R + 6.0) * W * W, rel=1e-3)
+
+
+def test_track_interpolation_is_exact_for_a_cubic_and_takes_late_samples_in_order():
     # Cubic Hermite through position and velocity reproduces any cubic exactly.
     def cubic(t):
         return (np.array([t ** 3, 2 * t ** 2, -t]), np.array([3 * t ** 2, 4 * t, -1.0]))
     tr = Track(horizon_s=10.0)
-    for t in (0.0, 0.5, 1.0, 1.5):
+    for t in (0.0, 0.5, 1.5):
         tr.add(t, *cubic(t))
-    tr.add(1.2, *cubic(0.0))                      # older than the newest: ignored
-    assert len(tr) == 4
+    tr.add(1.0, *cubic(1.0))                      # late: put in its place by its time
+    tr.add(1.0, *cubic(0.0))                      # a second one at 1.0 s: ignored
+    assert tr.t == [0.0, 0.5, 1.0, 1.5]
     assert_allclose(tr.at(0.8)[0], cubic(0.8)[0], atol=1e-12)
+    assert_allclose(tr.at(1.2)[0], cubic(1.2)[0], atol=1e-12)
     with pytest.raises(ValueError):
         Track(1.0).at(0.0)
 
