@@ -84,7 +84,7 @@ SLOT_FRAMES = ("leader_velocity", "leader_path")
 
 
 # leader_weight's default with slot_frame = "leader_path" (GuidanceParams.from_section).
-LEADER_WEIGHT_ON_PATH = 0.3
+LEADER_WEIGHT_ON_PATH = 0.0
 
 
 @dataclass(frozen=True)
@@ -142,9 +142,8 @@ class GuidanceParams:
                 raise ConfigError(f"{sec.where}.a{i + 1}_min_mps2 = {a_min[i]!r}: expected a number "
                                   f"< a{i + 1}_max_mps2 = {a_max[i]!r}")
         slot_frame = sec.string("slot_frame", d.slot_frame, choices=SLOT_FRAMES)
-        # On the leader's path a third of the main leader's reference: errors add up down
-        # a chain of late states (v9_turn at 150 ms: 2.35 m slot error with it, 4.4 m
-        # without), and at 0.5 the blend costs a turning V its distance (docs/scenarios.md).
+        # On the leader's path the blend costs a turning V: v9_turn's innermost follower
+        # 1.98 m off its distance with it, 1.48 m without (docs/scenarios.md).
         weight = LEADER_WEIGHT_ON_PATH if slot_frame == "leader_path" else d.leader_weight
         p = cls(
             f1_per_s2=sec.number("f1_per_s2", d.f1_per_s2, lo=0.0),

@@ -328,12 +328,12 @@ def test_default_gains_give_a_well_damped_los_response():
 def test_params_from_config_defaults_overrides_and_refusals():
     assert GuidanceParams.from_section(Section({}, "guidance")) == GuidanceParams()
     # Not the paper's: f3, f4 scaled at 10 m and half of B1's reference in front mode;
-    # on the leader's path a third of it.
+    # on the leader's path no blend unless asked.
     assert (GuidanceParams().structure_ref_m, GuidanceParams().leader_weight) == (10.0, 0.5)
     on_path = GuidanceParams.from_section(Section({"slot_frame": "leader_path"}, "guidance"))
-    assert on_path.leader_weight == 0.3
-    asked = {"slot_frame": "leader_path", "leader_weight": 0.0}
-    assert GuidanceParams.from_section(Section(asked, "guidance")).leader_weight == 0.0
+    assert on_path.leader_weight == 0.0
+    asked = {"slot_frame": "leader_path", "leader_weight": 0.3}
+    assert GuidanceParams.from_section(Section(asked, "guidance")).leader_weight == 0.3
     p = GuidanceParams.from_section(Section({"f1_per_s2": 0.25, "a3_max_mps2": 4}, "guidance"))
     assert p.f1_per_s2 == 0.25 and p.a_max_mps2 == (4.0, 3.0, 4.0, 5.0)
     with pytest.raises(ConfigError, match="guidance: unknown key.*f1"):
