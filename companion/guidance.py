@@ -142,8 +142,9 @@ class GuidanceParams:
                 raise ConfigError(f"{sec.where}.a{i + 1}_min_mps2 = {a_min[i]!r}: expected a number "
                                   f"< a{i + 1}_max_mps2 = {a_max[i]!r}")
         slot_frame = sec.string("slot_frame", d.slot_frame, choices=SLOT_FRAMES)
-        # On the leader's path the blend costs a turning V: v9_turn's innermost follower
-        # 1.98 m off its distance with it, 1.48 m without (docs/scenarios.md).
+        # On the leader's path the blend costs a turning V its distance, and a third of it
+        # brought a follower rejoining after a 3 s link cut 0.22 m from a neighbour in
+        # v9_turn's turn (3.33 m without): docs/scenarios.md.
         weight = LEADER_WEIGHT_ON_PATH if slot_frame == "leader_path" else d.leader_weight
         p = cls(
             f1_per_s2=sec.number("f1_per_s2", d.f1_per_s2, lo=0.0),
