@@ -30,7 +30,8 @@ marks = [("start", 0.0, time.process_time())]
 def mark(name):
     marks.append((name, time.perf_counter() - T0, time.process_time()))
 if __name__ == "__main__":
-    import swarm.cli as cli, swarm.figures as figures, swarm.lockstep as lockstep, swarm.report
+    import swarm.cli as cli, swarm.report.figures as figures, swarm.run.lockstep as lockstep
+    import swarm.report.run_report
     mark("imports")
     run, draw = lockstep.run_lockstep, figures.Painter.draw
     def marked_run(*a, **k):

@@ -120,9 +120,9 @@ def command_figures(config: Path, rounds: int, baseline: Path | None, baseline_r
 def lockstep_figures() -> dict[str, float]:
     """Lockstep paper_v5: the run and the run with its report in this process (median of
     3, after a warm-up), and the whole command; printed, and returned in seconds."""
-    from swarm import scenario as scenario_mod
-    from swarm.lockstep import run_lockstep
-    from swarm.report import SCENARIO_COPY, report
+    from swarm.report.run_report import SCENARIO_COPY, report
+    from swarm.run.lockstep import run_lockstep
+    from swarm.scenario import file as scenario_mod
 
     sc = scenario_mod.load(PAPER)
     with tempfile.TemporaryDirectory() as d:
@@ -159,9 +159,9 @@ def _sitl_summary(log: Path) -> tuple[float, float, str]:
 
 
 def distributed(config: Path, speedup: float, duration_s: float) -> dict:
-    from swarm import distributed as dist
-    from swarm import scenario as scenario_mod
-    from swarm.report import SCENARIO_COPY, report
+    from swarm.report.run_report import SCENARIO_COPY, report
+    from swarm.run import distributed as dist
+    from swarm.scenario import file as scenario_mod
 
     sc = scenario_mod.load(config)
     arrivals: list[tuple[float, float]] = []   # (wall receive time, state time_utc_s)

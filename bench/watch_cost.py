@@ -77,9 +77,9 @@ class Viewer:
 
 def fly(config: Path, duration: float, speedup: float, watch: bool,
         baseline: Path | None = None) -> dict:
-    from swarm import scenario as scenario_mod
-    from swarm.distributed import Ports, run_distributed
-    from swarm.security import run_keys
+    from swarm.run.distributed import Ports, run_distributed
+    from swarm.run.security import run_keys
+    from swarm.scenario import file as scenario_mod
     sc = scenario_mod.load(config)
     with tempfile.TemporaryDirectory() as d:
         out = Path(d)
@@ -138,7 +138,7 @@ class SwarmOnTheBus:
 
         from companion.bus_node import ZenohOptions, zenoh_config
         from messages.signing import BusSigner
-        from swarm.router import Router
+        from swarm.run.router import Router
         self.sc, self.signer = sc, BusSigner(key)
         with socket.socket() as s:           # a free loopback port for the router
             s.bind(("127.0.0.1", 0))
@@ -166,7 +166,7 @@ class SwarmOnTheBus:
             status_key,
             summary_key,
         )
-        from swarm.metrics import formation_segments
+        from swarm.report.metrics import formation_segments
         sc, swarm = self.sc, self.sc.companion.swarm_id
         vs = sc.sitl.vehicles
         n = len(vs)
@@ -222,7 +222,7 @@ class SwarmOnTheBus:
 def bus_only(config: Path, duration: float, baseline: Path | None, settle_s: float = 3.0) -> dict:
     """The watcher(s) on SwarmOnTheBus for ``duration`` s of wall, after ``settle_s``."""
     from messages.signing import write_new_key_file
-    from swarm import scenario as scenario_mod
+    from swarm.scenario import file as scenario_mod
     sc = scenario_mod.load(config)
     with tempfile.TemporaryDirectory() as d:
         key_file = Path(d) / "bus.key"
@@ -288,7 +288,7 @@ def main() -> int:
     ap.add_argument("--bus-only", action="store_true",
                     help="no run: the scenario's swarm put on the bus at x1 (SwarmOnTheBus)")
     args = ap.parse_args()
-    if args.baseline is not None and not (args.baseline / "swarm" / "watch.py").is_file():
+    if args.baseline is not None and not (args.baseline / "swarm" / "cli.py").is_file():
         ap.error(f"--baseline {args.baseline}: not a checkout of this repository")
     if args.repeat < 1:
         ap.error(f"--repeat {args.repeat}: expected at least 1")

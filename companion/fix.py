@@ -1,5 +1,5 @@
 """Own fix supervision: the vehicle placed in the swarm's frame, on the swarm's clock, or not
-at all. Pure and socket-free (companion.link feeds it decoded messages; swarm.lockstep
+at all. Pure and socket-free (companion.link feeds it decoded messages; swarm.run.lockstep
 feeds it the same messages built by the SITL's builders), so tests hit it with
 hand-made numbers.
 
@@ -183,7 +183,7 @@ class FixSupervisor:
                            wall_s: float, placed=None) -> PlacedFix | None:
         """The fix placed and timed, or None (and ``state`` says why). ``placed``: what
         place_global_position gives for these fields, if the caller has it already
-        (a row of a whole fleet's, placed at once: sitl.fix_kernels, swarm.lockstep)."""
+        (a row of a whole fleet's, placed at once: sitl.fix_kernels, swarm.run.lockstep)."""
         if not (-900_000_000 <= lat_e7 <= 900_000_000 and -1_800_000_000 <= lon_e7 <= 1_800_000_000):
             self.counters["fix_invalid"] += 1
             return None

@@ -178,7 +178,7 @@ PAPER = GuidanceParams(structure_ref_m=0.0, leader_weight=0.0)
 # 3-vectors, and numpy's per-call overhead, paid on a cache that went cold while the
 # loop slept, was most of the companion's CPU (docs/references.md, "Costs measured": the
 # same maths on floats cost a fifth, hot or cold). Why law: the lockstep runner
-# compiles the same functions (swarm.compiled_law).
+# compiles the same functions (swarm.kernels.compiled_law).
 
 Vec = tuple[float, float, float]
 Vector = np.ndarray | Vec          # what the public functions take

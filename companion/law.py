@@ -2,7 +2,7 @@
 
 Plain Python on floats and 3-tuples of floats: the companion process runs these
 functions as they are (companion.guidance, companion.controller), and the lockstep
-runner compiles the very same functions with numba (swarm.compiled_law rebinds this
+runner compiles the very same functions with numba (swarm.kernels.compiled_law rebinds this
 module's globals to their compiled twins; messages.frames.wrap_pi, the one angle wrap,
 is compiled as it is), so there is no second copy of the law to keep in step. That
 fixes what may appear here: float arithmetic, ``%``, ``min``, ``max``, ``abs``,

@@ -33,7 +33,7 @@ Three kinds (TOML [trajectory], every key optional):
     start_ned_m = [0, 100, -100]  # straight / turn; default: the main leader's pos_ned_m
     kind = "autopilot"         # no virtual leader: the main leader's own autopilot flies it
     mission_file = "missions/survey.plan"  # optional: uploaded to it and flown in AUTO
-                               #   from t = 0 (swarm.mission_file; relative to the scenario).
+                               #   from t = 0 (swarm.scenario.mission_file; relative to the scenario).
                                #   Its companion publishes state and status and sends no
                                #   setpoint and no mode change (companion.node
                                #   AutopilotLeaderNode); no other key goes with this kind

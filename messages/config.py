@@ -24,7 +24,7 @@ _OVERLAYS: dict[Path, dict[str, Any]] = {}
 @contextmanager
 def overlaid(path: str | Path, doc: dict[str, Any]) -> Iterator[None]:
     """While the block runs, ``load_toml(path)`` returns a copy of ``doc`` instead of the
-    file's text: a scenario with keys set on the command line (swarm.overrides) is read
+    file's text: a scenario with keys set on the command line (swarm.scenario.overrides) is read
     by every reader of the file, each checking its own keys, and its relative names
     (airframe, key_file, mission_file) still resolve beside the file."""
     key = Path(path).resolve()

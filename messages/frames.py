@@ -70,7 +70,7 @@ def course_and_flight_path(vel_ned_mps) -> tuple[float, float]:
 def wrap_pi(angle_rad):
     """The angle in (-pi, pi]; unchanged where no wrap is needed. The one angle wrap of
     the product: plain float arithmetic, so companion.law's compiled twin
-    (swarm.compiled_law) compiles it too."""
+    (swarm.kernels.compiled_law) compiles it too."""
     if -math.pi < angle_rad <= math.pi:
         return angle_rad
     r = (angle_rad + math.pi) % (2.0 * math.pi) - math.pi

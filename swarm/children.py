@@ -11,13 +11,13 @@ at the top of a command (``start``), before any thread of ours, and imports what
 children run (``PRELOAD``) while the launcher imports its own: a child cannot start
 before that import ends, so the lockstep log writer's modules are preloaded and
 matplotlib is not (its import would hold the log writer back by half a second); the
-figure painter (swarm.figures) imports matplotlib itself, started early enough that
+figure painter (swarm.report.figures) imports matplotlib itself, started early enough that
 the import overlaps the run. The launcher never imports matplotlib at all.
 
 Where the platform has no fork server (Windows), ``context`` is None and callers do the
 work in their own process. As under multiprocessing's spawn method, each child imports
 the main module again (as ``__mp_main__``): a script of a user's that calls
-swarm.lockstep.run_lockstep or swarm.report.report keeps its work under
+swarm.run.lockstep.run_lockstep or swarm.report.run_report.report keeps its work under
 ``if __name__ == "__main__":``.
 """
 from __future__ import annotations
@@ -29,8 +29,8 @@ from typing import Any
 # What the children run, imported once in the fork server rather than in each child:
 # the lockstep log writer and the log reader, and the writer's compiled kernels loaded
 # (swarm.warm_children: two thirds of a writer's CPU were numba's start in it). A
-# command that draws at once, such as `report`, adds swarm.plots.
-PRELOAD = ("swarm.lockstep", "swarm.logs", "swarm.warm_children")
+# command that draws at once, such as `report`, adds swarm.report.plots.
+PRELOAD = ("swarm.run.lockstep", "swarm.report.logs", "swarm.warm_children")
 
 # multiprocessing's ForkServerContext, which exists only where the platform has one.
 _context: Any = None
@@ -54,7 +54,7 @@ def context(preload: tuple[str, ...] = PRELOAD) -> Any:
 
 def in_process() -> None:
     """This process makes no children: callers do the work in it, as where there is no
-    fork server (a campaign's worker, swarm.campaign: one a core already)."""
+    fork server (a campaign's worker, swarm.campaign.rows: one a core already)."""
     global _context, _tried
     _tried, _context = True, None
 

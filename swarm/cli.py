@@ -228,8 +228,9 @@ def _campaign_parser(sub) -> None:
 
 
 def _override_options(p: argparse.ArgumentParser) -> None:
-    """--set, --seed, --scatter-m (swarm.overrides), on run and campaign alike."""
-    g = p.add_argument_group("the scenario changed for this run (swarm.overrides, docs/campaigns.md)")
+    """--set, --seed, --scatter-m (swarm.scenario.overrides), on run and campaign alike."""
+    g = p.add_argument_group("the scenario changed for this run "
+                             "(swarm.scenario.overrides, docs/campaigns.md)")
     g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="set a scenario key, e.g. guidance.d_n_m=4 or vehicles.0.gps=rtk "
                         "(repeatable; checked as the file's keys are)")
@@ -264,11 +265,11 @@ def _progress(quiet: bool):
 def cmd_run(args) -> int:
     from swarm import children
     children.start()     # before any thread of ours; it imports the log writer's modules
-    from swarm import scenario as scenario_mod
-    from swarm.figures import Painter
-    from swarm.overrides import Overrides
-    from swarm.progress import Progress
-    from swarm.report import SCENARIO_COPY, report, summary
+    from swarm.report.figures import Painter
+    from swarm.report.run_report import SCENARIO_COPY, report, summary
+    from swarm.run.progress import Progress
+    from swarm.scenario import file as scenario_mod
+    from swarm.scenario.overrides import Overrides
     overrides = Overrides.of(args.set, args.seed, args.scatter_m)
     if overrides and not args.lockstep:
         raise ConfigError("--set, --seed, --scatter-m: expected --lockstep (a distributed "
@@ -296,11 +297,11 @@ def cmd_run(args) -> int:
     painter = Painter()        # started while the run flies: matplotlib's import off its path
     try:
         if args.lockstep:
-            from swarm.lockstep import run_lockstep
+            from swarm.run.lockstep import run_lockstep
             mode = "lockstep"
             observe = None
             if args.watch:
-                from swarm.watch import LockstepWatch
+                from swarm.watch.feeds import LockstepWatch
                 page = LockstepWatch(sc, args.watch_listen, args.watch_port, args.speedup)
                 observe = page.observe
                 print(f"watch: {page.server.url}", flush=True)
@@ -308,12 +309,12 @@ def cmd_run(args) -> int:
                          observe=observe,
                          started=lambda: _frozen(painter.start, args.own_process))
         else:
-            from swarm.distributed import run_distributed
+            from swarm.run.distributed import run_distributed
             mode = "distributed"
             keys = _run_keys(sc, out, args.insecure, show, args.bus_key, hosting is not None)
             on_bus = None
             if args.watch:
-                from swarm.watch import LiveWatch
+                from swarm.watch.feeds import LiveWatch
                 page = LiveWatch(sc, sc.companion.swarm_id, keys.bus_key, args.watch_listen,
                                  args.watch_port, sc.companion.settings.liveliness_lease_s)
                 zcfg = hosting.zenoh_config if hosting is not None else None
@@ -326,7 +327,7 @@ def cmd_run(args) -> int:
                    extra_failure=None if args.lockstep else pace.failure(),
                    vehicles=hosting.sysids if hosting is not None else sc.sysids, painter=painter)
         if page is not None:
-            from swarm.watch import final_of
+            from swarm.watch.feeds import final_of
             page.server.finish(final_of(m))
     finally:
         painter.close()
@@ -346,7 +347,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_campaign(args) -> int:
-    from swarm.campaign_command import campaign
+    from swarm.campaign.command import campaign
     return campaign(args)
 
 
@@ -399,7 +400,7 @@ def _copy_mission(sc, out: Path) -> None:
 def _hosting(args, sc):
     """This host's share of a swarm over several hosts, or None (all vehicles here, on
     a bus of their own). Every flag it needs is checked before anything starts."""
-    from swarm.distributed import Hosting
+    from swarm.run.distributed import Hosting
     given = [f for f, v in (("--only", args.only), ("--zenoh-connect", args.zenoh_connect),
                             ("--start-utc", args.start_utc),
                             ("--zenoh-config", args.zenoh_config)) if v is not None]
@@ -465,7 +466,7 @@ def _run_keys(sc, out: Path, insecure: bool, show, bus_key: str | None = None,
               several_hosts: bool = False):
     """The run's keys. An unsigned bus, or an --insecure that was overruled, is said on
     stderr, which --quiet never hides; the signed default is a progress line."""
-    from swarm.security import run_keys
+    from swarm.run.security import run_keys
     if insecure and bus_key is not None:
         raise ConfigError("--insecure and --bus-key: expected one of them")
     keys = run_keys(sc.companion.key_file, sc.companion.key_where, out, insecure,
@@ -502,8 +503,8 @@ def _serve_until_stopped(what, url: str) -> int:
 
 def cmd_watch(args) -> int:
     from messages.bus import check_swarm_id
-    from swarm import scenario as scenario_mod
-    from swarm.watch import LiveWatch
+    from swarm.scenario import file as scenario_mod
+    from swarm.watch.feeds import LiveWatch
     _check_port(args.port, "--port")
     sc = scenario_mod.load(resolve_scenario(args.config)) if args.config else None
     swarm = args.swarm or (sc.companion.swarm_id if sc is not None else None)
@@ -538,7 +539,7 @@ def cmd_watch(args) -> int:
 
 
 def cmd_view(args) -> int:
-    from swarm.watch import Replay
+    from swarm.watch.feeds import Replay
     _check_port(args.port, "--port")
     d = Path(args.dir)
     if not d.is_dir():
@@ -553,7 +554,7 @@ def cmd_view(args) -> int:
 
 def cmd_router(args) -> int:
     from messages.lifecycle import stop_on_signals
-    from swarm.router import DEFAULT_LEASE_S, DEFAULT_RX_WORKERS, serve
+    from swarm.run.router import DEFAULT_LEASE_S, DEFAULT_RX_WORKERS, serve
     stop = stop_on_signals()
     serve(args.listen, DEFAULT_LEASE_S if args.lease is None else args.lease, stop,
           lambda line: print(f"formation-swarm router: {line}", flush=True),
@@ -564,9 +565,9 @@ def cmd_router(args) -> int:
 
 def cmd_report(args) -> int:
     from swarm import children
-    children.start(children.PRELOAD + ("swarm.plots",))   # the figures are drawn at once
-    from swarm.figures import Painter
-    from swarm.report import merge, report, summary
+    children.start(children.PRELOAD + ("swarm.report.plots",))   # the figures are drawn at once
+    from swarm.report.figures import Painter
+    from swarm.report.run_report import merge, report, summary
     dirs = [Path(d) for d in args.dir]
     for d in dirs:
         if not d.is_dir():
@@ -582,7 +583,7 @@ def cmd_report(args) -> int:
         painter.close()
     print(summary(m))
     if args.mcap:
-        from swarm.mcap_export import write_mcap
+        from swarm.report.mcap_export import write_mcap
         path = write_mcap(d)
         print(f"Foxglove: {path}")
     print(f"figures and metrics.json rewritten in {d}/; acceptance: "
@@ -612,8 +613,8 @@ def cmd_init(args) -> int:
 
 
 def cmd_new(args) -> int:
-    from swarm import scenario as scenario_mod
-    from swarm.new_scenario import scenario_text
+    from swarm.scenario import file as scenario_mod
+    from swarm.scenario.new import scenario_text
     text = scenario_text(args.name, args.shape, args.vehicles, args.spacing, mode=args.mode,
                          az_deg=args.az_deg, side=args.side, firmware=args.firmware,
                          speed_mps=args.speed, alt_m=args.alt, start_back_m=args.start_back,

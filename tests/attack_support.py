@@ -15,7 +15,7 @@ run): the test's own check only, never used to sign. Its own puts never come bac
 it (remote origin only), so on an unsigned bus it never answers its own forgeries.
 
 ``fly_under_attack`` runs a flight function in a thread while the attacker polls the
-bus, with a deadline; the verdict is then the tlogs' (swarm.report).
+bus, with a deadline; the verdict is then the tlogs' (swarm.report.run_report).
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Formation errors worked out from the tlogs' tracks alone, independent of swarm.metrics:
+"""Formation errors worked out from the tlogs' tracks alone, independent of swarm.report.metrics:
 distances between logged positions, each follower against its leader in the graph, and
 the closest pair of any two vehicles; and a distributed run's verdict without its pace."""
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""formation-swarm run --set/--seed and formation-swarm campaign (swarm.overrides,
-swarm.campaign, swarm.campaign_report).
+"""formation-swarm run --set/--seed and formation-swarm campaign (swarm.scenario.overrides,
+swarm.campaign.rows, swarm.campaign.summary).
 
 Every run here is paper_v5_field cut to SHORT_S simulated seconds, judged from 10 s, a
 second or so of lockstep each. What is asserted: a bad --set is one line and exit 2;
@@ -26,10 +26,10 @@ import pytest
 
 from messages.config import ConfigError
 from messages.distribution import resolve_scenario
-from swarm import scenario as scenario_mod
-from swarm.campaign import CSV_FILE, Plan, figures_of, fly_scenario, read_rows
-from swarm.campaign_report import summarize
-from swarm.overrides import NAVIGATION, Overrides, derived_seed
+from swarm.campaign.rows import CSV_FILE, Plan, figures_of, fly_scenario, read_rows
+from swarm.campaign.summary import summarize
+from swarm.scenario import file as scenario_mod
+from swarm.scenario.overrides import NAVIGATION, Overrides, derived_seed
 
 SHORT_S = 15.0
 SHORT = ["--duration", str(SHORT_S), "--set", "acceptance.from_s=10"]

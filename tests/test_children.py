@@ -54,8 +54,8 @@ def test_a_log_writer_that_cannot_start_fails_the_run_with_a_reason(tmp_path, mo
     import pytest
     from repo_support import REPO
 
-    from swarm import scenario as scenario_mod
-    from swarm.lockstep import run_lockstep
+    from swarm.run.lockstep import run_lockstep
+    from swarm.scenario import file as scenario_mod
 
     ctx = children.context()
 
@@ -75,8 +75,8 @@ def test_the_log_writer_child_writes_the_bytes_the_run_would_write_itself(tmp_pa
     every tick itself. Both must be the same tlogs, byte for byte."""
     from repo_support import REPO
 
-    from swarm import scenario as scenario_mod
-    from swarm.lockstep import run_lockstep
+    from swarm.run.lockstep import run_lockstep
+    from swarm.scenario import file as scenario_mod
 
     sc = scenario_mod.load(REPO / "configs" / "paper_v5.toml")
     run_lockstep(sc, tmp_path / "child", duration_s=8.0)

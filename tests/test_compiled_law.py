@@ -1,4 +1,4 @@
-"""swarm.compiled_law: companion.law compiled by numba returns the plain functions'
+"""swarm.kernels.compiled_law: companion.law compiled by numba returns the plain functions'
 floats bit for bit, on hand-made, degenerate and random geometry; and the law's
 functions give the paper's numbers worked out by hand.
 
@@ -13,7 +13,7 @@ import pytest
 
 from companion import law as plain
 from companion.guidance import PAPER, GuidanceParams, gains_of
-from swarm.compiled_law import law as compiled
+from swarm.kernels.compiled_law import law as compiled
 
 DEG = math.pi / 180
 NORTH_15 = (15.0, 0.0, 0.0)

@@ -1,4 +1,4 @@
-"""swarm.decide_rows: every controller decided at once, compiled, equals each
+"""swarm.kernels.compiled_controllers: every controller decided at once, compiled, equals each
 FormationController, bit for bit.
 
 The per-vehicle objects are the reference (tests/test_controller.py and
@@ -21,7 +21,7 @@ from repo_support import REPO
 
 from companion.guidance import PAPER, GuidanceParams
 from messages.bus import VehicleState
-from swarm.decide_rows import HANDLED, REFUSED, CompiledBatch, unsupported
+from swarm.kernels.compiled_controllers import HANDLED, REFUSED, CompiledBatch, unsupported
 
 CASES = [(replace(PAPER, structure_ref_m=10.0), DOC), (PAPER, DOC), (GuidanceParams(), DOC),
          (GuidanceParams(), LEADER_DOC),
@@ -95,8 +95,8 @@ def test_every_guidance_parameter_is_handled_or_refused_with_a_reason():
 def test_lockstep_paths_log_the_same_bytes(tmp_path, config):
     """A straight V batched and one by one: the same tlogs, byte for byte (the field run
     too: its navigation errors and gusts are the same seeded draws on both paths)."""
-    from swarm import scenario as scenario_mod
-    from swarm.lockstep import _Lockstep, run_lockstep
+    from swarm.run.lockstep import _Lockstep, run_lockstep
+    from swarm.scenario import file as scenario_mod
 
     sc = scenario_mod.load(REPO / "configs" / config)
     for batched in (None, False):

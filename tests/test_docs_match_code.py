@@ -1,7 +1,7 @@
 """The reference pages hold what the code accepts and writes, and nothing else.
 
 Each set on the code's side is read from the code (the parsers as the commands build
-them, the keys the scenario readers read, swarm.faults.KINDS, messages.run_folder, the
+them, the keys the scenario readers read, swarm.scenario.faults.KINDS, messages.run_folder, the
 SITL's PARAM tables), never typed out here, so a flag, key, fault kind, file or PARAM
 added without its line in the docs fails one of these tests, and so does a doc line
 naming something the code does not have.
@@ -116,7 +116,7 @@ def _keys_read(paths: list[Path], monkeypatch) -> tuple[dict, dict]:
     Section's getters and its ``key in table`` tests, recorded by table name; and the
     [[faults]] keys by fault kind."""
     from messages.config import Section
-    from swarm import scenario as scenario_mod
+    from swarm.scenario import file as scenario_mod
 
     read: dict[str, set[str]] = defaultdict(set)
     where_of: dict[int, str] = {}
@@ -197,7 +197,7 @@ def _example(tmp_path: Path) -> Path:
 
 def test_every_scenario_key_the_reader_takes_is_in_scenarios_md_and_no_other(
         monkeypatch, tmp_path):
-    from swarm.scenario import _TOP_LEVEL, _VEHICLE_KEYS, Acceptance
+    from swarm.scenario.file import _TOP_LEVEL, _VEHICLE_KEYS, Acceptance
     text = (DOCS / "scenarios.md").read_text()
     documented = _documented_keys(text)
     read, _ = _keys_read(_bundled_scenarios() + [_example(tmp_path)], monkeypatch)
@@ -217,7 +217,7 @@ def test_every_scenario_key_the_reader_takes_is_in_scenarios_md_and_no_other(
 
 def test_the_documented_every_key_example_loads(tmp_path):
     """The "every table" example, its commented keys left commented, is a scenario."""
-    from swarm import scenario as scenario_mod
+    from swarm.scenario import file as scenario_mod
     sc = scenario_mod.load(_example(tmp_path))
     assert sc.sysids == [1, 2]
 
@@ -231,7 +231,7 @@ def _fault_rows() -> dict[str, str]:
 
 
 def test_every_fault_kind_is_in_the_fault_table_and_no_other():
-    from swarm.faults import KINDS
+    from swarm.scenario.faults import KINDS
     assert set(_fault_rows()) == set(KINDS)
 
 
@@ -248,7 +248,7 @@ def test_every_fault_key_the_bundled_faults_use_is_in_its_kinds_row(monkeypatch)
 
 def test_every_file_a_run_writes_is_in_cli_md_s_run_folder_list_and_no_other():
     from messages.run_folder import FILES
-    from swarm.figures import FIGURES
+    from swarm.report.figures import FIGURES
     section = _section((DOCS / "cli.md").read_text(), "### What a run folder holds")
     named = {n for row in _table_rows(section) for n in re.findall(r"`([^`]+)`", row[0])}
     named = {n.replace("<sysid>", "{sysid}") for n in named}

@@ -1,4 +1,4 @@
-"""swarm.faults and swarm.fault_model: the [[faults]] format, refusals that name key, value
+"""swarm.scenario.faults and swarm.run.lockstep_models: the [[faults]] format, refusals that name key, value
 and expectation, and the bus / companion models checked against hand-worked numbers."""
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from repo_support import REPO
 
 from messages.bus import VehicleState
 from messages.config import ConfigError
-from swarm.fault_model import BusModel, CompanionModel
-from swarm.faults import (
+from swarm.run.lockstep_models import BusModel, CompanionModel
+from swarm.scenario.faults import (
     BusDrop,
     BusLatency,
     KillCompanion,

@@ -51,8 +51,8 @@ def test_cli_refuses_a_bad_wind_in_one_line():
 
 
 def test_two_lockstep_runs_with_one_seed_are_byte_identical(tmp_path):
-    from swarm import scenario as scenario_mod
-    from swarm.lockstep import run_lockstep
+    from swarm.run.lockstep import run_lockstep
+    from swarm.scenario import file as scenario_mod
     sc = scenario_mod.load(REPO / "configs" / "paper_v5_field.toml")
     for name in ("a", "b"):
         run_lockstep(sc, tmp_path / name, 4.0)

@@ -1,5 +1,5 @@
 """An independent reading of a standard-GNSS lockstep run's tlogs (pymavlink's own
-reader, none of swarm.logs): each vehicle's GLOBAL_POSITION_INT minus its SIM_STATE has
+reader, none of swarm.report.logs): each vehicle's GLOBAL_POSITION_INT minus its SIM_STATE has
 the documented sigma and correlation time, the pairwise error the documented common
 fraction, and GPS_RAW_INT's h_acc matches the raw fixes' error (docs/sitl.md,
 "Navigation errors"). 600 s of the paper's V in lockstep: marked slow."""
@@ -45,8 +45,8 @@ def _ned(rows):
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    from swarm import scenario as scenario_mod
-    from swarm.lockstep import run_lockstep
+    from swarm.run.lockstep import run_lockstep
+    from swarm.scenario import file as scenario_mod
     text = (REPO / "configs" / "paper_v5.toml").read_text().replace('gps = "ideal"', 'gps = "standard"')
     path = tmp_path_factory.mktemp("std") / "v5_standard.toml"
     path.write_text(text)

@@ -1,4 +1,4 @@
-"""swarm.figures: the painter started before the series exist draws every figure, and a
+"""swarm.report.figures: the painter started before the series exist draws every figure, and a
 painter that dies or is never used loses no figure and leaves no process behind."""
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import pytest
 from repo_support import REPO
 
 from swarm import children
-from swarm import scenario as scenario_mod
-from swarm.figures import FIGURES, Painter
-from swarm.lockstep import run_lockstep
-from swarm.logs import read_run
-from swarm.metrics import series
+from swarm.report.figures import FIGURES, Painter
+from swarm.report.logs import read_run
+from swarm.report.metrics import series
+from swarm.run.lockstep import run_lockstep
+from swarm.scenario import file as scenario_mod
 
 # xdist: the module-scoped run is made once, on one worker
 pytestmark = pytest.mark.xdist_group("figures")

@@ -10,7 +10,7 @@ contract. Pure: no sockets.
 - setpoints (messages.mavlink_profile.validate_setpoint): every field arbitrary, through
   the wire (pack, parse) and raw: accepted exactly when mask 0x0C3F, frame LOCAL_NED and
   a finite acceleration of at most 100 m/s^2.
-- scenario files (swarm.scenario.load, and the readers it calls): TOML-ish text,
+- scenario files (swarm.scenario.file.load, and the readers it calls): TOML-ish text,
   mutations of a valid file, and a valid file with one value anywhere replaced by an
   arbitrary TOML value: only ConfigError, whose message names the key.
 """
@@ -443,7 +443,7 @@ def _toml_doc(doc: dict) -> str:
 
 
 def _load_text(text: str):
-    from swarm.scenario import load
+    from swarm.scenario.file import load
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "fuzz.toml"
         path.write_text(text, encoding="utf-8", errors="surrogatepass")
@@ -452,7 +452,7 @@ def _load_text(text: str):
         except ConfigError as e:
             return None, e
         except Exception as e:  # noqa: BLE001 - the property under test
-            pytest.fail(f"swarm.scenario.load raised {type(e).__name__}: {e}\n--- file:\n{text}")
+            pytest.fail(f"swarm.scenario.file.load raised {type(e).__name__}: {e}\n--- file:\n{text}")
 
 
 def test_toml_writer_round_trips_the_base():

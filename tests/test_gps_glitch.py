@@ -13,7 +13,7 @@ import sys
 import pytest
 from pymavlink import mavutil
 
-from swarm.faults import JOURNAL
+from swarm.scenario.faults import JOURNAL
 from tests.repo_support import REPO
 
 SCENARIO = REPO / "configs" / "faults" / "paper_v5_gps_glitch.toml"

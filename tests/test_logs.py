@@ -1,4 +1,4 @@
-"""swarm.logs.read_track on hand-made tlogs: every kind of frame a log can hold (unsigned
+"""swarm.report.logs.read_track on hand-made tlogs: every kind of frame a log can hold (unsigned
 MAVLink 2 with zero-truncated payloads, MAVLink 1, signed, a bad CRC, another vehicle's,
 a repeat from the second link, a torn last record), checked against numbers worked out
 here: positions from pymap3d (not messages.frames), stamps from the records."""
@@ -13,7 +13,7 @@ from pymavlink.dialects.v10 import common as mav1
 from pymavlink.dialects.v20 import common as mav
 
 from companion.fix import Origin
-from swarm.logs import read_track
+from swarm.report.logs import read_track
 
 ORIGIN = Origin(47.397742, 8.545594, 0.0)
 EPOCH_US = 1_767_225_600_000_000

@@ -1,4 +1,4 @@
-"""swarm.metrics on hand-built series: settling time, each criterion, and their edges.
+"""swarm.report.metrics on hand-built series: settling time, each criterion, and their edges.
 
 Every expected number is worked out here from the series the test builds, not read from
 a run: the functions under test decide every run's exit code."""
@@ -12,9 +12,9 @@ import pytest
 from numpy.testing import assert_allclose
 from repo_support import REPO
 
-from swarm import scenario as scenario_mod
-from swarm.metrics import FollowerSeries, RunSeries, check, metrics, settling_time
-from swarm.scenario import Acceptance
+from swarm.report.metrics import FollowerSeries, RunSeries, check, metrics, settling_time
+from swarm.scenario import file as scenario_mod
+from swarm.scenario.file import Acceptance
 
 T = np.arange(0.0, 10.5, 1.0)          # 0, 1, ..., 10 s
 
@@ -208,8 +208,8 @@ def test_series_slot_error_from_hand_built_tracks(paper, frame):
     # Every vehicle flies north at 15 m/s in its paper slot, except B2, 1 m east of
     # its slot: its slot error is 1 m in either slot frame (straight flight), the
     # others' 0, and B4 (behind B2) is judged against B2 where B2 really is.
-    from swarm.logs import Track
-    from swarm.metrics import series
+    from swarm.report.logs import Track
+    from swarm.report.metrics import series
     sc = dataclasses.replace(paper, companion=dataclasses.replace(
         paper.companion, params=dataclasses.replace(paper.companion.params, slot_frame=frame)))
     t = np.arange(0.0, 20.0, 0.04)
@@ -231,7 +231,7 @@ def test_series_slot_error_from_hand_built_tracks(paper, frame):
 
 def _paper_tracks(sysids):
     """The paper's V flown exactly (north at 15 m/s, every follower in its slot)."""
-    from swarm.logs import Track
+    from swarm.report.logs import Track
     t = np.arange(0.0, 60.0, 0.1)
     x, y = 10 * math.cos(math.radians(20)), 10 * math.sin(math.radians(20))
     offsets = {1: (0, 0), 2: (-x, -y), 3: (-x, y), 4: (-2 * x, -2 * y), 5: (-2 * x, 2 * y)}
@@ -249,7 +249,7 @@ def test_one_hosts_share_judges_the_followers_whose_leaders_it_flew(paper):
     # B2 and B5 not here at all (B5's leader B3 is): nothing to judge but B3-B4's
     # separation. B3 is one step right, B4 two steps left: 3 x 10 sin 20 = 10.26 m
     # across, 10 cos 20 = 9.40 m along, 13.92 m apart.
-    from swarm.metrics import series
+    from swarm.report.metrics import series
     rs = series(paper, _paper_tracks([3, 4]))
     m = metrics(paper, rs)
     assert m["followers"] == {} and m["vehicles"] == [3, 4]

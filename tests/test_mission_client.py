@@ -1,4 +1,4 @@
-"""The ground-station side of the mission protocol (swarm.mission_client): hand-made
+"""The ground-station side of the mission protocol (swarm.run.mission_client): hand-made
 message sequences as the MAVLink mission microservice spells them, timeouts by the
 spec's defaults (1.5 s, 5 retries), and the same machine over a real UDP socket."""
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from messages import mission as mm
 from messages.mission import MissionItem
-from swarm.mission_client import (
+from swarm.run.mission_client import (
     GCS_COMPID,
     GCS_SYSID,
     MissionDownload,

@@ -1,4 +1,4 @@
-"""Mission files (swarm.mission_file): QGC .plan and QGC WPL 110, hand-written, and every
+"""Mission files (swarm.scenario.mission_file): QGC .plan and QGC WPL 110, hand-written, and every
 refusal named by file, item and what was wrong."""
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from messages.config import ConfigError
-from swarm.mission_file import load_mission
+from swarm.scenario.mission_file import load_mission
 
 HOME = [47.397742, 8.545594, 0.0]
 

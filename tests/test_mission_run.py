@@ -1,7 +1,7 @@
 """A mission-led formation's start, both ways a run starts it: [[vehicles]] params set
 before anything flies (lockstep in process, formation-sitl before it streams), and the
 leader's mission uploaded through the vehicle's own mission protocol, read back equal,
-and flown in AUTO / Mission from t = 0 (swarm.mission_client against sitl.mission_protocol)."""
+and flown in AUTO / Mission from t = 0 (swarm.run.mission_client against sitl.mission_protocol)."""
 from __future__ import annotations
 
 import socket
@@ -16,16 +16,16 @@ from pymavlink.dialects.v20 import common as mav
 from messages.config import ConfigError
 from messages.mavlink_profile import ARDUPLANE_MODE_AUTO, MISSION_MODE, encode_px4_custom_mode
 from sitl.mission_protocol import MissionProtocol
-from swarm import scenario as scenario_mod
-from swarm.lockstep import _Lockstep
-from swarm.mission_client import (
+from swarm.run.lockstep import _Lockstep
+from swarm.run.mission_client import (
     MissionDownload,
     MissionLink,
     MissionUpload,
     run_in_process,
     same_mission,
 )
-from swarm.mission_file import load_mission
+from swarm.scenario import file as scenario_mod
+from swarm.scenario.mission_file import load_mission
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "configs"

@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from messages.config import ConfigError
-from swarm import scenario as scenario_mod
 from swarm.cli import main
-from swarm.lockstep import run_lockstep
-from swarm.logs import read_run
-from swarm.new_scenario import closest_slots_m, scenario_text, slots
+from swarm.report.logs import read_run
+from swarm.run.lockstep import run_lockstep
+from swarm.scenario import file as scenario_mod
+from swarm.scenario.new import closest_slots_m, scenario_text, slots
 
 C20, S20 = math.cos(math.radians(20.0)), math.sin(math.radians(20.0))
 

@@ -99,7 +99,7 @@ def test_wheel_and_sdist_carry_every_config_and_no_tests(dist):
         shipped = {n.removeprefix("formation_configs/"): whl.read(n) for n in names
                    if n.startswith("formation_configs/") and not n.endswith(".py")}
     assert shipped == configs
-    assert "swarm/watch_page/index.html" in names          # the watch page (package data)
+    assert "swarm/watch/page/index.html" in names          # the watch page (package data)
     assert not [n for n in names if n.split("/")[0] in ("tests", "bench", "examples", "configs")]
     with tarfile.open(dist["sdist"]) as sdist:
         members = [m.split("/", 1)[1] for m in sdist.getnames() if "/" in m]
@@ -118,11 +118,11 @@ def test_the_checkout_is_out_of_reach_of_the_fresh_venv(fresh):
 
 
 def test_installed_watch_page_is_the_checkouts(fresh):
-    r = subprocess.run([str(fresh["py"]), "-c", "import sys; from swarm.watch import page_bytes\n"
+    r = subprocess.run([str(fresh["py"]), "-c", "import sys; from swarm.watch.feeds import page_bytes\n"
                         "sys.stdout.buffer.write(page_bytes())"],
                        cwd=fresh["cwd"], env=fresh["env"], capture_output=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert r.stdout == (REPO / "swarm" / "watch_page" / "index.html").read_bytes()
+    assert r.stdout == (REPO / "swarm" / "watch" / "page" / "index.html").read_bytes()
 
 
 @pytest.mark.timeout(300)      # the first user of the session's build and venv

@@ -22,11 +22,11 @@ from pymavlink.dialects.v20 import common as mav
 from repo_support import REPO
 
 from messages.mavlink_profile import ARDUPLANE_MODE_FBWA
-from swarm import scenario as scenario_mod
-from swarm.distributed import Ports, run_distributed
-from swarm.logs import read_run
-from swarm.mission_client import companion_commands_in_tlog
-from swarm.report import SCENARIO_COPY, report
+from swarm.report.logs import read_run
+from swarm.report.run_report import SCENARIO_COPY, report
+from swarm.run.distributed import Ports, run_distributed
+from swarm.run.mission_client import companion_commands_in_tlog
+from swarm.scenario import file as scenario_mod
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 # x1: in full suites on four workers the machine kept x1.83 of x3 and x1.84 of x2, and

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from repo_support import REPO
 
-from swarm import scenario as scenario_mod
-from swarm.distributed import PACE_MAX_LAG_S, PACE_MIN_FRACTION, Pace
-from swarm.progress import progress_line
+from swarm.run.distributed import PACE_MAX_LAG_S, PACE_MIN_FRACTION, Pace
+from swarm.run.progress import progress_line
+from swarm.scenario import file as scenario_mod
 
 
 def test_a_big_swarms_progress_line_fits_120_columns_and_names_the_worst():

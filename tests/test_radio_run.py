@@ -10,7 +10,7 @@ from judge_support import criteria_failures
 from repo_support import REPO, our_processes
 
 from swarm.cli import main
-from swarm.report import radio_line
+from swarm.report.run_report import radio_line
 
 CONFIG = REPO / "configs" / "faults" / "paper_v5_field_radio.toml"
 

@@ -32,11 +32,21 @@ def test_every_path_in_the_table_exists_and_every_folder_is_in_it():
     assert folders <= set(rows), f"folders missing from the README layout: {folders - set(rows)}"
 
 
+def _packages():
+    """Every package folder and sub-package folder (one with an __init__.py), as a row's path."""
+    for pkg in PACKAGES:
+        yield pkg + "/"
+        for init in sorted((REPO / pkg).rglob("__init__.py")):
+            sub = init.parent.relative_to(REPO).as_posix() + "/"
+            if sub != pkg + "/":
+                yield sub
+
+
 def test_every_module_is_named_in_its_folders_row():
     rows = layout_rows()
-    for pkg in PACKAGES:
-        row = rows[pkg + "/"]
-        named = set(re.findall(r"`([\w.]+\.py)`", row))
-        modules = {p.name for p in (REPO / pkg).glob("*.py") if p.name != "__init__.py"}
-        assert modules - named == set(), f"{pkg}/: modules missing from the README layout"
-        assert named - modules == set(), f"{pkg}/: the README layout names modules that are gone"
+    for folder in _packages():
+        assert folder in rows, f"{folder}: a package missing from the README layout"
+        named = set(re.findall(r"`([\w.]+\.py)`", rows[folder]))
+        modules = {p.name for p in (REPO / folder).glob("*.py") if p.name != "__init__.py"}
+        assert modules - named == set(), f"{folder}: modules missing from the README layout"
+        assert named - modules == set(), f"{folder}: the README layout names modules that are gone"

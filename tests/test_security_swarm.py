@@ -21,11 +21,11 @@ from judge_support import criteria_failures
 
 from companion.cli import UNSIGNED_WARNING
 from messages.config import ConfigError
-from swarm import scenario as scenario_mod
 from swarm.cli import main as swarm_main
-from swarm.distributed import Ports, run_distributed
-from swarm.report import SCENARIO_COPY, report
-from swarm.security import RUN_KEY, run_keys
+from swarm.report.run_report import SCENARIO_COPY, report
+from swarm.run.distributed import Ports, run_distributed
+from swarm.run.security import RUN_KEY, run_keys
+from swarm.scenario import file as scenario_mod
 
 # Loose enough for a loaded 2-core machine (the distributed loop has real latency), tight
 # enough to catch one accepted forgery: it puts B1 30 m to the side with a seq 500 ahead,

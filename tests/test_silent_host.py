@@ -7,7 +7,7 @@ is back: one blocked worker per silent session. With Zenoh's default of two rx w
 host of three sessions cut off stops every other host's traffic through the same process
 from its lease's end until its link is back (measured before the fix, a router: 2.1-2.3 s of a 3 s cut, 8.3 s
 of a 9 s one; these tests with the old runtimes: 3.1 s through the router and 3.3 s
-through the peer, of their 4 s cut). The router (swarm.router) and a peer-mode
+through the peer, of their 4 s cut). The router (swarm.run.router) and a peer-mode
 companion (companion.bus_node) run more rx workers than the sessions that can go silent
 at once; these tests cut host 2's link for CUT_S and judge the traffic of hosts 1 and 3.
 
@@ -27,7 +27,7 @@ from companion_support import wait_for
 from netns_support import read_liveliness
 from repo_support import REPO
 
-from swarm.router import DEFAULT_RX_WORKERS
+from swarm.run.router import DEFAULT_RX_WORKERS
 
 # xdist: one worker: one set of namespaces at a time, their swarms not sharing the cores
 pytestmark = [pytest.mark.multihost, pytest.mark.timeout(120), pytest.mark.xdist_group("netns")]

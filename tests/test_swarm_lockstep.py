@@ -21,7 +21,7 @@ CONFIGS = REPO / "configs"
 
 def _last_positions(run_dir, sysids):
     """Each vehicle's last GLOBAL_POSITION_INT placed in the scenario's NED frame
-    (tlog_support: mavutil and pymap3d, neither swarm.logs nor messages.frames), timed in
+    (tlog_support: mavutil and pymap3d, neither swarm.report.logs nor messages.frames), timed in
     UTC by its SYSTEM_TIME: (utc_s, boot_ms, pos_ned_m, vel_ned_mps)."""
     out = {}
     for s in sysids:
@@ -95,7 +95,7 @@ def test_report_redraws_from_the_logs(tmp_path):
 
 
 def test_mavutil_reads_every_lockstep_record(tmp_path):
-    from swarm.logs import frames
+    from swarm.report.logs import frames
     out = tmp_path / "run"
     main(["run", str(CONFIGS / "paper_v5.toml"), "--lockstep", "--duration", "4", "--out",
           str(out), "--quiet"])

@@ -1,7 +1,7 @@
 """No orphans, no lost data: formation-swarm (distributed) SIGKILLed mid-run leaves no
 child behind (each exits within 5 s, found in /proc by the scenario path in its command
 line) and every vehicle_K.tlog written so far reads to its last complete message, with
-pymavlink's mavutil and with swarm.logs.frames (the last record may be torn, no more)."""
+pymavlink's mavutil and with swarm.report.logs.frames (the last record may be torn, no more)."""
 from __future__ import annotations
 
 import os
@@ -17,7 +17,7 @@ from companion_support import REPO, swarm_id, write_scenario
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mav
 
-from swarm.logs import frames
+from swarm.report.logs import frames
 
 KILL_AFTER_BYTES = 30_000       # each tlog this big: the SITL has flown a while
 

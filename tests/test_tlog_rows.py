@@ -1,4 +1,4 @@
-"""swarm.tlog_rows: the lockstep tlogs' records are the SITL's own frames of the same
+"""swarm.kernels.tlog_records: the lockstep tlogs' records are the SITL's own frames of the same
 state (sitl.telemetry's rows, packed by pymavlink for a log: seq 0, unsigned), in
 every mode, mission and RTL (NAV) included, for values the telemetry cleans or clamps;
 POSITION_TARGET_LOCAL_NED carries the setpoint in force, worked out by hand; and one
@@ -26,9 +26,10 @@ from sitl.scenario_file import DEFAULT_ORIGIN, ScenarioSpec, VehicleSpec
 from sitl.streams import Geo
 from sitl.telemetry_rows import FIELDS, HOLD_TARGET_MASK
 from sitl.tlog import TlogWriter
-from swarm import lockstep, tlog_rows
-from swarm.mission_client import RTL, set_mode_in_process, start_mission_in_process
-from swarm.mission_file import load_mission
+from swarm.kernels import tlog_records
+from swarm.run import lockstep
+from swarm.run.mission_client import RTL, set_mode_in_process, start_mission_in_process
+from swarm.scenario.mission_file import load_mission
 
 EPOCH_US = 1_767_225_600_000_000
 ORIGIN = Geo(47.397742, 8.545594, 488.0)
@@ -81,11 +82,11 @@ def test_lockstep_records_are_the_sitl_frames_in_every_mode(truth):
     homes, local = rng.uniform(-50, 50, (n, 3)), rng.uniform(-50, 50, (n, 3))
     boots = rng.integers(0, 10**8, n).tolist()
     ticks = [(t, *_tick(rng, n, t, truth)) for t in (0.0, 0.02, 1.0, 12.345678, 4.5e6)]
-    rows = tlog_rows.rows_of(ticks, EPOCH_US, sysids, homes, local, boots)
+    rows = tlog_records.rows_of(ticks, EPOCH_US, sysids, homes, local, boots)
     streams = lockstep.LOG_STREAMS + (lockstep.FIELD_LOG_STREAMS if truth else ())
     due = [(msgid, list(range(len(ticks)))) for msgid, _ in streams]
     stamps = [EPOCH_US + int(t * 1e6) for t, *_ in ticks]
-    got = tlog_rows.records(due, rows, n, stamps, ORIGIN)
+    got = tlog_records.records(due, rows, n, stamps, ORIGIN)
     writer = TlogWriter("/dev/null", EPOCH_US)
     for i, s in enumerate(sysids):
         want = []
@@ -121,7 +122,7 @@ def test_position_target_is_the_setpoint_in_force_in_every_mode():
                accel_ned_mps2=np.tile([1.5, -2.0, 0.25], (n, 1)), hold_alt_m=np.full(n, 600.0),
                hold_speed_mps=np.full(n, 16.0))
     local = np.tile([0.0, 0.0, -12.0], (n, 1))
-    rows = tlog_rows.rows_of([(3.0, fleet, cmd, [(AUTOPILOT_PX4, 0)] * n)], EPOCH_US,
+    rows = tlog_records.rows_of([(3.0, fleet, cmd, [(AUTOPILOT_PX4, 0)] * n)], EPOCH_US,
                              list(range(1, n + 1)), np.zeros((n, 3)), local, [0] * n)
     sitl = telemetry.FleetRows(SimpleNamespace(**fleet), SimpleNamespace(**cmd), EPOCH_US,
                                np.zeros((n, 3)), local, [0] * n, list(range(1, n + 1)),

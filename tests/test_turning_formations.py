@@ -1,6 +1,6 @@
 """Formations that turn, and big formations, flown in lockstep and judged from the tlogs.
 
-The judging here is independent of swarm.metrics: distances between logged positions,
+The judging here is independent of swarm.report.metrics: distances between logged positions,
 each follower against the vehicle ahead of it in its arm (its leader in the graph), and
 the closest pair, computed from the tracks read back from the .tlog files."""
 from __future__ import annotations
@@ -12,9 +12,9 @@ import pytest
 from judge_support import judged
 from repo_support import REPO
 
-from swarm import scenario as scenario_mod
-from swarm.lockstep import run_lockstep
-from swarm.logs import read_run
+from swarm.report.logs import read_run
+from swarm.run.lockstep import run_lockstep
+from swarm.scenario import file as scenario_mod
 
 CONFIGS = REPO / "configs"
 

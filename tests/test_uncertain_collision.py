@@ -14,7 +14,7 @@ from companion.controller import FormationController
 from companion.graph import load_graph
 from companion.guidance import GuidanceParams, Slot, collision_avoidance, guidance_command
 from messages.bus import INVALID, VehicleState, check_state, decode_state, encode_state
-from swarm.decide_rows import unsupported
+from swarm.kernels.compiled_controllers import unsupported
 
 SWARM = "uncertain"
 NORTH = np.array([15.0, 0.0, 0.0])

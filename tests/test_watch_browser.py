@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from browser_support import browser, stop, wait_js  # noqa: F401 - browser is a fixture
 
-from swarm.watch_model import to_views, view_frame
+from swarm.watch.model import to_views, view_frame
 
-# The page's colours (swarm/watch_page/index.html): aircraft in formation, slots.
+# The page's colours (swarm/watch/page/index.html): aircraft in formation, slots.
 FORMATION_RGB = (0x1A, 0x98, 0x50)
 SLOT_RGB = (0xC5, 0x1B, 0x7D)
 SPEEDUP = 4.0

@@ -1,4 +1,4 @@
-"""run --lockstep --watch's feed (swarm.watch.LockstepWatch) on a real lockstep run:
+"""run --lockstep --watch's feed (swarm.watch.feeds.LockstepWatch) on a real lockstep run:
 a frame every 1/FRAME_HZ simulated second, the vehicles where the fleet has them,
 paced to the wall clock only when a speedup is asked."""
 from __future__ import annotations
@@ -8,9 +8,9 @@ import time
 import pytest
 
 from messages.distribution import resolve_scenario
-from swarm import scenario as scenario_mod
-from swarm.lockstep import run_lockstep
-from swarm.watch import FRAME_HZ, LockstepWatch
+from swarm.run.lockstep import run_lockstep
+from swarm.scenario import file as scenario_mod
+from swarm.watch.feeds import FRAME_HZ, LockstepWatch
 
 DURATION_S = 3.0
 

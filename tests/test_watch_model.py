@@ -1,4 +1,4 @@
-"""The watch page's maths (swarm.watch_model) and replay clock on hand-made numbers.
+"""The watch page's maths (swarm.watch.model) and replay clock on hand-made numbers.
 
 Hand numbers: a slot d_e = 10 m, Az_c = 20 deg, El_c = 0 puts the follower 10 cos 20 =
 9.3969 m behind its leader and 10 sin 20 = 3.4202 m to its left (companion.graph: Az_c
@@ -14,8 +14,8 @@ import pytest
 from companion.graph import FormationGraph, VehicleNode
 from companion.guidance import Slot
 from messages.bus import VehicleState, VehicleStatus
-from swarm.watch import ReplayClock
-from swarm.watch_model import (
+from swarm.watch.feeds import ReplayClock
+from swarm.watch.model import (
     BAD_FIX,
     FORMATION,
     HOLD,

@@ -1,4 +1,4 @@
-"""Which Zenoh runtimes a process asks for (companion.bus_node, swarm.router): one rx
+"""Which Zenoh runtimes a process asks for (companion.bus_node, swarm.run.router): one rx
 worker more than the links that can go silent at once (tests/test_silent_host.py flies
 the reason)."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Reading a run's tlogs independently of swarm.logs and messages.frames: pymavlink's
+"""Reading a run's tlogs independently of swarm.report.logs and messages.frames: pymavlink's
 mavutil for the records, pymap3d for the geodesy, as a third party would."""
 from __future__ import annotations
 

@@ -1,0 +1,1 @@
+"""Campaigns: one scenario flown over many seeds and conditions."""

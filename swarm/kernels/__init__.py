@@ -1,0 +1,1 @@
+"""The lockstep runner's compiled paths (numba)."""

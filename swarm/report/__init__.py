@@ -1,0 +1,1 @@
+"""What a run leaves: its logs read back, metrics, figures, exports."""

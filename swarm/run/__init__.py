@@ -1,0 +1,1 @@
+"""Flying a scenario: the lockstep and distributed runners and what they drive."""

@@ -1,0 +1,720 @@
+"""Lockstep: a whole scenario in one process, no network, deterministic.
+
+The same objects as a distributed run: the SITL's Fleet (plant + BTT autopilot) and one
+FormationController per vehicle. Each guidance tick (rate_hz, 50 by default) every
+vehicle "publishes" its state at the state rate, and the bus model hands it at once to
+the others whose interest it matches, unless a fault drops or delays it
+(swarm.run.lockstep_models), every controller decides, its setpoint goes
+to the vehicle's own mode logic (sitl.vehicle_logic, as in the SITL: OFFBOARD falls
+back to HOLD when setpoints stop), and the fleet steps one tick. The vehicles fly
+their companion mode from t = 0: OFFBOARD on a px4 vehicle, GUIDED on an ardupilot one
+(``firmware`` per vehicle). Each vehicle gets its output kind (companion.attitude:
+``output``, ``auto`` resolved as the companion resolves it against our SITL, whose px4
+personality advertises acceleration setpoints): an acceleration through
+``VehicleControl.take_accel`` or an attitude, by the companion's own attitude law,
+through ``VehicleControl.take_attitude``, the entry points the endpoint uses.
+Telemetry goes to one .tlog per vehicle, built by the SITL's own message builders, so
+the report reads both modes' logs the same way.
+
+Frames and clocks, as in a distributed run: each vehicle has the SITL's own origin and
+boot clock (sitl.scenario_file), and what a controller sees of its own vehicle, and
+what it publishes, is that vehicle's GLOBAL_POSITION_INT and SYSTEM_TIME (the SITL's
+builders) through companion.fix, the companion's own path: WGS-84 to the scenario frame,
+1e-7 deg and cm/s quantisation, UTC from SYSTEM_TIME. Simulated UTC is LOCKSTEP_EPOCH_US
+plus simulated time; the main leader's virtual leader starts at that epoch.
+
+Field conditions (sitl.field, docs/sitl.md), the SITL's own objects: each tick the
+navigation errors are stepped from the plant before the fixes are built, so every
+GLOBAL_POSITION_INT (the fix path above, and the tlogs) is the EKF's estimate, and the
+scenario's wind is set in the plant before each step; where they are modelled the tlogs
+also carry the truth (SIM_STATE) and the receiver's fixes (GPS_RAW_INT). An ``ideal``
+scenario in still air logs exactly what it did before the model existed.
+
+At scale (docs/design.md, "Lockstep at scale"): with no faults and no bus model every
+controller holds the same states (each vehicle's latest at the state rate; the interest
+filter drops only peers too far to change a command), so swarm.kernels.compiled_controllers decides them
+all together, compiled from the controller's own law (``batch_refusal`` says when it
+cannot); the
+GLOBAL_POSITION_INT fields every fix is placed from are computed for all vehicles at
+once, bit for bit the builder's; and a child (swarm.children) builds and writes the
+tlogs.
+
+Over 500 lines: its split, the log writer (_Logs, _TlogBatch) from the tick loop, waits
+for the package layout of issue 30 (part 4), so that code moves once."""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mav
+
+from companion.attitude import ATTITUDE, resolve_output
+from companion.fix import FixSupervisor
+from messages import run_folder
+from messages.bus import VehicleState
+from messages.config import ConfigError
+from messages.distribution import DEFAULT_AIRFRAME, DEFAULT_AUTOPILOT
+from sitl import fix_kernels
+from sitl.airframe import load_airframe
+from sitl.autopilot import load_autopilot
+from sitl.field import Field, FieldParams
+from sitl.fleet import Commands, Fleet, InitialCondition
+from sitl.modes import Mode
+from sitl.params import param_table_for
+from sitl.scenario_file import apply_params
+from sitl.telemetry import FleetRows
+from sitl.tlog import TlogWriter
+from sitl.vehicle_logic import PX4, VehicleControl
+from swarm import children
+from swarm.kernels import tlog_records
+from swarm.kernels.compiled_controllers import CompiledBatch, unsupported
+from swarm.run.lockstep_models import BusModel, CompanionModel, InterestModel, WindModel
+from swarm.run.mission_client import RTL, set_mode_in_process, start_mission_in_process
+from swarm.scenario.faults import JOURNAL, BusDrop, BusLatency, GpsGlitch, LeaderRtl
+from swarm.scenario.file import Scenario
+
+# What the lockstep tlogs hold, as (message id, Hz), in the order a tick's records are
+# written: enough for the figures and metrics and for a person opening the log in a
+# ground station.
+LOG_STREAMS = ((mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 25.0),
+               (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 5.0), (mav.MAVLINK_MSG_ID_ATTITUDE, 10.0),
+               (mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 10.0),
+               (mav.MAVLINK_MSG_ID_ATTITUDE_TARGET, 10.0), (mav.MAVLINK_MSG_ID_VFR_HUD, 5.0),
+               (mav.MAVLINK_MSG_ID_HEARTBEAT, 1.0), (mav.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0))
+SYSTEM_TIME_EVERY_S = 1.0     # what the companion asks of its autopilot (companion.link)
+
+
+# Lockstep logs are stamped from a fixed date, not the wall clock, so that two runs of a
+# scenario write byte-identical files (2026-01-01T00:00:00Z + simulated time).
+LOCKSTEP_EPOCH_US = 1_767_225_600_000_000
+
+
+@dataclass
+class LockstepResult:
+    out_dir: Path | None
+    sim_s: float
+    wall_s: float
+    ticks: int
+    # With out_dir None: each vehicle's log in memory (METRIC_STREAMS only), sysid -> bytes.
+    logs: dict[int, bytes] | None = None
+
+
+# What a run held in memory logs (a campaign's, swarm.campaign.rows): what the metrics read
+# (swarm.report.logs: GLOBAL_POSITION_INT and, with field conditions, SIM_STATE), at the rates
+# of a written log, so that its tracks are those of a run folder's tlogs, bit for bit.
+METRIC_STREAMS = ((mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 25.0),)
+METRIC_FIELD_STREAMS = ((mav.MAVLINK_MSG_ID_SIM_STATE, 10.0),)
+
+
+class MemoryTlog:
+    """What _TlogBatch asks of a TlogWriter, over a bytearray: the records as a file
+    would hold them."""
+
+    def __init__(self, epoch_us: int):
+        self.epoch_us = int(epoch_us)
+        self.data = bytearray()
+
+    def write_records(self, records: bytes) -> None:
+        self.data += records
+
+    def close(self) -> None:
+        pass
+
+
+def run_lockstep(scenario: Scenario, out_dir: Path | None, duration_s: float | None = None,
+                 progress=None, bus=None, batched: bool | None = None,
+                 observe=None, started=None) -> LockstepResult:
+    """Fly the scenario; write vehicle_<sysid>.tlog files (and, with faults, faults.json)
+    into out_dir.
+
+    The scenario's [[faults]] are applied by swarm.run.lockstep_models. ``bus`` (optional)
+    replaces the bus model: ``deliver(sender_index, receiver_index, state, time_s) ->
+    list[VehicleState]`` returns what arrives now (state None: nothing sent this tick).
+    ``progress(time_s, fleet)`` is called about once a simulated second. ``batched``:
+    None decides the controllers as one batch where ``batch_refusal`` allows it, False
+    always one by one (the two agree bit for bit: tests/test_decide_rows.py). ``observe(time_s, fleet,
+    modes)`` is called every tick (swarm.watch.feeds's page: ``run --lockstep --watch``).
+    ``started()`` is called once the run is set up (its log writer on its way from the
+    fork server) and before the first tick: the launcher starts its figure painter and
+    freezes its heap there, when the run is about to keep this core busy.
+    ``out_dir`` None: nothing is written; the logs the metrics read are kept in memory
+    (``LockstepResult.logs``, METRIC_STREAMS), packed in this process.
+    """
+    t0 = time.perf_counter()
+    if scenario.companion.radio is not None:
+        # Its budget and its queue live in the companions' bus sessions; a lockstep run
+        # has none. Its loss and latency alone are the bus_drop and bus_latency faults.
+        raise ConfigError(f"{scenario.path}: radio.class = {scenario.companion.radio.kind!r}: "
+                          "the radio is modelled in distributed runs only (expected no "
+                          "[radio] table with --lockstep; its loss and latency are the "
+                          "bus_drop and bus_latency faults there)")
+    duration = scenario.duration_s if duration_s is None else duration_s
+    run = _Lockstep(scenario, out_dir, bus, batched)
+    if started is not None:
+        started()
+    dt = 1.0 / scenario.rate_hz
+    n_ticks = int(round(duration / dt))
+    per_second = int(round(scenario.rate_hz))
+    try:
+        for k in range(n_ticks + 1):
+            run.tick(k)
+            if observe is not None:
+                observe(run.fleet.time_s, run.fleet, run.cmd.mode)
+            if progress is not None and k % per_second == 0:
+                progress(run.fleet.time_s, run.fleet)
+            if k < n_ticks:
+                run.advance(dt)
+    finally:
+        run.close()
+    if scenario.fault_plan and out_dir is not None:
+        _write_journal(out_dir, scenario.fault_plan, run.journal, run.bus, run.comps,
+                       run.controllers, run.fleet, run.fixes)
+    return LockstepResult(out_dir, run.fleet.time_s, time.perf_counter() - t0, n_ticks,
+                          run.logs.memory())
+
+
+class _Lockstep:
+    """The objects of one lockstep run and its per-tick steps, in the order a tick runs
+    them: publish every state, deliver and decide, the vehicles' watchdogs, the log."""
+
+    def __init__(self, scenario: Scenario, out_dir: Path | None, bus,
+                 batched: bool | None = None):
+        spec = scenario.sitl
+        autopilot = load_autopilot(DEFAULT_AUTOPILOT)
+        self.fleet = Fleet(load_airframe(DEFAULT_AIRFRAME), autopilot,
+                           [InitialCondition(v.pos_ned_m, v.speed_mps, v.heading_rad)
+                            for v in spec.vehicles], origin_alt_m=spec.origin.alt_amsl_m)
+        self.cmd = Commands.for_fleet(self.fleet)
+        self.cmd.mode[:] = Mode.OFFBOARD
+        self.sysids = scenario.sysids
+        n = len(self.sysids)
+        self.controllers = [scenario.companion.controller(s) for s in self.sysids]
+        for ctrl in self.controllers:
+            ctrl.start_utc_s = LOCKSTEP_EPOCH_US / 1e6      # the formation engages at t = 0
+        self.fixes = [FixSupervisor(scenario.companion.origin) for _ in self.sysids]
+        self.frames = [(v.local_origin_ned_m(spec.shared_frame),
+                        int(round(v.boot_age_s(spec.shared_frame) * 1e6))) for v in spec.vehicles]
+        self.boot_offsets_us = [boot for _, boot in self.frames]
+        self._boot_offsets = np.array(self.boot_offsets_us, np.int64)
+        self._everyone = np.ones(n, bool)           # has_fix on a tick when all have one
+        self._everyone.flags.writeable = False
+        self._all_rows = list(range(n))
+        self.own: list = [None] * n                 # each vehicle's placed fix this tick
+        self._placed: tuple = ()                    # _place's (pos, vel) rows of them
+        self._next_clock_s = 0.0
+        plan = scenario.fault_plan
+        if bus is None and plan.of(BusDrop, BusLatency):
+            bus = BusModel(plan, self.sysids)
+        self.bus = bus
+        self.interest = InterestModel(scenario.companion, self.sysids, self.controllers,
+                                      1.0 / scenario.rate_hz)
+        self.comps = CompanionModel(plan, self.sysids, scenario.companion.settings.liveliness_lease_s)
+        wind = plan.wind
+        self.wind = WindModel(wind, n, plan.faults.index(wind)) if wind is not None else None
+        # Field conditions (sitl.field), the SITL's own: errors on what each vehicle
+        # reports, the scenario's wind in the plant; truth logged beside (SIM_STATE).
+        self.field = Field(spec.field, self.sysids)
+        if self.wind is not None and not self.field.wind.still:
+            raise ConfigError(f"{scenario.path}: a kind = \"wind\" fault and [environment] "
+                              "wind both given: expected one of them")
+        if out_dir is not None:
+            self.field.write(out_dir)
+        self.glitches = plan.of(GpsGlitch)
+        self._glitch_on: dict[int, bool] = {}
+        self.truth = not self.field.ideal or bool(self.glitches)
+        # The SITL's own parameter tables, so the watchdog reads COM_OF_LOSS_T (px4) or
+        # GUIDED_TIMEOUT (ardupilot) as it does there.
+        firmwares = [v.firmware or PX4 for v in spec.vehicles]
+        tables = [param_table_for(fw, autopilot) for fw in firmwares]
+        for i, (table, v) in enumerate(zip(tables, spec.vehicles)):
+            table.attach(FieldParams(self.field, i, spec.origin))   # SIM_*, as in the SITL
+            apply_params(table, v)         # [[vehicles]] params, as the SITL sets them
+            if table.autopilot is not autopilot:
+                self.fleet.set_params(i, table.autopilot)
+        self.vehicles = [VehicleControl(self.fleet, self.cmd, i, table, fw, origin=spec.origin,
+                                        home_ned_m=v.home_ned_m, sysid=v.sysid)
+                         for i, (table, fw, v) in enumerate(zip(tables, firmwares, spec.vehicles))]
+        # A main leader its own autopilot flies (kind = "autopilot") has no companion
+        # controller deciding for it: it boots in hold, as the SITL boots, and flies its
+        # mission in AUTO from t = 0 if the scenario gives one.
+        self.flown = [scenario.companion.flown_by_autopilot(s) for s in self.sysids]
+        rtl = plan.of(LeaderRtl)
+        self.rtl_at_s: float | None = rtl[0].at_s if rtl else None
+        for i, vc in enumerate(self.vehicles):
+            if self.flown[i]:
+                self.cmd.mode[i] = Mode.HOLD
+                if scenario.mission is not None:
+                    start_mission_in_process(vc, scenario.mission, 0.0)
+            elif not vc.in_companion_mode:   # px4: OFFBOARD already (cmd.mode); ardupilot: GUIDED
+                vc.enter_companion_mode(0.0)
+        self.outputs = [scenario.companion.output_for(s) for s in self.sysids]
+        self.output_kinds = [resolve_output(o.setting, vc.autopilot, vc.firmware == PX4)
+                             for o, vc in zip(self.outputs, self.vehicles)]
+        self.homes = [v.home_ned_m for v in spec.vehicles]
+        self.origin = spec.origin
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            log_streams = LOG_STREAMS + (FIELD_LOG_STREAMS if self.truth else ())
+        else:
+            log_streams = METRIC_STREAMS + (METRIC_FIELD_STREAMS if self.truth else ())
+        self.every = {b: max(1, int(round(scenario.rate_hz / hz))) for b, hz in log_streams}
+        paths = [None if out_dir is None else out_dir / run_folder.tlog_name(s) for s in self.sysids]
+        self.logs = _Logs(paths, self.sysids, self.homes, self.origin, self.every, self.frames)
+        self.modes = [int(m) for m in self.cmd.mode]
+        self.journal: dict = {"mode_changes": [], "setpoints_lost": 0, "setpoints_refused": 0}
+        self.was_up = [True] * n
+        refusal = batch_refusal(scenario, self.controllers, self.output_kinds, self.bus)
+        self.batch = CompiledBatch(self.controllers) if refusal is None and batched is not False \
+            else None
+
+    def tick(self, k: int) -> None:
+        t = self.fleet.time_s
+        self._place(t)
+        if self.batch is not None:
+            self._command_batch(t)
+        else:
+            published = self._publish(k, t)
+            lost_tokens = self.comps.tokens_lost(t)
+            for i, ctrl in enumerate(self.controllers):
+                if self.comps.alive(i, t):
+                    self._deliver(i, ctrl, published, lost_tokens, t)
+                    if not self.flown[i]:        # its companion sends nothing
+                        self._command(i, ctrl, t)
+        self._leader_rtl(t)
+        self._watchdogs(t)
+        if any(k % n == 0 for n in self.every.values()):
+            self.logs.write(k, t, self._reported(), self.cmd,
+                            [(vc.autopilot, vc.custom_mode) for vc in self.vehicles],
+                            field_arrays(self.field, self.fleet) if self.truth else None)
+
+    def _place(self, t: float) -> None:
+        """Each vehicle's own fix as its companion gets it: the SITL's GLOBAL_POSITION_INT
+        (and SYSTEM_TIME once a second) through companion.fix. None where it refuses."""
+        self._glitches(t)
+        self.field.after_step(self.fleet)
+        # Who reports the plant's own state, for this tick's readers (_pos_sigma): the
+        # property builds its array at every call, 5 % of a field run's time.
+        self._through = self.field.nav.passthrough
+        clock = t >= self._next_clock_s - 1e-9
+        if clock:
+            self._next_clock_s += SYSTEM_TIME_EVERY_S
+            now = FleetRows(self.fleet, self.cmd, LOCKSTEP_EPOCH_US, self.homes,
+                            [o for o, _ in self.frames], self._boot_offsets, self.sysids,
+                            [vc.autopilot for vc in self.vehicles])
+            unix_us, boot_ms = now.unix_us.tolist(), now.boot_ms.tolist()
+        # GLOBAL_POSITION_INT's fields for every vehicle at once, as its builder makes them
+        # (bit for bit sitl.telemetry_rows.global_position_int), and placed in the scenario
+        # frame, bit for bit what each companion.fix would work out from them itself
+        # (every supervisor has the scenario's origin): sitl.fix_kernels, compiled.
+        fields, pos, vel, lat, lon, alt = fix_kernels.fleet_fixes(
+            self._reported(), self.origin, self._boot_offsets, self.fixes[0].origin)
+        rows = fields.tolist()
+        self._placed = pos, vel            # the fixes' arrays are these rows (_command_batch)
+        pos_l, vel_l = list(pos), list(vel)
+        lat_l, lon_l, alt_l = lat.tolist(), lon.tolist(), alt.tolist()
+        for i, sup in enumerate(self.fixes):
+            if clock:       # SYSTEM_TIME's fields
+                sup.on_system_time(unix_us[i], boot_ms[i], unix_us[i] / 1e6)
+            boot, la, lo, al, vx, vy, vz = rows[i]
+            self.own[i] = sup.on_global_position(boot, la, lo, al, vx, vy, vz, t, placed=(
+                pos_l[i], vel_l[i], lat_l[i], lon_l[i], alt_l[i]))
+
+    def _pos_sigma(self, i: int) -> float:
+        """What companion i reads of its receiver's accuracy, as companion.link does from
+        GPS_RAW_INT: h_acc / sqrt 2 with a 3D fix, else 0 (the ideal class reports none)."""
+        nav = self.field.nav
+        if not self.field.modelled or self._through[i] or nav.fix_type(i) < 3:
+            return 0.0
+        return round(nav.classes[i].h_acc_m * 1000.0) / 1000.0 / math.sqrt(2.0)
+
+    def _glitches(self, t: float) -> None:
+        """gps_glitch faults: each vehicle's SITL glitch on for its window (sitl.field)."""
+        for f in self.glitches:
+            on = f.holds(t)
+            if on != self._glitch_on.get(id(f), False):
+                self._glitch_on[id(f)] = on
+                self.field.nav.set_glitch(self.sysids.index(f.sysid),
+                                          f.offset_ned_m if on else (0.0, 0.0, 0.0))
+
+    def _reported(self):
+        """The fleet as its vehicles report it: the EKF's position and velocity where
+        the navigation errors are modelled (sitl.field), else the fleet itself."""
+        if not self.field.modelled:
+            return self.fleet
+        return _Reported(self.fleet, self.field.nav.est_pos, self.field.nav.est_vel)
+
+    def advance(self, dt: float) -> None:
+        if self.wind is not None:
+            self.wind.update(self.fleet, dt)
+        self.field.before_step(self.fleet, dt)
+        self.fleet.step(self.cmd, dt)
+
+    def close(self) -> None:
+        self.logs.close()
+
+    def _publish(self, k: int, t: float) -> list[VehicleState | None]:
+        """Every running companion's state this tick (None where none is sent)."""
+        published: list[VehicleState | None] = []
+        for i, s in enumerate(self.sysids):
+            fix = self.own[i]
+            if not self.comps.running(i, t) or fix is None or not self.interest.publishes(i, fix):
+                published.append(None)
+                continue
+            # As the bus codec hands states over, plain floats: the controllers' per-peer
+            # arithmetic on numpy scalars cost a third of a 101-vehicle run.
+            st = VehicleState(s, k + 1, fix.time_utc_s, tuple(fix.pos_ned_m.tolist()),
+                              tuple(fix.vel_ned_mps.tolist()), fix.lat_deg, fix.lon_deg, fix.alt_m,
+                              True, self._pos_sigma(i))
+            published.append(self.comps.publish(i, st, t))
+        return published
+
+    def _deliver(self, i: int, ctrl, published, lost_tokens, t: float) -> None:
+        """What the bus model hands controller i now: peers' states and lost tokens."""
+        for j, st in enumerate(published):
+            if j == i:
+                continue
+            if st is not None and not self.interest.wants(i, j):
+                st = None                      # not subscribed: Zenoh never sends it
+            if self.bus is None:
+                arrived = [] if st is None else [st]
+            else:
+                arrived = self.bus.deliver(j, i, st, t)
+            for a in arrived:
+                ctrl.on_state(a)
+        for s in lost_tokens:
+            if s != ctrl.sysid:
+                ctrl.on_liveliness(s, False)
+
+    def _command(self, i: int, ctrl, t: float) -> None:
+        """Controller i decides on its placed fix; its setpoint reaches the vehicle if the
+        link is up (no fix placed: no guidance, no setpoint, as in the companion)."""
+        up = self.comps.link_up(i, t)
+        if up and not self.was_up[i]:
+            self.comps.link_lost(i)
+        self.was_up[i] = up
+        if not up:
+            self.journal["setpoints_lost"] += 1
+            return
+        fix = self.own[i]
+        if fix is None:
+            return
+        a = ctrl.update(fix.time_utc_s, fix.pos_ned_m, fix.vel_ned_mps,
+                        self._pos_sigma(i)).accel_ned_mps2
+        vc = self.vehicles[i]
+        if self.output_kinds[i] == ATTITUDE:
+            att = self.outputs[i].command(a, fix.vel_ned_mps,
+                                          self.origin.alt_amsl_m - fix.pos_ned_m[2],
+                                          float(self.fleet.airspeed_mps[i]))   # its VFR_HUD
+            refused = vc.take_attitude(att.roll_rad, att.pitch_rad, att.throttle, t)
+        else:
+            refused = vc.take_accel(a, t)
+        if refused is not None:
+            self.journal["setpoints_refused"] += 1
+        self.comps.setpoint_sent(i, self.vehicles[i], t)
+
+    def _command_batch(self, t: float) -> None:
+        """_publish, _deliver and _command for every vehicle at once (swarm.kernels.compiled_controllers):
+        with no faults and no bus model every controller holds the same states, every
+        companion runs and every link is up."""
+        own = self.own
+        fixed = [f is not None for f in own]
+        if all(fixed):      # as on most ticks: the placed rows are the fixes' arrays
+            has_fix, taking = self._everyone, self._all_rows
+            time_utc = np.array([f.time_utc_s for f in own])
+            pos, vel = (a.copy() for a in self._placed)
+        else:
+            if not any(fixed):
+                return
+            has_fix = np.array(fixed)
+            taking = np.flatnonzero(has_fix).tolist()
+            placed = [f for f in own if f is not None]
+            time_utc = np.zeros(len(own))
+            pos, vel = np.zeros((len(own), 3)), np.zeros((len(own), 3))
+            time_utc[has_fix] = [f.time_utc_s for f in placed]
+            pos[has_fix] = [f.pos_ned_m for f in placed]
+            vel[has_fix] = [f.vel_ned_mps for f in placed]
+        assert self.batch is not None
+        # The states that go out this tick (the state rate): the batch's peers are these.
+        # Who hears whom needs no model here: every peer within the interest radius is
+        # heard, and the ones beyond it change no command (companion.interest).
+        shares = np.array([f is not None and self.interest.state_due(i, f) for i, f in enumerate(own)])
+        # As lists of floats: take_accel's checks read every element (same values).
+        accel = self.batch.decide(has_fix, time_utc, pos, vel, shares).tolist()
+        for i in taking:
+            vc = self.vehicles[i]
+            if vc.take_accel(accel[i], t) is not None:
+                self.journal["setpoints_refused"] += 1
+            self.comps.setpoint_sent(i, vc, t)
+
+    def _leader_rtl(self, t: float) -> None:
+        """The leader_rtl fault: the ground station's DO_SET_MODE RTL, once, at its time."""
+        if self.rtl_at_s is not None and t >= self.rtl_at_s - 1e-9:
+            self.rtl_at_s = None
+            main = self.flown.index(True)
+            set_mode_in_process(self.vehicles[main], RTL, t)
+            self.journal["mode_changes"].append([round(t, 3), self.sysids[main], "RTL (leader_rtl)"])
+
+    def _watchdogs(self, t: float) -> None:
+        """The vehicles' offboard-loss watchdogs; mode changes go to the journal."""
+        for vc in self.vehicles:
+            vc.tick(t)
+        modes = self.cmd.mode.tolist()     # one read of the modes, not one a vehicle
+        if modes != self.modes:
+            for i, mode in enumerate(modes):
+                if mode != self.modes[i]:
+                    self.modes[i] = mode
+                    self.journal["mode_changes"].append([round(t, 3), self.sysids[i],
+                                                         Mode(mode).name])
+
+
+def batch_refusal(scenario: Scenario, controllers, output_kinds, bus) -> str | None:
+    """Why this run's controllers are decided one by one (None: as one batch): the batch
+    assumes every controller hears every state at once and flies acceleration."""
+    if scenario.fault_plan:
+        return "faults"
+    if bus is not None:
+        return "a bus model"
+    if ATTITUDE in output_kinds:
+        return "attitude output"
+    return unsupported(controllers)
+
+
+def _write_journal(out_dir, plan, journal, bus, comps, controllers, fleet, fixes=()) -> None:
+    """faults.json: what the faults did, for the report (swarm.report.run_report reads it)."""
+    refused = {c.node.name: {"states_stale": c.counters.states_stale,
+                             "states_ignored": c.counters.states_ignored,
+                             "states_accepted": c.counters.states_accepted,
+                             "leader_switches": c.counters.leader_switches,
+                             "holds": c.counters.holds} for c in controllers}
+    doc = {"mode": "lockstep", "events": plan.events(),
+           "bus": dict(getattr(bus, "counters", {}) or {}),
+           "companions": dict(comps.counters), "controllers": refused,
+           "setpoints_lost": journal["setpoints_lost"],
+           "setpoints_refused_by_vehicles": int(fleet.rejected_commands)
+                                            + journal["setpoints_refused"],
+           "mode_changes": journal["mode_changes"],
+           # Each companion's own fix supervision (companion.fix): jumps refused, ...
+           "fixes": {c.node.name: dict(sup.counters) for c, sup in zip(controllers, fixes)
+                     if sup.counters}}
+    (out_dir / JOURNAL).write_text(json.dumps(doc, indent=2) + "\n")
+
+
+class _Logs:
+    """The vehicles' tlogs. Building and packing the messages (67 a vehicle-second) cost a
+    101-vehicle run a fifth of its time, so a child (swarm.children) does it on the other core, and
+    packs them all at once (swarm.kernels.tlog_records) from each logged tick's fleet arrays: the
+    same bytes as the builders in the same order (which it does here where there is no
+    fork)."""
+
+    def __init__(self, paths, sysids, homes, origin, every, frames):
+        self._args = (paths, sysids, homes, origin, every, frames)
+        self._conn: Any = None      # multiprocessing's Connection and Process
+        self._child: Any = None
+        self._here: _TlogBatch | None = None
+        # In memory (a campaign's worker, one a core already): packed here, no child.
+        ctx = children.context() if None not in paths else None
+        if ctx is None:
+            self._here = _TlogBatch(*self._args)
+            return
+        self._stack = _TickStack(BATCH_TICKS)
+        receive, self._conn = ctx.Pipe(duplex=False)
+        _widen(self._conn)
+        self._child = ctx.Process(target=_log_child, args=(receive, *self._args), daemon=True,
+                                  name="lockstep log writer")
+        # The run starts at once; what it logs meanwhile waits in the pipe.
+        self._starting = children.start_soon(self._child, closing=(receive,))
+
+    def write(self, k: int, t: float, fleet, cmd, personalities, truth=None) -> None:
+        # The arrays the streams read: to the child pickled as arrays (a FleetSnapshot's
+        # lists of floats cost the parent ten times more to send), here copied (the fleet
+        # steps in place before the batch is packed).
+        arrays = ({a: getattr(fleet, a) for a in _FLEET_ARRAYS} | (truth or {}),
+                  {a: getattr(cmd, a) for a in _COMMAND_ARRAYS if hasattr(cmd, a)})
+        if self._here is not None:
+            self._here.add(k, t, tuple({a: np.array(v) for a, v in d.items()} for d in arrays),
+                           personalities)
+            return
+        self._stack.add(k, t, arrays, personalities)
+        if self._stack.full:
+            self._send(self._stack.take())
+
+    def _send(self, item) -> None:
+        try:
+            self._conn.send(item)
+        except (BrokenPipeError, ConnectionResetError):
+            self._starting.wait(CHILD_START_TIMEOUT_S)    # raises if it never started
+            raise RuntimeError(f"the lockstep log writer died (exit code "
+                               f"{self._child.exitcode}); the tlogs are incomplete") from None
+
+    def memory(self) -> dict[int, bytes] | None:
+        """Each vehicle's log, sysid -> bytes, where they were kept in memory."""
+        if self._here is None or not isinstance(self._here.writers[0], MemoryTlog):
+            return None
+        return {s: bytes(w.data) for s, w in zip(self._here.sysids, self._here.writers)}
+
+    def close(self) -> None:
+        if self._here is not None:
+            self._here.close()
+            return
+        if self._conn is not None:
+            try:
+                if self._stack.ticks:
+                    self._send(self._stack.take())
+                self._conn.send(None)
+            except (BrokenPipeError, ConnectionResetError):
+                pass
+            self._conn.close()
+            self._conn = None
+            self._starting.wait(CHILD_START_TIMEOUT_S)    # raises if it never started
+            self._child.join()
+            if self._child.exitcode != 0:
+                raise RuntimeError(f"the lockstep log writer failed (exit code "
+                                   f"{self._child.exitcode}); the tlogs are incomplete")
+
+
+class _TickStack:
+    """Logged ticks' arrays stacked for one send to the log child, each name's rows of
+    ``size`` ticks in one array: pickled tick by tick, a dozen arrays of five rows cost
+    the parent more than the child spent packing them. What is not an array (the
+    fleet's time) is kept as it is."""
+
+    def __init__(self, size: int):
+        self.size = size
+        self.ticks: list = []          # (k, t, personalities) of each tick stacked
+        self._rows: tuple = ()         # per dict: name -> (size, ...) array or list
+
+    @property
+    def full(self) -> bool:
+        return len(self.ticks) >= self.size
+
+    def add(self, k: int, t: float, arrays: tuple, personalities) -> None:
+        j = len(self.ticks)
+        if j == 0:
+            self._rows = tuple({a: np.empty((self.size, *np.shape(v)), np.asarray(v).dtype)
+                                if isinstance(v, np.ndarray) else [None] * self.size
+                                for a, v in d.items()} for d in arrays)
+        for rows, d in zip(self._rows, arrays):
+            for a, v in d.items():
+                rows[a][j] = v
+        self.ticks.append((k, t, personalities))
+
+    def take(self) -> tuple:
+        """What goes down the pipe: (ticks, each dict's stacked rows), and empty again."""
+        m = len(self.ticks)
+        item = (self.ticks, tuple({a: r[:m] for a, r in rows.items()} for rows in self._rows))
+        self.ticks, self._rows = [], ()
+        return item
+
+
+def unstacked(item):
+    """_TickStack.take's item as the ticks it holds: (k, t, arrays, personalities)."""
+    ticks, stacked = item
+    for j, (k, t, personalities) in enumerate(ticks):
+        yield k, t, tuple({a: r[j] for a, r in rows.items()} for rows in stacked), personalities
+
+
+CHILD_START_TIMEOUT_S = 120.0   # the fork server's preload, on a machine that is very busy
+
+# A logged tick's arrays are 22 kB for 101 vehicles: the default 64 kB pipe filled while
+# the child packed a batch, and the parent stopped at send() (0.7 s of a run); a pipe
+# that holds a batch and more lets the parent run on.
+PIPE_BYTES = 1 << 20
+
+
+def _widen(conn) -> None:
+    """The pipe behind ``conn`` made PIPE_BYTES deep where the system allows (Linux: up
+    to /proc/sys/fs/pipe-max-size, 1 MiB by default); elsewhere left as it is."""
+    try:
+        import fcntl
+        fcntl.fcntl(conn.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+    except (ImportError, AttributeError, OSError):
+        pass
+
+
+# What sitl.telemetry.FleetRows reads of a Fleet and its Commands.
+_FLEET_ARRAYS = ("time_s", "pos_ned_m", "vel_ned_mps", "euler_rad", "quat_wxyz", "rates_body_rps",
+                 "airspeed_mps", "throttle")
+_COMMAND_ARRAYS = ("mode", "armed", "accel_ned_mps2", "hold_alt_m", "hold_speed_mps", "attitude")
+# Logged ticks packed at once: numpy's per-call cost spread over this many ticks' rows.
+BATCH_TICKS = 50
+
+
+class _TlogBatch:
+    """The open tlogs and the logged ticks not yet written. Every BATCH_TICKS ticks (and
+    at close) each stream's records for all of them are made at once (swarm.kernels.tlog_records);
+    each vehicle's file then gets its records tick by tick in LOG_STREAMS order, as one
+    write."""
+
+    def __init__(self, paths, sysids, homes, origin, every, frames):
+        self.writers: list[Any] = [TlogWriter(p, LOCKSTEP_EPOCH_US) if p is not None
+                                   else MemoryTlog(LOCKSTEP_EPOCH_US) for p in paths]
+        self.sysids, self.homes, self.origin, self.every, self.frames = (
+            sysids, homes, origin, every, frames)
+        self.pending: list = []
+
+    def add(self, k: int, t: float, arrays, personalities) -> None:
+        self.pending.append((k, t, arrays, personalities))
+        if len(self.pending) >= BATCH_TICKS:
+            self.flush()
+
+    def flush(self) -> None:
+        pending, self.pending = self.pending, []
+        if not pending:
+            return
+        due = [(msgid, [m for m, (k, *_) in enumerate(pending) if k % every == 0])
+               for msgid, every in self.every.items()]
+        rows = tlog_records.rows_of([(t, *arrays, ps) for _, t, arrays, ps in pending],
+                                 LOCKSTEP_EPOCH_US, self.sysids, self.homes,
+                                 [o for o, _ in self.frames], [b for _, b in self.frames])
+        stamps = [LOCKSTEP_EPOCH_US + int(t * 1e6) for _, t, _, _ in pending]   # TlogWriter's
+        recs = tlog_records.records([(m, d) for m, d in due if d], rows, len(self.writers), stamps,
+                                 self.origin)
+        for writer, data in zip(self.writers, recs):
+            writer.write_records(data)
+
+    def close(self) -> None:
+        try:
+            self.flush()
+        finally:
+            for writer in self.writers:
+                writer.close()
+
+
+class _Reported:
+    """A Fleet's arrays with the reported position and velocity in place of the plant's."""
+
+    def __init__(self, fleet, pos, vel):
+        self._fleet, self.pos_ned_m, self.vel_ned_mps = fleet, pos, vel
+
+    def __getattr__(self, name):
+        return getattr(self._fleet, name)
+
+
+# Logged beside LOG_STREAMS when field conditions are modelled (sitl.field): the truth
+# (SIM_STATE, as the SITL's GCS link carries it) and the receiver's raw fix.
+FIELD_LOG_STREAMS = ((mav.MAVLINK_MSG_ID_SIM_STATE, 10.0), (mav.MAVLINK_MSG_ID_GPS_RAW_INT, 5.0))
+
+
+def field_arrays(field, fleet) -> dict:
+    """What the field's log streams need of one tick, as arrays (the log child has no
+    Field): the truth, and the receivers' rows (NaN: passthrough)."""
+    return {"true_pos": fleet.pos_ned_m, "true_vel": fleet.vel_ned_mps,
+            "accel_body_mps2": fleet.accel_body_mps2, "wind_ned_mps": fleet.wind_ned_mps,
+            "gnss": field.nav.gnss_rows(fleet.time_s)}
+
+
+def _log_child(conn, *args) -> None:
+    batch = _TlogBatch(*args)
+    try:
+        while (item := conn.recv()) is not None:
+            for tick in unstacked(item):
+                batch.add(*tick)
+    except EOFError:        # the parent died: keep what was written
+        pass
+    finally:
+        batch.close()

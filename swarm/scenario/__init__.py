@@ -1,0 +1,1 @@
+"""What a run flies: the scenario file, its faults, missions and overrides."""

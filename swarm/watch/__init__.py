@@ -1,0 +1,1 @@
+"""The live view: its server, what feeds it, what it draws, the page."""
