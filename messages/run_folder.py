@@ -4,7 +4,7 @@ The launcher, the SITL, the lockstep runner and the report all write into one fo
 and read each other's files back, so the names are a contract like the bus keys: every
 writer takes its name from here, and ``FILES`` lists them all (docs/cli.md's "What a
 run folder holds" is checked against it by tests/test_docs_match_code.py). A name with
-``{sysid}`` is one file per vehicle; the figures' names are ``swarm.report.figures.FIGURES``.
+``{sysid}`` is one file per vehicle; the figures' names are ``FIGURES``.
 """
 from __future__ import annotations
 
@@ -24,6 +24,10 @@ OVERRIDES = "overrides.json"            # run --set/--seed/--scatter-m (swarm.sc
 
 FILES = (SCENARIO_COPY, TLOG, METRICS, FIELD, FAULTS, RADIO, GROUND_STATION, SITL_PACING,
          COMPANION_LOG, SITL_LOG, RUN_KEY, MCAP, OVERRIDES)
+# A run's figures (swarm.report.plots draws them, swarm.report.figures says where).
+FIGURES = ("fig3_trajectories_3d.png", "fig4_distance.png", "fig5_diff_speed.png",
+           "fig6_azimuth.png", "fig7_elevation.png", "top_view.png", "min_separation.png",
+           "slot_error.png", "shape_over_time.png")
 
 
 def tlog_name(sysid: int) -> str:

@@ -247,8 +247,7 @@ def test_every_fault_key_the_bundled_faults_use_is_in_its_kinds_row(monkeypatch)
 # -- the run folder --------------------------------------------------------------------------
 
 def test_every_file_a_run_writes_is_in_cli_md_s_run_folder_list_and_no_other():
-    from messages.run_folder import FILES
-    from swarm.report.figures import FIGURES
+    from messages.run_folder import FIGURES, FILES
     section = _section((DOCS / "cli.md").read_text(), "### What a run folder holds")
     named = {n for row in _table_rows(section) for n in re.findall(r"`([^`]+)`", row[0])}
     named = {n.replace("<sysid>", "{sysid}") for n in named}

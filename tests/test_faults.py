@@ -19,7 +19,7 @@ from swarm.scenario.faults import (
     LinkCut,
     LoseVehicle,
     PositionNoise,
-    Wind,
+    WindFault,
     load_faults,
 )
 
@@ -46,7 +46,7 @@ def test_every_kind_parses_to_its_values():
     assert isinstance(lat, BusLatency) and (lat.mean_s, lat.jitter_s) == (0.1, 0.05)
     assert lat.window.holds(5.0) and not lat.window.holds(9.0) and lat.sysid is None
     assert isinstance(noise, PositionNoise) and noise.sigma_m == 0.3
-    assert wind == Wind((3.0, -1.0, 0.0), "severe", 0)
+    assert wind == WindFault((3.0, -1.0, 0.0), "severe", 0)
     assert [f.sysid for f in plan.departures] == [4, 2]
 
 

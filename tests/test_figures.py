@@ -8,8 +8,9 @@ import signal
 import pytest
 from repo_support import REPO
 
+from messages.run_folder import FIGURES
 from swarm import children
-from swarm.report.figures import FIGURES, Painter
+from swarm.report.figures import Painter
 from swarm.report.logs import read_run
 from swarm.report.metrics import series
 from swarm.run.lockstep import run_lockstep

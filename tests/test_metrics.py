@@ -208,7 +208,7 @@ def test_series_slot_error_from_hand_built_tracks(paper, frame):
     # Every vehicle flies north at 15 m/s in its paper slot, except B2, 1 m east of
     # its slot: its slot error is 1 m in either slot frame (straight flight), the
     # others' 0, and B4 (behind B2) is judged against B2 where B2 really is.
-    from swarm.report.logs import Track
+    from swarm.report.logs import TlogTrack
     from swarm.report.metrics import series
     sc = dataclasses.replace(paper, companion=dataclasses.replace(
         paper.companion, params=dataclasses.replace(paper.companion.params, slot_frame=frame)))
@@ -220,7 +220,7 @@ def test_series_slot_error_from_hand_built_tracks(paper, frame):
     for s, (dn, de) in offsets.items():
         pos = np.column_stack([15.0 * t + dn, np.full_like(t, de), np.full_like(t, -100.0)])
         vel = np.tile([15.0, 0.0, 0.0], (len(t), 1))
-        tracks[s] = Track(s, t, pos, vel, np.zeros(0), np.zeros((0, 3)))
+        tracks[s] = TlogTrack(s, t, pos, vel, np.zeros(0), np.zeros((0, 3)))
     rs = series(sc, tracks)
     err = {rs.names[f.sysid]: f.slot_err_m[(rs.t_s > 5) & (rs.t_s < 15)] for f in rs.followers}
     assert_allclose(err["B2"], 1.0, atol=1e-6)
@@ -231,7 +231,7 @@ def test_series_slot_error_from_hand_built_tracks(paper, frame):
 
 def _paper_tracks(sysids):
     """The paper's V flown exactly (north at 15 m/s, every follower in its slot)."""
-    from swarm.report.logs import Track
+    from swarm.report.logs import TlogTrack
     t = np.arange(0.0, 60.0, 0.1)
     x, y = 10 * math.cos(math.radians(20)), 10 * math.sin(math.radians(20))
     offsets = {1: (0, 0), 2: (-x, -y), 3: (-x, y), 4: (-2 * x, -2 * y), 5: (-2 * x, 2 * y)}
@@ -239,7 +239,7 @@ def _paper_tracks(sysids):
     for s in sysids:
         dn, de = offsets[s]
         pos = np.column_stack([15.0 * t + dn, np.full_like(t, de), np.full_like(t, -100.0)])
-        tracks[s] = Track(s, t, pos, np.tile([15.0, 0.0, 0.0], (len(t), 1)),
+        tracks[s] = TlogTrack(s, t, pos, np.tile([15.0, 0.0, 0.0], (len(t), 1)),
                           np.zeros(0), np.zeros((0, 3)))
     return tracks
 

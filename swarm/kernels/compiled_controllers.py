@@ -4,16 +4,16 @@ The lockstep runner flies one FormationController per vehicle; with many vehicle
 Python per-vehicle calls (every controller keeping every peer's state, searching every
 peer for neighbours, (1)-(23) on 3-vectors) are nearly all of a run's time. When every
 controller holds the same peer states (one in-process bus that drops, delays and
-reorders nothing, no faults), they can be decided together: ``CompiledBatch`` keeps the
+reorders nothing, no faults), they can be decided together: ``CompiledControllers`` keeps the
 one peer table they would all hold and decides every vehicle as its own
 FormationController would, in one numba kernel that calls companion.law's functions
 compiled (swarm.kernels.compiled_law): the law and the decision rules (freshness, dead
 reckoning, the neighbour test, hold, the leader-weight blend) are the controller's own,
 so the accelerations are the per-vehicle controllers' bit for bit
-(tests/test_decide_rows.py).
+(tests/test_compiled_controllers.py).
 
 What it handles is a list, ``HANDLED``: every GuidanceParams field either is one of
-them or has the reason it is refused in ``REFUSED`` (tests/test_decide_rows.py checks
+them or has the reason it is refused in ``REFUSED`` (tests/test_compiled_controllers.py checks
 that every field is in one or the other, so a new field is never ignored silently).
 """
 from __future__ import annotations
@@ -46,7 +46,7 @@ assert set(HANDLED) | set(REFUSED) == {f.name for f in dataclasses.fields(Guidan
 
 
 def unsupported(controllers: list[FormationController]) -> str | None:
-    """Why these controllers cannot be decided as one batch (None: they can)."""
+    """Why these controllers cannot be decided together, compiled (None: they can)."""
     if not controllers:
         return "no vehicles"
     first = controllers[0]
@@ -146,7 +146,7 @@ def _follow(tq, pos, vel, lead, d_e, az_c, el_c, peer_t, peer_pos, peer_vel, max
                        nbr_vel, radii, k, gains)[0]
 
 
-class CompiledBatch:
+class CompiledControllers:
     """The decisions of a fleet's FormationControllers that all hear every state at once.
 
     ``decide`` takes every vehicle's placed fix this tick (time UTC, position, velocity;
@@ -159,7 +159,7 @@ class CompiledBatch:
     def __init__(self, controllers: list[FormationController]):
         why = unsupported(controllers)
         if why is not None:
-            raise ValueError(f"cannot batch these controllers: {why}")
+            raise ValueError(f"cannot compile these controllers: {why}")
         self.controllers = controllers
         self.params = p = controllers[0].params
         self.max_age_s = controllers[0].max_state_age_s

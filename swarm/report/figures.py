@@ -16,12 +16,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from messages.run_folder import FIGURES
 from swarm import children
 from swarm.report.metrics import RunSeries
 
-FIGURES = ("fig3_trajectories_3d.png", "fig4_distance.png", "fig5_diff_speed.png",
-           "fig6_azimuth.png", "fig7_elevation.png", "top_view.png", "min_separation.png",
-           "slot_error.png", "shape_over_time.png")
 N_SHARES = 2
 PAINTER_TIMEOUT_S = 120.0
 PAINTER_NICE = 10          # added to the painter's niceness (os.nice)

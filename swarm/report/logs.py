@@ -37,7 +37,7 @@ _SIGNED = 0x01
 
 
 @dataclass
-class Track:
+class TlogTrack:
     """One vehicle's GLOBAL_POSITION_INT history (in the shared NED frame) and setpoints."""
     sysid: int
     t_s: np.ndarray           # s since the run's start (simulated)
@@ -47,8 +47,8 @@ class Track:
     sp_accel_ned_mps2: np.ndarray  # (m, 3) acceleration setpoint in force (OFFBOARD rows)
     bad_frames: int = 0
     # What the plant flew (SIM_STATE: the SITL's GCS link, or a lockstep log of a run
-    # with field conditions), a Track of its own; None where the log has none.
-    truth: "Track | None" = None
+    # with field conditions), a TlogTrack of its own; None where the log has none.
+    truth: "TlogTrack | None" = None
 
     def at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Position and velocity linearly interpolated at the given times."""
@@ -87,12 +87,12 @@ def first_stamp_us(path: str | Path) -> int | None:
 
 
 def read_track(path: str | Path, sysid: int | None, origin: Origin,
-               start_us: int | None = None) -> Track:
+               start_us: int | None = None) -> TlogTrack:
     """``start_us``: the run's start (default: this log's first record)."""
     return track_of(Path(path).read_bytes(), sysid, origin, start_us)
 
 
-def tracks_of(logs: dict[int, bytes], origin: Origin) -> dict[int, Track]:
+def tracks_of(logs: dict[int, bytes], origin: Origin) -> dict[int, TlogTrack]:
     """``read_run`` of logs held in memory (swarm.run.lockstep's, out_dir None), sysid -> bytes."""
     starts = [u for data in logs.values() if (u := next((st for st, _ in frames(data)), None))
               is not None]
@@ -101,7 +101,7 @@ def tracks_of(logs: dict[int, bytes], origin: Origin) -> dict[int, Track]:
 
 
 def track_of(data: bytes, sysid: int | None, origin: Origin,
-             start_us: int | None = None) -> Track:
+             start_us: int | None = None) -> TlogTrack:
     """``read_track`` of a log's bytes."""
     starts, stamps, msgids = _records(data)
     if start_us is None and len(stamps):
@@ -131,7 +131,7 @@ def track_of(data: bytes, sysid: int | None, origin: Origin,
     sp = ptl.fields[sp_at]
     acc = np.column_stack([sp["afx"], sp["afy"], sp["afz"]]).astype(float).reshape(-1, 3)
     sid = sysid if sysid is not None else -1
-    track = Track(sid, t_s, np.asarray(pos, float).reshape(-1, 3),
+    track = TlogTrack(sid, t_s, np.asarray(pos, float).reshape(-1, 3),
                   np.asarray(vel, float).reshape(-1, 3), sp_t, acc, bad)
     sim = _decoded(buf, data, starts[msgids == mav.MAVLINK_MSG_ID_SIM_STATE],
                    mav.MAVLink_sim_state_message)
@@ -144,7 +144,7 @@ def track_of(data: bytes, sysid: int | None, origin: Origin,
             origin, g["lat_int"], g["lon_int"], g["alt"].astype(float) * 1000.0,
             g["vn"].astype(float) * 100.0, g["ve"].astype(float) * 100.0,
             g["vd"].astype(float) * 100.0)
-        track.truth = Track(sid, st, np.asarray(tpos, float).reshape(-1, 3),
+        track.truth = TlogTrack(sid, st, np.asarray(tpos, float).reshape(-1, 3),
                             np.asarray(tvel, float).reshape(-1, 3), sp_t, acc, sim.bad)
     return track
 
@@ -259,11 +259,11 @@ def _decoded(buf: np.ndarray, data: bytes, at: np.ndarray, msgtype) -> _Decoded:
 PARALLEL_FROM = 16
 
 
-def _read_tracks(jobs) -> list[Track]:
+def _read_tracks(jobs) -> list[TlogTrack]:
     return [read_track(*job) for job in jobs]
 
 
-def read_run(out_dir: Path, sysids: list[int], origin: Origin) -> dict[int, Track]:
+def read_run(out_dir: Path, sysids: list[int], origin: Origin) -> dict[int, TlogTrack]:
     paths = {s: Path(out_dir) / f"vehicle_{s}.tlog" for s in sysids}
     starts = [u for p in paths.values() if (u := first_stamp_us(p)) is not None]
     start = min(starts) if starts else None

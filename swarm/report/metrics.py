@@ -47,7 +47,7 @@ from companion.graph import FormationGraph
 from companion.guidance import Slot, slot_vector
 from companion.path_slot import Track as PathTrack
 from companion.path_slot import slot_on_track
-from swarm.report.logs import Track
+from swarm.report.logs import TlogTrack
 from swarm.scenario.faults import LoseVehicle
 from swarm.scenario.file import Acceptance, Scenario
 
@@ -129,7 +129,7 @@ def formation_segments(scenario: Scenario) -> list[tuple[float, FormationGraph]]
     return segs
 
 
-def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
+def series(scenario: Scenario, tracks: dict[int, TlogTrack]) -> RunSeries:
     t_end = min(tr.t_s[-1] for tr in tracks.values())
     t = np.arange(0.0, t_end + 1e-9, 1.0 / GRID_HZ)
     pos, vel = {}, {}
@@ -202,7 +202,7 @@ def series(scenario: Scenario, tracks: dict[int, Track]) -> RunSeries:
                      scenario.fault_plan.events(), not_judged)
 
 
-def _path_track(tr: Track) -> PathTrack:
+def _path_track(tr: TlogTrack) -> PathTrack:
     """A logged track as the path a follower's slot lies on, every sample kept."""
     path = PathTrack(horizon_s=math.inf)
     for t, p, v in zip(tr.t_s, tr.pos_ned_m, tr.vel_ned_mps):

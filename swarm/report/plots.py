@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402 - after use("Agg"), before any fig
 from matplotlib.collections import LineCollection  # noqa: E402 - after use("Agg")
 from mpl_toolkits.mplot3d.art3d import Line3DCollection  # noqa: E402 - after use("Agg")
 
-from swarm.report.figures import FIGURES  # noqa: E402 - after use("Agg")
+from messages.run_folder import FIGURES  # noqa: E402 - after use("Agg")
 from swarm.report.metrics import RunSeries  # noqa: E402 - imports pyplot's users after the backend is set
 
 _DPI = 110

@@ -33,7 +33,7 @@ scenario in still air logs exactly what it did before the model existed.
 At scale (docs/design.md, "Lockstep at scale"): with no faults and no bus model every
 controller holds the same states (each vehicle's latest at the state rate; the interest
 filter drops only peers too far to change a command), so swarm.kernels.compiled_controllers decides them
-all together, compiled from the controller's own law (``batch_refusal`` says when it
+all together, compiled from the controller's own law (``compiled_refusal`` says when it
 cannot); the
 GLOBAL_POSITION_INT fields every fix is placed from are computed for all vehicles at
 once, bit for bit the builder's; and a child (swarm.children) builds and writes the
@@ -72,7 +72,7 @@ from sitl.tlog import TlogWriter
 from sitl.vehicle_logic import PX4, VehicleControl
 from swarm import children
 from swarm.kernels import tlog_records
-from swarm.kernels.compiled_controllers import CompiledBatch, unsupported
+from swarm.kernels.compiled_controllers import CompiledControllers, unsupported
 from swarm.run.lockstep_models import BusModel, CompanionModel, InterestModel, WindModel
 from swarm.run.mission_client import RTL, set_mode_in_process, start_mission_in_process
 from swarm.scenario.faults import JOURNAL, BusDrop, BusLatency, GpsGlitch, LeaderRtl
@@ -127,7 +127,7 @@ class MemoryTlog:
 
 
 def run_lockstep(scenario: Scenario, out_dir: Path | None, duration_s: float | None = None,
-                 progress=None, bus=None, batched: bool | None = None,
+                 progress=None, bus=None, compiled: bool | None = None,
                  observe=None, started=None) -> LockstepResult:
     """Fly the scenario; write vehicle_<sysid>.tlog files (and, with faults, faults.json)
     into out_dir.
@@ -135,10 +135,11 @@ def run_lockstep(scenario: Scenario, out_dir: Path | None, duration_s: float | N
     The scenario's [[faults]] are applied by swarm.run.lockstep_models. ``bus`` (optional)
     replaces the bus model: ``deliver(sender_index, receiver_index, state, time_s) ->
     list[VehicleState]`` returns what arrives now (state None: nothing sent this tick).
-    ``progress(time_s, fleet)`` is called about once a simulated second. ``batched``:
-    None decides the controllers as one batch where ``batch_refusal`` allows it, False
-    always one by one (the two agree bit for bit: tests/test_decide_rows.py). ``observe(time_s, fleet,
-    modes)`` is called every tick (swarm.watch.feeds's page: ``run --lockstep --watch``).
+    ``progress(time_s, fleet)`` is called about once a simulated second. ``compiled``:
+    None decides the controllers together, compiled, where ``compiled_refusal`` allows it,
+    False always one by one (the two agree bit for bit: tests/test_compiled_controllers.py).
+    ``observe(time_s, fleet, modes)`` is called every tick (the watch page's lockstep feed,
+    swarm.watch.feeds: ``run --lockstep --watch``).
     ``started()`` is called once the run is set up (its log writer on its way from the
     fork server) and before the first tick: the launcher starts its figure painter and
     freezes its heap there, when the run is about to keep this core busy.
@@ -154,7 +155,7 @@ def run_lockstep(scenario: Scenario, out_dir: Path | None, duration_s: float | N
                           "[radio] table with --lockstep; its loss and latency are the "
                           "bus_drop and bus_latency faults there)")
     duration = scenario.duration_s if duration_s is None else duration_s
-    run = _Lockstep(scenario, out_dir, bus, batched)
+    run = _Lockstep(scenario, out_dir, bus, compiled)
     if started is not None:
         started()
     dt = 1.0 / scenario.rate_hz
@@ -183,7 +184,7 @@ class _Lockstep:
     them: publish every state, deliver and decide, the vehicles' watchdogs, the log."""
 
     def __init__(self, scenario: Scenario, out_dir: Path | None, bus,
-                 batched: bool | None = None):
+                 compiled: bool | None = None):
         spec = scenario.sitl
         autopilot = load_autopilot(DEFAULT_AUTOPILOT)
         self.fleet = Fleet(load_airframe(DEFAULT_AIRFRAME), autopilot,
@@ -268,15 +269,15 @@ class _Lockstep:
         self.modes = [int(m) for m in self.cmd.mode]
         self.journal: dict = {"mode_changes": [], "setpoints_lost": 0, "setpoints_refused": 0}
         self.was_up = [True] * n
-        refusal = batch_refusal(scenario, self.controllers, self.output_kinds, self.bus)
-        self.batch = CompiledBatch(self.controllers) if refusal is None and batched is not False \
-            else None
+        refusal = compiled_refusal(scenario, self.controllers, self.output_kinds, self.bus)
+        self.compiled = CompiledControllers(self.controllers) \
+            if refusal is None and compiled is not False else None
 
     def tick(self, k: int) -> None:
         t = self.fleet.time_s
         self._place(t)
-        if self.batch is not None:
-            self._command_batch(t)
+        if self.compiled is not None:
+            self._command_compiled(t)
         else:
             published = self._publish(k, t)
             lost_tokens = self.comps.tokens_lost(t)
@@ -314,7 +315,7 @@ class _Lockstep:
         fields, pos, vel, lat, lon, alt = fix_kernels.fleet_fixes(
             self._reported(), self.origin, self._boot_offsets, self.fixes[0].origin)
         rows = fields.tolist()
-        self._placed = pos, vel            # the fixes' arrays are these rows (_command_batch)
+        self._placed = pos, vel            # the fixes' arrays are these rows (_command_compiled)
         pos_l, vel_l = list(pos), list(vel)
         lat_l, lon_l, alt_l = lat.tolist(), lon.tolist(), alt.tolist()
         for i, sup in enumerate(self.fixes):
@@ -417,7 +418,7 @@ class _Lockstep:
             self.journal["setpoints_refused"] += 1
         self.comps.setpoint_sent(i, self.vehicles[i], t)
 
-    def _command_batch(self, t: float) -> None:
+    def _command_compiled(self, t: float) -> None:
         """_publish, _deliver and _command for every vehicle at once (swarm.kernels.compiled_controllers):
         with no faults and no bus model every controller holds the same states, every
         companion runs and every link is up."""
@@ -438,13 +439,13 @@ class _Lockstep:
             time_utc[has_fix] = [f.time_utc_s for f in placed]
             pos[has_fix] = [f.pos_ned_m for f in placed]
             vel[has_fix] = [f.vel_ned_mps for f in placed]
-        assert self.batch is not None
-        # The states that go out this tick (the state rate): the batch's peers are these.
+        assert self.compiled is not None
+        # The states that go out this tick (the state rate): the compiled controllers' peers are these.
         # Who hears whom needs no model here: every peer within the interest radius is
         # heard, and the ones beyond it change no command (companion.interest).
         shares = np.array([f is not None and self.interest.state_due(i, f) for i, f in enumerate(own)])
         # As lists of floats: take_accel's checks read every element (same values).
-        accel = self.batch.decide(has_fix, time_utc, pos, vel, shares).tolist()
+        accel = self.compiled.decide(has_fix, time_utc, pos, vel, shares).tolist()
         for i in taking:
             vc = self.vehicles[i]
             if vc.take_accel(accel[i], t) is not None:
@@ -472,8 +473,8 @@ class _Lockstep:
                                                          Mode(mode).name])
 
 
-def batch_refusal(scenario: Scenario, controllers, output_kinds, bus) -> str | None:
-    """Why this run's controllers are decided one by one (None: as one batch): the batch
+def compiled_refusal(scenario: Scenario, controllers, output_kinds, bus) -> str | None:
+    """Why this run's controllers are decided one by one (None: together, compiled): that
     assumes every controller hears every state at once and flies acceleration."""
     if scenario.fault_plan:
         return "faults"

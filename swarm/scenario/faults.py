@@ -158,7 +158,7 @@ class PositionNoise:
 
 
 @dataclass(frozen=True)
-class Wind:
+class WindFault:
     steady_ned_mps: tuple[float, float, float]
     turbulence: str
     seed: int
@@ -194,7 +194,7 @@ class LeaderRtl:
     kind: str = "leader_rtl"
 
 
-Fault = (KillCompanion | LoseVehicle | LinkCut | BusDrop | BusLatency | PositionNoise | Wind
+Fault = (KillCompanion | LoseVehicle | LinkCut | BusDrop | BusLatency | PositionNoise | WindFault
          | GpsGlitch | LeaderRtl)
 
 
@@ -214,8 +214,8 @@ class FaultPlan:
         return sorted(self.of(KillCompanion, LoseVehicle), key=lambda f: f.at_s)
 
     @property
-    def wind(self) -> Wind | None:
-        w = self.of(Wind)
+    def wind(self) -> WindFault | None:
+        w = self.of(WindFault)
         return w[0] if w else None
 
     def events(self) -> list[tuple[float, str]]:
@@ -310,7 +310,7 @@ def parse_fault(sec: Section, sysids: tuple[int, ...], main_leader: int) -> Faul
         if max(abs(v) for v in steady) > 30.0:
             raise ConfigError(f"{sec.where}.steady_ned_mps = {steady!r}: expected components "
                               "within +-30 m/s (the MAV cruises at 15 m/s)")
-        f = Wind((steady[0], steady[1], steady[2]),
+        f = WindFault((steady[0], steady[1], steady[2]),
                  sec.string("turbulence", "none", choices=TURBULENCE), _seed(sec))
     sec.check_no_unknown()
     return f
@@ -325,7 +325,7 @@ def load_faults(raw, where: str, sysids, main_leader: int) -> FaultPlan:
     sysids = tuple(sysids)
     faults = tuple(parse_fault(Section(t, f"{where}: faults[{i}]"), sysids, main_leader)
                    for i, t in enumerate(raw))
-    if len([f for f in faults if isinstance(f, Wind)]) > 1:
+    if len([f for f in faults if isinstance(f, WindFault)]) > 1:
         raise ConfigError(f"{where}: faults: more than one kind = \"wind\" table "
                           "(expected at most one: one steady wind and one turbulence field)")
     gone: dict[int, str] = {}

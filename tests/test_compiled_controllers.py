@@ -14,14 +14,14 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from batch_support import DOC, LEADER_DOC, random_flight
-from batch_support import controllers as make_controllers
+from controllers_support import DOC, LEADER_DOC, random_flight
+from controllers_support import controllers as make_controllers
 from numpy.testing import assert_allclose, assert_array_equal
 from repo_support import REPO
 
 from companion.guidance import PAPER, GuidanceParams
 from messages.bus import VehicleState
-from swarm.kernels.compiled_controllers import HANDLED, REFUSED, CompiledBatch, unsupported
+from swarm.kernels.compiled_controllers import HANDLED, REFUSED, CompiledControllers, unsupported
 
 CASES = [(replace(PAPER, structure_ref_m=10.0), DOC), (PAPER, DOC), (GuidanceParams(), DOC),
          (GuidanceParams(), LEADER_DOC),
@@ -35,7 +35,7 @@ IDS = ["front mode, scaled gains", "front mode, the paper",
 def test_the_batch_decides_as_every_per_vehicle_controller_bit_for_bit(params, doc):
     """Random flights with missing fixes, a late vehicle, a leader whose fixes stop (its
     followers walk up the chain, then hold), and vehicles close enough to push apart."""
-    ones, batch = make_controllers(params, doc), CompiledBatch(make_controllers(params, doc))
+    ones, batch = make_controllers(params, doc), CompiledControllers(make_controllers(params, doc))
     n = len(ones)
     pushed = holds = blended = 0
     for k, (has, times, pos, vel) in enumerate(random_flight(300, seed=7)):
@@ -67,7 +67,7 @@ def test_a_follower_three_metres_behind_its_slot_gets_f1_times_three_along_the_s
     # that bearing 13 m back, at B1's velocity. (1): f1 (13 - 10) = 0.16 * 3 = 0.48
     # m/s^2 along s_LF = (cos 20, sin 20, 0); (3) and (13)-(18): no error; (19): no
     # neighbour within d_N = 5 m.
-    batch = CompiledBatch(make_controllers(PAPER))
+    batch = CompiledControllers(make_controllers(PAPER))
     n = len(DOC["vehicles"])
     has = np.zeros(n, bool)
     has[:2] = True
@@ -99,12 +99,12 @@ def test_lockstep_paths_log_the_same_bytes(tmp_path, config):
     from swarm.scenario import file as scenario_mod
 
     sc = scenario_mod.load(REPO / "configs" / config)
-    for batched in (None, False):
-        run_lockstep(sc, tmp_path / str(batched), 10.0, batched=batched)
+    for compiled in (None, False):
+        run_lockstep(sc, tmp_path / str(compiled), 10.0, compiled=compiled)
     for s in sc.sysids:
-        a, b = ((tmp_path / str(batched) / f"vehicle_{s}.tlog").read_bytes()
-                for batched in (None, False))
+        a, b = ((tmp_path / str(compiled) / f"vehicle_{s}.tlog").read_bytes()
+                for compiled in (None, False))
         assert len(a) > 10000 and a == b, f"vehicle {s}"
     run = _Lockstep(sc, tmp_path / "probe", None)
     run.close()
-    assert run.batch is not None        # the straight V takes the batch
+    assert run.compiled is not None     # the straight V is decided compiled

@@ -1,6 +1,6 @@
-"""Controllers for the batch tests (tests/test_decide_rows.py): one
+"""Controllers for the compiled controllers' tests (tests/test_compiled_controllers.py): one
 graph in front mode and in leader mode, and a random flight that exercises every path
-of a batch decision."""
+of a compiled decision."""
 from __future__ import annotations
 
 import numpy as np
