@@ -118,7 +118,7 @@ def test_the_checkout_is_out_of_reach_of_the_fresh_venv(fresh):
 
 
 def test_installed_watch_page_is_the_checkouts(fresh):
-    r = subprocess.run([str(fresh["py"]), "-c", "import sys; from swarm.watch.feeds import page_bytes\n"
+    r = subprocess.run([str(fresh["py"]), "-c", "import sys; from swarm.watch.server import page_bytes\n"
                         "sys.stdout.buffer.write(page_bytes())"],
                        cwd=fresh["cwd"], env=fresh["env"], capture_output=True, timeout=120)
     assert r.returncode == 0, r.stderr

@@ -10,7 +10,8 @@ import pytest
 from messages.distribution import resolve_scenario
 from swarm.run.lockstep import run_lockstep
 from swarm.scenario import file as scenario_mod
-from swarm.watch.feeds import FRAME_HZ, LockstepWatch
+from swarm.watch.feeds import LockstepWatch
+from swarm.watch.server import FRAME_HZ
 
 DURATION_S = 3.0
 

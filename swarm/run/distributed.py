@@ -503,7 +503,7 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
                     on_bus=None) -> Pace:
     """Fly the scenario (``hosting``: this host's share of it); the pace the simulation
     achieved. ``on_bus(router_endpoint, utc_start_s)`` is called once the SITL is
-    started (swarm.watch.feeds's page joins the bus there: ``run --watch``). ``keys``:
+    started (the watch page's live feed, swarm.watch.feeds, joins the bus there: ``run --watch``). ``keys``:
     swarm.run.security.run_keys; by default the scenario's key, or else a fresh one made in
     out_dir (a signed bus unless the caller chose otherwise)."""
     duration = scenario.duration_s if duration_s is None else duration_s
