@@ -27,7 +27,7 @@ from sitl.streams import Geo
 from sitl.telemetry_rows import FIELDS, HOLD_TARGET_MASK
 from sitl.tlog import TlogWriter
 from swarm.kernels import tlog_records
-from swarm.run import lockstep
+from swarm.run import lockstep_tlogs
 from swarm.run.mission_client import RTL, set_mode_in_process, start_mission_in_process
 from swarm.scenario.mission_file import load_mission
 
@@ -83,7 +83,7 @@ def test_lockstep_records_are_the_sitl_frames_in_every_mode(truth):
     boots = rng.integers(0, 10**8, n).tolist()
     ticks = [(t, *_tick(rng, n, t, truth)) for t in (0.0, 0.02, 1.0, 12.345678, 4.5e6)]
     rows = tlog_records.rows_of(ticks, EPOCH_US, sysids, homes, local, boots)
-    streams = lockstep.LOG_STREAMS + (lockstep.FIELD_LOG_STREAMS if truth else ())
+    streams = lockstep_tlogs.LOG_STREAMS + (lockstep_tlogs.FIELD_LOG_STREAMS if truth else ())
     due = [(msgid, list(range(len(ticks)))) for msgid, _ in streams]
     stamps = [EPOCH_US + int(t * 1e6) for t, *_ in ticks]
     got = tlog_records.records(due, rows, n, stamps, ORIGIN)
@@ -142,7 +142,7 @@ def test_position_target_is_the_setpoint_in_force_in_every_mode():
                 assert pt.z == pytest.approx(-100.0)
                 assert (pt.vx, pt.vy) == pytest.approx((16 * math.cos(yaw), 16 * math.sin(yaw)))
                 assert (pt.afx, pt.afy, pt.afz) == (0, 0, 0)
-    assert set(FIELDS) >= {m for m, _ in lockstep.LOG_STREAMS + lockstep.FIELD_LOG_STREAMS}
+    assert set(FIELDS) >= {m for m, _ in lockstep_tlogs.LOG_STREAMS + lockstep_tlogs.FIELD_LOG_STREAMS}
 
 
 FLIGHT_S = 10.0
@@ -170,14 +170,14 @@ def _fly_sitl_and_lockstep_logs(tmp_path):
         spec = ScenarioSpec(DEFAULT_ORIGIN, vehicles)
         host = build_host(spec, load_airframe(DEFAULT_AIRFRAME), load_autopilot(DEFAULT_AUTOPILOT),
                           links=LinkOptions(), log_dir=tmp_path / "sitl",
-                          utc_start_s=lockstep.LOCKSTEP_EPOCH_US / 1e6)
+                          utc_start_s=lockstep_tlogs.LOCKSTEP_EPOCH_US / 1e6)
         sysids = [v.sysid for v in vehicles]
         frames = [(ep.local_origin_ned_m, ep.boot_offset_us) for ep in host.endpoints]
         (tmp_path / "lockstep").mkdir()
-        batch = lockstep._TlogBatch(
+        batch = lockstep_tlogs._TlogBatch(
             [tmp_path / "lockstep" / f"vehicle_{s}.tlog" for s in sysids], sysids,
             [ep.home_ned_m for ep in host.endpoints], spec.origin,
-            {m: 1 for m, _ in lockstep.LOG_STREAMS + lockstep.FIELD_LOG_STREAMS}, frames)
+            {m: 1 for m, _ in lockstep_tlogs.LOG_STREAMS + lockstep_tlogs.FIELD_LOG_STREAMS}, frames)
         controls = [ep.control for ep in host.endpoints]
 
         def companion(vc, kind, t):
@@ -204,10 +204,10 @@ def _fly_sitl_and_lockstep_logs(tmp_path):
             # As the lockstep logs a run with field conditions (the SITL's default GNSS):
             # the EKF's estimate reported, the truth beside it.
             nav = host.field.nav
-            reported = lockstep._Reported(fleet, nav.est_pos, nav.est_vel)
-            truth = {a: np.array(v) for a, v in lockstep.field_arrays(host.field, fleet).items()}
-            arrays = ({a: np.array(getattr(reported, a)) for a in lockstep._FLEET_ARRAYS} | truth,
-                      {a: np.array(getattr(cmd, a)) for a in lockstep._COMMAND_ARRAYS})
+            reported = lockstep_tlogs.Reported(fleet, nav.est_pos, nav.est_vel)
+            truth = {a: np.array(v) for a, v in lockstep_tlogs.field_arrays(host.field, fleet).items()}
+            arrays = ({a: np.array(getattr(reported, a)) for a in lockstep_tlogs._FLEET_ARRAYS} | truth,
+                      {a: np.array(getattr(cmd, a)) for a in lockstep_tlogs._COMMAND_ARRAYS})
             batch.add(k, fleet.time_s, arrays, [(vc.autopilot, vc.custom_mode) for vc in controls])
             flown.update(Mode(m) for m in cmd.mode)
             for i, (_, kind) in enumerate(flights):
@@ -240,7 +240,7 @@ def test_lockstep_and_sitl_tlogs_agree_on_the_setpoint_in_every_mode_mission_and
     """One flight of a SITL host (the distributed run's objects, its own tlogs) with a
     vehicle in every mode: hold, acceleration offboard, attitude (PX4 OFFBOARD and
     ArduPlane GUIDED), and NAV as a mission (AUTO) and as RTL on both personalities.
-    Each tick the same state goes to the lockstep's tlog writer (lockstep._TlogBatch).
+    Each tick the same state goes to the lockstep's tlog writer (lockstep_tlogs._TlogBatch).
     Every message of the lockstep's streams that carry a time the SITL logged,
     POSITION_TARGET_LOCAL_NED among them, is the lockstep's of that instant, payload
     byte for byte; in NAV the target is the navigator's acceleration (type_mask 3135),

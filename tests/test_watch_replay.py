@@ -14,7 +14,7 @@ from browser_support import browser, stop, wait_js  # noqa: F401 - browser is a 
 from pymavlink import mavutil
 
 from messages.frames import geodetic_to_ned
-from swarm.run.lockstep import LOCKSTEP_EPOCH_US
+from swarm.run.lockstep_tlogs import LOCKSTEP_EPOCH_US
 from swarm.scenario import file as scenario_mod
 
 # xdist: the module-scoped run is made once, on one worker

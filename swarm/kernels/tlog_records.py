@@ -3,7 +3,7 @@ own telemetry path: the same fields (sitl.telemetry_rows) packed into the same f
 (sitl.mavlink_pack), each behind its tlog stamp, so a lockstep log and a distributed
 one cannot drift apart. Frames as pymavlink packs them for a log (seq 0, unsigned).
 
-``rows_of`` stacks logged ticks' fleet and command arrays (as ``swarm.run.lockstep._Logs``
+``rows_of`` stacks logged ticks' fleet and command arrays (as ``swarm.run.lockstep_tlogs.Tlogs``
 sends them) into one ``Rows``; ``records`` makes every due stream's frames and lays them
 out vehicle by vehicle, tick by tick, in the order the streams are listed.
 """
@@ -22,7 +22,7 @@ def rows_of(ticks, epoch_us: int, sysids, homes, local_origins, boot_offsets_us)
     """``ticks``: (sim time s, fleet arrays, command arrays, personalities) per tick, the
     arrays by the names of Fleet and Commands (the fleet's position and velocity the
     reported ones; with field conditions also the truth and the receivers' rows,
-    swarm.run.lockstep.field_arrays), personalities (autopilot, custom_mode) a vehicle.
+    swarm.run.lockstep_tlogs.field_arrays), personalities (autopilot, custom_mode) a vehicle.
     Row r is tick r // n, vehicle r % n."""
     n, m = len(sysids), len(ticks)
     t = np.repeat(np.asarray([f["time_s"] for _, f, _, _ in ticks], float), n)
