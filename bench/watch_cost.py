@@ -77,7 +77,8 @@ class Viewer:
 
 def fly(config: Path, duration: float, speedup: float, watch: bool,
         baseline: Path | None = None) -> dict:
-    from swarm.run.distributed import Ports, run_distributed
+    from swarm.run.distributed import run_distributed
+    from swarm.run.ports import Ports
     from swarm.run.security import run_keys
     from swarm.scenario import file as scenario_mod
     sc = scenario_mod.load(config)

@@ -400,7 +400,7 @@ def _copy_mission(sc, out: Path) -> None:
 def _hosting(args, sc):
     """This host's share of a swarm over several hosts, or None (all vehicles here, on
     a bus of their own). Every flag it needs is checked before anything starts."""
-    from swarm.run.distributed import Hosting
+    from swarm.run.ports import Hosting
     given = [f for f, v in (("--only", args.only), ("--zenoh-connect", args.zenoh_connect),
                             ("--start-utc", args.start_utc),
                             ("--zenoh-config", args.zenoh_config)) if v is not None]

@@ -24,8 +24,9 @@ from repo_support import REPO
 from messages.mavlink_profile import ARDUPLANE_MODE_FBWA
 from swarm.report.logs import read_run
 from swarm.report.run_report import SCENARIO_COPY, report
-from swarm.run.distributed import Ports, run_distributed
+from swarm.run.distributed import run_distributed
 from swarm.run.mission_client import companion_commands_in_tlog
+from swarm.run.ports import Ports
 from swarm.scenario import file as scenario_mod
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]

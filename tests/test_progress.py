@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from repo_support import REPO
 
-from swarm.run.distributed import PACE_MAX_LAG_S, PACE_MIN_FRACTION, Pace
+from swarm.run.pace import PACE_MAX_LAG_S, PACE_MIN_FRACTION, Pace
 from swarm.run.progress import progress_line
 from swarm.scenario import file as scenario_mod
 

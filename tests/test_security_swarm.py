@@ -23,7 +23,8 @@ from companion.cli import UNSIGNED_WARNING
 from messages.config import ConfigError
 from swarm.cli import main as swarm_main
 from swarm.report.run_report import SCENARIO_COPY, report
-from swarm.run.distributed import Ports, run_distributed
+from swarm.run.distributed import run_distributed
+from swarm.run.ports import Ports
 from swarm.run.security import RUN_KEY, run_keys
 from swarm.scenario import file as scenario_mod
 

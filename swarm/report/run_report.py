@@ -33,7 +33,7 @@ def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
            extra_failure: str | None = None, vehicles: list[int] | None = None,
            painter: Painter | None = None) -> dict:
     """Figures and metrics.json from the folder's logs. ``pace`` (a distributed run's
-    swarm.run.distributed.Pace) goes into metrics.json, and ``extra_failure`` (the pace
+    swarm.run.pace.Pace) goes into metrics.json, and ``extra_failure`` (the pace
     falling behind) into its failures; a later ``report DIR`` keeps both. ``vehicles``:
     the ones flown into this folder (a host's share), by default what its metrics.json
     says, else all the scenario's. ``painter``: the figures' painter, if the caller

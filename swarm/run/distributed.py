@@ -41,8 +41,8 @@ Signing (swarm.run.security): the bus states are always signed unless the caller
 keys that say otherwise (formation-swarm run --insecure): with the scenario's key, as
 are the vehicle links; without one, with a fresh key the run writes into its folder.
 
-Over 500 lines: its split, the pace (Pace, Ports) from the processes it launches, waits
-for the package layout of issue 30 (part 4), so that code moves once."""
+The run's pace is judged in swarm.run.pace, its ports and hosting are swarm.run.ports,
+its timed faults swarm.run.distributed_faults."""
 from __future__ import annotations
 
 import json
@@ -52,13 +52,13 @@ import socket
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import zenoh
 from pymavlink.dialects.v20 import common as mav
 
-from companion.bus_node import ZenohOptions, as_arrays, zenoh_config
+from companion.bus_node import as_arrays, zenoh_config
 from companion.radio import RADIO_FILE
 from companion.radio import seen as radio_seen
 from messages import run_folder
@@ -73,193 +73,27 @@ from messages.bus import (
 from messages.config import ConfigError
 from messages.lifecycle import PACING_FILE, PARENT_PID_ENV
 from messages.signing import BusSigner
-from swarm.run.gcs_link import GcsLink, glitch_params
+from swarm.run.distributed_faults import Injector
+from swarm.run.gcs_link import GcsLink
 from swarm.run.mission_client import (
-    RTL,
     MissionLink,
     companion_commands_in_tlog,
     set_mode_command,
     start_mission_over_udp,
 )
+from swarm.run.pace import Pace
+from swarm.run.ports import Hosting, Ports, endpoint, free_port
 from swarm.run.progress import EVERY_S, progress_line
 from swarm.run.relay import UdpRelay
 from swarm.run.router import Router
 from swarm.run.security import RunKeys, run_keys
-from swarm.scenario.faults import JOURNAL, GpsGlitch, KillCompanion, LeaderRtl, LinkCut, LoseVehicle
+from swarm.scenario.faults import JOURNAL, GpsGlitch, LeaderRtl, LinkCut
 from swarm.scenario.file import Scenario
 
 GROUND_JOURNAL = run_folder.GROUND_STATION   # what the run's ground station did (a mission)
 START_TIMEOUT_S = 60.0     # companions on the bus (first start compiles nothing, but
                            # imports numpy, zenoh and pymavlink: a few seconds on CI)
 STOP_GRACE_S = 5.0
-# A run whose simulated clock advanced at less than this share of the speed asked for
-# fails: its "x4" (or "real time") was not true, and timings measured in it (latencies,
-# timeouts judged on the wall) mean nothing (issue: the launcher must say so).
-PACE_MIN_FRACTION = 0.9
-PACE_MIN_WALL_S = 1.0      # shorter windows are all start-up noise: not judged
-# A run whose SITL ran this far behind its own schedule on average fails too, even if
-# it caught up by the end: a tenth of a second is five guidance periods, and half of
-# the companion's SETPOINT_LIVE_S, so the companions' wall-clock checks were judged
-# against vehicles that late.
-PACE_MAX_LAG_S = 0.1
-# What a run that fell behind suggests in its last line: the largest of these below the
-# one asked that it kept with a fifth to spare (a busy machine's pace varies from run to
-# run by about that: docs/performance.md).
-SPEEDUP_STEPS = (8.0, 4.0, 3.0, 2.0, 1.5, 1.0)
-ADVICE_MARGIN = 0.8
-
-
-@dataclass(frozen=True)
-class Pace:
-    """How fast the simulated clock ran against the wall, seen on the bus: the newest
-    state time over the launcher's wall clock, from the first state to the last; and the
-    SITL's own account (sitl.host.PacingStats, from its sitl_pacing.json), if it wrote one:
-    its real-time factor, missed deadlines and lag. The run fails when either real-time
-    factor is below PACE_MIN_FRACTION of the one asked, or the SITL's mean lag is above
-    PACE_MAX_LAG_S."""
-    requested: float
-    sim_s: float
-    wall_s: float
-    sitl: dict | None = None
-
-    @property
-    def achieved(self) -> float:
-        return self.sim_s / self.wall_s if self.wall_s > 0 else 0.0
-
-    @property
-    def sitl_achieved(self) -> float | None:
-        if self.sitl is None or self.sitl["wall_s"] < PACE_MIN_WALL_S:
-            return None
-        return self.sitl["sim_s"] / self.sitl["wall_s"]
-
-    @property
-    def sitl_lag_s(self) -> float | None:
-        """The SITL's mean lag behind its schedule, if it ran long enough to judge."""
-        if self.sitl is None or self.sitl_achieved is None:
-            return None
-        return float(self.sitl["lag_mean_s"])
-
-    @property
-    def too_slow(self) -> bool:
-        low = PACE_MIN_FRACTION * self.requested
-        bus = self.wall_s >= PACE_MIN_WALL_S and self.achieved < low
-        sitl = self.sitl_achieved
-        return bus or (sitl is not None and sitl < low)
-
-    @property
-    def too_late(self) -> bool:
-        lag = self.sitl_lag_s
-        return lag is not None and lag > PACE_MAX_LAG_S
-
-    @property
-    def fell_behind(self) -> bool:
-        return self.too_slow or self.too_late
-
-    def line(self) -> str:
-        out = (f"real-time factor x{self.achieved:.2f} achieved of x{self.requested:g} asked "
-               f"({100 * self.achieved / self.requested:.0f} %; {self.sim_s:.1f} s simulated "
-               f"in {self.wall_s:.1f} s, from the first bus state to the last)")
-        if self.sitl is not None:
-            s = self.sitl
-            out += (f"; SITL x{self.sitl_achieved or 0.0:.2f} by its own clock, missed deadlines "
-                    f"{100 * s['miss_rate']:.1f} %, mean lag {1e3 * s['lag_mean_s']:.1f} ms, "
-                    f"max {1e3 * s['lag_max_s']:.0f} ms")
-        return out
-
-    def failure(self) -> str | None:
-        if not self.fell_behind:
-            return None
-        advice = "the machine could not keep up (fewer vehicles, a lower --speedup, or --lockstep)"
-        if not self.too_slow:
-            return (f"the SITL ran a mean {1e3 * (self.sitl_lag_s or 0.0):.0f} ms behind its "
-                    f"schedule, above the {1e3 * PACE_MAX_LAG_S:.0f} ms bound: {advice}")
-        sitl = self.sitl_achieved
-        ran = min(self.achieved, sitl) if sitl is not None else self.achieved
-        return (f"the simulation ran at x{ran:.2f}, below {100 * PACE_MIN_FRACTION:.0f} % "
-                f"of the x{self.requested:g} asked: {advice}")
-
-    def advice(self) -> str | None:
-        """What to do, said as the command's last line when the run fell behind: a
-        --speedup it would have kept, or what to change when even x1 was too much."""
-        if not self.fell_behind:
-            return None
-        sitl = self.sitl_achieved
-        kept = min(self.achieved, sitl) if sitl is not None else self.achieved
-        # Late but not slow: it kept the pace on average by running behind; half of it.
-        target = ADVICE_MARGIN * kept if self.too_slow else self.requested / 2
-        lower = [s for s in SPEEDUP_STEPS if s < self.requested and s <= target]
-        if not lower and self.requested > 1.0 and kept >= PACE_MIN_FRACTION:
-            lower = [1.0]
-        if lower:
-            return (f"this machine could not keep x{self.requested:g} (it kept "
-                    f"x{kept:.2f}): run it again with --speedup {lower[0]:g}, or with "
-                    "--lockstep (one process, no clock to keep)")
-        return (f"this machine could not keep x{self.requested:g} (it kept x{kept:.2f}): "
-                "run it when other work here is done, fly fewer vehicles here or spread "
-                "them over hosts (docs/several-hosts.md), or run with --lockstep (one "
-                "process, no clock to keep)")
-
-    def as_dict(self) -> dict:
-        return {"requested": self.requested, "achieved": self.achieved, "sim_s": self.sim_s,
-                "wall_s": self.wall_s, "min_fraction": PACE_MIN_FRACTION,
-                "max_lag_s": PACE_MAX_LAG_S,
-                "fell_behind": self.fell_behind, "sitl": self.sitl}
-
-
-@dataclass(frozen=True)
-class Hosting:
-    """This host's share of a swarm flown over several hosts."""
-    sysids: list[int]       # the vehicles flown here
-    router: str             # the swarm's Zenoh router, e.g. tcp/10.0.0.1:7447
-    start_utc_s: float      # the shared start instant: simulated UTC of t = 0, and the
-                            # wall-clock instant every host's SITL starts stepping
-    zenoh_config: str | None = None   # a Zenoh config file (TLS, user/password) for every
-                                      # session of this host: the companions' and its own
-
-
-@dataclass(frozen=True)
-class Ports:
-    companion_base: int     # vehicle K <-> its companion on companion_base + K - 1
-    gcs: int
-    zenoh: int              # one host: the run's router listens here
-    router: str | None = None   # every session a client of this router (run_distributed
-                                # sets it: the swarm's, or tcp/127.0.0.1:zenoh)
-    zenoh_config: str | None = None   # several hosts: Hosting.zenoh_config
-
-    def bus_options(self) -> ZenohOptions:
-        """The launcher's own Zenoh session, on the bus as the companions are."""
-        assert self.router is not None
-        return ZenohOptions(config_file=self.zenoh_config, connect=[self.router],
-                            multicast=False, mode="client")
-
-    @classmethod
-    def free(cls, n_vehicles: int) -> "Ports":
-        """Ports nothing on this machine is bound to: a free run of n UDP ports, a free
-        UDP port for the ground station and a free TCP port for Zenoh."""
-        for _ in range(200):
-            base = _free_port(socket.SOCK_DGRAM)
-            if base + n_vehicles < 65535 and all(_bindable(base + k) for k in range(n_vehicles)):
-                return cls(base, _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_STREAM))
-        raise RuntimeError("no free run of UDP ports on 127.0.0.1")
-
-
-def _free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _bindable(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-            return True
-        except OSError:
-            return False
-
-
-def _endpoint(port: int) -> str:
-    return f"tcp/127.0.0.1:{port}"
 
 
 def companion_cmd(scenario: Scenario, sysid: int, ports: Ports,
@@ -399,91 +233,6 @@ class _GroundStation:
                 tlog, self.sysid)
 
 
-class _Injector:
-    """Applies the timed faults of a distributed run as the simulated clock passes them."""
-
-    def __init__(self, scenario: Scenario, companions: dict[int, subprocess.Popen],
-                 relays: dict[int, UdpRelay], show=None, ground=None):
-        """``ground``: the run's ground station (_GroundStation), for leader_rtl."""
-        plan = scenario.fault_plan
-        self.companions, self.relays, self.show, self.ground = companions, relays, show, ground
-        ours = [f for f in plan.of(KillCompanion, LoseVehicle, LinkCut) if f.sysid in companions]
-        if ground is not None:
-            ours += plan.of(LeaderRtl)
-        self.pending = sorted(ours, key=lambda f: f.at_s)
-        self.cuts = [c for c in plan.of(LinkCut) if c.sysid in companions]
-        # gps_glitch: PARAM_SETs over the SITL's GCS link (swarm.run.gcs_link), on and off.
-        self.glitches = [(f, "on") for f in plan.of(GpsGlitch) if f.sysid in companions]
-        self.glitches_all = list(self.glitches)
-        self.gcs: GcsLink | None = None
-        self.lat_deg = scenario.sitl.origin.lat_deg
-        self.departed: set[int] = set()
-        self.stopped: set[int] = set()
-        self.applied: list = []
-        self.cut_started: dict[int, float] = {}
-
-    def silent(self, t_s: float) -> set[int]:
-        """Vehicles whose bus state is expected to stop: departed, or cut now."""
-        # A glitched vehicle's companion refuses its fix and stops publishing for a while.
-        return self.departed | {c.sysid for c in self.cuts if c.at_s <= t_s} | \
-            {f.sysid for f, _ in self.glitches_all if f.at_s <= t_s}
-
-    def apply(self, t_s: float) -> None:
-        while self.pending and self.pending[0].at_s <= t_s:
-            f = self.pending.pop(0)
-            if isinstance(f, LeaderRtl):
-                self._record(t_s, f"{f.kind}: {self.ground.set_mode(RTL)}")
-                continue
-            if isinstance(f, LinkCut):
-                self.relays[f.sysid].cut.set()
-                self.cut_started[f.sysid] = t_s
-            else:
-                p = self.companions[f.sysid]
-                p.send_signal(signal.SIGKILL if isinstance(f, KillCompanion) else signal.SIGSTOP)
-                self.departed.add(f.sysid)
-                if isinstance(f, LoseVehicle):
-                    self.stopped.add(f.sysid)
-            self._record(t_s, f"{f.kind} {f.sysid}")
-        self._glitches(t_s)
-        for c in self.cuts:
-            relay = self.relays[c.sysid]
-            # The cut lasts its duration from when it really began: the launcher reads
-            # the clock off the bus and may start it a little late.
-            if relay.cut.is_set() and t_s >= self.cut_started[c.sysid] + c.duration_s:
-                relay.cut.clear()
-                self._record(t_s, f"link_cut {c.sysid} ends")
-
-    def _glitches(self, t_s: float) -> None:
-        if self.gcs is None:
-            return
-        self.gcs.poll()
-        left = []
-        for f, step in self.glitches:
-            due = f.at_s if step == "on" else f.at_s + f.duration_s
-            if t_s < due:
-                left.append((f, step))
-                continue
-            offset = f.offset_ned_m if step == "on" else (0.0, 0.0, 0.0)
-            sent = [self.gcs.param_set(f.sysid, k, v)
-                    for k, v in glitch_params(offset, self.lat_deg).items()]
-            if not all(sent):            # not heard on the GCS port yet: next poll
-                left.append((f, step))
-                continue
-            self._record(t_s, f"gps_glitch {f.sysid} {step}")
-            if step == "on":
-                left.append((f, "off"))
-        self.glitches = left
-
-    def _record(self, t_s: float, what: str) -> None:
-        self.applied.append([round(t_s, 3), what])
-        if self.show:
-            self.show(f"t={t_s:5.1f}s  fault: {what}")
-
-    def journal(self) -> dict:
-        return {"mode": "distributed", "applied": self.applied,
-                "relays": {str(s): dict(r.counters) for s, r in self.relays.items()}}
-
-
 def _stop(procs: list[subprocess.Popen]) -> None:
     for p in procs:
         if p.poll() is None:
@@ -524,8 +273,8 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
     if hosting is not None:
         ports = replace(ports, router=hosting.router, zenoh_config=hosting.zenoh_config)
     else:
-        router = Router([_endpoint(ports.zenoh)], scenario.companion.settings.liveliness_lease_s)
-        ports = replace(ports, router=_endpoint(ports.zenoh))
+        router = Router([endpoint(ports.zenoh)], scenario.companion.settings.liveliness_lease_s)
+        ports = replace(ports, router=endpoint(ports.zenoh))
     try:
         return _fly(scenario, out_dir, duration, speedup, show, ports, keys, hosting, on_bus)
     finally:
@@ -584,7 +333,7 @@ class _DistributedRun:
         self.relays: dict[int, UdpRelay] = {}
         self.files: list = []
         self.watcher: _Watcher | None = None
-        self.injector: _Injector | None = None
+        self.injector: Injector | None = None
         self.ground: _GroundStation | None = None
         self.t = 0.0
         self.next_show = 0.0
@@ -597,7 +346,7 @@ class _DistributedRun:
         for c in scenario.fault_plan.of(LinkCut):
             if c.sysid in self.sysids and c.sysid not in self.relays:
                 self.relays[c.sysid] = UdpRelay(ports.companion_base + c.sysid - 1,
-                                                _free_port(socket.SOCK_DGRAM))
+                                                free_port(socket.SOCK_DGRAM))
         for s in self.sysids:
             f = open(self.out_dir / run_folder.companion_log_name(s), "wb")
             self.files.append(f)
@@ -609,7 +358,7 @@ class _DistributedRun:
         if (main in self.sysids and scenario.companion.flown_by_autopilot(main)
                 and (scenario.mission is not None or scenario.fault_plan.of(LeaderRtl))):
             self.ground = _GroundStation(scenario, ports.gcs)
-        self.injector = _Injector(scenario, self.companions, self.relays, self.show, self.ground)
+        self.injector = Injector(scenario, self.companions, self.relays, self.show, self.ground)
         if self.injector.glitches:
             key = (self.keys.key_file.read_bytes() if self.keys.links_signed
                    and self.keys.key_file is not None else None)
@@ -725,4 +474,3 @@ def _check_alive(procs: list[subprocess.Popen], out_dir: Path) -> None:
             what = " ".join(str(a) for a in args[2:4])   # e.g. "companion.cli --sysid"
             raise RuntimeError(f"{what} exited with {p.returncode} "
                                f"(see the logs in {out_dir}/)")
-
