@@ -191,7 +191,7 @@ def test_cli_exit_2_on_a_bad_mission_before_anything_flies(tmp_path):
 
 
 def test_run_folder_keeps_the_mission_and_reads_without_it(tmp_path):
-    from swarm.cli import _copy_mission
+    from swarm.commands import _copy_mission
     sc = scenario_mod.load(CONFIGS / "paper_v5_mission.toml")
     out = tmp_path / "run"
     out.mkdir()

@@ -152,7 +152,7 @@ def test_run_keys_scenario_wins_default_is_fresh_0600_insecure_is_none(tmp_path)
 
 
 def test_insecure_with_a_scenario_key_keeps_the_key_and_says_so(tmp_path, capsys):
-    from swarm.cli import _run_keys
+    from swarm.commands import _run_keys
     sc = scenario_mod.load(_scenario(tmp_path, key=b"k" * 32))
     (tmp_path / "out").mkdir()
     keys = _run_keys(sc, tmp_path / "out", True, None)

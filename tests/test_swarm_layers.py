@@ -8,7 +8,8 @@ inside its own sub-package):
     2  swarm.run, swarm.report               flying it; what a run leaves, read back
     3  swarm.watch                           the live view (reads runs as the report does)
     4  swarm.campaign                        many runs flown and summed up
-    5  swarm.cli                             the command
+    5  swarm.commands                        what each command does
+    6  swarm.cli                             the command line: its parser and entry point
 
 and messages, companion and sitl (the layers swarm launches) import no swarm at all.
 Imports are read from the source with ast, those inside functions included, so a lazy
@@ -22,7 +23,7 @@ import graphlib
 from repo_support import REPO
 
 RANK = {"children": 0, "warm_children": 0, "scenario": 1, "kernels": 1, "run": 2, "report": 2,
-        "watch": 3, "campaign": 4, "cli": 5}
+        "watch": 3, "campaign": 4, "commands": 5, "cli": 6}
 LOWER = ("messages", "companion", "sitl")
 
 
