@@ -21,11 +21,12 @@ from judge_support import criteria_failures
 
 from companion.cli import UNSIGNED_WARNING
 from messages.config import ConfigError
-from swarm import scenario as scenario_mod
 from swarm.cli import main as swarm_main
-from swarm.distributed import Ports, run_distributed
-from swarm.report import SCENARIO_COPY, report
-from swarm.security import RUN_KEY, run_keys
+from swarm.report.run_report import SCENARIO_COPY, report
+from swarm.run.distributed import run_distributed
+from swarm.run.ports import Ports
+from swarm.run.security import RUN_KEY, run_keys
+from swarm.scenario import file as scenario_mod
 
 # Loose enough for a loaded 2-core machine (the distributed loop has real latency), tight
 # enough to catch one accepted forgery: it puts B1 30 m to the side with a seq 500 ahead,
@@ -151,7 +152,7 @@ def test_run_keys_scenario_wins_default_is_fresh_0600_insecure_is_none(tmp_path)
 
 
 def test_insecure_with_a_scenario_key_keeps_the_key_and_says_so(tmp_path, capsys):
-    from swarm.cli import _run_keys
+    from swarm.commands import _run_keys
     sc = scenario_mod.load(_scenario(tmp_path, key=b"k" * 32))
     (tmp_path / "out").mkdir()
     keys = _run_keys(sc, tmp_path / "out", True, None)
