@@ -118,7 +118,7 @@ class Endpoint:
         # vehicle alike: a host packs each stream for all its vehicles in one call
         # (sitl.telemetry), so streams falling due together cost once, and a link's
         # streams of one tick share its datagrams. SYSTEM_TIME goes first (a client
-        # gets UTC at once; a log's first record marks the run's start, swarm.logs).
+        # gets UTC at once; a log's first record marks the run's start, swarm.report.logs).
         interval, next_due = new_schedule_row()
         for name, hz in cfg.rates_hz.items():
             interval[COLUMN[telemetry_rows.msgid_of(name)]] = 1.0 / hz if hz > 0 else 0.0

@@ -6,13 +6,13 @@ conversions a fix goes through, for the runners that work a whole fleet per call
 - ``geodetic_rows``: the plant's NED points on WGS-84 and their velocities in the NED
   axes there (messages.frames.ned_to_geodetic and ned_vector_between, row by row): the
   SITL's GLOBAL_POSITION_INT and every other geodetic stream (sitl.telemetry_rows),
-  the MCAP export's fixes (swarm.mcap_export).
+  the MCAP export's fixes (swarm.report.mcap_export).
 - ``place_global_position_rows``: GLOBAL_POSITION_INT's fields placed back in the
   scenario frame (companion.fix.place_global_position, row by row): the report's
-  tracks (swarm.logs).
+  tracks (swarm.report.logs).
 - ``fleet_fixes``: both in one call, the fields quantised between them as the
   telemetry quantises them (sitl.telemetry_rows.ints): the lockstep's fix path,
-  every tick (swarm.lockstep).
+  every tick (swarm.run.lockstep).
 
 Each is bit for bit the plain per-vehicle functions (tests/test_fix_kernels.py, against
 messages.frames, companion.fix and the per-vehicle builders of tests/stream_support.py),

@@ -9,7 +9,7 @@ link_id, a 48-bit timestamp and the first 6 bytes of SHA-256(key + frame so far)
 (messages.signing): hashlib per frame, the one step left to Python (about 1 us a
 frame; numba has no SHA-256).
 
-The CRC is compiled once here (``x25_rows`` for the tlog reader, swarm.logs).
+The CRC is compiled once here (``x25_rows`` for the tlog reader, swarm.report.logs).
 ``frames`` packs rows into a (rows, MAX_FRAME) byte array and their lengths;
 ``datagrams`` lays out the frames of each link one after the other, cut into
 datagrams of at most a given size as PX4 fills its UDP buffer, and optionally each
@@ -84,7 +84,7 @@ def _x25(buf, n, crc):
 @njit(cache=True)
 def x25_rows(rows, lengths):
     """The CRC of each row's first ``lengths`` bytes, from 0xFFFF as a frame's starts
-    (the tlog reader checks every frame of a type at once: swarm.logs)."""
+    (the tlog reader checks every frame of a type at once: swarm.report.logs)."""
     out = np.empty(rows.shape[0], np.int64)
     for r in range(rows.shape[0]):
         out[r] = _x25(rows[r], lengths[r], 0xFFFF)

@@ -5,7 +5,7 @@ NED position and velocity of N vehicles at simulated time t_s and leaves in
 ``est_pos`` / ``est_vel`` what the autopilot's EKF outputs (GLOBAL_POSITION_INT,
 LOCAL_POSITION_NED, VFR_HUD) and in ``raw_*`` the latest GNSS fix (GPS_RAW_INT). The
 plant is never touched. The MAVLink host (sitl.host) and the lockstep runner
-(swarm.lockstep) both step this one object, before the telemetry is built, so both
+(swarm.run.lockstep) both step this one object, before the telemetry is built, so both
 report identically.
 
 The model, per vehicle and NED axis (docs/sitl.md, "Navigation errors"; the numbers

@@ -1,5 +1,5 @@
 """Every telemetry stream's fields, for many vehicles (and ticks) at once: one source for
-the MAVLink host (sitl.telemetry) and the lockstep tlogs (swarm.lockstep).
+the MAVLink host (sitl.telemetry) and the lockstep tlogs (swarm.run.lockstep).
 
 ``Rows`` holds what one message of each vehicle reads, one row a vehicle (or a vehicle
 at one tick), every float already finite (``finite_rows``); ``FIELDS[msgid](rows,
@@ -367,7 +367,7 @@ def gps_global_origin(r: Rows, origin) -> dict:
 
 # Every stream, by message id: (pymavlink message class, field maker). The order is the
 # order a tick's frames go out in (SYSTEM_TIME first: a log's first record marks the
-# run's start, swarm.logs).
+# run's start, swarm.report.logs).
 FIELDS = {
     mav.MAVLINK_MSG_ID_SYSTEM_TIME: (mav.MAVLink_system_time_message, system_time),
     mav.MAVLINK_MSG_ID_HEARTBEAT: (mav.MAVLink_heartbeat_message, heartbeat),

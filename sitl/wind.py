@@ -2,7 +2,7 @@
 
 Pure and seeded: ``Wind.update(fleet, dt_s)`` writes ``fleet.wind_ned_mps`` for the next
 step from the fleet's present state; the MAVLink host (sitl.host) and the lockstep runner
-(swarm.lockstep) both call it before each step, so the two run modes fly the same air.
+(swarm.run.lockstep) both call it before each step, so the two run modes fly the same air.
 Steady wind as ArduPilot's SITL gives it (SIM_WIND_SPD, SIM_WIND_DIR: the direction the
 wind blows FROM, degrees from north), per vehicle so a PARAM_SET changes one vehicle's
 air; turbulence (sitl.turbulence, MIL-F-8785C low altitude) at a level per vehicle,
