@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -36,8 +37,9 @@ def faults(latency_ms: float, loss: float) -> str:
 
 
 def fly(name: str, latency_ms: float, loss: float, work: Path) -> dict:
-    """One cell: the scenario's verdict, worst slot error and closest pair."""
-    cfg = work / f"{name}_{latency_ms:g}ms_{loss:g}.toml"
+    """One cell: the scenario's verdict, worst slot error and closest pair. ``work`` holds
+    a copy of configs/, so the files a scenario names beside it (missions) are there."""
+    cfg = work / "configs" / f"{name}_{latency_ms:g}ms_{loss:g}.toml"
     cfg.write_text((REPO / "configs" / f"{name}.toml").read_text() + faults(latency_ms, loss))
     out = cfg.with_suffix("")
     proc = subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(cfg), "--lockstep",
@@ -63,7 +65,8 @@ def main(argv: list[str] | None = None) -> int:
     losses = [float(x) / 100.0 for x in a.losses.split(",")]
     cells = [(n, lat, loss) for n in names for loss in losses for lat in lats]
     with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(a.jobs) as pool:
-        rows = list(pool.map(lambda c: fly(*c, Path(tmp)), cells))
+        shutil.copytree(REPO / "configs", Path(tmp) / "configs")
+        rows = list(pool.map(lambda c: fly(c[0], c[1], c[2], Path(tmp)), cells))
     by = {(r["scenario"], r["latency_ms"], r["loss"]): r for r in rows}
     print("lockstep, ideal navigation; each cell: criteria met (yes/NO), worst slot error m, "
           "closest pair m; latency jitter a third of its mean")
