@@ -53,8 +53,9 @@ def cmd_run(args) -> int:
     sc.companion.signing_key()   # [security] key_file: a bad key is an error before anything starts
     for sysid in sc.sysids:      # [companion] airframe: likewise
         sc.companion.output_for(sysid)
-    if args.duration is not None and not args.duration > 0:
-        raise ConfigError(f"--duration {args.duration}: expected > 0 s")
+    longest = scenario_mod.MAX_DURATION_S
+    if args.duration is not None and not 0 < args.duration <= longest:
+        raise ConfigError(f"--duration {args.duration}: expected > 0 s and <= {longest:g} s")
     if args.speedup is not None and not args.speedup > 0:
         raise ConfigError(f"--speedup {args.speedup}: expected > 0")
     speedup = 1.0 if args.speedup is None else args.speedup

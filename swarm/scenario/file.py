@@ -42,6 +42,9 @@ from swarm.scenario.faults import FaultPlan, LeaderRtl, load_faults
 from swarm.scenario.mission_file import Mission, load_mission
 from swarm.scenario.overrides import Overrides, format_value
 
+# A day: longer is a typo, and 1e307 s would take the leader's trajectory to Inf.
+MAX_DURATION_S = 86400.0
+
 _TOP_LEVEL = {"swarm", "origin", "run", "formation", "trajectory", "guidance", "companion",
               "acceptance", "vehicles", "faults", "security", "navigation", "environment",
               "radio"}
@@ -168,7 +171,7 @@ def _load(path: Path, read_mission: bool) -> Scenario:
         raise ConfigError(f"{path}: vehicles and graph disagree")  # both read [[vehicles]]
     root = Section(doc, str(path))
     run = root.sub("run", required=False)
-    duration = run.number("duration_s", 60.0, positive=True)
+    duration = run.number("duration_s", 60.0, positive=True, hi=MAX_DURATION_S)
     rate = run.number("rate_hz", comp.settings.rate_hz, lo=1.0, hi=200.0)
     if abs(200.0 / rate - round(200.0 / rate)) > 1e-9:
         raise ConfigError(f"{path}: run.rate_hz = {rate}: expected a divisor of the 200 Hz "
