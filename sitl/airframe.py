@@ -87,13 +87,6 @@ class Airframe:
     def aspect_ratio(self) -> float:
         return self.span_m ** 2 / self.area_m2
 
-    def inertia_kgm2(self) -> np.ndarray:
-        """Inertia tensor in body axes; Ixz is the product of inertia as Beard & McLain
-        define it (J = [[Jx, 0, -Jxz], [0, Jy, 0], [-Jxz, 0, Jz]])."""
-        return np.array([[self.ixx_kgm2, 0.0, -self.ixz_kgm2],
-                         [0.0, self.iyy_kgm2, 0.0],
-                         [-self.ixz_kgm2, 0.0, self.izz_kgm2]])
-
 
 def load_airframe(path: str | Path) -> Airframe:
     doc = Section(load_toml(path), str(path))

@@ -31,12 +31,6 @@ def steady_ned(speed_mps: float, from_deg: float) -> tuple[float, float, float]:
     return (-speed_mps * math.cos(a), -speed_mps * math.sin(a), 0.0)
 
 
-def speed_from(steady: np.ndarray) -> tuple[float, float]:
-    """(speed m/s, direction it blows from, deg 0..360) of a NED wind vector."""
-    speed = math.hypot(steady[0], steady[1])
-    return speed, (math.degrees(math.atan2(-steady[1], -steady[0])) % 360.0 if speed > 0 else 0.0)
-
-
 class Wind:
     """n vehicles' air: ``steady`` (n, 3) NED m/s and a turbulence level each."""
 

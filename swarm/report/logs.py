@@ -75,12 +75,6 @@ def frames(data: bytes):
         i += 8 + length
 
 
-def _msgid(frame: bytes) -> int:
-    if frame[0] == _V2:
-        return frame[7] | (frame[8] << 8) | (frame[9] << 16)
-    return frame[5]
-
-
 def first_stamp_us(path: str | Path) -> int | None:
     """The stamp of a log's first record: its vehicle's run start (see the module doc)."""
     return next((stamp for stamp, _ in frames(Path(path).read_bytes())), None)
