@@ -40,8 +40,9 @@ from pathlib import Path
 import numpy as np
 
 from companion.guidance import velocity_frame_dcm
+from companion.law import course_and_flight_path
 from messages.config import ConfigError, Section, load_toml
-from messages.frames import G_MPS2, GRAVITY_NED_MPS2, course_and_flight_path
+from messages.frames import G_MPS2, GRAVITY_NED_MPS2
 from messages.mavlink_profile import AUTOPILOT_ARDUPILOT
 
 OUTPUTS = ("auto", "acceleration", "attitude")

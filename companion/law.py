@@ -44,11 +44,16 @@ def hypot2(x, y):
     return math.sqrt(x * x + y * y)
 
 
-def velocity_frame(vel):
-    """The rows of [T]^{vL L} (8), from the heading chi (6) and flight path gamma (7)
-    of the leader's velocity (atan2: the paper's erratum, docs/design.md)."""
+def course_and_flight_path(vel):
+    """Heading chi (6) and flight-path angle gamma (7) of a NED velocity (atan2 for
+    (6): the paper's erratum, docs/design.md)."""
     u, v, w = vel
-    chi, gamma = math.atan2(v, u), math.atan2(-w, hypot2(u, v))
+    return math.atan2(v, u), math.atan2(-w, hypot2(u, v))
+
+
+def velocity_frame(vel):
+    """The rows of [T]^{vL L} (8), from the leader velocity's chi (6) and gamma (7)."""
+    chi, gamma = course_and_flight_path(vel)
     cc, sc, cg, sg = math.cos(chi), math.sin(chi), math.cos(gamma), math.sin(gamma)
     return (cg * cc, cg * sc, -sg), (-sc, cc, 0.0), (sg * cc, sg * sc, cg)
 

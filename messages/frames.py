@@ -58,15 +58,6 @@ def euler_from_quat(q: np.ndarray) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
-def course_and_flight_path(vel_ned_mps) -> tuple[float, float]:
-    """Heading chi (6) and flight-path angle gamma (7) of a NED velocity.
-
-    Paper erratum: (6) is written with atan; atan2 covers every heading.
-    """
-    u, v, w = vel_ned_mps
-    return math.atan2(v, u), math.atan2(-w, math.hypot(u, v))
-
-
 def wrap_pi(angle_rad):
     """The angle in (-pi, pi]; unchanged where no wrap is needed. The one angle wrap of
     the product: plain float arithmetic, so companion.law's compiled twin
