@@ -166,8 +166,8 @@ ROWS = [
     Row("bus", "inbound bus states per companion, a V at 10 m spacing, N = 5 / 21 / 51",
         "a companion's bus load stays flat as the swarm grows", f"`{PY} -m bench.bus_interest`", bus),
     Row("state_rate", "the criteria of four bundled scenarios at the default bus state rate, lockstep",
-        "the default rate keeps every criterion; below 25 Hz formations that turn fail "
-        "([companion.md](companion.md#the-bus-who-hears-whom))",
+        "the default rate keeps every criterion, with margin: formations that turn hold down "
+        "to 10 Hz ([companion.md](companion.md#the-bus-who-hears-whom))",
         f"`{PY} -m bench.state_rate --rates 25`", state_rate),
     Row("signing", "bus state signing per message (unsigned → signed)",
         "signing costs some µs a state, nothing beside a 20 ms tick: keep the bus signed",
