@@ -180,3 +180,12 @@ def vehicles():
         else:
             for c in thing:
                 c.close()
+
+
+def param_values(client: "Client", sysid: int, n: int, timeout_s: float = 10.0) -> dict[str, float]:
+    """The vehicle's parameters as PARAM_REQUEST_LIST returns them, once n are in."""
+    client.send(mav.MAVLink_param_request_list_message(sysid, 1))
+    got: dict[str, float] = {}
+    client.wait("PARAM_VALUE", timeout_s, cond=lambda m: got.update(
+        {m.param_id: m.param_value}) or len(got) == n)
+    return got

@@ -18,7 +18,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mav
-from sitl_support import Client, ThreadedVehicles, one_vehicle
+from sitl_support import Client, ThreadedVehicles, one_vehicle, param_values
 
 from sitl import param_pck
 
@@ -132,14 +132,6 @@ def arduplane():
     gcs.close()
 
 
-def _param_values(comp: Client, n: int) -> dict[str, float]:
-    comp.send(mav.MAVLink_param_request_list_message(SYSID, 1))
-    got: dict[str, float] = {}
-    comp.wait("PARAM_VALUE", 10.0, cond=lambda m: got.update(
-        {m.param_id: m.param_value}) or len(got) == n)
-    return got
-
-
 def _read_all(ftp: FtpClient, session: int, seq: int, block: int) -> tuple[bytes, int]:
     """ReadFile in ``block``-byte requests until the EOF NAK; (the bytes, next seq)."""
     data = b""
@@ -172,7 +164,7 @@ def test_list_then_read_gives_the_vehicles_own_parameters(arduplane):
     assert struct.unpack_from("<HHH", data) == (0x671B, n, n)
     pdata = ftp_param_decode(data)
     by_ftp = {name.decode(): value for name, value, _ in pdata.params}
-    assert by_ftp == _param_values(comp, n)                # float32 both ways: exact
+    assert by_ftp == param_values(comp, SYSID, n)                # float32 both ways: exact
     assert ftp.ask(seq, 1, mav.MAV_FTP_OPCODE_TERMINATESESSION)["opcode"] == ACK
 
 
@@ -327,7 +319,7 @@ def test_mavsdk_lists_and_downloads_the_parameter_file(tmp_path):
     try:
         comp.wait("HEARTBEAT", 5.0)
         n = len(v.endpoints[0].params)
-        truth = _param_values(comp, n)
+        truth = param_values(comp, SYSID, n)
         assert int(sdk.add_any_connection(f"udpin://127.0.0.1:{port}")) == 0
         system = sdk.first_autopilot(10.0)
         assert system is not None, "MAVSDK did not discover the vehicle"

@@ -9,7 +9,7 @@ import shutil
 
 import pytest
 from pymavlink.dialects.v20 import common as mav
-from sitl_support import Client, ThreadedVehicles, one_vehicle
+from sitl_support import Client, ThreadedVehicles, one_vehicle, param_values
 from test_mavproxy import MAVPROXY, SYSID, MavProxy, _free_udp_port
 
 # Set before MAVProxy connects, so its FTP copy must carry it (and its boot default).
@@ -29,14 +29,6 @@ def arduplane(tmp_path):
     watcher.close()
 
 
-def _param_values(watcher: Client, n: int) -> dict[str, float]:
-    watcher.send(mav.MAVLink_param_request_list_message(SYSID, 1))
-    got: dict[str, float] = {}
-    watcher.wait("PARAM_VALUE", 10.0, cond=lambda m: got.update(
-        {m.param_id: m.param_value}) or len(got) == n)
-    return got
-
-
 def test_mavproxy_downloads_the_parameters_by_ftp(arduplane):
     vehicle, watcher, tmp_path, port = arduplane
     ep = vehicle.endpoints[0]
@@ -46,7 +38,7 @@ def test_mavproxy_downloads_the_parameters_by_ftp(arduplane):
     watcher.send(mav.MAVLink_param_set_message(SYSID, 1, name.encode(), value,
                                                mav.MAV_PARAM_TYPE_REAL32))
     watcher.wait("PARAM_VALUE", 5.0, cond=lambda m: m.param_id == name and m.param_value == value)
-    truth = _param_values(watcher, n)
+    truth = param_values(watcher, SYSID, n)
 
     mp = MavProxy(port, tmp_path, modules="param,ftp")
     try:
