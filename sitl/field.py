@@ -114,7 +114,7 @@ class Field:
 
     def before_step(self, fleet, dt_s: float) -> None:
         # Once a wind was set, calm is set too (a PARAM_SET back to 0); never before, so
-        # another writer of fleet.wind_ned_mps (the lockstep's wind fault) keeps its own.
+        # still air costs nothing a step.
         if not self.wind.still or self._wind_set:
             self._wind_set = True
             self.wind.update(fleet, dt_s)

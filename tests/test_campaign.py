@@ -79,7 +79,7 @@ def test_set_refused_in_one_line_with_exit_2(tmp_path):
 def test_seed_sets_every_seeded_process_and_set_wins():
     doc = {"navigation": {"gps": "standard", "seed": 0}, "radio": {"class": "wifi"},
            "faults": [{"kind": "bus_drop", "fraction": 0.1}, {"kind": "lose_vehicle", "sysid": 2},
-                      {"kind": "wind", "steady_ned_mps": [0, 5, 0]}],
+                      {"kind": "position_noise", "sigma_m": 0.5}],
            "vehicles": [{"sysid": 1, "pos_ned_m": [0.0, 0.0, -100.0]}]}
     a = Overrides(seed=7).apply(doc)
     seeds = [a["navigation"]["seed"], a["radio"]["seed"], a["faults"][0]["seed"],

@@ -93,7 +93,8 @@ def test_lossy_bus_keeps_the_v_and_counts_what_it_lost(tmp_path):
 
 
 def test_moderate_turbulence_rms_distance_error_under_1_m(tmp_path):
-    rc, out, m = _run(tmp_path, "paper_v5_turbulence", "--lockstep")
+    rc, out, m = _run(tmp_path, "paper_v5_turbulence", "--lockstep",
+                      config=REPO / "configs" / "paper_v5_turbulence.toml")
     assert rc == 0 and m["passed"], m["failures"]
     for f in m["followers"].values():
         assert f["distance_err_rms_m"] < 1.0

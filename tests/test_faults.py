@@ -19,7 +19,6 @@ from swarm.scenario.faults import (
     LinkCut,
     LoseVehicle,
     PositionNoise,
-    WindFault,
     load_faults,
 )
 
@@ -36,9 +35,8 @@ def test_every_kind_parses_to_its_values():
                  {"kind": "link_cut", "sysid": 3, "at_s": 30, "duration_s": 3},
                  {"kind": "bus_drop", "fraction": 0.2, "sysid": 5, "direction": "to", "seed": 9},
                  {"kind": "bus_latency", "mean_ms": 100, "jitter_ms": 50, "from_s": 5, "until_s": 9},
-                 {"kind": "position_noise", "sigma_m": 0.3},
-                 {"kind": "wind", "steady_ned_mps": [3, -1, 0], "turbulence": "severe"})
-    kill, lose, cut, drop, lat, noise, wind = plan.faults
+                 {"kind": "position_noise", "sigma_m": 0.3})
+    kill, lose, cut, drop, lat, noise = plan.faults
     assert kill == KillCompanion(2, 30.0) and lose == LoseVehicle(4, 12.5)
     assert cut == LinkCut(3, 30.0, 3.0) and cut.holds(32.99) and not cut.holds(33.0)
     assert isinstance(drop, BusDrop)
@@ -46,7 +44,6 @@ def test_every_kind_parses_to_its_values():
     assert isinstance(lat, BusLatency) and (lat.mean_s, lat.jitter_s) == (0.1, 0.05)
     assert lat.window.holds(5.0) and not lat.window.holds(9.0) and lat.sysid is None
     assert isinstance(noise, PositionNoise) and noise.sigma_m == 0.3
-    assert wind == WindFault((3.0, -1.0, 0.0), "severe", 0)
     assert [f.sysid for f in plan.departures] == [4, 2]
 
 
@@ -60,8 +57,7 @@ def test_every_kind_parses_to_its_values():
     ({"kind": "bus_drop", "fraction": 0.1, "direction": "to"}, ["direction", "needs a sysid"]),
     ({"kind": "bus_latency", "mean_ms": 10, "jitter_ms": 20}, ["jitter_ms = 20", "<= mean_ms"]),
     ({"kind": "bus_drop", "fraction": 0.1, "from_s": 5, "until_s": 2}, ["until_s = 2", "> from_s"]),
-    ({"kind": "wind", "turbulence": "gale"}, ["turbulence = 'gale'", "moderate"]),
-    ({"kind": "wind", "steady_ned_mps": [1, 2]}, ["steady_ned_mps", "3 finite numbers"]),
+    ({"kind": "wind", "turbulence": "light"}, ["kind = 'wind'", "[environment]", "expected"]),
     ({"kind": "position_noise", "sigma_m": 0.1, "sigmaa": 1}, ["unknown key", "sigmaa"]),
 ])
 def test_a_bad_fault_names_key_value_and_expectation(table, words):
@@ -72,9 +68,7 @@ def test_a_bad_fault_names_key_value_and_expectation(table, words):
         assert w in str(e.value)
 
 
-def test_two_winds_or_two_departures_of_one_vehicle_are_refused():
-    with pytest.raises(ConfigError, match="more than one"):
-        _plan({"kind": "wind"}, {"kind": "wind"})
+def test_two_departures_of_one_vehicle_are_refused():
     with pytest.raises(ConfigError, match="leaves twice"):
         _plan({"kind": "lose_vehicle", "sysid": 2, "at_s": 1},
               {"kind": "kill_companion", "sysid": 2, "at_s": 2})
@@ -89,10 +83,10 @@ def test_cli_refuses_a_bad_fault_without_traceback_and_a_lockstep_fault_distribu
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "faults[0].fraction = -0.1" in r.stderr and "expected" in r.stderr
     dist = tmp_path / "dist.toml"
-    dist.write_text(base + '\n[[faults]]\nkind = "wind"\nturbulence = "light"\n')
+    dist.write_text(base + '\n[[faults]]\nkind = "bus_drop"\nfraction = 0.1\n')
     r = subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(dist), "--out",
                         str(tmp_path / "y")], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and "wind" in r.stderr and "--lockstep" in r.stderr
+    assert r.returncode == 2 and "bus_drop" in r.stderr and "--lockstep" in r.stderr
     assert "Traceback" not in r.stderr
 
 

@@ -65,7 +65,7 @@ from sitl.scenario_file import apply_params
 from sitl.telemetry import FleetRows
 from sitl.vehicle_logic import PX4, VehicleControl
 from swarm.kernels.compiled_controllers import CompiledControllers, unsupported
-from swarm.run.lockstep_models import BusModel, CompanionModel, InterestModel, WindModel
+from swarm.run.lockstep_models import BusModel, CompanionModel, InterestModel
 from swarm.run.lockstep_tlogs import (
     FIELD_LOG_STREAMS,
     LOCKSTEP_EPOCH_US,
@@ -182,14 +182,9 @@ class _Lockstep:
         self.interest = InterestModel(scenario.companion, self.sysids, self.controllers,
                                       1.0 / scenario.rate_hz)
         self.comps = CompanionModel(plan, self.sysids, scenario.companion.settings.liveliness_lease_s)
-        wind = plan.wind
-        self.wind = WindModel(wind, n, plan.faults.index(wind)) if wind is not None else None
         # Field conditions (sitl.field), the SITL's own: errors on what each vehicle
         # reports, the scenario's wind in the plant; truth logged beside (SIM_STATE).
         self.field = Field(spec.field, self.sysids)
-        if self.wind is not None and not self.field.wind.still:
-            raise ConfigError(f"{scenario.path}: a kind = \"wind\" fault and [environment] "
-                              "wind both given: expected one of them")
         if out_dir is not None:
             self.field.write(out_dir)
         self.glitches = plan.of(GpsGlitch)
@@ -317,8 +312,6 @@ class _Lockstep:
         return Reported(self.fleet, self.field.nav.est_pos, self.field.nav.est_vel)
 
     def advance(self, dt: float) -> None:
-        if self.wind is not None:
-            self.wind.update(self.fleet, dt)
         self.field.before_step(self.fleet, dt)
         self.fleet.step(self.cmd, dt)
 

@@ -1,4 +1,4 @@
-"""The lockstep runner's models of swarm.scenario.faults: the bus, the companions, the plant's wind.
+"""The lockstep runner's models of swarm.scenario.faults: the bus and the companions.
 
 Pure and seeded: every random draw comes from a numpy Generator seeded by the fault's
 ``seed`` and its index in the plan, drawn in the runner's fixed order, so a scenario
@@ -35,9 +35,9 @@ gives the same run every time.
   setpoint for longer than the setpoint timeout (0.5 s) and it falls back to HOLD
   (wings level, altitude and airspeed captured); OFFBOARD is granted only with a live
   setpoint stream.
-- ``WindModel``: steady NED wind plus Dryden turbulence (sitl.turbulence), one
-  generator per vehicle, at each vehicle's height above ground and airspeed, turned to
-  NED along its course; the runner writes it to fleet.wind_ned_mps before each step.
+
+The wind is not here: it is the scenario's ``[environment]``, the SITL's own model
+(sitl.field), stepped by the runner as formation-sitl steps it.
 """
 from __future__ import annotations
 
@@ -50,7 +50,6 @@ import numpy as np
 
 from companion.interest import StateGate
 from messages.bus import VehicleState
-from sitl.wind import Wind
 from swarm.scenario.faults import (
     BusDrop,
     BusLatency,
@@ -200,9 +199,3 @@ class CompanionModel:
         self.since_up[i] = 0
         self.last_ask_s[i] = -math.inf
 
-
-class WindModel(Wind):
-    """The wind fault: sitl.wind's model, its generator the fault's."""
-
-    def __init__(self, wind, n: int, fault_index: int):
-        super().__init__(wind.steady_ned_mps, wind.turbulence, n, _rng(fault_index, wind.seed))

@@ -51,11 +51,8 @@ bad table names the key, the value and what was expected (messages.config.Sectio
     at_s = 120.0                 # ground station would (DO_SET_MODE): only for a leader
                                  # its autopilot flies ([trajectory] kind = "autopilot")
 
-    [[faults]]
-    kind = "wind"                # at most one: steady NED wind plus Dryden turbulence
-    steady_ned_mps = [0.0, 0.0, 0.0]
-    turbulence = "moderate"      # "none" (default), "light", "moderate", "severe"
-    seed = 3
+Wind is not a fault: it is the scenario's ``[environment]`` (sitl.field), flown the same
+way in both run modes. A ``kind = "wind"`` table is refused with that pointer.
 
 Where each fault applies (a fault a mode cannot apply is refused before the run starts,
 never silently ignored):
@@ -67,7 +64,6 @@ never silently ignored):
     bus_drop         bus model                        - ([radio] drop: companion.radio)
     bus_latency      bus model                        - ([radio] latency_ms)
     position_noise   bus model                        -
-    wind             fleet.wind_ned_mps every tick    -
     gps_glitch       sitl.field's glitch              PARAM_SET SIM_GPS1_GLTCH_* (GCS link)
     leader_rtl       DO_SET_MODE in process           DO_SET_MODE over the GCS link
 
@@ -82,13 +78,11 @@ from dataclasses import dataclass
 
 from messages import run_folder
 from messages.config import ConfigError, Section
-from sitl.turbulence import W20_KT
 
 KINDS = ("kill_companion", "lose_vehicle", "link_cut", "bus_drop", "bus_latency",
-         "position_noise", "wind", "gps_glitch", "leader_rtl")
+         "position_noise", "gps_glitch", "leader_rtl")
 DIRECTIONS = ("both", "from", "to")
-TURBULENCE = ("none",) + tuple(W20_KT)
-LOCKSTEP_ONLY = ("bus_drop", "bus_latency", "position_noise", "wind")
+LOCKSTEP_ONLY = ("bus_drop", "bus_latency", "position_noise")
 FOREVER_S = float("inf")
 JOURNAL = run_folder.FAULTS      # a run folder's record of what the faults did
 
@@ -158,14 +152,6 @@ class PositionNoise:
 
 
 @dataclass(frozen=True)
-class WindFault:
-    steady_ned_mps: tuple[float, float, float]
-    turbulence: str
-    seed: int
-    kind: str = "wind"
-
-
-@dataclass(frozen=True)
 class GpsGlitch:
     sysid: int
     at_s: float
@@ -194,8 +180,8 @@ class LeaderRtl:
     kind: str = "leader_rtl"
 
 
-Fault = (KillCompanion | LoseVehicle | LinkCut | BusDrop | BusLatency | PositionNoise | WindFault
-         | GpsGlitch | LeaderRtl)
+Fault = (KillCompanion | LoseVehicle | LinkCut | BusDrop | BusLatency | PositionNoise | GpsGlitch
+         | LeaderRtl)
 
 
 @dataclass(frozen=True)
@@ -212,11 +198,6 @@ class FaultPlan:
     def departures(self) -> list:
         """Vehicles that leave the formation for good (lost or companion killed), by time."""
         return sorted(self.of(KillCompanion, LoseVehicle), key=lambda f: f.at_s)
-
-    @property
-    def wind(self) -> WindFault | None:
-        w = self.of(WindFault)
-        return w[0] if w else None
 
     def events(self) -> list[tuple[float, str]]:
         """(time, what) of each timed fault, for reports."""
@@ -268,6 +249,11 @@ def _seed(sec: Section) -> int:
 
 def parse_fault(sec: Section, sysids: tuple[int, ...], main_leader: int) -> Fault:
     f: Fault
+    if sec.table.get("kind") == "wind":
+        raise ConfigError(f"{sec.where}.kind = 'wind': wind is the scenario's [environment] "
+                          "(wind_speed_mps, wind_from_deg, turbulence; its seed [navigation] "
+                          "seed), flown in both run modes: expected a fault kind, one of "
+                          + ", ".join(KINDS))
     kind = sec.string("kind", choices=KINDS)
     if kind in ("kill_companion", "lose_vehicle"):
         s = _vehicle(sec, sysids)
@@ -302,16 +288,9 @@ def parse_fault(sec: Section, sysids: tuple[int, ...], main_leader: int) -> Faul
                               "+-10 km")
         f = GpsGlitch(_vehicle(sec, sysids), sec.number("at_s", lo=0.0),
                       sec.number("duration_s", positive=True), (offset[0], offset[1], offset[2]))
-    elif kind == "position_noise":
+    else:
         f = PositionNoise(sec.number("sigma_m", lo=0.0, hi=1000.0),
                           _optional_vehicle(sec, sysids), _window(sec), _seed(sec))
-    else:
-        steady = sec.vector("steady_ned_mps", 3, [0.0, 0.0, 0.0])
-        if max(abs(v) for v in steady) > 30.0:
-            raise ConfigError(f"{sec.where}.steady_ned_mps = {steady!r}: expected components "
-                              "within +-30 m/s (the MAV cruises at 15 m/s)")
-        f = WindFault((steady[0], steady[1], steady[2]),
-                 sec.string("turbulence", "none", choices=TURBULENCE), _seed(sec))
     sec.check_no_unknown()
     return f
 
@@ -325,9 +304,6 @@ def load_faults(raw, where: str, sysids, main_leader: int) -> FaultPlan:
     sysids = tuple(sysids)
     faults = tuple(parse_fault(Section(t, f"{where}: faults[{i}]"), sysids, main_leader)
                    for i, t in enumerate(raw))
-    if len([f for f in faults if isinstance(f, WindFault)]) > 1:
-        raise ConfigError(f"{where}: faults: more than one kind = \"wind\" table "
-                          "(expected at most one: one steady wind and one turbulence field)")
     gone: dict[int, str] = {}
     for f in faults:
         if isinstance(f, (KillCompanion, LoseVehicle)):

@@ -35,13 +35,13 @@ import numpy as np
 
 from messages import run_folder
 from messages.config import ConfigError
-from swarm.scenario.faults import BusDrop, BusLatency, PositionNoise, WindFault
+from swarm.scenario.faults import BusDrop, BusLatency, PositionNoise
 
 OVERRIDES_FILE = run_folder.OVERRIDES
 SEED_MAX = 2 ** 63 - 1
 # SeedSequence spawn keys of the derived streams; a fault's is (FAULTS, its index).
 NAVIGATION, RADIO, SCATTER, FAULTS, VARY = 0, 1, 2, 3, 4    # VARY: a campaign's draws
-SEEDED_FAULTS = tuple(cls.kind for cls in (BusDrop, BusLatency, PositionNoise, WindFault))
+SEEDED_FAULTS = tuple(cls.kind for cls in (BusDrop, BusLatency, PositionNoise))
 _SEGMENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*|[0-9]+")
 
 
