@@ -147,15 +147,25 @@ def test_zenoh_runs_on_one_worker_and_an_rx_pool_unless_the_user_says(
     z = free_port()
     comp = procs.companion(1, path, free_port(socket.SOCK_DGRAM), z, [])
     watcher = BusWatcher(swarm, [z])
+    want_rx = ["rx-0", "rx-1", "rx-2"] if user_runtime is None else ["rx-0", "rx-1"]
     try:
         watcher.wait_status(1, lambda s: True, 20.0, "companion 1 running")
-        zenoh = sorted(n for n in _thread_names(comp.pid)
-                       if n.split("-")[0] in ("app", "acc", "tx", "rx", "net"))
+        # A runtime's threads start when its first task does (the rx pool's with the first
+        # link's reader), which may be just after the first status went out.
+        def zenoh_threads():
+            return sorted(n for n in _thread_names(comp.pid)
+                          if n.split("-")[0] in ("app", "acc", "tx", "rx", "net"))
+
+        def rx_as_wanted():
+            z = zenoh_threads()
+            return z if [n for n in z if n.startswith("rx-")] == want_rx else None
+        try:
+            zenoh = wait_for(rx_as_wanted, 20.0, f"zenoh's threads {want_rx}")
+        except AssertionError:
+            zenoh = zenoh_threads()             # the asserts below show what is there
     finally:
         watcher.close()
     if user_runtime is None:
         # (app-N: the app runtime's blocking-task threads are named like its workers)
         assert {n.split("-")[0] for n in zenoh if not n.startswith("rx-")} == {"app"}, zenoh
-        assert [n for n in zenoh if n.startswith("rx-")] == ["rx-0", "rx-1", "rx-2"], zenoh
-    else:
-        assert ["rx-0", "rx-1"] == [n for n in zenoh if n.startswith("rx-")], zenoh
+    assert [n for n in zenoh if n.startswith("rx-")] == want_rx, zenoh
