@@ -12,7 +12,10 @@ What must hold:
   ArduPilot and PX4 do with it.
 - z is metres in the item's frame: above home for the *_RELATIVE_ALT frames, AMSL for
   MAV_FRAME_GLOBAL(_INT).
-- mission_type 0 is the mission; fence (1) and rally (2) are separate lists.
+- mission_type 0 is the mission; fence (1) and rally (2) are separate lists, kept,
+  uploaded and cleared each on its own. A fence polygon is its vertices in a row, each
+  carrying the polygon's vertex count in param1; a fence circle's param1 is its radius
+  (m); a rally point is one MAV_CMD_NAV_RALLY_POINT at its position.
 """
 from __future__ import annotations
 
@@ -39,6 +42,18 @@ DO_CHANGE_SPEED = mav.MAV_CMD_DO_CHANGE_SPEED            # 178
 DO_SET_MISSION_CURRENT = mav.MAV_CMD_DO_SET_MISSION_CURRENT  # 224
 MISSION_START = mav.MAV_CMD_MISSION_START                # 300
 DO_REPOSITION = mav.MAV_CMD_DO_REPOSITION                # 192
+DO_FENCE_ENABLE = mav.MAV_CMD_DO_FENCE_ENABLE            # 207
+
+# --- Fence (mission type 1) and rally (mission type 2) items ----------------------------
+FENCE_RETURN_POINT = mav.MAV_CMD_NAV_FENCE_RETURN_POINT                    # 5000
+FENCE_POLYGON_INCLUSION = mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION   # 5001
+FENCE_POLYGON_EXCLUSION = mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION   # 5002
+FENCE_CIRCLE_INCLUSION = mav.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION            # 5003
+FENCE_CIRCLE_EXCLUSION = mav.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION            # 5004
+RALLY_POINT = mav.MAV_CMD_NAV_RALLY_POINT                                  # 5100
+FENCE_POLYGONS = frozenset({FENCE_POLYGON_INCLUSION, FENCE_POLYGON_EXCLUSION})
+FENCE_CIRCLES = frozenset({FENCE_CIRCLE_INCLUSION, FENCE_CIRCLE_EXCLUSION})
+FENCE_COMMANDS = FENCE_POLYGONS | FENCE_CIRCLES | {FENCE_RETURN_POINT}
 
 # Commands that move the vehicle (the "NAV" range below MAV_CMD_NAV_LAST, 95, plus the
 # ones MAVLink numbers past it that both firmwares treat as navigation).
@@ -69,6 +84,10 @@ UNSUPPORTED_FRAME = mav.MAV_MISSION_UNSUPPORTED_FRAME    # 2
 UNSUPPORTED = mav.MAV_MISSION_UNSUPPORTED                # 3
 NO_SPACE = mav.MAV_MISSION_NO_SPACE                      # 4
 INVALID = mav.MAV_MISSION_INVALID                        # 5
+INVALID_PARAM1 = mav.MAV_MISSION_INVALID_PARAM1          # 6
+INVALID_PARAM5_X = mav.MAV_MISSION_INVALID_PARAM5_X      # 10
+INVALID_PARAM6_Y = mav.MAV_MISSION_INVALID_PARAM6_Y      # 11
+INVALID_PARAM7 = mav.MAV_MISSION_INVALID_PARAM7          # 12
 INVALID_SEQUENCE = mav.MAV_MISSION_INVALID_SEQUENCE      # 13
 DENIED = mav.MAV_MISSION_DENIED                          # 14
 OPERATION_CANCELLED = mav.MAV_MISSION_OPERATION_CANCELLED  # 15

@@ -36,9 +36,23 @@ PX4
   busy (or from another peer) ERROR.
 - MISSION_CURRENT.total is UINT16_MAX with no mission.
 
-Both: fence and rally lists are answered as empty (COUNT 0) and an upload of them is
-refused UNSUPPORTED (this SITL keeps neither). MISSION_CLEAR_ALL clears the mission (ACK
-ACCEPTED, ERROR mid-upload as ArduPilot; PX4 ignores it while busy).
+Fence (mission type 1) and rally (type 2) lists go through the same transfers, each
+list kept, served and cleared on its own (docs/references.md, "Geofence and rally"):
+- ArduPlane (MissionItemProtocol_Fence / _Rally): no home item. A fence upload fills a
+  buffer checked whole once complete (AC_PolyFence_loader::validate_fence): a bad one is
+  answered ERROR after its reason and "Fence validation failed", the old fence kept. A
+  rally upload is not atomic (COUNT truncates), "Rally points received" at the end.
+  Timeouts also say "Fence upload timeout" / "Rally upload timeout".
+- PX4: atomic as the mission; opaque_id = CRC32 of the points (crc32_for_fence_point's
+  layout), echoed in MISSION_CURRENT.fence_id / rally_points_id. A polygon vertex with
+  fewer than 3 vertices ends the upload ERROR ("Unable to write fence point to storage").
+- Items are checked as each firmware converts them (sitl.geofence.fence_item_result,
+  rally_item_result).
+MISSION_CLEAR_ALL clears the list of its type (255: all three) (ACK ACCEPTED, ERROR
+mid-upload as ArduPilot; PX4 ignores it while busy).
+
+Over 450 lines: the three lists share one transfer state machine (one upload at a time,
+its timers and partner), which is what the firmwares' own code shares too.
 """
 from __future__ import annotations
 
@@ -52,6 +66,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from messages import mission as mi
 from messages.mission import MissionItem
+from sitl import geofence
 
 ARDUPILOT_RETRY_S = 1.0
 ARDUPILOT_UPLOAD_TIMEOUT_S = 8.0
@@ -61,6 +76,8 @@ MAX_ITEMS = 724            # ArduPilot's mission storage on a typical board; PX4
 UINT16_MAX = 0xFFFF
 # Commands this SITL flies (or skips in flight, for ArduPlane); PX4 refuses others.
 PX4_SUPPORTED = frozenset(mi.NAV_COMMANDS | {mi.DO_JUMP, mi.DO_CHANGE_SPEED})
+TYPES = (mi.MISSION_TYPE_MISSION, mi.MISSION_TYPE_FENCE, mi.MISSION_TYPE_RALLY)
+_TYPE_WORD = {mi.MISSION_TYPE_FENCE: "Fence", mi.MISSION_TYPE_RALLY: "Rally"}
 
 
 @dataclass
@@ -70,7 +87,8 @@ class Transfer:
     next_seq: int
     last_recv_s: float
     last_request_s: float
-    items: list[MissionItem]       # PX4: the inactive buffer
+    items: list[MissionItem]       # PX4 (and ArduPlane's fence): the inactive buffer
+    mission_type: int = mi.MISSION_TYPE_MISSION
 
 
 def px4_crc32(items: list[MissionItem], int_mode: bool = True) -> int:
@@ -85,6 +103,17 @@ def px4_crc32(items: list[MissionItem], int_mode: bool = True) -> int:
         else:
             raw = struct.pack("<BHB7f", it.frame, it.command, it.autocontinue, it.param1,
                               it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.z)
+        crc = ~zlib.crc32(raw, ~crc & 0xFFFFFFFF) & 0xFFFFFFFF
+    return crc
+
+
+def px4_point_crc32(items: list[MissionItem]) -> int:
+    """PX4's crc32_for_fence_point chained over a fence (or rally) list: frame, command,
+    autocontinue 0, params 1-4 zero, latitude and longitude as float degrees, altitude."""
+    crc = 0
+    for it in items:
+        raw = struct.pack("<BHB7f", it.frame, it.command, 0, 0.0, 0.0, 0.0, 0.0,
+                          it.lat_deg, it.lon_deg, it.z)
         crc = ~zlib.crc32(raw, ~crc & 0xFFFFFFFF) & 0xFFFFFFFF
     return crc
 
@@ -108,9 +137,10 @@ class _Ext:
 class MissionCurrent(_Ext, mav.MAVLink_mission_current_message):
     fmt = "<HHBBIII"
 
-    def __init__(self, seq, total, mission_state, mission_mode, mission_id=0):
+    def __init__(self, seq, total, mission_state, mission_mode, mission_id=0, fence_id=0,
+                 rally_points_id=0):
         super().__init__(seq, total, mission_state, mission_mode)
-        self.mission_id, self.fence_id, self.rally_points_id = mission_id, 0, 0
+        self.mission_id, self.fence_id, self.rally_points_id = mission_id, fence_id, rally_points_id
 
     def _wire(self):
         return (self.seq, self.total, self.mission_state, self.mission_mode, self.mission_id,
@@ -161,8 +191,14 @@ class MissionProtocol:
         self.current_seq = 1 if self.ardupilot else 0
         self.mission_id = 0
         self.version = 0               # bumped whenever the stored mission changes
+        # The fence and rally lists, their versions (bumped on any change) and PX4's ids.
+        self.lists: dict[int, list[MissionItem]] = {mi.MISSION_TYPE_FENCE: [],
+                                                    mi.MISSION_TYPE_RALLY: []}
+        self.list_version = {mi.MISSION_TYPE_FENCE: 0, mi.MISSION_TYPE_RALLY: 0}
+        self.list_id = {mi.MISSION_TYPE_FENCE: 0, mi.MISSION_TYPE_RALLY: 0}
         self.upload: Transfer | None = None
         self.download: tuple[int, int] | None = None     # PX4: the partner of SENDLIST
+        self.download_type = mi.MISSION_TYPE_MISSION
         self.int_mode = True
         self.counters: dict[str, int] = {}
         # (mission_state, mission_mode) for MISSION_CURRENT: the executor's to say.
@@ -205,10 +241,19 @@ class MissionProtocol:
         carry them (ArduPlane's with item 0 = home)."""
         self._store([replace(it, seq=k) for k, it in enumerate(items)])
 
+    @property
+    def fence(self) -> list[MissionItem]:
+        return self.lists[mi.MISSION_TYPE_FENCE]
+
+    @property
+    def rally(self) -> list[MissionItem]:
+        return self.lists[mi.MISSION_TYPE_RALLY]
+
     def mission_current(self) -> MissionCurrent:
         state, mode = self.status()
         return MissionCurrent(self.current_seq if self.count else 0, self.total(), state, mode,
-                              self.mission_id)
+                              self.mission_id, self.list_id[mi.MISSION_TYPE_FENCE],
+                              self.list_id[mi.MISSION_TYPE_RALLY])
 
     # -- helpers ------------------------------------------------------------------------
     def _home_item(self) -> MissionItem:
@@ -220,6 +265,16 @@ class MissionProtocol:
              opaque_id: int = 0) -> MissionAck:
         self.counters[f"ack_{result}"] = self.counters.get(f"ack_{result}", 0) + 1
         return MissionAck(to[0], to[1], result, mission_type, opaque_id)
+
+    def _store_list(self, mtype: int, items: list[MissionItem]) -> None:
+        """A fence or rally list in place, numbered from 0 and typed."""
+        self.lists[mtype] = [replace(it, seq=k, current=0, mission_type=mtype)
+                             for k, it in enumerate(items)]
+        self.list_id[mtype] = 0 if self.ardupilot else px4_point_crc32(self.lists[mtype])
+        self.list_version[mtype] += 1
+
+    def _stored(self, mtype: int) -> list[MissionItem]:
+        return self.items if mtype == mi.MISSION_TYPE_MISSION else self.lists[mtype]
 
     def _store(self, items: list[MissionItem]) -> None:
         if self.ardupilot:
@@ -236,8 +291,15 @@ class MissionProtocol:
     def _request(self, t: Transfer):
         to = t.partner
         if self.ardupilot or not self.int_mode:
-            return mav.MAVLink_mission_request_message(to[0], to[1], t.next_seq, 0)
-        return mav.MAVLink_mission_request_int_message(to[0], to[1], t.next_seq, 0)
+            return mav.MAVLink_mission_request_message(to[0], to[1], t.next_seq, t.mission_type)
+        return mav.MAVLink_mission_request_int_message(to[0], to[1], t.next_seq, t.mission_type)
+
+    def _check_typed(self, it: MissionItem, mtype: int) -> int:
+        if mtype == mi.MISSION_TYPE_FENCE:
+            return geofence.fence_item_result(it, self.ardupilot)
+        if mtype == mi.MISSION_TYPE_RALLY:
+            return geofence.rally_item_result(it, self.ardupilot)
+        return self._check_item(it)
 
     def _check_item(self, it: MissionItem) -> int:
         """The MAV_MISSION_RESULT a firmware gives an item it parses."""
@@ -294,7 +356,11 @@ class MissionProtocol:
             self.upload = None
             self.counters["upload_timeouts"] = self.counters.get("upload_timeouts", 0) + 1
             if self.ardupilot:
-                return [self._ack(u.partner, mi.OPERATION_CANCELLED)]
+                out = [self._ack(u.partner, mi.OPERATION_CANCELLED, u.mission_type)]
+                if u.mission_type in _TYPE_WORD:
+                    out.append(statustext(f"{_TYPE_WORD[u.mission_type]} upload timeout",
+                                          mav.MAV_SEVERITY_WARNING))
+                return out
             return [statustext("Operation timeout", mav.MAV_SEVERITY_CRITICAL)]
         retry = ARDUPILOT_RETRY_S if self.ardupilot else PX4_RETRY_S
         if now_s - u.last_request_s > retry:
@@ -304,35 +370,40 @@ class MissionProtocol:
         return []
 
     def _count(self, msg, peer, mtype, now_s) -> list:
-        if mtype != mi.MISSION_TYPE_MISSION:
+        if mtype not in TYPES:
             return [self._ack(peer, mi.UNSUPPORTED, mtype)]
         n = int(msg.count)
         u = self.upload
         if u is not None and u.partner != peer:
-            return [self._ack(peer, mi.DENIED if self.ardupilot else mi.ERROR)]
+            return [self._ack(peer, mi.DENIED if self.ardupilot else mi.ERROR, mtype)]
         if u is not None and not self.ardupilot and u.next_seq > 0:
             return [statustext("WPM: REJ. CMD: Busy", mav.MAV_SEVERITY_CRITICAL),
-                    self._ack(peer, mi.ERROR)]
+                    self._ack(peer, mi.ERROR, mtype)]
         if n > MAX_ITEMS:
-            out = [self._ack(peer, mi.NO_SPACE)]
+            out = [self._ack(peer, mi.NO_SPACE, mtype)]
             if self.ardupilot:
                 out.append(statustext(f"Only {MAX_ITEMS} items are supported",
                                       mav.MAV_SEVERITY_WARNING))
             return out
         if n == 0:
             self.upload = None
-            self._store([])
-            return [self._ack(peer, mi.ACCEPTED)]
-        if self.ardupilot:
+            if mtype == mi.MISSION_TYPE_MISSION:
+                self._store([])
+            else:
+                self._store_list(mtype, [])
+            return [self._ack(peer, mi.ACCEPTED, mtype)]
+        if self.ardupilot and mtype == mi.MISSION_TYPE_MISSION:
             self.items = self.items[:n]          # truncated at once: not atomic
             self.version += 1
-        self.upload = Transfer(peer, n, 0, now_s, now_s, [])
+        elif self.ardupilot and mtype == mi.MISSION_TYPE_RALLY:
+            self._store_list(mtype, self.rally[:n])   # AP_Rally::truncate, as the mission
+        self.upload = Transfer(peer, n, 0, now_s, now_s, [], mtype)
         return [self._request(self.upload)]
 
     def _item(self, msg, peer, mtype, now_s) -> list:
         u = self.upload
         if self.ardupilot:
-            if u is None:
+            if u is None or mtype != u.mission_type:
                 return [self._ack(peer, mi.ERROR, mtype)]
             if msg.seq != u.next_seq:
                 return [self._ack(peer, mi.INVALID_SEQUENCE, mtype)]
@@ -345,74 +416,104 @@ class MissionProtocol:
             if peer != u.partner:
                 return [statustext("REJ. MIS ITEM: partner id mismatch",
                                    mav.MAV_SEVERITY_CRITICAL)]
-            if mtype != mi.MISSION_TYPE_MISSION:
+            if mtype != u.mission_type:
                 return [self._ack(peer, mi.ERROR, mtype)]
             if msg.seq != u.next_seq:
                 return []                    # ignored; the request is repeated
             self.int_mode = msg.get_type() == "MISSION_ITEM_INT"
         item = MissionItem.from_msg(msg)
-        result = self._check_item(item)
+        result = self._check_typed(item, mtype)
         if result != mi.ACCEPTED:
             self.upload = None
             out = [self._ack(peer, result, mtype)]
             if not self.ardupilot:
-                out.insert(0, statustext("IGN MISSION_ITEM: Invalid item",
-                                         mav.MAV_SEVERITY_CRITICAL))
+                text = ("Unable to write fence point to storage" if mtype == mi.MISSION_TYPE_FENCE
+                        and result == mi.ERROR else "IGN MISSION_ITEM: Invalid item")
+                out.insert(0, statustext(text, mav.MAV_SEVERITY_CRITICAL))
             return out
         u.last_recv_s = now_s
         u.last_request_s = now_s
-        if self.ardupilot:
+        if self.ardupilot and mtype == mi.MISSION_TYPE_MISSION:
             if item.seq < len(self.items):
                 self.items[item.seq] = item if item.seq > 0 else self._home_item()
             else:
                 self.items.append(item)
             self.version += 1
+        elif self.ardupilot and mtype == mi.MISSION_TYPE_RALLY:
+            rally = list(self.rally)
+            rally[item.seq:item.seq + 1] = [item]
+            self._store_list(mtype, rally)
         else:
             u.items.append(item)
         u.next_seq += 1
         if u.next_seq < u.count:
             return [self._request(u)]
         self.upload = None
+        self.counters["uploads"] = self.counters.get("uploads", 0) + 1
+        if mtype != mi.MISSION_TYPE_MISSION:
+            return self._list_complete(peer, mtype, u.items)
         if self.ardupilot:
             self._store(self.items)
-            self.counters["uploads"] = self.counters.get("uploads", 0) + 1
             return [self._ack(peer, mi.ACCEPTED),
                     statustext("Flight plan received")]
         self._store(u.items)
-        self.counters["uploads"] = self.counters.get("uploads", 0) + 1
         return [self._ack(peer, mi.ACCEPTED, 0, self.mission_id)]
 
+    def _list_complete(self, peer, mtype: int, items: list[MissionItem]) -> list:
+        """The last fence or rally item arrived: store the list (ArduPlane checks a fence
+        whole first)."""
+        if not self.ardupilot:
+            self._store_list(mtype, items)
+            return [self._ack(peer, mi.ACCEPTED, mtype, self.list_id[mtype])]
+        if mtype == mi.MISSION_TYPE_RALLY:
+            return [self._ack(peer, mi.ACCEPTED, mtype), statustext("Rally points received")]
+        refusal = geofence.ardupilot_fence_refusal(items)
+        if refusal is not None:
+            return [statustext(refusal, mav.MAV_SEVERITY_WARNING),
+                    statustext("Fence validation failed", mav.MAV_SEVERITY_WARNING),
+                    self._ack(peer, mi.ERROR, mtype)]
+        # ArduPlane's storage keeps a fence item's type, count or radius and position.
+        self._store_list(mtype, [replace(it, frame=mi.FRAME_GLOBAL, autocontinue=0, param2=0.0,
+                                         param3=0.0, param4=0.0, z=0.0) for it in items])
+        return [self._ack(peer, mi.ACCEPTED, mtype)]
+
     def _request_list(self, peer, mtype) -> list:
-        if mtype not in (mi.MISSION_TYPE_MISSION, mi.MISSION_TYPE_FENCE, mi.MISSION_TYPE_RALLY):
+        if mtype not in TYPES:
             return [self._ack(peer, mi.UNSUPPORTED, mtype)]
         if self.upload is not None:
             if self.ardupilot:
                 return [self._ack(peer, mi.DENIED, mtype)]
             return [statustext("Mission download request ignored, already active")]
         if mtype != mi.MISSION_TYPE_MISSION:
-            return [MissionCount(peer[0], peer[1], 0, mtype)]
+            n = len(self.lists[mtype])
+            if not self.ardupilot:
+                self.download, self.download_type = peer, mtype
+            return [MissionCount(peer[0], peer[1], n, mtype, self.list_id[mtype])]
         if self.ardupilot:
             self.items[0] = self._home_item()
             return [MissionCount(peer[0], peer[1], self.count, 0)]
-        self.download = peer
+        self.download, self.download_type = peer, mtype
         return [MissionCount(peer[0], peer[1], self.count, 0, self.mission_id)]
 
     def _serve(self, msg, peer, mtype, as_int: bool) -> list:
-        if mtype != mi.MISSION_TYPE_MISSION:
+        if mtype not in TYPES:
             return [self._ack(peer, mi.INVALID_SEQUENCE if self.ardupilot else mi.ERROR, mtype)]
         if self.upload is not None:
             if self.ardupilot:
                 return [self._ack(peer, mi.DENIED, mtype)]
             return [statustext("WPM: REJ. CMD: Busy", mav.MAV_SEVERITY_CRITICAL)]
         seq = int(msg.seq)
-        if not self.ardupilot and self.download is None:
+        if not self.ardupilot and (self.download is None or mtype != self.download_type):
             return []                    # PX4 ignores a request outside a transfer
-        if not 0 <= seq < self.count:
+        stored = self._stored(mtype)
+        if not 0 <= seq < len(stored):
             if self.ardupilot:
                 return [self._ack(peer, mi.INVALID_SEQUENCE, mtype)]
             self.download = None
             return [statustext("WPM: REJ. CMD: Req. WP was unexpected",
-                               mav.MAV_SEVERITY_CRITICAL), self._ack(peer, mi.ERROR)]
+                               mav.MAV_SEVERITY_CRITICAL), self._ack(peer, mi.ERROR, mtype)]
+        if mtype != mi.MISSION_TYPE_MISSION:
+            return [stored[seq].to_msg(peer[0], peer[1], as_int=as_int)]
         item = self._home_item() if self.ardupilot and seq == 0 else self.items[seq]
         item = replace(item, seq=seq, current=int(seq == self.current_seq))
         return [item.to_msg(peer[0], peer[1], as_int=as_int)]
@@ -422,11 +523,14 @@ class MissionProtocol:
             if self.ardupilot:
                 return [self._ack(peer, mi.ERROR, mtype)]
             return [statustext("WPM: IGN CLEAR CMD: Busy", mav.MAV_SEVERITY_CRITICAL)]
+        if mtype not in TYPES + (mi.MISSION_TYPE_ALL,):
+            return [self._ack(peer, mi.UNSUPPORTED, mtype)]
         if mtype in (mi.MISSION_TYPE_MISSION, mi.MISSION_TYPE_ALL):
             self._store([])
             self.current_seq = self.first_seq
-        elif mtype not in (mi.MISSION_TYPE_FENCE, mi.MISSION_TYPE_RALLY):
-            return [self._ack(peer, mi.UNSUPPORTED, mtype)]
+        for t in (mi.MISSION_TYPE_FENCE, mi.MISSION_TYPE_RALLY):
+            if mtype in (t, mi.MISSION_TYPE_ALL):
+                self._store_list(t, [])
         return [self._ack(peer, mi.ACCEPTED, mtype)]
 
     def _set_current_msg(self, seq: int) -> list:

@@ -119,12 +119,17 @@ def test_arduplane_refusals(vehicles):
     ack, _ = upload(comp, renumber([items[0], item(1), _with(item(2), command=31000)]), T)
     assert ack.type == mav.MAV_MISSION_ACCEPTED
     assert [m.command for m in download(comp, T)] == [WP, WP, 31000]
-    # Fence and rally: empty lists, and uploads refused.
+    # Fence and rally: empty lists of their own; a rally point must be in a relative
+    # frame (MissionItemProtocol_Rally): UNSUPPORTED_FRAME (tests/test_geofence_protocol.py
+    # has the rest).
     comp.send(mav.MAVLink_mission_request_list_message(*T, mav.MAV_MISSION_TYPE_FENCE))
     fence = comp.wait("MISSION_COUNT", cond=lambda m: m.mission_type == 1)
     assert fence.count == 0
     comp.send(mav.MAVLink_mission_count_message(*T, 3, mav.MAV_MISSION_TYPE_RALLY))
-    assert comp.wait("MISSION_ACK").type == mav.MAV_MISSION_UNSUPPORTED
+    assert comp.wait("MISSION_REQUEST", cond=lambda m: m.mission_type == 2).seq == 0
+    comp.send(_with(item(0, command=mav.MAV_CMD_NAV_RALLY_POINT, frame=mav.MAV_FRAME_GLOBAL_INT),
+                    mission_type=2).to_msg(*T))
+    assert comp.wait("MISSION_ACK").type == mav.MAV_MISSION_UNSUPPORTED_FRAME
     # Clear: only home is left.
     comp.send(mav.MAVLink_mission_clear_all_message(*T, 0))
     assert comp.wait("MISSION_ACK").type == mav.MAV_MISSION_ACCEPTED
