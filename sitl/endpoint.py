@@ -84,6 +84,7 @@ class Endpoint:
         self.boot_offset_us = int(round(boot_age_s * 1e6))
         self.control = VehicleControl(fleet, cmd, index, params, firmware, origin, home_ned_m,
                                       sysid)
+        self.control.fence.boot_offset_s = boot_age_s     # FENCE_STATUS.breach_time
         self._mission_peer: tuple[Link, tuple] | None = None   # the upload partner's link
         self._mission_current_due_s = 0.0
         self._announced_seq = -1
@@ -231,6 +232,9 @@ class Endpoint:
         c = self.control
         while c.texts:
             self.statustext(c.texts.pop(0))
+        fence_news = c.fence.outbox
+        while fence_news:
+            self._broadcast(fence_news.pop(0))
         reached = c.reached
         while reached:
             self._broadcast(mav.MAVLink_mission_item_reached_message(reached.pop(0)))
@@ -436,6 +440,8 @@ class Endpoint:
             result = ACCEPTED
         elif c == mav.MAV_CMD_DO_REPOSITION:
             result, text = self._reposition(msg, p)
+        elif c == mav.MAV_CMD_DO_FENCE_ENABLE and self.control.firmware == ARDUPILOT:
+            result = self.control.fence.enable(p[0])   # PX4's commander: UNSUPPORTED
         elif c == mav.MAV_CMD_INJECT_FAILURE:
             result, injection = failure_injection.decide(
                 self.control.firmware == PX4, self._failure_injection_enabled(), *p[:3])

@@ -24,6 +24,10 @@ Item rules kept:
   and flown as a waypoint by PX4 (as PX4 treats a takeoff item in the air); NAV_LAND is
   not flown (no ground model): the vehicle says so and loiters over the land point.
 - End of mission: ArduPlane changes to RTL, PX4 loiters at the last item's position.
+- RTL (the mode, the item, ArduPlane's end of mission) flies to the rally point the
+  firmware picks (sitl.geofence.arduplane_rally: the nearest, RALLY_LIMIT_KM,
+  RALLY_INCL_HOME; PX4's closest safe point, sitl.geofence.px4_safe_point), else home,
+  and loiters there. ArduPlane flies to a rally point at its own altitude.
 """
 from __future__ import annotations
 
@@ -33,7 +37,9 @@ from dataclasses import dataclass, field
 from messages import mission as mi
 from messages.frames import geodetic_to_ned_xyz, wrap_pi
 from messages.mission import MissionItem
+from sitl import geofence
 from sitl import navigation as nav
+from sitl.params import ARDUPLANE_FENCE_PARAMS
 
 NAV_RATE_HZ = 50.0
 LOITER_EXIT_HEADING_DEG = 10.0
@@ -45,7 +51,8 @@ ARDUPLANE_DEFAULTS = {"WP_RADIUS": 90.0, "WP_LOITER_RAD": 60.0, "RTL_RADIUS": 0.
                       "RTL_ALTITUDE": 100.0, "AIRSPEED_CRUISE": 15.0, "AIRSPEED_MIN": 9.0,
                       "AIRSPEED_MAX": 22.0, "TECS_CLMB_MAX": 5.0, "TECS_SINK_MAX": 5.0,
                       "TECS_TIME_CONST": 5.0, "PTCH_LIM_MAX_DEG": 20.0, "PTCH_LIM_MIN_DEG": -25.0,
-                      "THR_FAILSAFE": 1.0, "FS_SHORT_TIMEOUT": 1.5, "FS_LONG_TIMEOUT": 5.0}
+                      "THR_FAILSAFE": 1.0, "FS_SHORT_TIMEOUT": 1.5, "FS_LONG_TIMEOUT": 5.0,
+                      **{k: v[0] for k, v in ARDUPLANE_FENCE_PARAMS.items()}}
 PX4_DEFAULTS = {"NAV_ACC_RAD": 10.0, "NAV_LOITER_RAD": 80.0, "NPFG_PERIOD": 10.0,
                 "NPFG_DAMPING": 0.7, "NPFG_SW_DST_MLT": 0.32, "FW_R_LIM": 50.0,
                 "RTL_RETURN_ALT": 60.0, "FW_AIRSPD_TRIM": 15.0, "FW_AIRSPD_MIN": 10.0,
@@ -179,14 +186,31 @@ class Navigator:
         self._rtl_goal(pos, alt)
 
     def _rtl_goal(self, pos, alt) -> None:
+        dest, rtl_alt = self.rtl_destination(pos, alt)
+        self.goal = Goal("line", a=(pos[0], pos[1]), b=dest, alt=rtl_alt)
+        self._loiter = {"home": True}
+
+    def rtl_destination(self, pos, alt) -> tuple[tuple[float, float], float]:
+        """Where RTL goes from ``pos`` and at what altitude (AMSL): a rally point the
+        firmware picks, else home at its return altitude."""
         home = (self.home_ned[0], self.home_ned[1])
         if self.ardupilot:
             above_m = self.p("RTL_ALTITUDE")
             rtl_alt = alt if above_m < 0 else self.home_alt + above_m
         else:
             rtl_alt = max(alt, self.home_alt + self.p("RTL_RETURN_ALT"))
-        self.goal = Goal("line", a=(pos[0], pos[1]), b=home, alt=rtl_alt)
-        self._loiter = {"home": True}
+        rally = getattr(self.protocol, "rally", None)
+        if not rally:
+            return home, rtl_alt
+        points = [self.item_ne(r) for r in rally]
+        if self.ardupilot:
+            k = geofence.arduplane_rally(points, home, pos[0], pos[1], self.p("RALLY_LIMIT_KM"),
+                                         self.p("RALLY_INCL_HOME") > 0)
+        else:
+            k = geofence.px4_safe_point(points, home, pos[0], pos[1])
+        if k < 0:
+            return home, rtl_alt
+        return points[k], (self.item_alt(rally[k], alt) if self.ardupilot else rtl_alt)
 
     def stop(self) -> None:
         """Leave the navigation modes (the vehicle flies something else)."""

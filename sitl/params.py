@@ -90,7 +90,29 @@ PX4_NAV_PARAMS: dict[str, tuple[float, float, float]] = {
 PX4_FAILURE_PARAMS: dict[str, tuple[float, float, float]] = {
     "SYS_FAILURE_EN": (0.0, 0.0, 1.0),
 }
-INT32_PARAMS = frozenset({"SYS_FAILURE_EN"})
+# Geofence and rally (docs/references.md, "Geofence and rally"), the firmware's names and
+# defaults: ArduPlane's AC_Fence (FENCE_TYPE bits: 1 max altitude, 2 circle about home,
+# 4 polygons and circles uploaded, 8 min altitude) and AP_Rally; PX4's navigator geofence.
+ARDUPLANE_FENCE_PARAMS: dict[str, tuple[float, float, float]] = {
+    "FENCE_ENABLE": (0.0, 0.0, 1.0),
+    "FENCE_TYPE": (4.0, 0.0, 15.0),              # Plane's default: the uploaded fence
+    "FENCE_ACTION": (1.0, 0.0, 8.0),             # 0 report, 1 RTL, 6 GUIDED, 7 GUIDED thr, 8 autoland/RTL
+    "FENCE_ALT_MAX": (100.0, 10.0, 1000.0),      # m above home
+    "FENCE_ALT_MIN": (-10.0, -100.0, 100.0),     # m above home
+    "FENCE_RADIUS": (300.0, 30.0, 10000.0),      # m about home
+    "FENCE_MARGIN": (2.0, 1.0, 10.0),            # m
+    "FENCE_RET_RALLY": (0.0, 0.0, 1.0),          # GUIDED to the nearest rally point
+    "FENCE_RET_ALT": (0.0, 0.0, 32767.0),        # m above home, 0: between min and max
+    "RALLY_LIMIT_KM": (5.0, 0.0, 1000.0),        # km
+    "RALLY_INCL_HOME": (0.0, 0.0, 1.0),
+}
+PX4_FENCE_PARAMS: dict[str, tuple[float, float, float]] = {
+    "GF_ACTION": (2.0, 0.0, 3.0),                # 0 none, 1 warning, 2 Hold, 3 Return
+    "GF_MAX_HOR_DIST": (0.0, 0.0, 10000.0),      # m from home, 0: off
+    "GF_MAX_VER_DIST": (0.0, 0.0, 10000.0),      # m above home, 0: off
+}
+INT32_PARAMS = frozenset({"SYS_FAILURE_EN", "GF_ACTION", "FENCE_ENABLE", "FENCE_TYPE",
+                          "FENCE_ACTION", "FENCE_RET_RALLY", "RALLY_INCL_HOME"})
 
 
 class ParamTable:
@@ -207,10 +229,11 @@ def param_table_for(firmware: str, autopilot, setpoint_timeout_s: float | None =
     from sitl.vehicle_logic import ARDUPILOT
     if firmware == ARDUPILOT:
         return ParamTable(autopilot, GUIDED_TIMEOUT_DEFAULT_S, default_validator,
-                          GUIDED_TIMEOUT_PARAM, ARDUPLANE_NAV_PARAMS, ARDUPLANE_RENAMED_4_5)
+                          GUIDED_TIMEOUT_PARAM, ARDUPLANE_NAV_PARAMS | ARDUPLANE_FENCE_PARAMS,
+                          ARDUPLANE_RENAMED_4_5)
     timeout = SETPOINT_TIMEOUT_DEFAULT_S if setpoint_timeout_s is None else setpoint_timeout_s
     return ParamTable(autopilot, timeout, default_validator,
-                      nav=PX4_NAV_PARAMS | PX4_FAILURE_PARAMS)
+                      nav=PX4_NAV_PARAMS | PX4_FAILURE_PARAMS | PX4_FENCE_PARAMS)
 
 
 _I32, _F32 = struct.Struct("<i"), struct.Struct("<f")

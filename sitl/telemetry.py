@@ -313,6 +313,9 @@ class Telemetry:
             ok = [self.endpoints[v].counters["rx_msgs"] for v in veh.tolist()]
             sub.rx_errors = np.array(bad, np.int64)
             sub.rx_total = np.array(ok, np.int64) + sub.rx_errors
+            # Only the host's rows carry it (telemetry_rows.sys_status reads it if there).
+            setattr(sub, "fence_bits", np.array([self.endpoints[v].control.fence.sys_status_bits()
+                                                 for v in veh.tolist()], np.int64).reshape(-1, 3))
 
 
 

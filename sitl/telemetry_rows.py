@@ -203,8 +203,16 @@ def heartbeat(r: Rows, origin) -> dict:
 def sys_status(r: Rows, origin) -> dict:
     total = np.maximum(r.rx_total, 1)
     drop = np.where(r.rx_total == 0, 0.0, 10000.0 * r.rx_errors / total)
-    return dict(onboard_control_sensors_present=SENSORS, onboard_control_sensors_enabled=SENSORS,
-                onboard_control_sensors_health=HEALTH, load=100, voltage_battery=12600,
+    # The geofence's (present, enabled, health) bits where the host knows them
+    # (sitl.fence_monitor); without, the no-fence bits.
+    fence = getattr(r, "fence_bits", None)
+    if fence is None:
+        present, enabled, health = SENSORS, SENSORS, HEALTH
+    else:
+        present, enabled = SENSORS | fence[:, 0], SENSORS | fence[:, 1]
+        health = SENSORS | fence[:, 2]
+    return dict(onboard_control_sensors_present=present, onboard_control_sensors_enabled=enabled,
+                onboard_control_sensors_health=health, load=100, voltage_battery=12600,
                 current_battery=-1, battery_remaining=-1, drop_rate_comm=ints(drop, *_U16),
                 errors_comm=ints(r.rx_errors, *_U16))
 

@@ -77,7 +77,7 @@ from messages.mavlink_profile import (
     validate_attitude_target,
     validate_setpoint,
 )
-from sitl import mission_exec, pilot
+from sitl import fence_monitor, mission_exec, pilot
 from sitl.mission_protocol import MissionProtocol
 from sitl.modes import Mode
 
@@ -117,6 +117,10 @@ class VehicleControl:
         self.nav = mission_exec.Navigator(firmware, self.mission, getattr(params, "nav", {}),
                                           origin, self.home_ned_m)
         self.mission.status = self.nav.mission_status
+        # The geofence (sitl.fence_monitor), checked a few times a second in ``tick``.
+        self.fence = fence_monitor.FenceMonitor(
+            firmware, self.mission, getattr(params, "nav", {}), self.nav.item_ne,
+            self.home_ned_m[:2], self.nav.home_alt, self.nav.rtl_destination)
         self.px4_mode = HOLD_MODE
         # What the vehicle says by itself (STATUSTEXT lines, MISSION_ITEM_REACHED seqs):
         # the endpoint sends them, the lockstep runner may read them.
@@ -606,9 +610,26 @@ class VehicleControl:
             return ACCEPTED, "Disarmed by force in air" if self.in_air else None
         return DENIED, "arm/disarm: param1 must be 0 or 1"
 
+    def _fence_step(self, now_s: float) -> None:
+        """The geofence check, and the action a new breach calls for."""
+        pos, _, _, alt = self._state()
+        act = self.fence.step(now_s, pos, alt, self.armed, self.custom_mode)
+        if act is None:
+            return
+        if act.kind == fence_monitor.ACTION_RTL:
+            self.start_rtl()
+        elif act.kind == fence_monitor.ACTION_HOLD:
+            self.px4_loiter_here()
+        else:                          # ArduPlane's GUIDED to the fence's return point
+            self.nav.start_loiter(act.point_ne, act.alt_amsl_m, mode=mission_exec.GUIDED)
+            self._nav_on(ap_mode=ARDUPLANE_MODE_GUIDED)
+        self.fence.recovering(self.custom_mode)
+
     def tick(self, now_s: float) -> str | None:
-        """Once per physics step, before it: the offboard loss watchdog (PX4), the GUIDED
-        attitude timeout (ArduPilot)."""
+        """Once per physics step, before it: the geofence (a few times a second), the
+        offboard loss watchdog (PX4), the GUIDED attitude timeout (ArduPilot)."""
+        if now_s >= self.fence.next_s:
+            self._fence_step(now_s)
         text = self._pilot_step(now_s)
         if text is not None:
             return text

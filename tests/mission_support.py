@@ -48,10 +48,11 @@ def renumber(items: list[MissionItem]) -> list[MissionItem]:
 
 
 def upload(client, items: list[MissionItem], target=(3, 1), as_int: bool = True,
-           timeout_s: float = 10.0, collect=None):
+           timeout_s: float = 10.0, collect=None, mission_type: int = 0):
     """MISSION_COUNT, then each requested item, until the MISSION_ACK; returns the ACK
     and the request messages seen (their kind: MISSION_REQUEST or _INT)."""
-    client.send(mav.MAVLink_mission_count_message(target[0], target[1], len(items), 0))
+    client.send(mav.MAVLink_mission_count_message(target[0], target[1], len(items),
+                                                  mission_type))
     requests = []
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -67,15 +68,17 @@ def upload(client, items: list[MissionItem], target=(3, 1), as_int: bool = True,
     raise AssertionError(f"no MISSION_ACK within {timeout_s} s ({len(requests)} requests)")
 
 
-def download(client, target=(3, 1), timeout_s: float = 10.0) -> list:
+def download(client, target=(3, 1), timeout_s: float = 10.0, mission_type: int = 0) -> list:
     """MISSION_REQUEST_LIST, then MISSION_REQUEST_INT for each seq; the MISSION_ITEM_INTs."""
-    client.send(mav.MAVLink_mission_request_list_message(target[0], target[1], 0))
-    count = client.wait("MISSION_COUNT", timeout_s).count
+    client.send(mav.MAVLink_mission_request_list_message(target[0], target[1], mission_type))
+    count = client.wait("MISSION_COUNT", timeout_s,
+                        cond=lambda m: m.mission_type == mission_type).count
     out = []
     for seq in range(count):
-        client.send(mav.MAVLink_mission_request_int_message(target[0], target[1], seq, 0))
+        client.send(mav.MAVLink_mission_request_int_message(target[0], target[1], seq,
+                                                            mission_type))
         out.append(client.wait("MISSION_ITEM_INT", timeout_s, cond=lambda m, s=seq: m.seq == s))
-    client.send(mav.MAVLink_mission_ack_message(target[0], target[1], 0, 0))
+    client.send(mav.MAVLink_mission_ack_message(target[0], target[1], 0, mission_type))
     return out
 
 
