@@ -97,8 +97,12 @@ class FenceMonitor:
 
     def sys_status_bits(self) -> tuple[int, int, int]:
         """SYS_STATUS's (present, enabled, health) MAV_SYS_STATUS_GEOFENCE bits."""
-        if not self.ardupilot or not self.present_mask():
+        if not self.ardupilot:
             return _NO_FENCE_BITS
+        self._refresh()                 # an upload may have come since the last check
+        if not self.present_mask():
+            return _NO_FENCE_BITS
+        self._sync_enabled()
         enabled = self.enabled and int(self.p("FENCE_ACTION")) != 0
         return (_GEOFENCE, _GEOFENCE if enabled else 0, 0 if self.breaches else _GEOFENCE)
 
@@ -112,14 +116,27 @@ class FenceMonitor:
         return mav.MAV_RESULT_ACCEPTED
 
     # -- the check --------------------------------------------------------------------------
+    def idle(self, now_s: float) -> bool:
+        """Nothing to check (no fence loaded, none enabled: the usual case), found with a
+        few reads; the next check is then due an interval on."""
+        if self.protocol.list_version[mi.MISSION_TYPE_FENCE] != self._version:
+            return False
+        get = self.params.get
+        if self.ardupilot:
+            quiet = not (self.enabled or self._param_enabled or get("FENCE_ENABLE", 0.0))
+        else:
+            quiet = not (self.fence.zones or get("GF_MAX_HOR_DIST", 0.0)
+                         or get("GF_MAX_VER_DIST", 0.0))
+            if quiet:
+                self.violated = False
+        if quiet:
+            self.next_s = now_s + self.interval_s - 1e-9
+        return quiet
+
     def step(self, now_s: float, pos_ned, alt_amsl: float, armed: bool,
              custom_mode: int) -> Action | None:
         self.next_s = now_s + self.interval_s - 1e-9
-        version = self.protocol.list_version[mi.MISSION_TYPE_FENCE]
-        if version != self._version:
-            self._version = version
-            self.fence = geofence.fence_from_items(self.protocol.fence, self.item_ne)
-            self._pending_load = not self.ardupilot and self.fence.zones > 0
+        self._refresh()
         n, e = float(pos_ned[0]), float(pos_ned[1])
         if not (math.isfinite(n) and math.isfinite(e) and math.isfinite(alt_amsl)):
             return None                   # no position: no breach (both firmwares)
@@ -128,6 +145,14 @@ class FenceMonitor:
         if self.ardupilot:
             return self._arduplane(now_s, n, e, alt_amsl, armed)
         return self._px4(n, e, alt_amsl, armed)
+
+    def _refresh(self) -> None:
+        """The zones of the fence list as stored now."""
+        version = self.protocol.list_version[mi.MISSION_TYPE_FENCE]
+        if version != self._version:
+            self._version = version
+            self.fence = geofence.fence_from_items(self.protocol.fence, self.item_ne)
+            self._pending_load = not self.ardupilot and self.fence.zones > 0
 
     def recovering(self, custom_mode: int) -> None:
         """The action has been taken: the vehicle is now in ``custom_mode``."""
@@ -154,10 +179,13 @@ class FenceMonitor:
             int(self.breaches != 0), min(self.breach_count, 65535), kind,
             self.breach_time_ms & 0xFFFFFFFF, mav.FENCE_MITIGATE_UNKNOWN))
 
-    def _arduplane(self, now_s, n, e, alt_amsl, armed) -> Action | None:
+    def _sync_enabled(self) -> None:
         on = bool(self.p("FENCE_ENABLE"))
         if on != self._param_enabled:             # AC_Fence::update: a PARAM_SET rules
             self._param_enabled = self.enabled = on
+
+    def _arduplane(self, now_s, n, e, alt_amsl, armed) -> Action | None:
+        self._sync_enabled()
         present = self.present_mask()
         if not (self.enabled and present):
             self.breaches = 0

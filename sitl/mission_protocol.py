@@ -241,6 +241,11 @@ class MissionProtocol:
         carry them (ArduPlane's with item 0 = home)."""
         self._store([replace(it, seq=k) for k, it in enumerate(items)])
 
+    def load_list(self, mission_type: int, items: list[MissionItem]) -> None:
+        """Replace the fence (1) or rally (2) list in one go (lockstep, tests), as a
+        completed upload would leave it."""
+        self._store_list(mission_type, items)
+
     @property
     def fence(self) -> list[MissionItem]:
         return self.lists[mi.MISSION_TYPE_FENCE]

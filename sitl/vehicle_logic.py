@@ -612,6 +612,8 @@ class VehicleControl:
 
     def _fence_step(self, now_s: float) -> None:
         """The geofence check, and the action a new breach calls for."""
+        if self.fence.idle(now_s):
+            return
         pos, _, _, alt = self._state()
         act = self.fence.step(now_s, pos, alt, self.armed, self.custom_mode)
         if act is None:
