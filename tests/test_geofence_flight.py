@@ -87,3 +87,14 @@ def test_px4_return_flies_to_the_closest_safe_point(flight):
     f.run(40.0)
     n, e, _ = f.fleet.pos_ned_m[0]
     assert math.hypot(n - 300.0, e - 150.0) == pytest.approx(80.0, abs=10.0)  # NAV_LOITER_RAD
+
+
+def test_px4_warning_action_changes_nothing_and_says_nothing(flight):
+    f = flight("px4")
+    mode = f.vc.custom_mode
+    for name, value in (("GF_ACTION", 1.0), ("GF_MAX_HOR_DIST", 30.0)):
+        assert f.vc.params.set(name, value) is None
+    f.run(4.0)                  # 60 m north: past GF_MAX_HOR_DIST 30 m since t = 2 s
+    assert f.vc.fence.violated and f.vc.custom_mode == mode
+    assert _texts(f.vc) == []   # PX4's warning is an event message only
+    assert f.vc.params.set("GF_ACTION", 4.0) is not None     # terminate: not modelled
