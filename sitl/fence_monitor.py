@@ -107,7 +107,10 @@ class FenceMonitor:
         return (_GEOFENCE, _GEOFENCE if enabled else 0, 0 if self.breaches else _GEOFENCE)
 
     def enable(self, param1: float) -> int:
-        """MAV_CMD_DO_FENCE_ENABLE (ArduPilot): param1 0 off, 1 on; the MAV_RESULT."""
+        """MAV_CMD_DO_FENCE_ENABLE (ArduPilot): param1 0 off, 1 on, 2 the min-altitude
+        fence off (not modelled: nothing to do); others FAILED. The MAV_RESULT."""
+        if param1 == 2.0:
+            return mav.MAV_RESULT_ACCEPTED
         if param1 not in (0.0, 1.0):
             return mav.MAV_RESULT_FAILED
         self.enabled = param1 == 1.0

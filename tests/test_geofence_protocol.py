@@ -167,7 +167,7 @@ def _fence_bits(m) -> tuple[bool, bool, bool]:
 
 def test_arduplane_breach_is_rtl_to_the_rally_point(vehicles):
     v, comp, gcs = vehicles(speedup=10.0, sysid=SYSID, firmware="ardupilot")
-    assert comp.command(mav.MAV_CMD_DO_FENCE_ENABLE, 2, target=T).result == mav.MAV_RESULT_FAILED
+    assert comp.command(mav.MAV_CMD_DO_FENCE_ENABLE, 3, target=T).result == mav.MAV_RESULT_FAILED
     assert _fence_bits(comp.wait("SYS_STATUS")) == (False, False, True)    # no fence
     ack, _ = upload(comp, rally_points(), T, mission_type=RALLY_TYPE)
     ack, _ = upload(comp, square_fence(), T, mission_type=FENCE)
