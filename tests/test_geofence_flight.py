@@ -98,3 +98,17 @@ def test_px4_warning_action_changes_nothing_and_says_nothing(flight):
     assert f.vc.fence.violated and f.vc.custom_mode == mode
     assert _texts(f.vc) == []   # PX4's warning is an event message only
     assert f.vc.params.set("GF_ACTION", 4.0) is not None     # terminate: not modelled
+
+
+def test_arduplane_circle_about_home_reported_only(flight):
+    f = flight("ardupilot")
+    mode = f.vc.custom_mode
+    for name, value in (("FENCE_TYPE", 2.0), ("FENCE_RADIUS", 50.0), ("FENCE_ACTION", 0.0),
+                        ("FENCE_ENABLE", 1.0)):
+        assert f.vc.params.set(name, value) is None
+    f.run(3.0)                  # 45 m north of home: inside FENCE_RADIUS 50 m
+    assert _texts(f.vc) == []
+    f.run(1.0)                  # 60 m: breached; FENCE_ACTION 0 reports only
+    assert _texts(f.vc) == ["Circle fence breached"] and f.vc.custom_mode == mode
+    # Reporting only: the fence is not "enabled" for SYS_STATUS (AC_Fence), and unhealthy.
+    assert f.vc.fence.sys_status_bits() == (mav.MAV_SYS_STATUS_GEOFENCE, 0, 0)
