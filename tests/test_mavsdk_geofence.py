@@ -1,4 +1,4 @@
-"""MAVSDK (the native stack, pip mavsdk 4.x) against the PX4 personality, doing what
+"""MAVSDK (the native stack, pip mavsdk 4.x) against each personality, doing what
 MAVSDK-Python's examples do: ``geofence.py`` (home from telemetry, an inclusion square
 0.0001 deg about it, ``upload_geofence``) and ``mission_import.py``'s rally points (a
 QGroundControl plan imported, ``upload_rally_points``). Both used to fail (ERROR,
@@ -28,13 +28,14 @@ PLAN = {"fileType": "Plan", "groundStation": "QGroundControl", "version": 1,
         "rallyPoints": {"points": [list(p) for p in RALLY], "version": 2}}
 
 
-def test_mavsdk_examples_geofence_and_rally_upload_on_px4():
+@pytest.mark.parametrize("firmware", ["px4", "ardupilot"])
+def test_mavsdk_examples_geofence_and_rally_upload(firmware):
     from mavsdk.plugins.geofence import FenceType, Geofence, GeofenceData, Point, Polygon
     from mavsdk.plugins.mission_raw import MissionRaw
     from mavsdk.plugins.telemetry import Telemetry
     port = _free_udp_port()
     listener = Client()
-    vehicle = ThreadedVehicles(one_vehicle(1, listener.port, port), 4.0)
+    vehicle = ThreadedVehicles(one_vehicle(1, listener.port, port), 4.0, firmware=firmware)
     sdk = None
     try:
         sdk, system = _connect(port)
