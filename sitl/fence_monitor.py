@@ -28,7 +28,9 @@ PX4
   an event), 2 Hold, 3 Return, with "Failsafe activated". SYS_STATUS unchanged.
 Not modelled: ArduPlane's min-altitude fence, backup fences, FENCE_MARGIN notices,
 FENCE_OPTIONS; PX4's predicted breach (GF_PREDICT) and its Hold loiter point inside the
-fence (the vehicle holds where it is), GF_ACTION 4 and 5 (refused as parameter values).
+fence (the vehicle holds where it is), GF_ACTION 4 and 5 (refused as parameter values),
+COM_FAIL_ACT_T's delay, and commander keeping its action while the breach lasts (here
+any mode change ends it, as a user takeover would).
 """
 from __future__ import annotations
 
