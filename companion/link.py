@@ -36,6 +36,9 @@ link up.
 Times: an own fix carries the autopilot's UTC (companion.fix, "Clock"); link supervision
 (HEARTBEAT timeout) is on the companion's wall clock, since a silent link has no vehicle
 clock to read.
+
+Over 400 lines: one class, the link, whose decoders share its clocks, counters and the
+fix supervisor they feed.
 """
 from __future__ import annotations
 

@@ -29,6 +29,9 @@ else: released, gap or not.
 Output (companion.attitude): ``acceleration`` sends SET_POSITION_TARGET_LOCAL_NED,
 ``attitude`` SET_ATTITUDE_TARGET; ``auto`` asks for AUTOPILOT_VERSION at link-up and
 sends attitudes until a PX4 vehicle's answer says it flies acceleration setpoints.
+
+Over 400 lines: the loop and its variant for a leader its autopilot flies, which shares
+all of it but the command path.
 """
 from __future__ import annotations
 

@@ -126,8 +126,9 @@ its radio's four the last of the room; 48 names of 32 characters with 19-digit v
 still fit the 4096 bytes).
 Human- and tool-readable; it is not on the control path, so JSON's cost does not matter.
 
-Over 500 lines: its split, the status payload's codec from the state's, waits for the
-package layout of issue 30 (part 4), so that code moves once."""
+Over 500 lines, 130 of them the tables above: the keys and both payloads are one
+versioned contract (STATE_VERSION, STATUS_VERSION) that every process imports from this
+one place; its signing is messages.signing."""
 from __future__ import annotations
 
 import functools

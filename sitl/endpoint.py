@@ -9,8 +9,10 @@ Everything a datagram can carry is distrusted: each datagram is parsed on its ow
 truncated frame never swallows the next datagram), any failure is counted in
 ``counters`` and dropped, and no exception from a datagram reaches the host loop.
 
-Over 500 lines: its split, the command and parameter handlers from the links and their
-sockets, waits for the package layout of issue 30 (part 4), so that code moves once."""
+Over 500 lines: one class, the vehicle's MAVLink side, whose command, parameter and stream
+handlers all answer on the links it owns and read the same vehicle; every protocol with a
+state of its own is its own module (mission_protocol, ftp, param_pck, failure_injection,
+fence_monitor)."""
 from __future__ import annotations
 
 import logging

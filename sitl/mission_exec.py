@@ -28,6 +28,9 @@ Item rules kept:
   firmware picks (sitl.geofence.arduplane_rally: the nearest, RALLY_LIMIT_KM,
   RALLY_INCL_HOME; PX4's closest safe point, sitl.geofence.px4_safe_point), else home,
   and loiters there. ArduPlane flies to a rally point at its own altitude.
+
+Over 400 lines: one navigator for every navigation mode, since they hand over to each
+other in flight (mission, RTL, loiter, GUIDED) and share the goal they fly to.
 """
 from __future__ import annotations
 

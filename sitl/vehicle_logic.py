@@ -37,8 +37,9 @@ The lockstep runner drives missions through the same object: ``VehicleControl(..
 origin=spec.origin, home_ned_m=v.home_ned_m)``, ``vc.mission.load(items)`` (ArduPlane's
 with item 0 = home), ``vc.start_mission(t)``; each ``vc.tick(t)`` then flies it.
 
-Over 500 lines: its split, the mission and navigation glue from the mode and watchdog
-rules, waits for the package layout of issue 30 (part 4), so that code moves once."""
+Over 500 lines: one class, the vehicle's mode and failsafe state machine, whose rules
+(modes, setpoint watchdog, missions, fence actions, injected failures) read and change
+the same mode; what flies a mode is elsewhere (mission_exec, autopilot, fence_monitor)."""
 from __future__ import annotations
 
 import logging

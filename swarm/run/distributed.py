@@ -42,7 +42,11 @@ keys that say otherwise (formation-swarm run --insecure): with the scenario's ke
 are the vehicle links; without one, with a fresh key the run writes into its folder.
 
 The run's pace is judged in swarm.run.pace, its ports and hosting are swarm.run.ports,
-its timed faults swarm.run.distributed_faults."""
+its timed faults swarm.run.distributed_faults.
+
+Over 400 lines: its processes, bus watcher and ground station share one lifecycle
+(start, watch, stop); its timed faults are swarm.run.distributed_faults.
+"""
 from __future__ import annotations
 
 import json

@@ -37,7 +37,11 @@ swarm.kernels.compiled_controllers decides them all together, compiled from the
 controller's own law (``compiled_refusal`` says when it cannot); the GLOBAL_POSITION_INT
 fields every fix is placed from are computed for all vehicles at once, bit for bit the
 builder's; and a child (swarm.children) builds and writes the tlogs
-(swarm.run.lockstep_tlogs)."""
+(swarm.run.lockstep_tlogs).
+
+Over 400 lines: the tick's steps share the runner's state (fleet, fixes, controllers,
+logs); its models, tlogs and compiled kernels are their own modules.
+"""
 from __future__ import annotations
 
 import json

@@ -25,6 +25,9 @@ return the pymavlink messages to send, so the same machine runs over UDP
 ``same_mission`` checks a download against what was sent: ArduPilot's item 0 is its
 home, which it fills in itself, so it is not compared; frames compare by what they
 mean (GLOBAL_INT is GLOBAL); params and z compare as the float32s the wire carries.
+
+Over 400 lines: the client's state machines and the two transports they run over (in
+process and UDP), which must behave alike.
 """
 from __future__ import annotations
 

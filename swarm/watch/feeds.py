@@ -12,7 +12,11 @@ the swarm's ``summary``, ``status`` and liveliness keys and publishes nothing. W
 swarm key it checks each state's signature and marks it verified; a state it cannot
 check (no key, or the key refuses it) is still drawn, marked unverified
 (messages.bus.peek_state). Anything that is not a state, status or token of the
-contract is dropped and counted (``drops``), never raised."""
+contract is dropped and counted (``drops``), never raised.
+
+Over 400 lines: three feeds (a bus, a lockstep run, a run's tlogs) behind the one
+interface the server takes, sharing its ticker and drop counters.
+"""
 from __future__ import annotations
 
 import json
