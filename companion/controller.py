@@ -107,7 +107,7 @@ class FormationController:
         self.max_state_age_s = max_state_age_s
         self.peers: dict[int, VehicleState] = {}
         self.pos_sigma_m = 0.0                      # our own, as update() was last told
-        self._nbr_d_n: list[float] | None = None    # the near peers' pair radii, if grown
+        self._nbr_d_n: list[float] | None = None    # the near peers' (19) radii
         self.peer_accel: dict[int, np.ndarray] = {}
         self.gone: set[int] = set()
         self._stale_run: dict[int, int] = {}
@@ -213,29 +213,32 @@ class FormationController:
         return None, None
 
     def _neighbours(self, pos, time_s: float):
-        """The peers within d_N now, as lists of positions and velocities (plain floats),
-        in the order they were first heard (the order of (19)'s sum)."""
+        """The peers within their (19) radius now (d_N grown by what their state's age can
+        hide: law.collision_radius), as lists of positions and velocities (plain floats),
+        in the order they were first heard (the order of (19)'s sum); their radii go to
+        self._nbr_d_n."""
         own = (float(pos[0]), float(pos[1]), float(pos[2]))
         d_n, max_age, gone = self.params.d_n_m, self.max_state_age_s, self.gone
         k = self.params.d_n_sigmas
-        pos_list, vel_list = [], []
-        radii: list[float] | None = [] if k > 0.0 else None
-        self._nbr_d_n = radii
+        accel, clock = self.params.collision_accel_max_mps2, self.params.collision_clock_error_s
+        pos_list, vel_list, radii = [], [], []
         for sysid, st in self.peers.items():
             if not st.valid or not law.live(time_s, st.time_utc_s, max_age) or sysid in gone:
                 continue
             v = st.vel_ned_mps
             p = law.dead_reckoned(time_s, st.time_utc_s, st.pos_ned_m, v, max_age)
-            if radii is not None:       # the pair's radius grows with both uncertainties
+            if k > 0.0:                 # the pair's radius grows with both uncertainties
                 d_n = self.params.d_n_m + k * math.hypot(self.pos_sigma_m, st.pos_sigma_m)
-            if law.near(p, own, d_n):
+            r = law.collision_radius(d_n, law.state_age(time_s, st.time_utc_s, max_age), v,
+                                     accel, clock)
+            if law.near(p, own, r):
                 pos_list.append(p)
                 vel_list.append(v)
-                if radii is not None:
-                    radii.append(d_n)
+                radii.append(r)
         if not pos_list:
             self._nbr_d_n = None
             return None, None
+        self._nbr_d_n = radii
         return pos_list, vel_list
 
     def update(self, time_utc_s: float, pos_ned_m: np.ndarray, vel_ned_mps: np.ndarray,

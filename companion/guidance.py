@@ -129,6 +129,13 @@ class GuidanceParams:
     # deviations of the two positions, d_N + k sqrt(sigma_i^2 + sigma_j^2) (sigma each
     # vehicle's published 1-sigma horizontal error per axis); 0 = off, the paper's d_N.
     d_n_sigmas: float = 0.0
+    # Not in the paper: (19)'s radius about a neighbour grows by what its state's age
+    # can hide (companion.law.collision_radius): a_max tau^2 / 2 for a state tau old,
+    # a_max the most a neighbour accelerates unseen (the default: a_total_max_mps2's,
+    # what its guidance commands at most), plus |v| times the error of the measured age
+    # (0: clocks agree, as in lockstep). An instant bus (age 0) keeps the paper's d_N.
+    collision_accel_max_mps2: float = 6.0
+    collision_clock_error_s: float = 0.0
 
     @classmethod
     def from_section(cls, sec: Section) -> "GuidanceParams":
@@ -163,6 +170,10 @@ class GuidanceParams:
             structure_ref_m=sec.number("structure_ref_m", d.structure_ref_m, lo=0.0),
             leader_weight=sec.number("leader_weight", weight, lo=0.0, hi=1.0),
             d_n_sigmas=sec.number("d_n_sigmas", d.d_n_sigmas, lo=0.0, hi=10.0),
+            collision_accel_max_mps2=sec.number("collision_accel_max_mps2",
+                                                d.collision_accel_max_mps2, lo=0.0, hi=100.0),
+            collision_clock_error_s=sec.number("collision_clock_error_s",
+                                               d.collision_clock_error_s, lo=0.0, hi=0.5),
         )
         sec.check_no_unknown()
         return p

@@ -197,12 +197,45 @@ def live(time_utc_s, state_time_utc_s, max_age_s):
     return abs(time_utc_s - state_time_utc_s) <= max_age_s
 
 
+def state_age(time_utc_s, state_time_utc_s, max_age_s):
+    """A peer state's age at our time, clipped to +-max_age_s (the range of a live one;
+    negative for a state newer than our fix)."""
+    return min(max(time_utc_s - state_time_utc_s, -max_age_s), max_age_s)
+
+
 def dead_reckoned(time_utc_s, state_time_utc_s, pos, vel, max_age_s):
     """A peer's position brought to our time: pos + vel * age, the age clipped to
     +-max_age_s (backwards too: a state newer than our fix taken as it is would put the
     peer V * age ahead of where it is at our time)."""
-    age = min(max(time_utc_s - state_time_utc_s, -max_age_s), max_age_s)
+    age = state_age(time_utc_s, state_time_utc_s, max_age_s)
     return pos[0] + vel[0] * age, pos[1] + vel[1] * age, pos[2] + vel[2] * age
+
+
+def collision_radius(d_n_m, age_s, vel, accel_max_mps2, clock_error_s):
+    """(19)'s radius about a neighbour dead-reckoned from a state age_s old: d_N grown by
+    what that age can hide, so that the neighbour's true position is inside the grown
+    circle whenever it is inside d_N of the predicted one:
+
+        r = d_N + a_max tau^2 / 2 + |v| eps,        tau = |age_s|
+
+    Why this form. Dead reckoning (dead_reckoned) carries the state's position on at its
+    velocity: p + v tau. The neighbour's true position is p + v tau + the double integral
+    of its acceleration over the age, so with its acceleration bounded by a_max
+    (accel_max_mps2: what its guidance commands at most, a_total_max_mps2, and not in
+    the state) the prediction is off by at most a_max tau^2 / 2, in any direction:
+    0.12 m at 0.2 s, 0.75 m at max_state_age_s = 0.5 s, for 6 m/s^2. The age itself is
+    measured (our fix's UTC against the sender's stamp), so the bus's jitter costs
+    nothing of its own beyond the age it adds; only an error eps in that measurement
+    (clock_error_s: the stamps' clocks' disagreement and the wire's millisecond
+    rounding) moves the neighbour along its velocity, |v| eps. Our own position is our
+    fix's, not predicted. The sender's reported position error is d_n_m's own growth
+    (GuidanceParams.d_n_sigmas), added before this. At age 0 with eps = 0 the margin is
+    0.0 and r is d_N exactly, bit for bit: an instant bus flies the paper's (19)."""
+    tau = abs(age_s)
+    margin = 0.5 * accel_max_mps2 * tau * tau
+    if clock_error_s > 0.0:
+        margin = margin + norm3(vel[0], vel[1], vel[2]) * clock_error_s
+    return d_n_m + margin
 
 
 def course_rate(vel_then, vel_now, dt_s, v_min_mps):

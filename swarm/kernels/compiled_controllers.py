@@ -30,7 +30,8 @@ from swarm.kernels.compiled_law import law
 # The GuidanceParams fields the kernel flies as the controller does, whatever their value.
 HANDLED = ("f1_per_s2", "f2_per_s", "f3_mps2_per_rad", "f4_mps2_per_rad", "fs_per_s2", "d_n_m",
            "a_max_mps2", "a_min_mps2", "a_total_max_mps2", "v_leader_min_mps", "az_taper_m",
-           "structure_ref_m", "leader_weight",
+           "structure_ref_m", "leader_weight", "collision_accel_max_mps2",
+           "collision_clock_error_s",
            "path_preview_s")       # only read on the leader's path, which REFUSED refuses
 # The fields whose non-default values it does not fly, and why (the controllers are then
 # decided one by one): each keeps per-peer memory the one peer table has no place for.
@@ -68,22 +69,24 @@ def unsupported(controllers: list[FormationController]) -> str | None:
 @njit(cache=True)
 def _decide(rows, t, p, v, have, peer_t, peer_pos, peer_vel, by_rank, chains, chain_len,
             slot_d_e, slot_az, slot_el, main, vl_pos, vl_vel, vl_acc, holding, hold_vel,
-            hold_down, max_age, d_n, weight, gains, out):
+            hold_down, max_age, d_n, accel_max, clock_error, weight, gains, out):
     """Every row's acceleration into ``out`` (n, 3), as FormationController.update: leader
     choice up the chain, hold with no live leader, the main leader on its virtual
-    leader, the leader-weight blend, (19)'s neighbours in their order of arrival."""
+    leader, the leader-weight blend, (19)'s neighbours in their order of arrival, each
+    with its radius grown by its state's age (law.collision_radius)."""
     m_rows = rows.shape[0]
     n = peer_t.shape[0]
     nbr_pos = np.empty((n, 3))
     nbr_vel = np.empty((n, 3))
-    radii = np.full(n, d_n)
+    radii = np.empty(n)
     zero = (0.0, 0.0, 0.0)
     for q in range(m_rows):
         i = rows[q]
         tq = t[q]
         pos = (p[q, 0], p[q, 1], p[q, 2])
         vel = (v[q, 0], v[q, 1], v[q, 2])
-        # (19)'s neighbours: every live peer whose dead-reckoned position is near.
+        # (19)'s neighbours: every live peer whose dead-reckoned position is within its
+        # radius, grown by the state's age.
         k = 0
         for j in by_rank:
             if not have[j] or j == i or not law.live(tq, peer_t[j], max_age):
@@ -91,9 +94,12 @@ def _decide(rows, t, p, v, have, peer_t, peer_pos, peer_vel, by_rank, chains, ch
             pj = (peer_pos[j, 0], peer_pos[j, 1], peer_pos[j, 2])
             vj = (peer_vel[j, 0], peer_vel[j, 1], peer_vel[j, 2])
             dr = law.dead_reckoned(tq, peer_t[j], pj, vj, max_age)
-            if law.near(dr, pos, d_n):
+            r = law.collision_radius(d_n, law.state_age(tq, peer_t[j], max_age), vj,
+                                     accel_max, clock_error)
+            if law.near(dr, pos, r):
                 nbr_pos[k, 0], nbr_pos[k, 1], nbr_pos[k, 2] = dr
                 nbr_vel[k, 0], nbr_vel[k, 1], nbr_vel[k, 2] = vj
+                radii[k] = r
                 k += 1
         if i == main:
             ref_pos = (vl_pos[0], vl_pos[1], vl_pos[2])
@@ -222,7 +228,8 @@ class CompiledControllers:
                 self.vel, self._by_rank, self._chains, self._chain_len,
                 self._slot_d_e, self._slot_az, self._slot_el, self.main, vl_pos, vl_vel,
                 vl_acc, self.holding, self.hold_vel, self.hold_down, self.max_age_s,
-                self.params.d_n_m, self.params.leader_weight, self._gains, out)
+                self.params.d_n_m, self.params.collision_accel_max_mps2,
+                self.params.collision_clock_error_s, self.params.leader_weight, self._gains, out)
         return out
 
     def _share(self, has_fix, time_utc_s, pos, vel) -> None:
