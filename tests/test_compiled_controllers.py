@@ -25,10 +25,13 @@ from swarm.kernels.compiled_controllers import HANDLED, REFUSED, CompiledControl
 
 CASES = [(replace(PAPER, structure_ref_m=10.0), DOC), (PAPER, DOC), (GuidanceParams(), DOC),
          (GuidanceParams(), LEADER_DOC),
-         (GuidanceParams(a_min_mps2=(0.05, 0.0, 0.05, 0.0), d_n_m=8.0), DOC)]
+         (GuidanceParams(a_min_mps2=(0.05, 0.0, 0.05, 0.0), d_n_m=8.0), DOC),
+         # States 20-60 ms old (missed fixes) grow (19)'s radius by 0.1-0.9 m here:
+         # 500 * 0.06^2 / 2 = 0.9, 15 * 0.01 = 0.15 (law.collision_radius).
+         (GuidanceParams(collision_accel_max_mps2=500.0, collision_clock_error_s=0.01), DOC)]
 IDS = ["front mode, scaled gains", "front mode, the paper",
        "front mode, the defaults (the leader-weight blend)", "leader mode, the defaults",
-       "dead bands and a wider d_N"]
+       "dead bands and a wider d_N", "radii grown by the states' ages"]
 
 
 @pytest.mark.parametrize("params, doc", CASES, ids=IDS)
