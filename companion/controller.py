@@ -18,10 +18,13 @@ follows the scenario's virtual leader (companion.trajectory).
 
 A peer state more than ``max_state_age_s`` older or newer than our own fix is not live.
 Peer states are dead-reckoned to the current time (pos + vel * age), as Paparazzi's
-formation does: the bus delivers them a few ms late and at their own rate. They are
-kept as they come (the bus codec's tuples, or arrays); the neighbour test is plain
-float arithmetic and only the leader's state and the near neighbours become arrays,
-since ten peers' worth of 3-vector numpy calls was a third of a guidance tick.
+formation does: the bus delivers them a few ms late and at their own rate; (19)'s
+radius about each neighbour grows by what its state's age can hide
+(law.collision_radius), and past ``max_state_age_s`` a peer is no neighbour at all,
+as it is no leader. They are kept as they come (the bus codec's tuples, or arrays);
+the neighbour test is plain float arithmetic and only the leader's state and the near
+neighbours become arrays, since ten peers' worth of 3-vector numpy calls was a third of
+a guidance tick.
 
 With ``leader_feedforward`` (not in the paper, off by default) a follower adds its slot's
 acceleration to the behaviours' sum: the leader's acceleration, estimated from
