@@ -61,13 +61,13 @@ def _b1(params):
     return c
 
 
-def _push(params, age_s, east_m=5.3):
+def _push(params, age_s, east_m=5.3, sigma_m=0.0, own_sigma_m=0.0):
     """(19)'s push on B1 at the origin from B2, whose state, age_s old, dead-reckons to
     east_m east of B1 flying south."""
     c = _b1(params)
     pos = (15.0 * age_s, east_m, -100.0)          # where B2 was, 15 m/s * age north
-    c.on_state(VehicleState(2, 1, T0 - age_s, pos, SOUTH, 47.4, 8.5, 100.0))
-    d = c.update(T0, np.array([0.0, 0.0, -100.0]), np.array([15.0, 0.0, 0.0]))
+    c.on_state(VehicleState(2, 1, T0 - age_s, pos, SOUTH, 47.4, 8.5, 100.0, True, sigma_m))
+    d = c.update(T0, np.array([0.0, 0.0, -100.0]), np.array([15.0, 0.0, 0.0]), own_sigma_m)
     assert d.mode == GUIDANCE_FORMATION
     return d.guidance.behaviours_mps2[3]
 
@@ -89,6 +89,16 @@ def test_a_late_head_on_neighbour_inside_what_its_age_hides_is_pushed_off():
     assert _push(PAPER, age, 4.8)[1] == pytest.approx(-0.621875, abs=1e-12)
     assert _push(replace(PAPER, collision_accel_max_mps2=0.0), age, 4.8)[1] == \
         pytest.approx(-0.2, abs=1e-12)
+
+
+def test_the_reported_position_errors_and_the_age_add_up():
+    # d_n_sigmas 2, B2 reports 0.3 m, B1 0.4 m: 2 * hypot(0.3, 0.4) = 1 m, and the
+    # 0.375 s age 0.421875 m more: r = 6.421875 m. B2 predicted 6.3 m east: (19) gives
+    # (6.3 - 6.421875) / 6.3 * 6.3 = -0.121875 east; without the age, nothing.
+    p = replace(PAPER, d_n_sigmas=2.0)
+    got = _push(p, 0.375, 6.3, sigma_m=0.3, own_sigma_m=0.4)
+    assert got.tolist() == pytest.approx([0.0, -0.121875, 0.0], abs=1e-12)
+    assert _push(p, 0.0, 6.3, sigma_m=0.3, own_sigma_m=0.4).tolist() == [0.0, 0.0, 0.0]
 
 
 def test_past_max_state_age_a_neighbour_is_not_live_and_pushes_nothing():
