@@ -4,10 +4,13 @@ as an argument and never import it."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import tempfile
 
 import numpy as np
 import pytest
-from repo_support import AIRFRAME_TOML, AUTOPILOT_TOML
+from repo_support import AIRFRAME_TOML, AUTOPILOT_TOML, REPO
 
 pytest_plugins = ("inproc_companion", "sitl_support", "fuzz_support", "netns_support")
 
@@ -22,6 +25,33 @@ def pytest_xdist_auto_num_workers(config):
     if config.getoption("capture") == "no":
         return 0
     return 2 * len(os.sched_getaffinity(0))
+
+
+def pytest_configure(config):
+    """Before the workers start, compile the numba kernels once into their on-disk cache
+    (sitl.cache_dir), by a one-second lockstep run of the paper's V and one of its field
+    variant (both at once: two cores). With a cold cache every worker and every SITL or
+    lockstep child started before the first compile finished compiled them all itself,
+    12-15 CPU-seconds each, at once, on a fresh clone; the late ones then missed their
+    start-up deadlines. Nothing to do with a warm cache, or without workers."""
+    if hasattr(config, "workerinput") or not config.getoption("numprocesses", None):
+        return
+    from sitl import cache_dir
+    cache = cache_dir("numba")
+    if all(any(cache.glob(f"{pkg}_*")) for pkg in ("sitl", "companion", "kernels")):
+        return
+    with tempfile.TemporaryDirectory(prefix="numba-warm-") as tmp:
+        runs = [subprocess.Popen([sys.executable, "-m", "swarm.cli", "run",
+                                  str(REPO / "configs" / f"{name}.toml"), "--lockstep",
+                                  "--duration", "1", "--quiet", "--out", f"{tmp}/{name}"],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                for name in ("paper_v5", "paper_v5_field")]
+        for r in runs:      # an optimisation only: a run that fails, fails again in a test
+            try:
+                r.wait(timeout=600)
+            except subprocess.TimeoutExpired:
+                r.kill()
+                r.wait()
 
 
 @pytest.fixture(scope="session")
