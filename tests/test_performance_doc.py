@@ -2,6 +2,7 @@
 its quick table the one `python -m bench.all` prints."""
 from __future__ import annotations
 
+import functools
 import re
 import shlex
 import subprocess
@@ -37,7 +38,10 @@ def test_every_row_has_figure_value_meaning_and_a_command():
         assert re.search(r"`[^`]+`", cells[3]), f"no command in {cells[0]!r}"
 
 
-def _help(argv: list[str]) -> str:
+@functools.lru_cache(maxsize=None)
+def _help(argv: tuple[str, ...]) -> str:
+    """A program's --help, asked once: the page names 12 programs in 33 commands, and
+    each start imports the package (1-2 CPU-s)."""
     r = subprocess.run([sys.executable, *argv, "--help"], cwd=REPO, capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0, f"{' '.join(argv)} --help: exit {r.returncode}\n{r.stderr}"
@@ -63,7 +67,7 @@ def test_every_command_names_a_program_and_options_that_exist():
             else:
                 assert words[:2] == [".venv/bin/python", "-m"], f"not a command of the clone: {cmd}"
                 argv, rest = ["-m", words[2]], words[3:]
-            text = _help(argv)
+            text = _help(tuple(argv))
             for flag in (w for w in rest if w.startswith("--")):
                 assert flag in text, f"{cmd}: {flag} is not an option of {' '.join(argv)}"
 
