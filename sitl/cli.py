@@ -3,6 +3,7 @@
     formation-sitl --scenario configs/<file>.toml [--only 1,2] [--speedup X] [--log-dir DIR]
                    [--utc-start UNIX_S] [--start-at UNIX_S]
     formation-sitl --sysid K [--lat --lon --alt --heading --speed] [--speedup X]
+    formation-sitl --sysid K --on-ground [--lat --lon --home-alt --heading]
 
 Vehicle sysid K streams to its companion on 127.0.0.1:(14540 + K - 1) and to a ground
 station on 127.0.0.1:14550 (PX4 SITL's ports) and answers on the socket it sends from.
@@ -50,6 +51,10 @@ def _parser() -> argparse.ArgumentParser:
     one.add_argument("--speed", type=float, default=15.0, help="start airspeed, m/s")
     one.add_argument("--disarmed", action="store_true",
                      help="start disarmed (gliding, no thrust) instead of armed")
+    p.add_argument("--on-ground", action="store_true",
+                   help="start every vehicle at rest on the ground at its home, disarmed, "
+                        "facing --heading (a scenario: its heading_deg); --alt and --speed "
+                        "do not apply")
     net = p.add_argument_group("links")
     net.add_argument("--companion-host", default="127.0.0.1")
     net.add_argument("--companion-port", type=int, help="one vehicle: its companion's port")
@@ -139,6 +144,9 @@ def _run(args) -> int:
         spec = single_vehicle(args.sysid, args.lat, args.lon, args.home_alt, args.alt,
                               args.heading, args.speed)
         spec.vehicles[0].armed = not args.disarmed
+    if args.on_ground:
+        for v in spec.vehicles:
+            v.put_on_ground()
     spec.shared_frame = args.shared_frame
     _field_options(spec.field, args)
     for flag, value in (("--utc-start", args.utc_start), ("--start-at", args.start_at)):

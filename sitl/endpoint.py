@@ -99,8 +99,16 @@ class Endpoint:
         self._last_notice_s = -1e9
         self._ftp: ftp.Server | None = None    # made by the first FTP request (ArduPilot)
         self.nav = nav                  # the host's sitl.nav_errors.NavErrors (failure injection)
+        self.control.fix_type = self._fix_type          # the pre-arm GNSS check's
         self._announced = (self.control.custom_mode, bool(cmd.armed[index]))
         self.links = [self._open(c, signing_key, k) for k, c in enumerate(links)]
+
+    def _fix_type(self) -> int:
+        """The fix GPS_RAW_INT reports: the receiver's, or a 3D fix where the vehicle
+        reports the plant's own state."""
+        if self.nav is None or self.nav.passthrough[self.index]:
+            return mav.GPS_FIX_TYPE_3D_FIX
+        return self.nav.fix_type(self.index)
 
     # -- setup ------------------------------------------------------------------------
     def _open(self, cfg: LinkConfig, key: bytes | None, link_id: int) -> Link:
@@ -232,6 +240,8 @@ class Endpoint:
         c = self.control
         while c.texts:
             self.statustext(c.texts.pop(0))
+        while c.critical:
+            self.statustext(c.critical.pop(0), mav.MAV_SEVERITY_CRITICAL)
         fence_news = c.fence.outbox
         while fence_news:
             self._broadcast(fence_news.pop(0))
@@ -417,7 +427,7 @@ class Endpoint:
         text = None
         injection = None                  # a failure to inject once the ACK is out
         if c == mav.MAV_CMD_COMPONENT_ARM_DISARM:
-            result, text = self.control.arm_disarm(p[0], p[1])
+            result, text = self.control.arm_disarm(p[0], p[1], now)
         elif c == mav.MAV_CMD_DO_SET_MODE:
             result, text = self.control.set_mode(p[0], p[1], p[2], now)
         elif c == mav.MAV_CMD_DO_SET_STANDARD_MODE:

@@ -46,6 +46,7 @@ from sitl.dynamics import (
     rk4_step,
     specific_force_body,
 )
+from sitl.ground import ROLLING_MU, contact
 from sitl.modes import Mode
 
 PHYSICS_RATE_HZ = 200
@@ -54,10 +55,13 @@ PHYSICS_DT_S = 1.0 / PHYSICS_RATE_HZ
 
 @dataclass(frozen=True)
 class InitialCondition:
-    """Wings level at ``speed_mps`` along the body x axis, heading ``heading_rad``."""
+    """Wings level at ``speed_mps`` along the body x axis, heading ``heading_rad``; or,
+    ``on_ground``, at rest on the ground at ``pos_ned_m`` (its down is the ground's),
+    motor off, surfaces neutral (sitl.ground holds it there)."""
     pos_ned_m: np.ndarray
     speed_mps: float = 15.0
     heading_rad: float = 0.0
+    on_ground: bool = False
 
 
 @dataclass
@@ -97,10 +101,12 @@ def servo_update(surfaces, cmd, af, dt):
 
 @njit(cache=True)
 def step_fleet(x, surfaces, integ, thrust_cmd, mode, accel_ned, attitude, armed, hold_alt,
-               hold_speed, wind_ned, origin_alt_m, af, ap, dt, n_steps):
+               hold_speed, wind_ned, origin_alt_m, af, ap, dt, n_steps, ground_d, on_ground):
     """Advance all vehicles n_steps physics steps in place. Returns how many vehicles had
     a non-finite acceleration command (flown as zero: straight on) or a non-finite
-    attitude command (flown as wings level, pitch level, the thrust it had)."""
+    attitude command (flown as wings level, pitch level, the thrust it had).
+    ``ground_d``: each vehicle's ground (down, m; +inf: none under it); ``on_ground``
+    is set to whether the last step ended in contact (sitl.ground)."""
     surface_cmd = np.zeros(3)
     rejected = 0
     for i in range(x.shape[0]):
@@ -123,6 +129,12 @@ def step_fleet(x, surfaces, integ, thrust_cmd, mode, accel_ned, attitude, armed,
                                              surface_cmd)
             servo_update(surfaces[i], surface_cmd, af[i], dt)
             x[i] = rk4_step(x[i], surfaces[i], thrust_cmd[i], wind_ned[i], rho, af[i], dt, True)
+            # One comparison for an airborne vehicle; the contact only at the ground.
+            if x[i, PD] >= ground_d[i]:
+                contact(x[i], ground_d[i], ROLLING_MU)
+                on_ground[i] = True
+            else:
+                on_ground[i] = False
     return rejected
 
 
@@ -170,8 +182,15 @@ class Fleet:
         self.thrust_cmd_n = np.zeros(self.n)
         self.wind_ned_mps = np.zeros((self.n, 3))
         self.rejected_commands = 0
+        # The ground under each vehicle (down, m): only where one started on it; +inf,
+        # none, under an airborne start (their flight is the plant's alone).
+        self.ground_d_m = np.full(self.n, np.inf)
+        self.on_ground = np.zeros(self.n, dtype=np.bool_)
         trims: dict = {}               # (speed, altitude) -> Trim: a V starts most vehicles alike
         for i, ic in enumerate(initial):
+            if ic.on_ground:
+                self._place_on_ground(i, ic)
+                continue
             alt = self.origin_alt_m - float(ic.pos_ned_m[2])
             key = (float(ic.speed_mps), alt)
             if key not in trims:
@@ -184,6 +203,14 @@ class Fleet:
         self._attitude = np.zeros((self.n, 3))
         self._obs = np.zeros((self.n, 12))
         self._obs_fresh = False
+
+    def _place_on_ground(self, i: int, ic: InitialCondition) -> None:
+        from messages.frames import quat_from_euler
+        pos = np.asarray(ic.pos_ned_m, dtype=float)
+        self.ground_d_m[i] = pos[2]
+        self.on_ground[i] = True
+        self.x[i, 0:3] = pos
+        self.x[i, Q0:Q3 + 1] = quat_from_euler(0.0, 0.0, ic.heading_rad)
 
     # -- stepping -----------------------------------------------------------------------
     def step(self, commands: Commands, dt_s: float) -> None:
@@ -201,7 +228,8 @@ class Fleet:
             _as(commands.mode, np.int8), self._accel, self._attitude,
             _as(commands.armed, np.bool_),
             _as(commands.hold_alt_m, np.float64), _as(commands.hold_speed_mps, np.float64),
-            self.wind_ned_mps, self.origin_alt_m, self._af, self._ap, self.dt_s, n_steps)
+            self.wind_ned_mps, self.origin_alt_m, self._af, self._ap, self.dt_s, n_steps,
+            self.ground_d_m, self.on_ground)
         self._steps += n_steps
         self.time_s = self._steps * self.dt_s
         self._obs_fresh = False

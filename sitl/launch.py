@@ -50,7 +50,8 @@ def build_host(spec: ScenarioSpec, airframe, autopilot, *, speedup: float = 1.0,
     if links.companion_port is not None and len(spec.vehicles) != 1:
         raise ConfigError("--companion-port applies to one vehicle; use --companion-port-base")
     ics = [InitialCondition(pos_ned_m=v.pos_ned_m, speed_mps=v.speed_mps,
-                            heading_rad=v.heading_rad) for v in spec.vehicles]
+                            heading_rad=v.heading_rad, on_ground=v.on_ground)
+           for v in spec.vehicles]
     fleet = Fleet(airframe, autopilot, ics, origin_alt_m=spec.origin.alt_amsl_m)
     # Load the compiled kernels now (tens of ms from numba's cache) so the first paced
     # tick isn't a missed deadline.

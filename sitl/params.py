@@ -111,8 +111,10 @@ PX4_FENCE_PARAMS: dict[str, tuple[float, float, float]] = {
     "GF_MAX_HOR_DIST": (0.0, 0.0, 10000.0),      # m from home, 0: off
     "GF_MAX_VER_DIST": (0.0, 0.0, 10000.0),      # m above home, 0: off
 }
+# ARMING_CHECK and LAND_DISARMDELAY (sitl.arming) are ArduPlane's, which sends REAL32.
 INT32_PARAMS = frozenset({"SYS_FAILURE_EN", "GF_ACTION", "FENCE_ENABLE", "FENCE_TYPE",
-                          "FENCE_ACTION", "FENCE_RET_RALLY", "RALLY_INCL_HOME"})
+                          "FENCE_ACTION", "FENCE_RET_RALLY", "RALLY_INCL_HOME",
+                          "ARMING_CHECK", "LAND_DISARMDELAY"})
 
 
 class ParamTable:
@@ -226,14 +228,16 @@ def param_table_for(firmware: str, autopilot, setpoint_timeout_s: float | None =
     """The parameter table of a personality: PX4's COM_OF_LOSS_T (default 0.5 s here) or
     ArduPlane's GUIDED_TIMEOUT (default 3 s, as ArduPlane)."""
     from messages.mavlink_profile import GUIDED_TIMEOUT_DEFAULT_S, GUIDED_TIMEOUT_PARAM
+    from sitl.arming import ARDUPLANE_ARMING_PARAMS, PX4_ARMING_PARAMS
     from sitl.vehicle_logic import ARDUPILOT
     if firmware == ARDUPILOT:
         return ParamTable(autopilot, GUIDED_TIMEOUT_DEFAULT_S, default_validator,
-                          GUIDED_TIMEOUT_PARAM, ARDUPLANE_NAV_PARAMS | ARDUPLANE_FENCE_PARAMS,
+                          GUIDED_TIMEOUT_PARAM,
+                          ARDUPLANE_NAV_PARAMS | ARDUPLANE_FENCE_PARAMS | ARDUPLANE_ARMING_PARAMS,
                           ARDUPLANE_RENAMED_4_5)
     timeout = SETPOINT_TIMEOUT_DEFAULT_S if setpoint_timeout_s is None else setpoint_timeout_s
     return ParamTable(autopilot, timeout, default_validator,
-                      nav=PX4_NAV_PARAMS | PX4_FAILURE_PARAMS | PX4_FENCE_PARAMS)
+                      nav=PX4_NAV_PARAMS | PX4_FAILURE_PARAMS | PX4_FENCE_PARAMS | PX4_ARMING_PARAMS)
 
 
 _I32, _F32 = struct.Struct("<i"), struct.Struct("<f")

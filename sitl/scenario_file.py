@@ -22,6 +22,9 @@ one function (``load_scenario``) so it is easy to align later. Accepted for now:
                                       # table (sitl.params) as a PARAM_SET would be
 
     gps = "standard"                  # optional: this vehicle's GNSS class (sitl.field)
+    start = "ground"                  # optional: "air" (default: pos_ned_m, vel_body_mps)
+                                      # or "ground": at rest at its home (below
+                                      # pos_ned_m), disarmed, heading_deg along its runway
 
     [navigation], [environment]       # field conditions: sitl.field
 
@@ -50,6 +53,7 @@ from sitl.params import PARAM_ID_MAX_LEN
 from sitl.streams import Geo
 from sitl.vehicle_logic import FIRMWARES
 
+STARTS = ("air", "ground")
 # PX4 SITL's default home (Zurich), at sea level: the airframe data assume sea level.
 DEFAULT_ORIGIN = Geo(47.397742, 8.545594, 0.0)
 
@@ -63,6 +67,7 @@ class VehicleSpec:
     companion_port: int | None = None     # None: 14540 + sysid - 1
     gcs_port: int | None = None           # None: 14550
     armed: bool = True
+    on_ground: bool = False               # start = "ground": at rest at home, disarmed
     firmware: str | None = None           # None: the --firmware default
     params: dict[str, float] = field(default_factory=dict)   # PARAMs set at start
     where: str = ""                       # "<file>: vehicles[k]", for errors
@@ -71,6 +76,12 @@ class VehicleSpec:
     def home_ned_m(self) -> tuple[float, float, float]:
         # Home is on the ground below the start point, at the origin's altitude.
         return (float(self.pos_ned_m[0]), float(self.pos_ned_m[1]), 0.0)
+
+    def put_on_ground(self) -> None:
+        """Start at rest on the ground at home, disarmed (as a real aircraft boots)."""
+        self.on_ground, self.armed = True, False
+        self.pos_ned_m = np.array(self.home_ned_m)
+        self.speed_mps = 0.0
 
     def local_origin_ned_m(self, shared_frame: bool) -> tuple[float, float, float]:
         return (0.0, 0.0, 0.0) if shared_frame else self.home_ned_m
@@ -121,9 +132,12 @@ def load_scenario(path) -> ScenarioSpec:
         cport = v.integer("companion_port", -1, lo=-1, hi=65535)
         gport = v.integer("gcs_port", -1, lo=-1, hi=65535)
         firmware = (v.string("firmware", choices=FIRMWARES) if "firmware" in v.table else None)
-        vehicles.append(VehicleSpec(sysid, np.array(pos), u, heading,
-                                    None if cport <= 0 else cport, None if gport <= 0 else gport,
-                                    firmware=firmware, params=_params(v), where=v.where))
+        vehicle = VehicleSpec(sysid, np.array(pos), u, heading,
+                              None if cport <= 0 else cport, None if gport <= 0 else gport,
+                              firmware=firmware, params=_params(v), where=v.where)
+        if v.string("start", "air", choices=STARTS) == "ground":
+            vehicle.put_on_ground()
+        vehicles.append(vehicle)
     return ScenarioSpec(origin, vehicles, field=load_field(doc.table, path, tables))
 
 

@@ -143,6 +143,11 @@ class FleetRows:
         return np.asarray(self._cmd.armed, bool)
 
     @functools.cached_property
+    def on_ground(self):
+        g = getattr(self._fleet, "on_ground", None)
+        return np.asarray(g, bool) if g is not None else np.zeros(self.n, bool)
+
+    @functools.cached_property
     def accel_sp(self):
         return self._clean(self._cmd.accel_ned_mps2, 3)
 

@@ -35,6 +35,7 @@ from messages.mavlink_profile import (
     SETPOINT_FRAME,
     SETPOINT_TYPE_MASK,
 )
+from sitl.arming import landed_state
 from sitl.modes import Mode
 
 # Beyond any physical state, and far inside float32 (3.4e38, beyond which a float
@@ -106,6 +107,7 @@ class Rows:
     throttle: np.ndarray
     mode: np.ndarray
     armed: np.ndarray
+    on_ground: np.ndarray      # in contact with the ground (sitl.ground)
     accel_sp: np.ndarray
     hold_alt: np.ndarray
     hold_speed: np.ndarray
@@ -316,8 +318,10 @@ def vfr_hud(r: Rows, origin) -> dict:
 
 
 def extended_sys_state(r: Rows, origin) -> dict:
-    # No ground model: the plant is always airborne.
-    return dict(vtol_state=mav.MAV_VTOL_STATE_UNDEFINED, landed_state=mav.MAV_LANDED_STATE_IN_AIR)
+    """A plane that is no VTOL: vtol_state UNDEFINED, as ArduPlane without a quadplane
+    and PX4 send it; landed from the ground contact (sitl.arming.landed_state)."""
+    return dict(vtol_state=mav.MAV_VTOL_STATE_UNDEFINED,
+                landed_state=landed_state(~r.on_ground.astype(bool)))
 
 
 def position_target_local_ned(r: Rows, origin) -> dict:

@@ -77,7 +77,7 @@ from messages.mavlink_profile import (
     validate_attitude_target,
     validate_setpoint,
 )
-from sitl import fence_monitor, mission_exec, pilot
+from sitl import arming, fence_monitor, mission_exec, pilot
 from sitl.mission_protocol import MissionProtocol
 from sitl.modes import Mode
 
@@ -125,7 +125,14 @@ class VehicleControl:
         # What the vehicle says by itself (STATUSTEXT lines, MISSION_ITEM_REACHED seqs):
         # the endpoint sends them, the lockstep runner may read them.
         self.texts: list[str] = []
+        self.critical: list[str] = []     # the same, at MAV_SEVERITY_CRITICAL (pre-arm)
         self.reached: list[int] = []
+        # Arming and the ground (sitl.arming); the GNSS fix type the pre-arm check
+        # reads (the endpoint's receiver, else a 3D fix: the plant's own state).
+        self.arming = arming.Arming(firmware, getattr(params, "nav", {}))
+        ground = getattr(fleet, "ground_d_m", None)
+        self._grounded = ground is not None and math.isfinite(float(ground[i]))
+        self.fix_type = lambda: arming.GPS_FIX_3D
         self._stick: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self._stick_s: float | None = None
         self._stick_wall_s: float | None = None
@@ -196,7 +203,19 @@ class VehicleControl:
 
     @property
     def in_air(self) -> bool:
-        return True  # no ground model: every vehicle flies from start to end
+        """Not in contact with the ground (sitl.ground): every step of an airborne start."""
+        on_ground = getattr(self.fleet, "on_ground", None)
+        return on_ground is None or not bool(on_ground[self.i])
+
+    @property
+    def landed_state(self) -> int:
+        """EXTENDED_SYS_STATE.landed_state."""
+        return int(arming.landed_state(self.in_air))
+
+    @property
+    def _mode_needs_position(self) -> bool:
+        """PX4: the mode is one that needs a global position (not Stabilized, Altitude)."""
+        return self.px4_mode not in (STABILIZED_MODE, ALTCTL_MODE)
 
     def setpoint_live(self, now_s: float) -> bool:
         return (self.last_setpoint_s is not None
@@ -596,11 +615,21 @@ class VehicleControl:
         self.ap_mode = number
         return ACCEPTED, None
 
-    def arm_disarm(self, arm: float, force: float) -> tuple[int, str | None]:
-        """MAV_CMD_COMPONENT_ARM_DISARM: param1 1 arm / 0 disarm, param2 21196 force."""
+    def arm_disarm(self, arm: float, force: float, now_s: float | None = None
+                   ) -> tuple[int, str | None]:
+        """MAV_CMD_COMPONENT_ARM_DISARM: param1 1 arm / 0 disarm, param2 21196 force.
+        Arming runs the firmware's pre-arm checks (sitl.arming); their lines go out as
+        critical STATUSTEXTs (``critical``)."""
         if arm == 1.0:
-            self.cmd.armed[self.i] = True
-            return ACCEPTED, None
+            now = float(self.fleet.time_s) if now_s is None else now_s
+            result, lines = self.arming.arm(now, self.armed, force, self.fix_type(),
+                                            self._mode_needs_position, self.in_air)
+            if result == ACCEPTED:
+                self.cmd.armed[self.i] = True
+                self.texts.extend(lines)
+            else:
+                self.critical.extend(lines)
+            return result, None
         if arm == 0.0:
             if not self.armed:
                 return ACCEPTED, None
@@ -632,6 +661,13 @@ class VehicleControl:
         offboard loss watchdog (PX4), the GUIDED attitude timeout (ArduPilot)."""
         if now_s >= self.fence.next_s:
             self._fence_step(now_s)
+        if self._grounded:            # a vehicle with no ground under it never lands
+            disarm = self.arming.auto_disarm(now_s, self.armed, self.in_air,
+                                             self.firmware == ARDUPILOT
+                                             and self.ap_mode == ARDUPLANE_MODE_AUTO)
+            if disarm is not None:
+                self.cmd.armed[self.i] = False
+                self.texts.append(disarm)
         text = self._pilot_step(now_s)
         if text is not None:
             return text

@@ -57,6 +57,8 @@ def rows_of(ticks, epoch_us: int, sysids, homes, local_origins, boot_offsets_us)
         airspeed=stack(lambda f, c: f["airspeed_mps"]), throttle=stack(lambda f, c: f["throttle"]),
         mode=np.concatenate([np.asarray(c["mode"], np.int64) for _, _, c, _ in ticks]),
         armed=np.concatenate([np.asarray(c["armed"], bool) for _, _, c, _ in ticks]),
+        on_ground=np.concatenate([np.asarray(f.get("on_ground", np.zeros(n)), bool).reshape(n)
+                                  for _, f, _, _ in ticks]),
         accel_sp=stack(lambda f, c: c["accel_ned_mps2"], 3),
         hold_alt=stack(lambda f, c: c["hold_alt_m"]), hold_speed=stack(lambda f, c: c["hold_speed_mps"]),
         attitude_sp=stack(lambda f, c: attitude(c), 3),
