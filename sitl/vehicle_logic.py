@@ -621,7 +621,7 @@ class VehicleControl:
         Arming runs the firmware's pre-arm checks (sitl.arming); their lines go out as
         critical STATUSTEXTs (``critical``)."""
         if arm == 1.0:
-            now = float(self.fleet.time_s) if now_s is None else now_s
+            now = float(getattr(self.fleet, "time_s", 0.0)) if now_s is None else now_s
             result, lines = self.arming.arm(now, self.armed, force, self.fix_type(),
                                             self._mode_needs_position, self.in_air)
             if result == ACCEPTED:
