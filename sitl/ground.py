@@ -27,7 +27,7 @@ import math
 
 from numba import njit
 
-from sitl.dynamics import PD, Q0, Q1, Q2, Q3, U, V, W, P, Q, R, dcm_body_to_ned, euler_from_quat
+from sitl.dynamics import PD, Q0, Q1, Q2, Q3, P, Q, R, U, V, W, dcm_body_to_ned, euler_from_quat
 
 # Rolling resistance of small pneumatic wheels on a paved runway (0.02-0.05; grass is
 # 0.05-0.10): Raymer, "Aircraft Design", table 17.1.

@@ -8,8 +8,8 @@ import pytest
 mavsdk = pytest.importorskip("mavsdk")
 
 from sitl_support import Client, ThreadedVehicles  # noqa: E402 - after the mavsdk skip, as pytest documents
-from test_sitl_mavsdk import _free_udp_port, _until  # noqa: E402
 from test_sitl_ground import _ground_spec  # noqa: E402
+from test_sitl_mavsdk import _free_udp_port, _until  # noqa: E402
 
 
 @pytest.mark.timeout(60)

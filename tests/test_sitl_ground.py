@@ -11,7 +11,6 @@ import math
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mav
-
 from sitl_support import AIRFRAME_TOML, AUTOPILOT_TOML, Client, ThreadedVehicles
 
 G = 9.80665
@@ -244,5 +243,49 @@ def test_over_mavlink_arduplane_without_gps_is_refused_failed_with_its_prearm_te
         assert not v.host.cmd.armed[0]
     finally:
         v.stop()
+        comp.close()
+        gcs.close()
+
+
+def test_a_scenario_vehicle_starts_on_the_ground_and_a_bad_start_is_one_clear_line(tmp_path):
+    from messages.config import ConfigError
+    from sitl.scenario_file import load_scenario
+    text = """[origin]
+lat_deg = 47.397742
+lon_deg = 8.545594
+alt_m = 0.0
+[[vehicles]]
+sysid = 1
+pos_ned_m = [10.0, 20.0, -100.0]
+vel_body_mps = [15.0, 0.0, 0.0]
+heading_deg = 270.0
+start = "%s"
+[[vehicles]]
+sysid = 2
+pos_ned_m = [0.0, 0.0, -100.0]
+vel_body_mps = [15.0, 0.0, 0.0]
+"""
+    path = tmp_path / "ground.toml"
+    path.write_text(text % "ground")
+    ground, air = load_scenario(path).vehicles
+    assert ground.on_ground and not ground.armed and list(ground.pos_ned_m) == [10.0, 20.0, 0.0]
+    assert ground.home_ned_m == (10.0, 20.0, 0.0)
+    assert not air.on_ground and air.armed and air.pos_ned_m[2] == -100.0
+    path.write_text(text % "runway")
+    with pytest.raises(ConfigError, match=r"vehicles\[0\]\.start = 'runway': expected one of air, ground"):
+        load_scenario(path)
+
+
+@pytest.mark.timeout(30)
+def test_formation_sitl_on_ground_runs_and_ends_cleanly():
+    from sitl.cli import main
+    comp, gcs = Client(), Client(sysid=255, compid=mav.MAV_COMP_ID_MISSIONPLANNER)
+    try:
+        assert main(["--sysid", "4", "--on-ground", "--duration", "1", "--speedup", "5",
+                     "--quiet", "--companion-port", str(comp.port),
+                     "--gcs-port", str(gcs.port)]) == 0
+        hb = comp.wait("HEARTBEAT", 1.0)
+        assert hb is not None and not hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
+    finally:
         comp.close()
         gcs.close()
