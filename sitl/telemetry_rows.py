@@ -193,12 +193,15 @@ def _cog_cdeg(vn, ve) -> np.ndarray:
 
 
 def heartbeat(r: Rows, origin) -> dict:
+    """system_status: PX4 says ACTIVE while armed; ArduPlane while flying (Plane::
+    send_heartbeat's is_flying(), armed or not), STANDBY on the ground."""
     armed = r.armed.astype(bool)
+    active = np.where(r.autopilot == AUTOPILOT_ARDUPILOT, ~r.on_ground.astype(bool), armed)
     return dict(type=mav.MAV_TYPE_FIXED_WING, autopilot=r.autopilot,
                 base_mode=np.where(armed, BASE_MODE_FLAGS | mav.MAV_MODE_FLAG_SAFETY_ARMED,
                                    BASE_MODE_FLAGS),
                 custom_mode=r.custom_mode,
-                system_status=np.where(armed, mav.MAV_STATE_ACTIVE, mav.MAV_STATE_STANDBY),
+                system_status=np.where(active, mav.MAV_STATE_ACTIVE, mav.MAV_STATE_STANDBY),
                 mavlink_version=3)
 
 

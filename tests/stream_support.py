@@ -105,6 +105,7 @@ class VehicleView:
     accel_body_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gnss: "GnssReport | None" = None
+    on_ground: bool = False            # in contact with the ground (sitl.ground)
     _geo_cache: tuple[float, float, float] | None = None
 
     def geo(self) -> tuple[float, float, float]:
@@ -183,6 +184,7 @@ class FleetSnapshot:
         self.throttle = _clean(fleet.throttle)
         self.mode = [int(m) for m in cmd.mode]
         self.armed = [bool(a) for a in cmd.armed]
+        self.on_ground = [bool(g) for g in getattr(fleet, "on_ground", [False] * len(self.armed))]
         self.accel_sp = _clean(cmd.accel_ned_mps2)
         self.hold_alt = _clean(cmd.hold_alt_m)
         self.hold_speed = _clean(cmd.hold_speed_mps)
@@ -209,7 +211,7 @@ def view_of(snap: FleetSnapshot, i: int, origin: Geo, home_ned_m, local_origin_n
         home_ned_m=tuple(home_ned_m), mode=snap.mode[i], armed=snap.armed[i],
         accel_sp_ned_mps2=tuple(snap.accel_sp[i]), hold_alt_m=snap.hold_alt[i],
         hold_speed_mps=snap.hold_speed[i], attitude_sp=tuple(snap.attitude_sp[i]),
-        local_origin_ned_m=tuple(local_origin_ned_m))
+        local_origin_ned_m=tuple(local_origin_ned_m), on_ground=snap.on_ground[i])
     if snap.field is not None:
         _add_field(view, snap, i)
     return view
@@ -246,7 +248,9 @@ def custom_mode(mode: int) -> int:
 
 def heartbeat(v: VehicleView):
     base = _BASE_MODE_FLAGS | (mav.MAV_MODE_FLAG_SAFETY_ARMED if v.armed else 0)
-    state = mav.MAV_STATE_ACTIVE if v.armed else mav.MAV_STATE_STANDBY
+    # PX4: ACTIVE while armed; ArduPlane: while flying, armed or not (Plane::send_heartbeat).
+    active = not v.on_ground if v.autopilot == AUTOPILOT_ARDUPILOT else v.armed
+    state = mav.MAV_STATE_ACTIVE if active else mav.MAV_STATE_STANDBY
     mode = custom_mode(v.mode) if v.custom_mode is None else v.custom_mode
     return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_FIXED_WING, v.autopilot, base, mode,
                                          state, 3)
@@ -382,9 +386,8 @@ def vfr_hud(v: VehicleView):
 
 
 def extended_sys_state(v: VehicleView):
-    # No ground model: the plant is always airborne.
-    return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED,
-                                                  mav.MAV_LANDED_STATE_IN_AIR)
+    landed = mav.MAV_LANDED_STATE_ON_GROUND if v.on_ground else mav.MAV_LANDED_STATE_IN_AIR
+    return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, landed)
 
 
 def position_target_local_ned(v: VehicleView):

@@ -186,9 +186,9 @@ def _ground_spec(sysid, cport, gport, firmware):
     return spec
 
 
-def _command(client, command, *params, timeout_s=5.0):
+def _command(client, command, *params, target=1, timeout_s=5.0):
     p = list(params) + [0.0] * (7 - len(params))
-    client.send(mav.MAVLink_command_long_message(1, 1, command, 0, *p))
+    client.send(mav.MAVLink_command_long_message(target, 1, command, 0, *p))
     return client.wait("COMMAND_ACK", timeout_s, cond=lambda m: m.command == command)
 
 
@@ -241,6 +241,11 @@ def test_over_mavlink_arduplane_without_gps_is_refused_failed_with_its_prearm_te
         text = comp.wait("STATUSTEXT", 2.0, collect=seen, cond=lambda m: "PreArm" in m.text)
         assert text.text == "PreArm: GPS 1: Bad fix" and text.severity == mav.MAV_SEVERITY_CRITICAL
         assert not v.host.cmd.armed[0]
+        # Forced (2989): armed, and STANDBY still, as ArduPlane is until it flies.
+        assert _command(comp, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, 2989, target=2).result == \
+            mav.MAV_RESULT_ACCEPTED
+        hb = comp.wait("HEARTBEAT", 5.0, cond=lambda m: m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+        assert hb.system_status == mav.MAV_STATE_STANDBY
     finally:
         v.stop()
         comp.close()

@@ -30,7 +30,8 @@ def _fleet(rng, n: int, t: float):
         vel_ned_mps=rng.normal(0, 20, (n, 3)), euler_rad=rng.uniform(-7, 7, (n, 3)),
         quat_wxyz=rng.normal(size=(n, 4)), rates_body_rps=rng.normal(0, 1, (n, 3)),
         airspeed_mps=rng.uniform(10, 20, n), throttle=rng.uniform(-0.2, 1.2, n),
-        accel_body_mps2=rng.normal(0, 5, (n, 3)), wind_ned_mps=rng.normal(0, 4, (n, 3)))
+        accel_body_mps2=rng.normal(0, 5, (n, 3)), wind_ned_mps=rng.normal(0, 4, (n, 3)),
+        on_ground=np.arange(n) % 5 == 0)        # some on the ground, armed or not
     # Every mode, so the NAV and attitude cases cannot slip past.
     cmd = SimpleNamespace(mode=np.array([MODES[i % len(MODES)] for i in range(n)], np.int8),
                           armed=np.arange(n) % 4 != 3, accel_ned_mps2=rng.normal(0, 3, (n, 3)),
