@@ -25,6 +25,8 @@ one function (``load_scenario``) so it is easy to align later. Accepted for now:
     start = "ground"                  # optional: "air" (default: pos_ned_m, vel_body_mps)
                                       # or "ground": at rest at its home (below
                                       # pos_ned_m), disarmed, heading_deg along its runway
+    runway_ne_m = [[0, 0], [0, 400]]  # optional with start = "ground": the runway's ends
+                                      # (N, E m), starting at the first facing the second
 
     [navigation], [environment]       # field conditions: sitl.field
 
@@ -77,8 +79,14 @@ class VehicleSpec:
         # Home is on the ground below the start point, at the origin's altitude.
         return (float(self.pos_ned_m[0]), float(self.pos_ned_m[1]), 0.0)
 
-    def put_on_ground(self) -> None:
-        """Start at rest on the ground at home, disarmed (as a real aircraft boots)."""
+    def put_on_ground(self, runway_ne_m=None) -> None:
+        """Start at rest on the ground at home, disarmed (as a real aircraft boots); on a
+        runway (its two ends, N E m), at its first end facing the second, which is then
+        home."""
+        if runway_ne_m is not None:
+            (n0, e0), (n1, e1) = runway_ne_m
+            self.pos_ned_m = np.array([n0, e0, 0.0])
+            self.heading_rad = math.atan2(e1 - e0, n1 - n0)
         self.on_ground, self.armed = True, False
         self.pos_ned_m = np.array(self.home_ned_m)
         self.speed_mps = 0.0
@@ -136,9 +144,30 @@ def load_scenario(path) -> ScenarioSpec:
                               None if cport <= 0 else cport, None if gport <= 0 else gport,
                               firmware=firmware, params=_params(v), where=v.where)
         if v.string("start", "air", choices=STARTS) == "ground":
-            vehicle.put_on_ground()
+            vehicle.put_on_ground(_runway(v))
+        elif "runway_ne_m" in v.table:
+            raise ConfigError(f"{v.where}.runway_ne_m: applies to start = \"ground\" only")
         vehicles.append(vehicle)
     return ScenarioSpec(origin, vehicles, field=load_field(doc.table, path, tables))
+
+
+RUNWAY_MIN_M = 10.0     # shorter is no runway (a typo, or both ends the same point)
+
+
+def _runway(v: Section):
+    """[[vehicles]] runway_ne_m = [[N, E], [N, E]]: the runway's ends, the take-off end
+    first; None if absent."""
+    if "runway_ne_m" not in v.table:
+        return None
+    ends = v.table["runway_ne_m"]
+    ok = (isinstance(ends, list) and len(ends) == 2
+          and all(isinstance(p, list) and len(p) == 2 for p in ends)
+          and all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
+                  for p in ends for c in p))
+    if not ok or math.dist(ends[0], ends[1]) < RUNWAY_MIN_M:
+        raise ConfigError(f"{v.where}.runway_ne_m = {ends!r}: expected [[N, E], [N, E]] in m, "
+                          f"the take-off end first, at least {RUNWAY_MIN_M:g} m apart")
+    return [[float(c) for c in p] for p in ends]
 
 
 def _params(v: Section) -> dict[str, float]:

@@ -294,3 +294,31 @@ def test_formation_sitl_on_ground_runs_and_ends_cleanly():
     finally:
         comp.close()
         gcs.close()
+
+
+def test_a_runway_puts_the_vehicle_at_its_first_end_facing_the_second(tmp_path):
+    from messages.config import ConfigError
+    from sitl.scenario_file import load_scenario
+    text = """[origin]
+lat_deg = 47.397742
+lon_deg = 8.545594
+alt_m = 0.0
+[[vehicles]]
+sysid = 1
+pos_ned_m = [10.0, 20.0, -100.0]
+vel_body_mps = [15.0, 0.0, 0.0]
+%s
+runway_ne_m = %s
+"""
+    path = tmp_path / "runway.toml"
+    path.write_text(text % ('start = "ground"', "[[100.0, -50.0], [-200.0, 250.0]]"))
+    v = load_scenario(path).vehicles[0]
+    # From (100, -50) towards (-200, 250): 300 m south and 300 m east, heading 135 deg.
+    assert list(v.pos_ned_m) == [100.0, -50.0, 0.0] and v.home_ned_m == (100.0, -50.0, 0.0)
+    assert v.heading_rad == pytest.approx(math.radians(135.0), abs=1e-12)
+    path.write_text(text % ('start = "ground"', "[[0.0, 0.0], [0.0, 5.0]]"))
+    with pytest.raises(ConfigError, match=r"runway_ne_m = .*at least 10 m apart"):
+        load_scenario(path)
+    path.write_text(text % ("", "[[0.0, 0.0], [0.0, 400.0]]"))
+    with pytest.raises(ConfigError, match=r'runway_ne_m: applies to start = "ground" only'):
+        load_scenario(path)
