@@ -9,7 +9,9 @@ PX4 rules kept:
 - OFFBOARD needs a live setpoint stream to be entered (TEMPORARILY_REJECTED otherwise,
   as commander answers a mode switch it refuses) and falls back to hold when the stream
   has been silent for longer than COM_OF_LOSS_T (the wings-level hold, Mode.HOLD).
-- Disarming in the air is DENIED unless forced (param2 = 21196).
+- Disarming in the air is DENIED unless forced (param2 = 21196). Arming runs the
+  firmware's pre-arm checks, and a vehicle on the ground auto-disarms after the
+  firmware's delay (sitl.arming); ``in_air`` is the ground contact's (sitl.ground).
 - Hold (AUTO/LOITER) entered by a mode change circles where it was entered at
   NAV_LOITER_RAD; Mission (AUTO/MISSION) flies the stored mission (TEMPORARILY_REJECTED
   with none); Return (AUTO/RTL) flies home (sitl.mission_exec).
