@@ -22,6 +22,11 @@ one function (``load_scenario``) so it is easy to align later. Accepted for now:
                                       # table (sitl.params) as a PARAM_SET would be
 
     gps = "standard"                  # optional: this vehicle's GNSS class (sitl.field)
+    start = "ground"                  # optional: "air" (default: pos_ned_m, vel_body_mps)
+                                      # or "ground": at rest at its home (below
+                                      # pos_ned_m), disarmed, heading_deg along its runway
+    runway_ne_m = [[0, 0], [0, 400]]  # optional with start = "ground": the runway's ends
+                                      # (N, E m), starting at the first facing the second
 
     [navigation], [environment]       # field conditions: sitl.field
 
@@ -50,6 +55,7 @@ from sitl.params import PARAM_ID_MAX_LEN
 from sitl.streams import Geo
 from sitl.vehicle_logic import FIRMWARES
 
+STARTS = ("air", "ground")
 # PX4 SITL's default home (Zurich), at sea level: the airframe data assume sea level.
 DEFAULT_ORIGIN = Geo(47.397742, 8.545594, 0.0)
 
@@ -63,6 +69,7 @@ class VehicleSpec:
     companion_port: int | None = None     # None: 14540 + sysid - 1
     gcs_port: int | None = None           # None: 14550
     armed: bool = True
+    on_ground: bool = False               # start = "ground": at rest at home, disarmed
     firmware: str | None = None           # None: the --firmware default
     params: dict[str, float] = field(default_factory=dict)   # PARAMs set at start
     where: str = ""                       # "<file>: vehicles[k]", for errors
@@ -71,6 +78,18 @@ class VehicleSpec:
     def home_ned_m(self) -> tuple[float, float, float]:
         # Home is on the ground below the start point, at the origin's altitude.
         return (float(self.pos_ned_m[0]), float(self.pos_ned_m[1]), 0.0)
+
+    def put_on_ground(self, runway_ne_m=None) -> None:
+        """Start at rest on the ground at home, disarmed (as a real aircraft boots); on a
+        runway (its two ends, N E m), at its first end facing the second, which is then
+        home."""
+        if runway_ne_m is not None:
+            (n0, e0), (n1, e1) = runway_ne_m
+            self.pos_ned_m = np.array([n0, e0, 0.0])
+            self.heading_rad = math.atan2(e1 - e0, n1 - n0)
+        self.on_ground, self.armed = True, False
+        self.pos_ned_m = np.array(self.home_ned_m)
+        self.speed_mps = 0.0
 
     def local_origin_ned_m(self, shared_frame: bool) -> tuple[float, float, float]:
         return (0.0, 0.0, 0.0) if shared_frame else self.home_ned_m
@@ -121,10 +140,34 @@ def load_scenario(path) -> ScenarioSpec:
         cport = v.integer("companion_port", -1, lo=-1, hi=65535)
         gport = v.integer("gcs_port", -1, lo=-1, hi=65535)
         firmware = (v.string("firmware", choices=FIRMWARES) if "firmware" in v.table else None)
-        vehicles.append(VehicleSpec(sysid, np.array(pos), u, heading,
-                                    None if cport <= 0 else cport, None if gport <= 0 else gport,
-                                    firmware=firmware, params=_params(v), where=v.where))
+        vehicle = VehicleSpec(sysid, np.array(pos), u, heading,
+                              None if cport <= 0 else cport, None if gport <= 0 else gport,
+                              firmware=firmware, params=_params(v), where=v.where)
+        if v.string("start", "air", choices=STARTS) == "ground":
+            vehicle.put_on_ground(_runway(v))
+        elif "runway_ne_m" in v.table:
+            raise ConfigError(f"{v.where}.runway_ne_m: applies to start = \"ground\" only")
+        vehicles.append(vehicle)
     return ScenarioSpec(origin, vehicles, field=load_field(doc.table, path, tables))
+
+
+RUNWAY_MIN_M = 10.0     # shorter is no runway (a typo, or both ends the same point)
+
+
+def _runway(v: Section):
+    """[[vehicles]] runway_ne_m = [[N, E], [N, E]]: the runway's ends, the take-off end
+    first; None if absent."""
+    if "runway_ne_m" not in v.table:
+        return None
+    ends = v.table["runway_ne_m"]
+    ok = (isinstance(ends, list) and len(ends) == 2
+          and all(isinstance(p, list) and len(p) == 2 for p in ends)
+          and all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
+                  for p in ends for c in p))
+    if not ok or math.dist(ends[0], ends[1]) < RUNWAY_MIN_M:
+        raise ConfigError(f"{v.where}.runway_ne_m = {ends!r}: expected [[N, E], [N, E]] in m, "
+                          f"the take-off end first, at least {RUNWAY_MIN_M:g} m apart")
+    return [[float(c) for c in p] for p in ends]
 
 
 def _params(v: Section) -> dict[str, float]:
