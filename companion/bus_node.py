@@ -27,7 +27,9 @@ is noticed by the others within about one lease; a killed one at once.
 With a swarm key (a ``messages.signing.BusSigner``), our states go out signed and a
 state of another vehicle is taken only if it is signed with the key and newer than the
 last one accepted from it (messages.bus, "Signed states"); the refused ones are counted
-bus_unsigned, bus_bad_signature and bus_replayed (bus_dropped stays "not a valid frame").
+bus_unsigned, bus_bad_signature and bus_replayed (bus_dropped stays "not a valid frame");
+with a key or without, a state of our swarm on another version of the contract is
+counted bus_other_version.
 
 Transport security (``--zenoh-config FILE``, the zenoh pip package alone, no router):
 signing authenticates states, not who is on the bus (liveliness and status are not
@@ -182,7 +184,7 @@ def as_arrays(s: VehicleState) -> VehicleState:
                         pos_ned_m=np.array(s.pos_ned_m, float),
                         vel_ned_mps=np.array(s.vel_ned_mps, float),
                         lat_deg=s.lat_deg, lon_deg=s.lon_deg, alt_m=s.alt_m, valid=s.valid,
-                        pos_sigma_m=s.pos_sigma_m)
+                        pos_sigma_m=s.pos_sigma_m, turn_rate_rps=s.turn_rate_rps)
 
 
 def _seq_of(item: tuple) -> int:

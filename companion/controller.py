@@ -207,7 +207,7 @@ class FormationController:
         of ours, or our own fix read late) taken as it is would put that peer V * age
         ahead of where it is at our time: 7.5 m at 0.5 s and 15 m/s."""
         return law.dead_reckoned(time_utc_s, st.time_utc_s, st.pos_ned_m, st.vel_ned_mps,
-                                 self.max_state_age_s)
+                                 st.turn_rate_rps, self.max_state_age_s)
 
     def choose_leader(self, time_s: float) -> tuple[int | None, Slot | None]:
         for ancestor in self._chain:
@@ -229,7 +229,7 @@ class FormationController:
             if not st.valid or not law.live(time_s, st.time_utc_s, max_age) or sysid in gone:
                 continue
             v = st.vel_ned_mps
-            p = law.dead_reckoned(time_s, st.time_utc_s, st.pos_ned_m, v, max_age)
+            p = law.dead_reckoned(time_s, st.time_utc_s, st.pos_ned_m, v, st.turn_rate_rps, max_age)
             if k > 0.0:                 # the pair's radius grows with both uncertainties
                 d_n = self.params.d_n_m + k * math.hypot(self.pos_sigma_m, st.pos_sigma_m)
             r = law.collision_radius(d_n, law.state_age(time_s, st.time_utc_s, max_age), v,

@@ -203,12 +203,13 @@ def state_age(time_utc_s, state_time_utc_s, max_age_s):
     return min(max(time_utc_s - state_time_utc_s, -max_age_s), max_age_s)
 
 
-def dead_reckoned(time_utc_s, state_time_utc_s, pos, vel, max_age_s):
-    """A peer's position brought to our time: pos + vel * age, the age clipped to
-    +-max_age_s (backwards too: a state newer than our fix taken as it is would put the
-    peer V * age ahead of where it is at our time)."""
+def dead_reckoned(time_utc_s, state_time_utc_s, pos, vel, turn_rate_rps, max_age_s):
+    """A peer's position brought to our time as the coordinated turn its state reports
+    (``predicted`` at its turn_rate_rps: pos + vel * age in straight flight), the age
+    clipped to +-max_age_s (backwards too: a state newer than our fix taken as it is
+    would put the peer V * age ahead of where it is at our time)."""
     age = state_age(time_utc_s, state_time_utc_s, max_age_s)
-    return pos[0] + vel[0] * age, pos[1] + vel[1] * age, pos[2] + vel[2] * age
+    return predicted(pos, vel, turn_rate_rps, age)[0]
 
 
 def collision_radius(d_n_m, age_s, vel, accel_max_mps2, clock_error_s):
@@ -219,10 +220,12 @@ def collision_radius(d_n_m, age_s, vel, accel_max_mps2, clock_error_s):
         r = d_N + a_max tau^2 / 2 + |v| eps,        tau = |age_s|
 
     Why this form. Dead reckoning (dead_reckoned) carries the state's position on at its
-    velocity: p + v tau. The neighbour's true position is p + v tau + the double integral
-    of its acceleration over the age, so with its acceleration bounded by a_max
-    (accel_max_mps2: what its guidance commands at most, a_total_max_mps2, and not in
-    the state) the prediction is off by at most a_max tau^2 / 2, in any direction:
+    velocity, along the turn it reports: p + v tau when straight. The neighbour's true
+    position is that plus the double integral over the age of its acceleration beyond
+    that turn's (zero in a steady turn; rolling out, the turn's own centripetal one), so
+    with that bounded by a_max (accel_max_mps2: what its guidance commands at most,
+    a_total_max_mps2; a turn reversed within the age could double it) the prediction is
+    off by at most a_max tau^2 / 2, in any direction:
     0.12 m at 0.2 s, 0.75 m at max_state_age_s = 0.5 s, for 6 m/s^2. The age itself is
     measured (our fix's UTC against the sender's stamp), so the bus's jitter costs
     nothing of its own beyond the age it adds; only an error eps in that measurement

@@ -49,6 +49,7 @@ from companion.commands import CommandQueue
 from companion.controller import ROLE_FOLLOWER, ROLE_MAIN_LEADER, Decision
 from companion.interest import Interest, StateGate
 from companion.link import AutopilotVersion, CommandAck, Heartbeat, LinkLost, LinkUp, OwnFix
+from companion.path_slot import TurnRate
 from messages.bus import VehicleState, VehicleStatus
 from messages.mavlink_profile import (
     ARDUPLANE_MODES,
@@ -81,6 +82,8 @@ STATUS_COUNTERS = (
     "peers_lost",
     # Signing (zero without a key): bus states refused, autopilot-link frames refused.
     "bus_unsigned", "bus_bad_signature", "bus_replayed", "mav_sig_refused", "bus_signed",
+    # States of our swarm on another version of the contract (messages.bus, "Turn rate").
+    "bus_other_version",
     # Own fix supervision (companion.fix): refusals and re-anchorings; clock_skew_ms is a
     # gauge, |autopilot UTC - this computer's UTC| at the last SYSTEM_TIME.
     "fix_stale", "fix_jumps", "fix_reanchored", "fix_invalid", "clock_steps",
@@ -138,6 +141,7 @@ class Node:
             controller.graph, self.sysid, controller.params.d_n_m, settings.speed_max_mps,
             settings.state_rate_hz, controller.params.leader_weight)
         self.state_gate = StateGate(settings.state_rate_hz, 1.0 / settings.rate_hz)
+        self.turn_rate = TurnRate()            # our own, for our state (messages.bus)
         self.bus.listen(self.interest.sysids, self.interest.cells)
 
     @property
@@ -262,13 +266,15 @@ class Node:
     def _publish_state(self, fix: OwnFix, leader_sysid: int | None) -> None:
         time_s = fix.time_utc_s
         self.interest.update(fix.pos_ned_m, leader_sysid)
+        self.turn_rate.add(time_s, fix.vel_ned_mps)
         # The state at state_rate_hz, whatever the guidance rate: peers dead-reckon it.
         if self.state_gate.due(time_s):
             self.seq = (self.seq + 1) & 0xFFFFFFFF
             (pn, pe, pd), (vn, ve, vd) = fix.pos_ned_m, fix.vel_ned_mps
             state = VehicleState(self.sysid, self.seq, time_s, (float(pn), float(pe), float(pd)),
                                  (float(vn), float(ve), float(vd)), fix.lat_deg, fix.lon_deg,
-                                 fix.alt_m, pos_sigma_m=self.link.pos_sigma_m)
+                                 fix.alt_m, pos_sigma_m=self.link.pos_sigma_m,
+                                 turn_rate_rps=self.turn_rate.rate())
             try:
                 assert self.interest.cell is not None      # placed by update above
                 self.bus.publish_state(state, self.interest.cell)

@@ -23,11 +23,13 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections import deque
 
 import numpy as np
 
 from companion import law
 from companion.guidance import Slot, slot_vector, velocity_frame_dcm
+from messages.bus import MAX_TURN_RATE_RPS
 
 ACCEL_HALF_WINDOW_S = 0.1   # central difference of velocities: noise over 0.2 s, lag none
 # The turn rate the track is predicted at past its newest sample: the course change
@@ -36,6 +38,37 @@ ACCEL_HALF_WINDOW_S = 0.1   # central difference of velocities: noise over 0.2 s
 # banked turn).
 TURN_RATE_WINDOW_S = 0.2
 MIN_SPEED_MPS = 1.0         # slower than this a course, and so a turn rate, is noise
+
+
+class TurnRate:
+    """A vehicle's own horizontal course rate from its fixes, the turn rate its state
+    carries (messages.bus, "Turn rate"): the course change from the newest fix at least
+    TURN_RATE_WINDOW_S older than the last to the last, as Track estimates it from the
+    states it holds, here at the fix rate. ``add`` every fix (cheap), ``rate`` when a
+    state goes out."""
+
+    def __init__(self) -> None:
+        self._t: deque[float] = deque()
+        self._vel: deque[tuple] = deque()
+
+    def add(self, t_s: float, vel_ned_mps) -> None:
+        t, v = self._t, self._vel
+        if t and t_s <= t[-1]:
+            return
+        t.append(t_s)
+        v.append(vel_ned_mps)
+        while len(t) > 1 and t[1] <= t_s - TURN_RATE_WINDOW_S:
+            t.popleft()
+            v.popleft()
+
+    def rate(self) -> float:
+        """Within the contract's bound (a course swung by a slow fix's noise over the
+        first fixes, before the window fills, is not a turn)."""
+        if not self._t:
+            return 0.0
+        w = law.course_rate(self._vel[0], self._vel[-1], self._t[-1] - self._t[0],
+                            MIN_SPEED_MPS)
+        return min(max(w, -MAX_TURN_RATE_RPS), MAX_TURN_RATE_RPS)
 
 
 class Track:

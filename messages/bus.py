@@ -37,7 +37,7 @@ is not on the wire: every companion derives it from the scenario they share
 (companion.interest, with the hysteresis by which a sender changes cell). A state's key
 is where its sender says it is; the payload's position is what a receiver uses.
 
-State payload, version 2: one MAVLink 2 FOLLOW_TARGET (id 144, common.xml) frame
+State payload, version 3: one MAVLink 2 FOLLOW_TARGET (id 144, common.xml) frame
 -------------------------------------------------------------------------------
 Why this encoding: it is a standard message whose schema a third party already has
 (pymavlink, MAVSDK, ArduPilot's AP_Follow read it), the frame carries the sender's sysid
@@ -57,11 +57,24 @@ alt             altitude AMSL, m (float32)                                   flo
 vel[3]          vel_ned_mps, NED, m/s (float32)                              |v|*6e-8
 acc[3]          REPURPOSED: float32(pos_ned_m), the high part                see below
 rates[3]        REPURPOSED: float32(pos_ned_m - acc), the low part           see below
-attitude_q[4]   0,0,0,0 (the standard "unknown")                             -
+attitude_q[4]   REPURPOSED: turn_rate_rps, 0, 0, 0 (version 3, below)           float32
 position_cov[3] pos_sigma_m^2 (north, east; 0: unknown), 0 (down)           float32
 custom_state    bits 0-31 VehicleState.seq, bits 32-39 STATE_VERSION,        exact
                 bits 40-63 swarm_tag(swarm_id) (CRC-32 of the id, low 24 bits)
 =============== ============================================================ =============
+
+Turn rate (version 3): the sender's horizontal course rate, rad/s, positive turning right
+(clockwise seen from above), within +-MAX_TURN_RATE_RPS, from its own fixes over
+companion.path_slot.TURN_RATE_WINDOW_S (companion.path_slot.TurnRate). A receiver brings
+a late state to its own time as a coordinated turn at that rate (companion.law.predicted),
+which is exact in a steady turn where a straight line is off by w v tau^2 / 2 (9 m at
+0.24 rad/s, 15 m/s, 0.5 s late, docs/companion.md). It is the sender's because the sender
+sees its own velocity at its fix rate, where a receiver only has the states that reach
+it, late and thinned by loss. It rides in attitude_q[0] with est_capabilities bit 3
+(ATT+RATES) clear, so a standard reader ignores it as it ignores the repurposed acc and
+rates; the frame's length, and so every ``[radio]`` class's byte budget, is version 2's.
+A state of another version is refused and counted as such (``OTHER_VERSION``): a swarm
+whose companions disagree on the contract says so instead of flying on half of it.
 
 Time (version 2; version 1 carried ms since the scenario start, one clock per run):
 the UTC at which the sender's autopilot measured the position, from its GLOBAL_POSITION_INT
@@ -114,16 +127,17 @@ inject a state nor replay one. Liveliness tokens and status payloads are NOT sig
 Zenoh's transport security (TLS, user/password, access control; see docs/security.md)
 to keep strangers off the bus altogether.
 
-Status payload, version 2 (UTF-8 JSON object, <= 4096 bytes)
+Status payload, version 3 (UTF-8 JSON object, <= 4096 bytes)
 -----------------------------------------------------------
-``{"v": 2, "swarm": id, "sysid": k, "seq": n, "time_utc_s": t, "role": r, "leader": j|null,
+``{"v": 3, "swarm": id, "sysid": k, "seq": n, "time_utc_s": t, "role": r, "leader": j|null,
 "fix": f, "a_mps2": [|a1|, |a2|, |a3|, |a4|], "a_total_mps2": x, "counters": {name: int}}``
 exactly these keys (a new field is a new version); role is one of ROLES; fix is one of
 FIX_STATES (why the sender does, or does not, place itself: companion.fix); time_utc_s
 is the sender's last own fix, 0 before it has one; a_mps2 are the saturated behaviour
-magnitudes of (21)-(23); at most MAX_STATUS_COUNTERS counters (48: the companion's 48,
-its radio's four the last of the room; 48 names of 32 characters with 19-digit values
-still fit the 4096 bytes).
+magnitudes of (21)-(23); at most MAX_STATUS_COUNTERS counters (56: the companion's 49;
+56 names of 32 characters with 19-digit values take 3.2 kB of the 4096 bytes). Version 2
+allowed 48, which the companion's counters filled when the state's version-3 refusal
+(bus_other_version) joined them.
 Human- and tool-readable; it is not on the control path, so JSON's cost does not matter.
 
 Over 500 lines, 130 of them the tables above: the keys and both payloads are one
@@ -150,15 +164,16 @@ from messages.mavlink_datagram import frame_fields, pack_frame, scalar_positions
 from messages.mavlink_profile import COMPANION_COMPID, SYSID_MAX, SYSID_MIN
 from messages.signing import SIGNATURE_BLOCK_BYTES, BusSigner, signature_timestamp, signature_valid
 
-STATE_VERSION = 2
-STATUS_VERSION = 2
+STATE_VERSION = 3
+STATUS_VERSION = 3
 MAX_POS_M = 1e6
 MAX_SPEED_MPS = 100.0
 MAX_POS_SIGMA_M = 1000.0      # a published position uncertainty beyond this is nonsense
+MAX_TURN_RATE_RPS = 3.0       # 4.6 times a 45 deg bank's at 15 m/s (0.65 rad/s)
 MIN_UTC_S = 946_684_800.0      # 2000-01-01T00:00:00Z
 MAX_UTC_S = 4_102_444_800.0    # 2100-01-01T00:00:00Z
 MAX_STATUS_BYTES = 4096
-MAX_STATUS_COUNTERS = 48         # version 1: 32
+MAX_STATUS_COUNTERS = 56         # version 2: 48, version 1: 32
 # The summary stream (``.../summary``): every vehicle's state again, at this rate, for
 # the launcher and ground views, which need all N states but not at the guidance rate.
 # 10 Hz: the launcher times faults on the clock it reads there (0.1 s resolution against
@@ -357,6 +372,8 @@ class VehicleState:
     # 1-sigma horizontal position error per axis, m, as the sender's receiver reports it
     # (GPS_RAW_INT h_acc / sqrt 2); 0: unknown. FOLLOW_TARGET position_cov[0..1] = sigma^2.
     pos_sigma_m: float = 0.0
+    # Its horizontal course rate, rad/s, positive right (version 3: "Turn rate" above).
+    turn_rate_rps: float = 0.0
 
 
 def _finite(*xs: float) -> bool:
@@ -375,7 +392,8 @@ def _state_problem(s: VehicleState) -> str | None:
         return f"seq {s.seq!r} not a uint32"
     if len(s.pos_ned_m) != 3 or len(s.vel_ned_mps) != 3:
         return "pos_ned_m and vel_ned_mps need 3 components"
-    floats = (s.time_utc_s, *s.pos_ned_m, *s.vel_ned_mps, s.lat_deg, s.lon_deg, s.alt_m)
+    floats = (s.time_utc_s, *s.pos_ned_m, *s.vel_ned_mps, s.lat_deg, s.lon_deg, s.alt_m,
+              s.turn_rate_rps)
     if not _finite(*floats):
         return "non-finite value"
     if not MIN_UTC_S <= s.time_utc_s <= MAX_UTC_S:
@@ -388,6 +406,8 @@ def _state_problem(s: VehicleState) -> str | None:
         return "lat/lon out of range"
     if abs(s.alt_m) > MAX_POS_M:
         return "alt_m out of range"
+    if abs(s.turn_rate_rps) > MAX_TURN_RATE_RPS:
+        return f"|turn_rate_rps| > {MAX_TURN_RATE_RPS} rad/s"
     sigma = s.pos_sigma_m
     if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or \
             not (math.isfinite(sigma) and 0.0 <= sigma <= MAX_POS_SIGMA_M):
@@ -416,6 +436,7 @@ def encode_state(state: VehicleState, swarm_id: str, signer: BusSigner | None = 
         wire[_TIMESTAMP], wire[_CUSTOM] = round(state.time_utc_s * 1000.0), custom
         wire[_LAT], wire[_LON], wire[_ALT], wire[_CAPS] = lat, lon, state.alt_m, caps
         wire[_VEL], wire[_ACC], wire[_RATES] = state.vel_ned_mps, hi, lo
+        wire[_Q] = (state.turn_rate_rps, 0.0, 0.0, 0.0)
         var = state.pos_sigma_m * state.pos_sigma_m
         wire[_COV] = (var, var, 0.0)
         return pack_frame(_FT, tuple(wire), state.seq, state.sysid, COMPANION_COMPID)
@@ -427,7 +448,8 @@ def encode_state(state: VehicleState, swarm_id: str, signer: BusSigner | None = 
     mav.signing.sign_outgoing = True
     msg = mav.follow_target_encode(
         timestamp=round(state.time_utc_s * 1000.0), est_capabilities=caps, lat=lat, lon=lon,
-        alt=state.alt_m, vel=list(state.vel_ned_mps), acc=hi, attitude_q=[0.0] * 4, rates=lo,
+        alt=state.alt_m, vel=list(state.vel_ned_mps), acc=hi,
+        attitude_q=[state.turn_rate_rps, 0.0, 0.0, 0.0], rates=lo,
         position_cov=[state.pos_sigma_m ** 2, state.pos_sigma_m ** 2, 0.0], custom_state=custom)
     return bytes(msg.pack(mav))
 
@@ -444,7 +466,8 @@ INVALID = "invalid"                # not one valid frame of this contract
 UNSIGNED = "unsigned"              # a key is configured and the frame is not signed
 BAD_SIGNATURE = "bad_signature"    # signed, but not with our key (or altered)
 REPLAYED = "replayed"              # genuine, but not newer than what we accepted
-REFUSALS = (INVALID, UNSIGNED, BAD_SIGNATURE, REPLAYED)
+OTHER_VERSION = "other_version"    # our swarm's, of another STATE_VERSION
+REFUSALS = (INVALID, UNSIGNED, BAD_SIGNATURE, REPLAYED, OTHER_VERSION)
 
 
 def decode_state(data: bytes, swarm_id: str, expected_sysid: int | None = None,
@@ -507,16 +530,18 @@ def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None,
     if expected_sysid is not None and sysid != expected_sysid:
         return None, INVALID
     custom = t[_CUSTOM]
-    if (custom >> 32) & 0xFF != STATE_VERSION or custom >> 40 != swarm_tag(swarm_id):
+    if custom >> 40 != swarm_tag(swarm_id):
         return None, INVALID
+    if (custom >> 32) & 0xFF != STATE_VERSION:
+        return None, OTHER_VERSION
     caps = t[_CAPS]
     if caps != 0 and caps != _CAP_VALID:
         return None, INVALID
     hi, lo, vel = t[_ACC], t[_RATES], t[_VEL]
     if not _finite(t[_ALT], *vel, *hi, *lo, *t[_Q], *t[_COV]) or max(map(abs, lo)) > _MAX_LO_M:
         return None, INVALID
-    cov = t[_COV]
-    if not (0.0 <= cov[0] <= MAX_POS_SIGMA_M ** 2):
+    cov, turn = t[_COV], t[_Q][0]
+    if not (0.0 <= cov[0] <= MAX_POS_SIGMA_M ** 2) or abs(turn) > MAX_TURN_RATE_RPS:
         return None, INVALID
     # What _state_problem asks that the wire does not already answer (the test suite
     # checks every state taken here against _state_problem): the fields are finite
@@ -531,7 +556,7 @@ def _decode_state(data: bytes, swarm_id: str, expected_sysid: int | None,
     state = VehicleState(
         sysid=sysid, seq=custom & 0xFFFFFFFF, time_utc_s=time_utc_s, pos_ned_m=pos,
         vel_ned_mps=vel, lat_deg=lat, lon_deg=lon, alt_m=alt, valid=caps == _CAP_VALID,
-        pos_sigma_m=math.sqrt(cov[0]))
+        pos_sigma_m=math.sqrt(cov[0]), turn_rate_rps=turn)
     if signer is not None and not peek:     # (a peek checked no signature to accept)
         signer.accept(sysid, link_id, stamp)
     return state, None

@@ -14,6 +14,7 @@ import pytest
 from companion_support import BusWatcher, Processes, wait_for
 from pymavlink.dialects.v20 import common as mav
 
+from messages.bus import STATE_VERSION
 from messages.mavlink_profile import SETPOINT_FRAME, SETPOINT_TYPE_MASK
 
 HOSTILE_FLOATS = [math.nan, -math.nan, math.inf, -math.inf, 3.4028234663852886e38, -1e38,
@@ -170,7 +171,7 @@ class Receiver:
 
 
 def follow_target(sysid: int, seq: int, swarm_tag_: int, time_ms: int, pos, vel,
-                  lat=473977420, lon=85455940, alt=100.0, caps=3, version=1,
+                  lat=473977420, lon=85455940, alt=100.0, caps=3, version=STATE_VERSION,
                   rates=(0.0, 0.0, 0.0), q=(0.0,) * 4, cov=(0.0,) * 3) -> bytes:
     """A bus state frame (messages.bus layout) built by hand, so it can carry anything."""
     m = mav.MAVLink(None, srcSystem=sysid, srcComponent=mav.MAV_COMP_ID_ONBOARD_COMPUTER)
@@ -200,7 +201,7 @@ def hostile_states(rng: random.Random, n: int, sysid: int, tag: int, seq0: int) 
         elif which == 3:
             kw["q"], kw["cov"] = (f(), f(), f(), f()), (f(), f(), f())
         elif which == 4:
-            kw["version"] = rng.choice([0, 2, 255])
+            kw["version"] = rng.choice([0, STATE_VERSION - 1, 255])
         elif which == 5:
             kw["caps"] = rng.choice([1, 2, 4, 15, 255])
         elif which == 6:

@@ -14,6 +14,8 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
 from messages.bus import (
+    INVALID,
+    OTHER_VERSION,
     BusKey,
     VehicleState,
     VehicleStatus,
@@ -23,6 +25,7 @@ from messages.bus import (
     all_states_selector,
     all_summaries_selector,
     cell_states_selector,
+    check_state,
     decode_state,
     decode_status,
     encode_state,
@@ -38,7 +41,8 @@ from messages.bus import (
 
 B2 = VehicleState(sysid=2, seq=70_000, time_utc_s=1_767_225_612.345,   # 2026-01-01T00:00:12.345Z
                    pos_ned_m=(-20.123456789, 95.000001, -90.5),
-                  vel_ned_mps=(16.0, 0.1, -0.2), lat_deg=47.1234567, lon_deg=8.7654321, alt_m=590.5)
+                  vel_ned_mps=(16.0, 0.1, -0.2), lat_deg=47.1234567, lon_deg=8.7654321, alt_m=590.5,
+                  turn_rate_rps=0.25)          # a 22 deg bank at 16 m/s; exact in float32
 
 
 # ------------------------------------------------------------------ keys
@@ -111,9 +115,11 @@ def test_state_round_trip_within_the_documented_precision():
     assert got is not None
     assert (got.sysid, got.seq, got.valid) == (2, 70_000, True)
     assert got.time_utc_s == pytest.approx(1_767_225_612.345, abs=0.5e-3)  # ms
-    # On the wire, FOLLOW_TARGET.timestamp is UTC in ms since 1970 (version 2).
+    # On the wire, FOLLOW_TARGET.timestamp is UTC in ms since 1970 (version 2 on), the
+    # turn rate in attitude_q[0] (version 3).
     raw = mavlink2.MAVLink(None).parse_buffer(encode_state(B2, "paper"))[0]
-    assert raw.timestamp == 1_767_225_612_345 and (raw.custom_state >> 32) & 0xFF == 2
+    assert raw.timestamp == 1_767_225_612_345 and (raw.custom_state >> 32) & 0xFF == 3
+    assert got.turn_rate_rps == 0.25
     for a, b in zip(got.pos_ned_m, B2.pos_ned_m):                          # hi + lo float32
         assert abs(a - b) <= 1e-8
     for a, b in zip(got.vel_ned_mps, B2.vel_ned_mps):                      # float32
@@ -131,8 +137,8 @@ def test_an_unsigned_state_frame_is_what_pymavlink_packs_for_its_fields():
     src.seq = 70_000 & 0xFF
     ref = src.follow_target_encode(
         1_767_225_612_345, 3, 471234567, 87654321, 590.5, list(B2.vel_ned_mps), f32,
-        [0.0] * 4, [p - h for p, h in zip(B2.pos_ned_m, f32)], [0.0] * 3,
-        70_000 | (2 << 32) | (swarm_tag("paper") << 40))
+        [0.25, 0.0, 0.0, 0.0], [p - h for p, h in zip(B2.pos_ned_m, f32)], [0.0] * 3,
+        70_000 | (3 << 32) | (swarm_tag("paper") << 40))
     assert encode_state(B2, "paper") == bytes(ref.pack(src))
 
 
@@ -156,8 +162,8 @@ def test_the_frame_is_a_standard_follow_target_a_third_party_can_read():
     assert m.est_capabilities == 0b11                       # POS | VEL; ACCEL, ATT+RATES clear
     assert m.vel == pytest.approx([16.0, 0.1, -0.2], abs=1e-6)
     assert m.acc[0] + m.rates[0] == pytest.approx(-20.123456789, abs=1e-8)
-    assert m.custom_state == 70_000 | (2 << 32) | (swarm_tag("paper") << 40)
-    assert m.attitude_q == [0.0] * 4
+    assert m.custom_state == 70_000 | (3 << 32) | (swarm_tag("paper") << 40)
+    assert m.attitude_q == [0.25, 0.0, 0.0, 0.0]           # the turn rate; ATT+RATES clear
 
 
 def test_invalid_flag_round_trips():
@@ -195,7 +201,7 @@ def _forge(**fields):
     """A well-formed FOLLOW_TARGET with a valid CRC, from a hostile or buggy sender."""
     base = dict(timestamp=1_767_225_601_000, est_capabilities=3, lat=0, lon=0, alt=100.0, vel=[15.0, 0, 0],
                 acc=[1.0, 2.0, 3.0], attitude_q=[0.0] * 4, rates=[0.0] * 3, position_cov=[0.0] * 3,
-                custom_state=5 | (2 << 32) | (swarm_tag("paper") << 40))
+                custom_state=5 | (3 << 32) | (swarm_tag("paper") << 40))
     base.update(fields)
     sysid = base.pop("sysid", 2)
     mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=191)
@@ -215,7 +221,9 @@ def test_the_forge_helper_makes_a_frame_that_decodes():
     {"rates": [0.5, 0, 0]},                                    # lo far beyond a float32 half-ulp
     {"sysid": 0}, {"sysid": 255},
     {"custom_state": 5 | (1 << 32) | (swarm_tag("paper") << 40)},   # version 1 (boot-clock time)
-    {"custom_state": 5 | (3 << 32) | (swarm_tag("paper") << 40)},   # version 3
+    {"custom_state": 5 | (2 << 32) | (swarm_tag("paper") << 40)},   # version 2 (no turn rate)
+    {"custom_state": 5 | (4 << 32) | (swarm_tag("paper") << 40)},   # version 4
+    {"attitude_q": [3.5, 0, 0, 0]},                            # a turn beyond MAX_TURN_RATE_RPS
     {"timestamp": 12_345},                                     # ms since a start: not UTC
     {"custom_state": 5 | (1 << 32) | (swarm_tag("other") << 40)},   # other swarm
     {"est_capabilities": 0b111},                               # claims an acceleration
@@ -225,6 +233,17 @@ def test_the_forge_helper_makes_a_frame_that_decodes():
 ])
 def test_decode_rejects_off_contract_frames_with_valid_crc(fields):
     assert decode_state(_forge(**fields), "paper") is None
+
+
+def test_a_state_of_our_swarm_on_another_version_is_refused_as_such():
+    """Not "invalid": a swarm whose companions run two versions of the contract counts
+    it as what it is (bus_other_version); another swarm's frame stays invalid."""
+    for version in (1, 2, 4):
+        frame = _forge(custom_state=5 | (version << 32) | (swarm_tag("paper") << 40))
+        assert check_state(frame, "paper") == (None, OTHER_VERSION)
+    other = _forge(custom_state=5 | (2 << 32) | (swarm_tag("other") << 40))
+    assert check_state(other, "paper") == (None, INVALID)
+    assert check_state(_forge(), "paper")[1] is None
 
 
 def test_decode_rejects_other_messages_mavlink1_and_signed_frames():

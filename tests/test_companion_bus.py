@@ -216,10 +216,10 @@ def test_as_arrays_keeps_every_field():
     must not be dropped on the way to the controller."""
     import dataclasses
     st = VehicleState(7, 99, 1_767_225_612.5, (1.0, -2.0, -100.0), (15.0, 0.5, -0.25), 47.4, 8.5,
-                      100.0, valid=False, pos_sigma_m=2.5)
+                      100.0, valid=False, pos_sigma_m=2.5, turn_rate_rps=-0.125)
     names = [f.name for f in dataclasses.fields(VehicleState)]
     assert names == ["sysid", "seq", "time_utc_s", "pos_ned_m", "vel_ned_mps", "lat_deg",
-                     "lon_deg", "alt_m", "valid", "pos_sigma_m"], \
+                     "lon_deg", "alt_m", "valid", "pos_sigma_m", "turn_rate_rps"], \
         "a new field: pass it on in as_arrays"
     out = as_arrays(st)
     for f in dataclasses.fields(VehicleState):

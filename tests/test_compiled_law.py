@@ -117,20 +117,33 @@ def test_the_decision_rules_compiled_equal_plain():
         p, v = tuple(rng.normal(0, 50, 3)), tuple(rng.normal(0, 15, 3))
         q = tuple(rng.normal(0, 5, 3))
         assert plain.live(t, ts, 0.5) == compiled.live(t, ts, 0.5)
-        assert bits(plain.dead_reckoned(t, ts, p, v, 0.5)) == \
-            bits(compiled.dead_reckoned(t, ts, p, v, 0.5))
+        w = rng.choice([0.0, rng.uniform(-0.7, 0.7)])
+        assert bits(plain.dead_reckoned(t, ts, p, v, w, 0.5)) == \
+            bits(compiled.dead_reckoned(t, ts, p, v, w, 0.5))
         assert plain.near(p, q, 40.0) == compiled.near(p, q, 40.0)
         assert bits(plain.blend(p, v, 0.3)) == bits(compiled.blend(p, v, 0.3))
         a = rng.uniform(-20, 20)
         assert bits(plain.wrap_pi(a)) == bits(compiled.wrap_pi(a))
 
 
+def test_dead_reckoning_follows_the_reported_turn():
+    # 15 m/s north turning right at 0.3 rad/s, 0.5 s late: the arc of radius 50 m swept
+    # by 0.15 rad: north 50 sin 0.15 = 7.4719 m, east 50 (1 - cos 0.15) = 0.5614 m, where a
+    # straight line says 7.5 m north and 0 east (0.56 m off, w v tau^2 / 2 = 0.5625 m).
+    p = plain.dead_reckoned(10.5, 10.0, (0, 0, -100.0), (15, 0, 0), 0.3, 0.5)
+    assert p == pytest.approx((7.471907, 0.561446, -100.0), abs=1e-6)
+    # Turning left, mirrored; at age 0 the turn changes nothing.
+    assert plain.dead_reckoned(10.5, 10.0, (0, 0, 0), (15, 0, 0), -0.3, 0.5)[1] == \
+        pytest.approx(-0.561446, abs=1e-6)
+    assert plain.dead_reckoned(10.0, 10.0, (1, 2, 3), (15, 0, 0), 0.3, 0.5) == (1.0, 2.0, 3.0)
+
+
 def test_dead_reckoning_clips_the_age_both_ways():
     # A state 0.2 s old moves on by v * 0.2; one 0.8 s old (or 0.8 s newer) by at most
     # max_age = 0.5 s of its velocity.
-    assert plain.dead_reckoned(10.2, 10.0, (0, 0, 0), (15, 0, 0), 0.5) == pytest.approx((3, 0, 0))
-    assert plain.dead_reckoned(10.8, 10.0, (0, 0, 0), (15, 0, 0), 0.5) == pytest.approx((7.5, 0, 0))
-    assert plain.dead_reckoned(10.0, 10.8, (0, 0, 0), (15, 0, 0), 0.5) == pytest.approx((-7.5, 0, 0))
+    assert plain.dead_reckoned(10.2, 10.0, (0, 0, 0), (15, 0, 0), 0.0, 0.5) == pytest.approx((3, 0, 0))
+    assert plain.dead_reckoned(10.8, 10.0, (0, 0, 0), (15, 0, 0), 0.0, 0.5) == pytest.approx((7.5, 0, 0))
+    assert plain.dead_reckoned(10.0, 10.8, (0, 0, 0), (15, 0, 0), 0.0, 0.5) == pytest.approx((-7.5, 0, 0))
     assert plain.live(10.5, 10.0, 0.5) and not plain.live(10.5001, 10.0, 0.5)
 
 

@@ -18,7 +18,16 @@ from fuzz_support import (
 
 from companion.scenario import load_companion_scenario
 from formation_testing.fake_autopilot import UTC_START_S
-from messages.bus import VehicleState, cell_chunk, decode_state, encode_state, state_key, swarm_tag
+from messages.bus import (
+    INVALID,
+    OTHER_VERSION,
+    VehicleState,
+    cell_chunk,
+    check_state,
+    encode_state,
+    state_key,
+    swarm_tag,
+)
 
 SEED = 7031
 
@@ -71,25 +80,29 @@ def test_bus_fuzz_dropped_counted_and_command_finite(flown):
     payloads += [(k, good) for k in bad_keys]
     rng.shuffle(payloads)
 
-    def expected_drop(key, p):
+    def refusal(key, p):
+        """Why B2 refuses this sample (None: taken, or never read as a peer's state)."""
         k = key.split("/")[3]
         if not k.isdigit() or k != str(int(k)) or not 1 <= int(k) <= 254 or int(k) == 2:
-            return False
-        return decode_state(p, swarm, int(k)) is None
-    drops = sum(expected_drop(k, p) for k, p in payloads)
+            return None
+        return check_state(p, swarm, int(k))[1]
+    why = [refusal(k, p) for k, p in payloads]
+    drops, other_version = why.count(INVALID), why.count(OTHER_VERSION)
+    assert drops > 0 and other_version > 0
     n_bad_key = len(bad_keys)
     n_rx = sum(1 for k, p in payloads if k.split("/")[3] in {"1", "3", "77", "254"})
-    accepted_hostile = len(payloads) - drops - n_bad_key - 10     # well-formed and in range
+    accepted_hostile = len(payloads) - drops - other_version - n_bad_key - 10   # well-formed, in range
 
     for i in range(0, len(payloads), 50):
         for k, p in payloads[i:i + 50]:
             w.put(k, p)
         pump()
     after = c.status(lambda s: s.counters["bus_dropped"] - base.counters["bus_dropped"] >= drops
-                     and s.counters["bus_bad_key"] - base.counters["bus_bad_key"] >= n_bad_key,
-                     15.0, "the fuzz counted", pump)
+                     and s.counters["bus_bad_key"] - base.counters["bus_bad_key"] >= n_bad_key
+                     and s.counters["bus_other_version"] - base.counters["bus_other_version"]
+                     >= other_version, 15.0, "the fuzz counted", pump)
     d = {k: after.counters[k] - base.counters[k] for k in after.counters}
-    assert d["bus_dropped"] == drops
+    assert d["bus_dropped"] == drops and d["bus_other_version"] == other_version
     assert d["bus_bad_key"] == n_bad_key
     assert d["state_rx"] >= n_rx
 

@@ -215,3 +215,29 @@ def test_predecessor_and_leader_blend_in_straight_flight_keeps_the_v():
             c.on_state(VehicleState(2, k + 1, t, np.array([15 * t - X, -Y, -100.0]), north, 0, 0, 100))
         d = c.update(199 * 0.02, np.array([15 * 199 * 0.02 - 2 * X, -2 * Y, -100.0]), north)
         assert_allclose(d.accel_ned_mps2, np.zeros(3), atol=1e-6)
+
+
+def test_own_turn_rate_is_the_course_change_over_the_window():
+    # 15 m/s in a steady right turn at 0.24 rad/s (20 deg of bank), fixes at 50 Hz: the
+    # course swept between fixes 0.2 s apart is 0.048 rad, the rate 0.24 rad/s exactly.
+    from companion.path_slot import TurnRate
+    w, est = 0.24, TurnRate()
+    assert est.rate() == 0.0                          # nothing yet: straight
+    for k in range(60):
+        t = 100.0 + 0.02 * k
+        est.add(t, (15.0 * math.cos(w * 0.02 * k), 15.0 * math.sin(w * 0.02 * k), 0.0))
+    assert est.rate() == pytest.approx(w, abs=1e-9)
+    # Turning left, the sign flips; a course reversed between two fixes is no turn a
+    # plane makes, and the contract's bound holds (messages.bus.MAX_TURN_RATE_RPS).
+    left = TurnRate()
+    for k in range(30):
+        left.add(0.02 * k, (15.0 * math.cos(-w * 0.02 * k), 15.0 * math.sin(-w * 0.02 * k), 0.0))
+    assert left.rate() == pytest.approx(-w, abs=1e-9)
+    flip = TurnRate()
+    flip.add(0.0, (15.0, 0.01, 0.0))
+    flip.add(0.02, (-15.0, 0.01, 0.0))
+    assert flip.rate() == 3.0
+    slow = TurnRate()                                 # under MIN_SPEED_MPS: no course
+    slow.add(0.0, (0.5, 0.0, 0.0))
+    slow.add(0.2, (0.0, 0.5, 0.0))
+    assert slow.rate() == 0.0

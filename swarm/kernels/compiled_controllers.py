@@ -67,7 +67,7 @@ def unsupported(controllers: list[FormationController]) -> str | None:
 
 
 @njit(cache=True)
-def _decide(rows, t, p, v, have, peer_t, peer_pos, peer_vel, by_rank, chains, chain_len,
+def _decide(rows, t, p, v, have, peer_t, peer_pos, peer_vel, peer_w, by_rank, chains, chain_len,
             slot_d_e, slot_az, slot_el, main, vl_pos, vl_vel, vl_acc, holding, hold_vel,
             hold_down, max_age, d_n, accel_max, clock_error, weight, gains, out):
     """Every row's acceleration into ``out`` (n, 3), as FormationController.update: leader
@@ -93,7 +93,7 @@ def _decide(rows, t, p, v, have, peer_t, peer_pos, peer_vel, by_rank, chains, ch
                 continue
             pj = (peer_pos[j, 0], peer_pos[j, 1], peer_pos[j, 2])
             vj = (peer_vel[j, 0], peer_vel[j, 1], peer_vel[j, 2])
-            dr = law.dead_reckoned(tq, peer_t[j], pj, vj, max_age)
+            dr = law.dead_reckoned(tq, peer_t[j], pj, vj, peer_w[j], max_age)
             r = law.collision_radius(d_n, law.state_age(tq, peer_t[j], max_age), vj,
                                      accel_max, clock_error)
             if law.near(dr, pos, r):
@@ -127,13 +127,13 @@ def _decide(rows, t, p, v, have, peer_t, peer_pos, peer_vel, by_rank, chains, ch
             else:
                 holding[i] = False
                 a = _follow(tq, pos, vel, lead, slot_d_e[i, depth], slot_az[i, depth],
-                            slot_el[i, depth], peer_t, peer_pos, peer_vel, max_age, nbr_pos,
+                            slot_el[i, depth], peer_t, peer_pos, peer_vel, peer_w, max_age, nbr_pos,
                             nbr_vel, radii, k, gains)
                 if weight > 0.0 and lead != main and have[main] and \
                         law.live(tq, peer_t[main], max_age):
                     top = chain_len[i] - 1
                     b = _follow(tq, pos, vel, main, slot_d_e[i, top], slot_az[i, top],
-                                slot_el[i, top], peer_t, peer_pos, peer_vel, max_age, nbr_pos,
+                                slot_el[i, top], peer_t, peer_pos, peer_vel, peer_w, max_age, nbr_pos,
                                 nbr_vel, radii, k, gains)
                     a = law.blend(a, b, weight)
         a = law.finite_or_zero(a)
@@ -141,13 +141,13 @@ def _decide(rows, t, p, v, have, peer_t, peer_pos, peer_vel, by_rank, chains, ch
 
 
 @njit(cache=True)
-def _follow(tq, pos, vel, lead, d_e, az_c, el_c, peer_t, peer_pos, peer_vel, max_age,
+def _follow(tq, pos, vel, lead, d_e, az_c, el_c, peer_t, peer_pos, peer_vel, peer_w, max_age,
             nbr_pos, nbr_vel, radii, k, gains):
     """The paper's law about a slot in the leader's velocity frame, the leader's state
     dead-reckoned to our time (FormationController._follow_slot)."""
     pl = (peer_pos[lead, 0], peer_pos[lead, 1], peer_pos[lead, 2])
     vl = (peer_vel[lead, 0], peer_vel[lead, 1], peer_vel[lead, 2])
-    ref_pos = law.dead_reckoned(tq, peer_t[lead], pl, vl, max_age)
+    ref_pos = law.dead_reckoned(tq, peer_t[lead], pl, vl, peer_w[lead], max_age)
     return law.command(pos, vel, ref_pos, vl, d_e, az_c, el_c, (0.0, 0.0, 0.0), nbr_pos,
                        nbr_vel, radii, k, gains)[0]
 
@@ -186,11 +186,13 @@ class CompiledControllers:
                 self._slot_d_e[i, d], self._slot_az[i, d], self._slot_el[i, d] = (
                     s.d_e_m, s.az_cmd_rad, s.el_cmd_rad)
         self._gains = gains_of(p)
-        # The one peer table: each vehicle's last shared state (time, position, velocity).
+        # The one peer table: each vehicle's last shared state (time, position, velocity,
+        # turn rate).
         self.have = np.zeros(n, bool)
         self.t = np.zeros(n)
         self.pos = np.zeros((n, 3))
         self.vel = np.zeros((n, 3))
+        self.w = np.zeros(n)
         # Order of first arrival: a controller's peers dict lists peers (and so sums
         # (19)'s neighbours) in that order.
         self.rank = np.full(n, n, dtype=np.int64)
@@ -203,11 +205,13 @@ class CompiledControllers:
         self._no_vl = np.zeros(3)
 
     def decide(self, has_fix: np.ndarray, time_utc_s: np.ndarray, pos: np.ndarray,
-               vel: np.ndarray, shares: np.ndarray | None = None) -> np.ndarray:
+               vel: np.ndarray, shares: np.ndarray | None = None,
+               turn_rate_rps: np.ndarray | None = None) -> np.ndarray:
         """(N, 3) accelerations, NED; as FormationController.update's, rows with a fix.
         ``shares``: the rows whose fix also goes out as their state this tick (the bus
         state rate, companion.interest.StateGate); by default every row with a fix."""
-        self._share(has_fix if shares is None else shares & has_fix, time_utc_s, pos, vel)
+        self._share(has_fix if shares is None else shares & has_fix, time_utc_s, pos, vel,
+                    turn_rate_rps)
         rows = has_fix.nonzero()[0]     # np.flatnonzero's value without its wrapper
         out = np.zeros((self.n, 3))
         if len(rows) == 0:
@@ -225,14 +229,14 @@ class CompiledControllers:
             vl_pos, vl_vel, vl_acc = (np.asarray(x, float) for x in
                                       (vl.pos_ned_m, vl.vel_ned_mps, vl.acc_ned_mps2))
         _decide(rows, time_utc_s[rows], pos[rows], vel[rows], self.have, self.t, self.pos,
-                self.vel, self._by_rank, self._chains, self._chain_len,
+                self.vel, self.w, self._by_rank, self._chains, self._chain_len,
                 self._slot_d_e, self._slot_az, self._slot_el, self.main, vl_pos, vl_vel,
                 vl_acc, self.holding, self.hold_vel, self.hold_down, self.max_age_s,
                 self.params.d_n_m, self.params.collision_accel_max_mps2,
                 self.params.collision_clock_error_s, self.params.leader_weight, self._gains, out)
         return out
 
-    def _share(self, has_fix, time_utc_s, pos, vel) -> None:
+    def _share(self, has_fix, time_utc_s, pos, vel, turn_rate_rps) -> None:
         if self._arrived < self.n:           # not every row has been heard yet
             for j in np.flatnonzero(has_fix & ~self.have):
                 self.rank[j] = self._arrived
@@ -240,3 +244,5 @@ class CompiledControllers:
             self.have |= has_fix
         self.t[has_fix], self.pos[has_fix], self.vel[has_fix] = (
             time_utc_s[has_fix], pos[has_fix], vel[has_fix])
+        if turn_rate_rps is not None:
+            self.w[has_fix] = turn_rate_rps[has_fix]

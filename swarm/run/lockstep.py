@@ -54,6 +54,7 @@ import numpy as np
 
 from companion.attitude import ATTITUDE, resolve_output
 from companion.fix import FixSupervisor
+from companion.path_slot import TurnRate
 from messages import run_folder
 from messages.bus import VehicleState
 from messages.config import ConfigError
@@ -177,6 +178,7 @@ class _Lockstep:
         self._everyone.flags.writeable = False
         self._all_rows = list(range(n))
         self.own: list = [None] * n                 # each vehicle's placed fix this tick
+        self.turn_rates = [TurnRate() for _ in range(n)]    # each one's, for its states
         self._placed: tuple = ()                    # _place's (pos, vel) rows of them
         self._next_clock_s = 0.0
         plan = scenario.fault_plan
@@ -288,8 +290,10 @@ class _Lockstep:
             if clock:       # SYSTEM_TIME's fields
                 sup.on_system_time(unix_us[i], boot_ms[i], unix_us[i] / 1e6)
             boot, la, lo, al, vx, vy, vz = rows[i]
-            self.own[i] = sup.on_global_position(boot, la, lo, al, vx, vy, vz, t, placed=(
+            fix = self.own[i] = sup.on_global_position(boot, la, lo, al, vx, vy, vz, t, placed=(
                 pos_l[i], vel_l[i], lat_l[i], lon_l[i], alt_l[i]))
+            if fix is not None:       # as companion.node does with every fix it places
+                self.turn_rates[i].add(fix.time_utc_s, vel_l[i])
 
     def _pos_sigma(self, i: int) -> float:
         """What companion i reads of its receiver's accuracy, as companion.link does from
@@ -334,7 +338,7 @@ class _Lockstep:
             # arithmetic on numpy scalars cost a third of a 101-vehicle run.
             st = VehicleState(s, k + 1, fix.time_utc_s, tuple(fix.pos_ned_m.tolist()),
                               tuple(fix.vel_ned_mps.tolist()), fix.lat_deg, fix.lon_deg, fix.alt_m,
-                              True, self._pos_sigma(i))
+                              True, self._pos_sigma(i), self.turn_rates[i].rate())
             published.append(self.comps.publish(i, st, t))
         return published
 
@@ -409,7 +413,8 @@ class _Lockstep:
         # heard, and the ones beyond it change no command (companion.interest).
         shares = np.array([f is not None and self.interest.state_due(i, f) for i, f in enumerate(own)])
         # As lists of floats: take_accel's checks read every element (same values).
-        accel = self.compiled.decide(has_fix, time_utc, pos, vel, shares).tolist()
+        turn = np.array([self.turn_rates[i].rate() if shares[i] else 0.0 for i in range(len(own))])
+        accel = self.compiled.decide(has_fix, time_utc, pos, vel, shares, turn).tolist()
         for i in taking:
             vc = self.vehicles[i]
             if vc.take_accel(accel[i], t) is not None:
