@@ -149,7 +149,7 @@ class FormationController:
         self._estimate_accel(last, state)
         if self._path and state.sysid in self._slots:
             track = self.tracks.setdefault(state.sysid, Track(self._track_horizon_s))
-            track.add(state.time_utc_s, state.pos_ned_m, state.vel_ned_mps)
+            track.add(state.time_utc_s, state.pos_ned_m, state.vel_ned_mps, state.turn_rate_rps)
         self.counters.states_accepted += 1
         return True
 

@@ -89,9 +89,11 @@ class Track:
     def __len__(self) -> int:
         return len(self.t)
 
-    def add(self, t_s: float, pos_ned_m, vel_ned_mps) -> None:
+    def add(self, t_s: float, pos_ned_m, vel_ned_mps, turn_rate_rps: float | None = None) -> None:
         """A sample in its place by time; a second one at a time already held, or one
-        older than the horizon, is ignored."""
+        older than the horizon, is ignored. ``turn_rate_rps``: the one its state carries
+        (messages.bus, "Turn rate"), the sender's own estimate at its fix rate; without it,
+        the track's own from the samples it holds."""
         t_s = float(t_s)
         p = (float(pos_ned_m[0]), float(pos_ned_m[1]), float(pos_ned_m[2]))
         v = (float(vel_ned_mps[0]), float(vel_ned_mps[1]), float(vel_ned_mps[2]))
@@ -110,6 +112,10 @@ class Track:
             if len(self.t) > 64 and self.t[0] < t_s - 2.0 * self.horizon_s:
                 k = bisect.bisect_left(self.t, t_s - self.horizon_s)
                 del self.t[:k], self.pos[:k], self.vel[:k]
+        if turn_rate_rps is not None:
+            if t_s == self.t[-1]:        # the newest sample's rate is the one predicted at
+                self.turn_rate_rps = turn_rate_rps
+            return
         k = max(bisect.bisect_right(self.t, self.t[-1] - TURN_RATE_WINDOW_S) - 1, 0)
         self.turn_rate_rps = law.course_rate(self.vel[k], self.vel[-1], self.t[-1] - self.t[k],
                                              MIN_SPEED_MPS)

@@ -155,11 +155,13 @@ def _controller(**params):
     return FormationController(2, load_graph(doc), replace(PAPER, **params), None, 0.5)
 
 
-def _feed(c, f, t_end: float):
+def _feed(c, f, t_end: float, turn_rate_rps: float = W):
+    """B1's states at 50 Hz along f, each with the turn rate its companion would send."""
     from messages.bus import VehicleState
     for k in range(int(round(t_end / 0.02)) + 1):
         p, v = f(k * 0.02)
-        c.on_state(VehicleState(1, k + 1, k * 0.02, p, v, 0.0, 0.0, 100.0))
+        c.on_state(VehicleState(1, k + 1, k * 0.02, p, v, 0.0, 0.0, 100.0,
+                                turn_rate_rps=turn_rate_rps))
 
 
 def test_a_follower_in_its_path_slot_through_a_steady_turn_commands_the_slots_motion():
@@ -241,3 +243,21 @@ def test_own_turn_rate_is_the_course_change_over_the_window():
     slow.add(0.0, (0.5, 0.0, 0.0))
     slow.add(0.2, (0.0, 0.5, 0.0))
     assert slow.rate() == 0.0
+
+
+def test_the_track_predicts_at_the_turn_rate_its_newest_state_carries():
+    # Two samples of a leader flying straight north at 15 m/s, the newest saying it turns
+    # right at 0.3 rad/s (it has just rolled in): 0.5 s past it the track is on the arc
+    # of radius 50 m, 0.15 rad round (north 50 sin 0.15, east 50 (1 - cos 0.15)), where
+    # its own estimate from the two straight samples would say straight on.
+    own, told = Track(5.0), Track(5.0)
+    for tr, w in ((own, None), (told, 0.3)):
+        tr.add(10.0, (0.0, 0.0, -100.0), (15.0, 0.0, 0.0), w)
+        tr.add(10.2, (3.0, 0.0, -100.0), (15.0, 0.0, 0.0), w)
+    assert own.predicted(10.7)[0] == pytest.approx((10.5, 0.0, -100.0))
+    p, v = told.predicted(10.7)
+    assert p == pytest.approx((3.0 + 50 * math.sin(0.15), 50 * (1 - math.cos(0.15)), -100.0))
+    assert v == pytest.approx((15 * math.cos(0.15), 15 * math.sin(0.15), 0.0))
+    # A late sample put in its place does not change the newest's rate.
+    told.add(10.1, (1.5, 0.0, -100.0), (15.0, 0.0, 0.0), 0.0)
+    assert told.turn_rate_rps == 0.3
