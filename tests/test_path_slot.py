@@ -155,11 +155,13 @@ def _controller(**params):
     return FormationController(2, load_graph(doc), replace(PAPER, **params), None, 0.5)
 
 
-def _feed(c, f, t_end: float):
+def _feed(c, f, t_end: float, turn_rate_rps: float = W):
+    """B1's states at 50 Hz along f, each with the turn rate its companion would send."""
     from messages.bus import VehicleState
     for k in range(int(round(t_end / 0.02)) + 1):
         p, v = f(k * 0.02)
-        c.on_state(VehicleState(1, k + 1, k * 0.02, p, v, 0.0, 0.0, 100.0))
+        c.on_state(VehicleState(1, k + 1, k * 0.02, p, v, 0.0, 0.0, 100.0,
+                                turn_rate_rps=turn_rate_rps))
 
 
 def test_a_follower_in_its_path_slot_through_a_steady_turn_commands_the_slots_motion():
@@ -215,3 +217,47 @@ def test_predecessor_and_leader_blend_in_straight_flight_keeps_the_v():
             c.on_state(VehicleState(2, k + 1, t, np.array([15 * t - X, -Y, -100.0]), north, 0, 0, 100))
         d = c.update(199 * 0.02, np.array([15 * 199 * 0.02 - 2 * X, -2 * Y, -100.0]), north)
         assert_allclose(d.accel_ned_mps2, np.zeros(3), atol=1e-6)
+
+
+def test_own_turn_rate_is_the_course_change_over_the_window():
+    # 15 m/s in a steady right turn at 0.24 rad/s (20 deg of bank), fixes at 50 Hz: the
+    # course swept between fixes 0.2 s apart is 0.048 rad, the rate 0.24 rad/s exactly.
+    from companion.path_slot import TurnRate
+    w, est = 0.24, TurnRate()
+    assert est.rate() == 0.0                          # nothing yet: straight
+    for k in range(60):
+        t = 100.0 + 0.02 * k
+        est.add(t, (15.0 * math.cos(w * 0.02 * k), 15.0 * math.sin(w * 0.02 * k), 0.0))
+    assert est.rate() == pytest.approx(w, abs=1e-9)
+    # Turning left, the sign flips; a course reversed between two fixes is no turn a
+    # plane makes, and the contract's bound holds (messages.bus.MAX_TURN_RATE_RPS).
+    left = TurnRate()
+    for k in range(30):
+        left.add(0.02 * k, (15.0 * math.cos(-w * 0.02 * k), 15.0 * math.sin(-w * 0.02 * k), 0.0))
+    assert left.rate() == pytest.approx(-w, abs=1e-9)
+    flip = TurnRate()
+    flip.add(0.0, (15.0, 0.01, 0.0))
+    flip.add(0.02, (-15.0, 0.01, 0.0))
+    assert flip.rate() == 3.0
+    slow = TurnRate()                                 # under MIN_SPEED_MPS: no course
+    slow.add(0.0, (0.5, 0.0, 0.0))
+    slow.add(0.2, (0.0, 0.5, 0.0))
+    assert slow.rate() == 0.0
+
+
+def test_the_track_predicts_at_the_turn_rate_its_newest_state_carries():
+    # Two samples of a leader flying straight north at 15 m/s, the newest saying it turns
+    # right at 0.3 rad/s (it has just rolled in): 0.5 s past it the track is on the arc
+    # of radius 50 m, 0.15 rad round (north 50 sin 0.15, east 50 (1 - cos 0.15)), where
+    # its own estimate from the two straight samples would say straight on.
+    own, told = Track(5.0), Track(5.0)
+    for tr, w in ((own, None), (told, 0.3)):
+        tr.add(10.0, (0.0, 0.0, -100.0), (15.0, 0.0, 0.0), w)
+        tr.add(10.2, (3.0, 0.0, -100.0), (15.0, 0.0, 0.0), w)
+    assert own.predicted(10.7)[0] == pytest.approx((10.5, 0.0, -100.0))
+    p, v = told.predicted(10.7)
+    assert p == pytest.approx((3.0 + 50 * math.sin(0.15), 50 * (1 - math.cos(0.15)), -100.0))
+    assert v == pytest.approx((15 * math.cos(0.15), 15 * math.sin(0.15), 0.0))
+    # A late sample put in its place does not change the newest's rate.
+    told.add(10.1, (1.5, 0.0, -100.0), (15.0, 0.0, 0.0), 0.0)
+    assert told.turn_rate_rps == 0.3
