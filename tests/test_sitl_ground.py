@@ -252,10 +252,8 @@ def test_over_mavlink_arduplane_without_gps_is_refused_failed_with_its_prearm_te
         gcs.close()
 
 
-def test_a_scenario_vehicle_starts_on_the_ground_and_a_bad_start_is_one_clear_line(tmp_path):
-    from messages.config import ConfigError
-    from sitl.scenario_file import load_scenario
-    text = """[origin]
+# A scenario file's head: the origin and a vehicle whose start the tests vary.
+GROUND_VEHICLE_TOML = """[origin]
 lat_deg = 47.397742
 lon_deg = 8.545594
 alt_m = 0.0
@@ -263,7 +261,12 @@ alt_m = 0.0
 sysid = 1
 pos_ned_m = [10.0, 20.0, -100.0]
 vel_body_mps = [15.0, 0.0, 0.0]
-heading_deg = 270.0
+"""
+
+def test_a_scenario_vehicle_starts_on_the_ground_and_a_bad_start_is_one_clear_line(tmp_path):
+    from messages.config import ConfigError
+    from sitl.scenario_file import load_scenario
+    text = GROUND_VEHICLE_TOML + """heading_deg = 270.0
 start = "%s"
 [[vehicles]]
 sysid = 2
@@ -299,15 +302,7 @@ def test_formation_sitl_on_ground_runs_and_ends_cleanly():
 def test_a_runway_puts_the_vehicle_at_its_first_end_facing_the_second(tmp_path):
     from messages.config import ConfigError
     from sitl.scenario_file import load_scenario
-    text = """[origin]
-lat_deg = 47.397742
-lon_deg = 8.545594
-alt_m = 0.0
-[[vehicles]]
-sysid = 1
-pos_ned_m = [10.0, 20.0, -100.0]
-vel_body_mps = [15.0, 0.0, 0.0]
-%s
+    text = GROUND_VEHICLE_TOML + """%s
 runway_ne_m = %s
 """
     path = tmp_path / "runway.toml"
