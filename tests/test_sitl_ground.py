@@ -263,6 +263,7 @@ pos_ned_m = [10.0, 20.0, -100.0]
 vel_body_mps = [15.0, 0.0, 0.0]
 """
 
+
 def test_a_scenario_vehicle_starts_on_the_ground_and_a_bad_start_is_one_clear_line(tmp_path):
     from messages.config import ConfigError
     from sitl.scenario_file import load_scenario
