@@ -31,11 +31,21 @@ def rates_by_sim_time(msgs) -> tuple[dict[str, float], float]:
     return {k: c / span_s for k, c in counts.items()}, span_s
 
 
+def _simulated_span(client, span_s: float, wall_timeout_s: float = 60.0) -> list:
+    """Every message from the next ATTITUDE until one span_s of simulated time later: a
+    rate is judged over simulated time, whatever pace a loaded machine keeps."""
+    msgs: list = []
+    first = client.wait("ATTITUDE", 10.0, collect=msgs)
+    client.wait("ATTITUDE", wall_timeout_s, collect=msgs,
+                cond=lambda m: m.time_boot_ms >= first.time_boot_ms + span_s * 1000.0)
+    return msgs
+
+
 def test_every_stream_arrives_at_its_rate(vehicles):
     v, comp, gcs = vehicles(speedup=5.0, sysid=SYSID)
-    msgs = comp.collect_for(3.0)                   # ~15 s of simulated time
+    msgs = _simulated_span(comp, 12.0)             # ~2.4 s of wall time at x5, when it keeps up
     rates, span_s = rates_by_sim_time(msgs)
-    assert span_s > 10.0
+    assert span_s >= 12.0
     for name, hz in COMPANION_RATES.items():
         assert rates.get(name, 0.0) == pytest.approx(hz, rel=0.2), name
     assert all(all_finite(m) for m in msgs)
@@ -55,7 +65,7 @@ def test_every_stream_arrives_at_its_rate(vehicles):
     assert abs(st.time_boot_ms - by_type["ATTITUDE"].time_boot_ms) < 1100
 
     # The GCS link gets its own, slower streams (PX4 normal mode): 15 Hz attitude.
-    g_rates, _ = rates_by_sim_time(gcs.collect_for(1.0))
+    g_rates, _ = rates_by_sim_time(_simulated_span(gcs, 5.0))
     assert g_rates["ATTITUDE"] == pytest.approx(15.0, rel=0.2)
     assert g_rates["GLOBAL_POSITION_INT"] == pytest.approx(5.0, rel=0.25)
 
@@ -109,13 +119,13 @@ def test_set_message_interval_changes_the_link_it_came_on(vehicles):
     assert comp.command(511, 74, -1, target=T).result == 0         # VFR_HUD off
     comp.command(510, 32, target=T)
     assert comp.wait("MESSAGE_INTERVAL").interval_us == 200_000
-    rates, _ = rates_by_sim_time(comp.collect_for(2.0))
+    rates, _ = rates_by_sim_time(_simulated_span(comp, 10.0))
     assert rates["LOCAL_POSITION_NED"] == pytest.approx(5.0, rel=0.2)
     assert "VFR_HUD" not in rates and rates["ATTITUDE"] == pytest.approx(100, rel=0.2)
-    g_rates, _ = rates_by_sim_time(gcs.collect_for(1.0))            # GCS link untouched
+    g_rates, _ = rates_by_sim_time(_simulated_span(gcs, 5.0))            # GCS link untouched
     assert g_rates["VFR_HUD"] == pytest.approx(4.0, rel=0.3)
     assert comp.command(511, 32, 0, target=T).result == 0           # 0: back to default
-    rates, _ = rates_by_sim_time(comp.collect_for(1.0))
+    rates, _ = rates_by_sim_time(_simulated_span(comp, 5.0))
     assert rates["LOCAL_POSITION_NED"] == pytest.approx(30.0, rel=0.2)
 
 
