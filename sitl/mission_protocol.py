@@ -51,7 +51,7 @@ list kept, served and cleared on its own (docs/references.md, "Geofence and rall
 MISSION_CLEAR_ALL clears the list of its type (255: all three) (ACK ACCEPTED, ERROR
 mid-upload as ArduPilot; PX4 ignores it while busy).
 
-Over 450 lines: the three lists share one transfer state machine (one upload at a time,
+Over 500 lines: the three lists share one transfer state machine (one upload at a time,
 its timers and partner), which is what the firmwares' own code shares too.
 """
 from __future__ import annotations
