@@ -96,8 +96,9 @@ STATUS_COUNTERS = (
     "streams_muted",
     # The scenario's [radio] (companion.radio; zero without one): peers' states missing
     # by sequence number and states taken, the sum of their ages (ms, by our clock) at
-    # the taking, and our own states the radio's queue had no room for.
-    "radio_lost", "radio_heard", "radio_age_ms_sum", "radio_tx_dropped",
+    # the taking, our own states the radio's queue had no room for, and the peers'
+    # states the radio's link draws lost (the rest of radio_lost is the bus's own).
+    "radio_lost", "radio_heard", "radio_age_ms_sum", "radio_tx_dropped", "radio_link_lost",
 )
 
 

@@ -251,6 +251,7 @@ class RadioPort:
         self.rx_held = HoldQueue()
         self.meter = LossMeter()
         self.tx_dropped = 0
+        self.link_lost = 0
 
     def send(self, t_s: float, frame_B: int) -> float | None:
         """The wait before a state of ``frame_B`` payload bytes is on the air, or None."""
@@ -270,19 +271,25 @@ class RadioPort:
     def hear(self, now_s: float, sender: int, item) -> None:
         r = self.radio
         delay = link_fate(self.link_rng(sender), r.drop, r.latency_s, r.jitter_s)
-        if delay is not None:
+        if delay is None:
+            self.link_lost += 1
+        else:
             self.rx_held.push(now_s + delay, item)
 
     def counters(self) -> dict[str, int]:
         return {"radio_lost": self.meter.lost, "radio_heard": self.meter.heard,
-                "radio_age_ms_sum": self.meter.age_ms_sum, "radio_tx_dropped": self.tx_dropped}
+                "radio_age_ms_sum": self.meter.age_ms_sum, "radio_tx_dropped": self.tx_dropped,
+                "radio_link_lost": self.link_lost}
 
 
 def seen(counters: dict[int, dict]) -> dict:
     """What the run's companions saw, from each one's last status counters: per vehicle
-    and over the swarm, the fraction of peers' states missing and their mean age."""
+    and over the swarm, the fraction of peers' states missing and their mean age. The
+    missing split by where they went: ``link_loss`` the radio's draws (link_fate),
+    ``bus_loss`` the rest, lost before the radio (a sender that did not publish, a
+    receiver behind its ring channels); ``loss`` is their sum."""
     per: dict[str, dict] = {}
-    lost = heard = age_ms = dropped = 0
+    lost = heard = age_ms = dropped = link_lost = 0
     for sysid, c in sorted(counters.items()):
         meter = LossMeter()
         meter.lost, meter.heard, meter.age_ms_sum = (int(c.get("radio_lost", 0)),
@@ -290,18 +297,24 @@ def seen(counters: dict[int, dict]) -> dict:
                                                      int(c.get("radio_age_ms_sum", 0)))
         per[str(sysid)] = {"lost": meter.lost, "heard": meter.heard, "loss": meter.loss,
                            "age_mean_ms": meter.age_mean_ms,
-                           "tx_dropped": int(c.get("radio_tx_dropped", 0))}
+                           "tx_dropped": int(c.get("radio_tx_dropped", 0)),
+                           "link_lost": int(c.get("radio_link_lost", 0))}
         lost, heard = lost + meter.lost, heard + meter.heard
         age_ms, dropped = age_ms + meter.age_ms_sum, dropped + per[str(sysid)]["tx_dropped"]
+        link_lost += per[str(sysid)]["link_lost"]
     n = lost + heard
     return {"loss": lost / n if n else None, "age_mean_ms": age_ms / heard if heard else None,
-            "lost": lost, "heard": heard, "tx_dropped": dropped, "vehicles": per}
+            "link_loss": link_lost / n if n else None,
+            "bus_loss": (lost - link_lost) / n if n else None,
+            "lost": lost, "heard": heard, "link_lost": link_lost, "tx_dropped": dropped,
+            "vehicles": per}
 
 
 def merge_seen(hosts: list[dict]) -> dict:
     """The ``seen`` of several hosts' runs (each its own vehicles') as one swarm's."""
     counters = {int(s): {"radio_lost": v["lost"], "radio_heard": v["heard"],
                          "radio_age_ms_sum": round((v["age_mean_ms"] or 0.0) * v["heard"]),
-                         "radio_tx_dropped": v["tx_dropped"]}
+                         "radio_tx_dropped": v["tx_dropped"],
+                         "radio_link_lost": v.get("link_lost", 0)}
                 for h in hosts for s, v in h["vehicles"].items()}
     return seen(counters)

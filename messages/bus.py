@@ -134,7 +134,7 @@ Status payload, version 3 (UTF-8 JSON object, <= 4096 bytes)
 exactly these keys (a new field is a new version); role is one of ROLES; fix is one of
 FIX_STATES (why the sender does, or does not, place itself: companion.fix); time_utc_s
 is the sender's last own fix, 0 before it has one; a_mps2 are the saturated behaviour
-magnitudes of (21)-(23); at most MAX_STATUS_COUNTERS counters (56: the companion's 49;
+magnitudes of (21)-(23); at most MAX_STATUS_COUNTERS counters (56: the companion's 50;
 56 names of 32 characters with 19-digit values take 3.2 kB of the 4096 bytes). Version 2
 allowed 48, which the companion's counters filled when the state's version-3 refusal
 (bus_other_version) joined them.

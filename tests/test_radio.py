@@ -183,19 +183,22 @@ def test_bad_radio_tables_name_the_key(table, words):
 
 def test_seen_sums_the_companions_counters():
     c = {2: {"radio_lost": 20, "radio_heard": 80, "radio_age_ms_sum": 80 * 160,
-             "radio_tx_dropped": 0},
+             "radio_tx_dropped": 0, "radio_link_lost": 18},
          3: {"radio_lost": 30, "radio_heard": 70, "radio_age_ms_sum": 70 * 150,
-             "radio_tx_dropped": 2}}
+             "radio_tx_dropped": 2, "radio_link_lost": 25}}
     s = seen(c)
     assert s["loss"] == pytest.approx(50 / 200)
     assert s["age_mean_ms"] == pytest.approx((80 * 160 + 70 * 150) / 150)
     assert s["vehicles"]["2"]["loss"] == pytest.approx(0.2) and s["tx_dropped"] == 2
     assert seen({})["loss"] is None
+    # 43 of the 50 missing were the link's draws, 7 the bus's own: 21.5 % + 3.5 % = 25 %.
+    assert s["link_loss"] == pytest.approx(43 / 200) and s["bus_loss"] == pytest.approx(7 / 200)
     # Two hosts, one vehicle each: the swarm's as if one launcher had read both.
     one, two = seen({2: c[2]}), seen({3: c[3]})
     merged = merge_seen([one, two])
     assert merged["loss"] == pytest.approx(0.25) and merged["lost"] == 50
     assert merged["age_mean_ms"] == pytest.approx(s["age_mean_ms"])
+    assert merged["link_lost"] == 43 and merged["bus_loss"] == pytest.approx(7 / 200)
 
 
 def test_a_radio_is_refused_in_lockstep_and_a_bad_one_names_its_key(tmp_path, capsys):

@@ -93,6 +93,9 @@ def test_heard_states_lost_at_the_drop_and_held_for_the_latency(pair):
     seqs = sorted(st.seq for st in p.got)
     assert c["radio_lost"] == (seqs[-1] - seqs[0] + 1) - len(seqs)
     assert c["radio_heard"] == len(seqs) and c["state_rx"] == n
+    # Every state reached the radio (state_rx), so each one neither taken nor still held
+    # was lost by the link's draws, and none by the bus.
+    assert c["radio_link_lost"] == n - len(p.got) - len(p.rx.air.rx_held)
 
 
 @pytest.mark.parametrize("pair", [(_radio(drop=0.0, latency_ms=0.0, bandwidth_Bps=1000.0),

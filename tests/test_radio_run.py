@@ -4,6 +4,7 @@ run says what loss and latency its companions saw (radio.json, metrics.json)."""
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 from judge_support import criteria_failures
@@ -32,12 +33,19 @@ def test_field_v_over_a_lossy_late_mesh_holds_and_reports_what_it_saw(tmp_path):
     assert m["radio"] == r
     assert (r["class"], r["drop"], r["latency_ms"], r["seed"]) == ("wifi_mesh", 0.2, 150.0, 1)
     seen = r["seen"]
-    # Five companions hear four peers at 25 Hz for about 60 s: ~24 000 states judged;
-    # the binomial sigma of a 20 % loss over them is 0.003. Above it, the bus's own loss:
-    # 0.3 % on a quiet machine, 1.9 % once when four test workers shared the two cores
-    # (a companion that falls behind loses the oldest of its ring, companion.bus_node).
+    # Five companions hear four peers at 25 Hz for about 60 s: ~24 000 states judged.
+    # The link's draws lose 20 % of those that reach the radio: sigma 0.003, 4 sigma.
     assert seen["lost"] + seen["heard"] > 20_000
-    assert 0.2 - 0.01 < seen["loss"] < 0.2 + 0.01 + 0.02
+    reached = seen["heard"] + seen["link_lost"]         # taken, or lost by the draws
+    assert abs(seen["link_lost"] / reached - 0.2) < 4 * math.sqrt(0.2 * 0.8 / 20_000)
+    assert seen["loss"] == pytest.approx(seen["link_loss"] + seen["bus_loss"])
+    # The rest is the bus's own: 0.3 % on a quiet machine, 1.9 % once when four test
+    # workers shared the two cores (a companion that falls behind loses the oldest of its
+    # ring, companion.bus_node). A machine that could not keep the pace loses more, which
+    # says nothing of the radio; the run says it fell behind.
+    assert seen["bus_loss"] >= 0.0
+    if not m["pace"]["fell_behind"]:
+        assert seen["bus_loss"] < 0.02
     # 150 +- 5 ms, released on the receiver's next fix after it (a 20 ms grid) and aged
     # by its clock, which is its last fix's: 150..150 + 20 + 20 ms.
     assert 150.0 <= seen["age_mean_ms"] <= 195.0

@@ -119,7 +119,8 @@ def radio_line(r: dict) -> str:
     return (f"radio {r['class']} (drop {100 * r['drop']:g} %, latency {r['latency_ms']:g} +- "
             f"{r['jitter_ms']:g} ms, {r['bandwidth_Bps']:.0f} B/s a vehicle, seed {r['seed']}): "
             f"seen loss {pct(seen.get('loss'))} of {seen.get('lost', 0) + seen.get('heard', 0)} "
-            f"states, mean age {ms(seen.get('age_mean_ms'))}, "
+            f"states ({pct(seen.get('link_loss'))} the link's, {pct(seen.get('bus_loss'))} the "
+            f"bus's own), mean age {ms(seen.get('age_mean_ms'))}, "
             f"{seen.get('tx_dropped', 0)} own states over budget")
 
 
