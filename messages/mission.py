@@ -43,6 +43,7 @@ DO_SET_MISSION_CURRENT = mav.MAV_CMD_DO_SET_MISSION_CURRENT  # 224
 MISSION_START = mav.MAV_CMD_MISSION_START                # 300
 DO_REPOSITION = mav.MAV_CMD_DO_REPOSITION                # 192
 DO_FENCE_ENABLE = mav.MAV_CMD_DO_FENCE_ENABLE            # 207
+DO_LAND_START = mav.MAV_CMD_DO_LAND_START                # 189: a landing sequence starts here
 
 # --- Fence (mission type 1) and rally (mission type 2) items ----------------------------
 FENCE_RETURN_POINT = mav.MAV_CMD_NAV_FENCE_RETURN_POINT                    # 5000

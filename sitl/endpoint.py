@@ -244,6 +244,8 @@ class Endpoint:
             self.statustext(c.texts.pop(0))
         while c.critical:
             self.statustext(c.critical.pop(0), mav.MAV_SEVERITY_CRITICAL)
+        while c.emergency:
+            self.statustext(c.emergency.pop(0), mav.MAV_SEVERITY_EMERGENCY)
         fence_news = c.fence.outbox
         while fence_news:
             self._broadcast(fence_news.pop(0))
@@ -452,6 +454,10 @@ class Endpoint:
             result = ACCEPTED
         elif c == mav.MAV_CMD_DO_REPOSITION:
             result, text = self._reposition(msg, p)
+        elif c == mav.MAV_CMD_NAV_LAND:
+            result, text = self.control.land_here(now)
+        elif c == mav.MAV_CMD_DO_LAND_START:
+            result, text = self.control.land_start(now)
         elif c == mav.MAV_CMD_DO_FENCE_ENABLE and self.control.firmware == ARDUPILOT:
             result = self.control.fence.enable(p[0])   # PX4's commander: UNSUPPORTED
         elif c == mav.MAV_CMD_INJECT_FAILURE:

@@ -21,8 +21,12 @@ Item rules kept:
   p2 m/s, within the airspeed limits; other types ignored). Other commands: ArduPlane
   skips them ("Skipping invalid cmd"); PX4 refused them at upload.
 - The vehicles start airborne: NAV_TAKEOFF is skipped by ArduPlane ("already flying")
-  and flown as a waypoint by PX4 (as PX4 treats a takeoff item in the air); NAV_LAND is
-  not flown (no ground model): the vehicle says so and loiters over the land point.
+  and flown as a waypoint by PX4 (as PX4 treats a takeoff item in the air).
+- NAV_LAND is flown by sitl.landing from the previous waypoint (or where the item
+  began) to the land point; it never completes on ArduPlane; on PX4 the touchdown
+  reaches it and ends the mission. DO_LAND_START marks a landing sequence (flown past
+  as a DO item; ``landing_sequence_start`` finds one to jump to). PX4's Land mode
+  (``start_land_here``) lands circling where it was entered.
 - End of mission: ArduPlane changes to RTL, PX4 loiters at the last item's position.
 - RTL (the mode, the item, ArduPlane's end of mission) flies to the rally point the
   firmware picks (sitl.geofence.arduplane_rally: the nearest, RALLY_LIMIT_KM,
@@ -40,14 +44,14 @@ from dataclasses import dataclass, field
 from messages import mission as mi
 from messages.frames import geodetic_to_ned_xyz, wrap_pi
 from messages.mission import MissionItem
-from sitl import geofence
+from sitl import geofence, landing
 from sitl import navigation as nav
 from sitl.params import ARDUPLANE_FENCE_PARAMS
 
 NAV_RATE_HZ = 50.0
 LOITER_EXIT_HEADING_DEG = 10.0
 
-AUTO, RTL, LOITER, GUIDED = "auto", "rtl", "loiter", "guided"
+AUTO, RTL, LOITER, GUIDED, LAND = "auto", "rtl", "loiter", "guided", "land"
 
 ARDUPLANE_DEFAULTS = {"WP_RADIUS": 90.0, "WP_LOITER_RAD": 60.0, "RTL_RADIUS": 0.0,
                       "NAVL1_PERIOD": 17.0, "NAVL1_DAMPING": 0.75, "ROLL_LIMIT_DEG": 45.0,
@@ -55,13 +59,15 @@ ARDUPLANE_DEFAULTS = {"WP_RADIUS": 90.0, "WP_LOITER_RAD": 60.0, "RTL_RADIUS": 0.
                       "AIRSPEED_MAX": 22.0, "TECS_CLMB_MAX": 5.0, "TECS_SINK_MAX": 5.0,
                       "TECS_TIME_CONST": 5.0, "PTCH_LIM_MAX_DEG": 20.0, "PTCH_LIM_MIN_DEG": -25.0,
                       "THR_FAILSAFE": 1.0, "FS_SHORT_TIMEOUT": 1.5, "FS_LONG_TIMEOUT": 5.0,
-                      **{k: v[0] for k, v in ARDUPLANE_FENCE_PARAMS.items()}}
+                      **{k: v[0] for k, v in ARDUPLANE_FENCE_PARAMS.items()},
+                      **{k: v[0] for k, v in landing.ARDUPLANE_LANDING_PARAMS.items()}}
 PX4_DEFAULTS = {"NAV_ACC_RAD": 10.0, "NAV_LOITER_RAD": 80.0, "NPFG_PERIOD": 10.0,
                 "NPFG_DAMPING": 0.7, "NPFG_SW_DST_MLT": 0.32, "FW_R_LIM": 50.0,
                 "RTL_RETURN_ALT": 60.0, "FW_AIRSPD_TRIM": 15.0, "FW_AIRSPD_MIN": 10.0,
                 "FW_AIRSPD_MAX": 20.0, "FW_T_CLMB_MAX": 5.0, "FW_T_SINK_MAX": 5.0,
                 "FW_T_ALT_TC": 5.0, "FW_P_LIM_MAX": 30.0, "FW_P_LIM_MIN": -30.0,
-                "COM_RC_LOSS_T": 0.5, "NAV_RCL_ACT": 2.0}
+                "COM_RC_LOSS_T": 0.5, "NAV_RCL_ACT": 2.0,
+                **{k: v[0] for k, v in landing.PX4_LANDING_PARAMS.items()}}
 
 
 def _int(v: float, default: int = 0) -> int:
@@ -111,6 +117,10 @@ class Navigator:
         self._next_s = -1e9
         self._cmd = (0.0, 0.0, 0.0)
         self.last_reached: int | None = None
+        self.landing: landing.Landing | None = None   # a landing being flown (sitl.landing)
+        self.rtl_arrived = False              # RTL reached its destination (RTL_AUTOLAND)
+        self._prev_alt: float | None = None   # the previous waypoint's altitude (AMSL)
+        self._now_alt, self._now_gs, self._now_pitch = 0.0, 0.0, 0.0
         self._ne_cache: dict[tuple[int, int], tuple[float, float]] = {}
 
     # -- parameters ------------------------------------------------------------------
@@ -173,6 +183,7 @@ class Navigator:
         if not self.protocol.mission:
             return False
         self.mode, self.started, self.complete = AUTO, True, False
+        self.landing, self._prev_alt = None, alt
         if self.protocol.current_seq >= self.protocol.count:
             self.protocol.set_current(self.protocol.first_seq)
         self._seq, self._prev_ne = -1, (pos[0], pos[1])
@@ -181,12 +192,47 @@ class Navigator:
 
     def start_loiter(self, center_ne, alt, item_radius: float = 0.0, mode: str = LOITER) -> None:
         r, d = self.loiter_radius(item_radius)
-        self.mode = mode
+        self.mode, self.landing = mode, None
         self.goal = Goal("circle", a=tuple(center_ne), radius=r, direction=d, alt=alt)
 
     def start_rtl(self, pos, alt) -> None:
-        self.mode = RTL
+        self.mode, self.landing, self.rtl_arrived = RTL, None, False
         self._rtl_goal(pos, alt)
+
+    def start_land_here(self, now_s: float, pos, alt) -> None:
+        """PX4's Land mode: the corkscrew about where it was entered, down to home's
+        altitude (the ground PX4 assumes without a distance sensor)."""
+        r, d = self.loiter_radius()
+        here = (pos[0], pos[1])
+        self._now_alt = alt
+        self.mode, self.goal = LAND, Goal("circle", a=here, radius=r, direction=d,
+                                          alt=self.home_alt)
+        self.landing = self._new_landing(now_s, landing.Leg(here, here, alt, self.home_alt, r, d))
+
+    def _new_landing(self, now_s: float, leg: landing.Leg) -> landing.Landing:
+        speeds = ((self.p("AIRSPEED_CRUISE"), self.p("AIRSPEED_MIN")) if self.ardupilot
+                  else (self.p("FW_AIRSPD_TRIM"), self.p("FW_AIRSPD_MIN")))
+        ld = landing.Landing("ardupilot" if self.ardupilot else "px4", leg, self.p, *speeds,
+                             started_s=now_s)
+        ld.begin(self._now_alt - self.home_alt, self._now_gs)
+        return ld
+
+    def landing_sequence_start(self, pos) -> int | None:
+        """The DO_LAND_START a landing sequence jump goes to: the nearest one with a
+        position, else the first (AP_Mission::get_landing_sequence_start); None if the
+        mission has none."""
+        best, best_d = None, math.inf
+        for it in self.protocol.mission:
+            if it.command != mi.DO_LAND_START:
+                continue
+            if self._has_position(it):
+                n, e = self.item_ne(it)
+                d = math.hypot(n - pos[0], e - pos[1])
+            else:
+                d = math.inf
+            if best is None or d < best_d:
+                best, best_d = it.seq, d
+        return best
 
     def _rtl_goal(self, pos, alt) -> None:
         dest, rtl_alt = self.rtl_destination(pos, alt)
@@ -217,7 +263,7 @@ class Navigator:
 
     def stop(self) -> None:
         """Leave the navigation modes (the vehicle flies something else)."""
-        self.mode, self.goal = None, None
+        self.mode, self.goal, self.landing = None, None, None
 
     # -- the mission ---------------------------------------------------------------------
     def _begin_item(self, now_s, pos, alt) -> None:
@@ -231,6 +277,12 @@ class Navigator:
             it = proto.items[seq]
             if it.command == mi.DO_JUMP:
                 self._do_jump(it)
+                continue
+            if it.command == mi.DO_LAND_START:       # a marker: nothing to do in flight
+                if seq + 1 < proto.count:
+                    proto.set_current(seq + 1)
+                else:
+                    self._past_end(seq)
                 continue
             if it.command == mi.DO_CHANGE_SPEED:
                 if _int(it.param1) == mi.SPEED_TYPE_AIRSPEED and it.param2 > 0:
@@ -258,7 +310,8 @@ class Navigator:
             self._seq = seq
             self._item_start_s = now_s
             self._loiter = {}
-            self._goal_for(it, pos, alt)
+            self.landing = None
+            self._goal_for(it, pos, alt, now_s)
             return
 
     def _past_end(self, seq: int) -> None:
@@ -278,7 +331,7 @@ class Navigator:
         else:
             self._past_end(it.seq)
 
-    def _goal_for(self, it: MissionItem, pos, alt) -> None:
+    def _goal_for(self, it: MissionItem, pos, alt, now_s: float = 0.0) -> None:
         here = (pos[0], pos[1])
         target = self.item_ne(it) if self._has_position(it) else here
         tgt_alt = self.item_alt(it, alt)
@@ -295,9 +348,10 @@ class Navigator:
                 self.events.mode = RTL
                 self.start_rtl(pos, alt)
         elif it.command == mi.NAV_LAND:
-            self.events.text.append(f"Land #{it.seq} not flown: no ground model, loitering")
-            r, d = self.loiter_radius()
-            self.goal = Goal("circle", a=target, radius=r, direction=d, alt=tgt_alt)
+            a = self._prev_ne if self._prev_ne is not None else here
+            prev_alt = self._prev_alt if self._prev_alt is not None else alt
+            self.goal = Goal("line", a=a, b=target, alt=tgt_alt)
+            self.landing = self._new_landing(now_s, landing.Leg(a, target, prev_alt, tgt_alt))
 
     def _done(self, seq: int, pos) -> None:
         """Item ``seq`` complete: reached, and on to the next."""
@@ -308,6 +362,7 @@ class Navigator:
             self._prev_ne = self.item_ne(it)
         else:
             self._prev_ne = (pos[0], pos[1])
+        self._prev_alt = self.item_alt(it, self._now_alt)
         if seq + 1 < self.protocol.count:
             self.protocol.set_current(seq + 1)
         else:
@@ -410,7 +465,7 @@ class Navigator:
             self._done(seq, pos)
 
     # -- the loop -------------------------------------------------------------------------
-    def update(self, now_s: float, pos, vel, airspeed: float, alt: float):
+    def update(self, now_s: float, pos, vel, airspeed: float, alt: float, pitch: float = 0.0):
         """The acceleration (N, E, D m/s^2) to fly now, or None outside the navigation
         modes. Guidance runs at NAV_RATE_HZ; between its updates the last command holds."""
         if self.mode is None:
@@ -418,6 +473,7 @@ class Navigator:
         if now_s < self._next_s:
             return self._cmd
         self._next_s = now_s + 1.0 / NAV_RATE_HZ - 1e-9
+        self._now_alt, self._now_gs, self._now_pitch = alt, math.hypot(vel[0], vel[1]), pitch
         if self.mode == AUTO and not self.complete:
             if self.protocol.version != self._version:
                 # Changed from outside (an upload, MISSION_SET_CURRENT): fly the current
@@ -439,7 +495,13 @@ class Navigator:
                     self._version = self.protocol.version
         if self.mode == RTL or (self.mode == AUTO and self._loiter.get("home")):
             self._rtl_arrival(pos)
-        self._cmd = self._fly(pos, vel, airspeed, alt)
+        ld = self.landing
+        if ld is not None and ld.stage == landing.ROLLOUT and not self.complete \
+                and not self.ardupilot and self.mode == AUTO and self._seq >= 0:
+            # PX4: the landed vehicle has reached its land item, the last it flies.
+            self.events.reached.append(self._seq)
+            self.last_reached, self.complete = self._seq, True
+        self._cmd = self._fly(pos, vel, airspeed, alt, now_s)
         return self._cmd
 
     def _rtl_arrival(self, pos) -> None:
@@ -456,12 +518,15 @@ class Navigator:
             r, d = self.loiter_radius()
         if dist <= max(r, 2.0 * self.p("NAV_ACC_RAD") if not self.ardupilot else r):
             self.goal = Goal("circle", a=g.b, radius=r, direction=d, alt=g.alt)
+            self.rtl_arrived = True
 
-    def _fly(self, pos, vel, airspeed, alt):
+    def _fly(self, pos, vel, airspeed, alt, now_s: float = 0.0):
         g = self.goal
         if g is None:
             return (0.0, 0.0, 0.0)
         ne, v = (pos[0], pos[1]), (vel[0], vel[1])
+        if self.landing is not None:
+            return self._fly_landing(now_s, ne, v, pos, vel, airspeed, alt)
         if self.ardupilot:
             period, damp = self.p("NAVL1_PERIOD"), self.p("NAVL1_DAMPING")
             lat = (nav.l1_waypoint(ne, v, g.a, g.b, period, damp) if g.kind == "line"
@@ -473,6 +538,37 @@ class Navigator:
         sh = self.speed_height()
         up = nav.vertical_accel(alt, -vel[2], g.alt, sh)
         along = nav.along_accel(airspeed, self.cruise(), sh)
+        return nav.accel_command(vel, lat, up, along, self.bank_limit_rad())
+
+    def _fly_landing(self, now_s, ne, v, pos, vel, airspeed, alt):
+        """A landing: its line (ArduPlane's runs 200 m past the vehicle, PX4's is the
+        line through the entrance and the land point) or circle, laterally as every
+        line and circle; the height, speed and throttle of sitl.landing."""
+        ld = self.landing
+        assert ld is not None
+        leg = ld.leg
+        if leg.circle_radius_m > 0.0:
+            g = self.goal
+            assert g is not None
+            lat = nav.npfg_loiter(ne, v, g.a, g.radius, g.direction, self.p("NPFG_PERIOD"),
+                                  self.p("NPFG_DAMPING"))
+            course_err, xtrack = 0.0, 0.0
+        else:
+            b = leg.ahead(pos, landing.ARDUPLANE_L1_AHEAD_M) if self.ardupilot else leg.b
+            if self.ardupilot:
+                lat = nav.l1_waypoint(ne, v, leg.a, b, self.p("NAVL1_PERIOD"),
+                                      self.p("NAVL1_DAMPING"))
+            else:
+                lat = nav.npfg_line(ne, v, leg.a, b, self.p("NPFG_PERIOD"),
+                                    self.p("NPFG_DAMPING"))
+            u = leg.unit()
+            course_err = math.atan2(v[0] * u[1] - v[1] * u[0], v[0] * u[0] + v[1] * u[1])
+            xtrack = nav.cross_track_m(ne, leg.a, leg.b) if leg.length_m > 1e-6 else 0.0
+        d = ld.demand(now_s, pos, vel, alt, course_err, xtrack)
+        sh = self.speed_height()
+        up, along = landing.longitudinal_accel(d, alt, -vel[2], airspeed, self._now_pitch, sh)
+        if ld.stage == landing.ROLLOUT:          # the wheels hold the heading
+            lat = 0.0
         return nav.accel_command(vel, lat, up, along, self.bank_limit_rad())
 
     # -- what MISSION_CURRENT says --------------------------------------------------------

@@ -75,7 +75,7 @@ PX4_TIMEOUT_S = 5.0
 MAX_ITEMS = 724            # ArduPilot's mission storage on a typical board; PX4 allows more
 UINT16_MAX = 0xFFFF
 # Commands this SITL flies (or skips in flight, for ArduPlane); PX4 refuses others.
-PX4_SUPPORTED = frozenset(mi.NAV_COMMANDS | {mi.DO_JUMP, mi.DO_CHANGE_SPEED})
+PX4_SUPPORTED = frozenset(mi.NAV_COMMANDS | {mi.DO_JUMP, mi.DO_CHANGE_SPEED, mi.DO_LAND_START})
 TYPES = (mi.MISSION_TYPE_MISSION, mi.MISSION_TYPE_FENCE, mi.MISSION_TYPE_RALLY)
 _TYPE_WORD = {mi.MISSION_TYPE_FENCE: "Fence", mi.MISSION_TYPE_RALLY: "Rally"}
 

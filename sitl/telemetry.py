@@ -313,6 +313,12 @@ class Telemetry:
         if msgid == _HEARTBEAT:
             sub.custom_mode = np.array([self.endpoints[v].control.custom_mode
                                         for v in veh.tolist()], np.int64)
+            # Only the host's rows carry it (telemetry_rows.heartbeat reads it if there).
+            setattr(sub, "crashed", np.array([self.endpoints[v].control.crashed
+                                              for v in veh.tolist()], bool))
+        elif msgid == _EXTENDED_SYS_STATE:
+            setattr(sub, "landed", np.array([self.endpoints[v].control.landed_state
+                                             for v in veh.tolist()], np.int64))
         elif msgid == _SYS_STATUS:
             bad = [self.endpoints[v].counters["rx_bad"] for v in veh.tolist()]
             ok = [self.endpoints[v].counters["rx_msgs"] for v in veh.tolist()]
@@ -325,4 +331,5 @@ class Telemetry:
 
 
 _HEARTBEAT, _SYS_STATUS = mav.MAVLINK_MSG_ID_HEARTBEAT, mav.MAVLINK_MSG_ID_SYS_STATUS
-_COUNTED = {COLUMN[_HEARTBEAT], COLUMN[_SYS_STATUS]}
+_EXTENDED_SYS_STATE = mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
+_COUNTED = {COLUMN[_HEARTBEAT], COLUMN[_SYS_STATUS], COLUMN[_EXTENDED_SYS_STATE]}

@@ -197,11 +197,15 @@ def heartbeat(r: Rows, origin) -> dict:
     send_heartbeat's is_flying(), armed or not), STANDBY on the ground."""
     armed = r.armed.astype(bool)
     active = np.where(r.autopilot == AUTOPILOT_ARDUPILOT, ~r.on_ground.astype(bool), armed)
+    status = np.where(active, mav.MAV_STATE_ACTIVE, mav.MAV_STATE_STANDBY)
+    crashed = getattr(r, "crashed", None)       # the host's rows: a crash (sitl.landing)
+    if crashed is not None:
+        status = np.where(crashed, mav.MAV_STATE_EMERGENCY, status)
     return dict(type=mav.MAV_TYPE_FIXED_WING, autopilot=r.autopilot,
                 base_mode=np.where(armed, BASE_MODE_FLAGS | mav.MAV_MODE_FLAG_SAFETY_ARMED,
                                    BASE_MODE_FLAGS),
                 custom_mode=r.custom_mode,
-                system_status=np.where(active, mav.MAV_STATE_ACTIVE, mav.MAV_STATE_STANDBY),
+                system_status=status,
                 mavlink_version=3)
 
 
@@ -323,8 +327,9 @@ def vfr_hud(r: Rows, origin) -> dict:
 def extended_sys_state(r: Rows, origin) -> dict:
     """A plane that is no VTOL: vtol_state UNDEFINED, as ArduPlane without a quadplane
     and PX4 send it; landed from the ground contact (sitl.arming.landed_state)."""
+    landed = getattr(r, "landed", None)         # the host's rows: the vehicles' own
     return dict(vtol_state=mav.MAV_VTOL_STATE_UNDEFINED,
-                landed_state=landed_state(~r.on_ground.astype(bool)))
+                landed_state=landed_state(~r.on_ground.astype(bool)) if landed is None else landed)
 
 
 def position_target_local_ned(r: Rows, origin) -> dict:

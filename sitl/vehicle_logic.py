@@ -63,12 +63,14 @@ from messages.mavlink_profile import (
     AUTOPILOT_COMPID,
     AUTOPILOT_PX4,
     HOLD_MODE,
+    LAND_MODE,
     MISSION_MODE,
     OFFBOARD_MODE,
     PX4_MAIN_MODE_ALTCTL,
     PX4_MAIN_MODE_AUTO,
     PX4_MAIN_MODE_OFFBOARD,
     PX4_MAIN_MODE_STABILIZED,
+    PX4_SUB_MODE_AUTO_LAND,
     PX4_SUB_MODE_AUTO_LOITER,
     PX4_SUB_MODE_AUTO_MISSION,
     PX4_SUB_MODE_AUTO_RTL,
@@ -129,12 +131,12 @@ class VehicleControl:
         # the endpoint sends them, the lockstep runner may read them.
         self.texts: list[str] = []
         self.critical: list[str] = []     # the same, at MAV_SEVERITY_CRITICAL (pre-arm)
+        self.emergency: list[str] = []    # the same, at MAV_SEVERITY_EMERGENCY (a crash)
+        self.crashed = False              # a touchdown broke the gear (sitl.landing)
         self.reached: list[int] = []
         # Arming and the ground (sitl.arming); the GNSS fix type the pre-arm check
         # reads (the endpoint's receiver, else a 3D fix: the plant's own state).
         self.arming = arming.Arming(firmware, getattr(params, "nav", {}))
-        ground = getattr(fleet, "ground_d_m", None)
-        self._grounded = ground is not None and math.isfinite(float(ground[i]))
         self.fix_type = lambda: arming.GPS_FIX_3D
         self._stick: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self._stick_s: float | None = None
@@ -211,8 +213,19 @@ class VehicleControl:
         return on_ground is None or not bool(on_ground[self.i])
 
     @property
+    def _grounded(self) -> bool:
+        """There is ground under this vehicle: it started on it, or a landing put it
+        there (an airborne start flies the plant alone until it lands)."""
+        ground = getattr(self.fleet, "ground_d_m", None)
+        return ground is not None and math.isfinite(float(ground[self.i]))
+
+    @property
     def landed_state(self) -> int:
-        """EXTENDED_SYS_STATE.landed_state."""
+        """EXTENDED_SYS_STATE.landed_state: LANDING in the air while a landing is
+        flown (PX4: a land setpoint; ArduPlane: the LAND flight stage)."""
+        ld = self.nav.landing
+        if ld is not None and ld.in_progress and self.in_air:
+            return mav.MAV_LANDED_STATE_LANDING
         return int(arming.landed_state(self.in_air))
 
     @property
@@ -337,6 +350,8 @@ class VehicleControl:
         if main == PX4_MAIN_MODE_AUTO and sub == PX4_SUB_MODE_AUTO_RTL:
             self.start_rtl()
             return ACCEPTED, None
+        if main == PX4_MAIN_MODE_AUTO and sub == PX4_SUB_MODE_AUTO_LAND:
+            return self.land_here(now_s)
         if main in (PX4_MAIN_MODE_STABILIZED, PX4_MAIN_MODE_ALTCTL):
             if self._stick_lost(now_s, self.nav.p("COM_RC_LOSS_T")):
                 return TEMPORARILY_REJECTED, "Manual control lost: mode not available"
@@ -494,8 +509,70 @@ class VehicleControl:
 
     def start_rtl(self) -> None:
         pos, _, _, alt = self._state()
+        if self.firmware == ARDUPILOT and int(self.nav.p("RTL_AUTOLAND")) == 2 \
+                and self.nav.landing_sequence_start(pos) is not None:
+            self.land_start(float(getattr(self.fleet, "time_s", 0.0)))   # at once
+            return
         self.nav.start_rtl(pos, alt)
         self._nav_on(px4_mode=RTL_MODE, ap_mode=ARDUPLANE_MODE_RTL)
+
+    # -- landing (sitl.landing) ----------------------------------------------------------
+    def land_here(self, now_s: float) -> tuple[int, str | None]:
+        """MAV_CMD_NAV_LAND / PX4's AUTO:LAND: PX4's Land mode, circling down where it is
+        (ArduPlane has no such command for a plane: the endpoint answers UNSUPPORTED)."""
+        if self.firmware != PX4:
+            return mav.MAV_RESULT_UNSUPPORTED, None
+        if not self.in_air:
+            return DENIED, "Land: already landed"
+        pos, _, _, alt = self._state()
+        self.nav.start_land_here(now_s, pos, alt)
+        self._nav_on(px4_mode=LAND_MODE)
+        return ACCEPTED, None
+
+    def land_start(self, now_s: float) -> tuple[int, str | None]:
+        """MAV_CMD_DO_LAND_START: AUTO (Mission) from the mission's landing sequence, the
+        DO_LAND_START nearest the vehicle (ArduPlane's jump_to_landing_sequence; PX4's
+        navigator starts the mission there too)."""
+        pos, _, _, _ = self._state()
+        seq = self.nav.landing_sequence_start(pos)
+        if seq is None or not self.mission.set_current(seq):
+            if self.firmware == ARDUPILOT:
+                return mav.MAV_RESULT_FAILED, "Unable to start landing sequence"
+            return mav.MAV_RESULT_FAILED, "planned mission landing not available"
+        self.nav.complete = False
+        if self.firmware == ARDUPILOT:
+            self.texts.append("Landing sequence start")
+        return self.start_mission(now_s)
+
+    def _landing_step(self, now_s: float) -> None:
+        """Every physics step while a landing is flown: the ground under it, the
+        touchdown, what the landing says; ArduPlane's RTL_AUTOLAND 1 at RTL's end."""
+        ld = self.nav.landing
+        if ld is None:
+            if (self.firmware == ARDUPILOT and self.nav.rtl_arrived
+                    and self.ap_mode == ARDUPLANE_MODE_RTL
+                    and int(self.nav.p("RTL_AUTOLAND")) == 1):
+                self.nav.rtl_arrived = False          # checked once, as checked_for_autoland
+                g = self.nav.goal
+                _, _, _, alt = self._state()
+                if g is not None and abs(alt - g.alt) < 10.0 and \
+                        self.nav.landing_sequence_start(self._state()[0]) is not None:
+                    self.land_start(now_s)
+            return
+        ground = getattr(self.fleet, "ground_d_m", None)
+        if ground is not None and not math.isfinite(float(ground[self.i])):
+            ground[self.i] = self.home_ned_m[2]      # the ground is at home's altitude
+        f = self.fleet
+        ld.watch(not self.in_air, f.pos_ned_m[self.i], float(f.vel_ned_mps[self.i, 2]),
+                 self.armed)
+        if ld.crashed and not self.crashed:
+            self.crashed = True
+        self.texts.extend(ld.texts)
+        self.critical.extend(ld.critical)
+        self.emergency.extend(ld.emergency)
+        ld.texts.clear()
+        ld.critical.clear()
+        ld.emergency.clear()
 
     def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float | None,
                    change_mode: bool) -> tuple[int, str | None]:
@@ -549,7 +626,9 @@ class VehicleControl:
             return                        # between guidance updates the command holds
         pos, vel, airspeed, alt = self._state()
         try:
-            a = self.nav.update(now_s, pos, vel, airspeed, alt)
+            # The pitch only a landing reads (its pitch limits, sitl.landing).
+            pitch = float(self.fleet.euler_rad[self.i, 1]) if self.nav.landing is not None else 0.0
+            a = self.nav.update(now_s, pos, vel, airspeed, alt, pitch)
         except (ArithmeticError, ValueError, IndexError):
             # A mission the checks let through and the navigator can't fly: never stop
             # the host for it; the vehicle flies the wings-level hold and says so.
@@ -664,6 +743,8 @@ class VehicleControl:
         offboard loss watchdog (PX4), the GUIDED attitude timeout (ArduPilot)."""
         if now_s >= self.fence.next_s:
             self._fence_step(now_s)
+        if self.nav.landing is not None or self.nav.rtl_arrived:
+            self._landing_step(now_s)
         if self._grounded:            # a vehicle with no ground under it never lands
             disarm = self.arming.auto_disarm(now_s, self.armed, self.in_air,
                                              self.firmware == ARDUPILOT

@@ -148,8 +148,8 @@ def test_loiter_unlimited_circles_at_its_radius_and_never_ends(flight):
 
 
 def test_takeoff_and_land_in_the_air(flight):
-    # ArduPlane skips a takeoff in the air and says so; both refuse to land (no ground)
-    # and loiter over the land point instead.
+    # ArduPlane skips a takeoff in the air and says so; a land item starts a landing
+    # (tests/test_sitl_landing.py flies them down).
     f = flight("ardupilot")
     f.vc.mission.load(renumber([item(0), item(0, mav.MAV_CMD_NAV_TAKEOFF, alt=100.0),
                                 item(0, n=300), item(0, 31000, frame=mav.MAV_FRAME_MISSION),
@@ -159,9 +159,8 @@ def test_takeoff_and_land_in_the_air(flight):
     assert f.reached[:2] == [1, 2]
     assert any("already flying" in t for t in f.texts)
     assert "Skipping invalid cmd #3" in f.texts          # ArduPlane stores it, then skips
-    assert any("no ground model" in t for t in f.texts)
-    d = [math.hypot(n - 600.0, e) for n, e, _ in f.track[-200:]]
-    assert max(abs(x - 60.0) for x in d) < 5.0
+    assert "Landing approach start at 100.0m" in f.texts
+    assert f.vc.nav.landing is not None
     # PX4 flies a takeoff item in the air as a waypoint.
     p = flight("px4")
     p.vc.mission.load(renumber([item(0, mav.MAV_CMD_NAV_TAKEOFF, n=300), item(0, n=600)]))
