@@ -202,8 +202,8 @@ def test_px4_lands_a_mission_ending_in_nav_land_and_disarms_com_disarm_land_late
 
 
 def test_a_landing_too_steep_for_the_gear_is_a_crash_the_vehicle_reports():
-    # No flare (LAND_FLARE_ALT and _SEC 0) down 40 m over 200 m at 15 m/s: it meets the
-    # ground at about 15 x 40 / 204 = 2.9 m/s, over the gear's 2.13 m/s.
+    # No flare (LAND_FLARE_ALT and _SEC 0) down 40 m over 200 m (11.3 deg) at 15 m/s:
+    # 15 sin(11.3 deg) = 2.9 m/s on the slope, over the gear's 2.13 m/s.
     f = Flight("ardupilot", {"LAND_FLARE_ALT": 0.0, "LAND_FLARE_SEC": 0.0}, start_alt_m=40.0)
     f.vc.mission.load([item(0, alt=0.0), item(1, n=400, alt=40), item(2, LAND, n=600, alt=0)])
     f.vc.start_mission(0.0)

@@ -180,13 +180,14 @@ def test_param_set_and_read_round_trip(vehicles):
     v, comp, _ = vehicles(sysid=SYSID)
     from sitl.arming import PX4_ARMING_PARAMS
     from sitl.field import FieldParams
+    from sitl.landing import PX4_LANDING_PARAMS
     from sitl.params import PX4_FAILURE_PARAMS, PX4_FENCE_PARAMS, PX4_NAV_PARAMS
     # + COM_OF_LOSS_T, + PX4's navigation parameters (NAV_ACC_RAD, NPFG_PERIOD, ...), +
     # SYS_FAILURE_EN, + GF_ACTION and the geofence's, + COM_DISARM_PRFLT and
-    # COM_DISARM_LAND, + the simulator's own SIM_* (sitl.field)
+    # COM_DISARM_LAND, + the FW_LND_* landing's, + the simulator's own SIM_* (sitl.field)
     n = (len(dataclasses.fields(v.host.fleet.autopilot[0])) + 1 + len(PX4_NAV_PARAMS)
          + len(PX4_FAILURE_PARAMS) + len(PX4_FENCE_PARAMS) + len(PX4_ARMING_PARAMS)
-         + len(FieldParams.ids))
+         + len(PX4_LANDING_PARAMS) + len(FieldParams.ids))
     comp.send(mav.MAVLink_param_request_list_message(*T))
     values = {}
     while len(values) < n:
