@@ -254,3 +254,80 @@ def test_over_mavlink_a_crash_says_emergency_in_statustext_and_heartbeat():
         v.stop()
         comp.close()
         gcs.close()
+
+
+# --- how a landing is started ----------------------------------------------------------------
+def _sequence(home: bool) -> list:
+    """A survey leg, then a landing sequence: DO_LAND_START, a final 400 m long, NAV_LAND."""
+    head = [item(0, alt=0.0)] if home else []
+    return head + [item(0, n=-400, alt=30), item(0, LAND_START, n=300, alt=0),
+                   item(0, n=400, alt=30), item(0, LAND, n=800, alt=0)]
+
+
+def _renumbered(items):
+    from dataclasses import replace
+    return [replace(it, seq=k) for k, it in enumerate(items)]
+
+
+def test_arduplane_rtl_autoland_2_goes_to_the_landing_sequence_at_once_and_0_does_not():
+    f = Flight("ardupilot", {"RTL_AUTOLAND": 2})
+    f.vc.mission.load(_renumbered(_sequence(home=True)))
+    f.vc.start_rtl()
+    assert f.vc.ap_mode == 10 and f.vc.mission.current_seq == 3      # AUTO, past the marker
+    assert f.vc.texts == ["Landing sequence start"]
+    off = Flight("ardupilot")                                       # RTL_AUTOLAND 0
+    off.vc.mission.load(_renumbered(_sequence(home=True)))
+    off.vc.start_rtl()
+    assert off.vc.ap_mode == 11 and off.vc.nav.landing is None       # RTL, home
+
+
+def test_arduplane_rtl_autoland_1_lands_by_the_sequence_once_home_is_reached():
+    # RTL at 30 m (RTL_ALTITUDE) to home, 60 m circle; there: AUTO from DO_LAND_START.
+    f = Flight("ardupilot", {"RTL_AUTOLAND": 1, "RTL_ALTITUDE": 30})
+    f.vc.mission.load(_renumbered(_sequence(home=True)))
+    f.vc.start_rtl()
+    assert f.vc.ap_mode == 11
+    f.run(60.0, until=lambda fl: fl.vc.ap_mode == 10)
+    assert f.vc.ap_mode == 10 and "Landing sequence start" in f.texts()
+    f.run(200.0, until=lambda fl: not fl.vc.armed)
+    assert not f.vc.armed and f.vc.nav.landing.touchdown_ne is not None
+    _on_the_point(f.vc.nav.landing.touchdown_ne, 800.0)
+
+
+def test_do_land_start_without_a_landing_sequence_fails_on_both_and_px4_starts_its_mission_there():
+    for firmware in ("ardupilot", "px4"):
+        f = Flight(firmware)
+        f.vc.mission.load([item(0, n=200, alt=30)])
+        result, why = f.vc.land_start(0.0)
+        assert result == mav.MAV_RESULT_FAILED and why
+    p = Flight("px4")
+    p.vc.mission.load(_renumbered(_sequence(home=False)))
+    assert p.vc.land_start(0.0) == (mav.MAV_RESULT_ACCEPTED, None)
+    # Mission mode from the marker (seq 1), flown past at once: on to the final's start.
+    assert p.vc.px4_mode.sub_mode == 4 and p.vc.mission.current_seq == 2
+    p.run(60.0, until=lambda fl: fl.vc.nav.landing is not None)
+    assert p.vc.mission.current_seq == 3 and p.vc.landed_state == mav.MAV_LANDED_STATE_LANDING
+
+
+@pytest.mark.timeout(30)
+def test_over_mavlink_arduplane_answers_do_land_start_and_nav_land_as_it_does():
+    from mission_support import upload
+    comp, gcs = Client(), Client(sysid=255, compid=mav.MAV_COMP_ID_MISSIONPLANNER)
+    v = ThreadedVehicles(_air_spec(comp.port, gcs.port, "ardupilot", 30.0, {}), speedup=1.0)
+    try:
+        gcs.wait("HEARTBEAT", 5.0)
+        assert gcs.command(LAND_START, target=(1, 1)).result == mav.MAV_RESULT_FAILED
+        assert gcs.command(LAND, target=(1, 1)).result == mav.MAV_RESULT_UNSUPPORTED
+        ack, _ = upload(gcs, _renumbered(_sequence(home=True)), target=(1, 1))
+        assert ack.type == mav.MAV_MISSION_ACCEPTED
+        said: list = []
+        assert gcs.command(LAND_START, target=(1, 1)).result == mav.MAV_RESULT_ACCEPTED
+        gcs.wait("STATUSTEXT", 3.0, collect=said, cond=lambda m: m.text == "Landing sequence start")
+        hb = gcs.wait("HEARTBEAT", 3.0, cond=lambda m: m.custom_mode == 10)       # AUTO
+        assert hb is not None
+        cur = gcs.wait("MISSION_CURRENT", 3.0, cond=lambda m: m.seq == 3)   # the final's start
+        assert cur is not None
+    finally:
+        v.stop()
+        comp.close()
+        gcs.close()
