@@ -42,12 +42,12 @@ C = mav
 POSITIONAL = frozenset({mm.NAV_WAYPOINT, mm.NAV_LOITER_UNLIM, mm.NAV_LOITER_TURNS,
                         mm.NAV_LOITER_TIME, mm.NAV_LAND})
 # What each personality of this SITL flies in AUTO / Mission (sitl.mission_exec: the
-# navigation commands of messages.mission, DO_JUMP, DO_CHANGE_SPEED). ArduPlane would
-# store any other command and skip it in flight, PX4 refuse the upload: refusing it
-# here says so before anything flies, for both.
+# navigation commands of messages.mission, DO_JUMP, DO_CHANGE_SPEED, and DO_LAND_START,
+# the landing sequence's marker). ArduPlane would store any other command and skip it
+# in flight, PX4 refuse the upload: refusing it here says so before anything flies.
 SUPPORTED_COMMANDS = {
-    PX4: frozenset(mm.NAV_COMMANDS | {mm.DO_JUMP, mm.DO_CHANGE_SPEED}),
-    ARDUPILOT: frozenset(mm.NAV_COMMANDS | {mm.DO_JUMP, mm.DO_CHANGE_SPEED}),
+    PX4: frozenset(mm.NAV_COMMANDS | {mm.DO_JUMP, mm.DO_CHANGE_SPEED, mm.DO_LAND_START}),
+    ARDUPILOT: frozenset(mm.NAV_COMMANDS | {mm.DO_JUMP, mm.DO_CHANGE_SPEED, mm.DO_LAND_START}),
 }
 GLOBAL_FRAMES = mm.POSITION_FRAMES
 # A command without a position (DO_*, RTL) ignores its frame; ground stations write
