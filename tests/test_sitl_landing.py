@@ -201,6 +201,20 @@ def test_px4_lands_a_mission_ending_in_nav_land_and_disarms_com_disarm_land_late
     assert {mav.MAV_LANDED_STATE_LANDING, mav.MAV_LANDED_STATE_ON_GROUND} <= f.states
 
 
+@pytest.mark.parametrize("height_m, final_m", [(20.0, 300.0), (50.0, 600.0)])
+def test_px4_touches_down_on_the_point_from_shallow_and_steep_finals(height_m, final_m):
+    # 3.8 deg and 4.8 deg, both under FW_LND_ANG: the slope ends at the land point and
+    # the flare (below about 1 m) floats little at 0.25 m/s.
+    f = Flight("px4", {"FW_LND_AIRSPD": 12.0}, start_alt_m=height_m)
+    f.vc.mission.load([item(0, n=200, alt=height_m), item(1, n=400, alt=height_m),
+                       item(2, LAND, n=400 + final_m, alt=0)])
+    f.vc.start_mission(0.0)
+    f.run(200.0, until=lambda fl: fl.vc.nav.landing is not None
+          and fl.vc.nav.landing.touchdown_ne is not None)
+    _on_the_point(f.vc.nav.landing.touchdown_ne, 400.0 + final_m)
+    assert f.vc.nav.landing.touchdown_sink_mps < 1.0
+
+
 def test_a_landing_too_steep_for_the_gear_is_a_crash_the_vehicle_reports():
     # No flare (LAND_FLARE_ALT and _SEC 0) down 40 m over 200 m (11.3 deg) at 15 m/s:
     # 15 sin(11.3 deg) = 2.9 m/s on the slope, over the gear's 2.13 m/s.
