@@ -238,13 +238,12 @@ class Leg:
 @dataclass
 class Landing:
     """One landing. ``p(name)`` reads the firmware's parameters (the navigator's);
-    ``speeds`` are (cruise, airspeed minimum) in the firmware's own terms."""
+    ``cruise_mps`` and ``airspeed_min_mps`` are its cruise and least airspeed."""
     firmware: str
     leg: Leg
     p: Callable[[str], float]
     cruise_mps: float
     airspeed_min_mps: float
-    started_s: float
     stage: str = APPROACH
     texts: list[str] = field(default_factory=list)
     critical: list[str] = field(default_factory=list)     # MAV_SEVERITY_CRITICAL

@@ -199,7 +199,7 @@ class Navigator:
         self.mode, self.landing, self.rtl_arrived = RTL, None, False
         self._rtl_goal(pos, alt)
 
-    def start_land_here(self, now_s: float, pos, alt) -> None:
+    def start_land_here(self, pos, alt) -> None:
         """PX4's Land mode: the corkscrew about where it was entered, down to home's
         altitude (the ground PX4 assumes without a distance sensor)."""
         r, d = self.loiter_radius()
@@ -207,13 +207,12 @@ class Navigator:
         self._now_alt = alt
         self.mode, self.goal = LAND, Goal("circle", a=here, radius=r, direction=d,
                                           alt=self.home_alt)
-        self.landing = self._new_landing(now_s, landing.Leg(here, here, alt, self.home_alt, r, d))
+        self.landing = self._new_landing(landing.Leg(here, here, alt, self.home_alt, r, d))
 
-    def _new_landing(self, now_s: float, leg: landing.Leg) -> landing.Landing:
+    def _new_landing(self, leg: landing.Leg) -> landing.Landing:
         speeds = ((self.p("AIRSPEED_CRUISE"), self.p("AIRSPEED_MIN")) if self.ardupilot
                   else (self.p("FW_AIRSPD_TRIM"), self.p("FW_AIRSPD_MIN")))
-        ld = landing.Landing("ardupilot" if self.ardupilot else "px4", leg, self.p, *speeds,
-                             started_s=now_s)
+        ld = landing.Landing("ardupilot" if self.ardupilot else "px4", leg, self.p, *speeds)
         ld.begin(self._now_alt - self.home_alt, self._now_gs)
         return ld
 
@@ -311,7 +310,7 @@ class Navigator:
             self._item_start_s = now_s
             self._loiter = {}
             self.landing = None
-            self._goal_for(it, pos, alt, now_s)
+            self._goal_for(it, pos, alt)
             return
 
     def _past_end(self, seq: int) -> None:
@@ -331,7 +330,7 @@ class Navigator:
         else:
             self._past_end(it.seq)
 
-    def _goal_for(self, it: MissionItem, pos, alt, now_s: float = 0.0) -> None:
+    def _goal_for(self, it: MissionItem, pos, alt) -> None:
         here = (pos[0], pos[1])
         target = self.item_ne(it) if self._has_position(it) else here
         tgt_alt = self.item_alt(it, alt)
@@ -351,7 +350,7 @@ class Navigator:
             a = self._prev_ne if self._prev_ne is not None else here
             prev_alt = self._prev_alt if self._prev_alt is not None else alt
             self.goal = Goal("line", a=a, b=target, alt=tgt_alt)
-            self.landing = self._new_landing(now_s, landing.Leg(a, target, prev_alt, tgt_alt))
+            self.landing = self._new_landing(landing.Leg(a, target, prev_alt, tgt_alt))
 
     def _done(self, seq: int, pos) -> None:
         """Item ``seq`` complete: reached, and on to the next."""

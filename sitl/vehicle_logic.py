@@ -525,7 +525,7 @@ class VehicleControl:
         if not self.in_air:
             return DENIED, "Land: already landed"
         pos, _, _, alt = self._state()
-        self.nav.start_land_here(now_s, pos, alt)
+        self.nav.start_land_here(pos, alt)
         self._nav_on(px4_mode=LAND_MODE)
         return ACCEPTED, None
 
