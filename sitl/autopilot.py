@@ -301,17 +301,19 @@ def pitch_to_normal(pitch_cmd, pitch, roll, va, ap):
 
 @njit(cache=True)
 def autopilot_update(x, surfaces, integ, mode, accel_ned, attitude, armed, hold_alt_m,
-                     hold_speed_mps, wind_ned, rho, origin_alt_m, af, ap, dt, surface_cmd):
+                     hold_speed_mps, wind_ned, rho, origin_alt_m, af, ap, dt, surface_cmd,
+                     on_ground=False):
     """One autopilot step. Writes surface commands (rad) into ``surface_cmd`` and returns
     the thrust command (N). ``attitude`` is (roll rad, pitch rad, throttle 0..1), flown in
-    the attitude mode; ``accel_ned`` in offboard."""
+    the attitude mode; ``accel_ned`` in offboard. ``on_ground``: the last step ended on
+    the wheels (sitl.ground)."""
     va, _, _ = air_data(x, wind_ned)
     va_safe = max(va, 0.3 * ap.design_airspeed_mps)
     rot = dcm_body_to_ned(x[Q0], x[Q1], x[Q2], x[Q3])
     roll, pitch, _ = euler_from_quat(x[Q0], x[Q1], x[Q2], x[Q3])
     if mode == _ATTITUDE:
         return _attitude_update(x, integ, attitude, armed, roll, pitch, va_safe, wind_ned,
-                                surfaces, rho, af, ap, dt, surface_cmd)
+                                surfaces, rho, af, ap, dt, surface_cmd, on_ground)
     if mode == _OFFBOARD or mode == _NAV:
         ax, ay, az = limit_command(accel_ned, ap)
     else:
@@ -358,9 +360,16 @@ def autopilot_update(x, surfaces, integ, mode, accel_ned, attitude, armed, hold_
 
 @njit(cache=True)
 def _attitude_update(x, integ, attitude, armed, roll, pitch, va_safe, wind_ned, surfaces, rho,
-                     af, ap, dt, surface_cmd):
+                     af, ap, dt, surface_cmd, on_ground):
     """Attitude mode: the three channels on a roll, pitch and throttle setpoint, each
-    within its limit (bank, pitch, load factor, surfaces by the servo model)."""
+    within its limit (bank, pitch, load factor, surfaces by the servo model).
+
+    On the wheels the ground carries the weight the wing does not, so the lift of level
+    flight that ``pitch_to_normal`` asks for can't be the aim (the elevator would sit at
+    its stop and the nose jump up at the first speed): the wing is asked for the lift it
+    makes now plus the pitch correction, which rotates the nose when the pitch setpoint
+    rises (a takeoff rotation) and holds the elevator at trim otherwise, and the normal
+    integrator rests at zero (PX4's runway takeoff resets it too)."""
     fx, fy, fz, _, _, _ = forces_moments(x, surfaces, wind_ned, rho, af)
     inv_m = 1.0 / af.mass_kg
     qbar_s = 0.5 * rho * va_safe * va_safe * af.area_m2
@@ -369,8 +378,12 @@ def _attitude_update(x, integ, attitude, armed, roll, pitch, va_safe, wind_ned, 
     pitch_cmd = _clip(attitude[1], -ap.pitch_max_rad, ap.pitch_max_rad)
     surface_cmd[AILERON] = roll_from_aileron(roll_cmd - roll, roll, pitch, x[P], x[Q], x[R],
                                              integ, dt, scale, ap)
-    normal_cmd = _clip(pitch_to_normal(pitch_cmd, pitch, roll, va_safe, ap),
-                       ap.load_factor_min * G_MPS2, ap.load_factor_max * G_MPS2)
+    if on_ground:
+        integ[I_NORMAL] = 0.0
+        normal_cmd = -fz * inv_m + va_safe * (pitch_cmd - pitch) / ap.pitch_tau_s
+    else:
+        normal_cmd = pitch_to_normal(pitch_cmd, pitch, roll, va_safe, ap)
+    normal_cmd = _clip(normal_cmd, ap.load_factor_min * G_MPS2, ap.load_factor_max * G_MPS2)
     surface_cmd[ELEVATOR] = normal_from_elevator(normal_cmd, -fz * inv_m, qbar_s, integ, dt,
                                                  scale, af, ap)
     r_coord = G_MPS2 * math.sin(roll) * math.cos(pitch) / va_safe

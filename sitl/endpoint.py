@@ -447,6 +447,9 @@ class Endpoint:
             result, text = self.control.set_mission_current(p[0])
             if result == ACCEPTED:
                 self._announced_seq = -1
+        elif c == mav.MAV_CMD_NAV_TAKEOFF:
+            result, text = self.control.nav_takeoff_command(msg.param5, msg.param6, msg.param7,
+                                                            now)
         elif c == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self.control.start_rtl()
             result = ACCEPTED

@@ -126,7 +126,7 @@ def step_fleet(x, surfaces, integ, thrust_cmd, mode, accel_ned, attitude, armed,
             thrust_cmd[i] = autopilot_update(x[i], surfaces[i], integ[i], mode[i], accel_ned[i],
                                              attitude[i], armed[i], hold_alt[i], hold_speed[i],
                                              wind_ned[i], rho, origin_alt_m, af[i], ap[i], dt,
-                                             surface_cmd)
+                                             surface_cmd, on_ground[i])
             servo_update(surfaces[i], surface_cmd, af[i], dt)
             x[i] = rk4_step(x[i], surfaces[i], thrust_cmd[i], wind_ned[i], rho, af[i], dt, True)
             # One comparison for an airborne vehicle; the contact only at the ground.

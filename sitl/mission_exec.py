@@ -167,6 +167,13 @@ class Navigator:
     def _has_position(self, it: MissionItem) -> bool:
         return it.frame in mi.POSITION_FRAMES and not (it.x == 0 and it.y == 0)
 
+    has_position = _has_position
+
+    def item_done(self, seq: int, pos) -> None:
+        """Item ``seq`` was flown elsewhere (a takeoff, sitl.takeoff): on to the next."""
+        self._done(seq, pos)
+        self._prev_ne = (pos[0], pos[1])
+
     # -- mode entry ---------------------------------------------------------------------
     def start_auto(self, pos, alt) -> bool:
         """Enter AUTO / Mission at the current item; False with no mission."""

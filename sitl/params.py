@@ -114,7 +114,8 @@ PX4_FENCE_PARAMS: dict[str, tuple[float, float, float]] = {
 # ARMING_CHECK and LAND_DISARMDELAY (sitl.arming) are ArduPlane's, which sends REAL32.
 INT32_PARAMS = frozenset({"SYS_FAILURE_EN", "GF_ACTION", "FENCE_ENABLE", "FENCE_TYPE",
                           "FENCE_ACTION", "FENCE_RET_RALLY", "RALLY_INCL_HOME",
-                          "ARMING_CHECK", "LAND_DISARMDELAY"})
+                          "ARMING_CHECK", "LAND_DISARMDELAY", "TKOFF_THR_DELAY",
+                          "FW_LAUN_DETCN_ON", "RWTO_TKOFF"})
 
 
 class ParamTable:
@@ -229,15 +230,17 @@ def param_table_for(firmware: str, autopilot, setpoint_timeout_s: float | None =
     ArduPlane's GUIDED_TIMEOUT (default 3 s, as ArduPlane)."""
     from messages.mavlink_profile import GUIDED_TIMEOUT_DEFAULT_S, GUIDED_TIMEOUT_PARAM
     from sitl.arming import ARDUPLANE_ARMING_PARAMS, PX4_ARMING_PARAMS
+    from sitl.takeoff import ARDUPLANE_TAKEOFF_PARAMS, PX4_TAKEOFF_PARAMS
     from sitl.vehicle_logic import ARDUPILOT
     if firmware == ARDUPILOT:
         return ParamTable(autopilot, GUIDED_TIMEOUT_DEFAULT_S, default_validator,
                           GUIDED_TIMEOUT_PARAM,
-                          ARDUPLANE_NAV_PARAMS | ARDUPLANE_FENCE_PARAMS | ARDUPLANE_ARMING_PARAMS,
-                          ARDUPLANE_RENAMED_4_5)
+                          ARDUPLANE_NAV_PARAMS | ARDUPLANE_FENCE_PARAMS | ARDUPLANE_ARMING_PARAMS
+                          | ARDUPLANE_TAKEOFF_PARAMS, ARDUPLANE_RENAMED_4_5)
     timeout = SETPOINT_TIMEOUT_DEFAULT_S if setpoint_timeout_s is None else setpoint_timeout_s
     return ParamTable(autopilot, timeout, default_validator,
-                      nav=PX4_NAV_PARAMS | PX4_FAILURE_PARAMS | PX4_FENCE_PARAMS | PX4_ARMING_PARAMS)
+                      nav=PX4_NAV_PARAMS | PX4_FAILURE_PARAMS | PX4_FENCE_PARAMS | PX4_ARMING_PARAMS
+                      | PX4_TAKEOFF_PARAMS)
 
 
 _I32, _F32 = struct.Struct("<i"), struct.Struct("<f")

@@ -49,6 +49,7 @@ import math
 
 from pymavlink.dialects.v20 import common as mav
 
+from messages import mission as mi
 from messages.frames import ned_to_geodetic
 from messages.mavlink_profile import (
     ALTCTL_MODE,
@@ -58,6 +59,7 @@ from messages.mavlink_profile import (
     ARDUPLANE_MODE_GUIDED,
     ARDUPLANE_MODE_LOITER,
     ARDUPLANE_MODE_RTL,
+    ARDUPLANE_MODE_TAKEOFF,
     ARDUPLANE_MODES,
     AUTOPILOT_ARDUPILOT,
     AUTOPILOT_COMPID,
@@ -72,15 +74,17 @@ from messages.mavlink_profile import (
     PX4_SUB_MODE_AUTO_LOITER,
     PX4_SUB_MODE_AUTO_MISSION,
     PX4_SUB_MODE_AUTO_RTL,
+    PX4_SUB_MODE_AUTO_TAKEOFF,
     RTL_MODE,
     STABILIZED_MODE,
+    TAKEOFF_MODE,
     Px4Mode,
     accel_refusal,
     encode_px4_custom_mode,
     validate_attitude_target,
     validate_setpoint,
 )
-from sitl import arming, fence_monitor, mission_exec, pilot
+from sitl import arming, fence_monitor, mission_exec, pilot, takeoff
 from sitl.mission_protocol import MissionProtocol
 from sitl.modes import Mode
 
@@ -152,6 +156,7 @@ class VehicleControl:
         self.last_setpoint_wall_s: float | None = None
         self.ap_mode = ARDUPLANE_MODE_LOITER                             # ArduPilot
         self._kind = Mode.OFFBOARD       # PX4: the kind of the last setpoint taken
+        self.takeoff: takeoff.Takeoff | None = None    # a takeoff being flown (sitl.takeoff)
 
     # -- state ------------------------------------------------------------------------
     @property
@@ -212,7 +217,10 @@ class VehicleControl:
 
     @property
     def landed_state(self) -> int:
-        """EXTENDED_SYS_STATE.landed_state."""
+        """EXTENDED_SYS_STATE.landed_state: PX4 says TAKEOFF while its setpoint is a
+        takeoff's (ArduPlane only ever ON_GROUND or IN_AIR)."""
+        if self.firmware == PX4 and self.takeoff is not None:
+            return mav.MAV_LANDED_STATE_TAKEOFF
         return int(arming.landed_state(self.in_air))
 
     @property
@@ -337,6 +345,8 @@ class VehicleControl:
         if main == PX4_MAIN_MODE_AUTO and sub == PX4_SUB_MODE_AUTO_RTL:
             self.start_rtl()
             return ACCEPTED, None
+        if main == PX4_MAIN_MODE_AUTO and sub == PX4_SUB_MODE_AUTO_TAKEOFF:
+            return self.start_takeoff_mode(now_s)
         if main in (PX4_MAIN_MODE_STABILIZED, PX4_MAIN_MODE_ALTCTL):
             if self._stick_lost(now_s, self.nav.p("COM_RC_LOSS_T")):
                 return TEMPORARILY_REJECTED, "Manual control lost: mode not available"
@@ -381,6 +391,8 @@ class VehicleControl:
             self.nav._end_of_mission(pos, alt)
             self.texts.extend(self.nav.take_events().text)
             self._nav_on(ap_mode=ARDUPLANE_MODE_RTL)
+            return ACCEPTED, None
+        if self._grounded and not self.in_air and self._start_mission_takeoff(now_s):
             return ACCEPTED, None
         self._nav_on(px4_mode=MISSION_MODE, ap_mode=ARDUPLANE_MODE_AUTO)
         return ACCEPTED, None
@@ -602,6 +614,8 @@ class VehicleControl:
         if number == ARDUPLANE_MODE_RTL:
             self.start_rtl()
             return ACCEPTED, None
+        if number == ARDUPLANE_MODE_TAKEOFF:
+            return self.start_takeoff_mode(now_s)
         if number in (ARDUPLANE_MODE_LOITER, ARDUPLANE_MODE_GUIDED, ARDUPLANE_MODE_CIRCLE):
             # All circle where they were entered (ModeLoiter, ModeGuided::_enter; CIRCLE
             # banks gently without a position, a loiter here); GUIDED flies a live
@@ -674,6 +688,8 @@ class VehicleControl:
         text = self._pilot_step(now_s)
         if text is not None:
             return text
+        if self.takeoff is not None and self._takeoff_step(now_s):
+            return None
         if self.firmware == ARDUPILOT:
             if (self.mode == Mode.ATTITUDE and self.ap_mode == ARDUPLANE_MODE_GUIDED
                     and self._stream_lost(now_s)):
@@ -693,3 +709,127 @@ class VehicleControl:
                     "holding")
         self._nav_step(now_s)
         return None
+
+    # -- takeoff (sitl.takeoff) -----------------------------------------------------------
+    def _takeoff_params(self, *names: str) -> list[float]:
+        tables = takeoff.ARDUPLANE_TAKEOFF_PARAMS | takeoff.PX4_TAKEOFF_PARAMS
+        return [float(self.nav.params.get(n, tables[n][0])) for n in names]
+
+    def _begin_takeoff(self, target_alt_m: float, pitch_floor_deg: float, mode_takeoff: bool,
+                       toward_ne=None, seq: int | None = None) -> None:
+        pos, _, _, alt = self._state()
+        yaw = float(self.fleet.euler_rad[self.i][2])
+        self.takeoff = takeoff.Takeoff(self.firmware, self.nav.params, self.nav.p, pos[:2], yaw,
+                                       alt, target_alt_m, pitch_floor_deg, mode_takeoff,
+                                       toward_ne, seq)
+        self._takeoff_step(float(getattr(self.fleet, "time_s", 0.0)))
+
+    def start_takeoff_mode(self, now_s: float, alt_amsl_m: float = math.nan,
+                           toward_ne=None) -> tuple[int, str | None]:
+        """ArduPlane's TAKEOFF mode (TKOFF_ALT above here) or PX4's Takeoff (``alt_amsl_m``,
+        NaN: MIS_TAKEOFF_ALT above home, never below it), from the ground; in the air
+        both loiter at that altitude (ArduPlane climbing to it first)."""
+        pos, _, _, alt = self._state()
+        if self.firmware == ARDUPILOT:
+            tk_alt, lvl_pitch = self._takeoff_params("TKOFF_ALT", "TKOFF_LVL_PITCH")
+            self.ap_mode = ARDUPLANE_MODE_TAKEOFF
+            if self.in_air:
+                home_rel = alt - self.nav.home_alt
+                self.texts.append("Above TKOFF alt - loitering" if home_rel >= tk_alt else
+                                  "Climbing to TKOFF alt then loitering")
+                self.nav.start_loiter((pos[0], pos[1]), max(alt, self.nav.home_alt + tk_alt))
+                self._nav_on()
+                return ACCEPTED, None
+            self.nav.stop()
+            self._begin_takeoff(alt + tk_alt, lvl_pitch, True)
+            return ACCEPTED, None
+        floor_alt = self.nav.home_alt + self._takeoff_params("MIS_TAKEOFF_ALT")[0]
+        if not math.isfinite(alt_amsl_m) or alt_amsl_m < floor_alt:
+            line = f"Using minimum takeoff altitude: {floor_alt - self.nav.home_alt:.2f} m"
+            (self.texts if not math.isfinite(alt_amsl_m) else self.critical).append(line)
+            alt_amsl_m = floor_alt
+        self.px4_mode = TAKEOFF_MODE
+        if self.in_air:
+            self.nav.start_loiter((pos[0], pos[1]), max(alt, alt_amsl_m))
+            self._nav_on(px4_mode=HOLD_MODE)
+            return ACCEPTED, None
+        self.nav.stop()
+        self._begin_takeoff(alt_amsl_m, self._takeoff_params("FW_TKO_PITCH_MIN")[0], True,
+                            toward_ne)
+        return ACCEPTED, None
+
+    def nav_takeoff_command(self, lat_deg: float, lon_deg: float, alt_amsl_m: float,
+                            now_s: float) -> tuple[int, str | None]:
+        """MAV_CMD_NAV_TAKEOFF (COMMAND_LONG): PX4's commander switches to Takeoff (armed
+        or not: arming then starts it); a fixed-wing ArduPlane refuses it FAILED (only
+        its quadplane takes a user takeoff: TAKEOFF mode is the plane's way)."""
+        if self.firmware == ARDUPILOT:
+            return mav.MAV_RESULT_FAILED, None
+        toward = None
+        if math.isfinite(lat_deg) and math.isfinite(lon_deg) and (lat_deg or lon_deg):
+            from messages.frames import geodetic_to_ned_xyz
+            o = self.origin
+            n, e, _ = geodetic_to_ned_xyz(lat_deg, lon_deg, o.alt_amsl_m, o.lat_deg, o.lon_deg,
+                                          o.alt_amsl_m)
+            toward = (n, e)
+        return self.start_takeoff_mode(now_s, alt_amsl_m, toward)
+
+    def _start_mission_takeoff(self, now_s: float) -> bool:
+        """AUTO / Mission on the ground at a NAV_TAKEOFF: fly it as a takeoff."""
+        seq = self.mission.current_seq
+        items = self.mission.items
+        if not 0 <= seq < len(items) or items[seq].command != mi.NAV_TAKEOFF:
+            return False
+        it = items[seq]
+        _, _, _, alt = self._state()
+        if self.firmware == ARDUPILOT:
+            self.ap_mode = ARDUPLANE_MODE_AUTO
+            floor = takeoff.arduplane_pitch_floor_deg(it.param1)
+            toward = None
+        else:
+            self.px4_mode = MISSION_MODE
+            floor = self._takeoff_params("FW_TKO_PITCH_MIN")[0]
+            toward = self.nav.item_ne(it) if self.nav.has_position(it) else None
+        self._begin_takeoff(self.nav.item_alt(it, alt), floor, False, toward, seq)
+        return True
+
+    def _takeoff_wanted(self) -> bool:
+        t = self.takeoff
+        if t is None:
+            return False
+        if t.seq is None:
+            return self.ap_mode == ARDUPLANE_MODE_TAKEOFF if self.firmware == ARDUPILOT \
+                else self.px4_mode == TAKEOFF_MODE
+        in_mission = self.ap_mode == ARDUPLANE_MODE_AUTO if self.firmware == ARDUPILOT \
+            else self.px4_mode == MISSION_MODE
+        return in_mission and self.nav.mode == mission_exec.AUTO \
+            and self.mission.current_seq == t.seq
+
+    def _takeoff_step(self, now_s: float) -> bool:
+        """Fly the takeoff this tick; False (and dropped) once its mode has been left."""
+        t = self.takeoff
+        if t is None or not self._takeoff_wanted():
+            self.takeoff = None
+            return False
+        f, i = self.fleet, self.i
+        pos, vel, airspeed, alt = self._state()
+        roll, pitch, _ = (float(v) for v in f.euler_rad[i])
+        att = t.update(now_s, pos, vel, airspeed, alt, roll, pitch, self.armed, not self.in_air)
+        if t.reset_integrators and getattr(f, "integrators", None) is not None:
+            f.integrators[i] = 0.0            # what the ground wound up (docs/sitl.md)
+        t.reset_integrators = False
+        self.texts.extend(t.texts)
+        t.texts.clear()
+        if t.done:
+            self.takeoff = None
+            if t.seq is not None:
+                self.nav.item_done(t.seq, pos)
+                self._nav_on()
+            else:
+                self.nav.start_loiter(t.loiter_point(), t.target_alt_m)
+                self._nav_on(px4_mode=HOLD_MODE)
+            return True
+        row = self.cmd.attitude[i]
+        row[0], row[1], row[2] = att
+        self.cmd.mode[i] = Mode.ATTITUDE
+        return True
