@@ -321,8 +321,13 @@ class Telemetry:
             # Only the host's rows carry it (telemetry_rows.sys_status reads it if there).
             setattr(sub, "fence_bits", np.array([self.endpoints[v].control.fence.sys_status_bits()
                                                  for v in veh.tolist()], np.int64).reshape(-1, 3))
+        elif msgid == _EXTENDED_SYS_STATE:
+            # PX4's TAKEOFF state is its mode's (sitl.vehicle_logic.landed_state).
+            setattr(sub, "landed_state", np.array([self.endpoints[v].control.landed_state
+                                                   for v in veh.tolist()], np.int64))
 
 
 
 _HEARTBEAT, _SYS_STATUS = mav.MAVLINK_MSG_ID_HEARTBEAT, mav.MAVLINK_MSG_ID_SYS_STATUS
-_COUNTED = {COLUMN[_HEARTBEAT], COLUMN[_SYS_STATUS]}
+_EXTENDED_SYS_STATE = mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
+_COUNTED = {COLUMN[_HEARTBEAT], COLUMN[_SYS_STATUS], COLUMN[_EXTENDED_SYS_STATE]}

@@ -323,8 +323,10 @@ def vfr_hud(r: Rows, origin) -> dict:
 def extended_sys_state(r: Rows, origin) -> dict:
     """A plane that is no VTOL: vtol_state UNDEFINED, as ArduPlane without a quadplane
     and PX4 send it; landed from the ground contact (sitl.arming.landed_state)."""
+    state = getattr(r, "landed_state", None)     # the host's rows: the modes' say
     return dict(vtol_state=mav.MAV_VTOL_STATE_UNDEFINED,
-                landed_state=landed_state(~r.on_ground.astype(bool)))
+                landed_state=landed_state(~r.on_ground.astype(bool)) if state is None
+                else state)
 
 
 def position_target_local_ned(r: Rows, origin) -> dict:
