@@ -20,9 +20,11 @@ Item rules kept:
   Return. DO_JUMP p1 target, p2 repeats (-1 forever); DO_CHANGE_SPEED airspeed (p1 0,
   p2 m/s, within the airspeed limits; other types ignored). Other commands: ArduPlane
   skips them ("Skipping invalid cmd"); PX4 refused them at upload.
-- The vehicles start airborne: NAV_TAKEOFF is skipped by ArduPlane ("already flying")
-  and flown as a waypoint by PX4 (as PX4 treats a takeoff item in the air); NAV_LAND is
-  not flown (no ground model): the vehicle says so and loiters over the land point.
+- In the air NAV_TAKEOFF is skipped by ArduPlane ("already flying") and flown as a
+  waypoint by PX4 (as PX4 treats a takeoff item in the air); from the ground
+  sitl.vehicle_logic flies it as a takeoff (sitl.takeoff) and hands the mission back
+  with ``item_done``. NAV_LAND is not flown (no landing yet): the vehicle says so and
+  loiters over the land point.
 - End of mission: ArduPlane changes to RTL, PX4 loiters at the last item's position.
 - RTL (the mode, the item, ArduPlane's end of mission) flies to the rally point the
   firmware picks (sitl.geofence.arduplane_rally: the nearest, RALLY_LIMIT_KM,

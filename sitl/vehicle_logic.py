@@ -15,6 +15,9 @@ PX4 rules kept:
 - Hold (AUTO/LOITER) entered by a mode change circles where it was entered at
   NAV_LOITER_RAD; Mission (AUTO/MISSION) flies the stored mission (TEMPORARILY_REJECTED
   with none); Return (AUTO/RTL) flies home (sitl.mission_exec).
+- Takeoff (AUTO/TAKEOFF) and MAV_CMD_NAV_TAKEOFF (ACCEPTED armed or not), and a
+  mission's NAV_TAKEOFF started on the ground, fly a takeoff (sitl.takeoff) with
+  landed_state TAKEOFF, then Hold or the next item.
 - Stabilized and Altitude fly MANUAL_CONTROL's sticks (sitl.pilot) and need them live
   to be entered; their loss for COM_RC_LOSS_T is NAV_RCL_ACT (Return).
 - OFFBOARD flies the kind of setpoint that came last: an acceleration
@@ -25,7 +28,9 @@ The ``ardupilot`` personality is an ArduPlane as a client sees it (ArduPlane/
 GCS_Mavlink.cpp, mode.h):
 - its own custom_mode numbers (messages.mavlink_profile.ARDUPLANE_MODES); every one is
   accepted. AUTO flies the mission (with none it ends at once in RTL, as ArduPlane's
-  exit_mission_callback), RTL flies home, LOITER, CIRCLE and GUIDED circle where they
+  exit_mission_callback), TAKEOFF (and AUTO at a NAV_TAKEOFF on the ground) takes off
+  (sitl.takeoff; NAV_TAKEOFF as a command is FAILED, as on a fixed-wing ArduPlane),
+  RTL flies home, LOITER, CIRCLE and GUIDED circle where they
   were entered, FBWA flies MANUAL_CONTROL's sticks (with the short and long RC
   failsafes); the other modes fly the wings-level hold.
 - GUIDED flies SET_ATTITUDE_TARGET; one that is older than GUIDED_TIMEOUT (default 3 s)
@@ -40,8 +45,9 @@ origin=spec.origin, home_ned_m=v.home_ned_m)``, ``vc.mission.load(items)`` (Ardu
 with item 0 = home), ``vc.start_mission(t)``; each ``vc.tick(t)`` then flies it.
 
 Over 500 lines: one class, the vehicle's mode and failsafe state machine, whose rules
-(modes, setpoint watchdog, missions, fence actions, injected failures) read and change
-the same mode; what flies a mode is elsewhere (mission_exec, autopilot, fence_monitor)."""
+(modes, setpoint watchdog, missions, takeoffs, fence actions, injected failures) read
+and change the same mode; what flies a mode is elsewhere (mission_exec, autopilot,
+fence_monitor, takeoff)."""
 from __future__ import annotations
 
 import logging
