@@ -91,7 +91,8 @@ def test_every_command_is_acked_to_its_sender(vehicles):
     ack(mav.MAV_CMD_DO_SET_MODE, 1, 5, result=mav.MAV_RESULT_DENIED)          # ACRO: absent
     ack(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 31, 100000, result=mav.MAV_RESULT_ACCEPTED)
     ack(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 100000, result=mav.MAV_RESULT_DENIED)
-    ack(mav.MAV_CMD_NAV_TAKEOFF, result=mav.MAV_RESULT_UNSUPPORTED)
+    # PX4's commander takes NAV_TAKEOFF (Takeoff mode; in the air it holds: sitl.takeoff).
+    ack(mav.MAV_CMD_NAV_TAKEOFF, result=mav.MAV_RESULT_ACCEPTED)
     ack(31999, result=mav.MAV_RESULT_UNSUPPORTED)
     for msgid, name in ((242, "HOME_POSITION"), (49, "GPS_GLOBAL_ORIGIN"),
                         (148, "AUTOPILOT_VERSION")):
@@ -181,12 +182,14 @@ def test_param_set_and_read_round_trip(vehicles):
     from sitl.arming import PX4_ARMING_PARAMS
     from sitl.field import FieldParams
     from sitl.params import PX4_FAILURE_PARAMS, PX4_FENCE_PARAMS, PX4_NAV_PARAMS
+    from sitl.takeoff import PX4_TAKEOFF_PARAMS
     # + COM_OF_LOSS_T, + PX4's navigation parameters (NAV_ACC_RAD, NPFG_PERIOD, ...), +
     # SYS_FAILURE_EN, + GF_ACTION and the geofence's, + COM_DISARM_PRFLT and
-    # COM_DISARM_LAND, + the simulator's own SIM_* (sitl.field)
+    # COM_DISARM_LAND, + MIS_TAKEOFF_ALT and the takeoff's, + the simulator's own SIM_*
+    # (sitl.field)
     n = (len(dataclasses.fields(v.host.fleet.autopilot[0])) + 1 + len(PX4_NAV_PARAMS)
          + len(PX4_FAILURE_PARAMS) + len(PX4_FENCE_PARAMS) + len(PX4_ARMING_PARAMS)
-         + len(FieldParams.ids))
+         + len(PX4_TAKEOFF_PARAMS) + len(FieldParams.ids))
     comp.send(mav.MAVLink_param_request_list_message(*T))
     values = {}
     while len(values) < n:

@@ -291,3 +291,45 @@ def test_the_ground_wound_integrators_start_the_takeoff_at_zero(plant):
     g.fleet.integrators[0] = 1.0                  # as a long wait on the ground leaves them
     g.vc.set_mode(1, 13, 0, 0.0)
     assert np.all(g.fleet.integrators[0] == 0.0)
+
+
+def test_px4_runway_ramps_the_throttle_over_rwto_ramp_time_then_clamps_the_pitch():
+    t = _controller("px4", RWTO_TKOFF=1.0, RWTO_PSP=2.0)
+    out = [t.update(k * 0.25, (0, 0, 0), (0, 0, 0), 0.0, 0.0, 0, 0, True, True)
+           for k in range(13)]
+    # Idle 0 to RWTO_MAX_THR 1 over 2 s, linearly; the pitch is RWTO_PSP, the wings level.
+    assert [round(o[2], 6) for o in out[:9]] == [k / 8 for k in range(9)]
+    assert all(o[2] == 1.0 for o in out[8:])
+    assert all(o[0] == 0.0 and o[1] == pytest.approx(math.radians(2.0)) for o in out)
+    assert t.texts == ["Takeoff on runway"] and t.phase == "roll"
+
+
+def test_arduplane_refuses_a_launch_thrown_banked_past_30_deg():
+    t = _controller("ardupilot", TKOFF_THR_MINACC=10.0)
+    speed, texts = 0.0, []
+    for k in range(40):
+        speed += 0.3                                         # 30 m/s^2 at 0.01 s a tick
+        t.update(k * 0.01, (0, 0, -1.5), (speed, 0, 0), speed, 1.5, math.radians(40), 0,
+                 True, False)
+        texts += t.texts
+        t.texts.clear()
+    assert "Bad launch AUTO" in texts and t.phase == "wait"
+
+
+def test_takeoff_modes_in_the_air_loiter_without_a_takeoff(plant):
+    from sitl.fleet import Commands, Fleet, InitialCondition
+    from sitl.params import param_table_for
+    from sitl.vehicle_logic import VehicleControl
+    for firmware in ("ardupilot", "px4"):
+        fleet = Fleet(*plant, [InitialCondition(np.array([0.0, 0.0, -100.0]))])
+        cmd = Commands.for_fleet(fleet)
+        vc = VehicleControl(fleet, cmd, 0, param_table_for(firmware, fleet.autopilot[0]),
+                            firmware)
+        sub = (13, 0) if firmware == "ardupilot" else (4, 2)
+        assert vc.set_mode(1, *sub, 0.0)[0] == ACCEPTED and vc.takeoff is None
+        goal = vc.nav.goal
+        assert goal.kind == "circle" and goal.alt == pytest.approx(100.0, abs=0.5)
+        if firmware == "ardupilot":       # 100 m up, above TKOFF_ALT 50
+            assert vc.texts == ["Above TKOFF alt - loitering"] and vc.custom_mode == 13
+        else:
+            assert vc.px4_mode.sub_mode == 3                 # Hold
