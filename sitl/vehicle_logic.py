@@ -749,13 +749,20 @@ class VehicleControl:
             self.nav.stop()
             self._begin_takeoff(alt + tk_alt, lvl_pitch, True)
             return ACCEPTED, None
-        floor_alt = self.nav.home_alt + self._takeoff_params("MIS_TAKEOFF_ALT")[0]
-        if not math.isfinite(alt_amsl_m) or alt_amsl_m < floor_alt:
-            line = f"Using minimum takeoff altitude: {floor_alt - self.nav.home_alt:.2f} m"
-            (self.texts if not math.isfinite(alt_amsl_m) else self.critical).append(line)
+        min_m = self._takeoff_params("MIS_TAKEOFF_ALT")[0]
+        floor_alt = self.nav.home_alt + min_m
+        line = f"Using minimum takeoff altitude: {min_m:.2f} m"
+        if not math.isfinite(alt_amsl_m):
+            self.texts.append(line)               # navigator's Takeoff: info only
+            alt_amsl_m = floor_alt
+        elif alt_amsl_m < floor_alt:
+            if alt_amsl_m < floor_alt - 0.1:      # it does not complain within 10 cm
+                self.critical.append(line)
             alt_amsl_m = floor_alt
         self.px4_mode = TAKEOFF_MODE
         if self.in_air:
+            if alt_amsl_m < alt:
+                self.critical.append("Already higher than takeoff altitude")
             self.nav.start_loiter((pos[0], pos[1]), max(alt, alt_amsl_m))
             self._nav_on(px4_mode=HOLD_MODE)
             return ACCEPTED, None

@@ -331,5 +331,7 @@ def test_takeoff_modes_in_the_air_loiter_without_a_takeoff(plant):
         assert goal.kind == "circle" and goal.alt == pytest.approx(100.0, abs=0.5)
         if firmware == "ardupilot":       # 100 m up, above TKOFF_ALT 50
             assert vc.texts == ["Above TKOFF alt - loitering"] and vc.custom_mode == 13
-        else:
-            assert vc.px4_mode.sub_mode == 3                 # Hold
+        else:                             # Hold; no altitude asked: home + 2.5 m, below it
+            assert vc.px4_mode.sub_mode == 3
+            assert vc.texts == ["Using minimum takeoff altitude: 2.50 m"]
+            assert vc.critical == ["Already higher than takeoff altitude"]
