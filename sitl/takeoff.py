@@ -101,8 +101,8 @@ def roll_limit_arduplane_deg(height_m: float, lvl_alt_m: float, tkoff_alt_m: flo
     """takeoff_calc_roll: LEVEL_ROLL_LIMIT up to TKOFF_LVL_ALT, the full limit from
     min(3 TKOFF_LVL_ALT, TKOFF_ALT), linear between."""
     lo, hi = max(lvl_alt_m, 0.0), min(3.0 * lvl_alt_m, tkoff_alt_m)
-    if height_m <= lo or hi <= lo:
-        return level_limit_deg if height_m <= lo else roll_limit_deg
+    if height_m <= lo:
+        return level_limit_deg
     if height_m >= hi:
         return roll_limit_deg
     return level_limit_deg + (roll_limit_deg - level_limit_deg) * (height_m - lo) / (hi - lo)

@@ -335,3 +335,14 @@ def test_takeoff_modes_in_the_air_loiter_without_a_takeoff(plant):
             assert vc.px4_mode.sub_mode == 3
             assert vc.texts == ["Using minimum takeoff altitude: 2.50 m"]
             assert vc.critical == ["Already higher than takeoff altitude"]
+
+
+def test_arduplane_takeoff_mode_ends_at_tkoff_dist_when_it_can_not_climb():
+    t = _controller("ardupilot", TKOFF_DIST=100.0)
+    k = 0
+    while not t.done and k < 2000:        # 20 m/s along the course, stuck at 5 m up
+        t.update(k * 0.05, (k * 1.0, 0, -5), (20, 0, 0), 20.0, 5.0, 0, 0, True, False)
+        k += 1
+    # ModeTakeoff: done at TKOFF_DIST from the start (1 m a tick), well below TKOFF_ALT.
+    assert t.done and k == 101
+    assert t.loiter_point() == pytest.approx((100.0, 0.0))
