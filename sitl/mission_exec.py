@@ -20,8 +20,10 @@ Item rules kept:
   Return. DO_JUMP p1 target, p2 repeats (-1 forever); DO_CHANGE_SPEED airspeed (p1 0,
   p2 m/s, within the airspeed limits; other types ignored). Other commands: ArduPlane
   skips them ("Skipping invalid cmd"); PX4 refused them at upload.
-- The vehicles start airborne: NAV_TAKEOFF is skipped by ArduPlane ("already flying")
-  and flown as a waypoint by PX4 (as PX4 treats a takeoff item in the air).
+- In the air NAV_TAKEOFF is skipped by ArduPlane ("already flying") and flown as a
+  waypoint by PX4 (as PX4 treats a takeoff item in the air); from the ground
+  sitl.vehicle_logic flies it as a takeoff (sitl.takeoff) and hands the mission back
+  with ``item_done``.
 - NAV_LAND is flown by sitl.landing from the previous waypoint (or where the item
   began) to the land point; it never completes on ArduPlane; on PX4 the touchdown
   reaches it and ends the mission. DO_LAND_START marks a landing sequence (flown past
@@ -176,6 +178,13 @@ class Navigator:
 
     def _has_position(self, it: MissionItem) -> bool:
         return it.frame in mi.POSITION_FRAMES and not (it.x == 0 and it.y == 0)
+
+    has_position = _has_position
+
+    def item_done(self, seq: int, pos) -> None:
+        """Item ``seq`` was flown elsewhere (a takeoff, sitl.takeoff): on to the next."""
+        self._done(seq, pos)
+        self._prev_ne = (pos[0], pos[1])
 
     # -- mode entry ---------------------------------------------------------------------
     def start_auto(self, pos, alt) -> bool:

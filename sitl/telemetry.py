@@ -316,9 +316,6 @@ class Telemetry:
             # Only the host's rows carry it (telemetry_rows.heartbeat reads it if there).
             setattr(sub, "crashed", np.array([self.endpoints[v].control.crashed
                                               for v in veh.tolist()], bool))
-        elif msgid == _EXTENDED_SYS_STATE:
-            setattr(sub, "landed", np.array([self.endpoints[v].control.landed_state
-                                             for v in veh.tolist()], np.int64))
         elif msgid == _SYS_STATUS:
             bad = [self.endpoints[v].counters["rx_bad"] for v in veh.tolist()]
             ok = [self.endpoints[v].counters["rx_msgs"] for v in veh.tolist()]
@@ -327,6 +324,10 @@ class Telemetry:
             # Only the host's rows carry it (telemetry_rows.sys_status reads it if there).
             setattr(sub, "fence_bits", np.array([self.endpoints[v].control.fence.sys_status_bits()
                                                  for v in veh.tolist()], np.int64).reshape(-1, 3))
+        elif msgid == _EXTENDED_SYS_STATE:
+            # TAKEOFF and LANDING are the modes' (sitl.vehicle_logic.landed_state).
+            setattr(sub, "landed_state", np.array([self.endpoints[v].control.landed_state
+                                                   for v in veh.tolist()], np.int64))
 
 
 
