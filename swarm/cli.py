@@ -80,6 +80,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="run folder (default: a new folder under runs/)")
     run.add_argument("--quiet", action="store_true",
                      help="print only the verdict line and the failed criteria")
+    run.add_argument("--no-figures", action="store_true",
+                     help="logs and metrics.json only, no figures (formation-swarm report "
+                          "RUN_DIR draws them later)")
     run.add_argument("--insecure", action="store_true",
                      help="distributed mode: no swarm key for the run (an unsigned bus: any "
                           "process that reaches it can steer the aircraft); a scenario's "

@@ -70,7 +70,9 @@ def cmd_run(args) -> int:
     progress = Progress(sc, show) if show else None
     t0 = time.perf_counter()
     page: Any = None           # the watch page (--watch), whichever kind the run has
-    painter = Painter()        # started while the run flies: matplotlib's import off its path
+    # Started while the run flies: matplotlib's import off its path.
+    painter = None if args.no_figures else Painter()
+    start_painter = painter.start if painter is not None else lambda: None
     try:
         if args.lockstep:
             from swarm.run.lockstep import run_lockstep
@@ -83,7 +85,7 @@ def cmd_run(args) -> int:
                 print(f"watch: {page.server.url}", flush=True)
             run_lockstep(sc, out, args.duration, progress=progress.lockstep if progress else None,
                          observe=observe,
-                         started=lambda: _frozen(painter.start, args.own_process))
+                         started=lambda: _frozen(start_painter, args.own_process))
         else:
             from swarm.run.distributed import run_distributed
             mode = "distributed"
@@ -96,17 +98,19 @@ def cmd_run(args) -> int:
                 zcfg = hosting.zenoh_config if hosting is not None else None
                 on_bus = lambda ep, utc0: page.attach([ep], utc0, zcfg)   # noqa: E731
                 print(f"watch: {page.server.url}", flush=True)
-            painter.start()
+            start_painter()
             pace = run_distributed(sc, out, args.duration, speedup, show=show, keys=keys,
                                    hosting=hosting, on_bus=on_bus)
         m = report(out, mode, pace=None if args.lockstep else pace.as_dict(),
                    extra_failure=None if args.lockstep else pace.failure(),
-                   vehicles=hosting.sysids if hosting is not None else sc.sysids, painter=painter)
+                   vehicles=hosting.sysids if hosting is not None else sc.sysids, painter=painter,
+                   figures=not args.no_figures)
         if page is not None:
             from swarm.watch.feeds import final_of
             page.server.finish(final_of(m))
     finally:
-        painter.close()
+        if painter is not None:
+            painter.close()
         if page is not None:
             page.close()
     wall = time.perf_counter() - t0

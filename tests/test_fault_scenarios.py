@@ -22,7 +22,8 @@ FAULTS = REPO / "configs" / "faults"
 
 def _run(tmp_path, name, *extra, config=None):
     out = tmp_path / name
-    rc = main(["run", str(config or FAULTS / f"{name}.toml"), *extra, "--out", str(out), "--quiet"])
+    rc = main(["run", str(config or FAULTS / f"{name}.toml"), *extra, "--out", str(out), "--quiet",
+               "--no-figures"])
     m = json.loads((out / "metrics.json").read_text())
     return rc, out, m
 

@@ -35,7 +35,7 @@ def _read(path):
 def test_fleet_forms_the_v_in_lockstep(fleet, firmware, tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", str(FLEETS / f"{fleet}.toml"), "--lockstep", "--out", str(out),
-                 "--quiet"]) == 0
+                 "--quiet", "--no-figures"]) == 0
     assert "acceptance: PASS" in capsys.readouterr().out
     logs = {s: _read(out / f"vehicle_{s}.tlog") for s in range(1, 6)}
     for s, (_, hb) in logs.items():

@@ -22,7 +22,7 @@ GLITCH_AT_S = 30.0
 
 def _run(out, *mode) -> dict:
     r = subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(SCENARIO), *mode,
-                        "--duration", "45", "--out", str(out), "--quiet"], cwd=REPO,
+                        "--duration", "45", "--out", str(out), "--quiet", "--no-figures"], cwd=REPO,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode in (0, 1), r.stderr
     return json.loads((out / "metrics.json").read_text())

@@ -145,7 +145,8 @@ def test_a_v_follows_a_leader_a_pilot_flies_through_two_60_degree_turns(tmp_path
     assert pilot.mode_set, "B1 never reported FBWA"
     # The pilot flies on B1's clock (its time_boot_ms), so a machine that kept less than
     # x3 flies the same turns: judged are the formation's criteria, the pace printed.
-    m = report(out, "distributed", pace=pace.as_dict(), extra_failure=pace.failure())
+    m = report(out, "distributed", pace=pace.as_dict(), extra_failure=pace.failure(),
+               figures=False)
 
     tracks = read_run(out, sc.sysids, sc.companion.origin)
     t = np.arange(30.0, min(tr.t_s[-1] for tr in tracks.values()), 0.1)

@@ -25,7 +25,8 @@ def test_field_v_over_a_lossy_late_mesh_holds_and_reports_what_it_saw(tmp_path):
     config = tmp_path / "radio_ci.toml"
     config.write_text(CONFIG.read_text().replace('id = "paper_v5_field_radio"', 'id = "ci_radio"'))
     out = tmp_path / "run"
-    rc = main(["run", str(config), "--speedup", "2", "--out", str(out), "--quiet"])
+    rc = main(["run", str(config), "--speedup", "2", "--out", str(out), "--quiet",
+               "--no-figures"])
     assert our_processes(str(config)) == []
     m = json.loads((out / "metrics.json").read_text())
     assert criteria_failures(m) == [] and rc == (0 if m["passed"] else 1), m["failures"]

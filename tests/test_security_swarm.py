@@ -96,7 +96,7 @@ def test_signed_distributed_run_under_attack_meets_its_criteria(tmp_path):
     shutil.copyfile(path, out / SCENARIO_COPY)      # as formation-swarm run does
     attacker, _, wall = fly_under_attack(lambda: run_distributed(sc, out, None, 4.0, ports=ports),
                                          lambda: Attacker(swarm, ports.zenoh, key))
-    m = report(out, "distributed")
+    m = report(out, "distributed", figures=False)
     print(f"\nsigned distributed run under attack: {wall:.1f} s wall, attacks sent "
           f"{attacker.sent}, passed {m['passed']}")
     for s in (2, 3):
@@ -186,7 +186,8 @@ def _cli_run_under_attack(tmp_path, monkeypatch, capsys, *options: str):
             key = key_path.read_bytes()
         return Attacker(swarm, ports.zenoh, key, kinds=("unsigned",),
                         offset_e_m=GHOST_OFFSET_E_M)
-    argv = ["run", str(path), "--speedup", "4", "--out", str(out), "--quiet", *options]
+    argv = ["run", str(path), "--speedup", "4", "--out", str(out), "--quiet", "--no-figures",
+            *options]
     attacker, rc, wall = fly_under_attack(lambda: swarm_main(argv), attacker)
     m = json.loads((out / "metrics.json").read_text())      # from the tlogs alone
     err = capsys.readouterr().err

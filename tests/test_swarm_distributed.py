@@ -17,9 +17,11 @@ def test_distributed_paper_v5_meets_criteria_and_agrees_with_lockstep(tmp_path):
     config = tmp_path / "paper_v5_dist.toml"
     config.write_text(CONFIG.read_text().replace('id = "paper_v5"', 'id = "ci_dist"'))
     dist, lock = tmp_path / "dist", tmp_path / "lock"
-    rc = main(["run", str(config), "--speedup", "4", "--out", str(dist), "--quiet"])
+    rc = main(["run", str(config), "--speedup", "4", "--out", str(dist), "--quiet",
+               "--no-figures"])
     assert our_processes(str(config)) == []   # nothing left behind
-    assert main(["run", str(config), "--lockstep", "--out", str(lock), "--quiet"]) == 0
+    assert main(["run", str(config), "--lockstep", "--out", str(lock), "--quiet",
+                 "--no-figures"]) == 0
     d = json.loads((dist / "metrics.json").read_text())
     k = json.loads((lock / "metrics.json").read_text())
     assert d["mode"] == "distributed" and criteria_failures(d) == [], d["failures"]

@@ -14,6 +14,7 @@ from pymavlink import mavutil
 from repo_support import REPO
 from tlog_support import read_placed
 
+from messages.run_folder import FIGURES
 from swarm.cli import main
 
 CONFIGS = REPO / "configs"
@@ -65,6 +66,7 @@ def test_paper_v5_lockstep_forms_the_v(tmp_path, capsys):
     assert m["passed"] and m["mode"] == "lockstep" and m["min_separation_m"] > 2.0
     for name in ("B2", "B3", "B4", "B5"):
         assert m["followers"][name]["settling_time_s"] < 30.0
+    assert sorted(m["figures"]) == sorted(FIGURES)
     for png in m["figures"]:
         assert (out / png).stat().st_size > 10_000
 
@@ -73,7 +75,7 @@ def test_two_lockstep_runs_write_identical_logs(tmp_path):
     for k in (1, 2):
         # 8 s ends before the acceptance window (from 40 s): the run says so and exits 1.
         assert main(["run", str(CONFIGS / "paper_v5.toml"), "--lockstep", "--duration", "8",
-                     "--out", str(tmp_path / f"r{k}"), "--quiet"]) == 1
+                     "--out", str(tmp_path / f"r{k}"), "--quiet", "--no-figures"]) == 1
     for s in range(1, 6):
         a = (tmp_path / "r1" / f"vehicle_{s}.tlog").read_bytes()
         b = (tmp_path / "r2" / f"vehicle_{s}.tlog").read_bytes()
@@ -83,22 +85,22 @@ def test_two_lockstep_runs_write_identical_logs(tmp_path):
 def test_report_redraws_from_the_logs(tmp_path):
     out = tmp_path / "run"
     main(["run", str(CONFIGS / "echelon5.toml"), "--lockstep", "--duration", "20", "--out",
-          str(out), "--quiet"])
+          str(out), "--quiet", "--no-figures"])
     before = json.loads((out / "metrics.json").read_text())
-    for p in out.glob("*.png"):
-        p.unlink()
+    assert before["figures"] == [] and not list(out.glob("*.png"))
     (out / "metrics.json").unlink()
     main(["report", str(out)])
     after = json.loads((out / "metrics.json").read_text())
     assert after["followers"] == before["followers"]
-    assert sorted(p.name for p in out.glob("*.png")) == sorted(before["figures"])
+    assert sorted(after["figures"]) == sorted(FIGURES)
+    assert sorted(p.name for p in out.glob("*.png")) == sorted(FIGURES)
 
 
 def test_mavutil_reads_every_lockstep_record(tmp_path):
     from swarm.report.logs import frames
     out = tmp_path / "run"
     main(["run", str(CONFIGS / "paper_v5.toml"), "--lockstep", "--duration", "4", "--out",
-          str(out), "--quiet"])
+          str(out), "--quiet", "--no-figures"])
     path = out / "vehicle_2.tlog"
     log = mavutil.mavlink_connection(str(path))
     n = 0
@@ -111,7 +113,7 @@ def test_mavutil_reads_every_lockstep_record(tmp_path):
 @pytest.mark.parametrize("name", ["paper_v5_leader_mode", "echelon5", "v9_turn"])
 def test_other_scenarios_meet_their_own_criteria(tmp_path, name):
     assert main(["run", str(CONFIGS / f"{name}.toml"), "--lockstep", "--out",
-                 str(tmp_path / name), "--quiet"]) == 0
+                 str(tmp_path / name), "--quiet", "--no-figures"]) == 0
 
 
 def test_a_bad_config_names_key_value_and_expectation(tmp_path):
@@ -138,7 +140,7 @@ def test_a_scenario_without_acceptance_that_collides_fails_and_says_so(tmp_path,
     # of two wingspans (2 x 0.61 m) at t = 0, whatever they do afterwards.
     path = _without_acceptance(tmp_path, "collide", lambda t: t.replace(
         "pos_ned_m = [-20.0, 105.0, -85.0]", "pos_ned_m = [-20.0, 95.5, -90.0]"))
-    assert main(["run", str(path), "--lockstep", "--duration", "3", "--quiet",
+    assert main(["run", str(path), "--lockstep", "--duration", "3", "--quiet", "--no-figures",
                  "--out", str(tmp_path / "c")]) == 1
     out = capsys.readouterr().out
     assert "acceptance: FAIL" in out
@@ -149,7 +151,7 @@ def test_a_scenario_without_acceptance_that_collides_fails_and_says_so(tmp_path,
 
 def test_a_clean_scenario_without_acceptance_says_what_it_did_not_judge(tmp_path, capsys):
     path = _without_acceptance(tmp_path, "clean")
-    assert main(["run", str(path), "--lockstep", "--duration", "3", "--quiet",
+    assert main(["run", str(path), "--lockstep", "--duration", "3", "--quiet", "--no-figures",
                  "--out", str(tmp_path / "c")]) == 0
     out = capsys.readouterr().out
     assert "acceptance: PASS" in out

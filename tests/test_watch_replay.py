@@ -28,7 +28,8 @@ SEEK_S = 50.0
 def run_dir(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("paper_v5_run")
     r = subprocess.run([sys.executable, "-m", "swarm.cli", "run", "paper_v5", "--lockstep",
-                        "--duration", str(DURATION_S), "--out", str(out), "--quiet"],
+                        "--duration", str(DURATION_S), "--out", str(out), "--quiet",
+                        "--no-figures"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode in (0, 1), r.stderr          # 1: a criterion failed; the logs are whole
     return out

@@ -31,13 +31,15 @@ SCENARIO_COPY = run_folder.SCENARIO_COPY
 
 def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
            extra_failure: str | None = None, vehicles: list[int] | None = None,
-           painter: Painter | None = None) -> dict:
+           painter: Painter | None = None, figures: bool = True) -> dict:
     """Figures and metrics.json from the folder's logs. ``pace`` (a distributed run's
     swarm.run.pace.Pace) goes into metrics.json, and ``extra_failure`` (the pace
     falling behind) into its failures; a later ``report DIR`` keeps both. ``vehicles``:
     the ones flown into this folder (a host's share), by default what its metrics.json
     says, else all the scenario's. ``painter``: the figures' painter, if the caller
-    started one early (swarm.report.figures); else one is started here."""
+    started one early (swarm.report.figures); else one is started here. ``figures``
+    False: none drawn (``formation-swarm run --no-figures``; a later ``report DIR``
+    draws them)."""
     run_dir = Path(run_dir)
     sc = scenario_mod.load(run_dir / SCENARIO_COPY, read_mission=False,
                            overrides=Overrides.read(run_dir))
@@ -66,11 +68,10 @@ def report(run_dir: Path, mode: str | None = None, pace: dict | None = None,
         m["fault_journal"] = json.loads(journal.read_text())
     if (run_dir / RADIO_FILE).exists():   # the radio, and the loss and latency it saw
         m["radio"] = json.loads((run_dir / RADIO_FILE).read_text())
-    partial = set(vehicles) != set(sc.sysids)
-    if partial and painter is not None:
+    drawn = figures and set(vehicles) == set(sc.sysids)     # a host's share draws none
+    if not drawn and painter is not None:
         painter.close()
-    m["figures"] = [] if partial else [p.name for p in write_figures(rs, run_dir, sc.name,
-                                                                      painter)]
+    m["figures"] = [p.name for p in write_figures(rs, run_dir, sc.name, painter)] if drawn else []
     (run_dir / run_folder.METRICS).write_text(json.dumps(m, indent=2) + "\n")
     return m
 
