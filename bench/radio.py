@@ -16,6 +16,14 @@ mesh at 20 % loss and 150 ms (configs/faults/paper_v5_field_radio.toml), and wit
 ``--sik`` over the SiK class at its defaults, at 25 Hz and at 10 Hz: worst true slot
 error, closest pair (truth), the loss and age the companions saw, and the pace.
 
+The turn (``--turn``): ``v9_turn`` (nine vehicles, ideal GNSS, slots on the leader's
+path) distributed at x1 over the SiK class at its defaults with the state rate of
+``--turn-sik-hz`` (default 10 Hz), over the WiFi mesh at 20 % loss and 150 +- 5 ms at
+its own rate, and over the mesh with no loss and no latency, whose seen loss is the
+bus's own (the states the companions' checks never saw on a link that loses none).
+Each flight prints the machine's load average before it and its pace: a run that did
+not keep x1 says so, and its figures are not the radio's.
+
 Lockstep (``--lockstep-seeds K``): the same loss and latency as the lockstep bus faults
 (bus_drop 0.2, bus_latency 150 +- 5 ms; no budget) on ``paper_v5_field`` for navigation
 seeds 0..K-1, and on ``v9_turn``, each beside the clean bus: deterministic, so the
@@ -24,6 +32,7 @@ difference is the loss and latency alone, over several GNSS error histories.
     python -m bench.radio
     python -m bench.radio --fly --sik
     python -m bench.radio --lockstep-seeds 5
+    python -m bench.radio --turn [--turn-sik-hz 10,5]
 """
 from __future__ import annotations
 
@@ -91,7 +100,7 @@ def capacity() -> None:
 
 
 def with_radio(text: str, table: str | None, state_rate_hz: float | None = None) -> str:
-    """paper_v5_field's text with a [radio] table (and a state rate) before its vehicles."""
+    """A scenario's text with a [radio] table (and a state rate) before its vehicles."""
     at = text.index("\n[[vehicles]]")
     extra = ""
     if table:
@@ -117,6 +126,8 @@ def fly(name: str, text: str, work: Path) -> dict:
             "sep": m["min_separation_m"], "loss": seen.get("loss"),
             "age": seen.get("age_mean_ms"), "tx_dropped": seen.get("tx_dropped"),
             "pace": m["pace"]["achieved"] if "pace" in m else None, "load": load,
+            "kept": not m.get("pace", {}).get("fell_behind", False),
+            "sitl_lag_ms": 1e3 * (m.get("pace", {}).get("sitl") or {}).get("lag_mean_s", 0.0),
             "failures": m["failures"]}
 
 
@@ -127,6 +138,27 @@ def flights(sik: bool) -> None:
     if sik:
         runs += [("sik_25hz", with_radio(field, 'class = "sik_57k6"\nseed = 1')),
                  ("sik_10hz", with_radio(field, 'class = "sik_57k6"\nseed = 1', 10.0))]
+    fly_all(runs)
+
+
+MESH_LOSSY = 'class = "wifi_mesh"\ndrop = 0.2\nlatency_ms = 150.0\njitter_ms = 5.0\nseed = 1'
+MESH_CLEAN = 'class = "wifi_mesh"\ndrop = 0.0\nlatency_ms = 0.0\njitter_ms = 0.0\nseed = 1'
+
+
+def turn_flights(sik_rates_hz: list[float]) -> None:
+    """v9_turn at x1 over SiK (its defaults, each state rate given), the lossy mesh and
+    the clean mesh (the bus's own loss), one at a time."""
+    turn = (REPO / "configs" / "v9_turn.toml").read_text()
+    runs = [(f"v9_turn_sik_{r:g}hz", with_radio(turn, 'class = "sik_57k6"\nseed = 1', r))
+            for r in sik_rates_hz]
+    runs += [("v9_turn_wifi_20pc_150ms", with_radio(turn, MESH_LOSSY)),
+             ("v9_turn_wifi_clean", with_radio(turn, MESH_CLEAN))]
+    runs += [(f"v9_turn_wifi_clean_{r:g}hz", with_radio(turn, MESH_CLEAN, r))
+             for r in sik_rates_hz]
+    fly_all(runs)
+
+
+def fly_all(runs: list[tuple[str, str]]) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name, text in runs:
             r = fly(name, text, Path(tmp))
@@ -134,8 +166,9 @@ def flights(sik: bool) -> None:
             age = "-" if r["age"] is None else f"{r['age']:.0f} ms"
             print(f"{name:16s} {'PASS' if r['pass'] else 'FAIL'}  worst true slot error "
                   f"{r['slot']:.2f} m, closest pair {r['sep']:.2f} m; seen loss {pct}, mean age "
-                  f"{age}, own states over budget {r['tx_dropped']}; x{r['pace']:.2f} "
-                  f"(load {r['load'][0]:.1f} {r['load'][1]:.1f} {r['load'][2]:.1f})")
+                  f"{age}, own states over budget {r['tx_dropped']}; x{r['pace']:.2f}, SITL "
+                  f"lag {r['sitl_lag_ms']:.1f} ms{'' if r['kept'] else ', FELL BEHIND'} "
+                  f"(load before {r['load'][0]:.1f} {r['load'][1]:.1f} {r['load'][2]:.1f})", flush=True)
             for f in r["failures"]:
                 print(f"    - {f}")
 
@@ -189,6 +222,10 @@ def main() -> None:
     ap.add_argument("--fly", action="store_true", help="also fly paper_v5_field at x1, with "
                     "and without the WiFi mesh at 20 %% loss and 150 ms")
     ap.add_argument("--sik", action="store_true", help="with --fly: over SiK too, 25 and 10 Hz")
+    ap.add_argument("--turn", action="store_true", help="also fly v9_turn at x1 over SiK, "
+                    "the mesh at 20 %% loss and 150 ms, and the clean mesh")
+    ap.add_argument("--turn-sik-hz", default="10", metavar="HZ[,HZ]",
+                    help="with --turn: the state rates flown over SiK (default 10)")
     ap.add_argument("--lockstep-seeds", type=int, default=0, metavar="K",
                     help="also the lockstep bus faults of the same loss and latency, "
                          "navigation seeds 0..K-1, beside the clean bus")
@@ -197,6 +234,9 @@ def main() -> None:
     if args.fly:
         print()
         flights(args.sik)
+    if args.turn:
+        print()
+        turn_flights([float(x) for x in args.turn_sik_hz.split(",")])
     if args.lockstep_seeds:
         print()
         lockstep(args.lockstep_seeds)
