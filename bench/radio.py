@@ -32,7 +32,7 @@ difference is the loss and latency alone, over several GNSS error histories.
     python -m bench.radio
     python -m bench.radio --fly --sik
     python -m bench.radio --lockstep-seeds 5
-    python -m bench.radio --turn [--turn-sik-hz 10,5]
+    python -m bench.radio --turn [--turn-sik-hz 10,5] [--turn-mesh-hz 25] [--turn-only NAME]
 """
 from __future__ import annotations
 
@@ -145,9 +145,10 @@ MESH_LOSSY = 'class = "wifi_mesh"\ndrop = 0.2\nlatency_ms = 150.0\njitter_ms = 5
 MESH_CLEAN = 'class = "wifi_mesh"\ndrop = 0.0\nlatency_ms = 0.0\njitter_ms = 0.0\nseed = 1'
 
 
-def turn_flights(sik_rates_hz: list[float]) -> None:
+def turn_flights(sik_rates_hz: list[float], only: list[str] | None = None,
+                 mesh_rates_hz: tuple[float, ...] = ()) -> None:
     """v9_turn at x1 over SiK (its defaults, each state rate given), the lossy mesh and
-    the clean mesh (the bus's own loss), one at a time."""
+    the clean mesh (the bus's own loss), one at a time; ``only``: those of these names."""
     turn = (REPO / "configs" / "v9_turn.toml").read_text()
     runs = [(f"v9_turn_sik_{r:g}hz", with_radio(turn, 'class = "sik_57k6"\nseed = 1', r))
             for r in sik_rates_hz]
@@ -155,6 +156,15 @@ def turn_flights(sik_rates_hz: list[float]) -> None:
              ("v9_turn_wifi_clean", with_radio(turn, MESH_CLEAN))]
     runs += [(f"v9_turn_wifi_clean_{r:g}hz", with_radio(turn, MESH_CLEAN, r))
              for r in sik_rates_hz]
+    for r in mesh_rates_hz:
+        runs += [(f"v9_turn_wifi_20pc_150ms_{r:g}hz", with_radio(turn, MESH_LOSSY, r)),
+                 (f"v9_turn_wifi_clean_{r:g}hz", with_radio(turn, MESH_CLEAN, r))]
+    if only:
+        unknown = set(only) - {name for name, _ in runs}
+        if unknown:
+            raise SystemExit(f"--turn-only {','.join(sorted(unknown))}: expected some of "
+                             f"{', '.join(name for name, _ in runs)}")
+        runs = [(name, text) for name, text in runs if name in only]
     fly_all(runs)
 
 
@@ -226,6 +236,11 @@ def main() -> None:
                     "the mesh at 20 %% loss and 150 ms, and the clean mesh")
     ap.add_argument("--turn-sik-hz", default="10", metavar="HZ[,HZ]",
                     help="with --turn: the state rates flown over SiK (default 10)")
+    ap.add_argument("--turn-mesh-hz", default="", metavar="HZ[,HZ]",
+                    help="with --turn: also the mesh flights at these state rates (default: "
+                         "only at the scenario's own, 50 Hz)")
+    ap.add_argument("--turn-only", default="", metavar="NAME[,NAME]",
+                    help="with --turn: only these flights (the names it prints)")
     ap.add_argument("--lockstep-seeds", type=int, default=0, metavar="K",
                     help="also the lockstep bus faults of the same loss and latency, "
                          "navigation seeds 0..K-1, beside the clean bus")
@@ -236,7 +251,9 @@ def main() -> None:
         flights(args.sik)
     if args.turn:
         print()
-        turn_flights([float(x) for x in args.turn_sik_hz.split(",")])
+        turn_flights([float(x) for x in args.turn_sik_hz.split(",")],
+                     [x for x in args.turn_only.split(",") if x],
+                     tuple(float(x) for x in args.turn_mesh_hz.split(",") if x))
     if args.lockstep_seeds:
         print()
         lockstep(args.lockstep_seeds)
