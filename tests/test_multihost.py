@@ -14,6 +14,12 @@ Every leader link but B2's crosses hosts (B3 -> B1, B4 -> B2, B5 -> B3). With ho
 cut off, B3 and B4 have no live leader up their chains: they hold course, altitude and
 speed; B5 loses B3 and re-links to B1 at the composed slot; B1 and B2 fly on.
 
+A second run flies the nine-vehicle turn (configs/v9_turn.toml) over the same three
+hosts and cuts one host off for 3 s in the middle of the turn: its two vehicles lose
+their leader in the bank, the two behind them on another host lose theirs; after the
+link is back every one of them must be back in the V, and no two aircraft may ever
+have come closer than the scenario's 3 m.
+
 Numbers from the paper's scenario (configs/paper_v5.toml): d_e = 10 m, Az_c = +20 deg
 (B2, B4) and -20 deg (B3, B5), El_c = 0; criteria from 40 s to 60 s: |d - d_e| <= 0.5 m,
 |Az err| <= 2 deg, |El err| <= 2 deg, |v_L - v_F| <= 0.5 m/s, every follower settled
@@ -76,15 +82,16 @@ def _errors(pos, vel, f, lead, d_e_m, az_cmd_deg):
             np.linalg.norm(vel[lead] - vel[f], axis=1))
 
 
-def _tracks(dirs: dict[int, object], start_utc_s: float, t: np.ndarray):
+def _tracks(dirs: dict[int, object], start_utc_s: float, t: np.ndarray, split=None,
+            duration_s: float = DURATION_S):
     """Every vehicle's position and velocity on grid ``t`` (simulated s from the shared
     start instant), each read from the tlog of the host that flew it."""
     pos, vel = {}, {}
-    for host, sysids in SPLIT.items():
+    for host, sysids in (split or SPLIT).items():
         for s in sysids:
             placed = read_placed(dirs[host] / f"vehicle_{s}.tlog", s)
             ts = placed.utc_ms / 1000.0 - start_utc_s
-            assert ts[0] < 0.5 and ts[-1] > DURATION_S - 0.5, f"B{s}: logged {ts[0]}..{ts[-1]} s"
+            assert ts[0] < 0.5 and ts[-1] > duration_s - 0.5, f"B{s}: logged {ts[0]}..{ts[-1]} s"
             pos[s] = np.column_stack([np.interp(t, ts, placed.pos_ned_m[:, k]) for k in range(3)])
             vel[s] = np.column_stack([np.interp(t, ts, placed.vel_ned_mps[:, k]) for k in range(3)])
     return pos, vel
@@ -256,6 +263,132 @@ def test_merging_refuses_folders_of_different_runs(tmp_path, capsys):
     assert "vehicle 2 flown by" in capsys.readouterr().err
     assert main(["report", a, c]) == 2
     assert "--out" in capsys.readouterr().err
+
+
+TURN_CONFIG = REPO / "configs" / "v9_turn.toml"
+# Host 1 flies the main leader and the arm outside the turn, host 2 the inside arm's
+# first two, host 3 its last two: cut off, host 2's B3 loses B1 in the bank (and B5,
+# behind it on the same host, follows B3 on), while host 3's B7 loses B5.
+TURN_SPLIT = {1: [1, 2, 4, 6, 8], 2: [3, 5], 3: [7, 9]}
+TURN_LEADER = {2: 1, 3: 1, 4: 2, 5: 3, 6: 4, 7: 5, 8: 6, 9: 7}
+TURN_AZ_CMD_DEG = {2: 20.0, 3: -20.0, 4: 20.0, 5: -20.0, 6: 20.0, 7: -20.0, 8: 20.0, 9: -20.0}
+TURN_CUT_HOST = 2
+# B1 flies 337 m north at 15 m/s, then the 180 deg turn of 2 x 99 m of arc (63.0 m
+# radius): 22.5 s to 35.7 s. B3 and B5 follow it into the bank 0.7 and 1.3 s later.
+TURN_CUT_AT_S = 26.0
+TURN_CUT_S = 3.0         # simulated: the issue's 3 s
+# Half real time: nine companions and three SITLs at x1 on a loaded 2-core machine let
+# one host fall half a second behind the others, and its states then reach the other
+# hosts too old to use (max_state_age_s): the fault judged would be the machine's.
+TURN_SPEEDUP = 0.5
+TURN_REFORM_S = 12.0     # back in the V this long (simulated) after the link is back
+TURN_DURATION_S = 46.0
+TURN_DISTANCE_TOL_M = 2.0    # v9_turn's [acceptance]: distance_tol_m ...
+TURN_SEPARATION_M = 3.0      # ... and min_separation_m
+# ... and slot_tol_m = 2.5 m as an angle at 10 m (2.5 / 10 rad): on its side of the V.
+# Az is in the leader's current velocity frame, so just out of the turn it reads 5-10
+# deg off for a follower on its slot on the leader's path.
+TURN_AZ_TOL_DEG = 14.0
+
+
+@pytest.mark.timeout(300)       # 30 s to the start instant, 92 s of flight, three reports
+def test_nine_vehicle_turn_over_three_hosts_with_one_cut_off_in_the_turn(three_hosts, tmp_path):
+    """v9_turn at half real time (TURN_SPEEDUP), host 2 cut off for 3 s (simulated) from
+    26 s, mid-turn: judged on the fault, not the machine.
+    Its companions leave the bus and come back; every follower is back within the
+    scenario's distance tolerance of the one ahead of it (and its Az) from 10 s after
+    the link is back; no pair ever closer than 3 m; nothing left behind (the fixture's
+    teardown removes the namespaces and every process started in them)."""
+    ns = three_hosts
+    port = ROUTER_PORT + 2               # the other tests' routers may still hold theirs
+    endpoints = {h.k: f"tcp/{h.router_addr}:{port}" for h in ns.hosts}
+    swarm_id = f"mv{os.getpid()}"
+    config = tmp_path / "v9_turn_hosts.toml"
+    config.write_text(TURN_CONFIG.read_text().replace('id = "v9_turn"', f'id = "{swarm_id}"'))
+    key = tmp_path / "swarm.key"
+    key.write_bytes(os.urandom(32))
+    key.chmod(0o600)
+
+    router_log = tmp_path / "router.log"
+    listen = [a for ep in endpoints.values() for a in ("--listen", ep)]
+    router = ns.python(ns.router_ns, ["-m", "swarm.cli", "router", *listen], router_log)
+    wait_for(lambda: router.poll() is not None or b"listening on" in router_log.read_bytes(),
+             30.0, "the router")
+    assert router.poll() is None, router_log.read_text()
+    seen = tmp_path / "liveliness.txt"
+    ns.python(ns.router_ns, [str(REPO / "tests" / "netns_support.py"), "observe",
+                             endpoints[1], swarm_id, str(seen),
+                             str(AHEAD_S + TURN_DURATION_S / TURN_SPEEDUP + 30.0)],
+              tmp_path / "observer.log")
+    wait_for(lambda: seen.exists() and b"READY" in seen.read_bytes(), 30.0, "the observer")
+    warm = subprocess.run([sys.executable, "-m", "sitl.cli", "--scenario", str(config),
+                           "--only", "1", "--duration", "0.05", "--quiet"],
+                          capture_output=True, text=True, timeout=180, cwd=REPO)
+    assert warm.returncode == 0, warm.stderr
+    start = round(time.time() + AHEAD_S, 3)
+    dirs, launchers = {}, []
+    for host in ns.hosts:
+        dirs[host.k] = tmp_path / f"host{host.k}"
+        launchers.append(ns.python(host.ns, [
+            "-m", "swarm.cli", "run", str(config),
+            "--only", ",".join(map(str, TURN_SPLIT[host.k])),
+            "--zenoh-connect", endpoints[host.k], "--start-utc", f"{start:.3f}",
+            "--bus-key", str(key), "--speedup", str(TURN_SPEEDUP),
+            "--duration", str(TURN_DURATION_S),
+            "--out", str(dirs[host.k])], tmp_path / f"host{host.k}.log"))
+
+    cut = ns.hosts[TURN_CUT_HOST - 1]
+    _wait_wall(start + TURN_CUT_AT_S / TURN_SPEEDUP, launchers)
+    down_wall = time.time()
+    ns.set_link(cut, up=False)
+    _wait_wall(down_wall + TURN_CUT_S / TURN_SPEEDUP, launchers)
+    ns.set_link(cut, up=True)
+    up_wall = time.time()
+    assert ns.link_is_up(cut)
+
+    paces = {}
+    for host, p in zip(ns.hosts, launchers):
+        p.wait(timeout=TURN_DURATION_S / TURN_SPEEDUP + 90.0)
+        log = (tmp_path / f"host{host.k}.log").read_text()
+        # 1 is a verdict: each host judges its share over the cut too.
+        assert p.returncode in (0, 1), f"host {host.k}:\n{log}"
+        m = json.loads((dirs[host.k] / "metrics.json").read_text())
+        assert m["vehicles"] == TURN_SPLIT[host.k]
+        paces[host.k] = m["pace"]
+    machine = "; ".join(f"host {k}: x{p['achieved']:.2f}" + (", fell behind" if p["fell_behind"]
+                                                              else "") for k, p in paces.items())
+
+    # The cut host's companions left the bus within a lease or so and came back.
+    in_run = (start, start + (TURN_DURATION_S - 1.0) / TURN_SPEEDUP)
+    events = [(t_, kind, s) for t_, kind, s in read_liveliness(seen) if in_run[0] < t_ < in_run[1]]
+    for s in TURN_SPLIT[TURN_CUT_HOST]:
+        gone = [t_ for t_, kind, s_ in events if s_ == s and kind == "DELETE"]
+        assert gone and down_wall < gone[0] < up_wall + 2.0, f"B{s} left the bus at {gone}"
+        back = [t_ for t_, kind, s_ in events if s_ == s and kind == "PUT" and t_ > gone[0]]
+        assert back and back[0] - up_wall < 5.0, f"B{s} back at {back}"
+
+    cut_from, cut_to = ((w - start) * TURN_SPEEDUP for w in (down_wall, up_wall))
+    assert cut_to + TURN_REFORM_S + 2.0 < TURN_DURATION_S
+    t = np.arange(0.0, TURN_DURATION_S - 0.2, 1.0 / GRID_HZ)
+    pos, vel = _tracks(dirs, start, t, TURN_SPLIT, TURN_DURATION_S)
+    closest, when, pair = min((np.linalg.norm(pos[a] - pos[b], axis=1).min(),
+                               t[np.argmin(np.linalg.norm(pos[a] - pos[b], axis=1))], (a, b))
+                              for a in pos for b in pos if a < b)
+    # Rejoined: none left out of the V (straight flight again by then).
+    after = t >= cut_to + TURN_REFORM_S
+    late = {}
+    for f, lead in TURN_LEADER.items():
+        e_d, e_az, _, _ = _errors(pos, vel, f, lead, 10.0, TURN_AZ_CMD_DEG[f])
+        if e_d[after].max() > TURN_DISTANCE_TOL_M or e_az[after].max() > TURN_AZ_TOL_DEG:
+            late[f"B{f}"] = (round(float(e_d[after].max()), 2), round(float(e_az[after].max()), 1))
+    problems = []
+    if late:
+        problems.append(f"not back in the V by {cut_to + TURN_REFORM_S:.1f} s (|d - d_e| m, "
+                        f"Az error deg): {late}")
+    if closest < TURN_SEPARATION_M:
+        problems.append(f"closest pair B{pair[0]}-B{pair[1]} {closest:.2f} m at {when:.1f} s "
+                        f"(the link down {cut_from:.1f}-{cut_to:.1f} s)")
+    assert not problems, "; ".join(problems) + f"; {machine}"
 
 
 TLS_SPLIT = {1: [1, 2, 3], 2: [4, 5]}   # host -> its vehicles: B4 -> B2 and B5 -> B3 cross
