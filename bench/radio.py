@@ -33,6 +33,7 @@ difference is the loss and latency alone, over several GNSS error histories.
     python -m bench.radio --fly --sik
     python -m bench.radio --lockstep-seeds 5
     python -m bench.radio --turn [--turn-sik-hz 10,5] [--turn-mesh-hz 25] [--turn-only NAME]
+                              [--turn-speedup 0.5]
 """
 from __future__ import annotations
 
@@ -110,12 +111,12 @@ def with_radio(text: str, table: str | None, state_rate_hz: float | None = None)
     return text[:at] + "\n" + extra + text[at:]
 
 
-def fly(name: str, text: str, work: Path) -> dict:
+def fly(name: str, text: str, work: Path, speedup: float = 1.0) -> dict:
     cfg = work / f"{name}.toml"
     cfg.write_text(text)
     out = work / name
     load = os.getloadavg()
-    proc = subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(cfg), "--speedup", "1",
+    proc = subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(cfg), "--speedup", f"{speedup:g}",
                            "--out", str(out), "--quiet"], capture_output=True, text=True)
     if proc.returncode not in (0, 1):
         raise SystemExit(f"{cfg}: exit {proc.returncode}\n{proc.stderr}")
@@ -146,7 +147,7 @@ MESH_CLEAN = 'class = "wifi_mesh"\ndrop = 0.0\nlatency_ms = 0.0\njitter_ms = 0.0
 
 
 def turn_flights(sik_rates_hz: list[float], only: list[str] | None = None,
-                 mesh_rates_hz: tuple[float, ...] = ()) -> None:
+                 mesh_rates_hz: tuple[float, ...] = (), speedup: float = 1.0) -> None:
     """v9_turn at x1 over SiK (its defaults, each state rate given), the lossy mesh and
     the clean mesh (the bus's own loss), one at a time; ``only``: those of these names."""
     turn = (REPO / "configs" / "v9_turn.toml").read_text()
@@ -165,13 +166,13 @@ def turn_flights(sik_rates_hz: list[float], only: list[str] | None = None,
             raise SystemExit(f"--turn-only {','.join(sorted(unknown))}: expected some of "
                              f"{', '.join(name for name, _ in runs)}")
         runs = [(name, text) for name, text in runs if name in only]
-    fly_all(runs)
+    fly_all(runs, speedup)
 
 
-def fly_all(runs: list[tuple[str, str]]) -> None:
+def fly_all(runs: list[tuple[str, str]], speedup: float = 1.0) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name, text in runs:
-            r = fly(name, text, Path(tmp))
+            r = fly(name, text, Path(tmp), speedup)
             pct = "-" if r["loss"] is None else f"{100 * r['loss']:.1f} %"
             age = "-" if r["age"] is None else f"{r['age']:.0f} ms"
             print(f"{name:16s} {'PASS' if r['pass'] else 'FAIL'}  worst true slot error "
@@ -239,6 +240,10 @@ def main() -> None:
     ap.add_argument("--turn-mesh-hz", default="", metavar="HZ[,HZ]",
                     help="with --turn: also the mesh flights at these state rates (default: "
                          "only at the scenario's own, 50 Hz)")
+    ap.add_argument("--turn-speedup", type=float, default=1.0, metavar="X",
+                    help="with --turn: fly at this speed-up (default 1; the radio keeps the "
+                         "vehicles' clock, so a slower run sees the same radio on a machine "
+                         "too busy for x1)")
     ap.add_argument("--turn-only", default="", metavar="NAME[,NAME]",
                     help="with --turn: only these flights (the names it prints)")
     ap.add_argument("--lockstep-seeds", type=int, default=0, metavar="K",
@@ -253,7 +258,8 @@ def main() -> None:
         print()
         turn_flights([float(x) for x in args.turn_sik_hz.split(",")],
                      [x for x in args.turn_only.split(",") if x],
-                     tuple(float(x) for x in args.turn_mesh_hz.split(",") if x))
+                     tuple(float(x) for x in args.turn_mesh_hz.split(",") if x),
+                     args.turn_speedup)
     if args.lockstep_seeds:
         print()
         lockstep(args.lockstep_seeds)
