@@ -10,8 +10,8 @@ velocities at the tick rate, as a companion feeds it its fixes), and brought tau
 by the product's own ``companion.law.dead_reckoned``: as a coordinated turn at that
 rate, and at turn rate 0, the straight line (position + velocity x tau) it replaced.
 The error is the distance to the true position tau later (cubic Hermite through the
-ticks' positions and velocities where tau is not a whole number of ticks: 20 ms apart,
-that interpolation is good to a micrometre here). So the figures are the motion
+ticks' positions and velocities where tau is not a whole number of ticks: through every
+other tick alone, 40 ms apart, it puts the ones left out within 1.4 um in v9_turn). So the figures are the motion
 model's alone: no navigation error, no quantisation of the messages, no lost states.
 
 Each state is put in one of three kinds of flight by the true course rate (the
