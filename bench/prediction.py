@@ -11,8 +11,9 @@ by the product's own ``companion.law.dead_reckoned``: as a coordinated turn at t
 rate, and at turn rate 0, the straight line (position + velocity x tau) it replaced.
 The error is the distance to the true position tau later (cubic Hermite through the
 ticks' positions and velocities where tau is not a whole number of ticks: through every
-other tick alone, 40 ms apart, it puts the ones left out within 1.4 um in v9_turn). So the figures are the motion
-model's alone: no navigation error, no quantisation of the messages, no lost states.
+other tick alone, 40 ms apart, it puts the ones left out within 1.4 um in v9_turn). So
+the figures are the motion model's alone: no navigation error, no quantisation of the
+messages, no lost states.
 
 Each state is put in one of three kinds of flight by the true course rate (the
 course's change over +-0.1 s) over the span the prediction rests on, from the oldest
