@@ -15,10 +15,11 @@ cut off, B3 and B4 have no live leader up their chains: they hold course, altitu
 speed; B5 loses B3 and re-links to B1 at the composed slot; B1 and B2 fly on.
 
 A second run flies the nine-vehicle turn (configs/v9_turn.toml) over the same three
-hosts and cuts one host off for 3 s in the middle of the turn: its two vehicles lose
-their leader in the bank, the two behind them on another host lose theirs; after the
-link is back every one of them must be back in the V, and no two aircraft may ever
-have come closer than the scenario's 3 m.
+hosts and cuts one host off for 3 s in the middle of the turn: the first of its two
+vehicles loses its leader in the bank (the second, on the same host, follows it on),
+and so does the first of the two behind them on the third host; after the link is back
+every follower must be back in the V, and no two aircraft may ever have come closer
+than the scenario's 3 m.
 
 Numbers from the paper's scenario (configs/paper_v5.toml): d_e = 10 m, Az_c = +20 deg
 (B2, B4) and -20 deg (B3, B5), El_c = 0; criteria from 40 s to 60 s: |d - d_e| <= 0.5 m,
@@ -296,7 +297,7 @@ def test_nine_vehicle_turn_over_three_hosts_with_one_cut_off_in_the_turn(three_h
     """v9_turn at half real time (TURN_SPEEDUP), host 2 cut off for 3 s (simulated) from
     26 s, mid-turn: judged on the fault, not the machine.
     Its companions leave the bus and come back; every follower is back within the
-    scenario's distance tolerance of the one ahead of it (and its Az) from 10 s after
+    scenario's distance tolerance of the one ahead of it (and its Az) from 12 s after
     the link is back; no pair ever closer than 3 m; nothing left behind (the fixture's
     teardown removes the namespaces and every process started in them)."""
     ns = three_hosts
