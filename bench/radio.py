@@ -16,6 +16,14 @@ mesh at 20 % loss and 150 ms (configs/faults/paper_v5_field_radio.toml), and wit
 ``--sik`` over the SiK class at its defaults, at 25 Hz and at 10 Hz: worst true slot
 error, closest pair (truth), the loss and age the companions saw, and the pace.
 
+The turn (``--turn``): ``v9_turn`` (nine vehicles, ideal GNSS, slots on the leader's
+path) distributed at x1 over the SiK class at its defaults with the state rate of
+``--turn-sik-hz`` (default 10 Hz), over the WiFi mesh at 20 % loss and 150 +- 5 ms at
+its own rate, and over the mesh with no loss and no latency, whose seen loss is the
+bus's own (the states the companions' checks never saw on a link that loses none).
+Each flight prints the machine's load average before it and its pace: a run that did
+not keep x1 says so, and its figures are not the radio's.
+
 Lockstep (``--lockstep-seeds K``): the same loss and latency as the lockstep bus faults
 (bus_drop 0.2, bus_latency 150 +- 5 ms; no budget) on ``paper_v5_field`` for navigation
 seeds 0..K-1, and on ``v9_turn``, each beside the clean bus: deterministic, so the
@@ -24,6 +32,8 @@ difference is the loss and latency alone, over several GNSS error histories.
     python -m bench.radio
     python -m bench.radio --fly --sik
     python -m bench.radio --lockstep-seeds 5
+    python -m bench.radio --turn [--turn-sik-hz 10,5] [--turn-mesh-hz 25] [--turn-only NAME]
+                              [--turn-speedup 0.5]
 """
 from __future__ import annotations
 
@@ -91,7 +101,7 @@ def capacity() -> None:
 
 
 def with_radio(text: str, table: str | None, state_rate_hz: float | None = None) -> str:
-    """paper_v5_field's text with a [radio] table (and a state rate) before its vehicles."""
+    """A scenario's text with a [radio] table (and a state rate) before its vehicles."""
     at = text.index("\n[[vehicles]]")
     extra = ""
     if table:
@@ -101,12 +111,12 @@ def with_radio(text: str, table: str | None, state_rate_hz: float | None = None)
     return text[:at] + "\n" + extra + text[at:]
 
 
-def fly(name: str, text: str, work: Path) -> dict:
+def fly(name: str, text: str, work: Path, speedup: float = 1.0) -> dict:
     cfg = work / f"{name}.toml"
     cfg.write_text(text)
     out = work / name
     load = os.getloadavg()
-    proc = subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(cfg), "--speedup", "1",
+    proc = subprocess.run([sys.executable, "-m", "swarm.cli", "run", str(cfg), "--speedup", f"{speedup:g}",
                            "--out", str(out), "--quiet"], capture_output=True, text=True)
     if proc.returncode not in (0, 1):
         raise SystemExit(f"{cfg}: exit {proc.returncode}\n{proc.stderr}")
@@ -117,6 +127,8 @@ def fly(name: str, text: str, work: Path) -> dict:
             "sep": m["min_separation_m"], "loss": seen.get("loss"),
             "age": seen.get("age_mean_ms"), "tx_dropped": seen.get("tx_dropped"),
             "pace": m["pace"]["achieved"] if "pace" in m else None, "load": load,
+            "kept": not m.get("pace", {}).get("fell_behind", False),
+            "sitl_lag_ms": 1e3 * (m.get("pace", {}).get("sitl") or {}).get("lag_mean_s", 0.0),
             "failures": m["failures"]}
 
 
@@ -127,15 +139,47 @@ def flights(sik: bool) -> None:
     if sik:
         runs += [("sik_25hz", with_radio(field, 'class = "sik_57k6"\nseed = 1')),
                  ("sik_10hz", with_radio(field, 'class = "sik_57k6"\nseed = 1', 10.0))]
+    fly_all(runs)
+
+
+MESH_LOSSY = 'class = "wifi_mesh"\ndrop = 0.2\nlatency_ms = 150.0\njitter_ms = 5.0\nseed = 1'
+MESH_CLEAN = 'class = "wifi_mesh"\ndrop = 0.0\nlatency_ms = 0.0\njitter_ms = 0.0\nseed = 1'
+
+
+def turn_flights(sik_rates_hz: list[float], only: list[str] | None = None,
+                 mesh_rates_hz: tuple[float, ...] = (), speedup: float = 1.0) -> None:
+    """v9_turn at x1 over SiK (its defaults, each state rate given), the lossy mesh and
+    the clean mesh (the bus's own loss), one at a time; ``only``: those of these names."""
+    turn = (REPO / "configs" / "v9_turn.toml").read_text()
+    runs = [(f"v9_turn_sik_{r:g}hz", with_radio(turn, 'class = "sik_57k6"\nseed = 1', r))
+            for r in sik_rates_hz]
+    runs += [("v9_turn_wifi_20pc_150ms", with_radio(turn, MESH_LOSSY)),
+             ("v9_turn_wifi_clean", with_radio(turn, MESH_CLEAN))]
+    runs += [(f"v9_turn_wifi_clean_{r:g}hz", with_radio(turn, MESH_CLEAN, r))
+             for r in sik_rates_hz]
+    for r in mesh_rates_hz:
+        runs += [(f"v9_turn_wifi_20pc_150ms_{r:g}hz", with_radio(turn, MESH_LOSSY, r)),
+                 (f"v9_turn_wifi_clean_{r:g}hz", with_radio(turn, MESH_CLEAN, r))]
+    if only:
+        unknown = set(only) - {name for name, _ in runs}
+        if unknown:
+            raise SystemExit(f"--turn-only {','.join(sorted(unknown))}: expected some of "
+                             f"{', '.join(name for name, _ in runs)}")
+        runs = [(name, text) for name, text in runs if name in only]
+    fly_all(runs, speedup)
+
+
+def fly_all(runs: list[tuple[str, str]], speedup: float = 1.0) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name, text in runs:
-            r = fly(name, text, Path(tmp))
+            r = fly(name, text, Path(tmp), speedup)
             pct = "-" if r["loss"] is None else f"{100 * r['loss']:.1f} %"
             age = "-" if r["age"] is None else f"{r['age']:.0f} ms"
             print(f"{name:16s} {'PASS' if r['pass'] else 'FAIL'}  worst true slot error "
                   f"{r['slot']:.2f} m, closest pair {r['sep']:.2f} m; seen loss {pct}, mean age "
-                  f"{age}, own states over budget {r['tx_dropped']}; x{r['pace']:.2f} "
-                  f"(load {r['load'][0]:.1f} {r['load'][1]:.1f} {r['load'][2]:.1f})")
+                  f"{age}, own states over budget {r['tx_dropped']}; x{r['pace']:.2f}, SITL "
+                  f"lag {r['sitl_lag_ms']:.1f} ms{'' if r['kept'] else ', FELL BEHIND'} "
+                  f"(load before {r['load'][0]:.1f} {r['load'][1]:.1f} {r['load'][2]:.1f})", flush=True)
             for f in r["failures"]:
                 print(f"    - {f}")
 
@@ -189,6 +233,19 @@ def main() -> None:
     ap.add_argument("--fly", action="store_true", help="also fly paper_v5_field at x1, with "
                     "and without the WiFi mesh at 20 %% loss and 150 ms")
     ap.add_argument("--sik", action="store_true", help="with --fly: over SiK too, 25 and 10 Hz")
+    ap.add_argument("--turn", action="store_true", help="also fly v9_turn at x1 over SiK, "
+                    "the mesh at 20 %% loss and 150 ms, and the clean mesh")
+    ap.add_argument("--turn-sik-hz", default="10", metavar="HZ[,HZ]",
+                    help="with --turn: the state rates flown over SiK (default 10)")
+    ap.add_argument("--turn-mesh-hz", default="", metavar="HZ[,HZ]",
+                    help="with --turn: also the mesh flights at these state rates (default: "
+                         "only at the scenario's own, 50 Hz)")
+    ap.add_argument("--turn-speedup", type=float, default=1.0, metavar="X",
+                    help="with --turn: fly at this speed-up (default 1; the radio keeps the "
+                         "vehicles' clock, so a slower run sees the same radio on a machine "
+                         "too busy for x1)")
+    ap.add_argument("--turn-only", default="", metavar="NAME[,NAME]",
+                    help="with --turn: only these flights (the names it prints)")
     ap.add_argument("--lockstep-seeds", type=int, default=0, metavar="K",
                     help="also the lockstep bus faults of the same loss and latency, "
                          "navigation seeds 0..K-1, beside the clean bus")
@@ -197,6 +254,12 @@ def main() -> None:
     if args.fly:
         print()
         flights(args.sik)
+    if args.turn:
+        print()
+        turn_flights([float(x) for x in args.turn_sik_hz.split(",")],
+                     [x for x in args.turn_only.split(",") if x],
+                     tuple(float(x) for x in args.turn_mesh_hz.split(",") if x),
+                     args.turn_speedup)
     if args.lockstep_seeds:
         print()
         lockstep(args.lockstep_seeds)
