@@ -30,9 +30,12 @@ MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
 class MavProxy:
     """mavproxy.py as a child process: commands on stdin, its output lines in a queue."""
 
-    def __init__(self, port: int, cwd: Path, modules: str = "mode,param,arm,cmdlong,misc"):
+    def __init__(self, port: int, cwd: Path, modules: str = "mode,param,arm,cmdlong,misc",
+                 tlog: bool = False):
+        # tlog: MAVProxy writes its telemetry log (cwd/mav.tlog), as it does by default.
+        state = [] if tlog else ["--no-state"]
         self.proc = subprocess.Popen(
-            [sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{port}", "--no-state",
+            [sys.executable, str(MAVPROXY), f"--master=udpin:127.0.0.1:{port}", *state,
              f"--target-system={SYSID}", "--default-modules=",
              f"--load-module={modules}"],
             cwd=cwd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -74,6 +77,14 @@ class MavProxy:
     def close(self) -> None:
         self.proc.kill()
         self.proc.wait(5.0)
+
+    def quit(self, timeout_s: float = 10.0) -> None:
+        """End of input, as a user's ctrl-D: MAVProxy exits and its tlog is complete."""
+        self.proc.stdin.close()
+        try:
+            self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.close()
 
 
 def _free_udp_port() -> int:
