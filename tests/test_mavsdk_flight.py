@@ -1,0 +1,232 @@
+"""MAVSDK scripts equivalent to MAVSDK-Python's examples that fly ground to ground,
+written against the native MAVSDK the other tests use, each against one vehicle
+started on the ground (as ``formation-sitl --sysid 1 --on-ground``):
+
+- ``takeoff_and_land`` (PX4): arm, takeoff(), hold a while, land(), until in_air turns
+  false and the vehicle disarms itself.
+- ``mission`` with a return and a landing (PX4): the Mission plugin (a takeoff item,
+  waypoints, return to launch after the mission). A fixed-wing PX4's Return circles
+  home (rc.fw_defaults sets RTL_LAND_DELAY -1: no landing at home), so the script
+  lands there with land(), as a PX4 fixed-wing pilot does without a mission landing.
+- ``offboard_attitude`` then land() (PX4): offboard attitude setpoints in the air,
+  Offboard.stop() (back to Hold), land().
+- ``mission`` on ArduPlane (MissionRaw: home, NAV_TAKEOFF ... DO_LAND_START ...
+  NAV_LAND): AUTO takes off, flies and lands it and disarms LAND_DISARMDELAY after the
+  touchdown; land() in the air is UNSUPPORTED there (a plane without a quadplane has
+  no MAV_CMD_NAV_LAND), as MAVSDK's takeoff() is FAILED (tests/test_mavsdk_takeoff.py).
+
+The PX4 vehicle is configured as a PX4 user configures an airframe that stalls near
+FW_AIRSPD_MIN: FW_LND_AIRSPD 12 m/s (docs/sitl.md, Landing); the scripts themselves
+set only what the examples set through MAVSDK (the takeoff and return altitudes)."""
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import common as mav
+
+mavsdk = pytest.importorskip("mavsdk")
+
+from mission_support import latlon, ne_of  # noqa: E402 - after the mavsdk skip, as pytest documents
+from sitl_support import Client, ThreadedVehicles  # noqa: E402
+from test_sitl_ground import _ground_spec  # noqa: E402
+from test_sitl_mavsdk import _free_udp_port, _until  # noqa: E402
+
+GEAR_SINK_LIMIT_MPS = 7 * 0.3048          # 14 CFR 23.473's 7 ft/s (docs/sitl.md, Landing)
+NAV_LOITER_RAD_M = 80.0                   # PX4's default: Land mode's and Return's circle
+PX4_AIRFRAME = {"FW_LND_AIRSPD": 12.0}
+
+
+class Run:
+    """One vehicle on the ground and MAVSDK connected to its companion link."""
+
+    def __init__(self, firmware: str, speedup: float, params: dict | None = None):
+        from mavsdk import ComponentType, Configuration, Mavsdk
+        from mavsdk.plugins.action import Action
+        from mavsdk.plugins.telemetry import Telemetry
+        port = _free_udp_port()
+        self.gcs = Client()
+        spec = _ground_spec(1, port, self.gcs.port, firmware)
+        spec.vehicles[0].params = dict(params or {})
+        self.vehicle = ThreadedVehicles(spec, speedup=speedup)
+        self.sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        assert int(self.sdk.add_any_connection(f"udpin://127.0.0.1:{port}")) == 0
+        self.system = self.sdk.first_autopilot(10.0)
+        assert self.system is not None, "MAVSDK did not discover the vehicle"
+        self.tel, self.action = Telemetry(self.system), Action(self.system)
+        _until(lambda: self.tel.health().is_global_position_ok, 5.0, "a global position")
+        assert self.tel.armed() is False and self.tel.in_air() is False
+
+    @property
+    def ep(self):
+        return self.vehicle.endpoints[0]
+
+    def sim_wait(self, seconds: float) -> None:
+        """The examples' asyncio.sleep, in the vehicle's time: until its clock has run on."""
+        fleet = self.vehicle.host.fleet
+        end = fleet.time_s + seconds
+        _until(lambda: fleet.time_s >= end, 5.0 + 2.0 * seconds, f"{seconds} s simulated")
+
+    def landed_and_disarmed(self, limit_s: float):
+        """in_air turns false, then the vehicle disarms itself; the landing it flew."""
+        _until(lambda: self.tel.in_air() is False, limit_s, "in_air false")
+        _until(lambda: self.tel.armed() is False, limit_s, "disarmed")
+        ld = self.ep.control.nav.landing
+        assert ld is not None and ld.touchdown_ne is not None
+        assert not ld.crashed and not self.ep.control.crashed
+        assert 0.0 < ld.touchdown_sink_mps < GEAR_SINK_LIMIT_MPS
+        assert self.ep.counters["handler_errors"] == 0
+        return ld
+
+    def close(self) -> None:
+        self.sdk.destroy()
+        self.vehicle.stop()
+        self.gcs.close()
+
+
+def _takeoff(run: Run, altitude_m: float) -> None:
+    """action.takeoff() to ``altitude_m`` (MIS_TAKEOFF_ALT), until PX4 holds there."""
+    from mavsdk.plugins.telemetry import FlightMode, LandedState
+    tel = run.tel
+    run.action.set_takeoff_altitude(altitude_m)
+    run.action.arm()
+    run.action.takeoff()
+    # Takeoff (landed_state TAKEOFF) first; PX4 was in Hold on the ground before it.
+    _until(lambda: tel.landed_state() == LandedState.TAKING_OFF, 5.0, "TAKING_OFF")
+    _until(lambda: tel.flight_mode() == FlightMode.HOLD, 30.0, "Hold after the takeoff")
+    assert tel.in_air() and tel.position().relative_altitude_m > altitude_m - 1.0
+
+
+def _land_here(run: Run, limit_s: float):
+    """action.land(): PX4's Land mode corkscrews down on NAV_LOITER_RAD about where it
+    was asked; LANDING, then on the ground, then disarmed COM_DISARM_LAND later."""
+    from mavsdk.plugins.telemetry import FlightMode, LandedState
+    tel = run.tel
+    run.action.land()                     # raises ActionError unless ACCEPTED
+    _until(lambda: tel.flight_mode() == FlightMode.LAND, 5.0, "Land mode")
+    _until(lambda: tel.landed_state() == LandedState.LANDING, 5.0, "LANDING")
+    ld = run.landed_and_disarmed(limit_s)
+    (n, e), (cn, ce) = ld.touchdown_ne, ld.leg.b
+    assert abs(math.hypot(n - cn, e - ce) - NAV_LOITER_RAD_M) < 10.0, (n, e, cn, ce)
+    assert run.ep.counters[f"cmd_{mav.MAV_CMD_NAV_LAND}_result_{mav.MAV_RESULT_ACCEPTED}"] == 1
+    return ld
+
+
+@pytest.mark.timeout(90)
+def test_takeoff_and_land_on_px4():
+    run = Run("px4", 8.0, PX4_AIRFRAME)
+    try:
+        _takeoff(run, 20.0)
+        run.sim_wait(10.0)                # the example's sleep(10), circling in Hold
+        assert run.tel.in_air()
+        _land_here(run, 60.0)
+    finally:
+        run.close()
+
+
+@pytest.mark.timeout(120)
+def test_mission_with_return_then_land_on_px4():
+    from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
+    from mavsdk.plugins.telemetry import FlightMode
+    run = Run("px4", 10.0, PX4_AIRFRAME)
+    nan = float("nan")
+
+    def waypoint(n, e, action=MissionItem.VehicleAction.NONE):
+        lat, lon = latlon(n, e)
+        return MissionItem(lat, lon, 30.0, 15.0, True, nan, nan, MissionItem.CameraAction.NONE,
+                           nan, nan, nan, nan, nan, action)
+
+    try:
+        mission = Mission(run.system)
+        # Off the runway (east) to a takeoff item 250 m out, a corner, then home.
+        plan = [waypoint(0, 250, MissionItem.VehicleAction.TAKEOFF), waypoint(250, 250)]
+        mission.set_return_to_launch_after_mission(True)
+        run.action.set_return_to_launch_altitude(30.0)             # RTL_RETURN_ALT
+        mission.upload_mission(MissionPlan(plan))
+        stored = [it.command for it in run.ep.control.mission.items]
+        assert stored[0] == mav.MAV_CMD_NAV_TAKEOFF
+        assert stored[-1] == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH
+        run.action.arm()
+        mission.start_mission()
+        _until(lambda: run.tel.flight_mode() == FlightMode.MISSION, 5.0, "Mission mode")
+        _until(lambda: run.tel.in_air(), 10.0, "in the air")
+        # The mission's end switches PX4 to Return; it circles home at 30 m.
+        _until(lambda: run.tel.flight_mode() == FlightMode.RETURN_TO_LAUNCH, 60.0, "Return")
+        home_circle = NAV_LOITER_RAD_M + 10.0
+
+        def near_home():
+            p = run.tel.position()
+            return math.hypot(*ne_of(p.latitude_deg, p.longitude_deg)) < home_circle
+        _until(near_home, 60.0, "home")
+        assert run.tel.in_air()
+        ld = _land_here(run, 60.0)
+        assert math.hypot(*ld.leg.b) < home_circle               # Land mode's centre
+    finally:
+        run.close()
+
+
+@pytest.mark.timeout(90)
+def test_offboard_attitude_then_land_on_px4():
+    from mavsdk.plugins.offboard import Attitude, Offboard
+    from mavsdk.plugins.telemetry import FlightMode
+    # x4: MAVSDK repeats the last setpoint at 20 Hz of wall time, 0.2 s simulated,
+    # well inside COM_OF_LOSS_T.
+    run = Run("px4", 4.0, PX4_AIRFRAME)
+    try:
+        offboard = Offboard(run.system)
+        _takeoff(run, 20.0)
+        # The example's way: an initial setpoint, start, then a bank each way and level
+        # (degrees, thrust 0..1); a fixed wing keeps some pitch and thrust to hold height.
+        offboard.set_attitude(Attitude(0.0, 3.0, 0.0, 0.5))
+        offboard.start()
+        _until(lambda: run.tel.flight_mode() == FlightMode.OFFBOARD, 5.0, "Offboard")
+        fleet = run.vehicle.host.fleet
+        for roll_deg in (20.0, -20.0, 0.0):
+            offboard.set_attitude(Attitude(roll_deg, 3.0, 0.0, 0.5))
+            run.sim_wait(3.0)
+            assert math.degrees(fleet.euler_rad[0][0]) == pytest.approx(roll_deg, abs=3.0)
+        assert run.tel.in_air()
+        offboard.stop()                   # PX4: back to Hold
+        _until(lambda: run.tel.flight_mode() == FlightMode.HOLD, 5.0, "Hold")
+        _land_here(run, 60.0)
+        assert run.ep.counters["attitude_accepted"] > 0
+    finally:
+        run.close()
+
+
+@pytest.mark.timeout(120)
+def test_mission_with_a_landing_sequence_on_arduplane():
+    from mavsdk.plugins.action import ActionError, ActionResult
+    from mavsdk.plugins.mission_raw import MissionItem, MissionRaw
+    run = Run("ardupilot", 10.0)
+    rel = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+
+    def raw(seq, command, n, e, alt):
+        lat, lon = latlon(n, e)
+        return MissionItem(seq, rel, command, int(seq == 1), 1, 0, 0, 0, 0,
+                           int(round(lat * 1e7)), int(round(lon * 1e7)), alt, 0)
+
+    try:
+        missions = MissionRaw(run.system)
+        # Item 0 is home (MissionRaw on ArduPilot); the final is 30 m over 400 m east.
+        home = MissionItem(0, mav.MAV_FRAME_GLOBAL, mav.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
+                           473977420, 85455940, 0.0, 0)
+        land_ne = (0.0, 1100.0)
+        items = [home, raw(1, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 30.0),
+                 raw(2, mav.MAV_CMD_NAV_WAYPOINT, 0, 450, 30.0),
+                 raw(3, mav.MAV_CMD_DO_LAND_START, 0, 600, 0.0),
+                 raw(4, mav.MAV_CMD_NAV_WAYPOINT, 0, 700, 30.0),
+                 raw(5, mav.MAV_CMD_NAV_LAND, *land_ne, 0.0)]
+        missions.upload_mission(items)
+        run.action.arm()
+        missions.start_mission()          # AUTO; on the ground at NAV_TAKEOFF: takes off
+        _until(lambda: run.tel.in_air(), 15.0, "in the air")
+        with pytest.raises(ActionError) as err:
+            run.action.land()
+        assert err.value.args[0] == ActionResult.UNSUPPORTED
+        ld = run.landed_and_disarmed(60.0)
+        n, e = ld.touchdown_ne
+        assert abs(e - land_ne[1]) <= 10.0 and abs(n - land_ne[0]) <= 3.0, (n, e)
+        assert run.ep.control.ap_mode == 10                         # still AUTO
+    finally:
+        run.close()
