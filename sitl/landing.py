@@ -17,9 +17,13 @@ ArduPlane (AP_Landing_Slope.cpp, AP_TECS, is_flying.cpp):
 - The approach stage starts once lined up (course within 10 deg, cross-track < 5 m) or
   past half the leg; the flare starts on approach below LAND_FLARE_ALT, or below
   LAND_FLARE_SEC times the sink rate past half the leg, or past the land point. The
-  flare flies TECS_LAND_SINK (blended in over 1 s), throttle closed, pitch at least
-  LAND_PITCH_DEG; the approach flies TECS_LAND_ARSPD (< 0: cruise) with the height
-  time constant TECS_LAND_TCONST. NAV_LAND never completes.
+  flare (AP_TECS, flaring) closes the throttle (the slope's FINAL stage suppresses it)
+  and flies a sink rate blended linearly with height from the one at the flare's
+  start to TECS_LAND_SINK at TECS_FLARE_HGT (held below it), the pitch at most
+  TECS_LAND_PMAX and at least a floor moved with height from the approach's
+  (PTCH_LIM_MIN_DEG) to LAND_PITCH_DEG at the ground; the approach flies
+  TECS_LAND_ARSPD (< 0: cruise) with the height time constant TECS_LAND_TCONST.
+  NAV_LAND never completes.
 - Its words: "Landing approach start at ...m", "Landing glide slope ... degrees",
   "Flare ...m sink=... speed=... dist=...", after the disarm "Distance from LAND
   point=...m"; a crash near the land point "Hard Landing Detected - no action taken"
@@ -59,7 +63,6 @@ GEAR_SINK_LIMIT_MPS = 7.0 * 0.3048
 ARDUPLANE_LAND_PROJECTION_M = 500.0     # the aim line's point past the land point
 ARDUPLANE_L1_AHEAD_M = 200.0            # the line flown runs this far past the vehicle
 ARDUPLANE_HARD_LANDING_M = 75.0         # a crash this near the land point: a hard landing
-ARDUPLANE_FLARE_BLEND_S = 1.0           # AP_TECS brings the flare sink rate in over 1 s
 PITCH_TAU_S = 0.5                       # the pitch loop the limits act through (autopilot.toml)
 
 # The firmware's parameters, names and defaults: (default, min, max).
@@ -70,6 +73,8 @@ ARDUPLANE_LANDING_PARAMS: dict[str, tuple[float, float, float]] = {
     "TECS_LAND_SINK": (0.25, 0.0, 2.0),          # m/s in the flare
     "TECS_LAND_ARSPD": (-1.0, -1.0, 127.0),      # m/s on approach, < 0: cruise
     "TECS_LAND_TCONST": (2.0, 1.0, 5.0),         # s, the height time constant landing
+    "TECS_FLARE_HGT": (1.0, 0.0, 15.0),          # m: TECS_LAND_SINK reached, held below
+    "TECS_LAND_PMAX": (10.0, -5.0, 40.0),        # deg, the flare's most pitch; 0: normal
     "RTL_AUTOLAND": (0.0, 0.0, 2.0),             # 1: home, then DO_LAND_START; 2: at once
 }
 PX4_LANDING_PARAMS: dict[str, tuple[float, float, float]] = {
@@ -134,6 +139,22 @@ def arduplane_flare_due(on_approach: bool, height_m: float, sink_mps: float,
     below_sec = flare_sec > 0.0 and height_m <= sink_mps * flare_sec
     return ((on_approach and below_alt) or (on_approach and below_sec and wp_proportion > 0.5)
             or wp_proportion >= 1.0)
+
+
+def arduplane_flare_progress(h0_m: float, height_m: float, holdoff_m: float) -> float:
+    """How far into the flare by height, 0 at its start (height ``h0_m``) .. 1 at
+    TECS_FLARE_HGT (``holdoff_m``) and below: AP_TECS's sink-rate blend."""
+    if h0_m <= holdoff_m:
+        return 1.0
+    return min(max((h0_m - height_m) / (h0_m - holdoff_m), 0.0), 1.0)
+
+
+def arduplane_flare_pitch_min_deg(h0_m: float, height_m: float, holdoff_m: float,
+                                  entry_min_deg: float, land_pitch_deg: float) -> float:
+    """The flare's pitch floor, moved from the approach's to LAND_PITCH_DEG in
+    proportion to the height lost of the flare's start height (AP_TECS)."""
+    p = min(max((h0_m - height_m) / h0_m, 0.0), 1.0) if h0_m > holdoff_m else 1.0
+    return (1.0 - p) * entry_min_deg + p * land_pitch_deg
 
 
 def px4_glide_slope(entrance_rel_alt_m: float, entrance_m: float, max_angle_deg: float
@@ -256,6 +277,7 @@ class Landing:
     _px4: tuple[float, float] | None = None   # (slope, approach length)
     _flare_s: float = 0.0
     _flare_climb_mps: float = 0.0
+    _flare_h0_m: float = 0.0
     _last_sink_mps: float = 0.0
     _last_ne: tuple[float, float] = (0.0, 0.0)
     _stats_due: bool = False
@@ -349,6 +371,7 @@ class Landing:
 
     def _start_flare(self, now_s: float, climb_mps: float, alt_m: float) -> Demand:
         self.stage, self._flare_s, self._flare_climb_mps = FLARE, now_s, climb_mps
+        self._flare_h0_m = alt_m - self.leg.land_alt_m
         return self._flare_demand(now_s, alt_m)
 
     def _flare_demand(self, now_s: float, alt_m: float) -> Demand:
@@ -359,12 +382,16 @@ class Landing:
         if self.stage == ROLLOUT:
             return Demand(alt_m, 0.0, 0.0, 1.0, 1.0, hold_down=True)
         if self.ardupilot:
-            w = min(since / ARDUPLANE_FLARE_BLEND_S, 1.0)
+            h0, height, holdoff = self._flare_h0_m, alt_m - self.leg.land_alt_m, p("TECS_FLARE_HGT")
+            w = arduplane_flare_progress(h0, height, holdoff)
             rate = (1.0 - w) * self._flare_climb_mps - w * p("TECS_LAND_SINK")
             land_speed = p("TECS_LAND_ARSPD")
             speed = land_speed if land_speed >= 0 else self.cruise_mps
+            pmin = arduplane_flare_pitch_min_deg(h0, height, holdoff, p("PTCH_LIM_MIN_DEG"),
+                                                 p("LAND_PITCH_DEG"))
+            pmax = p("TECS_LAND_PMAX") or p("PTCH_LIM_MAX_DEG")
             return Demand(alt_m, rate, min(speed, self.cruise_mps), p("TECS_LAND_TCONST"), 1.0,
-                          math.radians(p("LAND_PITCH_DEG")))
+                          math.radians(pmin), math.radians(max(pmax, pmin)))
         w = px4_flare_blend(since, p("FW_LND_FL_TIME"))
         rate = (1.0 - w) * self._flare_climb_mps - w * p("FW_LND_FL_SINK")
         pmin = w * math.radians(p("FW_LND_FL_PMIN")) + (1 - w) * math.radians(p("FW_P_LIM_MIN"))

@@ -54,6 +54,22 @@ def test_arduplane_flare_conditions():
     assert arduplane_flare_due(False, 20.0, 0.0, 1.0, 3.0, 2.0)        # past the land point
 
 
+def test_arduplane_flare_blends_the_sink_rate_and_the_pitch_floor_with_height():
+    from sitl.landing import arduplane_flare_pitch_min_deg, arduplane_flare_progress
+    # AP_TECS: a flare begun at 3 m is halfway to TECS_LAND_SINK at 2 m (TECS_FLARE_HGT
+    # 1 m), there at 1 m and held below; begun below the holdoff height, there at once.
+    assert arduplane_flare_progress(3.0, 3.0, 1.0) == 0.0
+    assert arduplane_flare_progress(3.0, 2.0, 1.0) == pytest.approx(0.5)
+    assert arduplane_flare_progress(3.0, 1.0, 1.0) == 1.0
+    assert arduplane_flare_progress(3.0, 0.4, 1.0) == 1.0
+    assert arduplane_flare_progress(0.8, 0.8, 1.0) == 1.0
+    # The pitch floor goes from the approach's (-25 deg) to LAND_PITCH_DEG (0) by the
+    # height lost of the start height: half of 3 m lost, halfway.
+    assert arduplane_flare_pitch_min_deg(3.0, 1.5, 1.0, -25.0, 0.0) == pytest.approx(-12.5)
+    assert arduplane_flare_pitch_min_deg(3.0, 0.0, 1.0, -25.0, 0.0) == 0.0
+    assert arduplane_flare_pitch_min_deg(0.8, 0.8, 1.0, -25.0, 2.0) == 2.0
+
+
 def test_px4_glide_slope_altitude_at_a_distance_and_flare_height_from_the_sink_rate():
     from sitl.landing import px4_flare_blend, px4_flare_height_m, px4_glide_slope, px4_target_alt
     # 30 m over 400 m is 4.29 deg, under FW_LND_ANG 5 deg: kept. 200 m out the slope is
@@ -182,6 +198,35 @@ def test_arduplane_flies_its_landing_sequence_down_to_the_land_point_and_disarms
     f.run(f.fleet.time_s + 15.0)
     assert f.texts()[-1].startswith("Distance from LAND point=")
     assert np.abs(f.fleet.vel_ned_mps[0]).max() < 1e-6 and abs(f.fleet.pos_ned_m[0, 1]) <= 3.0
+
+
+def _most_flare_pitch_deg(params) -> float:
+    f = Flight("ardupilot", params, start_alt_m=20.0)
+    f.vc.mission.load([item(0, alt=0.0), item(1, n=200, alt=20), item(2, n=400, alt=20),
+                       item(3, LAND, n=700, alt=0)])
+    f.vc.start_mission(0.0)
+    most = -90.0
+
+    def flaring(fl):
+        nonlocal most
+        ld = fl.vc.nav.landing
+        if ld is not None and ld.stage == "flare":
+            most = max(most, math.degrees(fl.fleet.euler_rad[0][1]))
+        return ld is not None and ld.touchdown_ne is not None
+    f.run(120.0, until=flaring)
+    assert not f.vc.nav.landing.crashed
+    return most
+
+
+def test_arduplane_flare_pitch_is_capped_by_tecs_land_pmax():
+    # Throttle closed in the flare, the nose rises to hold the sink as the speed bleeds;
+    # TECS_LAND_PMAX caps it. Here the cap acts on the flight path through the pitch
+    # loop (0.5 s) while the angle of attack still grows as the speed falls (about
+    # 1 deg of the stall's 9 deg over that lag), so the pitch may pass the cap by that.
+    free = _most_flare_pitch_deg({"TECS_LAND_PMAX": 0.0})     # 0: the normal limits
+    capped = _most_flare_pitch_deg({"TECS_LAND_PMAX": 4.0})
+    assert free > 6.0                      # the flare goes well above 4 deg uncapped
+    assert capped <= 4.0 + 1.5 and capped < free - 1.0, (capped, free)
 
 
 def test_px4_lands_a_mission_ending_in_nav_land_and_disarms_com_disarm_land_later():
