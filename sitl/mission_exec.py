@@ -20,8 +20,10 @@ Item rules kept:
   Return. DO_JUMP p1 target, p2 repeats (-1 forever); DO_CHANGE_SPEED airspeed (p1 0,
   p2 m/s, within the airspeed limits; other types ignored). Other commands: ArduPlane
   skips them ("Skipping invalid cmd"); PX4 refused them at upload.
-- In the air NAV_TAKEOFF is skipped by ArduPlane ("already flying") and flown as a
-  waypoint by PX4 (as PX4 treats a takeoff item in the air); from the ground
+- In the air ArduPlane's NAV_TAKEOFF above its height is done at once, as
+  verify_takeoff has it ("Takeoff complete at N.NNm"); below it, where ArduPlane climbs
+  to it at the takeoff pitch, it is skipped ("already flying": not modelled yet). PX4
+  flies it as a waypoint (as PX4 treats a takeoff item in the air); from the ground
   sitl.vehicle_logic flies it as a takeoff (sitl.takeoff) and hands the mission back
   with ``item_done``.
 - NAV_LAND is flown by sitl.landing from the previous waypoint (or where the item
@@ -312,8 +314,9 @@ class Navigator:
                 self._past_end(seq)
                 continue
             if it.command == mi.NAV_TAKEOFF and self.ardupilot:
-                self.events.text.append(f"Takeoff #{seq}: already flying, skipped")
-                self._done(seq, pos)
+                if not self._takeoff_complete(seq, pos, alt):
+                    self.events.text.append(f"Takeoff #{seq}: already flying, skipped")
+                    self._done(seq, pos)
                 continue
             self._seq = seq
             self._item_start_s = now_s
@@ -321,6 +324,18 @@ class Navigator:
             self.landing = None
             self._goal_for(it, pos, alt)
             return
+
+    def _takeoff_complete(self, seq: int, pos, alt) -> bool:
+        """ArduPlane's verify_takeoff in the air: above the item's height, done; the leg
+        after it starts where the vehicle is (no cross-track after a takeoff)."""
+        it = self.protocol.items[seq]
+        height = alt - self.home_alt
+        if height <= self.item_alt(it, alt) - self.home_alt:
+            return False
+        self.events.text.append(f"Takeoff complete at {height:.2f}m")
+        self._done(seq, pos)
+        self._prev_ne = (pos[0], pos[1])
+        return True
 
     def _past_end(self, seq: int) -> None:
         self.protocol.current_seq = self.protocol.count     # sentinel: past the last item

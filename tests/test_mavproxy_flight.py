@@ -40,7 +40,8 @@ TOUCHDOWN_EST_S = 0.05
 # final is 30 m over 400 m (4.3 deg), its land point 1100 m east of home.
 TKOFF, WP, LAND_START, LAND = (mav.MAV_CMD_NAV_TAKEOFF, mav.MAV_CMD_NAV_WAYPOINT,
                                mav.MAV_CMD_DO_LAND_START, mav.MAV_CMD_NAV_LAND)
-PLAN = [(TKOFF, 0, 0, TKOFF_ALT_M), (WP, 0, 450, 30.0), (LAND_START, 0, 600, 0.0),
+NAV_TAKEOFF_ALT_M = 20.0                  # below TKOFF_ALT: done at once when AUTO starts
+PLAN = [(TKOFF, 0, 0, NAV_TAKEOFF_ALT_M), (WP, 0, 450, 30.0), (LAND_START, 0, 600, 0.0),
         (WP, 0, 700, 30.0), (LAND, 0, 1100, 0.0)]
 LAND_NE = (0.0, 1100.0)
 
@@ -150,6 +151,10 @@ def test_mavproxy_flies_an_arduplane_from_the_ground_to_the_ground(tmp_path):
     assert states == [mav.MAV_LANDED_STATE_ON_GROUND, mav.MAV_LANDED_STATE_IN_AIR,
                       mav.MAV_LANDED_STATE_LANDING, mav.MAV_LANDED_STATE_ON_GROUND], states
     assert f"Takeoff to {TKOFF_ALT_M:.0f}m for 200.0m heading 90.0 deg" in texts
+    # AUTO's NAV_TAKEOFF (20 m) is done at once above its height (ArduPlane's
+    # verify_takeoff): TAKEOFF mode had climbed past 28 m before the mode change.
+    done = next(t for t in texts if t.startswith("Takeoff complete at "))
+    assert float(done[len("Takeoff complete at "):-1]) >= TKOFF_ALT_M - 2.0
     assert "Landing approach start at 30.0m" in texts
     flare = next(t for t in texts if t.startswith("Flare "))
     assert float(flare.split("m ")[0][len("Flare "):]) <= 3.0 + 0.1     # LAND_FLARE_ALT

@@ -157,7 +157,7 @@ def test_takeoff_and_land_in_the_air(flight):
     f.vc.start_mission(0.0)
     f.run(120.0)
     assert f.reached[:2] == [1, 2]
-    assert any("already flying" in t for t in f.texts)
+    assert any("already flying" in t for t in f.texts)       # at 100 m, not above it
     assert "Skipping invalid cmd #3" in f.texts          # ArduPlane stores it, then skips
     assert "Landing approach start at 100.0m" in f.texts
     assert f.vc.nav.landing is not None
@@ -167,6 +167,19 @@ def test_takeoff_and_land_in_the_air(flight):
     p.vc.start_mission(0.0)
     p.run(80.0, until=lambda fl: 1 in fl.reached)
     assert p.reached == [0, 1]
+
+
+def test_arduplane_takeoff_item_below_the_vehicle_is_complete_at_once(flight):
+    # verify_takeoff: the height above home (100 m) over the item's (80 m): done, and
+    # the leg after it starts where the vehicle is.
+    f = flight("ardupilot")
+    f.vc.mission.load(renumber([item(0), item(0, mav.MAV_CMD_NAV_TAKEOFF, e=500, alt=80.0),
+                                item(0, n=600)]))
+    f.vc.start_mission(0.0)
+    f.run(60.0, until=lambda fl: 2 in fl.reached)
+    assert f.reached == [1, 2]
+    assert f.texts[0] == "Takeoff complete at 100.00m"
+    assert not any("already flying" in t for t in f.texts)
 
 
 def test_px4_ends_in_a_loiter_and_reposition_moves_it(flight):
