@@ -31,6 +31,9 @@ Tables (the rest of the file belongs to the SITL and the swarm launcher):
     pitch_max_deg = 30.0         #   attitude output: pitch limit
     pitch_tau_s = 0.5            #   the autopilot's pitch time constant (ArduPlane
                                  #   PTCH2SRV_TCONST, PX4 FW_P_TC)
+    engage_height_m = 10.0       #   a vehicle started on the ground: guidance holds until
+                                 #   it is airborne, its takeoff done and this high above
+                                 #   home (companion.sortie)
     [radio]                      # optional: the bus as a radio (companion.radio)
     [security]                   # optional: signed links and bus states
     key_file = "swarm.key"       #   32-byte swarm key, relative to this file; read when
@@ -83,6 +86,7 @@ class CompanionSettings:
     bank_max_deg: float = 45.0
     pitch_max_deg: float = 30.0
     pitch_tau_s: float = 0.5
+    engage_height_m: float = 10.0
 
     @classmethod
     def from_section(cls, sec: Section, path_slots: bool = False) -> "CompanionSettings":
@@ -101,6 +105,8 @@ class CompanionSettings:
                 bank_max_deg=sec.number("bank_max_deg", d.bank_max_deg, lo=1.0, hi=80.0),
                 pitch_max_deg=sec.number("pitch_max_deg", d.pitch_max_deg, lo=1.0, hi=80.0),
                 pitch_tau_s=sec.number("pitch_tau_s", d.pitch_tau_s, lo=0.01, hi=10.0),
+                engage_height_m=sec.number("engage_height_m", d.engage_height_m, lo=0.0,
+                                           hi=1000.0),
                 state_rate_hz=sec.number("state_rate_hz", state_default, lo=1.0, hi=200.0),
                 speed_max_mps=sec.number("speed_max_mps", d.speed_max_mps, lo=1.0,
                                          hi=MAX_SPEED_MPS))

@@ -27,6 +27,7 @@ one function (``load_scenario``) so it is easy to align later. Accepted for now:
                                       # pos_ned_m), disarmed, heading_deg along its runway
     runway_ne_m = [[0, 0], [0, 400]]  # optional with start = "ground": the runway's ends
                                       # (N, E m), starting at the first facing the second
+                                      # (pos_ned_m and vel_body_mps may then be left out)
 
     [navigation], [environment]       # field conditions: sitl.field
 
@@ -129,10 +130,14 @@ def load_scenario(path) -> ScenarioSpec:
         if sysid in seen:
             raise ConfigError(f"{v.where}.sysid = {sysid}: used by another vehicle")
         seen.add(sysid)
-        pos = v.vector("pos_ned_m", 3)
+        on_runway = v.table.get("start") == "ground" and "runway_ne_m" in v.table
+        # On a runway the start is its first end: no airborne start to give.
+        pos = v.vector("pos_ned_m", 3) if not on_runway or "pos_ned_m" in v.table \
+            else [0.0, 0.0, -1.0]
         if pos[2] >= 0.0:
             raise ConfigError(f"{v.where}.pos_ned_m = {pos!r}: expected down < 0 (airborne)")
-        u, vv, w = v.vector("vel_body_mps", 3)
+        u, vv, w = v.vector("vel_body_mps", 3) if not on_runway or "vel_body_mps" in v.table \
+            else (15.0, 0.0, 0.0)
         if vv != 0.0 or w != 0.0 or not 5.0 <= u <= 40.0:
             raise ConfigError(f"{v.where}.vel_body_mps = {[u, vv, w]!r}: expected [u, 0, 0] "
                               "with 5 <= u <= 40 m/s (wings-level trim)")

@@ -163,14 +163,18 @@ def judged_lines(m: dict) -> list[str]:
 
 
 def _copy_mission(sc, out: Path) -> None:
-    """The mission file beside the scenario's copy, under the name the scenario gives
-    it, so the run folder reads back as it flew (the report loads its scenario.toml)."""
-    if sc.mission is None:
-        return
-    dest = (out / sc.companion.trajectory.mission_file).resolve()
-    if out.resolve() in dest.parents:     # a name leading out of the folder stays unwritten
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(sc.companion.mission_file, dest)
+    """The mission files beside the scenario's copy (the main leader's, and a sortie's
+    followers'), under the names the scenario gives them, so the run folder reads back
+    as it flew (the report loads its scenario.toml)."""
+    files = [] if sc.mission is None else [(sc.companion.trajectory.mission_file,
+                                            sc.companion.mission_file)]
+    files += [(g.mission_file, g.mission.path) for g in sc.sortie.vehicles.values()
+              if g.mission is not None and g.mission_file is not None]
+    for name, source in files:
+        dest = (out / name).resolve()
+        if out.resolve() in dest.parents:     # a name leading out of the folder stays unwritten
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(source, dest)
 
 
 def _hosting(args, sc):

@@ -262,3 +262,28 @@ def test_one_hosts_share_judges_the_followers_whose_leaders_it_flew(paper):
     assert set(m["followers"]) == {"B2"} and m["passed"]
     m = metrics(paper, series(paper, _paper_tracks([5])))
     assert m["min_separation_m"] is None and m["followers"] == {} and m["passed"]
+
+
+# ------------------------------------------------------------------ crashes
+
+def test_a_crash_fails_the_run_naming_the_vehicle_and_time(paper):
+    # Every criterion met, separation too: the crash alone fails it.
+    sc = with_acceptance(paper, from_s=5.0, distance_tol_m=0.5, min_separation_m=2.0)
+    rs = run([follower(np.full(11, 10.0))])
+    assert metrics(sc, rs)["passed"] and metrics(sc, rs)["crashes"] == {}
+    rs.crashes = {3: 7.25}
+    m = metrics(sc, rs)
+    assert not m["passed"] and m["crashes"] == {"B3": 7.25}
+    assert m["failures"] == ["B3: crashed at 7.2 s (its HEARTBEAT said MAV_STATE_EMERGENCY)"]
+
+
+def test_until_s_ends_the_window(paper):
+    # B2 on its slot until 6 s, then 3 m off (a sortie's break-up): judged to 6 s, it
+    # holds; to the end, it does not.
+    dist = 10.0 + np.array([0, 0, 0, 0, 0, 0, 0, 3, 3, 3, 3])
+    m = metrics(with_acceptance(paper, from_s=2.0, until_s=6.0, distance_tol_m=0.5),
+                run([follower(dist)]))
+    assert m["passed"] and m["followers"]["B2"]["distance_err_max_m"] == pytest.approx(0.0)
+    assert m["followers"]["B2"]["settling_time_s"] == 0.0
+    m = metrics(with_acceptance(paper, from_s=2.0, distance_tol_m=0.5), run([follower(dist)]))
+    assert not m["passed"]

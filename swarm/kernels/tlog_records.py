@@ -22,7 +22,8 @@ def rows_of(ticks, epoch_us: int, sysids, homes, local_origins, boot_offsets_us)
     """``ticks``: (sim time s, fleet arrays, command arrays, personalities) per tick, the
     arrays by the names of Fleet and Commands (the fleet's position and velocity the
     reported ones; with field conditions also the truth and the receivers' rows,
-    swarm.run.lockstep_tlogs.field_arrays), personalities (autopilot, custom_mode) a vehicle.
+    swarm.run.lockstep_tlogs.field_arrays), personalities (autopilot, custom_mode[, crashed])
+    a vehicle (crashed, default False: sitl.vehicle_logic's, HEARTBEAT's MAV_STATE_EMERGENCY).
     Row r is tick r // n, vehicle r % n."""
     n, m = len(sysids), len(ticks)
     t = np.repeat(np.asarray([f["time_s"] for _, f, _, _ in ticks], float), n)
@@ -47,9 +48,10 @@ def rows_of(ticks, epoch_us: int, sysids, homes, local_origins, boot_offsets_us)
         gnss[model, 1:] = finite_rows(gnss[model, 1:])
     else:
         gnss = np.full((n * m, len(GNSS_COLUMNS)), np.nan)
-    personality = np.array([p for _, _, _, ps in ticks for p in ps], np.int64).reshape(n * m, 2)
+    personality = np.array([(*p, False)[:3] for _, _, _, ps in ticks for p in ps],
+                           np.int64).reshape(n * m, 3)
     zeros = np.zeros(n * m, np.int64)
-    return Rows(
+    rows = Rows(
         sysid=np.tile(np.asarray(sysids, np.int64), m), boot_ms=boot, unix_us=epoch_us + sim_us,
         pos=pos, vel=vel, euler=stack(lambda f, c: f["euler_rad"], 3),
         quat=unit_quaternions(stack(lambda f, c: f["quat_wxyz"], 4)),
@@ -69,6 +71,9 @@ def rows_of(ticks, epoch_us: int, sysids, homes, local_origins, boot_offsets_us)
         true_vel=stack(lambda f, c: f["true_vel"], 3) if truth else vel,
         accel_body=stack(lambda f, c: f["accel_body_mps2"], 3) if truth else np.zeros((n * m, 3)),
         wind=np.zeros((n * m, 3)), gnss=gnss, rx_errors=zeros, rx_total=zeros)
+    # As the host's rows carry it (sitl.telemetry, telemetry_rows.heartbeat reads it).
+    setattr(rows, "crashed", personality[:, 2].astype(bool))
+    return rows
 
 
 def records(due: list[tuple[int, list[int]]], rows: Rows, n: int, stamps_us, origin) -> list[bytes]:

@@ -49,6 +49,9 @@ class TlogTrack:
     # What the plant flew (SIM_STATE: the SITL's GCS link, or a lockstep log of a run
     # with field conditions), a TlogTrack of its own; None where the log has none.
     truth: "TlogTrack | None" = None
+    # When the vehicle first said it crashed (its HEARTBEAT's system_status
+    # MAV_STATE_EMERGENCY, sitl.landing), s since the run's start; None: it never did.
+    crash_t_s: float | None = None
 
     def at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Position and velocity linearly interpolated at the given times."""
@@ -126,7 +129,8 @@ def track_of(data: bytes, sysid: int | None, origin: Origin,
     acc = np.column_stack([sp["afx"], sp["afy"], sp["afz"]]).astype(float).reshape(-1, 3)
     sid = sysid if sysid is not None else -1
     track = TlogTrack(sid, t_s, np.asarray(pos, float).reshape(-1, 3),
-                  np.asarray(vel, float).reshape(-1, 3), sp_t, acc, bad)
+                  np.asarray(vel, float).reshape(-1, 3), sp_t, acc, bad,
+                  crash_t_s=_crash_time(buf, data, starts, stamps, msgids, sysid, start_us))
     sim = _decoded(buf, data, starts[msgids == mav.MAVLINK_MSG_ID_SIM_STATE],
                    mav.MAVLink_sim_state_message)
     keep = sim.ok & (sim.sysid == sysid) if sysid is not None else sim.ok
@@ -141,6 +145,22 @@ def track_of(data: bytes, sysid: int | None, origin: Origin,
         track.truth = TlogTrack(sid, st, np.asarray(tpos, float).reshape(-1, 3),
                             np.asarray(tvel, float).reshape(-1, 3), sp_t, acc, sim.bad)
     return track
+
+
+def _crash_time(buf, data, starts, stamps, msgids, sysid, start_us) -> float | None:
+    """The first HEARTBEAT of ``sysid`` whose system_status is MAV_STATE_EMERGENCY, what
+    both firmwares (and this SITL after a crash) say from then on: s since the start.
+    Only the vehicle says it (a companion's HEARTBEAT, logged by the SITL, never does)."""
+    hb = _decoded(buf, data, starts[msgids == mav.MAVLINK_MSG_ID_HEARTBEAT],
+                  mav.MAVLink_heartbeat_message)
+    keep = hb.ok & (hb.fields["system_status"] == mav.MAV_STATE_EMERGENCY)
+    if sysid is not None:
+        keep &= hb.sysid == sysid
+    at = np.flatnonzero(keep)
+    if not len(at):
+        return None
+    first = int(stamps[msgids == mav.MAVLINK_MSG_ID_HEARTBEAT][at].min())
+    return (first - (0 if start_us is None else start_us)) / 1e6
 
 
 def _records(data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -26,7 +26,10 @@ Separation is judged in every run: two vehicles closer than ``separation_floor``
 scenario's ``acceptance.min_separation_m``, or DEFAULT_SEPARATION_SPANS wingspans of
 its airframe when it sets none) fail it, whatever else its [acceptance] table asks or
 forgot to ask; every other criterion it leaves unset is listed as not judged
-(``not_judged_criteria``), never counted as passed.
+(``not_judged_criteria``), never counted as passed. So is a crash: a vehicle whose
+HEARTBEAT says MAV_STATE_EMERGENCY (a touchdown the gear did not take, sitl.landing)
+fails the run, named with the time it first said so (``crashes``), read from the tlogs
+so that lockstep and distributed runs are judged alike.
 Recovery: after each timed fault event (a departure, a link cut's start), each follower
 still in the formation is "recovered" at the first time after which all its tolerances
 hold to the end; ``recover_s`` is that time minus the event's (0 if it never left them).
@@ -116,6 +119,8 @@ class RunSeries:
     # Followers not judged: their own or a leader's track is not among those given
     # (flown on another host), with the missing sysids.
     not_judged: dict[int, list[int]] = field(default_factory=dict)
+    # sysid -> the time its vehicle first reported a crash (TlogTrack.crash_t_s).
+    crashes: dict[int, float] = field(default_factory=dict)
 
 
 def formation_segments(scenario: Scenario) -> list[tuple[float, FormationGraph]]:
@@ -198,8 +203,9 @@ def series(scenario: Scenario, tracks: dict[int, TlogTrack]) -> RunSeries:
         for j in range(i + 1, len(ids)):
             d = np.linalg.norm(pos[ids[i]] - pos[ids[j]], axis=1)
             sep = np.minimum(sep, np.where(seen[ids[i]] & seen[ids[j]], d, np.inf))
+    crashes = {s: tr.crash_t_s for s, tr in tracks.items() if tr.crash_t_s is not None}
     return RunSeries(t, pos, followers, sep, {n.sysid: n.name for n in graph.nodes},
-                     scenario.fault_plan.events(), not_judged)
+                     scenario.fault_plan.events(), not_judged, crashes)
 
 
 def _path_track(tr: TlogTrack) -> PathTrack:
@@ -221,9 +227,11 @@ def _errors(f: FollowerSeries):
 def settling_time(t: np.ndarray, f: FollowerSeries, acc: Acceptance,
                   from_s: float = 0.0) -> float | None:
     """First time (at or after from_s) after which every tolerance given holds to the
-    end of the follower's life; None if never."""
+    end of the follower's life (or of the window, acceptance.until_s); None if never."""
     e_d, e_az, e_el = _errors(f)
     keep = f.valid & (t >= from_s - 1e-9)
+    if acc.until_s is not None:         # a sortie's window ends before its landings
+        keep &= t <= acc.until_s + 1e-9
     if not np.any(keep):
         return None
     t, e_d, e_az, e_el = t[keep], e_d[keep], e_az[keep], e_el[keep]
@@ -255,6 +263,8 @@ def metrics(scenario: Scenario, rs: RunSeries) -> dict:
     if short:  # a run cut short: report on its last quarter, and fail the criteria
         t0 = 0.75 * t_end
     window = rs.t_s >= t0
+    if acc.until_s is not None:
+        window &= rs.t_s <= acc.until_s + 1e-9
     finite = np.isfinite(rs.min_separation_m)
     k_min = int(np.argmin(np.where(finite, rs.min_separation_m, np.inf)))
     # One vehicle alone (a host's share of a swarm) has no pair: no separation, not inf.
@@ -265,7 +275,10 @@ def metrics(scenario: Scenario, rs: RunSeries) -> dict:
            "min_separation_t_s": float(rs.t_s[k_min]) if paired else None,
            "followers": {}, "events": [list(e) for e in (rs.events or [])],
            "not_judged": {rs.names[s]: [rs.names[m] for m in missing]
-                          for s, missing in rs.not_judged.items()}}
+                          for s, missing in rs.not_judged.items()},
+           # A crash fails the run whenever it happens, as separation does.
+           "crashes": {rs.names.get(s, f"sysid {s}"): round(t_c, 3)
+                       for s, t_c in sorted(rs.crashes.items())}}
     event_times = [e[0] for e in (rs.events or [])]
     for f in rs.followers:
         e_d, e_az, e_el = _errors(f)
@@ -338,6 +351,8 @@ def check(acc: Acceptance, m: dict) -> list[str]:
         if acc.settle_max_s is not None and (f["settling_time_s"] is None
                                              or f["settling_time_s"] > acc.settle_max_s):
             fails.append(f"{name}: settling time {f['settling_time_s']} s > {acc.settle_max_s} s")
+    for name, t_c in m.get("crashes", {}).items():
+        fails.append(f"{name}: crashed at {t_c:.1f} s (its HEARTBEAT said MAV_STATE_EMERGENCY)")
     floor = m.get("separation_floor_m", acc.min_separation_m)
     if floor is not None and m["min_separation_m"] is not None and m["min_separation_m"] < floor:
         source = m.get("separation_floor_from", "acceptance.min_separation_m")

@@ -192,11 +192,12 @@ def summary(m: dict) -> str:
                      "(flown on another host; judge the hosts' folders merged)")
     if "radio" in m:
         lines.append(radio_line(m["radio"]))
+    until = (m.get("acceptance") or {}).get("until_s")
+    span = f"from {m['steady_from_s']:.0f} s " + ("to the end" if until is None
+                                                  else f"to {until:.0f} s")
     if m["min_separation_m"] is None:
-        lines.append(f"minimum separation: one vehicle only (errors from "
-                     f"{m['steady_from_s']:.0f} s to the end)")
+        lines.append(f"minimum separation: one vehicle only (errors {span})")
     else:
         lines.append(f"minimum separation {m['min_separation_m']:.2f} m at "
-                     f"{m['min_separation_t_s']:.1f} s (errors from {m['steady_from_s']:.0f} s "
-                     "to the end)")
+                     f"{m['min_separation_t_s']:.1f} s (errors {span})")
     return "\n".join(lines)

@@ -268,6 +268,12 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
         # SITL's ground-station port.
         raise ConfigError(f"{scenario.path}: a gps_glitch fault beside a mission-led leader "
                           "in one distributed run: expected one of them (lockstep flies both)")
+    if scenario.sortie:
+        # The companions' sortie gate and the ground station's schedule are the lockstep
+        # runner's so far (swarm.run.lockstep_sortie); a companion process would steer
+        # its aircraft on the runway.
+        raise ConfigError(f"{scenario.path}: start = \"ground\" vehicles (a sortie) fly in "
+                          "lockstep only so far (expected --lockstep)")
     out_dir.mkdir(parents=True, exist_ok=True)
     if keys is None:
         keys = run_keys(scenario.companion.key_file, scenario.companion.key_where, out_dir,

@@ -71,6 +71,7 @@ from sitl.telemetry import FleetRows
 from sitl.vehicle_logic import PX4, VehicleControl
 from swarm.kernels.compiled_controllers import CompiledControllers, unsupported
 from swarm.run.lockstep_models import BusModel, CompanionModel, InterestModel
+from swarm.run.lockstep_sortie import LockstepSortie
 from swarm.run.lockstep_tlogs import (
     FIELD_LOG_STREAMS,
     LOCKSTEP_EPOCH_US,
@@ -144,6 +145,8 @@ def run_lockstep(scenario: Scenario, out_dir: Path | None, duration_s: float | N
                 run.advance(dt)
     finally:
         run.close()
+    if run.sortie is not None and out_dir is not None:
+        run.sortie.write(out_dir)
     if scenario.fault_plan and out_dir is not None:
         _write_journal(out_dir, scenario.fault_plan, run.journal, run.bus, run.comps,
                        run.controllers, run.fleet, run.fixes)
@@ -160,10 +163,14 @@ class _Lockstep:
         spec = scenario.sitl
         autopilot = load_autopilot(DEFAULT_AUTOPILOT)
         self.fleet = Fleet(load_airframe(DEFAULT_AIRFRAME), autopilot,
-                           [InitialCondition(v.pos_ned_m, v.speed_mps, v.heading_rad)
+                           [InitialCondition(v.pos_ned_m, v.speed_mps, v.heading_rad,
+                                             on_ground=v.on_ground)
                             for v in spec.vehicles], origin_alt_m=spec.origin.alt_amsl_m)
         self.cmd = Commands.for_fleet(self.fleet)
         self.cmd.mode[:] = Mode.OFFBOARD
+        for i, v in enumerate(spec.vehicles):
+            if v.on_ground:       # at rest, disarmed, in hold as the SITL boots it
+                self.cmd.mode[i], self.cmd.armed[i] = Mode.HOLD, False
         self.sysids = scenario.sysids
         n = len(self.sysids)
         self.controllers = [scenario.companion.controller(s) for s in self.sysids]
@@ -214,13 +221,18 @@ class _Lockstep:
         self.flown = [scenario.companion.flown_by_autopilot(s) for s in self.sysids]
         rtl = plan.of(LeaderRtl)
         self.rtl_at_s: float | None = rtl[0].at_s if rtl else None
+        grounded = [v.on_ground for v in spec.vehicles]
         for i, vc in enumerate(self.vehicles):
+            if grounded[i]:      # the ground station flies its sortie (swarm.run.lockstep_sortie)
+                continue
             if self.flown[i]:
                 self.cmd.mode[i] = Mode.HOLD
                 if scenario.mission is not None:
                     start_mission_in_process(vc, scenario.mission, 0.0)
             elif not vc.in_companion_mode:   # px4: OFFBOARD already (cmd.mode); ardupilot: GUIDED
                 vc.enter_companion_mode(0.0)
+        self.sortie = LockstepSortie(scenario, self.vehicles, self.flown) \
+            if scenario.sortie else None
         self.outputs = [scenario.companion.output_for(s) for s in self.sysids]
         self.output_kinds = [resolve_output(o.setting, vc.autopilot, vc.firmware == PX4)
                              for o, vc in zip(self.outputs, self.vehicles)]
@@ -244,6 +256,8 @@ class _Lockstep:
     def tick(self, k: int) -> None:
         t = self.fleet.time_s
         self._place(t)
+        if self.sortie is not None:
+            self.sortie.tick(t)
         if self.compiled is not None:
             self._command_compiled(t)
         else:
@@ -258,7 +272,7 @@ class _Lockstep:
         self._watchdogs(t)
         if any(k % n == 0 for n in self.every.values()):
             self.logs.write(k, t, self._reported(), self.cmd,
-                            [(vc.autopilot, vc.custom_mode) for vc in self.vehicles],
+                            [(vc.autopilot, vc.custom_mode, vc.crashed) for vc in self.vehicles],
                             field_arrays(self.field, self.fleet) if self.truth else None)
 
     def _place(self, t: float) -> None:
@@ -372,6 +386,8 @@ class _Lockstep:
         fix = self.own[i]
         if fix is None:
             return
+        if self.sortie is not None and not self.sortie.guiding(i, t, fix):
+            return                # on the ground, taking off, or released for its landing
         a = ctrl.update(fix.time_utc_s, fix.pos_ned_m, fix.vel_ned_mps,
                         self._pos_sigma(i)).accel_ned_mps2
         vc = self.vehicles[i]
@@ -385,6 +401,8 @@ class _Lockstep:
         if refused is not None:
             self.journal["setpoints_refused"] += 1
         self.comps.setpoint_sent(i, self.vehicles[i], t)
+        if self.sortie is not None:
+            self.sortie.sent(i, t)
 
     def _command_compiled(self, t: float) -> None:
         """_publish, _deliver and _command for every vehicle at once (swarm.kernels.compiled_controllers):
@@ -447,6 +465,8 @@ def compiled_refusal(scenario: Scenario, controllers, output_kinds, bus) -> str 
     assumes every controller hears every state at once and flies acceleration."""
     if scenario.fault_plan:
         return "faults"
+    if scenario.sortie:
+        return "a sortie (ground starts)"
     if bus is not None:
         return "a bus model"
     if ATTITUDE in output_kinds:

@@ -181,7 +181,7 @@ def _widen(conn) -> None:
 
 # What sitl.telemetry.FleetRows reads of a Fleet and its Commands.
 _FLEET_ARRAYS = ("time_s", "pos_ned_m", "vel_ned_mps", "euler_rad", "quat_wxyz", "rates_body_rps",
-                 "airspeed_mps", "throttle")
+                 "airspeed_mps", "throttle", "on_ground")
 _COMMAND_ARRAYS = ("mode", "armed", "accel_ned_mps2", "hold_alt_m", "hold_speed_mps", "attitude")
 # Logged ticks packed at once: numpy's per-call cost spread over this many ticks' rows.
 BATCH_TICKS = 50

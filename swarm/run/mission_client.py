@@ -311,6 +311,12 @@ def start_mission_in_process(vehicle, mission, now_s: float) -> None:
     (sitl.vehicle_logic.VehicleControl) through its own mission protocol handler, read it
     back, and put it in AUTO (ArduPlane) / Mission (PX4) as the ground station's
     DO_SET_MODE would. MissionRefused if any step fails."""
+    upload_mission_in_process(vehicle, mission, now_s)
+    set_mode_in_process(vehicle, MISSION, now_s)
+
+
+def upload_mission_in_process(vehicle, mission, now_s: float) -> None:
+    """``start_mission_in_process`` without the mode change: uploaded and read back."""
     from sitl.vehicle_logic import ARDUPILOT
     proto = vehicle.mission
     sent = mission.items(vehicle.firmware, vehicle.home_geo())
@@ -319,7 +325,6 @@ def start_mission_in_process(vehicle, mission, now_s: float) -> None:
     dl = MissionDownload(proto.sysid, proto.compid)
     run_in_process(dl, proto, now_s)
     _outcome(proto.sysid, up, dl, sent, vehicle.firmware == ARDUPILOT)
-    set_mode_in_process(vehicle, MISSION, now_s)
 
 
 # ---------------------------------------------------------------------------- the edge

@@ -12,6 +12,8 @@ Readers: sitl.scenario_file (origin, vehicles' starts and ports), companion.scen
     azimuth_tol_deg = 2.0        # |Az - Az_c|
     elevation_tol_deg = 2.0      # |El - El_c|
     diff_speed_max_mps = 0.5     # |v_L - v_F|
+    until_s = 90.0               # the window's end (default: the run's end): a sortie's
+                                 # formation holds from from_s to until_s only
     min_separation_m = 2.0       # any two vehicles, the whole run
     settle_max_s = 40.0          # every follower settled (all its tolerances met for good)
     distance_rms_max_m = 1.0     # RMS of | |s_LF| - d_e | over the window, per follower
@@ -23,6 +25,9 @@ Readers: sitl.scenario_file (origin, vehicles' starts and ports), companion.scen
     pass_rate = 0.99             # no --runs, and the pass rate the lower bound of its
                                  # 95 % interval must clear; single runs ignore both
     [[faults]]                   # swarm.scenario.faults: parsed and checked here, before a run
+
+A vehicle may start on the ground and fly a sortie (swarm.scenario.sortie: ``start``,
+``runway_ne_m``, ``mission_file``, ``takeoff_at_s``, ``land_at_s``).
 
 Also checked here, before a run: each vehicle's ``params`` against its personality's
 PARAM table (sitl.scenario_file.apply_params), and ``[trajectory] mission_file``
@@ -41,6 +46,8 @@ from sitl.vehicle_logic import PX4
 from swarm.scenario.faults import FaultPlan, LeaderRtl, load_faults
 from swarm.scenario.mission_file import Mission, load_mission
 from swarm.scenario.overrides import Overrides, format_value
+from swarm.scenario.sortie import VEHICLE_KEYS as SORTIE_KEYS
+from swarm.scenario.sortie import Sortie, load_sortie
 
 # A day: longer is a typo, and 1e307 s would take the leader's trajectory to Inf.
 MAX_DURATION_S = 86400.0
@@ -50,12 +57,13 @@ _TOP_LEVEL = {"swarm", "origin", "run", "formation", "trajectory", "guidance", "
               "radio"}
 _VEHICLE_KEYS = {"sysid", "name", "leader", "d_e_m", "az_cmd_deg", "el_cmd_deg", "pos_ned_m",
                  "vel_body_mps", "heading_deg", "companion_port", "gcs_port", "firmware",
-                 "output", "gps", "params"}
+                 "output", "gps", "params"} | SORTIE_KEYS
 
 
 @dataclass(frozen=True)
 class Acceptance:
     from_s: float | None = None
+    until_s: float | None = None        # the window's end (None: the run's)
     distance_tol_m: float | None = None
     azimuth_tol_deg: float | None = None
     elevation_tol_deg: float | None = None
@@ -75,6 +83,9 @@ class Acceptance:
             if key in sec.table:
                 values[key] = sec.number(key, lo=0.0)
         sec.check_no_unknown()
+        if values.get("until_s") is not None and values["until_s"] <= values.get("from_s", 0.0):
+            raise ConfigError(f"{sec.where}.until_s = {values['until_s']:g}: expected after "
+                              f"from_s ({values.get('from_s', 0.0):g} s)")
         return cls(**values)
 
 
@@ -109,6 +120,7 @@ class Scenario:
     mission: Mission | None = None    # [trajectory] mission_file, read for the main leader
     campaign: CampaignAcceptance = field(default_factory=CampaignAcceptance)
     overrides: Overrides = field(default_factory=Overrides)   # what the file was read with
+    sortie: Sortie = field(default_factory=Sortie)   # ground starts (swarm.scenario.sortie)
 
     def leader_firmware(self) -> str:
         """The main leader's personality, as the launcher's SITL runs it (px4 unless
@@ -195,6 +207,13 @@ def _load(path: Path, read_mission: bool) -> Scenario:
         # Read and checked now: a bad mission is refused before anything flies.
         scenario = replace(scenario, mission=load_mission(comp.mission_file,
                                                           scenario.leader_firmware()))
+    if any(v.on_ground for v in sitl.vehicles):
+        firmware_of = {v.sysid: v.firmware or PX4 for v in sitl.vehicles}
+        scenario = replace(scenario, sortie=load_sortie(
+            doc, path, firmware_of, comp.graph.main_leader, scenario.mission,
+            vehicle_sections(doc, str(path)), read_mission))
+    else:
+        load_sortie(doc, path, {}, comp.graph.main_leader, None, vehicle_sections(doc, str(path)))
     return scenario
 
 

@@ -1,0 +1,151 @@
+"""The formation sortie (configs/paper_v5_sortie.toml) flown in lockstep, ground to ground,
+judged from its tlogs by an independent reader (pymavlink's mavutil, pymap3d), with the
+numbers the scenario's design gives by hand: five PX4s at rest 8 m apart on their lanes,
+airborne one by one, the V joined, the followers off one by one, every landing on its
+lane's land point, disarmed, nobody crashed, no two aircraft within 3 m at any time,
+and no companion setpoint before its aircraft was airborne and climbed out. Also the
+sortie keys' refusals."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pymap3d
+import pytest
+from pymavlink import mavutil
+from repo_support import REPO
+
+from messages.config import ConfigError
+from swarm.cli import main
+from swarm.scenario import file as scenario_mod
+
+pytestmark = pytest.mark.xdist_group("sortie")      # one flight for the module's tests
+
+SCENARIO = REPO / "configs" / "paper_v5_sortie.toml"
+ORIGIN = (47.397742, 8.545594, 0.0)
+# The design (the scenario's comments and missions/sortie_b<K>.waypoints): each lands
+# northbound on its lane at N = 0, in this order, the tail of each arm first.
+LAND_E_M = {5: 16.0, 3: 8.0, 4: 0.0, 2: -8.0, 1: -16.0}
+TAKEOFF_E_M = {1: 0.0, 2: -8.0, 3: 8.0, 4: -16.0, 5: 16.0}
+TAKEOFF_AT_S = {1: 0.0, 2: 1.0, 3: 2.0, 4: 3.0, 5: 4.0}     # the ground station arms it
+ENGAGE_HEIGHT_M = 20.0            # [companion] engage_height_m
+PX4_MAIN_MODE_OFFBOARD = 6        # PX4 commander's px4_custom_mode main_mode, byte 2
+ARMED = 128                       # MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def _read(path):
+    """(t s since the log's first record, N, E, height above home m) of every
+    GLOBAL_POSITION_INT, and (t, main mode, armed, system_status) of every HEARTBEAT."""
+    log = mavutil.mavlink_connection(str(path))
+    pos, hb, t0 = [], [], None
+    while (m := log.recv_match(type=["GLOBAL_POSITION_INT", "HEARTBEAT"])) is not None:
+        t0 = m._timestamp if t0 is None else t0
+        t = m._timestamp - t0
+        if m.get_type() == "HEARTBEAT":
+            hb.append((t, (m.custom_mode >> 16) & 0xFF, bool(m.base_mode & ARMED), m.system_status))
+        else:
+            n, e, _ = pymap3d.geodetic2ned(m.lat / 1e7, m.lon / 1e7, m.alt / 1000, *ORIGIN)
+            pos.append((t, n, e, m.relative_alt / 1000))
+    log.close()
+    return np.array(pos), hb
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sortie") / "run"
+    # B1, the last, touches down about 235 s in and has rolled out by 245 s.
+    code = main(["run", str(SCENARIO), "--lockstep", "--out", str(out), "--quiet",
+                 "--duration", "250"])
+    return code, out, {s: _read(out / f"vehicle_{s}.tlog") for s in range(1, 6)}
+
+
+def test_the_sortie_passes_its_acceptance(flown):
+    code, out, _ = flown
+    assert code == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["passed"] and m["crashes"] == {}
+    assert m["acceptance"]["until_s"] == 100.0
+
+
+def test_they_start_parked_and_take_off_one_by_one(flown):
+    _, _, logs = flown
+    off = {}
+    for s, (pos, hb) in logs.items():
+        t, n, e, h = pos.T
+        assert abs(n[0]) < 0.05 and abs(e[0] - TAKEOFF_E_M[s]) < 0.05 and abs(h[0]) < 0.05
+        assert all(not armed for tt, _, armed, _ in hb if tt < TAKEOFF_AT_S[s])  # disarmed
+        off[s] = t[np.argmax(h > 1.0)]
+    order = sorted(off, key=off.get)
+    assert order == [1, 2, 3, 4, 5]
+    assert all(off[b] - off[a] > 0.5 for a, b in zip(order, order[1:]))   # 1 s apart
+
+
+def test_no_companion_setpoint_before_its_aircraft_is_airborne_and_climbed_out(flown):
+    _, out, logs = flown
+    journal = json.loads((out / "sortie.json").read_text())
+    for s in (2, 3, 4, 5):
+        pos, hb = logs[s]
+        t, _, _, h = pos.T
+        climbed = t[np.argmax(h >= ENGAGE_HEIGHT_M)]
+        offboard = [tt for tt, main_mode, _, _ in hb if main_mode == PX4_MAIN_MODE_OFFBOARD]
+        # OFFBOARD is entered only with a live stream (PX4's rule): the first HEARTBEAT
+        # in it comes after the first setpoint, and that after the climb-out.
+        assert offboard and offboard[0] >= climbed
+        assert journal[str(s)]["first_setpoint_s"] >= climbed - 0.05      # 25 Hz fixes
+        # Released at its land_at_s; never OFFBOARD after.
+        assert journal[str(s)]["released_s"] == journal[str(s)]["land_start_s"]
+        assert all(tt <= journal[str(s)]["released_s"] + 1.0 for tt in offboard)
+    assert "first_setpoint_s" not in journal["1"]             # its autopilot flies B1
+
+
+def test_each_lands_in_turn_on_its_point_and_disarms(flown):
+    _, _, logs = flown
+    down = {}
+    for s, (pos, hb) in logs.items():
+        t, n, e, h = pos.T
+        last_up = np.flatnonzero(h > 1.0)[-1]
+        k = last_up + np.argmax(h[last_up:] < 0.05)           # the wheels on the ground
+        down[s] = t[k]
+        # Within 10 m of the land point along the runway (north) and 3 m across.
+        assert abs(n[k]) <= 10.0 and abs(e[k] - LAND_E_M[s]) <= 3.0, (s, n[k], e[k])
+        _, _, armed, status = hb[-1]
+        assert not armed and status != 15                    # disarmed, no MAV_STATE_EMERGENCY
+        assert all(st != 15 for *_, st in hb)
+    order = sorted(down, key=down.get)
+    assert order == list(LAND_E_M)
+    assert all(down[b] - down[a] > 10.0 for a, b in zip(order, order[1:]))
+
+
+def test_no_two_aircraft_within_3_m_at_any_time_on_the_ground_too(flown):
+    _, _, logs = flown
+    # Lockstep logs every vehicle's fix at the same instants (25 Hz): compare by index.
+    m = min(len(p) for p, _ in logs.values())
+    xyz = {s: np.column_stack([p[:m, 1], p[:m, 2], p[:m, 3]]) for s, (p, _) in logs.items()}
+    closest = min(np.min(np.linalg.norm(xyz[a] - xyz[b], axis=1))
+                  for a in xyz for b in xyz if a < b)
+    assert closest >= 3.0
+
+
+@pytest.mark.parametrize("edit, words", [
+    (('land_at_s = 100.0', 'land_at_s = 3.0'), ["vehicles[4].land_at_s = 3", "after takeoff_at_s"]),
+    (('mission_file = "missions/sortie_b2.waypoints"\n', ''),
+     ["vehicles[1].start = \"ground\"", "expected a mission_file"]),
+    (('start = "ground"\nrunway_ne_m = [[0.0, -8.0], [400.0, -8.0]]\n', 'pos_ned_m = [0.0, -8.0, -30.0]\nvel_body_mps = [15.0, 0.0, 0.0]\n'),
+     ["vehicles[1].land_at_s", "applies to start = \"ground\" only"]),
+    (('until_s = 100.0', 'until_s = 10.0'), ["acceptance.until_s = 10", "after from_s"]),
+])
+def test_bad_sortie_keys_are_refused_naming_them(tmp_path, edit, words):
+    text = SCENARIO.read_text()
+    assert edit[0] in text
+    p = tmp_path / "s.toml"
+    p.write_text(text.replace(edit[0], edit[1], 1).replace(
+        '"missions/', f'"{SCENARIO.parent / "missions"}/'))
+    with pytest.raises(ConfigError) as e:
+        scenario_mod.load(p)
+    for w in words:
+        assert w in str(e.value), str(e.value)
+
+
+def test_a_distributed_sortie_is_refused_until_it_flies(tmp_path, capsys):
+    assert main(["run", str(SCENARIO), "--out", str(tmp_path / "d"), "--quiet"]) == 2
+    assert "fly in lockstep only so far" in capsys.readouterr().err
