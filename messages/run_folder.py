@@ -21,9 +21,10 @@ SITL_LOG = "sitl.log"                   # distributed: the SITL's output
 RUN_KEY = "swarm.key"                   # distributed: the run's own bus key (swarm.run.security)
 MCAP = "run.mcap"                       # report --mcap: the run for Foxglove
 OVERRIDES = "overrides.json"            # run --set/--seed/--scatter-m (swarm.scenario.overrides)
+SORTIE = "sortie.json"                  # ground starts: takeoffs, guidance, landings (lockstep)
 
 FILES = (SCENARIO_COPY, TLOG, METRICS, FIELD, FAULTS, RADIO, GROUND_STATION, SITL_PACING,
-         COMPANION_LOG, SITL_LOG, RUN_KEY, MCAP, OVERRIDES)
+         COMPANION_LOG, SITL_LOG, RUN_KEY, MCAP, OVERRIDES, SORTIE)
 # A run's figures (swarm.report.plots draws them, swarm.report.figures says where).
 FIGURES = ("fig3_trajectories_3d.png", "fig4_distance.png", "fig5_diff_speed.png",
            "fig6_azimuth.png", "fig7_elevation.png", "top_view.png", "min_separation.png",

@@ -27,9 +27,8 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mav
 
 from companion.sortie import SortieGate
+from messages.run_folder import SORTIE
 from swarm.run.mission_client import MISSION, set_mode_in_process, upload_mission_in_process
-
-SORTIE_JOURNAL = "sortie.json"
 
 
 class LockstepSortie:
@@ -89,4 +88,4 @@ class LockstepSortie:
     def write(self, out_dir: Path) -> None:
         doc = {str(self.sysids[i]): dict(entry, crashed=bool(self.vehicles[i].crashed))
                for i, entry in self.log.items()}
-        (Path(out_dir) / SORTIE_JOURNAL).write_text(json.dumps(doc, indent=2) + "\n")
+        (Path(out_dir) / SORTIE).write_text(json.dumps(doc, indent=2) + "\n")
