@@ -124,7 +124,8 @@ def _run(args, say) -> int:
             node = node_class(scenario, args.sysid)(link, bus, controller, settings, scenario.swarm_id, say,
                         0.0 if args.quiet else PRINT_INTERVAL_S,
                         output=scenario.output_for(args.sysid),
-                        mute_unread_streams=args.mute_unread_streams)
+                        mute_unread_streams=args.mute_unread_streams,
+                        sortie=scenario.sortie_gate(args.sysid))
             if not args.quiet:
                 steering = ("flown by its own autopilot: nothing sent to it"
                             if scenario.flown_by_autopilot(args.sysid)

@@ -191,6 +191,8 @@ class AutopilotLink:
         # GPS_RAW_INT's h_acc as a 1-sigma error per horizontal axis (h_acc / sqrt 2, h_acc
         # being the radial 1-sigma), m; 0: not reported. What we publish (VehicleState).
         self.pos_sigma_m = 0.0
+        # EXTENDED_SYS_STATE's landed_state (None: none heard): a sortie's gate reads it.
+        self.landed_state: int | None = None
         self._decoders = {
             mav.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
             mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position,
@@ -199,6 +201,7 @@ class AutopilotLink:
             mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
             mav.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
             mav.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw,
+            mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
         }
         self._wanted = frozenset(self._decoders)
         # The 50 Hz ones read without pymavlink's message object (messages.mavlink_datagram);
@@ -345,6 +348,10 @@ class AutopilotLink:
     def _vfr_hud(self, msg, *_):
         a = float(msg.airspeed)
         self.airspeed_mps = a if math.isfinite(a) and 0.0 <= a < 200.0 else None
+        return None
+
+    def _extended_sys_state(self, msg, *_):
+        self.landed_state = int(msg.landed_state)
         return None
 
     def _system_time(self, msg, *_):

@@ -50,6 +50,7 @@ from companion.controller import ROLE_FOLLOWER, ROLE_MAIN_LEADER, Decision
 from companion.interest import Interest, StateGate
 from companion.link import AutopilotVersion, CommandAck, Heartbeat, LinkLost, LinkUp, OwnFix
 from companion.path_slot import TurnRate
+from companion.sortie import SortieGate
 from messages.bus import VehicleState, VehicleStatus
 from messages.mavlink_profile import (
     ARDUPLANE_MODES,
@@ -106,8 +107,11 @@ class Node:
     def __init__(self, link, bus, controller, settings, swarm_id: str, say=None,
                  print_interval_s: float = 0.0, clock=time.monotonic,
                  output: OutputConfig | None = None, interest: Interest | None = None,
-                 mute_unread_streams: bool = False):
+                 mute_unread_streams: bool = False, sortie: SortieGate | None = None):
+        """``sortie``: a vehicle started on the ground (companion.sortie): no guidance
+        until it is airborne and climbed out, none after its landing time."""
         self.link, self.bus, self.controller = link, bus, controller
+        self.sortie = sortie
         self.settings, self.swarm_id, self.clock = settings, swarm_id, clock
         self.sysid = controller.sysid
         self.say = say or (lambda text: None)
@@ -253,6 +257,10 @@ class Node:
                 self.say(f"vehicle left {name} while our setpoints were flowing: someone "
                          f"else chose its mode; not asking for {name} again until the "
                          "autopilot link is re-made")
+        if self.sortie is not None and not self.sortie.guiding(time_s, self.link.landed_state,
+                                                               fix.alt_m):
+            self._publish_state(fix, self.controller.leader_sysid)   # seen, not steering
+            return
         decision = self.controller.update(time_s, fix.pos_ned_m, fix.vel_ned_mps,
                                           self.link.pos_sigma_m)
         self.decision = decision
@@ -434,7 +442,8 @@ class AutopilotLeaderNode(Node):
     def __init__(self, link, bus, controller, settings, swarm_id: str, say=None,
                  print_interval_s: float = 0.0, clock=time.monotonic,
                  output: OutputConfig | None = None, interest: Interest | None = None,
-                 mute_unread_streams: bool = False):
+                 mute_unread_streams: bool = False, sortie: SortieGate | None = None):
+        # ``sortie`` is always None here (CompanionScenario.sortie_gate): nothing to gate.
         if not controller.is_main_leader:
             raise ValueError(f"{controller.node.name}: only the main leader is flown by its "
                              "autopilot")

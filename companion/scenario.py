@@ -59,6 +59,7 @@ from companion.graph import FormationGraph, load_graph
 from companion.guidance import GuidanceParams
 from companion.interest import Interest
 from companion.radio import Radio, load_radio
+from companion.sortie import SortieGate
 from companion.trajectory import AutopilotFlown, load_trajectory
 from messages.bus import MAX_SPEED_MPS, check_swarm_id
 from messages.config import ConfigError, Section, load_toml
@@ -135,6 +136,18 @@ class CompanionScenario:
     airframe_file: Path = DEFAULT_AIRFRAME   # [companion] airframe, resolved
     mission_file: Path | None = None         # [trajectory] mission_file, resolved
     radio: Radio | None = None               # [radio]; None: the bus untouched
+    # [[vehicles]] start = "ground": (sysid, land_at_s or None) each (swarm.scenario.sortie)
+    ground_starts: tuple = ()
+
+    def sortie_gate(self, sysid: int) -> SortieGate | None:
+        """Vehicle ``sysid``'s guidance gate if it starts on the ground and its companion
+        steers it (companion.sortie); None otherwise. Home is at the origin's altitude."""
+        land_at = dict(self.ground_starts)
+        if sysid not in land_at or self.flown_by_autopilot(sysid):
+            return None
+        after = land_at[sysid]
+        return SortieGate(self.settings.engage_height_m, self.origin.alt_m,
+                          math.inf if after is None else float(after))
 
     def output_for(self, sysid: int) -> OutputConfig:
         """Vehicle ``sysid``'s output, with the airframe model the attitude law needs
@@ -214,8 +227,10 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
     mission = (Path(path).parent / trajectory.mission_file
                if isinstance(trajectory, AutopilotFlown) and trajectory.mission_file else None)
     radio = load_radio(root.sub("radio", required=False), len(graph.sysids))
+    ground = tuple((int(t["sysid"]), t.get("land_at_s")) for t in doc["vehicles"]
+                   if t.get("start") == "ground")
     return CompanionScenario(swarm_id, graph, params, trajectory, settings, origin, key_file,
-                             key_where, outputs, airframe, mission, radio)
+                             key_where, outputs, airframe, mission, radio, ground)
 
 
 def _outputs(doc, where: str, settings: CompanionSettings) -> tuple:

@@ -10,10 +10,10 @@ from pymavlink.dialects.v20 import common as mav
 
 from companion.fix import Origin
 from messages.mavlink_profile import AUTOPILOT_PX4
+from sitl.streams import Geo
 from sitl.tlog import TlogWriter
 from swarm.kernels import tlog_records
 from swarm.report.logs import read_track
-from sitl.streams import Geo
 
 EPOCH_US = 1_767_225_600_000_000
 ORIGIN = (47.397742, 8.545594, 0.0)

@@ -15,6 +15,7 @@ import pytest
 from pymavlink import mavutil
 from repo_support import REPO
 
+from companion.sortie import SortieGate
 from messages.config import ConfigError
 from swarm.cli import main
 from swarm.scenario import file as scenario_mod
@@ -130,7 +131,8 @@ def test_no_two_aircraft_within_3_m_at_any_time_on_the_ground_too(flown):
     (('land_at_s = 100.0', 'land_at_s = 3.0'), ["vehicles[4].land_at_s = 3", "after takeoff_at_s"]),
     (('mission_file = "missions/sortie_b2.waypoints"\n', ''),
      ["vehicles[1].start = \"ground\"", "expected a mission_file"]),
-    (('start = "ground"\nrunway_ne_m = [[0.0, -8.0], [400.0, -8.0]]\n', 'pos_ned_m = [0.0, -8.0, -30.0]\nvel_body_mps = [15.0, 0.0, 0.0]\n'),
+    (('start = "ground"\nrunway_ne_m = [[0.0, -8.0], [400.0, -8.0]]\n',
+      'pos_ned_m = [0.0, -8.0, -30.0]\nvel_body_mps = [15.0, 0.0, 0.0]\n'),
      ["vehicles[1].land_at_s", "applies to start = \"ground\" only"]),
     (('until_s = 100.0', 'until_s = 10.0'), ["acceptance.until_s = 10", "after from_s"]),
 ])
@@ -146,6 +148,16 @@ def test_bad_sortie_keys_are_refused_naming_them(tmp_path, edit, words):
         assert w in str(e.value), str(e.value)
 
 
-def test_a_distributed_sortie_is_refused_until_it_flies(tmp_path, capsys):
-    assert main(["run", str(SCENARIO), "--out", str(tmp_path / "d"), "--quiet"]) == 2
-    assert "fly in lockstep only so far" in capsys.readouterr().err
+def test_the_gate_engages_in_the_air_climbed_out_and_releases_for_good():
+    # Home 488 m AMSL, engage at 20 m, released 100 s after the first fix (at t = 5 s).
+    gate = SortieGate(20.0, 488.0, 100.0)
+    on_ground, takeoff, in_air, landing = 1, 3, 2, 4      # MAV_LANDED_STATE_*
+    assert not gate.guiding(5.0, on_ground, 488.0)
+    assert not gate.guiding(10.0, None, 520.0)           # no EXTENDED_SYS_STATE heard yet
+    assert not gate.guiding(11.0, takeoff, 515.0)        # PX4's takeoff still running
+    assert not gate.guiding(12.0, in_air, 507.9)         # ArduPlane: in the air, 19.9 m up
+    assert gate.guiding(13.0, in_air, 508.0) and gate.engaged_s == 13.0
+    assert gate.guiding(20.0, in_air, 495.0)             # engaged: a dip does not stop it
+    assert gate.guiding(104.99, landing, 495.0)
+    assert not gate.guiding(105.0, in_air, 520.0)        # 100 s after the first fix
+    assert not gate.guiding(200.0, in_air, 520.0)

@@ -80,10 +80,12 @@ from messages.signing import BusSigner
 from swarm.run.distributed_faults import Injector
 from swarm.run.gcs_link import GcsLink
 from swarm.run.mission_client import (
+    MISSION,
     MissionLink,
     companion_commands_in_tlog,
     set_mode_command,
     start_mission_over_udp,
+    upload_mission_over_udp,
 )
 from swarm.run.pace import Pace
 from swarm.run.ports import Hosting, Ports, endpoint, free_port
@@ -187,7 +189,10 @@ class _GroundStation:
     """The run's ground station on the SITL's GCS link (swarm.run.mission_client): for a
     main leader its autopilot flies, it uploads the scenario's mission, reads it back and
     starts AUTO / Mission as soon as the vehicle's HEARTBEAT comes, and sends the
-    leader_rtl fault's DO_SET_MODE. Bound before the SITL starts, so the first HEARTBEAT
+    leader_rtl fault's DO_SET_MODE. For a sortie (swarm.scenario.sortie) it uploads every
+    ground-started vehicle's mission instead, then arms each and starts its mission at
+    its takeoff_at_s and sends MAV_CMD_DO_LAND_START at its land_at_s, on the run's
+    simulated clock (``schedule``). Bound before the SITL starts, so the first HEARTBEAT
     finds it."""
 
     def __init__(self, scenario: Scenario, port: int):
@@ -197,6 +202,9 @@ class _GroundStation:
         self.journal: dict = {"sysid": self.sysid, "firmware": scenario.leader_firmware()}
 
     def start_mission(self, show=None) -> None:
+        if self.scenario.sortie:
+            self._upload_sortie(show)
+            return
         mission = self.scenario.mission
         if mission is None:
             return
@@ -209,6 +217,51 @@ class _GroundStation:
             show(f"vehicle {self.sysid}: mission of {n} items uploaded, read back equal, "
                  f"{'AUTO' if self.scenario.leader_firmware() == 'ardupilot' else 'Mission'} "
                  f"{1e3 * wall_s:.0f} ms (wall) after its first HEARTBEAT")
+
+    def _upload_sortie(self, show=None) -> None:
+        """A sortie: every vehicle started on the ground gets its mission (the main
+        leader's [trajectory] one, a follower's own), read back; none is armed yet."""
+        sc = self.scenario
+        self._takeoffs = sorted((g.takeoff_at_s, s) for s, g in sc.sortie.vehicles.items())
+        self._landings = sorted((g.land_at_s, s) for s, g in sc.sortie.vehicles.items()
+                                if g.land_at_s is not None)
+        firmware = {v.sysid: v.firmware or "px4" for v in sc.sitl.vehicles}
+        sortie: dict = self.journal.setdefault("sortie", {})
+        for s, g in sorted(sc.sortie.vehicles.items()):
+            mission = g.mission if g.mission is not None else sc.mission
+            if mission is None:
+                continue
+            upload_mission_over_udp(self.link, s, firmware[s], mission, START_TIMEOUT_S)
+            sortie[str(s)] = {"mission": str(mission.path), "items": len(mission.steps)}
+            if show:
+                show(f"vehicle {s}: mission of {len(mission.steps)} items uploaded, read back equal")
+
+    def schedule(self, t_s: float, show=None) -> None:
+        """A sortie's commands due at simulated ``t_s``: arm and Mission at each one's
+        takeoff_at_s, MAV_CMD_DO_LAND_START at its land_at_s (its companion stops
+        guiding then by itself, companion.sortie)."""
+        sortie = self.journal.get("sortie")
+        if sortie is None:
+            return
+        while self._takeoffs and t_s >= self._takeoffs[0][0]:
+            _, s = self._takeoffs.pop(0)
+            arm = self.link.command(s, mav.MAVLink_command_long_message(
+                s, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+            hb = self.link.heartbeats.get(s)
+            mode = -1 if hb is None else self.link.command(
+                s, set_mode_command(hb.autopilot, s, MISSION))
+            sortie.setdefault(str(s), {}).update(takeoff_command_s=round(t_s, 3),
+                                                 arm_result=arm, mission_result=mode)
+            if show:
+                show(f"t={t_s:5.1f}s  vehicle {s}: armed ({arm}), Mission ({mode})")
+        while self._landings and t_s >= self._landings[0][0]:
+            _, s = self._landings.pop(0)
+            land = self.link.command(s, mav.MAVLink_command_long_message(
+                s, 1, mav.MAV_CMD_DO_LAND_START, 0, 0, 0, 0, 0, 0, 0, 0))
+            sortie.setdefault(str(s), {}).update(land_start_s=round(t_s, 3),
+                                                 land_start_result=land)
+            if show:
+                show(f"t={t_s:5.1f}s  vehicle {s}: DO_LAND_START ({land})")
 
     def set_mode(self, mode: str) -> str:
         """DO_SET_MODE ``mode``; what the vehicle answered, in words."""
@@ -268,12 +321,11 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
         # SITL's ground-station port.
         raise ConfigError(f"{scenario.path}: a gps_glitch fault beside a mission-led leader "
                           "in one distributed run: expected one of them (lockstep flies both)")
-    if scenario.sortie:
-        # The companions' sortie gate and the ground station's schedule are the lockstep
-        # runner's so far (swarm.run.lockstep_sortie); a companion process would steer
-        # its aircraft on the runway.
-        raise ConfigError(f"{scenario.path}: start = \"ground\" vehicles (a sortie) fly in "
-                          "lockstep only so far (expected --lockstep)")
+    if scenario.sortie and (hosting is not None or scenario.fault_plan.of(GpsGlitch)):
+        # The sortie's ground station is this launcher's, on the one SITL's GCS port.
+        raise ConfigError(f"{scenario.path}: start = \"ground\" vehicles (a sortie) fly on "
+                          "one host, without gps_glitch faults (expected neither "
+                          "--only/--zenoh-connect nor a gps_glitch fault)")
     out_dir.mkdir(parents=True, exist_ok=True)
     if keys is None:
         keys = run_keys(scenario.companion.key_file, scenario.companion.key_where, out_dir,
@@ -365,7 +417,7 @@ class _DistributedRun:
                                                   stdout=f, stderr=subprocess.STDOUT, env=self.env)
             self.procs.append(self.companions[s])
         main = scenario.companion.graph.main_leader
-        if (main in self.sysids and scenario.companion.flown_by_autopilot(main)
+        if scenario.sortie or (main in self.sysids and scenario.companion.flown_by_autopilot(main)
                 and (scenario.mission is not None or scenario.fault_plan.of(LeaderRtl))):
             self.ground = _GroundStation(scenario, ports.gcs)
         self.injector = Injector(scenario, self.companions, self.relays, self.show, self.ground)
@@ -422,6 +474,8 @@ class _DistributedRun:
                   if s not in silent and s in self.sysids]
         self.t = max(self.t, min(clocks, default=self.t))
         injector.apply(self.t)
+        if self.ground is not None:
+            self.ground.schedule(self.t, self.show)
         if watcher.states:
             sample = (time.monotonic(), max(st.time_utc_s for st in watcher.states.values()))
             if self._first is None:

@@ -38,10 +38,11 @@ class LockstepSortie:
         plan = scenario.sortie.vehicles
         self.ground = {i: plan[s] for i, s in enumerate(self.sysids) if s in plan}
         engage = scenario.companion.settings.engage_height_m
-        self.gates = {i: SortieGate(engage, g.land_at_s if g.land_at_s is not None else math.inf)
+        homes_amsl = [scenario.sitl.origin.alt_amsl_m - v.home_ned_m[2]
+                      for v in scenario.sitl.vehicles]
+        self.gates = {i: SortieGate(engage, homes_amsl[i],
+                                    g.land_at_s if g.land_at_s is not None else math.inf)
                       for i, g in self.ground.items() if not flown[i]}
-        self.homes_amsl = [scenario.sitl.origin.alt_amsl_m - v.home_ned_m[2]
-                           for v in scenario.sitl.vehicles]
         self.log: dict[int, dict] = {i: {} for i in self.ground}
         for i, g in self.ground.items():
             mission = g.mission if g.mission is not None else scenario.mission
@@ -72,11 +73,11 @@ class LockstepSortie:
         gate = self.gates.get(i)
         if gate is None:
             return True
-        was = gate.engaged_utc_s
-        ok = gate.guiding(t, self.vehicles[i].landed_state, fix.alt_m - self.homes_amsl[i])
-        if was is None and gate.engaged_utc_s is not None:
+        was = gate.engaged_s
+        ok = gate.guiding(t, self.vehicles[i].landed_state, fix.alt_m)
+        if was is None and gate.engaged_s is not None:
             self.log[i]["engaged_s"] = round(t, 3)
-        if not ok and gate.engaged_utc_s is not None and "released_s" not in self.log[i]:
+        if not ok and gate.engaged_s is not None and "released_s" not in self.log[i]:
             self.log[i]["released_s"] = round(t, 3)
         return ok
 

@@ -430,6 +430,22 @@ class MissionLink:
         return -1
 
 
+def upload_mission_over_udp(link: MissionLink, sysid: int, firmware: str, mission,
+                            heartbeat_timeout_s: float = 30.0):
+    """``start_mission_over_udp`` without the mode change: the vehicle's HEARTBEAT
+    waited for, ``mission`` uploaded and read back; that HEARTBEAT returned."""
+    from sitl.vehicle_logic import ARDUPILOT
+    hb = link.wait_heartbeat(sysid, heartbeat_timeout_s)
+    home = None    # ArduPilot fills its own home into item 0
+    sent = mission.items(firmware, home)
+    up = MissionUpload(sysid, items=sent)
+    link.run(up)
+    dl = MissionDownload(sysid)
+    link.run(dl)
+    _outcome(sysid, up, dl, sent, firmware == ARDUPILOT)
+    return hb
+
+
 def start_mission_over_udp(link: MissionLink, sysid: int, firmware: str, mission,
                            heartbeat_timeout_s: float = 30.0) -> float:
     """Distributed: as a ground station on the SITL's GCS link, wait for the vehicle's
@@ -443,16 +459,8 @@ def start_mission_over_udp(link: MissionLink, sysid: int, firmware: str, mission
         MISSION_MODE,
         encode_px4_custom_mode,
     )
-    from sitl.vehicle_logic import ARDUPILOT
-    hb = link.wait_heartbeat(sysid, heartbeat_timeout_s)
     t0 = link.clock()
-    home = None    # ArduPilot fills its own home into item 0
-    sent = mission.items(firmware, home)
-    up = MissionUpload(sysid, items=sent)
-    link.run(up)
-    dl = MissionDownload(sysid)
-    link.run(dl)
-    _outcome(sysid, up, dl, sent, firmware == ARDUPILOT)
+    hb = upload_mission_over_udp(link, sysid, firmware, mission, heartbeat_timeout_s)
     result = link.command(sysid, set_mode_command(hb.autopilot, sysid, MISSION))
     if result != mav.MAV_RESULT_ACCEPTED:
         raise MissionRefused(f"vehicle {sysid}: DO_SET_MODE to the mission mode answered "
