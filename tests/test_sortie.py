@@ -8,6 +8,7 @@ sortie keys' refusals."""
 from __future__ import annotations
 
 import json
+import socket
 
 import numpy as np
 import pymap3d
@@ -161,3 +162,102 @@ def test_the_gate_engages_in_the_air_climbed_out_and_releases_for_good():
     assert gate.guiding(104.99, landing, 495.0)
     assert not gate.guiding(105.0, in_air, 520.0)        # 100 s after the first fix
     assert not gate.guiding(200.0, in_air, 520.0)
+
+
+def test_a_companion_process_holds_until_its_vehicle_is_up_over_real_udp(tmp_path):
+    """B2 parked on a runway in a formation-sitl process (4x), its companion in process
+    (tests see every setpoint): nothing sent while it sits on the ground hearing ON_GROUND,
+    nor through PX4's takeoff; the first setpoint once it says IN_AIR 15 m up, and then
+    OFFBOARD taken. B1 flies 100 m up, its companion a process of its own."""
+    from companion_support import Processes, free_port, swarm_id, wait_for, write_scenario
+    from inproc_companion import InProc
+    from pymavlink.dialects.v20 import common as mav
+
+    procs, swarm = Processes(tmp_path), swarm_id()
+    gcs = _Gcs()
+    zport = {1: free_port(), 2: free_port()}
+    path = tmp_path / "s.toml"
+
+    def write(ports=None):
+        write_scenario(path, swarm, [1, 2], ports, gcs.port, {"engage_height_m": 15.0})
+        text = path.read_text().replace('name = "B2"\n', 'name = "B2"\nstart = "ground"\n'
+                                        'runway_ne_m = [[0.0, 95.0], [400.0, 95.0]]\n')
+        path.write_text(text)
+        return path
+
+    b2 = InProc(write(), 2, zport[2], [zport[1]])
+    try:
+        b2.node.sortie = b2.scenario.sortie_gate(2)
+        assert b2.node.sortie is not None and b2.node.sortie.engage_height_m == 15.0
+        ports = {1: free_port(socket.SOCK_DGRAM), 2: b2.link.sock.getsockname()[1]}
+        write(ports)
+        procs.companion(1, path, ports[1], zport[1], [zport[2]])
+        sitl = procs.sitl(path, speedup=4.0)
+        gate = b2.node.sortie
+
+        def step():
+            b2.node.step(0.002)
+            gcs.poll()
+            assert sitl.poll() is None, procs.logs()
+
+        # 10 s of its own fixes on the ground, ON_GROUND heard: no setpoint.
+        wait_for(lambda: gate.start_s is not None and b2.link.landed_state == 1
+                 and b2.node.own_time_s - gate.start_s > 10.0, 30.0, "10 s on the ground", step)
+        assert b2.link.last_setpoint_ned_mps2 is None and gate.engaged_s is None
+        # The ground station: PX4's Takeoff to 30 m above home, then arm (arming starts it).
+        gcs.command(2, mav.MAV_CMD_NAV_TAKEOFF, alt=30.0)
+        gcs.command(2, mav.MAV_CMD_COMPONENT_ARM_DISARM, p1=1.0)
+        wait_for(lambda: b2.link.last_setpoint_ned_mps2 is not None, 40.0, "a setpoint", step)
+        assert b2.link.landed_state == 2                         # IN_AIR
+        h = -gcs.pos[2][2]                                       # GLOBAL_POSITION_INT, ~5 Hz
+        assert h >= 15.0 - 1.0, h
+        assert gate.engaged_s is not None
+        wait_for(lambda: gcs.offboard(2), 20.0, "OFFBOARD", step)
+    finally:
+        b2.close()
+        gcs.close()
+        procs.stop_all()
+
+
+class _Gcs:
+    """A ground station on the SITL's GCS port: B2's position and mode, and commands."""
+
+    def __init__(self):
+        from pymavlink.dialects.v20 import common as mav
+        self.mavmod = mav
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.mav = mav.MAVLink(None, 255, mav.MAV_COMP_ID_MISSIONPLANNER)
+        self.mav.robust_parsing = True
+        self.addr, self.pos, self.main_mode = {}, {}, {}
+
+    def poll(self):
+        mav = self.mavmod
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(4096)
+            except BlockingIOError:
+                return
+            for m in self.mav.parse_buffer(data) or []:
+                if isinstance(m, (mav.MAVLink_bad_data, mav.MAVLink_unknown)):
+                    continue
+                k = m.get_srcSystem()
+                self.addr[k] = addr
+                if m.get_type() == "GLOBAL_POSITION_INT":
+                    self.pos[k] = pymap3d.geodetic2ned(m.lat / 1e7, m.lon / 1e7, m.alt / 1000,
+                                                       *ORIGIN)
+                elif m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
+                    self.main_mode[k] = (m.custom_mode >> 16) & 0xFF
+
+    def offboard(self, k):
+        self.poll()
+        return self.main_mode.get(k) == PX4_MAIN_MODE_OFFBOARD
+
+    def command(self, k, command, p1=0.0, alt=0.0):
+        msg = self.mavmod.MAVLink_command_long_message(k, 1, command, 0, p1, 0, 0, 0, 0, 0, alt)
+        self.sock.sendto(msg.pack(self.mav), self.addr[k])
+
+    def close(self):
+        self.sock.close()
