@@ -33,6 +33,7 @@ TAKEOFF_AT_S = {1: 0.0, 2: 1.0, 3: 2.0, 4: 3.0, 5: 4.0}     # the ground station
 ENGAGE_HEIGHT_M = 20.0            # [companion] engage_height_m
 PX4_MAIN_MODE_OFFBOARD = 6        # PX4 commander's px4_custom_mode main_mode, byte 2
 ARMED = 128                       # MAV_MODE_FLAG_SAFETY_ARMED
+STANDBY, EMERGENCY = 3, 6         # MAV_STATE (common.xml): PX4 disarmed; a crash
 
 
 def _read(path):
@@ -111,8 +112,8 @@ def test_each_lands_in_turn_on_its_point_and_disarms(flown):
         # Within 10 m of the land point along the runway (north) and 3 m across.
         assert abs(n[k]) <= 10.0 and abs(e[k] - LAND_E_M[s]) <= 3.0, (s, n[k], e[k])
         _, _, armed, status = hb[-1]
-        assert not armed and status != 15                    # disarmed, no MAV_STATE_EMERGENCY
-        assert all(st != 15 for *_, st in hb)
+        assert not armed and status == STANDBY                # disarmed, on the ground
+        assert all(st != EMERGENCY for *_, st in hb)
     order = sorted(down, key=down.get)
     assert order == list(LAND_E_M)
     assert all(down[b] - down[a] > 10.0 for a, b in zip(order, order[1:]))
