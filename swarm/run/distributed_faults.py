@@ -19,7 +19,7 @@ class Injector:
 
     def __init__(self, scenario: Scenario, companions: dict[int, subprocess.Popen],
                  relays: dict[int, UdpRelay], show=None, ground=None):
-        """``ground``: the run's ground station (_GroundStation), for leader_rtl."""
+        """``ground``: the run's ground station (swarm.run.ground_station), for leader_rtl."""
         plan = scenario.fault_plan
         self.companions, self.relays, self.show, self.ground = companions, relays, show, ground
         ours = [f for f in plan.of(KillCompanion, LoseVehicle, LinkCut) if f.sysid in companions]
