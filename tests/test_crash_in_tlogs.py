@@ -73,3 +73,64 @@ def test_the_lockstep_writer_says_emergency_from_the_crash_on(tmp_path):
             got.append(m.system_status)
         log.close()
         assert got == want           # PX4 disarmed: STANDBY (docs/sitl.md, On the ground)
+
+
+HARD_LANDING = """QGC WPL 110
+0\t1\t0\t16\t0\t0\t0\t0\t47.3977420\t8.5455940\t0.000000\t1
+1\t0\t3\t22\t0\t0\t0\t0\t47.4004404\t8.5455940\t40.000000\t1
+2\t0\t3\t16\t0\t0\t0\t0\t47.4031387\t8.5455940\t40.000000\t1
+3\t0\t3\t21\t0\t0\t0\t0\t47.4049376\t8.5455940\t0.000000\t1
+"""
+CRASH_SCENARIO = """[swarm]
+id = "crash1"
+[origin]
+lat_deg = 47.397742
+lon_deg = 8.545594
+alt_m = 0.0
+[run]
+duration_s = 70.0
+[trajectory]
+kind = "autopilot"
+mission_file = "hard.waypoints"
+[navigation]
+gps = "ideal"
+[[vehicles]]
+sysid = 1
+name = "B1"
+pos_ned_m = [0.0, 0.0, -1.0]
+start = "ground"
+runway_ne_m = [[0.0, 0.0], [400.0, 0.0]]
+firmware = "ardupilot"
+params = { LAND_FLARE_ALT = 0, LAND_FLARE_SEC = 0 }
+"""
+
+
+def test_a_lockstep_sortie_that_lands_too_hard_fails_the_run(tmp_path, capsys):
+    # An ArduPlane off its runway to 40 m, 600 m north, then NAV_LAND 200 m on with no
+    # flare (LAND_FLARE_ALT and _SEC 0): 40 m over 200 m is 11.3 deg, at ~15 m/s a sink
+    # of 15 sin(11.3 deg) = 2.9 m/s, over the gear's 2.13 m/s (docs/sitl.md, Landing).
+    from swarm.cli import main
+    (tmp_path / "hard.waypoints").write_text(HARD_LANDING)
+    (tmp_path / "crash.toml").write_text(CRASH_SCENARIO)
+    out = tmp_path / "run"
+    assert main(["run", str(tmp_path / "crash.toml"), "--lockstep", "--out", str(out),
+                 "--quiet"]) == 1
+    said = capsys.readouterr().out
+    log = mavutil.mavlink_connection(str(out / "vehicle_1.tlog"))
+    t0, up, down, sink, hb = None, False, None, 0.0, []
+    while (m := log.recv_match(type=["GLOBAL_POSITION_INT", "HEARTBEAT"])) is not None:
+        t0 = m._timestamp if t0 is None else t0
+        t = m._timestamp - t0
+        if m.get_type() == "HEARTBEAT":
+            hb.append((t, m.system_status))
+        elif m.relative_alt > 1000:
+            up, sink = True, m.vz / 100
+        elif up and down is None and m.relative_alt < 50:
+            down = t
+    log.close()
+    assert down is not None and sink > 2.13          # the last sink in the air: too fast
+    emergency = [t for t, st in hb if st == mav.MAV_STATE_EMERGENCY]
+    # From the first HEARTBEAT after the touchdown (1 Hz) to the end, and never before.
+    assert emergency and down <= emergency[0] <= down + 1.0
+    assert all(st == mav.MAV_STATE_EMERGENCY for t, st in hb if t >= emergency[0])
+    assert f"B1: crashed at {emergency[0]:.1f} s" in said, said
