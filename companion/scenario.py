@@ -31,6 +31,9 @@ Tables (the rest of the file belongs to the SITL and the swarm launcher):
     pitch_max_deg = 30.0         #   attitude output: pitch limit
     pitch_tau_s = 0.5            #   the autopilot's pitch time constant (ArduPlane
                                  #   PTCH2SRV_TCONST, PX4 FW_P_TC)
+    engage_height_m = 10.0       #   a vehicle started on the ground: guidance holds until
+                                 #   it is airborne, its takeoff done and this high above
+                                 #   home (companion.sortie)
     [radio]                      # optional: the bus as a radio (companion.radio)
     [security]                   # optional: signed links and bus states
     key_file = "swarm.key"       #   32-byte swarm key, relative to this file; read when
@@ -56,6 +59,7 @@ from companion.graph import FormationGraph, load_graph
 from companion.guidance import GuidanceParams
 from companion.interest import Interest
 from companion.radio import Radio, load_radio
+from companion.sortie import SortieGate
 from companion.trajectory import AutopilotFlown, load_trajectory
 from messages.bus import MAX_SPEED_MPS, check_swarm_id
 from messages.config import ConfigError, Section, load_toml
@@ -83,6 +87,7 @@ class CompanionSettings:
     bank_max_deg: float = 45.0
     pitch_max_deg: float = 30.0
     pitch_tau_s: float = 0.5
+    engage_height_m: float = 10.0
 
     @classmethod
     def from_section(cls, sec: Section, path_slots: bool = False) -> "CompanionSettings":
@@ -101,6 +106,8 @@ class CompanionSettings:
                 bank_max_deg=sec.number("bank_max_deg", d.bank_max_deg, lo=1.0, hi=80.0),
                 pitch_max_deg=sec.number("pitch_max_deg", d.pitch_max_deg, lo=1.0, hi=80.0),
                 pitch_tau_s=sec.number("pitch_tau_s", d.pitch_tau_s, lo=0.01, hi=10.0),
+                engage_height_m=sec.number("engage_height_m", d.engage_height_m, lo=0.0,
+                                           hi=1000.0),
                 state_rate_hz=sec.number("state_rate_hz", state_default, lo=1.0, hi=200.0),
                 speed_max_mps=sec.number("speed_max_mps", d.speed_max_mps, lo=1.0,
                                          hi=MAX_SPEED_MPS))
@@ -129,6 +136,18 @@ class CompanionScenario:
     airframe_file: Path = DEFAULT_AIRFRAME   # [companion] airframe, resolved
     mission_file: Path | None = None         # [trajectory] mission_file, resolved
     radio: Radio | None = None               # [radio]; None: the bus untouched
+    # [[vehicles]] start = "ground": (sysid, land_at_s or None) each (swarm.scenario.sortie)
+    ground_starts: tuple = ()
+
+    def sortie_gate(self, sysid: int) -> SortieGate | None:
+        """Vehicle ``sysid``'s guidance gate if it starts on the ground and its companion
+        steers it (companion.sortie); None otherwise. Home is at the origin's altitude."""
+        land_at = dict(self.ground_starts)
+        if sysid not in land_at or self.flown_by_autopilot(sysid):
+            return None
+        after = land_at[sysid]
+        return SortieGate(self.settings.engage_height_m, self.origin.alt_m,
+                          math.inf if after is None else float(after))
 
     def output_for(self, sysid: int) -> OutputConfig:
         """Vehicle ``sysid``'s output, with the airframe model the attitude law needs
@@ -208,8 +227,10 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
     mission = (Path(path).parent / trajectory.mission_file
                if isinstance(trajectory, AutopilotFlown) and trajectory.mission_file else None)
     radio = load_radio(root.sub("radio", required=False), len(graph.sysids))
+    ground = tuple((int(t["sysid"]), t.get("land_at_s")) for t in doc["vehicles"]
+                   if t.get("start") == "ground")
     return CompanionScenario(swarm_id, graph, params, trajectory, settings, origin, key_file,
-                             key_where, outputs, airframe, mission, radio)
+                             key_where, outputs, airframe, mission, radio, ground)
 
 
 def _outputs(doc, where: str, settings: CompanionSettings) -> tuple:

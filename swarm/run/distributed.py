@@ -42,7 +42,8 @@ keys that say otherwise (formation-swarm run --insecure): with the scenario's ke
 are the vehicle links; without one, with a fresh key the run writes into its folder.
 
 The run's pace is judged in swarm.run.pace, its ports and hosting are swarm.run.ports,
-its timed faults swarm.run.distributed_faults.
+its timed faults swarm.run.distributed_faults, its ground station (a mission-led
+leader's mission, a sortie's schedule) swarm.run.ground_station.
 
 Over 400 lines: its processes, bus watcher and ground station share one lifecycle
 (start, watch, stop); its timed faults are swarm.run.distributed_faults.
@@ -60,7 +61,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import zenoh
-from pymavlink.dialects.v20 import common as mav
 
 from companion.bus_node import as_arrays, zenoh_config
 from companion.radio import RADIO_FILE
@@ -79,12 +79,7 @@ from messages.lifecycle import PACING_FILE, PARENT_PID_ENV
 from messages.signing import BusSigner
 from swarm.run.distributed_faults import Injector
 from swarm.run.gcs_link import GcsLink
-from swarm.run.mission_client import (
-    MissionLink,
-    companion_commands_in_tlog,
-    set_mode_command,
-    start_mission_over_udp,
-)
+from swarm.run.ground_station import GroundStation
 from swarm.run.pace import Pace
 from swarm.run.ports import Hosting, Ports, endpoint, free_port
 from swarm.run.progress import EVERY_S, progress_line
@@ -183,60 +178,6 @@ class _Watcher:
         self.session.close()
 
 
-class _GroundStation:
-    """The run's ground station on the SITL's GCS link (swarm.run.mission_client): for a
-    main leader its autopilot flies, it uploads the scenario's mission, reads it back and
-    starts AUTO / Mission as soon as the vehicle's HEARTBEAT comes, and sends the
-    leader_rtl fault's DO_SET_MODE. Bound before the SITL starts, so the first HEARTBEAT
-    finds it."""
-
-    def __init__(self, scenario: Scenario, port: int):
-        self.scenario = scenario
-        self.sysid = scenario.companion.graph.main_leader
-        self.link = MissionLink(port)
-        self.journal: dict = {"sysid": self.sysid, "firmware": scenario.leader_firmware()}
-
-    def start_mission(self, show=None) -> None:
-        mission = self.scenario.mission
-        if mission is None:
-            return
-        wall_s = start_mission_over_udp(self.link, self.sysid, self.scenario.leader_firmware(),
-                                        mission, START_TIMEOUT_S)
-        n = len(mission.steps)
-        self.journal.update({"mission": str(mission.path), "items": n,
-                             "upload_to_auto_wall_s": round(wall_s, 3)})
-        if show:
-            show(f"vehicle {self.sysid}: mission of {n} items uploaded, read back equal, "
-                 f"{'AUTO' if self.scenario.leader_firmware() == 'ardupilot' else 'Mission'} "
-                 f"{1e3 * wall_s:.0f} ms (wall) after its first HEARTBEAT")
-
-    def set_mode(self, mode: str) -> str:
-        """DO_SET_MODE ``mode``; what the vehicle answered, in words."""
-        hb = self.link.heartbeats.get(self.sysid)
-        if hb is None:
-            return "no HEARTBEAT from the leader on the GCS link"
-        result = self.link.command(self.sysid, set_mode_command(hb.autopilot, self.sysid, mode))
-        self.journal.setdefault("commands", []).append([mode, result])
-        entry = mav.enums["MAV_RESULT"].get(result)
-        return f"DO_SET_MODE {mode}: {entry.name if entry is not None else 'no answer'}"
-
-    def drain(self) -> None:
-        self.link.discard()
-
-    def close(self, out_dir: Path, status=None) -> None:
-        """``status``: the leader companion's last VehicleStatus seen on the bus. The
-        journal gets its counters and what its vehicle's tlog says reached it."""
-        self.link.close()
-        if status is not None:
-            c = status.counters
-            self.journal["leader_companion"] = {k: c.get(k, 0) for k in (
-                "setpoints_tx", "offboard_requests", "state_tx", "link_up")}
-        tlog = out_dir / run_folder.tlog_name(self.sysid)
-        if tlog.exists():
-            self.journal["from_leader_companion_in_tlog"] = companion_commands_in_tlog(
-                tlog, self.sysid)
-
-
 def _stop(procs: list[subprocess.Popen]) -> None:
     for p in procs:
         if p.poll() is None:
@@ -268,6 +209,11 @@ def run_distributed(scenario: Scenario, out_dir: Path, duration_s: float | None 
         # SITL's ground-station port.
         raise ConfigError(f"{scenario.path}: a gps_glitch fault beside a mission-led leader "
                           "in one distributed run: expected one of them (lockstep flies both)")
+    if scenario.sortie and (hosting is not None or scenario.fault_plan.of(GpsGlitch)):
+        # The sortie's ground station is this launcher's, on the one SITL's GCS port.
+        raise ConfigError(f"{scenario.path}: start = \"ground\" vehicles (a sortie) fly on "
+                          "one host, without gps_glitch faults (expected neither "
+                          "--only/--zenoh-connect nor a gps_glitch fault)")
     out_dir.mkdir(parents=True, exist_ok=True)
     if keys is None:
         keys = run_keys(scenario.companion.key_file, scenario.companion.key_where, out_dir,
@@ -338,7 +284,7 @@ class _DistributedRun:
         self.files: list = []
         self.watcher: _Watcher | None = None
         self.injector: Injector | None = None
-        self.ground: _GroundStation | None = None
+        self.ground: GroundStation | None = None
         self.t = 0.0
         self.next_show = 0.0
         self._first: tuple[float, float] | None = None   # (wall, newest state time)
@@ -359,9 +305,9 @@ class _DistributedRun:
                                                   stdout=f, stderr=subprocess.STDOUT, env=self.env)
             self.procs.append(self.companions[s])
         main = scenario.companion.graph.main_leader
-        if (main in self.sysids and scenario.companion.flown_by_autopilot(main)
+        if scenario.sortie or (main in self.sysids and scenario.companion.flown_by_autopilot(main)
                 and (scenario.mission is not None or scenario.fault_plan.of(LeaderRtl))):
-            self.ground = _GroundStation(scenario, ports.gcs)
+            self.ground = GroundStation(scenario, ports.gcs)
         self.injector = Injector(scenario, self.companions, self.relays, self.show, self.ground)
         if self.injector.glitches:
             key = (self.keys.key_file.read_bytes() if self.keys.links_signed
@@ -416,6 +362,8 @@ class _DistributedRun:
                   if s not in silent and s in self.sysids]
         self.t = max(self.t, min(clocks, default=self.t))
         injector.apply(self.t)
+        if self.ground is not None:
+            self.ground.schedule(self.t, self.show)
         if watcher.states:
             sample = (time.monotonic(), max(st.time_utc_s for st in watcher.states.values()))
             if self._first is None:

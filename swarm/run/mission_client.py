@@ -311,6 +311,12 @@ def start_mission_in_process(vehicle, mission, now_s: float) -> None:
     (sitl.vehicle_logic.VehicleControl) through its own mission protocol handler, read it
     back, and put it in AUTO (ArduPlane) / Mission (PX4) as the ground station's
     DO_SET_MODE would. MissionRefused if any step fails."""
+    upload_mission_in_process(vehicle, mission, now_s)
+    set_mode_in_process(vehicle, MISSION, now_s)
+
+
+def upload_mission_in_process(vehicle, mission, now_s: float) -> None:
+    """``start_mission_in_process`` without the mode change: uploaded and read back."""
     from sitl.vehicle_logic import ARDUPILOT
     proto = vehicle.mission
     sent = mission.items(vehicle.firmware, vehicle.home_geo())
@@ -319,7 +325,6 @@ def start_mission_in_process(vehicle, mission, now_s: float) -> None:
     dl = MissionDownload(proto.sysid, proto.compid)
     run_in_process(dl, proto, now_s)
     _outcome(proto.sysid, up, dl, sent, vehicle.firmware == ARDUPILOT)
-    set_mode_in_process(vehicle, MISSION, now_s)
 
 
 # ---------------------------------------------------------------------------- the edge
@@ -425,6 +430,22 @@ class MissionLink:
         return -1
 
 
+def upload_mission_over_udp(link: MissionLink, sysid: int, firmware: str, mission,
+                            heartbeat_timeout_s: float = 30.0):
+    """``start_mission_over_udp`` without the mode change: the vehicle's HEARTBEAT
+    waited for, ``mission`` uploaded and read back; that HEARTBEAT returned."""
+    from sitl.vehicle_logic import ARDUPILOT
+    hb = link.wait_heartbeat(sysid, heartbeat_timeout_s)
+    home = None    # ArduPilot fills its own home into item 0
+    sent = mission.items(firmware, home)
+    up = MissionUpload(sysid, items=sent)
+    link.run(up)
+    dl = MissionDownload(sysid)
+    link.run(dl)
+    _outcome(sysid, up, dl, sent, firmware == ARDUPILOT)
+    return hb
+
+
 def start_mission_over_udp(link: MissionLink, sysid: int, firmware: str, mission,
                            heartbeat_timeout_s: float = 30.0) -> float:
     """Distributed: as a ground station on the SITL's GCS link, wait for the vehicle's
@@ -438,16 +459,8 @@ def start_mission_over_udp(link: MissionLink, sysid: int, firmware: str, mission
         MISSION_MODE,
         encode_px4_custom_mode,
     )
-    from sitl.vehicle_logic import ARDUPILOT
-    hb = link.wait_heartbeat(sysid, heartbeat_timeout_s)
     t0 = link.clock()
-    home = None    # ArduPilot fills its own home into item 0
-    sent = mission.items(firmware, home)
-    up = MissionUpload(sysid, items=sent)
-    link.run(up)
-    dl = MissionDownload(sysid)
-    link.run(dl)
-    _outcome(sysid, up, dl, sent, firmware == ARDUPILOT)
+    hb = upload_mission_over_udp(link, sysid, firmware, mission, heartbeat_timeout_s)
     result = link.command(sysid, set_mode_command(hb.autopilot, sysid, MISSION))
     if result != mav.MAV_RESULT_ACCEPTED:
         raise MissionRefused(f"vehicle {sysid}: DO_SET_MODE to the mission mode answered "
