@@ -457,6 +457,8 @@ class Endpoint:
             result = ACCEPTED
         elif c == mav.MAV_CMD_DO_REPOSITION:
             result, text = self._reposition(msg, p)
+        elif c == mav.MAV_CMD_DO_ORBIT and self.control.firmware == PX4:
+            result, text = self.control.orbit(*self._global_target(msg), p[0])
         elif c == mav.MAV_CMD_NAV_LAND:
             result, text = self.control.land_here(now)
         elif c == mav.MAV_CMD_DO_LAND_START:
@@ -500,9 +502,10 @@ class Endpoint:
             if link.cfg.name in names:
                 link.muted = injection.kind == failure_injection.OFF
 
-    def _reposition(self, msg, p):
-        """DO_REPOSITION: COMMAND_INT carries lat/lon as deg x 1e7 in x, y and the
-        altitude in z in its frame; COMMAND_LONG degrees in params 5, 6 and AMSL in 7."""
+    def _global_target(self, msg) -> tuple[float, float, float]:
+        """A command's position: COMMAND_INT carries lat/lon as deg x 1e7 in x, y (0, 0:
+        none) and the altitude in z in its frame; COMMAND_LONG degrees in params 5, 6
+        and AMSL in 7. NaN where the command leaves it to the vehicle."""
         if msg.get_type() == "COMMAND_INT":
             lat, lon, z = msg.x / 1e7, msg.y / 1e7, msg.z
             if msg.x == 0 and msg.y == 0:
@@ -510,11 +513,14 @@ class Endpoint:
             home_alt = self.control.nav.home_alt
             alt = z + home_alt if msg.frame in (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                                                 mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) else z
-        else:
-            lat, lon, alt = msg.param5, msg.param6, msg.param7
+            return lat, lon, alt
+        return msg.param5, msg.param6, msg.param7
+
+    def _reposition(self, msg, p):
+        """DO_REPOSITION: param2's flag asks for the mode change."""
         change = bool(int(p[1]) & mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE) if math.isfinite(p[1]) \
             else False
-        return self.control.reposition(lat, lon, alt, change)
+        return self.control.reposition(*self._global_target(msg), change)
 
     def _requested(self, link: Link, msgid: float):
         if not _is_int(msgid):

@@ -556,7 +556,8 @@ class VehicleControl:
         if seq is None or not self.mission.set_current(seq):
             if self.firmware == ARDUPILOT:
                 return mav.MAV_RESULT_FAILED, "Unable to start landing sequence"
-            return mav.MAV_RESULT_FAILED, "planned mission landing not available"
+            # PX4's navigator: CANCELLED, and the words it warns with.
+            return mav.MAV_RESULT_CANCELLED, "planned mission landing not available"
         self.nav.complete = False
         if self.firmware == ARDUPILOT:
             self.texts.append("Landing sequence start")
@@ -614,6 +615,26 @@ class VehicleControl:
                               mode=mission_exec.GUIDED if self.firmware == ARDUPILOT
                               else mission_exec.LOITER)
         self._nav_on(px4_mode=HOLD_MODE, ap_mode=ARDUPLANE_MODE_GUIDED)
+        return ACCEPTED, None
+
+    def orbit(self, lat_deg: float, lon_deg: float, alt_amsl_m: float,
+              radius_m: float) -> tuple[int, str | None]:
+        """MAV_CMD_DO_ORBIT on a fixed-wing PX4: Hold (AUTO_LOITER, Commander) circling
+        the point, or where the vehicle is for NaN latitude/longitude, at the altitude or
+        its own, on |param1| (NaN: NAV_LOITER_RAD), counter-clockwise for param1 < 0
+        (Navigator). ArduPlane has no such command (the endpoint answers UNSUPPORTED)."""
+        from messages.frames import geodetic_to_ned_xyz
+        pos, _, _, alt = self._state()
+        o = self.origin
+        if math.isfinite(lat_deg) and math.isfinite(lon_deg):
+            n, e, _ = geodetic_to_ned_xyz(lat_deg, lon_deg, o.alt_amsl_m, o.lat_deg, o.lon_deg,
+                                          o.alt_amsl_m)
+        else:
+            n, e = pos[0], pos[1]
+        target_alt = alt_amsl_m if math.isfinite(alt_amsl_m) else alt
+        self.nav.start_loiter((n, e), target_alt,
+                              item_radius=radius_m if math.isfinite(radius_m) else 0.0)
+        self._nav_on(px4_mode=HOLD_MODE)
         return ACCEPTED, None
 
     def guided_position(self, item) -> bool:

@@ -230,3 +230,56 @@ def test_mission_with_a_landing_sequence_on_arduplane():
         assert run.ep.control.ap_mode == 10                         # still AUTO
     finally:
         run.close()
+
+
+def _circle_flown(fleet, center_ne, seconds_s: float, sim_wait) -> tuple[float, float, float]:
+    """Over ``seconds_s`` simulated: the mean distance from ``center_ne``, the mean
+    altitude, and the mean of r x v (> 0: clockwise seen from above, north to east)."""
+    dist, alt, turn = [], [], []
+    for _ in range(int(seconds_s)):
+        sim_wait(1.0)
+        (n, e, d), (vn, ve, _) = fleet.pos_ned_m[0], fleet.vel_ned_mps[0]
+        rn, re = n - center_ne[0], e - center_ne[1]
+        dist.append(math.hypot(rn, re))
+        alt.append(-d)
+        turn.append(rn * ve - re * vn)
+    return sum(dist) / len(dist), sum(alt) / len(alt), sum(turn) / len(turn)
+
+
+@pytest.mark.timeout(120)
+def test_goto_then_orbit_on_px4():
+    # MAVSDK-Python's goto.py and do_orbit.py: arm, takeoff, then goto_location (PX4:
+    # DO_REPOSITION into Hold, circling the point on NAV_LOITER_RAD) and do_orbit (PX4
+    # fixed wing: Hold about its point on |radius|, clockwise for radius > 0).
+    from mavsdk.plugins.action import ActionError, OrbitYawBehavior
+    from mavsdk.plugins.telemetry import FlightMode
+    run = Run("px4", 10.0, PX4_AIRFRAME)
+    fleet = run.vehicle.host.fleet
+    try:
+        _takeoff(run, 20.0)
+        goal_ne, goal_alt = (300.0, 200.0), 40.0            # AMSL: home is at 0 m
+        run.action.goto_location(*latlon(*goal_ne), goal_alt, 0.0)
+        _until(lambda: run.tel.flight_mode() == FlightMode.HOLD, 5.0, "Hold")
+        run.sim_wait(60.0)                                   # 360 m away at 15 m/s, then on
+        r, alt, turn = _circle_flown(fleet, goal_ne, 20.0, run.sim_wait)
+        assert abs(r - NAV_LOITER_RAD_M) < 10.0 and abs(alt - goal_alt) < 3.0, (r, alt)
+        # The orbit: 120 m counter-clockwise about a point 200 m west of the goal, 10 m up.
+        orbit_ne, orbit_alt = (300.0, 0.0), 50.0
+        run.action.do_orbit(-120.0, 2.0, OrbitYawBehavior.HOLD_FRONT_TO_CIRCLE_CENTER,
+                            *latlon(*orbit_ne), orbit_alt)
+        assert run.tel.flight_mode() == FlightMode.HOLD
+        run.sim_wait(60.0)
+        r, alt, turn = _circle_flown(fleet, orbit_ne, 20.0, run.sim_wait)
+        assert abs(r - 120.0) < 10.0 and abs(alt - orbit_alt) < 3.0 and turn < 0.0, (r, alt, turn)
+        assert run.ep.counters[f"cmd_{mav.MAV_CMD_DO_ORBIT}_result_{mav.MAV_RESULT_ACCEPTED}"] == 1
+    finally:
+        run.close()
+    # ArduPlane has no MAV_CMD_DO_ORBIT: MAVSDK's do_orbit() there is refused.
+    run = Run("ardupilot", 10.0)
+    try:
+        with pytest.raises(ActionError):
+            run.action.do_orbit(120.0, 2.0, OrbitYawBehavior.HOLD_FRONT_TO_CIRCLE_CENTER,
+                                *latlon(0.0, 0.0), 50.0)
+        assert run.ep.counters[f"cmd_{mav.MAV_CMD_DO_ORBIT}_result_{mav.MAV_RESULT_UNSUPPORTED}"] == 1
+    finally:
+        run.close()

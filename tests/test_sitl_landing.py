@@ -353,12 +353,15 @@ def test_arduplane_rtl_autoland_1_lands_by_the_sequence_once_home_is_reached():
     _on_the_point(f.vc.nav.landing.touchdown_ne, 800.0)
 
 
-def test_do_land_start_without_a_landing_sequence_fails_on_both_and_px4_starts_its_mission_there():
-    for firmware in ("ardupilot", "px4"):
+def test_do_land_start_without_a_landing_sequence_is_refused_and_px4_starts_its_mission_there():
+    # Without a DO_LAND_START: ArduPlane FAILED ("Unable to start landing sequence"), PX4's
+    # navigator CANCELLED ("planned mission landing not available").
+    for firmware, refused in (("ardupilot", mav.MAV_RESULT_FAILED),
+                              ("px4", mav.MAV_RESULT_CANCELLED)):
         f = Flight(firmware)
         f.vc.mission.load([item(0, n=200, alt=30)])
         result, why = f.vc.land_start(0.0)
-        assert result == mav.MAV_RESULT_FAILED and why
+        assert result == refused and why
     p = Flight("px4")
     p.vc.mission.load(_renumbered(_sequence(home=False)))
     assert p.vc.land_start(0.0) == (mav.MAV_RESULT_ACCEPTED, None)
