@@ -235,6 +235,10 @@ UNSIGNED_ALLOWED_MSGIDS = frozenset({mavlink2.MAVLINK_MSG_ID_HEARTBEAT,
 
 # --- Firmware personalities -------------------------------------------------------------
 # HEARTBEAT.autopilot says which firmware a vehicle runs, and so how to read custom_mode.
+# MAV_RESULT 6 (common.xml: a command cancelled), which PX4 answers for some refusals
+# (its VEHICLE_CMD_RESULT_CANCELLED); this pymavlink's dialect does not name it.
+MAV_RESULT_CANCELLED = 6
+
 AUTOPILOT_PX4 = mavlink2.MAV_AUTOPILOT_PX4                       # 12
 AUTOPILOT_ARDUPILOT = mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA       # 3
 

@@ -72,6 +72,7 @@ from messages.mavlink_profile import (
     AUTOPILOT_PX4,
     HOLD_MODE,
     LAND_MODE,
+    MAV_RESULT_CANCELLED,
     MISSION_MODE,
     OFFBOARD_MODE,
     PX4_MAIN_MODE_ALTCTL,
@@ -557,7 +558,7 @@ class VehicleControl:
             if self.firmware == ARDUPILOT:
                 return mav.MAV_RESULT_FAILED, "Unable to start landing sequence"
             # PX4's navigator: CANCELLED, and the words it warns with.
-            return mav.MAV_RESULT_CANCELLED, "planned mission landing not available"
+            return MAV_RESULT_CANCELLED, "planned mission landing not available"
         self.nav.complete = False
         if self.firmware == ARDUPILOT:
             self.texts.append("Landing sequence start")

@@ -15,6 +15,8 @@ from mission_support import HOME_LAT, HOME_LON, item
 from pymavlink.dialects.v20 import common as mav
 from sitl_support import AIRFRAME_TOML, AUTOPILOT_TOML, Client, ThreadedVehicles
 
+from messages.mavlink_profile import MAV_RESULT_CANCELLED
+
 LAND, LAND_START = mav.MAV_CMD_NAV_LAND, mav.MAV_CMD_DO_LAND_START
 FT = 0.3048
 
@@ -357,7 +359,7 @@ def test_do_land_start_without_a_landing_sequence_is_refused_and_px4_starts_its_
     # Without a DO_LAND_START: ArduPlane FAILED ("Unable to start landing sequence"), PX4's
     # navigator CANCELLED ("planned mission landing not available").
     for firmware, refused in (("ardupilot", mav.MAV_RESULT_FAILED),
-                              ("px4", mav.MAV_RESULT_CANCELLED)):
+                              ("px4", MAV_RESULT_CANCELLED)):
         f = Flight(firmware)
         f.vc.mission.load([item(0, n=200, alt=30)])
         result, why = f.vc.land_start(0.0)
