@@ -79,6 +79,7 @@ LAND_MODE = Px4Mode(PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LAND)         # "Land"
 TAKEOFF_MODE = Px4Mode(PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_TAKEOFF)   # "Takeoff"
 STABILIZED_MODE = Px4Mode(PX4_MAIN_MODE_STABILIZED, 0)
 ALTCTL_MODE = Px4Mode(PX4_MAIN_MODE_ALTCTL, 0)                         # "Altitude"
+POSCTL_MODE = Px4Mode(PX4_MAIN_MODE_POSCTL, 0)                         # "Position"
 
 
 def encode_px4_custom_mode(mode: Px4Mode) -> int:

@@ -15,6 +15,10 @@ z throttle (0..1000 on both firmwares' fixed-wing mapping), r yaw; each +-1000.
   FW_T_CLMB_MAX / FW_T_SINK_MAX, centred it holds the altitude it was released at; the
   throttle stick sets the airspeed, FW_AIRSPD_MIN at 0, FW_AIRSPD_TRIM at half,
   FW_AIRSPD_MAX at full.
+- PX4 Position (FixedwingPositionControl's manual position mode): Altitude's, and with
+  the roll and yaw sticks within HDG_HOLD_MAN_INPUT_THRESH of centre once the yaw rate
+  is under HDG_HOLD_YAWRATE_THRESH, the course is held: the line it was flying when it
+  locked is tracked (NPFG, HDG_HOLD_DIST_NEXT ahead), so wind does not drift it off.
 
 Loss of the stream (RC failsafe): ArduPlane's short failsafe (CIRCLE) after
 FS_SHORT_TIMEOUT and long failsafe (RTL) after FS_LONG_TIMEOUT, with THR_FAILSAFE on;
@@ -25,6 +29,10 @@ from __future__ import annotations
 import math
 
 STICK_MAX = 1000.0
+# PX4's heading hold in Position mode (FixedwingPositionControl.cpp).
+HDG_HOLD_MAN_INPUT_THRESH = 0.01      # of full stick
+HDG_HOLD_YAWRATE_THRESH_RPS = 0.15
+HDG_HOLD_DIST_NEXT_M = 3000.0
 
 
 def _axis(v: float) -> float:
@@ -46,6 +54,11 @@ def attitude_from_sticks(x: float, y: float, z: float, roll_limit_deg: float,
     px = _axis(x)                 # forward (+) pitches down
     pitch = -px * math.radians(-pitch_min_deg) if px > 0 else -px * math.radians(pitch_max_deg)
     return roll, pitch, throttle_of(z)
+
+
+def heading_hold_wanted(y: float, r: float) -> bool:
+    """PX4 Position: the roll and yaw sticks centred enough to hold the course."""
+    return abs(_axis(y)) < HDG_HOLD_MAN_INPUT_THRESH and abs(_axis(r)) < HDG_HOLD_MAN_INPUT_THRESH
 
 
 def altitude_mode_targets(x: float, z: float, climb_max: float, sink_max: float,

@@ -75,9 +75,11 @@ from messages.mavlink_profile import (
     MAV_RESULT_CANCELLED,
     MISSION_MODE,
     OFFBOARD_MODE,
+    POSCTL_MODE,
     PX4_MAIN_MODE_ALTCTL,
     PX4_MAIN_MODE_AUTO,
     PX4_MAIN_MODE_OFFBOARD,
+    PX4_MAIN_MODE_POSCTL,
     PX4_MAIN_MODE_STABILIZED,
     PX4_SUB_MODE_AUTO_LAND,
     PX4_SUB_MODE_AUTO_LOITER,
@@ -154,6 +156,8 @@ class VehicleControl:
         self._stick_wall_s: float | None = None
         self._fs_stage = 0            # ArduPlane RC failsafe: 0 none, 1 short, 2 long
         self._alt_hold_m: float | None = None
+        # Position mode's held line (a, b), north-east.
+        self._course_line: tuple[tuple[float, float], tuple[float, float]] | None = None
         self.last_setpoint_s: float | None = None
         # A sped-up SITL that fell behind catches up by stepping back to back: simulated
         # time then races ahead of the companions, whose setpoints are still on their way
@@ -369,12 +373,14 @@ class VehicleControl:
             return self.land_here(now_s)
         if main == PX4_MAIN_MODE_AUTO and sub == PX4_SUB_MODE_AUTO_TAKEOFF:
             return self.start_takeoff_mode(now_s)
-        if main in (PX4_MAIN_MODE_STABILIZED, PX4_MAIN_MODE_ALTCTL):
+        if main in (PX4_MAIN_MODE_STABILIZED, PX4_MAIN_MODE_ALTCTL, PX4_MAIN_MODE_POSCTL):
             if self._stick_lost(now_s, self.nav.p("COM_RC_LOSS_T")):
                 return TEMPORARILY_REJECTED, "Manual control lost: mode not available"
             self.nav.stop()
-            self.px4_mode = STABILIZED_MODE if main == PX4_MAIN_MODE_STABILIZED else ALTCTL_MODE
+            self.px4_mode = {PX4_MAIN_MODE_STABILIZED: STABILIZED_MODE,
+                             PX4_MAIN_MODE_ALTCTL: ALTCTL_MODE}.get(main, POSCTL_MODE)
             self._alt_hold_m = None
+            self._course_line = None
             self._pilot_step(now_s)
             return ACCEPTED, None
         if main == PX4_MAIN_MODE_OFFBOARD:
@@ -446,6 +452,8 @@ class VehicleControl:
             return "fbwa" if self.ap_mode == ARDUPLANE_MODE_FBWA else None
         if self.px4_mode == STABILIZED_MODE:
             return "stabilized"
+        if self.px4_mode == POSCTL_MODE:
+            return "position"
         return "altitude" if self.px4_mode == ALTCTL_MODE else None
 
     def _stick_lost(self, now_s: float, timeout_s: float) -> bool:
@@ -486,10 +494,10 @@ class VehicleControl:
         mode = self.stick_mode
         if mode is None or self._stick_lost(now_s, 0.5 if self.firmware == PX4 else 1.0):
             return None
-        x, y, z, _ = self._stick
+        x, y, z, r = self._stick
         i = self.i
-        if mode == "altitude":
-            self._altitude_mode(now_s, x, y, z)
+        if mode in ("altitude", "position"):
+            self._altitude_mode(now_s, x, y, z, r if mode == "position" else None)
             return None
         if self.firmware == ARDUPILOT:
             att = pilot.attitude_from_sticks(x, y, z, p("ROLL_LIMIT_DEG"),
@@ -502,7 +510,9 @@ class VehicleControl:
         self.cmd.mode[i] = Mode.ATTITUDE
         return None
 
-    def _altitude_mode(self, now_s: float, x: float, y: float, z: float) -> None:
+    def _altitude_mode(self, now_s: float, x: float, y: float, z: float,
+                       r: float | None = None) -> None:
+        """PX4 Altitude; with the yaw stick ``r``, Position (the course held, sitl.pilot)."""
         from sitl import navigation
         p = self.nav.p
         pos, vel, airspeed, alt = self._state()
@@ -518,8 +528,22 @@ class VehicleControl:
             self._alt_hold_m = None
             up = min(max((climb_dem + vel[2]) / (0.2 * sh.time_const_s), -sh.accel_max_mps2),
                      sh.accel_max_mps2)
-        roll = pilot.attitude_from_sticks(x, y, z, p("FW_R_LIM"), 0.0, 0.0)[0]
-        lateral = navigation.G * math.tan(roll)
+        if r is not None and pilot.heading_hold_wanted(y, r):
+            if self._course_line is None and \
+                    abs(float(self.fleet.rates_body_rps[self.i, 2])) < pilot.HDG_HOLD_YAWRATE_THRESH_RPS:
+                course = math.atan2(vel[1], vel[0])
+                ahead = pilot.HDG_HOLD_DIST_NEXT_M
+                self._course_line = ((pos[0], pos[1]), (pos[0] + ahead * math.cos(course),
+                                                        pos[1] + ahead * math.sin(course)))
+        else:
+            self._course_line = None
+        if self._course_line is not None:
+            a_ne, b_ne = self._course_line
+            lateral = navigation.npfg_line(pos, vel, a_ne, b_ne, p("NPFG_PERIOD"),
+                                           p("NPFG_DAMPING"))
+        else:
+            roll = pilot.attitude_from_sticks(x, y, z, p("FW_R_LIM"), 0.0, 0.0)[0]
+            lateral = navigation.G * math.tan(roll)
         a = navigation.accel_command(vel, lateral, up, navigation.along_accel(airspeed, speed_dem, sh),
                                      self.nav.bank_limit_rad())
         row = self.cmd.accel_ned_mps2[self.i]

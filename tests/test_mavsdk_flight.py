@@ -10,6 +10,10 @@ started on the ground (as ``formation-sitl --sysid 1 --on-ground``):
   lands there with land(), as a PX4 fixed-wing pilot does without a mission landing.
 - ``offboard_attitude`` then land() (PX4): offboard attitude setpoints in the air,
   Offboard.stop() (back to Hold), land().
+- ``goto`` and ``do_orbit`` (PX4): takeoff(), goto_location() (Hold about the point),
+  do_orbit() (Hold about its point on its radius); ArduPlane refuses do_orbit.
+- ``manual_control`` (PX4): sticks, takeoff(), start_position_control(), the course
+  held through a crosswind, the roll stick turning it.
 - ``mission`` on ArduPlane (MissionRaw: home, NAV_TAKEOFF ... DO_LAND_START ...
   NAV_LAND): AUTO takes off, flies and lands it and disarms LAND_DISARMDELAY after the
   touchdown; land() in the air is UNSUPPORTED there (a plane without a quadplane has
@@ -282,4 +286,80 @@ def test_goto_then_orbit_on_px4():
                                 *latlon(0.0, 0.0), 50.0)
         assert run.ep.counters[f"cmd_{mav.MAV_CMD_DO_ORBIT}_result_{mav.MAV_RESULT_UNSUPPORTED}"] == 1
     finally:
+        run.close()
+
+
+@pytest.mark.timeout(120)
+def test_manual_control_in_position_mode_on_px4():
+    # MAVSDK-Python's manual_control.py: sticks before and after arming, takeoff,
+    # start_position_control(), then the sticks fly it. PX4's fixed-wing Position mode:
+    # roll and yaw centred, the course the vehicle flew is held as a line (and the
+    # altitude as in Altitude); the roll stick banks it, and centred again it holds the
+    # new course.
+    import threading
+
+    from mavsdk.plugins.manual_control import ManualControl
+    from mavsdk.plugins.telemetry import FlightMode
+    run = Run("px4", 4.0, PX4_AIRFRAME)      # x4: the sticks' 25 Hz wall is 6 Hz simulated
+    fleet = run.vehicle.host.fleet
+    sticks = [0.0, 0.0, 0.5, 0.0]            # pitch, roll, throttle (0..1), yaw
+    stop = threading.Event()
+    manual = ManualControl(run.system)
+
+    def send():
+        while not stop.wait(0.04):
+            manual.set_manual_control_input(*sticks)
+
+    sender = threading.Thread(target=send, daemon=True)
+    try:
+        _takeoff(run, 20.0)
+        manual.set_manual_control_input(*sticks)     # MAVSDK wants an input before the mode
+        sender.start()
+        manual.start_position_control()
+        _until(lambda: run.tel.flight_mode() == FlightMode.POSCTL, 5.0, "Position mode")
+
+        def course_deg():
+            vn, ve, _ = fleet.vel_ned_mps[0]
+            return math.degrees(math.atan2(ve, vn))
+
+        def held(seconds_s):
+            """Course spread (deg) and altitude spread (m) over ``seconds_s`` simulated."""
+            courses, alts = [], []
+            for _ in range(int(seconds_s)):
+                run.sim_wait(1.0)
+                courses.append(course_deg())
+                alts.append(-float(fleet.pos_ned_m[0][2]))
+            spread = max(abs((c - courses[0] + 180.0) % 360.0 - 180.0) for c in courses)
+            return spread, max(alts) - min(alts), courses[-1]
+
+        run.sim_wait(8.0)                      # Hold's circle left: the lock engages level
+        spread, alt_spread, before = held(10.0)
+        assert spread < 2.0 and alt_spread < 2.0, (spread, alt_spread)
+        # A crosswind from the right (SIM_WIND_DIR: where it blows from): held wings level
+        # (Altitude) the track would turn atan(4 / 15) = 15 deg downwind; Position holds
+        # the line, crabbed into the wind.
+        from mavsdk.plugins.param import Param
+        param = Param(run.system)
+        param.set_param_float("SIM_WIND_DIR", (before + 90.0) % 360.0)
+        param.set_param_float("SIM_WIND_SPD", 4.0)
+        run.sim_wait(15.0)
+        spread, alt_spread, crabbed = held(10.0)
+        assert abs((crabbed - before + 180.0) % 360.0 - 180.0) < 3.0 and spread < 2.0, \
+            (before, crabbed, spread)
+        param.set_param_float("SIM_WIND_SPD", 0.0)
+        run.sim_wait(10.0)
+        _, _, before = held(5.0)
+        sticks[1] = 0.5                        # half right roll: FW_R_LIM / 2 = 25 deg
+        run.sim_wait(4.0)
+        sticks[1] = 0.0
+        run.sim_wait(4.0)
+        spread, alt_spread, after = held(10.0)
+        turned = (after - before) % 360.0      # to the right: the course grew
+        assert 20.0 < turned < 180.0 and spread < 2.0 and alt_spread < 2.0, \
+            (turned, spread, alt_spread)
+        assert run.tel.in_air()
+    finally:
+        stop.set()
+        if sender.is_alive():
+            sender.join(1.0)
         run.close()
