@@ -121,6 +121,8 @@ class FormationController:
         self._known = set(graph.sysids)
         self._chain = graph.chain(sysid)[1:]
         self._slots = {a: graph.slot_to(sysid, a) for a in self._chain}
+        # Each ancestor's own slot on the track of the one above it in the chain.
+        self._up = {a: (b, graph.slot_to(a, b)) for a, b in zip(self._chain, self._chain[1:])}
         self._path = params.slot_frame == "leader_path"
         horizon = max((float(slot_vector(s)[0]) for s in self._slots.values()), default=0.0)
         self._track_horizon_s = max(horizon, 0.0) / TRACK_MIN_SPEED_MPS + TRACK_MARGIN_S
@@ -306,7 +308,14 @@ class FormationController:
         """The behaviours with d_e = 0 about the slot on the leader's track, whose
         acceleration is fed forward; the status keeps the real leader's geometry."""
         p = self.params
-        ref_p, ref_v, ref_a = slot_on_track(self.tracks[leader], time_s, slot,
+        track = self.tracks[leader]
+        # Past its newest state the leader moves with its own slot on the track of the
+        # one above it, while that one is live (path_slot.Track.predicted).
+        up = self._up.get(leader)
+        track.lead = (self.tracks[up[0]], up[1], p.v_leader_min_mps) \
+            if up is not None and up[0] in self.tracks and \
+            self.live_state(up[0], time_s) is not None else None
+        ref_p, ref_v, ref_a = slot_on_track(track, time_s, slot,
                                             p.v_leader_min_mps, p.path_preview_s)
         if blend is not None:
             main, w = blend

@@ -272,6 +272,25 @@ def predicted(pos, vel, turn_rate_rps, dt_s):
             (vn * c - ve * s, vn * s + ve * c, vd))
 
 
+def predicted_speeding(pos, vel, turn_rate_rps, speed_rate_mps2, dt_s):
+    """``predicted`` with the speed changing at speed_rate_mps2 along the velocity: the
+    coordinated turn flown at the mean speed over dt_s, ending at the speed it reaches.
+    Exact in straight flight, pos + v dt + (v/|v|) a dt^2 / 2; a speed slowing to zero
+    within dt_s stops there, |v|^2 / (2 |a|) on (the turn's path scaled so). A speed
+    rate of 0 is ``predicted`` bit for bit."""
+    p, v = predicted(pos, vel, turn_rate_rps, dt_s)
+    speed = norm3(vel[0], vel[1], vel[2])
+    if speed_rate_mps2 == 0.0 or speed < EPS_M:
+        return p, v
+    gain = speed_rate_mps2 * dt_s / speed            # the speed's relative change over dt
+    if gain >= -1.0:
+        k_v, k_p = 1.0 + gain, 1.0 + 0.5 * gain
+    else:                                            # stopped after dt / -gain
+        k_v, k_p = 0.0, -0.5 / gain
+    return ((pos[0] + (p[0] - pos[0]) * k_p, pos[1] + (p[1] - pos[1]) * k_p,
+             pos[2] + (p[2] - pos[2]) * k_p), (v[0] * k_v, v[1] * k_v, v[2] * k_v))
+
+
 def near(a, b, d_n_m):
     """Closer than d_N: a neighbour of (19)."""
     return norm3(a[0] - b[0], a[1] - b[1], a[2] - b[2]) < d_n_m

@@ -38,6 +38,14 @@ ACCEL_HALF_WINDOW_S = 0.1   # central difference of velocities: noise over 0.2 s
 # banked turn).
 TURN_RATE_WINDOW_S = 0.2
 MIN_SPEED_MPS = 1.0         # slower than this a course, and so a turn rate, is noise
+# The largest speed rate the track predicts at: 1 g, beyond what an airframe's thrust or
+# drag gives (a glitching fix is not a manoeuvre).
+SPEED_RATE_MAX_MPS2 = 9.81
+# Within this of its slot a vehicle is taken to fly it (Track.predicted): d_N, the
+# paper's neighbourhood. Further off (rejoining after a cut link, 10-30 m) it flies its
+# own way to the slot, and predicting it as keeping its offset from the slot brought a
+# rejoining follower 1.76 m from the one behind it (v9_turn, 3 s cut; 2.82 m gated).
+IN_SLOT_M = 5.0
 
 
 class TurnRate:
@@ -85,6 +93,11 @@ class Track:
         self.pos: list[tuple[float, float, float]] = []
         self.vel: list[tuple[float, float, float]] = []
         self.turn_rate_rps = 0.0    # the newest samples' (TURN_RATE_WINDOW_S)
+        self.speed_rate_mps2 = 0.0  # the speed's change over the same window
+        # The slot this vehicle flies on its own leader's track, if the caller knows it
+        # (``predicted``): (that track, the slot, v_min_mps).
+        self.lead: tuple[Track, Slot, float] | None = None
+        self._lead_then: tuple = ()     # the slot at the newest sample, and what it was of
 
     def __len__(self) -> int:
         return len(self.t)
@@ -112,17 +125,52 @@ class Track:
             if len(self.t) > 64 and self.t[0] < t_s - 2.0 * self.horizon_s:
                 k = bisect.bisect_left(self.t, t_s - self.horizon_s)
                 del self.t[:k], self.pos[:k], self.vel[:k]
-        if turn_rate_rps is not None:
-            if t_s == self.t[-1]:        # the newest sample's rate is the one predicted at
-                self.turn_rate_rps = turn_rate_rps
+        if t_s != self.t[-1]:            # the newest sample's rates are the ones predicted at
             return
         k = max(bisect.bisect_right(self.t, self.t[-1] - TURN_RATE_WINDOW_S) - 1, 0)
+        self.speed_rate_mps2 = _speed_rate(self.vel[k], self.vel[-1], self.t[-1] - self.t[k])
+        if turn_rate_rps is not None:
+            self.turn_rate_rps = turn_rate_rps
+            return
         self.turn_rate_rps = law.course_rate(self.vel[k], self.vel[-1], self.t[-1] - self.t[k],
                                              MIN_SPEED_MPS)
 
+    def _slot_at_newest(self, lead: tuple[Track, Slot, float]) -> list:
+        """``lead``'s slot's position and velocity at the newest sample (kept while
+        neither track changes: a guidance tick asks for it several times)."""
+        track, slot, v_min = lead
+        key = (self.t[-1], len(track.t), track.t[-1], slot)
+        if not self._lead_then or self._lead_then[0] != key:
+            self._lead_then = (key, [x.tolist() for x in
+                                     slot_motion(track, self.t[-1], slot, v_min)])
+        return self._lead_then[1]
+
+    def off_slot_m(self) -> float:
+        """How far the newest sample is from its slot on ``lead`` (0 without one)."""
+        if self.lead is None or not self.lead[0].t or not self.t:
+            return 0.0
+        p0 = self._slot_at_newest(self.lead)[0]
+        a0, a1, a2 = self.pos[-1]
+        return law.norm3(a0 - p0[0], a1 - p0[1], a2 - p0[2])
+
     def predicted(self, t_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        """Position and velocity at t_s past the newest sample: the coordinated turn."""
-        return law.predicted(self.pos[-1], self.vel[-1], self.turn_rate_rps, t_s - self.t[-1])
+        """Position and velocity at t_s past the newest sample. With ``lead`` set (the
+        vehicle flies a path slot on that track) and the newest sample within
+        IN_SLOT_M of its slot there: the newest sample moved as its slot moved since,
+        so the vehicle keeps the offset from its slot it had then, in position and in
+        velocity (``slot_motion``). A follower of the vehicle so sees the turn it is
+        about to fly before its states say so: its own leader flew it x / |v| earlier,
+        where the states are not as late. Without, or further from its slot (catching
+        up, it flies its own way there): the coordinated turn at the newest turn rate."""
+        lead = self.lead
+        if lead is None or not lead[0].t or self.off_slot_m() > IN_SLOT_M:
+            return law.predicted_speeding(self.pos[-1], self.vel[-1], self.turn_rate_rps,
+                                          self.speed_rate_mps2, t_s - self.t[-1])
+        p0, v0 = self._slot_at_newest(lead)
+        p1, v1 = (x.tolist() for x in slot_motion(lead[0], t_s, lead[1], lead[2]))
+        (a0, a1, a2), (b0, b1, b2) = self.pos[-1], self.vel[-1]
+        return ((a0 + (p1[0] - p0[0]), a1 + (p1[1] - p0[1]), a2 + (p1[2] - p0[2])),
+                (b0 + (v1[0] - v0[0]), b1 + (v1[1] - v0[1]), b2 + (v1[2] - v0[2])))
 
     def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Position and velocity at t_s: cubic Hermite between samples (positions and
@@ -162,6 +210,15 @@ class Track:
         return (a0 + (b0 - a0) * u, a1 + (b1 - a1) * u, a2 + (b2 - a2) * u)
 
 
+def _speed_rate(vel_then, vel_now, dt_s: float) -> float:
+    """The speed's rate of change between two velocities dt_s apart, within
+    +-SPEED_RATE_MAX_MPS2 (zero over no time)."""
+    if dt_s <= 0.0:
+        return 0.0
+    rate = (law.norm3(*vel_now) - law.norm3(*vel_then)) / dt_s
+    return min(max(rate, -SPEED_RATE_MAX_MPS2), SPEED_RATE_MAX_MPS2)
+
+
 def _kinematics(track: Track, t_s: float):
     """Velocity, acceleration, turn rate w = v x a / |v|^2 and dw/dt at t_s, by central
     differences of velocities ACCEL_HALF_WINDOW_S apart: one-sided before the oldest
@@ -186,10 +243,43 @@ def _kinematics(track: Track, t_s: float):
     return vs[2], acc[2], _turn_rate(vs[2], acc[2]), w_dot
 
 
+def _velocity_and_rate(track: Track, t_s: float):
+    """_kinematics' velocity and turn rate at t_s alone, the same floats (three velocity
+    reads instead of five)."""
+    h = ACCEL_HALF_WINDOW_S
+    lo = track.t[0]
+    t0, t1, t2 = max(t_s - h, lo), max(t_s, lo), max(t_s + h, lo)
+    a, v, b = track.vel_at(t0), track.vel_at(t1), track.vel_at(t2)
+    dt = t2 - t0
+    acc = ((b[0] - a[0]) / dt, (b[1] - a[1]) / dt, (b[2] - a[2]) / dt) if dt >= 1e-9 \
+        else (0.0, 0.0, 0.0)
+    return v, _turn_rate(v, acc)
+
+
 def along_track_delay_s(slot: Slot, speed_mps: float, v_min_mps: float = 1.0) -> float:
     """How long ago the leader was where the slot is: its along-track distance over the
     leader's speed."""
     return float(slot_vector(slot)[0]) / max(speed_mps, v_min_mps)
+
+
+def _slot_then(track: Track, t_s: float, slot: Slot, v_min_mps: float):
+    """The slot's position and velocity at t_s, and the time and frame on the track
+    they come from."""
+    _, y, z = slot_vector(slot)
+    t_then = t_s - along_track_delay_s(slot, math.hypot(*track.vel_at(t_s)), v_min_mps)
+    p, _ = track.at(t_then)
+    v, w = _velocity_and_rate(track, t_then)
+    frame_then = velocity_frame_dcm(np.array(v))
+    r = frame_then.T @ np.array([0.0, -y, -z])   # follower's offset, NED
+    return p + r, np.array(v) + _cross(w, r), t_then, frame_then
+
+
+def slot_motion(track: Track, t_s: float, slot: Slot,
+                v_min_mps: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The slot's position and velocity (NED) at t_s: slot_on_track's without the
+    acceleration."""
+    pos, vel, _, _ = _slot_then(track, t_s, slot, v_min_mps)
+    return pos, vel
 
 
 def slot_on_track(track: Track, t_s: float, slot: Slot, v_min_mps: float = 1.0,
@@ -197,12 +287,7 @@ def slot_on_track(track: Track, t_s: float, slot: Slot, v_min_mps: float = 1.0,
     """The slot's position and velocity (NED) at t_s, and its acceleration preview_s
     later (module docstring)."""
     _, y, z = slot_vector(slot)
-    t_then = t_s - along_track_delay_s(slot, math.hypot(*track.vel_at(t_s)), v_min_mps)
-    p, _ = track.at(t_then)
-    v, _, w, _ = _kinematics(track, t_then)
-    frame_then = velocity_frame_dcm(np.array(v))
-    r = frame_then.T @ np.array([0.0, -y, -z])   # follower's offset, NED
-    pos, vel = p + r, np.array(v) + _cross(w, r)
+    pos, vel, t_then, frame_then = _slot_then(track, t_s, slot, v_min_mps)
     v, a, w, w_dot = _kinematics(track, t_then + preview_s)
     frame_ahead = velocity_frame_dcm(np.array(v))
     r = frame_ahead.T @ np.array([0.0, -y, -z])

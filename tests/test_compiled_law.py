@@ -186,3 +186,26 @@ def test_the_course_rate_of_two_velocities_and_its_compiled_twin():
         w, dt = rng.normal(0, 0.3), rng.uniform(-1, 1)
         assert bits(plain.course_rate(a, b, abs(dt), 1.0)) == bits(compiled.course_rate(a, b, abs(dt), 1.0))
         assert bits(plain.predicted(a, b, w, dt)) == bits(compiled.predicted(a, b, w, dt))
+
+
+def test_a_speed_change_predicted_along_the_velocity_and_its_compiled_twin():
+    # Straight north at 15 m/s slowing at 2 m/s^2: 0.5 s later 15 * 0.5 - 2 * 0.5^2 / 2 =
+    # 7.25 m on at 14 m/s. At 2 m/s slowing at 10 m/s^2 it stops after 0.2 s, 2^2 / 20 =
+    # 0.2 m on, and is still there 1 s later. Speeding up at 1 m/s^2 in a right turn at
+    # 0.24 rad/s for a quarter turn (6.545 s): it ends flying east at 15 + 6.545 = 21.545
+    # m/s, on the quarter circle scaled by the mean speed 18.27 m/s over 15.
+    p, v = plain.predicted_speeding((0.0, 0.0, -100.0), (15.0, 0.0, 0.0), 0.0, -2.0, 0.5)
+    assert p == pytest.approx((7.25, 0.0, -100.0)) and v == pytest.approx((14.0, 0.0, 0.0))
+    p, v = plain.predicted_speeding((0.0, 0.0, -100.0), (2.0, 0.0, 0.0), 0.0, -10.0, 1.0)
+    assert p == pytest.approx((0.2, 0.0, -100.0)) and v == (0.0, 0.0, 0.0)
+    w, quarter = 0.24, math.pi / 2 / 0.24
+    R = 15.0 / w * (15.0 + 0.5 * quarter) / 15.0
+    p, v = plain.predicted_speeding((0.0, 0.0, -100.0), (15.0, 0.0, 0.0), w, 1.0, quarter)
+    assert p == pytest.approx((R, R, -100.0)) and v == pytest.approx((0.0, 15.0 + quarter, 0.0))
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        a, b = tuple(rng.normal(0, 15, 3)), tuple(rng.normal(0, 15, 3))
+        w, acc, dt = rng.normal(0, 0.3), rng.normal(0, 5), rng.uniform(-1, 1)
+        assert bits(plain.predicted_speeding(a, b, w, 0.0, dt)) == bits(plain.predicted(a, b, w, dt))
+        assert bits(plain.predicted_speeding(a, b, w, acc, dt)) == \
+            bits(compiled.predicted_speeding(a, b, w, acc, dt))

@@ -261,3 +261,59 @@ def test_the_track_predicts_at_the_turn_rate_its_newest_state_carries():
     # A late sample put in its place does not change the newest's rate.
     told.add(10.1, (1.5, 0.0, -100.0), (15.0, 0.0, 0.0), 0.0)
     assert told.turn_rate_rps == 0.3
+
+
+def test_the_track_predicts_a_speed_change_it_saw():
+    # Samples every 0.02 s of a leader flying north, slowing at 1 m/s^2 from 15 m/s at
+    # t = 10 s: the speed fell 0.2 m/s over the 0.2 s window, so 0.5 s past the newest
+    # (t = 11, 14 m/s, at 15 - 0.5 = 14.5 m on) it is 14 * 0.5 - 0.5 * 0.25 = 6.875 m
+    # further, at 13.5 m/s (the coordinated turn alone: 7 m, at 14 m/s).
+    tr = Track(5.0)
+    for k in range(51):
+        t = 10.0 + 0.02 * k
+        tr.add(t, (15.0 * (t - 10.0) - 0.5 * (t - 10.0) ** 2, 0.0, -100.0),
+               (15.0 - (t - 10.0), 0.0, 0.0), 0.0)
+    assert tr.speed_rate_mps2 == pytest.approx(-1.0)
+    p, v = tr.predicted(11.5)
+    assert p == pytest.approx((14.5 + 6.875, 0.0, -100.0))
+    assert v == pytest.approx((13.5, 0.0, 0.0))
+
+
+def _leader_turning_at_9_5(t: float) -> tuple[tuple, tuple]:
+    """North at 15 m/s from the origin, turning right at 0.2 rad/s (R = 75 m) from 9.5 s."""
+    if t <= 9.5:
+        return (15.0 * t, 0.0, -100.0), (15.0, 0.0, 0.0)
+    th = 0.2 * (t - 9.5)
+    return ((142.5 + 75.0 * math.sin(th), 75.0 * (1.0 - math.cos(th)), -100.0),
+            (15.0 * math.cos(th), 15.0 * math.sin(th), 0.0))
+
+
+def test_past_its_newest_state_a_follower_moves_as_its_slot_on_its_own_leaders_track():
+    # A follower flies 15 m straight behind its leader (Slot(15): where the leader was
+    # 1 s ago). Its newest state is at t = 10 s, in its slot: (135, 0), flying north,
+    # while the leader's track reaches t = 11 s and has turned right at 0.2 rad/s since
+    # 9.5 s. At t = 11 the follower's slot is where the leader was at t = 10, 0.1 rad
+    # round the circle: (142.5 + 75 sin 0.1, 75 (1 - cos 0.1)) = (149.988, 0.375), flying
+    # 15 (cos 0.1, sin 0.1); the coordinated turn of its own straight states says
+    # (150, 0) flying north.
+    leader, follower = Track(5.0), Track(5.0)
+    for k in range(551):
+        t = 0.02 * k
+        leader.add(t, *_leader_turning_at_9_5(t), 0.0 if t <= 9.5 else 0.2)
+        if t <= 10.0 + 1e-9:
+            follower.add(t, *_leader_turning_at_9_5(t - 1.0), 0.0)
+    assert follower.predicted(11.0)[0] == pytest.approx((150.0, 0.0, -100.0))
+    follower.lead = (leader, Slot(15.0), 1.0)
+    assert follower.off_slot_m() == pytest.approx(0.0, abs=1e-6)
+    p, v = follower.predicted(11.0)
+    assert p == pytest.approx((142.5 + 75 * math.sin(0.1), 75 * (1 - math.cos(0.1)), -100.0),
+                              abs=1e-3)
+    assert v == pytest.approx((15 * math.cos(0.1), 15 * math.sin(0.1), 0.0), abs=1e-3)
+    # 8 m to the side of its slot it is rejoining, not flying it: the coordinated turn
+    # of its own states again (path_slot.IN_SLOT_M = 5 m).
+    off = Track(5.0)
+    for t, p0, v0 in zip(follower.t, follower.pos, follower.vel):
+        off.add(t, (p0[0], p0[1] + 8.0, p0[2]), v0, 0.0)
+    off.lead = follower.lead
+    assert off.off_slot_m() == pytest.approx(8.0, abs=1e-6)
+    assert off.predicted(11.0)[0] == pytest.approx((150.0, 8.0, -100.0))
