@@ -217,12 +217,15 @@ class FormationController:
                 return ancestor, self._slots[ancestor]
         return None, None
 
-    def _neighbours(self, pos, time_s: float):
+    def _neighbours(self, pos, vel, time_s: float):
         """The peers within their (19) radius now (d_N grown by what their state's age can
-        hide: law.collision_radius), as lists of positions and velocities (plain floats),
+        hide: law.collision_radius), or by avoid_horizon_s at the rate they are closing
+        (law.near_ahead), as lists of positions and velocities (plain floats),
         in the order they were first heard (the order of (19)'s sum); their radii go to
         self._nbr_d_n."""
         own = (float(pos[0]), float(pos[1]), float(pos[2]))
+        own_vel = (float(vel[0]), float(vel[1]), float(vel[2]))
+        horizon = self.params.avoid_horizon_s
         d_n, max_age, gone = self.params.d_n_m, self.max_state_age_s, self.gone
         k = self.params.d_n_sigmas
         accel, clock = self.params.collision_accel_max_mps2, self.params.collision_clock_error_s
@@ -236,7 +239,7 @@ class FormationController:
                 d_n = self.params.d_n_m + k * math.hypot(self.pos_sigma_m, st.pos_sigma_m)
             r = law.collision_radius(d_n, law.state_age(time_s, st.time_utc_s, max_age), v,
                                      accel, clock)
-            if law.near(p, own, r):
+            if law.near_ahead(p, v, own, own_vel, r, horizon):
                 pos_list.append(p)
                 vel_list.append(v)
                 radii.append(r)
@@ -254,7 +257,7 @@ class FormationController:
         time_s = time_utc_s
         pos = np.asarray(pos_ned_m, dtype=float)
         vel = np.asarray(vel_ned_mps, dtype=float)
-        nbr_pos, nbr_vel = self._neighbours(pos, time_s)
+        nbr_pos, nbr_vel = self._neighbours(pos, vel, time_s)
         if self.is_main_leader:
             if not hasattr(self.trajectory, "at"):
                 # kind = "autopilot" (companion.trajectory.AutopilotFlown): nothing to fly.

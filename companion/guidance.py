@@ -136,6 +136,10 @@ class GuidanceParams:
     # (0: clocks agree, as in lockstep). An instant bus (age 0) keeps the paper's d_N.
     collision_accel_max_mps2: float = 6.0
     collision_clock_error_s: float = 0.0
+    # Not in the paper: (19) acts on a pair's closest approach within this many seconds
+    # when they are closing (companion.law.collision_avoidance), and a peer is a
+    # neighbour if it will come within its radius by then; 0 = off, the paper's (19).
+    avoid_horizon_s: float = 0.0
 
     @classmethod
     def from_section(cls, sec: Section) -> "GuidanceParams":
@@ -174,6 +178,7 @@ class GuidanceParams:
                                                 d.collision_accel_max_mps2, lo=0.0, hi=100.0),
             collision_clock_error_s=sec.number("collision_clock_error_s",
                                                d.collision_clock_error_s, lo=0.0, hi=0.5),
+            avoid_horizon_s=sec.number("avoid_horizon_s", d.avoid_horizon_s, lo=0.0, hi=10.0),
         )
         sec.check_no_unknown()
         return p
@@ -202,7 +207,8 @@ def gains_of(params: GuidanceParams) -> tuple[float, ...]:
     return tuple(float(x) for x in (
         params.f1_per_s2, params.f2_per_s, params.f3_mps2_per_rad, params.f4_mps2_per_rad,
         params.fs_per_s2, *params.a_max_mps2, *params.a_min_mps2, params.a_total_max_mps2,
-        params.v_leader_min_mps, params.az_taper_m, params.structure_ref_m))
+        params.v_leader_min_mps, params.az_taper_m, params.structure_ref_m,
+        params.avoid_horizon_s))
 
 
 _gains = functools.lru_cache(maxsize=64)(gains_of)     # a tick's params are few and hashable
@@ -276,7 +282,8 @@ def _rows(a) -> list:
 
 def collision_avoidance(pos_ned_m: np.ndarray, nbr_pos_ned_m: np.ndarray, fs_per_s2: float,
                         d_n_m: float, vel_ned_mps: np.ndarray | None = None,
-                        nbr_vel_ned_mps: np.ndarray | None = None) -> np.ndarray:
+                        nbr_vel_ned_mps: np.ndarray | None = None,
+                        horizon_s: float = 0.0) -> np.ndarray:
     """a4 (19)-(20): sum over neighbours closer than d_N of f_s (|s| - d_N) s/|s|.
 
     |s| < d_N makes the factor negative, so each term points away from the neighbour:
@@ -289,7 +296,8 @@ def collision_avoidance(pos_ned_m: np.ndarray, nbr_pos_ned_m: np.ndarray, fs_per
     else:
         vel, nvel = _vec(vel_ned_mps), _rows(nbr_vel_ned_mps)
     return np.array(law.collision_avoidance(_vec(pos_ned_m), vel, nbr, nvel,
-                                            [float(d_n_m)] * len(nbr), len(nbr), fs_per_s2))
+                                            [float(d_n_m)] * len(nbr), len(nbr), fs_per_s2,
+                                            horizon_s))
 
 
 def saturate(a: np.ndarray, a_max: float, a_min: float = 0.0) -> np.ndarray:

@@ -29,7 +29,8 @@ EPS_M = 1e-9
 GAINS = ("f1_per_s2", "f2_per_s", "f3_mps2_per_rad", "f4_mps2_per_rad", "fs_per_s2",
          "a1_max_mps2", "a2_max_mps2", "a3_max_mps2", "a4_max_mps2",
          "a1_min_mps2", "a2_min_mps2", "a3_min_mps2", "a4_min_mps2",
-         "a_total_max_mps2", "v_leader_min_mps", "az_taper_m", "structure_ref_m")
+         "a_total_max_mps2", "v_leader_min_mps", "az_taper_m", "structure_ref_m",
+         "avoid_horizon_s")
 
 
 # ----------------------------------------------------------------- geometry (5)-(12)
@@ -126,12 +127,42 @@ def structure_forming(s, vel_leader, T, d_e_m, az_cmd_rad, el_cmd_rad, gains):
     return rotate_back(T, (a_x, a_y, a_z))                                     # (17)-(18)
 
 
-def collision_avoidance(pos, vel, nbr_pos, nbr_vel, nbr_d_n_m, n, fs):
+def closest_approach(s, dv, horizon_s):
+    """Where a neighbour at s (from us) moving at dv relative to us comes closest within
+    horizon_s: s + dv t*, t* = -(s . dv) / |dv|^2 clipped to [0, horizon_s]; s itself
+    for a pair that is not closing (t* <= 0) or not moving apart at all."""
+    m2 = dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]
+    if m2 < EPS_M:
+        return s
+    t = -(s[0] * dv[0] + s[1] * dv[1] + s[2] * dv[2]) / m2
+    if t <= 0.0:
+        return s
+    t = min(t, horizon_s)
+    return s[0] + dv[0] * t, s[1] + dv[1] * t, s[2] + dv[2] * t
+
+
+def near_ahead(a, vel_a, b, vel_b, d_n_m, horizon_s):
+    """``near`` now, or at the pair's closest approach within horizon_s (0: now only)."""
+    if near(a, b, d_n_m):
+        return True
+    if horizon_s <= 0.0:
+        return False
+    s = closest_approach(sub(a, b), sub(vel_a, vel_b), horizon_s)
+    return norm3(s[0], s[1], s[2]) < d_n_m
+
+
+def collision_avoidance(pos, vel, nbr_pos, nbr_vel, nbr_d_n_m, n, fs, horizon_s):
     """a4 (19)-(20) over the first n neighbours (rows of nbr_pos / nbr_vel, each with its
     own radius nbr_d_n_m[j]; the paper's d_N for all unless GuidanceParams.d_n_sigmas):
     f_s (|s| - d_N) s/|s| for each closer than its d_N, repulsive only. A coincident
     neighbour is pushed off along the relative velocity (it, doing the same, the other
-    way), or not at all if that is zero too."""
+    way), or not at all if that is zero too.
+
+    With horizon_s > 0 (not in the paper: GuidanceParams.avoid_horizon_s) s is the
+    pair's closest approach within that horizon (``closest_approach``) instead of where
+    the neighbour is now: a pair closing at 5 m/s is pushed apart, sideways to their
+    closing, a second before (19) would see it inside d_N, when f_s times what is left
+    of d_N is too little to stop it. A pair not closing is (19)'s as it is."""
     ax = ay = az = 0.0
     if fs == 0.0:
         return ax, ay, az
@@ -139,6 +170,8 @@ def collision_avoidance(pos, vel, nbr_pos, nbr_vel, nbr_d_n_m, n, fs):
     for j in range(n):
         d_n_m = nbr_d_n_m[j]
         sx, sy, sz = nbr_pos[j][0] - px, nbr_pos[j][1] - py, nbr_pos[j][2] - pz  # (20)
+        if horizon_s > 0.0:
+            sx, sy, sz = closest_approach((sx, sy, sz), sub(nbr_vel[j], vel), horizon_s)
         r = norm3(sx, sy, sz)
         if r >= d_n_m:                                                         # not in N_F
             continue
@@ -179,7 +212,8 @@ def command(pos, vel, ref_pos, ref_vel, d_e_m, az_cmd_rad, el_cmd_rad, a_ff,
     b2 = saturate(velocity_alignment(ref_vel, vel, gains[1]), gains[6], gains[10])
     b3 = saturate(structure_forming(s, ref_vel, T, d_e_m, az_cmd_rad, el_cmd_rad, gains),
                   gains[7], gains[11])
-    b4 = saturate(collision_avoidance(pos, vel, nbr_pos, nbr_vel, nbr_d_n_m, n_nbr, gains[4]),
+    b4 = saturate(collision_avoidance(pos, vel, nbr_pos, nbr_vel, nbr_d_n_m, n_nbr, gains[4],
+                                      gains[17]),
                   gains[8], gains[12])
     total = saturate((b1[0] + b2[0] + b3[0] + b4[0] + a_ff[0],
                       b1[1] + b2[1] + b3[1] + b4[1] + a_ff[1],

@@ -209,3 +209,34 @@ def test_a_speed_change_predicted_along_the_velocity_and_its_compiled_twin():
         assert bits(plain.predicted_speeding(a, b, w, 0.0, dt)) == bits(plain.predicted(a, b, w, dt))
         assert bits(plain.predicted_speeding(a, b, w, acc, dt)) == \
             bits(compiled.predicted_speeding(a, b, w, acc, dt))
+
+
+def test_avoidance_on_the_closest_approach_pushes_a_closing_pair_apart_before_it_is_inside_d_n():
+    # We hold still at the origin; a neighbour 10 m ahead and 3 m to the side closes at
+    # 5 m/s: |s| = 10.44 m, outside d_N = 5 m, so (19) does nothing. Its closest approach
+    # is t* = -(s . dv) / |dv|^2 = 50 / 25 = 2 s away, 3 m to the side: with a 3 s
+    # horizon (19) acts on (0, 3, 0), f_s (3 - 5) / 3 (0, 3, 0) = (0, -2, 0) for f_s = 1.
+    # With a 1.5 s horizon t* is clipped: (10 - 7.5, 3, 0), |s*| = sqrt(15.25) = 3.905 m,
+    # a = (3.905 - 5) / 3.905 (2.5, 3, 0) = (-0.7009, -0.8411, 0). Moving apart (+5 m/s)
+    # it is (19) as it is.
+    own, still = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    nbr, closing, opening = [(10.0, 3.0, 0.0)], [(-5.0, 0.0, 0.0)], [(5.0, 0.0, 0.0)]
+    assert plain.collision_avoidance(own, still, nbr, closing, [5.0], 1, 1.0, 0.0) == (0.0, 0.0, 0.0)
+    assert plain.collision_avoidance(own, still, nbr, closing, [5.0], 1, 1.0, 3.0) == \
+        pytest.approx((0.0, -2.0, 0.0))
+    assert plain.collision_avoidance(own, still, nbr, closing, [5.0], 1, 1.0, 1.5) == \
+        pytest.approx((-0.70092, -0.84111, 0.0), abs=1e-5)
+    assert plain.collision_avoidance(own, still, nbr, opening, [5.0], 1, 1.0, 3.0) == (0.0, 0.0, 0.0)
+    assert not plain.near_ahead(nbr[0], closing[0], own, still, 5.0, 0.0)
+    assert plain.near_ahead(nbr[0], closing[0], own, still, 5.0, 1.5)
+    assert not plain.near_ahead(nbr[0], opening[0], own, still, 5.0, 3.0)
+    rng = np.random.default_rng(13)
+    for _ in range(300):
+        p, v = tuple(rng.normal(0, 5, 3)), tuple(rng.normal(0, 5, 3))
+        q, u = rng.normal(0, 5, (2, 3)), rng.normal(0, 5, (2, 3))
+        h = float(rng.uniform(0, 3))
+        args = (p, v, q, u, np.array([5.0, 4.0]), 2, 1.0, h)
+        assert bits(plain.collision_avoidance(p, v, q.tolist(), u.tolist(), [5.0, 4.0], 2, 1.0, h)) \
+            == bits(compiled.collision_avoidance(*args))
+        assert plain.near_ahead(tuple(q[0]), tuple(u[0]), p, v, 5.0, h) == \
+            compiled.near_ahead(tuple(q[0]), tuple(u[0]), p, v, 5.0, h)

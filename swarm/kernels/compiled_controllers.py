@@ -31,7 +31,7 @@ from swarm.kernels.compiled_law import law
 HANDLED = ("f1_per_s2", "f2_per_s", "f3_mps2_per_rad", "f4_mps2_per_rad", "fs_per_s2", "d_n_m",
            "a_max_mps2", "a_min_mps2", "a_total_max_mps2", "v_leader_min_mps", "az_taper_m",
            "structure_ref_m", "leader_weight", "collision_accel_max_mps2",
-           "collision_clock_error_s",
+           "collision_clock_error_s", "avoid_horizon_s",
            "path_preview_s")       # only read on the leader's path, which REFUSED refuses
 # The fields whose non-default values it does not fly, and why (the controllers are then
 # decided one by one): each keeps per-peer memory the one peer table has no place for.
@@ -86,7 +86,7 @@ def _decide(rows, t, p, v, have, peer_t, peer_pos, peer_vel, peer_w, by_rank, ch
         pos = (p[q, 0], p[q, 1], p[q, 2])
         vel = (v[q, 0], v[q, 1], v[q, 2])
         # (19)'s neighbours: every live peer whose dead-reckoned position is within its
-        # radius, grown by the state's age.
+        # radius, grown by the state's age, now or by the avoidance horizon (gains[17]).
         k = 0
         for j in by_rank:
             if not have[j] or j == i or not law.live(tq, peer_t[j], max_age):
@@ -96,7 +96,7 @@ def _decide(rows, t, p, v, have, peer_t, peer_pos, peer_vel, peer_w, by_rank, ch
             dr = law.dead_reckoned(tq, peer_t[j], pj, vj, peer_w[j], max_age)
             r = law.collision_radius(d_n, law.state_age(tq, peer_t[j], max_age), vj,
                                      accel_max, clock_error)
-            if law.near(dr, pos, r):
+            if law.near_ahead(dr, vj, pos, vel, r, gains[17]):
                 nbr_pos[k, 0], nbr_pos[k, 1], nbr_pos[k, 2] = dr
                 nbr_vel[k, 0], nbr_vel[k, 1], nbr_vel[k, 2] = vj
                 radii[k] = r
