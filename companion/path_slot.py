@@ -94,6 +94,8 @@ class Track:
         self.vel: list[tuple[float, float, float]] = []
         self.turn_rate_rps = 0.0    # the newest samples' (TURN_RATE_WINDOW_S)
         self.speed_rate_mps2 = 0.0  # the speed's change over the same window
+        self.turn_accel_rps2 = 0.0  # the carried turn rate's change over the same window
+        self._rates: deque[tuple[float, float]] = deque()   # newest states' (t, turn rate)
         # The slot this vehicle flies on its own leader's track, if the caller knows it
         # (``predicted``): (that track, the slot, v_min_mps).
         self.lead: tuple[Track, Slot, float] | None = None
@@ -131,6 +133,12 @@ class Track:
         self.speed_rate_mps2 = _speed_rate(self.vel[k], self.vel[-1], self.t[-1] - self.t[k])
         if turn_rate_rps is not None:
             self.turn_rate_rps = turn_rate_rps
+            r = self._rates
+            r.append((t_s, turn_rate_rps))
+            while len(r) > 1 and r[1][0] <= t_s - TURN_RATE_WINDOW_S:
+                r.popleft()
+            dt = t_s - r[0][0]
+            self.turn_accel_rps2 = (turn_rate_rps - r[0][1]) / dt if dt > 0.0 else 0.0
             return
         self.turn_rate_rps = law.course_rate(self.vel[k], self.vel[-1], self.t[-1] - self.t[k],
                                              MIN_SPEED_MPS)
@@ -164,8 +172,11 @@ class Track:
         up, it flies its own way there): the coordinated turn at the newest turn rate."""
         lead = self.lead
         if lead is None or not lead[0].t or self.off_slot_m() > IN_SLOT_M:
-            return law.predicted_speeding(self.pos[-1], self.vel[-1], self.turn_rate_rps,
-                                          self.speed_rate_mps2, t_s - self.t[-1])
+            dt = t_s - self.t[-1]
+            w = self.turn_rate_rps + 0.5 * self.turn_accel_rps2 * dt
+            w = min(max(w, -MAX_TURN_RATE_RPS), MAX_TURN_RATE_RPS)
+            return law.predicted_speeding(self.pos[-1], self.vel[-1], w,
+                                          self.speed_rate_mps2, dt)
         p0, v0 = self._slot_at_newest(lead)
         p1, v1 = (x.tolist() for x in slot_motion(lead[0], t_s, lead[1], lead[2]))
         (a0, a1, a2), (b0, b1, b2) = self.pos[-1], self.vel[-1]
