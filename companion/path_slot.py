@@ -83,9 +83,11 @@ class Track:
     """One vehicle's recent (time, position, velocity) samples, oldest first, kept for
     ``horizon_s``. Times are whatever clock the caller uses. A sample that arrives late
     (after a newer one) is put in its place by its own time; past the newest sample the
-    track is predicted as a coordinated turn at the rate it was turning then
-    (law.predicted), so a state 150 ms old still puts the leader where it is now, in a
-    turn too."""
+    track is predicted (``predicted``): as its own slot on its leader's track moves, if
+    the caller says which (``lead``), else as a coordinated turn at the rate it was
+    turning then, that rate changing and its speed changing as they did over the last
+    TURN_RATE_WINDOW_S (law.predicted_speeding), so a state 150 ms old still puts the
+    leader where it is now, rolling into a turn or slowing too."""
 
     def __init__(self, horizon_s: float):
         self.horizon_s = float(horizon_s)
@@ -169,7 +171,9 @@ class Track:
         velocity (``slot_motion``). A follower of the vehicle so sees the turn it is
         about to fly before its states say so: its own leader flew it x / |v| earlier,
         where the states are not as late. Without, or further from its slot (catching
-        up, it flies its own way there): the coordinated turn at the newest turn rate."""
+        up, it flies its own way there): the coordinated turn at the newest turn rate
+        plus half its change over the gap (the heading exact for a rate changing
+        steadily), the speed changing at its newest rate."""
         lead = self.lead
         if lead is None or not lead[0].t or self.off_slot_m() > IN_SLOT_M:
             dt = t_s - self.t[-1]

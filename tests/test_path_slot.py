@@ -317,3 +317,19 @@ def test_past_its_newest_state_a_follower_moves_as_its_slot_on_its_own_leaders_t
     off.lead = follower.lead
     assert off.off_slot_m() == pytest.approx(8.0, abs=1e-6)
     assert off.predicted(11.0)[0] == pytest.approx((150.0, 8.0, -100.0))
+
+
+def test_the_track_predicts_the_change_of_the_turn_rate_its_states_carry():
+    # A leader flying north at 15 m/s rolls in: its states carry a turn rate growing at
+    # 0.5 rad/s^2, 0.2 rad/s at the newest (t = 10.4 s). 0.4 s past it the heading has
+    # turned 0.2 * 0.4 + 0.5 * 0.4^2 / 2 = 0.12 rad: the track turns at the mean rate
+    # 0.3 rad/s, on the 50 m arc, and flies 15 (cos 0.12, sin 0.12). Held at the newest
+    # rate it would have turned 0.08 rad only.
+    tr = Track(5.0)
+    for k in range(21):
+        t = 10.0 + 0.02 * k
+        tr.add(t, (15.0 * (t - 10.4), 0.0, -100.0), (15.0, 0.0, 0.0), 0.5 * (t - 10.0))
+    assert tr.turn_accel_rps2 == pytest.approx(0.5)
+    p, v = tr.predicted(10.8)
+    assert v == pytest.approx((15 * math.cos(0.12), 15 * math.sin(0.12), 0.0))
+    assert p == pytest.approx((50 * math.sin(0.12), 50 * (1 - math.cos(0.12)), -100.0))
