@@ -186,3 +186,57 @@ def test_the_course_rate_of_two_velocities_and_its_compiled_twin():
         w, dt = rng.normal(0, 0.3), rng.uniform(-1, 1)
         assert bits(plain.course_rate(a, b, abs(dt), 1.0)) == bits(compiled.course_rate(a, b, abs(dt), 1.0))
         assert bits(plain.predicted(a, b, w, dt)) == bits(compiled.predicted(a, b, w, dt))
+
+
+def test_a_speed_change_predicted_along_the_velocity_and_its_compiled_twin():
+    # Straight north at 15 m/s slowing at 2 m/s^2: 0.5 s later 15 * 0.5 - 2 * 0.5^2 / 2 =
+    # 7.25 m on at 14 m/s. At 2 m/s slowing at 10 m/s^2 it stops after 0.2 s, 2^2 / 20 =
+    # 0.2 m on, and is still there 1 s later. Speeding up at 1 m/s^2 in a right turn at
+    # 0.24 rad/s for a quarter turn (6.545 s): it ends flying east at 15 + 6.545 = 21.545
+    # m/s, on the quarter circle scaled by the mean speed 18.27 m/s over 15.
+    p, v = plain.predicted_speeding((0.0, 0.0, -100.0), (15.0, 0.0, 0.0), 0.0, -2.0, 0.5)
+    assert p == pytest.approx((7.25, 0.0, -100.0)) and v == pytest.approx((14.0, 0.0, 0.0))
+    p, v = plain.predicted_speeding((0.0, 0.0, -100.0), (2.0, 0.0, 0.0), 0.0, -10.0, 1.0)
+    assert p == pytest.approx((0.2, 0.0, -100.0)) and v == (0.0, 0.0, 0.0)
+    w, quarter = 0.24, math.pi / 2 / 0.24
+    R = 15.0 / w * (15.0 + 0.5 * quarter) / 15.0
+    p, v = plain.predicted_speeding((0.0, 0.0, -100.0), (15.0, 0.0, 0.0), w, 1.0, quarter)
+    assert p == pytest.approx((R, R, -100.0)) and v == pytest.approx((0.0, 15.0 + quarter, 0.0))
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        a, b = tuple(rng.normal(0, 15, 3)), tuple(rng.normal(0, 15, 3))
+        w, acc, dt = rng.normal(0, 0.3), rng.normal(0, 5), rng.uniform(-1, 1)
+        assert bits(plain.predicted_speeding(a, b, w, 0.0, dt)) == bits(plain.predicted(a, b, w, dt))
+        assert bits(plain.predicted_speeding(a, b, w, acc, dt)) == \
+            bits(compiled.predicted_speeding(a, b, w, acc, dt))
+
+
+def test_avoidance_on_the_closest_approach_pushes_a_closing_pair_apart_before_it_is_inside_d_n():
+    # We hold still at the origin; a neighbour 10 m ahead and 3 m to the side closes at
+    # 5 m/s: |s| = 10.44 m, outside d_N = 5 m, so (19) does nothing. Its closest approach
+    # is t* = -(s . dv) / |dv|^2 = 50 / 25 = 2 s away, 3 m to the side: with a 3 s
+    # horizon (19) acts on (0, 3, 0), f_s (3 - 5) / 3 (0, 3, 0) = (0, -2, 0) for f_s = 1.
+    # With a 1.5 s horizon t* is clipped: (10 - 7.5, 3, 0), |s*| = sqrt(15.25) = 3.905 m,
+    # a = (3.905 - 5) / 3.905 (2.5, 3, 0) = (-0.7009, -0.8411, 0). Moving apart (+5 m/s)
+    # it is (19) as it is.
+    own, still = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    nbr, closing, opening = [(10.0, 3.0, 0.0)], [(-5.0, 0.0, 0.0)], [(5.0, 0.0, 0.0)]
+    assert plain.collision_avoidance(own, still, nbr, closing, [5.0], 1, 1.0, 0.0) == (0.0, 0.0, 0.0)
+    assert plain.collision_avoidance(own, still, nbr, closing, [5.0], 1, 1.0, 3.0) == \
+        pytest.approx((0.0, -2.0, 0.0))
+    assert plain.collision_avoidance(own, still, nbr, closing, [5.0], 1, 1.0, 1.5) == \
+        pytest.approx((-0.70092, -0.84111, 0.0), abs=1e-5)
+    assert plain.collision_avoidance(own, still, nbr, opening, [5.0], 1, 1.0, 3.0) == (0.0, 0.0, 0.0)
+    assert not plain.near_ahead(nbr[0], closing[0], own, still, 5.0, 0.0)
+    assert plain.near_ahead(nbr[0], closing[0], own, still, 5.0, 1.5)
+    assert not plain.near_ahead(nbr[0], opening[0], own, still, 5.0, 3.0)
+    rng = np.random.default_rng(13)
+    for _ in range(300):
+        p, v = tuple(rng.normal(0, 5, 3)), tuple(rng.normal(0, 5, 3))
+        q, u = rng.normal(0, 5, (2, 3)), rng.normal(0, 5, (2, 3))
+        h = float(rng.uniform(0, 3))
+        args = (p, v, q, u, np.array([5.0, 4.0]), 2, 1.0, h)
+        assert bits(plain.collision_avoidance(p, v, q.tolist(), u.tolist(), [5.0, 4.0], 2, 1.0, h)) \
+            == bits(compiled.collision_avoidance(*args))
+        assert plain.near_ahead(tuple(q[0]), tuple(u[0]), p, v, 5.0, h) == \
+            compiled.near_ahead(tuple(q[0]), tuple(u[0]), p, v, 5.0, h)
