@@ -62,7 +62,7 @@ from companion.radio import Radio, load_radio
 from companion.sortie import SortieGate
 from companion.trajectory import AutopilotFlown, load_trajectory
 from messages.bus import MAX_SPEED_MPS, check_swarm_id
-from messages.config import ConfigError, Section, load_toml
+from messages.config import ConfigError, Section, is_finite_number, load_toml
 from messages.distribution import DEFAULT_AIRFRAME
 from messages.signing import read_key_file
 
@@ -202,8 +202,7 @@ def load_companion_scenario(path: str | Path) -> CompanionScenario:
     main = next(t for t in doc["vehicles"] if t.get("sysid") == graph.main_leader)
     start = main.get("pos_ned_m")
     if not (isinstance(start, list) and len(start) == 3
-            and all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                    and math.isfinite(x) for x in start)):
+            and all(is_finite_number(x) for x in start)):
         raise ConfigError(f"{where}: vehicles (sysid {graph.main_leader}).pos_ned_m = {start!r}: "
                           "expected [n, e, d] (the main leader's start is the trajectory's)")
     trajectory = load_trajectory(root.sub("trajectory", required=False), np.array(start, float))

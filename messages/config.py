@@ -71,7 +71,7 @@ class Section:
     def number(self, key: str, default: Any = None, *, lo: float | None = None,
                hi: float | None = None, positive: bool = False) -> float:
         value = self._raw(key, _REQUIRED if default is None else default)
-        if not _is_finite_number(value):
+        if not is_finite_number(value):
             raise ConfigError(f"{self.where}.{key} = {value!r}: expected a finite number")
         if positive and value <= 0:
             raise ConfigError(f"{self.where}.{key} = {value!r}: expected a number > 0")
@@ -107,7 +107,7 @@ class Section:
     def vector(self, key: str, length: int, default: Any = None) -> list[float]:
         value = self._raw(key, _REQUIRED if default is None else default)
         if (not isinstance(value, list) or len(value) != length
-                or not all(_is_finite_number(v) for v in value)):
+                or not all(is_finite_number(v) for v in value)):
             raise ConfigError(f"{self.where}.{key} = {value!r}: expected a list of {length} finite numbers")
         return [float(v) for v in value]
 
@@ -125,7 +125,7 @@ class Section:
 _REQUIRED = object()
 
 
-def _is_finite_number(value: Any) -> bool:
+def is_finite_number(value: Any) -> bool:
     """An int or float that is a finite float. TOML says integers are 64-bit, but
     tomllib reads any length, and math.isfinite raises OverflowError past 1e308."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
