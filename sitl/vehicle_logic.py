@@ -622,21 +622,13 @@ class VehicleControl:
                    change_mode: bool) -> tuple[int, str | None]:
         """MAV_CMD_DO_REPOSITION: ArduPlane moves its GUIDED circle (entering GUIDED if
         asked); PX4 loiters there in Hold. NaN latitude/longitude keeps the position."""
-        from messages.frames import geodetic_to_ned_xyz
-        pos, _, _, alt = self._state()
         in_guided = self.firmware == ARDUPILOT and self.ap_mode == ARDUPLANE_MODE_GUIDED
         in_hold = self.firmware == PX4 and self.px4_mode == HOLD_MODE
         if not (change_mode or in_guided or in_hold):
             return mav.MAV_RESULT_FAILED if self.firmware == ARDUPILOT else DENIED, \
                 "Reposition: not in GUIDED/Hold and no mode change asked"
-        o = self.origin
-        if math.isfinite(lat_deg) and math.isfinite(lon_deg):
-            n, e, _ = geodetic_to_ned_xyz(lat_deg, lon_deg, o.alt_amsl_m, o.lat_deg, o.lon_deg,
-                                          o.alt_amsl_m)
-        else:
-            n, e = pos[0], pos[1]
-        target_alt = alt_amsl_m if alt_amsl_m is not None and math.isfinite(alt_amsl_m) else alt
-        self.nav.start_loiter((n, e), target_alt,
+        center, target_alt = self._target_or_here(lat_deg, lon_deg, alt_amsl_m)
+        self.nav.start_loiter(center, target_alt,
                               mode=mission_exec.GUIDED if self.firmware == ARDUPILOT
                               else mission_exec.LOITER)
         self._nav_on(px4_mode=HOLD_MODE, ap_mode=ARDUPLANE_MODE_GUIDED)
@@ -648,6 +640,16 @@ class VehicleControl:
         the point, or where the vehicle is for NaN latitude/longitude, at the altitude or
         its own, on |param1| (NaN: NAV_LOITER_RAD), counter-clockwise for param1 < 0
         (Navigator). ArduPlane has no such command (the endpoint answers UNSUPPORTED)."""
+        center, target_alt = self._target_or_here(lat_deg, lon_deg, alt_amsl_m)
+        self.nav.start_loiter(center, target_alt,
+                              item_radius=radius_m if math.isfinite(radius_m) else 0.0)
+        self._nav_on(px4_mode=HOLD_MODE)
+        return ACCEPTED, None
+
+    def _target_or_here(self, lat_deg: float, lon_deg: float,
+                        alt_amsl_m: float | None) -> tuple[tuple[float, float], float]:
+        """A command's point in the plant's north-east and its altitude AMSL; where the
+        vehicle is, and its altitude, for what the command leaves NaN (or None)."""
         from messages.frames import geodetic_to_ned_xyz
         pos, _, _, alt = self._state()
         o = self.origin
@@ -656,11 +658,8 @@ class VehicleControl:
                                           o.alt_amsl_m)
         else:
             n, e = pos[0], pos[1]
-        target_alt = alt_amsl_m if math.isfinite(alt_amsl_m) else alt
-        self.nav.start_loiter((n, e), target_alt,
-                              item_radius=radius_m if math.isfinite(radius_m) else 0.0)
-        self._nav_on(px4_mode=HOLD_MODE)
-        return ACCEPTED, None
+        return (n, e), (alt_amsl_m if alt_amsl_m is not None and math.isfinite(alt_amsl_m)
+                        else alt)
 
     def guided_position(self, item) -> bool:
         """ArduPlane's GUIDED position target: a MISSION_ITEM(_INT) with current = 2, in
