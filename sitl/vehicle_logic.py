@@ -45,9 +45,9 @@ origin=spec.origin, home_ned_m=v.home_ned_m)``, ``vc.mission.load(items)`` (Ardu
 with item 0 = home), ``vc.start_mission(t)``; each ``vc.tick(t)`` then flies it.
 
 Over 500 lines: one class, the vehicle's mode and failsafe state machine, whose rules
-(modes, setpoint watchdog, missions, takeoffs, fence actions, injected failures) read
-and change the same mode; what flies a mode is elsewhere (mission_exec, autopilot,
-fence_monitor, takeoff)."""
+(modes, setpoint watchdog, missions, takeoffs, landings, the pilot's sticks, fence
+actions, injected failures) read and change the same mode; what flies a mode is
+elsewhere (mission_exec, autopilot, fence_monitor, takeoff, landing, pilot)."""
 from __future__ import annotations
 
 import logging
