@@ -64,6 +64,57 @@ REFORM_S = 8.0           # re-formed this long (simulated) after the link is bac
 GRID_HZ = 10.0
 
 
+def _swarm_key(tmp_path):
+    """One key file for every host (bus signing), private as the launcher requires."""
+    key = tmp_path / "swarm.key"
+    key.write_bytes(os.urandom(32))
+    key.chmod(0o600)
+    return key
+
+
+def _router(ns, tmp_path, endpoints, *extra, what="the router"):
+    """The swarm's Zenoh router in its own namespace, listening on ``endpoints``."""
+    log = tmp_path / "router.log"
+    listen = [a for ep in endpoints for a in ("--listen", ep)]
+    router = ns.python(ns.router_ns, ["-m", "swarm.cli", "router", *listen, *extra], log)
+    wait_for(lambda: router.poll() is not None or b"listening on" in log.read_bytes(), 30.0, what)
+    assert router.poll() is None, log.read_text()
+    return router
+
+
+def _observer(ns, tmp_path, endpoint, swarm_id, lifetime_s):
+    """What the bus itself sees: a client of the router logging the swarm's liveliness."""
+    seen = tmp_path / "liveliness.txt"
+    ns.python(ns.router_ns, [str(REPO / "tests" / "netns_support.py"), "observe", endpoint,
+                             swarm_id, str(seen), str(lifetime_s)], tmp_path / "observer.log")
+    wait_for(lambda: seen.exists() and b"READY" in seen.read_bytes(), 30.0, "the observer")
+    return seen
+
+
+def _warm_sitl(config) -> None:
+    """The SITL's numba kernels compiled and cached first (a fresh checkout compiles for
+    half a minute): the start instant need only cover a warm start of every host."""
+    warm = subprocess.run([sys.executable, "-m", "sitl.cli", "--scenario", str(config),
+                           "--only", "1", "--duration", "0.05", "--quiet"],
+                          capture_output=True, text=True, timeout=180, cwd=REPO)
+    assert warm.returncode == 0, warm.stderr
+
+
+def _launch(ns, hosts, tmp_path, config, split, endpoints, start, key, speedup, duration_s,
+            *extra):
+    """One ``formation-swarm run --only`` per host, all from the ``start`` instant; the
+    hosts' run folders and launcher processes."""
+    dirs, launchers = {}, []
+    for host in hosts:
+        dirs[host.k] = tmp_path / f"host{host.k}"
+        launchers.append(ns.python(host.ns, [
+            "-m", "swarm.cli", "run", str(config), "--only", ",".join(map(str, split[host.k])),
+            "--zenoh-connect", endpoints[host.k], *extra, "--start-utc", f"{start:.3f}",
+            "--bus-key", str(key), "--speedup", str(speedup), "--duration", str(duration_s),
+            "--out", str(dirs[host.k])], tmp_path / f"host{host.k}.log"))
+    return dirs, launchers
+
+
 def _errors(pos, vel, f, lead, d_e_m, az_cmd_deg):
     """|d - d_e|, |Az - Az_c| (deg), |El - 0| (deg), |v_L - v_F| of follower f against
     ``lead`` at slot (d_e_m, az_cmd_deg, 0): s_LF = p_L - p_F in the leader's velocity
@@ -113,38 +164,15 @@ def test_paper_v_over_three_hosts_with_one_link_down(three_hosts, tmp_path):
     config = tmp_path / "paper_v5_hosts.toml"      # a private copy: its own swarm id
     swarm_id = f"mh{os.getpid()}"
     config.write_text(CONFIG.read_text().replace('id = "paper_v5"', f'id = "{swarm_id}"'))
-    key = tmp_path / "swarm.key"                   # one key file for every host
-    key.write_bytes(os.urandom(32))
-    key.chmod(0o600)
-
-    router_log = tmp_path / "router.log"
-    listen = [a for h in ns.hosts for a in ("--listen", h.router_endpoint)]
-    router = ns.python(ns.router_ns, ["-m", "swarm.cli", "router", *listen], router_log)
-    wait_for(lambda: router.poll() is not None or b"listening on" in router_log.read_bytes(),
-             30.0, "the router")
-    assert router.poll() is None, router_log.read_text()
-    # What the bus itself sees: a client of the router logging the swarm's liveliness.
-    seen = tmp_path / "liveliness.txt"
-    ns.python(ns.router_ns, [str(REPO / "tests" / "netns_support.py"), "observe",
-                             ns.hosts[0].router_endpoint, swarm_id, str(seen),
-                             str(AHEAD_S + DURATION_S / SPEEDUP + 30.0)], tmp_path / "observer.log")
-    wait_for(lambda: seen.exists() and b"READY" in seen.read_bytes(), 30.0, "the observer")
-
-    # The SITL's numba kernels compiled and cached first (a fresh checkout compiles for
-    # half a minute): the start instant need only cover a warm start of every host.
-    warm = subprocess.run([sys.executable, "-m", "sitl.cli", "--scenario", str(config),
-                           "--only", "1", "--duration", "0.05", "--quiet"],
-                          capture_output=True, text=True, timeout=180, cwd=REPO)
-    assert warm.returncode == 0, warm.stderr
+    key = _swarm_key(tmp_path)
+    _router(ns, tmp_path, [h.router_endpoint for h in ns.hosts])
+    seen = _observer(ns, tmp_path, ns.hosts[0].router_endpoint, swarm_id,
+                     AHEAD_S + DURATION_S / SPEEDUP + 30.0)
+    _warm_sitl(config)
     start = round(time.time() + AHEAD_S, 3)
-    dirs, launchers = {}, []
-    for host in ns.hosts:
-        dirs[host.k] = tmp_path / f"host{host.k}"
-        launchers.append(ns.python(host.ns, [
-            "-m", "swarm.cli", "run", str(config), "--only", ",".join(map(str, SPLIT[host.k])),
-            "--zenoh-connect", host.router_endpoint, "--start-utc", f"{start:.3f}",
-            "--bus-key", str(key), "--speedup", str(SPEEDUP), "--duration", str(DURATION_S),
-            "--out", str(dirs[host.k])], tmp_path / f"host{host.k}.log"))
+    endpoints = {h.k: h.router_endpoint for h in ns.hosts}
+    dirs, launchers = _launch(ns, ns.hosts, tmp_path, config, SPLIT, endpoints, start, key,
+                              SPEEDUP, DURATION_S)
 
     cut = ns.hosts[CUT_HOST - 1]
     _wait_wall(start + CUT_AT_S / SPEEDUP, launchers)
@@ -310,37 +338,14 @@ def test_nine_vehicle_turn_over_three_hosts_with_one_cut_off_in_the_turn(three_h
     swarm_id = f"mv{os.getpid()}"
     config = tmp_path / "v9_turn_hosts.toml"
     config.write_text(TURN_CONFIG.read_text().replace('id = "v9_turn"', f'id = "{swarm_id}"'))
-    key = tmp_path / "swarm.key"
-    key.write_bytes(os.urandom(32))
-    key.chmod(0o600)
-
-    router_log = tmp_path / "router.log"
-    listen = [a for ep in endpoints.values() for a in ("--listen", ep)]
-    router = ns.python(ns.router_ns, ["-m", "swarm.cli", "router", *listen], router_log)
-    wait_for(lambda: router.poll() is not None or b"listening on" in router_log.read_bytes(),
-             30.0, "the router")
-    assert router.poll() is None, router_log.read_text()
-    seen = tmp_path / "liveliness.txt"
-    ns.python(ns.router_ns, [str(REPO / "tests" / "netns_support.py"), "observe",
-                             endpoints[1], swarm_id, str(seen),
-                             str(AHEAD_S + TURN_DURATION_S / TURN_SPEEDUP + 30.0)],
-              tmp_path / "observer.log")
-    wait_for(lambda: seen.exists() and b"READY" in seen.read_bytes(), 30.0, "the observer")
-    warm = subprocess.run([sys.executable, "-m", "sitl.cli", "--scenario", str(config),
-                           "--only", "1", "--duration", "0.05", "--quiet"],
-                          capture_output=True, text=True, timeout=180, cwd=REPO)
-    assert warm.returncode == 0, warm.stderr
+    key = _swarm_key(tmp_path)
+    _router(ns, tmp_path, endpoints.values())
+    seen = _observer(ns, tmp_path, endpoints[1], swarm_id,
+                     AHEAD_S + TURN_DURATION_S / TURN_SPEEDUP + 30.0)
+    _warm_sitl(config)
     start = round(time.time() + AHEAD_S, 3)
-    dirs, launchers = {}, []
-    for host in ns.hosts:
-        dirs[host.k] = tmp_path / f"host{host.k}"
-        launchers.append(ns.python(host.ns, [
-            "-m", "swarm.cli", "run", str(config),
-            "--only", ",".join(map(str, TURN_SPLIT[host.k])),
-            "--zenoh-connect", endpoints[host.k], "--start-utc", f"{start:.3f}",
-            "--bus-key", str(key), "--speedup", str(TURN_SPEEDUP),
-            "--duration", str(TURN_DURATION_S),
-            "--out", str(dirs[host.k])], tmp_path / f"host{host.k}.log"))
+    dirs, launchers = _launch(ns, ns.hosts, tmp_path, config, TURN_SPLIT, endpoints, start, key,
+                              TURN_SPEEDUP, TURN_DURATION_S)
 
     cut = ns.hosts[TURN_CUT_HOST - 1]
     _wait_wall(start + TURN_CUT_AT_S / TURN_SPEEDUP, launchers)
@@ -418,31 +423,13 @@ def test_paper_v_over_two_hosts_with_tls_between_router_and_companions(three_hos
     swarm_id = f"mt{os.getpid()}"
     config = tmp_path / "paper_v5_tls.toml"
     config.write_text(CONFIG.read_text().replace('id = "paper_v5"', f'id = "{swarm_id}"'))
-    key = tmp_path / "swarm.key"
-    key.write_bytes(os.urandom(32))
-    key.chmod(0o600)
-
-    router_log = tmp_path / "router.log"
-    listen = [a for ep in endpoints.values() for a in ("--listen", ep)]
-    router = ns.python(ns.router_ns, ["-m", "swarm.cli", "router", *listen,
-                                      "--zenoh-config", str(router_cfg)], router_log)
-    wait_for(lambda: router.poll() is not None or b"listening on" in router_log.read_bytes(),
-             30.0, "the TLS router")
-    assert router.poll() is None, router_log.read_text()
-    warm = subprocess.run([sys.executable, "-m", "sitl.cli", "--scenario", str(config),
-                           "--only", "1", "--duration", "0.05", "--quiet"],
-                          capture_output=True, text=True, timeout=180, cwd=REPO)
-    assert warm.returncode == 0, warm.stderr      # numba's kernels cached (the test above)
+    key = _swarm_key(tmp_path)
+    _router(ns, tmp_path, endpoints.values(), "--zenoh-config", str(router_cfg),
+            what="the TLS router")
+    _warm_sitl(config)                            # numba's kernels cached (the test above)
     start = round(time.time() + AHEAD_S, 3)
-    dirs, launchers = {}, []
-    for host in hosts:
-        dirs[host.k] = tmp_path / f"host{host.k}"
-        launchers.append(ns.python(host.ns, [
-            "-m", "swarm.cli", "run", str(config), "--only", ",".join(map(str, TLS_SPLIT[host.k])),
-            "--zenoh-connect", endpoints[host.k], "--zenoh-config", str(aircraft),
-            "--start-utc", f"{start:.3f}", "--bus-key", str(key), "--speedup", "1",
-            "--duration", str(TLS_DURATION_S), "--out", str(dirs[host.k])],
-            tmp_path / f"host{host.k}.log"))
+    dirs, launchers = _launch(ns, hosts, tmp_path, config, TLS_SPLIT, endpoints, start, key, 1,
+                              TLS_DURATION_S, "--zenoh-config", str(aircraft))
     for host, p in zip(hosts, launchers):
         p.wait(timeout=AHEAD_S + TLS_DURATION_S + 90.0)
         log = (tmp_path / f"host{host.k}.log").read_text()
