@@ -10,31 +10,16 @@ import pytest
 
 mavsdk = pytest.importorskip("mavsdk")
 
-from sitl_support import Client, ThreadedVehicles  # noqa: E402 - after the mavsdk skip, as pytest documents
-from test_sitl_ground import _ground_spec  # noqa: E402
-from test_sitl_mavsdk import _free_udp_port, _until  # noqa: E402
-
-
-def _connect(firmware, speedup):
-    from mavsdk import ComponentType, Configuration, Mavsdk
-    port = _free_udp_port()
-    gcs = Client()
-    vehicle = ThreadedVehicles(_ground_spec(1, port, gcs.port, firmware), speedup=speedup)
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
-    assert int(sdk.add_any_connection(f"udpin://127.0.0.1:{port}")) == 0
-    return vehicle, gcs, sdk
+from mavsdk_support import Run  # noqa: E402 - after the mavsdk skip, as pytest documents
+from test_sitl_mavsdk import _until  # noqa: E402
 
 
 @pytest.mark.timeout(60)
 def test_mavsdk_takeoff_on_px4_climbs_to_mis_takeoff_alt_and_holds():
-    from mavsdk.plugins.action import Action
-    from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
-    vehicle, gcs, sdk = _connect("px4", 4.0)
+    from mavsdk.plugins.telemetry import FlightMode, LandedState
+    run = Run("px4", 4.0)
+    tel, action, vehicle = run.tel, run.action, run.vehicle
     try:
-        system = sdk.first_autopilot(10.0)
-        assert system is not None, "MAVSDK did not discover the vehicle"
-        tel, action = Telemetry(system), Action(system)
-        _until(lambda: tel.health().is_global_position_ok, 5.0, "a global position")
         assert action.get_takeoff_altitude() == pytest.approx(2.5)      # PX4's default
         action.set_takeoff_altitude(30.0)                               # MIS_TAKEOFF_ALT
         assert vehicle.endpoints[0].params.value("MIS_TAKEOFF_ALT") == 30.0
@@ -49,21 +34,15 @@ def test_mavsdk_takeoff_on_px4_climbs_to_mis_takeoff_alt_and_holds():
         assert tel.position().relative_altitude_m > 29.0
         assert vehicle.endpoints[0].counters["handler_errors"] == 0
     finally:
-        sdk.destroy()
-        vehicle.stop()
-        gcs.close()
+        run.close()
 
 
 @pytest.mark.timeout(60)
 def test_mavsdk_takeoff_on_a_fixed_wing_arduplane_is_failed():
-    from mavsdk.plugins.action import Action, ActionError, ActionResult
-    from mavsdk.plugins.telemetry import Telemetry
-    vehicle, gcs, sdk = _connect("ardupilot", 2.0)
+    from mavsdk.plugins.action import ActionError, ActionResult
+    run = Run("ardupilot", 2.0)
+    tel, action, vehicle = run.tel, run.action, run.vehicle
     try:
-        system = sdk.first_autopilot(10.0)
-        assert system is not None, "MAVSDK did not discover the vehicle"
-        tel, action = Telemetry(system), Action(system)
-        _until(lambda: tel.health().is_global_position_ok, 5.0, "a global position")
         action.arm()
         with pytest.raises(ActionError) as err:
             action.takeoff()
@@ -71,6 +50,4 @@ def test_mavsdk_takeoff_on_a_fixed_wing_arduplane_is_failed():
         assert vehicle.endpoints[0].counters["cmd_22_result_4"] == 1      # NAV_TAKEOFF FAILED
         assert tel.in_air() is False and vehicle.host.fleet.on_ground[0]
     finally:
-        sdk.destroy()
-        vehicle.stop()
-        gcs.close()
+        run.close()
